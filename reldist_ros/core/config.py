@@ -1,0 +1,366 @@
+"""Robots as data: load ``config/<robot>.yaml`` into frozen, validated specs.
+
+A robot file has four sections (see ``config/lwr.yaml`` for a commented example):
+
+``robot``
+    ``urdf`` (a URI, see :func:`resolve_uri`), ``joints`` (the controlled joints, in command
+    order), ``locked_joints`` (name: value; every other joint of the URDF is locked at 0),
+    ``home`` (rad, one per controlled joint), ``points`` (virtual points: ``name``, ``frame``,
+    ``offset`` [m] in that frame, ``radius`` [m]; a point with a radius > 0 is a collision
+    sphere), ``targets`` (the poses that come in on topics), ``goals`` (goal edges),
+    ``link_edges`` (``none``, ``all`` or a list of point-name pairs) and ``report``
+    (which goal the tip error and the orientation offset are measured on).
+``controller``
+    defaults of the controller node's ROS parameters.
+``sim``
+    defaults of the sim node's ROS parameters.
+
+Only ``yaml.safe_load`` is used; every value is checked here, so that a bad file fails at
+start-up with a message that names the key, never in the control loop.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from reldist_ros.core.exceptions import ConfigError, UnknownRobot
+
+PACKAGE = "reldist_ros"
+
+
+@dataclass(frozen=True)
+class PointSpec:
+    """A virtual point p_j attached to a robot frame (Sec. II)."""
+
+    name: str
+    frame: str
+    offset: tuple[float, float, float]  # [m], in the frame
+    radius: float  # [m], collision sphere radius; 0 = not a collision point
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """A pose that arrives on a topic (geometry_msgs/PoseStamped in the world frame)."""
+
+    name: str
+    topic: str
+    position: tuple[float, float, float]  # [m] initial position, world frame
+    orientation: tuple[float, float, float, float]  # initial quaternion (x, y, z, w)
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """A goal edge between robot point ``point`` and a goal vertex (Eq. 5-6).
+
+    The goal vertex is either ``target`` (a TargetSpec name) displaced by ``offset`` [m]
+    expressed in the target frame, or ``attach`` (another robot point name): a robot-robot
+    goal edge whose both ends move with the robot (Baxter's bottle tip above the cup).
+    """
+
+    name: str
+    point: str
+    target: str | None
+    attach: str | None
+    offset: tuple[float, float, float]
+    weight: float  # w_jl
+    k: float  # [1/m] growth constant of psi = 1 - exp(-k d)
+    desired: float  # phi*_goal (0 for reaching)
+
+
+@dataclass(frozen=True)
+class ReportSpec:
+    """Which goals the tip error and the orientation offset are measured on."""
+
+    tip_goal: str
+    axis_goal: str | None  # goal whose point and the tip point define the tool axis
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Everything that describes one robot; built by :func:`load_robot`."""
+
+    name: str
+    urdf: Path
+    joints: tuple[str, ...]
+    locked_joints: dict[str, float]
+    home: tuple[float, ...]
+    points: tuple[PointSpec, ...]
+    targets: tuple[TargetSpec, ...]
+    goals: tuple[GoalSpec, ...]
+    link_edges: tuple[tuple[str, str], ...]
+    report: ReportSpec
+    controller: dict[str, Any] = field(default_factory=dict)
+    sim: dict[str, Any] = field(default_factory=dict)
+    source: Path | None = None  # the YAML file it came from
+
+    def point_index(self, name: str) -> int:
+        """Index of the point called ``name`` (raises ConfigError listing the valid names)."""
+        for i, p in enumerate(self.points):
+            if p.name == name:
+                return i
+        raise ConfigError(
+            f"{self.name}: no virtual point {name!r}; points are {[p.name for p in self.points]}"
+        )
+
+    def target(self, name: str) -> TargetSpec:
+        """The target called ``name``."""
+        for t in self.targets:
+            if t.name == name:
+                return t
+        raise ConfigError(f"{self.name}: no target {name!r}; targets are {[t.name for t in self.targets]}")
+
+
+def share_dir() -> Path:
+    """The share directory that belongs to the running code.
+
+    Code imported from a source checkout uses that checkout's config/ and urdf/; code imported
+    from an install prefix finds its share directory through the ament index, exactly as
+    ``ros2 run`` finds the executables. ``RELDIST_ROS_SHARE`` overrides both.
+    """
+    env = os.environ.get("RELDIST_ROS_SHARE")
+    if env:
+        return Path(env)
+    source = Path(__file__).resolve().parents[2]
+    if (source / "package.xml").is_file() and (source / "config").is_dir():
+        return source
+    try:
+        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+
+        return Path(get_package_share_directory(PACKAGE))
+    except (ImportError, LookupError, OSError, ValueError) as exc:
+        raise ConfigError(
+            f"cannot find the {PACKAGE} share directory ({exc}): source install/setup.bash "
+            "(or scripts/env.sh) so that the ament index lists it"
+        ) from None
+
+
+def resolve_uri(uri: str) -> Path:
+    """Turn a robot-file URI into an existing path.
+
+    Schemes: ``package://reldist_ros/<path>`` (this package's share dir),
+    ``pybullet_data://<path>`` (pybullet_data), ``example-robot-data://<path>``
+    (example-robot-data's share dir, e.g. ``robots/baxter_description/urdf/baxter.urdf``),
+    or a plain file path.
+    """
+    if uri.startswith(f"package://{PACKAGE}/"):
+        path = share_dir() / uri[len(f"package://{PACKAGE}/") :]
+    elif uri.startswith("pybullet_data://"):
+        import pybullet_data  # noqa: PLC0415
+
+        path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://") :]
+    elif uri.startswith("example-robot-data://"):
+        path = example_robot_data_share() / uri[len("example-robot-data://") :]
+    else:
+        path = Path(uri)
+    if not path.is_file():
+        raise ConfigError(f"robot file {uri!r} resolves to {path}, which does not exist")
+    return path
+
+
+def example_robot_data_share() -> Path:
+    """example-robot-data's share directory (site-packages/cmeel.prefix/share/example-robot-data)."""
+    for entry in sys.path:
+        candidate = Path(entry) / "cmeel.prefix" / "share" / "example-robot-data"
+        if (candidate / "robots").is_dir():
+            return candidate
+    raise ConfigError("example-robot-data is not installed (pip install example-robot-data)")
+
+
+def available_robots() -> list[str]:
+    """Names of the robots that have a config/<name>.yaml."""
+    return sorted(p.stem for p in (share_dir() / "config").glob("*.yaml") if _is_robot_file(p))
+
+
+def _is_robot_file(path: Path) -> bool:
+    try:
+        with path.open() as f:
+            data = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and isinstance(data.get("robot"), dict)
+
+
+def load_robot(name: str) -> RobotSpec:
+    """Load and validate ``config/<name>.yaml`` (raises UnknownRobot / ConfigError)."""
+    if not isinstance(name, str) or not name.replace("_", "").isalnum():
+        raise UnknownRobot(str(name), available_robots())
+    path = share_dir() / "config" / f"{name}.yaml"
+    if not path.is_file() or not _is_robot_file(path):
+        raise UnknownRobot(name, available_robots())
+    return load_robot_file(path)
+
+
+def load_robot_file(path: Path) -> RobotSpec:
+    """Load and validate one robot YAML file."""
+    with Path(path).open() as f:
+        data = yaml.safe_load(f)
+    if not isinstance(data, dict) or not isinstance(data.get("robot"), dict):
+        raise ConfigError(f"{path}: top level must be a mapping with a 'robot' section")
+    r = data["robot"]
+    name = _str(r, "name", path)
+    where = f"{path} robot"
+    joints = tuple(_str_list(r, "joints", where))
+    if not joints:
+        raise ConfigError(f"{where}.joints: at least one controlled joint is needed")
+    if len(set(joints)) != len(joints):
+        raise ConfigError(f"{where}.joints: duplicate joint names in {list(joints)}")
+    locked = r.get("locked_joints") or {}
+    if not isinstance(locked, dict):
+        raise ConfigError(f"{where}.locked_joints: expected a mapping name: value, got {locked!r}")
+    locked_joints = {str(k): _finite(v, f"{where}.locked_joints.{k}") for k, v in locked.items()}
+    home = tuple(_finite(v, f"{where}.home[{i}]") for i, v in enumerate(r.get("home") or []))
+    if len(home) != len(joints):
+        raise ConfigError(f"{where}.home: expected {len(joints)} values (one per joint), got {len(home)}")
+
+    points = tuple(_point(p, f"{where}.points[{i}]") for i, p in enumerate(_list(r, "points", where)))
+    point_names = [p.name for p in points]
+    if len(set(point_names)) != len(point_names):
+        raise ConfigError(f"{where}.points: duplicate point names in {point_names}")
+    targets = tuple(_target(t, f"{where}.targets[{i}]") for i, t in enumerate(_list(r, "targets", where)))
+    target_names = [t.name for t in targets]
+    goals = tuple(
+        _goal(g, f"{where}.goals[{i}]", point_names, target_names) for i, g in enumerate(_list(r, "goals", where))
+    )
+    goal_names = [g.name for g in goals]
+    if len(set(goal_names)) != len(goal_names):
+        raise ConfigError(f"{where}.goals: duplicate goal names in {goal_names}")
+    link_edges = _link_edges(r.get("link_edges", "none"), point_names, f"{where}.link_edges")
+
+    rep = r.get("report") or {}
+    tip_goal = str(rep.get("tip_goal", goal_names[0] if goal_names else ""))
+    axis_goal = rep.get("axis_goal")
+    for g in (tip_goal, axis_goal):
+        if g is not None and g not in goal_names:
+            raise ConfigError(f"{where}.report: goal {g!r} is not one of {goal_names}")
+
+    return RobotSpec(
+        name=name,
+        urdf=resolve_uri(_str(r, "urdf", where)),
+        joints=joints,
+        locked_joints=locked_joints,
+        home=home,
+        points=points,
+        targets=targets,
+        goals=goals,
+        link_edges=link_edges,
+        report=ReportSpec(tip_goal=tip_goal, axis_goal=str(axis_goal) if axis_goal else None),
+        controller=dict(data.get("controller") or {}),
+        sim=dict(data.get("sim") or {}),
+        source=Path(path),
+    )
+
+
+def _str(d: dict[str, Any], key: str, where: object) -> str:
+    v = d.get(key)
+    if not isinstance(v, str) or not v:
+        raise ConfigError(f"{where}.{key}: expected a non-empty string, got {v!r}")
+    return v
+
+
+def _list(d: dict[str, Any], key: str, where: str) -> list[Any]:
+    v = d.get(key) or []
+    if not isinstance(v, list):
+        raise ConfigError(f"{where}.{key}: expected a list, got {v!r}")
+    return v
+
+
+def _str_list(d: dict[str, Any], key: str, where: str) -> list[str]:
+    v = _list(d, key, where)
+    if not all(isinstance(s, str) and s for s in v):
+        raise ConfigError(f"{where}.{key}: expected a list of names, got {v!r}")
+    return v
+
+
+def _finite(v: Any, where: str) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where}: expected a number, got {v!r}") from None
+    if not math.isfinite(x):
+        raise ConfigError(f"{where}: expected a finite number, got {v!r}")
+    return x
+
+
+def _vec(v: Any, n: int, where: str) -> tuple[float, ...]:
+    if not isinstance(v, list | tuple) or len(v) != n:
+        raise ConfigError(f"{where}: expected a list of {n} numbers, got {v!r}")
+    return tuple(_finite(x, f"{where}[{i}]") for i, x in enumerate(v))
+
+
+def _point(p: Any, where: str) -> PointSpec:
+    if not isinstance(p, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {p!r}")
+    radius = _finite(p.get("radius", 0.0), f"{where}.radius")
+    if radius < 0:
+        raise ConfigError(f"{where}.radius: must be >= 0, got {radius}")
+    off = _vec(p.get("offset", [0.0, 0.0, 0.0]), 3, f"{where}.offset")
+    return PointSpec(_str(p, "name", where), _str(p, "frame", where), (off[0], off[1], off[2]), radius)
+
+
+def _target(t: Any, where: str) -> TargetSpec:
+    if not isinstance(t, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {t!r}")
+    pos = _vec(t.get("position", [0.0, 0.0, 0.0]), 3, f"{where}.position")
+    quat = _vec(t.get("orientation", [0.0, 0.0, 0.0, 1.0]), 4, f"{where}.orientation")
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > 1e-6:
+        raise ConfigError(f"{where}.orientation: quaternion {quat} is not unit (norm {norm})")
+    name = _str(t, "name", where)
+    return TargetSpec(
+        name, str(t.get("topic", name)), (pos[0], pos[1], pos[2]), (quat[0], quat[1], quat[2], quat[3])
+    )
+
+
+def _goal(g: Any, where: str, points: list[str], targets: list[str]) -> GoalSpec:
+    if not isinstance(g, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {g!r}")
+    point = _str(g, "point", where)
+    if point not in points:
+        raise ConfigError(f"{where}.point: {point!r} is not one of the points {points}")
+    target, attach = g.get("target"), g.get("attach")
+    if (target is None) == (attach is None):
+        raise ConfigError(f"{where}: give exactly one of 'target' (a target name) or 'attach' (a point name)")
+    if target is not None and target not in targets:
+        raise ConfigError(f"{where}.target: {target!r} is not one of the targets {targets}")
+    if attach is not None and (attach not in points or attach == point):
+        raise ConfigError(f"{where}.attach: {attach!r} must be another of the points {points}")
+    weight = _finite(g.get("weight", 1.0), f"{where}.weight")
+    k = _finite(g.get("k", 10.0), f"{where}.k")
+    if weight <= 0 or k <= 0:
+        raise ConfigError(f"{where}: weight and k must be > 0, got weight={weight}, k={k}")
+    off = _vec(g.get("offset", [0.0, 0.0, 0.0]), 3, f"{where}.offset")
+    return GoalSpec(
+        name=_str(g, "name", where),
+        point=point,
+        target=str(target) if target is not None else None,
+        attach=str(attach) if attach is not None else None,
+        offset=(off[0], off[1], off[2]),
+        weight=weight,
+        k=k,
+        desired=_finite(g.get("desired", 0.0), f"{where}.desired"),
+    )
+
+
+def _link_edges(v: Any, points: list[str], where: str) -> tuple[tuple[str, str], ...]:
+    if v in (None, "none"):
+        return ()
+    if v == "all":
+        return tuple((a, b) for i, a in enumerate(points) for b in points[i + 1 :])
+    if not isinstance(v, list):
+        raise ConfigError(f"{where}: expected 'none', 'all' or a list of [a, b] pairs, got {v!r}")
+    pairs = []
+    for i, pair in enumerate(v):
+        if not (isinstance(pair, list | tuple) and len(pair) == 2 and all(p in points for p in pair)):
+            raise ConfigError(f"{where}[{i}]: expected a pair of point names from {points}, got {pair!r}")
+        if pair[0] == pair[1]:
+            raise ConfigError(f"{where}[{i}]: an edge needs two different points, got {pair!r}")
+        pairs.append((str(pair[0]), str(pair[1])))
+    return tuple(pairs)

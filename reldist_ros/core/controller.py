@@ -1,0 +1,187 @@
+"""The damped Jacobian-pseudo-inverse controller of Eq. (1, 3), with c_rest.
+
+One :meth:`Controller.step` at the measured configuration q:
+
+1. kinematics of all virtual points (one Pinocchio pass) and the space's Phi, Phi*, J;
+2. the damped least-squares step towards Phi* (c_D of Eq. 3)::
+
+       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi) + l)
+
+   where (L, l) is c_rest: a quadratic joint-limit cost that grows inside a margin of each
+   limit and pushes back towards the range, plus an optional rest posture in the null space;
+3. hard guarantees: a joint that would cross its position limit within one period is fixed
+   at the limit and the rest re-solved (at most nv passes); then the whole dq is scaled by
+   one factor so that every |dq_i| <= v_max_i (the direction is kept, never clipped per
+   joint). A non-finite result becomes a zero command.
+
+The command is ``q_cmd = q + dq * dt``, always inside [q_lower, q_upper].
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
+from reldist_ros.core.robot import PointState, RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains of the controller; see :meth:`validated` for the valid ranges."""
+
+    gain: float = 20.0  # [1/s] on the relative-distance error
+    damping: float = 0.02  # lambda of the damped pseudo-inverse
+    velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
+    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin
+    limit_weight: float = 5.0  # weight of the joint-limit cost
+    rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
+
+    def validated(self) -> ControllerParams:
+        """Self if every value is in range, else InvalidParameter naming the bad one."""
+        checks = {
+            "gain": self.gain > 0,
+            "damping": self.damping >= 0,
+            "velocity_scale": 0 < self.velocity_scale <= 1,
+            "limit_margin": self.limit_margin >= 0,
+            "limit_weight": self.limit_weight >= 0,
+            "rest_gain": self.rest_gain >= 0,
+        }
+        for name, ok in checks.items():
+            value = getattr(self, name)
+            if not (ok and math.isfinite(value)):
+                raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
+        return self
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one controller step computed."""
+
+    q: FloatArray  # (nv,) [rad] measured configuration
+    dq: FloatArray  # (nv,) [rad/s] commanded velocity
+    q_cmd: FloatArray  # (nv,) [rad] commanded position q + dq dt
+    evaluation: SpaceEvaluation
+    state: PointState
+    velocity_scaling: float  # factor applied to meet the velocity limits (1 = none)
+    clamped_joints: int  # joints held at a position limit this step
+    fault: str | None  # why the command was zeroed, if it was
+    compute_time: float  # [s] wall time of the step
+
+    @property
+    def cost(self) -> float:
+        """||Phi* - Phi||."""
+        return self.evaluation.cost
+
+
+class Controller:
+    """Drives Phi -> Phi* for one robot model and relative distance space."""
+
+    def __init__(
+        self, model: RobotModel, space: RelativeDistanceSpace, params: ControllerParams | None = None
+    ) -> None:
+        """A controller on ``model`` and ``space`` with ``params`` (validated)."""
+        self.model = model
+        self.space = space
+        self.params = (params or ControllerParams()).validated()
+        self.rest = model.home.copy()
+        self._eye = np.eye(model.nv)
+
+    def set_params(self, params: ControllerParams) -> None:
+        """Replace the gains (raises InvalidParameter and keeps the old ones if invalid)."""
+        self.params = params.validated()
+
+    def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
+        """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
+        t0 = time.perf_counter()
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nv,) or not np.all(np.isfinite(q)):
+            raise InvalidInput(f"configuration must be {self.model.nv} finite numbers, got {q.tolist()}")
+        if not (dt > 0 and math.isfinite(dt)):
+            raise InvalidInput(f"period dt must be > 0, got {dt}")
+        state = self.model.compute(q)
+        ev = self.space.evaluate(state)
+        dq, clamped, scaling = self._solve(q, ev, dt)
+        fault = None
+        if not np.all(np.isfinite(dq)):
+            dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
+        q_cmd = np.clip(q + dq * dt, self.model.q_lower, self.model.q_upper)
+        return StepResult(
+            q=q,
+            dq=dq,
+            q_cmd=q_cmd,
+            evaluation=ev,
+            state=state,
+            velocity_scaling=scaling,
+            clamped_joints=clamped,
+            fault=fault,
+            compute_time=time.perf_counter() - t0,
+        )
+
+    def _solve(self, q: FloatArray, ev: SpaceEvaluation, dt: float) -> tuple[FloatArray, int, float]:
+        p = self.params
+        model = self.model
+        jac = ev.jacobian  # (X, nv)
+        err = ev.phi_star - ev.phi  # (X,)
+        # c_rest: quadratic joint-limit barrier inside the margin, as extra diagonal rows.
+        lim_h, lim_g = self._limit_cost(q)
+        hess = jac.T @ jac + (p.damping**2) * self._eye  # (nv, nv)
+        hess[np.diag_indices_from(hess)] += lim_h
+        grad = jac.T @ err + lim_g  # (nv,)
+        v_max = model.v_max * p.velocity_scale
+        lo = np.maximum(-v_max, (model.q_lower - q) / dt)  # dq bounds from the position limits
+        hi = np.minimum(v_max, (model.q_upper - q) / dt)
+        outside = lo > hi  # q already beyond a limit: move back inside at the velocity limit
+        back = np.where(np.abs(lo) < np.abs(hi), lo, hi)
+        lo[outside] = hi[outside] = back[outside]
+        fixed = np.zeros(model.nv, dtype=bool)
+        dq_fixed = np.zeros(model.nv)
+        dq = np.zeros(model.nv)
+        scaling = 1.0
+        for _ in range(model.nv + 1):
+            free = ~fixed
+            dq = dq_fixed.copy()
+            if free.any():
+                g = grad[free] - hess[np.ix_(free, fixed)] @ dq_fixed[fixed]
+                dq[free] = p.gain * np.linalg.solve(hess[np.ix_(free, free)], g)
+                if p.rest_gain > 0:
+                    dq[free] += self._null_space_rest(q, hess, jac, free)
+            # One factor for all joints keeps the direction (velocity limits).
+            ratio = float(np.max(np.abs(dq) / v_max))
+            scaling = 1.0 if ratio <= 1.0 else 1.0 / ratio
+            dq *= scaling
+            over = free & ((dq > hi) | (dq < lo))
+            if not over.any():
+                break
+            # These joints would cross a position limit within dt: hold them at the limit.
+            fixed |= over
+            dq_fixed[over] = np.clip(dq[over], lo[over], hi[over])
+        dq = np.clip(dq, lo, hi)  # no-op unless every pass was used; keeps the limits exact
+        return dq, int(fixed.sum()), scaling
+
+    def _limit_cost(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Diagonal Hessian (nv,) and gradient (nv,) of the joint-limit cost (c_rest)."""
+        p = self.params
+        if p.limit_margin <= 0 or p.limit_weight <= 0:
+            return np.zeros_like(q), np.zeros_like(q)
+        m = self.model
+        depth_lo = np.clip((m.q_lower + p.limit_margin - q) / p.limit_margin, 0.0, None)  # 0..1+
+        depth_hi = np.clip((q - (m.q_upper - p.limit_margin)) / p.limit_margin, 0.0, None)
+        w = p.limit_weight * (depth_lo + depth_hi)
+        # Push back into the range by the penetration of the margin, in rad.
+        push = (depth_lo - depth_hi) * p.limit_margin
+        return w, w * push
+
+    def _null_space_rest(self, q: FloatArray, hess: FloatArray, jac: FloatArray, free: npt.NDArray[np.bool_]) -> FloatArray:
+        """(I - J^+ J) rest_gain (q_rest - q) on the free joints."""
+        jf = jac[:, free]
+        hf = hess[np.ix_(free, free)]
+        z = self.params.rest_gain * (self.rest - q)[free]
+        return z - np.linalg.solve(hf, jf.T @ (jf @ z))

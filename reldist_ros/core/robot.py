@@ -1,0 +1,166 @@
+"""Robot model on Pinocchio: virtual points and their position Jacobians in one pass.
+
+:class:`RobotModel` owns the forward kinematics. ``compute(q)`` runs
+``pinocchio.computeJointJacobians`` once (it includes the forward kinematics) and returns a
+read-only :class:`PointState` holding, for all M virtual points at once,
+
+* ``positions`` (M, 3) [m], world frame, and
+* ``jacobians`` (M, 3, nv), the position Jacobians J^eff of Eq. (8), world frame.
+
+Point Jacobians are assembled from Pinocchio's world-frame joint Jacobian ``data.J`` (6, nv):
+the linear velocity of a world point p moved by dof k is ``v_k + omega_k x p`` (``data.J``
+holds the spatial velocity at the world origin), masked to the dofs that support the point's
+parent joint. Every edge reads this state; no edge recomputes kinematics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from reldist_ros.core.config import RobotSpec
+from reldist_ros.core.exceptions import ConfigError, FrameNotFound, JointNotFound
+
+FloatArray = npt.NDArray[np.float64]
+
+# (3, 9): p @ _SKEW_MAP reshaped to (3, 3) is the cross-product matrix [p]x.
+_SKEW_MAP = np.zeros((3, 9))
+_SKEW_MAP[2, 1], _SKEW_MAP[1, 2] = -1.0, 1.0  # row 0: (0, -z, y)
+_SKEW_MAP[2, 3], _SKEW_MAP[0, 5] = 1.0, -1.0  # row 1: (z, 0, -x)
+_SKEW_MAP[1, 6], _SKEW_MAP[0, 7] = -1.0, 1.0  # row 2: (-y, x, 0)
+
+
+@dataclass(frozen=True)
+class PointState:
+    """Positions and Jacobians of all virtual points at one configuration (read-only)."""
+
+    q: FloatArray  # (nv,) [rad]
+    positions: FloatArray  # (M, 3) [m], world frame
+    jacobians: FloatArray  # (M, 3, nv), world frame
+
+
+class RobotModel:
+    """A URDF reduced to the controlled joints, with virtual points attached to frames."""
+
+    def __init__(self, spec: RobotSpec) -> None:
+        """Build the reduced Pinocchio model of ``spec`` and attach its virtual points."""
+        self.spec = spec
+        full = pin.buildModelFromUrdf(str(spec.urdf))
+        names = [full.names[i] for i in range(1, full.njoints)]
+        for j in spec.joints:
+            if j not in names:
+                raise JointNotFound(j, names)
+        for j in spec.locked_joints:
+            if j not in names:
+                raise JointNotFound(j, names)
+            if j in spec.joints:
+                raise ConfigError(f"{spec.name}: joint {j!r} is both controlled and locked")
+        q_ref = pin.neutral(full)
+        for j, value in spec.locked_joints.items():
+            jid = full.getJointId(j)
+            if full.joints[jid].nq != 1:
+                raise ConfigError(f"{spec.name}: locked joint {j!r} must have one dof")
+            q_ref[full.joints[jid].idx_q] = value
+        lock_ids = [full.getJointId(n) for n in names if n not in spec.joints]
+        model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+        if model.nq != model.nv:
+            raise ConfigError(f"{spec.name}: only revolute/prismatic joints are supported (nq != nv)")
+        self.model = model
+        self.data = model.createData()
+        self.nv = model.nv
+
+        # Controlled joints in the model's own order; commands use spec.joints order.
+        model_joint_names = [model.names[i] for i in range(1, model.njoints)]
+        if sorted(model_joint_names) != sorted(spec.joints):
+            raise ConfigError(f"{spec.name}: reduced model joints {model_joint_names} != {list(spec.joints)}")
+        # perm[i] = model index of spec.joints[i]
+        self._perm = np.array([model.joints[model.getJointId(j)].idx_q for j in spec.joints])
+        self.joint_names: tuple[str, ...] = spec.joints
+
+        self.q_lower = model.lowerPositionLimit[self._perm].copy()  # (nv,) [rad]
+        self.q_upper = model.upperPositionLimit[self._perm].copy()  # (nv,) [rad]
+        self.v_max = model.velocityLimit[self._perm].copy()  # (nv,) [rad/s]
+        if not (np.all(np.isfinite(self.q_lower)) and np.all(np.isfinite(self.q_upper))):
+            raise ConfigError(f"{spec.name}: every controlled joint needs finite position limits")
+        if np.any(self.v_max <= 0) or not np.all(np.isfinite(self.v_max)):
+            raise ConfigError(f"{spec.name}: every controlled joint needs a velocity limit > 0")
+        self.home = np.asarray(spec.home, dtype=float)
+        if np.any(self.home < self.q_lower) or np.any(self.home > self.q_upper):
+            raise ConfigError(f"{spec.name}: home {self.home.tolist()} is outside the joint limits")
+
+        frame_names = [f.name for f in model.frames]
+        parents, offsets = [], []
+        for p in spec.points:
+            if not model.existFrame(p.frame):
+                raise FrameNotFound(p.frame, frame_names)
+            frame = model.frames[model.getFrameId(p.frame)]
+            parent = frame.parentJoint
+            # Offset of the point in its parent joint frame.
+            offsets.append(frame.placement.act(np.asarray(p.offset, dtype=float)))
+            parents.append(parent)
+        self.point_names: tuple[str, ...] = tuple(p.name for p in spec.points)
+        self.radii = np.array([p.radius for p in spec.points], dtype=float)  # (M,) [m]
+        self._parents = np.array(parents, dtype=int)  # (M,)
+        m = len(parents)
+        self._offsets_h = np.ones((m, 4, 1))  # (M, 4, 1) homogeneous offsets in joint frames
+        if m:
+            self._offsets_h[:, :3, 0] = np.array(offsets)
+        # support[m, k] = 1 if dof k (command order) moves point m.
+        support = np.zeros((m, self.nv))
+        inv = np.argsort(self._perm)  # model dof -> command index
+        for i, parent in enumerate(parents):
+            for jid in model.supports[parent]:
+                if jid == 0:
+                    continue
+                support[i, inv[model.joints[jid].idx_v]] = 1.0
+        self._support = support[:, None, :]  # (M, 1, nv)
+        self._q_model = np.zeros(self.nv)
+
+    @property
+    def num_points(self) -> int:
+        """M, the number of virtual points."""
+        return len(self.point_names)
+
+    def point_index(self, name: str) -> int:
+        """Index of a virtual point by name."""
+        return self.spec.point_index(name)
+
+    def compute(self, q: npt.ArrayLike) -> PointState:
+        """Positions (M, 3) and Jacobians (M, 3, nv) of all points at ``q`` (command order)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nv,):
+            raise ValueError(f"q must have shape ({self.nv},), got {q.shape}")
+        qm = self._q_model
+        qm[self._perm] = q
+        pin.computeJointJacobians(self.model, self.data, qm)
+        placements = np.array([x.homogeneous for x in self.data.oMi.tolist()])  # (njoints, 4, 4)
+        positions = (placements[self._parents] @ self._offsets_h)[:, :3, 0]  # (M, 3)
+        jac6 = self.data.J[:, self._perm]  # (6, nv), command order
+        skew = (positions @ _SKEW_MAP).reshape(-1, 3, 3)  # (M, 3, 3) [p]x
+        # v_p = v + omega x p = v - [p]x omega
+        jacobians = (jac6[:3] - skew @ jac6[3:]) * self._support  # (M, 3, nv)
+        positions.flags.writeable = False
+        jacobians.flags.writeable = False
+        q = q.copy()
+        q.flags.writeable = False
+        return PointState(q=q, positions=positions, jacobians=jacobians)
+
+    def frame_placement(self, q: npt.ArrayLike, frame: str) -> FloatArray:
+        """Homogeneous (4, 4) world placement of ``frame`` at ``q`` (not for the hot path)."""
+        if not self.model.existFrame(frame):
+            raise FrameNotFound(frame, [f.name for f in self.model.frames])
+        qm = np.zeros(self.nv)
+        qm[self._perm] = np.asarray(q, dtype=float)
+        pin.framesForwardKinematics(self.model, self.data, qm)
+        return np.array(self.data.oMf[self.model.getFrameId(frame)].homogeneous)
+
+    def clamp(self, q: npt.ArrayLike) -> FloatArray:
+        """``q`` clipped into the joint position limits."""
+        return np.clip(np.asarray(q, dtype=float), self.q_lower, self.q_upper)
+
+    def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> FloatArray:
+        """A uniform random configuration inside the limits shrunk by ``margin`` [rad]."""
+        return rng.uniform(self.q_lower + margin, self.q_upper - margin)

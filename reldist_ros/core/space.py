@@ -1,0 +1,336 @@
+"""The relative distance space: vertices, edges, Phi, Phi* and the Jacobian (Sec. II-III).
+
+:class:`RelativeDistanceSpace` holds the vertices (robot points of a
+:class:`~reldist_ros.core.robot.RobotModel`, goal vertices, obstacle vertices) and the edge
+kinds between them, and evaluates, for one :class:`~reldist_ros.core.robot.PointState`,
+
+    Phi = [phi_link, phi_goal, phi_obs],   Phi* = [phi*_link, phi*_goal, phi*_obs]   (Eq. 7)
+
+with the stacked Jacobian dPhi/dq (Eq. 9). The incremental planning structure (Eq. 14-18)
+is :class:`ObstacleSet`: obstacle vertices are added, moved and removed at any step in O(1)
+(swap-remove in preallocated buffers); adding one appends its row of w_safe entries to Phi*
+and leaves the existing plan untouched. No replanning happens anywhere.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.config import GoalSpec
+from reldist_ros.core.edges import (
+    KIND_GOAL,
+    KIND_LINK,
+    KIND_OBSTACLE,
+    EdgeBlock,
+    GoalEdges,
+    LinkEdges,
+    ObstacleEdges,
+    empty_block,
+)
+from reldist_ros.core.exceptions import ConfigError, InvalidInput
+from reldist_ros.core.robot import PointState, RobotModel
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+MAX_OBSTACLE_RADIUS = 5.0  # [m] larger spheres are refused as absurd
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """An obstacle vertex p_e: a sphere, optionally moving."""
+
+    key: Hashable
+    centre: tuple[float, float, float]  # [m], world frame
+    radius: float  # [m]
+    velocity: tuple[float, float, float]  # [m/s], world frame
+    w_safe: float
+
+
+class ObstacleSet:
+    """Obstacle vertices in contiguous buffers: O(1) add, move and remove (Eq. 16-18)."""
+
+    def __init__(self, capacity: int = 16) -> None:
+        """An empty set with room for ``capacity`` obstacles before the buffers grow."""
+        capacity = max(1, int(capacity))
+        self._centres = np.zeros((capacity, 3))
+        self._radii = np.zeros(capacity)
+        self._velocities = np.zeros((capacity, 3))
+        self._w_safe = np.zeros(capacity)
+        self._keys: list[Hashable] = []
+        self._slot: dict[Hashable, int] = {}
+
+    def __len__(self) -> int:
+        """Number of obstacle vertices."""
+        return len(self._keys)
+
+    def __contains__(self, key: object) -> bool:
+        """Whether an obstacle with this key exists."""
+        return key in self._slot
+
+    def __iter__(self) -> Iterator[Obstacle]:
+        """The obstacles, in slot order."""
+        for key in list(self._keys):
+            yield self.get(key)
+
+    @property
+    def keys(self) -> tuple[Hashable, ...]:
+        """Keys in slot order (row order of the obstacle arrays)."""
+        return tuple(self._keys)
+
+    def get(self, key: Hashable) -> Obstacle:
+        """The obstacle called ``key``."""
+        i = self._slot[key]
+        c, v = self._centres[i], self._velocities[i]
+        return Obstacle(
+            key, (c[0], c[1], c[2]), float(self._radii[i]), (v[0], v[1], v[2]), float(self._w_safe[i])
+        )
+
+    def upsert(
+        self,
+        key: Hashable,
+        centre: npt.ArrayLike,
+        radius: float,
+        w_safe: float,
+        velocity: npt.ArrayLike = (0.0, 0.0, 0.0),
+    ) -> bool:
+        """Add obstacle ``key`` or move it; returns True when it was added.
+
+        Raises InvalidInput (and changes nothing) for a non-finite centre or velocity, or a
+        radius that is not in (0, MAX_OBSTACLE_RADIUS].
+        """
+        c = np.asarray(centre, dtype=float).reshape(-1)
+        v = np.asarray(velocity, dtype=float).reshape(-1)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise InvalidInput(f"obstacle {key!r}: centre must be 3 finite numbers, got {c.tolist()}")
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InvalidInput(f"obstacle {key!r}: velocity must be 3 finite numbers, got {v.tolist()}")
+        r = float(radius)
+        if not (np.isfinite(r) and 0.0 < r <= MAX_OBSTACLE_RADIUS):
+            raise InvalidInput(f"obstacle {key!r}: radius must be in (0, {MAX_OBSTACLE_RADIUS}] m, got {radius}")
+        if not (np.isfinite(w_safe) and w_safe > 0):
+            raise InvalidInput(f"obstacle {key!r}: w_safe must be > 0, got {w_safe}")
+        i = self._slot.get(key)
+        added = i is None
+        if i is None:
+            i = len(self._keys)
+            if i == self._radii.shape[0]:
+                self._grow()
+            self._keys.append(key)
+            self._slot[key] = i
+        self._centres[i] = c
+        self._radii[i] = r
+        self._velocities[i] = v
+        self._w_safe[i] = w_safe
+        return added
+
+    def remove(self, key: Hashable) -> bool:
+        """Remove obstacle ``key`` (swap with the last slot); False if it does not exist."""
+        i = self._slot.pop(key, None)
+        if i is None:
+            return False
+        last = len(self._keys) - 1
+        if i != last:
+            moved = self._keys[last]
+            self._keys[i] = moved
+            self._slot[moved] = i
+            for buf in (self._centres, self._radii, self._velocities, self._w_safe):
+                buf[i] = buf[last]
+        self._keys.pop()
+        return True
+
+    def clear(self) -> None:
+        """Remove every obstacle."""
+        self._keys.clear()
+        self._slot.clear()
+
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots."""
+        n = len(self._keys)
+        return self._centres[:n], self._radii[:n], self._velocities[:n], self._w_safe[:n]
+
+    def _grow(self) -> None:
+        n = self._radii.shape[0] * 2
+        self._centres = np.resize(self._centres, (n, 3))
+        self._radii = np.resize(self._radii, n)
+        self._velocities = np.resize(self._velocities, (n, 3))
+        self._w_safe = np.resize(self._w_safe, n)
+
+
+@dataclass(frozen=True)
+class SpaceEvaluation:
+    """Phi, Phi* and J of all active edges at one configuration, with per-kind slices."""
+
+    phi: FloatArray  # (X,)
+    phi_star: FloatArray  # (X,)
+    jacobian: FloatArray  # (X, nv)
+    blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle
+    obstacle_pairs: tuple[IntArray, IntArray]  # (point index, obstacle slot) per obstacle row
+    goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
+
+    @property
+    def error(self) -> FloatArray:
+        """Phi* - Phi (X,)."""
+        return self.phi_star - self.phi
+
+    @property
+    def cost(self) -> float:
+        """c_D = ||Phi* - Phi|| (Sec. II)."""
+        return float(np.linalg.norm(self.phi_star - self.phi))
+
+    def count(self, kind: str) -> int:
+        """Number of active edges of ``kind``."""
+        return sum(b.size for b in self.blocks if b.kind == kind)
+
+    @property
+    def min_obstacle_distance(self) -> float:
+        """Smallest surface distance [m] over active obstacle edges (inf if none)."""
+        d = self.blocks[2].distance
+        return float(d.min()) if d.size else float("inf")
+
+
+class RelativeDistanceSpace:
+    """Vertices and edges of one robot's task; evaluates Phi, Phi* and J (Eq. 7, 9)."""
+
+    def __init__(
+        self,
+        model: RobotModel,
+        goals: tuple[GoalSpec, ...] | None = None,
+        link_pairs: tuple[tuple[str, str], ...] | None = None,
+        link_weight: float = 1.0,
+        obstacle_k: float = 20.0,
+        obstacle_influence: float = 0.3,
+        obstacle_lookahead: float = 0.0,
+        w_safe: float = 1.0,
+    ) -> None:
+        """Build the edges of ``model``; goals and link pairs default to the robot spec's."""
+        self.model = model
+        spec = model.spec
+        goals = spec.goals if goals is None else goals
+        link_pairs = spec.link_edges if link_pairs is None else link_pairs
+        self.goal_specs = goals
+        self.goal_names = tuple(g.name for g in goals)
+        self.goals = GoalEdges(
+            point=np.array([model.point_index(g.point) for g in goals], dtype=np.intp),
+            attach=np.array([model.point_index(g.attach) if g.attach else -1 for g in goals], dtype=np.intp),
+            weight=np.array([g.weight for g in goals], dtype=float),
+            k=np.array([g.k for g in goals], dtype=float),
+            desired=np.array([g.desired for g in goals], dtype=float),
+        )
+        # World positions of the goal vertices (rows of attached goals are unused).
+        self.world_goals = np.zeros((len(goals), 3))
+        self.link_pairs = link_pairs
+        self.links = LinkEdges(
+            a=np.array([model.point_index(a) for a, _ in link_pairs], dtype=np.intp),
+            b=np.array([model.point_index(b) for _, b in link_pairs], dtype=np.intp),
+            weight=np.full(len(link_pairs), float(link_weight)),
+        )
+        self.link_targets = np.zeros(len(link_pairs))  # phi*_link, set from a demonstration
+        collision = np.nonzero(model.radii > 0)[0].astype(np.intp)
+        self.obstacle_edges = ObstacleEdges(
+            points=collision,
+            radii=model.radii[collision],
+            k=float(obstacle_k),
+            influence=float(obstacle_influence),
+            lookahead=float(obstacle_lookahead),
+        )
+        self.w_safe = float(w_safe)
+        self.obstacles = ObstacleSet()
+        self._validate()
+
+    def _validate(self) -> None:
+        e = self.obstacle_edges
+        if not (e.k > 0 and np.isfinite(e.k)):
+            raise ConfigError(f"obstacle k must be > 0, got {e.k}")
+        if not (e.influence > 0 and np.isfinite(e.influence)):
+            raise ConfigError(f"obstacle influence distance must be > 0, got {e.influence}")
+        if not (e.lookahead >= 0 and np.isfinite(e.lookahead)):
+            raise ConfigError(f"obstacle lookahead must be >= 0, got {e.lookahead}")
+        if not (self.w_safe > 0 and np.isfinite(self.w_safe)):
+            raise ConfigError(f"w_safe must be > 0, got {self.w_safe}")
+
+    def goal_index(self, name: str) -> int:
+        """Row of goal ``name`` among the goal edges."""
+        try:
+            return self.goal_names.index(name)
+        except ValueError:
+            raise ConfigError(f"no goal {name!r}; goals are {list(self.goal_names)}") from None
+
+    def set_goal(self, name: str, position: npt.ArrayLike) -> None:
+        """Move the world goal vertex of goal ``name`` to ``position`` [m]."""
+        p = np.asarray(position, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise InvalidInput(f"goal {name!r}: position must be 3 finite numbers, got {p.tolist()}")
+        i = self.goal_index(name)
+        if self.goals.attach[i] >= 0:
+            raise ConfigError(f"goal {name!r} is attached to a robot point; it has no world position")
+        self.world_goals[i] = p
+
+    def set_target_pose(self, target: str, position: npt.ArrayLike, rotation: npt.ArrayLike) -> None:
+        """Place every goal bound to ``target`` at position + rotation @ offset (target frame)."""
+        p = np.asarray(position, dtype=float).reshape(3)
+        r = np.asarray(rotation, dtype=float).reshape(3, 3)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r))):
+            raise InvalidInput(f"target {target!r}: pose must be finite")
+        for i, g in enumerate(self.goal_specs):
+            if g.target == target:
+                self.world_goals[i] = p + r @ np.asarray(g.offset)
+
+    def set_link_targets(self, values: npt.ArrayLike) -> None:
+        """Set phi*_link (one value per link edge, already weighted)."""
+        v = np.asarray(values, dtype=float).reshape(-1)
+        if v.shape != self.link_targets.shape or not np.all(np.isfinite(v)):
+            raise InvalidInput(f"link targets must be {self.link_targets.shape[0]} finite numbers")
+        self.link_targets[:] = v
+
+    def link_values(self, state: PointState) -> FloatArray:
+        """phi_link at ``state`` (for recording a demonstration)."""
+        return self.links.evaluate(state, self.link_targets).phi
+
+    def add_obstacle(
+        self,
+        key: Hashable,
+        centre: npt.ArrayLike,
+        radius: float,
+        velocity: npt.ArrayLike = (0.0, 0.0, 0.0),
+        w_safe: float | None = None,
+    ) -> bool:
+        """Add or move obstacle vertex ``key`` (Eq. 16); True if it is new."""
+        return self.obstacles.upsert(key, centre, radius, self.w_safe if w_safe is None else w_safe, velocity)
+
+    def remove_obstacle(self, key: Hashable) -> bool:
+        """Remove obstacle vertex ``key``; False if unknown."""
+        return self.obstacles.remove(key)
+
+    def evaluate(self, state: PointState) -> SpaceEvaluation:
+        """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
+        nv = state.jacobians.shape[2]
+        link = (
+            self.links.evaluate(state, self.link_targets) if self.links.a.size else empty_block(KIND_LINK, nv)
+        )
+        goal = self.goals.evaluate(state, self.world_goals) if self.goals.point.size else empty_block(KIND_GOAL, nv)
+        obs, jj, ee = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
+        blocks = (link, goal, obs)
+        return SpaceEvaluation(
+            phi=np.concatenate([b.phi for b in blocks]),
+            phi_star=np.concatenate([b.phi_star for b in blocks]),
+            jacobian=np.concatenate([b.jacobian for b in blocks]),
+            blocks=blocks,
+            obstacle_pairs=(jj, ee),
+            goal_distances=goal.distance,
+        )
+
+
+__all__ = [
+    "KIND_GOAL",
+    "KIND_LINK",
+    "KIND_OBSTACLE",
+    "Obstacle",
+    "ObstacleSet",
+    "RelativeDistanceSpace",
+    "SpaceEvaluation",
+]
