@@ -142,13 +142,13 @@ def share_dir() -> Path:
         ) from None
 
 
-def resolve_uri(uri: str) -> Path:
+def resolve_uri(uri: str, base: Path | None = None) -> Path:
     """Turn a robot-file URI into an existing path.
 
     Schemes: ``package://reldist_ros/<path>`` (this package's share dir),
     ``pybullet_data://<path>`` (pybullet_data), ``example-robot-data://<path>``
     (example-robot-data's share dir, e.g. ``robots/baxter_description/urdf/baxter.urdf``),
-    or a plain file path.
+    or a plain file path (relative to ``base``, the robot file's folder, when given).
     """
     if uri.startswith(f"package://{PACKAGE}/"):
         path = share_dir() / uri[len(f"package://{PACKAGE}/") :]
@@ -160,6 +160,8 @@ def resolve_uri(uri: str) -> Path:
         path = example_robot_data_share() / uri[len("example-robot-data://") :]
     else:
         path = Path(uri)
+        if base is not None and not path.is_absolute():
+            path = base / path
     if not path.is_file():
         raise ConfigError(f"robot file {uri!r} resolves to {path}, which does not exist")
     return path
@@ -243,7 +245,7 @@ def load_robot_file(path: Path) -> RobotSpec:
 
     return RobotSpec(
         name=name,
-        urdf=resolve_uri(_str(r, "urdf", where)),
+        urdf=resolve_uri(_str(r, "urdf", where), Path(path).parent),
         joints=joints,
         locked_joints=locked_joints,
         home=home,

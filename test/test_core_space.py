@@ -1,0 +1,149 @@
+"""psi, Phi and Phi* against hand-computed cases, and the incremental structure (Eq. 4-7, 14-18).
+
+The robot is a planar 2R arm (test/data/planar2.urdf, links 1.0 m and 0.5 m) whose point
+positions can be written down by hand: elbow = (cos q1, sin q1, 0), tip = elbow +
+0.5 (cos(q1+q2), sin(q1+q2), 0).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reldist_ros.core.config import load_robot_file
+from reldist_ros.core.exceptions import ConfigError, InvalidInput
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import ObstacleSet, RelativeDistanceSpace
+
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.fixture(scope="module")
+def planar() -> RobotModel:
+    return RobotModel(load_robot_file(DATA / "planar2.yaml"))
+
+
+def hand_points(q1: float, q2: float) -> dict[str, np.ndarray]:
+    elbow = np.array([math.cos(q1), math.sin(q1), 0.0])
+    along = np.array([math.cos(q1 + q2), math.sin(q1 + q2), 0.0])
+    return {"elbow": elbow, "mid": elbow + 0.25 * along, "tip": elbow + 0.5 * along}
+
+
+def test_points_match_hand_kinematics(planar: RobotModel) -> None:
+    q = np.array([0.3, -0.7])
+    state = planar.compute(q)
+    hand = hand_points(*q)
+    for i, name in enumerate(planar.point_names):
+        np.testing.assert_allclose(state.positions[i], hand[name], atol=1e-12)
+    # d tip / d q1 = z x tip (the tip rotates about the origin)
+    np.testing.assert_allclose(state.jacobians[2][:, 0], np.cross([0, 0, 1.0], hand["tip"]), atol=1e-12)
+
+
+def test_phi_and_phi_star_hand_computed(planar: RobotModel) -> None:
+    q = np.array([0.0, math.pi / 2])  # elbow (1,0,0), tip (1,0.5,0)
+    space = RelativeDistanceSpace(planar, w_safe=0.8, obstacle_k=10.0, obstacle_influence=1.0)
+    space.set_goal("tip", [1.0, 0.5 + 0.2, 0.0])  # 0.2 m from the tip
+    space.set_link_targets([0.7])
+    space.add_obstacle("ball", [1.0, -0.4, 0.0], 0.1)  # 0.4 from elbow, 0.9 from tip
+    ev = space.evaluate(planar.compute(q))
+    link, goal, obs = ev.blocks
+    # link edge elbow-tip: psi = d = 0.5, weight 1
+    np.testing.assert_allclose(link.phi, [0.5])
+    np.testing.assert_allclose(link.phi_star, [0.7])
+    # goal 'tip': w (1 - exp(-k d)) with w=2, k=4, d=0.2; goal 'fold' (elbow to tip, robot-robot):
+    # d = 0.5, w=0.5, k=3, desired 0.1
+    np.testing.assert_allclose(goal.distance, [0.2, 0.5])
+    np.testing.assert_allclose(goal.phi, [2 * (1 - math.exp(-0.8)), 0.5 * (1 - math.exp(-1.5))])
+    np.testing.assert_allclose(goal.phi_star, [0.0, 0.1])
+    # obstacle: only the collision points (elbow r=0.1, mid r=0.05); surface distance =
+    # centre distance - r_point - r_obstacle; mid is at (1, 0.25, 0)
+    np.testing.assert_allclose(np.sort(obs.distance), np.sort([0.4 - 0.1 - 0.1, 0.65 - 0.05 - 0.1]))
+    np.testing.assert_allclose(obs.phi, 0.8 * (1 - np.exp(-10.0 * obs.distance)))
+    np.testing.assert_allclose(obs.phi_star, [0.8, 0.8])  # Eq. 18: phi*_obs = w_safe
+    np.testing.assert_allclose(ev.phi_star, np.concatenate([[0.7], [0.0, 0.1], [0.8, 0.8]]))
+    assert ev.cost == pytest.approx(np.linalg.norm(ev.phi_star - ev.phi))
+
+
+def test_influence_distance_switches_obstacle_edges(planar: RobotModel) -> None:
+    q = np.array([0.0, 0.0])  # elbow (1,0,0), mid (1.25,0,0)
+    space = RelativeDistanceSpace(planar, obstacle_influence=0.25)
+    space.add_obstacle("o", [1.0, 0.5, 0.0], 0.1)  # elbow surface distance 0.3, mid ~0.41
+    assert space.evaluate(planar.compute(q)).count("obstacle") == 0
+    space.add_obstacle("o", [1.0, 0.4, 0.0], 0.1)  # moved: elbow 0.2 (active), mid 0.32 (not)
+    ev = space.evaluate(planar.compute(q))
+    assert ev.count("obstacle") == 1
+    np.testing.assert_allclose(ev.blocks[2].distance, [0.2])
+
+
+def test_coincident_points_give_finite_values(planar: RobotModel) -> None:
+    q = np.array([0.0, 0.0])
+    space = RelativeDistanceSpace(planar, obstacle_influence=1.0)
+    space.set_goal("tip", [1.5, 0.0, 0.0])  # exactly at the tip: d = 0
+    space.add_obstacle("o", [1.0, 0.0, 0.0], 0.1)  # centred on the elbow
+    ev = space.evaluate(planar.compute(q))
+    assert np.all(np.isfinite(ev.phi)) and np.all(np.isfinite(ev.jacobian))
+    assert ev.blocks[1].distance[0] == 0.0
+    np.testing.assert_array_equal(ev.blocks[1].jacobian[0], 0.0)
+
+
+def rows_by_key(space: RelativeDistanceSpace, q: np.ndarray) -> dict[tuple[int, object], tuple[float, float]]:
+    ev = space.evaluate(space.model.compute(q))
+    jj, ee = ev.obstacle_pairs
+    keys = space.obstacles.keys
+    obs = ev.blocks[2]
+    return {(int(j), keys[e]): (obs.phi[i], obs.phi_star[i]) for i, (j, e) in enumerate(zip(jj, ee, strict=True))}
+
+
+def test_add_and_remove_keep_the_existing_plan(planar: RobotModel) -> None:
+    q = np.array([0.2, 0.4])
+    space = RelativeDistanceSpace(planar, obstacle_influence=10.0, w_safe=0.6)
+    for i in range(5):
+        space.add_obstacle(i, [0.5 + 0.1 * i, 0.8, 0.0], 0.05)
+    before = rows_by_key(space, q)
+    goal_before = space.evaluate(planar.compute(q)).blocks[1].phi_star.copy()
+    space.add_obstacle("new", [1.2, -0.5, 0.0], 0.1, w_safe=0.9)
+    after_add = rows_by_key(space, q)
+    assert {k: v for k, v in after_add.items() if k[1] != "new"} == before
+    assert {v[1] for k, v in after_add.items() if k[1] == "new"} == {0.9}  # Eq. 18: its w_safe
+    space.remove_obstacle(1)
+    after_remove = rows_by_key(space, q)
+    assert after_remove == {k: v for k, v in after_add.items() if k[1] != 1}
+    np.testing.assert_array_equal(space.evaluate(planar.compute(q)).blocks[1].phi_star, goal_before)
+
+
+def test_obstacle_set_is_constant_time_swap_remove() -> None:
+    obstacles = ObstacleSet(capacity=4)
+    for i in range(4):
+        obstacles.upsert(i, [i, 0, 0], 0.1, 1.0)
+    buffers = obstacles.arrays()[0].base
+    assert obstacles.remove(0) and not obstacles.remove(0)
+    assert obstacles.keys == (3, 1, 2)  # the last slot moved into the hole; nothing else moved
+    assert obstacles.arrays()[0].base is buffers  # no reallocation, no copy of the plan
+    np.testing.assert_array_equal(obstacles.arrays()[0][:, 0], [3, 1, 2])
+    obstacles.upsert("x", [9, 9, 9], 0.2, 1.0)
+    obstacles.upsert("y", [8, 8, 8], 0.2, 1.0)  # grows past capacity
+    assert len(obstacles) == 5 and obstacles.get("x").centre == (9.0, 9.0, 9.0)
+
+
+@pytest.mark.parametrize(
+    ("centre", "radius"),
+    [([np.nan, 0, 0], 0.1), ([0, np.inf, 0], 0.1), ([0, 0, 0], 0.0), ([0, 0, 0], -0.1), ([0, 0, 0], 1e6), ([0, 0], 0.1)],
+)
+def test_bad_obstacles_are_refused_and_change_nothing(centre: list[float], radius: float) -> None:
+    obstacles = ObstacleSet()
+    obstacles.upsert("ok", [0, 0, 0], 0.1, 1.0)
+    with pytest.raises(InvalidInput):
+        obstacles.upsert("ok", centre, radius, 1.0)
+    assert obstacles.get("ok").centre == (0.0, 0.0, 0.0) and len(obstacles) == 1
+
+
+def test_bad_config_values_are_refused(planar: RobotModel) -> None:
+    with pytest.raises(ConfigError):
+        RelativeDistanceSpace(planar, obstacle_k=-1.0)
+    with pytest.raises(InvalidInput):
+        RelativeDistanceSpace(planar).set_goal("tip", [np.nan, 0, 0])
+    with pytest.raises(ConfigError):
+        RelativeDistanceSpace(planar).set_goal("nope", [0, 0, 0])
