@@ -70,6 +70,9 @@ fi
 # --- colcon build ------------------------------------------------------------------------
 # Only the package at the repo root (--paths .), never anything inside .venv/.
 echo "setup.sh: colcon build"
+mkdir -p build
+# Stamped before the build, so an edit made during the build still counts as newer.
+touch build/.reldist_ros-building
 # shellcheck disable=SC1091
 set +u
 . "$VENV/bin/activate"
@@ -80,4 +83,6 @@ colcon build --paths . --event-handlers console_direct- \
 for f in install/setup.bash install/reldist_ros/share/reldist_ros/package.xml; do
     [[ -f "$f" ]] || die "colcon build finished but $f is missing"
 done
+# scripts/test.sh rebuilds when sources are newer than this stamp.
+mv -f build/.reldist_ros-building build/.reldist_ros-built
 echo "setup.sh: OK in $((SECONDS - start)) s (now: bash scripts/run.sh demo | bash scripts/test.sh)"

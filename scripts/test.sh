@@ -1,0 +1,87 @@
+#!/usr/bin/env bash
+# Lint, type-check and test reldist_ros (after bash scripts/setup.sh):
+#
+#   bash scripts/test.sh                 # everything
+#   bash scripts/test.sh -k layout -x    # arguments go to pytest
+#
+# Steps: ruff check, ruff format --check, mypy reldist_ros/core, pytest test/. All steps run
+# even when one fails; the last line sums them up and the exit code is non-zero if any
+# failed. pytest collecting no test (its exit code 5) counts as a failure.
+# Each run gets its own ROS_DOMAIN_ID (from the PID, 1..101) and localhost-only discovery,
+# so parallel runs on one machine never talk to each other.
+# If the sources are newer than the last build, scripts/setup.sh rebuilds first
+# (RELDIST_NO_BUILD=1 skips that).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+
+BUILD_STAMP="$ROOT/build/.reldist_ros-built"
+if [[ "${RELDIST_NO_BUILD:-0}" != 1 ]]; then
+    if [[ ! -f "$BUILD_STAMP" ]] || [[ -n "$(find setup.py setup.cfg package.xml requirements.txt \
+        reldist_ros resource config urdf bags -newer "$BUILD_STAMP" \
+        -not -path '*/__pycache__*' -print -quit 2>/dev/null)" ]]; then
+        echo "test.sh: sources changed since the last build: running scripts/setup.sh"
+        bash "$ROOT/scripts/setup.sh"
+    fi
+fi
+
+# shellcheck source=scripts/env.sh
+. "$ROOT/scripts/env.sh"
+
+export ROS_DOMAIN_ID=$((1 + $$ % 101))
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+export PYTHONUNBUFFERED=1
+echo "test.sh: ROS_DOMAIN_ID=$ROS_DOMAIN_ID ROS_AUTOMATIC_DISCOVERY_RANGE=$ROS_AUTOMATIC_DISCOVERY_RANGE" \
+    "RMW_IMPLEMENTATION=$RMW_IMPLEMENTATION"
+
+summary=()
+failed=0
+step() {
+    local name="$1"
+    shift
+    echo
+    echo "=== test.sh: $name: $*"
+    if "$@"; then
+        summary+=("$name ok")
+    else
+        summary+=("$name FAILED")
+        failed=1
+    fi
+}
+
+step "ruff-check" ruff check .
+step "ruff-format" ruff format --check .
+step "mypy" mypy reldist_ros/core
+
+echo
+echo "=== test.sh: pytest: pytest test $*"
+pytest_log="$(mktemp)"
+trap 'rm -f "$pytest_log"' EXIT
+color=()
+if [[ -t 1 ]]; then color=(--color=yes); fi
+set +e
+pytest test "${color[@]}" "$@" 2>&1 | tee "$pytest_log"
+pytest_rc=${PIPESTATUS[0]}
+set -e
+pytest_line="$(grep -E '^=+ .*(passed|failed|error|skipped|deselected|no tests ran).* =+$' "$pytest_log" \
+    | tail -n 1 | sed -E 's/^=+ //; s/ =+$//' || true)"
+case "$pytest_rc" in
+    0) summary+=("pytest ok (${pytest_line:-?})") ;;
+    5)
+        summary+=("pytest FAILED: no tests collected")
+        failed=1
+        ;;
+    *)
+        summary+=("pytest FAILED, exit $pytest_rc (${pytest_line:-no summary})")
+        failed=1
+        ;;
+esac
+
+echo
+if [[ "$failed" == 0 ]]; then
+    echo "test.sh: PASSED: $(IFS=';'; echo "${summary[*]}" | sed 's/;/; /g')"
+else
+    echo "test.sh: FAILED: $(IFS=';'; echo "${summary[*]}" | sed 's/;/; /g')"
+fi
+exit "$failed"

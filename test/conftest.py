@@ -1,0 +1,101 @@
+"""Session-wide test setup: DDS isolation, an rclpy Context fixture and a per-test timeout.
+
+DDS isolation is set here, at import time, before any test creates a node or starts a
+process: every node of this session (in-process or launched) shares one ROS_DOMAIN_ID and
+discovers peers on localhost only, so parallel runs on one machine never see each other.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import importlib.util
+import os
+import signal
+import sys
+from collections.abc import Generator, Iterator
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+# --- DDS isolation (before rclpy is imported anywhere) -----------------------------------
+if not os.environ.get("ROS_DOMAIN_ID"):
+    # 1..101: a valid Linux domain id (0 is everyone's default, so avoid it).
+    os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 101)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+# Launched executables print as they go, so .output() of test/procs.py sees it at once.
+os.environ.setdefault("PYTHONUNBUFFERED", "1")
+
+# --- import path --------------------------------------------------------------------------
+# Normally reldist_ros comes from install/ (scripts/env.sh); fall back to the source tree.
+if importlib.util.find_spec("reldist_ros") is None:
+    sys.path.insert(0, str(REPO_ROOT))
+
+# test/procs.py is imported by tests as `procs`.
+_TEST_DIR = str(Path(__file__).resolve().parent)
+if _TEST_DIR not in sys.path:
+    sys.path.insert(0, _TEST_DIR)
+
+DEFAULT_TIMEOUT_S = float(os.environ.get("RELDIST_TEST_TIMEOUT", "300"))  # [s] per test
+
+
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    return [
+        f"reldist_ros: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
+        f"RMW_IMPLEMENTATION={os.environ['RMW_IMPLEMENTATION']} "
+        f"timeout={DEFAULT_TIMEOUT_S:g}s"
+    ]
+
+
+@pytest.fixture
+def ros_context() -> Iterator[Any]:
+    """A fresh, initialised rclpy Context for one test; shut down afterwards.
+
+    Create nodes with ``rclpy.create_node(name, context=ros_context)`` and executors with
+    ``SingleThreadedExecutor(context=ros_context)``; destroy them before the test returns.
+    """
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+class TestTimeoutError(Exception):
+    """A test ran longer than its timeout."""
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Generator[None, object, object]:
+    """Fail a test that runs past ``@pytest.mark.timeout(s)`` (default RELDIST_TEST_TIMEOUT).
+
+    SIGALRM raises in the main thread; if the test is stuck in C code and never returns to
+    Python, faulthandler dumps every thread's stack and ends the run 30 s later, so CI
+    never hangs silently.
+    """
+    marker = item.get_closest_marker("timeout")
+    timeout_s = float(marker.args[0]) if marker and marker.args else DEFAULT_TIMEOUT_S
+    if timeout_s <= 0 or not hasattr(signal, "SIGALRM"):
+        return (yield)
+
+    def on_alarm(signum: int, frame: FrameType | None) -> None:
+        raise TestTimeoutError(f"{item.nodeid} ran past its timeout of {timeout_s:g} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, timeout_s)
+    faulthandler.dump_traceback_later(timeout_s + 30.0, exit=True)
+    try:
+        return (yield)
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
