@@ -55,16 +55,19 @@ step "ruff-format" ruff format --check .
 step "mypy" mypy reldist_ros/core
 
 echo
-echo "=== test.sh: pytest: pytest test $*"
+echo "=== test.sh: pytest: pytest $*"
 pytest_log="$(mktemp)"
 trap 'rm -f "$pytest_log"' EXIT
 color=()
 if [[ -t 1 ]]; then color=(--color=yes); fi
 set +e
-pytest test "${color[@]}" "$@" 2>&1 | tee "$pytest_log"
+# No path given: pyproject.toml's testpaths (test/).
+pytest "${color[@]}" "$@" 2>&1 | tee "$pytest_log"
 pytest_rc=${PIPESTATUS[0]}
 set -e
-pytest_line="$(grep -E '^=+ .*(passed|failed|error|skipped|deselected|no tests ran).* =+$' "$pytest_log" \
+# Its closing line, e.g. "==== 3 failed, 80 passed in 2.31s ====" (without the = under -q).
+pytest_line="$(sed -E 's/\x1b\[[0-9;]*m//g' "$pytest_log" \
+    | grep -E '(passed|failed|error|skipped|deselected|xfailed|xpassed|no tests ran).* in [0-9.]+s' \
     | tail -n 1 | sed -E 's/^=+ //; s/ =+$//' || true)"
 case "$pytest_rc" in
     0) summary+=("pytest ok (${pytest_line:-?})") ;;

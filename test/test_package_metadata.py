@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
+import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -115,3 +117,29 @@ def test_example_robot_data_has_robots() -> None:
     robots = Path(get_package_share_directory("example-robot-data")) / "robots"
     assert robots.is_dir(), f"{robots} missing"
     assert any(robots.glob("*/urdf/*.urdf")), f"no URDFs under {robots}"
+
+
+def test_middleware_delivers_a_message(ros_context: object) -> None:
+    # The RMW implementation loads, and DDS discovery works on this run's domain.
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    assert rclpy.get_rmw_implementation_identifier() == os.environ["RMW_IMPLEMENTATION"]
+    talker = rclpy.create_node("metadata_talker", context=ros_context)
+    listener = rclpy.create_node("metadata_listener", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        received: list[str] = []
+        publisher = talker.create_publisher(String, "metadata_chatter", 10)
+        listener.create_subscription(String, "metadata_chatter", lambda m: received.append(m.data), 10)
+        executor.add_node(listener)
+        deadline = time.monotonic() + 10.0  # [s]
+        while not received and time.monotonic() < deadline:
+            publisher.publish(String(data="ping"))
+            executor.spin_once(timeout_sec=0.05)
+        assert received and received[0] == "ping", "no message within 10 s"
+    finally:
+        executor.shutdown()
+        talker.destroy_node()
+        listener.destroy_node()
