@@ -89,6 +89,22 @@ def bag_topics(path: str | Path) -> dict[str, str]:
         reader.close()
 
 
+def bag_qos(path: str | Path) -> dict[str, list[Qos]]:
+    """Topic name -> QoS profiles offered by its publishers when the bag was recorded.
+
+    Raises:
+        BagError: The bag does not exist or cannot be read.
+    """
+    reader = _open_reader(path)
+    try:
+        out: dict[str, list[Qos]] = {}
+        for c in reader.connections:
+            out.setdefault(c.topic, []).extend(getattr(c.ext, "offered_qos_profiles", []))
+        return out
+    finally:
+        reader.close()
+
+
 def _select(reader: Reader, path: str | Path, topics: Collection[str] | None) -> list[Any]:
     connections = list(reader.connections)
     if topics is None:

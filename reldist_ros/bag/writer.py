@@ -140,6 +140,13 @@ class _FlushingMcapWriter(McapWriter):
             self.close_chunk()
         self.bio.flush()
 
+    def close(self, version: int, metadata: str) -> None:
+        """Write the summary; a last chunk without messages gets a valid (empty) time range."""
+        if not self.chunk.msgs and self.chunk.bio.tell():  # only schemas / channels in it
+            t_ns = self.message_end_time if self.message_start_time <= self.message_end_time else 0
+            self.chunk.message_start_time = self.chunk.message_end_time = t_ns
+        super().close(version, metadata)
+
 
 class _Rosbag2Writer(Writer):
     """rosbags' rosbag2 ``Writer`` whose MCAP storage is :class:`_FlushingMcapWriter`."""
