@@ -1,0 +1,210 @@
+"""The ``replay`` node: publish the input topics of a bag on the node clock, raw CDR bytes.
+
+Parameters:
+    ``bag`` (string, required): the bag folder.
+    ``topics`` (string array): topics to publish, as stored in the bag; default (empty): every
+        topic except ``/clock``, ``joint_states``, ``joint_commands``, ``reldist/*`` and
+        ``sim/*`` (what the live system makes itself). Relative names in the bag (as in the
+        shipped input bags) resolve against the node namespace, absolute ones stay as they are.
+    ``use_sim_time`` (bool, standard, default **true** here): with it the replay follows the
+        simulator's ``/clock`` exactly and drives the system like the live publisher would.
+    ``rate`` (double, default 100 Hz): rate of the steady-clock timer that checks what is due.
+    ``loop`` (bool, default false): start over after the last message.
+
+Message ``i`` is published as soon as the node clock reaches ``start + (t_i - t_0)``, where
+``t`` is the log time stored in the bag and ``start`` the first clock reading (with sim time:
+the first non-zero one, i.e. once ``/clock`` is received). Messages are never early; they are
+late by at most one check period (1 / ``rate``) of the steady clock. Publishers have the bag's
+message type and the reliability and durability the recorded publishers offered (default:
+reliable, volatile); the CDR bytes are published unchanged (``Publisher.publish(bytes)``).
+
+Without ``loop`` the node waits (up to 1 s) until the last messages are acknowledged, then
+exits by itself with code 0. :func:`replay` does the same in-process, for tests and tools.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.context import Context
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosbags.interfaces import Qos, QosDurability, QosReliability
+
+from reldist_ros.bag.reader import Playback, bag_qos, load_playback
+from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.nodes.record_node import import_message_class
+
+DEFAULT_RATE = 100.0  # [Hz] check timer
+MIN_DEPTH = 10  # [messages] keep-last depth of the replay publishers
+ACK_TIMEOUT = 1.0  # [s] wait for reliable subscribers to acknowledge the last messages
+
+
+def to_rclpy_qos(offered: Sequence[Qos]) -> QoSProfile:
+    """A publisher QoS like the recorded publishers' (first profile; default reliable, volatile)."""
+    reliability = ReliabilityPolicy.RELIABLE
+    durability = DurabilityPolicy.VOLATILE
+    depth = MIN_DEPTH
+    if offered:
+        first = offered[0]
+        if first.reliability == QosReliability.BEST_EFFORT:
+            reliability = ReliabilityPolicy.BEST_EFFORT
+        if first.durability == QosDurability.TRANSIENT_LOCAL:
+            durability = DurabilityPolicy.TRANSIENT_LOCAL
+        depth = max(MIN_DEPTH, int(first.depth))
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability
+    )
+
+
+class ReplayNode(Node):
+    """Replay a bag; see the module docstring.
+
+    Raises:
+        BagError: The bag cannot be read, a topic is not in it, or a type is unknown.
+        ReldistError: A parameter is invalid.
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("replay", **kwargs)
+        if "use_sim_time" not in getattr(self, "_parameter_overrides", {}):
+            # The standard parameter defaults to false; a replay follows /clock by default.
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        try:
+            self.declare_parameter("bag", "")
+            self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
+            self.declare_parameter("rate", DEFAULT_RATE)
+            self.declare_parameter("loop", False)
+        except ParameterException as err:
+            raise ReldistError(f"invalid parameter: {err}") from None
+
+        bag = str(self.get_parameter("bag").value or "")
+        if not bag:
+            raise ReldistError("parameter 'bag' is required: the path of a rosbag2 bag folder")
+        try:
+            topics = list(self.get_parameter("topics").value or [])
+        except ParameterUninitializedException:
+            topics = []  # default: the input topics of the bag
+        rate = float(self.get_parameter("rate").value)
+        if not rate > 0.0:
+            raise ReldistError(f"parameter 'rate' must be > 0 [Hz], got {rate!r}")
+        self.loop = bool(self.get_parameter("loop").value)
+        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
+
+        self.bag_path = Path(bag)
+        self.playback: Playback = load_playback(self.bag_path, topics or None, loop=self.loop)
+        offered = bag_qos(self.bag_path)
+        self._publishers_by_topic: dict[str, Any] = {}
+        for topic, msgtype in sorted({(m.topic, m.msgtype) for m in self.playback.messages}):
+            self._publishers_by_topic[topic] = self.create_publisher(
+                import_message_class(msgtype), topic, to_rclpy_qos(offered.get(topic, []))
+            )
+        self.published = 0  # messages published so far
+        self.done = not self.playback.messages  # True once the last message is out
+        self._timer = self.create_timer(1.0 / rate, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"replaying {len(self.playback.messages)} messages on "
+            f"{sorted(self._publishers_by_topic)} from {self.bag_path} "
+            f"({'sim' if self.use_sim_time else 'system'} time{', loop' if self.loop else ''})"
+        )
+
+    @property
+    def topic_publishers(self) -> dict[str, Any]:
+        """Bag topic -> publisher (for tests: wait until subscribers are matched)."""
+        return dict(self._publishers_by_topic)
+
+    def tick(self) -> None:
+        """Publish every message that is due on the node clock."""
+        if self.done:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if self.use_sim_time and now_ns == 0:
+            return  # no /clock received yet
+        for msg in self.playback.due(now_ns):
+            self._publishers_by_topic[msg.topic].publish(msg.data)
+            self.published += 1
+        if self.playback.done:
+            self.done = True
+            self._timer.cancel()
+            for publisher in self._publishers_by_topic.values():
+                publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+            self.get_logger().info(f"replayed {self.published} messages from {self.bag_path}")
+
+
+def replay(
+    bag: str | Path,
+    *,
+    topics: Sequence[str] | None = None,
+    loop: bool = False,
+    rate: float = DEFAULT_RATE,
+    use_sim_time: bool = True,
+    namespace: str = "",
+    context: Context | None = None,
+    timeout_sec: float | None = None,
+) -> int:
+    """Replay a bag in this process until its last message is out; returns the count published.
+
+    The rclpy ``context`` must be initialised (default: the global one, ``rclpy.init()``).
+    With ``loop`` it runs until the context shuts down or ``timeout_sec`` [s, steady] passes.
+
+    Raises:
+        BagError: The bag cannot be read.
+        ReldistError: A parameter is invalid.
+    """
+    overrides = [
+        Parameter("bag", Parameter.Type.STRING, str(bag)),
+        Parameter("loop", Parameter.Type.BOOL, loop),
+        Parameter("rate", Parameter.Type.DOUBLE, float(rate)),
+        Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time),
+    ]
+    if topics:
+        overrides.append(Parameter("topics", Parameter.Type.STRING_ARRAY, list(topics)))
+    node = ReplayNode(context=context, namespace=namespace, parameter_overrides=overrides)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    steady = Clock(clock_type=ClockType.STEADY_TIME)
+    deadline = None if timeout_sec is None else steady.now() + Duration(seconds=timeout_sec)
+    try:
+        while not node.done and executor.context.ok():
+            if deadline is not None and steady.now() >= deadline:
+                break
+            executor.spin_once(timeout_sec=0.1)
+        return node.published
+    finally:
+        executor.remove_node(node)
+        executor.shutdown()
+        node.destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``replay`` executable; returns the exit code."""
+    rclpy.init(args=args)
+    node: ReplayNode | None = None
+    code = 0
+    try:
+        node = ReplayNode()
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ReldistError as err:
+        rclpy.logging.get_logger("replay").error(str(err))
+        code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
