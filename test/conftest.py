@@ -40,6 +40,23 @@ _TEST_DIR = str(Path(__file__).resolve().parent)
 if _TEST_DIR not in sys.path:
     sys.path.insert(0, _TEST_DIR)
 
+# --- hypothesis ---------------------------------------------------------------------------
+# Keep its example database out of the source tree (build/ is ignored by git), and do not
+# fail a property test for being slow on a busy 2-core CI machine: the timeout below covers hangs.
+try:
+    from hypothesis import settings as _hypothesis_settings
+    from hypothesis.database import DirectoryBasedExampleDatabase
+except ImportError:  # hypothesis is a test dependency; tests that need it import it themselves
+    pass
+else:
+    _hypothesis_settings.register_profile(
+        "reldist_ros",
+        database=DirectoryBasedExampleDatabase(str(REPO_ROOT / "build" / "hypothesis")),
+        deadline=None,
+        print_blob=True,
+    )
+    _hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "reldist_ros"))
+
 DEFAULT_TIMEOUT_S = float(os.environ.get("RELDIST_TEST_TIMEOUT", "300"))  # [s] per test
 
 
