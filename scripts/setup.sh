@@ -23,6 +23,13 @@ STAMP="$VENV/.requirements.sha256"
 PIP_VERSION="26.3"
 start=$SECONDS
 
+# One setup at a time per checkout (parallel scripts/test.sh runs may each call this).
+mkdir -p build
+if command -v flock >/dev/null 2>&1; then
+    exec 9>build/.setup.lock
+    flock 9 || die "could not lock build/.setup.lock"
+fi
+
 # --- interpreter -------------------------------------------------------------------------
 if [[ -z "${PYTHON:-}" ]]; then
     if command -v python3.11 >/dev/null 2>&1; then
@@ -70,7 +77,6 @@ fi
 # --- colcon build ------------------------------------------------------------------------
 # Only the package at the repo root (--paths .), never anything inside .venv/.
 echo "setup.sh: colcon build"
-mkdir -p build
 # Stamped before the build, so an edit made during the build still counts as newer.
 touch build/.reldist_ros-building
 # shellcheck disable=SC1091
