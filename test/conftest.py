@@ -15,9 +15,12 @@ import sys
 from collections.abc import Generator, Iterator
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,7 +73,7 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
 
 
 @pytest.fixture
-def ros_context() -> Iterator[Any]:
+def ros_context() -> Iterator[Context]:
     """A fresh, initialised rclpy Context for one test; shut down afterwards.
 
     Create nodes with ``rclpy.create_node(name, context=ros_context)`` and executors with

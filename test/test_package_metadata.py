@@ -8,8 +8,12 @@ import os
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
 
 PACKAGE = "reldist_ros"
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -119,7 +123,7 @@ def test_example_robot_data_has_robots() -> None:
     assert any(robots.glob("*/urdf/*.urdf")), f"no URDFs under {robots}"
 
 
-def test_middleware_delivers_a_message(ros_context: object) -> None:
+def test_middleware_delivers_a_message(ros_context: Context) -> None:
     # The RMW implementation loads, and DDS discovery works on this run's domain.
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -131,8 +135,12 @@ def test_middleware_delivers_a_message(ros_context: object) -> None:
     executor = SingleThreadedExecutor(context=ros_context)
     try:
         received: list[str] = []
+
+        def on_message(message: String) -> None:
+            received.append(message.data)
+
         publisher = talker.create_publisher(String, "metadata_chatter", 10)
-        listener.create_subscription(String, "metadata_chatter", lambda m: received.append(m.data), 10)
+        listener.create_subscription(String, "metadata_chatter", on_message, 10)
         executor.add_node(listener)
         deadline = time.monotonic() + 10.0  # [s]
         while not received and time.monotonic() < deadline:
