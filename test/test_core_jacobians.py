@@ -55,7 +55,12 @@ def full_space(model: RobotModel, rng: np.random.Generator) -> RelativeDistanceS
     )
     pairs = tuple((names[i], names[j]) for i in range(len(names)) for j in range(i + 1, len(names)))[:12]
     space = RelativeDistanceSpace(
-        model, goals=goals, link_pairs=pairs, obstacle_k=15.0, obstacle_influence=100.0, obstacle_lookahead=0.1
+        model,
+        goals=goals,
+        link_pairs=pairs,
+        obstacle_k=15.0,
+        obstacle_influence=100.0,
+        obstacle_lookahead=0.1,
     )
     space.set_goal("world", rng.uniform(-0.5, 0.5, 3) + [0.5, 0.0, 0.5])
     for i in range(3):

@@ -61,6 +61,7 @@ def test_phi_and_phi_star_hand_computed(planar: RobotModel) -> None:
     # obstacle: only the collision points (elbow r=0.1, mid r=0.05); surface distance =
     # centre distance - r_point - r_obstacle; mid is at (1, 0.25, 0)
     np.testing.assert_allclose(np.sort(obs.distance), np.sort([0.4 - 0.1 - 0.1, 0.65 - 0.05 - 0.1]))
+    assert obs.active_count == 2
     np.testing.assert_allclose(obs.phi, 0.8 * (1 - np.exp(-10.0 * obs.distance)))
     np.testing.assert_allclose(obs.phi_star, [0.8, 0.8])  # Eq. 18: phi*_obs = w_safe
     np.testing.assert_allclose(ev.phi_star, np.concatenate([[0.7], [0.0, 0.1], [0.8, 0.8]]))
@@ -75,7 +76,11 @@ def test_influence_distance_switches_obstacle_edges(planar: RobotModel) -> None:
     space.add_obstacle("o", [1.0, 0.4, 0.0], 0.1)  # moved: elbow 0.2 (active), mid 0.32 (not)
     ev = space.evaluate(planar.compute(q))
     assert ev.count("obstacle") == 1
-    np.testing.assert_allclose(ev.blocks[2].distance, [0.2])
+    obs = ev.blocks[2]
+    np.testing.assert_allclose(obs.distance[obs.active], [0.2])
+    inactive = ~obs.active
+    np.testing.assert_array_equal(obs.phi[inactive], obs.phi_star[inactive])  # no cost, no push
+    np.testing.assert_array_equal(obs.jacobian[inactive], 0.0)
 
 
 def test_coincident_points_give_finite_values(planar: RobotModel) -> None:
@@ -91,10 +96,10 @@ def test_coincident_points_give_finite_values(planar: RobotModel) -> None:
 
 def rows_by_key(space: RelativeDistanceSpace, q: np.ndarray) -> dict[tuple[int, object], tuple[float, float]]:
     ev = space.evaluate(space.model.compute(q))
-    jj, ee = ev.obstacle_pairs
+    rows, jj, ee = ev.obstacle_pairs()
     keys = space.obstacles.keys
     obs = ev.blocks[2]
-    return {(int(j), keys[e]): (obs.phi[i], obs.phi_star[i]) for i, (j, e) in enumerate(zip(jj, ee, strict=True))}
+    return {(int(j), keys[e]): (obs.phi[i], obs.phi_star[i]) for i, j, e in zip(rows, jj, ee, strict=True)}
 
 
 def test_add_and_remove_keep_the_existing_plan(planar: RobotModel) -> None:
@@ -130,7 +135,14 @@ def test_obstacle_set_is_constant_time_swap_remove() -> None:
 
 @pytest.mark.parametrize(
     ("centre", "radius"),
-    [([np.nan, 0, 0], 0.1), ([0, np.inf, 0], 0.1), ([0, 0, 0], 0.0), ([0, 0, 0], -0.1), ([0, 0, 0], 1e6), ([0, 0], 0.1)],
+    [
+        ([np.nan, 0, 0], 0.1),
+        ([0, np.inf, 0], 0.1),
+        ([0, 0, 0], 0.0),
+        ([0, 0, 0], -0.1),
+        ([0, 0, 0], 1e6),
+        ([0, 0], 0.1),
+    ],
 )
 def test_bad_obstacles_are_refused_and_change_nothing(centre: list[float], radius: float) -> None:
     obstacles = ObstacleSet()

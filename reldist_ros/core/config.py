@@ -132,7 +132,7 @@ def share_dir() -> Path:
     if (source / "package.xml").is_file() and (source / "config").is_dir():
         return source
     try:
-        from ament_index_python.packages import get_package_share_directory  # noqa: PLC0415
+        from ament_index_python.packages import get_package_share_directory
 
         return Path(get_package_share_directory(PACKAGE))
     except (ImportError, LookupError, OSError, ValueError) as exc:
@@ -153,7 +153,7 @@ def resolve_uri(uri: str, base: Path | None = None) -> Path:
     if uri.startswith(f"package://{PACKAGE}/"):
         path = share_dir() / uri[len(f"package://{PACKAGE}/") :]
     elif uri.startswith("pybullet_data://"):
-        import pybullet_data  # noqa: PLC0415
+        import pybullet_data
 
         path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://") :]
     elif uri.startswith("example-robot-data://"):
@@ -229,7 +229,8 @@ def load_robot_file(path: Path) -> RobotSpec:
     targets = tuple(_target(t, f"{where}.targets[{i}]") for i, t in enumerate(_list(r, "targets", where)))
     target_names = [t.name for t in targets]
     goals = tuple(
-        _goal(g, f"{where}.goals[{i}]", point_names, target_names) for i, g in enumerate(_list(r, "goals", where))
+        _goal(g, f"{where}.goals[{i}]", point_names, target_names)
+        for i, g in enumerate(_list(r, "goals", where))
     )
     goal_names = [g.name for g in goals]
     if len(set(goal_names)) != len(goal_names):

@@ -92,11 +92,18 @@ class Controller:
         self.space = space
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
-        self._eye = np.eye(model.nv)
+        self._diag = np.diag_indices(model.nv)
+        self._set_margins()
 
     def set_params(self, params: ControllerParams) -> None:
         """Replace the gains (raises InvalidParameter and keeps the old ones if invalid)."""
         self.params = params.validated()
+        self._set_margins()
+
+    def _set_margins(self) -> None:
+        margin = self.params.limit_margin if self.params.limit_weight > 0 else 0.0
+        self._margin_lo = self.model.q_lower + margin
+        self._margin_hi = self.model.q_upper - margin
 
     def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
         """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
@@ -129,13 +136,33 @@ class Controller:
         p = self.params
         model = self.model
         jac = ev.jacobian  # (X, nv)
-        err = ev.phi_star - ev.phi  # (X,)
-        # c_rest: quadratic joint-limit barrier inside the margin, as extra diagonal rows.
-        lim_h, lim_g = self._limit_cost(q)
-        hess = jac.T @ jac + (p.damping**2) * self._eye  # (nv, nv)
-        hess[np.diag_indices_from(hess)] += lim_h
-        grad = jac.T @ err + lim_g  # (nv,)
+        hess = jac.T @ jac  # (nv, nv)
+        grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,)
+        diag = np.full(model.nv, p.damping**2)
+        near = (q < self._margin_lo) | (q > self._margin_hi)
+        if near.any():  # c_rest: quadratic joint-limit barrier inside the margin
+            lim_h, lim_g = self._limit_cost(q)
+            diag += lim_h
+            grad = grad + lim_g
+        hess[self._diag] += diag
         v_max = model.v_max * p.velocity_scale
+        dq = p.gain * np.linalg.solve(hess, grad)
+        if p.rest_gain > 0:
+            dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
+        ratio = float(np.max(np.abs(dq) / v_max))
+        scaling = 1.0 if ratio <= 1.0 else 1.0 / ratio
+        dq *= scaling
+        q_next = q + dq * dt
+        if np.all(q_next >= model.q_lower) and np.all(q_next <= model.q_upper):
+            return dq, 0, scaling  # the common case: no position limit in reach this step
+        return self._solve_clamped(q, hess, grad, jac, v_max, dt)
+
+    def _solve_clamped(
+        self, q: FloatArray, hess: FloatArray, grad: FloatArray, jac: FloatArray, v_max: FloatArray, dt: float
+    ) -> tuple[FloatArray, int, float]:
+        """Re-solve with the joints that would cross a position limit held at the limit."""
+        p = self.params
+        model = self.model
         lo = np.maximum(-v_max, (model.q_lower - q) / dt)  # dq bounds from the position limits
         hi = np.minimum(v_max, (model.q_upper - q) / dt)
         outside = lo > hi  # q already beyond a limit: move back inside at the velocity limit
@@ -169,8 +196,6 @@ class Controller:
     def _limit_cost(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Diagonal Hessian (nv,) and gradient (nv,) of the joint-limit cost (c_rest)."""
         p = self.params
-        if p.limit_margin <= 0 or p.limit_weight <= 0:
-            return np.zeros_like(q), np.zeros_like(q)
         m = self.model
         depth_lo = np.clip((m.q_lower + p.limit_margin - q) / p.limit_margin, 0.0, None)  # 0..1+
         depth_hi = np.clip((q - (m.q_upper - p.limit_margin)) / p.limit_margin, 0.0, None)
@@ -179,7 +204,9 @@ class Controller:
         push = (depth_lo - depth_hi) * p.limit_margin
         return w, w * push
 
-    def _null_space_rest(self, q: FloatArray, hess: FloatArray, jac: FloatArray, free: npt.NDArray[np.bool_]) -> FloatArray:
+    def _null_space_rest(
+        self, q: FloatArray, hess: FloatArray, jac: FloatArray, free: npt.NDArray[np.bool_]
+    ) -> FloatArray:
         """(I - J^+ J) rest_gain (q_rest - q) on the free joints."""
         jf = jac[:, free]
         hf = hess[np.ix_(free, free)]

@@ -12,7 +12,7 @@ relative-distance Jacobian (Eq. 9-13). The controller only stacks blocks and sol
   spheres overlap) and ``phi* = w_safe``. Only pairs closer than the influence distance
   are active.
 
-Coincident points (d = 0) have no defined direction: their unit vector is taken as 0, so the
+Coincident points (d = 0) have no defined direction: the difference vector is 0 there, so the
 value is exact, the Jacobian row is 0 and nothing becomes NaN.
 """
 
@@ -37,18 +37,28 @@ KIND_OBSTACLE = "obstacle"
 
 @dataclass(frozen=True)
 class EdgeBlock:
-    """Values, targets and Jacobian rows of one kind of edge (n edges, nv dofs)."""
+    """Values, targets and Jacobian rows of one kind of edge (n edges, nv dofs).
+
+    ``active`` marks the edges in influence; an inactive edge has phi = phi* and a zero row,
+    so it adds nothing to the cost or the step (obstacle edges keep a dense layout).
+    """
 
     kind: str
     phi: FloatArray  # (n,) current weighted values Phi
     phi_star: FloatArray  # (n,) desired values Phi*
     distance: FloatArray  # (n,) [m] d of each edge
     jacobian: FloatArray  # (n, nv) dPhi/dq
+    active: npt.NDArray[np.bool_] | None = None  # (n,) None = all active
 
     @property
     def size(self) -> int:
-        """Number of edges in the block."""
+        """Number of edges in the block (active or not)."""
         return int(self.phi.shape[0])
+
+    @property
+    def active_count(self) -> int:
+        """Number of active edges."""
+        return self.size if self.active is None else int(np.count_nonzero(self.active))
 
 
 def empty_block(kind: str, nv: int) -> EdgeBlock:
@@ -57,19 +67,9 @@ def empty_block(kind: str, nv: int) -> EdgeBlock:
     return EdgeBlock(kind, z, z, z, np.zeros((0, nv)))
 
 
-def unit_and_norm(diff: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Unit vectors (n, 3) and norms (n,) of ``diff`` (n, 3); zero vectors stay zero."""
-    norm = np.sqrt(np.einsum("ni,ni->n", diff, diff))
-    safe = np.where(norm > EPS_DISTANCE, norm, 1.0)
-    unit = diff / safe[:, None]
-    unit[norm <= EPS_DISTANCE] = 0.0
-    return unit, norm
-
-
-def exp_growth(d: FloatArray, k: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """psi = 1 - exp(-k d) (Eq. 6) and its derivative dpsi/dd = k exp(-k d) (Eq. 12)."""
-    e = np.exp(-k * d)
-    return 1.0 - e, k * e
+def norms(diff: FloatArray) -> FloatArray:
+    """Euclidean norms over the last axis."""
+    return np.sqrt(np.einsum("...i,...i->...", diff, diff))
 
 
 @dataclass(frozen=True)
@@ -83,9 +83,11 @@ class LinkEdges:
     def evaluate(self, state: PointState, phi_star: FloatArray) -> EdgeBlock:
         """The block at ``state``; ``phi_star`` (n,) are the desired (demonstrated) values."""
         diff = state.positions[self.a] - state.positions[self.b]
-        unit, d = unit_and_norm(diff)
-        jdiff = state.jacobians[self.a] - state.jacobians[self.b]  # (n, 3, nv)
-        rows = np.einsum("ni,nik->nk", unit * self.weight[:, None], jdiff)
+        d = norms(diff)
+        # Eq. 11: dphi/dq = w (p_a - p_b) . (J_a - J_b) / d  (0 for coincident points)
+        coef = diff * (self.weight / np.maximum(d, EPS_DISTANCE))[:, None]
+        jac = state.jacobians
+        rows = np.einsum("ni,nik->nk", coef, jac[self.a]) - np.einsum("ni,nik->nk", coef, jac[self.b])
         return EdgeBlock(KIND_LINK, self.weight * d, phi_star, d, rows)
 
 
@@ -94,7 +96,8 @@ class GoalEdges:
     """Edges from robot points to goal vertices, psi = 1 - exp(-k d) (Eq. 5, 6, 12, 13).
 
     ``attach[i] >= 0`` makes edge i a robot-robot edge: its goal vertex is robot point
-    ``attach[i]`` and moves with the robot. Otherwise the goal vertex is a world point.
+    ``attach[i]`` and moves with the robot, and its Jacobian row is the difference of the two
+    points' rows. Otherwise the goal vertex is a world point.
     """
 
     point: IntArray  # (n,) robot point of each edge
@@ -103,23 +106,39 @@ class GoalEdges:
     k: FloatArray  # (n,) [1/m]
     desired: FloatArray  # (n,) phi*_goal
 
+    def __post_init__(self) -> None:
+        """Precompute the rows whose goal vertex is a robot point."""
+        rows = np.nonzero(self.attach >= 0)[0]
+        object.__setattr__(self, "_attached_rows", rows)
+        object.__setattr__(self, "_attached_points", self.attach[rows])
+
     def evaluate(self, state: PointState, world_goals: FloatArray) -> EdgeBlock:
         """The block at ``state``; ``world_goals`` (n, 3) [m] is used where attach < 0."""
-        attached = self.attach >= 0
-        goal_pos = np.where(attached[:, None], state.positions[np.maximum(self.attach, 0)], world_goals)
-        unit, d = unit_and_norm(state.positions[self.point] - goal_pos)
-        psi, dpsi = exp_growth(d, self.k)
-        jac = state.jacobians[self.point]
-        if attached.any():
-            jac = jac - state.jacobians[np.maximum(self.attach, 0)] * attached[:, None, None]
-        coef = unit * (self.weight * dpsi)[:, None]
-        rows = np.einsum("ni,nik->nk", coef, jac)
-        return EdgeBlock(KIND_GOAL, self.weight * psi, self.desired, d, rows)
+        pos, jac = state.positions, state.jacobians
+        att_rows: IntArray = self._attached_rows  # type: ignore[attr-defined]
+        att_points: IntArray = self._attached_points  # type: ignore[attr-defined]
+        goal_pos = world_goals
+        if att_rows.size:
+            goal_pos = world_goals.copy()
+            goal_pos[att_rows] = pos[att_points]
+        diff = pos[self.point] - goal_pos
+        d = norms(diff)
+        e = np.exp(-self.k * d)
+        # Eq. 12-13: dphi/dq = w k exp(-k d) (p_j - p_l) . (J_j - J_l) / d
+        coef = diff * (self.weight * self.k * e / np.maximum(d, EPS_DISTANCE))[:, None]
+        rows = np.einsum("ni,nik->nk", coef, jac[self.point])
+        if att_rows.size:
+            rows[att_rows] -= np.einsum("ni,nik->nk", coef[att_rows], jac[att_points])
+        return EdgeBlock(KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows)
 
 
 @dataclass(frozen=True)
 class ObstacleEdges:
-    """Edges from the collision points (radius > 0) to every obstacle vertex in influence."""
+    """Edges from the collision points (radius > 0) to every obstacle vertex (dense layout).
+
+    Row ``j * E + e`` is the edge between collision point j and obstacle slot e; it is active
+    while its surface distance is below the influence distance.
+    """
 
     points: IntArray  # (Mc,) indices of the collision points
     radii: FloatArray  # (Mc,) [m]
@@ -132,39 +151,40 @@ class ObstacleEdges:
         state: PointState,
         centres: FloatArray,
         radii: FloatArray,
-        velocities: FloatArray,
+        velocities: FloatArray | None,
         w_safe: FloatArray,
-    ) -> tuple[EdgeBlock, IntArray, IntArray]:
-        """The block of active edges, and for each row its (point, obstacle slot) indices.
+    ) -> EdgeBlock:
+        """The block of all (collision point, obstacle) pairs.
 
-        ``centres`` (E, 3) [m], ``radii`` (E,) [m], ``velocities`` (E, 3) [m/s] and
-        ``w_safe`` (E,) describe the obstacle vertices (Eq. 18: phi*_k = w_safe).
+        ``centres`` (E, 3) [m], ``radii`` (E,) [m], ``velocities`` (E, 3) [m/s] or None when
+        no obstacle moves, and ``w_safe`` (E,) describe the obstacle vertices (Eq. 18:
+        phi*_k = w_safe).
         """
         nv = state.jacobians.shape[2]
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
-            none = np.zeros(0, dtype=np.intp)
-            return empty_block(KIND_OBSTACLE, nv), none, none
-        p = state.positions[self.points]  # (Mc, 3)
-        diff = p[:, None, :] - centres[None, :, :]  # (Mc, E, 3)
-        centre_dist = np.sqrt(np.einsum("mei,mei->me", diff, diff))
-        gap = self.radii[:, None] + radii[None, :]  # (Mc, E)
-        if self.lookahead > 0.0:
+            return empty_block(KIND_OBSTACLE, nv)
+        diff = state.positions[self.points][:, None, :] - centres[None, :, :]  # (Mc, E, 3)
+        centre_dist = norms(diff)  # (Mc, E)
+        if self.lookahead > 0.0 and velocities is not None:
             diff_ahead = diff - self.lookahead * velocities[None, :, :]
-            dist_ahead = np.sqrt(np.einsum("mei,mei->me", diff_ahead, diff_ahead))
+            dist_ahead = norms(diff_ahead)
             ahead = dist_ahead < centre_dist
-            if ahead.any():
-                diff = np.where(ahead[:, :, None], diff_ahead, diff)
-                centre_dist = np.minimum(dist_ahead, centre_dist)
-        surface = centre_dist - gap
-        jj, ee = np.nonzero(surface < self.influence)
-        if jj.shape[0] == 0:
-            return empty_block(KIND_OBSTACLE, nv), jj, ee
-        d = surface[jj, ee]
-        cd = centre_dist[jj, ee]
-        safe = np.where(cd > EPS_DISTANCE, cd, 1.0)
-        unit = diff[jj, ee] / safe[:, None]
-        unit[cd <= EPS_DISTANCE] = 0.0
-        w = w_safe[ee]
-        psi, dpsi = exp_growth(d, np.full(d.shape, self.k))
-        rows = np.einsum("ni,nik->nk", unit * (w * dpsi)[:, None], state.jacobians[self.points[jj]])
-        return EdgeBlock(KIND_OBSTACLE, w * psi, w.copy(), d, rows), self.points[jj], ee
+            diff = np.where(ahead[:, :, None], diff_ahead, diff)
+            centre_dist = np.minimum(dist_ahead, centre_dist)
+        surface = centre_dist - (self.radii[:, None] + radii[None, :])
+        active = surface < self.influence
+        e = np.exp(-self.k * surface)
+        w = w_safe[None, :]
+        # Eq. 12-13 on the surface distance (radii are constant); inactive pairs get 0.
+        scale = (w * self.k) * e * active / np.maximum(centre_dist, EPS_DISTANCE)
+        rows = (diff * scale[:, :, None]) @ state.jacobians[self.points]  # (Mc, E, nv)
+        phi = np.where(active, w * (1.0 - e), w)
+        n = surface.size
+        return EdgeBlock(
+            KIND_OBSTACLE,
+            phi.reshape(n),
+            np.broadcast_to(w, surface.shape).reshape(n),
+            surface.reshape(n),
+            rows.reshape(n, nv),
+            active.reshape(n),
+        )

@@ -34,7 +34,9 @@ class Demonstration:
         t = np.asarray(times, dtype=float).reshape(-1)
         qs = np.asarray(configurations, dtype=float)
         if qs.ndim != 2 or qs.shape[0] != t.shape[0] or qs.shape[1] != space.model.nv:
-            raise InvalidInput(f"need (T, {space.model.nv}) configurations for {t.shape[0]} times, got {qs.shape}")
+            raise InvalidInput(
+                f"need (T, {space.model.nv}) configurations for {t.shape[0]} times, got {qs.shape}"
+            )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(qs))):
             raise InvalidInput("demonstration times and configurations must be finite")
         if t.shape[0] > 1 and np.any(np.diff(t) <= 0):

@@ -68,6 +68,7 @@ class RobotModel:
         model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
         if model.nq != model.nv:
             raise ConfigError(f"{spec.name}: only revolute/prismatic joints are supported (nq != nv)")
+        self.urdf_joint_names: tuple[str, ...] = tuple(names)  # every joint of the URDF
         self.model = model
         self.data = model.createData()
         self.nv = model.nv

@@ -15,7 +15,7 @@ and leaves the existing plan untouched. No replanning happens anywhere.
 from __future__ import annotations
 
 from collections.abc import Hashable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -63,6 +63,7 @@ class ObstacleSet:
         self._w_safe = np.zeros(capacity)
         self._keys: list[Hashable] = []
         self._slot: dict[Hashable, int] = {}
+        self._moving: set[Hashable] = set()
 
     def __len__(self) -> int:
         """Number of obstacle vertices."""
@@ -111,7 +112,9 @@ class ObstacleSet:
             raise InvalidInput(f"obstacle {key!r}: velocity must be 3 finite numbers, got {v.tolist()}")
         r = float(radius)
         if not (np.isfinite(r) and 0.0 < r <= MAX_OBSTACLE_RADIUS):
-            raise InvalidInput(f"obstacle {key!r}: radius must be in (0, {MAX_OBSTACLE_RADIUS}] m, got {radius}")
+            raise InvalidInput(
+                f"obstacle {key!r}: radius must be in (0, {MAX_OBSTACLE_RADIUS}] m, got {radius}"
+            )
         if not (np.isfinite(w_safe) and w_safe > 0):
             raise InvalidInput(f"obstacle {key!r}: w_safe must be > 0, got {w_safe}")
         i = self._slot.get(key)
@@ -126,6 +129,10 @@ class ObstacleSet:
         self._radii[i] = r
         self._velocities[i] = v
         self._w_safe[i] = w_safe
+        if v.any():
+            self._moving.add(key)
+        else:
+            self._moving.discard(key)
         return added
 
     def remove(self, key: Hashable) -> bool:
@@ -133,6 +140,7 @@ class ObstacleSet:
         i = self._slot.pop(key, None)
         if i is None:
             return False
+        self._moving.discard(key)
         last = len(self._keys) - 1
         if i != last:
             moved = self._keys[last]
@@ -147,11 +155,16 @@ class ObstacleSet:
         """Remove every obstacle."""
         self._keys.clear()
         self._slot.clear()
+        self._moving.clear()
 
-    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots."""
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray]:
+        """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots.
+
+        ``velocities`` is None while no obstacle moves.
+        """
         n = len(self._keys)
-        return self._centres[:n], self._radii[:n], self._velocities[:n], self._w_safe[:n]
+        velocities = self._velocities[:n] if self._moving else None
+        return self._centres[:n], self._radii[:n], velocities, self._w_safe[:n]
 
     def _grow(self) -> None:
         n = self._radii.shape[0] * 2
@@ -159,6 +172,18 @@ class ObstacleSet:
         self._radii = np.resize(self._radii, n)
         self._velocities = np.resize(self._velocities, (n, 3))
         self._w_safe = np.resize(self._w_safe, n)
+
+
+def validate_obstacle_params(k: float, influence: float, lookahead: float, w_safe: float) -> None:
+    """Raise ConfigError naming the first obstacle parameter out of range."""
+    if not (k > 0 and np.isfinite(k)):
+        raise ConfigError(f"obstacle k must be > 0, got {k}")
+    if not influence > 0:  # inf = every obstacle edge always active
+        raise ConfigError(f"obstacle influence distance must be > 0, got {influence}")
+    if not (lookahead >= 0 and np.isfinite(lookahead)):
+        raise ConfigError(f"obstacle lookahead must be >= 0, got {lookahead}")
+    if not (w_safe > 0 and np.isfinite(w_safe)):
+        raise ConfigError(f"w_safe must be > 0, got {w_safe}")
 
 
 @dataclass(frozen=True)
@@ -169,7 +194,7 @@ class SpaceEvaluation:
     phi_star: FloatArray  # (X,)
     jacobian: FloatArray  # (X, nv)
     blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle
-    obstacle_pairs: tuple[IntArray, IntArray]  # (point index, obstacle slot) per obstacle row
+    obstacle_points: IntArray  # (Mc,) robot point index of each row group of the obstacle block
     goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
 
     @property
@@ -184,11 +209,26 @@ class SpaceEvaluation:
 
     def count(self, kind: str) -> int:
         """Number of active edges of ``kind``."""
-        return sum(b.size for b in self.blocks if b.kind == kind)
+        return sum(b.active_count for b in self.blocks if b.kind == kind)
+
+    @property
+    def size(self) -> int:
+        """Number of active edges of every kind (the controlled part of X)."""
+        return sum(b.active_count for b in self.blocks)
+
+    def obstacle_pairs(self) -> tuple[IntArray, IntArray, IntArray]:
+        """(row, robot point, obstacle slot) of each active obstacle edge."""
+        obs = self.blocks[2]
+        if obs.size == 0 or obs.active is None:
+            none = np.zeros(0, dtype=np.intp)
+            return none, none, none
+        n_obs = obs.size // max(1, self.obstacle_points.shape[0])
+        rows = np.nonzero(obs.active)[0]
+        return rows, self.obstacle_points[rows // n_obs], rows % n_obs
 
     @property
     def min_obstacle_distance(self) -> float:
-        """Smallest surface distance [m] over active obstacle edges (inf if none)."""
+        """Smallest surface distance [m] over obstacle edges (inf if none)."""
         d = self.blocks[2].distance
         return float(d.min()) if d.size else float("inf")
 
@@ -240,18 +280,24 @@ class RelativeDistanceSpace:
         )
         self.w_safe = float(w_safe)
         self.obstacles = ObstacleSet()
+        self._empty_link = empty_block(KIND_LINK, model.nv)
+        self._empty_goal = empty_block(KIND_GOAL, model.nv)
         self._validate()
 
     def _validate(self) -> None:
         e = self.obstacle_edges
-        if not (e.k > 0 and np.isfinite(e.k)):
-            raise ConfigError(f"obstacle k must be > 0, got {e.k}")
-        if not (e.influence > 0 and np.isfinite(e.influence)):
-            raise ConfigError(f"obstacle influence distance must be > 0, got {e.influence}")
-        if not (e.lookahead >= 0 and np.isfinite(e.lookahead)):
-            raise ConfigError(f"obstacle lookahead must be >= 0, got {e.lookahead}")
-        if not (self.w_safe > 0 and np.isfinite(self.w_safe)):
-            raise ConfigError(f"w_safe must be > 0, got {self.w_safe}")
+        validate_obstacle_params(e.k, e.influence, e.lookahead, self.w_safe)
+
+    def set_obstacle_params(self, k: float, influence: float, lookahead: float, w_safe: float) -> None:
+        """Change the obstacle edges' k, influence, lookahead and the w_safe of new obstacles.
+
+        Existing obstacle vertices keep their w_safe (the plan for them is kept, Eq. 16).
+        """
+        validate_obstacle_params(k, influence, lookahead, w_safe)
+        self.obstacle_edges = replace(
+            self.obstacle_edges, k=float(k), influence=float(influence), lookahead=float(lookahead)
+        )
+        self.w_safe = float(w_safe)
 
     def goal_index(self, name: str) -> int:
         """Row of goal ``name`` among the goal edges."""
@@ -308,19 +354,23 @@ class RelativeDistanceSpace:
 
     def evaluate(self, state: PointState) -> SpaceEvaluation:
         """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
-        nv = state.jacobians.shape[2]
-        link = (
-            self.links.evaluate(state, self.link_targets) if self.links.a.size else empty_block(KIND_LINK, nv)
-        )
-        goal = self.goals.evaluate(state, self.world_goals) if self.goals.point.size else empty_block(KIND_GOAL, nv)
-        obs, jj, ee = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
+        link = self.links.evaluate(state, self.link_targets) if self.links.a.size else self._empty_link
+        goal = self.goals.evaluate(state, self.world_goals) if self.goals.point.size else self._empty_goal
+        obs = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
         blocks = (link, goal, obs)
+        used = [b for b in blocks if b.size]
+        if len(used) == 1:
+            phi, phi_star, jac = used[0].phi, used[0].phi_star, used[0].jacobian
+        else:
+            phi = np.concatenate([b.phi for b in blocks])
+            phi_star = np.concatenate([b.phi_star for b in blocks])
+            jac = np.concatenate([b.jacobian for b in blocks])
         return SpaceEvaluation(
-            phi=np.concatenate([b.phi for b in blocks]),
-            phi_star=np.concatenate([b.phi_star for b in blocks]),
-            jacobian=np.concatenate([b.jacobian for b in blocks]),
+            phi=phi,
+            phi_star=phi_star,
+            jacobian=jac,
             blocks=blocks,
-            obstacle_pairs=(jj, ee),
+            obstacle_points=self.obstacle_edges.points,
             goal_distances=goal.distance,
         )
 

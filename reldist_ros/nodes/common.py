@@ -1,0 +1,74 @@
+"""Glue shared by the nodes: the Jazzy main(), robot loading and YAML-backed parameters."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from reldist_ros.core.config import RobotSpec, load_robot
+from reldist_ros.core.exceptions import ReldistError
+
+EXIT_CONFIG_ERROR = 2
+
+
+def declare_robot(node: Node) -> RobotSpec:
+    """Declare the ``robot`` parameter (default lwr) and load config/<robot>.yaml."""
+    name = node.declare_parameter("robot", "lwr").value
+    return load_robot(str(name))
+
+
+def declare_section(
+    node: Node, defaults: Mapping[str, Any], yaml_section: Mapping[str, Any]
+) -> dict[str, Any]:
+    """Declare every key of ``defaults``; the YAML value, if any, replaces the code default.
+
+    ROS overrides (``-p name:=value``, ``--params-file``) win over both, as declare_parameter
+    applies them. Returns the resulting values.
+    """
+    unknown = sorted(set(yaml_section) - set(defaults))
+    if unknown:
+        raise ReldistError(f"unknown parameters {unknown} in the robot file; known: {sorted(defaults)}")
+    values = {}
+    for name, default in defaults.items():
+        value = yaml_section.get(name, default)
+        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        values[name] = node.declare_parameter(name, value).value
+    return values
+
+
+def parameter_value(params: list[Parameter], name: str, current: Any) -> Any:
+    """The new value of ``name`` among ``params`` (a set-parameters request), else ``current``."""
+    for p in params:
+        if p.name == name:
+            return p.value
+    return current
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Jazzy main(): init, build the node, spin until Ctrl-C or shutdown, clean up.
+
+    A configuration error (unknown robot, bad file, bad parameter) is printed as one line
+    naming the problem and gives exit code 2, never a traceback.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ReldistError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,492 @@
+"""The controller node: targets and obstacles in, joint commands out (thin glue on the core).
+
+Subscribes ``joint_states``, one PoseStamped topic per target of the robot file (``target``
+by default) and ``obstacles`` (MarkerArray of spheres, keyed by (ns, id)); publishes joint
+commands (``joint_commands`` as sensor_msgs/JointState, or a JointTrajectory /
+Float64MultiArray for a ros2_control robot), ``reldist/status`` (DiagnosticArray) and
+``reldist/markers`` (the edges as lines, coloured as in the paper's Fig. 5).
+
+Callbacks only validate and store the latest inputs; each tick runs one
+:meth:`~reldist_ros.core.controller.Controller.step`. Timing:
+
+* wall time (``use_sim_time`` false): a timer at ``rate`` Hz ticks on the latest state;
+* sim time (``use_sim_time`` true): a tick runs when a joint state arrives whose stamp is one
+  period past the state of the previous tick, so with the lock-step simulator every state is
+  answered exactly once, whatever the machine load. The command's header stamp is the stamp
+  of the state it answers.
+
+No joint state for ``state_timeout`` seconds: the node holds (commands the last measured
+position at zero velocity) and says so, and resumes when states come back. Obstacles expire
+after their marker lifetime or when not refreshed for ``obstacle_timeout`` seconds.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import deque
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+from visualization_msgs.msg import Marker, MarkerArray
+
+from reldist_ros.core.controller import Controller, ControllerParams, StepResult
+from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace, validate_obstacle_params
+from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
+from reldist_ros.nodes.inputs import JointStateMapper, markers_to_updates, pose_to_arrays
+
+DEFAULTS: dict[str, Any] = {
+    "rate": 500.0,  # [Hz] control rate
+    "gain": 20.0,  # [1/s]
+    "damping": 0.02,
+    "velocity_scale": 1.0,
+    "limit_margin": 0.15,  # [rad]
+    "limit_weight": 5.0,
+    "rest_gain": 0.0,  # [1/s]
+    "w_safe": 1.0,  # phi*_obs (and weight) of new obstacle edges, Eq. 18
+    "obstacle_k": 20.0,  # [1/m]
+    "obstacle_influence": 0.3,  # [m]
+    "obstacle_lookahead": 0.1,  # [s]
+    "obstacle_timeout": 1.0,  # [s] 0 = obstacles never time out
+    "state_timeout": 0.1,  # [s]
+    "world_frame": "world",
+    "command_type": "joint_state",  # joint_state | trajectory | float64_array
+    "command_topic": "joint_commands",
+    "status_rate": 10.0,  # [Hz]
+    "markers_rate": 10.0,  # [Hz] 0 = off
+    "max_markers": 1000,
+}
+RUNTIME = {
+    "gain",
+    "damping",
+    "velocity_scale",
+    "limit_margin",
+    "limit_weight",
+    "rest_gain",
+    "rate",
+    "status_rate",
+    "markers_rate",
+    "state_timeout",
+    "obstacle_timeout",
+    "w_safe",
+    "obstacle_k",
+    "obstacle_influence",
+    "obstacle_lookahead",
+    "max_markers",
+}
+COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
+WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
+
+COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
+    "link": ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8),
+    "goal": ColorRGBA(r=0.1, g=0.8, b=0.1, a=1.0),
+    "obstacle": ColorRGBA(r=0.9, g=0.1, b=0.1, a=0.9),
+    "sphere": ColorRGBA(r=0.9, g=0.4, b=0.1, a=0.5),
+}
+
+
+def controller_params(p: dict[str, Any]) -> ControllerParams:
+    """ControllerParams from the node's parameter values (validated)."""
+    return ControllerParams(
+        gain=float(p["gain"]),
+        damping=float(p["damping"]),
+        velocity_scale=float(p["velocity_scale"]),
+        limit_margin=float(p["limit_margin"]),
+        limit_weight=float(p["limit_weight"]),
+        rest_gain=float(p["rest_gain"]),
+    ).validated()
+
+
+class ControllerNode(Node):
+    """Relative-distance-space controller for one robot."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Load the robot file, declare parameters, wire topics; raises ReldistError if misconfigured."""
+        super().__init__("reldist_controller", **kwargs)
+        self.spec = declare_robot(self)
+        self.p = declare_section(self, DEFAULTS, self.spec.controller)
+        if self.p["command_type"] not in COMMAND_TYPES:
+            raise ConfigError(
+                f"command_type {self.p['command_type']!r} is not one of {sorted(COMMAND_TYPES)}"
+            )
+        self._check_rates(self.p)
+        self.model = RobotModel(self.spec)
+        self.space = RelativeDistanceSpace(
+            self.model,
+            w_safe=float(self.p["w_safe"]),
+            obstacle_k=float(self.p["obstacle_k"]),
+            obstacle_influence=float(self.p["obstacle_influence"]),
+            obstacle_lookahead=float(self.p["obstacle_lookahead"]),
+        )
+        self.ctrl = Controller(self.model, self.space, controller_params(self.p))
+        self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
+        self.tip_goal = self.space.goal_index(self.spec.report.tip_goal) if self.spec.goals else None
+
+        self._sim_time = bool(self.get_parameter("use_sim_time").value)
+        self._q: np.ndarray | None = None
+        self._state_stamp_ns = -1
+        self._state_received_ns = 0
+        self._last_tick_stamp_ns: int | None = None
+        self._targets_seen: set[str] = set()
+        self._obstacle_seen: dict[Any, tuple[int, float, np.ndarray]] = {}  # key -> (t_ns, lifetime, centre)
+        self._holding = False
+        self._waiting_said = False
+        self._last: StepResult | None = None
+        self._tick_times: deque[int] = deque(maxlen=2000)  # node-clock ns of recent ticks
+        self._step_times: deque[float] = deque(maxlen=2000)  # [s]
+
+        qos = QoSProfile(depth=10)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
+        for t in self.spec.targets:
+            self.create_subscription(
+                PoseStamped, t.topic, lambda msg, name=t.name: self._on_target(name, msg), qos
+            )
+        self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
+        self._cmd_pub = self.create_publisher(
+            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], qos
+        )
+        self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
+        self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
+        self._my_timers: dict[str, Any] = {}
+        self._make_timers()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(
+            f"robot {self.spec.name}: {self.model.nv} joints, {self.model.num_points} points, "
+            f"{len(self.spec.goals)} goals, rate {self.p['rate']} Hz, "
+            f"{'sim time (state-driven ticks)' if self._sim_time else 'wall time'}"
+        )
+
+    # ----------------------------------------------------------------- inputs
+    def _on_joint_state(self, msg: JointState) -> None:
+        try:
+            q = self.mapper.positions(msg.name, msg.position)
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp < self._state_stamp_ns:
+            self.get_logger().warning(
+                f"joint_states: stamp went backwards ({stamp} ns < {self._state_stamp_ns} ns); dropped",
+                throttle_duration_sec=WARN_PERIOD,
+            )
+            return
+        self._q = q
+        self._state_stamp_ns = stamp
+        self._state_received_ns = self.get_clock().now().nanoseconds
+        if self._sim_time:
+            last = self._last_tick_stamp_ns
+            if last is None or stamp - last >= self._period_ns - 1000:
+                self._tick()
+
+    def _on_target(self, name: str, msg: PoseStamped) -> None:
+        try:
+            p, rot = pose_to_arrays(msg, self.p["world_frame"], what=f"target {name!r}")
+            self.space.set_target_pose(name, p, rot)
+        except InvalidInput as exc:
+            self.get_logger().warning(f"{exc}; dropped", throttle_duration_sec=WARN_PERIOD)
+            return
+        self._targets_seen.add(name)
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        updates, errors = markers_to_updates(msg, self.p["world_frame"], int(self.p["max_markers"]))
+        for e in errors[:3]:
+            self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        now = self.get_clock().now().nanoseconds
+        for u in updates:
+            if u.action == "clear":
+                self.space.obstacles.clear()
+                self._obstacle_seen.clear()
+            elif u.action == "delete":
+                if not self.space.remove_obstacle(u.key):
+                    self.get_logger().warning(
+                        f"obstacles: DELETE of unknown marker {u.key}; ignored",
+                        throttle_duration_sec=WARN_PERIOD,
+                    )
+                self._obstacle_seen.pop(u.key, None)
+            else:
+                centre = np.array(u.centre)
+                velocity = np.zeros(3)
+                seen = self._obstacle_seen.get(u.key)
+                if seen is not None and now - seen[0] > 1_000_000:  # > 1 ms: finite-difference velocity
+                    velocity = (centre - seen[2]) / ((now - seen[0]) * 1e-9)
+                try:
+                    self.space.add_obstacle(u.key, centre, u.radius, velocity=velocity)
+                except InvalidInput as exc:
+                    self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+                    continue
+                self._obstacle_seen[u.key] = (now, u.lifetime, centre)
+
+    # ----------------------------------------------------------------- control
+    def _on_timer(self) -> None:
+        if not self._sim_time:
+            self._tick()
+        elif self._q is not None and self._ready() and self._stale():
+            self._hold()  # sim time that runs while the states stopped
+
+    def _ready(self) -> bool:
+        missing = [t.name for t in self.spec.targets if t.name not in self._targets_seen]
+        if self._q is None or missing:
+            if not self._waiting_said:
+                what = (["joint_states"] if self._q is None else []) + [f"target {m!r}" for m in missing]
+                self.get_logger().info(f"waiting for {', '.join(what)}; publishing nothing until then")
+                self._waiting_said = True
+            return False
+        return True
+
+    def _stale(self) -> bool:
+        age = (self.get_clock().now().nanoseconds - self._state_received_ns) * 1e-9
+        return age > float(self.p["state_timeout"])
+
+    def _tick(self) -> None:
+        if not self._ready():
+            return
+        if self._stale():
+            self._hold()
+            return
+        if self._holding:
+            self.get_logger().info("joint_states are back: resuming")
+            self._holding = False
+        assert self._q is not None
+        try:
+            r = self.ctrl.step(self._q, 1.0 / float(self.p["rate"]))
+        except ReldistError as exc:
+            self.get_logger().error(f"step failed: {exc}; holding", throttle_duration_sec=WARN_PERIOD)
+            self._publish_command(self._q, np.zeros(self.model.nv))
+            return
+        if r.fault:
+            self.get_logger().error(
+                f"controller fault: {r.fault}; zero velocity", throttle_duration_sec=WARN_PERIOD
+            )
+        self._last = r
+        self._last_tick_stamp_ns = self._state_stamp_ns
+        self._tick_times.append(self.get_clock().now().nanoseconds)
+        self._step_times.append(r.compute_time)
+        self._publish_command(r.q_cmd, r.dq)
+
+    def _hold(self) -> None:
+        assert self._q is not None
+        if not self._holding:
+            self.get_logger().warning(
+                f"no joint_states for more than {self.p['state_timeout']} s: "
+                "holding the last measured position"
+            )
+            self._holding = True
+        self._publish_command(self._q, np.zeros(self.model.nv))
+
+    def _publish_command(self, q_cmd: np.ndarray, dq: np.ndarray) -> None:
+        if not (np.all(np.isfinite(q_cmd)) and np.all(np.isfinite(dq))):  # the core never does this
+            self.get_logger().error(
+                "refusing to publish a non-finite command", throttle_duration_sec=WARN_PERIOD
+            )
+            return
+        q_cmd = np.clip(q_cmd, self.model.q_lower, self.model.q_upper)
+        stamp_ns = max(self._state_stamp_ns, 0)
+        kind = self.p["command_type"]
+        if kind == "joint_state":
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            msg.name = list(self.model.joint_names)
+            msg.position = q_cmd.tolist()
+            msg.velocity = dq.tolist()
+        elif kind == "trajectory":
+            msg = JointTrajectory()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            msg.joint_names = list(self.model.joint_names)
+            period_ns = self._period_ns
+            msg.points = [
+                JointTrajectoryPoint(
+                    positions=q_cmd.tolist(),
+                    velocities=dq.tolist(),
+                    time_from_start=Duration(
+                        sec=period_ns // 1_000_000_000, nanosec=period_ns % 1_000_000_000
+                    ),
+                )
+            ]
+        else:
+            msg = Float64MultiArray(data=q_cmd.tolist())
+        self._cmd_pub.publish(msg)
+
+    # ----------------------------------------------------------------- housekeeping
+    def _expire_obstacles(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        timeout = float(self.p["obstacle_timeout"])
+        for key, (t_ns, lifetime, _) in list(self._obstacle_seen.items()):
+            age = (now - t_ns) * 1e-9
+            if (lifetime > 0 and age > lifetime) or (timeout > 0 and age > timeout):
+                self.space.remove_obstacle(key)
+                del self._obstacle_seen[key]
+                self.get_logger().info(f"obstacle {key} expired after {age:.2f} s without an update")
+
+    def _publish_status(self) -> None:
+        r = self._last
+        st = DiagnosticStatus(name="reldist_controller", hardware_id=self.spec.name)
+        if r is None:
+            st.level, st.message = DiagnosticStatus.WARN, "waiting for joint_states and targets"
+        elif self._holding:
+            st.level, st.message = DiagnosticStatus.WARN, "holding: joint_states are stale"
+        elif r.fault:
+            st.level, st.message = DiagnosticStatus.ERROR, r.fault
+        else:
+            st.level, st.message = DiagnosticStatus.OK, "tracking"
+        values: dict[str, Any] = {"obstacles": len(self.space.obstacles), "holding": self._holding}
+        if r is not None:
+            ev = r.evaluation
+            values.update(
+                cost=ev.cost,
+                vertices=self.model.num_points + len(self.spec.goals) + len(self.space.obstacles),
+                edges_link=ev.count("link"),
+                edges_goal=ev.count("goal"),
+                edges_obstacle=ev.count("obstacle"),
+                goal_error_m=float(ev.goal_distances[self.tip_goal])
+                if self.tip_goal is not None
+                else math.nan,
+                min_obstacle_distance_m=ev.min_obstacle_distance,
+                velocity_scaling=r.velocity_scaling,
+                clamped_joints=r.clamped_joints,
+            )
+            for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
+                values[f"goal_error_m/{name}"] = float(d)
+        if self._step_times:
+            steps = np.array(self._step_times)
+            values["step_time_us"] = float(np.mean(steps) * 1e6)
+            values["step_time_us_max"] = float(np.max(steps) * 1e6)
+        if len(self._tick_times) > 1:
+            span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
+            values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan
+        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def _publish_markers(self) -> None:
+        r = self._last
+        if r is None:
+            return
+        stamp = self.get_clock().now().to_msg()
+        frame = self.p["world_frame"]
+        pos = r.state.positions
+        ev = r.evaluation
+        lines = {"link": [], "goal": [], "obstacle": []}
+        for a, b in zip(self.space.links.a, self.space.links.b, strict=True):
+            lines["link"] += [pos[a], pos[b]]
+        goal_pos = np.where(
+            (self.space.goals.attach >= 0)[:, None],
+            pos[np.maximum(self.space.goals.attach, 0)],
+            self.space.world_goals,
+        )
+        for j, g in zip(self.space.goals.point, goal_pos, strict=True):
+            lines["goal"] += [pos[j], g]
+        centres, radii, _, _ = self.space.obstacles.arrays()
+        _, jj, ee = ev.obstacle_pairs()
+        for j, e in zip(jj, ee, strict=True):
+            lines["obstacle"] += [pos[j], centres[e]]
+        out = MarkerArray()
+        for i, (kind, pts) in enumerate(lines.items()):
+            m = Marker(ns=f"edges_{kind}", id=i, type=Marker.LINE_LIST, action=Marker.ADD)
+            m.header.frame_id, m.header.stamp = frame, stamp
+            m.pose.orientation.w = 1.0
+            m.scale.x = 0.004
+            m.color = COLOURS[kind]
+            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
+            out.markers.append(m)
+        spheres = Marker(ns="obstacles", id=10, type=Marker.SPHERE_LIST, action=Marker.ADD)
+        spheres.header.frame_id, spheres.header.stamp = frame, stamp
+        spheres.pose.orientation.w = 1.0
+        # SPHERE_LIST has one scale: use the mean diameter (the exact spheres are in `obstacles`).
+        d = float(2 * np.mean(radii)) if radii.size else 0.1
+        spheres.scale.x = spheres.scale.y = spheres.scale.z = d
+        spheres.color = COLOURS["sphere"]
+        spheres.points = [Point(x=float(c[0]), y=float(c[1]), z=float(c[2])) for c in centres]
+        out.markers.append(spheres)
+        self._markers_pub.publish(out)
+
+    # ----------------------------------------------------------------- parameters
+    @property
+    def _period_ns(self) -> int:
+        return round(1e9 / float(self.p["rate"]))
+
+    def _make_timers(self) -> None:
+        for t in self._my_timers.values():
+            self.destroy_timer(t)
+        self._my_timers = {
+            "control": self.create_timer(1.0 / float(self.p["rate"]), self._on_timer),
+            "status": self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status),
+            "expiry": self.create_timer(0.05, self._expire_obstacles),
+        }
+        if float(self.p["markers_rate"]) > 0:
+            self._my_timers["markers"] = self.create_timer(
+                1.0 / float(self.p["markers_rate"]), self._publish_markers
+            )
+
+    @staticmethod
+    def _check_rates(p: dict[str, Any]) -> None:
+        for name in ("rate", "status_rate"):
+            v = p[name]
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0 < v <= 10_000):
+                raise InvalidParameter(f"{name}={v!r} must be in (0, 10000] Hz")
+        for name in ("markers_rate", "state_timeout", "obstacle_timeout"):
+            v = p[name]
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InvalidParameter(f"{name}={v!r} must be >= 0")
+        if p["state_timeout"] <= 0:
+            raise InvalidParameter(f"state_timeout={p['state_timeout']!r} must be > 0")
+        if not (isinstance(p["max_markers"], int) and p["max_markers"] > 0):
+            raise InvalidParameter(f"max_markers={p['max_markers']!r} must be a positive integer")
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        new = dict(self.p)
+        for prm in params:
+            if prm.name in ("use_sim_time", "robot"):
+                if prm.name == "robot" and self.p and prm.value != self.spec.name:
+                    return SetParametersResult(successful=False, reason="robot cannot change at run time")
+                continue
+            if prm.name not in DEFAULTS:
+                continue
+            if prm.name not in RUNTIME:
+                return SetParametersResult(successful=False, reason=f"{prm.name} cannot change at run time")
+            new[prm.name] = parameter_value(params, prm.name, None)
+        if new == self.p:
+            return SetParametersResult(successful=True)
+        try:
+            self._check_rates(new)
+            ctrl_params = controller_params(new)
+            obstacle_params = [
+                float(new[k]) for k in ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
+            ]
+            validate_obstacle_params(*obstacle_params)
+        except (ReldistError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        rates_changed = any(new[k] != self.p[k] for k in ("rate", "status_rate", "markers_rate"))
+        self.p = new
+        self.ctrl.set_params(ctrl_params)
+        self.space.set_obstacle_params(*obstacle_params)
+        if rates_changed:
+            self._make_timers()
+        return SetParametersResult(successful=True)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.9g}"
+    return str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``controller`` executable."""
+    return run_node(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,186 @@
+"""Validation of incoming ROS messages into plain numbers, shared by the nodes.
+
+Every function either returns clean numpy data or raises
+:class:`~reldist_ros.core.exceptions.InvalidInput` with a message that names what is wrong,
+so a node can log one throttled warning and drop the input. There is no tf2 here: a pose or a
+marker in a frame other than the world frame is rejected, never guessed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.space import MAX_OBSTACLE_RADIUS
+
+FloatArray = npt.NDArray[np.float64]
+
+QUATERNION_TOLERANCE = 1e-3  # | |q| - 1 | above this is not a unit quaternion
+MAX_MARKERS = 1000  # markers per MarkerArray message beyond which the message is refused
+
+# visualization_msgs/Marker constants (kept here to avoid importing the message in tests)
+MARKER_SPHERE = 2
+ACTION_ADD = 0  # ADD and MODIFY share the value 0
+ACTION_DELETE = 2
+ACTION_DELETEALL = 3
+
+
+def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
+    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w)."""
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def check_frame(frame_id: str, world_frame: str, what: str) -> None:
+    """Raise unless ``frame_id`` is the world frame."""
+    if frame_id != world_frame:
+        raise InvalidInput(
+            f"{what}: frame_id {frame_id!r} is not the world frame {world_frame!r} "
+            "(no tf2 here: not transformed)"
+        )
+
+
+def pose_to_arrays(msg: object, world_frame: str, what: str = "target") -> tuple[FloatArray, FloatArray]:
+    """Position (3,) and rotation (3, 3) of a geometry_msgs/PoseStamped."""
+    check_frame(msg.header.frame_id, world_frame, what)  # type: ignore[attr-defined]
+    pose = msg.pose  # type: ignore[attr-defined]
+    p = np.array([pose.position.x, pose.position.y, pose.position.z], dtype=float)
+    o = pose.orientation
+    quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(quat))):
+        raise InvalidInput(
+            f"{what}: pose has non-finite values: position {p.tolist()}, orientation {quat.tolist()}"
+        )
+    norm = float(np.linalg.norm(quat))
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise InvalidInput(f"{what}: orientation {quat.tolist()} is not a unit quaternion (norm {norm:.6f})")
+    quat /= norm
+    return p, quaternion_to_matrix(*quat)
+
+
+@dataclass(frozen=True)
+class ObstacleUpdate:
+    """One validated obstacle operation from a MarkerArray."""
+
+    action: str  # "upsert", "delete" or "clear"
+    key: Hashable = None  # (ns, id)
+    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m], world frame
+    radius: float = 0.0  # [m]
+    lifetime: float = 0.0  # [s], 0 = until deleted or timed out
+
+
+def markers_to_updates(
+    msg: object, world_frame: str, max_markers: int = MAX_MARKERS
+) -> tuple[list[ObstacleUpdate], list[str]]:
+    """Validated obstacle operations of a visualization_msgs/MarkerArray, and the errors.
+
+    Each marker is judged on its own: a bad marker is reported and skipped, the good ones of
+    the same message are kept. A key given twice in one message is refused both times (which
+    of them is meant cannot be known). A message with more than ``max_markers`` markers is
+    refused whole.
+    """
+    markers: Sequence[object] = msg.markers  # type: ignore[attr-defined]
+    if len(markers) > max_markers:
+        return [], [
+            f"obstacles: message has {len(markers)} markers, more than the limit {max_markers}; dropped"
+        ]
+    updates: list[ObstacleUpdate] = []
+    errors: list[str] = []
+    seen: dict[Hashable, int] = {}
+    for m in markers:
+        if m.action == ACTION_DELETEALL:  # type: ignore[attr-defined]
+            updates.append(ObstacleUpdate("clear"))
+            continue
+        key = (m.ns, int(m.id))  # type: ignore[attr-defined]
+        seen[key] = seen.get(key, 0) + 1
+    duplicated = {k for k, n in seen.items() if n > 1}
+    for k in duplicated:
+        errors.append(f"obstacles: marker key {k} appears more than once in one message; all dropped")
+    for m in markers:
+        action = m.action  # type: ignore[attr-defined]
+        if action == ACTION_DELETEALL:
+            continue
+        key = (m.ns, int(m.id))  # type: ignore[attr-defined]
+        if key in duplicated:
+            continue
+        if action == ACTION_DELETE:
+            updates.append(ObstacleUpdate("delete", key))
+            continue
+        if action != ACTION_ADD:
+            errors.append(f"obstacles: marker {key} has unknown action {action}; dropped")
+            continue
+        try:
+            updates.append(_sphere(m, key, world_frame))
+        except InvalidInput as exc:
+            errors.append(str(exc))
+    return updates, errors
+
+
+def _sphere(m: object, key: Hashable, world_frame: str) -> ObstacleUpdate:
+    if m.type != MARKER_SPHERE:  # type: ignore[attr-defined]
+        raise InvalidInput(
+            f"obstacles: marker {key} has type {m.type}, only SPHERE (2) is supported; dropped"
+        )  # type: ignore[attr-defined]
+    check_frame(m.header.frame_id, world_frame, f"obstacles: marker {key}")  # type: ignore[attr-defined]
+    p = m.pose.position  # type: ignore[attr-defined]
+    centre = (float(p.x), float(p.y), float(p.z))
+    if not all(math.isfinite(c) for c in centre):
+        raise InvalidInput(f"obstacles: marker {key} has a non-finite position {centre}; dropped")
+    diameter = float(m.scale.x)  # type: ignore[attr-defined]
+    radius = 0.5 * diameter
+    if not (math.isfinite(radius) and 0.0 < radius <= MAX_OBSTACLE_RADIUS):
+        raise InvalidInput(
+            f"obstacles: marker {key} has diameter scale.x={diameter}; need 0 < diameter <= "
+            f"{2 * MAX_OBSTACLE_RADIUS} m; dropped"
+        )
+    lt = m.lifetime  # type: ignore[attr-defined]
+    lifetime = float(lt.sec) + 1e-9 * float(lt.nanosec)
+    return ObstacleUpdate("upsert", key, centre, radius, max(0.0, lifetime))
+
+
+class JointStateMapper:
+    """Turns sensor_msgs/JointState into q (command order), checking names and values."""
+
+    def __init__(self, controlled: Sequence[str], known: Sequence[str]) -> None:
+        """``controlled`` joints (command order) must all be present; ``known`` may be."""
+        self.controlled = tuple(controlled)
+        self.known = frozenset(known) | frozenset(controlled)
+        self._cache: dict[tuple[str, ...], npt.NDArray[np.intp]] = {}
+
+    def positions(
+        self, names: Sequence[str], values: Sequence[float], what: str = "joint_states"
+    ) -> FloatArray:
+        """Q (nv,) in command order from a message's ``name`` and ``position`` arrays."""
+        key = tuple(names)
+        index = self._cache.get(key)
+        if index is None:
+            index = self._index(key, what)
+            if len(self._cache) < 64:
+                self._cache[key] = index
+        if len(values) != len(key):
+            raise InvalidInput(f"{what}: {len(key)} names but {len(values)} positions; dropped")
+        q = np.asarray(values, dtype=float)[index]
+        if not np.all(np.isfinite(q)):
+            raise InvalidInput(f"{what}: non-finite positions {q.tolist()}; dropped")
+        return q
+
+    def _index(self, names: tuple[str, ...], what: str) -> npt.NDArray[np.intp]:
+        unknown = sorted(set(names) - self.known)
+        if unknown:
+            raise InvalidInput(f"{what}: unknown joint names {unknown}; dropped")
+        if len(set(names)) != len(names):
+            raise InvalidInput(f"{what}: duplicate joint names in {list(names)}; dropped")
+        missing = [j for j in self.controlled if j not in names]
+        if missing:
+            raise InvalidInput(f"{what}: missing joints {missing}; dropped")
+        return np.array([names.index(j) for j in self.controlled], dtype=np.intp)
