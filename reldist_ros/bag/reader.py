@@ -283,9 +283,11 @@ def _scan_records(buf: bytes, scan: _Scan, *, top_level: bool) -> int:
 
 def _scan_mcap(path: Path) -> _Scan:
     buf = path.read_bytes()
+    scan = _Scan()
+    if len(buf) < len(MCAP_MAGIC) and MCAP_MAGIC.startswith(buf):
+        return scan  # killed before anything reached the disk: an empty recording
     if not buf.startswith(MCAP_MAGIC):
         raise BagError(f"{str(path)!r} is not an MCAP file (bad magic)")
-    scan = _Scan()
     body = buf[len(MCAP_MAGIC) :]
     try:
         scan.good_end = len(MCAP_MAGIC) + _scan_records(body, scan, top_level=True)
