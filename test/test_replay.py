@@ -1,0 +1,340 @@
+"""Replay: the schedule (no ROS), the node in-process on a stepped /clock, and the executable.
+
+A bag written with :func:`write_bag` holds a PoseStamped stream at known log times; the replay
+must publish every message, in order, each not before its scheduled clock time
+``start + (t_i - t_0)``, and exit by itself after the last one. The clock is a /clock that
+the test publishes in steps, so nothing depends on wall-clock speed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+import time
+import zlib
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import procs
+import pytest
+
+from reldist_ros.bag.reader import (
+    BagError,
+    Playback,
+    RawMessage,
+    default_replay_topics,
+    is_live_topic,
+    load_playback,
+)
+from reldist_ros.bag.writer import message_class, write_bag
+
+T0_NS = 50_000_000_000  # [ns] log time of the first message in the bag
+DT_NS = 100_000_000  # [ns] spacing of the target stream
+N_TARGETS = 12
+CLOCK_START_NS = 1_000_000_000  # [ns] first /clock the test publishes
+CLOCK_STEP_NS = 30_000_000  # [ns] /clock step (does not divide DT_NS: due times fall inside steps)
+
+
+# --- helpers -------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> int:
+    """A ROS_DOMAIN_ID of this test alone (1..101), localhost-only discovery."""
+    domain_id = 1 + (os.getpid() + zlib.crc32(request.node.nodeid.encode())) % 101
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return domain_id
+
+
+@pytest.fixture
+def ctx(domain: int) -> Iterator[Any]:
+    """An rclpy Context initialised after the test's ROS_DOMAIN_ID is set."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def mc(msgtype: str) -> Any:
+    return message_class(msgtype)
+
+
+def stamp(ns: int) -> Any:
+    return mc("builtin_interfaces/msg/Time")(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def pose(i: int) -> Any:
+    return mc("geometry_msgs/msg/PoseStamped")(
+        header=mc("std_msgs/msg/Header")(stamp=stamp(i), frame_id="world"),
+        pose=mc("geometry_msgs/msg/Pose")(
+            position=mc("geometry_msgs/msg/Point")(x=float(i), y=0.5, z=0.25),
+            orientation=mc("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+    )
+
+
+@pytest.fixture
+def target_bag(tmp_path: Path) -> Path:
+    """A recording: a target stream, plus topics a replay must leave alone by default."""
+    messages: list[tuple[str, Any, int]] = []
+    for i in range(N_TARGETS):
+        t_ns = T0_NS + i * DT_NS
+        messages.append(("target", pose(i), t_ns))  # relative: follows the replay's namespace
+        messages.append(("/clock", mc("rosgraph_msgs/msg/Clock")(clock=stamp(t_ns)), t_ns))
+        messages.append(("sim/clearance", mc("std_msgs/msg/Float64")(data=0.1), t_ns))
+    write_bag(tmp_path / "input", messages)
+    return tmp_path / "input"
+
+
+def scheduled_ns(i: int, start_ns: int) -> int:
+    """Clock time [ns] at which target ``i`` is due when the replay starts at ``start_ns``."""
+    return start_ns + i * DT_NS
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str, spin: Callable[[], None]) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        spin()
+
+
+def node_command(name: str, *ros_args: str, params: dict[str, Any]) -> tuple[list[str], dict[str, str]]:
+    """argv and extra env of executable ``name``: installed if built, else ``python -m``."""
+    try:
+        return procs.ros_command(name, *ros_args, params=params), {}
+    except (procs.NotBuiltError, OSError):  # OSError: AMENT_PREFIX_PATH not set at all
+        import reldist_ros
+
+        command = [sys.executable, "-m", f"reldist_ros.nodes.{name}_node", "--ros-args", *ros_args]
+        for key, value in params.items():
+            command += ["-p", f"{key}:={procs.param_value(value)}"]
+        return command, {"PYTHONPATH": str(Path(reldist_ros.__file__).resolve().parents[1])}
+
+
+@contextlib.contextmanager
+def running(name: str, *ros_args: str, params: dict[str, Any]) -> Iterator[procs.Launched]:
+    command, env = node_command(name, *ros_args, params=params)
+    process = procs.Launched(command, env=env)
+    try:
+        yield process
+    finally:
+        process.stop(timeout=10.0)
+        process.close()
+
+
+class ClockDriver:
+    """A test node that publishes /clock in steps and records what arrives on a target topic."""
+
+    def __init__(self, context: Any, target_topic: str) -> None:
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+
+        self._clock_type = Clock
+        self.node = rclpy.create_node("clock_driver", context=context)
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", 10)
+        self.now_ns = 0  # [ns] the last /clock published
+        self.received: list[tuple[int, int]] = []  # (position.x as index, /clock when received)
+        self.node.create_subscription(PoseStamped, target_topic, self._on_target, 100)
+        self.target_topic = target_topic
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def _on_target(self, msg: Any) -> None:
+        self.received.append((round(msg.pose.position.x), self.now_ns))
+
+    def spin(self, duration: float = 0.01) -> None:
+        end = time.monotonic() + duration
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.002)
+
+    def publish_clock(self, ns: int) -> None:
+        from builtin_interfaces.msg import Time
+
+        self.now_ns = ns
+        self.clock_pub.publish(
+            self._clock_type(clock=Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000))
+        )
+
+    def step_until(self, done: Callable[[], bool], limit_ns: int) -> None:
+        ns = CLOCK_START_NS
+        while not done():
+            assert ns < limit_ns, f"replay not done by clock {ns} ns; received {self.received}"
+            self.publish_clock(ns)
+            self.spin(0.02)
+            ns += CLOCK_STEP_NS
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def check_received(received: list[tuple[int, int]]) -> None:
+    """Every target once, in order, none before its clock time (start: the first /clock)."""
+    assert [i for i, _ in received] == list(range(N_TARGETS)), received
+    for i, clock_ns in received:
+        assert clock_ns >= scheduled_ns(i, CLOCK_START_NS), (i, clock_ns)
+
+
+# --- the schedule, no ROS ------------------------------------------------------------------
+
+
+def test_default_topics_leave_out_what_the_live_system_publishes() -> None:
+    topics = [
+        "/clock",
+        "target",
+        "/cell/target",
+        "/cell/target_2",
+        "obstacles",
+        "joint_states",
+        "/cell/joint_commands",
+        "reldist/status",
+        "/cell/reldist/markers",
+        "/cell/sim/clearance",
+        "/cell/clock",
+    ]
+    assert default_replay_topics(topics) == sorted(
+        ["target", "/cell/target", "/cell/target_2", "obstacles", "/cell/clock"]
+    )
+    assert is_live_topic("/clock") and not is_live_topic("/cell/clock")
+
+
+def raw(t_ns: int, topic: str = "target") -> RawMessage:
+    return RawMessage(topic, "std_msgs/msg/Float64", t_ns, b"")
+
+
+def test_playback_is_never_early_and_complete() -> None:
+    times = [T0_NS + d for d in (0, 0, 10, 250, 251, 1000)]
+    playback = Playback([raw(t) for t in reversed(times)])  # any order in: sorted by log time
+    start = 7_000
+    out: list[tuple[RawMessage, int]] = []
+    for now in range(start, start + 1200, 37):
+        for m in playback.due(now):
+            assert start + (m.t_ns - T0_NS) <= now  # never early
+            assert now - 37 < start + (m.t_ns - T0_NS) or m.t_ns == T0_NS  # late by < one step
+            out.append((m, now))
+    assert [m.t_ns for m, _ in out] == times
+    assert playback.done
+
+
+def test_playback_loops_and_follows_a_clock_reset() -> None:
+    playback = Playback([raw(T0_NS), raw(T0_NS + 100)], loop=True)
+    assert playback.period_ns == 200  # duration 100 + mean spacing 100
+    got = [m.t_ns - T0_NS for now in range(0, 650, 50) for m in playback.due(now)]
+    assert got == [0, 100, 0, 100, 0, 100, 0]  # passes start at 0, 200, 400, 600
+    assert not playback.done
+
+    reset = Playback([raw(T0_NS), raw(T0_NS + 100), raw(T0_NS + 200)])
+    assert [m.t_ns for m in reset.due(5_000)] == [T0_NS]
+    assert reset.due(5_050) == []
+    assert reset.due(10) == []  # the clock jumped back by 5_040: the schedule moves with it
+    assert [m.t_ns for m in reset.due(60)] == [T0_NS + 100]
+    assert [m.t_ns for m in reset.due(160)] == [T0_NS + 200]
+    assert reset.done
+
+
+def test_load_playback_selects_input_topics(target_bag: Path) -> None:
+    playback = load_playback(target_bag)
+    assert {m.topic for m in playback.messages} == {"target"}
+    assert len(playback.messages) == N_TARGETS
+    with pytest.raises(BagError, match="not in bag"):
+        load_playback(target_bag, ["missing"])
+    write_bag(target_bag.parent / "live_only", [("/clock", mc("rosgraph_msgs/msg/Clock")(clock=stamp(0)), 0)])
+    with pytest.raises(BagError, match="no input topics"):
+        load_playback(target_bag.parent / "live_only")
+
+
+# --- the node ------------------------------------------------------------------------------
+
+
+@pytest.mark.timeout(30)
+def test_replay_node_follows_a_stepped_clock(ctx: Any, target_bag: Path) -> None:
+    from rclpy.parameter import Parameter
+
+    from reldist_ros.nodes.replay_node import ReplayNode
+
+    replay = ReplayNode(
+        context=ctx, namespace="/cell", parameter_overrides=[Parameter("bag", value=str(target_bag))]
+    )
+    driver = ClockDriver(ctx, "/cell/target")
+    driver.executor.add_node(replay)
+    try:
+        assert replay.use_sim_time  # the replay default
+        assert sorted(replay.topic_publishers) == ["target"]
+        publisher = replay.topic_publishers["target"]
+        wait_until(lambda: publisher.get_subscription_count() > 0, 15, "target matched", driver.spin)
+        # The replay's TimeSource subscribes /clock.
+        wait_until(lambda: driver.clock_pub.get_subscription_count() > 0, 15, "/clock matched", driver.spin)
+        driver.spin(0.1)
+        assert replay.published == 0  # no /clock yet: nothing is due
+        driver.step_until(lambda: replay.done and len(driver.received) >= N_TARGETS, limit_ns=10_000_000_000)
+        driver.spin(0.2)
+        assert replay.published == N_TARGETS
+        check_received(driver.received)
+    finally:
+        driver.executor.remove_node(replay)
+        replay.destroy_node()
+        driver.close()
+
+
+@pytest.mark.timeout(30)
+def test_replay_function_on_system_time(ctx: Any, target_bag: Path) -> None:
+    from reldist_ros.nodes.replay_node import replay
+
+    assert replay(target_bag, use_sim_time=False, rate=200.0, context=ctx) == N_TARGETS
+
+
+@pytest.mark.timeout(40)
+def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, target_bag: Path) -> None:
+    driver = ClockDriver(ctx, "/cell/target")
+    try:
+        with running("replay", "-r", "__ns:=/cell", params={"bag": str(target_bag)}) as proc:
+
+            def matched() -> bool:
+                assert proc.returncode is None, proc.output()
+                return (
+                    driver.node.count_publishers("/cell/target") > 0
+                    and driver.clock_pub.get_subscription_count() > 0
+                )
+
+            wait_until(matched, 20, "the replay process to connect", driver.spin)
+            # Discovery is symmetric but not simultaneous: give the replay's side time to match.
+            driver.spin(0.5)
+            driver.step_until(lambda: proc.returncode is not None, limit_ns=20_000_000_000)
+            assert proc.wait(timeout=10.0) == 0, proc.output()
+            output = proc.output()
+        driver.spin(0.2)
+        assert f"replayed {N_TARGETS} messages" in output, output
+        check_received(driver.received)
+    finally:
+        driver.close()
+
+
+@pytest.mark.timeout(30)
+def test_replay_executable_reports_bad_input(domain: int, tmp_path: Path) -> None:
+    with running("replay", params={"bag": str(tmp_path / "nothing")}) as proc:
+        assert proc.wait(timeout=20.0) == 1
+        output = proc.output()
+    assert "no bag at" in output and "Traceback" not in output, output
+
+    (tmp_path / "not_a_bag").mkdir()
+    (tmp_path / "not_a_bag" / "not_a_bag.mcap").write_bytes(b"\x89MCAP0\r\n")
+    with running("replay", params={"bag": str(tmp_path / "not_a_bag")}) as proc:
+        assert proc.wait(timeout=20.0) == 1
+        output = proc.output()
+    assert "recover" in output and "Traceback" not in output, output
+
+    with running("replay", params={"bag": ""}) as proc:
+        assert proc.wait(timeout=20.0) == 1
+        output = proc.output()
+    assert "parameter 'bag' is required" in output and "Traceback" not in output, output
