@@ -453,3 +453,55 @@ def test_record_sigkill_loses_at_most_the_last_second(ctx: Any, tmp_path: Path) 
     assert lost_s < 1.5
     # The recovered bag reads with the independent decoder too.
     assert len(read_independently(bag_dir / "killed.mcap")) == len(values)
+
+
+@pytest.mark.timeout(30)
+def test_record_node_in_process_skips_types_it_cannot_store(
+    ctx: Any, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """nav_msgs/msg/Goals has rclpy type support but is not in rosbags' Jazzy typestore."""
+    import rclpy
+    from nav_msgs.msg import Goals
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import Float64
+
+    from reldist_ros.nodes.record_node import RecordNode
+
+    assert "nav_msgs/msg/Goals" not in jazzy_typestore().fielddefs
+    overrides = [Parameter("output", value=str(tmp_path / "bag")), Parameter("topics", value=["goals", "ok"])]
+    recorder = RecordNode(context=ctx, parameter_overrides=overrides)
+    source = rclpy.create_node("source", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(recorder)
+    executor.add_node(source)
+    try:
+        pub_goals = source.create_publisher(Goals, "goals", 10)
+        pub_ok = source.create_publisher(Float64, "ok", 10)
+
+        def spin_until(condition: Callable[[], bool], what: str) -> None:
+            deadline = time.monotonic() + 10.0
+            while not condition():
+                assert time.monotonic() < deadline, f"timed out waiting for {what}"
+                executor.spin_once(timeout_sec=0.05)
+
+        spin_until(lambda: pub_ok.get_subscription_count() > 0, "/ok subscribed")
+        for i in range(5):
+            pub_ok.publish(Float64(data=float(i)))
+            pub_goals.publish(Goals())
+        spin_until(lambda: recorder.bag.counts.get("/ok") == 5, "5 messages on /ok")
+        executor.spin_once(timeout_sec=0.6)  # another discovery tick: /goals stays unsubscribed
+        assert recorder.recorded_topics == {"/ok": F64}
+        assert pub_goals.get_subscription_count() == 0  # not subscribed at all
+        # The hash rclpy announces for the publisher is the one the bag stores.
+        (info,) = recorder.get_publishers_info_by_topic("/ok")
+        assert f"RIHS01_{info.topic_type_hash.value.hex()}" == jazzy_typestore().hash_rihs01(F64)
+    finally:
+        recorder.close()
+        executor.shutdown()
+        source.destroy_node()
+        recorder.destroy_node()
+    err = capfd.readouterr().err
+    assert "not recording /goals" in err and "not in the ROS 2 Jazzy typestore" in err, err
+    assert "differs" not in err, err
+    assert [m.msg.data for m in read_messages(tmp_path / "bag")] == [0.0, 1.0, 2.0, 3.0, 4.0]
