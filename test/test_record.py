@@ -505,3 +505,26 @@ def test_record_node_in_process_skips_types_it_cannot_store(
     assert "not recording /goals" in err and "not in the ROS 2 Jazzy typestore" in err, err
     assert "differs" not in err, err
     assert [m.msg.data for m in read_messages(tmp_path / "bag")] == [0.0, 1.0, 2.0, 3.0, 4.0]
+
+
+def test_qos_adaptation_and_default_output() -> None:
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rosbags.interfaces import QosDurability, QosReliability
+
+    from reldist_ros.nodes.record_node import adapted_qos, default_output, to_rosbags_qos
+
+    reliable = QoSProfile(depth=10)
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    assert adapted_qos([reliable]).reliability == ReliabilityPolicy.RELIABLE
+    assert adapted_qos([reliable, best_effort]).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert adapted_qos([latched]).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert adapted_qos([latched, reliable]).durability == DurabilityPolicy.VOLATILE
+    stored = to_rosbags_qos(latched)
+    assert (
+        stored.durability == QosDurability.TRANSIENT_LOCAL and stored.reliability == QosReliability.RELIABLE
+    )
+    assert stored.depth == 1
+
+    out = default_output(time.mktime((2024, 5, 23, 14, 5, 9, 0, 0, -1)))
+    assert out == Path.cwd() / "runs" / "reldist_20240523_140509"

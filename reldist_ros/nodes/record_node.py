@@ -244,9 +244,18 @@ def main(args: list[str] | None = None) -> int:
     except ReldistError as err:
         rclpy.logging.get_logger("record").error(str(err))
         code = 1
+    except OSError as err:  # disk full, folder removed, ...
+        rclpy.logging.get_logger("record").error(f"cannot write the bag: {err}")
+        code = 1
     finally:
         if node is not None:
-            node.close()
+            try:
+                node.close()
+            except OSError as err:
+                rclpy.logging.get_logger("record").error(
+                    f"cannot close {node.bag.path}: {err}; reldist_ros.bag.reader.recover() may save it"
+                )
+                code = 1
             node.destroy_node()
         rclpy.try_shutdown()
     return code
