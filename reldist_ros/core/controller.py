@@ -9,7 +9,11 @@ One :meth:`Controller.step` at the measured configuration q:
 
    where (L, l) is c_rest: a quadratic joint-limit cost that grows inside a margin of each
    limit and pushes back towards the range, plus an optional rest posture in the null space;
-3. hard guarantees: a joint that would cross its position limit within one period is fixed
+3. a trust region for the goal edges: a distance is linear along the edge but curves across
+   it (moving sideways by s lengthens it by s^2 / 2d), and the distance rows leave the sideways
+   motion free, so near a goal the step is scaled until no goal point moves sideways more than
+   ``trust_ratio * max(d, trust_floor)`` in one period. Without it the cost chatters;
+4. hard guarantees: a joint that would cross its position limit within one period is fixed
    at the limit and the rest re-solved (at most nv passes); then the whole dq is scaled by
    one factor so that every |dq_i| <= v_max_i (the direction is kept, never clipped per
    joint). A non-finite result becomes a zero command.
@@ -21,11 +25,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.edges import norms
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
@@ -43,6 +50,8 @@ class ControllerParams:
     limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin
     limit_weight: float = 5.0  # weight of the joint-limit cost
     rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
+    trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
+    trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
 
     def validated(self) -> ControllerParams:
         """Self if every value is in range, else InvalidParameter naming the bad one."""
@@ -53,6 +62,8 @@ class ControllerParams:
             "limit_margin": self.limit_margin >= 0,
             "limit_weight": self.limit_weight >= 0,
             "rest_gain": self.rest_gain >= 0,
+            "trust_ratio": self.trust_ratio > 0,
+            "trust_floor": self.trust_floor > 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -79,6 +90,47 @@ class StepResult:
     def cost(self) -> float:
         """||Phi* - Phi||."""
         return self.evaluation.cost
+
+
+# Controller and space parameters under the names the controller node declares (config/*.yaml).
+CORE_DEFAULTS: dict[str, float] = {
+    "gain": 20.0,  # [1/s]
+    "damping": 0.02,
+    "velocity_scale": 1.0,
+    "limit_margin": 0.15,  # [rad]
+    "limit_weight": 5.0,
+    "rest_gain": 0.0,  # [1/s]
+    "trust_ratio": 0.05,
+    "trust_floor": 1e-3,  # [m]
+    "w_safe": 0.5,  # phi*_obs and weight of new obstacle edges (Eq. 18); < w_tip as in Sec. IV-A
+    "obstacle_k": 20.0,  # [1/m]
+    "obstacle_influence": 0.3,  # [m]
+    "obstacle_lookahead": 0.1,  # [s]
+}
+
+
+def controller_params(values: Mapping[str, Any]) -> ControllerParams:
+    """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default)."""
+    v = {**CORE_DEFAULTS, **values}
+    names = [f.name for f in fields(ControllerParams)]
+    return ControllerParams(**{n: float(v[n]) for n in names}).validated()
+
+
+def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) -> Controller:
+    """A space with the robot file's goals and a controller, from CORE_DEFAULTS-named values.
+
+    ``values`` defaults to the robot file's ``controller:`` section; missing keys take
+    CORE_DEFAULTS.
+    """
+    v = {**CORE_DEFAULTS, **(model.spec.controller if values is None else values)}
+    space = RelativeDistanceSpace(
+        model,
+        w_safe=float(v["w_safe"]),
+        obstacle_k=float(v["obstacle_k"]),
+        obstacle_influence=float(v["obstacle_influence"]),
+        obstacle_lookahead=float(v["obstacle_lookahead"]),
+    )
+    return Controller(model, space, controller_params(v))
 
 
 class Controller:
@@ -116,6 +168,7 @@ class Controller:
         state = self.model.compute(q)
         ev = self.space.evaluate(state)
         dq, clamped, scaling = self._solve(q, ev, dt)
+        dq = dq * self._trust_scale(state, ev, dq, dt)
         fault = None
         if not np.all(np.isfinite(dq)):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
@@ -192,6 +245,24 @@ class Controller:
             dq_fixed[over] = np.clip(dq[over], lo[over], hi[over])
         dq = np.clip(dq, lo, hi)  # no-op unless every pass was used; keeps the limits exact
         return dq, int(fixed.sum()), scaling
+
+    def _trust_scale(self, state: PointState, ev: SpaceEvaluation, dq: FloatArray, dt: float) -> float:
+        """Largest factor <= 1 that keeps every goal point inside its trust region."""
+        goals = self.space.goals
+        if goals.point.size == 0:
+            return 1.0
+        jac = state.jacobians[goals.point]  # (G, 3, nv)
+        if goals.attached_rows.size:
+            jac = jac.copy()
+            jac[goals.attached_rows] -= state.jacobians[goals.attached_points]
+        move = jac @ (dq * dt)  # (G, 3) [m] displacement of each goal point (relative if attached)
+        unit = ev.blocks[1].direction
+        assert unit is not None
+        sideways = norms(move - unit * np.einsum("gi,gi->g", move, unit)[:, None])  # (G,) [m]
+        p = self.params
+        allowed = p.trust_ratio * np.maximum(ev.goal_distances, p.trust_floor)
+        worst = float(np.max(sideways / allowed))
+        return 1.0 if worst <= 1.0 else 1.0 / worst
 
     def _limit_cost(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Diagonal Hessian (nv,) and gradient (nv,) of the joint-limit cost (c_rest)."""

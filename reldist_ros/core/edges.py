@@ -18,7 +18,7 @@ value is exact, the Jacobian row is 0 and nothing becomes NaN.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +49,7 @@ class EdgeBlock:
     distance: FloatArray  # (n,) [m] d of each edge
     jacobian: FloatArray  # (n, nv) dPhi/dq
     active: npt.NDArray[np.bool_] | None = None  # (n,) None = all active
+    direction: FloatArray | None = None  # (n, 3) unit vectors p_j - p_l (goal edges), 0 if d = 0
 
     @property
     def size(self) -> int:
@@ -105,18 +106,19 @@ class GoalEdges:
     weight: FloatArray  # (n,)
     k: FloatArray  # (n,) [1/m]
     desired: FloatArray  # (n,) phi*_goal
+    attached_rows: IntArray = field(init=False)  # rows whose goal vertex is a robot point
+    attached_points: IntArray = field(init=False)  # ... and that robot point
 
     def __post_init__(self) -> None:
         """Precompute the rows whose goal vertex is a robot point."""
         rows = np.nonzero(self.attach >= 0)[0]
-        object.__setattr__(self, "_attached_rows", rows)
-        object.__setattr__(self, "_attached_points", self.attach[rows])
+        object.__setattr__(self, "attached_rows", rows)
+        object.__setattr__(self, "attached_points", self.attach[rows])
 
     def evaluate(self, state: PointState, world_goals: FloatArray) -> EdgeBlock:
         """The block at ``state``; ``world_goals`` (n, 3) [m] is used where attach < 0."""
         pos, jac = state.positions, state.jacobians
-        att_rows: IntArray = self._attached_rows  # type: ignore[attr-defined]
-        att_points: IntArray = self._attached_points  # type: ignore[attr-defined]
+        att_rows, att_points = self.attached_rows, self.attached_points
         goal_pos = world_goals
         if att_rows.size:
             goal_pos = world_goals.copy()
@@ -124,12 +126,13 @@ class GoalEdges:
         diff = pos[self.point] - goal_pos
         d = norms(diff)
         e = np.exp(-self.k * d)
+        unit = diff / np.maximum(d, EPS_DISTANCE)[:, None]
         # Eq. 12-13: dphi/dq = w k exp(-k d) (p_j - p_l) . (J_j - J_l) / d
-        coef = diff * (self.weight * self.k * e / np.maximum(d, EPS_DISTANCE))[:, None]
+        coef = unit * (self.weight * self.k * e)[:, None]
         rows = np.einsum("ni,nik->nk", coef, jac[self.point])
         if att_rows.size:
             rows[att_rows] -= np.einsum("ni,nik->nk", coef[att_rows], jac[att_points])
-        return EdgeBlock(KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows)
+        return EdgeBlock(KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows, direction=unit)
 
 
 @dataclass(frozen=True)

@@ -40,25 +40,16 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
-from reldist_ros.core.controller import Controller, ControllerParams, StepResult
+from reldist_ros.core.controller import CORE_DEFAULTS, StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.space import RelativeDistanceSpace, validate_obstacle_params
+from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
 from reldist_ros.nodes.inputs import JointStateMapper, markers_to_updates, pose_to_arrays
 
 DEFAULTS: dict[str, Any] = {
+    **CORE_DEFAULTS,  # gains and obstacle-edge parameters of the core (see core/controller.py)
     "rate": 500.0,  # [Hz] control rate
-    "gain": 20.0,  # [1/s]
-    "damping": 0.02,
-    "velocity_scale": 1.0,
-    "limit_margin": 0.15,  # [rad]
-    "limit_weight": 5.0,
-    "rest_gain": 0.0,  # [1/s]
-    "w_safe": 1.0,  # phi*_obs (and weight) of new obstacle edges, Eq. 18
-    "obstacle_k": 20.0,  # [1/m]
-    "obstacle_influence": 0.3,  # [m]
-    "obstacle_lookahead": 0.1,  # [s]
     "obstacle_timeout": 1.0,  # [s] 0 = obstacles never time out
     "state_timeout": 0.1,  # [s]
     "world_frame": "world",
@@ -97,18 +88,6 @@ COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
 }
 
 
-def controller_params(p: dict[str, Any]) -> ControllerParams:
-    """ControllerParams from the node's parameter values (validated)."""
-    return ControllerParams(
-        gain=float(p["gain"]),
-        damping=float(p["damping"]),
-        velocity_scale=float(p["velocity_scale"]),
-        limit_margin=float(p["limit_margin"]),
-        limit_weight=float(p["limit_weight"]),
-        rest_gain=float(p["rest_gain"]),
-    ).validated()
-
-
 class ControllerNode(Node):
     """Relative-distance-space controller for one robot."""
 
@@ -123,14 +102,8 @@ class ControllerNode(Node):
             )
         self._check_rates(self.p)
         self.model = RobotModel(self.spec)
-        self.space = RelativeDistanceSpace(
-            self.model,
-            w_safe=float(self.p["w_safe"]),
-            obstacle_k=float(self.p["obstacle_k"]),
-            obstacle_influence=float(self.p["obstacle_influence"]),
-            obstacle_lookahead=float(self.p["obstacle_lookahead"]),
-        )
-        self.ctrl = Controller(self.model, self.space, controller_params(self.p))
+        self.ctrl = make_controller(self.model, self.p)
+        self.space = self.ctrl.space
         self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
         self.tip_goal = self.space.goal_index(self.spec.report.tip_goal) if self.spec.goals else None
 
