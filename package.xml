@@ -30,6 +30,7 @@
   <exec_depend>example-robot-data</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-mcap-ros2-support-pip</test_depend>
 
   <export>

@@ -1,10 +1,20 @@
 """Build script of the reldist_ros ament_python package."""
 
-from glob import glob
+import os
 
 from setuptools import find_packages, setup
 
 PACKAGE = "reldist_ros"
+
+
+def tree(src: str) -> list[tuple[str, list[str]]]:
+    """data_files entries that install every file under src/ to share/<pkg>/src/, keeping subfolders."""
+    return [
+        (os.path.join("share", PACKAGE, d), [os.path.join(d, f) for f in sorted(fs)])
+        for d, _, fs in sorted(os.walk(src))
+        if fs
+    ]
+
 
 EXECUTABLES = {
     "sim": "reldist_ros.nodes.sim_node:main",
@@ -25,9 +35,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
-        (f"share/{PACKAGE}/urdf", glob("urdf/*")),
-        (f"share/{PACKAGE}/bags", glob("bags/*.mcap") + glob("bags/*.yaml")),
+        *tree("config"),
+        *tree("urdf"),
+        *tree("bags"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -35,6 +45,5 @@ setup(
     maintainer_email="reldist-ros@example.com",
     description="Real-time motion adaptation in relative distance space for ROS 2 Jazzy.",
     license="BSD-3-Clause",
-    tests_require=["pytest"],
     entry_points={"console_scripts": [f"{name} = {target}" for name, target in EXECUTABLES.items()]},
 )
