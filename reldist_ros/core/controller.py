@@ -32,7 +32,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core.edges import norms
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
@@ -153,62 +152,59 @@ class Controller:
         self._set_margins()
 
     def _set_margins(self) -> None:
-        margin = self.params.limit_margin if self.params.limit_weight > 0 else 0.0
+        p = self.params
+        margin = p.limit_margin if p.limit_weight > 0 else 0.0
         self._margin_lo = self.model.q_lower + margin
         self._margin_hi = self.model.q_upper - margin
+        self._damping2 = p.damping**2
+        self._inv_v_max = 1.0 / (self.model.v_max * p.velocity_scale)
+        self._trust_ratio = p.trust_ratio
 
     def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
         """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
         t0 = time.perf_counter()
         q = np.asarray(q, dtype=float)
-        if q.shape != (self.model.nv,) or not np.all(np.isfinite(q)):
-            raise InvalidInput(f"configuration must be {self.model.nv} finite numbers, got {q.tolist()}")
+        model = self.model
+        if q.shape != (model.nv,) or not math.isfinite(q @ q):
+            raise InvalidInput(f"configuration must be {model.nv} finite numbers, got {q.tolist()}")
         if not (dt > 0 and math.isfinite(dt)):
             raise InvalidInput(f"period dt must be > 0, got {dt}")
-        state = self.model.compute(q)
+        state = model.compute(q)
         ev = self.space.evaluate(state)
         dq, clamped, scaling = self._solve(q, ev, dt)
-        dq = dq * self._trust_scale(state, ev, dq, dt)
+        trust = self._trust_scale(ev, dq, dt)
+        if trust < 1.0:
+            dq *= trust
         fault = None
-        if not np.all(np.isfinite(dq)):
+        if not math.isfinite(dq @ dq):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
-        q_cmd = np.clip(q + dq * dt, self.model.q_lower, self.model.q_upper)
-        return StepResult(
-            q=q,
-            dq=dq,
-            q_cmd=q_cmd,
-            evaluation=ev,
-            state=state,
-            velocity_scaling=scaling,
-            clamped_joints=clamped,
-            fault=fault,
-            compute_time=time.perf_counter() - t0,
-        )
+        q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)
+        return StepResult(q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0)
 
     def _solve(self, q: FloatArray, ev: SpaceEvaluation, dt: float) -> tuple[FloatArray, int, float]:
         p = self.params
         model = self.model
         jac = ev.jacobian  # (X, nv)
         hess = jac.T @ jac  # (nv, nv)
+        hess[self._diag] += self._damping2
         grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,)
-        diag = np.full(model.nv, p.damping**2)
-        near = (q < self._margin_lo) | (q > self._margin_hi)
-        if near.any():  # c_rest: quadratic joint-limit barrier inside the margin
-            lim_h, lim_g = self._limit_cost(q)
-            diag += lim_h
-            grad = grad + lim_g
-        hess[self._diag] += diag
-        v_max = model.v_max * p.velocity_scale
-        dq = p.gain * np.linalg.solve(hess, grad)
+        if ((q < self._margin_lo) | (q > self._margin_hi)).any():
+            lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
+            hess[self._diag] += lim_h
+            grad += lim_g
+        dq = np.linalg.solve(hess, grad)
+        dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
-        ratio = float(np.max(np.abs(dq) / v_max))
-        scaling = 1.0 if ratio <= 1.0 else 1.0 / ratio
-        dq *= scaling
+        ratio = (np.abs(dq) * self._inv_v_max).max()
+        scaling = 1.0
+        if ratio > 1.0:  # one factor for all joints keeps the direction (velocity limits)
+            scaling = 1.0 / float(ratio)
+            dq *= scaling
         q_next = q + dq * dt
-        if np.all(q_next >= model.q_lower) and np.all(q_next <= model.q_upper):
+        if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
             return dq, 0, scaling  # the common case: no position limit in reach this step
-        return self._solve_clamped(q, hess, grad, jac, v_max, dt)
+        return self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
 
     def _solve_clamped(
         self, q: FloatArray, hess: FloatArray, grad: FloatArray, jac: FloatArray, v_max: FloatArray, dt: float
@@ -246,23 +242,18 @@ class Controller:
         dq = np.clip(dq, lo, hi)  # no-op unless every pass was used; keeps the limits exact
         return dq, int(fixed.sum()), scaling
 
-    def _trust_scale(self, state: PointState, ev: SpaceEvaluation, dq: FloatArray, dt: float) -> float:
+    def _trust_scale(self, ev: SpaceEvaluation, dq: FloatArray, dt: float) -> float:
         """Largest factor <= 1 that keeps every goal point inside its trust region."""
-        goals = self.space.goals
-        if goals.point.size == 0:
+        goal = ev.blocks[1]
+        if goal.size == 0:
             return 1.0
-        jac = state.jacobians[goals.point]  # (G, 3, nv)
-        if goals.attached_rows.size:
-            jac = jac.copy()
-            jac[goals.attached_rows] -= state.jacobians[goals.attached_points]
-        move = jac @ (dq * dt)  # (G, 3) [m] displacement of each goal point (relative if attached)
-        unit = ev.blocks[1].direction
-        assert unit is not None
-        sideways = norms(move - unit * np.einsum("gi,gi->g", move, unit)[:, None])  # (G,) [m]
-        p = self.params
-        allowed = p.trust_ratio * np.maximum(ev.goal_distances, p.trust_floor)
-        worst = float(np.max(sideways / allowed))
-        return 1.0 if worst <= 1.0 else 1.0 / worst
+        assert goal.direction is not None and goal.point_jacobian is not None
+        move = goal.point_jacobian @ (dq * dt)  # (G, 3) [m] of each goal point (relative if attached)
+        along = np.einsum("gi,gi->g", move, goal.direction)
+        sideways2 = np.einsum("gi,gi->g", move, move) - along * along  # (G,) [m^2]
+        allowed = self._trust_ratio * np.maximum(goal.distance, self.params.trust_floor)
+        worst = (sideways2 / (allowed * allowed)).max()
+        return 1.0 if worst <= 1.0 else 1.0 / math.sqrt(float(worst))
 
     def _limit_cost(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Diagonal Hessian (nv,) and gradient (nv,) of the joint-limit cost (c_rest)."""

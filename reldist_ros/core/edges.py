@@ -50,11 +50,12 @@ class EdgeBlock:
     jacobian: FloatArray  # (n, nv) dPhi/dq
     active: npt.NDArray[np.bool_] | None = None  # (n,) None = all active
     direction: FloatArray | None = None  # (n, 3) unit vectors p_j - p_l (goal edges), 0 if d = 0
+    point_jacobian: FloatArray | None = None  # (n, 3, nv) J_j - J_l of the two ends (goal edges)
 
     @property
     def size(self) -> int:
         """Number of edges in the block (active or not)."""
-        return int(self.phi.shape[0])
+        return self.phi.shape[0]
 
     @property
     def active_count(self) -> int:
@@ -69,8 +70,10 @@ def empty_block(kind: str, nv: int) -> EdgeBlock:
 
 
 def norms(diff: FloatArray) -> FloatArray:
-    """Euclidean norms over the last axis."""
-    return np.sqrt(np.einsum("...i,...i->...", diff, diff))
+    """Euclidean norms over the last axis of an (n, 3) or (m, n, 3) array."""
+    if diff.ndim == 2:
+        return np.sqrt(np.einsum("ni,ni->n", diff, diff))
+    return np.sqrt(np.einsum("mni,mni->mn", diff, diff))
 
 
 @dataclass(frozen=True)
@@ -127,12 +130,14 @@ class GoalEdges:
         d = norms(diff)
         e = np.exp(-self.k * d)
         unit = diff / np.maximum(d, EPS_DISTANCE)[:, None]
-        # Eq. 12-13: dphi/dq = w k exp(-k d) (p_j - p_l) . (J_j - J_l) / d
-        coef = unit * (self.weight * self.k * e)[:, None]
-        rows = np.einsum("ni,nik->nk", coef, jac[self.point])
+        jrel = jac[self.point]  # (n, 3, nv) J_j - J_l
         if att_rows.size:
-            rows[att_rows] -= np.einsum("ni,nik->nk", coef[att_rows], jac[att_points])
-        return EdgeBlock(KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows, direction=unit)
+            jrel[att_rows] -= jac[att_points]
+        # Eq. 12-13: dphi/dq = w k exp(-k d) (p_j - p_l) . (J_j - J_l) / d
+        rows = np.einsum("ni,nik->nk", unit * (self.weight * self.k * e)[:, None], jrel)
+        return EdgeBlock(
+            KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows, direction=unit, point_jacobian=jrel
+        )
 
 
 @dataclass(frozen=True)
@@ -148,6 +153,14 @@ class ObstacleEdges:
     k: float  # [1/m]
     influence: float  # [m] an edge is active while its surface distance is below this
     lookahead: float  # [s] also use the obstacle centre predicted this far ahead
+    rows_of: slice | IntArray = field(init=False)  # how to take the collision points' rows
+
+    def __post_init__(self) -> None:
+        """Take the collision points by a slice (a view, no copy) when they are contiguous."""
+        pts = self.points
+        contiguous = pts.size > 0 and bool(np.all(np.diff(pts) == 1))
+        object.__setattr__(self, "rows_of", slice(int(pts[0]), int(pts[-1]) + 1) if contiguous else pts)
+        object.__setattr__(self, "_radii_col", self.radii[:, None])
 
     def evaluate(
         self,
@@ -166,7 +179,8 @@ class ObstacleEdges:
         nv = state.jacobians.shape[2]
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
             return empty_block(KIND_OBSTACLE, nv)
-        diff = state.positions[self.points][:, None, :] - centres[None, :, :]  # (Mc, E, 3)
+        rows_of = self.rows_of
+        diff = state.positions[rows_of][:, None, :] - centres  # (Mc, E, 3)
         centre_dist = norms(diff)  # (Mc, E)
         if self.lookahead > 0.0 and velocities is not None:
             diff_ahead = diff - self.lookahead * velocities[None, :, :]
@@ -174,19 +188,18 @@ class ObstacleEdges:
             ahead = dist_ahead < centre_dist
             diff = np.where(ahead[:, :, None], diff_ahead, diff)
             centre_dist = np.minimum(dist_ahead, centre_dist)
-        surface = centre_dist - (self.radii[:, None] + radii[None, :])
+        surface = centre_dist - self._radii_col - radii  # (Mc, E) [m]
         active = surface < self.influence
-        e = np.exp(-self.k * surface)
-        w = w_safe[None, :]
-        # Eq. 12-13 on the surface distance (radii are constant); inactive pairs get 0.
-        scale = (w * self.k) * e * active / np.maximum(centre_dist, EPS_DISTANCE)
-        rows = (diff * scale[:, :, None]) @ state.jacobians[self.points]  # (Mc, E, nv)
-        phi = np.where(active, w * (1.0 - e), w)
+        e = np.exp(surface * -self.k)
+        e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
+        # Eq. 12-13 on the surface distance (radii are constant).
+        scale = e * (w_safe * self.k) / np.maximum(centre_dist, EPS_DISTANCE)
+        rows = (diff * scale[:, :, None]) @ state.jacobians[rows_of]  # (Mc, E, nv)
         n = surface.size
         return EdgeBlock(
             KIND_OBSTACLE,
-            phi.reshape(n),
-            np.broadcast_to(w, surface.shape).reshape(n),
+            (w_safe - w_safe * e).reshape(n),
+            (w_safe + 0.0 * surface).reshape(n),  # phi* = w_safe (Eq. 18), one per pair
             surface.reshape(n),
             rows.reshape(n, nv),
             active.reshape(n),

@@ -119,6 +119,7 @@ class RobotModel:
                 support[i, inv[model.joints[jid].idx_v]] = 1.0
         self._support = support[:, None, :]  # (M, 1, nv)
         self._q_model = np.zeros(self.nv)
+        self._identity = bool(np.all(self._perm == np.arange(self.nv)))
 
     @property
     def num_points(self) -> int:
@@ -131,22 +132,24 @@ class RobotModel:
 
     def compute(self, q: npt.ArrayLike) -> PointState:
         """Positions (M, 3) and Jacobians (M, 3, nv) of all points at ``q`` (command order)."""
-        q = np.asarray(q, dtype=float)
+        q = np.array(q, dtype=float)  # a copy: the state keeps its own q
         if q.shape != (self.nv,):
             raise ValueError(f"q must have shape ({self.nv},), got {q.shape}")
-        qm = self._q_model
-        qm[self._perm] = q
-        pin.computeJointJacobians(self.model, self.data, qm)
+        if self._identity:
+            pin.computeJointJacobians(self.model, self.data, q)
+            jac6 = self.data.J  # (6, nv)
+        else:
+            qm = self._q_model
+            qm[self._perm] = q
+            pin.computeJointJacobians(self.model, self.data, qm)
+            jac6 = self.data.J[:, self._perm]  # (6, nv), command order
         placements = np.array([x.homogeneous for x in self.data.oMi.tolist()])  # (njoints, 4, 4)
         positions = (placements[self._parents] @ self._offsets_h)[:, :3, 0]  # (M, 3)
-        jac6 = self.data.J[:, self._perm]  # (6, nv), command order
         skew = (positions @ _SKEW_MAP).reshape(-1, 3, 3)  # (M, 3, 3) [p]x
         # v_p = v + omega x p = v - [p]x omega
         jacobians = (jac6[:3] - skew @ jac6[3:]) * self._support  # (M, 3, nv)
         positions.flags.writeable = False
         jacobians.flags.writeable = False
-        q = q.copy()
-        q.flags.writeable = False
         return PointState(q=q, positions=positions, jacobians=jacobians)
 
     def frame_placement(self, q: npt.ArrayLike, frame: str) -> FloatArray:

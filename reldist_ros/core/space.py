@@ -358,9 +358,12 @@ class RelativeDistanceSpace:
         goal = self.goals.evaluate(state, self.world_goals) if self.goals.point.size else self._empty_goal
         obs = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
         blocks = (link, goal, obs)
-        used = [b for b in blocks if b.size]
-        if len(used) == 1:
-            phi, phi_star, jac = used[0].phi, used[0].phi_star, used[0].jacobian
+        if not link.size and not obs.size:
+            phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
+        elif not link.size:
+            phi = np.concatenate((goal.phi, obs.phi))
+            phi_star = np.concatenate((goal.phi_star, obs.phi_star))
+            jac = np.concatenate((goal.jacobian, obs.jacobian))
         else:
             phi = np.concatenate([b.phi for b in blocks])
             phi_star = np.concatenate([b.phi_star for b in blocks])

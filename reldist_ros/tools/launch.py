@@ -1,6 +1,8 @@
 """Run the package's executables as separate processes, found the way ``ros2 run`` finds them.
 
-    from procs import launched
+Used by the ``demo`` executable (there is no ``launch`` package here) and by the tests::
+
+    from reldist_ros.tools.launch import launched
 
     with launched("controller", params={"robot": "lwr"}) as controller:
         controller.wait_for("ready", timeout=20.0)

@@ -1,0 +1,134 @@
+"""The scenario node: publishes a paper experiment's targets and obstacles on sim time.
+
+Parameters: ``scenario`` (see :mod:`reldist_ros.scenarios`), ``seed``, ``rate`` [Hz] of the
+publications on the node clock, ``world_frame``. Run it with ``use_sim_time:=true`` next to
+the lock-step simulator: scenario time t is the node clock minus its first reading, the scene
+is published whenever the clock passes a multiple of 1/rate, and also every 0.2 s of wall
+time while the clock stands still (so that the controller gets its first target while the
+lock-step simulator waits for the first command). At the end (t >= duration) it deletes its
+obstacles and exits with code 0.
+
+Topics: one PoseStamped per target of the robot file (``target``), ``obstacles``
+(MarkerArray: ADD for the spheres present, DELETE for the ones that left).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Hashable
+from typing import Any
+
+from geometry_msgs.msg import PoseStamped
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from reldist_ros.core.config import load_robot
+from reldist_ros.core.exceptions import ConfigError
+from reldist_ros.nodes.common import run_node
+from reldist_ros.scenarios import NAMES, Scene, load_scenario
+
+REPUBLISH_PERIOD = 0.2  # [s wall] while the sim clock stands still
+OBSTACLE_COLOUR = ColorRGBA(r=0.9, g=0.5, b=0.2, a=0.8)
+
+
+class ScenarioNode(Node):
+    """Streams one scenario's scene on its topics until the scenario ends."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Declare the parameters and start streaming."""
+        super().__init__("reldist_scenario", **kwargs)
+        name = str(self.declare_parameter("scenario", "lwr_s4_unexpected").value)
+        seed = int(self.declare_parameter("seed", 0).value)
+        rate = float(self.declare_parameter("rate", 50.0).value)
+        self.world_frame = str(self.declare_parameter("world_frame", "world").value)
+        if not 0 < rate <= 1000:
+            raise ConfigError(f"rate={rate} must be in (0, 1000] Hz")
+        if name not in NAMES:
+            raise ConfigError(f"unknown scenario {name!r}; scenarios are {sorted(NAMES)}")
+        self.spec = load_robot(NAMES[name])
+        self.scenario = load_scenario(name, seed, self.spec)
+        qos = QoSProfile(depth=10)
+        self._target_pubs = {
+            t.name: self.create_publisher(PoseStamped, t.topic, qos) for t in self.spec.targets
+        }
+        self._obstacle_pub = self.create_publisher(MarkerArray, "obstacles", qos)
+        self._present: set[Hashable] = set()
+        self._t0: int | None = None  # node-clock ns of scenario time 0
+        self._last_ns: int | None = None
+        self._last_wall = 0.0
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0 / rate, self._on_tick)
+        self.create_timer(REPUBLISH_PERIOD / 2, self._on_wall, clock=self._wall)
+        self.get_logger().info(
+            f"scenario {name} (seed {seed}): {self.scenario.description}; {self.scenario.duration:.1f} s"
+        )
+
+    def _on_tick(self) -> None:
+        self._publish_now()
+
+    def _on_wall(self) -> None:
+        wall = self._wall.now().nanoseconds * 1e-9
+        if wall - self._last_wall >= REPUBLISH_PERIOD:
+            self._publish_now(force=True)
+
+    def _publish_now(self, force: bool = False) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self._t0 is None:
+            self._t0 = now
+        if now == self._last_ns and not force:
+            return
+        self._last_ns = now
+        self._last_wall = self._wall.now().nanoseconds * 1e-9
+        t = (now - self._t0) * 1e-9
+        if t >= self.scenario.duration:
+            self._finish()
+            return
+        self._publish(self.scenario.scene(t))
+
+    def _publish(self, scene: Scene) -> None:
+        stamp = self.get_clock().now().to_msg()
+        for name, (p, q) in scene.targets.items():
+            msg = PoseStamped()
+            msg.header.frame_id, msg.header.stamp = self.world_frame, stamp
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = q
+            self._target_pubs[name].publish(msg)
+        markers = MarkerArray()
+        for key, (c, r) in scene.obstacles.items():
+            m = self._marker(key, Marker.ADD, stamp)
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = c
+            m.scale.x = m.scale.y = m.scale.z = 2.0 * r
+            markers.markers.append(m)
+        for key in self._present - set(scene.obstacles):
+            markers.markers.append(self._marker(key, Marker.DELETE, stamp))
+        self._present = set(scene.obstacles)
+        if markers.markers:
+            self._obstacle_pub.publish(markers)
+
+    def _marker(self, key: Hashable, action: int, stamp: Any) -> Marker:
+        ns, i = key  # type: ignore[misc]
+        m = Marker(ns=str(ns), id=int(i), type=Marker.SPHERE, action=action, color=OBSTACLE_COLOUR)
+        m.header.frame_id, m.header.stamp = self.world_frame, stamp
+        m.pose.orientation.w = 1.0
+        return m
+
+    def _finish(self) -> None:
+        if self._present:
+            end = Marker(action=Marker.DELETEALL)
+            end.header.frame_id = self.world_frame
+            self._obstacle_pub.publish(MarkerArray(markers=[end]))
+        self.get_logger().info(f"scenario {self.scenario.name} finished after {self.scenario.duration:.1f} s")
+        self.context.try_shutdown()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the ``scenario`` executable."""
+    return run_node(ScenarioNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

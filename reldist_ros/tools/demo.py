@@ -1,0 +1,283 @@
+"""The demo: sim + controller + scenario (or a bag replay) + recorder, then the report.
+
+    demo                                   # lwr_s4_unexpected, lock-step sim time
+    demo --scenario baxter_s3_moving_cup
+    demo --replay bags/lwr_s2_moving       # drive the system from a recorded input bag
+    demo --realtime                        # wall-clock sim instead of lock-step
+
+It starts each executable as its own process, found where ``ros2 run`` finds it
+(<prefix>/lib/reldist_ros/), with its own ROS_DOMAIN_ID (unless one is set) and
+localhost-only discovery; prints progress (sim time, tip error, clearance) while the
+scenario runs; stops everything when the scenario (or replay) ends; closes the bag; prints
+the report and where the bag and the plots are. There is no ``launch`` package here, so this
+is the launch file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from reldist_ros.scenarios import NAMES, load_scenario
+from reldist_ros.tools.launch import Launched, ros_command
+
+INPUT_TOPICS = ("target", "obstacles")
+RUN_TOPICS = (
+    "joint_states",
+    "joint_commands",
+    "target",
+    "obstacles",
+    "reldist/status",
+    "sim/clearance",
+    "/clock",
+)
+START_GRACE = 2.0  # [s wall] for the recorder to discover the topics before the scenario starts
+
+
+@dataclass
+class Run:
+    """One system run: what was started and where it recorded."""
+
+    bag: Path
+    robot: str
+    procs: dict[str, Launched] = field(default_factory=dict)
+    wall_time: float = 0.0  # [s]
+    ok: bool = False
+
+    def output(self, name: str) -> str:
+        """Output of process ``name`` (for error messages)."""
+        p = self.procs.get(name)
+        return p.output() if p else ""
+
+
+def default_output(label: str) -> Path:
+    """runs/<label>_<YYYYmmdd_HHMMSS> under the current directory."""
+    return Path("runs") / f"{label}_{datetime.now().strftime('%Y%m%d_%H%M%S')}"
+
+
+def isolated_env(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment for the children: localhost-only DDS and a domain of their own."""
+    out = dict(os.environ)
+    out.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 101))
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    out.setdefault("PYTHONUNBUFFERED", "1")
+    if env:
+        out.update(env)
+    return out
+
+
+def run_system(
+    robot: str,
+    bag: Path,
+    *,
+    scenario: str | None = None,
+    replay: Path | None = None,
+    realtime: bool = False,
+    topics: Sequence[str] = RUN_TOPICS,
+    controller_params: Mapping[str, Any] | None = None,
+    sim_params: Mapping[str, Any] | None = None,
+    env: Mapping[str, str] | None = None,
+    timeout: float = 300.0,
+    progress: Callable[[str], None] | None = None,
+) -> Run:
+    """Run sim + controller + (scenario | replay) + record until the input stream ends.
+
+    Returns the :class:`Run`; ``run.ok`` is False if the input did not end by itself within
+    ``timeout`` wall seconds or a process died.
+    """
+    if (scenario is None) == (replay is None):
+        raise ValueError("give exactly one of scenario or replay")
+    bag = Path(bag)
+    if bag.exists():
+        raise FileExistsError(f"output {bag} exists; not overwriting it")
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    env = isolated_env(env)
+    sim_time = not realtime
+    run = Run(bag=bag, robot=robot)
+    t_start = time.monotonic()
+
+    def start(name: str, exe: str, params: Mapping[str, Any]) -> None:
+        run.procs[name] = Launched(ros_command(exe, params=params), env=env)
+
+    try:
+        start("record", "record", {"topics": list(topics), "output": str(bag), "use_sim_time": sim_time})
+        start("sim", "sim", {"robot": robot, "lockstep": sim_time, **(sim_params or {})})
+        start(
+            "controller",
+            "controller",
+            {"robot": robot, "use_sim_time": sim_time, **(controller_params or {})},
+        )
+        time.sleep(START_GRACE)
+        if scenario is not None:
+            start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
+        else:
+            start("input", "replay", {"bag": str(replay), "use_sim_time": sim_time})
+        monitor = Monitor(env, sim_time) if progress else None
+        deadline = time.monotonic() + timeout
+        last = 0.0
+        while run.procs["input"].returncode is None:
+            dead = [n for n, p in run.procs.items() if n != "input" and p.returncode is not None]
+            if dead or time.monotonic() > deadline:
+                break
+            if monitor is not None and progress is not None and time.monotonic() - last >= 1.0:
+                last = time.monotonic()
+                progress(monitor.line())
+            time.sleep(0.05)
+        if monitor is not None:
+            monitor.close()
+        run.ok = run.procs["input"].returncode == 0
+    finally:
+        # The recorder first, so that it closes the bag while the others still publish.
+        for name in ("input", "record", "controller", "sim"):
+            if name in run.procs:
+                run.procs[name].stop(timeout=10.0)
+        run.wall_time = time.monotonic() - t_start
+    return run
+
+
+class Monitor:
+    """A small in-process node that listens to the run for the progress line."""
+
+    def __init__(self, env: Mapping[str, str], sim_time: bool) -> None:
+        """Start a node on its own context and thread, in the children's domain."""
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64
+
+        os.environ["ROS_DOMAIN_ID"] = env["ROS_DOMAIN_ID"]
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self._rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("reldist_demo_monitor", context=self.context)
+        if sim_time:
+            self.node.set_parameters([rclpy.parameter.Parameter("use_sim_time", value=True)])
+        self.status: dict[str, str] = {}
+        self.min_clearance = math.inf
+        self.clearance = math.inf
+        self.node.create_subscription(DiagnosticArray, "reldist/status", self._on_status, 10)
+        self.node.create_subscription(Float64, "sim/clearance", self._on_clearance, 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = False
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop:
+            self.executor.spin_once(timeout_sec=0.1)
+
+    def _on_status(self, msg: Any) -> None:
+        if msg.status:
+            self.status = {kv.key: kv.value for kv in msg.status[0].values}
+
+    def _on_clearance(self, msg: Any) -> None:
+        self.clearance = msg.data
+        self.min_clearance = min(self.min_clearance, msg.data)
+
+    def line(self) -> str:
+        """One progress line."""
+        t = self.node.get_clock().now().nanoseconds * 1e-9
+        s = self.status
+        tip = float(s.get("goal_error_m", "nan")) * 1e3
+        clear = "none" if math.isinf(self.clearance) else f"{self.clearance * 1e3:6.1f} mm"
+        return (
+            f"t = {t:6.2f} s  tip error {tip:7.2f} mm  clearance {clear}  "
+            f"obstacles {s.get('obstacles', '?'):>2}  edges(obs) {s.get('edges_obstacle', '?'):>3}  "
+            f"step {float(s.get('step_time_us', 'nan')):6.0f} us"
+        )
+
+    def close(self) -> None:
+        """Stop the thread and the node."""
+        self._stop = True
+        self._thread.join(timeout=2.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def _ros_params(argv: Sequence[str]) -> dict[str, str]:
+    """``-p name:=value`` pairs after ``--ros-args`` (what ros2 run passes on)."""
+    out: dict[str, str] = {}
+    if "--ros-args" in argv:
+        rest = list(argv[list(argv).index("--ros-args") + 1 :])
+        for i, a in enumerate(rest):
+            if a == "-p" and i + 1 < len(rest) and ":=" in rest[i + 1]:
+                k, v = rest[i + 1].split(":=", 1)
+                out[k] = v
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``demo`` executable."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros = _ros_params(argv)
+    plain = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scenario", default=ros.get("scenario", "lwr_s4_unexpected"), help=f"one of {sorted(NAMES)}"
+    )
+    parser.add_argument(
+        "--replay", type=Path, default=ros.get("replay"), help="an input bag to replay instead"
+    )
+    parser.add_argument("--robot", default=ros.get("robot"), help="robot (default: the scenario's)")
+    parser.add_argument(
+        "--output", type=Path, default=ros.get("output"), help="bag folder (default runs/<name>_<time>)"
+    )
+    parser.add_argument(
+        "--realtime", action="store_true", help="wall-clock sim instead of lock-step sim time"
+    )
+    parser.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+    args = parser.parse_args(plain)
+
+    if args.replay is not None:
+        label = Path(args.replay).name
+        robot = args.robot or NAMES.get(label, "lwr")
+        scenario = None
+    else:
+        if args.scenario not in NAMES:
+            print(
+                f"error: unknown scenario {args.scenario!r}; scenarios are {sorted(NAMES)}", file=sys.stderr
+            )
+            return 2
+        label, scenario = args.scenario, args.scenario
+        robot = args.robot or NAMES[scenario]
+        sc = load_scenario(scenario)
+        print(f"demo: {scenario} on {robot}: {sc.description} ({sc.duration:.0f} s of sim time)")
+    bag = args.output or default_output(label)
+    print(f"demo: recording to {bag}; {'real time' if args.realtime else 'lock-step sim time'}")
+    try:
+        run = run_system(
+            robot,
+            bag,
+            scenario=scenario,
+            replay=args.replay,
+            realtime=args.realtime,
+            timeout=args.timeout,
+            progress=lambda line: print(f"demo: {line}", flush=True),
+        )
+    except FileExistsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not run.ok:
+        for name, p in run.procs.items():
+            print(f"--- {name} (exit {p.returncode}) ---\n{p.output()[-3000:]}", file=sys.stderr)
+        print("error: the run did not finish", file=sys.stderr)
+        return 1
+    print(f"demo: finished in {run.wall_time:.1f} s wall; bag {run.bag}")
+    from reldist_ros.tools import report
+
+    return report.main([str(run.bag)])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,833 @@
+"""Reproduce Figs. 8 and 10: tip error, orientation offset and clearance of recorded runs.
+
+A run is a bag recorded from the controller and the simulator (topics relative to one
+namespace: ``joint_states``, ``joint_commands``, ``target``, ``obstacles``, ``sim/clearance``).
+For each bag, over the ``joint_states`` samples after ``--settle`` seconds (the approach
+from home is skipped):
+
+* **tip error** [mm]: ``|FK(p_tip) - v_tip|``, p_tip the point of the robot file's
+  ``report.tip_goal`` and v_tip its goal vertex: ``target_position + R(target) @ offset``
+  with the latest target pose stamped at or before the sample (the robot file's initial pose
+  before the first one), or, for an ``attach`` goal, the attached robot point from FK
+  (Baxter's bottle tip above the cup);
+* **orientation offset** [deg]: the angle between the tool axis ``FK(p_tip) - FK(p_axis)``
+  and the desired axis ``v_tip - v_axis`` (``report.axis_goal``; Sec. IV-A's pen axis);
+
+and over the whole run:
+
+* **min clearance** [mm] of ``sim/clearance`` (PyBullet's robot-obstacle distance) and the
+  number of its samples below zero (collision samples);
+* **control rate** [Hz]: ``(n - 1) / (t_last - t_first)`` of the ``joint_commands`` stamps
+  (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp.
+
+Means and standard deviations are over samples (population sd, ddof = 0). Times are header
+stamps where a topic has them (all non-zero), else log times; both are sim time.
+
+Plots (PNG, Agg): tip error and orientation offset over time (Fig. 8a/b, 10a/b; one line per
+bag), clearance over time, and a snapshot of the scene at the closest approach rendered by
+PyBullet with the current edges drawn on top (goal edges green, obstacle edges red, Fig. 5).
+
+    report BAG [BAG ...] [--json] [--settle S] [--no-plots] [--out DIR] [--robot NAME]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Hashable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot
+from reldist_ros.core.exceptions import ConfigError, ReldistError
+
+FloatArray = npt.NDArray[np.float64]
+
+DEFAULT_SETTLE = 1.0  # [s] samples before this (since the first joint state) are not measured
+KEYS = (
+    "tip_error_mm_mean",
+    "tip_error_mm_sd",
+    "orientation_deg_mean",
+    "orientation_deg_sd",
+    "min_clearance_mm",
+    "collision_samples",
+    "control_rate_hz",
+    "duration_s",
+)
+JOINT_STATES = "joint_states"
+JOINT_COMMANDS = "joint_commands"
+OBSTACLES = "obstacles"
+CLEARANCE = "sim/clearance"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+
+_MARKER_SPHERE = 2
+_ACTION_ADD, _ACTION_DELETE, _ACTION_DELETEALL = 0, 2, 3
+_GOAL_RGB = (0.0, 0.75, 0.0)  # goal edges (Fig. 5)
+_OBSTACLE_RGB = (0.9, 0.0, 0.0)  # obstacle edges (Fig. 5)
+
+
+class ReportError(ReldistError):
+    """A bag cannot be reported on (names the bag and the reason)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Data read from a bag
+
+
+@dataclass(frozen=True)
+class PoseTrack:
+    """Poses of one target over time, world frame; before the first, the initial pose."""
+
+    t: FloatArray  # (K,) [s] since the run's first joint state
+    positions: FloatArray  # (K, 3) [m]
+    rotations: FloatArray  # (K, 3, 3)
+    initial_position: FloatArray  # (3,) [m]
+    initial_rotation: FloatArray  # (3, 3)
+
+    def at(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Positions (N, 3) and rotations (N, 3, 3) of the latest pose at or before each ``t``."""
+        idx = np.searchsorted(self.t, t, side="right") - 1  # (N,)
+        n = len(t)
+        p = np.broadcast_to(self.initial_position, (n, 3)).copy()
+        r = np.broadcast_to(self.initial_rotation, (n, 3, 3)).copy()
+        seen = idx >= 0
+        if np.any(seen):
+            p[seen] = self.positions[idx[seen]]
+            r[seen] = self.rotations[idx[seen]]
+        return p, r
+
+
+@dataclass(frozen=True)
+class ObstacleEvent:
+    """One obstacle operation of an ``obstacles`` MarkerArray (log time)."""
+
+    t: float  # [s] since the run's first joint state
+    action: str  # "upsert", "delete" or "clear"
+    key: Hashable = None  # (ns, id)
+    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m], world frame
+    radius: float = 0.0  # [m]
+    lifetime: float = 0.0  # [s], 0 = until deleted
+
+
+@dataclass(frozen=True)
+class ObstacleTrack:
+    """The obstacle spheres of a run, replayable at any time."""
+
+    events: tuple[ObstacleEvent, ...]
+    timeout: float = 0.0  # [s] an obstacle not refreshed for this long is gone (0: never)
+
+    def at(self, t: float) -> dict[Hashable, tuple[FloatArray, float]]:
+        """Key -> (centre (3,) [m], radius [m]) of the obstacles live at time ``t`` [s]."""
+        live: dict[Hashable, tuple[ObstacleEvent, float]] = {}
+        for e in self.events:
+            if e.t > t:
+                break
+            if e.action == "clear":
+                live.clear()
+            elif e.action == "delete":
+                live.pop(e.key, None)
+            else:
+                live[e.key] = (e, e.t)
+        out = {}
+        for key, (e, t_seen) in live.items():
+            age = t - t_seen
+            if (e.lifetime > 0 and age > e.lifetime) or (self.timeout > 0 and age > self.timeout):
+                continue
+            out[key] = (np.array(e.centre, dtype=float), float(e.radius))
+        return out
+
+    @property
+    def ever(self) -> bool:
+        """Whether any obstacle was added during the run."""
+        return any(e.action == "upsert" for e in self.events)
+
+
+@dataclass(frozen=True)
+class RunSeries:
+    """The time series of one run; every time is [s] since its first joint state stamp."""
+
+    t: FloatArray  # (N,) joint_states stamps
+    tip_error_mm: FloatArray  # (N,) [mm]
+    orientation_deg: FloatArray  # (N,) [deg], NaN when the robot has no axis goal
+    clearance_t: FloatArray  # (K,) sim/clearance times
+    clearance_mm: FloatArray  # (K,) [mm], < 0: penetration
+    command_t: FloatArray  # (C,) joint_commands stamps
+
+
+@dataclass(frozen=True)
+class Run:
+    """Everything :func:`read_run` takes from one bag."""
+
+    bag: Path
+    spec: RobotSpec
+    t0_ns: int  # first joint_states stamp [ns], the origin of every time here
+    q: FloatArray  # (N, nv) [rad], command order
+    series: RunSeries
+    targets: dict[str, PoseTrack] = field(default_factory=dict)
+    obstacles: ObstacleTrack = field(default_factory=lambda: ObstacleTrack(()))
+
+    @property
+    def name(self) -> str:
+        """The bag folder's name (the legend of the plots)."""
+        return self.bag.name
+
+
+# --------------------------------------------------------------------------------------------
+# Reading
+
+
+def _stamp_ns(msg: Any) -> int:
+    s = msg.header.stamp
+    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
+
+
+def _times_ns(msgs: Sequence[tuple[int, Any]]) -> npt.NDArray[np.int64]:
+    """Header stamps when every message has a non-zero one, else log times [ns]."""
+    if msgs and all(hasattr(m, "header") for _, m in msgs):
+        stamps = [_stamp_ns(m) for _, m in msgs]
+        if all(s > 0 for s in stamps):
+            return np.array(stamps, dtype=np.int64)
+    return np.array([t for t, _ in msgs], dtype=np.int64)
+
+
+def _joint_state_topic(topics: dict[str, str], bag: Path) -> str:
+    found = [
+        t
+        for t, kind in topics.items()
+        if kind == JOINT_STATE_TYPE and (t == JOINT_STATES or t.endswith("/" + JOINT_STATES))
+    ]
+    if not found:
+        raise ReportError(f"bag {str(bag)!r} has no joint_states topic; its topics are {sorted(topics)}")
+    if len(found) > 1:
+        raise ReportError(f"bag {str(bag)!r} has several joint_states topics {sorted(found)}; keep one")
+    return found[0]
+
+
+def _relative(topics: dict[str, str], prefix: str, name: str) -> str | None:
+    """The bag topic of relative ``name`` under ``prefix`` (an absolute name is taken as is)."""
+    topic = name if name.startswith("/") else prefix + name
+    return topic if topic in topics else None
+
+
+def identify_robot(joint_names: Iterable[str], robot: str | None = None) -> RobotSpec:
+    """The robot whose controlled joints are all in ``joint_names`` (``robot`` overrides).
+
+    Among several matches the one with the most joints wins (a two-arm robot over one arm).
+
+    Raises:
+        ReportError: No robot matches, or several match equally.
+    """
+    if robot is not None:
+        return load_robot(robot)
+    names = set(joint_names)
+    matches: list[RobotSpec] = []
+    for candidate in available_robots():
+        try:
+            spec = load_robot(candidate)
+        except ConfigError:
+            continue  # a broken robot file is not a candidate; naming it with --robot says why
+        if set(spec.joints) <= names:
+            matches.append(spec)
+    if not matches:
+        raise ReportError(
+            f"robot not identifiable: no robot of {available_robots()} has all its joints in "
+            f"joint_states {sorted(names)}; name one with --robot"
+        )
+    most = max(len(s.joints) for s in matches)
+    best = [s for s in matches if len(s.joints) == most]
+    if len(best) > 1:
+        raise ReportError(
+            f"robot not identifiable: {[s.name for s in best]} all match the joint names; "
+            "name one with --robot"
+        )
+    return best[0]
+
+
+def read_run(bag: str | Path, robot: str | None = None) -> Run:
+    """Read one bag and compute its time series.
+
+    Args:
+        bag: The bag folder.
+        robot: Robot name; default: identified from the joint names.
+
+    Raises:
+        ReportError: No bag, no joint_states in it, or the robot cannot be identified.
+        BagError: The bag cannot be read.
+    """
+    from reldist_ros.bag.reader import bag_topics, read_messages
+
+    path = Path(bag)
+    if not path.exists():
+        raise ReportError(f"bag not found: {str(path)!r}")
+    topics = bag_topics(path)
+    js_topic = _joint_state_topic(topics, path)
+    prefix = js_topic[: -len(JOINT_STATES)]
+
+    states = [(t, m) for _, _, t, m in read_messages(path, [js_topic])]
+    if not states:
+        raise ReportError(f"bag {str(path)!r}: topic {js_topic!r} has no messages")
+    spec = identify_robot(states[0][1].name, robot)
+
+    # q (N, nv) in command order, sorted by stamp; messages lacking a joint are skipped.
+    stamps = _times_ns(states)
+    qs, ts = [], []
+    index_cache: dict[tuple[str, ...], list[int] | None] = {}
+    for (_, m), stamp in zip(states, stamps, strict=True):
+        key = tuple(m.name)
+        if key not in index_cache:
+            index_cache[key] = [key.index(j) for j in spec.joints] if set(spec.joints) <= set(key) else None
+        idx = index_cache[key]
+        if idx is None or len(m.position) != len(key):
+            continue
+        qs.append(np.asarray(m.position, dtype=float)[idx])
+        ts.append(stamp)
+    if not qs:
+        raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
+    order = np.argsort(np.array(ts, dtype=np.int64), kind="stable")
+    t_ns = np.array(ts, dtype=np.int64)[order]
+    q = np.array(qs)[order]  # (N, nv)
+    t0 = int(t_ns[0])
+
+    def rel(ns: npt.ArrayLike) -> FloatArray:
+        return np.asarray((np.asarray(ns, dtype=np.int64) - t0) * 1e-9, dtype=np.float64)
+
+    # Targets of every goal, by target name.
+    targets: dict[str, PoseTrack] = {}
+    for name in sorted({g.target for g in spec.goals if g.target is not None}):
+        targets[name] = _pose_track(spec, name, topics, prefix, path, rel)
+
+    clearance_t, clearance_mm = np.zeros(0), np.zeros(0)
+    clearance_topic = _relative(topics, prefix, CLEARANCE)
+    if clearance_topic is not None:
+        values = [(t, float(m.data)) for _, _, t, m in read_messages(path, [clearance_topic])]
+        if values:
+            clearance_t = rel([t for t, _ in values])
+            clearance_mm = 1000.0 * np.array([v for _, v in values])
+
+    command_t = np.zeros(0)
+    command_topic = _relative(topics, prefix, JOINT_COMMANDS)
+    if command_topic is not None:
+        commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
+        command_t = np.sort(rel(_times_ns(commands))) if commands else np.zeros(0)
+
+    obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", 0.0) or 0.0))
+    obstacle_topic = _relative(topics, prefix, OBSTACLES)
+    if obstacle_topic is not None:
+        events = [
+            e
+            for _, _, t, m in read_messages(path, [obstacle_topic])
+            for e in _marker_events(m, float(rel(t)))
+        ]
+        obstacles = ObstacleTrack(tuple(events), obstacles.timeout)
+
+    t = rel(t_ns)
+    tip_error_mm, orientation_deg = _errors(spec, q, t, targets)
+    series = RunSeries(t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
+    return Run(path, spec, t0, q, series, targets, obstacles)
+
+
+def _pose_track(
+    spec: RobotSpec, name: str, topics: dict[str, str], prefix: str, path: Path, rel: Any
+) -> PoseTrack:
+    from reldist_ros.bag.reader import read_messages
+    from reldist_ros.nodes.inputs import quaternion_to_matrix
+
+    target = spec.target(name)
+    init_p = np.array(target.position, dtype=float)
+    init_r = quaternion_to_matrix(*target.orientation)
+    topic = _relative(topics, prefix, target.topic)
+    poses = [(t, m) for _, _, t, m in read_messages(path, [topic])] if topic is not None else []
+    keep = []
+    for t_ns, m in zip(_times_ns(poses), [m for _, m in poses], strict=True):
+        o = m.pose.orientation
+        quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
+        p = m.pose.position
+        pos = np.array([p.x, p.y, p.z], dtype=float)
+        norm = float(np.linalg.norm(quat))
+        if not (np.all(np.isfinite(pos)) and math.isfinite(norm) and norm > 0.5):
+            continue  # the controller drops such a pose too
+        keep.append((int(t_ns), pos, quaternion_to_matrix(*(quat / norm))))
+    keep.sort(key=lambda x: x[0])
+    if not keep:
+        return PoseTrack(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), init_p, init_r)
+    return PoseTrack(
+        rel([k[0] for k in keep]),
+        np.array([k[1] for k in keep]),
+        np.array([k[2] for k in keep]),
+        init_p,
+        init_r,
+    )
+
+
+def _marker_events(msg: Any, t: float) -> list[ObstacleEvent]:
+    events = []
+    for m in msg.markers:
+        if m.action == _ACTION_DELETEALL:
+            events.append(ObstacleEvent(float(t), "clear"))
+            continue
+        key = (str(m.ns), int(m.id))
+        if m.action == _ACTION_DELETE:
+            events.append(ObstacleEvent(float(t), "delete", key))
+        elif m.action == _ACTION_ADD and m.type == _MARKER_SPHERE and float(m.scale.x) > 0:
+            p = m.pose.position
+            lifetime = float(m.lifetime.sec) + 1e-9 * float(m.lifetime.nanosec)
+            centre = (float(p.x), float(p.y), float(p.z))
+            if all(math.isfinite(c) for c in centre):
+                events.append(
+                    ObstacleEvent(float(t), "upsert", key, centre, 0.5 * float(m.scale.x), lifetime)
+                )
+    return events
+
+
+def _goal(spec: RobotSpec, name: str) -> GoalSpec:
+    for g in spec.goals:
+        if g.name == name:
+            return g
+    raise ConfigError(f"{spec.name}: no goal {name!r}; goals are {[g.name for g in spec.goals]}")
+
+
+def goal_vertices(
+    spec: RobotSpec, goal: GoalSpec, positions: FloatArray, t: FloatArray, targets: dict[str, PoseTrack]
+) -> FloatArray:
+    """World positions (N, 3) [m] of a goal's vertex at times ``t``.
+
+    ``positions`` (N, M, 3) are the FK positions of all points (for an ``attach`` goal).
+    """
+    if goal.attach is not None:
+        return positions[:, spec.point_index(goal.attach)]
+    assert goal.target is not None
+    p, r = targets[goal.target].at(t)
+    return p + r @ np.asarray(goal.offset, dtype=float)
+
+
+def _errors(
+    spec: RobotSpec, q: FloatArray, t: FloatArray, targets: dict[str, PoseTrack]
+) -> tuple[FloatArray, FloatArray]:
+    from reldist_ros.core.robot import RobotModel
+
+    model = RobotModel(spec)
+    positions = np.array([model.compute(qi).positions for qi in q])  # (N, M, 3)
+    tip_goal = _goal(spec, spec.report.tip_goal)
+    tip = positions[:, spec.point_index(tip_goal.point)]
+    tip_vertex = goal_vertices(spec, tip_goal, positions, t, targets)
+    tip_error_mm = 1000.0 * np.linalg.norm(tip - tip_vertex, axis=1)
+    if spec.report.axis_goal is None:
+        return tip_error_mm, np.full(len(t), np.nan)
+    axis_goal = _goal(spec, spec.report.axis_goal)
+    tool = tip - positions[:, spec.point_index(axis_goal.point)]  # (N, 3)
+    desired = tip_vertex - goal_vertices(spec, axis_goal, positions, t, targets)  # (N, 3)
+    cross = np.linalg.norm(np.cross(tool, desired), axis=1)
+    dot = np.einsum("ij,ij->i", tool, desired)
+    return tip_error_mm, np.degrees(np.arctan2(cross, dot))
+
+
+# --------------------------------------------------------------------------------------------
+# Metrics
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
+    """The metrics of a run (see the module docstring); NaN/inf are given as None."""
+    s = run.series
+    after = s.t >= settle
+    tip = s.tip_error_mm[after]
+    ori = s.orientation_deg[after]
+    ori = ori[np.isfinite(ori)]
+    clearance = s.clearance_mm[~np.isnan(s.clearance_mm)]
+    min_clearance = float(np.min(clearance)) if clearance.size else math.inf
+    n_cmd = len(s.command_t)
+    span = float(s.command_t[-1] - s.command_t[0]) if n_cmd >= 2 else 0.0
+    rate: float | None = (n_cmd - 1) / span if span > 0 else (0.0 if n_cmd == 0 else None)
+    out: dict[str, Any] = {
+        "bag": str(run.bag),
+        "robot": run.spec.name,
+        "samples": int(np.count_nonzero(after)),
+        "settle_s": float(settle),
+        "tip_error_mm_mean": _finite_or_none(float(np.mean(tip))) if tip.size else None,
+        "tip_error_mm_sd": _finite_or_none(float(np.std(tip))) if tip.size else None,
+        "orientation_deg_mean": _finite_or_none(float(np.mean(ori))) if ori.size else None,
+        "orientation_deg_sd": _finite_or_none(float(np.std(ori))) if ori.size else None,
+        "min_clearance_mm": _finite_or_none(min_clearance),
+        "collision_samples": int(np.count_nonzero(clearance < 0)),
+        "control_rate_hz": rate,
+        "duration_s": float(s.t[-1] - s.t[0]),
+    }
+    return out
+
+
+def analyse(bag: str | Path, robot: str | None = None, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
+    """Metrics of one bag: the keys of :data:`KEYS` plus bag, robot, samples, settle_s."""
+    return summarise(read_run(bag, robot), settle)
+
+
+def closest_approach(run: Run) -> tuple[int, str]:
+    """Index of the joint state at the closest approach (min clearance), and what it is.
+
+    The last sample when the run had no obstacle or no finite clearance.
+    """
+    s = run.series
+    finite = np.isfinite(s.clearance_mm)
+    if run.obstacles.ever and np.any(finite):
+        t_min = float(s.clearance_t[finite][np.argmin(s.clearance_mm[finite])])
+        i = int(np.searchsorted(s.t, t_min, side="right")) - 1
+        return max(i, 0), "closest approach"
+    return len(s.t) - 1, "last sample (no obstacle)"
+
+
+# --------------------------------------------------------------------------------------------
+# Text
+
+
+def _pm(mean: float | None, sd: float | None, unit: str, digits: int) -> str:
+    if mean is None:
+        return "n/a"
+    return f"{mean:.{digits}f} ± {sd:.{digits}f} {unit}"
+
+
+def format_block(m: dict[str, Any]) -> str:
+    """A readable block of one run's metrics."""
+    clearance = (
+        "n/a (no clearance data)" if m["min_clearance_mm"] is None else f"{m['min_clearance_mm']:.1f} mm"
+    )
+    rate = "n/a" if m["control_rate_hz"] is None else f"{m['control_rate_hz']:.1f} Hz"
+    lines = [
+        f"{m['bag']}  (robot {m['robot']})",
+        f"  measured after the first {m['settle_s']:g} s (settle: the approach from home is skipped), "
+        f"{m['samples']} joint_states samples",
+        f"  tip error           {_pm(m['tip_error_mm_mean'], m['tip_error_mm_sd'], 'mm', 3)}",
+        f"  orientation offset  {_pm(m['orientation_deg_mean'], m['orientation_deg_sd'], 'deg', 2)}",
+        f"  min clearance       {clearance} (whole run)",
+        f"  collision samples   {m['collision_samples']} (sim/clearance < 0, whole run)",
+        f"  control rate        {rate} (joint_commands per second of sim time)",
+        f"  duration            {m['duration_s']:.3f} s (first to last joint_states stamp)",
+    ]
+    if m["samples"] == 0:
+        lines.insert(2, f"  warning: no joint_states sample after {m['settle_s']:g} s; lower --settle")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Plots
+
+
+def _figure(title: str, ylabel: str) -> tuple[Any, Any]:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.0, 3.6), dpi=100, layout="constrained")
+    ax = fig.add_subplot()
+    ax.set_title(title)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def plot_series(runs: Sequence[Run], settle: float, out: Path, stem: str) -> list[Path]:
+    """Tip error, orientation offset and clearance over time; one line per run."""
+    paths = []
+    specs = [
+        ("tip_error", "Tip position error", "error [mm]", lambda s: (s.t, s.tip_error_mm)),
+        ("orientation", "Tool axis orientation offset", "offset [deg]", lambda s: (s.t, s.orientation_deg)),
+        (
+            "clearance",
+            "Clearance (PyBullet, robot to obstacles)",
+            "clearance [mm]",
+            lambda s: (s.clearance_t, s.clearance_mm),
+        ),
+    ]
+    for suffix, title, ylabel, get in specs:
+        fig, ax = _figure(title, ylabel)
+        for run in runs:
+            x, y = get(run.series)
+            if suffix == "clearance":
+                y = np.where(np.isfinite(y), y, np.nan)
+            ax.plot(x, y, linewidth=1.0, label=run.name)
+        if suffix == "clearance":
+            ax.axhline(0.0, color="k", linewidth=0.8)
+        ax.axvline(settle, color="0.5", linestyle="--", linewidth=0.8, label=f"settle {settle:g} s")
+        ax.legend(loc="best", fontsize="small")
+        path = out / f"{stem}_{suffix}.png"
+        fig.savefig(path)
+        paths.append(path)
+    return paths
+
+
+@dataclass(frozen=True)
+class Camera:
+    """PyBullet view and projection matrices (column-major lists of 16) and the image size."""
+
+    view: tuple[float, ...]
+    projection: tuple[float, ...]
+    width: int
+    height: int
+
+    def project(self, points: FloatArray) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+        """Pixel coordinates (N, 2) (x right, y down) of world points (N, 3) and which are in front."""
+        v = np.array(self.view).reshape(4, 4, order="F")
+        p = np.array(self.projection).reshape(4, 4, order="F")
+        h = np.hstack([points, np.ones((len(points), 1))]) @ (p @ v).T  # (N, 4) clip coordinates
+        front = h[:, 3] > 1e-9
+        w = np.where(front, h[:, 3], 1.0)
+        ndc = h[:, :2] / w[:, None]
+        px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * self.width, (1.0 - ndc[:, 1]) * 0.5 * self.height])
+        return px, front
+
+
+class _Scene:
+    """A PyBullet scene for the snapshot: the sim's World if available, else a bare client."""
+
+    def __init__(self, spec: RobotSpec) -> None:
+        import pybullet as pb
+
+        self.pb = pb
+        self.world: Any = None
+        try:
+            from reldist_ros.sim.world import World
+
+            self.world = World.from_spec(spec)
+            self.client = int(self.world.client)
+            self.robot = int(self.world.robot)
+        except (ImportError, AttributeError, TypeError):
+            self.world = None
+            self.client = pb.connect(pb.DIRECT)
+            self.robot = pb.loadURDF(str(spec.urdf), useFixedBase=True, physicsClientId=self.client)
+        self.joints = {}
+        for i in range(pb.getNumJoints(self.robot, physicsClientId=self.client)):
+            info = pb.getJointInfo(self.robot, i, physicsClientId=self.client)
+            self.joints[info[1].decode()] = i
+        self.spec = spec
+
+    def set(self, q: FloatArray, obstacles: dict[Hashable, tuple[FloatArray, float]]) -> None:
+        pb = self.pb
+        if self.world is not None:
+            self.world.reset(q)
+            for key, (centre, radius) in obstacles.items():
+                self.world.upsert_obstacle(key, centre, radius)
+            return
+        for name, value in self.spec.locked_joints.items():
+            pb.resetJointState(self.robot, self.joints[name], value, physicsClientId=self.client)
+        for name, value in zip(self.spec.joints, q, strict=True):
+            pb.resetJointState(self.robot, self.joints[name], float(value), physicsClientId=self.client)
+        for centre, radius in obstacles.values():
+            self.sphere(centre, radius, (0.9, 0.1, 0.1, 0.5))
+
+    def sphere(self, centre: FloatArray, radius: float, rgba: Sequence[float]) -> None:
+        pb = self.pb
+        shape = pb.createVisualShape(
+            pb.GEOM_SPHERE, radius=radius, rgbaColor=list(rgba), physicsClientId=self.client
+        )
+        pb.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=shape,
+            basePosition=[float(c) for c in centre],
+            physicsClientId=self.client,
+        )
+
+    def bounds(self) -> tuple[FloatArray, FloatArray]:
+        pb = self.pb
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for link in range(-1, pb.getNumJoints(self.robot, physicsClientId=self.client)):
+            a, b = pb.getAABB(self.robot, link, physicsClientId=self.client)
+            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+        return lo, hi
+
+    def render(self, camera: Camera) -> npt.NDArray[np.uint8]:
+        pb = self.pb
+        _, _, rgba, _, _ = pb.getCameraImage(
+            camera.width,
+            camera.height,
+            viewMatrix=list(camera.view),
+            projectionMatrix=list(camera.projection),
+            renderer=pb.ER_TINY_RENDERER,
+            physicsClientId=self.client,
+        )
+        return np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)[:, :, :3]
+
+    def close(self) -> None:
+        if self.world is not None:
+            self.world.close()
+        else:
+            self.pb.disconnect(physicsClientId=self.client)
+
+
+def snapshot_edges(
+    run: Run, i: int
+) -> tuple[FloatArray, list[tuple[FloatArray, FloatArray]], list[tuple[FloatArray, FloatArray]]]:
+    """Points (M, 3), goal edges and obstacle edges (pairs of world points) at joint state ``i``.
+
+    Obstacle edges join a collision point to an obstacle centre while their surface distance
+    is below the controller's influence distance (``obstacle_influence``, 0.3 m by default),
+    as the controller activates them.
+    """
+    from reldist_ros.core.robot import RobotModel
+
+    spec = run.spec
+    model = RobotModel(spec)
+    positions = np.array(model.compute(run.q[i]).positions)  # (M, 3)
+    t = run.series.t[i : i + 1]
+    goal_edges = []
+    for g in spec.goals:
+        vertex = goal_vertices(spec, g, positions[None], t, run.targets)[0]
+        goal_edges.append((positions[spec.point_index(g.point)], vertex))
+    influence = float(spec.controller.get("obstacle_influence", 0.3))
+    obstacle_edges = []
+    for centre, radius in run.obstacles.at(float(t[0])).values():
+        for j, p in enumerate(spec.points):
+            if p.radius > 0 and np.linalg.norm(positions[j] - centre) - p.radius - radius < influence:
+                obstacle_edges.append((positions[j], centre))
+    return positions, goal_edges, obstacle_edges
+
+
+def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> Path:
+    """Render the scene at the closest approach with the edges drawn on top (Fig. 5)."""
+    from matplotlib.figure import Figure
+
+    i, what = closest_approach(run)
+    t = float(run.series.t[i])
+    obstacles = run.obstacles.at(t)
+    positions, goal_edges, obstacle_edges = snapshot_edges(run, i)
+    tip_goal = _goal(run.spec, run.spec.report.tip_goal)
+    tip_vertex = goal_vertices(run.spec, tip_goal, positions[None], run.series.t[i : i + 1], run.targets)[0]
+
+    scene = _Scene(run.spec)
+    try:
+        scene.set(run.q[i], obstacles)
+        scene.sphere(tip_vertex, 0.012, (0.0, 0.8, 0.0, 1.0))
+        lo, hi = scene.bounds()
+        for centre, radius in obstacles.values():
+            lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
+        lo, hi = np.minimum(lo, tip_vertex), np.maximum(hi, tip_vertex)
+        centre = (lo + hi) / 2.0
+        fov = 50.0  # [deg] vertical
+        distance = 0.62 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
+        pb = scene.pb
+        view = pb.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=centre.tolist(),
+            distance=distance,
+            yaw=50.0,
+            pitch=-20.0,
+            roll=0.0,
+            upAxisIndex=2,
+            physicsClientId=scene.client,
+        )
+        proj = pb.computeProjectionMatrixFOV(
+            fov=fov,
+            aspect=width / height,
+            nearVal=0.05,
+            farVal=4.0 * distance + 5.0,
+            physicsClientId=scene.client,
+        )
+        camera = Camera(tuple(view), tuple(proj), width, height)
+        image = scene.render(camera)
+    finally:
+        scene.close()
+
+    fig = Figure(figsize=(width / 100.0, height / 100.0), dpi=100)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.imshow(image)
+    ax.set_xlim(0, width)
+    ax.set_ylim(height, 0)
+    ax.axis("off")
+    for edges, rgb, label in (
+        (goal_edges, _GOAL_RGB, "goal edges"),
+        (obstacle_edges, _OBSTACLE_RGB, "obstacle edges"),
+    ):
+        for k, (a, b) in enumerate(edges):
+            px, front = camera.project(np.array([a, b]))
+            if front.all():
+                ax.plot(px[:, 0], px[:, 1], color=rgb, linewidth=1.2, label=label if k == 0 else None)
+    s = run.series
+    clearance = ""
+    if s.clearance_t.size:
+        j = int(np.searchsorted(s.clearance_t, t, side="right")) - 1
+        if j >= 0 and math.isfinite(s.clearance_mm[j]):
+            clearance = f", clearance {s.clearance_mm[j]:.1f} mm"
+    ax.set_title(f"{run.name}: {what} at t = {t:.2f} s{clearance}", fontsize=9, y=0.94)
+    if goal_edges or obstacle_edges:
+        ax.legend(loc="lower right", fontsize="small")
+    fig.savefig(path)
+    return path
+
+
+def write_plots(runs: Sequence[Run], settle: float, out: Path | None) -> list[Path]:
+    """All PNGs of the runs; into ``out`` or beside the (first) bag. Returns their paths."""
+    folder = out if out is not None else runs[0].bag.resolve().parent
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = runs[0].name if len(runs) == 1 else "report"
+    paths = plot_series(runs, settle, folder, stem)
+    used: set[str] = set()
+    for run in runs:
+        where = out if out is not None else run.bag.resolve().parent
+        name = f"{run.name}_snapshot"
+        k = 1
+        while name in used:
+            k += 1
+            name = f"{run.name}_{k}_snapshot"
+        used.add(name)
+        paths.append(plot_snapshot(run, where / f"{name}.png"))
+    return paths
+
+
+# --------------------------------------------------------------------------------------------
+# Command line
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``report`` executable (exit 2 on a bad bag, one line, no traceback)."""
+    parser = argparse.ArgumentParser(prog="report", description=__doc__.splitlines()[0])
+    parser.add_argument("bags", nargs="+", metavar="BAG", help="bag folders (one run each)")
+    parser.add_argument(
+        "--json", action="store_true", help="print JSON (an object, or a list for several bags)"
+    )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=DEFAULT_SETTLE,
+        help=f"skip the first S seconds of each run (the approach from home; default {DEFAULT_SETTLE})",
+    )
+    parser.add_argument("--no-plots", action="store_true", help="write no PNG")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="folder for the PNGs (default: beside the bag)"
+    )
+    parser.add_argument("--robot", default=None, help="robot name (default: from the joint names)")
+    args = parser.parse_args(argv if argv is not None else _strip_ros_args(sys.argv[1:]))
+    if not (math.isfinite(args.settle) and args.settle >= 0):
+        print(f"report: error: --settle must be a finite number >= 0, got {args.settle}", file=sys.stderr)
+        return 2
+    try:
+        runs = [read_run(bag, args.robot) for bag in args.bags]
+        metrics = [summarise(run, args.settle) for run in runs]
+        plots = [] if args.no_plots else write_plots(runs, args.settle, args.out)
+    except ReldistError as exc:
+        print(f"report: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(metrics[0] if len(metrics) == 1 else metrics, indent=2))
+        for p in plots:
+            print(f"report: wrote {p}", file=sys.stderr)
+        return 0
+    print("\n\n".join(format_block(m) for m in metrics))
+    if plots:
+        print("\nplots:")
+        for p in plots:
+            print(f"  {p}")
+    return 0
+
+
+def _strip_ros_args(args: list[str]) -> list[str]:
+    """Drop a trailing ``--ros-args ...`` (ros2 run passes it through)."""
+    return args[: args.index("--ros-args")] if "--ros-args" in args else args
+
+
+if __name__ == "__main__":
+    sys.exit(main())
