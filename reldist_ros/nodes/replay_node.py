@@ -13,10 +13,12 @@ Parameters:
 
 Message ``i`` is published as soon as the node clock reaches ``start + (t_i - t_0)``, where
 ``t`` is the log time stored in the bag and ``start`` the first clock reading (with sim time:
-the first non-zero one, i.e. once ``/clock`` is received). Messages are never early; they are
-late by at most one check period (1 / ``rate``) of the steady clock. Publishers have the bag's
-message type and the reliability and durability the recorded publishers offered (default:
-reliable, volatile); the CDR bytes are published unchanged (``Publisher.publish(bytes)``).
+the first one after a ``/clock`` message has arrived, which may be 0: a lock-step simulator
+stands at 0 until the controller answers, and the controller waits for these messages).
+Messages are never early; they are late by at most one check period (1 / ``rate``) of the
+steady clock. Publishers have the bag's message type and the reliability and durability the
+recorded publishers offered (default: reliable, volatile); the CDR bytes are published
+unchanged (``Publisher.publish(bytes)``).
 
 Without ``loop`` the node waits (up to 1 s) until the last messages are acknowledged, then
 exits by itself with code 0. :func:`replay` does the same in-process, for tests and tools.
@@ -39,6 +41,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.interfaces import Qos, QosDurability, QosReliability
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from reldist_ros.bag.reader import Playback, bag_qos, load_playback
 from reldist_ros.core.exceptions import ReldistError
@@ -108,6 +111,9 @@ class ReplayNode(Node):
             self._publishers_by_topic[topic] = self.create_publisher(
                 import_message_class(msgtype), topic, to_rclpy_qos(offered.get(topic, []))
             )
+        self._clock_seen = not self.use_sim_time
+        if self.use_sim_time:
+            self.create_subscription(ClockMsg, "/clock", self._on_clock, QoSProfile(depth=1))
         self.published = 0  # messages published so far
         self.done = not self.playback.messages  # True once the last message is out
         self._timer = self.create_timer(1.0 / rate, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -122,13 +128,16 @@ class ReplayNode(Node):
         """Bag topic -> publisher (for tests: wait until subscribers are matched)."""
         return dict(self._publishers_by_topic)
 
+    def _on_clock(self, _msg: ClockMsg) -> None:
+        self._clock_seen = True
+
     def tick(self) -> None:
         """Publish every message that is due on the node clock."""
         if self.done:
             return
-        now_ns = self.get_clock().now().nanoseconds
-        if self.use_sim_time and now_ns == 0:
+        if not self._clock_seen:
             return  # no /clock received yet
+        now_ns = self.get_clock().now().nanoseconds
         for msg in self.playback.due(now_ns):
             self._publishers_by_topic[msg.topic].publish(msg.data)
             self.published += 1
