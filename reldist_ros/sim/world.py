@@ -1,0 +1,477 @@
+"""A PyBullet world that stands in for the robot hardware: joints, servos, obstacles, clearance.
+
+:class:`World` owns one PyBullet ``DIRECT`` client (no GUI, no shared state with any other
+world in the process). It loads the URDF of a :class:`~reldist_ros.core.config.RobotSpec`
+with a fixed base at the world origin and gravity on, maps the controlled joints (in
+``spec.joints`` order, the order of every command and state) to PyBullet joint indices, and
+holds every other movable joint at its locked value.
+
+* **Servos.** :meth:`World.set_command` drives the controlled joints with PyBullet's
+  ``POSITION_CONTROL`` (a velocity-level motor constraint on
+  ``position_gain * (q* - q) + velocity_gain * (dq* - dq)``, the URDF effort as its force
+  limit), so a joint follows a commanded trajectory closely (about one physics step behind).
+* **Obstacles** are kinematic collision spheres (mass 0) keyed by any hashable key, moved
+  with ``resetBasePositionAndOrientation``. Their collisions with the robot are disabled by
+  a collision filter, so they never push the robot; ``getClosestPoints`` ignores that filter
+  and still measures them.
+* **Clearance** is the minimum signed distance [m] between the robot's collision geometry
+  (all links, as PyBullet sees it: primitives and convex hulls of meshes) and all obstacles,
+  negative when penetrating; an independent check of the controller's sphere model.
+
+``package://`` mesh URIs (Baxter's meshes) are resolved by loading a temporary copy of the
+URDF with absolute mesh paths. URDF cylinders are loaded as implicit cylinders, whose
+distances are exact (PyBullet's default polygonal hull is 1 mm fatter). No rclpy here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import math
+import re
+import tempfile
+import xml.etree.ElementTree as ET
+from collections.abc import Hashable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import pybullet as pb
+
+from reldist_ros.core.config import RobotSpec, example_robot_data_share, share_dir
+from reldist_ros.core.exceptions import ConfigError, InvalidInput, JointNotFound
+
+FloatArray = npt.NDArray[np.float64]
+
+GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2]
+DEFAULT_POSITION_GAIN = 0.5  # PyBullet positionGain of the joint servos
+DEFAULT_VELOCITY_GAIN = 1.0  # PyBullet velocityGain of the joint servos
+DEFAULT_FORCE = 500.0  # [N m] servo force limit of a joint whose URDF effort is 0
+_MASSLESS = 1e-3  # [kg] mass given to URDF links without <inertial> (PyBullet would use 1 kg)
+_OBSTACLE_RGBA = (0.9, 0.1, 0.1, 0.5)
+_FILENAME_RE = re.compile(r'filename="([^"]+)"')
+
+
+class World:
+    """One robot in one PyBullet DIRECT client, plus kinematic sphere obstacles.
+
+    Args:
+        urdf: the robot's URDF file.
+        joints: controlled joint names, in command order.
+        locked_joints: name: value [rad or m] for joints held still; every other movable
+            joint of the URDF that is not controlled is held at 0.
+        physics_rate: physics steps per simulated second [Hz].
+        home: initial configuration of the controlled joints (default: zeros).
+        position_gain: PyBullet positionGain of the servos.
+        velocity_gain: PyBullet velocityGain of the servos.
+        gravity: whether gravity acts on the robot.
+    """
+
+    def __init__(
+        self,
+        urdf: Path | str,
+        joints: Sequence[str],
+        locked_joints: dict[str, float] | None = None,
+        physics_rate: float = 1000.0,
+        home: npt.ArrayLike | None = None,
+        position_gain: float = DEFAULT_POSITION_GAIN,
+        velocity_gain: float = DEFAULT_VELOCITY_GAIN,
+        gravity: bool = True,
+    ) -> None:
+        if not (physics_rate > 0 and math.isfinite(physics_rate)):
+            raise ConfigError(f"physics_rate must be > 0 Hz, got {physics_rate}")
+        if not (position_gain > 0 and velocity_gain >= 0):
+            raise ConfigError(
+                f"servo gains must be position_gain > 0, velocity_gain >= 0, got "
+                f"{position_gain}, {velocity_gain}"
+            )
+        self.urdf = Path(urdf)
+        self.physics_rate = float(physics_rate)
+        self.dt = 1.0 / self.physics_rate  # [s] one physics step
+        self.position_gain = float(position_gain)
+        self.velocity_gain = float(velocity_gain)
+        self.steps = 0  # physics steps taken since construction (or the last reset_time)
+
+        self._p: Any = _Client()
+        self._p.setTimeStep(self.dt)
+        self._p.setGravity(*(GRAVITY if gravity else (0.0, 0.0, 0.0)))
+        self.robot = self._load_robot(self.urdf)
+
+        # Joint and link tables of the PyBullet body.
+        info = [self._p.getJointInfo(self.robot, i) for i in range(self._p.getNumJoints(self.robot))]
+        self.base_link: str = self._p.getBodyInfo(self.robot)[0].decode()
+        # PyBullet link i is the child link of joint i.
+        self.link_names: tuple[str, ...] = tuple(row[12].decode() for row in info)
+        by_name = {row[1].decode(): row for row in info}
+        movable = [row[1].decode() for row in info if row[2] != pb.JOINT_FIXED]
+        for name in joints:
+            if name not in movable:
+                raise JointNotFound(name, movable)
+        locked = dict(locked_joints or {})
+        for name in locked:
+            if name not in movable:
+                raise JointNotFound(name, movable)
+        self.joint_names: tuple[str, ...] = tuple(joints)
+        self.joint_indices = np.array([by_name[n][0] for n in joints], dtype=int)  # (nv,)
+        self.q_lower = np.array([by_name[n][8] for n in joints], dtype=float)  # (nv,) [rad]
+        self.q_upper = np.array([by_name[n][9] for n in joints], dtype=float)  # (nv,) [rad]
+        self.v_max = np.array([by_name[n][11] for n in joints], dtype=float)  # (nv,) [rad/s]
+        efforts = np.array([by_name[n][10] for n in joints], dtype=float)
+        self.forces = np.where(efforts > 0, efforts, DEFAULT_FORCE)  # (nv,) [N m]
+        self.locked_names: tuple[str, ...] = tuple(n for n in movable if n not in self.joint_names)
+        self._locked_indices = [by_name[n][0] for n in self.locked_names]
+        self._locked_values = [float(locked.get(n, 0.0)) for n in self.locked_names]
+        locked_efforts = [by_name[n][10] for n in self.locked_names]
+        self._locked_forces = [f if f > 0 else DEFAULT_FORCE for f in locked_efforts]
+        self._link_index = {name: i for i, name in enumerate(self.link_names)}
+        self._link_index[self.base_link] = -1
+        # Links that a controlled joint moves (the rest is fixed to the world).
+        parent = {row[0]: row[16] for row in info}
+        controlled = {int(i) for i in self.joint_indices}
+
+        def moves(i: int) -> bool:
+            return i >= 0 and (i in controlled or moves(parent[i]))
+
+        self.moving_links: tuple[str, ...] = tuple(n for i, n in enumerate(self.link_names) if moves(i))
+
+        self._obstacles: dict[Hashable, tuple[int, float]] = {}  # key -> (body id, radius [m])
+        self._sphere_shapes: dict[float, tuple[int, int]] = {}  # radius -> (collision, visual) shape
+        self.nv = len(self.joint_names)
+        self.reset(np.zeros(self.nv) if home is None else home)
+
+    @classmethod
+    def from_spec(cls, spec: RobotSpec, physics_rate: float = 1000.0, **kwargs: Any) -> World:
+        """The world of ``spec``: its URDF, controlled and locked joints, starting at home."""
+        return cls(
+            spec.urdf,
+            spec.joints,
+            spec.locked_joints,
+            physics_rate=physics_rate,
+            home=np.asarray(spec.home, dtype=float),
+            **kwargs,
+        )
+
+    # --- lifetime ----------------------------------------------------------------------------
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self._p is not None:
+            with contextlib.suppress(pb.error):
+                self._p.disconnect()
+            self._p = None
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def client(self) -> int:
+        """The PyBullet physics client id (for direct ``pybullet`` calls)."""
+        return int(self._p.client_id)
+
+    @property
+    def time(self) -> float:
+        """[s] simulated time: physics steps taken / physics_rate."""
+        return self.steps / self.physics_rate
+
+    # --- joints ------------------------------------------------------------------------------
+    def reset(self, q: npt.ArrayLike, dq: npt.ArrayLike | None = None) -> None:
+        """Teleport the controlled joints to ``q`` [rad] (velocities ``dq``, default 0) and hold there."""
+        q = self._vector(q, "q")
+        dq = np.zeros(self.nv) if dq is None else self._vector(dq, "dq")
+        for i, qi, vi in zip(self.joint_indices, q, dq, strict=True):
+            self._p.resetJointState(self.robot, int(i), float(qi), float(vi))
+        for i, value in zip(self._locked_indices, self._locked_values, strict=True):
+            self._p.resetJointState(self.robot, i, value, 0.0)
+        if self._locked_indices:
+            self._p.setJointMotorControlArray(
+                self.robot,
+                self._locked_indices,
+                pb.POSITION_CONTROL,
+                targetPositions=self._locked_values,
+                targetVelocities=[0.0] * len(self._locked_indices),
+                forces=self._locked_forces,
+                positionGains=[self.position_gain] * len(self._locked_indices),
+                velocityGains=[self.velocity_gain] * len(self._locked_indices),
+            )
+        self.set_command(q, np.zeros(self.nv))
+
+    def set_command(self, q_target: npt.ArrayLike, dq_target: npt.ArrayLike | None = None) -> None:
+        """Servo the controlled joints to ``q_target`` [rad] with feed-forward ``dq_target`` [rad/s].
+
+        The target is clipped into the joint limits; it holds until the next call.
+        """
+        q = np.clip(self._vector(q_target, "q_target"), self.q_lower, self.q_upper)
+        dq = np.zeros(self.nv) if dq_target is None else self._vector(dq_target, "dq_target")
+        self._p.setJointMotorControlArray(
+            self.robot,
+            self.joint_indices.tolist(),
+            pb.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=dq.tolist(),
+            forces=self.forces.tolist(),
+            positionGains=[self.position_gain] * self.nv,
+            velocityGains=[self.velocity_gain] * self.nv,
+        )
+
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` steps of 1/physics_rate s each."""
+        for _ in range(int(n)):
+            self._p.stepSimulation()
+        self.steps += int(n)
+
+    def joint_state(self) -> tuple[FloatArray, FloatArray]:
+        """(q (nv,) [rad], dq (nv,) [rad/s]) of the controlled joints, command order."""
+        states = self._p.getJointStates(self.robot, self.joint_indices.tolist())
+        q = np.array([s[0] for s in states], dtype=float)
+        dq = np.array([s[1] for s in states], dtype=float)
+        return q, dq
+
+    # --- obstacles ---------------------------------------------------------------------------
+    def upsert_obstacle(self, key: Hashable, centre: npt.ArrayLike, radius: float) -> None:
+        """Add the sphere obstacle ``key`` or move/resize it; centre [m] world frame, radius [m]."""
+        c = np.asarray(centre, dtype=float)
+        r = float(radius)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise InvalidInput(f"obstacle {key!r}: centre must be 3 finite numbers, got {centre!r}")
+        if not (r > 0 and math.isfinite(r)):
+            raise InvalidInput(f"obstacle {key!r}: radius must be a finite number > 0, got {radius!r}")
+        current = self._obstacles.get(key)
+        if current is not None and current[1] != r:
+            self.remove_obstacle(key)
+            current = None
+        if current is None:
+            collision, visual = self._sphere_shape(r)
+            body = self._p.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=collision,
+                baseVisualShapeIndex=visual,
+                basePosition=c.tolist(),
+            )
+            # Never a contact with the robot: obstacles are measured, they do not push.
+            for link in range(-1, len(self.link_names)):
+                self._p.setCollisionFilterPair(self.robot, body, link, -1, enableCollision=0)
+            self._obstacles[key] = (body, r)
+        else:
+            self._p.resetBasePositionAndOrientation(current[0], c.tolist(), (0.0, 0.0, 0.0, 1.0))
+
+    def remove_obstacle(self, key: Hashable) -> bool:
+        """Remove obstacle ``key``; False if there was none."""
+        entry = self._obstacles.pop(key, None)
+        if entry is None:
+            return False
+        self._p.removeBody(entry[0])
+        return True
+
+    def clear_obstacles(self) -> None:
+        """Remove every obstacle."""
+        for key in list(self._obstacles):
+            self.remove_obstacle(key)
+
+    @property
+    def obstacle_keys(self) -> tuple[Hashable, ...]:
+        """Keys of the live obstacles."""
+        return tuple(self._obstacles)
+
+    def obstacle(self, key: Hashable) -> tuple[FloatArray, float]:
+        """(centre (3,) [m], radius [m]) of obstacle ``key`` (KeyError if absent)."""
+        body, r = self._obstacles[key]
+        pos, _ = self._p.getBasePositionAndOrientation(body)
+        return np.array(pos, dtype=float), r
+
+    def obstacle_distances(
+        self, max_distance: float = 1.0, links: Sequence[str] | None = None
+    ) -> dict[Hashable, float]:
+        """Signed distance [m] from the robot to each obstacle, capped at ``max_distance``.
+
+        ``links`` restricts the robot side to those link names (default: every link).
+        """
+        indices = None if links is None else [self.link_index(n) for n in links]
+        return {
+            key: self._distance(body, max_distance, indices) for key, (body, _) in self._obstacles.items()
+        }
+
+    def clearance(self, max_distance: float = 1.0, links: Sequence[str] | None = None) -> float:
+        """Minimum signed distance [m] robot <-> obstacles (< 0: penetration), capped at ``max_distance``.
+
+        ``max_distance`` is returned when no obstacle is within it (or there is none).
+        ``links`` restricts the robot side to those link names (default: every link; pass
+        :attr:`moving_links` to leave out the geometry that no controlled joint moves).
+        """
+        indices = None if links is None else [self.link_index(n) for n in links]
+        d = float(max_distance)
+        for body, _ in self._obstacles.values():
+            d = min(d, self._distance(body, max_distance, indices))
+        return d
+
+    def _distance(self, body: int, max_distance: float, links: list[int] | None) -> float:
+        if links is None:
+            points = self._p.getClosestPoints(bodyA=self.robot, bodyB=body, distance=float(max_distance))
+        else:
+            points = [
+                pt
+                for i in links
+                for pt in self._p.getClosestPoints(
+                    bodyA=self.robot, bodyB=body, distance=float(max_distance), linkIndexA=i
+                )
+            ]
+        if not points:
+            return float(max_distance)
+        return float(min(min(pt[8] for pt in points), max_distance))
+
+    def _sphere_shape(self, radius: float) -> tuple[int, int]:
+        shapes = self._sphere_shapes.get(radius)
+        if shapes is None:
+            collision = self._p.createCollisionShape(pb.GEOM_SPHERE, radius=radius)
+            visual = self._p.createVisualShape(pb.GEOM_SPHERE, radius=radius, rgbaColor=_OBSTACLE_RGBA)
+            shapes = (collision, visual)
+            self._sphere_shapes[radius] = shapes
+        return shapes
+
+    # --- inspection --------------------------------------------------------------------------
+    def link_index(self, link: str) -> int:
+        """PyBullet link index of URDF link ``link`` (-1 = the base)."""
+        try:
+            return self._link_index[link]
+        except KeyError:
+            raise ConfigError(
+                f"link {link!r} is not in the PyBullet body; links are {sorted(self._link_index)}"
+            ) from None
+
+    def link_pose(self, link: str) -> tuple[FloatArray, FloatArray]:
+        """(position (3,) [m], quaternion (x, y, z, w)) of URDF link frame ``link``, world frame."""
+        i = self.link_index(link)
+        if i < 0:
+            # PyBullet reports the base's inertial frame; undo the URDF <inertial> offset.
+            com_pos, com_quat = self._p.getBasePositionAndOrientation(self.robot)
+            local_pos, local_quat = self._p.getDynamicsInfo(self.robot, -1)[3:5]
+            inv_pos, inv_quat = self._p.invertTransform(local_pos, local_quat)
+            pos, quat = self._p.multiplyTransforms(com_pos, com_quat, inv_pos, inv_quat)
+        else:
+            state = self._p.getLinkState(self.robot, i, computeForwardKinematics=True)
+            pos, quat = state[4], state[5]  # the URDF link frame, not the inertial frame
+        return np.array(pos, dtype=float), np.array(quat, dtype=float)
+
+    def link_world_positions(self) -> dict[str, FloatArray]:
+        """World position [m] of every URDF link frame, by link name (for debugging)."""
+        return {name: self.link_pose(name)[0] for name in (self.base_link, *self.link_names)}
+
+    def robot_aabb(self) -> tuple[FloatArray, FloatArray]:
+        """(lower (3,), upper (3,)) [m] axis-aligned bounds of the robot's collision geometry."""
+        lo = np.full(3, np.inf)
+        hi = np.full(3, -np.inf)
+        for link in range(-1, len(self.link_names)):
+            a, b = self._p.getAABB(self.robot, link)
+            lo = np.minimum(lo, a)
+            hi = np.maximum(hi, b)
+        return lo, hi
+
+    def render(
+        self,
+        width: int = 480,
+        height: int = 360,
+        target: Sequence[float] | None = None,
+        distance: float | None = None,
+        yaw: float = 45.0,
+        pitch: float = -25.0,
+        fov: float = 50.0,
+    ) -> npt.NDArray[np.uint8]:
+        """An RGB snapshot (height, width, 3) uint8 with the CPU (tiny) renderer.
+
+        The camera looks at ``target`` [m] (default: centre of the robot's bounds) from
+        ``distance`` [m] (default: fits the robot), ``yaw``/``pitch`` [deg], vertical ``fov`` [deg].
+        """
+        lo, hi = self.robot_aabb()
+        centre = (lo + hi) / 2.0 if target is None else np.asarray(target, dtype=float)
+        if distance is None:
+            distance = 0.6 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
+        view = self._p.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=[float(x) for x in centre],
+            distance=float(distance),
+            yaw=float(yaw),
+            pitch=float(pitch),
+            roll=0.0,
+            upAxisIndex=2,
+        )
+        proj = self._p.computeProjectionMatrixFOV(
+            fov=float(fov), aspect=width / height, nearVal=0.05, farVal=float(distance) * 4.0 + 5.0
+        )
+        _, _, rgba, _, _ = self._p.getCameraImage(
+            int(width), int(height), viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER
+        )
+        image = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
+        return np.ascontiguousarray(image[:, :, :3])
+
+    # --- helpers -----------------------------------------------------------------------------
+    def _vector(self, v: npt.ArrayLike, what: str) -> FloatArray:
+        x = np.asarray(v, dtype=float)
+        if x.shape != (self.nv,) or not np.all(np.isfinite(x)):
+            raise InvalidInput(f"{what} must be {self.nv} finite numbers, got {np.asarray(v).tolist()}")
+        return x
+
+    def _load_robot(self, urdf: Path) -> int:
+        text = urdf.read_text()
+        # Implicit cylinders: exact distances (the default convex-hull cylinder is 1 mm fatter).
+        flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER
+        rewritten = _absolute_mesh_paths(text, urdf.parent)
+        if rewritten == text:
+            body = self._p.loadURDF(str(urdf), useFixedBase=True, flags=flags)
+        else:
+            with tempfile.TemporaryDirectory(prefix="reldist_urdf_") as tmp:
+                copy = Path(tmp) / urdf.name
+                copy.write_text(rewritten)
+                body = self._p.loadURDF(str(copy), useFixedBase=True, flags=flags)
+        # PyBullet gives links without <inertial> 1 kg (Baxter has many such frames on its
+        # hands); make them negligible so that they do not load the servos.
+        names = _links_without_inertial(text)
+        for i in range(self._p.getNumJoints(body)):
+            if self._p.getJointInfo(body, i)[12].decode() in names:
+                self._p.changeDynamics(body, i, mass=_MASSLESS, localInertiaDiagonal=[1e-7] * 3)
+        return int(body)
+
+
+class _Client:
+    """One PyBullet DIRECT connection; ``client.f(...)`` is ``pybullet.f(..., physicsClientId=id)``."""
+
+    def __init__(self) -> None:
+        self.client_id: int = pb.connect(pb.DIRECT)
+
+    def __getattr__(self, name: str) -> Any:
+        return functools.partial(getattr(pb, name), physicsClientId=self.client_id)
+
+
+def _absolute_mesh_paths(text: str, base: Path) -> str:
+    """URDF text with ``package://`` and relative mesh filenames made absolute (if any)."""
+    if "package://" not in text:
+        return text  # relative paths resolve against the original file: nothing to do
+
+    def fix(match: re.Match[str]) -> str:
+        return f'filename="{_resolve_mesh(match.group(1), base)}"'
+
+    return _FILENAME_RE.sub(fix, text)
+
+
+def _resolve_mesh(uri: str, base: Path) -> str:
+    if uri.startswith("package://"):
+        package, _, rest = uri[len("package://") :].partition("/")
+        if package == "reldist_ros":
+            return str(share_dir() / rest)
+        if package == "example-robot-data":
+            return str(example_robot_data_share() / rest)
+        try:
+            from ament_index_python.packages import get_package_share_directory
+
+            return str(Path(get_package_share_directory(package)) / rest)
+        except (ImportError, LookupError, ValueError):
+            return uri  # left for PyBullet's own search
+    if uri.startswith("file://"):
+        return uri[len("file://") :]
+    path = Path(uri)
+    return str(path if path.is_absolute() else base / path)
+
+
+def _links_without_inertial(text: str) -> set[str]:
+    root = ET.fromstring(text)
+    return {link.get("name", "") for link in root.iter("link") if link.find("inertial") is None}
