@@ -33,10 +33,12 @@ PyBullet with the current edges drawn on top (goal edges green, obstacle edges r
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import os
 import sys
-from collections.abc import Hashable, Iterable, Sequence
+from collections.abc import Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -215,17 +217,21 @@ def _relative(topics: dict[str, str], prefix: str, name: str) -> str | None:
     return topic if topic in topics else None
 
 
-def identify_robot(joint_names: Iterable[str], robot: str | None = None) -> RobotSpec:
+def identify_robot(joint_names: Iterable[str], robot: str | RobotSpec | None = None) -> RobotSpec:
     """The robot whose controlled joints are all in ``joint_names`` (``robot`` overrides).
 
     Among several matches the one with the most joints wins (a two-arm robot over one arm).
 
     Raises:
-        ReportError: No robot matches, or several match equally.
+        ReportError: No robot matches, several match equally, or ``robot`` lacks a joint.
     """
-    if robot is not None:
-        return load_robot(robot)
     names = set(joint_names)
+    if robot is not None:
+        spec = robot if isinstance(robot, RobotSpec) else load_robot(robot)
+        missing = [j for j in spec.joints if j not in names]
+        if missing:
+            raise ReportError(f"robot {spec.name}: joints {missing} are not in joint_states {sorted(names)}")
+        return spec
     matches: list[RobotSpec] = []
     for candidate in available_robots():
         try:
@@ -249,12 +255,12 @@ def identify_robot(joint_names: Iterable[str], robot: str | None = None) -> Robo
     return best[0]
 
 
-def read_run(bag: str | Path, robot: str | None = None) -> Run:
+def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     """Read one bag and compute its time series.
 
     Args:
         bag: The bag folder.
-        robot: Robot name; default: identified from the joint names.
+        robot: Robot name (or spec); default: identified from the joint names.
 
     Raises:
         ReportError: No bag, no joint_states in it, or the robot cannot be identified.
@@ -464,7 +470,9 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
     return out
 
 
-def analyse(bag: str | Path, robot: str | None = None, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
+def analyse(
+    bag: str | Path, robot: str | RobotSpec | None = None, settle: float = DEFAULT_SETTLE
+) -> dict[str, Any]:
     """Metrics of one bag: the keys of :data:`KEYS` plus bag, robot, samples, settle_s."""
     return summarise(read_run(bag, robot), settle)
 
@@ -580,6 +588,21 @@ class Camera:
         ndc = h[:, :2] / w[:, None]
         px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * self.width, (1.0 - ndc[:, 1]) * 0.5 * self.height])
         return px, front
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence file descriptor 1 (PyBullet's C code prints ``argv[0]=`` there on connect)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 class _Scene:
@@ -699,7 +722,8 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     tip_goal = _goal(run.spec, run.spec.report.tip_goal)
     tip_vertex = goal_vertices(run.spec, tip_goal, positions[None], run.series.t[i : i + 1], run.targets)[0]
 
-    scene = _Scene(run.spec)
+    with _quiet_stdout():
+        scene = _Scene(run.spec)
     try:
         scene.set(run.q[i], obstacles)
         scene.sphere(tip_vertex, 0.012, (0.0, 0.8, 0.0, 1.0))
@@ -709,7 +733,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
         lo, hi = np.minimum(lo, tip_vertex), np.maximum(hi, tip_vertex)
         centre = (lo + hi) / 2.0
         fov = 50.0  # [deg] vertical
-        distance = 0.62 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
+        distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
         pb = scene.pb
         view = pb.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=centre.tolist(),

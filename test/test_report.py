@@ -1,0 +1,408 @@
+"""Tests of the report tool on small synthetic LWR bags written with write_bag.
+
+The joint states follow a known trajectory; the target is placed at the FK pose of the pen
+tip frame (whose z axis is the pen axis), so the tip error and the orientation offset are
+known exactly: 0, a 3 mm displacement, or a 10 deg rotation about the target's x axis.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from reldist_ros.bag.writer import message_class, write_bag
+from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.tools import report
+from reldist_ros.tools.report import KEYS, analyse, main, read_run
+
+REQUIRED = set(KEYS)
+OPTIONAL = {"bag", "robot", "samples", "settle_s"}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+T0_NS = 3_000_000_000  # [ns] sim time of the first joint state
+JS_PERIOD_NS = 10_000_000  # 100 Hz joint states
+DURATION_NS = 2_000_000_000  # [ns] 2 s runs
+
+SPEC = load_robot("lwr")
+MODEL = RobotModel(SPEC)
+HOME = np.array(SPEC.home)
+
+
+def _t(ns: int) -> Any:
+    return message_class("builtin_interfaces/msg/Time")(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def _header(ns: int, frame: str = "") -> Any:
+    return message_class("std_msgs/msg/Header")(stamp=_t(ns), frame_id=frame)
+
+
+def joint_state(ns: int, q: np.ndarray, names: tuple[str, ...] = SPEC.joints) -> Any:
+    return message_class("sensor_msgs/msg/JointState")(
+        header=_header(ns),
+        name=list(names),
+        position=np.asarray(q, dtype=np.float64),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
+
+
+def pose_stamped(ns: int, p: np.ndarray, rot: np.ndarray) -> Any:
+    x, y, z, w = pin.Quaternion(rot).coeffs()
+    geo = "geometry_msgs/msg/"
+    pose = message_class(geo + "Pose")(
+        position=message_class(geo + "Point")(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+        orientation=message_class(geo + "Quaternion")(x=float(x), y=float(y), z=float(z), w=float(w)),
+    )
+    return message_class(geo + "PoseStamped")(header=_header(ns, "world"), pose=pose)
+
+
+def sphere_marker(ns: int, key: tuple[str, int], centre: np.ndarray, diameter: float, action: int = 0) -> Any:
+    geo = "geometry_msgs/msg/"
+    return message_class("visualization_msgs/msg/Marker")(
+        header=_header(ns, "world"),
+        ns=key[0],
+        id=key[1],
+        type=2,
+        action=action,
+        pose=message_class(geo + "Pose")(
+            position=message_class(geo + "Point")(x=centre[0], y=centre[1], z=centre[2]),
+            orientation=message_class(geo + "Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0),
+        ),
+        scale=message_class(geo + "Vector3")(x=diameter, y=diameter, z=diameter),
+        color=message_class("std_msgs/msg/ColorRGBA")(r=1.0, g=0.0, b=0.0, a=1.0),
+        lifetime=message_class("builtin_interfaces/msg/Duration")(sec=0, nanosec=0),
+        frame_locked=False,
+        points=[],
+        colors=[],
+        texture_resource="",
+        texture=message_class("sensor_msgs/msg/CompressedImage")(
+            header=_header(0), format="", data=np.zeros(0, dtype=np.uint8)
+        ),
+        uv_coordinates=[],
+        text="",
+        mesh_resource="",
+        mesh_file=message_class("visualization_msgs/msg/MeshFile")(
+            filename="", data=np.zeros(0, dtype=np.uint8)
+        ),
+        mesh_use_embedded_materials=False,
+    )
+
+
+def trajectory(i: int) -> np.ndarray:
+    """A smooth joint trajectory around home [rad]."""
+    return HOME + 0.15 * np.sin(0.02 * i + np.arange(HOME.size))
+
+
+def tip_pose(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """FK pose of the pen tip frame: its z axis is the pen axis (pen_back -> pen_tip)."""
+    m = MODEL.frame_placement(q, "lwr_pen_tip")
+    return m[:3, 3].copy(), m[:3, :3].copy()
+
+
+def rot_x(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def make_bag(
+    path: Path,
+    *,
+    shift: np.ndarray | None = None,  # [m] world-frame displacement of the target
+    rotate_deg: float = 0.0,  # rotation of the target about its own x axis
+    clearance: list[float] | None = None,  # [m], one per joint state (cycled)
+    command_rate_hz: float = 500.0,
+    obstacle: bool = True,
+    prefix: str = "/",
+    names: tuple[str, ...] = SPEC.joints,
+) -> Path:
+    shift = np.zeros(3) if shift is None else shift
+    msgs: list[tuple[str, Any, int]] = []
+    n = DURATION_NS // JS_PERIOD_NS + 1
+    for i in range(n):
+        ns = T0_NS + i * JS_PERIOD_NS
+        q = trajectory(i)
+        msgs.append((prefix + "joint_states", joint_state(ns, q, names), ns))
+        p, rot = tip_pose(q)
+        msgs.append((prefix + "target", pose_stamped(ns, p + shift, rot @ rot_x(rotate_deg)), ns))
+        if clearance is not None:
+            value = clearance[i % len(clearance)]
+            msgs.append((prefix + "sim/clearance", message_class("std_msgs/msg/Float64")(data=value), ns))
+        if obstacle and i % 10 == 0:  # refreshed every 0.1 s, as the scenario node does
+            marker = sphere_marker(ns, ("hand", 0), np.array([0.45, 0.2, 0.45]), 0.1)
+            markers = message_class("visualization_msgs/msg/MarkerArray")(markers=[marker])
+            msgs.append((prefix + "obstacles", markers, ns))
+    if command_rate_hz > 0:
+        period = round(1e9 / command_rate_hz)
+        for k in range(DURATION_NS // period + 1):
+            ns = T0_NS + k * period
+            msgs.append((prefix + "joint_commands", joint_state(ns, HOME, names), ns))
+    write_bag(path, msgs)
+    return path
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("report")
+    clear = [0.2, 0.1, math.inf, 1.0]
+    return {
+        "exact": make_bag(root / "exact", clearance=clear),
+        "shift": make_bag(root / "shift", shift=np.array([0.003, 0.0, 0.0]), clearance=clear),
+        "rotate": make_bag(root / "rotate", rotate_deg=10.0, clearance=clear),
+        # Negative early (before the settle time, still counted) and late.
+        "collide": make_bag(
+            root / "collide", clearance=[0.05] * 20 + [-0.0042] + [0.05] * 150 + [-0.0013] + [0.05] * 30
+        ),
+    }
+
+
+def test_exact_target_gives_zero_error(bags: dict[str, Path]) -> None:
+    m = analyse(bags["exact"])
+    assert m["robot"] == "lwr"
+    assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert m["tip_error_mm_sd"] == pytest.approx(0.0, abs=1e-6)
+    assert m["orientation_deg_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert m["orientation_deg_sd"] == pytest.approx(0.0, abs=1e-6)
+    assert m["duration_s"] == pytest.approx(2.0, abs=1e-9)
+    assert m["samples"] == 101  # t = 1.00 ... 2.00 s at 100 Hz
+    assert m["settle_s"] == 1.0
+
+
+def test_displaced_target_gives_its_distance(bags: dict[str, Path]) -> None:
+    m = analyse(bags["shift"])
+    assert m["tip_error_mm_mean"] == pytest.approx(3.000, abs=1e-3)
+    assert m["tip_error_mm_sd"] < 1e-3
+    # Both goal vertices move with the target: the desired axis does not change.
+    assert m["orientation_deg_mean"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_rotated_target_gives_its_angle(bags: dict[str, Path]) -> None:
+    m = analyse(bags["rotate"])
+    assert m["orientation_deg_mean"] == pytest.approx(10.0, abs=1e-6)
+    assert m["orientation_deg_sd"] < 1e-6
+    assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tip vertex has no offset
+
+
+def test_clearance_over_the_whole_run(bags: dict[str, Path]) -> None:
+    m = analyse(bags["collide"])
+    assert m["collision_samples"] == 2
+    assert m["min_clearance_mm"] == pytest.approx(-4.2, abs=1e-9)  # at t = 0.2 s, before settle
+    m = analyse(bags["exact"])
+    assert m["collision_samples"] == 0
+    assert m["min_clearance_mm"] == pytest.approx(100.0)  # +inf samples are ignored by min
+
+
+def test_control_rate_from_command_stamps(bags: dict[str, Path], tmp_path: Path) -> None:
+    assert analyse(bags["exact"])["control_rate_hz"] == pytest.approx(500.0, rel=1e-6)
+    slow = make_bag(tmp_path / "slow", command_rate_hz=125.0, obstacle=False)
+    assert analyse(slow)["control_rate_hz"] == pytest.approx(125.0, rel=1e-6)
+    none = make_bag(tmp_path / "none", command_rate_hz=0.0, obstacle=False)
+    m = analyse(none)
+    assert m["control_rate_hz"] == 0.0
+    assert m["min_clearance_mm"] is None  # no sim/clearance topic
+    assert m["collision_samples"] == 0
+
+
+def test_settle_selects_samples(bags: dict[str, Path]) -> None:
+    assert analyse(bags["exact"], settle=0.0)["samples"] == 201
+    assert analyse(bags["exact"], settle=1.5)["samples"] == 51
+    m = analyse(bags["exact"], settle=10.0)
+    assert m["samples"] == 0
+    assert m["tip_error_mm_mean"] is None
+
+
+def test_latest_target_at_or_before_each_sample(tmp_path: Path) -> None:
+    # Static arm; the target is 3 mm off until t = 1.5 s, then exact.
+    q = trajectory(0)
+    p, rot = tip_pose(q)
+    msgs = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, q), ns))
+    msgs.append(("/target", pose_stamped(T0_NS, p + [0.0, 0.003, 0.0], rot), T0_NS))
+    t_jump = T0_NS + 1_500_000_000
+    msgs.append(("/target", pose_stamped(t_jump, p, rot), t_jump))
+    write_bag(tmp_path / "jump", msgs)
+    s = read_run(tmp_path / "jump").series
+    before = s.t < 1.5 - 1e-9
+    assert np.allclose(s.tip_error_mm[before], 3.0, atol=1e-6)
+    assert np.allclose(s.tip_error_mm[~before], 0.0, atol=1e-6)
+
+
+def test_initial_target_pose_before_the_first_message(tmp_path: Path) -> None:
+    # No target topic at all: the robot file's initial pose is the goal (where home's tip is).
+    msgs = [
+        ("/joint_states", joint_state(T0_NS + i * JS_PERIOD_NS, HOME), T0_NS + i * JS_PERIOD_NS)
+        for i in range(3)
+    ]
+    write_bag(tmp_path / "home", msgs)
+    m = analyse(tmp_path / "home", settle=0.0)
+    p, _ = tip_pose(HOME)
+    expected = 1000.0 * np.linalg.norm(p - np.array(SPEC.target("target").position))
+    assert m["tip_error_mm_mean"] == pytest.approx(expected, abs=1e-6)
+    assert expected < 1.0  # home's tip is at the initial target
+
+
+def test_attached_goal_vertex_is_the_robot_point(bags: dict[str, Path]) -> None:
+    # Baxter's kind of goal (bottle tip above the cup): the vertex is another robot point.
+    goals = (
+        GoalSpec("tip", "pen_tip", None, "flange", (0.0, 0.0, 0.0), 1.0, 10.0, 0.0),
+        GoalSpec("axis", "pen_back", None, "elbow", (0.0, 0.0, 0.0), 0.1, 10.0, 0.0),
+    )
+    spec = replace(SPEC, goals=goals, report=ReportSpec("tip", "axis"))
+    run = read_run(bags["exact"], robot=spec)
+    pos = np.array([MODEL.compute(q).positions for q in run.q])
+    idx = SPEC.point_index
+    expected = 1000.0 * np.linalg.norm(pos[:, idx("pen_tip")] - pos[:, idx("flange")], axis=1)
+    assert np.allclose(run.series.tip_error_mm, expected, atol=1e-9)
+    tool = pos[:, idx("pen_tip")] - pos[:, idx("pen_back")]
+    desired = pos[:, idx("flange")] - pos[:, idx("elbow")]
+    cos = (
+        np.einsum("ij,ij->i", tool, desired) / np.linalg.norm(tool, axis=1) / np.linalg.norm(desired, axis=1)
+    )
+    angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert angle.min() > 5.0  # not a degenerate (parallel) case
+    assert np.allclose(run.series.orientation_deg, angle, atol=1e-6)
+
+
+def test_namespaced_topics(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "ns", shift=np.array([0.0, 0.0, 0.003]), clearance=[-0.001], prefix="/cell/")
+    m = analyse(bag)
+    assert m["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-6)
+    assert m["collision_samples"] == 201
+    assert m["control_rate_hz"] == pytest.approx(500.0)
+
+
+def test_json_output_keys(bags: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(bags["shift"]), "--json", "--no-plots"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert isinstance(out, dict)
+    assert REQUIRED <= set(out) <= REQUIRED | OPTIONAL
+    assert out["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-3)
+    assert main([str(bags["exact"]), str(bags["rotate"]), "--json", "--no-plots", "--settle", "0.5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert isinstance(out, list) and len(out) == 2
+    for row in out:
+        assert REQUIRED <= set(row) <= REQUIRED | OPTIONAL
+        assert row["settle_s"] == 0.5
+    assert out[1]["orientation_deg_mean"] == pytest.approx(10.0, abs=1e-6)
+
+
+def test_text_output(bags: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(bags["collide"]), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "settle" in out and "approach from home" in out
+    assert "collision samples   2" in out
+    assert "500.0 Hz" in out
+
+
+def _assert_png(path: Path) -> None:
+    assert path.is_file(), path
+    data = path.read_bytes()
+    assert len(data) > 1000 and data.startswith(PNG_MAGIC), path
+
+
+def test_plots_are_png(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "plots"
+    assert main([str(bags["exact"]), str(bags["collide"]), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    expected = [out / f"report_{kind}.png" for kind in ("tip_error", "orientation", "clearance")]
+    expected += [out / "exact_snapshot.png", out / "collide_snapshot.png"]
+    for path in expected:
+        _assert_png(path)
+        assert str(path) in text
+    # JSON mode keeps stdout pure JSON (PyBullet prints on connect): the paths go to stderr.
+    assert main([str(bags["shift"]), "--json", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    json.loads(captured.out)
+    _assert_png(out / "shift_snapshot.png")
+    assert str(out / "shift_tip_error.png") in captured.err
+
+
+def test_plots_beside_the_bag(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "alone", command_rate_hz=0.0, obstacle=False)
+    assert main([str(bag)]) == 0
+    for kind in ("tip_error", "orientation", "clearance", "snapshot"):
+        _assert_png(tmp_path / f"alone_{kind}.png")
+
+
+def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
+    run = read_run(bags["collide"])
+    i, what = report.closest_approach(run)
+    assert what == "closest approach"
+    assert run.series.t[i] == pytest.approx(0.2)  # the -4.2 mm sample
+    _, goal_edges, obstacle_edges = report.snapshot_edges(run, i)
+    assert len(goal_edges) == len(SPEC.goals)
+    assert obstacle_edges  # the hand sphere is within the influence distance of the arm
+    centre = np.array([0.45, 0.2, 0.45])
+    assert all(np.allclose(b, centre) for _, b in obstacle_edges)
+    no_obstacle = read_run(bags["exact"])
+    assert report.closest_approach(replace(no_obstacle, obstacles=report.ObstacleTrack(())))[0] == 200
+
+
+def test_camera_projection_centre() -> None:
+    import pybullet as pb
+
+    view = pb.computeViewMatrixFromYawPitchRoll([0.3, 0.1, 0.4], 2.0, 30.0, -20.0, 0.0, 2)
+    proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
+    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    px, front = cam.project(np.array([[0.3, 0.1, 0.4], [0.3, 0.1, 1.4]]))
+    assert front.all()
+    assert np.allclose(px[0], [320.0, 240.0], atol=1e-6)
+    assert px[1, 1] < 240.0  # up in the world is up in the image
+
+
+@pytest.mark.parametrize(
+    ("case", "message"),
+    [
+        ("missing", "bag not found"),
+        ("no_states", "no joint_states"),
+        ("unknown_robot", "robot not identifiable"),
+    ],
+)
+def test_errors_exit_2(case: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / case
+    if case == "no_states":
+        write_bag(bag, [("/sim/clearance", message_class("std_msgs/msg/Float64")(data=1.0), 1)])
+    elif case == "unknown_robot":
+        make_bag(bag, names=tuple(f"other_{j}" for j in SPEC.joints), command_rate_hz=0.0, obstacle=False)
+    assert main([str(bag), "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err
+    assert len(err.splitlines()) == 1
+
+
+def test_executable_error_is_one_line(tmp_path: Path) -> None:
+    # The same reldist_ros as this process (source tree or install/).
+    package_root = Path(report.__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(package_root), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run(
+        [sys.executable, "-m", "reldist_ros.tools.report", str(tmp_path / "nope")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("report: error: bag not found")
+
+
+def test_snapshot_without_the_sim_world(
+    bags: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # reldist_ros.sim.world not importable: the snapshot loads the URDF into PyBullet itself.
+    monkeypatch.setitem(sys.modules, "reldist_ros.sim.world", None)
+    run = read_run(bags["collide"])
+    _assert_png(report.plot_snapshot(run, tmp_path / "bare.png"))
