@@ -1,0 +1,333 @@
+"""The controller node in-process: parameters, bad input, stale data, invariants.
+
+The node runs on sim time driven by this test: the test publishes /clock and joint_states
+(stamped with the sim time), the node answers every state with one command. The "robot" is
+perfect: its next state is the commanded position. Nothing depends on wall-clock speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+import rclpy
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import PoseStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from reldist_ros.core.exceptions import UnknownRobot
+from reldist_ros.nodes.controller_node import ControllerNode
+
+PERIOD_NS = 2_000_000  # 500 Hz
+
+
+def stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def pose(p: tuple[float, float, float], q=(1.0, 0.0, 0.0, 0.0), frame: str = "world") -> PoseStamped:
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = q
+    return msg
+
+
+def sphere(
+    key: tuple[str, int],
+    c,
+    diameter: float,
+    action: int = Marker.ADD,
+    kind: int = Marker.SPHERE,
+    frame: str = "world",
+    lifetime: float = 0.0,
+) -> Marker:
+    m = Marker(ns=key[0], id=key[1], type=kind, action=action)
+    m.header.frame_id = frame
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = c
+    m.pose.orientation.w = 1.0
+    m.scale.x = m.scale.y = m.scale.z = diameter
+    m.lifetime = Duration(sec=int(lifetime), nanosec=int((lifetime % 1) * 1e9))
+    return m
+
+
+@dataclass
+class Rig:
+    """The controller node plus a test peer that plays robot and clock."""
+
+    ctx: rclpy.Context
+    node: ControllerNode
+    peer: rclpy.node.Node
+    executor: SingleThreadedExecutor
+    commands: list[JointState] = field(default_factory=list)
+    t_ns: int = 0
+    q: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.peer.create_subscription(JointState, "joint_commands", self.commands.append, 100)
+        self.js = self.peer.create_publisher(JointState, "joint_states", 10)
+        self.clock = self.peer.create_publisher(Clock, "/clock", 10)
+        self.target_pub = self.peer.create_publisher(PoseStamped, "target", 10)
+        self.obstacle_pub = self.peer.create_publisher(MarkerArray, "obstacles", 10)
+        self.q = self.node.model.home.copy()
+
+    def spin(self, times: int = 20) -> None:
+        for _ in range(times):
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def publish_state(self, names=None, positions=None, stamp_ns=None) -> None:
+        msg = JointState(name=list(names if names is not None else self.node.model.joint_names))
+        msg.position = list(positions if positions is not None else self.q)
+        self.last_state = np.array(msg.position)
+        msg.header.stamp = stamp(self.t_ns if stamp_ns is None else stamp_ns)
+        self.js.publish(msg)
+
+    def step(self, follow: bool = True) -> JointState | None:
+        """Advance sim time one period, publish the state, wait for the command answering it."""
+        self.t_ns += PERIOD_NS
+        self.clock.publish(Clock(clock=stamp(self.t_ns)))
+        self.spin(3)
+        n = len(self.commands)
+        self.publish_state()
+        want = stamp(self.t_ns)
+        answers: list[JointState] = []
+        for _ in range(100):
+            self.executor.spin_once(timeout_sec=0.01)
+            answers = [c for c in self.commands[n:] if c.header.stamp == want]
+            if answers:
+                break
+        if not answers:
+            return None
+        cmd = answers[-1]
+        if follow:
+            self.q = np.array(cmd.position)
+        return cmd
+
+    def target(self, p, **kw) -> None:
+        self.target_pub.publish(pose(p, **kw))
+        self.spin(5)
+
+    def obstacles(self, *markers: Marker) -> None:
+        self.obstacle_pub.publish(MarkerArray(markers=list(markers)))
+        self.spin(5)
+
+
+@pytest.fixture
+def rig(ros_context: rclpy.Context) -> Iterator[Rig]:
+    node = ControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter("use_sim_time", value=True), Parameter("markers_rate", value=0.0)],
+    )
+    peer = rclpy.create_node("peer", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    executor.add_node(peer)
+    r = Rig(ros_context, node, peer, executor)
+    r.clock.publish(Clock(clock=stamp(0)))
+    r.spin(10)
+    try:
+        yield r
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        peer.destroy_node()
+
+
+def assert_safe(rig: Rig, cmd: JointState) -> None:
+    m = rig.node.model
+    q = np.array(cmd.position)
+    dq = np.array(cmd.velocity)
+    assert list(cmd.name) == list(m.joint_names)
+    assert np.all(np.isfinite(q)) and np.all(np.isfinite(dq))
+    assert np.all(q >= m.q_lower) and np.all(q <= m.q_upper)
+    assert np.all(np.abs(dq) <= m.v_max * (1 + 1e-9))
+
+
+def test_parameters_come_from_the_robot_file_and_overrides_win(ros_context: rclpy.Context) -> None:
+    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter("gain", value=7.5)])
+    try:
+        assert node.get_parameter("robot").value == "lwr"
+        assert node.get_parameter("w_safe").value == pytest.approx(node.spec.controller["w_safe"])
+        assert node.get_parameter("gain").value == 7.5
+        assert node.ctrl.params.gain == 7.5
+    finally:
+        node.destroy_node()
+
+
+def test_unknown_robot_is_a_clear_error(ros_context: rclpy.Context) -> None:
+    with pytest.raises(UnknownRobot, match="available robots are .*lwr"):
+        ControllerNode(context=ros_context, parameter_overrides=[Parameter("robot", value="nope")])
+
+
+def test_waits_silently_for_state_and_target_then_answers_each_state(rig: Rig) -> None:
+    assert rig.step() is None  # no target yet: nothing is published
+    rig.target((0.55, 0.05, 0.25))
+    cmd = rig.step()
+    assert cmd is not None and cmd.header.stamp == stamp(rig.t_ns)  # answers that very state
+    for _ in range(400):
+        assert_safe(rig, rig.step())
+    tip = rig.node.space.goal_index("tip")
+    assert rig.node._last.evaluation.goal_distances[tip] < 5e-4
+
+
+def test_bad_targets_are_dropped(rig: Rig) -> None:
+    rig.target((0.55, 0.0, 0.25))
+    rig.step()
+    good = rig.node.space.world_goals.copy()
+    for bad in (
+        pose((math.nan, 0.0, 0.25)),
+        pose((0.5, math.inf, 0.25)),
+        pose((0.5, 0.0, 0.25), q=(1.0, 0.0, 0.0, 1.0)),  # not unit
+        pose((0.5, 0.0, 0.25), q=(0.0, 0.0, 0.0, 0.0)),
+        pose((0.5, 0.0, 0.25), frame="base_link"),  # no tf2: refused, not guessed
+        pose((0.5, 0.0, 0.25), frame=""),
+    ):
+        rig.target_pub.publish(bad)
+        rig.spin(5)
+        np.testing.assert_array_equal(rig.node.space.world_goals, good)
+        assert_safe(rig, rig.step())
+
+
+def test_bad_obstacles_are_dropped_and_good_ones_kept(rig: Rig) -> None:
+    rig.target((0.55, 0.0, 0.25))
+    rig.step()
+    rig.obstacles(sphere(("a", 0), (0.3, 0.3, 0.6), 0.1))
+    assert len(rig.node.space.obstacles) == 1
+    rig.obstacles(
+        sphere(("bad", 0), (math.nan, 0, 0), 0.1),
+        sphere(("bad", 1), (0.3, 0.3, 0.6), 0.0),
+        sphere(("bad", 2), (0.3, 0.3, 0.6), -0.1),
+        sphere(("bad", 3), (0.3, 0.3, 0.6), math.nan),
+        sphere(("bad", 4), (0.3, 0.3, 0.6), 1000.0),
+        sphere(("bad", 5), (0.3, 0.3, 0.6), 0.1, kind=Marker.CUBE),
+        sphere(("bad", 6), (0.3, 0.3, 0.6), 0.1, frame="map"),
+        sphere(("dup", 0), (0.3, 0.3, 0.6), 0.1),
+        sphere(("dup", 0), (0.4, 0.3, 0.6), 0.1),
+        sphere(("good", 0), (0.3, -0.3, 0.6), 0.1),
+        sphere(("never", 9), (0, 0, 0), 0.1, action=Marker.DELETE),  # unknown key: warned, ignored
+    )
+    assert set(rig.node.space.obstacles.keys) == {("a", 0), ("good", 0)}
+    rig.obstacles(*[sphere(("flood", i), (0.3, 0.3, 0.6), 0.1) for i in range(10_000)])
+    assert set(rig.node.space.obstacles.keys) == {("a", 0), ("good", 0)}  # refused whole
+    assert_safe(rig, rig.step())
+    rig.obstacles(sphere(("a", 0), (0, 0, 0), 0.1, action=Marker.DELETE))
+    assert set(rig.node.space.obstacles.keys) == {("good", 0)}
+    rig.obstacles(Marker(action=Marker.DELETEALL))
+    assert len(rig.node.space.obstacles) == 0
+
+
+def test_bad_joint_states_are_dropped(rig: Rig) -> None:
+    rig.target((0.55, 0.0, 0.25))
+    rig.step()
+    names = list(rig.node.model.joint_names)
+    q_before = rig.node._q.copy()
+    stamp_before = rig.node._state_stamp_ns
+    bad_states = [
+        (names[:-1], list(rig.q[:-1]), None),  # a joint missing
+        (names + ["no_such_joint"], list(rig.q) + [0.0], None),  # unknown name
+        (names, list(rig.q[:-1]), None),  # lengths differ
+        (names, [math.nan] + list(rig.q[1:]), None),  # NaN
+        (names, list(rig.q + 0.1), stamp_before - PERIOD_NS),  # stamp goes backwards
+    ]
+    for n, p, s in bad_states:
+        rig.publish_state(n, p, s)
+        rig.spin(5)
+        np.testing.assert_array_equal(rig.node._q, q_before)
+    assert rig.node._state_stamp_ns == stamp_before
+    assert_safe(rig, rig.step())
+
+
+def test_stale_states_hold_then_resume(rig: Rig) -> None:
+    rig.target((0.6, 0.1, 0.3))
+    rig.step()
+    rig.step()
+    assert not rig.node._holding
+    # The clock runs on but no state comes (a dead driver): after state_timeout the node holds.
+    n = len(rig.commands)
+    for _ in range(100):  # 0.2 s of sim time
+        rig.t_ns += PERIOD_NS
+        rig.clock.publish(Clock(clock=stamp(rig.t_ns)))
+        rig.spin(2)
+    assert rig.node._holding
+    holds = rig.commands[n:]
+    assert holds and all(np.all(np.array(c.velocity) == 0.0) for c in holds)
+    np.testing.assert_allclose(holds[-1].position, rig.last_state)  # the last measured position
+    cmd = rig.step()  # states are back
+    assert cmd is not None and not rig.node._holding and np.any(np.array(cmd.velocity) != 0.0)
+
+
+def test_obstacles_expire_by_lifetime_and_timeout(rig: Rig) -> None:
+    rig.target((0.55, 0.0, 0.25))
+    rig.step()
+    rig.obstacles(
+        sphere(("life", 0), (0.3, 0.3, 0.6), 0.1, lifetime=0.1), sphere(("stale", 0), (0.3, -0.3, 0.6), 0.1)
+    )
+    assert len(rig.node.space.obstacles) == 2
+    for _ in range(100):  # 0.2 s
+        rig.step()
+    assert set(rig.node.space.obstacles.keys) == {("stale", 0)}
+    for _ in range(450):  # obstacle_timeout is 1 s
+        rig.step()
+    assert len(rig.node.space.obstacles) == 0
+
+
+def test_invalid_runtime_parameters_are_refused(rig: Rig) -> None:
+    for name, value in (
+        ("gain", -1.0),
+        ("rate", 0.0),
+        ("damping", math.nan),
+        ("obstacle_k", -3.0),
+        ("velocity_scale", 2.0),
+        ("command_type", "torque"),
+    ):
+        result: SetParametersResult = rig.node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and result.reason, (name, value)
+    assert rig.node.ctrl.params.gain == rig.node.get_parameter("gain").value > 0
+    assert rig.node.set_parameters([Parameter("gain", value=5.0)])[0].successful
+    assert rig.node.ctrl.params.gain == 5.0
+
+
+def test_every_command_is_safe_over_random_input_streams(rig: Rig) -> None:
+    """Seeded fuzz: valid and invalid targets, obstacles and joint states, interleaved."""
+    rng = np.random.default_rng(1234)
+    model = rig.node.model
+    names = list(model.joint_names)
+    rig.target((0.55, 0.0, 0.25))
+    checked = 0
+    for i in range(600):
+        r = rng.uniform()
+        if r < 0.15:  # a target, sometimes absurd (unreachable, inside the robot, NaN)
+            p = rng.choice([rng.uniform(-2, 2, 3), rng.uniform(-0.05, 0.05, 3), np.array([np.nan, 0, 0])])
+            rig.target_pub.publish(
+                pose(tuple(p), q=tuple(rng.normal(size=4) if rng.uniform() < 0.2 else (1, 0, 0, 0)))
+            )
+        elif r < 0.3:  # obstacles, some right on the arm, some invalid
+            ms = [
+                sphere(
+                    ("f", int(rng.integers(5))),
+                    tuple(rng.uniform(-0.8, 0.8, 3) + [0, 0, 0.5]),
+                    float(rng.choice([0.1, 0.3, -1.0, np.nan])),
+                )
+                for _ in range(int(rng.integers(1, 4)))
+            ]
+            rig.obstacle_pub.publish(MarkerArray(markers=ms))
+        elif r < 0.4:  # a broken joint state
+            bad = list(rig.q)
+            bad[int(rng.integers(len(bad)))] = float(rng.choice([np.nan, np.inf]))
+            rig.publish_state(names, bad)
+        elif r < 0.45:  # a joint state beyond the limits (an encoder glitch)
+            rig.q = model.q_upper + 0.2 if rng.uniform() < 0.5 else model.q_lower - 0.2
+        cmd = rig.step()
+        if cmd is not None:
+            assert_safe(rig, cmd)
+            checked += 1
+    assert checked > 400
