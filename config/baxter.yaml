@@ -130,3 +130,6 @@ sim:
   lockstep_timeout: 1.0
   command_timeout: 0.1
   obstacle_timeout: 1.0
+  # Baxter's joint controllers compensate gravity (its s1 motors alone cannot hold a
+  # stretched arm): the sim cancels gravity on the arm links, the servos carry the rest.
+  gravity_compensation: true

@@ -66,6 +66,10 @@ class World:
         position_gain: PyBullet positionGain of the servos.
         velocity_gain: PyBullet velocityGain of the servos.
         gravity: whether gravity acts on the robot.
+        gravity_compensation: cancel gravity on the moving links with an external force at
+            each link's centre of mass, every step: what the robot's own joint controllers do
+            (Baxter's s1 motors alone cannot hold a stretched arm). The servos then carry
+            only the dynamic loads.
     """
 
     def __init__(
@@ -78,6 +82,7 @@ class World:
         position_gain: float = DEFAULT_POSITION_GAIN,
         velocity_gain: float = DEFAULT_VELOCITY_GAIN,
         gravity: bool = True,
+        gravity_compensation: bool = False,
     ) -> None:
         if not (physics_rate > 0 and math.isfinite(physics_rate)):
             raise ConfigError(f"physics_rate must be > 0 Hz, got {physics_rate}")
@@ -95,7 +100,8 @@ class World:
 
         self._p: Any = _Client()
         self._p.setTimeStep(self.dt)
-        self._p.setGravity(*(GRAVITY if gravity else (0.0, 0.0, 0.0)))
+        self.gravity = np.array(GRAVITY if gravity else (0.0, 0.0, 0.0))  # [m/s^2]
+        self._p.setGravity(*self.gravity.tolist())
         self.robot = self._load_robot(self.urdf)
 
         # Joint and link tables of the PyBullet body.
@@ -124,6 +130,7 @@ class World:
         self._locked_values = [float(locked.get(n, 0.0)) for n in self.locked_names]
         locked_efforts = [by_name[n][10] for n in self.locked_names]
         self._locked_forces = [f if f > 0 else DEFAULT_FORCE for f in locked_efforts]
+        self._joint_index = {row[1].decode(): row[0] for row in info}
         self._link_index = {name: i for i, name in enumerate(self.link_names)}
         self._link_index[self.base_link] = -1
         # Links that a controlled joint moves (the rest is fixed to the world).
@@ -134,6 +141,10 @@ class World:
             return i >= 0 and (i in controlled or moves(parent[i]))
 
         self.moving_links: tuple[str, ...] = tuple(n for i, n in enumerate(self.link_names) if moves(i))
+        self.gravity_compensation = bool(gravity_compensation)
+        moving = [i for i, n in enumerate(self.link_names) if n in self.moving_links]
+        masses = [self._p.getDynamicsInfo(self.robot, i)[0] for i in moving]
+        self._compensated = [(i, -m * self.gravity) for i, m in zip(moving, masses, strict=True) if m > 0]
 
         self._obstacles: dict[Hashable, tuple[int, float]] = {}  # key -> (body id, radius [m])
         self._sphere_shapes: dict[float, tuple[int, int]] = {}  # radius -> (collision, visual) shape
@@ -219,8 +230,17 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of 1/physics_rate s each."""
         for _ in range(int(n)):
+            if self.gravity_compensation and self._compensated:
+                self._compensate_gravity()
             self._p.stepSimulation()
         self.steps += int(n)
+
+    def _compensate_gravity(self) -> None:
+        # External forces last one step: apply -m g at every moving link's centre of mass.
+        indices = [i for i, _ in self._compensated]
+        states = self._p.getLinkStates(self.robot, indices, computeForwardKinematics=True)
+        for (i, force), state in zip(self._compensated, states, strict=True):
+            self._p.applyExternalForce(self.robot, i, force.tolist(), state[0], pb.WORLD_FRAME)
 
     def joint_state(self) -> tuple[FloatArray, FloatArray]:
         """(q (nv,) [rad], dq (nv,) [rad/s]) of the controlled joints, command order."""
@@ -228,6 +248,12 @@ class World:
         q = np.array([s[0] for s in states], dtype=float)
         dq = np.array([s[1] for s in states], dtype=float)
         return q, dq
+
+    def joint_position(self, joint: str) -> float:
+        """Position [rad or m] of any URDF joint (controlled, locked or fixed) by name."""
+        if joint not in self._joint_index:
+            raise JointNotFound(joint, list(self._joint_index))
+        return float(self._p.getJointState(self.robot, self._joint_index[joint])[0])
 
     # --- obstacles ---------------------------------------------------------------------------
     def upsert_obstacle(self, key: Hashable, centre: npt.ArrayLike, radius: float) -> None:

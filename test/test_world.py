@@ -1,0 +1,169 @@
+"""The PyBullet World: clearance, obstacles that never push, servo tracking, locked joints."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from reldist_ros.core.config import load_robot
+from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.sim.world import World
+
+ZERO = np.zeros(7)  # LWR straight up: link axes on the world z axis, cylinders of radius 0.06 m
+
+
+@pytest.fixture
+def lwr():
+    world = World.from_spec(load_robot("lwr"))
+    try:
+        yield world
+    finally:
+        world.close()
+
+
+def test_clearance_is_exact_and_signed(lwr: World) -> None:
+    lwr.reset(ZERO)
+    assert lwr.clearance() == 1.0  # no obstacle: capped at max_distance
+    # Beside the upper arm (axis at x = y = 0, radius 0.06): 0.2 - 0.06 - 0.05 = 0.09 m.
+    lwr.upsert_obstacle("a", (0.2, 0.0, 0.5), 0.05)
+    assert lwr.clearance() == pytest.approx(0.09, abs=1e-6)
+    assert lwr.clearance(max_distance=0.05) == 0.05  # out of range: capped
+    # Move it into the arm: 0.07 - 0.06 - 0.05 = -0.04 m (penetration is negative).
+    lwr.upsert_obstacle("a", (0.0, 0.07, 0.5), 0.05)
+    assert lwr.clearance() == pytest.approx(-0.04, abs=1e-6)
+    # A second obstacle, further away, does not change the minimum; per-obstacle distances.
+    lwr.upsert_obstacle(("ns", 3), (0.0, -0.5, 0.5), 0.1)
+    distances = lwr.obstacle_distances()
+    assert distances["a"] == pytest.approx(-0.04, abs=1e-6)
+    assert distances[("ns", 3)] == pytest.approx(0.34, abs=1e-6)
+    assert lwr.clearance() == pytest.approx(-0.04, abs=1e-6)
+    assert lwr.remove_obstacle("a") and not lwr.remove_obstacle("a")
+    assert lwr.clearance() == pytest.approx(0.34, abs=1e-6)
+    # Resizing replaces the body.
+    lwr.upsert_obstacle(("ns", 3), (0.0, -0.5, 0.5), 0.2)
+    assert lwr.clearance() == pytest.approx(0.24, abs=1e-6)
+    np.testing.assert_allclose(lwr.obstacle(("ns", 3))[0], (0.0, -0.5, 0.5))
+    lwr.clear_obstacles()
+    assert lwr.obstacle_keys == () and lwr.clearance() == 1.0
+
+
+def test_clearance_can_leave_out_fixed_links(lwr: World) -> None:
+    lwr.reset(ZERO)
+    lwr.upsert_obstacle("base", (0.15, 0.0, 0.05), 0.05)  # beside the fixed base only
+    assert lwr.clearance() == pytest.approx(0.04, abs=1e-6)
+    assert "lwr_link_0" not in lwr.moving_links and "lwr_pen" in lwr.moving_links
+    assert lwr.clearance(links=lwr.moving_links) > 0.04
+
+
+def test_bad_obstacles_are_refused(lwr: World) -> None:
+    for centre, radius in [((0, 0, math.nan), 0.1), ((0, 0), 0.1), ((0, 0, 1), 0.0), ((0, 0, 1), math.inf)]:
+        with pytest.raises(InvalidInput):
+            lwr.upsert_obstacle("bad", centre, radius)
+    assert lwr.obstacle_keys == ()
+
+
+def test_obstacles_do_not_push_the_robot() -> None:
+    """Two identical worlds, one with obstacles through the arm: the motion is the same."""
+    spec = load_robot("lwr")
+    model = RobotModel(spec)
+    free, crowded = World.from_spec(spec), World.from_spec(spec)
+    try:
+        state = model.compute(model.home)
+        for j in np.nonzero(model.radii > 0)[0]:
+            crowded.upsert_obstacle(j, state.positions[j] + (0.03, 0.0, 0.0), 0.05)
+        assert crowded.clearance() < -0.05  # deep in the arm, and still measured
+        target = model.home + 0.3
+        for world in (free, crowded):
+            world.set_command(target, np.zeros(model.nv))
+            world.step(400)
+        q_free, dq_free = free.joint_state()
+        q_crowded, dq_crowded = crowded.joint_state()
+        np.testing.assert_allclose(q_crowded, q_free, atol=1e-9)
+        np.testing.assert_allclose(dq_crowded, dq_free, atol=1e-9)
+        # The obstacles themselves did not move either.
+        np.testing.assert_allclose(crowded.obstacle(0)[0], state.positions[0] + (0.03, 0.0, 0.0))
+    finally:
+        free.close()
+        crowded.close()
+
+
+@pytest.mark.parametrize("name", ["lwr", "iiwa", "baxter"])
+def test_position_tracking_steady_state(name: str) -> None:
+    """After a ramp to a random configuration the servos hold it within 1e-3 rad, gravity on."""
+    spec = load_robot(name)
+    model = RobotModel(spec)
+    world = World.from_spec(spec, gravity_compensation=bool(spec.sim.get("gravity_compensation", False)))
+    rng = np.random.default_rng(3)
+    worst = 0.0
+    try:
+        for _ in range(3):
+            q0, q1 = model.random_configuration(rng, 0.3), model.random_configuration(rng, 0.3)
+            world.reset(q0)
+            n = int(np.max(np.abs(q1 - q0) / (0.5 * model.v_max)) * world.physics_rate) + 1
+            velocity = (q1 - q0) / (n * world.dt)
+            for i in range(1, n + 1):
+                world.set_command(q0 + (q1 - q0) * i / n, velocity)
+                world.step()
+            world.set_command(q1, np.zeros(model.nv))
+            world.step(int(0.5 * world.physics_rate))
+            q, dq = world.joint_state()
+            worst = max(worst, float(np.max(np.abs(q - q1))))
+            assert np.max(np.abs(dq)) < 1e-2
+        print(f"\n{name}: steady-state tracking error {worst:.2e} rad")
+        assert worst < 1e-3
+        assert world.time == pytest.approx(world.steps / world.physics_rate)
+    finally:
+        world.close()
+
+
+def test_moving_reference_is_followed_one_step_behind(lwr: World) -> None:
+    """A sine on every joint with velocity feed-forward: error about |dq| * h, no drift."""
+    h = lwr.dt
+    amplitude, omega = 0.2, 2.0  # [rad], [rad/s]
+    home = np.asarray(load_robot("lwr").home)
+    lwr.reset(home, np.full(7, amplitude * omega))
+    errors = []
+    for k in range(1, 1500):
+        t = k * h
+        q_ref = home + amplitude * math.sin(omega * t)
+        lwr.set_command(q_ref, np.full(7, amplitude * omega * math.cos(omega * t)))
+        lwr.step()
+        q, _ = lwr.joint_state()
+        errors.append(np.max(np.abs(q - q_ref)))
+    assert max(errors[500:]) < 2.0 * amplitude * omega * h + 1e-4
+
+
+def test_commands_are_clipped_to_the_joint_limits(lwr: World) -> None:
+    lwr.set_command(lwr.q_upper + 1.0)
+    lwr.step(3000)
+    q, _ = lwr.joint_state()
+    assert np.all(q <= lwr.q_upper + 1e-3)
+    with pytest.raises(InvalidInput):
+        lwr.set_command(np.full(7, math.nan))
+
+
+def test_locked_joints_are_held() -> None:
+    spec = load_robot("baxter")
+    world = World.from_spec(spec, gravity_compensation=True)
+    try:
+        assert set(world.locked_names) == set(spec.locked_joints)
+        assert world.joint_names == spec.joints
+        world.set_command(np.asarray(spec.home) + 0.2)
+        world.step(500)
+        for name in world.locked_names:
+            assert abs(world.joint_position(name) - spec.locked_joints[name]) < 1e-3, name
+    finally:
+        world.close()
+
+
+def test_render_and_link_positions(lwr: World) -> None:
+    lwr.reset(ZERO)
+    image = lwr.render(64, 48)
+    assert image.shape == (48, 64, 3) and image.dtype == np.uint8
+    assert image.min() < 200  # the robot is in the picture, not only the background
+    positions = lwr.link_world_positions()
+    np.testing.assert_allclose(positions["lwr_pen_tip"], (0.0, 0.0, 1.3285), atol=1e-9)
+    np.testing.assert_allclose(positions["world"], (0.0, 0.0, 0.0), atol=1e-12)
