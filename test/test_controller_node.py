@@ -164,7 +164,7 @@ def test_parameters_come_from_the_robot_file_and_overrides_win(ros_context: rclp
 
 
 def test_unknown_robot_is_a_clear_error(ros_context: rclpy.Context) -> None:
-    with pytest.raises(UnknownRobot, match="available robots are .*lwr"):
+    with pytest.raises(UnknownRobot, match=r"available robots are .*lwr"):
         ControllerNode(context=ros_context, parameter_overrides=[Parameter("robot", value="nope")])
 
 
@@ -303,7 +303,7 @@ def test_every_command_is_safe_over_random_input_streams(rig: Rig) -> None:
     names = list(model.joint_names)
     rig.target((0.55, 0.0, 0.25))
     checked = 0
-    for i in range(600):
+    for _ in range(600):
         r = rng.uniform()
         if r < 0.15:  # a target, sometimes absurd (unreachable, inside the robot, NaN)
             p = rng.choice([rng.uniform(-2, 2, 3), rng.uniform(-0.05, 0.05, 3), np.array([np.nan, 0, 0])])
