@@ -406,3 +406,20 @@ def test_snapshot_without_the_sim_world(
     monkeypatch.setitem(sys.modules, "reldist_ros.sim.world", None)
     run = read_run(bags["collide"])
     _assert_png(report.plot_snapshot(run, tmp_path / "bare.png"))
+
+
+def test_baxter_is_identified_and_its_attached_goals_are_met_at_home(tmp_path: Path) -> None:
+    # Baxter's joint_states carry every URDF joint (head, grippers): its 14 arm joints match.
+    spec = load_robot("baxter")
+    names = RobotModel(spec).urdf_joint_names
+    home = dict(zip(spec.joints, spec.home, strict=True))
+    q = np.array([home.get(n, 0.0) for n in names])
+    msgs = [
+        ("/joint_states", joint_state(T0_NS + i * JS_PERIOD_NS, q, names), T0_NS + i * JS_PERIOD_NS)
+        for i in range(5)
+    ]
+    write_bag(tmp_path / "baxter", msgs)
+    m = analyse(tmp_path / "baxter", settle=0.0)
+    assert m["robot"] == "baxter"
+    assert m["tip_error_mm_mean"] < 1.0  # the robot file: every goal is met at home
+    assert m["orientation_deg_mean"] < 1.0

@@ -656,14 +656,6 @@ class _Scene:
             physicsClientId=self.client,
         )
 
-    def bounds(self) -> tuple[FloatArray, FloatArray]:
-        pb = self.pb
-        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-        for link in range(-1, pb.getNumJoints(self.robot, physicsClientId=self.client)):
-            a, b = pb.getAABB(self.robot, link, physicsClientId=self.client)
-            lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-        return lo, hi
-
     def render(self, camera: Camera) -> npt.NDArray[np.uint8]:
         pb = self.pb
         _, _, rgba, _, _ = pb.getCameraImage(
@@ -727,10 +719,14 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     try:
         scene.set(run.q[i], obstacles)
         scene.sphere(tip_vertex, 0.012, (0.0, 0.8, 0.0, 1.0))
-        lo, hi = scene.bounds()
+        # Frame the virtual points (with their spheres), the goal vertices and the obstacles:
+        # the arms, not Baxter's pedestal.
+        radii = np.array([p.radius for p in run.spec.points])[:, None]
+        lo, hi = np.min(positions - radii, axis=0), np.max(positions + radii, axis=0)
+        for a, b in goal_edges:
+            lo, hi = np.minimum(lo, np.minimum(a, b)), np.maximum(hi, np.maximum(a, b))
         for centre, radius in obstacles.values():
             lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
-        lo, hi = np.minimum(lo, tip_vertex), np.maximum(hi, tip_vertex)
         centre = (lo + hi) / 2.0
         fov = 50.0  # [deg] vertical
         distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
