@@ -158,9 +158,7 @@ def test_time_indexed_demonstration_is_followed(lwr: RobotModel) -> None:
     space = RelativeDistanceSpace(lwr, goals=(), link_pairs=pairs)
     ctrl = Controller(lwr, space, ControllerParams(gain=20.0))
     times = np.linspace(0.0, 2.0, 21)
-    qs = [
-        lwr.clamp(lwr.home + np.array([0.0, 0.3 * np.sin(t), 0.2, 0.2 * t, -0.1, 0.0, 0.0])) for t in times
-    ]
+    qs = [lwr.clamp(lwr.home + np.array([0.0, 0.3 * np.sin(t), 0.2, 0.2 * t, -0.1, 0.0, 0.0])) for t in times]
     demo = Demonstration.from_configurations(space, times, qs)
     q = qs[0].copy()
     errs = []

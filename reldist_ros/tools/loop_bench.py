@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     env = isolated_env()
-    import os  # noqa: PLC0415
+    import os
 
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     procs = {
@@ -97,14 +97,14 @@ def main(argv: list[str] | None = None) -> int:
 
 def measure(args: argparse.Namespace) -> dict[str, Any] | None:
     """Run the measuring node for ``args.seconds`` after the loop is up."""
-    import rclpy  # noqa: PLC0415
-    from diagnostic_msgs.msg import DiagnosticArray  # noqa: PLC0415
-    from geometry_msgs.msg import PoseStamped  # noqa: PLC0415
-    from rclpy.executors import SingleThreadedExecutor  # noqa: PLC0415
-    from sensor_msgs.msg import JointState  # noqa: PLC0415
-    from visualization_msgs.msg import Marker, MarkerArray  # noqa: PLC0415
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import JointState
+    from visualization_msgs.msg import Marker, MarkerArray
 
-    from reldist_ros.core.config import load_robot  # noqa: PLC0415
+    from reldist_ros.core.config import load_robot
 
     spec = load_robot(args.robot)
     target = spec.targets[0]
