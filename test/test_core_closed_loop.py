@@ -171,3 +171,26 @@ def test_time_indexed_demonstration_is_followed(lwr: RobotModel) -> None:
     # While the demonstration moves, the pattern lags by about (its rate of change) / gain:
     # under 1 cm here; once it stops (t = 2 s) the lag closes to below 1 mm by t = 3 s.
     assert max(errs) < 1e-2 and errs[-1] < 1e-3
+
+
+@pytest.mark.parametrize("feedforward", [False, True])
+def test_follows_a_moving_target(lwr: RobotModel, feedforward: bool) -> None:
+    """5 cm/s along a seam: a proportional law lags by about v / gain (2.5 mm at gain 20);
+    with the target's velocity fed forward the lag is a fraction of that."""
+    space, ctrl = make(lwr)
+    tip0, rot = pose_of_tool(lwr, lwr.home)
+    v = np.array([0.0, 0.05, 0.0])  # [m/s]
+    q = lwr.home.copy()
+    errs = []
+    for i in range(1500):
+        t = i * DT
+        space.set_target_pose("target", tip0 + v * t, rot, velocity=v if feedforward else None)
+        r = ctrl.step(q, DT)
+        check_limits(lwr, r)
+        q = r.q_cmd
+        errs.append(r.evaluation.goal_distances[space.goal_index("tip")])
+    tail = np.array(errs[500:])  # after 1 s
+    if feedforward:  # the distance rows leave sideways motion free, so a little lag remains
+        assert tail.mean() < 5e-4 and tail.max() < 1e-3, f"lag {tail.mean() * 1e3:.3f} mm with feedforward"
+    else:
+        assert 1.5e-3 < tail.mean() < 3.5e-3, f"lag {tail.mean() * 1e3:.3f} mm (expected about v / gain)"

@@ -87,3 +87,34 @@ def test_space_jacobian_all_edge_kinds(model: RobotModel, seed: int) -> None:
         err = np.max(np.abs(num[rows] - block.jacobian), initial=0.0)
         assert err < TOL, f"{block.kind} edges: |J - J_fd|_inf = {err:.3g}"
     assert np.max(np.abs(num - ev.jacobian)) < TOL
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_phi_dot_of_moving_targets_and_obstacles(model: RobotModel, seed: int) -> None:
+    """dPhi/dt from vertex velocities equals the finite difference of moving those vertices."""
+    rng = np.random.default_rng(200 + seed)
+    space = full_space(model, rng)
+    q = model.random_configuration(rng)
+    state = model.compute(q)
+    p, v, w = rng.uniform(-0.5, 0.5, 3) + [0.5, 0.0, 0.5], rng.normal(0.0, 0.3, 3), rng.normal(0.0, 1.0, 3)
+    rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    space.set_target_pose("target", p, rot, velocity=v, angular_velocity=w)
+    ev = space.evaluate(state)
+    assert ev.phi_dot is not None
+
+    def phi_at(dt: float) -> np.ndarray:
+        # the target moved rigidly for dt: p + v dt, rotation exp([w]x dt) @ rot
+        angle = np.linalg.norm(w) * dt
+        k = w / np.linalg.norm(w)
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        r_dt = np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
+        space.set_target_pose("target", p + v * dt, r_dt @ rot)
+        centres, _, velocities, _ = space.obstacles.arrays()
+        saved = centres.copy()
+        centres += velocities * dt
+        out = space.evaluate(state).phi
+        centres[:] = saved
+        return out
+
+    num = (phi_at(H) - phi_at(-H)) / (2 * H)
+    assert np.max(np.abs(num - ev.phi_dot)) < TOL

@@ -5,7 +5,11 @@ One :meth:`Controller.step` at the measured configuration q:
 1. kinematics of all virtual points (one Pinocchio pass) and the space's Phi, Phi*, J;
 2. the damped least-squares step towards Phi* (c_D of Eq. 3)::
 
-       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi) + l)
+       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi - dPhi/dt_ff / gain) + l)
+
+   where dPhi/dt_ff is the drift of Phi caused by moving targets and obstacles (known from
+   their velocities): cancelling it lets the arm follow a moving target without the lag
+   v / gain of a pure proportional law, and back away from an approaching obstacle at once;
 
    where (L, l) is c_rest: a quadratic joint-limit cost that grows inside a margin of each
    limit and pushes back towards the range, plus an optional rest posture in the null space;
@@ -172,9 +176,6 @@ class Controller:
         state = model.compute(q)
         ev = self.space.evaluate(state)
         dq, clamped, scaling = self._solve(q, ev, dt)
-        trust = self._trust_scale(ev, dq, dt)
-        if trust < 1.0:
-            dq *= trust
         fault = None
         if not math.isfinite(dq @ dq):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
@@ -187,15 +188,25 @@ class Controller:
         jac = ev.jacobian  # (X, nv)
         hess = jac.T @ jac  # (nv, nv)
         hess[self._diag] += self._damping2
-        grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,)
+        grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,) feedback
         if ((q < self._margin_lo) | (q > self._margin_hi)).any():
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
-        dq = np.linalg.solve(hess, grad)
+        feedforward = None
+        if ev.phi_dot is None:
+            dq = np.linalg.solve(hess, grad)
+        else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
+            both = np.linalg.solve(hess, np.column_stack((grad, jac.T @ ev.phi_dot)))
+            dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
+        trust = self._trust_scale(ev, dq, dt)  # on the correction; the feedforward moves with the goals
+        if trust < 1.0:
+            dq *= trust
+        if feedforward is not None:
+            dq += feedforward
         ratio = (np.abs(dq) * self._inv_v_max).max()
         scaling = 1.0
         if ratio > 1.0:  # one factor for all joints keeps the direction (velocity limits)
@@ -204,6 +215,8 @@ class Controller:
         q_next = q + dq * dt
         if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
             return dq, 0, scaling  # the common case: no position limit in reach this step
+        if ev.phi_dot is not None:
+            grad = grad - (jac.T @ ev.phi_dot) / p.gain
         return self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
 
     def _solve_clamped(

@@ -51,6 +51,9 @@ class EdgeBlock:
     active: npt.NDArray[np.bool_] | None = None  # (n,) None = all active
     direction: FloatArray | None = None  # (n, 3) unit vectors p_j - p_l (goal edges), 0 if d = 0
     point_jacobian: FloatArray | None = None  # (n, 3, nv) J_j - J_l of the two ends (goal edges)
+    # (n,) dPhi/dt caused by the motion of the non-robot ends (moving targets and obstacles),
+    # None when none of them moves: the controller cancels it (velocity feedforward).
+    phi_dot: FloatArray | None = None
 
     @property
     def size(self) -> int:
@@ -118,8 +121,14 @@ class GoalEdges:
         object.__setattr__(self, "attached_rows", rows)
         object.__setattr__(self, "attached_points", self.attach[rows])
 
-    def evaluate(self, state: PointState, world_goals: FloatArray) -> EdgeBlock:
-        """The block at ``state``; ``world_goals`` (n, 3) [m] is used where attach < 0."""
+    def evaluate(
+        self, state: PointState, world_goals: FloatArray, goal_velocities: FloatArray | None = None
+    ) -> EdgeBlock:
+        """The block at ``state``; ``world_goals`` (n, 3) [m] is used where attach < 0.
+
+        ``goal_velocities`` (n, 3) [m/s] of the world goals (rows of attached goals are
+        ignored) give ``phi_dot`` = -w k exp(-k d) u . v_goal.
+        """
         pos, jac = state.positions, state.jacobians
         att_rows, att_points = self.attached_rows, self.attached_points
         goal_pos = world_goals
@@ -134,9 +143,22 @@ class GoalEdges:
         if att_rows.size:
             jrel[att_rows] -= jac[att_points]
         # Eq. 12-13: dphi/dq = w k exp(-k d) (p_j - p_l) . (J_j - J_l) / d
-        rows = np.einsum("ni,nik->nk", unit * (self.weight * self.k * e)[:, None], jrel)
+        slope = self.weight * self.k * e  # dphi/dd
+        rows = np.einsum("ni,nik->nk", unit * slope[:, None], jrel)
+        phi_dot = None
+        if goal_velocities is not None:
+            phi_dot = -slope * np.einsum("ni,ni->n", unit, goal_velocities)
+            if att_rows.size:
+                phi_dot[att_rows] = 0.0  # both ends are robot points: all in the Jacobian
         return EdgeBlock(
-            KIND_GOAL, self.weight * (1.0 - e), self.desired, d, rows, direction=unit, point_jacobian=jrel
+            KIND_GOAL,
+            self.weight * (1.0 - e),
+            self.desired,
+            d,
+            rows,
+            direction=unit,
+            point_jacobian=jrel,
+            phi_dot=phi_dot,
         )
 
 
@@ -196,6 +218,9 @@ class ObstacleEdges:
         scale = e * (w_safe * self.k) / np.maximum(centre_dist, EPS_DISTANCE)
         rows = (diff * scale[:, :, None]) @ state.jacobians[rows_of]  # (Mc, E, nv)
         n = surface.size
+        phi_dot = None
+        if velocities is not None:  # a moving obstacle changes phi by -w k e^(-kd) u . v_e
+            phi_dot = (-scale * np.einsum("mei,ei->me", diff, velocities)).reshape(n)
         return EdgeBlock(
             KIND_OBSTACLE,
             (w_safe - w_safe * e).reshape(n),
@@ -203,4 +228,5 @@ class ObstacleEdges:
             surface.reshape(n),
             rows.reshape(n, nv),
             active.reshape(n),
+            phi_dot=phi_dot,
         )

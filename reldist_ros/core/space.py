@@ -196,6 +196,7 @@ class SpaceEvaluation:
     blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle
     obstacle_points: IntArray  # (Mc,) robot point index of each row group of the obstacle block
     goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
+    phi_dot: FloatArray | None = None  # (X,) dPhi/dt from moving targets and obstacles, if any
 
     @property
     def error(self) -> FloatArray:
@@ -263,6 +264,8 @@ class RelativeDistanceSpace:
         )
         # World positions of the goal vertices (rows of attached goals are unused).
         self.world_goals = np.zeros((len(goals), 3))
+        self.goal_velocities = np.zeros((len(goals), 3))  # [m/s] of the world goal vertices
+        self._goals_moving = False
         self.link_pairs = link_pairs
         self.links = LinkEdges(
             a=np.array([model.point_index(a) for a, _ in link_pairs], dtype=np.intp),
@@ -316,15 +319,37 @@ class RelativeDistanceSpace:
             raise ConfigError(f"goal {name!r} is attached to a robot point; it has no world position")
         self.world_goals[i] = p
 
-    def set_target_pose(self, target: str, position: npt.ArrayLike, rotation: npt.ArrayLike) -> None:
-        """Place every goal bound to ``target`` at position + rotation @ offset (target frame)."""
+    def set_target_pose(
+        self,
+        target: str,
+        position: npt.ArrayLike,
+        rotation: npt.ArrayLike,
+        velocity: npt.ArrayLike | None = None,
+        angular_velocity: npt.ArrayLike | None = None,
+    ) -> None:
+        """Place every goal bound to ``target`` at position + rotation @ offset (target frame).
+
+        ``velocity`` [m/s] and ``angular_velocity`` [rad/s] of the target (world frame), when
+        known, move the goal vertices at v + omega x (rotation @ offset): the controller then
+        follows a moving target without lag.
+        """
         p = np.asarray(position, dtype=float).reshape(3)
         r = np.asarray(rotation, dtype=float).reshape(3, 3)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r))):
-            raise InvalidInput(f"target {target!r}: pose must be finite")
+        v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float).reshape(3)
+        w = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, dtype=float).reshape(3)
+        if not (
+            np.all(np.isfinite(p))
+            and np.all(np.isfinite(r))
+            and np.all(np.isfinite(v))
+            and np.all(np.isfinite(w))
+        ):
+            raise InvalidInput(f"target {target!r}: pose and velocity must be finite")
         for i, g in enumerate(self.goal_specs):
             if g.target == target:
-                self.world_goals[i] = p + r @ np.asarray(g.offset)
+                arm = r @ np.asarray(g.offset)
+                self.world_goals[i] = p + arm
+                self.goal_velocities[i] = v + np.cross(w, arm)
+        self._goals_moving = bool(self.goal_velocities.any())
 
     def set_link_targets(self, values: npt.ArrayLike) -> None:
         """Set phi*_link (one value per link edge, already weighted)."""
@@ -355,7 +380,11 @@ class RelativeDistanceSpace:
     def evaluate(self, state: PointState) -> SpaceEvaluation:
         """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
         link = self.links.evaluate(state, self.link_targets) if self.links.a.size else self._empty_link
-        goal = self.goals.evaluate(state, self.world_goals) if self.goals.point.size else self._empty_goal
+        goal = (
+            self.goals.evaluate(state, self.world_goals, self.goal_velocities if self._goals_moving else None)
+            if self.goals.point.size
+            else self._empty_goal
+        )
         obs = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
         blocks = (link, goal, obs)
         if not link.size and not obs.size:
@@ -368,6 +397,11 @@ class RelativeDistanceSpace:
             phi = np.concatenate([b.phi for b in blocks])
             phi_star = np.concatenate([b.phi_star for b in blocks])
             jac = np.concatenate([b.jacobian for b in blocks])
+        phi_dot = None
+        if goal.phi_dot is not None or obs.phi_dot is not None:
+            phi_dot = np.concatenate(
+                [b.phi_dot if b.phi_dot is not None else np.zeros(b.size) for b in blocks]
+            )
         return SpaceEvaluation(
             phi=phi,
             phi_star=phi_star,
@@ -375,6 +409,7 @@ class RelativeDistanceSpace:
             blocks=blocks,
             obstacle_points=self.obstacle_edges.points,
             goal_distances=goal.distance,
+            phi_dot=phi_dot,
         )
 
 
