@@ -79,6 +79,9 @@ RUNTIME = {
 }
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
+TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
+MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
+MAX_TARGET_RATE = 10.0  # [rad/s]
 
 COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
     "link": ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8),
@@ -113,6 +116,9 @@ class ControllerNode(Node):
         self._state_received_ns = 0
         self._last_tick_stamp_ns: int | None = None
         self._targets_seen: set[str] = set()
+        self._target_last: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}  # name -> (t_ns, p, R)
+        self._target_received: dict[str, int] = {}  # name -> node-clock ns
+        self._target_moving: set[str] = set()
         self._obstacle_seen: dict[Any, tuple[int, float, np.ndarray]] = {}  # key -> (t_ns, lifetime, centre)
         self._holding = False
         self._waiting_said = False
@@ -166,11 +172,27 @@ class ControllerNode(Node):
     def _on_target(self, name: str, msg: PoseStamped) -> None:
         try:
             p, rot = pose_to_arrays(msg, self.p["world_frame"], what=f"target {name!r}")
-            self.space.set_target_pose(name, p, rot)
         except InvalidInput as exc:
             self.get_logger().warning(f"{exc}; dropped", throttle_duration_sec=WARN_PERIOD)
             return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        t_ns = stamp if stamp > 0 else self.get_clock().now().nanoseconds
+        v, w = target_velocity(self._target_last.get(name), (t_ns, p, rot))
+        self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+        self._target_last[name] = (t_ns, p, rot)
+        self._target_received[name] = self.get_clock().now().nanoseconds
+        if v.any() or w.any():
+            self._target_moving.add(name)
         self._targets_seen.add(name)
+
+    def _stop_stale_targets(self) -> None:
+        """A target that stopped being published stopped moving: drop its velocity."""
+        now = self.get_clock().now().nanoseconds
+        for name, received in self._target_received.items():
+            if now - received > TARGET_STILL_NS and name in self._target_moving:
+                _, p, rot = self._target_last[name]
+                self.space.set_target_pose(name, p, rot)
+                self._target_moving.discard(name)
 
     def _on_obstacles(self, msg: MarkerArray) -> None:
         updates, errors = markers_to_updates(msg, self.p["world_frame"], int(self.p["max_markers"]))
@@ -293,6 +315,7 @@ class ControllerNode(Node):
 
     # ----------------------------------------------------------------- housekeeping
     def _expire_obstacles(self) -> None:
+        self._stop_stale_targets()
         now = self.get_clock().now().nanoseconds
         timeout = float(self.p["obstacle_timeout"])
         for key, (t_ns, lifetime, _) in list(self._obstacle_seen.items()):
@@ -448,6 +471,28 @@ class ControllerNode(Node):
         if rates_changed:
             self._make_timers()
         return SetParametersResult(successful=True)
+
+
+def target_velocity(
+    before: tuple[int, np.ndarray, np.ndarray] | None, now: tuple[int, np.ndarray, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Linear [m/s] and angular [rad/s] velocity between two stamped poses (t_ns, p, R).
+
+    Zero when there is no earlier pose, the stamps are too close or too far apart, or the
+    implied speed is beyond what a tracked object does (a jump).
+    """
+    zero = np.zeros(3)
+    if before is None:
+        return zero, zero
+    dt = (now[0] - before[0]) * 1e-9
+    if not 1e-3 < dt <= 0.5:
+        return zero, zero
+    v = (now[1] - before[1]) / dt
+    r_rel = now[2] @ before[2].T
+    w = 0.5 * np.array([r_rel[2, 1] - r_rel[1, 2], r_rel[0, 2] - r_rel[2, 0], r_rel[1, 0] - r_rel[0, 1]]) / dt
+    if np.linalg.norm(v) > MAX_TARGET_SPEED or np.linalg.norm(w) > MAX_TARGET_RATE:
+        return zero, zero
+    return v, w
 
 
 def _fmt(v: Any) -> str:
