@@ -30,7 +30,6 @@ from typing import Any
 from reldist_ros.scenarios import NAMES, load_scenario
 from reldist_ros.tools.launch import Launched, ros_command
 
-INPUT_TOPICS = ("target", "obstacles")
 RUN_TOPICS = (
     "joint_states",
     "joint_commands",
@@ -41,6 +40,13 @@ RUN_TOPICS = (
     "/clock",
 )
 START_GRACE = 2.0  # [s wall] for the recorder to discover the topics before the scenario starts
+
+
+def input_topics(robot: str) -> tuple[str, ...]:
+    """The topics a scenario publishes for ``robot``: its targets and the obstacles."""
+    from reldist_ros.core.config import load_robot
+
+    return (*(t.topic for t in load_robot(robot).targets), "obstacles")
 
 
 @dataclass
@@ -237,6 +243,11 @@ def main(argv: list[str] | None = None) -> int:
         "--realtime", action="store_true", help="wall-clock sim instead of lock-step sim time"
     )
     parser.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+    parser.add_argument(
+        "--inputs-only",
+        action="store_true",
+        help="record only the input topics (targets, obstacles) and skip the report: makes bags/ files",
+    )
     args = parser.parse_args(plain)
 
     if args.replay is not None:
@@ -255,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"demo: {scenario} on {robot}: {sc.description} ({sc.duration:.0f} s of sim time)")
     bag = args.output or default_output(label)
     print(f"demo: recording to {bag}; {'real time' if args.realtime else 'lock-step sim time'}")
+    topics = input_topics(robot) if args.inputs_only else RUN_TOPICS
     try:
         run = run_system(
             robot,
@@ -262,6 +274,7 @@ def main(argv: list[str] | None = None) -> int:
             scenario=scenario,
             replay=args.replay,
             realtime=args.realtime,
+            topics=topics,
             timeout=args.timeout,
             progress=lambda line: print(f"demo: {line}", flush=True),
         )
@@ -274,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
         print("error: the run did not finish", file=sys.stderr)
         return 1
     print(f"demo: finished in {run.wall_time:.1f} s wall; bag {run.bag}")
+    if args.inputs_only:
+        return 0
     from reldist_ros.tools import report
 
     return report.main([str(run.bag)])

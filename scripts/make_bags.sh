@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Re-record the input bags shipped in bags/: one per scenario, holding only what the
+# scenario node publishes (targets, obstacles) on lock-step sim time, recorded by `record`
+# from a live run of sim + controller + scenario. Each bag is replaced.
+#
+#   bash scripts/make_bags.sh                  # all scenarios
+#   bash scripts/make_bags.sh lwr_s2_moving    # some
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+scenarios=("$@")
+if [[ ${#scenarios[@]} -eq 0 ]]; then
+    scenarios=(lwr_s1_static lwr_s2_moving lwr_s3_obstacles lwr_s4_unexpected
+               baxter_s1_bottle_side baxter_s2_cup_side baxter_s3_moving_cup)
+fi
+for s in "${scenarios[@]}"; do
+    rm -rf "bags/$s"
+    bash scripts/run.sh demo --scenario "$s" --inputs-only --output "bags/$s" | tail -n 1
+    du -sh "bags/$s"
+done
