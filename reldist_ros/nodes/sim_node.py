@@ -1,0 +1,372 @@
+"""The sim node: a PyBullet robot that takes joint commands and reports joint states.
+
+Thin rclpy glue on :class:`~reldist_ros.sim.world.World` (one PyBullet client, touched only
+from the executor thread). Parameters: ``robot`` (config/<robot>.yaml), then the keys of
+:data:`DEFAULTS`, whose defaults the robot file's ``sim:`` section replaces; ROS overrides
+(``-p``, ``--params-file``) win over both. They are read once, at start.
+
+Topics (relative names, so a namespace moves them all, except ``/clock``):
+
+* subscribes ``joint_commands`` (sensor_msgs/JointState: ``name`` = the controlled joints in
+  any order, ``position`` [rad], optional ``velocity`` [rad/s]; unknown or missing names,
+  length mismatches and non-finite values are dropped with a throttled warning) and
+  ``obstacles`` (visualization_msgs/MarkerArray of SPHERE markers in ``world_frame``, keyed
+  by (ns, id), ``scale.x`` = diameter; ADD/MODIFY upsert, DELETE removes, DELETEALL clears,
+  a nonzero ``lifetime`` expires the marker, and one not refreshed for ``obstacle_timeout``
+  sim seconds expires too; other markers are dropped with a throttled warning);
+* publishes ``joint_states`` (controlled joints: names, positions, velocities; header stamp
+  = sim time), ``sim/clearance`` (std_msgs/Float64, PyBullet's minimum robot-obstacle
+  distance [m], capped at ``clearance_max_distance``) and, in lock-step, ``/clock``.
+
+A command is a target for the end of one control period: the servos follow the ramp
+``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
+
+Real-time mode (``lockstep`` false): a steady-clock timer at ``publish_rate`` steps the
+physics so that sim time tracks wall time (stamps = the ROS clock at start + sim time),
+applies the latest command and publishes. Without a command for ``command_timeout`` s the
+robot holds the last commanded position (zero velocity) until commands come back.
+
+Lock-step mode (``lockstep`` true), deterministic whatever the machine load:
+
+1. sim time starts at 0; the node publishes ``/clock`` then ``joint_states`` stamped t;
+2. a ``joint_commands`` message whose header stamp equals t (the stamp of the joint_states it
+   answers) is applied: the physics runs ``control_period * physics_rate`` steps, t grows by
+   exactly ``control_period``, and step 1 repeats for the new t. A command stamped with an
+   older t is stale and ignored; one stamped in the future is refused with a warning;
+3. while no answer has come, ``/clock`` and ``joint_states`` are re-published (same stamp)
+   every ``republish_period`` wall seconds, so late joiners see them. Before the first
+   answer the node waits indefinitely; after it, an answer missing for ``lockstep_timeout``
+   wall seconds makes the sim advance one period anyway, holding the last commanded
+   position (a killed controller leaves a robot that holds still).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from visualization_msgs.msg import MarkerArray
+
+from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
+from reldist_ros.core.robot import FloatArray
+from reldist_ros.nodes.common import declare_robot, declare_section, run_node
+from reldist_ros.nodes.inputs import JointStateMapper, markers_to_updates
+from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
+
+DEFAULTS: dict[str, Any] = {
+    "physics_rate": 1000.0,  # [Hz] PyBullet steps per simulated second
+    "publish_rate": 500.0,  # [Hz] real-time mode: joint_states (and clearance) rate
+    "lockstep": False,  # true: sim time advances one control_period per answered command
+    "control_period": 0.002,  # [s] lock-step period and command ramp length
+    "lockstep_timeout": 1.0,  # [s wall] lock-step: advance holding position without an answer
+    "republish_period": 0.1,  # [s wall] lock-step: re-publish the waiting state this often
+    "command_timeout": 0.1,  # [s] real-time: hold position after this long without a command
+    "obstacle_timeout": 1.0,  # [s sim] obstacles not refreshed for this long expire (0: never)
+    "world_frame": "world",  # frame_id that obstacle markers must carry
+    "clearance_max_distance": 1.0,  # [m] sim/clearance is capped here
+    "clearance_links": "all",  # all | moving (leave out links no controlled joint moves)
+    "gravity": True,
+    "gravity_compensation": False,  # cancel gravity on the moving links (robot-internal)
+    "position_gain": DEFAULT_POSITION_GAIN,  # PyBullet servo positionGain
+    "velocity_gain": DEFAULT_VELOCITY_GAIN,  # PyBullet servo velocityGain
+}
+WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
+MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time
+
+
+@dataclass
+class Command:
+    """The command being executed: a ramp that ends at ``position`` at sim step ``end_step``."""
+
+    position: FloatArray  # (nv,) [rad]
+    velocity: FloatArray  # (nv,) [rad/s]
+    end_step: int  # physics step count at which the ramp reaches ``position``
+
+    def target(self, step: int, dt: float) -> tuple[FloatArray, FloatArray]:
+        """Servo target (q, dq) for the physics step that ends at step count ``step``."""
+        remaining = self.end_step - step
+        if remaining < 0:  # past the end of the ramp: hold
+            return self.position, np.zeros_like(self.velocity)
+        return self.position - self.velocity * (remaining * dt), self.velocity
+
+
+class SimNode(Node):
+    """Simulated robot hardware on PyBullet, in real-time or lock-step mode."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        """Load the robot file, declare parameters, build the world; raises ReldistError if misconfigured."""
+        super().__init__("reldist_sim", **kwargs)
+        self.spec = declare_robot(self)
+        defaults = {**DEFAULTS, "initial_positions": [float(x) for x in self.spec.home]}
+        self.p = declare_section(self, defaults, self.spec.sim)
+        self._check_parameters()
+        self.lockstep = bool(self.p["lockstep"])
+        self.world = World.from_spec(
+            self.spec,
+            physics_rate=float(self.p["physics_rate"]),
+            position_gain=float(self.p["position_gain"]),
+            velocity_gain=float(self.p["velocity_gain"]),
+            gravity=bool(self.p["gravity"]),
+            gravity_compensation=bool(self.p["gravity_compensation"]),
+        )
+        q0 = np.asarray(self.p["initial_positions"], dtype=float)
+        if q0.shape != (self.world.nv,) or np.any(q0 < self.world.q_lower) or np.any(q0 > self.world.q_upper):
+            self.world.close()
+            raise InvalidParameter(
+                f"initial_positions={q0.tolist()} must be {self.world.nv} values inside the joint limits"
+            )
+        self.world.reset(q0)
+        self.mapper = JointStateMapper(self.spec.joints, self.spec.joints)
+        self.period_steps = round(float(self.p["control_period"]) * self.world.physics_rate)
+        self.period_ns = self._ns(self.period_steps)
+        self._clearance_links = self.world.moving_links if self.p["clearance_links"] == "moving" else None
+        self._command = Command(q0, np.zeros(self.world.nv), 0)
+        self._obstacle_seen: dict[Any, tuple[int, float]] = {}  # key -> (sim step, lifetime [s])
+        self.stats = {"applied": 0, "dropped": 0, "stale": 0, "timeouts": 0, "published": 0}
+        self.last_clearance = math.nan  # [m] the value last published on sim/clearance
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        qos = QoSProfile(depth=10)
+        self._state_pub = self.create_publisher(JointState, "joint_states", qos)
+        self._clearance_pub = self.create_publisher(Float64, "sim/clearance", qos)
+        self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
+        self.create_subscription(JointState, "joint_commands", self._on_command, qos)
+        self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
+
+        if self.lockstep:
+            self._stamp_base_ns = 0
+            self._answered = False  # has any state been answered yet?
+            self._published_wall = time.monotonic()  # when the waiting state was first published
+            self._republished_wall = self._published_wall
+            self._timeout_said = False
+            self._publish_state()
+            period = min(float(self.p["republish_period"]), float(self.p["lockstep_timeout"])) / 2
+            self.create_timer(period, self._on_lockstep_timer, clock=self._wall)
+        else:
+            self._stamp_base_ns = self.get_clock().now().nanoseconds
+            self._wall_start: float | None = None
+            self._last_command_wall: float | None = None
+            self._holding = False
+            self.create_timer(1.0 / float(self.p["publish_rate"]), self._on_realtime_timer, clock=self._wall)
+        self.get_logger().info(
+            f"robot {self.spec.name}: {self.world.nv} joints at {self.world.physics_rate:g} Hz, "
+            + (
+                f"lock-step, period {self.period_steps} steps ({self.period_ns / 1e9:g} s)"
+                if self.lockstep
+                else f"real time, publishing at {self.p['publish_rate']:g} Hz"
+            )
+        )
+
+    def destroy_node(self) -> None:
+        """Close the PyBullet client with the node."""
+        self.world.close()
+        super().destroy_node()
+
+    @property
+    def sim_time_ns(self) -> int:
+        """[ns] the stamp of the current state (lock-step: sim time since start)."""
+        return self._stamp_base_ns + self._ns(self.world.steps)
+
+    # ----------------------------------------------------------------- inputs
+    def _on_command(self, msg: JointState) -> None:
+        try:
+            q = self.mapper.positions(msg.name, msg.position, what="joint_commands")
+            if len(msg.velocity) == 0:
+                dq = np.zeros(self.world.nv)
+            elif len(msg.velocity) != len(msg.name):
+                raise InvalidInput(
+                    f"joint_commands: {len(msg.name)} names but {len(msg.velocity)} velocities; dropped"
+                )
+            else:
+                dq = self.mapper.positions(msg.name, msg.velocity, what="joint_commands velocity")
+        except InvalidInput as exc:
+            self.stats["dropped"] += 1
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        if not self.lockstep:
+            now = time.monotonic()
+            if self._holding:
+                self.get_logger().info("joint_commands are back: resuming")
+                self._holding = False
+            self._last_command_wall = now
+            self._command = Command(q, dq, self.world.steps + self.period_steps)
+            self.stats["applied"] += 1
+            return
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        now_ns = self.sim_time_ns
+        if stamp < now_ns:
+            self.stats["stale"] += 1  # answers a state that is gone (e.g. after a timeout)
+            return
+        if stamp > now_ns:
+            self.stats["dropped"] += 1
+            self.get_logger().warning(
+                f"joint_commands: stamp {stamp} ns is ahead of the sim time {now_ns} ns; dropped "
+                "(a lock-step command carries the stamp of the joint_states it answers)",
+                throttle_duration_sec=WARN_PERIOD,
+            )
+            return
+        if self._timeout_said:
+            self.get_logger().info("joint_commands answer again: lock-step resumed")
+            self._timeout_said = False
+        self._answered = True
+        self.stats["applied"] += 1
+        self._advance(Command(q, dq, self.world.steps + self.period_steps))
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        updates, errors = markers_to_updates(msg, str(self.p["world_frame"]))
+        for e in errors[:3]:
+            self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        for u in updates:
+            if u.action == "clear":
+                self.world.clear_obstacles()
+                self._obstacle_seen.clear()
+            elif u.action == "delete":
+                self.world.remove_obstacle(u.key)
+                self._obstacle_seen.pop(u.key, None)
+            else:
+                try:
+                    self.world.upsert_obstacle(u.key, u.centre, u.radius)
+                except InvalidInput as exc:
+                    self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+                    continue
+                self._obstacle_seen[u.key] = (self.world.steps, u.lifetime)
+
+    # ----------------------------------------------------------------- lock-step
+    def _advance(self, command: Command) -> None:
+        """Run one control period under ``command``, then publish the new state."""
+        self._command = command
+        self._step_physics(self.period_steps)
+        self._publish_state()
+        self._published_wall = self._republished_wall = time.monotonic()
+
+    def _on_lockstep_timer(self) -> None:
+        now = time.monotonic()
+        if self._answered and now - self._published_wall >= float(self.p["lockstep_timeout"]):
+            if not self._timeout_said:
+                self.get_logger().warning(
+                    f"no joint_commands answered the joint_states of t = {self.sim_time_ns / 1e9:.3f} s "
+                    f"for {self.p['lockstep_timeout']:g} s: advancing, holding the last commanded position"
+                )
+                self._timeout_said = True
+            self.stats["timeouts"] += 1
+            held = self._command.position
+            self._advance(Command(held, np.zeros_like(held), self.world.steps))
+        elif now - self._republished_wall >= float(self.p["republish_period"]):
+            self._publish_state()
+            self._republished_wall = now
+
+    # ----------------------------------------------------------------- real time
+    def _on_realtime_timer(self) -> None:
+        now = time.monotonic()
+        if self._wall_start is None:
+            self._wall_start = now - 1.0 / float(self.p["publish_rate"])
+        due = math.floor((now - self._wall_start) * self.world.physics_rate) - self.world.steps
+        limit = max(1, round(MAX_CATCH_UP * self.world.physics_rate))
+        if due > limit:
+            self.get_logger().warning(
+                f"the simulation runs slower than real time; dropping {(due - limit) * self.world.dt:.3f} s",
+                throttle_duration_sec=WARN_PERIOD,
+            )
+            self._wall_start += (due - limit) * self.world.dt
+            due = limit
+        if (
+            self._last_command_wall is not None
+            and not self._holding
+            and now - self._last_command_wall > float(self.p["command_timeout"])
+        ):
+            self.get_logger().warning(
+                f"no joint_commands for {self.p['command_timeout']:g} s: holding the last commanded position"
+            )
+            self._holding = True
+            held = self._command.position
+            self._command = Command(held, np.zeros_like(held), self.world.steps)
+        if due > 0:
+            self._step_physics(due)
+            self._publish_state()
+
+    # ----------------------------------------------------------------- common
+    def _step_physics(self, n: int) -> None:
+        for _ in range(n):
+            q, dq = self._command.target(self.world.steps + 1, self.world.dt)
+            self.world.set_command(q, dq)
+            self.world.step()
+        self._expire_obstacles()
+
+    def _expire_obstacles(self) -> None:
+        timeout = float(self.p["obstacle_timeout"])
+        for key, (step, lifetime) in list(self._obstacle_seen.items()):
+            age = (self.world.steps - step) * self.world.dt
+            if (lifetime > 0 and age > lifetime) or (timeout > 0 and age > timeout):
+                self.world.remove_obstacle(key)
+                del self._obstacle_seen[key]
+                self.get_logger().debug(f"obstacle {key} expired after {age:.2f} s without an update")
+
+    def _publish_state(self) -> None:
+        stamp_ns = self.sim_time_ns
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+        if self._clock_pub is not None:
+            clock = ClockMsg()
+            clock.clock.sec, clock.clock.nanosec = sec, nanosec
+            self._clock_pub.publish(clock)
+        q, dq = self.world.joint_state()
+        msg = JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+        msg.name = list(self.spec.joints)
+        msg.position = q.tolist()
+        msg.velocity = dq.tolist()
+        self._state_pub.publish(msg)
+        clearance = self.world.clearance(float(self.p["clearance_max_distance"]), self._clearance_links)
+        self._clearance_pub.publish(Float64(data=clearance))
+        self.last_clearance = clearance
+        self.stats["published"] += 1
+
+    def _ns(self, steps: int) -> int:
+        return round(steps * 1e9 / self.world.physics_rate)
+
+    def _check_parameters(self) -> None:
+        p = self.p
+        for name in (
+            "physics_rate",
+            "publish_rate",
+            "control_period",
+            "lockstep_timeout",
+            "republish_period",
+        ):
+            v = p[name]
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InvalidParameter(f"{name}={v!r} must be a finite number > 0")
+        for name in ("command_timeout", "obstacle_timeout", "clearance_max_distance"):
+            v = p[name]
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise InvalidParameter(f"{name}={v!r} must be a finite number >= 0")
+        steps = p["control_period"] * p["physics_rate"]
+        if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
+            raise InvalidParameter(
+                f"control_period={p['control_period']!r} s must be a whole number of physics steps "
+                f"(physics_rate={p['physics_rate']!r} Hz)"
+            )
+        if p["publish_rate"] > p["physics_rate"]:
+            raise InvalidParameter(
+                f"publish_rate={p['publish_rate']!r} Hz must not exceed physics_rate={p['physics_rate']!r} Hz"
+            )
+        if p["clearance_links"] not in ("all", "moving"):
+            raise ConfigError(f"clearance_links={p['clearance_links']!r} must be 'all' or 'moving'")
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of ``ros2 run reldist_ros sim``; exit code 2 on a configuration error."""
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
