@@ -8,6 +8,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
+bash scripts/setup.sh >/dev/null  # the installed demo must be the current one
 scenarios=("$@")
 if [[ ${#scenarios[@]} -eq 0 ]]; then
     scenarios=(lwr_s1_static lwr_s2_moving lwr_s3_obstacles lwr_s4_unexpected

@@ -79,6 +79,7 @@ RUNTIME = {
 }
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
+TIME_RESET_NS = 500_000_000  # joint_states this far back in time mean a restarted driver
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
 MAX_TARGET_RATE = 10.0  # [rad/s]
@@ -156,11 +157,18 @@ class ControllerNode(Node):
             return
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if stamp < self._state_stamp_ns:
+            if self._state_stamp_ns - stamp < TIME_RESET_NS:
+                self.get_logger().warning(
+                    f"joint_states: stamp went backwards ({stamp} ns < {self._state_stamp_ns} ns); dropped",
+                    throttle_duration_sec=WARN_PERIOD,
+                )
+                return
+            # Far back: the hardware (or the simulator and its clock) restarted. Start over.
             self.get_logger().warning(
-                f"joint_states: stamp went backwards ({stamp} ns < {self._state_stamp_ns} ns); dropped",
-                throttle_duration_sec=WARN_PERIOD,
+                f"joint_states: time jumped back by {(self._state_stamp_ns - stamp) * 1e-9:.2f} s: "
+                "the robot driver restarted; starting over from its state"
             )
-            return
+            self._last_tick_stamp_ns = None
         self._q = q
         self._state_stamp_ns = stamp
         self._state_received_ns = self.get_clock().now().nanoseconds
@@ -318,8 +326,11 @@ class ControllerNode(Node):
         self._stop_stale_targets()
         now = self.get_clock().now().nanoseconds
         timeout = float(self.p["obstacle_timeout"])
-        for key, (t_ns, lifetime, _) in list(self._obstacle_seen.items()):
+        for key, (t_ns, lifetime, centre) in list(self._obstacle_seen.items()):
             age = (now - t_ns) * 1e-9
+            if age < -TIME_RESET_NS * 1e-9:  # the clock jumped back (sim restarted): age from now
+                self._obstacle_seen[key] = (now, lifetime, centre)
+                continue
             if (lifetime > 0 and age > lifetime) or (timeout > 0 and age > timeout):
                 self.space.remove_obstacle(key)
                 del self._obstacle_seen[key]

@@ -1,0 +1,139 @@
+"""The whole system as separate processes over DDS, in lock-step sim time.
+
+Each run starts the installed executables (found where ``ros2 run`` finds them) with the
+``demo`` launcher: ``sim`` (lock-step), ``controller`` (sim time), ``replay`` of a shipped input
+bag from ``bags/`` (or the live ``scenario`` node) and ``record``; then ``report`` turns the
+recorded bag into the paper's metrics. Lock-step makes the closed loop independent of the
+machine's load, so the metrics are asserted, against the paper's own figures (Sec. IV).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from reldist_ros.core.config import share_dir
+from reldist_ros.tools import report
+from reldist_ros.tools.demo import run_system
+from reldist_ros.tools.launch import NotBuiltError, exe_path
+
+pytestmark = pytest.mark.timeout(600)
+
+ROBOT = {
+    "lwr_s1_static": "lwr",
+    "lwr_s2_moving": "lwr",
+    "lwr_s3_obstacles": "lwr",
+    "lwr_s4_unexpected": "lwr",
+    "baxter_s1_bottle_side": "baxter",
+    "baxter_s2_cup_side": "baxter",
+    "baxter_s3_moving_cup": "baxter",
+}
+# Mean tip (bottle-tip) error bounds [mm] (issue targets; the paper: 1.1 +- 0.44 mm on the LWR,
+# 1-10 mm on Baxter). baxter_s3 has none: the paper reports that the robot cannot follow a cup
+# moved fast; its figure is printed.
+TIP_MEAN_MM = {
+    "lwr_s1_static": 0.5,
+    "lwr_s2_moving": 2.0,
+    "lwr_s3_obstacles": 5.0,
+    "lwr_s4_unexpected": 5.0,
+    "baxter_s1_bottle_side": 5.0,
+    "baxter_s2_cup_side": 5.0,
+    "baxter_s3_moving_cup": None,
+}
+LIVE_VS_REPLAY_TIP_MM = 0.3  # |mean tip error live - replayed| allowed (one tick of input timing)
+LIVE_VS_REPLAY_CLEARANCE_MM = 10.0
+
+
+@pytest.fixture(scope="module", autouse=True)
+def built() -> None:
+    try:
+        for exe in ("sim", "controller", "replay", "record", "scenario"):
+            exe_path(exe)
+    except NotBuiltError as exc:
+        pytest.fail(str(exc))
+
+
+_RUNS: dict[str, tuple[dict[str, Any], report.Run]] = {}
+
+
+def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], report.Run]:
+    """Metrics and series of the shipped input bag ``name`` replayed into sim + controller."""
+    if name not in _RUNS:
+        bag_in = share_dir() / "bags" / name
+        assert (bag_in / "metadata.yaml").is_file(), f"shipped bag {bag_in} is missing"
+        out = tmp_root / f"{name}_replayed"
+        run = run_system(ROBOT[name], out, replay=bag_in, timeout=300.0)
+        assert run.ok, "\n".join(f"--- {n} ---\n{run.output(n)[-2000:]}" for n in run.procs)
+        data = report.read_run(out)
+        _RUNS[name] = (report.summarise(data, settle=1.0), data)
+    return _RUNS[name]
+
+
+@pytest.fixture(scope="module")
+def tmp_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("system")
+
+
+@pytest.mark.parametrize("name", list(ROBOT))
+def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -> None:
+    metrics, run = replayed(name, tmp_root)
+    print(f"{name}: {metrics}")
+    assert metrics["collision_samples"] == 0
+    assert metrics["min_clearance_mm"] > 0.0
+    assert metrics["control_rate_hz"] == pytest.approx(500.0, rel=0.01)  # every state answered
+    bound = TIP_MEAN_MM[name]
+    if bound is not None:
+        assert metrics["tip_error_mm_mean"] <= bound, (
+            f"{name}: {metrics['tip_error_mm_mean']:.3f} mm > {bound}"
+        )
+    assert metrics["duration_s"] > 5.0
+
+
+def window(run: report.Run, t0: float, t1: float) -> np.ndarray:
+    s = run.series
+    return (s.t >= t0) & (s.t < t1)
+
+
+def test_static_target_is_reached_to_half_a_millimetre(tmp_root: Path) -> None:
+    _, run = replayed("lwr_s1_static", tmp_root)
+    assert run.series.tip_error_mm[window(run, 2.0, 1e9)].max() < 0.5
+
+
+def test_target_moving_at_5_cm_per_s_is_followed(tmp_root: Path) -> None:
+    _, run = replayed("lwr_s2_moving", tmp_root)
+    seam = window(run, 2.0, 7.0)  # the straight seam at 5 cm/s
+    assert run.series.tip_error_mm[seam].mean() < 2.0
+
+
+def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> None:
+    metrics, run = replayed("lwr_s4_unexpected", tmp_root)
+    s = run.series
+    assert np.all(s.clearance_mm > 0.0)
+    assert s.tip_error_mm[window(run, 12.0, 1e9)].max() < 0.5  # the arm left at 11 s
+    # The pen's orientation gives way first (w_tip > w_obstacle >> w_virtual, Sec. IV-A).
+    close, quiet = window(run, 4.0, 9.0), window(run, 1.0, 2.0)
+    assert s.orientation_deg[close].max() > 3.0 > 10 * s.orientation_deg[quiet].max()
+    assert metrics["tip_error_mm_mean"] < 5.0
+
+
+def test_baxter_keeps_the_bottle_tip_above_the_moving_cup(tmp_root: Path) -> None:
+    metrics, run = replayed("baxter_s3_moving_cup", tmp_root)
+    print(f"baxter_s3_moving_cup: bottle tip {metrics['tip_error_mm_mean']:.2f} mm mean")
+    assert metrics["tip_error_mm_mean"] < 5.0
+
+
+def test_a_live_run_replays_to_the_same_metrics(tmp_root: Path) -> None:
+    live_bag = tmp_root / "live_lwr_s3"
+    live = run_system("lwr", live_bag, scenario="lwr_s3_obstacles", timeout=300.0)
+    assert live.ok, live.output("input")
+    again_bag = tmp_root / "again_lwr_s3"
+    again = run_system("lwr", again_bag, replay=live_bag, timeout=300.0)
+    assert again.ok, again.output("input")
+    a, b = report.analyse(live_bag), report.analyse(again_bag)
+    print(f"live {a}\nreplayed {b}")
+    assert abs(a["tip_error_mm_mean"] - b["tip_error_mm_mean"]) < LIVE_VS_REPLAY_TIP_MM
+    assert abs(a["min_clearance_mm"] - b["min_clearance_mm"]) < LIVE_VS_REPLAY_CLEARANCE_MM
+    assert a["collision_samples"] == b["collision_samples"] == 0
