@@ -79,7 +79,7 @@ def tmp_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.parametrize("name", list(ROBOT))
 def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -> None:
-    metrics, run = replayed(name, tmp_root)
+    metrics, _ = replayed(name, tmp_root)
     print(f"{name}: {metrics}")
     assert metrics["collision_samples"] == 0
     assert metrics["min_clearance_mm"] > 0.0
@@ -120,7 +120,7 @@ def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> Non
 
 
 def test_baxter_keeps_the_bottle_tip_above_the_moving_cup(tmp_root: Path) -> None:
-    metrics, run = replayed("baxter_s3_moving_cup", tmp_root)
+    metrics, _ = replayed("baxter_s3_moving_cup", tmp_root)
     print(f"baxter_s3_moving_cup: bottle tip {metrics['tip_error_mm_mean']:.2f} mm mean")
     assert metrics["tip_error_mm_mean"] < 5.0
 

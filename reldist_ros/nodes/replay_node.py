@@ -18,7 +18,10 @@ stands at 0 until the controller answers, and the controller waits for these mes
 Messages are never early; they are late by at most one check period (1 / ``rate``) of the
 steady clock. Publishers have the bag's message type and the reliability and durability the
 recorded publishers offered (default: reliable, volatile); the CDR bytes are published
-unchanged (``Publisher.publish(bytes)``).
+unchanged (``Publisher.publish(bytes)``). Playback starts once every topic has a subscriber
+(or after 5 s), and while the clock stands still (a lock-step simulator waiting for the
+controller's first answer) the latest message of each topic is published again every 0.2 s
+of wall time, as the live scenario node does, so that a late-matched subscriber gets it.
 
 Without ``loop`` the node waits (up to 1 s) until the last messages are acknowledged, then
 exits by itself with code 0. :func:`replay` does the same in-process, for tests and tools.
@@ -50,6 +53,8 @@ from reldist_ros.nodes.record_node import import_message_class
 DEFAULT_RATE = 100.0  # [Hz] check timer
 MIN_DEPTH = 10  # [messages] keep-last depth of the replay publishers
 ACK_TIMEOUT = 1.0  # [s] wait for reliable subscribers to acknowledge the last messages
+REPUBLISH_NS = 200_000_000  # [ns steady] re-publish the latest inputs while the clock stands still
+SUBSCRIBER_WAIT_NS = 5_000_000_000  # [ns steady] wait this long at most for every topic's subscriber
 
 
 def to_rclpy_qos(offered: Sequence[Qos]) -> QoSProfile:
@@ -114,6 +119,12 @@ class ReplayNode(Node):
         self._clock_seen = not self.use_sim_time
         if self.use_sim_time:
             self.create_subscription(ClockMsg, "/clock", self._on_clock, QoSProfile(depth=1))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._latest: dict[str, bytes] = {}  # topic -> last published message
+        self._last_now_ns: int | None = None
+        self._last_publish_wall = 0
+        self._wait_start: int | None = None
+        self._waited = False
         self.published = 0  # messages published so far
         self.done = not self.playback.messages  # True once the last message is out
         self._timer = self.create_timer(1.0 / rate, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -137,16 +148,42 @@ class ReplayNode(Node):
             return
         if not self._clock_seen:
             return  # no /clock received yet
+        if not self._subscribers_ready():
+            return
         now_ns = self.get_clock().now().nanoseconds
+        wall = self._steady.now().nanoseconds
         for msg in self.playback.due(now_ns):
             self._publishers_by_topic[msg.topic].publish(msg.data)
+            self._latest[msg.topic] = msg.data
             self.published += 1
+            self._last_publish_wall = wall
+        if now_ns != self._last_now_ns:
+            self._last_now_ns = now_ns
+            self._last_publish_wall = wall
+        elif wall - self._last_publish_wall > REPUBLISH_NS and self._latest:
+            # The clock stands still (a lock-step simulator waiting for the controller): say
+            # the latest input again, as the live publisher does, in case it was missed.
+            for topic, data in self._latest.items():
+                self._publishers_by_topic[topic].publish(data)
+            self._last_publish_wall = wall
         if self.playback.done:
             self.done = True
             self._timer.cancel()
             for publisher in self._publishers_by_topic.values():
                 publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
             self.get_logger().info(f"replayed {self.published} messages from {self.bag_path}")
+
+    def _subscribers_ready(self) -> bool:
+        """Every topic has a subscriber, or SUBSCRIBER_WAIT_NS of steady time has passed."""
+        if self._waited:
+            return True
+        now = self._steady.now().nanoseconds
+        if self._wait_start is None:
+            self._wait_start = now
+        ready = all(p.get_subscription_count() > 0 for p in self._publishers_by_topic.values())
+        if ready or now - self._wait_start > SUBSCRIBER_WAIT_NS:
+            self._waited = True
+        return self._waited
 
 
 def replay(
