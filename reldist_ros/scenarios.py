@@ -8,8 +8,8 @@ virtual points are at its home configuration, so the scenarios follow the robot 
 LWR (mock-up welding, Sec. IV-A; the target's z axis is the desired pen axis, pointing down):
 
 * ``lwr_s1_static`` - a static weld target, no obstacles (8 s).
-* ``lwr_s2_moving`` - the target runs along a straight seam at 5 cm/s, then jumps between
-  seeded random points on the plane at about 20 cm/s (12 s).
+* ``lwr_s2_moving`` - the target runs along a straight seam at 5 cm/s, then moves between
+  seeded random points on the plane, one every second (about 8 cm/s, 20 cm/s at most; 12 s).
 * ``lwr_s3_obstacles`` - the target moves along the seam while two spheres, present from the
   start, sway next to the elbow and the forearm (12 s).
 * ``lwr_s4_unexpected`` - a static target; at 2 s a "human arm" of four spheres enters, comes
@@ -142,13 +142,13 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         return Scene(at(p0 + [0.0, 0.05, 0.0]))
 
     rng = np.random.default_rng(seed)
-    fast = random_waypoints(rng, p0 + [0.0, 0.0, 0.0], np.array([0.08, 0.12, 0.0]), 10)
+    fast = random_waypoints(rng, p0, np.array([0.05, 0.08, 0.0]), 6)
 
     def s2(t: float) -> Scene:
         if t < 7.0:  # the seam: 1 s at its start, then 5 cm/s along y for 6 s
             return Scene(at(p0 + [0.0, -0.15 + 0.05 * max(0.0, t - 1.0), 0.0]))
         points = np.vstack([p0 + [0.0, 0.15, 0.0], fast])
-        return Scene(at(along_waypoints(points, 0.5, t - 7.0)))
+        return Scene(at(along_waypoints(points, 1.0, t - 7.0)))
 
     elbow, forearm = home["elbow"], home["link5_0"]
 

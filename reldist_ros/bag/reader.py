@@ -424,16 +424,22 @@ class Playback:
         messages: The messages to replay, any order (sorted by log time, stable).
         loop: Start over after the last message; the next pass starts one mean message
             spacing after the last message (1 s for a bag of one instant).
+        t0_ns: The bag time that maps to ``start`` (default: the first message's). 0 keeps a
+            bag recorded on sim time from 0 on its own time line: message i is due at
+            ``start + t_i``, so its header stamps still match the replay clock.
 
     The clock is whatever the caller passes to :meth:`due` ([ns]): the node clock, which with
     ``use_sim_time`` follows ``/clock``. If the clock goes backwards (a simulation reset), the
     rest of the schedule moves back with it.
     """
 
-    def __init__(self, messages: Iterable[RawMessage], *, loop: bool = False) -> None:
+    def __init__(
+        self, messages: Iterable[RawMessage], *, loop: bool = False, t0_ns: int | None = None
+    ) -> None:
         self.messages: list[RawMessage] = sorted(messages, key=lambda m: m.t_ns)
         self.loop = loop
-        self.t0 = self.messages[0].t_ns if self.messages else 0
+        first = self.messages[0].t_ns if self.messages else 0
+        self.t0 = first if t0_ns is None else min(int(t0_ns), first)
         duration = self.messages[-1].t_ns - self.t0 if self.messages else 0
         n = len(self.messages)
         gap = duration // (n - 1) if n > 1 and duration > 0 else 1_000_000_000  # [ns]
@@ -488,7 +494,9 @@ class Playback:
         return out
 
 
-def load_playback(path: str | Path, topics: Sequence[str] | None = None, *, loop: bool = False) -> Playback:
+def load_playback(
+    path: str | Path, topics: Sequence[str] | None = None, *, loop: bool = False, t0_ns: int | None = None
+) -> Playback:
     """A :class:`Playback` of a bag's ``topics`` (default: :func:`default_replay_topics`).
 
     Raises:
@@ -501,4 +509,4 @@ def load_playback(path: str | Path, topics: Sequence[str] | None = None, *, loop
             f"bag {str(path)!r} has no input topics to replay (it has {sorted(available)}); "
             "name them with the 'topics' parameter"
         )
-    return Playback(read_raw(path, selected), loop=loop)
+    return Playback(read_raw(path, selected), loop=loop, t0_ns=t0_ns)

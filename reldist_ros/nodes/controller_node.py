@@ -80,6 +80,7 @@ RUNTIME = {
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 TIME_RESET_NS = 500_000_000  # joint_states this far back in time mean a restarted driver
+EXTRAPOLATE_NS = 100_000_000  # move a moving target on by its velocity for at most this long
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
 MAX_TARGET_RATE = 10.0  # [rad/s]
@@ -120,6 +121,7 @@ class ControllerNode(Node):
         self._target_last: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}  # name -> (t_ns, p, R)
         self._target_received: dict[str, int] = {}  # name -> node-clock ns
         self._target_moving: set[str] = set()
+        self._target_velocity: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self._obstacle_seen: dict[Any, tuple[int, float, np.ndarray]] = {}  # key -> (t_ns, lifetime, centre)
         self._holding = False
         self._waiting_said = False
@@ -188,10 +190,25 @@ class ControllerNode(Node):
         v, w = target_velocity(self._target_last.get(name), (t_ns, p, rot))
         self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
         self._target_last[name] = (t_ns, p, rot)
+        self._target_velocity[name] = (v, w)
         self._target_received[name] = self.get_clock().now().nanoseconds
         if v.any() or w.any():
             self._target_moving.add(name)
         self._targets_seen.add(name)
+
+    def _extrapolate_targets(self) -> None:
+        """Move each moving target on from its last message to now (at most EXTRAPOLATE_NS).
+
+        Targets come at their publisher's rate and a little late; between two messages the
+        goal would stand still and then jump, a lag of half a message period on average.
+        """
+        now = self._state_stamp_ns if self._sim_time else self.get_clock().now().nanoseconds
+        for name in self._target_moving:
+            t_ns, p, rot = self._target_last[name]
+            ahead = now - t_ns
+            if 0 < ahead <= EXTRAPOLATE_NS:
+                v, w = self._target_velocity[name]
+                self.space.set_target_pose(name, p + v * (ahead * 1e-9), rot, velocity=v, angular_velocity=w)
 
     def _stop_stale_targets(self) -> None:
         """A target that stopped being published stopped moving: drop its velocity."""
@@ -262,6 +279,7 @@ class ControllerNode(Node):
             self.get_logger().info("joint_states are back: resuming")
             self._holding = False
         assert self._q is not None
+        self._extrapolate_targets()
         try:
             r = self.ctrl.step(self._q, 1.0 / float(self.p["rate"]))
         except ReldistError as exc:
@@ -365,6 +383,8 @@ class ControllerNode(Node):
             )
             for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
                 values[f"goal_error_m/{name}"] = float(d)
+            for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
+                values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
         if self._step_times:
             steps = np.array(self._step_times)
             values["step_time_us"] = float(np.mean(steps) * 1e6)

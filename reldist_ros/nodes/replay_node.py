@@ -10,6 +10,8 @@ Parameters:
         simulator's ``/clock`` exactly and drives the system like the live publisher would.
     ``rate`` (double, default 100 Hz): rate of the steady-clock timer that checks what is due.
     ``loop`` (bool, default false): start over after the last message.
+    ``time_origin`` (``first_message`` default, as ``ros2 bag play``; ``zero``: a bag recorded on
+    sim time from 0 stays on its own time line, so its header stamps match the replay clock).
 
 Message ``i`` is published as soon as the node clock reaches ``start + (t_i - t_0)``, where
 ``t`` is the log time stored in the bag and ``start`` the first clock reading (with sim time:
@@ -92,6 +94,7 @@ class ReplayNode(Node):
             self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
             self.declare_parameter("rate", DEFAULT_RATE)
             self.declare_parameter("loop", False)
+            self.declare_parameter("time_origin", "first_message")
         except ParameterException as err:
             raise ReldistError(f"invalid parameter: {err}") from None
 
@@ -109,7 +112,12 @@ class ReplayNode(Node):
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
 
         self.bag_path = Path(bag)
-        self.playback: Playback = load_playback(self.bag_path, topics or None, loop=self.loop)
+        origin = str(self.get_parameter("time_origin").value)
+        if origin not in ("first_message", "zero"):
+            raise ReldistError(f"parameter 'time_origin' must be 'first_message' or 'zero', got {origin!r}")
+        self.playback: Playback = load_playback(
+            self.bag_path, topics or None, loop=self.loop, t0_ns=0 if origin == "zero" else None
+        )
         offered = bag_qos(self.bag_path)
         self._publishers_by_topic: dict[str, Any] = {}
         for topic, msgtype in sorted({(m.topic, m.msgtype) for m in self.playback.messages}):

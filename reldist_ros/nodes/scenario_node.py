@@ -1,12 +1,13 @@
 """The scenario node: publishes a paper experiment's targets and obstacles on sim time.
 
 Parameters: ``scenario`` (see :mod:`reldist_ros.scenarios`), ``seed``, ``rate`` [Hz] of the
-publications on the node clock, ``world_frame``. Run it with ``use_sim_time:=true`` next to
-the lock-step simulator: scenario time t is the node clock minus its first reading, the scene
-is published whenever the clock passes a multiple of 1/rate, and also every 0.2 s of wall
-time while the clock stands still (so that the controller gets its first target while the
-lock-step simulator waits for the first command). At the end (t >= duration) it deletes its
-obstacles and exits with code 0.
+target publications on the node clock (100), ``obstacle_rate`` [Hz] of the obstacle ones (50),
+``world_frame``. Every message is stamped with the scenario instant it describes. Run it with
+``use_sim_time:=true`` next to the lock-step simulator: scenario time t is the node clock minus
+its first reading, the scene is published whenever the clock passes a multiple of 1/rate, and
+also every 0.2 s of wall time while the clock stands still (so that the controller gets its
+first target while the lock-step simulator waits for the first command). At the end
+(t >= duration) it deletes its obstacles and exits with code 0.
 
 Topics: one PoseStamped per target of the robot file (``target``), ``obstacles``
 (MarkerArray: ADD for the spheres present, DELETE for the ones that left).
@@ -18,6 +19,7 @@ import sys
 from collections.abc import Hashable
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -42,10 +44,13 @@ class ScenarioNode(Node):
         super().__init__("reldist_scenario", **kwargs)
         name = str(self.declare_parameter("scenario", "lwr_s4_unexpected").value)
         seed = int(self.declare_parameter("seed", 0).value)
-        rate = float(self.declare_parameter("rate", 50.0).value)
+        rate = float(self.declare_parameter("rate", 100.0).value)
+        self.obstacle_period = 1.0 / float(self.declare_parameter("obstacle_rate", 50.0).value)
         self.world_frame = str(self.declare_parameter("world_frame", "world").value)
         if not 0 < rate <= 1000:
             raise ConfigError(f"rate={rate} must be in (0, 1000] Hz")
+        if not 0 < self.obstacle_period < 1e3:
+            raise ConfigError("obstacle_rate must be > 0 Hz")
         if name not in NAMES:
             raise ConfigError(f"unknown scenario {name!r}; scenarios are {sorted(NAMES)}")
         self.spec = load_robot(NAMES[name])
@@ -59,6 +64,7 @@ class ScenarioNode(Node):
         self._t0: int | None = None  # node-clock ns of scenario time 0
         self._last_ns: int | None = None
         self._last_wall = 0.0
+        self._next_obstacles = 0.0  # [s] scenario time of the next obstacle message
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / rate, self._on_tick)
         self.create_timer(REPUBLISH_PERIOD / 2, self._on_wall, clock=self._wall)
@@ -86,10 +92,15 @@ class ScenarioNode(Node):
         if t >= self.scenario.duration:
             self._finish()
             return
-        self._publish(self.scenario.scene(t))
+        obstacles = force or t >= self._next_obstacles
+        if obstacles:
+            self._next_obstacles = t + self.obstacle_period
+        self._publish(self.scenario.scene(t), now, obstacles)
 
-    def _publish(self, scene: Scene) -> None:
-        stamp = self.get_clock().now().to_msg()
+    def _publish(self, scene: Scene, now_ns: int, obstacles: bool) -> None:
+        # The stamp is the instant the scene was computed for, so that a subscriber can
+        # difference two targets into a velocity.
+        stamp = Time(sec=now_ns // 1_000_000_000, nanosec=now_ns % 1_000_000_000)
         for name, (p, q) in scene.targets.items():
             msg = PoseStamped()
             msg.header.frame_id, msg.header.stamp = self.world_frame, stamp
@@ -97,6 +108,8 @@ class ScenarioNode(Node):
             o = msg.pose.orientation
             o.x, o.y, o.z, o.w = q
             self._target_pubs[name].publish(msg)
+        if not obstacles:
+            return
         markers = MarkerArray()
         for key, (c, r) in scene.obstacles.items():
             m = self._marker(key, Marker.ADD, stamp)

@@ -84,6 +84,9 @@ WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time
 
 
+SERVO_LEAD_STEPS = 2  # aim the servo this many physics steps ahead on the ramp (see _step_physics)
+
+
 @dataclass
 class Command:
     """The command being executed: a ramp that ends at ``position`` at sim step ``end_step``."""
@@ -297,7 +300,10 @@ class SimNode(Node):
     # ----------------------------------------------------------------- common
     def _step_physics(self, n: int) -> None:
         for _ in range(n):
-            q, dq = self._command.target(self.world.steps + 1, self.world.dt)
+            # PyBullet's servo reaches a position target one physics step after it is set (its
+            # velocity motor closes the error over the step), so aim one step ahead: then the
+            # joints are where the ramp is at the end of each period, as a stiff servo would be.
+            q, dq = self._command.target(self.world.steps + SERVO_LEAD_STEPS, self.world.dt)
             self.world.set_command(q, dq)
             self.world.step()
         self._expire_obstacles()

@@ -27,6 +27,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from reldist_ros.bag.reader import bag_topics
 from reldist_ros.scenarios import NAMES, load_scenario
 from reldist_ros.tools.launch import Launched, ros_command
 
@@ -39,7 +40,9 @@ RUN_TOPICS = (
     "sim/clearance",
     "/clock",
 )
-START_GRACE = 2.0  # [s wall] for the recorder to discover the topics before the scenario starts
+START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
+# Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
+SIM_DEFAULTS = {"lockstep_timeout": 5.0}
 
 
 def input_topics(robot: str) -> tuple[str, ...]:
@@ -115,18 +118,26 @@ def run_system(
         run.procs[name] = Launched(ros_command(exe, params=params), env=env)
 
     try:
+        # The recorder and the input first, the controller last: in lock-step, sim time
+        # stands at 0 until the controller answers, so nothing the input publishes is lost to a
+        # recorder that has not subscribed yet.
         start("record", "record", {"topics": list(topics), "output": str(bag), "use_sim_time": sim_time})
-        start("sim", "sim", {"robot": robot, "lockstep": sim_time, **(sim_params or {})})
+        start("sim", "sim", {"robot": robot, "lockstep": sim_time, **SIM_DEFAULTS, **(sim_params or {})})
+        if scenario is not None:
+            start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
+        else:
+            start("input", "replay", {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"})
+        inputs = set(input_topics(robot))
+        if replay is not None:
+            inputs &= {t.lstrip("/") for t in bag_topics(replay)}
+        recorded = [t for t in topics if t.lstrip("/") in inputs]
+        for t in recorded:
+            run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
         start(
             "controller",
             "controller",
             {"robot": robot, "use_sim_time": sim_time, **(controller_params or {})},
         )
-        time.sleep(START_GRACE)
-        if scenario is not None:
-            start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
-        else:
-            start("input", "replay", {"bag": str(replay), "use_sim_time": sim_time})
         monitor = Monitor(env, sim_time) if progress else None
         deadline = time.monotonic() + timeout
         last = 0.0

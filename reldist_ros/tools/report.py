@@ -7,7 +7,8 @@ from home is skipped):
 
 * **tip error** [mm]: ``|FK(p_tip) - v_tip|``, p_tip the point of the robot file's
   ``report.tip_goal`` and v_tip its goal vertex: ``target_position + R(target) @ offset``
-  with the latest target pose stamped at or before the sample (the robot file's initial pose
+  with the target pose at the sample's time (the latest message at or before it, interpolated
+  linearly towards the next one when that follows within 0.1 s) (the robot file's initial pose
   before the first one), or, for an ``attach`` goal, the attached robot point from FK
   (Baxter's bottle tip above the cup);
 * **orientation offset** [deg]: the angle between the tool axis ``FK(p_tip) - FK(p_axis)``
@@ -82,6 +83,9 @@ class ReportError(ReldistError):
 # Data read from a bag
 
 
+INTERPOLATE_GAP = 0.1  # [s] target messages closer than this are samples of one continuous path
+
+
 @dataclass(frozen=True)
 class PoseTrack:
     """Poses of one target over time, world frame; before the first, the initial pose."""
@@ -93,7 +97,13 @@ class PoseTrack:
     initial_rotation: FloatArray  # (3, 3)
 
     def at(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Positions (N, 3) and rotations (N, 3, 3) of the latest pose at or before each ``t``."""
+        """Positions (N, 3) and rotations (N, 3, 3) of the target at each ``t``.
+
+        The latest pose at or before ``t``; when the next message follows within
+        INTERPOLATE_GAP, the position is interpolated linearly between the two: a target
+        streamed at 100 Hz is a sampled continuous path, and holding each sample would add up
+        to one sample period of motion to the measured error. Rotations are held.
+        """
         idx = np.searchsorted(self.t, t, side="right") - 1  # (N,)
         n = len(t)
         p = np.broadcast_to(self.initial_position, (n, 3)).copy()
@@ -102,6 +112,13 @@ class PoseTrack:
         if np.any(seen):
             p[seen] = self.positions[idx[seen]]
             r[seen] = self.rotations[idx[seen]]
+            nxt = np.minimum(idx + 1, len(self.t) - 1)
+            gap = self.t[nxt] - self.t[np.maximum(idx, 0)]
+            between = seen & (nxt > idx) & (gap > 0) & (gap <= INTERPOLATE_GAP)
+            if np.any(between):
+                i, j = idx[between], nxt[between]
+                s = ((t[between] - self.t[i]) / gap[between])[:, None]
+                p[between] = (1.0 - s) * self.positions[i] + s * self.positions[j]
         return p, r
 
 
