@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -195,9 +195,9 @@ class Controller:
             grad += lim_g
         feedforward = None
         if ev.phi_dot is None:
-            dq = np.linalg.solve(hess, grad)
+            dq = cast(FloatArray, np.linalg.solve(hess, grad))
         else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-            both = np.linalg.solve(hess, np.column_stack((grad, jac.T @ ev.phi_dot)))
+            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ ev.phi_dot))))
             dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:

@@ -176,13 +176,14 @@ class ObstacleEdges:
     influence: float  # [m] an edge is active while its surface distance is below this
     lookahead: float  # [s] also use the obstacle centre predicted this far ahead
     rows_of: slice | IntArray = field(init=False)  # how to take the collision points' rows
+    radii_column: FloatArray = field(init=False)  # (Mc, 1) [m]
 
     def __post_init__(self) -> None:
         """Take the collision points by a slice (a view, no copy) when they are contiguous."""
         pts = self.points
         contiguous = pts.size > 0 and bool(np.all(np.diff(pts) == 1))
         object.__setattr__(self, "rows_of", slice(int(pts[0]), int(pts[-1]) + 1) if contiguous else pts)
-        object.__setattr__(self, "_radii_col", self.radii[:, None])
+        object.__setattr__(self, "radii_column", self.radii[:, None])
 
     def evaluate(
         self,
@@ -210,7 +211,7 @@ class ObstacleEdges:
             ahead = dist_ahead < centre_dist
             diff = np.where(ahead[:, :, None], diff_ahead, diff)
             centre_dist = np.minimum(dist_ahead, centre_dist)
-        surface = centre_dist - self._radii_col - radii  # (Mc, E) [m]
+        surface = centre_dist - self.radii_column - radii  # (Mc, E) [m]
         active = surface < self.influence
         e = np.exp(surface * -self.k)
         e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
