@@ -137,3 +137,81 @@ def test_a_live_run_replays_to_the_same_metrics(tmp_root: Path) -> None:
     assert abs(a["tip_error_mm_mean"] - b["tip_error_mm_mean"]) < LIVE_VS_REPLAY_TIP_MM
     assert abs(a["min_clearance_mm"] - b["min_clearance_mm"]) < LIVE_VS_REPLAY_CLEARANCE_MM
     assert a["collision_samples"] == b["collision_samples"] == 0
+
+
+def random_obstacle_bag(path: Path, seed: int, seconds: float = 10.0) -> None:
+    """A seeded input bag: a static weld target and three spheres wandering around the arm.
+
+    The spheres move between random waypoints (one a second, at most 0.2 m apart: under
+    0.3 m/s), stay 0.2 m away from the target, above the fixed base, and so never block the
+    target completely.
+    """
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.serialization import serialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from reldist_ros.bag.writer import BagWriter
+    from reldist_ros.core.config import load_robot
+    from reldist_ros.scenarios import along_waypoints
+
+    rng = np.random.default_rng(seed)
+    target = load_robot("lwr").targets[0]
+    tip = np.array(target.position)
+
+    def allowed(p: np.ndarray) -> bool:
+        return (
+            np.linalg.norm(p - tip) > 0.2 + 0.05
+            and np.linalg.norm(p - (tip + [0, 0, 0.1])) > 0.2 + 0.05
+            and 0.35 < p[2] < 0.95
+            and np.hypot(p[0], p[1]) > 0.2
+        )
+
+    paths = []
+    for _ in range(3):
+        p = np.array([0.3, rng.choice([-0.4, 0.4]), 0.7])
+        points = [p]
+        for _ in range(100_000):
+            if len(points) >= seconds + 2:
+                break
+            q = points[-1] + rng.uniform(-0.2, 0.2, 3)
+            if allowed(q) and np.linalg.norm(q - points[-1]) <= 0.2:
+                points.append(q)
+        paths.append(np.array(points))
+    with BagWriter(path) as bag:
+        bag.add_topic("target", "geometry_msgs/msg/PoseStamped")
+        bag.add_topic("obstacles", "visualization_msgs/msg/MarkerArray")
+        for i in range(int(seconds * 100)):
+            t_ns = i * 10_000_000
+            stamp_sec, stamp_ns = divmod(t_ns, 1_000_000_000)
+            msg = PoseStamped()
+            msg.header.frame_id = "world"
+            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_sec, stamp_ns
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = target.position
+            o = msg.pose.orientation
+            o.x, o.y, o.z, o.w = target.orientation
+            bag.write("target", serialize_message(msg), t_ns)
+            if i % 2 == 0:
+                markers = MarkerArray()
+                for k, path_k in enumerate(paths):
+                    c = along_waypoints(path_k, 1.0, t_ns * 1e-9)
+                    m = Marker(ns="wander", id=k, type=Marker.SPHERE, action=Marker.ADD)
+                    m.header.frame_id = "world"
+                    m.header.stamp.sec, m.header.stamp.nanosec = stamp_sec, stamp_ns
+                    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in c)
+                    m.pose.orientation.w = 1.0
+                    m.scale.x = m.scale.y = m.scale.z = 0.1
+                    markers.markers.append(m)
+                bag.write("obstacles", serialize_message(markers), t_ns)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) -> None:
+    bag_in = tmp_root / f"random_in_{seed}"
+    random_obstacle_bag(bag_in, seed)
+    out = tmp_root / f"random_out_{seed}"
+    run = run_system("lwr", out, replay=bag_in, timeout=300.0)
+    assert run.ok, run.output("input")
+    metrics = report.analyse(out)
+    print(f"random obstacles, seed {seed}: {metrics}")
+    assert metrics["collision_samples"] == 0
+    assert metrics["min_clearance_mm"] > 0.0

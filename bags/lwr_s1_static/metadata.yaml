@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 7980000000
+    nanoseconds: 7990000000
   files:
   - duration:
-      nanoseconds: 7980000000
-    message_count: 397
+      nanoseconds: 7990000000
+    message_count: 809
     path: lwr_s1_static.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 397
+  message_count: 809
   relative_file_paths:
   - lwr_s1_static.mcap
   ros_distro: rosbags
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: visualization_msgs/msg/MarkerArray
       type_description_hash: 
         RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-  - message_count: 397
+  - message_count: 809
     topic_metadata:
       name: /target
       offered_qos_profiles:

@@ -28,18 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from reldist_ros.bag.reader import bag_topics
+from reldist_ros.nodes.record_node import DEFAULT_TOPICS as RUN_TOPICS
 from reldist_ros.scenarios import NAMES, load_scenario
 from reldist_ros.tools.launch import Launched, ros_command
 
-RUN_TOPICS = (
-    "joint_states",
-    "joint_commands",
-    "target",
-    "obstacles",
-    "reldist/status",
-    "sim/clearance",
-    "/clock",
-)
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
 SIM_DEFAULTS = {"lockstep_timeout": 5.0}
