@@ -331,3 +331,19 @@ def test_every_command_is_safe_over_random_input_streams(rig: Rig) -> None:
             assert_safe(rig, cmd)
             checked += 1
     assert checked > 400
+
+
+def test_markers_show_what_the_last_step_saw_even_after_obstacles_left(rig: Rig) -> None:
+    """Regression: the markers of the last step must not index obstacles that left since."""
+    published: list[MarkerArray] = []
+    rig.peer.create_subscription(MarkerArray, "reldist/markers", published.append, 10)
+    rig.target((0.55, 0.0, 0.25))
+    rig.obstacles(*[sphere(("o", i), (0.3, 0.1 * i, 0.6), 0.1) for i in range(3)])
+    rig.step()
+    rig.obstacles(Marker(action=Marker.DELETEALL))  # after the step, before the markers
+    rig.node._publish_markers()
+    rig.spin(10)
+    assert published, "no markers published"
+    lines = {m.ns: m for m in published[-1].markers}
+    assert len(lines["edges_obstacle"].points) == 2 * rig.node._last.evaluation.count("obstacle") > 0
+    assert len(lines["edges_goal"].points) == 2 * len(rig.node.spec.goals)

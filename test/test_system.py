@@ -59,6 +59,11 @@ def built() -> None:
 _RUNS: dict[str, tuple[dict[str, Any], report.Run]] = {}
 
 
+def outputs(run: Any) -> str:
+    """Every process's exit code and the end of its output, for a failure message."""
+    return "\n".join(f"--- {n} (exit {p.returncode}) ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
+
+
 def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], report.Run]:
     """Metrics and series of the shipped input bag ``name`` replayed into sim + controller."""
     if name not in _RUNS:
@@ -66,7 +71,7 @@ def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], report.Run]:
         assert (bag_in / "metadata.yaml").is_file(), f"shipped bag {bag_in} is missing"
         out = tmp_root / f"{name}_replayed"
         run = run_system(ROBOT[name], out, replay=bag_in, timeout=300.0)
-        assert run.ok, "\n".join(f"--- {n} ---\n{run.output(n)[-2000:]}" for n in run.procs)
+        assert run.ok, outputs(run)
         data = report.read_run(out)
         _RUNS[name] = (report.summarise(data, settle=1.0), data)
     return _RUNS[name]
@@ -126,12 +131,12 @@ def test_baxter_keeps_the_bottle_tip_above_the_moving_cup(tmp_root: Path) -> Non
 
 
 def test_a_live_run_replays_to_the_same_metrics(tmp_root: Path) -> None:
-    live_bag = tmp_root / "live_lwr_s3"
-    live = run_system("lwr", live_bag, scenario="lwr_s3_obstacles", timeout=300.0)
-    assert live.ok, live.output("input")
-    again_bag = tmp_root / "again_lwr_s3"
+    live_bag = tmp_root / "live_lwr_s4"
+    live = run_system("lwr", live_bag, scenario="lwr_s4_unexpected", timeout=300.0)
+    assert live.ok, outputs(live)
+    again_bag = tmp_root / "again_lwr_s4"
     again = run_system("lwr", again_bag, replay=live_bag, timeout=300.0)
-    assert again.ok, again.output("input")
+    assert again.ok, outputs(again)
     a, b = report.analyse(live_bag), report.analyse(again_bag)
     print(f"live {a}\nreplayed {b}")
     assert abs(a["tip_error_mm_mean"] - b["tip_error_mm_mean"]) < LIVE_VS_REPLAY_TIP_MM
@@ -210,7 +215,7 @@ def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) 
     random_obstacle_bag(bag_in, seed)
     out = tmp_root / f"random_out_{seed}"
     run = run_system("lwr", out, replay=bag_in, timeout=300.0)
-    assert run.ok, run.output("input")
+    assert run.ok, outputs(run)
     metrics = report.analyse(out)
     print(f"random obstacles, seed {seed}: {metrics}")
     assert metrics["collision_samples"] == 0

@@ -197,6 +197,8 @@ class SpaceEvaluation:
     obstacle_points: IntArray  # (Mc,) robot point index of each row group of the obstacle block
     goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
     phi_dot: FloatArray | None = None  # (X,) dPhi/dt from moving targets and obstacles, if any
+    obstacle_centres: FloatArray | None = None  # (E, 3) [m] the obstacle vertices evaluated
+    goal_vertices: FloatArray | None = None  # (G, 3) [m] the world goal vertices evaluated
 
     @property
     def error(self) -> FloatArray:
@@ -385,7 +387,8 @@ class RelativeDistanceSpace:
             if self.goals.point.size
             else self._empty_goal
         )
-        obs = self.obstacle_edges.evaluate(state, *self.obstacles.arrays())
+        centres, radii, velocities, w_safe = self.obstacles.arrays()
+        obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe)
         blocks = (link, goal, obs)
         if not link.size and not obs.size:
             phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
@@ -410,6 +413,8 @@ class RelativeDistanceSpace:
             obstacle_points=self.obstacle_edges.points,
             goal_distances=goal.distance,
             phi_dot=phi_dot,
+            obstacle_centres=centres.copy(),  # the buffers change in place when obstacles go
+            goal_vertices=self.world_goals.copy(),
         )
 
 

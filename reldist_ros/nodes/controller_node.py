@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -415,7 +416,9 @@ class ControllerNode(Node):
         )
         for j, g in zip(self.space.goals.point, goal_pos, strict=True):
             lines["goal"] += [pos[j], g]
-        centres, radii, _, _ = self.space.obstacles.arrays()
+        # What this evaluation saw: obstacles may have come and gone since.
+        centres = ev.obstacle_centres if ev.obstacle_centres is not None else np.zeros((0, 3))
+        radii = self.space.obstacles.arrays()[1][: centres.shape[0]]
         _, jj, ee = ev.obstacle_pairs()
         for j, e in zip(jj, ee, strict=True):
             lines["obstacle"] += [pos[j], centres[e]]
@@ -449,13 +452,29 @@ class ControllerNode(Node):
             self.destroy_timer(t)
         self._my_timers = {
             "control": self.create_timer(1.0 / float(self.p["rate"]), self._on_timer),
-            "status": self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status),
+            "status": self.create_timer(
+                1.0 / float(self.p["status_rate"]), self._guarded(self._publish_status)
+            ),
             "expiry": self.create_timer(0.05, self._expire_obstacles),
         }
         if float(self.p["markers_rate"]) > 0:
             self._my_timers["markers"] = self.create_timer(
-                1.0 / float(self.p["markers_rate"]), self._publish_markers
+                1.0 / float(self.p["markers_rate"]), self._guarded(self._publish_markers)
             )
+
+    def _guarded(self, publish: Callable[[], None]) -> Callable[[], None]:
+        """A diagnostics publisher that logs its failure instead of taking the controller down."""
+
+        def run() -> None:
+            try:
+                publish()
+            except Exception as exc:
+                self.get_logger().error(
+                    f"{publish.__name__} failed: {type(exc).__name__}: {exc}",
+                    throttle_duration_sec=WARN_PERIOD,
+                )
+
+        return run
 
     @staticmethod
     def _check_rates(p: dict[str, Any]) -> None:

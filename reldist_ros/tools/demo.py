@@ -27,7 +27,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from reldist_ros.bag.reader import bag_topics
+from reldist_ros.core.config import load_robot
 from reldist_ros.nodes.record_node import DEFAULT_TOPICS as RUN_TOPICS
 from reldist_ros.scenarios import NAMES, load_scenario
 from reldist_ros.tools.launch import Launched, ros_command
@@ -119,10 +119,9 @@ def run_system(
             start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
         else:
             start("input", "replay", {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"})
-        inputs = set(input_topics(robot))
-        if replay is not None:
-            inputs &= {t.lstrip("/") for t in bag_topics(replay)}
-        recorded = [t for t in topics if t.lstrip("/") in inputs]
+        # The targets must be in the bag from their first message (obstacles come at 50 Hz).
+        targets = {t.topic for t in load_robot(robot).targets}
+        recorded = [t for t in topics if t.lstrip("/") in targets]
         for t in recorded:
             run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
         start(
