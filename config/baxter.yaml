@@ -103,7 +103,7 @@ robot:
     # ...and stays upright: cup_axis 10 cm below the target along the target's z axis.
     - {name: cup_up, point: cup_axis, target: target, offset: [0.0, 0.0, -0.1], weight: 0.1, k: 10.0}
     # Robot-robot goal edges: the bottle tip directly above the cup (phi*(tip) = 0)...
-    - {name: bottle_tip, point: bottle_tip, attach: above_cup, weight: 1.0, k: 10.0}
+    - {name: bottle_tip, point: bottle_tip, attach: above_cup, weight: 2.0, k: 20.0}
     # ...and the bottle centre above that on the cup axis: bottle orthogonal to the cup
     # (phi*(centre) = d_c = 0).
     - {name: bottle_centre, point: bottle_centre, attach: above_above_cup, weight: 0.1, k: 10.0, desired: 0.0}

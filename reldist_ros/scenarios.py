@@ -207,7 +207,7 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         return Scene(at(c0), person(t, right, -1.0, 0.12))
 
     def s2(t: float) -> Scene:
-        return Scene(at(c0), person(t, left, +1.0, 0.10))
+        return Scene(at(c0), person(t, left, +1.0, 0.16))
 
     rng = np.random.default_rng(seed)
     moves = random_waypoints(rng, c0, np.array([0.08, 0.08, 0.06]), 18)
