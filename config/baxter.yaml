@@ -115,11 +115,15 @@ robot:
 # Defaults of the controller node's ROS parameters.
 controller:
   rate: 500.0
-  gain: 20.0
+  # Two arms that must move together when one is pushed: a stiffer loop than the LWR's.
+  # (Replays of baxter_s1/s2/s3: 2.9 / 3.4 / 3.2 mm mean bottle-tip error at gain 40 without
+  # lookahead, against 3.8 / 4.9 / 3.8 mm at the LWR's gain 20 with 0.1 s of lookahead.)
+  gain: 40.0
   damping: 0.02
   w_safe: 0.5
   obstacle_k: 20.0
   obstacle_influence: 0.3
+  obstacle_lookahead: 0.0  # [s] the velocity feedforward alone: obstacle velocities from markers are noisy
 
 # Defaults of the sim node's ROS parameters (see config/lwr.yaml for what each one means).
 sim:

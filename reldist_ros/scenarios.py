@@ -204,10 +204,10 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         return human_arm(hand, np.array([0.0, side, 0.1]))
 
     def s1(t: float) -> Scene:
-        return Scene(at(c0), person(t, right, -1.0, 0.12))
+        return Scene(at(c0), person(t, right, -1.0, 0.14))
 
     def s2(t: float) -> Scene:
-        return Scene(at(c0), person(t, left, +1.0, 0.16))
+        return Scene(at(c0), person(t, left, +1.0, 0.18))
 
     rng = np.random.default_rng(seed)
     moves = random_waypoints(rng, c0, np.array([0.08, 0.08, 0.06]), 18)

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 9990000000
-    message_count: 1381
+    message_count: 1382
     path: baxter_s2_cup_side.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 1381
+  message_count: 1382
   relative_file_paths:
   - baxter_s2_cup_side.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 369
+  - message_count: 370
     topic_metadata:
       name: /obstacles
       offered_qos_profiles:
