@@ -18,6 +18,7 @@ import os
 import sys
 import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -42,8 +43,8 @@ def bench_model(robot: str) -> RobotModel:
     return RobotModel(replace(spec, points=points, goals=(tip_goal,), link_edges=()))
 
 
-def measure(model: RobotModel, x: int, seconds: float, seed: int = 0) -> dict[str, float | int | None]:
-    """Median step rate at space size ``x``."""
+def setup(model: RobotModel, x: int, seed: int = 0) -> Controller:
+    """A controller on ``model`` with space size ``x``: 1 target and x - M - 1 obstacles."""
     e = x - model.num_points  # E: 1 target + (E - 1) obstacles
     if e < 1:
         raise ValueError(f"X = {x} is smaller than M + 1 = {model.num_points + 1}")
@@ -57,25 +58,41 @@ def measure(model: RobotModel, x: int, seconds: float, seed: int = 0) -> dict[st
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
         space.add_obstacle(i, direction * rng.uniform(0.9, 1.5) + [0.0, 0.0, 0.4], 0.05)
-    ctrl = Controller(model, space)
-    q = model.home.copy()
-    times = []
-    deadline = time.perf_counter() + seconds
-    while time.perf_counter() < deadline or len(times) < 50:
-        t0 = time.perf_counter()
-        r = ctrl.step(q, DT)
-        times.append(time.perf_counter() - t0)
-        q = r.q_cmd
-    ev = r.evaluation
-    return {
-        "X": x,
-        "M": model.num_points,
-        "E": e,
-        "edges": int(ev.phi.shape[0]),
-        "rate_hz": round(1.0 / float(np.median(times)), 1),
-        "paper_hz": PAPER_HZ.get(x),
-        "steps": len(times),
-    }
+    return Controller(model, space)
+
+
+def measure(model: RobotModel, sizes: list[int], seconds: float, rounds: int = 10) -> list[dict[str, Any]]:
+    """Median step rate per space size; the sizes take turns, ``rounds`` times, so that a
+    burst of load on a shared machine spreads over all of them instead of hitting one.
+    """
+    ctrls = {x: setup(model, x) for x in sizes}
+    qs = {x: model.home.copy() for x in sizes}
+    times: dict[int, list[float]] = {x: [] for x in sizes}
+    results: dict[int, Any] = {}
+    for _ in range(rounds):
+        for x in sizes:
+            ctrl, q = ctrls[x], qs[x]
+            deadline = time.perf_counter() + seconds / rounds
+            n = 0
+            while time.perf_counter() < deadline or n < 5:
+                t0 = time.perf_counter()
+                r = ctrl.step(q, DT)
+                times[x].append(time.perf_counter() - t0)
+                q = r.q_cmd
+                n += 1
+            qs[x], results[x] = q, r
+    return [
+        {
+            "X": x,
+            "M": model.num_points,
+            "E": x - model.num_points,
+            "edges": int(results[x].evaluation.phi.shape[0]),
+            "rate_hz": round(1.0 / float(np.median(times[x])), 1),
+            "paper_hz": PAPER_HZ.get(x),
+            "steps": len(times[x]),
+        }
+        for x in sizes
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,11 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
     parser.add_argument("--robot", default="lwr", help="robot config name (default lwr)")
-    parser.add_argument("--seconds", type=float, default=1.5, help="measuring time per size [s]")
+    parser.add_argument("--seconds", type=float, default=2.0, help="measuring time per size [s]")
     parser.add_argument("--sizes", type=int, nargs="*", default=list(SIZES), help="space sizes X")
     args = parser.parse_args(argv if argv is not None else _strip_ros_args(sys.argv[1:]))
     model = bench_model(args.robot)
-    rows = [measure(model, x, args.seconds) for x in args.sizes]
+    rows = measure(model, args.sizes, args.seconds)
     if args.json:
         print(json.dumps([{k: r[k] for k in ("X", "M", "E", "edges", "rate_hz", "paper_hz")} for r in rows]))
         return 0
