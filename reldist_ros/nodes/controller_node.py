@@ -9,7 +9,8 @@ Float64MultiArray for a ros2_control robot), ``reldist/status`` (DiagnosticArray
 Callbacks only validate and store the latest inputs; each tick runs one
 :meth:`~reldist_ros.core.controller.Controller.step`. Timing:
 
-* wall time (``use_sim_time`` false): a timer at ``rate`` Hz ticks on the latest state;
+* wall time (``use_sim_time`` false): a fresh joint state is answered at once, at most at
+  ``rate`` Hz; a timer at ``rate`` ticks on the latest state when states are late or stop;
 * sim time (``use_sim_time`` true): a tick runs when a joint state arrives whose stamp is one
   period past the state of the previous tick, so with the lock-step simulator every state is
   answered exactly once, whatever the machine load. The command's header stamp is the stamp
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
@@ -129,6 +131,9 @@ class ControllerNode(Node):
         self._last: StepResult | None = None
         self._tick_times: deque[int] = deque(maxlen=2000)  # node-clock ns of recent ticks
         self._step_times: deque[float] = deque(maxlen=2000)  # [s]
+        self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
+        self._state_rx_perf = 0.0
+        self._last_tick_perf = 0.0
 
         qos = QoSProfile(depth=10)
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
@@ -175,10 +180,13 @@ class ControllerNode(Node):
         self._q = q
         self._state_stamp_ns = stamp
         self._state_received_ns = self.get_clock().now().nanoseconds
+        self._state_rx_perf = time.perf_counter()
         if self._sim_time:
             last = self._last_tick_stamp_ns
             if last is None or stamp - last >= self._period_ns - 1000:
-                self._tick()
+                self._tick(from_state=True)
+        elif self._state_rx_perf - self._last_tick_perf >= 0.9 * self._period_ns * 1e-9:
+            self._tick(from_state=True)  # answer a fresh state at once, at most at `rate`
 
     def _on_target(self, name: str, msg: PoseStamped) -> None:
         try:
@@ -252,7 +260,8 @@ class ControllerNode(Node):
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:
         if not self._sim_time:
-            self._tick()
+            if time.perf_counter() - self._last_tick_perf > 1.5 * self._period_ns * 1e-9:
+                self._tick()  # states are late or gone: tick anyway (holds once they are stale)
         elif self._q is not None and self._ready() and self._stale():
             self._hold()  # sim time that runs while the states stopped
 
@@ -270,7 +279,8 @@ class ControllerNode(Node):
         age = (self.get_clock().now().nanoseconds - self._state_received_ns) * 1e-9
         return age > float(self.p["state_timeout"])
 
-    def _tick(self) -> None:
+    def _tick(self, from_state: bool = False) -> None:
+        self._last_tick_perf = time.perf_counter()
         if not self._ready():
             return
         if self._stale():
@@ -296,6 +306,8 @@ class ControllerNode(Node):
         self._tick_times.append(self.get_clock().now().nanoseconds)
         self._step_times.append(r.compute_time)
         self._publish_command(r.q_cmd, r.dq)
+        if from_state:
+            self._latencies.append(time.perf_counter() - self._state_rx_perf)
 
     def _hold(self) -> None:
         assert self._q is not None
@@ -390,6 +402,10 @@ class ControllerNode(Node):
             steps = np.array(self._step_times)
             values["step_time_us"] = float(np.mean(steps) * 1e6)
             values["step_time_us_max"] = float(np.max(steps) * 1e6)
+        if self._latencies:
+            lat = np.array(self._latencies) * 1e6
+            values["latency_us_p50"] = float(np.percentile(lat, 50))
+            values["latency_us_p99"] = float(np.percentile(lat, 99))
         if len(self._tick_times) > 1:
             span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan

@@ -12,7 +12,8 @@ refreshed at ``--obstacle-rate``), and measures, from its own receive times:
 * missed cycles: 1 - commands / (seconds * rate);
 * latency: receive time of a command minus receive time of the joint_states it answers
   (matched by header stamp: the controller stamps a command with its state's stamp) - the
-  controller's share of the loop, including two DDS hops, p50 / p99 / max.
+  controller's share of the loop, including two DDS hops, p50 / p99 / max, as seen by this
+  (Python) process; and the controller's own figure, state callback to command published.
 
 A figure, not a test: it depends on the machine and its load.
 """
@@ -91,7 +92,11 @@ def main(argv: list[str] | None = None) -> int:
             f"  latency p50 / p99 / max  {result['latency_p50_ms']:.3f} / {result['latency_p99_ms']:.3f} / "
             f"{result['latency_max_ms']:.3f} ms  ({result['matched']} matched state -> command pairs)"
         )
-        print(f"  controller step    {result.get('step_time_us', math.nan):9.1f} us (its own status)")
+        print(
+            f"  in the controller: step {result['step_time_us']:.0f} us, state -> command "
+            f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
+            f"{result['controller_latency_us_p99']:.0f} us"
+        )
     return 0
 
 
@@ -200,6 +205,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
         "latency_max_ms": float(np.max(lat)),
         "matched": len(latencies),
         "step_time_us": float(status.get("step_time_us", "nan")),
+        "controller_latency_us_p50": float(status.get("latency_us_p50", "nan")),
+        "controller_latency_us_p99": float(status.get("latency_us_p99", "nan")),
         "controller_loop_rate_hz": float(status.get("loop_rate_hz", "nan")),
         "obstacles": args.obstacles,
         "seconds": elapsed,
