@@ -167,3 +167,27 @@ def test_render_and_link_positions(lwr: World) -> None:
     positions = lwr.link_world_positions()
     np.testing.assert_allclose(positions["lwr_pen_tip"], (0.0, 0.0, 1.3285), atol=1e-9)
     np.testing.assert_allclose(positions["world"], (0.0, 0.0, 0.0), atol=1e-12)
+
+
+def test_prefiltered_clearance_equals_brute_force(lwr: World) -> None:
+    """Random spheres near and far, moved in bulk: the AABB prefilter never changes the answer."""
+    rng = np.random.default_rng(7)
+    keys = [("cloud", i) for i in range(300)]
+    for rounds in range(4):
+        lwr.reset(rng.uniform(lwr.q_lower, lwr.q_upper) * 0.8)
+        centres = rng.uniform(-1.0, 1.0, (len(keys), 3)) * [2.0, 2.0, 1.5] + [0.0, 0.0, 0.6]
+        radii = rng.uniform(0.01, 0.2, len(keys)) if rounds < 2 else np.full(len(keys), 0.05)
+        assert lwr.upsert_obstacles(keys, centres, radii) == []
+        for max_distance in (0.02, 0.1, 0.3, 1.0):
+            for links in (None, lwr.moving_links):
+                expected = lwr.clearance_brute_force(max_distance, links)
+                assert lwr.clearance(max_distance, links) == expected
+                distances = lwr.obstacle_distances(max_distance, links)
+                assert min(distances.values()) == expected
+        np.testing.assert_allclose(lwr.obstacle(keys[5])[0], centres[5])
+    # Bad entries of a bulk update are reported and skipped, the good ones are kept.
+    errors = lwr.upsert_obstacles(["x", "y"], [(0.0, 0.0, math.nan), (0.0, 0.0, 3.0)], [0.1, 0.1])
+    assert len(errors) == 1 and "x" in errors[0] and "y" in lwr.obstacle_keys and "x" not in lwr.obstacle_keys
+    lwr.remove_obstacle(keys[0])  # the last obstacle moves into the hole
+    np.testing.assert_allclose(lwr.obstacle("y")[0], (0.0, 0.0, 3.0))
+    assert len(lwr.obstacle_keys) == len(keys) + 1 - 1

@@ -146,7 +146,16 @@ class World:
         masses = [self._p.getDynamicsInfo(self.robot, i)[0] for i in moving]
         self._compensated = [(i, -m * self.gravity) for i, m in zip(moving, masses, strict=True) if m > 0]
 
-        self._obstacles: dict[Hashable, tuple[int, float]] = {}  # key -> (body id, radius [m])
+        # Obstacles: key -> slot; slot i holds body, centre and radius in parallel arrays
+        # (removal moves the last slot into the hole). A body is moved in PyBullet lazily:
+        # ``_stale`` marks slots whose PyBullet position lags ``_centres`` (see _sync).
+        self._obstacles: dict[Hashable, int] = {}
+        self._keys: list[Hashable] = []
+        self._bodies = np.zeros(0, dtype=int)
+        self._centres = np.zeros((0, 3))
+        self._radii = np.zeros(0)
+        self._stale = np.zeros(0, dtype=bool)
+        self._robot_links = list(range(-1, len(self.link_names)))
         self._sphere_shapes: dict[float, tuple[int, int]] = {}  # radius -> (collision, visual) shape
         self.nv = len(self.joint_names)
         self.reset(np.zeros(self.nv) if home is None else home)
@@ -258,54 +267,124 @@ class World:
     # --- obstacles ---------------------------------------------------------------------------
     def upsert_obstacle(self, key: Hashable, centre: npt.ArrayLike, radius: float) -> None:
         """Add the sphere obstacle ``key`` or move/resize it; centre [m] world frame, radius [m]."""
-        c = np.asarray(centre, dtype=float)
-        r = float(radius)
-        if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise InvalidInput(f"obstacle {key!r}: centre must be 3 finite numbers, got {centre!r}")
-        if not (r > 0 and math.isfinite(r)):
-            raise InvalidInput(f"obstacle {key!r}: radius must be a finite number > 0, got {radius!r}")
-        current = self._obstacles.get(key)
-        if current is not None and current[1] != r:
-            self.remove_obstacle(key)
-            current = None
-        if current is None:
-            collision, visual = self._sphere_shape(r)
-            body = self._p.createMultiBody(
-                baseMass=0.0,
-                baseCollisionShapeIndex=collision,
-                baseVisualShapeIndex=visual,
-                basePosition=c.tolist(),
-            )
-            # Never a contact with the robot: obstacles are measured, they do not push.
-            for link in range(-1, len(self.link_names)):
-                self._p.setCollisionFilterPair(self.robot, body, link, -1, enableCollision=0)
-            self._obstacles[key] = (body, r)
-        else:
-            self._p.resetBasePositionAndOrientation(current[0], c.tolist(), (0.0, 0.0, 0.0, 1.0))
+        self.upsert_obstacles([key], [centre], [radius])
+
+    def upsert_obstacles(
+        self, keys: Sequence[Hashable], centres: npt.ArrayLike, radii: npt.ArrayLike
+    ) -> list[str]:
+        """Add or move/resize many sphere obstacles at once; centres (M, 3) [m], radii (M,) [m].
+
+        Moving an obstacle is a numpy write (its PyBullet body follows when a query needs it);
+        only new or resized obstacles touch PyBullet here. With a single obstacle, a bad one
+        raises InvalidInput; with several, the bad ones are skipped and their errors returned.
+        """
+        c = np.asarray(centres, dtype=float)
+        r = np.asarray(radii, dtype=float)
+        n = len(keys)
+        if n == 0:
+            return []
+        errors: list[str] = []
+        if c.shape != (n, 3) or r.shape != (n,):
+            if n == 1:
+                raise InvalidInput(f"obstacle {keys[0]!r}: centre must be 3 finite numbers, got {centres!r}")
+            raise InvalidInput(f"upsert_obstacles: {n} keys need centres ({n}, 3) and radii ({n},)")
+        ok_c = np.all(np.isfinite(c), axis=1)
+        ok_r = np.isfinite(r) & (r > 0)
+        if not (ok_c.all() and ok_r.all()):
+            for i in np.flatnonzero(~(ok_c & ok_r)):
+                what = (
+                    "centre must be 3 finite numbers" if not ok_c[i] else "radius must be a finite number > 0"
+                )
+                got = c[i].tolist() if not ok_c[i] else float(r[i])
+                errors.append(f"obstacle {keys[i]!r}: {what}, got {got!r}")
+            if n == 1:
+                raise InvalidInput(errors[0])
+        slots = self._obstacles
+        moved: list[int] = []
+        moved_rows: list[int] = []
+        for i, key in enumerate(keys):
+            if not (ok_c[i] and ok_r[i]):
+                continue
+            slot = slots.get(key)
+            if slot is not None and self._radii[slot] != r[i]:
+                self.remove_obstacle(key)
+                slot = None
+            if slot is None:
+                self._create_obstacle(key, c[i], float(r[i]))
+            else:
+                moved.append(slot)
+                moved_rows.append(i)
+        if moved:
+            idx = np.asarray(moved, dtype=int)
+            new = c[moved_rows]
+            changed = np.any(self._centres[idx] != new, axis=1)
+            idx = idx[changed]
+            self._centres[idx] = new[changed]
+            self._stale[idx] = True
+        return errors
+
+    def _create_obstacle(self, key: Hashable, centre: FloatArray, radius: float) -> None:
+        collision, visual = self._sphere_shape(radius)
+        body = self._p.createMultiBody(
+            baseMass=0.0,
+            baseCollisionShapeIndex=collision,
+            baseVisualShapeIndex=visual,
+            basePosition=centre.tolist(),
+        )
+        # Never a contact with the robot: obstacles are measured, they do not push.
+        for link in self._robot_links:
+            self._p.setCollisionFilterPair(self.robot, body, link, -1, enableCollision=0)
+        self._obstacles[key] = len(self._keys)
+        self._keys.append(key)
+        self._bodies = np.append(self._bodies, int(body))
+        self._centres = np.vstack([self._centres, centre[None, :]])
+        self._radii = np.append(self._radii, radius)
+        self._stale = np.append(self._stale, False)
 
     def remove_obstacle(self, key: Hashable) -> bool:
         """Remove obstacle ``key``; False if there was none."""
-        entry = self._obstacles.pop(key, None)
-        if entry is None:
+        slot = self._obstacles.pop(key, None)
+        if slot is None:
             return False
-        self._p.removeBody(entry[0])
+        self._p.removeBody(int(self._bodies[slot]))
+        last = len(self._keys) - 1
+        if slot != last:  # move the last obstacle into the hole
+            moved_key = self._keys[last]
+            self._keys[slot] = moved_key
+            self._obstacles[moved_key] = slot
+            self._bodies[slot] = self._bodies[last]
+            self._centres[slot] = self._centres[last]
+            self._radii[slot] = self._radii[last]
+            self._stale[slot] = self._stale[last]
+        self._keys.pop()
+        self._bodies = self._bodies[:last]
+        self._centres = self._centres[:last]
+        self._radii = self._radii[:last]
+        self._stale = self._stale[:last]
         return True
 
     def clear_obstacles(self) -> None:
         """Remove every obstacle."""
-        for key in list(self._obstacles):
-            self.remove_obstacle(key)
+        for body in self._bodies.tolist():
+            self._p.removeBody(int(body))
+        self._obstacles.clear()
+        self._keys.clear()
+        self._bodies = np.zeros(0, dtype=int)
+        self._centres = np.zeros((0, 3))
+        self._radii = np.zeros(0)
+        self._stale = np.zeros(0, dtype=bool)
 
     @property
     def obstacle_keys(self) -> tuple[Hashable, ...]:
         """Keys of the live obstacles."""
-        return tuple(self._obstacles)
+        return tuple(self._keys)
 
     def obstacle(self, key: Hashable) -> tuple[FloatArray, float]:
-        """(centre (3,) [m], radius [m]) of obstacle ``key`` (KeyError if absent)."""
-        body, r = self._obstacles[key]
-        pos, _ = self._p.getBasePositionAndOrientation(body)
-        return np.array(pos, dtype=float), r
+        """(centre (3,) [m], radius [m]) of obstacle ``key`` (KeyError if absent), as PyBullet has it."""
+        slot = self._obstacles[key]
+        self._sync(np.array([slot]))
+        pos, _ = self._p.getBasePositionAndOrientation(int(self._bodies[slot]))
+        return np.array(pos, dtype=float), float(self._radii[slot])
 
     def obstacle_distances(
         self, max_distance: float = 1.0, links: Sequence[str] | None = None
@@ -315,9 +394,11 @@ class World:
         ``links`` restricts the robot side to those link names (default: every link).
         """
         indices = None if links is None else [self.link_index(n) for n in links]
-        return {
-            key: self._distance(body, max_distance, indices) for key, (body, _) in self._obstacles.items()
-        }
+        near = self._near(max_distance, indices)
+        out = dict.fromkeys(self._keys, float(max_distance))
+        for slot in near.tolist():
+            out[self._keys[slot]] = self._distance(int(self._bodies[slot]), max_distance, indices)
+        return out
 
     def clearance(self, max_distance: float = 1.0, links: Sequence[str] | None = None) -> float:
         """Minimum signed distance [m] robot <-> obstacles (< 0: penetration), capped at ``max_distance``.
@@ -325,12 +406,51 @@ class World:
         ``max_distance`` is returned when no obstacle is within it (or there is none).
         ``links`` restricts the robot side to those link names (default: every link; pass
         :attr:`moving_links` to leave out the geometry that no controlled joint moves).
+        Only obstacles whose sphere comes within ``max_distance`` of a link's bounding box
+        are asked of PyBullet: the others cannot be nearer than ``max_distance``.
         """
         indices = None if links is None else [self.link_index(n) for n in links]
         d = float(max_distance)
-        for body, _ in self._obstacles.values():
-            d = min(d, self._distance(body, max_distance, indices))
+        for slot in self._near(max_distance, indices).tolist():
+            d = min(d, self._distance(int(self._bodies[slot]), max_distance, indices))
         return d
+
+    def clearance_brute_force(self, max_distance: float = 1.0, links: Sequence[str] | None = None) -> float:
+        """:meth:`clearance` without the bounding-box prefilter: every obstacle is queried (a check)."""
+        indices = None if links is None else [self.link_index(n) for n in links]
+        self._sync(np.arange(len(self._keys)))
+        d = float(max_distance)
+        for body in self._bodies.tolist():
+            d = min(d, self._distance(int(body), max_distance, indices))
+        return d
+
+    def _near(self, max_distance: float, links: list[int] | None) -> npt.NDArray[np.int_]:
+        """Slots of the obstacles that may lie within ``max_distance`` of the robot (synced)."""
+        if len(self._keys) == 0:
+            return np.zeros(0, dtype=int)
+        boxes = [self._p.getAABB(self.robot, i) for i in (self._robot_links if links is None else links)]
+        box = np.asarray(boxes, dtype=float)  # (L, 2, 3)
+        lo, hi = box[:, 0, :], box[:, 1, :]
+        c = self._centres[None, :, :]  # (1, N, 3)
+        gap = np.maximum(np.maximum(lo[:, None, :] - c, c - hi[:, None, :]), 0.0)  # (L, N, 3)
+        box_distance = np.sqrt(np.einsum("lnk,lnk->ln", gap, gap)).min(axis=0)  # (N,)
+        # The AABBs hold the geometry (PyBullet pads them by the collision margin); keep a
+        # millimetre of slack against rounding so that the filter never drops a true minimum.
+        near = np.flatnonzero(box_distance - self._radii <= float(max_distance) + 1e-3)
+        self._sync(near)
+        return near
+
+    def _sync(self, slots: npt.NDArray[np.int_]) -> None:
+        """Move the PyBullet bodies of ``slots`` whose position lags their centre."""
+        stale = slots[self._stale[slots]]
+        if len(stale) == 0:
+            return
+        reset = pb.resetBasePositionAndOrientation
+        cid = self.client
+        identity = (0.0, 0.0, 0.0, 1.0)
+        for body, centre in zip(self._bodies[stale].tolist(), self._centres[stale].tolist(), strict=True):
+            reset(body, centre, identity, physicsClientId=cid)
+        self._stale[stale] = False
 
     def _distance(self, body: int, max_distance: float, links: list[int] | None) -> float:
         if links is None:
@@ -409,6 +529,7 @@ class World:
         The camera looks at ``target`` [m] (default: centre of the robot's bounds) from
         ``distance`` [m] (default: fits the robot), ``yaw``/``pitch`` [deg], vertical ``fov`` [deg].
         """
+        self._sync(np.arange(len(self._keys)))
         lo, hi = self.robot_aabb()
         centre = (lo + hi) / 2.0 if target is None else np.asarray(target, dtype=float)
         if distance is None:
