@@ -159,3 +159,51 @@ def test_bad_config_values_are_refused(planar: RobotModel) -> None:
         RelativeDistanceSpace(planar).set_goal("tip", [np.nan, 0, 0])
     with pytest.raises(ConfigError):
         RelativeDistanceSpace(planar).set_goal("nope", [0, 0, 0])
+
+
+def test_a_big_far_scene_keeps_only_its_active_edges(planar: RobotModel) -> None:
+    """1000 obstacles of which a few are near: the compact layout holds the same active edges."""
+    from reldist_ros.core.edges import COMPACT_MIN_PAIRS
+
+    rng = np.random.default_rng(3)
+    q = np.array([0.3, 0.4])
+    space = RelativeDistanceSpace(planar, obstacle_influence=0.3)
+    far = rng.uniform(-1.0, 1.0, (1000, 3)) * 0.5 + [5.0, 5.0, 0.0]
+    for i, c in enumerate(far):
+        space.add_obstacle(("far", i), c, 0.05, velocity=(0.1, 0.0, 0.0))
+    near = [(1.0, 0.5, 0.0), (0.6, 0.1, 0.0)]
+    for i, c in enumerate(near):
+        space.add_obstacle(("near", i), c, 0.05, velocity=(0.0, -0.2, 0.0))
+    state = planar.compute(q)
+    ev = space.evaluate(state)
+    obs = ev.blocks[2]
+    assert obs.pairs is not None and COMPACT_MIN_PAIRS < 2 * 1002  # compact
+    rows, points, slots = ev.obstacle_pairs()
+    keys = space.obstacles.keys
+    assert {keys[e][0] for e in slots} == {"near"} and obs.size == ev.count("obstacle") > 0
+    # The same edges as the dense layout of just the near obstacles.
+    dense = RelativeDistanceSpace(planar, obstacle_influence=0.3)
+    for i, c in enumerate(near):
+        dense.add_obstacle(("near", i), c, 0.05, velocity=(0.0, -0.2, 0.0))
+    ev_d = dense.evaluate(state)
+    r_d, p_d, e_d = ev_d.obstacle_pairs()
+    got = {
+        (int(p), keys[e]): (obs.phi[r], obs.phi_star[r], tuple(obs.jacobian[r]), obs.phi_dot[r])
+        for r, p, e in zip(rows, points, slots, strict=True)
+    }
+    want = {
+        (int(p), dense.obstacles.keys[e]): (
+            ev_d.blocks[2].phi[r],
+            ev_d.blocks[2].phi_star[r],
+            tuple(ev_d.blocks[2].jacobian[r]),
+            ev_d.blocks[2].phi_dot[r],
+        )
+        for r, p, e in zip(r_d, p_d, e_d, strict=True)
+    }
+    assert got.keys() == want.keys()
+    for k in got:
+        np.testing.assert_allclose(
+            np.hstack([got[k][:2], got[k][2], got[k][3]]),
+            np.hstack([want[k][:2], want[k][2], want[k][3]]),
+            atol=1e-12,
+        )

@@ -29,6 +29,8 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
 
 EPS_DISTANCE = 1e-12  # [m] below this two points count as coincident
+COMPACT_MIN_PAIRS = 512  # obstacle pairs beyond which only the active ones may be kept ...
+COMPACT_FRACTION = 0.25  # ... when fewer than this fraction of them is active
 
 KIND_LINK = "link"
 KIND_GOAL = "goal"
@@ -54,6 +56,9 @@ class EdgeBlock:
     # (n,) dPhi/dt caused by the motion of the non-robot ends (moving targets and obstacles),
     # None when none of them moves: the controller cancels it (velocity feedforward).
     phi_dot: FloatArray | None = None
+    # Obstacle edges in the compact layout: (collision point index, obstacle slot) per row;
+    # None in the dense layout, where row j * E + e is that pair.
+    pairs: tuple[IntArray, IntArray] | None = None
 
     @property
     def size(self) -> int:
@@ -164,10 +169,12 @@ class GoalEdges:
 
 @dataclass(frozen=True)
 class ObstacleEdges:
-    """Edges from the collision points (radius > 0) to every obstacle vertex (dense layout).
+    """Edges from the collision points (radius > 0) to every obstacle vertex.
 
-    Row ``j * E + e`` is the edge between collision point j and obstacle slot e; it is active
-    while its surface distance is below the influence distance.
+    Dense layout: row ``j * E + e`` is the edge between collision point j and obstacle slot e,
+    active while its surface distance is below the influence distance (inactive rows are 0).
+    A big scene of which little is near (more than COMPACT_MIN_PAIRS pairs, fewer than
+    COMPACT_FRACTION of them active) keeps only the active rows, listed in ``pairs``.
     """
 
     points: IntArray  # (Mc,) indices of the collision points
@@ -213,6 +220,10 @@ class ObstacleEdges:
             centre_dist = np.minimum(dist_ahead, centre_dist)
         surface = centre_dist - self.radii_column - radii  # (Mc, E) [m]
         active = surface < self.influence
+        if surface.size > COMPACT_MIN_PAIRS:
+            jj, ee = np.nonzero(active)
+            if jj.size < COMPACT_FRACTION * surface.size:  # a big scene, mostly far away
+                return self._compact(state, jj, ee, diff, centre_dist, surface, velocities, w_safe)
         e = np.exp(surface * -self.k)
         e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
         # Eq. 12-13 on the surface distance (radii are constant).
@@ -230,4 +241,30 @@ class ObstacleEdges:
             rows.reshape(n, nv),
             active.reshape(n),
             phi_dot=phi_dot,
+        )
+
+    def _compact(
+        self,
+        state: PointState,
+        jj: IntArray,
+        ee: IntArray,
+        diff: FloatArray,
+        centre_dist: FloatArray,
+        surface: FloatArray,
+        velocities: FloatArray | None,
+        w_safe: FloatArray,
+    ) -> EdgeBlock:
+        """Only the active pairs, for scenes of many obstacles of which few are near."""
+        nv = state.jacobians.shape[2]
+        d = surface[jj, ee]
+        dv = diff[jj, ee]  # (n, 3)
+        w = w_safe[ee]
+        e = np.exp(d * -self.k)
+        scale = e * (w * self.k) / np.maximum(centre_dist[jj, ee], EPS_DISTANCE)
+        rows = np.einsum("ni,nik->nk", dv * scale[:, None], state.jacobians[self.points[jj]])
+        phi_dot = None
+        if velocities is not None:
+            phi_dot = -scale * np.einsum("ni,ni->n", dv, velocities[ee])
+        return EdgeBlock(
+            KIND_OBSTACLE, w - w * e, w.copy(), d, rows.reshape(-1, nv), None, phi_dot=phi_dot, pairs=(jj, ee)
         )

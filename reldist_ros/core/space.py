@@ -135,6 +135,60 @@ class ObstacleSet:
             self._moving.discard(key)
         return added
 
+    def upsert_many(
+        self,
+        keys: list[Hashable],
+        centres: npt.ArrayLike,
+        radii: npt.ArrayLike,
+        w_safe: float,
+        velocities: npt.ArrayLike | None = None,
+    ) -> int:
+        """Add or move many obstacles at once (vectorised; one message of a big scene).
+
+        Keys must be distinct. Raises InvalidInput, changing nothing, if any value is bad.
+        Returns the number of obstacles that were new.
+        """
+        n = len(keys)
+        c = np.asarray(centres, dtype=float).reshape(n, 3)
+        r = np.asarray(radii, dtype=float).reshape(n)
+        v = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, dtype=float).reshape(n, 3)
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(v))):
+            raise InvalidInput("obstacles: centres and velocities must be finite")
+        if not (np.all(np.isfinite(r)) and np.all(r > 0.0) and np.all(r <= MAX_OBSTACLE_RADIUS)):
+            raise InvalidInput(f"obstacles: radii must be in (0, {MAX_OBSTACLE_RADIUS}] m")
+        if not (np.isfinite(w_safe) and w_safe > 0):
+            raise InvalidInput(f"obstacles: w_safe must be > 0, got {w_safe}")
+        if len(set(keys)) != n:
+            raise InvalidInput("obstacles: keys given twice in one update")
+        added = 0
+        slots = np.empty(n, dtype=np.intp)
+        for i, key in enumerate(keys):
+            slot = self._slot.get(key)
+            if slot is None:
+                slot = len(self._keys)
+                if slot == self._radii.shape[0]:
+                    self._grow()
+                self._keys.append(key)
+                self._slot[key] = slot
+                added += 1
+            slots[i] = slot
+        self._centres[slots] = c
+        self._radii[slots] = r
+        self._velocities[slots] = v
+        self._w_safe[slots] = w_safe
+        moving = np.any(v != 0.0, axis=1)
+        for key, m in zip(keys, moving, strict=True):
+            if m:
+                self._moving.add(key)
+            else:
+                self._moving.discard(key)
+        return added
+
+    def centre_of(self, key: Hashable) -> FloatArray | None:
+        """The centre (3,) [m] of obstacle ``key`` (a copy), or None."""
+        i = self._slot.get(key)
+        return None if i is None else self._centres[i].copy()
+
     def remove(self, key: Hashable) -> bool:
         """Remove obstacle ``key`` (swap with the last slot); False if it does not exist."""
         i = self._slot.pop(key, None)
@@ -222,6 +276,9 @@ class SpaceEvaluation:
     def obstacle_pairs(self) -> tuple[IntArray, IntArray, IntArray]:
         """(row, robot point, obstacle slot) of each active obstacle edge."""
         obs = self.blocks[2]
+        if obs.pairs is not None:  # compact layout: every row is an active pair
+            jj, ee = obs.pairs
+            return np.arange(jj.shape[0]), self.obstacle_points[jj], ee
         if obs.size == 0 or obs.active is None:
             none = np.zeros(0, dtype=np.intp)
             return none, none, none

@@ -48,7 +48,7 @@ from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParame
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
-from reldist_ros.nodes.inputs import JointStateMapper, markers_to_updates, pose_to_arrays
+from reldist_ros.nodes.inputs import JointStateMapper, ObstacleUpdate, markers_to_updates, pose_to_arrays
 
 DEFAULTS: dict[str, Any] = {
     **CORE_DEFAULTS,  # gains and obstacle-edge parameters of the core (see core/controller.py)
@@ -233,29 +233,45 @@ class ControllerNode(Node):
         for e in errors[:3]:
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
         now = self.get_clock().now().nanoseconds
+        batch: list[ObstacleUpdate] = []
         for u in updates:
+            if u.action == "upsert":
+                batch.append(u)
+                continue
+            self._upsert_obstacles(batch, now)
+            batch = []
             if u.action == "clear":
                 self.space.obstacles.clear()
                 self._obstacle_seen.clear()
-            elif u.action == "delete":
+            else:
                 if not self.space.remove_obstacle(u.key):
                     self.get_logger().warning(
                         f"obstacles: DELETE of unknown marker {u.key}; ignored",
                         throttle_duration_sec=WARN_PERIOD,
                     )
                 self._obstacle_seen.pop(u.key, None)
-            else:
-                centre = np.array(u.centre)
-                velocity = np.zeros(3)
-                seen = self._obstacle_seen.get(u.key)
-                if seen is not None and now - seen[0] > 1_000_000:  # > 1 ms: finite-difference velocity
-                    velocity = (centre - seen[2]) / ((now - seen[0]) * 1e-9)
-                try:
-                    self.space.add_obstacle(u.key, centre, u.radius, velocity=velocity)
-                except InvalidInput as exc:
-                    self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
-                    continue
-                self._obstacle_seen[u.key] = (now, u.lifetime, centre)
+        self._upsert_obstacles(batch, now)
+
+    def _upsert_obstacles(self, batch: list[ObstacleUpdate], now: int) -> None:
+        """Add or move a batch of obstacle vertices, with finite-difference velocities."""
+        if not batch:
+            return
+        keys = [u.key for u in batch]
+        centres = np.array([u.centre for u in batch])  # (n, 3)
+        velocities = np.zeros_like(centres)
+        for i, key in enumerate(keys):
+            seen = self._obstacle_seen.get(key)
+            if seen is not None and now - seen[0] > 1_000_000:  # > 1 ms apart
+                velocities[i] = (centres[i] - seen[2]) / ((now - seen[0]) * 1e-9)
+        try:
+            self.space.obstacles.upsert_many(
+                keys, centres, [u.radius for u in batch], self.space.w_safe, velocities
+            )
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        for u, c in zip(batch, centres, strict=True):
+            self._obstacle_seen[u.key] = (now, u.lifetime, c)
 
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:

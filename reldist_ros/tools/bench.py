@@ -62,8 +62,10 @@ def setup(model: RobotModel, x: int, seed: int = 0) -> Controller:
 
 
 def measure(model: RobotModel, sizes: list[int], seconds: float, rounds: int = 10) -> list[dict[str, Any]]:
-    """Median step rate per space size; the sizes take turns, ``rounds`` times, so that a
-    burst of load on a shared machine spreads over all of them instead of hitting one.
+    """Median step rate per space size.
+
+    The sizes take turns, ``rounds`` times, so that a burst of load on a shared machine
+    spreads over all of them instead of hitting one.
     """
     ctrls = {x: setup(model, x) for x in sizes}
     qs = {x: model.home.copy() for x in sizes}
