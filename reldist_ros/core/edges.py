@@ -18,7 +18,7 @@ value is exact, the Jacobian row is 0 and nothing becomes NaN.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -31,6 +31,7 @@ IntArray = npt.NDArray[np.intp]
 EPS_DISTANCE = 1e-12  # [m] below this two points count as coincident
 COMPACT_MIN_PAIRS = 512  # obstacle pairs beyond which only the active ones may be kept ...
 COMPACT_FRACTION = 0.25  # ... when fewer than this fraction of them is active
+PREFILTER_MIN_OBSTACLES = 32  # beyond this many obstacles, far ones are dropped first (O(E) test)
 
 KIND_LINK = "link"
 KIND_GOAL = "goal"
@@ -210,6 +211,10 @@ class ObstacleEdges:
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
             return empty_block(KIND_OBSTACLE, nv)
         rows_of = self.rows_of
+        if centres.shape[0] > PREFILTER_MIN_OBSTACLES:
+            near = self._near(state, centres, radii, velocities)
+            if near.shape[0] < centres.shape[0]:
+                return self._subset(state, near, centres, radii, velocities, w_safe)
         diff = state.positions[rows_of][:, None, :] - centres  # (Mc, E, 3)
         centre_dist = norms(diff)  # (Mc, E)
         if self.lookahead > 0.0 and velocities is not None:
@@ -242,6 +247,51 @@ class ObstacleEdges:
             active.reshape(n),
             phi_dot=phi_dot,
         )
+
+    def _near(
+        self, state: PointState, centres: FloatArray, radii: FloatArray, velocities: FloatArray | None
+    ) -> IntArray:
+        """Slots of the obstacles that may come within the influence distance of any point.
+
+        One test per obstacle against a sphere around all collision spheres: exact as a
+        filter (it never drops an obstacle that has an active edge), O(E) instead of O(Mc E).
+        """
+        p = state.positions[self.rows_of]
+        mid = p.mean(axis=0)
+        reach = float(np.sqrt(np.max(np.einsum("mi,mi->m", p - mid, p - mid)))) + float(self.radii.max())
+        gap = norms(centres - mid) - radii - reach
+        if self.lookahead > 0.0 and velocities is not None:
+            gap -= self.lookahead * norms(velocities)
+        return np.nonzero(gap < self.influence)[0]
+
+    def _subset(
+        self,
+        state: PointState,
+        near: IntArray,
+        centres: FloatArray,
+        radii: FloatArray,
+        velocities: FloatArray | None,
+        w_safe: FloatArray,
+    ) -> EdgeBlock:
+        """The compact block of the obstacles in ``near`` (slots of the full arrays)."""
+        nv = state.jacobians.shape[2]
+        if near.shape[0] == 0:
+            none = np.zeros(0, dtype=np.intp)
+            z = np.zeros(0)
+            return EdgeBlock(KIND_OBSTACLE, z, z, z, np.zeros((0, nv)), None, pairs=(none, none))
+        c, r = centres[near], radii[near]
+        v = None if velocities is None else velocities[near]
+        diff = state.positions[self.rows_of][:, None, :] - c  # (Mc, n, 3)
+        centre_dist = norms(diff)
+        if self.lookahead > 0.0 and v is not None:
+            diff_ahead = diff - self.lookahead * v[None, :, :]
+            dist_ahead = norms(diff_ahead)
+            diff = np.where((dist_ahead < centre_dist)[:, :, None], diff_ahead, diff)
+            centre_dist = np.minimum(dist_ahead, centre_dist)
+        surface = centre_dist - self.radii_column - r
+        jj, ee = np.nonzero(surface < self.influence)
+        block = self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near])
+        return replace(block, pairs=(jj, near[ee]))
 
     def _compact(
         self,
