@@ -334,6 +334,8 @@ def test_bad_parameters_and_robots_are_refused(ros_context: rclpy.Context) -> No
         SimNode(context=ros_context, parameter_overrides=[Parameter("robot", value="nope")])
     with pytest.raises(InvalidParameter, match="whole number of physics steps"):
         SimNode(context=ros_context, parameter_overrides=[Parameter("control_period", value=0.0025)])
+    with pytest.raises(InvalidParameter, match="clearance_rate"):
+        SimNode(context=ros_context, parameter_overrides=[Parameter("clearance_rate", value=0.0)])
     with pytest.raises(InvalidParameter, match="initial_positions"):
         SimNode(context=ros_context, parameter_overrides=[Parameter("initial_positions", value=[9.0] * 7)])
 
@@ -363,3 +365,20 @@ def test_bad_parameter_exits_2() -> None:
     result = _run("-p", "robot:=lwr", "-p", "physics_rate:=-1.0")
     assert result.returncode == 2, result.stderr
     assert "physics_rate" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_realtime_clearance_rate_and_bulk_obstacles(make_rig) -> None:
+    rig = make_rig("lwr", lockstep=False, publish_rate=200.0, clearance_rate=20.0, obstacle_timeout=0.0)
+    rng = np.random.default_rng(3)
+    cloud = rng.uniform(-1.0, 1.0, (500, 3)) + (0.0, 0.0, 1.0)
+    rig.obstacles.publish(MarkerArray(markers=[sphere("cloud", i, c, 0.1) for i, c in enumerate(cloud)]))
+    assert rig.spin_until(lambda: len(rig.sim.world.obstacle_keys) == 500)
+    moved = cloud + 0.01
+    rig.obstacles.publish(MarkerArray(markers=[sphere("cloud", i, c, 0.1) for i, c in enumerate(moved)]))
+    assert rig.spin_until(lambda: np.allclose(rig.sim.world.obstacle(("cloud", 499))[0], moved[499]))
+    assert len(rig.sim.world.obstacle_keys) == 500  # moved in place, none re-created
+    assert rig.sim.last_clearance == pytest.approx(rig.sim.world.clearance_brute_force(), abs=0.05)
+    states, clearances = len(rig.states), len(rig.clearances)
+    rig.spin_for(1.0)
+    states, clearances = len(rig.states) - states, len(rig.clearances) - clearances
+    assert states > 50 and 0 < clearances <= states / 5  # 20 Hz of clearance, 200 Hz of states

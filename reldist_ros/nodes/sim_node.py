@@ -16,7 +16,8 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
   sim seconds expires too; other markers are dropped with a throttled warning);
 * publishes ``joint_states`` (controlled joints: names, positions, velocities; header stamp
   = sim time), ``sim/clearance`` (std_msgs/Float64, PyBullet's minimum robot-obstacle
-  distance [m], capped at ``clearance_max_distance``) and, in lock-step, ``/clock``.
+  distance [m], capped at ``clearance_max_distance``; real time: at most ``clearance_rate``
+  Hz, lock-step: with every joint_states) and, in lock-step, ``/clock``.
 
 A command is a target for the end of one control period: the servos follow the ramp
 ``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
@@ -74,6 +75,7 @@ DEFAULTS: dict[str, Any] = {
     "obstacle_timeout": 1.0,  # [s sim] obstacles not refreshed for this long expire (0: never)
     "world_frame": "world",  # frame_id that obstacle markers must carry
     "clearance_max_distance": 1.0,  # [m] sim/clearance is capped here
+    "clearance_rate": 100.0,  # [Hz] real-time mode: sim/clearance at most this often
     "clearance_links": "all",  # all | moving (leave out links no controlled joint moves)
     "gravity": True,
     "gravity_compensation": False,  # cancel gravity on the moving links (robot-internal)
@@ -135,6 +137,9 @@ class SimNode(Node):
         self._clearance_links = self.world.moving_links if self.p["clearance_links"] == "moving" else None
         self._command = Command(q0, np.zeros(self.world.nv), 0)
         self._obstacle_seen: dict[Any, tuple[int, float]] = {}  # key -> (sim step, lifetime [s])
+        self._next_expiry_scan = 0  # sim step before which no obstacle can expire
+        self._clearance_steps = self.world.physics_rate / float(self.p["clearance_rate"])
+        self._clearance_step: int | None = None  # sim step of the last clearance computed
         self.stats = {"applied": 0, "dropped": 0, "stale": 0, "timeouts": 0, "published": 0}
         self.last_clearance = math.nan  # [m] the value last published on sim/clearance
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -229,20 +234,48 @@ class SimNode(Node):
         updates, errors = markers_to_updates(msg, str(self.p["world_frame"]))
         for e in errors[:3]:
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        # Runs of consecutive upserts go to the world in one bulk call (order is kept).
+        run: list[Any] = []
         for u in updates:
-            if u.action == "clear":
-                self.world.clear_obstacles()
-                self._obstacle_seen.clear()
-            elif u.action == "delete":
-                self.world.remove_obstacle(u.key)
-                self._obstacle_seen.pop(u.key, None)
+            if u.action in ("clear", "delete"):
+                self._upsert(run)
+                run = []
+                if u.action == "clear":
+                    self.world.clear_obstacles()
+                    self._obstacle_seen.clear()
+                else:
+                    self.world.remove_obstacle(u.key)
+                    self._obstacle_seen.pop(u.key, None)
             else:
-                try:
-                    self.world.upsert_obstacle(u.key, u.centre, u.radius)
-                except InvalidInput as exc:
-                    self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
-                    continue
-                self._obstacle_seen[u.key] = (self.world.steps, u.lifetime)
+                run.append(u)
+        self._upsert(run)
+
+    def _upsert(self, updates: list[Any]) -> None:
+        if not updates:
+            return
+        keys = [u.key for u in updates]
+        try:
+            centres = np.array([u.centre for u in updates], dtype=float).reshape(len(updates), 3)
+            radii = np.array([u.radius for u in updates], dtype=float)
+            errors = self.world.upsert_obstacles(keys, centres, radii)
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        for e in errors[:3]:
+            self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        step = self.world.steps
+        timeout = float(self.p["obstacle_timeout"])
+        shortest = math.inf  # [s] the soonest any of these can expire
+        for u in updates:
+            if self.world.has_obstacle(u.key):  # accepted by the world
+                self._obstacle_seen[u.key] = (step, u.lifetime)
+                if u.lifetime > 0:
+                    shortest = min(shortest, u.lifetime)
+        if timeout > 0:
+            shortest = min(shortest, timeout)
+        if math.isfinite(shortest):
+            deadline = step + math.floor(shortest * self.world.physics_rate)
+            self._next_expiry_scan = min(self._next_expiry_scan, deadline)
 
     # ----------------------------------------------------------------- lock-step
     def _advance(self, command: Command) -> None:
@@ -309,13 +342,24 @@ class SimNode(Node):
         self._expire_obstacles()
 
     def _expire_obstacles(self) -> None:
+        # A refresh only postpones an expiry, so no obstacle can expire before the earliest
+        # deadline found by the last scan: scan again only from then on.
+        if self.world.steps < self._next_expiry_scan or not self._obstacle_seen:
+            return
         timeout = float(self.p["obstacle_timeout"])
+        rate = self.world.physics_rate
+        next_scan = math.inf
         for key, (step, lifetime) in list(self._obstacle_seen.items()):
             age = (self.world.steps - step) * self.world.dt
             if (lifetime > 0 and age > lifetime) or (timeout > 0 and age > timeout):
                 self.world.remove_obstacle(key)
                 del self._obstacle_seen[key]
                 self.get_logger().debug(f"obstacle {key} expired after {age:.2f} s without an update")
+                continue
+            limits = [x for x in (lifetime, timeout) if x > 0]
+            if limits:
+                next_scan = min(next_scan, step + math.floor(min(limits) * rate))
+        self._next_expiry_scan = int(next_scan) if math.isfinite(next_scan) else 2**62
 
     def _publish_state(self) -> None:
         stamp_ns = self.sim_time_ns
@@ -331,9 +375,16 @@ class SimNode(Node):
         msg.position = q.tolist()
         msg.velocity = dq.tolist()
         self._state_pub.publish(msg)
-        clearance = self.world.clearance(float(self.p["clearance_max_distance"]), self._clearance_links)
-        self._clearance_pub.publish(Float64(data=clearance))
-        self.last_clearance = clearance
+        steps = self.world.steps
+        if (
+            self.lockstep
+            or self._clearance_step is None
+            or steps - self._clearance_step >= self._clearance_steps - 1e-9
+        ):
+            clearance = self.world.clearance(float(self.p["clearance_max_distance"]), self._clearance_links)
+            self._clearance_pub.publish(Float64(data=clearance))
+            self.last_clearance = clearance
+            self._clearance_step = steps
         self.stats["published"] += 1
 
     def _ns(self, steps: int) -> int:
@@ -347,6 +398,7 @@ class SimNode(Node):
             "control_period",
             "lockstep_timeout",
             "republish_period",
+            "clearance_rate",
         ):
             v = p[name]
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):

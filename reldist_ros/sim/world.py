@@ -374,6 +374,10 @@ class World:
         self._radii = np.zeros(0)
         self._stale = np.zeros(0, dtype=bool)
 
+    def has_obstacle(self, key: Hashable) -> bool:
+        """Whether obstacle ``key`` is live."""
+        return key in self._obstacles
+
     @property
     def obstacle_keys(self) -> tuple[Hashable, ...]:
         """Keys of the live obstacles."""
