@@ -347,3 +347,42 @@ def test_markers_show_what_the_last_step_saw_even_after_obstacles_left(rig: Rig)
     lines = {m.ns: m for m in published[-1].markers}
     assert len(lines["edges_obstacle"].points) == 2 * rig.node._last.evaluation.count("obstacle") > 0
     assert len(lines["edges_goal"].points) == 2 * len(rig.node.spec.goals)
+
+
+def cloud(centres: np.ndarray, radii: np.ndarray, frame: str = "world"):
+    from sensor_msgs.msg import PointCloud2, PointField
+
+    pts = np.zeros(len(radii), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("radius", "<f4")])
+    pts["x"], pts["y"], pts["z"] = centres.T
+    pts["radius"] = radii
+    msg = PointCloud2(height=1, width=len(radii), point_step=16, row_step=16 * len(radii), is_dense=True)
+    msg.header.frame_id = frame
+    msg.fields = [
+        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+        for i, n in enumerate(("x", "y", "z", "radius"))
+    ]
+    msg.data = pts.tobytes()
+    return msg
+
+
+def test_an_obstacle_cloud_is_the_current_set_of_spheres(rig: Rig) -> None:
+    from sensor_msgs.msg import PointCloud2
+
+    pub = rig.peer.create_publisher(PointCloud2, "obstacle_cloud", 10)
+    rig.target((0.55, 0.0, 0.25))
+    rig.step()
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(-1, 1, (500, 3)) + [0.0, 0.0, 1.5]
+    radii = np.full(500, 0.05)
+    radii[7] = np.nan  # dropped, the rest kept
+    pub.publish(cloud(centres, radii))
+    rig.spin(20)
+    assert len(rig.node.space.obstacles) == 499
+    np.testing.assert_allclose(rig.node.space.obstacles.centre_of(("cloud", 3)), centres[3], atol=1e-6)
+    assert_safe(rig, rig.step())
+    pub.publish(cloud(centres[:10], np.full(10, 0.05)))  # the cloud shrank: the rest left
+    rig.spin(20)
+    assert len(rig.node.space.obstacles) == 10
+    pub.publish(cloud(centres[:10], np.full(10, 0.05), frame="camera"))  # no tf2: refused
+    rig.spin(10)
+    assert len(rig.node.space.obstacles) == 10

@@ -1,7 +1,9 @@
 """The controller node: targets and obstacles in, joint commands out (thin glue on the core).
 
 Subscribes ``joint_states``, one PoseStamped topic per target of the robot file (``target``
-by default) and ``obstacles`` (MarkerArray of spheres, keyed by (ns, id)); publishes joint
+by default), ``obstacles`` (MarkerArray of spheres, keyed by (ns, id)) and ``obstacle_cloud``
+(PointCloud2 with x, y, z, radius: the whole current set of a perception pipeline's spheres,
+for big scenes; keyed ("cloud", index)); publishes joint
 commands (``joint_commands`` as sensor_msgs/JointState, or a JointTrajectory /
 Float64MultiArray for a ros2_control robot), ``reldist/status`` (DiagnosticArray) and
 ``reldist/markers`` (the edges as lines, coloured as in the paper's Fig. 5).
@@ -27,7 +29,7 @@ import math
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import numpy as np
@@ -38,7 +40,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
@@ -48,7 +50,14 @@ from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParame
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
-from reldist_ros.nodes.inputs import JointStateMapper, ObstacleUpdate, markers_to_updates, pose_to_arrays
+from reldist_ros.nodes.inputs import (
+    CLOUD_NS,
+    JointStateMapper,
+    ObstacleUpdate,
+    cloud_to_spheres,
+    markers_to_updates,
+    pose_to_arrays,
+)
 
 DEFAULTS: dict[str, Any] = {
     **CORE_DEFAULTS,  # gains and obstacle-edge parameters of the core (see core/controller.py)
@@ -142,6 +151,8 @@ class ControllerNode(Node):
                 PoseStamped, t.topic, lambda msg, name=t.name: self._on_target(name, msg), qos
             )
         self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
+        self.create_subscription(PointCloud2, "obstacle_cloud", self._on_cloud, QoSProfile(depth=10))
+        self._cloud_keys: set[Hashable] = set()
         self._cmd_pub = self.create_publisher(
             COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], qos
         )
@@ -252,26 +263,52 @@ class ControllerNode(Node):
                 self._obstacle_seen.pop(u.key, None)
         self._upsert_obstacles(batch, now)
 
-    def _upsert_obstacles(self, batch: list[ObstacleUpdate], now: int) -> None:
-        """Add or move a batch of obstacle vertices, with finite-difference velocities."""
-        if not batch:
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        """A cloud is the whole current set of ("cloud", point index) spheres: absent ones leave."""
+        try:
+            index, centres, radii = cloud_to_spheres(msg, self.p["world_frame"])
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
-        keys = [u.key for u in batch]
-        centres = np.array([u.centre for u in batch])  # (n, 3)
+        dropped = int(msg.width) * int(msg.height) - index.shape[0]
+        if dropped:
+            self.get_logger().warning(
+                f"obstacle_cloud: {dropped} points with bad values dropped", throttle_duration_sec=WARN_PERIOD
+            )
+        keys: list[Hashable] = [(CLOUD_NS, int(i)) for i in index]
+        for key in self._cloud_keys - set(keys):
+            self.space.remove_obstacle(key)
+            self._obstacle_seen.pop(key, None)
+        self._cloud_keys = set(keys)
+        self._upsert(keys, centres, radii, [0.0] * len(keys), self.get_clock().now().nanoseconds)
+
+    def _upsert_obstacles(self, batch: list[ObstacleUpdate], now: int) -> None:
+        """Add or move a batch of marker obstacles."""
+        if batch:
+            self._upsert(
+                [u.key for u in batch],
+                np.array([u.centre for u in batch]),
+                np.array([u.radius for u in batch]),
+                [u.lifetime for u in batch],
+                now,
+            )
+
+    def _upsert(
+        self, keys: list[Hashable], centres: np.ndarray, radii: np.ndarray, lifetimes: list[float], now: int
+    ) -> None:
+        """Add or move obstacle vertices (n, 3) at once, with finite-difference velocities."""
         velocities = np.zeros_like(centres)
         for i, key in enumerate(keys):
             seen = self._obstacle_seen.get(key)
             if seen is not None and now - seen[0] > 1_000_000:  # > 1 ms apart
                 velocities[i] = (centres[i] - seen[2]) / ((now - seen[0]) * 1e-9)
         try:
-            self.space.obstacles.upsert_many(
-                keys, centres, [u.radius for u in batch], self.space.w_safe, velocities
-            )
+            self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
         except InvalidInput as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
-        for u, c in zip(batch, centres, strict=True):
-            self._obstacle_seen[u.key] = (now, u.lifetime, c)
+        for key, lifetime, c in zip(keys, lifetimes, centres, strict=True):
+            self._obstacle_seen[key] = (now, lifetime, c)
 
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:

@@ -184,3 +184,56 @@ class JointStateMapper:
         if missing:
             raise InvalidInput(f"{what}: missing joints {missing}; dropped")
         return np.array([names.index(j) for j in self.controlled], dtype=np.intp)
+
+
+CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
+_PC2_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
+
+
+def cloud_to_spheres(
+    msg: object, world_frame: str, max_points: int = 100_000
+) -> tuple[FloatArray, FloatArray, int]:
+    """Centres (n, 3) [m] and radii (n,) [m] of a sensor_msgs/PointCloud2 of spheres.
+
+    The cloud needs FLOAT32 fields ``x``, ``y``, ``z`` and ``radius`` (a perception pipeline's
+    obstacle output: one point per sphere). Parsed with numpy straight from the message's
+    bytes: a 500-sphere cloud costs microseconds, where a 500-marker MarkerArray costs rclpy
+    tens of milliseconds to deserialise. Points with non-finite values or a radius outside
+    (0, MAX_OBSTACLE_RADIUS] are dropped (their indices are missing from the first array).
+    """
+    check_frame(msg.header.frame_id, world_frame, "obstacle_cloud")  # type: ignore[attr-defined]
+    fields = {f.name: f for f in msg.fields}  # type: ignore[attr-defined]
+    missing = [n for n in ("x", "y", "z", "radius") if n not in fields or fields[n].datatype != _PC2_FLOAT32]
+    if missing:
+        raise InvalidInput(
+            f"obstacle_cloud: needs FLOAT32 fields x, y, z, radius; missing or not float32: {missing}"
+        )
+    n = int(msg.width) * int(msg.height)  # type: ignore[attr-defined]
+    step = int(msg.point_step)  # type: ignore[attr-defined]
+    if n > max_points:
+        raise InvalidInput(f"obstacle_cloud: {n} points, more than the limit {max_points}; dropped")
+    if msg.is_bigendian:  # type: ignore[attr-defined]
+        raise InvalidInput("obstacle_cloud: big-endian clouds are not supported; dropped")
+    data = np.frombuffer(bytes(msg.data), dtype=np.uint8)  # type: ignore[attr-defined]
+    if step < 16 or data.shape[0] < n * step:
+        raise InvalidInput(
+            f"obstacle_cloud: {data.shape[0]} bytes cannot hold {n} points of {step} bytes; dropped"
+        )
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z", "radius"],
+            "formats": ["<f4"] * 4,
+            "offsets": [int(fields[k].offset) for k in ("x", "y", "z", "radius")],
+            "itemsize": step,
+        }
+    )
+    pts = np.frombuffer(data[: n * step].tobytes(), dtype=dtype, count=n)
+    centres = np.stack([pts["x"], pts["y"], pts["z"]], axis=1).astype(float)
+    radii = pts["radius"].astype(float)
+    ok = (
+        np.all(np.isfinite(centres), axis=1)
+        & np.isfinite(radii)
+        & (radii > 0)
+        & (radii <= MAX_OBSTACLE_RADIUS)
+    )
+    return np.nonzero(ok)[0], centres[ok], radii[ok]

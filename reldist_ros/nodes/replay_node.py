@@ -149,6 +149,9 @@ class ReplayNode(Node):
 
     def _on_clock(self, _msg: ClockMsg) -> None:
         self._clock_seen = True
+        # Publish what is due at each step of a simulator's clock, not only at the wall rate
+        # of the timer: a lock-step simulator may run several times faster than real time.
+        self.tick()
 
     def tick(self) -> None:
         """Publish every message that is due on the node clock."""

@@ -54,14 +54,20 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
 from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.common import declare_robot, declare_section, run_node
-from reldist_ros.nodes.inputs import JointStateMapper, markers_to_updates
+from reldist_ros.nodes.inputs import (
+    CLOUD_NS,
+    JointStateMapper,
+    ObstacleUpdate,
+    cloud_to_spheres,
+    markers_to_updates,
+)
 from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
 
 DEFAULTS: dict[str, Any] = {
@@ -150,6 +156,8 @@ class SimNode(Node):
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
         self.create_subscription(JointState, "joint_commands", self._on_command, qos)
         self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
+        self.create_subscription(PointCloud2, "obstacle_cloud", self._on_cloud, QoSProfile(depth=10))
+        self._cloud_keys: set[Any] = set()
 
         if self.lockstep:
             self._stamp_base_ns = 0
@@ -249,6 +257,25 @@ class SimNode(Node):
             else:
                 run.append(u)
         self._upsert(run)
+
+    def _on_cloud(self, msg: PointCloud2) -> None:
+        """The whole current set of ("cloud", index) spheres, as the controller reads it."""
+        try:
+            index, centres, radii = cloud_to_spheres(msg, str(self.p["world_frame"]))
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        keys = [(CLOUD_NS, int(i)) for i in index]
+        for key in self._cloud_keys - set(keys):
+            self.world.remove_obstacle(key)
+            self._obstacle_seen.pop(key, None)
+        self._cloud_keys = set(keys)
+        self._upsert(
+            [
+                ObstacleUpdate("upsert", k, tuple(c), float(r))
+                for k, c, r in zip(keys, centres, radii, strict=True)
+            ]
+        )
 
     def _upsert(self, updates: list[Any]) -> None:
         if not updates:

@@ -3,6 +3,7 @@
     loop_bench                          # 1 kHz for 10 s
     loop_bench --rate 500 --seconds 20
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500   # the load case of the issue
+    loop_bench --obstacles 500 --obstacle-rate 100 --rate 500 --cloud   # ... as a PointCloud2
 
 The sim runs in real time with joint_states at ``--rate``; the controller at the same rate.
 This process publishes a slowly moving target (and optionally a cloud of obstacle spheres
@@ -45,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="measuring time [s]")
     parser.add_argument("--obstacles", type=int, default=0, help="obstacle spheres to stream")
     parser.add_argument("--obstacle-rate", type=float, default=100.0, help="their update rate [Hz]")
+    parser.add_argument(
+        "--cloud", action="store_true", help="send the obstacles as one PointCloud2 (x, y, z, radius)"
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     env = isolated_env()
@@ -106,7 +110,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import JointState, PointCloud2, PointField
     from visualization_msgs.msg import Marker, MarkerArray
 
     from reldist_ros.core.config import load_robot
@@ -142,6 +146,11 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
     node.create_subscription(DiagnosticArray, "reldist/status", on_status, 10)
     target_pub = node.create_publisher(PoseStamped, target.topic, 10)
     obstacle_pub = node.create_publisher(MarkerArray, "obstacles", 10)
+    cloud_pub = node.create_publisher(PointCloud2, "obstacle_cloud", 10)
+    cloud_fields = [
+        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+        for i, n in enumerate(("x", "y", "z", "radius"))
+    ]
     rng = np.random.default_rng(0)
     cloud = rng.uniform(-1.0, 1.0, (args.obstacles, 3)) * [1.5, 1.5, 0.5] + [0.0, 0.0, 1.2]
     cloud[:, 0] += np.sign(cloud[:, 0]) * 0.8  # keep the cloud off the arm: this is a load test
@@ -160,6 +169,19 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
 
     def publish_obstacles() -> None:
         t = time.perf_counter() - t_start
+        if args.cloud:
+            pts = np.zeros(len(cloud), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "<f4")])
+            pts["x"], pts["y"] = cloud[:, 0], cloud[:, 1]
+            pts["z"] = cloud[:, 2] + 0.02 * np.sin(t + np.arange(len(cloud)))
+            pts["r"] = 0.05
+            msg = PointCloud2(
+                height=1, width=len(cloud), point_step=16, row_step=16 * len(cloud), is_dense=True
+            )
+            msg.header.frame_id = "world"
+            msg.fields = cloud_fields
+            msg.data = pts.tobytes()
+            cloud_pub.publish(msg)
+            return
         markers = []
         for i, c in enumerate(cloud):
             m = Marker(ns="load", id=i, type=Marker.SPHERE, action=Marker.ADD)
