@@ -204,7 +204,7 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         return human_arm(hand, np.array([0.0, side, 0.1]))
 
     def s1(t: float) -> Scene:
-        return Scene(at(c0), person(t, right, -1.0, 0.14))
+        return Scene(at(c0), person(t, right, -1.0, 0.20))
 
     def s2(t: float) -> Scene:
         return Scene(at(c0), person(t, left, +1.0, 0.18))
