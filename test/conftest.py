@@ -12,6 +12,7 @@ import importlib.util
 import os
 import signal
 import sys
+import zlib
 from collections.abc import Generator, Iterator
 from pathlib import Path
 from types import FrameType
@@ -79,6 +80,29 @@ def ros_context() -> Iterator[Context]:
     Create nodes with ``rclpy.create_node(name, context=ros_context)`` and executors with
     ``SingleThreadedExecutor(context=ros_context)``; destroy them before the test returns.
     """
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> int:
+    """A ROS_DOMAIN_ID of this test alone (1..101), localhost-only discovery."""
+    domain_id = 1 + (os.getpid() + zlib.crc32(request.node.nodeid.encode())) % 101
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return domain_id
+
+
+@pytest.fixture
+def ctx(domain: int) -> Iterator[Context]:
+    """An rclpy Context initialised after this test's own ROS_DOMAIN_ID is set."""
     import rclpy
     from rclpy.context import Context
 

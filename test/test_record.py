@@ -9,15 +9,12 @@ than ~1.5 s. Each test gets its own ROS_DOMAIN_ID and localhost-only discovery.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import random
 import shutil
 import signal
-import sys
 import time
-import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -47,53 +44,6 @@ POSE = "geometry_msgs/msg/PoseStamped"
 
 
 # --- helpers -------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> int:
-    """A ROS_DOMAIN_ID of this test alone (1..101), localhost-only discovery."""
-    domain_id = 1 + (os.getpid() + zlib.crc32(request.node.nodeid.encode())) % 101
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain_id
-
-
-@pytest.fixture
-def ctx(domain: int) -> Iterator[Any]:
-    """An rclpy Context initialised after the test's ROS_DOMAIN_ID is set."""
-    import rclpy
-    from rclpy.context import Context
-
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        yield context
-    finally:
-        rclpy.try_shutdown(context=context)
-
-
-def node_command(name: str, *ros_args: str, params: dict[str, Any]) -> tuple[list[str], dict[str, str]]:
-    """argv and extra env of executable ``name``: installed if built, else ``python -m``."""
-    try:
-        return procs.ros_command(name, *ros_args, params=params), {}
-    except (procs.NotBuiltError, OSError):  # OSError: AMENT_PREFIX_PATH not set at all
-        import reldist_ros
-
-        command = [sys.executable, "-m", f"reldist_ros.nodes.{name}_node", "--ros-args", *ros_args]
-        for key, value in params.items():
-            command += ["-p", f"{key}:={procs.param_value(value)}"]
-        return command, {"PYTHONPATH": str(Path(reldist_ros.__file__).resolve().parents[1])}
-
-
-@contextlib.contextmanager
-def running(name: str, *ros_args: str, params: dict[str, Any]) -> Iterator[procs.Launched]:
-    command, env = node_command(name, *ros_args, params=params)
-    process = procs.Launched(command, env=env)
-    try:
-        yield process
-    finally:
-        process.stop(timeout=10.0)
-        process.close()
 
 
 def wait_until(condition: Callable[[], bool], timeout: float, what: str, proc: Any = None) -> None:
@@ -312,7 +262,7 @@ def test_record_executable_stops_cleanly(
         pub_b = node.create_publisher(JointState, "b", 10)
         pub_clock = node.create_publisher(Clock, "/clock", 10)
         params = {"output": str(bag_dir), "topics": ["a", "b", "late", "/clock"], "use_sim_time": sim_time}
-        with running("record", "-r", "__ns:=/cell", params=params) as rec:
+        with procs.running("record", "-r", "__ns:=/cell", params=params) as rec:
 
             def clock(sec: int) -> None:
                 pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=0)))
@@ -401,7 +351,7 @@ def test_record_refuses_an_existing_output_folder(domain: int, tmp_path: Path) -
     out = tmp_path / "run1"
     out.mkdir()
     (out / "notes.txt").write_text("previous run")
-    with running("record", params={"output": str(out), "topics": ["a"]}) as rec:
+    with procs.running("record", params={"output": str(out), "topics": ["a"]}) as rec:
         code = rec.wait(timeout=20.0)
         output = rec.output()
     assert code == 1, output
@@ -421,7 +371,7 @@ def test_record_sigkill_loses_at_most_the_last_second(ctx: Any, tmp_path: Path) 
     sent_at: list[float] = []  # [s] monotonic time at which message i was published
     try:
         pub = node.create_publisher(Float64, "seq", 100)
-        with running("record", params={"output": str(bag_dir), "topics": ["seq"]}) as rec:
+        with procs.running("record", params={"output": str(bag_dir), "topics": ["seq"]}) as rec:
             wait_until(lambda: pub.get_subscription_count() > 0, 15, "seq", rec)
             period = 0.02  # [s] 50 Hz
             start = time.monotonic()

@@ -8,12 +8,8 @@ the test publishes in steps, so nothing depends on wall-clock speed.
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
 import time
-import zlib
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -38,29 +34,6 @@ CLOCK_STEP_NS = 30_000_000  # [ns] /clock step (does not divide DT_NS: due times
 
 
 # --- helpers -------------------------------------------------------------------------------
-
-
-@pytest.fixture
-def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> int:
-    """A ROS_DOMAIN_ID of this test alone (1..101), localhost-only discovery."""
-    domain_id = 1 + (os.getpid() + zlib.crc32(request.node.nodeid.encode())) % 101
-    monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return domain_id
-
-
-@pytest.fixture
-def ctx(domain: int) -> Iterator[Any]:
-    """An rclpy Context initialised after the test's ROS_DOMAIN_ID is set."""
-    import rclpy
-    from rclpy.context import Context
-
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        yield context
-    finally:
-        rclpy.try_shutdown(context=context)
 
 
 def mc(msgtype: str) -> Any:
@@ -105,30 +78,6 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str, spin: C
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}")
         spin()
-
-
-def node_command(name: str, *ros_args: str, params: dict[str, Any]) -> tuple[list[str], dict[str, str]]:
-    """argv and extra env of executable ``name``: installed if built, else ``python -m``."""
-    try:
-        return procs.ros_command(name, *ros_args, params=params), {}
-    except (procs.NotBuiltError, OSError):  # OSError: AMENT_PREFIX_PATH not set at all
-        import reldist_ros
-
-        command = [sys.executable, "-m", f"reldist_ros.nodes.{name}_node", "--ros-args", *ros_args]
-        for key, value in params.items():
-            command += ["-p", f"{key}:={procs.param_value(value)}"]
-        return command, {"PYTHONPATH": str(Path(reldist_ros.__file__).resolve().parents[1])}
-
-
-@contextlib.contextmanager
-def running(name: str, *ros_args: str, params: dict[str, Any]) -> Iterator[procs.Launched]:
-    command, env = node_command(name, *ros_args, params=params)
-    process = procs.Launched(command, env=env)
-    try:
-        yield process
-    finally:
-        process.stop(timeout=10.0)
-        process.close()
 
 
 class ClockDriver:
@@ -298,7 +247,7 @@ def test_replay_function_on_system_time(ctx: Any, target_bag: Path) -> None:
 def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, target_bag: Path) -> None:
     driver = ClockDriver(ctx, "/cell/target")
     try:
-        with running("replay", "-r", "__ns:=/cell", params={"bag": str(target_bag)}) as proc:
+        with procs.running("replay", "-r", "__ns:=/cell", params={"bag": str(target_bag)}) as proc:
 
             def matched() -> bool:
                 assert proc.returncode is None, proc.output()
@@ -322,19 +271,19 @@ def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, targ
 
 @pytest.mark.timeout(30)
 def test_replay_executable_reports_bad_input(domain: int, tmp_path: Path) -> None:
-    with running("replay", params={"bag": str(tmp_path / "nothing")}) as proc:
+    with procs.running("replay", params={"bag": str(tmp_path / "nothing")}) as proc:
         assert proc.wait(timeout=20.0) == 1
         output = proc.output()
     assert "no bag at" in output and "Traceback" not in output, output
 
     (tmp_path / "not_a_bag").mkdir()
     (tmp_path / "not_a_bag" / "not_a_bag.mcap").write_bytes(b"\x89MCAP0\r\n")
-    with running("replay", params={"bag": str(tmp_path / "not_a_bag")}) as proc:
+    with procs.running("replay", params={"bag": str(tmp_path / "not_a_bag")}) as proc:
         assert proc.wait(timeout=20.0) == 1
         output = proc.output()
     assert "recover" in output and "Traceback" not in output, output
 
-    with running("replay", params={"bag": ""}) as proc:
+    with procs.running("replay", params={"bag": ""}) as proc:
         assert proc.wait(timeout=20.0) == 1
         output = proc.output()
     assert "parameter 'bag' is required" in output and "Traceback" not in output, output
