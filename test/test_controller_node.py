@@ -386,3 +386,17 @@ def test_an_obstacle_cloud_is_the_current_set_of_spheres(rig: Rig) -> None:
     pub.publish(cloud(centres[:10], np.full(10, 0.05), frame="camera"))  # no tf2: refused
     rig.spin(10)
     assert len(rig.node.space.obstacles) == 10
+
+
+def test_a_params_file_overrides_the_robot_file(ros_context: rclpy.Context, tmp_path) -> None:
+    params = tmp_path / "controller.yaml"
+    params.write_text(
+        "reldist_controller:\n  ros__parameters:\n    gain: 12.5\n    obstacle_influence: 0.2\n"
+    )
+    node = ControllerNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(params)])
+    try:
+        assert node.ctrl.params.gain == 12.5
+        assert node.space.obstacle_edges.influence == 0.2
+        assert node.get_parameter("w_safe").value == node.spec.controller["w_safe"]  # untouched: the YAML's
+    finally:
+        node.destroy_node()
