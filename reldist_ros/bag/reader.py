@@ -129,18 +129,8 @@ def read_raw(path: str | Path, topics: Collection[str] | None = None) -> Iterato
     Raises:
         BagError: The bag cannot be read, or a requested topic is not in it.
     """
-    reader = _open_reader(path)
-    try:
-        connections = _select(reader, path, topics)
-        if not connections:
-            return
-        try:
-            for connection, t_ns, data in reader.messages(connections=connections):
-                yield RawMessage(connection.topic, connection.msgtype, t_ns, bytes(data))
-        except ReaderError as err:
-            raise BagError(f"cannot read bag {str(path)!r}: {err}") from None
-    finally:
-        reader.close()
+    for connection, t_ns, data in _stored(path, topics, decode=False):
+        yield RawMessage(connection.topic, connection.msgtype, t_ns, data)
 
 
 def _typestore_for(connections: Iterable[Any]) -> Typestore:
@@ -175,16 +165,27 @@ def read_messages(path: str | Path, topics: Collection[str] | None = None) -> It
     Raises:
         BagError: The bag cannot be read, or a requested topic is not in it.
     """
+    for connection, t_ns, msg in _stored(path, topics, decode=True):
+        yield BagMessage(connection.topic, connection.msgtype, t_ns, msg)
+
+
+def _stored(
+    path: str | Path, topics: Collection[str] | None, *, decode: bool
+) -> Iterator[tuple[Any, int, Any]]:
+    """(connection, log time, CDR bytes or decoded message) of a bag, in log-time order."""
     reader = _open_reader(path)
     try:
         connections = _select(reader, path, topics)
         if not connections:
             return
-        store = _typestore_for(connections)
+        store = _typestore_for(connections) if decode else None
         try:
             for connection, t_ns, data in reader.messages(connections=connections):
-                msg = store.deserialize_cdr(data, connection.msgtype)
-                yield BagMessage(connection.topic, connection.msgtype, t_ns, msg)
+                yield (
+                    connection,
+                    t_ns,
+                    store.deserialize_cdr(data, connection.msgtype) if store else bytes(data),
+                )
         except ReaderError as err:
             raise BagError(f"cannot read bag {str(path)!r}: {err}") from None
     finally:
