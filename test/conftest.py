@@ -101,17 +101,13 @@ def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> i
 
 
 @pytest.fixture
-def ctx(domain: int) -> Iterator[Context]:
-    """An rclpy Context initialised after this test's own ROS_DOMAIN_ID is set."""
-    import rclpy
-    from rclpy.context import Context
+def ctx(domain: int, ros_context: Context) -> Context:
+    """A fresh rclpy Context initialised after this test's own ROS_DOMAIN_ID is set.
 
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        yield context
-    finally:
-        rclpy.try_shutdown(context=context)
+    ``domain`` comes first in the arguments, so pytest sets the environment before
+    ``ros_context`` initialises rclpy.
+    """
+    return ros_context
 
 
 class TestTimeoutError(Exception):

@@ -26,6 +26,7 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.controller import Controller
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace
+from reldist_ros.tools.launch import strip_ros_args
 
 PAPER_HZ = {10: 750.0, 20: 630.0, 30: 600.0, 50: 490.0, 70: 350.0, 100: 215.0}  # Table I, 3 GHz Core 2 Quad
 SIZES = (10, 20, 30, 50, 70, 100, 300, 1000)
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default="lwr", help="robot config name (default lwr)")
     parser.add_argument("--seconds", type=float, default=2.0, help="measuring time per size [s]")
     parser.add_argument("--sizes", type=int, nargs="*", default=list(SIZES), help="space sizes X")
-    args = parser.parse_args(argv if argv is not None else _strip_ros_args(sys.argv[1:]))
+    args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     model = bench_model(args.robot)
     rows = measure(model, args.sizes, args.seconds)
     if args.json:
@@ -116,11 +117,6 @@ def main(argv: list[str] | None = None) -> int:
         paper = f"{r['paper_hz']:.0f}" if r["paper_hz"] else "-"
         print(f"{r['X']:>6} {r['M']:>3} {r['E']:>5} {r['edges']:>6} {r['rate_hz']:>11.0f} {paper:>11}")
     return 0
-
-
-def _strip_ros_args(args: list[str]) -> list[str]:
-    """Drop a trailing ``--ros-args ...`` (ros2 run passes it through)."""
-    return args[: args.index("--ros-args")] if "--ros-args" in args else args
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from typing import Any
 from reldist_ros.core.config import load_robot
 from reldist_ros.nodes.record_node import DEFAULT_TOPICS as RUN_TOPICS
 from reldist_ros.scenarios import NAMES, load_scenario
-from reldist_ros.tools.launch import Launched, ros_command
+from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
@@ -229,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``demo`` executable."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ros = _ros_params(argv)
-    plain = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    plain = strip_ros_args(argv)
     parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--scenario", default=ros.get("scenario", "lwr_s4_unexpected"), help=f"one of {sorted(NAMES)}"

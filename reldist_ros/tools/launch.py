@@ -61,6 +61,12 @@ def exe_path(name: str) -> Path:
     return path
 
 
+def strip_ros_args(args: Sequence[str]) -> list[str]:
+    """The arguments before a trailing ``--ros-args ...`` (``ros2 run`` passes it through)."""
+    args = list(args)
+    return args[: args.index("--ros-args")] if "--ros-args" in args else args
+
+
 def param_value(value: Any) -> str:
     """Format a Python value for ``-p name:=value`` (rcl parses it as YAML)."""
     if isinstance(value, bool):

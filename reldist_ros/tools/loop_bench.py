@@ -32,14 +32,12 @@ from typing import Any
 import numpy as np
 
 from reldist_ros.tools.demo import isolated_env
-from reldist_ros.tools.launch import Launched, ros_command
+from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``loop_bench`` executable."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if "--ros-args" in argv:
-        argv = argv[: argv.index("--ros-args")]
+    argv = strip_ros_args(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="loop_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--robot", default="lwr")
     parser.add_argument("--rate", type=float, default=1000.0, help="control and joint_states rate [Hz]")

@@ -49,6 +49,7 @@ import numpy.typing as npt
 
 from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot
 from reldist_ros.core.exceptions import ConfigError, ReldistError
+from reldist_ros.tools.launch import strip_ros_args
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -837,7 +838,7 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=None, help="folder for the PNGs (default: beside the bag)"
     )
     parser.add_argument("--robot", default=None, help="robot name (default: from the joint names)")
-    args = parser.parse_args(argv if argv is not None else _strip_ros_args(sys.argv[1:]))
+    args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     if not (math.isfinite(args.settle) and args.settle >= 0):
         print(f"report: error: --settle must be a finite number >= 0, got {args.settle}", file=sys.stderr)
         return 2
@@ -859,11 +860,6 @@ def main(argv: list[str] | None = None) -> int:
         for p in plots:
             print(f"  {p}")
     return 0
-
-
-def _strip_ros_args(args: list[str]) -> list[str]:
-    """Drop a trailing ``--ros-args ...`` (ros2 run passes it through)."""
-    return args[: args.index("--ros-args")] if "--ros-args" in args else args
 
 
 if __name__ == "__main__":
