@@ -13,6 +13,7 @@ from rclpy.parameter import Parameter
 
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.nodes.executor import make_executor
 
 EXIT_CONFIG_ERROR = 2
 
@@ -52,22 +53,25 @@ def parameter_value(params: list[Parameter], name: str, current: Any) -> Any:
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Jazzy main(): init, build the node, spin until Ctrl-C or shutdown, clean up.
+    """Jazzy main(): init, build the node, spin it (:func:`make_executor`) until Ctrl-C or shutdown, clean up.
 
     A configuration error (unknown robot, bad file, bad parameter) is printed as one line
     naming the problem and gives exit code 2, never a traceback.
     """
     rclpy.init(args=args)
     node = None
+    executor = make_executor()
     try:
         node = factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ReldistError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_CONFIG_ERROR
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -53,6 +53,7 @@ from rosbags.interfaces import (
 
 from reldist_ros.bag.writer import FLUSH_PERIOD, BagError, BagWriter, qos_time
 from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.nodes.executor import make_executor
 
 DEFAULT_TOPICS = [
     "joint_states",
@@ -236,9 +237,11 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node: RecordNode | None = None
     code = 0
+    executor = make_executor()
     try:
         node = RecordNode()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ReldistError as err:
@@ -248,6 +251,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.logging.get_logger("record").error(f"cannot write the bag: {err}")
         code = 1
     finally:
+        executor.shutdown()
         if node is not None:
             try:
                 node.close()

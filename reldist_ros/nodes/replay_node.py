@@ -41,7 +41,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -50,6 +50,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from reldist_ros.bag.reader import Playback, bag_qos, load_playback
 from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.nodes.executor import make_executor
 from reldist_ros.nodes.record_node import import_message_class
 
 DEFAULT_RATE = 100.0  # [Hz] check timer
@@ -226,7 +227,7 @@ def replay(
     if topics:
         overrides.append(Parameter("topics", Parameter.Type.STRING_ARRAY, list(topics)))
     node = ReplayNode(context=context, namespace=namespace, parameter_overrides=overrides)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(context=context)
     executor.add_node(node)
     steady = Clock(clock_type=ClockType.STEADY_TIME)
     deadline = None if timeout_sec is None else steady.now() + Duration(seconds=timeout_sec)
@@ -247,16 +248,19 @@ def main(args: list[str] | None = None) -> int:
     rclpy.init(args=args)
     node: ReplayNode | None = None
     code = 0
+    executor = make_executor()
     try:
         node = ReplayNode()
+        executor.add_node(node)
         while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ReldistError as err:
         rclpy.logging.get_logger("replay").error(str(err))
         code = 1
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
