@@ -14,6 +14,7 @@ and leaves the existing plan untouched. No replanning happens anywhere.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable, Iterator
 from dataclasses import dataclass, replace
 
@@ -325,6 +326,14 @@ class RelativeDistanceSpace:
         self.world_goals = np.zeros((len(goals), 3))
         self.goal_velocities = np.zeros((len(goals), 3))  # [m/s] of the world goal vertices
         self._goals_moving = False
+        # target name -> (goal rows, their offsets (k, 3) in the target frame)
+        self._target_goals = {
+            t: (
+                np.array([i for i, g in enumerate(goals) if g.target == t], dtype=np.intp),
+                np.array([g.offset for g in goals if g.target == t], dtype=float).reshape(-1, 3),
+            )
+            for t in {g.target for g in goals}
+        }
         self.link_pairs = link_pairs
         self.links = LinkEdges(
             a=np.array([model.point_index(a) for a, _ in link_pairs], dtype=np.intp),
@@ -396,18 +405,15 @@ class RelativeDistanceSpace:
         r = np.asarray(rotation, dtype=float).reshape(3, 3)
         v = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float).reshape(3)
         w = np.zeros(3) if angular_velocity is None else np.asarray(angular_velocity, dtype=float).reshape(3)
-        if not (
-            np.all(np.isfinite(p))
-            and np.all(np.isfinite(r))
-            and np.all(np.isfinite(v))
-            and np.all(np.isfinite(w))
-        ):
+        # One check for all: a sum is finite only if every term is (and is not ~1e308).
+        if not math.isfinite(p.sum() + r.sum() + v.sum() + w.sum()):
             raise InvalidInput(f"target {target!r}: pose and velocity must be finite")
-        for i, g in enumerate(self.goal_specs):
-            if g.target == target:
-                arm = r @ np.asarray(g.offset)
-                self.world_goals[i] = p + arm
-                self.goal_velocities[i] = v + np.cross(w, arm)
+        rows, offsets = self._target_goals.get(target, (None, None))
+        if rows is None or offsets is None:
+            return
+        arms = offsets @ r.T  # (k, 3) rotation @ offset of each goal
+        self.world_goals[rows] = p + arms
+        self.goal_velocities[rows] = v + np.cross(w, arms)
         self._goals_moving = bool(self.goal_velocities.any())
 
     def set_link_targets(self, values: npt.ArrayLike) -> None:

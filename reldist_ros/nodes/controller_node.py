@@ -11,8 +11,11 @@ Float64MultiArray for a ros2_control robot), ``reldist/status`` (DiagnosticArray
 Callbacks only validate and store the latest inputs; each tick runs one
 :meth:`~reldist_ros.core.controller.Controller.step`. Timing:
 
-* wall time (``use_sim_time`` false): a fresh joint state is answered at once, at most at
-  ``rate`` Hz; a timer at ``rate`` ticks on the latest state when states are late or stop;
+* wall time (``use_sim_time`` false): each joint state is answered once, at most at ``rate``
+  Hz: at once when it arrives, or, if it came less than 0.9 periods after the previous tick,
+  by the control timer. That timer runs at ``rate`` only while no state drives the loop: each
+  state-driven tick pushes it back by 1.5 periods, so a steady state stream costs no timer
+  wake-ups. A tick never re-answers an old state; without states the timer ticks to hold;
 * sim time (``use_sim_time`` true): a tick runs when a joint state arrives whose stamp is one
   period past the state of the previous tick, so with the lock-step simulator every state is
   answered exactly once, whatever the machine load. The command's header stamp is the stamp
@@ -49,6 +52,7 @@ from reldist_ros.core.controller import CORE_DEFAULTS, StepResult, controller_pa
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import validate_obstacle_params
+from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
@@ -143,9 +147,12 @@ class ControllerNode(Node):
         self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
         self._state_rx_perf = 0.0
         self._last_tick_perf = 0.0
+        self._state_seq = 0  # joint states accepted
+        self._ticked_seq = 0  # the state the last tick answered
 
         qos = QoSProfile(depth=10)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
+        self._codec = JointStateCodec(self.model.joint_names)
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
         for t in self.spec.targets:
             self.create_subscription(
                 PoseStamped, t.topic, lambda msg, name=t.name: self._on_target(name, msg), qos
@@ -168,13 +175,14 @@ class ControllerNode(Node):
         )
 
     # ----------------------------------------------------------------- inputs
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_joint_state(self, data: bytes) -> None:
         try:
+            msg = self._codec.decode(data)  # CDR bytes: rclpy's message objects cost ~3x more
             q = self.mapper.positions(msg.name, msg.position)
         except InvalidInput as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = msg.stamp_ns
         if stamp < self._state_stamp_ns:
             if self._state_stamp_ns - stamp < TIME_RESET_NS:
                 self.get_logger().warning(
@@ -189,6 +197,7 @@ class ControllerNode(Node):
             )
             self._last_tick_stamp_ns = None
         self._q = q
+        self._state_seq += 1
         self._state_stamp_ns = stamp
         self._state_received_ns = self.get_clock().now().nanoseconds
         self._state_rx_perf = time.perf_counter()
@@ -198,6 +207,10 @@ class ControllerNode(Node):
                 self._tick(from_state=True)
         elif self._state_rx_perf - self._last_tick_perf >= 0.9 * self._period_ns * 1e-9:
             self._tick(from_state=True)  # answer a fresh state at once, at most at `rate`
+            watchdog = self._my_timers["control"]
+            if watchdog.timer_period_ns != self._watchdog_ns:
+                watchdog.timer_period_ns = self._watchdog_ns
+            watchdog.reset()  # the states drive the loop: the timer waits 1.5 periods
 
     def _on_target(self, name: str, msg: PoseStamped) -> None:
         try:
@@ -313,8 +326,13 @@ class ControllerNode(Node):
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:
         if not self._sim_time:
-            if time.perf_counter() - self._last_tick_perf > 1.5 * self._period_ns * 1e-9:
-                self._tick()  # states are late or gone: tick anyway (holds once they are stale)
+            timer = self._my_timers["control"]
+            if timer.timer_period_ns != self._period_ns:
+                timer.timer_period_ns = self._period_ns  # no state drives the loop: tick at `rate`
+            if self._state_seq != self._ticked_seq:
+                self._tick(from_state=True)  # a state that came too early after the last tick
+            elif self._q is None or self._stale():
+                self._tick()  # waiting (says so once) or holding
         elif self._q is not None and self._ready() and self._stale():
             self._hold()  # sim time that runs while the states stopped
 
@@ -356,6 +374,7 @@ class ControllerNode(Node):
             )
         self._last = r
         self._last_tick_stamp_ns = self._state_stamp_ns
+        self._ticked_seq = self._state_seq
         self._tick_times.append(self.get_clock().now().nanoseconds)
         self._step_times.append(r.compute_time)
         self._publish_command(r.q_cmd, r.dq)
@@ -381,12 +400,9 @@ class ControllerNode(Node):
         q_cmd = np.clip(q_cmd, self.model.q_lower, self.model.q_upper)
         stamp_ns = max(self._state_stamp_ns, 0)
         kind = self.p["command_type"]
+        msg: Any
         if kind == "joint_state":
-            msg = JointState()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-            msg.name = list(self.model.joint_names)
-            msg.position = q_cmd.tolist()
-            msg.velocity = dq.tolist()
+            msg = self._codec.encode(stamp_ns, q_cmd, dq)  # a JointState's CDR bytes
         elif kind == "trajectory":
             msg = JointTrajectory()
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
@@ -515,6 +531,10 @@ class ControllerNode(Node):
     @property
     def _period_ns(self) -> int:
         return round(1e9 / float(self.p["rate"]))
+
+    @property
+    def _watchdog_ns(self) -> int:
+        return round(1.5e9 / float(self.p["rate"]))
 
     def _make_timers(self) -> None:
         for t in self._my_timers.values():

@@ -17,7 +17,12 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
 * publishes ``joint_states`` (controlled joints: names, positions, velocities; header stamp
   = sim time), ``sim/clearance`` (std_msgs/Float64, PyBullet's minimum robot-obstacle
   distance [m], capped at ``clearance_max_distance``; real time: at most ``clearance_rate``
-  Hz, lock-step: with every joint_states) and, in lock-step, ``/clock``.
+  Hz, lock-step: with every joint_states), ``sim/status`` (DiagnosticArray at ``status_rate``
+  wall Hz: counters, and the loop seen from the hardware side - the fraction of states not
+  answered, of those answered within their period, and the state -> answering command round
+  trip p50/p99/max, since the previous status; see :mod:`reldist_ros.nodes.loop_stats`) and,
+  in lock-step,
+  ``/clock``.
 
 A command is a target for the end of one control period: the servos follow the ramp
 ``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
@@ -50,6 +55,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -60,6 +66,7 @@ from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
 from reldist_ros.core.robot import FloatArray
+from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import declare_robot, declare_section, run_node
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
@@ -68,6 +75,7 @@ from reldist_ros.nodes.inputs import (
     cloud_to_spheres,
     markers_to_updates,
 )
+from reldist_ros.nodes.loop_stats import LoopStats
 from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
 
 DEFAULTS: dict[str, Any] = {
@@ -83,6 +91,7 @@ DEFAULTS: dict[str, Any] = {
     "clearance_max_distance": 1.0,  # [m] sim/clearance is capped here
     "clearance_rate": 100.0,  # [Hz] real-time mode: sim/clearance at most this often
     "clearance_links": "all",  # all | moving (leave out links no controlled joint moves)
+    "status_rate": 1.0,  # [Hz wall] sim/status (0: off)
     "gravity": True,
     "gravity_compensation": False,  # cancel gravity on the moving links (robot-internal)
     "position_gain": DEFAULT_POSITION_GAIN,  # PyBullet servo positionGain
@@ -147,17 +156,22 @@ class SimNode(Node):
         self._clearance_steps = self.world.physics_rate / float(self.p["clearance_rate"])
         self._clearance_step: int | None = None  # sim step of the last clearance computed
         self.stats = {"applied": 0, "dropped": 0, "stale": 0, "timeouts": 0, "published": 0}
+        self.loop = LoopStats()  # reset with every sim/status
         self.last_clearance = math.nan  # [m] the value last published on sim/clearance
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         qos = QoSProfile(depth=10)
         self._state_pub = self.create_publisher(JointState, "joint_states", qos)
         self._clearance_pub = self.create_publisher(Float64, "sim/clearance", qos)
+        self._status_pub = self.create_publisher(DiagnosticArray, "sim/status", qos)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
-        self.create_subscription(JointState, "joint_commands", self._on_command, qos)
+        self._codec = JointStateCodec(self.spec.joints)
+        self.create_subscription(JointState, "joint_commands", self._on_command, qos, raw=True)
         self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
         self.create_subscription(PointCloud2, "obstacle_cloud", self._on_cloud, QoSProfile(depth=10))
         self._cloud_keys: set[Any] = set()
+        if float(self.p["status_rate"]) > 0:
+            self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status, clock=self._wall)
 
         if self.lockstep:
             self._stamp_base_ns = 0
@@ -194,8 +208,10 @@ class SimNode(Node):
         return self._stamp_base_ns + self._ns(self.world.steps)
 
     # ----------------------------------------------------------------- inputs
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, data: bytes) -> None:
+        received = time.perf_counter()
         try:
+            msg = self._codec.decode(data)
             q = self.mapper.positions(msg.name, msg.position, what="joint_commands")
             if len(msg.velocity) == 0:
                 dq = np.zeros(self.world.nv)
@@ -209,6 +225,8 @@ class SimNode(Node):
             self.stats["dropped"] += 1
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
+        stamp = msg.stamp_ns
+        self.loop.command_received(stamp, received)
         if not self.lockstep:
             now = time.monotonic()
             if self._holding:
@@ -218,7 +236,6 @@ class SimNode(Node):
             self._command = Command(q, dq, self.world.steps + self.period_steps)
             self.stats["applied"] += 1
             return
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         now_ns = self.sim_time_ns
         if stamp < now_ns:
             self.stats["stale"] += 1  # answers a state that is gone (e.g. after a timeout)
@@ -396,12 +413,9 @@ class SimNode(Node):
             clock.clock.sec, clock.clock.nanosec = sec, nanosec
             self._clock_pub.publish(clock)
         q, dq = self.world.joint_state()
-        msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
-        msg.name = list(self.spec.joints)
-        msg.position = q.tolist()
-        msg.velocity = dq.tolist()
-        self._state_pub.publish(msg)
+        data = self._codec.encode(stamp_ns, q, dq)  # the CDR bytes of a JointState
+        self.loop.state_published(stamp_ns, time.perf_counter())
+        self._state_pub.publish(data)
         steps = self.world.steps
         if (
             self.lockstep
@@ -413,6 +427,30 @@ class SimNode(Node):
             self.last_clearance = clearance
             self._clearance_step = steps
         self.stats["published"] += 1
+
+    def _publish_status(self) -> None:
+        loop = self.loop.summary()
+        self.loop.reset()
+        st = DiagnosticStatus(name="reldist_sim", hardware_id=self.spec.name, level=DiagnosticStatus.OK)
+        st.message = "lock-step" if self.lockstep else "real time"
+        values = {
+            "sim_time_s": self.sim_time_ns * 1e-9,
+            **self.stats,
+            "obstacles": len(self._obstacle_seen),
+            "clearance_m": self.last_clearance,
+            "loop_states": loop.states,
+            "loop_missed_fraction": loop.missed_fraction,
+            "loop_in_period_fraction": loop.in_period / loop.states if loop.states else math.nan,
+            "loop_latency_us_p50": loop.latency_p50 * 1e6,
+            "loop_latency_us_p99": loop.latency_p99 * 1e6,
+            "loop_latency_us_max": loop.latency_max * 1e6,
+        }
+        st.values = [
+            KeyValue(key=k, value=f"{v:.9g}" if isinstance(v, float) else str(v)) for k, v in values.items()
+        ]
+        msg = DiagnosticArray(status=[st])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
 
     def _ns(self, steps: int) -> int:
         return round(steps * 1e9 / self.world.physics_rate)
@@ -430,7 +468,7 @@ class SimNode(Node):
             v = p[name]
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InvalidParameter(f"{name}={v!r} must be a finite number > 0")
-        for name in ("command_timeout", "obstacle_timeout", "clearance_max_distance"):
+        for name in ("command_timeout", "obstacle_timeout", "clearance_max_distance", "status_rate"):
             v = p[name]
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise InvalidParameter(f"{name}={v!r} must be a finite number >= 0")

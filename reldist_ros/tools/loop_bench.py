@@ -1,20 +1,31 @@
-"""Loop benchmark: sim (real time) + controller over DDS, measured from a third process.
+"""Loop benchmark: the sim (real time, in this process) and the controller (its own process).
 
     loop_bench                          # 1 kHz for 10 s
     loop_bench --rate 500 --seconds 20
-    loop_bench --obstacles 500 --obstacle-rate 100 --rate 500   # the load case of the issue
-    loop_bench --obstacles 500 --obstacle-rate 100 --rate 500 --cloud   # ... as a PointCloud2
+    loop_bench --obstacles 500 --obstacle-rate 100 --rate 500 --cloud  # the load case of the issue
+    loop_bench --obstacles 500 --obstacle-rate 100 --rate 500          # ... as a MarkerArray
 
-The sim runs in real time with joint_states at ``--rate``; the controller at the same rate.
-This process publishes a slowly moving target (and optionally a cloud of obstacle spheres
-refreshed at ``--obstacle-rate``), and measures, from its own receive times:
+Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
+executable, in real time, joint_states at ``--rate``) and a small node that publishes a
+slowly moving target (and optionally ``--obstacles`` spheres refreshed at
+``--obstacle-rate``); the ``controller`` executable runs at the same rate. The figures come
+from the sim's own :class:`~reldist_ros.nodes.loop_stats.LoopStats` (hardware side):
 
-* achieved rate: commands per second;
-* missed cycles: 1 - commands / (seconds * rate);
-* latency: receive time of a command minus receive time of the joint_states it answers
-  (matched by header stamp: the controller stamps a command with its state's stamp) - the
-  controller's share of the loop, including two DDS hops, p50 / p99 / max, as seen by this
-  (Python) process; and the controller's own figure, state callback to command published.
+* achieved rate: commands answering a state within its period, per second;
+* missed cycles: 1 - that / (seconds * rate) - a cycle is missed when no command answered its
+  state before the next state, or when the sim could not publish the state at all;
+* latency: state published -> the command answering it received (matched by header stamp),
+  a round trip through two DDS hops and the controller, p50 / p99 / max;
+* and the controller's own figures from reldist/status: step time, state -> command p50/p99.
+
+Two floors put the figures in context:
+
+* ``--echo`` runs, in the controller's place, a node that answers each state at once with a
+  hold command (same executor, same codec, no control step): what the transport and the
+  executors alone cost on this machine;
+* before the run, a 2 s busy loop measures how much time the machine itself takes away from a
+  running process (gaps > 1 ms between two clock reads: host preemption on a VM). A loop
+  cannot be answered while its process is not running.
 
 A figure, not a test: it depends on the machine and its load.
 """
@@ -24,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -47,188 +59,258 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--cloud", action="store_true", help="send the obstacles as one PointCloud2 (x, y, z, radius)"
     )
+    parser.add_argument(
+        "--echo", action="store_true", help="an echo node instead of the controller (the transport floor)"
+    )
+    parser.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)  # the echo itself
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    if args.echo_node:
+        return echo_node(args.robot)
+    floor = machine_gaps(2.0)
     env = isolated_env()
-    import os
-
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    procs = {
-        "sim": Launched(
-            ros_command(
-                "sim",
-                params={
-                    "robot": args.robot,
-                    "lockstep": False,
-                    "publish_rate": args.rate,
-                    "physics_rate": 1000.0,
-                },
-            ),
-            env=env,
-        ),
-        "controller": Launched(
-            ros_command("controller", params={"robot": args.robot, "rate": args.rate, "markers_rate": 0.0}),
-            env=env,
-        ),
-    }
+    command = (
+        [sys.executable, "-m", "reldist_ros.tools.loop_bench", "--echo-node", "--robot", args.robot]
+        if args.echo
+        else ros_command("controller", params={"robot": args.robot, "rate": args.rate, "markers_rate": 0.0})
+    )
+    controller = Launched(command, env=env)
     try:
         result = measure(args)
     finally:
-        for p in procs.values():
-            p.stop()
+        controller.stop()
+    if result is not None:
+        result.update(floor)
+        result["echo"] = bool(args.echo)
     if result is None:
-        for name, p in procs.items():
-            print(f"--- {name} ---\n{p.output()[-2000:]}", file=sys.stderr)
+        print(f"--- controller ---\n{controller.output()[-2000:]}", file=sys.stderr)
         print("error: no commands received", file=sys.stderr)
         return 1
     if args.json:
         print(json.dumps(result))
     else:
         print(
-            f"loop_bench {args.robot}: target {args.rate:.0f} Hz for {args.seconds:.0f} s, "
+            f"loop_bench {args.robot}: target {args.rate:.0f} Hz for {result['seconds']:.1f} s, "
             f"{args.obstacles} obstacles at {args.obstacle_rate:.0f} Hz"
-        )
-        print(f"  achieved rate      {result['rate_hz']:9.1f} Hz")
-        print(f"  missed cycles      {100 * result['missed_fraction']:9.2f} %")
-        print(
-            f"  latency p50 / p99 / max  {result['latency_p50_ms']:.3f} / {result['latency_p99_ms']:.3f} / "
-            f"{result['latency_max_ms']:.3f} ms  ({result['matched']} matched state -> command pairs)"
+            + (" (PointCloud2)" if args.cloud and args.obstacles else "")
+            + (", ECHO node instead of the controller" if args.echo else "")
         )
         print(
-            f"  in the controller: step {result['step_time_us']:.0f} us, state -> command "
-            f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
-            f"{result['controller_latency_us_p99']:.0f} us"
+            f"  machine: a busy loop lost {100 * result['machine_gap_fraction']:.1f} % of 2 s in gaps > 1 ms "
+            f"(longest {result['machine_gap_max_ms']:.1f} ms) just before the run"
         )
+        print(f"  achieved rate      {result['rate_hz']:9.1f} Hz  (states {result['state_rate_hz']:.1f} Hz)")
+        print(
+            f"  missed cycles      {100 * result['missed_fraction']:9.2f} %  "
+            f"(answered within their period: {100 * result['in_period_fraction']:.1f} % of the states)"
+        )
+        print(
+            f"  round trip p50 / p99 / max  {result['latency_p50_ms']:.3f} / "
+            f"{result['latency_p99_ms']:.3f} / {result['latency_max_ms']:.3f} ms"
+            "  (state published -> its command received)"
+        )
+        if not args.echo:
+            print(
+                f"  in the controller: step {result['step_time_us']:.0f} us, state -> command "
+                f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
+                f"{result['controller_latency_us_p99']:.0f} us"
+            )
     return 0
 
 
-def measure(args: argparse.Namespace) -> dict[str, Any] | None:
-    """Run the measuring node for ``args.seconds`` after the loop is up."""
+def machine_gaps(seconds: float) -> dict[str, float]:
+    """Fraction of ``seconds`` a busy loop lost in gaps > 1 ms, and the longest gap [ms]."""
+    lost, longest = 0.0, 0.0
+    t_prev = time.perf_counter()
+    end = t_prev + seconds
+    while t_prev < end:
+        t = time.perf_counter()
+        if t - t_prev > 1e-3:
+            lost += t - t_prev
+            longest = max(longest, t - t_prev)
+        t_prev = t
+    return {"machine_gap_fraction": lost / seconds, "machine_gap_max_ms": longest * 1e3}
+
+
+def echo_node(robot: str) -> int:
+    """Answer every joint_states at once with a hold command of its stamp (``--echo``)."""
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import JointState, PointCloud2, PointField
-    from visualization_msgs.msg import Marker, MarkerArray
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
 
     from reldist_ros.core.config import load_robot
+    from reldist_ros.core.exceptions import InvalidInput
+    from reldist_ros.nodes.cdr import JointStateCodec
+    from reldist_ros.nodes.executor import make_executor
+    from reldist_ros.nodes.inputs import JointStateMapper
 
-    spec = load_robot(args.robot)
-    target = spec.targets[0]
+    joints = load_robot(robot).joints
+    codec, mapper = JointStateCodec(joints), JointStateMapper(joints, joints)
+    rclpy.init()
+    node = rclpy.create_node("reldist_loop_echo")
+    pub = node.create_publisher(JointState, "joint_commands", 10)
+    zero = np.zeros(len(joints))
+
+    def on_state(data: bytes) -> None:
+        try:
+            msg = codec.decode(data)
+            pub.publish(codec.encode(msg.stamp_ns, mapper.positions(msg.name, msg.position), zero))
+        except InvalidInput:
+            pass
+
+    node.create_subscription(JointState, "joint_states", on_state, 10, raw=True)
+    executor = make_executor()
+    executor.add_node(node)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+class LoadNode:
+    """Publishes the moving target and the obstacle load (a node of this process)."""
+
+    def __init__(self, node: Any, args: argparse.Namespace) -> None:
+        """Create the publishers and timers on ``node``."""
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import PointCloud2, PointField
+        from visualization_msgs.msg import Marker, MarkerArray
+
+        from reldist_ros.core.config import load_robot
+
+        self.node, self.args = node, args
+        self.target = load_robot(args.robot).targets[0]
+        self.t_start = time.perf_counter()
+        self.pose = PoseStamped()
+        self.pose.header.frame_id = "world"
+        o = self.pose.pose.orientation
+        o.x, o.y, o.z, o.w = self.target.orientation
+        self.target_pub = node.create_publisher(PoseStamped, self.target.topic, 10)
+        rng = np.random.default_rng(0)
+        n = args.obstacles
+        self.cloud = rng.uniform(-1.0, 1.0, (n, 3)) * [1.5, 1.5, 0.5] + [0.0, 0.0, 1.2]
+        self.cloud[:, 0] += np.sign(self.cloud[:, 0]) * 0.8  # off the arm: this is a load test
+        self.points = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "<f4")])
+        self.points["x"], self.points["y"], self.points["r"] = self.cloud[:, 0], self.cloud[:, 1], 0.05
+        self.cloud_msg = PointCloud2(height=1, width=n, point_step=16, row_step=16 * n, is_dense=True)
+        self.cloud_msg.header.frame_id = "world"
+        self.cloud_msg.fields = [
+            PointField(name=f, offset=4 * i, datatype=PointField.FLOAT32, count=1)
+            for i, f in enumerate(("x", "y", "z", "radius"))
+        ]
+        self.markers = MarkerArray()
+        for i, c in enumerate(self.cloud):
+            m = Marker(ns="load", id=i, type=Marker.SPHERE, action=Marker.ADD)
+            m.header.frame_id = "world"
+            m.pose.position.x, m.pose.position.y = float(c[0]), float(c[1])
+            m.pose.orientation.w = 1.0
+            m.scale.x = m.scale.y = m.scale.z = 0.1
+            self.markers.markers.append(m)
+        self.cloud_pub = node.create_publisher(PointCloud2, "obstacle_cloud", 10)
+        self.marker_pub = node.create_publisher(MarkerArray, "obstacles", 10)
+        node.create_timer(0.02, self.publish_target)
+        if n:
+            node.create_timer(1.0 / args.obstacle_rate, self.publish_obstacles)
+
+    def publish_target(self) -> None:
+        """The target's start pose, swaying 5 cm sideways."""
+        t = time.perf_counter() - self.t_start
+        p = np.array(self.target.position) + [0.0, 0.05 * math.sin(0.5 * t), 0.0]
+        pos = self.pose.pose.position
+        pos.x, pos.y, pos.z = (float(v) for v in p)
+        self.target_pub.publish(self.pose)
+
+    def publish_obstacles(self) -> None:
+        """All spheres, each bobbing 2 cm."""
+        t = time.perf_counter() - self.t_start
+        z = self.cloud[:, 2] + 0.02 * np.sin(t + np.arange(len(self.cloud)))
+        if self.args.cloud:
+            self.points["z"] = z
+            self.cloud_msg.data = self.points.tobytes()
+            self.cloud_pub.publish(self.cloud_msg)
+            return
+        for m, zi in zip(self.markers.markers, z.tolist(), strict=True):
+            m.pose.position.z = zi
+        self.marker_pub.publish(self.markers)
+
+
+def measure(args: argparse.Namespace) -> dict[str, Any] | None:
+    """Spin the sim and the load node for ``args.seconds`` once the loop is up; the figures."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.parameter import Parameter
+
+    from reldist_ros.nodes.executor import make_executor
+    from reldist_ros.nodes.sim_node import SimNode
+
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
+    sim = SimNode(
+        context=ctx,
+        parameter_overrides=[
+            Parameter("robot", value=args.robot),
+            Parameter("lockstep", value=False),
+            Parameter("publish_rate", value=float(args.rate)),
+            Parameter("physics_rate", value=1000.0),
+            Parameter("status_rate", value=0.0),  # its status would reset sim.loop
+        ],
+    )
     node = rclpy.create_node("reldist_loop_bench", context=ctx)
-    state_rx: dict[tuple[int, int], float] = {}
-    latencies: list[float] = []
-    cmd_times: list[float] = []
+    LoadNode(node, args)
     status: dict[str, str] = {}
-
-    def on_state(msg: Any) -> None:
-        state_rx[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = time.perf_counter()
-        if len(state_rx) > 20000:
-            state_rx.clear()
-
-    def on_cmd(msg: Any) -> None:
-        now = time.perf_counter()
-        cmd_times.append(now)
-        t = state_rx.pop((msg.header.stamp.sec, msg.header.stamp.nanosec), None)
-        if t is not None:
-            latencies.append(now - t)
 
     def on_status(msg: Any) -> None:
         if msg.status:
             status.update({kv.key: kv.value for kv in msg.status[0].values})
 
-    node.create_subscription(JointState, "joint_states", on_state, 100)
-    node.create_subscription(JointState, "joint_commands", on_cmd, 100)
     node.create_subscription(DiagnosticArray, "reldist/status", on_status, 10)
-    target_pub = node.create_publisher(PoseStamped, target.topic, 10)
-    obstacle_pub = node.create_publisher(MarkerArray, "obstacles", 10)
-    cloud_pub = node.create_publisher(PointCloud2, "obstacle_cloud", 10)
-    cloud_fields = [
-        PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1)
-        for i, n in enumerate(("x", "y", "z", "radius"))
-    ]
-    rng = np.random.default_rng(0)
-    cloud = rng.uniform(-1.0, 1.0, (args.obstacles, 3)) * [1.5, 1.5, 0.5] + [0.0, 0.0, 1.2]
-    cloud[:, 0] += np.sign(cloud[:, 0]) * 0.8  # keep the cloud off the arm: this is a load test
-
-    t_start = time.perf_counter()
-
-    def publish_target() -> None:
-        t = time.perf_counter() - t_start
-        msg = PoseStamped()
-        msg.header.frame_id = "world"
-        p = np.array(target.position) + [0.0, 0.05 * math.sin(0.5 * t), 0.0]
-        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
-        o = msg.pose.orientation
-        o.x, o.y, o.z, o.w = target.orientation
-        target_pub.publish(msg)
-
-    def publish_obstacles() -> None:
-        t = time.perf_counter() - t_start
-        if args.cloud:
-            pts = np.zeros(len(cloud), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("r", "<f4")])
-            pts["x"], pts["y"] = cloud[:, 0], cloud[:, 1]
-            pts["z"] = cloud[:, 2] + 0.02 * np.sin(t + np.arange(len(cloud)))
-            pts["r"] = 0.05
-            msg = PointCloud2(
-                height=1, width=len(cloud), point_step=16, row_step=16 * len(cloud), is_dense=True
-            )
-            msg.header.frame_id = "world"
-            msg.fields = cloud_fields
-            msg.data = pts.tobytes()
-            cloud_pub.publish(msg)
-            return
-        markers = []
-        for i, c in enumerate(cloud):
-            m = Marker(ns="load", id=i, type=Marker.SPHERE, action=Marker.ADD)
-            m.header.frame_id = "world"
-            m.pose.position.x, m.pose.position.y = float(c[0]), float(c[1])
-            m.pose.position.z = float(c[2] + 0.02 * math.sin(t + i))
-            m.pose.orientation.w = 1.0
-            m.scale.x = m.scale.y = m.scale.z = 0.1
-            markers.append(m)
-        obstacle_pub.publish(MarkerArray(markers=markers))
-
-    node.create_timer(0.02, publish_target)
-    if args.obstacles:
-        node.create_timer(1.0 / args.obstacle_rate, publish_obstacles)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = make_executor(context=ctx)
+    executor.add_node(sim)
     executor.add_node(node)
     try:
         deadline = time.perf_counter() + 30.0  # wait for the loop to come up
-        while not cmd_times and time.perf_counter() < deadline:
+        while sim.stats["applied"] == 0 and time.perf_counter() < deadline:
             executor.spin_once(timeout_sec=0.01)
-        if not cmd_times:
+        if sim.stats["applied"] == 0:
             return None
         end_warmup = time.perf_counter() + 2.0
         while time.perf_counter() < end_warmup:
-            executor.spin_once(timeout_sec=0.001)
-        cmd_times.clear()
-        latencies.clear()
+            executor.spin_once(timeout_sec=0.01)
+        sim.loop.reset()
+        applied0, published0 = sim.stats["applied"], sim.stats["published"]
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < args.seconds:
-            executor.spin_once(timeout_sec=0.001)
+            executor.spin_once(timeout_sec=0.01)
         elapsed = time.perf_counter() - t0
+        loop = sim.loop.summary()
+        applied, published = sim.stats["applied"] - applied0, sim.stats["published"] - published0
     finally:
         executor.shutdown()
+        sim.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    n = len(cmd_times)
-    lat = np.array(latencies) * 1e3 if latencies else np.array([math.nan])
+    cycles = elapsed * args.rate
     return {
-        "rate_hz": n / elapsed,
-        "missed_fraction": max(0.0, 1.0 - n / (elapsed * args.rate)),
-        "latency_p50_ms": float(np.percentile(lat, 50)),
-        "latency_p99_ms": float(np.percentile(lat, 99)),
-        "latency_max_ms": float(np.max(lat)),
-        "matched": len(latencies),
+        "rate_hz": loop.answered / elapsed,
+        "state_rate_hz": published / elapsed,
+        "command_rate_hz": applied / elapsed,
+        "missed_fraction": max(0.0, 1.0 - loop.answered / cycles),
+        "in_period_fraction": loop.in_period / loop.states if loop.states else math.nan,
+        "latency_p50_ms": loop.latency_p50 * 1e3,
+        "latency_p99_ms": loop.latency_p99 * 1e3,
+        "latency_max_ms": loop.latency_max * 1e3,
         "step_time_us": float(status.get("step_time_us", "nan")),
         "controller_latency_us_p50": float(status.get("latency_us_p50", "nan")),
         "controller_latency_us_p99": float(status.get("latency_us_p99", "nan")),
         "controller_loop_rate_hz": float(status.get("loop_rate_hz", "nan")),
         "obstacles": args.obstacles,
+        "cloud": bool(args.cloud),
         "seconds": elapsed,
         "host": Path("/etc/hostname").read_text().strip() if Path("/etc/hostname").exists() else "",
     }
