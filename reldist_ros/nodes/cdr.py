@@ -98,7 +98,7 @@ class JointStateCodec:
 
     def decode(self, data: bytes | bytearray | memoryview) -> JointStateView:
         """The JointState in ``data``; raises InvalidInput for anything that is not one."""
-        buf = memoryview(data)
+        buf = memoryview(data if isinstance(data, bytes) else bytes(data))  # views stay read-only
         if len(buf) < 4 + 8 + 4 or bytes(buf[:2]) != ENCAPSULATION[:2]:
             raise InvalidInput("joint state: not a little-endian CDR message")
         p = buf[4:]

@@ -46,12 +46,13 @@ class _Plan:
     """The entities of all nodes at one moment, and a WaitSet sized for them."""
 
     def __init__(self, executor: LeanExecutor, nodes: list[Node]) -> None:
-        self.subscriptions = [s for n in nodes for s in n.subscriptions]
-        self.timers = [t for n in nodes for t in n.timers]
-        self.services = [s for n in nodes for s in n.services]
-        self.clients = [c for n in nodes for c in n.clients]
-        self.node_guards = [g for n in nodes for g in n.guards]
-        self.waitables = [w for n in nodes for w in n.waitables]
+        # Entities destroyed by their own destroy() stay listed on their node: leave them out.
+        self.subscriptions = [s for n in nodes for s in n.subscriptions if _valid(s.handle)]
+        self.timers = [t for n in nodes for t in n.timers if _valid(t.handle)]
+        self.services = [s for n in nodes for s in n.services if _valid(s.handle)]
+        self.clients = [c for n in nodes for c in n.clients if _valid(c.handle)]
+        self.node_guards = [g for n in nodes for g in n.guards if _valid(g.handle)]
+        self.waitables = [w for n in nodes for w in n.waitables if _valid(w)]
         self.guards = [*self.node_guards, executor._guard, executor._sigint_gc]
         events = 0
         extra = [0, 0, 0, 0, 0]  # subscriptions, guards, timers, clients, services of waitables
@@ -87,27 +88,32 @@ class LeanExecutor(Executor):
         """Same as rclpy's executors: ``context`` defaults to the global one."""
         super().__init__(context=context)
         self._plan: _Plan | None = None
+        self._generation = 0  # bumped by every change of the entities
         self._pending: list[tuple[Coroutine[Any, Any, Any], Any]] = []  # (awaiting callback, entity)
 
     # Anything that changes the entity set goes through one of these three.
+    def _invalidate(self) -> None:
+        self._generation += 1
+        self._plan = None
+
     def wake(self) -> None:
         """Rebuild the wait plan on the next spin (entities changed) and wake a waiting spin."""
-        self._plan = None
+        self._invalidate()
         super().wake()
 
     def add_node(self, node: Node) -> bool:
         """Add ``node``; its entities join the next wait."""
-        self._plan = None
+        self._invalidate()
         return super().add_node(node)
 
     def remove_node(self, node: Node) -> None:
         """Remove ``node``; its entities leave the next wait."""
-        self._plan = None
+        self._invalidate()
         super().remove_node(node)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         """Stop, as rclpy's executors do, and drop the wait plan."""
-        self._plan = None
+        self._invalidate()
         return super().shutdown(timeout_sec)
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -134,12 +140,9 @@ class LeanExecutor(Executor):
             self._resume_pending()
             if timeout_ns < 0 or timeout_ns > MAX_WAIT_WITH_PENDING_NS:
                 timeout_ns = MAX_WAIT_WITH_PENDING_NS
-        plan = self._plan
-        if plan is None:
-            plan = self._plan = _Plan(self, self.get_nodes())
-        ws = plan.wait_set
-        entered: list[Any] = []
-        try:
+        for _ in range(2):  # a second try with a new plan if an entity died since the last one
+            plan = self._current_plan()
+            entered: list[Any] = []
             try:
                 for h in plan.handles:
                     h.__enter__()
@@ -147,9 +150,20 @@ class LeanExecutor(Executor):
                 for w in plan.waitables:
                     w.__enter__()
                     entered.append(w)
-            except InvalidHandle:  # destroyed since the plan was made: make a new one next time
-                self._plan = None
-                return
+                break
+            except InvalidHandle:
+                for h in reversed(entered):
+                    h.__exit__(None, None, None)
+                self._invalidate()
+        else:
+            return
+        # A guard triggered in an earlier wait whose callback did not run yet: trigger it again
+        # (a wait resets the trigger), as rclpy's executors do.
+        for g in plan.node_guards:
+            if g._executor_triggered:
+                g.trigger()
+        ws = plan.wait_set
+        try:
             ws.clear_entities()
             for s in plan.subscriptions:
                 ws.add_subscription(s.handle)
@@ -174,6 +188,9 @@ class LeanExecutor(Executor):
             services_ready = set(ws.get_ready_entities("service")) if plan.services else ()
             clients_ready = set(ws.get_ready_entities("client")) if plan.clients else ()
             guards_ready = set(ws.get_ready_entities("guard_condition")) if plan.node_guards else ()
+            for g in plan.node_guards:
+                if g.handle.pointer in guards_ready:
+                    g._executor_triggered = True  # until its callback runs (_take_guard_condition)
         finally:
             for h in reversed(entered):
                 h.__exit__(None, None, None)
@@ -190,8 +207,11 @@ class LeanExecutor(Executor):
             if c.handle.pointer in clients_ready:
                 self._execute(c, self._take_client)
         for g in plan.node_guards:
-            if g.handle.pointer in guards_ready and g.callback is not None:
-                self._execute(g, self._take_guard_condition)
+            if g._executor_triggered:
+                if g.callback is None:
+                    g._executor_triggered = False
+                else:
+                    self._execute(g, self._take_guard_condition)
         for w in ready_waitables:
             self._execute(w, self._take_waitable)
 
@@ -224,16 +244,18 @@ class LeanExecutor(Executor):
         return True
 
     def _resume_pending(self) -> None:
-        still = []
-        for coro, entity in self._pending:
+        pending, self._pending = self._pending, []
+        for i, (coro, entity) in enumerate(pending):
             try:
                 coro.send(None)
-            except StopIteration:
+            except BaseException as exc:
                 if entity.callback_group is not None:
                     entity.callback_group.ending_execution(entity)
+                if not isinstance(exc, StopIteration):
+                    self._pending.extend(pending[i + 1 :])  # the others stay pending
+                    raise
                 continue
-            still.append((coro, entity))
-        self._pending = still
+            self._pending.append((coro, entity))
 
     def _run_tasks(self) -> None:
         """Step the tasks of :meth:`create_task` (rclpy Task objects) that are not done."""
@@ -241,11 +263,33 @@ class LeanExecutor(Executor):
             return
         with self._tasks_lock:
             tasks = list(self._tasks)
-        for task, _, _ in tasks:
-            if not task.executing() and not task.done():
-                task()
-        with self._tasks_lock:
-            self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
+        try:
+            for task, _, _ in tasks:
+                if not task.executing() and not task.done():
+                    task()
+                    if task.done() and task.exception() is not None:
+                        raise task.exception()  # as rclpy's executors do
+        finally:
+            with self._tasks_lock:
+                self._tasks = [t for t in self._tasks if not t[0].done() and not t[0].cancelled()]
+
+    def _current_plan(self) -> _Plan:
+        plan = self._plan
+        if plan is None:
+            generation = self._generation
+            plan = _Plan(self, self.get_nodes())
+            if generation == self._generation:  # nothing changed while it was built
+                self._plan = plan
+        return plan
+
+
+def _valid(handle: Any) -> bool:
+    """Whether an rclpy handle (or waitable) can still be entered."""
+    try:
+        with handle:
+            return True
+    except InvalidHandle:
+        return False
 
 
 def _timer_ready(timer: Any) -> bool:

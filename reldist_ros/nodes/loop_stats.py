@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-KEEP_STAMPS = 64  # unanswered states remembered (an answer older than this is not matched)
+KEEP_STAMPS = 64  # an answer more than this many states late is not matched (a missed state)
 
 
 @dataclass(frozen=True)
@@ -45,13 +45,17 @@ class LoopStats:
 
     def __init__(self, max_samples: int = 100_000) -> None:
         """Keep at most ``max_samples`` latencies (the most recent)."""
-        self._published: OrderedDict[int, float] = OrderedDict()  # stamp -> publish time
+        # stamp -> (publish time, state number, window) of the states not answered yet
+        self._published: OrderedDict[int, tuple[float, int, int]] = OrderedDict()
+        self._seq = 0  # states published so far
+        self._window = 0  # bumped by reset()
         self._current: int | None = None  # stamp of the latest state
         self._latencies: deque[float] = deque(maxlen=max_samples)
         self._states = self._answered = self._in_period = 0
 
     def reset(self) -> None:
-        """Start counting anew (pending states can still be answered)."""
+        """Start counting anew: only states published from now on count (and their answers)."""
+        self._window += 1
         self._latencies.clear()
         self._states = self._answered = self._in_period = 0
 
@@ -61,15 +65,20 @@ class LoopStats:
             return  # a re-publish of the same state (lock-step waiting)
         self._current = stamp_ns
         self._states += 1
-        self._published[stamp_ns] = t
+        self._seq += 1
+        self._published[stamp_ns] = (t, self._seq, self._window)
+        self._published.move_to_end(stamp_ns)
         while len(self._published) > KEEP_STAMPS:
             self._published.popitem(last=False)
 
     def command_received(self, stamp_ns: int, t: float) -> None:
         """A command answering the state stamped ``stamp_ns`` arrived at time ``t``."""
-        sent = self._published.pop(stamp_ns, None)
-        if sent is None:
-            return  # not ours, answered already, or too old
+        entry = self._published.pop(stamp_ns, None)
+        if entry is None:
+            return  # not ours, or answered already
+        sent, seq, window = entry
+        if window != self._window or self._seq - seq >= KEEP_STAMPS:
+            return  # published before the last reset, or more than KEEP_STAMPS states ago
         self._latencies.append(t - sent)
         self._answered += 1
         if stamp_ns == self._current:
@@ -80,8 +89,8 @@ class LoopStats:
         lat = np.fromiter(self._latencies, float) if self._latencies else np.array([math.nan])
         return LoopSummary(
             states=self._states,
-            answered=min(self._answered, self._states),
-            in_period=min(self._in_period, self._states),
+            answered=self._answered,
+            in_period=self._in_period,
             latency_p50=float(np.percentile(lat, 50)),
             latency_p99=float(np.percentile(lat, 99)),
             latency_max=float(np.max(lat)),
