@@ -310,18 +310,22 @@ class ControllerNode(Node):
         self, keys: list[Hashable], centres: np.ndarray, radii: np.ndarray, lifetimes: list[float], now: int
     ) -> None:
         """Add or move obstacle vertices (n, 3) at once, with finite-difference velocities."""
+        seen = [self._obstacle_seen.get(k) for k in keys]
+        rows = [i for i, x in enumerate(seen) if x is not None and now - x[0] > 1_000_000]  # > 1 ms
         velocities = np.zeros_like(centres)
-        for i, key in enumerate(keys):
-            seen = self._obstacle_seen.get(key)
-            if seen is not None and now - seen[0] > 1_000_000:  # > 1 ms apart
-                velocities[i] = (centres[i] - seen[2]) / ((now - seen[0]) * 1e-9)
+        if rows:
+            before = [seen[i] for i in rows]
+            dt = (now - np.array([x[0] for x in before], dtype=float)) * 1e-9  # type: ignore[index]
+            previous = np.array([x[2] for x in before])  # type: ignore[index]
+            velocities[rows] = (centres[rows] - previous) / dt[:, None]
         try:
             self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
         except InvalidInput as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
-        for key, lifetime, c in zip(keys, lifetimes, centres, strict=True):
-            self._obstacle_seen[key] = (now, lifetime, c)
+        self._obstacle_seen.update(
+            (key, (now, lifetime, c)) for key, lifetime, c in zip(keys, lifetimes, centres, strict=True)
+        )
 
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:

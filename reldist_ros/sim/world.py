@@ -10,10 +10,12 @@ holds every other movable joint at its locked value.
   ``POSITION_CONTROL`` (a velocity-level motor constraint on
   ``position_gain * (q* - q) + velocity_gain * (dq* - dq)``, the URDF effort as its force
   limit), so a joint follows a commanded trajectory closely (about one physics step behind).
-* **Obstacles** are kinematic collision spheres (mass 0) keyed by any hashable key, moved
-  with ``resetBasePositionAndOrientation``. Their collisions with the robot are disabled by
-  a collision filter, so they never push the robot; ``getClosestPoints`` ignores that filter
-  and still measures them.
+* **Obstacles** are collision spheres keyed by any hashable key, moved with
+  ``resetBasePositionAndOrientation``. They are measured, never simulated: they live in a
+  second PyBullet client (the query world) beside a kinematic copy of the robot, whose joints
+  are set from the physics robot before each query. So they never push the robot, and the
+  physics step does not grow with them (with 500 spheres in the stepped world a step took
+  150 us instead of 11).
 * **Clearance** is the minimum signed distance [m] between the robot's collision geometry
   (all links, as PyBullet sees it: primitives and convex hulls of meshes) and all obstacles,
   negative when penetrating; an independent check of the controller's sphere model.
@@ -102,7 +104,11 @@ class World:
         self._p.setTimeStep(self.dt)
         self.gravity = np.array(GRAVITY if gravity else (0.0, 0.0, 0.0))  # [m/s^2]
         self._p.setGravity(*self.gravity.tolist())
-        self.robot = self._load_robot(self.urdf)
+        self.robot = self._load_robot(self.urdf, self._p)
+        self._q: Any = _Client()  # the query world: obstacles and a kinematic copy of the robot
+        self._query_robot = self._load_robot(self.urdf, self._q)
+        self._mirrored: tuple[int, int] | None = None  # (steps, resets) the copy was posed at
+        self._resets = 0
 
         # Joint and link tables of the PyBullet body.
         info = [self._p.getJointInfo(self.robot, i) for i in range(self._p.getNumJoints(self.robot))]
@@ -156,6 +162,7 @@ class World:
         self._radii = np.zeros(0)
         self._stale = np.zeros(0, dtype=bool)
         self._robot_links = list(range(-1, len(self.link_names)))
+        self._movable_indices = [by_name[n][0] for n in movable]
         self._sphere_shapes: dict[float, tuple[int, int]] = {}  # radius -> (collision, visual) shape
         self.nv = len(self.joint_names)
         self.reset(np.zeros(self.nv) if home is None else home)
@@ -174,11 +181,12 @@ class World:
 
     # --- lifetime ----------------------------------------------------------------------------
     def close(self) -> None:
-        """Disconnect the PyBullet client (idempotent)."""
-        if self._p is not None:
-            with contextlib.suppress(pb.error):
-                self._p.disconnect()
-            self._p = None
+        """Disconnect the PyBullet clients (idempotent)."""
+        for client in (self._p, getattr(self, "_q", None)):
+            if client is not None:
+                with contextlib.suppress(pb.error):
+                    client.disconnect()
+        self._p = self._q = None
 
     def __enter__(self) -> World:
         return self
@@ -200,6 +208,7 @@ class World:
     def reset(self, q: npt.ArrayLike, dq: npt.ArrayLike | None = None) -> None:
         """Teleport the controlled joints to ``q`` [rad] (velocities ``dq``, default 0) and hold there."""
         q = self._vector(q, "q")
+        self._resets += 1
         dq = np.zeros(self.nv) if dq is None else self._vector(dq, "dq")
         for i, qi, vi in zip(self.joint_indices, q, dq, strict=True):
             self._p.resetJointState(self.robot, int(i), float(qi), float(vi))
@@ -325,15 +334,12 @@ class World:
 
     def _create_obstacle(self, key: Hashable, centre: FloatArray, radius: float) -> None:
         collision, visual = self._sphere_shape(radius)
-        body = self._p.createMultiBody(
+        body = self._q.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=collision,
             baseVisualShapeIndex=visual,
             basePosition=centre.tolist(),
         )
-        # Never a contact with the robot: obstacles are measured, they do not push.
-        for link in self._robot_links:
-            self._p.setCollisionFilterPair(self.robot, body, link, -1, enableCollision=0)
         self._obstacles[key] = len(self._keys)
         self._keys.append(key)
         self._bodies = np.append(self._bodies, int(body))
@@ -346,7 +352,7 @@ class World:
         slot = self._obstacles.pop(key, None)
         if slot is None:
             return False
-        self._p.removeBody(int(self._bodies[slot]))
+        self._q.removeBody(int(self._bodies[slot]))
         last = len(self._keys) - 1
         if slot != last:  # move the last obstacle into the hole
             moved_key = self._keys[last]
@@ -366,7 +372,7 @@ class World:
     def clear_obstacles(self) -> None:
         """Remove every obstacle."""
         for body in self._bodies.tolist():
-            self._p.removeBody(int(body))
+            self._q.removeBody(int(body))
         self._obstacles.clear()
         self._keys.clear()
         self._bodies = np.zeros(0, dtype=int)
@@ -387,7 +393,7 @@ class World:
         """(centre (3,) [m], radius [m]) of obstacle ``key`` (KeyError if absent), as PyBullet has it."""
         slot = self._obstacles[key]
         self._sync(np.array([slot]))
-        pos, _ = self._p.getBasePositionAndOrientation(int(self._bodies[slot]))
+        pos, _ = self._q.getBasePositionAndOrientation(int(self._bodies[slot]))
         return np.array(pos, dtype=float), float(self._radii[slot])
 
     def obstacle_distances(
@@ -432,7 +438,9 @@ class World:
         """Slots of the obstacles that may lie within ``max_distance`` of the robot (synced)."""
         if len(self._keys) == 0:
             return np.zeros(0, dtype=int)
-        boxes = [self._p.getAABB(self.robot, i) for i in (self._robot_links if links is None else links)]
+        self._mirror()
+        q, robot = self._q, self._query_robot
+        boxes = [q.getAABB(robot, i) for i in (self._robot_links if links is None else links)]
         box = np.asarray(boxes, dtype=float)  # (L, 2, 3)
         lo, hi = box[:, 0, :], box[:, 1, :]
         c = self._centres[None, :, :]  # (1, N, 3)
@@ -450,21 +458,24 @@ class World:
         if len(stale) == 0:
             return
         reset = pb.resetBasePositionAndOrientation
-        cid = self.client
+        cid = int(self._q.client_id)
         identity = (0.0, 0.0, 0.0, 1.0)
         for body, centre in zip(self._bodies[stale].tolist(), self._centres[stale].tolist(), strict=True):
             reset(body, centre, identity, physicsClientId=cid)
         self._stale[stale] = False
 
     def _distance(self, body: int, max_distance: float, links: list[int] | None) -> float:
+        self._mirror()
         if links is None:
-            points = self._p.getClosestPoints(bodyA=self.robot, bodyB=body, distance=float(max_distance))
+            points = self._q.getClosestPoints(
+                bodyA=self._query_robot, bodyB=body, distance=float(max_distance)
+            )
         else:
             points = [
                 pt
                 for i in links
-                for pt in self._p.getClosestPoints(
-                    bodyA=self.robot, bodyB=body, distance=float(max_distance), linkIndexA=i
+                for pt in self._q.getClosestPoints(
+                    bodyA=self._query_robot, bodyB=body, distance=float(max_distance), linkIndexA=i
                 )
             ]
         if not points:
@@ -474,8 +485,8 @@ class World:
     def _sphere_shape(self, radius: float) -> tuple[int, int]:
         shapes = self._sphere_shapes.get(radius)
         if shapes is None:
-            collision = self._p.createCollisionShape(pb.GEOM_SPHERE, radius=radius)
-            visual = self._p.createVisualShape(pb.GEOM_SPHERE, radius=radius, rgbaColor=_OBSTACLE_RGBA)
+            collision = self._q.createCollisionShape(pb.GEOM_SPHERE, radius=radius)
+            visual = self._q.createVisualShape(pb.GEOM_SPHERE, radius=radius, rgbaColor=_OBSTACLE_RGBA)
             shapes = (collision, visual)
             self._sphere_shapes[radius] = shapes
         return shapes
@@ -534,11 +545,12 @@ class World:
         ``distance`` [m] (default: fits the robot), ``yaw``/``pitch`` [deg], vertical ``fov`` [deg].
         """
         self._sync(np.arange(len(self._keys)))
+        self._mirror()  # the query world has the robot's pose and the obstacles
         lo, hi = self.robot_aabb()
         centre = (lo + hi) / 2.0 if target is None else np.asarray(target, dtype=float)
         if distance is None:
             distance = 0.6 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
-        view = self._p.computeViewMatrixFromYawPitchRoll(
+        view = self._q.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=[float(x) for x in centre],
             distance=float(distance),
             yaw=float(yaw),
@@ -546,10 +558,10 @@ class World:
             roll=0.0,
             upAxisIndex=2,
         )
-        proj = self._p.computeProjectionMatrixFOV(
+        proj = self._q.computeProjectionMatrixFOV(
             fov=float(fov), aspect=width / height, nearVal=0.05, farVal=float(distance) * 4.0 + 5.0
         )
-        _, _, rgba, _, _ = self._p.getCameraImage(
+        _, _, rgba, _, _ = self._q.getCameraImage(
             int(width), int(height), viewMatrix=view, projectionMatrix=proj, renderer=pb.ER_TINY_RENDERER
         )
         image = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
@@ -562,24 +574,36 @@ class World:
             raise InvalidInput(f"{what} must be {self.nv} finite numbers, got {np.asarray(v).tolist()}")
         return x
 
-    def _load_robot(self, urdf: Path) -> int:
+    def _mirror(self) -> None:
+        """Pose the query world's robot copy as the physics robot is now (once per step)."""
+        now = (self.steps, self._resets)
+        if self._mirrored == now:
+            return
+        states = self._p.getJointStates(self.robot, self._movable_indices)
+        reset = pb.resetJointState
+        cid = int(self._q.client_id)
+        for i, state in zip(self._movable_indices, states, strict=True):
+            reset(self._query_robot, i, state[0], physicsClientId=cid)
+        self._mirrored = now
+
+    def _load_robot(self, urdf: Path, client: Any) -> int:
         text = urdf.read_text()
         # Implicit cylinders: exact distances (the default convex-hull cylinder is 1 mm fatter).
         flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER
         rewritten = _absolute_mesh_paths(text, urdf.parent)
         if rewritten == text:
-            body = self._p.loadURDF(str(urdf), useFixedBase=True, flags=flags)
+            body = client.loadURDF(str(urdf), useFixedBase=True, flags=flags)
         else:
             with tempfile.TemporaryDirectory(prefix="reldist_urdf_") as tmp:
                 copy = Path(tmp) / urdf.name
                 copy.write_text(rewritten)
-                body = self._p.loadURDF(str(copy), useFixedBase=True, flags=flags)
+                body = client.loadURDF(str(copy), useFixedBase=True, flags=flags)
         # PyBullet gives links without <inertial> 1 kg (Baxter has many such frames on its
         # hands); make them negligible so that they do not load the servos.
         names = _links_without_inertial(text)
-        for i in range(self._p.getNumJoints(body)):
-            if self._p.getJointInfo(body, i)[12].decode() in names:
-                self._p.changeDynamics(body, i, mass=_MASSLESS, localInertiaDiagonal=[1e-7] * 3)
+        for i in range(client.getNumJoints(body)):
+            if client.getJointInfo(body, i)[12].decode() in names:
+                client.changeDynamics(body, i, mass=_MASSLESS, localInertiaDiagonal=[1e-7] * 3)
         return int(body)
 
 
