@@ -129,8 +129,14 @@ class ClockDriver:
 
 
 def check_received(received: list[tuple[int, int]]) -> None:
-    """Every target once, in order, none before its clock time (start: the first /clock)."""
-    assert [i for i, _ in received] == list(range(N_TARGETS)), received
+    """Every target once, in order, none before its clock time (start: the first /clock).
+
+    A repeat of the latest target is allowed: the replay re-publishes its latest inputs when
+    the clock stands still for REPUBLISH_NS (here: when this test's process is held up that
+    long on a loaded machine, between two of its clock steps).
+    """
+    indices = [i for n, (i, _) in enumerate(received) if n == 0 or i != received[n - 1][0]]
+    assert indices == list(range(N_TARGETS)), received
     for i, clock_ns in received:
         assert clock_ns >= scheduled_ns(i, CLOCK_START_NS), (i, clock_ns)
 
