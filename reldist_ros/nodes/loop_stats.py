@@ -39,34 +39,38 @@ class LoopSummary:
         """States no command answered."""
         return 1.0 - self.answered / self.states if self.states else math.nan
 
+    @property
+    def in_period_fraction(self) -> float:
+        """States answered before the next state was published."""
+        return self.in_period / self.states if self.states else math.nan
+
 
 class LoopStats:
     """Counts and round-trip latencies of state -> command pairs since the last :meth:`reset`."""
 
     def __init__(self, max_samples: int = 100_000) -> None:
         """Keep at most ``max_samples`` latencies (the most recent)."""
-        # stamp -> (publish time, state number, window) of the states not answered yet
-        self._published: OrderedDict[int, tuple[float, int, int]] = OrderedDict()
+        # stamp -> (publish time, state number) of the states not answered yet
+        self._published: OrderedDict[int, tuple[float, int]] = OrderedDict()
         self._seq = 0  # states published so far
-        self._window = 0  # bumped by reset()
+        self._seq_at_reset = 0  # states published before the last reset (they no longer count)
         self._current: int | None = None  # stamp of the latest state
         self._latencies: deque[float] = deque(maxlen=max_samples)
-        self._states = self._answered = self._in_period = 0
+        self._answered = self._in_period = 0
 
     def reset(self) -> None:
         """Start counting anew: only states published from now on count (and their answers)."""
-        self._window += 1
+        self._seq_at_reset = self._seq
         self._latencies.clear()
-        self._states = self._answered = self._in_period = 0
+        self._answered = self._in_period = 0
 
     def state_published(self, stamp_ns: int, t: float) -> None:
         """A state stamped ``stamp_ns`` went out at time ``t``."""
         if stamp_ns == self._current:
             return  # a re-publish of the same state (lock-step waiting)
         self._current = stamp_ns
-        self._states += 1
         self._seq += 1
-        self._published[stamp_ns] = (t, self._seq, self._window)
+        self._published[stamp_ns] = (t, self._seq)
         self._published.move_to_end(stamp_ns)
         while len(self._published) > KEEP_STAMPS:
             self._published.popitem(last=False)
@@ -76,8 +80,8 @@ class LoopStats:
         entry = self._published.pop(stamp_ns, None)
         if entry is None:
             return  # not ours, or answered already
-        sent, seq, window = entry
-        if window != self._window or self._seq - seq >= KEEP_STAMPS:
+        sent, seq = entry
+        if seq <= self._seq_at_reset or self._seq - seq >= KEEP_STAMPS:
             return  # published before the last reset, or more than KEEP_STAMPS states ago
         self._latencies.append(t - sent)
         self._answered += 1
@@ -88,7 +92,7 @@ class LoopStats:
         """Figures since the last reset (NaN latencies before the first answer)."""
         lat = np.fromiter(self._latencies, float) if self._latencies else np.array([math.nan])
         return LoopSummary(
-            states=self._states,
+            states=self._seq - self._seq_at_reset,
             answered=self._answered,
             in_period=self._in_period,
             latency_p50=float(np.percentile(lat, 50)),
