@@ -7,6 +7,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -42,6 +43,24 @@ def declare_section(
             value = float(value)
         values[name] = node.declare_parameter(name, value).value
     return values
+
+
+def format_value(v: Any) -> str:
+    """A diagnostics value as text: floats to 9 significant digits, booleans lower case."""
+    if isinstance(v, float):
+        return f"{v:.9g}"
+    return str(v).lower() if isinstance(v, bool) else str(v)
+
+
+def diagnostic_array(
+    node: Node, name: str, hardware_id: str, level: bytes, message: str, values: Mapping[str, Any]
+) -> DiagnosticArray:
+    """One DiagnosticStatus with ``values`` (formatted by :func:`format_value`), stamped now."""
+    status = DiagnosticStatus(name=name, hardware_id=hardware_id, level=level, message=message)
+    status.values = [KeyValue(key=k, value=format_value(v)) for k, v in values.items()]
+    msg = DiagnosticArray(status=[status])
+    msg.header.stamp = node.get_clock().now().to_msg()
+    return msg
 
 
 def parameter_value(params: list[Parameter], name: str, current: Any) -> Any:

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point, PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -53,7 +53,13 @@ from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParame
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.nodes.cdr import JointStateCodec
-from reldist_ros.nodes.common import declare_robot, declare_section, parameter_value, run_node
+from reldist_ros.nodes.common import (
+    declare_robot,
+    declare_section,
+    diagnostic_array,
+    parameter_value,
+    run_node,
+)
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
@@ -310,13 +316,13 @@ class ControllerNode(Node):
         self, keys: list[Hashable], centres: np.ndarray, radii: np.ndarray, lifetimes: list[float], now: int
     ) -> None:
         """Add or move obstacle vertices (n, 3) at once, with finite-difference velocities."""
-        seen = [self._obstacle_seen.get(k) for k in keys]
-        rows = [i for i, x in enumerate(seen) if x is not None and now - x[0] > 1_000_000]  # > 1 ms
+        seen = [(i, self._obstacle_seen.get(k)) for i, k in enumerate(keys)]
+        before = [(i, x) for i, x in seen if x is not None and now - x[0] > 1_000_000]  # > 1 ms apart
         velocities = np.zeros_like(centres)
-        if rows:
-            before = [seen[i] for i in rows]
-            dt = (now - np.array([x[0] for x in before], dtype=float)) * 1e-9  # type: ignore[index]
-            previous = np.array([x[2] for x in before])  # type: ignore[index]
+        if before:
+            rows = [i for i, _ in before]
+            dt = (now - np.array([x[0] for _, x in before], dtype=float)) * 1e-9
+            previous = np.array([x[2] for _, x in before])
             velocities[rows] = (centres[rows] - previous) / dt[:, None]
         try:
             self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
@@ -442,15 +448,14 @@ class ControllerNode(Node):
 
     def _publish_status(self) -> None:
         r = self._last
-        st = DiagnosticStatus(name="reldist_controller", hardware_id=self.spec.name)
         if r is None:
-            st.level, st.message = DiagnosticStatus.WARN, "waiting for joint_states and targets"
+            level, message = DiagnosticStatus.WARN, "waiting for joint_states and targets"
         elif self._holding:
-            st.level, st.message = DiagnosticStatus.WARN, "holding: joint_states are stale"
+            level, message = DiagnosticStatus.WARN, "holding: joint_states are stale"
         elif r.fault:
-            st.level, st.message = DiagnosticStatus.ERROR, r.fault
+            level, message = DiagnosticStatus.ERROR, r.fault
         else:
-            st.level, st.message = DiagnosticStatus.OK, "tracking"
+            level, message = DiagnosticStatus.OK, "tracking"
         values: dict[str, Any] = {"obstacles": len(self.space.obstacles), "holding": self._holding}
         if r is not None:
             ev = r.evaluation
@@ -482,10 +487,9 @@ class ControllerNode(Node):
         if len(self._tick_times) > 1:
             span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan
-        st.values = [KeyValue(key=k, value=_fmt(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(msg)
+        self._status_pub.publish(
+            diagnostic_array(self, "reldist_controller", self.spec.name, level, message, values)
+        )
 
     def _publish_markers(self) -> None:
         r = self._last
@@ -636,12 +640,6 @@ def target_velocity(
     if np.linalg.norm(v) > MAX_TARGET_SPEED or np.linalg.norm(w) > MAX_TARGET_RATE:
         return zero, zero
     return v, w
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return f"{v:.9g}"
-    return str(v).lower() if isinstance(v, bool) else str(v)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -21,8 +21,7 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
   wall Hz: counters, and the loop seen from the hardware side - the fraction of states not
   answered, of those answered within their period, and the state -> answering command round
   trip p50/p99/max, since the previous status; see :mod:`reldist_ros.nodes.loop_stats`) and,
-  in lock-step,
-  ``/clock``.
+  in lock-step, ``/clock``.
 
 A command is a target for the end of one control period: the servos follow the ramp
 ``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
@@ -55,7 +54,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -67,7 +66,7 @@ from visualization_msgs.msg import MarkerArray
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
 from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
-from reldist_ros.nodes.common import declare_robot, declare_section, run_node
+from reldist_ros.nodes.common import declare_robot, declare_section, diagnostic_array, run_node
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
@@ -431,8 +430,6 @@ class SimNode(Node):
     def _publish_status(self) -> None:
         loop = self.loop.summary()
         self.loop.reset()
-        st = DiagnosticStatus(name="reldist_sim", hardware_id=self.spec.name, level=DiagnosticStatus.OK)
-        st.message = "lock-step" if self.lockstep else "real time"
         values = {
             "sim_time_s": self.sim_time_ns * 1e-9,
             **self.stats,
@@ -440,17 +437,15 @@ class SimNode(Node):
             "clearance_m": self.last_clearance,
             "loop_states": loop.states,
             "loop_missed_fraction": loop.missed_fraction,
-            "loop_in_period_fraction": loop.in_period / loop.states if loop.states else math.nan,
+            "loop_in_period_fraction": loop.in_period_fraction,
             "loop_latency_us_p50": loop.latency_p50 * 1e6,
             "loop_latency_us_p99": loop.latency_p99 * 1e6,
             "loop_latency_us_max": loop.latency_max * 1e6,
         }
-        st.values = [
-            KeyValue(key=k, value=f"{v:.9g}" if isinstance(v, float) else str(v)) for k, v in values.items()
-        ]
-        msg = DiagnosticArray(status=[st])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(msg)
+        mode = "lock-step" if self.lockstep else "real time"
+        self._status_pub.publish(
+            diagnostic_array(self, "reldist_sim", self.spec.name, DiagnosticStatus.OK, mode, values)
+        )
 
     def _ns(self, steps: int) -> int:
         return round(steps * 1e9 / self.world.physics_rate)
