@@ -80,13 +80,11 @@ def main(argv: list[str] | None = None) -> int:
         result = measure(args)
     finally:
         controller.stop()
-    if result is not None:
-        result.update(floor)
-        result["echo"] = bool(args.echo)
     if result is None:
         print(f"--- controller ---\n{controller.output()[-2000:]}", file=sys.stderr)
         print("error: no commands received", file=sys.stderr)
         return 1
+    result.update(floor, echo=bool(args.echo))
     if args.json:
         print(json.dumps(result))
     else:
@@ -136,41 +134,34 @@ def machine_gaps(seconds: float) -> dict[str, float]:
 def echo_node(robot: str) -> int:
     """Answer every joint_states at once with a hold command of its stamp (``--echo``)."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
     from reldist_ros.core.config import load_robot
     from reldist_ros.core.exceptions import InvalidInput
     from reldist_ros.nodes.cdr import JointStateCodec
-    from reldist_ros.nodes.executor import make_executor
+    from reldist_ros.nodes.common import run_node
     from reldist_ros.nodes.inputs import JointStateMapper
 
     joints = load_robot(robot).joints
     codec, mapper = JointStateCodec(joints), JointStateMapper(joints, joints)
-    rclpy.init()
-    node = rclpy.create_node("reldist_loop_echo")
-    pub = node.create_publisher(JointState, "joint_commands", 10)
     zero = np.zeros(len(joints))
 
-    def on_state(data: bytes) -> None:
-        try:
-            msg = codec.decode(data)
-            pub.publish(codec.encode(msg.stamp_ns, mapper.positions(msg.name, msg.position), zero))
-        except InvalidInput:
-            pass
+    def make() -> Node:
+        node = rclpy.create_node("reldist_loop_echo")
+        pub = node.create_publisher(JointState, "joint_commands", 10)
 
-    node.create_subscription(JointState, "joint_states", on_state, 10, raw=True)
-    executor = make_executor()
-    executor.add_node(node)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        def on_state(data: bytes) -> None:
+            try:
+                msg = codec.decode(data)
+                pub.publish(codec.encode(msg.stamp_ns, mapper.positions(msg.name, msg.position), zero))
+            except InvalidInput:
+                pass
+
+        node.create_subscription(JointState, "joint_states", on_state, 10, raw=True)
+        return node
+
+    return run_node(make, [])
 
 
 class LoadNode:
@@ -205,13 +196,14 @@ class LoadNode:
             for i, f in enumerate(("x", "y", "z", "radius"))
         ]
         self.markers = MarkerArray()
-        for i, c in enumerate(self.cloud):
-            m = Marker(ns="load", id=i, type=Marker.SPHERE, action=Marker.ADD)
-            m.header.frame_id = "world"
-            m.pose.position.x, m.pose.position.y = float(c[0]), float(c[1])
-            m.pose.orientation.w = 1.0
-            m.scale.x = m.scale.y = m.scale.z = 0.1
-            self.markers.markers.append(m)
+        if not args.cloud:  # the markers are built only when they are what gets sent
+            for i, c in enumerate(self.cloud):
+                m = Marker(ns="load", id=i, type=Marker.SPHERE, action=Marker.ADD)
+                m.header.frame_id = "world"
+                m.pose.position.x, m.pose.position.y = float(c[0]), float(c[1])
+                m.pose.orientation.w = 1.0
+                m.scale.x = m.scale.y = m.scale.z = 0.1
+                self.markers.markers.append(m)
         self.cloud_pub = node.create_publisher(PointCloud2, "obstacle_cloud", 10)
         self.marker_pub = node.create_publisher(MarkerArray, "obstacles", 10)
         node.create_timer(0.02, self.publish_target)
@@ -301,7 +293,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
         "state_rate_hz": published / elapsed,
         "command_rate_hz": applied / elapsed,
         "missed_fraction": max(0.0, 1.0 - loop.answered / cycles),
-        "in_period_fraction": loop.in_period / loop.states if loop.states else math.nan,
+        "in_period_fraction": loop.in_period_fraction,
         "latency_p50_ms": loop.latency_p50 * 1e3,
         "latency_p99_ms": loop.latency_p99 * 1e3,
         "latency_max_ms": loop.latency_max * 1e3,
