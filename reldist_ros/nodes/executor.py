@@ -38,6 +38,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.task import Future
 from rclpy.utilities import timeout_sec_to_nsec
+from rclpy.waitable import NumberOfEntities
 
 MAX_WAIT_WITH_PENDING_NS = 1_000_000  # [ns] poll this often while a coroutine callback awaits
 
@@ -54,16 +55,9 @@ class _Plan:
         self.node_guards = [g for n in nodes for g in n.guards if _valid(g.handle)]
         self.waitables = [w for n in nodes for w in n.waitables if _valid(w)]
         self.guards = [*self.node_guards, executor._guard, executor._sigint_gc]
-        events = 0
-        extra = [0, 0, 0, 0, 0]  # subscriptions, guards, timers, clients, services of waitables
+        extra = NumberOfEntities()  # what the waitables add to the wait set
         for w in self.waitables:
-            n = w.get_num_entities()
-            events += n.num_events
-            extra[0] += n.num_subscriptions
-            extra[1] += n.num_guard_conditions
-            extra[2] += n.num_timers
-            extra[3] += n.num_clients
-            extra[4] += n.num_services
+            extra += w.get_num_entities()
         self.handles = [
             e.handle
             for group in (self.subscriptions, self.timers, self.services, self.clients, self.guards)
@@ -71,12 +65,12 @@ class _Plan:
         ]
         with executor.context.handle:
             self.wait_set = _rclpy.WaitSet(
-                len(self.subscriptions) + extra[0],
-                len(self.guards) + extra[1],
-                len(self.timers) + extra[2],
-                len(self.clients) + extra[3],
-                len(self.services) + extra[4],
-                events,
+                len(self.subscriptions) + extra.num_subscriptions,
+                len(self.guards) + extra.num_guard_conditions,
+                len(self.timers) + extra.num_timers,
+                len(self.clients) + extra.num_clients,
+                len(self.services) + extra.num_services,
+                extra.num_events,
                 executor.context.handle,
             )
 
@@ -124,7 +118,8 @@ class LeanExecutor(Executor):
         self, future: Future, timeout_sec: float | TimeoutObject | None = None
     ) -> None:
         """One spin that also returns when ``future`` is done."""
-        future.add_done_callback(lambda _: self.wake())
+        # Only wake the wait: a done future changes no entity, so the plan stays.
+        future.add_done_callback(lambda _: Executor.wake(self))
         if not future.done():
             self._spin_once(timeout_sec)
 
