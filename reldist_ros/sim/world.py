@@ -104,9 +104,8 @@ class World:
         self._p.setTimeStep(self.dt)
         self.gravity = np.array(GRAVITY if gravity else (0.0, 0.0, 0.0))  # [m/s^2]
         self._p.setGravity(*self.gravity.tolist())
-        self.robot = self._load_robot(self.urdf, self._p)
         self._q: Any = _Client()  # the query world: obstacles and a kinematic copy of the robot
-        self._query_robot = self._load_robot(self.urdf, self._q)
+        self.robot, self._query_robot = self._load_robot(self.urdf)
         self._mirrored: tuple[int, int] | None = None  # (steps, resets) the copy was posed at
         self._resets = 0
 
@@ -429,6 +428,7 @@ class World:
         """:meth:`clearance` without the bounding-box prefilter: every obstacle is queried (a check)."""
         indices = None if links is None else [self.link_index(n) for n in links]
         self._sync(np.arange(len(self._keys)))
+        self._mirror()
         d = float(max_distance)
         for body in self._bodies.tolist():
             d = min(d, self._distance(int(body), max_distance, indices))
@@ -465,7 +465,7 @@ class World:
         self._stale[stale] = False
 
     def _distance(self, body: int, max_distance: float, links: list[int] | None) -> float:
-        self._mirror()
+        """PyBullet's distance robot <-> ``body`` in the query world (posed by :meth:`_mirror`)."""
         if links is None:
             points = self._q.getClosestPoints(
                 bodyA=self._query_robot, bodyB=body, distance=float(max_distance)
@@ -586,25 +586,27 @@ class World:
             reset(self._query_robot, i, state[0], physicsClientId=cid)
         self._mirrored = now
 
-    def _load_robot(self, urdf: Path, client: Any) -> int:
+    def _load_robot(self, urdf: Path) -> tuple[int, int]:
+        """The robot's body in the physics world and in the query world."""
         text = urdf.read_text()
         # Implicit cylinders: exact distances (the default convex-hull cylinder is 1 mm fatter).
         flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_IMPLICIT_CYLINDER
         rewritten = _absolute_mesh_paths(text, urdf.parent)
-        if rewritten == text:
-            body = client.loadURDF(str(urdf), useFixedBase=True, flags=flags)
-        else:
-            with tempfile.TemporaryDirectory(prefix="reldist_urdf_") as tmp:
-                copy = Path(tmp) / urdf.name
-                copy.write_text(rewritten)
-                body = client.loadURDF(str(copy), useFixedBase=True, flags=flags)
+        with tempfile.TemporaryDirectory(prefix="reldist_urdf_") as tmp:
+            path = urdf
+            if rewritten != text:
+                path = Path(tmp) / urdf.name
+                path.write_text(rewritten)
+            body, query_body = (
+                c.loadURDF(str(path), useFixedBase=True, flags=flags) for c in (self._p, self._q)
+            )
         # PyBullet gives links without <inertial> 1 kg (Baxter has many such frames on its
-        # hands); make them negligible so that they do not load the servos.
+        # hands); make them negligible so that they do not load the servos (physics world only).
         names = _links_without_inertial(text)
-        for i in range(client.getNumJoints(body)):
-            if client.getJointInfo(body, i)[12].decode() in names:
-                client.changeDynamics(body, i, mass=_MASSLESS, localInertiaDiagonal=[1e-7] * 3)
-        return int(body)
+        for i in range(self._p.getNumJoints(body)):
+            if self._p.getJointInfo(body, i)[12].decode() in names:
+                self._p.changeDynamics(body, i, mass=_MASSLESS, localInertiaDiagonal=[1e-7] * 3)
+        return int(body), int(query_body)
 
 
 class _Client:
