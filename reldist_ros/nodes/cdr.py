@@ -48,6 +48,12 @@ def _align(offset: int, n: int) -> int:
     return (offset + n - 1) & ~(n - 1)
 
 
+def _pad(buf: bytearray, origin: int, n: int) -> None:
+    """Append zeros until ``len(buf) - origin`` (an offset in the payload) is a multiple of ``n``."""
+    offset = len(buf) - origin
+    buf += b"\x00" * (_align(offset, n) - offset)
+
+
 def _string(text: str) -> bytes:
     raw = text.encode() + b"\x00"
     return _U32.pack(len(raw)) + raw
@@ -59,15 +65,14 @@ class JointStateCodec:
     def __init__(self, names: Sequence[str], frame_id: str = "") -> None:
         """Commands carry ``names`` (in this order) and ``frame_id``."""
         self.names = tuple(names)
-        # Everything from frame_id to the end of the names, for offset 8 of the payload.
+        # Everything from frame_id to the end of the names: payload offset 8 is body[0].
         body = bytearray(_string(frame_id))
-        body += b"\x00" * (_align(8 + len(body), 4) - 8 - len(body))
+        _pad(body, -8, 4)
         body += _U32.pack(len(self.names))
         for n in self.names:
-            body += b"\x00" * (_align(8 + len(body), 4) - 8 - len(body))
+            _pad(body, -8, 4)
             body += _string(n)
         self._fixed = bytes(body)
-        self._fixed_end = 8 + len(body)  # payload offset after the names
         self._seen_block = b""  # names block (count .. last name) of the last message read
         self._seen_names: tuple[str, ...] = ()
 
@@ -85,12 +90,10 @@ class JointStateCodec:
         out += self._fixed
         for values in (position, velocity, effort):
             v = np.zeros(0) if values is None else np.ascontiguousarray(values, dtype="<f8").reshape(-1)
-            offset = len(out) - 4
-            out += b"\x00" * (_align(offset, 4) - offset)
+            _pad(out, 4, 4)  # the payload starts after the 4-byte encapsulation header
             out += _U32.pack(v.shape[0])
             if v.shape[0]:
-                offset = len(out) - 4
-                out += b"\x00" * (_align(offset, 8) - offset)
+                _pad(out, 4, 8)
                 out += v.tobytes()
         # Ends on a count or a double: a multiple of 4 bytes, so no final padding (readers such
         # as rosbags accept at most 3 bytes of it).
