@@ -408,9 +408,10 @@ class RelativeDistanceSpace:
         # One check for all: a sum is finite only if every term is (and is not ~1e308).
         if not math.isfinite(p.sum() + r.sum() + v.sum() + w.sum()):
             raise InvalidInput(f"target {target!r}: pose and velocity must be finite")
-        rows, offsets = self._target_goals.get(target, (None, None))
-        if rows is None or offsets is None:
-            return
+        bound = self._target_goals.get(target)
+        if bound is None:
+            return  # no goal follows this target
+        rows, offsets = bound
         arms = offsets @ r.T  # (k, 3) rotation @ offset of each goal
         self.world_goals[rows] = p + arms
         self.goal_velocities[rows] = v + np.cross(w, arms)
