@@ -118,14 +118,7 @@ class ObstacleSet:
             )
         if not (np.isfinite(w_safe) and w_safe > 0):
             raise InvalidInput(f"obstacle {key!r}: w_safe must be > 0, got {w_safe}")
-        i = self._slot.get(key)
-        added = i is None
-        if i is None:
-            i = len(self._keys)
-            if i == self._radii.shape[0]:
-                self._grow()
-            self._keys.append(key)
-            self._slot[key] = i
+        i, added = self._claim(key)
         self._centres[i] = c
         self._radii[i] = r
         self._velocities[i] = v
@@ -164,15 +157,8 @@ class ObstacleSet:
         added = 0
         slots = np.empty(n, dtype=np.intp)
         for i, key in enumerate(keys):
-            slot = self._slot.get(key)
-            if slot is None:
-                slot = len(self._keys)
-                if slot == self._radii.shape[0]:
-                    self._grow()
-                self._keys.append(key)
-                self._slot[key] = slot
-                added += 1
-            slots[i] = slot
+            slots[i], new = self._claim(key)
+            added += new
         self._centres[slots] = c
         self._radii[slots] = r
         self._velocities[slots] = v
@@ -220,6 +206,18 @@ class ObstacleSet:
         n = len(self._keys)
         velocities = self._velocities[:n] if self._moving else None
         return self._centres[:n], self._radii[:n], velocities, self._w_safe[:n]
+
+    def _claim(self, key: Hashable) -> tuple[int, bool]:
+        """The slot of ``key``, taking the next free one if it is new (and whether it was)."""
+        slot = self._slot.get(key)
+        if slot is not None:
+            return slot, False
+        slot = len(self._keys)
+        if slot == self._radii.shape[0]:
+            self._grow()
+        self._keys.append(key)
+        self._slot[key] = slot
+        return slot, True
 
     def _grow(self) -> None:
         n = self._radii.shape[0] * 2
