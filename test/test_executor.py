@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import pytest
@@ -75,15 +76,22 @@ class Rig:
         assert self.spin_until(lambda: pub.get_subscription_count() > 0 and sub.get_publisher_count() > 0)
 
 
-@pytest.fixture(params=sorted(EXECUTORS))
-def rig(request: pytest.FixtureRequest, ros_context: rclpy.Context) -> Iterator[Rig]:
-    r = Rig(ros_context, EXECUTORS[request.param](context=ros_context))
+@contextmanager
+def running(context: rclpy.Context, executor_class: type[Executor]) -> Iterator[Rig]:
+    """A rig on a new executor of ``executor_class``; its executor and nodes go afterwards."""
+    r = Rig(context, executor_class(context=context))
     try:
         yield r
     finally:
         r.executor.shutdown()
         for node in r.nodes:
             node.destroy_node()
+
+
+@pytest.fixture(params=sorted(EXECUTORS))
+def rig(request: pytest.FixtureRequest, ros_context: rclpy.Context) -> Iterator[Rig]:
+    with running(ros_context, EXECUTORS[request.param]) as r:
+        yield r
 
 
 # --------------------------------------------------------------------------- subscriptions
@@ -574,13 +582,8 @@ def test_make_executor_is_lean_by_default_and_rclpys_on_request(
 # --------------------------------------------------------------------------- LeanExecutor's plan
 @pytest.fixture
 def lean(ros_context: rclpy.Context) -> Iterator[Rig]:
-    r = Rig(ros_context, LeanExecutor(context=ros_context))
-    try:
+    with running(ros_context, LeanExecutor) as r:
         yield r
-    finally:
-        r.executor.shutdown()
-        for node in r.nodes:
-            node.destroy_node()
 
 
 def test_lean_builds_its_wait_plan_only_when_entities_change(
