@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any
 
 import rclpy
@@ -11,10 +11,15 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.nodes.executor import make_executor
+from reldist_ros.nodes.inputs import INPUT_DEPTH
+
+Offer = Callable[[int, Callable[[], None], Hashable], None]
 
 EXIT_CONFIG_ERROR = 2
 
@@ -95,3 +100,25 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def subscribe_stamped(
+    node: Node,
+    msgtype: Any,
+    topic: str,
+    handler: Callable[[Any], None],
+    stamp_of: Callable[[Any], int],
+    offer: Offer,
+) -> Any:
+    """Subscribe an input topic whose messages go through ``offer(stamp, apply, key)``.
+
+    The subscription is raw: each message is deserialised here, and its bytes are the key by
+    which :class:`~reldist_ros.nodes.inputs.StampedInbox` knows an exact repeat. ``apply``
+    calls ``handler(msg)``; ``stamp_of(msg)`` is its stamp [ns].
+    """
+
+    def on_bytes(data: bytes) -> None:
+        msg = deserialize_message(data, msgtype)
+        offer(stamp_of(msg), lambda: handler(msg), data)
+
+    return node.create_subscription(msgtype, topic, on_bytes, QoSProfile(depth=INPUT_DEPTH), raw=True)

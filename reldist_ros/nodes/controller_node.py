@@ -59,14 +59,18 @@ from reldist_ros.nodes.common import (
     diagnostic_array,
     parameter_value,
     run_node,
+    subscribe_stamped,
 )
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
     ObstacleUpdate,
+    StampedInbox,
     cloud_to_spheres,
+    markers_stamp_ns,
     markers_to_updates,
     pose_to_arrays,
+    stamp_ns,
 )
 
 DEFAULTS: dict[str, Any] = {
@@ -158,13 +162,22 @@ class ControllerNode(Node):
 
         qos = QoSProfile(depth=10)
         self._codec = JointStateCodec(self.model.joint_names)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
+        self._inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
         for t in self.spec.targets:
-            self.create_subscription(
-                PoseStamped, t.topic, lambda msg, name=t.name: self._on_target(name, msg), qos
+            subscribe_stamped(
+                self,
+                PoseStamped,
+                t.topic,
+                lambda msg, name=t.name: self._on_target(name, msg),
+                lambda msg: stamp_ns(msg.header),
+                self._offer,
             )
-        self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
-        self.create_subscription(PointCloud2, "obstacle_cloud", self._on_cloud, QoSProfile(depth=10))
+        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
+        cloud_stamp = lambda msg: stamp_ns(msg.header)  # noqa: E731
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, cloud_stamp, self._offer)
+        # Created last: the executors take ready messages in creation order, so an input that
+        # came with a state is stored before that state's tick.
+        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
         self._cloud_keys: set[Hashable] = set()
         self._cmd_pub = self.create_publisher(
             COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], qos
@@ -202,12 +215,14 @@ class ControllerNode(Node):
                 "the robot driver restarted; starting over from its state"
             )
             self._last_tick_stamp_ns = None
+            self._inbox.flush()
         self._q = q
         self._state_seq += 1
         self._state_stamp_ns = stamp
         self._state_received_ns = self.get_clock().now().nanoseconds
         self._state_rx_perf = time.perf_counter()
         if self._sim_time:
+            self._inbox.release(stamp)  # the inputs meant for this state, before its tick
             last = self._last_tick_stamp_ns
             if last is None or stamp - last >= self._period_ns - 1000:
                 self._tick(from_state=True)
@@ -218,15 +233,28 @@ class ControllerNode(Node):
                 watchdog.timer_period_ns = self._watchdog_ns
             watchdog.reset()  # the states drive the loop: the timer waits 1.5 periods
 
+    def _offer(self, stamp: int, apply: Callable[[], None], key: Hashable = None) -> None:
+        """Apply an input now (wall time), or in sim time at the state of its stamp."""
+        if self._sim_time:
+            self._inbox.offer(stamp, self._state_stamp_ns, apply, key)
+        else:
+            apply()
+
     def _on_target(self, name: str, msg: PoseStamped) -> None:
         try:
             p, rot = pose_to_arrays(msg, self.p["world_frame"], what=f"target {name!r}")
         except InvalidInput as exc:
             self.get_logger().warning(f"{exc}; dropped", throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp = stamp_ns(msg.header)
         t_ns = stamp if stamp > 0 else self.get_clock().now().nanoseconds
-        v, w = target_velocity(self._target_last.get(name), (t_ns, p, rot))
+        last = self._target_last.get(name)
+        if last is not None and stamp > 0 and last[0] == stamp:
+            # The same instant again (a publisher repeating itself while the clock stands
+            # still): keep the velocity the previous pose gave, do not difference to zero.
+            v, w = self._target_velocity[name]
+        else:
+            v, w = target_velocity(last, (t_ns, p, rot))
         self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
         self._target_last[name] = (t_ns, p, rot)
         self._target_velocity[name] = (v, w)

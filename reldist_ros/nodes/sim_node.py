@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,13 +67,22 @@ from visualization_msgs.msg import MarkerArray
 from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
 from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
-from reldist_ros.nodes.common import declare_robot, declare_section, diagnostic_array, run_node
+from reldist_ros.nodes.common import (
+    declare_robot,
+    declare_section,
+    diagnostic_array,
+    run_node,
+    subscribe_stamped,
+)
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
     ObstacleUpdate,
+    StampedInbox,
     cloud_to_spheres,
+    markers_stamp_ns,
     markers_to_updates,
+    stamp_ns,
 )
 from reldist_ros.nodes.loop_stats import LoopStats
 from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
@@ -165,9 +175,14 @@ class SimNode(Node):
         self._status_pub = self.create_publisher(DiagnosticArray, "sim/status", qos)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
         self._codec = JointStateCodec(self.spec.joints)
+        # Lock-step: obstacles wait for the sim time of their stamp (clearance is measured
+        # against the scene of each state's instant, whenever the message arrived). Commands
+        # are subscribed last: obstacles that came with a command are stored before it.
+        self._inbox = StampedInbox()
+        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
+        cloud_stamp = lambda msg: stamp_ns(msg.header)  # noqa: E731
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, cloud_stamp, self._offer)
         self.create_subscription(JointState, "joint_commands", self._on_command, qos, raw=True)
-        self.create_subscription(MarkerArray, "obstacles", self._on_obstacles, QoSProfile(depth=100))
-        self.create_subscription(PointCloud2, "obstacle_cloud", self._on_cloud, QoSProfile(depth=10))
         self._cloud_keys: set[Any] = set()
         if float(self.p["status_rate"]) > 0:
             self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status, clock=self._wall)
@@ -254,6 +269,12 @@ class SimNode(Node):
         self.stats["applied"] += 1
         self._advance(Command(q, dq, self.world.steps + self.period_steps))
 
+    def _offer(self, stamp: int, apply: Callable[[], None], key: Hashable = None) -> None:
+        if self.lockstep:
+            self._inbox.offer(stamp, self.sim_time_ns, apply, key)
+        else:
+            apply()
+
     def _on_obstacles(self, msg: MarkerArray) -> None:
         updates, errors = markers_to_updates(msg, str(self.p["world_frame"]))
         for e in errors[:3]:
@@ -325,6 +346,7 @@ class SimNode(Node):
         """Run one control period under ``command``, then publish the new state."""
         self._command = command
         self._step_physics(self.period_steps)
+        self._inbox.release(self.sim_time_ns)  # the obstacles of the new instant
         self._publish_state()
         self._published_wall = self._republished_wall = time.monotonic()
 
