@@ -470,8 +470,16 @@ class Playback:
         assert self.start_ns is not None
         return self.start_ns + (self.messages[i].t_ns - self.t0)
 
-    def due(self, now_ns: int) -> list[RawMessage]:
-        """The messages due at ``now_ns`` that were not handed out yet, in order."""
+    def due(self, now_ns: int, lead_ns: int = 0) -> list[RawMessage]:
+        """The messages due by ``now_ns + lead_ns`` not handed out yet, in order.
+
+        The schedule is anchored at the first ``now_ns`` (:meth:`start`), not at ``now_ns +
+        lead_ns``: with a lead, each message comes that much before its time.
+        """
+        return [m for _, m in self.due_timed(now_ns, lead_ns)]
+
+    def due_timed(self, now_ns: int, lead_ns: int = 0) -> list[tuple[int, RawMessage]]:
+        """As :meth:`due`, each message with the clock time [ns] it is due at."""
         if self.start_ns is None:
             self.start(now_ns)
         assert self.start_ns is not None and self._last_now is not None
@@ -479,7 +487,7 @@ class Playback:
         if now_ns < self._last_now:  # clock jumped back: keep the remaining relative timing
             self.start_ns -= self._last_now - now_ns
         self._last_now = now_ns
-        out: list[RawMessage] = []
+        out: list[tuple[int, RawMessage]] = []
         while not self.done:
             if self.index >= len(self.messages):  # loop: next pass
                 self.index = 0
@@ -488,9 +496,10 @@ class Playback:
                 if self.start_ns + self.period_ns < now_ns:  # far behind: do not burst
                     self.start_ns = now_ns
                 continue
-            if self.due_time(self.index) > now_ns:
+            at = self.due_time(self.index)
+            if at > now_ns + lead_ns:
                 break
-            out.append(self.messages[self.index])
+            out.append((at, self.messages[self.index]))
             self.index += 1
         return out
 

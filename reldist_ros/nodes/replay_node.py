@@ -12,18 +12,27 @@ Parameters:
     ``loop`` (bool, default false): start over after the last message.
     ``time_origin`` (``first_message`` default, as ``ros2 bag play``; ``zero``: a bag recorded on
     sim time from 0 stays on its own time line, so its header stamps match the replay clock).
+    ``lead`` (double, default 0 s): publish each message this long before it is due. With
+    ``time_origin: zero`` in lock-step sim time this makes a replay deterministic: the
+    controller and the sim hold an input until the state of its header stamp
+    (:class:`~reldist_ros.nodes.inputs.StampedInbox`, at most 2 s ahead), so it takes effect
+    at exactly its instant provided it arrived before, which a lead of a few hundred
+    control periods ensures whatever the scheduling. Each publisher's queue is made deep
+    enough for the burst of the first ``lead`` seconds.
 
-Message ``i`` is published as soon as the node clock reaches ``start + (t_i - t_0)``, where
-``t`` is the log time stored in the bag and ``start`` the first clock reading (with sim time:
-the first one after a ``/clock`` message has arrived, which may be 0: a lock-step simulator
-stands at 0 until the controller answers, and the controller waits for these messages).
-Messages are never early; they are late by at most one check period (1 / ``rate``) of the
-steady clock. Publishers have the bag's message type and the reliability and durability the
-recorded publishers offered (default: reliable, volatile); the CDR bytes are published
-unchanged (``Publisher.publish(bytes)``). Playback starts once every topic has a subscriber
-(or after 5 s), and while the clock stands still (a lock-step simulator waiting for the
-controller's first answer) the latest message of each topic is published again every 0.2 s
-of wall time, as the live scenario node does, so that a late-matched subscriber gets it.
+Message ``i`` is published as soon as the node clock reaches ``start + (t_i - t_0) - lead``,
+where ``t`` is the log time stored in the bag and ``start`` the first clock reading (with sim
+time: the first one after a ``/clock`` message has arrived, which may be 0: a lock-step
+simulator stands at 0 until the controller answers, and the controller waits for these
+messages). Without a lead, messages are never early; they are late by at most one check period
+(1 / ``rate``) of the steady clock. Publishers have the bag's message type and the reliability
+and durability the recorded publishers offered (default: reliable, volatile); the CDR bytes are
+published unchanged (``Publisher.publish(bytes)``). Playback starts once every topic has a
+subscriber (or after 5 s), and while the clock stands still (a lock-step simulator waiting for
+the controller's first answer) the latest due message of each topic, and every message sent
+ahead of its time, is published again every 0.2 s of wall time, as the live scenario node
+does, so that a late-matched subscriber gets them. The run ends when the clock reaches the
+last message's time (with a lead, that is after the last message went out).
 
 Without ``loop`` the node waits (up to 1 s) until the last messages are acknowledged, then
 exits by itself with code 0. :func:`replay` does the same in-process, for tests and tools.
@@ -32,6 +41,7 @@ exits by itself with code 0. :func:`replay` does the same in-process, for tests 
 from __future__ import annotations
 
 import sys
+from collections import deque
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -51,27 +61,29 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from reldist_ros.bag.reader import Playback, bag_qos, load_playback
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.nodes.executor import make_executor
+from reldist_ros.nodes.inputs import HOLD_MAX_AHEAD_NS
 from reldist_ros.nodes.record_node import import_message_class
 
 DEFAULT_RATE = 100.0  # [Hz] check timer
 MIN_DEPTH = 10  # [messages] keep-last depth of the replay publishers
 ACK_TIMEOUT = 1.0  # [s] wait for reliable subscribers to acknowledge the last messages
 REPUBLISH_NS = 200_000_000  # [ns steady] re-publish the latest inputs while the clock stands still
+MAX_LEAD = HOLD_MAX_AHEAD_NS * 1e-9  # [s] the subscribers' StampedInbox holds no further ahead
 SUBSCRIBER_WAIT_NS = 5_000_000_000  # [ns steady] wait this long at most for every topic's subscriber
 
 
-def to_rclpy_qos(offered: Sequence[Qos]) -> QoSProfile:
+def to_rclpy_qos(offered: Sequence[Qos], min_depth: int = MIN_DEPTH) -> QoSProfile:
     """A publisher QoS like the recorded publishers' (first profile; default reliable, volatile)."""
     reliability = ReliabilityPolicy.RELIABLE
     durability = DurabilityPolicy.VOLATILE
-    depth = MIN_DEPTH
+    depth = min_depth
     if offered:
         first = offered[0]
         if first.reliability == QosReliability.BEST_EFFORT:
             reliability = ReliabilityPolicy.BEST_EFFORT
         if first.durability == QosDurability.TRANSIENT_LOCAL:
             durability = DurabilityPolicy.TRANSIENT_LOCAL
-        depth = max(MIN_DEPTH, int(first.depth))
+        depth = max(min_depth, int(first.depth))
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability, durability=durability
     )
@@ -96,6 +108,7 @@ class ReplayNode(Node):
             self.declare_parameter("rate", DEFAULT_RATE)
             self.declare_parameter("loop", False)
             self.declare_parameter("time_origin", "first_message")
+            self.declare_parameter("lead", 0.0)
         except ParameterException as err:
             raise ReldistError(f"invalid parameter: {err}") from None
 
@@ -110,6 +123,10 @@ class ReplayNode(Node):
         if not rate > 0.0:
             raise ReldistError(f"parameter 'rate' must be > 0 [Hz], got {rate!r}")
         self.loop = bool(self.get_parameter("loop").value)
+        lead = float(self.get_parameter("lead").value)
+        if not 0.0 <= lead <= MAX_LEAD:
+            raise ReldistError(f"parameter 'lead' must be in [0, {MAX_LEAD:g}] s, got {lead!r}")
+        self.lead_ns = round(lead * 1e9)
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
 
         self.bag_path = Path(bag)
@@ -121,15 +138,22 @@ class ReplayNode(Node):
         )
         offered = bag_qos(self.bag_path)
         self._publishers_by_topic: dict[str, Any] = {}
+        burst: dict[str, int] = {}  # topic -> messages published at once at the start (lead)
+        for m in self.playback.messages:
+            if m.t_ns - self.playback.t0 <= 2 * self.lead_ns:
+                burst[m.topic] = burst.get(m.topic, 0) + 1
         for topic, msgtype in sorted({(m.topic, m.msgtype) for m in self.playback.messages}):
             self._publishers_by_topic[topic] = self.create_publisher(
-                import_message_class(msgtype), topic, to_rclpy_qos(offered.get(topic, []))
+                import_message_class(msgtype),
+                topic,
+                to_rclpy_qos(offered.get(topic, []), min_depth=MIN_DEPTH + burst.get(topic, 0)),
             )
         self._clock_seen = not self.use_sim_time
         if self.use_sim_time:
             self.create_subscription(ClockMsg, "/clock", self._on_clock, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._latest: dict[str, bytes] = {}  # topic -> last published message
+        self._latest: dict[str, bytes] = {}  # topic -> last message published and due
+        self._early: deque[tuple[int, str, bytes]] = deque()  # (due, topic, data) sent ahead
         self._last_now_ns: int | None = None
         self._last_publish_wall = 0
         self._wait_start: int | None = None
@@ -164,21 +188,29 @@ class ReplayNode(Node):
             return
         now_ns = self.get_clock().now().nanoseconds
         wall = self._steady.now().nanoseconds
-        for msg in self.playback.due(now_ns):
+        for due_ns, msg in self.playback.due_timed(now_ns, self.lead_ns):
             self._publishers_by_topic[msg.topic].publish(msg.data)
-            self._latest[msg.topic] = msg.data
+            self._early.append((due_ns, msg.topic, msg.data))
             self.published += 1
             self._last_publish_wall = wall
+        while self._early and self._early[0][0] <= now_ns:
+            _, topic, data = self._early.popleft()
+            self._latest[topic] = data
         if now_ns != self._last_now_ns:
             self._last_now_ns = now_ns
             self._last_publish_wall = wall
         elif wall - self._last_publish_wall > REPUBLISH_NS and self._latest:
             # The clock stands still (a lock-step simulator waiting for the controller): say
-            # the latest input again, as the live publisher does, in case it was missed.
+            # the latest input due again, as the live publisher does, and what went out ahead
+            # of time, in case a subscriber joined since (its inbox skips exact repeats).
             for topic, data in self._latest.items():
                 self._publishers_by_topic[topic].publish(data)
+            for _, topic, data in self._early:
+                self._publishers_by_topic[topic].publish(data)
             self._last_publish_wall = wall
-        if self.playback.done:
+        if self.playback.done and now_ns >= self.playback.due_time(len(self.playback.messages) - 1):
+            # With a lead, the last messages went out early: stay (and say the latest inputs
+            # again if the clock stalls) until the clock reaches them, as without a lead.
             self.done = True
             self._timer.cancel()
             for publisher in self._publishers_by_topic.values():
@@ -205,6 +237,7 @@ def replay(
     loop: bool = False,
     rate: float = DEFAULT_RATE,
     use_sim_time: bool = True,
+    lead: float = 0.0,
     namespace: str = "",
     context: Context | None = None,
     timeout_sec: float | None = None,
@@ -223,6 +256,7 @@ def replay(
         Parameter("loop", Parameter.Type.BOOL, loop),
         Parameter("rate", Parameter.Type.DOUBLE, float(rate)),
         Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time),
+        Parameter("lead", Parameter.Type.DOUBLE, float(lead)),
     ]
     if topics:
         overrides.append(Parameter("topics", Parameter.Type.STRING_ARRAY, list(topics)))

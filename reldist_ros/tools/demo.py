@@ -35,6 +35,7 @@ from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
 SIM_DEFAULTS = {"lockstep_timeout": 5.0}
+REPLAY_LEAD = 0.5  # [s sim] the replay publishes this early; at lock-step speed 0.1-0.3 s of wall
 
 
 def input_topics(robot: str) -> tuple[str, ...]:
@@ -118,7 +119,10 @@ def run_system(
         if scenario is not None:
             start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
         else:
-            start("input", "replay", {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"})
+            params = {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"}
+            if sim_time:  # lock-step: inputs arrive early and act at their stamps (deterministic)
+                params["lead"] = REPLAY_LEAD
+            start("input", "replay", params)
         # The targets must be in the bag from their first message (obstacles come at 50 Hz).
         targets = {t.topic for t in load_robot(robot).targets}
         recorded = [t for t in topics if t.lstrip("/") in targets]
