@@ -2,8 +2,9 @@
 
 A run is a bag recorded from the controller and the simulator (topics relative to one
 namespace: ``joint_states``, ``joint_commands``, ``target``, ``obstacles``, ``sim/clearance``).
-For each bag, over the ``joint_states`` samples after ``--settle`` seconds (the approach
-from home is skipped):
+For each bag, over the ``joint_states`` samples from ``--settle`` seconds (the approach from
+home is skipped) to the end of the input, the last target or obstacle message (what a
+recording holds after it depends only on how fast the system was stopped):
 
 * **tip error** [mm]: ``|FK(p_tip) - v_tip|``, p_tip the point of the robot file's
   ``report.tip_goal`` and v_tip its goal vertex: ``target_position + R(target) @ offset``
@@ -14,7 +15,7 @@ from home is skipped):
 * **orientation offset** [deg]: the angle between the tool axis ``FK(p_tip) - FK(p_axis)``
   and the desired axis ``v_tip - v_axis`` (``report.axis_goal``; Sec. IV-A's pen axis);
 
-and over the whole run:
+and over the whole run up to the end of the input:
 
 * **min clearance** [mm] of ``sim/clearance`` (PyBullet's robot-obstacle distance) and the
   number of its samples below zero (collision samples);
@@ -22,7 +23,9 @@ and over the whole run:
   (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp.
 
 Means and standard deviations are over samples (population sd, ddof = 0). Times are header
-stamps where a topic has them (all non-zero), else log times; both are sim time.
+stamps where a topic has them (all non-zero, or any on a run recorded with ``/clock``, whose
+sim time starts at 0), else log times; markers: each message's latest stamp, else its log
+time.
 
 Plots (PNG, Agg): tip error and orientation offset over time (Fig. 8a/b, 10a/b; one line per
 bag), clearance over time, and a snapshot of the scene at the closest approach rendered by
@@ -68,6 +71,7 @@ JOINT_STATES = "joint_states"
 JOINT_COMMANDS = "joint_commands"
 OBSTACLES = "obstacles"
 CLEARANCE = "sim/clearance"
+CLOCK = "/clock"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
 _MARKER_SPHERE = 2
@@ -191,6 +195,7 @@ class Run:
     series: RunSeries
     targets: dict[str, PoseTrack] = field(default_factory=dict)
     obstacles: ObstacleTrack = field(default_factory=lambda: ObstacleTrack(()))
+    input_end: float = math.inf  # [s] the last target or obstacle message (inf: none)
 
     @property
     def name(self) -> str:
@@ -207,11 +212,15 @@ def _stamp_ns(msg: Any) -> int:
     return int(s.sec) * 1_000_000_000 + int(s.nanosec)
 
 
-def _times_ns(msgs: Sequence[tuple[int, Any]]) -> npt.NDArray[np.int64]:
-    """Header stamps when every message has a non-zero one, else log times [ns]."""
+def _times_ns(msgs: Sequence[tuple[int, Any]], sim_time: bool = False) -> npt.NDArray[np.int64]:
+    """Header stamps [ns] when every message has a non-zero one, else log times.
+
+    On ``sim_time`` a zero stamp is real (sim time starts at 0): stamps whenever all
+    messages have a header.
+    """
     if msgs and all(hasattr(m, "header") for _, m in msgs):
         stamps = [_stamp_ns(m) for _, m in msgs]
-        if all(s > 0 for s in stamps):
+        if sim_time or all(s > 0 for s in stamps):
             return np.array(stamps, dtype=np.int64)
     return np.array([t for t, _ in msgs], dtype=np.int64)
 
@@ -285,11 +294,13 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
         BagError: The bag cannot be read.
     """
     from reldist_ros.bag.reader import bag_topics, read_messages
+    from reldist_ros.nodes.inputs import markers_stamp_ns
 
     path = Path(bag)
     if not path.exists():
         raise ReportError(f"bag not found: {str(path)!r}")
     topics = bag_topics(path)
+    sim_time = CLOCK in topics  # a recording on sim time: stamps start at 0
     js_topic = _joint_state_topic(topics, path)
     prefix = js_topic[: -len(JOINT_STATES)]
 
@@ -299,7 +310,7 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     spec = identify_robot(states[0][1].name, robot)
 
     # q (N, nv) in command order, sorted by stamp; messages lacking a joint are skipped.
-    stamps = _times_ns(states)
+    stamps = _times_ns(states, sim_time)
     qs, ts = [], []
     index_cache: dict[tuple[str, ...], list[int] | None] = {}
     for (_, m), stamp in zip(states, stamps, strict=True):
@@ -324,7 +335,7 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     # Targets of every goal, by target name.
     targets: dict[str, PoseTrack] = {}
     for name in sorted({g.target for g in spec.goals if g.target is not None}):
-        targets[name] = _pose_track(spec, name, topics, prefix, path, rel)
+        targets[name] = _pose_track(spec, name, topics, prefix, path, rel, sim_time)
 
     clearance_t, clearance_mm = np.zeros(0), np.zeros(0)
     clearance_topic = _relative(topics, prefix, CLEARANCE)
@@ -338,26 +349,37 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     command_topic = _relative(topics, prefix, JOINT_COMMANDS)
     if command_topic is not None:
         commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
-        command_t = np.sort(rel(_times_ns(commands))) if commands else np.zeros(0)
+        command_t = np.sort(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
 
     obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", 0.0) or 0.0))
     obstacle_topic = _relative(topics, prefix, OBSTACLES)
     if obstacle_topic is not None:
+        # At the markers' stamp (a replay with a lead sends them early), else the log time.
         events = [
             e
             for _, _, t, m in read_messages(path, [obstacle_topic])
-            for e in _marker_events(m, float(rel(t)))
+            for e in _marker_events(m, float(rel(markers_stamp_ns(m) or t)))
         ]
+        events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
         obstacles = ObstacleTrack(tuple(events), obstacles.timeout)
+    input_times = [track.t[-1] for track in targets.values() if track.t.size]
+    input_times += [obstacles.events[-1].t] if obstacles.events else []
 
     t = rel(t_ns)
     tip_error_mm, orientation_deg = _errors(spec, q, t, targets)
     series = RunSeries(t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
-    return Run(path, spec, t0, q, series, targets, obstacles)
+    input_end = float(max(input_times)) if input_times else math.inf
+    return Run(path, spec, t0, q, series, targets, obstacles, input_end)
 
 
 def _pose_track(
-    spec: RobotSpec, name: str, topics: dict[str, str], prefix: str, path: Path, rel: Any
+    spec: RobotSpec,
+    name: str,
+    topics: dict[str, str],
+    prefix: str,
+    path: Path,
+    rel: Any,
+    sim_time: bool = False,
 ) -> PoseTrack:
     from reldist_ros.bag.reader import read_messages
     from reldist_ros.nodes.inputs import quaternion_to_matrix
@@ -368,7 +390,7 @@ def _pose_track(
     topic = _relative(topics, prefix, target.topic)
     poses = [(t, m) for _, _, t, m in read_messages(path, [topic])] if topic is not None else []
     keep = []
-    for t_ns, m in zip(_times_ns(poses), [m for _, m in poses], strict=True):
+    for t_ns, m in zip(_times_ns(poses, sim_time), [m for _, m in poses], strict=True):
         o = m.pose.orientation
         quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
         p = m.pose.position
@@ -462,14 +484,16 @@ def _finite_or_none(x: float) -> float | None:
 def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
     """The metrics of a run (see the module docstring); NaN/inf are given as None."""
     s = run.series
-    after = s.t >= settle
+    end = run.input_end
+    after = (s.t >= settle) & (s.t <= end)
     tip = s.tip_error_mm[after]
     ori = s.orientation_deg[after]
     ori = ori[np.isfinite(ori)]
-    clearance = s.clearance_mm[~np.isnan(s.clearance_mm)]
+    clearance = s.clearance_mm[~np.isnan(s.clearance_mm) & (s.clearance_t <= end)]
     min_clearance = float(np.min(clearance)) if clearance.size else math.inf
-    n_cmd = len(s.command_t)
-    span = float(s.command_t[-1] - s.command_t[0]) if n_cmd >= 2 else 0.0
+    command_t = s.command_t[s.command_t <= end]
+    n_cmd = len(command_t)
+    span = float(command_t[-1] - command_t[0]) if n_cmd >= 2 else 0.0
     rate: float | None = (n_cmd - 1) / span if span > 0 else (0.0 if n_cmd == 0 else None)
     out: dict[str, Any] = {
         "bag": str(run.bag),
