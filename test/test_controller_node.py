@@ -400,3 +400,61 @@ def test_a_params_file_overrides_the_robot_file(ros_context: rclpy.Context, tmp_
         assert node.get_parameter("w_safe").value == node.spec.controller["w_safe"]  # untouched: the YAML's
     finally:
         node.destroy_node()
+
+
+def stamped(msg, ns: int):
+    """``msg`` with every header stamped ``ns`` (a PoseStamped, or a MarkerArray's markers)."""
+    for m in getattr(msg, "markers", [msg]):
+        m.header.stamp = stamp(ns)
+    return msg
+
+
+def test_in_sim_time_an_input_acts_at_the_state_of_its_stamp(rig: Rig) -> None:
+    """Early inputs wait in the inbox, so arrival order does not change what the node does."""
+    from rclpy.serialization import serialize_message
+
+    a, b = np.array([0.55, 0.05, 0.25]), np.array([0.50, 0.10, 0.30])
+    rig.target(tuple(a))  # unstamped: at once
+    rig.step()
+    tip = rig.node.space.goal_index("tip")
+    goal_a = rig.node.space.world_goals[tip].copy()
+    ahead = rig.t_ns + 3 * PERIOD_NS
+    data = serialize_message(stamped(pose(tuple(b)), ahead))
+    rig.target_pub.publish(data)
+    rig.target_pub.publish(data)  # the same bytes again: a replay repeating itself
+    rig.spin(10)
+    assert rig.node._inbox.repeats == 1 and len(rig.node._inbox) == 1
+    for _ in range(2):
+        rig.step()
+        np.testing.assert_array_equal(rig.node.space.world_goals[tip], goal_a)
+    rig.step()
+    assert rig.t_ns == ahead
+    moved = rig.node.space.world_goals[tip] - goal_a
+    assert np.linalg.norm(moved) == pytest.approx(np.linalg.norm(b - a))
+
+    key = ("person", 1)
+    due = rig.t_ns + 2 * PERIOD_NS
+    rig.obstacles(stamped(sphere(key, (1.5, 0.0, 0.5), 0.2), due))
+    assert key not in rig.node.space.obstacles
+    rig.step()
+    assert key not in rig.node.space.obstacles
+    rig.step()
+    assert key in rig.node.space.obstacles
+
+
+def test_a_repeated_target_keeps_its_velocity(rig: Rig) -> None:
+    from rclpy.serialization import serialize_message
+
+    rig.step()
+    t1 = rig.t_ns
+    rig.target_pub.publish(stamped(pose((0.55, 0.05, 0.25)), t1))
+    rig.spin(5)
+    rig.step()
+    data = serialize_message(stamped(pose((0.55, 0.0505, 0.25)), rig.t_ns))  # 0.5 mm in y
+    rig.target_pub.publish(data)
+    rig.spin(5)
+    v = rig.node._target_velocity["target"][0].copy()
+    np.testing.assert_allclose(v, [0.0, 0.25, 0.0], atol=1e-9)  # in 2 ms: 0.25 m/s
+    rig.target_pub.publish(data)  # the same instant again, after it was applied
+    rig.spin(5)
+    np.testing.assert_array_equal(rig.node._target_velocity["target"][0], v)

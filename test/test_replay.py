@@ -198,6 +198,19 @@ def test_playback_loops_and_follows_a_clock_reset() -> None:
     assert reset.done
 
 
+def test_playback_with_a_lead_hands_messages_out_that_much_early() -> None:
+    playback = Playback([raw(T0_NS + d) for d in (0, 100, 200, 300)])
+    lead = 150
+    got = [
+        (at, m.t_ns - T0_NS, now) for now in range(1000, 1400, 25) for at, m in playback.due_timed(now, lead)
+    ]
+    # Anchored at the first clock reading (1000), not at 1000 + lead; each out `lead` early.
+    assert [(at, d) for at, d, _ in got] == [(1000, 0), (1100, 100), (1200, 200), (1300, 300)]
+    for at, _, now in got:
+        assert at - lead <= now < max(at - lead, 1000) + 25
+    assert playback.done
+
+
 def test_load_playback_selects_input_topics(target_bag: Path) -> None:
     playback = load_playback(target_bag)
     assert {m.topic for m in playback.messages} == {"target"}
@@ -236,6 +249,52 @@ def test_replay_node_follows_a_stepped_clock(ctx: Any, target_bag: Path) -> None
         driver.spin(0.2)
         assert replay.published == N_TARGETS
         check_received(driver.received)
+    finally:
+        driver.executor.remove_node(replay)
+        replay.destroy_node()
+        driver.close()
+
+
+@pytest.mark.timeout(40)
+def test_replay_node_with_a_lead_publishes_early_repeats_while_still_and_ends_on_time(
+    ctx: Any, target_bag: Path
+) -> None:
+    from rclpy.parameter import Parameter
+
+    from reldist_ros.nodes.replay_node import ReplayNode
+
+    lead_ns = 250_000_000  # 2.5 target periods
+    replay = ReplayNode(
+        context=ctx,
+        namespace="/lead",
+        parameter_overrides=[
+            Parameter("bag", value=str(target_bag)),
+            Parameter("lead", value=lead_ns * 1e-9),
+        ],
+    )
+    driver = ClockDriver(ctx, "/lead/target")
+    driver.executor.add_node(replay)
+    try:
+        publisher = replay.topic_publishers["target"]
+        wait_until(lambda: publisher.get_subscription_count() > 0, 15, "target matched", driver.spin)
+        wait_until(lambda: driver.clock_pub.get_subscription_count() > 0, 15, "/clock matched", driver.spin)
+        driver.publish_clock(CLOCK_START_NS)
+        wait_until(lambda: len(driver.received) >= 3, 10, "the first targets", driver.spin)
+        driver.spin(0.5)  # the clock stands still > 0.2 s: the early ones are said again
+        standing = [i for i, _ in driver.received]
+        assert set(standing) == {0, 1, 2} and len(standing) > 3, standing
+        driver.received.clear()
+        last_due = scheduled_ns(N_TARGETS - 1, CLOCK_START_NS)
+        driver.step_until(lambda: replay.done, limit_ns=10_000_000_000)
+        driver.spin(0.2)
+        assert driver.now_ns >= last_due  # it ends when the clock reaches the last message
+        firsts = {}
+        for i, clock_ns in driver.received:
+            firsts.setdefault(i, clock_ns)
+        assert sorted(firsts) == list(range(3, N_TARGETS))
+        for i, clock_ns in firsts.items():
+            due = scheduled_ns(i, CLOCK_START_NS)
+            assert due - lead_ns <= clock_ns < due - lead_ns + CLOCK_STEP_NS, (i, clock_ns)
     finally:
         driver.executor.remove_node(replay)
         replay.destroy_node()

@@ -423,3 +423,31 @@ def test_baxter_is_identified_and_its_attached_goals_are_met_at_home(tmp_path: P
     assert m["robot"] == "baxter"
     assert m["tip_error_mm_mean"] < 1.0  # the robot file: every goal is met at home
     assert m["orientation_deg_mean"] < 1.0
+
+
+def test_sim_time_run_counts_stamp_zero_and_ends_with_its_input(tmp_path: Path) -> None:
+    """On sim time (a /clock topic) stamps start at 0; the metrics stop at the last input."""
+    clock = message_class("rosgraph_msgs/msg/Clock")
+    msgs: list[tuple[str, Any, int]] = []
+    input_end_ns = 1_500_000_000
+    for i in range(201):  # 0 ... 2 s at 100 Hz; the arm keeps moving after the input ended
+        ns = i * JS_PERIOD_NS
+        q = trajectory(i)
+        msgs.append(("/clock", clock(clock=_t(ns)), ns))
+        msgs.append(("/joint_states", joint_state(ns, q), ns + 1000))  # logged a little late
+        if ns <= input_end_ns:
+            p, rot = tip_pose(q)
+            msgs.append(("/target", pose_stamped(ns, p, rot), max(0, ns - 400_000_000)))  # sent early
+    for k in range(1001):
+        ns = k * 2_000_000
+        msgs.append(("/joint_commands", joint_state(ns, HOME), ns + 3_000_000))
+    bag = tmp_path / "sim_time"
+    write_bag(bag, msgs)
+    run = read_run(bag)
+    assert run.input_end == pytest.approx(1.5)
+    assert run.series.t[0] == 0.0 and run.t0_ns == 0  # the stamp-0 state is at 0, not its log time
+    m = report.summarise(run, settle=1.0)
+    assert m["samples"] == 51  # 1.00 ... 1.50 s
+    assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tail after 1.5 s is left out
+    assert m["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)  # from the stamps, 0 included
+    assert analyse(bag, settle=1.0)["duration_s"] == pytest.approx(2.0)

@@ -302,6 +302,25 @@ def test_obstacles_expire_on_sim_time(make_rig) -> None:
     assert rig.sim.world.obstacle_keys == ()
 
 
+def test_lockstep_obstacles_act_at_the_sim_time_of_their_stamp(make_rig) -> None:
+    """Clearance is of the scene at each state's instant, however early the marker came."""
+    rig = make_rig("lwr", lockstep=True, obstacle_timeout=0.0)
+    home = np.asarray(rig.sim.spec.home)
+    now = rig.answer(home)
+    elbow = rig.sim.world.link_pose("lwr_link_4")[0]
+    due = now + 2 * PERIOD_NS
+    marker = sphere("human", 1, elbow + (0.0, 0.3, 0.0), 0.2)
+    marker.header.stamp.sec, marker.header.stamp.nanosec = divmod(due, 1_000_000_000)
+    rig.obstacles.publish(MarkerArray(markers=[marker]))
+    assert rig.spin_until(lambda: len(rig.sim._inbox) == 1)
+    assert rig.sim.world.obstacle_keys == ()
+    assert rig.answer(home) == due - PERIOD_NS
+    assert rig.sim.world.obstacle_keys == () and rig.clearances[-1] == 1.0
+    assert rig.answer(home) == due
+    assert rig.sim.world.obstacle_keys == (("human", 1),)
+    assert 0.1 < rig.clearances[-1] < 0.2  # the state stamped `due` already sees it
+
+
 def test_realtime_mode_follows_commands_and_holds(make_rig) -> None:
     rig = make_rig("lwr", lockstep=False, publish_rate=100.0, command_timeout=0.1)
     home = np.asarray(rig.sim.spec.home)

@@ -43,10 +43,11 @@ TIP_MEAN_MM = {
     "baxter_s2_cup_side": 5.0,
     "baxter_s3_moving_cup": None,
 }
-# |live - replayed| allowed. Lock-step fixes the loop, but an input can still reach the
-# controller one period earlier or later than live, and the arm's dodge of the person (S4) is
-# sensitive to that: over five pairs the mean tip error (about 0.8 mm) differed by 0.07-0.36 mm
-# and the closest approach (about 213 mm) by under 1 mm.
+# |live - replayed| allowed. A replay (with its lead) applies each input at the state of its
+# stamp; live, the scenario node's input for t usually comes just after the state t, so it acts
+# one period later, and the arm's dodge of the person (S4) is sensitive to that: over five pairs
+# the mean tip error (about 0.8 mm) differed by 0.07-0.36 mm and the closest approach (about
+# 213 mm) by under 1 mm.
 LIVE_VS_REPLAY_TIP_MM = 0.6
 LIVE_VS_REPLAY_CLEARANCE_MM = 10.0
 
@@ -132,6 +133,36 @@ def test_baxter_keeps_the_bottle_tip_above_the_moving_cup(tmp_root: Path) -> Non
     metrics, _ = replayed("baxter_s3_moving_cup", tmp_root)
     print(f"baxter_s3_moving_cup: bottle tip {metrics['tip_error_mm_mean']:.2f} mm mean")
     assert metrics["tip_error_mm_mean"] < 5.0
+
+
+def commands_by_stamp(bag: Path) -> dict[int, tuple[float, ...]]:
+    """Stamp [ns] -> positions + velocities of every recorded joint command."""
+    from reldist_ros.bag.reader import read_messages
+
+    return {
+        m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec: (*m.position, *m.velocity)
+        for *_, m in read_messages(bag, ["/joint_commands"])
+    }
+
+
+def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
+    """The same bag replayed again gives the very same commands and metrics, bit for bit.
+
+    The scenario is the most sensitive one (a person pushing against Baxter's cup arm): before
+    inputs were applied at their stamps, its mean bottle-tip error ranged 2-5.7 mm over runs.
+    """
+    name = "baxter_s2_cup_side"
+    first, _ = replayed(name, tmp_root)
+    out = tmp_root / f"{name}_again"
+    run = run_system(ROBOT[name], out, replay=share_dir() / "bags" / name, timeout=300.0)
+    assert run.ok, outputs(run)
+    again = report.summarise(report.read_run(out), settle=1.0)
+    for key in ("samples", "tip_error_mm_mean", "tip_error_mm_sd", "min_clearance_mm", "control_rate_hz"):
+        assert again[key] == first[key], key
+    a, b = commands_by_stamp(Path(first["bag"])), commands_by_stamp(out)
+    common = sorted(set(a) & set(b))
+    assert len(common) > 4000  # the whole run (the recordings differ only in where they stop)
+    assert [a[t] for t in common] == [b[t] for t in common]
 
 
 def test_a_live_run_replays_to_the_same_metrics(tmp_root: Path) -> None:
