@@ -207,3 +207,126 @@ def test_a_big_far_scene_keeps_only_its_active_edges(planar: RobotModel) -> None
             np.hstack([want[k][:2], want[k][2], want[k][3]]),
             atol=1e-12,
         )
+
+
+def per_key_cloud(space: RelativeDistanceSpace, present: set, index: np.ndarray, centres, radii, v) -> set:
+    """The per-key path of a cloud message: remove the spheres that left, upsert the rest."""
+    keys = [("cloud", int(i)) for i in index]
+    for key in present - set(keys):
+        space.remove_obstacle(key)
+    space.obstacles.upsert_many(keys, centres, radii, space.w_safe, v)
+    return set(keys)
+
+
+def obstacle_table(obstacles: ObstacleSet) -> dict:
+    keys = obstacles.keys
+    assert len(keys) == len(set(keys)) == len(obstacles)
+    c, r, v, w = obstacles.arrays()
+    for slot, key in enumerate(keys):  # every key finds its own slot
+        assert key in obstacles and obstacles.get(key).centre == tuple(c[slot])
+    vv = np.zeros_like(c) if v is None else v
+    return {k: (tuple(c[i]), r[i], tuple(vv[i]), w[i]) for i, k in enumerate(keys)}
+
+
+def edges_by_key(space: RelativeDistanceSpace, state) -> dict:
+    ev = space.evaluate(state)
+    rows, jj, ee = ev.obstacle_pairs()
+    keys, obs = space.obstacles.keys, ev.blocks[2]
+    phi_dot = obs.phi_dot if obs.phi_dot is not None else np.zeros(obs.size)
+    return {
+        (int(j), keys[e]): (obs.phi[i], obs.phi_star[i], obs.distance[i], obs.jacobian[i], phi_dot[i])
+        for i, j, e in zip(rows, jj, ee, strict=True)
+    }
+
+
+def assert_same_edges(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k, x in a.items():
+        for p, q in zip(x, b[k], strict=True):
+            np.testing.assert_allclose(p, q, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_bulk_cloud_is_the_per_key_cloud(planar: RobotModel, seed: int) -> None:
+    """set_cloud gives the obstacle set, Phi, Phi* and J of the per-key path, whatever comes and goes."""
+    rng = np.random.default_rng(seed)
+    bulk = RelativeDistanceSpace(planar, obstacle_influence=0.4, obstacle_lookahead=0.1)
+    ref = RelativeDistanceSpace(planar, obstacle_influence=0.4, obstacle_lookahead=0.1)
+    present: set = set()
+    n_max = 60 if seed % 2 else 400  # dense and compact layouts, with and without the prefilter
+    for step in range(40):
+        keep = rng.random(n_max) < rng.uniform(0.3, 1.0)  # spheres leave and come back
+        index = np.nonzero(keep)[0]
+        k = index.shape[0]
+        centres = rng.uniform(-1.6, 1.6, (k, 3)) * [1.0, 1.0, 0.2]
+        radii = rng.uniform(0.01, 0.1, k)
+        v = rng.normal(size=(k, 3)) * (rng.random((k, 1)) < 0.3) if step % 3 else np.zeros((k, 3))
+        left = bulk.obstacles.set_cloud("cloud", index, centres, radii, bulk.w_safe, v)
+        before = present
+        present = per_key_cloud(ref, present, index, centres, radii, v)
+        assert {("cloud", int(i)) for i in left} == before - present
+        op = rng.integers(4)
+        centre = rng.uniform(-1, 1, 3) * [1, 1, 0]
+        victim = sorted(ref.obstacles.keys, key=repr)[(7 * step) % max(1, len(ref.obstacles))]
+        for space in (bulk, ref):  # keyed obstacles in between, some named like cloud spheres
+            if op == 0:
+                space.add_obstacle(("marker", step), centre, 0.05)
+            elif op == 1 and len(space.obstacles):
+                assert space.remove_obstacle(victim)
+        if op == 1:  # the removed key may be a cloud sphere: the per-key path forgets it too
+            present = {key for key in present if key in ref.obstacles}
+        if op == 2:  # a marker named like a sphere: a cloud that has it takes it over, else it stays
+            key = ("cloud", int(rng.integers(n_max + 20)))
+            for space in (bulk, ref):
+                space.add_obstacle(key, [0.5, 0.5, 0.0], 0.07, velocity=(0.1, 0.0, 0.0))
+        if step == 25:
+            for space in (bulk, ref):
+                space.obstacles.clear()
+            present = set()
+        assert obstacle_table(bulk.obstacles) == obstacle_table(ref.obstacles)
+        state = planar.compute(rng.uniform(-math.pi, math.pi, 2))
+        assert_same_edges(edges_by_key(bulk, state), edges_by_key(ref, state))
+        a, b = bulk.evaluate(state), ref.evaluate(state)
+        assert a.cost == pytest.approx(b.cost, rel=1e-12, abs=1e-14)
+        np.testing.assert_allclose(
+            a.jacobian.T @ a.jacobian, b.jacobian.T @ b.jacobian, rtol=1e-10, atol=1e-12
+        )
+
+
+def test_a_cloud_refuses_bad_values_and_changes_nothing() -> None:
+    obstacles = ObstacleSet()
+    obstacles.upsert("a", [0, 0, 0], 0.1, 1.0)
+    obstacles.set_cloud("cloud", [0, 2], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 1.0)
+    before = obstacle_table(obstacles)
+    bad = [
+        (("cloud", [0, 1], [[1, 0, 0], [np.nan, 0, 0]], [0.1, 0.1], 1.0), "finite"),
+        (("cloud", [0, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.0], 1.0), "radii"),
+        (("cloud", [1, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 1.0), "distinct"),
+        (("cloud", [-1, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 1.0), "distinct"),
+        (("cloud", [0.5, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 1.0), "integers"),
+        (("other", [0, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 1.0), "namespace"),
+        (("cloud", [0, 1], [[1, 0, 0], [2, 0, 0]], [0.1, 0.1], 0.0), "w_safe"),
+    ]
+    for args, what in bad:
+        with pytest.raises(InvalidInput, match=what):
+            obstacles.set_cloud(*args)
+        assert obstacle_table(obstacles) == before
+    assert obstacles.set_cloud("cloud", [], np.zeros((0, 3)), [], 1.0).tolist() == [0, 2]
+    assert obstacles.keys == ("a",) and obstacles.cloud_size == 0
+
+
+def test_cloud_centres_and_stamp() -> None:
+    obstacles = ObstacleSet(capacity=2)
+    obstacles.set_cloud("cloud", [3, 5, 9], np.arange(9.0).reshape(3, 3), [0.1] * 3, 1.0, stamp=7)
+    obstacles.upsert("x", [9, 9, 9], 0.2, 1.0)  # a keyed obstacle moves the first sphere to the end
+    present, centres = obstacles.cloud_centres([9, 4, 3, -1, 10_000])
+    assert present.tolist() == [True, False, True, False, False] and obstacles.cloud_stamp == 7
+    np.testing.assert_array_equal(centres, [[6, 7, 8], [0, 1, 2]])
+    assert obstacles.keys == ("x", ("cloud", 5), ("cloud", 9), ("cloud", 3))
+    assert obstacles.remove(("cloud", 5)) and not obstacles.remove(("cloud", 5))
+    assert obstacles.keys == ("x", ("cloud", 3), ("cloud", 9))  # the last sphere filled the hole
+    assert obstacles.remove("x") and obstacles.keys == (("cloud", 9), ("cloud", 3))
+    assert obstacle_table(obstacles) == {
+        ("cloud", 9): ((6.0, 7.0, 8.0), 0.1, (0.0, 0.0, 0.0), 1.0),
+        ("cloud", 3): ((0.0, 1.0, 2.0), 0.1, (0.0, 0.0, 0.0), 1.0),
+    }

@@ -53,7 +53,14 @@ class Obstacle:
 
 
 class ObstacleSet:
-    """Obstacle vertices in contiguous buffers: O(1) add, move and remove (Eq. 16-18)."""
+    """Obstacle vertices in contiguous buffers: O(1) add, move and remove (Eq. 16-18).
+
+    Slots ``[0, m)`` hold the obstacles added one key at a time (:meth:`upsert`); slots
+    ``[m, n)`` hold the *cloud*: the spheres of a perception pipeline's obstacle cloud, keyed
+    ``(namespace, index)``, which :meth:`set_cloud` replaces as a whole with a few numpy
+    assignments (no Python work per sphere). Both kinds are obstacles alike: every method
+    that takes a key takes the key of a cloud sphere as well.
+    """
 
     def __init__(self, capacity: int = 16) -> None:
         """An empty set with room for ``capacity`` obstacles before the buffers grow."""
@@ -62,31 +69,48 @@ class ObstacleSet:
         self._radii = np.zeros(capacity)
         self._velocities = np.zeros((capacity, 3))
         self._w_safe = np.zeros(capacity)
-        self._keys: list[Hashable] = []
+        self._moves = np.zeros(capacity, dtype=bool)  # the obstacle of this slot has a velocity
+        self._keys: list[Hashable] = []  # keys of the slots [0, m)
         self._slot: dict[Hashable, int] = {}
-        self._moving: set[Hashable] = set()
+        self._n = 0  # live slots: m keyed + the cloud's
+        # The cloud: the index of the sphere in each slot (-1 = a keyed slot) and the slot of
+        # each index (-1 = not in the cloud).
+        self._cloud_ns: Hashable = None
+        self._cloud_index = np.full(capacity, -1, dtype=np.intp)
+        self._cloud_slot = np.zeros(0, dtype=np.intp)
+        self._keyed_in_cloud_ns: set[int] = set()  # indices of keyed obstacles named like cloud spheres
+        self.cloud_stamp: int | None = None  # what the caller gave :meth:`set_cloud` last
 
     def __len__(self) -> int:
         """Number of obstacle vertices."""
-        return len(self._keys)
+        return self._n
 
     def __contains__(self, key: object) -> bool:
         """Whether an obstacle with this key exists."""
-        return key in self._slot
+        return self._find(key) is not None
 
     def __iter__(self) -> Iterator[Obstacle]:
         """The obstacles, in slot order."""
-        for key in list(self._keys):
+        for key in self.keys:
             yield self.get(key)
 
     @property
     def keys(self) -> tuple[Hashable, ...]:
         """Keys in slot order (row order of the obstacle arrays)."""
-        return tuple(self._keys)
+        m = len(self._keys)
+        ns = self._cloud_ns
+        return (*self._keys, *((ns, i) for i in self._cloud_index[m : self._n].tolist()))
+
+    @property
+    def cloud_size(self) -> int:
+        """Number of cloud spheres (the slots after the keyed obstacles)."""
+        return self._n - len(self._keys)
 
     def get(self, key: Hashable) -> Obstacle:
         """The obstacle called ``key``."""
-        i = self._slot[key]
+        i = self._find(key)
+        if i is None:
+            raise KeyError(key)
         c, v = self._centres[i], self._velocities[i]
         return Obstacle(
             key, (c[0], c[1], c[2]), float(self._radii[i]), (v[0], v[1], v[2]), float(self._w_safe[i])
@@ -123,10 +147,7 @@ class ObstacleSet:
         self._radii[i] = r
         self._velocities[i] = v
         self._w_safe[i] = w_safe
-        if v.any():
-            self._moving.add(key)
-        else:
-            self._moving.discard(key)
+        self._moves[i] = v.any()
         return added
 
     def upsert_many(
@@ -143,6 +164,153 @@ class ObstacleSet:
         Returns the number of obstacles that were new.
         """
         n = len(keys)
+        c, r, v = self._checked(n, centres, radii, w_safe, velocities)
+        if len(set(keys)) != n:
+            raise InvalidInput("obstacles: keys given twice in one update")
+        added = 0
+        slots = np.empty(n, dtype=np.intp)
+        for i, key in enumerate(keys):
+            slots[i], new = self._claim(key)
+            added += new
+        self._write(slots, c, r, v, w_safe)
+        return added
+
+    def set_cloud(
+        self,
+        namespace: Hashable,
+        index: npt.ArrayLike,
+        centres: npt.ArrayLike,
+        radii: npt.ArrayLike,
+        w_safe: float,
+        velocities: npt.ArrayLike | None = None,
+        stamp: int | None = None,
+    ) -> IntArray:
+        """Make the cloud exactly these spheres, keyed ``(namespace, index[i])``; vectorised.
+
+        The same obstacle set as upserting each sphere by its key after removing the cloud
+        spheres that are not in ``index`` (a keyed obstacle of such a name is taken over),
+        in a few numpy assignments; every sphere gets ``w_safe``, as :meth:`upsert_many` gives
+        it. ``index`` holds distinct integers >= 0; the first call fixes the namespace. ``stamp`` is kept in
+        :attr:`cloud_stamp` (the caller's time of this cloud, for its finite differences).
+        Raises InvalidInput, changing nothing, if any value is bad. Returns the indices of
+        the spheres that left.
+        """
+        idx = np.asarray(index).reshape(-1)
+        k = idx.shape[0]
+        c, r, v = self._checked(k, centres, radii, w_safe, velocities)
+        if k and not np.issubdtype(idx.dtype, np.integer):
+            raise InvalidInput("obstacle cloud: the indices must be integers")
+        idx = idx.astype(np.intp)
+        if k and (idx.min() < 0 or (not np.all(idx[1:] > idx[:-1]) and np.unique(idx).shape[0] != k)):
+            raise InvalidInput("obstacle cloud: the indices must be distinct integers >= 0")
+        if self._cloud_ns is None:
+            self._cloud_ns = namespace
+            self._keyed_in_cloud_ns = {j for j in map(self._cloud_id, self._keys) if j is not None}
+        elif namespace != self._cloud_ns:
+            raise InvalidInput(
+                f"obstacle cloud: namespace {namespace!r}, but the cloud is {self._cloud_ns!r}"
+            )
+        if self._keyed_in_cloud_ns:  # keyed obstacles named like spheres of this cloud: taken over
+            for i in sorted(self._keyed_in_cloud_ns.intersection(idx.tolist())):
+                self.remove((namespace, i))
+        m, n = len(self._keys), self._n
+        old = self._cloud_index[m:n].copy()
+        if k and int(idx.max()) >= self._cloud_slot.shape[0]:
+            grown = np.full(max(int(idx.max()) + 1, 2 * self._cloud_slot.shape[0]), -1, dtype=np.intp)
+            grown[: self._cloud_slot.shape[0]] = self._cloud_slot
+            self._cloud_slot = grown
+        while m + k > self._radii.shape[0]:
+            self._grow()
+        self._cloud_slot[old] = -1
+        self._cloud_index[m:n] = -1
+        self._n = m + k
+        self._cloud_index[m : m + k] = idx
+        self._cloud_slot[idx] = np.arange(m, m + k)
+        self._centres[m : m + k] = c
+        self._radii[m : m + k] = r
+        self._velocities[m : m + k] = v
+        self._w_safe[m : m + k] = w_safe
+        self._moves[m : m + k] = np.any(v != 0.0, axis=1)
+        self.cloud_stamp = stamp
+        return old[self._cloud_slot[old] < 0]
+
+    def cloud_centres(self, index: npt.ArrayLike) -> tuple[npt.NDArray[np.bool_], FloatArray]:
+        """Which of the cloud spheres ``index`` exist (mask), and their centres (copies)."""
+        idx = np.asarray(index, dtype=np.intp).reshape(-1)
+        table = self._cloud_slot
+        slots = np.full(idx.shape[0], -1, dtype=np.intp)
+        inside = (idx >= 0) & (idx < table.shape[0])
+        slots[inside] = table[idx[inside]]
+        present = slots >= 0
+        return present, self._centres[slots[present]]
+
+    def centre_of(self, key: Hashable) -> FloatArray | None:
+        """The centre (3,) [m] of obstacle ``key`` (a copy), or None."""
+        i = self._find(key)
+        return None if i is None else self._centres[i].copy()
+
+    def remove(self, key: Hashable) -> bool:
+        """Remove obstacle ``key`` (swap with the last slot of its kind); False if it does not exist."""
+        j = self._cloud_id(key)
+        if j is not None and j < self._cloud_slot.shape[0] and self._cloud_slot[j] >= 0:
+            s = int(self._cloud_slot[j])
+            self._cloud_slot[j] = -1
+            last = self._n - 1
+            if s != last:
+                self._move(last, s)
+                self._cloud_index[s] = self._cloud_index[last]
+                self._cloud_slot[self._cloud_index[s]] = s
+            self._cloud_index[last] = -1
+            self._n = last
+            return True
+        i = self._slot.pop(key, None)
+        if i is None:
+            return False
+        if j is not None:
+            self._keyed_in_cloud_ns.discard(j)
+        last = len(self._keys) - 1
+        if i != last:
+            moved = self._keys[last]
+            self._keys[i] = moved
+            self._slot[moved] = i
+            self._move(last, i)
+        self._keys.pop()
+        end = self._n - 1
+        if end != last:  # the keyed slots shrank by one: the last cloud sphere fills the gap
+            self._move(end, last)
+            self._cloud_index[last] = self._cloud_index[end]
+            self._cloud_slot[self._cloud_index[last]] = last
+        self._cloud_index[end] = -1
+        self._n = end
+        return True
+
+    def clear(self) -> None:
+        """Remove every obstacle."""
+        self._keys.clear()
+        self._slot.clear()
+        self._keyed_in_cloud_ns.clear()
+        self._cloud_slot[:] = -1
+        self._cloud_index[:] = -1
+        self._n = 0
+
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray]:
+        """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots.
+
+        ``velocities`` is None while no obstacle moves.
+        """
+        n = self._n
+        velocities = self._velocities[:n] if self._moves[:n].any() else None
+        return self._centres[:n], self._radii[:n], velocities, self._w_safe[:n]
+
+    def _checked(
+        self,
+        n: int,
+        centres: npt.ArrayLike,
+        radii: npt.ArrayLike,
+        w_safe: float,
+        velocities: npt.ArrayLike | None,
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(centres (n, 3), radii (n,), velocities (n, 3)) as float arrays, or InvalidInput."""
         c = np.asarray(centres, dtype=float).reshape(n, 3)
         r = np.asarray(radii, dtype=float).reshape(n)
         v = np.zeros((n, 3)) if velocities is None else np.asarray(velocities, dtype=float).reshape(n, 3)
@@ -152,72 +320,59 @@ class ObstacleSet:
             raise InvalidInput(f"obstacles: radii must be in (0, {MAX_OBSTACLE_RADIUS}] m")
         if not (np.isfinite(w_safe) and w_safe > 0):
             raise InvalidInput(f"obstacles: w_safe must be > 0, got {w_safe}")
-        if len(set(keys)) != n:
-            raise InvalidInput("obstacles: keys given twice in one update")
-        added = 0
-        slots = np.empty(n, dtype=np.intp)
-        for i, key in enumerate(keys):
-            slots[i], new = self._claim(key)
-            added += new
+        return c, r, v
+
+    def _write(self, slots: IntArray, c: FloatArray, r: FloatArray, v: FloatArray, w_safe: float) -> None:
         self._centres[slots] = c
         self._radii[slots] = r
         self._velocities[slots] = v
         self._w_safe[slots] = w_safe
-        moving = np.any(v != 0.0, axis=1)
-        for key, m in zip(keys, moving, strict=True):
-            if m:
-                self._moving.add(key)
-            else:
-                self._moving.discard(key)
-        return added
+        self._moves[slots] = np.any(v != 0.0, axis=1)
 
-    def centre_of(self, key: Hashable) -> FloatArray | None:
-        """The centre (3,) [m] of obstacle ``key`` (a copy), or None."""
-        i = self._slot.get(key)
-        return None if i is None else self._centres[i].copy()
+    def _cloud_id(self, key: Hashable) -> int | None:
+        """The index of ``key`` if it names a sphere of the cloud's namespace, else None."""
+        if self._cloud_ns is None or type(key) is not tuple or len(key) != 2 or key[0] != self._cloud_ns:
+            return None
+        j = key[1]
+        if isinstance(j, int | np.integer) and not isinstance(j, bool) and j >= 0:
+            return int(j)
+        return None
 
-    def remove(self, key: Hashable) -> bool:
-        """Remove obstacle ``key`` (swap with the last slot); False if it does not exist."""
-        i = self._slot.pop(key, None)
-        if i is None:
-            return False
-        self._moving.discard(key)
-        last = len(self._keys) - 1
-        if i != last:
-            moved = self._keys[last]
-            self._keys[i] = moved
-            self._slot[moved] = i
-            for buf in (self._centres, self._radii, self._velocities, self._w_safe):
-                buf[i] = buf[last]
-        self._keys.pop()
-        return True
-
-    def clear(self) -> None:
-        """Remove every obstacle."""
-        self._keys.clear()
-        self._slot.clear()
-        self._moving.clear()
-
-    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray]:
-        """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots.
-
-        ``velocities`` is None while no obstacle moves.
-        """
-        n = len(self._keys)
-        velocities = self._velocities[:n] if self._moving else None
-        return self._centres[:n], self._radii[:n], velocities, self._w_safe[:n]
+    def _find(self, key: Hashable) -> int | None:
+        """The slot of ``key``, or None."""
+        slot = self._slot.get(key)
+        if slot is not None:
+            return slot
+        j = self._cloud_id(key)
+        if j is not None and j < self._cloud_slot.shape[0] and self._cloud_slot[j] >= 0:
+            return int(self._cloud_slot[j])
+        return None
 
     def _claim(self, key: Hashable) -> tuple[int, bool]:
         """The slot of ``key``, taking the next free one if it is new (and whether it was)."""
-        slot = self._slot.get(key)
+        slot = self._find(key)
         if slot is not None:
             return slot, False
         slot = len(self._keys)
-        if slot == self._radii.shape[0]:
+        if self._n == self._radii.shape[0]:
             self._grow()
+        if self._n > slot:  # the first cloud sphere makes room at the end of the cloud
+            self._move(slot, self._n)
+            self._cloud_index[self._n] = self._cloud_index[slot]
+            self._cloud_slot[self._cloud_index[self._n]] = self._n
+            self._cloud_index[slot] = -1
         self._keys.append(key)
         self._slot[key] = slot
+        self._n += 1
+        j = self._cloud_id(key)
+        if j is not None:
+            self._keyed_in_cloud_ns.add(j)
         return slot, True
+
+    def _move(self, src: int, dst: int) -> None:
+        """Copy the obstacle of slot ``src`` into slot ``dst`` (the keys are the caller's)."""
+        for buf in (self._centres, self._radii, self._velocities, self._w_safe, self._moves):
+            buf[dst] = buf[src]
 
     def _grow(self) -> None:
         n = self._radii.shape[0] * 2
@@ -225,6 +380,10 @@ class ObstacleSet:
         self._radii = np.resize(self._radii, n)
         self._velocities = np.resize(self._velocities, (n, 3))
         self._w_safe = np.resize(self._w_safe, n)
+        self._moves = np.resize(self._moves, n)
+        index = np.full(n, -1, dtype=np.intp)
+        index[: self._cloud_index.shape[0]] = self._cloud_index
+        self._cloud_index = index
 
 
 def validate_obstacle_params(k: float, influence: float, lookahead: float, w_safe: float) -> None:
