@@ -311,7 +311,11 @@ class ControllerNode(Node):
         self._upsert_obstacles(batch, now)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
-        """A cloud is the whole current set of ("cloud", point index) spheres: absent ones leave."""
+        """A cloud is the whole current set of ("cloud", point index) spheres: absent ones leave.
+
+        It replaces the space's cloud block in one go (ObstacleSet.set_cloud, no Python work per
+        sphere but its expiry time); velocities by finite differences from the previous cloud.
+        """
         try:
             index, centres, radii = cloud_to_spheres(msg, self.p["world_frame"])
         except InvalidInput as exc:
@@ -322,12 +326,23 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"obstacle_cloud: {dropped} points with bad values dropped", throttle_duration_sec=WARN_PERIOD
             )
-        keys: list[Hashable] = [(CLOUD_NS, int(i)) for i in index]
-        for key in self._cloud_keys - set(keys):
-            self.space.remove_obstacle(key)
-            self._obstacle_seen.pop(key, None)
-        self._cloud_keys = set(keys)
-        self._upsert(keys, centres, radii, [0.0] * len(keys), self.get_clock().now().nanoseconds)
+        now = self.get_clock().now().nanoseconds
+        obstacles = self.space.obstacles
+        velocities = np.zeros_like(centres)
+        before = obstacles.cloud_stamp
+        if before is not None and now - before > 1_000_000:  # > 1 ms apart, as in _upsert
+            present, previous = obstacles.cloud_centres(index)
+            velocities[present] = (centres[present] - previous) / ((now - before) * 1e-9)
+        try:
+            left = obstacles.set_cloud(CLOUD_NS, index, centres, radii, self.space.w_safe, velocities, now)
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        seen = self._obstacle_seen
+        for i in left.tolist():
+            seen.pop((CLOUD_NS, i), None)
+        # One shared entry (expiry only): the cloud's previous centres are in the space's cloud block.
+        seen.update(dict.fromkeys([(CLOUD_NS, i) for i in index.tolist()], (now, 0.0, None)))
 
     def _upsert_obstacles(self, batch: list[ObstacleUpdate], now: int) -> None:
         """Add or move a batch of marker obstacles."""
@@ -345,7 +360,8 @@ class ControllerNode(Node):
     ) -> None:
         """Add or move obstacle vertices (n, 3) at once, with finite-difference velocities."""
         seen = [(i, self._obstacle_seen.get(k)) for i, k in enumerate(keys)]
-        before = [(i, x) for i, x in seen if x is not None and now - x[0] > 1_000_000]  # > 1 ms apart
+        # > 1 ms apart; a cloud sphere's entry has no centre (it is in the space's cloud block)
+        before = [(i, x) for i, x in seen if x is not None and x[2] is not None and now - x[0] > 1_000_000]
         velocities = np.zeros_like(centres)
         if before:
             rows = [i for i, _ in before]
