@@ -296,25 +296,39 @@ class SimNode(Node):
         self._upsert(run)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
-        """The whole current set of ("cloud", index) spheres, as the controller reads it."""
+        """The whole current set of ("cloud", index) spheres, as the controller reads it.
+
+        One bulk upsert into the world, no object per sphere (a cloud is a big scene).
+        """
         try:
             index, centres, radii = cloud_to_spheres(msg, str(self.p["world_frame"]))
         except InvalidInput as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
             return
-        keys = [(CLOUD_NS, int(i)) for i in index]
-        for key in self._cloud_keys - set(keys):
+        keys = [(CLOUD_NS, i) for i in index.tolist()]
+        current = set(keys)
+        for key in self._cloud_keys.difference(current):
             self.world.remove_obstacle(key)
             self._obstacle_seen.pop(key, None)
-        self._cloud_keys = set(keys)
-        self._upsert(
-            [
-                ObstacleUpdate("upsert", k, tuple(c), float(r))
-                for k, c, r in zip(keys, centres, radii, strict=True)
-            ]
-        )
+        self._cloud_keys = current
+        if not keys:
+            return
+        try:
+            errors = self.world.upsert_obstacles(keys, centres, radii)
+        except InvalidInput as exc:
+            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+            return
+        for e in errors[:3]:
+            self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        step = self.world.steps
+        accepted = keys if not errors else [k for k in keys if self.world.has_obstacle(k)]
+        self._obstacle_seen.update(dict.fromkeys(accepted, (step, 0.0)))
+        timeout = float(self.p["obstacle_timeout"])
+        if accepted and timeout > 0:  # cloud spheres have no lifetime of their own
+            deadline = step + math.floor(timeout * self.world.physics_rate)
+            self._next_expiry_scan = min(self._next_expiry_scan, deadline)
 
-    def _upsert(self, updates: list[Any]) -> None:
+    def _upsert(self, updates: list[ObstacleUpdate]) -> None:
         if not updates:
             return
         keys = [u.key for u in updates]

@@ -307,28 +307,22 @@ class World:
                 errors.append(f"obstacle {keys[i]!r}: {what}, got {got!r}")
             if n == 1:
                 raise InvalidInput(errors[0])
-        slots = self._obstacles
-        moved: list[int] = []
-        moved_rows: list[int] = []
-        for i, key in enumerate(keys):
-            if not (ok_c[i] and ok_r[i]):
-                continue
-            slot = slots.get(key)
-            if slot is not None and self._radii[slot] != r[i]:
-                self.remove_obstacle(key)
-                slot = None
-            if slot is None:
-                self._create_obstacle(key, c[i], float(r[i]))
-            else:
-                moved.append(slot)
-                moved_rows.append(i)
-        if moved:
-            idx = np.asarray(moved, dtype=int)
-            new = c[moved_rows]
+        # Obstacles that exist with the same radius only move: one numpy write for all of them,
+        # before any removal below can move a slot. The others are (re)created one by one.
+        found = list(map(self._obstacles.get, keys))
+        slot = np.array([-1 if x is None else x for x in found] if None in found else found, dtype=int)
+        move = ok_c & ok_r & (slot >= 0)
+        move[move] = self._radii[slot[move]] == r[move]
+        if move.any():
+            idx, new = slot[move], c[move]
             changed = np.any(self._centres[idx] != new, axis=1)
             idx = idx[changed]
             self._centres[idx] = new[changed]
             self._stale[idx] = True
+        if not move.all():
+            for i in np.flatnonzero(ok_c & ok_r & ~move).tolist():
+                self.remove_obstacle(keys[i])  # a new radius is a new body
+                self._create_obstacle(keys[i], c[i], float(r[i]))
         return errors
 
     def _create_obstacle(self, key: Hashable, centre: FloatArray, radius: float) -> None:
