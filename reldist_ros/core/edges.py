@@ -18,7 +18,8 @@ value is exact, the Jacobian row is 0 and nothing becomes NaN.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -185,6 +186,7 @@ class ObstacleEdges:
     lookahead: float  # [s] also use the obstacle centre predicted this far ahead
     rows_of: slice | IntArray = field(init=False)  # how to take the collision points' rows
     radii_column: FloatArray = field(init=False)  # (Mc, 1) [m]
+    max_radius: float = field(init=False)  # [m] of the collision points
 
     def __post_init__(self) -> None:
         """Take the collision points by a slice (a view, no copy) when they are contiguous."""
@@ -192,6 +194,7 @@ class ObstacleEdges:
         contiguous = pts.size > 0 and bool(np.all(np.diff(pts) == 1))
         object.__setattr__(self, "rows_of", slice(int(pts[0]), int(pts[-1]) + 1) if contiguous else pts)
         object.__setattr__(self, "radii_column", self.radii[:, None])
+        object.__setattr__(self, "max_radius", float(self.radii.max()) if self.radii.size else 0.0)
 
     def evaluate(
         self,
@@ -257,9 +260,13 @@ class ObstacleEdges:
         filter (it never drops an obstacle that has an active edge), O(E) instead of O(Mc E).
         """
         p = state.positions[self.rows_of]
-        mid = p.mean(axis=0)
-        reach = float(np.sqrt(np.max(np.einsum("mi,mi->m", p - mid, p - mid)))) + float(self.radii.max())
-        gap = norms(centres - mid) - radii - reach
+        mid = np.add.reduce(p, 0) / p.shape[0]  # p.mean(axis=0), without its Python overhead
+        dp = p - mid
+        reach = math.sqrt(float(np.max(np.einsum("mi,mi->m", dp, dp)))) + self.max_radius
+        dc = centres - mid
+        gap = np.sqrt(np.einsum("ni,ni->n", dc, dc))  # in place from here: fewer temporaries
+        gap -= radii
+        gap -= reach
         if self.lookahead > 0.0 and velocities is not None:
             gap -= self.lookahead * norms(velocities)
         return np.nonzero(gap < self.influence)[0]
@@ -290,8 +297,19 @@ class ObstacleEdges:
             centre_dist = np.minimum(dist_ahead, centre_dist)
         surface = centre_dist - self.radii_column - r
         jj, ee = np.nonzero(surface < self.influence)
-        block = self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near])
-        return replace(block, pairs=(jj, near[ee]))
+        if jj.shape[0] == 0:  # near enough for the filter, but no pair in influence
+            z = np.zeros(0)
+            return EdgeBlock(
+                KIND_OBSTACLE,
+                z,
+                z,
+                z,
+                np.zeros((0, nv)),
+                None,
+                phi_dot=None if v is None else z,
+                pairs=(jj, ee),
+            )
+        return self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near], slots=near[ee])
 
     def _compact(
         self,
@@ -303,8 +321,12 @@ class ObstacleEdges:
         surface: FloatArray,
         velocities: FloatArray | None,
         w_safe: FloatArray,
+        slots: IntArray | None = None,
     ) -> EdgeBlock:
-        """Only the active pairs, for scenes of many obstacles of which few are near."""
+        """Only the active pairs, for scenes of many obstacles of which few are near.
+
+        ``slots`` are the obstacle slots of the pairs in ``pairs`` when ``ee`` indexes a subset.
+        """
         nv = state.jacobians.shape[2]
         d = surface[jj, ee]
         dv = diff[jj, ee]  # (n, 3)
@@ -316,5 +338,12 @@ class ObstacleEdges:
         if velocities is not None:
             phi_dot = -scale * np.einsum("ni,ni->n", dv, velocities[ee])
         return EdgeBlock(
-            KIND_OBSTACLE, w - w * e, w.copy(), d, rows.reshape(-1, nv), None, phi_dot=phi_dot, pairs=(jj, ee)
+            KIND_OBSTACLE,
+            w - w * e,
+            w.copy(),
+            d,
+            rows.reshape(-1, nv),
+            None,
+            phi_dot=phi_dot,
+            pairs=(jj, ee if slots is None else slots),
         )
