@@ -451,3 +451,17 @@ def test_sim_time_run_counts_stamp_zero_and_ends_with_its_input(tmp_path: Path) 
     assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tail after 1.5 s is left out
     assert m["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)  # from the stamps, 0 included
     assert analyse(bag, settle=1.0)["duration_s"] == pytest.approx(2.0)
+
+
+def test_a_state_published_again_is_one_sample(tmp_path: Path) -> None:
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        repeats = 3 if i in (120, 150) else 1  # a lock-step sim waiting for its answer
+        for k in range(repeats):
+            msgs.append(("/joint_states", joint_state(ns, trajectory(i)), ns + k * 100_000_000))
+    bag = tmp_path / "repeats"
+    write_bag(bag, msgs)
+    run = read_run(bag)
+    assert len(run.series.t) == 201 and np.all(np.diff(run.series.t) > 0)
+    assert analyse(bag)["samples"] == 101

@@ -123,9 +123,11 @@ def run_system(
             if sim_time:  # lock-step: inputs arrive early and act at their stamps (deterministic)
                 params["lead"] = REPLAY_LEAD
             start("input", "replay", params)
-        # The targets must be in the bag from their first message (obstacles come at 50 Hz).
-        targets = {t.topic for t in load_robot(robot).targets}
-        recorded = [t for t in topics if t.lstrip("/") in targets]
+        # The targets and the sim's state must be in the bag from their first message (the
+        # report's time origin is the first joint state; obstacles come at 50 Hz). In lock-step
+        # nothing is lost by waiting: sim time stands at 0 until the controller answers.
+        first = {t.topic for t in load_robot(robot).targets} | {"joint_states", "sim/clearance"}
+        recorded = [t for t in topics if t.lstrip("/") in first]
         for t in recorded:
             run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
         start(

@@ -22,7 +22,8 @@ and over the whole run up to the end of the input:
 * **control rate** [Hz]: ``(n - 1) / (t_last - t_first)`` of the ``joint_commands`` stamps
   (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp.
 
-Means and standard deviations are over samples (population sd, ddof = 0). Times are header
+Means and standard deviations are over samples, one per joint-state stamp (a state published
+again is the same sample; population sd, ddof = 0). Times are header
 stamps where a topic has them (all non-zero, or any on a run recorded with ``/clock``, whose
 sim time starts at 0), else log times; markers: each message's latest stamp, else its log
 time.
@@ -309,7 +310,7 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
         raise ReportError(f"bag {str(path)!r}: topic {js_topic!r} has no messages")
     spec = identify_robot(states[0][1].name, robot)
 
-    # q (N, nv) in command order, sorted by stamp; messages lacking a joint are skipped.
+    # q (N, nv) in command order, by stamp; messages lacking a joint are skipped.
     stamps = _times_ns(states, sim_time)
     qs, ts = [], []
     index_cache: dict[tuple[str, ...], list[int] | None] = {}
@@ -324,9 +325,10 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
         ts.append(stamp)
     if not qs:
         raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
-    order = np.argsort(np.array(ts, dtype=np.int64), kind="stable")
-    t_ns = np.array(ts, dtype=np.int64)[order]
-    q = np.array(qs)[order]  # (N, nv)
+    # One sample per stamp: a state published again with its stamp (a lock-step sim waiting
+    # for its answer re-publishes it) is the same sample.
+    t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
+    q = np.array(qs)[first]  # (N, nv)
     t0 = int(t_ns[0])
 
     def rel(ns: npt.ArrayLike) -> FloatArray:
