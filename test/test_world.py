@@ -191,3 +191,39 @@ def test_prefiltered_clearance_equals_brute_force(lwr: World) -> None:
     lwr.remove_obstacle(keys[0])  # the last obstacle moves into the hole
     np.testing.assert_allclose(lwr.obstacle("y")[0], (0.0, 0.0, 3.0))
     assert len(lwr.obstacle_keys) == len(keys) + 1 - 1
+
+
+def test_clearance_nearest_first_equals_brute_force_while_spheres_move(lwr: World) -> None:
+    """Many configurations and moving clouds: the nearest-bound-first early stop never changes the answer."""
+    rng = np.random.default_rng(11)
+    keys = [("cloud", i) for i in range(200)]
+    base = rng.uniform(-1.0, 1.0, (len(keys), 3)) * [1.2, 1.2, 1.0] + [0.0, 0.0, 0.7]
+    radii = rng.uniform(0.02, 0.15, len(keys))
+    for rounds in range(12):
+        lwr.reset(rng.uniform(lwr.q_lower, lwr.q_upper) * 0.9)
+        centres = base + rng.normal(size=base.shape) * 0.05  # moved in bulk: bodies go stale
+        assert lwr.upsert_obstacles(keys, centres, radii) == []
+        for max_distance in (0.05, 0.3, 1.0, 3.0):
+            links = None if rounds % 2 else lwr.moving_links
+            assert lwr.clearance(max_distance, links) == lwr.clearance_brute_force(max_distance, links)
+        for k in rng.choice(len(keys), 3, replace=False).tolist():  # the PyBullet bodies followed
+            np.testing.assert_allclose(lwr.obstacle(keys[k])[0], centres[k])
+
+
+def test_a_bulk_upsert_moves_and_recreates_by_key(lwr: World) -> None:
+    """Moves, new spheres and new radii in one call: every key ends where and as big as it was sent."""
+    lwr.clear_obstacles()
+    keys = [("c", i) for i in range(6)]
+    centres = np.arange(18.0).reshape(6, 3) + 3.0
+    assert lwr.upsert_obstacles(keys, centres, np.full(6, 0.1)) == []
+    # The last slot moves while an earlier key changes its radius (its body is re-created).
+    order = [keys[5], keys[1], ("c", 9)]
+    new = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]]) + 3.0
+    assert lwr.upsert_obstacles(order, new, np.array([0.1, 0.2, 0.3])) == []
+    want = {k: (centres[i], 0.1) for i, k in enumerate(keys)}
+    want.update({k: (c, r) for k, c, r in zip(order, new, (0.1, 0.2, 0.3), strict=True)})
+    assert set(lwr.obstacle_keys) == set(want)
+    for k, (c, r) in want.items():
+        got_c, got_r = lwr.obstacle(k)
+        np.testing.assert_allclose(got_c, c)
+        assert got_r == r

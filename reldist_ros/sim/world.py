@@ -414,8 +414,13 @@ class World:
         """
         indices = None if links is None else [self.link_index(n) for n in links]
         d = float(max_distance)
-        for slot in self._near(max_distance, indices).tolist():
-            d = min(d, self._distance(int(self._bodies[slot]), max_distance, indices))
+        slots, bound = self._candidates(max_distance, indices)
+        # Nearest bound first; once a bound is beyond the best distance so far, so are the rest.
+        for i in np.argsort(bound, kind="stable").tolist():
+            if bound[i] > d:
+                break
+            self._sync(slots[i : i + 1])
+            d = min(d, self._distance(int(self._bodies[slots[i]]), max_distance, indices))
         return d
 
     def clearance_brute_force(self, max_distance: float = 1.0, links: Sequence[str] | None = None) -> float:
@@ -430,21 +435,37 @@ class World:
 
     def _near(self, max_distance: float, links: list[int] | None) -> npt.NDArray[np.int_]:
         """Slots of the obstacles that may lie within ``max_distance`` of the robot (synced)."""
+        near, _ = self._candidates(max_distance, links)
+        self._sync(near)
+        return near
+
+    def _candidates(
+        self, max_distance: float, links: list[int] | None
+    ) -> tuple[npt.NDArray[np.int_], FloatArray]:
+        """Slots of the obstacles that may lie within ``max_distance`` of the robot (not synced).
+
+        With a lower bound [m] of the distance of each.
+        """
         if len(self._keys) == 0:
-            return np.zeros(0, dtype=int)
+            return np.zeros(0, dtype=int), np.zeros(0)
         self._mirror()
         q, robot = self._q, self._query_robot
         boxes = [q.getAABB(robot, i) for i in (self._robot_links if links is None else links)]
         box = np.asarray(boxes, dtype=float)  # (L, 2, 3)
         lo, hi = box[:, 0, :], box[:, 1, :]
-        c = self._centres[None, :, :]  # (1, N, 3)
-        gap = np.maximum(np.maximum(lo[:, None, :] - c, c - hi[:, None, :]), 0.0)  # (L, N, 3)
-        box_distance = np.sqrt(np.einsum("lnk,lnk->ln", gap, gap)).min(axis=0)  # (N,)
         # The AABBs hold the geometry (PyBullet pads them by the collision margin); keep a
         # millimetre of slack against rounding so that the filter never drops a true minimum.
-        near = np.flatnonzero(box_distance - self._radii <= float(max_distance) + 1e-3)
-        self._sync(near)
-        return near
+        limit = float(max_distance) + 1e-3
+        # First against the box around all links (never farther than any link's box; 1 nm of
+        # slack for rounding), then the obstacles left against each link's box.
+        c = self._centres
+        gap = np.maximum(np.maximum(lo.min(axis=0) - c, c - hi.max(axis=0)), 0.0)  # (N, 3)
+        maybe = np.flatnonzero(np.sqrt(np.einsum("nk,nk->n", gap, gap)) - self._radii <= limit + 1e-9)
+        c = c[None, maybe, :]  # (1, n, 3)
+        gap3 = np.maximum(np.maximum(lo[:, None, :] - c, c - hi[:, None, :]), 0.0)  # (L, n, 3)
+        surface = np.sqrt(np.einsum("lnk,lnk->ln", gap3, gap3)).min(axis=0) - self._radii[maybe]  # (n,)
+        inside = surface <= limit
+        return maybe[inside], surface[inside] - 1e-3
 
     def _sync(self, slots: npt.NDArray[np.int_]) -> None:
         """Move the PyBullet bodies of ``slots`` whose position lags their centre."""
