@@ -109,11 +109,12 @@ def test_phi_dot_of_moving_targets_and_obstacles(model: RobotModel, seed: int) -
         kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
         r_dt = np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
         space.set_target_pose("target", p + v * dt, r_dt @ rot)
-        centres, _, velocities, _ = space.obstacles.arrays()
-        saved = centres.copy()
-        centres += velocities * dt
+        moved = space.obstacles.keys, *(a.copy() for a in space.obstacles.arrays())
+        for key, c, r, vel, w_safe in zip(*moved, strict=True):  # through the set: it caches norms
+            space.obstacles.upsert(key, c + vel * dt, r, w_safe, vel)
         out = space.evaluate(state).phi
-        centres[:] = saved
+        for key, c, r, vel, w_safe in zip(*moved, strict=True):
+            space.obstacles.upsert(key, c, r, w_safe, vel)
         return out
 
     num = (phi_at(H) - phi_at(-H)) / (2 * H)

@@ -330,3 +330,98 @@ def test_cloud_centres_and_stamp() -> None:
         ("cloud", 9): ((6.0, 7.0, 8.0), 0.1, (0.0, 0.0, 0.0), 1.0),
         ("cloud", 3): ((0.0, 1.0, 2.0), 0.1, (0.0, 0.0, 0.0), 1.0),
     }
+
+
+@pytest.fixture(scope="module")
+def lwr() -> RobotModel:
+    from reldist_ros.core.config import load_robot
+
+    return RobotModel(load_robot("lwr"))
+
+
+def active_pairs(block, n_obstacles: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(collision point row, obstacle slot) of each active edge, sorted, and its phi, phi*, d, J, phi_dot."""
+    if block.pairs is not None:
+        jj, ee = block.pairs
+        rows = np.arange(jj.shape[0])
+    else:
+        rows = np.nonzero(block.active)[0] if block.size else np.zeros(0, dtype=np.intp)
+        jj, ee = rows // n_obstacles, rows % n_obstacles
+    order = np.lexsort((ee, jj))
+    rows = rows[order]
+    phi_dot = block.phi_dot if block.phi_dot is not None else np.zeros(block.size)
+    fields = (block.phi, block.phi_star, block.distance, block.jacobian, phi_dot)
+    return np.stack((jj[order], ee[order]), axis=1), [f[rows] for f in fields]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_the_far_obstacle_prefilter_drops_no_active_edge(lwr: RobotModel, seed: int, monkeypatch) -> None:
+    """Prefiltered or not, the same active edges with the same values, also right at the influence edge."""
+    from reldist_ros.core import edges
+
+    rng = np.random.default_rng(seed)
+    influence = [0.3, 0.05, 1.0, np.inf][seed % 4]
+    lookahead = [0.0, 0.2][seed % 2]
+    e = edges.ObstacleEdges(
+        points=np.nonzero(lwr.radii > 0)[0], radii=lwr.radii[lwr.radii > 0], k=20.0,
+        influence=influence, lookahead=lookahead,
+    )  # fmt: skip
+    for _ in range(15):
+        state = lwr.compute(lwr.random_configuration(rng))
+        n = int(rng.integers(33, 600))
+        centres = rng.uniform(-1.0, 1.0, (n, 3)) * rng.uniform(0.3, 3.0) + [0.0, 0.0, 0.6]
+        radii = rng.uniform(0.01, 0.2, n)
+        velocities = rng.normal(size=(n, 3)) * rng.uniform(0.0, 2.0) if rng.random() < 0.6 else None
+        if np.isfinite(influence):  # a third exactly at the influence distance of a point, +- 1e-12 m
+            k = n // 3
+            j = rng.integers(0, e.points.shape[0], k)
+            u = rng.normal(size=(k, 3))
+            u /= np.linalg.norm(u, axis=1)[:, None]
+            gap = influence + rng.choice([-1e-12, 0.0, 1e-12], k)
+            centres[:k] = state.positions[e.points[j]] + u * (e.radii[j] + radii[:k] + gap)[:, None]
+            if velocities is not None:
+                velocities[:k] = 0.0
+        obstacles = ObstacleSet()
+        obstacles.upsert_many(list(range(n)), centres, radii, 0.7, velocities)
+        c, r, v, w = obstacles.arrays()
+        got = e.evaluate(state, c, r, v, w, obstacles.norms())
+        with monkeypatch.context() as m:
+            m.setattr(edges, "PREFILTER_MIN_OBSTACLES", 10**9)  # every pair, no prefilter
+            want = e.evaluate(state, c, r, v, w)
+        (pairs, values), (pairs_want, values_want) = active_pairs(got, n), active_pairs(want, n)
+        np.testing.assert_array_equal(pairs, pairs_want)
+        for x, y in zip(values, values_want, strict=True):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-15)
+
+
+def test_obstacle_views_are_read_only_and_norms_follow_every_change() -> None:
+    obstacles = ObstacleSet(capacity=2)
+
+    def check() -> None:
+        c, _, v, _ = obstacles.arrays()
+        sq, sq_max, speeds = obstacles.norms()
+        np.testing.assert_array_equal(sq, np.einsum("ni,ni->n", c, c))
+        assert sq_max == (sq.max() if sq.size else 0.0)
+        assert (speeds is None) == (v is None)
+        if v is not None:
+            np.testing.assert_array_equal(speeds, np.linalg.norm(v, axis=1))
+
+    check()
+    obstacles.upsert("a", [1, 2, 3], 0.1, 1.0)
+    check()
+    with pytest.raises(ValueError, match="read-only"):
+        obstacles.arrays()[0][0] = 0.0
+    obstacles.upsert("a", [2, 2, 3], 0.1, 1.0, velocity=(1, 0, 0))
+    check()
+    obstacles.upsert_many(["b", "c"], [[5, 0, 0], [0, 6, 0]], [0.1, 0.1], 1.0)  # grows
+    check()
+    obstacles.set_cloud("cloud", [4, 7], [[0, 0, 9], [1, 1, 1]], [0.1, 0.1], 1.0, [[0, 1, 0], [0, 0, 0]])
+    check()
+    obstacles.remove("a")
+    check()
+    obstacles.remove(("cloud", 4))
+    check()
+    obstacles.set_cloud("cloud", [], np.zeros((0, 3)), [], 1.0)
+    check()
+    obstacles.clear()
+    check()

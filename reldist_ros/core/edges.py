@@ -18,7 +18,6 @@ value is exact, the Jacobian row is 0 and nothing becomes NaN.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -33,6 +32,7 @@ EPS_DISTANCE = 1e-12  # [m] below this two points count as coincident
 COMPACT_MIN_PAIRS = 512  # obstacle pairs beyond which only the active ones may be kept ...
 COMPACT_FRACTION = 0.25  # ... when fewer than this fraction of them is active
 PREFILTER_MIN_OBSTACLES = 32  # beyond this many obstacles, far ones are dropped first (O(E) test)
+PREFILTER_GROUP = 5  # collision points per bounding sphere of the prefilter
 
 KIND_LINK = "link"
 KIND_GOAL = "goal"
@@ -176,7 +176,9 @@ class ObstacleEdges:
     Dense layout: row ``j * E + e`` is the edge between collision point j and obstacle slot e,
     active while its surface distance is below the influence distance (inactive rows are 0).
     A big scene of which little is near (more than COMPACT_MIN_PAIRS pairs, fewer than
-    COMPACT_FRACTION of them active) keeps only the active rows, listed in ``pairs``.
+    COMPACT_FRACTION of them active) keeps only the active rows, listed in ``pairs``; so does
+    a scene of more than PREFILTER_MIN_OBSTACLES obstacles of which the prefilter (see
+    :meth:`_near`) rules out any: the active edges and their values are the same either way.
     """
 
     points: IntArray  # (Mc,) indices of the collision points
@@ -186,7 +188,11 @@ class ObstacleEdges:
     lookahead: float  # [s] also use the obstacle centre predicted this far ahead
     rows_of: slice | IntArray = field(init=False)  # how to take the collision points' rows
     radii_column: FloatArray = field(init=False)  # (Mc, 1) [m]
-    max_radius: float = field(init=False)  # [m] of the collision points
+    # The prefilter's bounding spheres: runs of PREFILTER_GROUP consecutive collision points.
+    group_starts: IntArray = field(init=False)  # (G,) first collision point of each
+    group_sizes: FloatArray = field(init=False)  # (G, 1) points in each
+    group_of: IntArray = field(init=False)  # (Mc,) group of each collision point
+    group_radii: FloatArray = field(init=False)  # (G,) [m] largest point radius in each
 
     def __post_init__(self) -> None:
         """Take the collision points by a slice (a view, no copy) when they are contiguous."""
@@ -194,7 +200,13 @@ class ObstacleEdges:
         contiguous = pts.size > 0 and bool(np.all(np.diff(pts) == 1))
         object.__setattr__(self, "rows_of", slice(int(pts[0]), int(pts[-1]) + 1) if contiguous else pts)
         object.__setattr__(self, "radii_column", self.radii[:, None])
-        object.__setattr__(self, "max_radius", float(self.radii.max()) if self.radii.size else 0.0)
+        starts = np.arange(0, pts.size, PREFILTER_GROUP, dtype=np.intp)
+        sizes = np.diff(np.append(starts, pts.size))
+        object.__setattr__(self, "group_starts", starts)
+        object.__setattr__(self, "group_sizes", sizes.astype(float)[:, None])
+        object.__setattr__(self, "group_of", np.repeat(np.arange(starts.size, dtype=np.intp), sizes))
+        radii = np.maximum.reduceat(self.radii, starts) if pts.size else np.zeros(0)
+        object.__setattr__(self, "group_radii", radii)
 
     def evaluate(
         self,
@@ -203,19 +215,21 @@ class ObstacleEdges:
         radii: FloatArray,
         velocities: FloatArray | None,
         w_safe: FloatArray,
+        obstacle_norms: tuple[FloatArray, float, FloatArray | None] | None = None,
     ) -> EdgeBlock:
         """The block of all (collision point, obstacle) pairs.
 
         ``centres`` (E, 3) [m], ``radii`` (E,) [m], ``velocities`` (E, 3) [m/s] or None when
         no obstacle moves, and ``w_safe`` (E,) describe the obstacle vertices (Eq. 18:
-        phi*_k = w_safe).
+        phi*_k = w_safe). ``obstacle_norms`` is what ObstacleSet.norms gives for them (the
+        prefilter computes it when it is not given).
         """
         nv = state.jacobians.shape[2]
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
             return empty_block(KIND_OBSTACLE, nv)
         rows_of = self.rows_of
         if centres.shape[0] > PREFILTER_MIN_OBSTACLES:
-            near = self._near(state, centres, radii, velocities)
+            near = self._near(state, centres, radii, velocities, obstacle_norms)
             if near.shape[0] < centres.shape[0]:
                 return self._subset(state, near, centres, radii, velocities, w_safe)
         diff = state.positions[rows_of][:, None, :] - centres  # (Mc, E, 3)
@@ -252,24 +266,50 @@ class ObstacleEdges:
         )
 
     def _near(
-        self, state: PointState, centres: FloatArray, radii: FloatArray, velocities: FloatArray | None
+        self,
+        state: PointState,
+        centres: FloatArray,
+        radii: FloatArray,
+        velocities: FloatArray | None,
+        obstacle_norms: tuple[FloatArray, float, FloatArray | None] | None = None,
     ) -> IntArray:
         """Slots of the obstacles that may come within the influence distance of any point.
 
-        One test per obstacle against a sphere around all collision spheres: exact as a
-        filter (it never drops an obstacle that has an active edge), O(E) instead of O(Mc E).
+        One test per obstacle against a few spheres, each around a run of consecutive
+        collision spheres: exact as a filter (it never drops an obstacle that has an active
+        edge), O(G E) instead of O(Mc E). An obstacle e may have an active edge with a point
+        of sphere g (centre m_g, radius reach_g) only if |c_e - m_g| < influence + reach_g +
+        r_e + lookahead |v_e|; the squares are compared, |c_e - m_g|^2 as
+        |c_e|^2 - 2 c_e . m_g + |m_g|^2 (one matrix product), with margins far above the
+        rounding errors.
         """
-        p = state.positions[self.rows_of]
-        mid = np.add.reduce(p, 0) / p.shape[0]  # p.mean(axis=0), without its Python overhead
-        dp = p - mid
-        reach = math.sqrt(float(np.max(np.einsum("mi,mi->m", dp, dp)))) + self.max_radius
-        dc = centres - mid
-        gap = np.sqrt(np.einsum("ni,ni->n", dc, dc))  # in place from here: fewer temporaries
-        gap -= radii
-        gap -= reach
-        if self.lookahead > 0.0 and velocities is not None:
-            gap -= self.lookahead * norms(velocities)
-        return np.nonzero(gap < self.influence)[0]
+        sq, sq_max, speeds = self._norms_of(centres, velocities) if obstacle_norms is None else obstacle_norms
+        p = state.positions[self.rows_of]  # (Mc, 3)
+        starts = self.group_starts
+        mid = np.add.reduceat(p, starts, axis=0) / self.group_sizes  # (G, 3)
+        dp = p - mid[self.group_of]
+        reach = np.sqrt(np.maximum.reduceat(np.einsum("mi,mi->m", dp, dp), starts)) + self.group_radii
+        mid2 = np.einsum("gi,gi->g", mid, mid)  # (G,)
+        d2 = mid @ centres.T  # (G, E)
+        d2 *= -2.0
+        d2 += sq
+        d2 += mid2[:, None]
+        bound = radii if speeds is None or self.lookahead == 0.0 else radii + self.lookahead * speeds
+        # The margins: 1 nm on the distance covers the rounding of the bound itself (and of
+        # mid, reach), 1e-12 of the squares that of d2 (~1e-15 of |c|^2 + |m|^2).
+        bound = bound + (reach + (self.influence + 1e-9))[:, None]  # (G, E) [m]
+        bound *= bound
+        bound += 1e-12 * (sq_max + float(mid2.max()))
+        return np.nonzero(np.logical_or.reduce(d2 < bound, axis=0))[0]
+
+    @staticmethod
+    def _norms_of(
+        centres: FloatArray, velocities: FloatArray | None
+    ) -> tuple[FloatArray, float, FloatArray | None]:
+        """(|c|^2 (E,), its maximum, |v| (E,) or None), as ObstacleSet.norms gives them."""
+        sq = np.einsum("ni,ni->n", centres, centres)
+        speeds = None if velocities is None else np.sqrt(np.einsum("ni,ni->n", velocities, velocities))
+        return sq, float(sq.max()) if sq.size else 0.0, speeds
 
     def _subset(
         self,

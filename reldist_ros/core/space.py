@@ -80,6 +80,9 @@ class ObstacleSet:
         self._cloud_slot = np.zeros(0, dtype=np.intp)
         self._keyed_in_cloud_ns: set[int] = set()  # indices of keyed obstacles named like cloud spheres
         self.cloud_stamp: int | None = None  # what the caller gave :meth:`set_cloud` last
+        self._version = 0  # changes with every change of the obstacles
+        self._norms: tuple[int, FloatArray, float, FloatArray | None] | None = None  # see norms()
+        self._views: tuple[int, FloatArray, FloatArray, FloatArray | None, FloatArray] | None = None
 
     def __len__(self) -> int:
         """Number of obstacle vertices."""
@@ -148,6 +151,7 @@ class ObstacleSet:
         self._velocities[i] = v
         self._w_safe[i] = w_safe
         self._moves[i] = v.any()
+        self._version += 1
         return added
 
     def upsert_many(
@@ -231,6 +235,7 @@ class ObstacleSet:
         self._velocities[m : m + k] = v
         self._w_safe[m : m + k] = w_safe
         self._moves[m : m + k] = np.any(v != 0.0, axis=1)
+        self._version += 1
         self.cloud_stamp = stamp
         return old[self._cloud_slot[old] < 0]
 
@@ -262,6 +267,7 @@ class ObstacleSet:
                 self._cloud_slot[self._cloud_index[s]] = s
             self._cloud_index[last] = -1
             self._n = last
+            self._version += 1
             return True
         i = self._slot.pop(key, None)
         if i is None:
@@ -282,6 +288,7 @@ class ObstacleSet:
             self._cloud_slot[self._cloud_index[last]] = last
         self._cloud_index[end] = -1
         self._n = end
+        self._version += 1
         return True
 
     def clear(self) -> None:
@@ -292,15 +299,37 @@ class ObstacleSet:
         self._cloud_slot[:] = -1
         self._cloud_index[:] = -1
         self._n = 0
+        self._version += 1
 
     def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray | None, FloatArray]:
         """Views (centres (E,3), radii (E,), velocities (E,3), w_safe (E,)) of the live slots.
 
-        ``velocities`` is None while no obstacle moves.
+        ``velocities`` is None while no obstacle moves. The views are read-only: the
+        obstacles change through the methods of the set only (:meth:`norms` relies on it).
+        Made once per change of the set.
         """
-        n = self._n
-        velocities = self._velocities[:n] if self._moves[:n].any() else None
-        return self._centres[:n], self._radii[:n], velocities, self._w_safe[:n]
+        views = self._views
+        if views is None or views[0] != self._version:
+            n = self._n
+            c, r, v, w = self._centres[:n], self._radii[:n], self._velocities[:n], self._w_safe[:n]
+            for view in (c, r, v, w):
+                view.flags.writeable = False
+            views = self._views = (self._version, c, r, v if self._moves[:n].any() else None, w)
+        return views[1], views[2], views[3], views[4]
+
+    def norms(self) -> tuple[FloatArray, float, FloatArray | None]:
+        """Squared norms of the centres and speeds, computed once per change of the set.
+
+        (|c|^2 (E,) [m^2], its maximum, |v| (E,) [m/s] or None while no obstacle moves) of
+        the live slots: what the prefilter of the obstacle edges needs of them.
+        """
+        cached = self._norms
+        if cached is None or cached[0] != self._version:
+            c, _, v, _ = self.arrays()
+            sq = np.einsum("ni,ni->n", c, c)
+            speeds = None if v is None else np.sqrt(np.einsum("ni,ni->n", v, v))
+            cached = self._norms = (self._version, sq, float(sq.max()) if sq.size else 0.0, speeds)
+        return cached[1], cached[2], cached[3]
 
     def _checked(
         self,
@@ -328,6 +357,7 @@ class ObstacleSet:
         self._velocities[slots] = v
         self._w_safe[slots] = w_safe
         self._moves[slots] = np.any(v != 0.0, axis=1)
+        self._version += 1
 
     def _cloud_id(self, key: Hashable) -> int | None:
         """The index of ``key`` if it names a sphere of the cloud's namespace, else None."""
@@ -609,7 +639,7 @@ class RelativeDistanceSpace:
             else self._empty_goal
         )
         centres, radii, velocities, w_safe = self.obstacles.arrays()
-        obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe)
+        obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
         blocks = (link, goal, obs)
         if not link.size and not obs.size:
             phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
