@@ -330,13 +330,16 @@ class ObstacleEdges:
         v = None if velocities is None else velocities[near]
         diff = state.positions[self.rows_of][:, None, :] - c  # (Mc, n, 3)
         centre_dist = norms(diff)
+        ahead = None
         if self.lookahead > 0.0 and v is not None:
             diff_ahead = diff - self.lookahead * v[None, :, :]
             dist_ahead = norms(diff_ahead)
-            diff = np.where((dist_ahead < centre_dist)[:, :, None], diff_ahead, diff)
+            ahead = dist_ahead < centre_dist
             centre_dist = np.minimum(dist_ahead, centre_dist)
         surface = centre_dist - self.radii_column - r
         jj, ee = np.nonzero(surface < self.influence)
+        if ahead is not None and jj.shape[0]:  # only the active pairs need the difference vectors
+            diff = np.where(ahead[:, :, None], diff_ahead, diff)
         if jj.shape[0] == 0:  # near enough for the filter, but no pair in influence
             z = np.zeros(0)
             return EdgeBlock(
