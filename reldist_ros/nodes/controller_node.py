@@ -178,7 +178,6 @@ class ControllerNode(Node):
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
-        self._cloud_keys: set[Hashable] = set()
         self._cmd_pub = self.create_publisher(
             COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], qos
         )
