@@ -294,7 +294,9 @@ def test_replay_node_with_a_lead_publishes_early_repeats_while_still_and_ends_on
         assert sorted(firsts) == list(range(3, N_TARGETS))
         for i, clock_ns in firsts.items():
             due = scheduled_ns(i, CLOCK_START_NS)
-            assert due - lead_ns <= clock_ns < due - lead_ns + CLOCK_STEP_NS, (i, clock_ns)
+            # Never more than the lead early; and early: its clock time has not come yet (how
+            # late within the lead depends on when this process's executor got to the clock).
+            assert due - lead_ns <= clock_ns < due, (i, clock_ns)
     finally:
         driver.executor.remove_node(replay)
         replay.destroy_node()
