@@ -27,7 +27,7 @@ from reldist_ros.tools import report
 from reldist_ros.tools.report import KEYS, analyse, main, read_run
 
 REQUIRED = set(KEYS)
-OPTIONAL = {"bag", "robot", "samples", "settle_s"}
+OPTIONAL = {"bag", "robot", "samples", "settle_s", "input_end_s"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 T0_NS = 3_000_000_000  # [ns] sim time of the first joint state
 JS_PERIOD_NS = 10_000_000  # 100 Hz joint states
@@ -451,6 +451,7 @@ def test_sim_time_run_counts_stamp_zero_and_ends_with_its_input(tmp_path: Path) 
     assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tail after 1.5 s is left out
     assert m["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)  # from the stamps, 0 included
     assert analyse(bag, settle=1.0)["duration_s"] == pytest.approx(2.0)
+    assert m["input_end_s"] == pytest.approx(1.5)
 
 
 def test_a_state_published_again_is_one_sample(tmp_path: Path) -> None:

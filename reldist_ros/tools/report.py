@@ -510,6 +510,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "collision_samples": int(np.count_nonzero(clearance < 0)),
         "control_rate_hz": rate,
         "duration_s": float(s.t[-1] - s.t[0]),
+        "input_end_s": _finite_or_none(end),
     }
     return out
 
@@ -517,7 +518,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
 def analyse(
     bag: str | Path, robot: str | RobotSpec | None = None, settle: float = DEFAULT_SETTLE
 ) -> dict[str, Any]:
-    """Metrics of one bag: the keys of :data:`KEYS` plus bag, robot, samples, settle_s."""
+    """Metrics of one bag: the keys of :data:`KEYS` plus bag, robot, samples, settle_s, input_end_s."""
     return summarise(read_run(bag, robot), settle)
 
 
@@ -551,14 +552,17 @@ def format_block(m: dict[str, Any]) -> str:
         "n/a (no clearance data)" if m["min_clearance_mm"] is None else f"{m['min_clearance_mm']:.1f} mm"
     )
     rate = "n/a" if m["control_rate_hz"] is None else f"{m['control_rate_hz']:.1f} Hz"
+    end = m.get("input_end_s")
+    until = "to the end" if end is None else f"to the last input message at {end:.3f} s"
+    whole = "whole run" if end is None else "whole run to the last input"
     lines = [
         f"{m['bag']}  (robot {m['robot']})",
-        f"  measured after the first {m['settle_s']:g} s (settle: the approach from home is skipped), "
-        f"{m['samples']} joint_states samples",
+        f"  measured after the first {m['settle_s']:g} s (the approach from home is skipped) "
+        f"{until}, {m['samples']} joint_states samples",
         f"  tip error           {_pm(m['tip_error_mm_mean'], m['tip_error_mm_sd'], 'mm', 3)}",
         f"  orientation offset  {_pm(m['orientation_deg_mean'], m['orientation_deg_sd'], 'deg', 2)}",
-        f"  min clearance       {clearance} (whole run)",
-        f"  collision samples   {m['collision_samples']} (sim/clearance < 0, whole run)",
+        f"  min clearance       {clearance} ({whole})",
+        f"  collision samples   {m['collision_samples']} (sim/clearance < 0, {whole})",
         f"  control rate        {rate} (joint_commands per second of sim time)",
         f"  duration            {m['duration_s']:.3f} s (first to last joint_states stamp)",
     ]
