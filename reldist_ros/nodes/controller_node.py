@@ -110,6 +110,7 @@ EXTRAPOLATE_NS = 100_000_000  # move a moving target on by its velocity for at m
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
 MAX_TARGET_RATE = 10.0  # [rad/s]
+EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stale-target checks
 
 COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
     "link": ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8),
@@ -157,6 +158,7 @@ class ControllerNode(Node):
         self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
         self._state_rx_perf = 0.0
         self._last_tick_perf = 0.0
+        self._next_expiry_ns = 0  # sim time: the state stamp of the next expiry check
         self._state_seq = 0  # joint states accepted
         self._ticked_seq = 0  # the state the last tick answered
 
@@ -222,6 +224,9 @@ class ControllerNode(Node):
         self._state_rx_perf = time.perf_counter()
         if self._sim_time:
             self._inbox.release(stamp)  # the inputs meant for this state, before its tick
+            if stamp >= self._next_expiry_ns or stamp < self._next_expiry_ns - EXPIRY_PERIOD_NS:
+                self._next_expiry_ns = stamp + EXPIRY_PERIOD_NS  # on the states' time line
+                self._expire_obstacles()
             last = self._last_tick_stamp_ns
             if last is None or stamp - last >= self._period_ns - 1000:
                 self._tick(from_state=True)
@@ -231,6 +236,17 @@ class ControllerNode(Node):
             if watchdog.timer_period_ns != self._watchdog_ns:
                 watchdog.timer_period_ns = self._watchdog_ns
             watchdog.reset()  # the states drive the loop: the timer waits 1.5 periods
+
+    def _input_clock_ns(self) -> int:
+        """[ns] the time inputs are applied at: in sim time the stamp of the current state.
+
+        Not the node clock: whether ``/clock`` t or ``joint_states`` t reaches the node first
+        is up to the scheduler, and an obstacle's finite-difference velocity or an expiry
+        must not depend on it.
+        """
+        if self._sim_time and self._state_stamp_ns >= 0:
+            return self._state_stamp_ns
+        return self.get_clock().now().nanoseconds
 
     def _offer(self, stamp: int, apply: Callable[[], None], key: Hashable = None) -> None:
         """Apply an input now (wall time), or in sim time at the state of its stamp."""
@@ -246,7 +262,7 @@ class ControllerNode(Node):
             self.get_logger().warning(f"{exc}; dropped", throttle_duration_sec=WARN_PERIOD)
             return
         stamp = stamp_ns(msg.header)
-        t_ns = stamp if stamp > 0 else self.get_clock().now().nanoseconds
+        t_ns = stamp if stamp > 0 else self._input_clock_ns()
         last = self._target_last.get(name)
         if last is not None and stamp > 0 and last[0] == stamp:
             # The same instant again (a publisher repeating itself while the clock stands
@@ -257,7 +273,7 @@ class ControllerNode(Node):
         self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
         self._target_last[name] = (t_ns, p, rot)
         self._target_velocity[name] = (v, w)
-        self._target_received[name] = self.get_clock().now().nanoseconds
+        self._target_received[name] = self._input_clock_ns()
         if v.any() or w.any():
             self._target_moving.add(name)
         self._targets_seen.add(name)
@@ -278,7 +294,7 @@ class ControllerNode(Node):
 
     def _stop_stale_targets(self) -> None:
         """A target that stopped being published stopped moving: drop its velocity."""
-        now = self.get_clock().now().nanoseconds
+        now = self._input_clock_ns()
         for name, received in self._target_received.items():
             if now - received > TARGET_STILL_NS and name in self._target_moving:
                 _, p, rot = self._target_last[name]
@@ -289,7 +305,7 @@ class ControllerNode(Node):
         updates, errors = markers_to_updates(msg, self.p["world_frame"], int(self.p["max_markers"]))
         for e in errors[:3]:
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
-        now = self.get_clock().now().nanoseconds
+        now = self._input_clock_ns()
         batch: list[ObstacleUpdate] = []
         for u in updates:
             if u.action == "upsert":
@@ -325,7 +341,7 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 f"obstacle_cloud: {dropped} points with bad values dropped", throttle_duration_sec=WARN_PERIOD
             )
-        now = self.get_clock().now().nanoseconds
+        now = self._input_clock_ns()
         obstacles = self.space.obstacles
         velocities = np.zeros_like(centres)
         before = obstacles.cloud_stamp
@@ -477,7 +493,7 @@ class ControllerNode(Node):
     # ----------------------------------------------------------------- housekeeping
     def _expire_obstacles(self) -> None:
         self._stop_stale_targets()
-        now = self.get_clock().now().nanoseconds
+        now = self._input_clock_ns()
         timeout = float(self.p["obstacle_timeout"])
         for key, (t_ns, lifetime, centre) in list(self._obstacle_seen.items()):
             age = (now - t_ns) * 1e-9
@@ -595,8 +611,9 @@ class ControllerNode(Node):
             "status": self.create_timer(
                 1.0 / float(self.p["status_rate"]), self._guarded(self._publish_status)
             ),
-            "expiry": self.create_timer(0.05, self._expire_obstacles),
         }
+        if not self._sim_time:  # in sim time the states' stamps drive the expiry (deterministic)
+            self._my_timers["expiry"] = self.create_timer(EXPIRY_PERIOD_NS * 1e-9, self._expire_obstacles)
         if float(self.p["markers_rate"]) > 0:
             self._my_timers["markers"] = self.create_timer(
                 1.0 / float(self.p["markers_rate"]), self._guarded(self._publish_markers)

@@ -557,7 +557,7 @@ def format_block(m: dict[str, Any]) -> str:
     whole = "whole run" if end is None else "whole run to the last input"
     lines = [
         f"{m['bag']}  (robot {m['robot']})",
-        f"  measured after the first {m['settle_s']:g} s (the approach from home is skipped) "
+        f"  measured after the first {m['settle_s']:g} s (settle: the approach from home is skipped) "
         f"{until}, {m['samples']} joint_states samples",
         f"  tip error           {_pm(m['tip_error_mm_mean'], m['tip_error_mm_sd'], 'mm', 3)}",
         f"  orientation offset  {_pm(m['orientation_deg_mean'], m['orientation_deg_sd'], 'deg', 2)}",
