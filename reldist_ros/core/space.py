@@ -262,9 +262,7 @@ class ObstacleSet:
             self._cloud_slot[j] = -1
             last = self._n - 1
             if s != last:
-                self._move(last, s)
-                self._cloud_index[s] = self._cloud_index[last]
-                self._cloud_slot[self._cloud_index[s]] = s
+                self._move_cloud_sphere(last, s)
             self._cloud_index[last] = -1
             self._n = last
             self._version += 1
@@ -283,9 +281,7 @@ class ObstacleSet:
         self._keys.pop()
         end = self._n - 1
         if end != last:  # the keyed slots shrank by one: the last cloud sphere fills the gap
-            self._move(end, last)
-            self._cloud_index[last] = self._cloud_index[end]
-            self._cloud_slot[self._cloud_index[last]] = last
+            self._move_cloud_sphere(end, last)
         self._cloud_index[end] = -1
         self._n = end
         self._version += 1
@@ -387,10 +383,7 @@ class ObstacleSet:
         if self._n == self._radii.shape[0]:
             self._grow()
         if self._n > slot:  # the first cloud sphere makes room at the end of the cloud
-            self._move(slot, self._n)
-            self._cloud_index[self._n] = self._cloud_index[slot]
-            self._cloud_slot[self._cloud_index[self._n]] = self._n
-            self._cloud_index[slot] = -1
+            self._move_cloud_sphere(slot, self._n)
         self._keys.append(key)
         self._slot[key] = slot
         self._n += 1
@@ -403,6 +396,14 @@ class ObstacleSet:
         """Copy the obstacle of slot ``src`` into slot ``dst`` (the keys are the caller's)."""
         for buf in (self._centres, self._radii, self._velocities, self._w_safe, self._moves):
             buf[dst] = buf[src]
+
+    def _move_cloud_sphere(self, src: int, dst: int) -> None:
+        """Move the cloud sphere of slot ``src`` to slot ``dst``; its index follows, ``src`` is freed."""
+        self._move(src, dst)
+        j = self._cloud_index[src]
+        self._cloud_index[dst] = j
+        self._cloud_slot[j] = dst
+        self._cloud_index[src] = -1
 
     def _grow(self) -> None:
         n = self._radii.shape[0] * 2
