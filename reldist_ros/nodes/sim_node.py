@@ -80,9 +80,9 @@ from reldist_ros.nodes.inputs import (
     ObstacleUpdate,
     StampedInbox,
     cloud_to_spheres,
+    header_stamp_ns,
     markers_stamp_ns,
     markers_to_updates,
-    stamp_ns,
 )
 from reldist_ros.nodes.loop_stats import LoopStats
 from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
@@ -180,8 +180,7 @@ class SimNode(Node):
         # are subscribed last: obstacles that came with a command are stored before it.
         self._inbox = StampedInbox()
         subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
-        cloud_stamp = lambda msg: stamp_ns(msg.header)  # noqa: E731
-        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, cloud_stamp, self._offer)
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, self._offer)
         self.create_subscription(JointState, "joint_commands", self._on_command, qos, raw=True)
         self._cloud_keys: set[Any] = set()
         if float(self.p["status_rate"]) > 0:
@@ -313,13 +312,9 @@ class SimNode(Node):
         self._cloud_keys = current
         if not keys:
             return
-        try:
-            errors = self.world.upsert_obstacles(keys, centres, radii)
-        except InvalidInput as exc:
-            self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
+        errors = self._world_upsert(keys, centres, radii)
+        if errors is None:
             return
-        for e in errors[:3]:
-            self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
         step = self.world.steps
         accepted = keys if not errors else [k for k in keys if self.world.has_obstacle(k)]
         self._obstacle_seen.update(dict.fromkeys(accepted, (step, 0.0)))
@@ -328,19 +323,24 @@ class SimNode(Node):
             deadline = step + math.floor(timeout * self.world.physics_rate)
             self._next_expiry_scan = min(self._next_expiry_scan, deadline)
 
-    def _upsert(self, updates: list[ObstacleUpdate]) -> None:
-        if not updates:
-            return
-        keys = [u.key for u in updates]
+    def _world_upsert(self, keys: list[Any], centres: FloatArray, radii: FloatArray) -> list[str] | None:
+        """Upsert spheres into the world, warning of those it refused; None if it refused all."""
         try:
-            centres = np.array([u.centre for u in updates], dtype=float).reshape(len(updates), 3)
-            radii = np.array([u.radius for u in updates], dtype=float)
             errors = self.world.upsert_obstacles(keys, centres, radii)
         except InvalidInput as exc:
             self.get_logger().warning(str(exc), throttle_duration_sec=WARN_PERIOD)
-            return
+            return None
         for e in errors[:3]:
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        return errors
+
+    def _upsert(self, updates: list[ObstacleUpdate]) -> None:
+        if not updates:
+            return
+        centres = np.array([u.centre for u in updates], dtype=float).reshape(len(updates), 3)
+        radii = np.array([u.radius for u in updates], dtype=float)
+        if self._world_upsert([u.key for u in updates], centres, radii) is None:
+            return
         step = self.world.steps
         timeout = float(self.p["obstacle_timeout"])
         shortest = math.inf  # [s] the soonest any of these can expire
