@@ -67,10 +67,10 @@ from reldist_ros.nodes.inputs import (
     ObstacleUpdate,
     StampedInbox,
     cloud_to_spheres,
+    header_stamp_ns,
     markers_stamp_ns,
     markers_to_updates,
     pose_to_arrays,
-    stamp_ns,
 )
 
 DEFAULTS: dict[str, Any] = {
@@ -171,12 +171,11 @@ class ControllerNode(Node):
                 PoseStamped,
                 t.topic,
                 lambda msg, name=t.name: self._on_target(name, msg),
-                lambda msg: stamp_ns(msg.header),
+                header_stamp_ns,
                 self._offer,
             )
         subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
-        cloud_stamp = lambda msg: stamp_ns(msg.header)  # noqa: E731
-        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, cloud_stamp, self._offer)
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, self._offer)
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
@@ -261,7 +260,7 @@ class ControllerNode(Node):
         except InvalidInput as exc:
             self.get_logger().warning(f"{exc}; dropped", throttle_duration_sec=WARN_PERIOD)
             return
-        stamp = stamp_ns(msg.header)
+        stamp = header_stamp_ns(msg)
         t_ns = stamp if stamp > 0 else self._input_clock_ns()
         last = self._target_last.get(name)
         if last is not None and stamp > 0 and last[0] == stamp:
@@ -284,7 +283,7 @@ class ControllerNode(Node):
         Targets come at their publisher's rate and a little late; between two messages the
         goal would stand still and then jump, a lag of half a message period on average.
         """
-        now = self._state_stamp_ns if self._sim_time else self.get_clock().now().nanoseconds
+        now = self._input_clock_ns()
         for name in self._target_moving:
             t_ns, p, rot = self._target_last[name]
             ahead = now - t_ns

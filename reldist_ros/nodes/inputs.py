@@ -250,6 +250,11 @@ def stamp_ns(header: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def header_stamp_ns(msg: object) -> int:
+    """[ns] the header stamp of a stamped message (PoseStamped, PointCloud2, JointState, ...)."""
+    return stamp_ns(msg.header)  # type: ignore[attr-defined]
+
+
 def markers_stamp_ns(msg: object) -> int:
     """[ns] the latest header stamp of a MarkerArray's markers (0 if it has none)."""
     return max((stamp_ns(m.header) for m in msg.markers), default=0)  # type: ignore[attr-defined]

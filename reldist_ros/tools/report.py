@@ -208,19 +208,16 @@ class Run:
 # Reading
 
 
-def _stamp_ns(msg: Any) -> int:
-    s = msg.header.stamp
-    return int(s.sec) * 1_000_000_000 + int(s.nanosec)
-
-
 def _times_ns(msgs: Sequence[tuple[int, Any]], sim_time: bool = False) -> npt.NDArray[np.int64]:
     """Header stamps [ns] when every message has a non-zero one, else log times.
 
     On ``sim_time`` a zero stamp is real (sim time starts at 0): stamps whenever all
     messages have a header.
     """
+    from reldist_ros.nodes.inputs import header_stamp_ns
+
     if msgs and all(hasattr(m, "header") for _, m in msgs):
-        stamps = [_stamp_ns(m) for _, m in msgs]
+        stamps = [header_stamp_ns(m) for _, m in msgs]
         if sim_time or all(s > 0 for s in stamps):
             return np.array(stamps, dtype=np.int64)
     return np.array([t for t, _ in msgs], dtype=np.int64)
