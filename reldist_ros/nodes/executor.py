@@ -295,8 +295,22 @@ def _timer_ready(timer: Any) -> bool:
         return False
 
 
-def make_executor(context: Context | None = None) -> Executor:
-    """The executor the nodes spin in: :class:`LeanExecutor`, or rclpy's with RELDIST_EXECUTOR=rclpy."""
-    if os.environ.get("RELDIST_EXECUTOR", "lean") == "rclpy":
+EXECUTOR_KINDS = ("lean", "events", "rclpy")
+
+
+def make_executor(context: Context | None = None, kind: str | None = None) -> Executor:
+    """The executor the nodes spin in, by ``kind`` (default: RELDIST_EXECUTOR, else ``lean``).
+
+    ``lean``: :class:`LeanExecutor`; ``events``: rclpy.experimental.EventsExecutor;
+    ``rclpy``: rclpy's SingleThreadedExecutor.
+    """
+    kind = kind or os.environ.get("RELDIST_EXECUTOR") or "lean"
+    if kind == "rclpy":
         return SingleThreadedExecutor(context=context)
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    if kind != "lean":
+        raise ValueError(f"executor kind {kind!r} is not one of {EXECUTOR_KINDS}")
     return LeanExecutor(context=context)

@@ -4,6 +4,8 @@
     loop_bench --rate 500 --seconds 20
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500 --cloud  # the load case of the issue
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500          # ... as a MarkerArray
+    loop_bench --executor events                                       # another executor
+    loop_bench --compare-executors lean,events,rclpy --rounds 3        # alternating rounds
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -27,6 +29,12 @@ Two floors put the figures in context:
   running process (gaps > 1 ms between two clock reads: host preemption on a VM). A loop
   cannot be answered while its process is not running.
 
+``--executor`` picks the executor both processes spin in (``lean``: LeanExecutor, ``events``:
+rclpy.experimental.EventsExecutor, ``rclpy``: SingleThreadedExecutor; default RELDIST_EXECUTOR,
+else lean). ``--compare-executors`` runs ``--rounds`` rounds, each measuring every listed
+executor once (the order rotates from round to round), and prints one line per run and the
+median of each executor, so that a change of the machine's load hits them all alike.
+
 A figure, not a test: it depends on the machine and its load.
 """
 
@@ -43,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from reldist_ros.nodes.executor import EXECUTOR_KINDS
 from reldist_ros.tools.demo import isolated_env
 from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
@@ -63,12 +72,42 @@ def main(argv: list[str] | None = None) -> int:
         "--echo", action="store_true", help="an echo node instead of the controller (the transport floor)"
     )
     parser.add_argument("--echo-node", action="store_true", help=argparse.SUPPRESS)  # the echo itself
+    parser.add_argument(
+        "--executor",
+        choices=EXECUTOR_KINDS,
+        default=os.environ.get("RELDIST_EXECUTOR") or "lean",
+        help="executor of the sim, the load node and the controller (default: RELDIST_EXECUTOR, else lean)",
+    )
+    parser.add_argument(
+        "--compare-executors",
+        metavar="KINDS",
+        help=f"comma-separated executors to measure in alternating rounds, e.g. {','.join(EXECUTOR_KINDS)}",
+    )
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare-executors")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.echo_node:
         return echo_node(args.robot)
+    if args.compare_executors:
+        kinds = [k.strip() for k in args.compare_executors.split(",") if k.strip()]
+        unknown = sorted(set(kinds) - set(EXECUTOR_KINDS))
+        if not kinds or unknown:
+            parser.error(f"--compare-executors: unknown executors {unknown}; known: {list(EXECUTOR_KINDS)}")
+        return compare_executors(args, kinds)
+    result = run_once(args)
+    if result is None:
+        return 1
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print_result(args, result)
+    return 0
+
+
+def run_once(args: argparse.Namespace) -> dict[str, Any] | None:
+    """One measurement with ``args.executor`` in both processes; None if no command came back."""
     floor = machine_gaps(2.0)
-    env = isolated_env()
+    env = isolated_env({"RELDIST_EXECUTOR": args.executor})
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     command = (
         [sys.executable, "-m", "reldist_ros.tools.loop_bench", "--echo-node", "--robot", args.robot]
@@ -77,44 +116,99 @@ def main(argv: list[str] | None = None) -> int:
     )
     controller = Launched(command, env=env)
     try:
-        result = measure(args)
+        result = measure(args, other_pid=controller.proc.pid)
     finally:
         controller.stop()
     if result is None:
         print(f"--- controller ---\n{controller.output()[-2000:]}", file=sys.stderr)
-        print("error: no commands received", file=sys.stderr)
-        return 1
-    result.update(floor, echo=bool(args.echo))
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(
-            f"loop_bench {args.robot}: target {args.rate:.0f} Hz for {result['seconds']:.1f} s, "
-            f"{args.obstacles} obstacles at {args.obstacle_rate:.0f} Hz"
-            + (" (PointCloud2)" if args.cloud and args.obstacles else "")
-            + (", ECHO node instead of the controller" if args.echo else "")
-        )
-        print(
-            f"  machine: a busy loop lost {100 * result['machine_gap_fraction']:.1f} % of 2 s in gaps > 1 ms "
-            f"(longest {result['machine_gap_max_ms']:.1f} ms) just before the run"
-        )
-        print(f"  achieved rate      {result['rate_hz']:9.1f} Hz  (states {result['state_rate_hz']:.1f} Hz)")
-        print(
-            f"  missed cycles      {100 * result['missed_fraction']:9.2f} %  "
-            f"(answered within their period: {100 * result['in_period_fraction']:.1f} % of the states)"
-        )
-        print(
-            f"  round trip p50 / p99 / max  {result['latency_p50_ms']:.3f} / "
-            f"{result['latency_p99_ms']:.3f} / {result['latency_max_ms']:.3f} ms"
-            "  (state published -> its command received)"
-        )
-        if not args.echo:
-            print(
-                f"  in the controller: step {result['step_time_us']:.0f} us, state -> command "
-                f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
-                f"{result['controller_latency_us_p99']:.0f} us"
+        print(f"error: no commands received (executor {args.executor})", file=sys.stderr)
+        return None
+    result.update(floor, echo=bool(args.echo), executor=args.executor)
+    return result
+
+
+COMPARED = (  # (key, label, scale, format) of the --compare-executors table
+    ("rate_hz", "rate Hz", 1.0, "{:8.1f}"),
+    ("missed_fraction", "missed %", 100.0, "{:8.2f}"),
+    ("latency_p50_ms", "rt p50 ms", 1.0, "{:9.3f}"),
+    ("latency_p99_ms", "rt p99 ms", 1.0, "{:9.3f}"),
+    ("controller_latency_us_p50", "ctl p50 us", 1.0, "{:10.0f}"),
+    ("controller_latency_us_p99", "ctl p99 us", 1.0, "{:10.0f}"),
+    ("sim_cpu_fraction", "sim CPU %", 100.0, "{:9.1f}"),
+    ("controller_cpu_fraction", "ctl CPU %", 100.0, "{:9.1f}"),
+    ("machine_gap_fraction", "host lost %", 100.0, "{:11.1f}"),
+)
+
+
+def compare_executors(args: argparse.Namespace, kinds: list[str]) -> int:
+    """``--rounds`` rounds over ``kinds`` (rotating order); a line per run and the medians."""
+    results: dict[str, list[dict[str, Any]]] = {k: [] for k in kinds}
+    header = f"{'round':>5} {'executor':>8} " + " ".join(
+        f"{label:>{len(fmt.format(0))}}" for _, label, _, fmt in COMPARED
+    )
+    print(
+        f"loop_bench {args.robot}: {args.rate:.0f} Hz, {args.seconds:.0f} s per run, "
+        f"{args.obstacles} obstacles, executors {kinds}, {args.rounds} rounds"
+        + (", ECHO node instead of the controller" if args.echo else ""),
+        flush=True,
+    )
+    print(header, flush=True)
+    for r in range(args.rounds):
+        for kind in kinds[r % len(kinds) :] + kinds[: r % len(kinds)]:
+            args.executor = kind
+            result = run_once(args)
+            if result is None:
+                print(f"{r:>5} {kind:>8} no commands received", flush=True)
+                continue
+            results[kind].append(result)
+            cells = " ".join(fmt.format(scale * result[key]) for key, _, scale, fmt in COMPARED)
+            print(f"{r:>5} {kind:>8} {cells}", flush=True)
+    print("median:")
+    for kind, runs in results.items():
+        if runs:
+            cells = " ".join(
+                fmt.format(scale * float(np.median([run[key] for run in runs])))
+                for key, _, scale, fmt in COMPARED
             )
-    return 0
+            print(f"{'':>5} {kind:>8} {cells}  ({len(runs)} runs)")
+    if args.json:
+        print(json.dumps(results))
+    return 0 if all(results.values()) else 1
+
+
+def print_result(args: argparse.Namespace, result: dict[str, Any]) -> None:
+    """The figures of one run, as text."""
+    print(
+        f"loop_bench {args.robot}: target {args.rate:.0f} Hz for {result['seconds']:.1f} s, "
+        f"{args.obstacles} obstacles at {args.obstacle_rate:.0f} Hz"
+        + (" (PointCloud2)" if args.cloud and args.obstacles else "")
+        + (", ECHO node instead of the controller" if args.echo else "")
+        + f", executor {args.executor}"
+    )
+    print(
+        f"  machine: a busy loop lost {100 * result['machine_gap_fraction']:.1f} % of 2 s in gaps > 1 ms "
+        f"(longest {result['machine_gap_max_ms']:.1f} ms) just before the run"
+    )
+    print(f"  achieved rate      {result['rate_hz']:9.1f} Hz  (states {result['state_rate_hz']:.1f} Hz)")
+    print(
+        f"  missed cycles      {100 * result['missed_fraction']:9.2f} %  "
+        f"(answered within their period: {100 * result['in_period_fraction']:.1f} % of the states)"
+    )
+    print(
+        f"  round trip p50 / p99 / max  {result['latency_p50_ms']:.3f} / "
+        f"{result['latency_p99_ms']:.3f} / {result['latency_max_ms']:.3f} ms"
+        "  (state published -> its command received)"
+    )
+    print(
+        f"  CPU: sim + load {100 * result['sim_cpu_fraction']:.1f} %, "
+        f"{'echo' if args.echo else 'controller'} {100 * result['controller_cpu_fraction']:.1f} % of one core"
+    )
+    if not args.echo:
+        print(
+            f"  in the controller: step {result['step_time_us']:.0f} us, state -> command "
+            f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
+            f"{result['controller_latency_us_p99']:.0f} us"
+        )
 
 
 def machine_gaps(seconds: float) -> dict[str, float]:
@@ -232,8 +326,22 @@ class LoadNode:
         self.marker_pub.publish(self.markers)
 
 
-def measure(args: argparse.Namespace) -> dict[str, Any] | None:
-    """Spin the sim and the load node for ``args.seconds`` once the loop is up; the figures."""
+def cpu_seconds(pid: int | None = None) -> float:
+    """CPU time (user + system) [s] of process ``pid`` (None: this one) so far; nan if unknown."""
+    if pid is None:
+        return time.process_time()
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
+def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str, Any] | None:
+    """Spin the sim and the load node for ``args.seconds`` once the loop is up; the figures.
+
+    ``other_pid``: the controller's (or echo's) process, whose CPU time is measured too.
+    """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
@@ -262,7 +370,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
             status.update({kv.key: kv.value for kv in msg.status[0].values})
 
     node.create_subscription(DiagnosticArray, "reldist/status", on_status, 10)
-    executor = make_executor(context=ctx)
+    executor = make_executor(context=ctx, kind=args.executor)
     executor.add_node(sim)
     executor.add_node(node)
     try:
@@ -276,10 +384,13 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
             executor.spin_once(timeout_sec=0.01)
         sim.loop.reset()
         applied0, published0 = sim.stats["applied"], sim.stats["published"]
+        cpu0, other0 = cpu_seconds(), cpu_seconds(other_pid) if other_pid else math.nan
         t0 = time.perf_counter()
         while time.perf_counter() - t0 < args.seconds:
             executor.spin_once(timeout_sec=0.01)
         elapsed = time.perf_counter() - t0
+        cpu = cpu_seconds() - cpu0
+        other_cpu = cpu_seconds(other_pid) - other0 if other_pid else math.nan
         loop = sim.loop.summary()
         applied, published = sim.stats["applied"] - applied0, sim.stats["published"] - published0
     finally:
@@ -301,6 +412,8 @@ def measure(args: argparse.Namespace) -> dict[str, Any] | None:
         "controller_latency_us_p50": float(status.get("latency_us_p50", "nan")),
         "controller_latency_us_p99": float(status.get("latency_us_p99", "nan")),
         "controller_loop_rate_hz": float(status.get("loop_rate_hz", "nan")),
+        "sim_cpu_fraction": cpu / elapsed,  # this process: sim + load node
+        "controller_cpu_fraction": other_cpu / elapsed,
         "obstacles": args.obstacles,
         "cloud": bool(args.cloud),
         "seconds": elapsed,
