@@ -16,12 +16,13 @@ def tree(src: str) -> list[tuple[str, list[str]]]:
     ]
 
 
+# The nodes start in reldist_ros.entry (signal handlers before the heavy imports).
 EXECUTABLES = {
-    "sim": "reldist_ros.nodes.sim_node:main",
-    "controller": "reldist_ros.nodes.controller_node:main",
-    "scenario": "reldist_ros.nodes.scenario_node:main",
-    "record": "reldist_ros.nodes.record_node:main",
-    "replay": "reldist_ros.nodes.replay_node:main",
+    "sim": "reldist_ros.entry:sim",
+    "controller": "reldist_ros.entry:controller",
+    "scenario": "reldist_ros.entry:scenario",
+    "record": "reldist_ros.entry:record",
+    "replay": "reldist_ros.entry:replay",
     "report": "reldist_ros.tools.report:main",
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",

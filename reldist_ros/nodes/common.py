@@ -13,11 +13,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
 
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.nodes.executor import make_executor
 from reldist_ros.nodes.inputs import INPUT_DEPTH
+from reldist_ros.nodes.shutdown import install as install_stop_handlers
+from reldist_ros.nodes.shutdown import spin_until_stopped
 
 Offer = Callable[[int, Callable[[], None], Hashable], None]
 
@@ -76,30 +79,52 @@ def parameter_value(params: list[Parameter], name: str, current: Any) -> Any:
     return current
 
 
-def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """Jazzy main(): init, build the node, spin it (:func:`make_executor`) until Ctrl-C or shutdown, clean up.
+def run_node(
+    factory: Callable[[], Node],
+    args: list[str] | None = None,
+    *,
+    done: Callable[[Node], bool] | None = None,
+    close: Callable[[Node], int] | None = None,
+    error_code: int = EXIT_CONFIG_ERROR,
+) -> int:
+    """Jazzy main(): init, build the node, spin it (:func:`make_executor`) until stopped, clean up.
 
-    A configuration error (unknown robot, bad file, bad parameter) is printed as one line
-    naming the problem and gives exit code 2, never a traceback.
+    SIGINT and SIGTERM (:mod:`reldist_ros.nodes.shutdown`) stop the spin loop between two
+    callbacks, never inside one; then the executor stops, ``close(node)`` runs (its result
+    is the exit code, 0 if all went well), the node is destroyed and the context shut down,
+    in that order: exit code 0, no traceback. The loop also ends when ``done(node)`` is true
+    or the node shuts its context down. A configuration error (unknown robot, bad file, bad
+    parameter) is printed as one line naming the problem and gives ``error_code`` (2),
+    never a traceback.
     """
-    rclpy.init(args=args)
+    stop = install_stop_handlers()
+    # rclpy's handlers would shut the context down under a running callback (see shutdown.py).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    code = 0
     executor = make_executor()
     try:
-        node = factory()
-        executor.add_node(node)
-        executor.spin()
+        if not stop.requested:
+            node = factory()
+            executor.add_node(node)
+            spin_until_stopped(executor, node.context, stop, _bind(done, node))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ReldistError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_CONFIG_ERROR
+        code = error_code
     finally:
         executor.shutdown()
         if node is not None:
+            if close is not None:
+                code = close(node) or code
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return code
+
+
+def _bind(done: Callable[[Node], bool] | None, node: Node) -> Callable[[], bool] | None:
+    return None if done is None else lambda: done(node)
 
 
 def subscribe_stamped(

@@ -17,7 +17,8 @@ Each message is written with the node clock's time at reception. Every
 :data:`reldist_ros.bag.writer.FLUSH_PERIOD` = 0.5 s (steady clock) the bag is flushed (pending
 MCAP chunk closed, file buffer handed to the OS), so a SIGKILL loses at most the last ~0.5 s;
 ``reldist_ros.bag.reader.recover`` makes such a bag readable again. SIGINT and SIGTERM stop the
-executor and the bag is closed (MCAP summary and ``metadata.yaml`` written) in ``main``.
+executor between two callbacks and the bag is closed (MCAP summary and ``metadata.yaml``
+written) in ``main`` (:func:`reldist_ros.nodes.common.run_node`); the exit code is 0.
 
 The bag is opened, written, flushed and closed on the thread that spins the node (a
 single-threaded executor).
@@ -35,7 +36,6 @@ from typing import Any
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -53,7 +53,7 @@ from rosbags.interfaces import (
 
 from reldist_ros.bag.writer import FLUSH_PERIOD, BagError, BagWriter, qos_time
 from reldist_ros.core.exceptions import ReldistError
-from reldist_ros.nodes.executor import make_executor
+from reldist_ros.nodes.common import run_node
 
 DEFAULT_TOPICS = [
     "joint_states",
@@ -154,11 +154,12 @@ class RecordNode(Node):
         self.bag = BagWriter(output)  # raises BagError if it exists
         self._recording: dict[str, Any] = {}  # resolved topic -> subscription
         self._skipped: set[str] = set()  # topics that cannot be recorded (reported once)
+        self.failed = False  # the bag could not be written: main() stops and exits with 1
         self.bag.open()
         try:
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self._discovery_timer = self.create_timer(DISCOVERY_PERIOD, self.discover, clock=steady)
-            self._flush_timer = self.create_timer(FLUSH_PERIOD, self.bag.flush, clock=steady)
+            self._flush_timer = self.create_timer(FLUSH_PERIOD, self._flush, clock=steady)
             self.get_logger().info(f"recording {sorted(self.wanted)} into {self.bag.path}")
             self.discover()
         except BaseException:
@@ -218,8 +219,22 @@ class RecordNode(Node):
                 return
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        if self.bag.is_open:
-            self.bag.write(topic, data, self.get_clock().now().nanoseconds)
+        if self.bag.is_open and not self.failed:
+            try:
+                self.bag.write(topic, data, self.get_clock().now().nanoseconds)
+            except OSError as err:  # disk full, folder removed, ...
+                self._fail(err)
+
+    def _flush(self) -> None:
+        if self.bag.is_open and not self.failed:
+            try:
+                self.bag.flush()
+            except OSError as err:
+                self._fail(err)
+
+    def _fail(self, err: OSError) -> None:
+        self.failed = True
+        self.get_logger().error(f"cannot write the bag {self.bag.path}: {err}")
 
     def close(self) -> None:
         """Close the bag (MCAP summary and ``metadata.yaml``); idempotent."""
@@ -233,36 +248,23 @@ class RecordNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of the ``record`` executable; returns the exit code."""
-    rclpy.init(args=args)
-    node: RecordNode | None = None
-    code = 0
-    executor = make_executor()
+    """Entry point of the ``record`` executable; returns the exit code.
+
+    0 after SIGINT / SIGTERM with the bag closed; 1 if the bag could not be created, written
+    or closed, or a parameter is invalid.
+    """
+    return run_node(RecordNode, args, done=lambda node: node.failed, close=_close, error_code=1)
+
+
+def _close(node: RecordNode) -> int:
     try:
-        node = RecordNode()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ReldistError as err:
-        rclpy.logging.get_logger("record").error(str(err))
-        code = 1
-    except OSError as err:  # disk full, folder removed, ...
-        rclpy.logging.get_logger("record").error(f"cannot write the bag: {err}")
-        code = 1
-    finally:
-        executor.shutdown()
-        if node is not None:
-            try:
-                node.close()
-            except OSError as err:
-                rclpy.logging.get_logger("record").error(
-                    f"cannot close {node.bag.path}: {err}; reldist_ros.bag.reader.recover() may save it"
-                )
-                code = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+        node.close()
+    except OSError as err:
+        rclpy.logging.get_logger("record").error(
+            f"cannot close {node.bag.path}: {err}; reldist_ros.bag.reader.recover() may save it"
+        )
+        return 1
+    return 1 if node.failed else 0
 
 
 if __name__ == "__main__":

@@ -97,7 +97,10 @@ def ros_command(
 class Launched:
     """A running executable whose stdout and stderr go to temporary files."""
 
-    def __init__(self, command: list[str], env: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self, command: list[str], env: Mapping[str, str] | None = None, cwd: str | Path | None = None
+    ) -> None:
+        """Start ``command`` with ``env`` added to this process's environment, in ``cwd``."""
         self.command = command
         # The child writes through its own append-mode handles; we read by path, so reading
         # never moves the child's write offset.
@@ -115,6 +118,7 @@ class Launched:
                 stdout=out,
                 stderr=err,
                 env=full_env,
+                cwd=cwd,
                 start_new_session=True,  # our SIGINT reaches it; a Ctrl-C meant for pytest does not
             )
 
