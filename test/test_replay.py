@@ -354,3 +354,69 @@ def test_replay_executable_reports_bad_input(domain: int, tmp_path: Path) -> Non
         assert proc.wait(timeout=20.0) == 1
         output = proc.output()
     assert "parameter 'bag' is required" in output and "Traceback" not in output, output
+
+
+# --- finding a bag by name -----------------------------------------------------------------
+
+
+def shipped_dir() -> Path:
+    from reldist_ros.nodes.replay_node import shipped_bags_dir
+
+    folder = shipped_bags_dir()
+    assert folder is not None and folder.is_dir(), "reldist_ros is not installed: run scripts/setup.sh"
+    return folder
+
+
+def test_a_shipped_bag_is_found_by_name_from_any_directory(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from reldist_ros.nodes.replay_node import resolve_bag, shipped_bags
+
+    folder = shipped_dir()
+    monkeypatch.chdir(tmp_path)  # no bags/ here
+    names = shipped_bags()
+    assert "lwr_s4_unexpected" in names, names
+    for name in names:
+        assert resolve_bag(name) == folder / name
+        assert resolve_bag(f"bags/{name}") == folder / name
+    # A path that exists wins over a shipped bag of the same name.
+    write_bag(tmp_path / "bags" / "lwr_s4_unexpected", [("target", pose(0), T0_NS)])
+    assert resolve_bag("bags/lwr_s4_unexpected") == Path("bags/lwr_s4_unexpected")
+    assert (
+        resolve_bag(str(tmp_path / "bags" / "lwr_s4_unexpected")) == tmp_path / "bags" / "lwr_s4_unexpected"
+    )
+
+
+def test_an_unknown_bag_is_one_line_listing_the_shipped_ones(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from reldist_ros.nodes.replay_node import resolve_bag, shipped_bags
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("lwr_s9_nothing", "bags/lwr_s9_nothing", str(tmp_path / "lwr_s4_unexpected")):
+        with pytest.raises(BagError) as err:
+            resolve_bag(name)
+        text = str(err.value)
+        assert "\n" not in text and repr(name) in text, text
+        assert text.endswith("shipped bags: " + ", ".join(shipped_bags())), text
+    # A bag folder that is missing its metadata is not taken for a shipped bag either.
+    (tmp_path / "bags").mkdir()
+    with pytest.raises(BagError, match="shipped bags: none"):
+        resolve_bag("x", shipped=tmp_path / "bags")
+
+
+@pytest.mark.timeout(40)
+def test_replay_executable_finds_a_shipped_bag_from_another_directory(domain: int, tmp_path: Path) -> None:
+    """``-p bag:=bags/lwr_s1_static`` from a folder without bags/: it replays, SIGINT ends it with 0."""
+    folder = shipped_dir()
+    command, env = procs.node_command("replay", params={"bag": "bags/lwr_s1_static", "use_sim_time": False})
+    proc = procs.Launched(command, env=env, cwd=tmp_path)
+    try:
+        proc.wait_for("replaying", timeout=30.0)
+        assert str(folder / "lwr_s1_static") in proc.output(), proc.output()
+        code = proc.stop(timeout=10.0)
+        output = proc.output()
+    finally:
+        proc.stop()
+        proc.close()
+    assert code == 0 and "Traceback" not in output, output

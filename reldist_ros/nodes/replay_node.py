@@ -1,7 +1,10 @@
 """The ``replay`` node: publish the input topics of a bag on the node clock, raw CDR bytes.
 
 Parameters:
-    ``bag`` (string, required): the bag folder.
+    ``bag`` (string, required): the bag folder; a name that is not an existing path is looked
+        up among the bags the package installs (``lwr_s4_unexpected`` or
+        ``bags/lwr_s4_unexpected`` both find ``share/reldist_ros/bags/lwr_s4_unexpected``), see
+        :func:`resolve_bag`.
     ``topics`` (string array): topics to publish, as stored in the bag; default (empty): every
         topic except ``/clock``, ``joint_states``, ``joint_commands``, ``reldist/*`` and
         ``sim/*`` (what the live system makes itself). Relative names in the bag (as in the
@@ -46,12 +49,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import rclpy
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rclpy.clock import Clock, ClockType
 from rclpy.context import Context
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -59,7 +61,9 @@ from rosbags.interfaces import Qos, QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from reldist_ros.bag.reader import Playback, bag_qos, load_playback
+from reldist_ros.bag.writer import BagError
 from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.nodes.common import run_node
 from reldist_ros.nodes.executor import make_executor
 from reldist_ros.nodes.inputs import HOLD_MAX_AHEAD_NS
 from reldist_ros.nodes.record_node import import_message_class
@@ -70,6 +74,47 @@ ACK_TIMEOUT = 1.0  # [s] wait for reliable subscribers to acknowledge the last m
 REPUBLISH_NS = 200_000_000  # [ns steady] re-publish the latest inputs while the clock stands still
 MAX_LEAD = HOLD_MAX_AHEAD_NS * 1e-9  # [s] the subscribers' StampedInbox holds no further ahead
 SUBSCRIBER_WAIT_NS = 5_000_000_000  # [ns steady] wait this long at most for every topic's subscriber
+
+
+def shipped_bags_dir() -> Path | None:
+    """``share/reldist_ros/bags`` of the installed package, None if it is not installed."""
+    try:
+        return Path(get_package_share_directory("reldist_ros")) / "bags"
+    except (PackageNotFoundError, ValueError, OSError):
+        return None
+
+
+def shipped_bags(folder: Path | None = None) -> list[str]:
+    """Names of the bags in ``folder`` (default: :func:`shipped_bags_dir`)."""
+    folder = shipped_bags_dir() if folder is None else folder
+    if folder is None or not folder.is_dir():
+        return []
+    return sorted(p.name for p in folder.iterdir() if (p / "metadata.yaml").is_file())
+
+
+def resolve_bag(name: str, shipped: Path | None = None) -> Path:
+    """The bag folder ``name`` means: the path itself if it exists, else a shipped bag.
+
+    A relative ``name`` that does not exist from the working directory is looked up in the
+    installed ``share/reldist_ros/`` (``bags/lwr_s2_moving``) and in its ``bags/``
+    (``lwr_s2_moving``); ``shipped`` replaces that ``bags/`` folder (tests).
+
+    Raises:
+        BagError: No such bag; the message lists the shipped bags.
+    """
+    path = Path(name).expanduser()
+    if path.exists():
+        return path
+    folder = shipped_bags_dir() if shipped is None else shipped
+    if folder is not None and not path.is_absolute():
+        for candidate in (folder.parent / path, folder / path):
+            if (candidate / "metadata.yaml").is_file():
+                return candidate
+    where = f"{folder}" if folder is not None else "(reldist_ros is not installed)"
+    raise BagError(
+        f"no bag at {name!r}: not a path from {Path.cwd()}, nor a bag shipped in {where}; "
+        f"shipped bags: {', '.join(shipped_bags(folder)) or 'none'}"
+    )
 
 
 def to_rclpy_qos(offered: Sequence[Qos], min_depth: int = MIN_DEPTH) -> QoSProfile:
@@ -129,7 +174,7 @@ class ReplayNode(Node):
         self.lead_ns = round(lead * 1e9)
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
 
-        self.bag_path = Path(bag)
+        self.bag_path = resolve_bag(bag)
         origin = str(self.get_parameter("time_origin").value)
         if origin not in ("first_message", "zero"):
             raise ReldistError(f"parameter 'time_origin' must be 'first_message' or 'zero', got {origin!r}")
@@ -278,27 +323,8 @@ def replay(
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of the ``replay`` executable; returns the exit code."""
-    rclpy.init(args=args)
-    node: ReplayNode | None = None
-    code = 0
-    executor = make_executor()
-    try:
-        node = ReplayNode()
-        executor.add_node(node)
-        while rclpy.ok() and not node.done:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ReldistError as err:
-        rclpy.logging.get_logger("replay").error(str(err))
-        code = 1
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Entry point of the ``replay`` executable; returns the exit code (1: bad bag or parameter)."""
+    return run_node(ReplayNode, args, done=lambda node: node.done, error_code=1)
 
 
 if __name__ == "__main__":
