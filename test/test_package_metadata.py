@@ -1,10 +1,17 @@
-"""package.xml, setup.py and the environment agree: one version, and every dependency present."""
+"""package.xml, setup.py and the environment agree: one version, and every dependency present.
+
+Dependencies are checked in both directions against the imports (read with ast, functions'
+bodies included): every package that reldist_ros/ or launch/ imports is an <exec_depend> /
+<depend> (what test/ imports may be a <test_depend>), and every declared key is imported by
+the code it serves or listed, with its reason, in NOT_IMPORTED.
+"""
 
 from __future__ import annotations
 
 import ast
 import importlib
 import os
+import sys
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -33,6 +40,11 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "trajectory_msgs": "trajectory_msgs.msg",
     "rosgraph_msgs": "rosgraph_msgs.msg",
     "rcl_interfaces": "rcl_interfaces.msg",
+    "launch": "launch",
+    "launch_ros": "launch_ros",
+    "ros2launch": "ros2launch",
+    "nav_msgs": "nav_msgs.msg",
+    "std_srvs": "std_srvs.srv",
     "python3-numpy": "numpy",
     "python3-yaml": "yaml",
     "pinocchio": "pinocchio",
@@ -46,6 +58,17 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "python3-mcap-pip": "mcap",
     "example-robot-data": None,
 }
+
+
+# Importable modules that another key provides (key -> its further top-level modules).
+ALSO_PROVIDES = {"python3-pybullet-pip": ["pybullet_data"]}
+# Declared keys that no module imports, and why they are needed anyway.
+NOT_IMPORTED = {
+    "example-robot-data": "data only: Baxter's URDF and meshes (package://example-robot-data/...)",
+    "ros2launch": "the `ros2 launch` command that runs launch/*.launch.py",
+}
+# Not on the package registries of this machine: launch/ cannot be run by the tests here.
+NOT_INSTALLABLE_HERE = {"launch", "launch_ros", "ros2launch"}
 
 
 def dependencies(*tags: str) -> list[str]:
@@ -91,6 +114,8 @@ def test_dependency_is_present(key: str) -> None:
     module = MODULE_OF_KEY.get(key)
     if key not in MODULE_OF_KEY:
         pytest.fail(f"unknown dependency key {key!r}")
+    if key in NOT_INSTALLABLE_HERE:
+        pytest.skip(f"{key} is not on this machine's registries (test/test_launch_files.py checks launch/)")
     if module is None:
         from ament_index_python.packages import get_package_share_directory
 
@@ -98,6 +123,72 @@ def test_dependency_is_present(key: str) -> None:
         assert share.is_dir(), f"{key}: share directory {share} missing"
         return
     importlib.import_module(module)
+
+
+def imported_top_level(*folders: str) -> dict[str, list[str]]:
+    """Top-level modules imported by the .py files under ``folders`` -> the files importing them.
+
+    Standard library, reldist_ros itself and the folders' own modules (test/procs.py) left out.
+    """
+    files = [f for folder in folders for f in sorted((REPO_ROOT / folder).rglob("*.py"))]
+    local = {f.stem for f in files if f.parent == REPO_ROOT / "test"} | {PACKAGE}  # test/procs.py
+    found: dict[str, list[str]] = {}
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split(".")[0]
+                if top not in sys.stdlib_module_names and top not in local:
+                    found.setdefault(top, []).append(str(path.relative_to(REPO_ROOT)))
+    return found
+
+
+def key_of_module() -> dict[str, str]:
+    """Top-level module -> the dependency key that provides it."""
+    keys = {(module or "").split(".")[0]: key for key, module in MODULE_OF_KEY.items() if module}
+    keys["pybullet"] = "python3-pybullet-pip"  # the key package.xml uses (MODULE_OF_KEY has both)
+    for key, modules in ALSO_PROVIDES.items():
+        keys.update(dict.fromkeys(modules, key))
+    return keys
+
+
+@pytest.mark.parametrize(
+    ("folders", "tags"),
+    [
+        (("reldist_ros", "launch"), ("depend", "exec_depend")),
+        (("test",), ("depend", "exec_depend", "test_depend")),
+    ],
+)
+def test_every_imported_package_is_declared(folders: tuple[str, ...], tags: tuple[str, ...]) -> None:
+    declared = set(dependencies(*tags))
+    keys = key_of_module()
+    imported = imported_top_level(*folders)
+    unknown = {m: files[0] for m, files in imported.items() if m not in keys}
+    assert not unknown, f"imports with no dependency key (add to MODULE_OF_KEY): {unknown}"
+    missing = {keys[m]: files[0] for m, files in imported.items() if keys[m] not in declared}
+    assert not missing, f"package.xml lacks <{'/'.join(tags)}> for (key: first importer) {missing}"
+
+
+@pytest.mark.parametrize(
+    ("tags", "folders"),
+    [(("depend", "exec_depend"), ("reldist_ros", "launch")), (("test_depend",), ("test",))],
+)
+def test_every_declared_package_is_imported_or_justified(
+    tags: tuple[str, ...], folders: tuple[str, ...]
+) -> None:
+    keys = key_of_module()
+    used = {keys[m] for m in imported_top_level(*folders) if m in keys}
+    unused = [key for key in dependencies(*tags) if key not in used and key not in NOT_IMPORTED]
+    assert not unused, (
+        f"<{'/'.join(tags)}> that {folders} never import(s) (or justify in NOT_IMPORTED): {unused}"
+    )
+    stale = [key for key in NOT_IMPORTED if key in used]
+    assert not stale, f"NOT_IMPORTED lists keys that are imported after all: {stale}"
 
 
 @pytest.mark.parametrize(
