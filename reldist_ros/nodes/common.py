@@ -95,11 +95,15 @@ def run_node(
     in that order: exit code 0, no traceback. The loop also ends when ``done(node)`` is true
     or the node shuts its context down. A configuration error (unknown robot, bad file, bad
     parameter) is printed as one line naming the problem and gives ``error_code`` (2),
-    never a traceback.
+    never a traceback; so do ROS arguments that rclpy.init refuses (exit code 2).
     """
     stop = install_stop_handlers()
-    # rclpy's handlers would shut the context down under a running callback (see shutdown.py).
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        # rclpy's handlers would shut the context down under a running callback (shutdown.py).
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:  # rclpy's RCLError: bad --ros-args, a params file rcl refuses
+        print(f"error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return EXIT_CONFIG_ERROR
     node = None
     code = 0
     executor = make_executor()
