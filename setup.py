@@ -8,7 +8,10 @@ PACKAGE = "reldist_ros"
 
 
 def tree(src: str) -> list[tuple[str, list[str]]]:
-    """data_files entries that install every file under src/ to share/<pkg>/src/, keeping subfolders."""
+    """data_files entries that install every file under src/ to share/<pkg>/src/, keeping subfolders.
+
+    A missing src/ gives no entry.
+    """
     return [
         (os.path.join("share", PACKAGE, d), [os.path.join(d, f) for f in sorted(fs)])
         for d, _, fs in sorted(os.walk(src))
@@ -36,7 +39,9 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
-        *tree("config"),
+        *tree("config"),  # ROS parameter files
+        *tree("robots"),  # robot descriptions (nothing while the folder does not exist)
+        *tree("launch"),
         *tree("urdf"),
         *tree("bags"),
     ],

@@ -1,0 +1,94 @@
+"""The reldist_ros cell: sim + controller, optionally a scenario and a recorder.
+
+    ros2 launch reldist_ros reldist.launch.py robot:=lwr scenario:=lwr_s4_unexpected
+    ros2 launch reldist_ros reldist.launch.py robot:=baxter sim_time:=false ns:=cell1
+    ros2 launch reldist_ros reldist.launch.py scenario:=lwr_s2_moving record:=runs/s2
+
+Arguments:
+    robot: robot name; its parameters come from share/reldist_ros/config/<robot>.yaml.
+    params_file: the parameter file of sim and controller (default: the robot's, above).
+    ns: namespace of the whole cell (default: none).
+    sim_time: true (default): the sim runs lock-step and publishes /clock, every node uses
+        sim time; false: real time.
+    scenario: a scenario of reldist_ros.scenarios to play (default: none).
+    record: bag folder to record the run into (default: none; it must not exist).
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+
+def generate_launch_description() -> LaunchDescription:
+    """The cell's arguments and nodes (see the module docstring)."""
+    robot = LaunchConfiguration("robot")
+    params_file = LaunchConfiguration("params_file")
+    ns = LaunchConfiguration("ns")
+    scenario = LaunchConfiguration("scenario")
+    record = LaunchConfiguration("record")
+    sim_time = ParameterValue(LaunchConfiguration("sim_time"), value_type=bool)
+    return LaunchDescription(
+        [
+            DeclareLaunchArgument(
+                "robot", default_value="lwr", description="robot name (config/<robot>.yaml)"
+            ),
+            DeclareLaunchArgument(
+                "params_file",
+                # <share>/config/<robot> + ".yaml" (Jazzy's PathJoinSubstitution joins no inner lists)
+                default_value=[
+                    PathJoinSubstitution([FindPackageShare("reldist_ros"), "config", robot]),
+                    ".yaml",
+                ],
+                description="ROS parameter file of sim and controller",
+            ),
+            DeclareLaunchArgument("ns", default_value="", description="namespace of the whole cell"),
+            DeclareLaunchArgument(
+                "sim_time",
+                default_value="true",
+                choices=["true", "false"],
+                description="true: lock-step sim publishing /clock, every node on sim time; false: real time",
+            ),
+            DeclareLaunchArgument("scenario", default_value="", description="scenario to play (empty: none)"),
+            DeclareLaunchArgument(
+                "record", default_value="", description="bag folder to record into (empty: none)"
+            ),
+            Node(
+                package="reldist_ros",
+                executable="sim",
+                name="reldist_sim",
+                namespace=ns,
+                output="screen",
+                parameters=[params_file, {"lockstep": sim_time, "use_sim_time": sim_time}],
+            ),
+            Node(
+                package="reldist_ros",
+                executable="controller",
+                name="reldist_controller",
+                namespace=ns,
+                output="screen",
+                parameters=[params_file, {"use_sim_time": sim_time}],
+            ),
+            Node(
+                package="reldist_ros",
+                executable="scenario",
+                name="reldist_scenario",
+                namespace=ns,
+                output="screen",
+                parameters=[{"scenario": scenario, "use_sim_time": sim_time}],
+                condition=IfCondition(NotEqualsSubstitution(scenario, "")),
+            ),
+            Node(
+                package="reldist_ros",
+                executable="record",
+                name="record",
+                namespace=ns,
+                output="screen",
+                parameters=[{"output": record, "use_sim_time": sim_time}],
+                condition=IfCondition(NotEqualsSubstitution(record, "")),
+            ),
+        ]
+    )
