@@ -1,9 +1,11 @@
-"""LeanExecutor and make_executor (reldist_ros.nodes.executor), in-process.
+"""make_executor (reldist_ros.nodes.executor) and the executors it makes, in-process.
 
-Every behaviour test runs on LeanExecutor and, as the reference, on rclpy's own
-SingleThreadedExecutor (the ``rig`` fixture is parametrised ``lean`` / ``rclpy``), so a test that
-fails for ``lean`` only points at LeanExecutor, and one that fails for both at the test. A few tests
-of LeanExecutor's own wait-plan cache run on it alone.
+Every behaviour test runs on rclpy's EventsExecutor (the nodes' default) and, as the
+reference, on SingleThreadedExecutor (the ``rig`` fixture is parametrised ``events`` /
+``rclpy``). Where the EventsExecutor of the pinned rclpy behaves differently, the ``events``
+case is a strict xfail with the difference as its reason (EVENTS_DIFFERS), so that the list
+stays true: a fix in rclpy turns it into an XPASS failure. The nodes use none of those corners
+(no coroutine callbacks, no subscription destroyed in a callback, no guard conditions).
 
 Nothing asserts wall-clock speed: waits are spins with deadlines, and a rate is a generous
 range of counts over a spin window.
@@ -22,6 +24,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import Executor, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -31,12 +34,34 @@ from rclpy.task import Future
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool
 
-from reldist_ros.nodes import executor as executor_module
-from reldist_ros.nodes.executor import LeanExecutor, make_executor
+from reldist_ros.nodes.executor import DEFAULT_EXECUTOR, EXECUTOR_KINDS, make_executor
 
-EXECUTORS: dict[str, type[Executor]] = {"lean": LeanExecutor, "rclpy": SingleThreadedExecutor}
+EXECUTORS: dict[str, Callable[..., Executor]] = {"events": EventsExecutor, "rclpy": SingleThreadedExecutor}
 DEADLINE_S = 5.0  # [s] the longest any wait for an expected event may take
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+GUARDS = "guard condition callbacks run differently"
+# Test (with its other parameters) -> how the pinned rclpy's EventsExecutor differs there.
+EVENTS_DIFFERS = {
+    "test_subscription_destroyed_in_its_callback_is_not_called_again": (
+        "the messages already queued are still delivered after destroy_subscription"
+    ),
+    "test_two_subscriptions_that_destroy_each_other_run_once": "both run: queued messages outlive it",
+    "test_a_timer_destroyed_with_its_own_destroy_does_not_stop_the_others": "the other timers stop",
+    "test_coroutine_callback_awaiting_a_client_future_finishes[subscription]": "the coroutine never finishes",
+    "test_guard_condition_callback_runs_once_per_trigger": GUARDS,
+    "test_a_guard_trigger_is_not_lost_when_another_callback_raises": GUARDS,
+    "test_a_guard_trigger_while_its_group_is_busy_runs_later": GUARDS,
+    "test_an_exception_in_a_callback_comes_out_of_spin_once[subscription]": (
+        "a subscription callback's exception is logged and swallowed"
+    ),
+    "test_an_exception_in_a_callback_comes_out_of_spin_once[guard]": GUARDS,
+    "test_spin_once_after_shutdown_returns_at_once_and_runs_nothing": (
+        "after shutdown() spin_once waits out its timeout"
+    ),
+}
+# Cases that crash the process on the EventsExecutor (a segfault would end the test run).
+EVENTS_CRASHES = {"test_coroutine_that_raises_after_awaiting_raises_once_and_spinning_goes_on"}
 
 
 @dataclass
@@ -77,7 +102,7 @@ class Rig:
 
 
 @contextmanager
-def running(context: rclpy.Context, executor_class: type[Executor]) -> Iterator[Rig]:
+def running(context: rclpy.Context, executor_class: Callable[..., Executor]) -> Iterator[Rig]:
     """A rig on a new executor of ``executor_class``; its executor and nodes go afterwards."""
     r = Rig(context, executor_class(context=context))
     try:
@@ -88,8 +113,24 @@ def running(context: rclpy.Context, executor_class: type[Executor]) -> Iterator[
             node.destroy_node()
 
 
+def _case(request: pytest.FixtureRequest) -> str:
+    """The test's name with its other parameters, without the executor's: ``name[a-b]``."""
+    name = request.node.originalname
+    callspec = getattr(request.node, "callspec", None)
+    others = [str(v) for k, v in (callspec.params.items() if callspec else []) if k != "rig"]
+    return f"{name}[{'-'.join(others)}]" if others else name
+
+
 @pytest.fixture(params=sorted(EXECUTORS))
 def rig(request: pytest.FixtureRequest, ros_context: rclpy.Context) -> Iterator[Rig]:
+    if request.param == "events":
+        case = _case(request)
+        if request.node.originalname in EVENTS_CRASHES:
+            pytest.skip("crashes the process on the EventsExecutor")
+        if case in EVENTS_DIFFERS:
+            request.applymarker(
+                pytest.mark.xfail(strict=True, reason=f"EventsExecutor: {EVENTS_DIFFERS[case]}")
+            )
     with running(ros_context, EXECUTORS[request.param]) as r:
         yield r
 
@@ -559,76 +600,25 @@ def test_spin_once_after_shutdown_returns_at_once_and_runs_nothing(rig: Rig) -> 
 
 
 # --------------------------------------------------------------------------- make_executor
-def test_make_executor_is_lean_by_default_and_rclpys_on_request(
+def test_make_executor_is_events_by_default_and_rclpys_on_request(
     ros_context: rclpy.Context, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """RELDIST_EXECUTOR unset or 'lean': LeanExecutor; 'rclpy': SingleThreadedExecutor; given context."""
+    """RELDIST_EXECUTOR unset or 'events': EventsExecutor; 'rclpy': SingleThreadedExecutor; else an error."""
+    assert DEFAULT_EXECUTOR == "events" and set(EXECUTOR_KINDS) == set(EXECUTORS)
+    events_type = type(EventsExecutor(context=ros_context))
     made = []
     try:
         monkeypatch.delenv("RELDIST_EXECUTOR", raising=False)
         made.append(make_executor(context=ros_context))
-        assert type(made[-1]) is LeanExecutor and made[-1].context is ros_context
-        monkeypatch.setenv("RELDIST_EXECUTOR", "lean")
-        made.append(make_executor(context=ros_context))
-        assert type(made[-1]) is LeanExecutor
+        assert type(made[-1]) is events_type
         monkeypatch.setenv("RELDIST_EXECUTOR", "rclpy")
         made.append(make_executor(context=ros_context))
         assert type(made[-1]) is SingleThreadedExecutor and made[-1].context is ros_context
+        made.append(make_executor(context=ros_context, kind="events"))
+        assert type(made[-1]) is events_type
+        monkeypatch.setenv("RELDIST_EXECUTOR", "lean")
+        with pytest.raises(ValueError, match="'lean' is not one of"):
+            make_executor(context=ros_context)
     finally:
         for e in made:
             e.shutdown()
-
-
-# --------------------------------------------------------------------------- LeanExecutor's plan
-@pytest.fixture
-def lean(ros_context: rclpy.Context) -> Iterator[Rig]:
-    with running(ros_context, LeanExecutor) as r:
-        yield r
-
-
-def test_lean_builds_its_wait_plan_only_when_entities_change(
-    lean: Rig, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Many spins, one plan; a new entity, a destroyed one or a new node: a new plan."""
-    built: list[int] = []
-    original = executor_module._Plan
-
-    def counting_plan(*args: object):
-        built.append(1)
-        return original(*args)
-
-    monkeypatch.setattr(executor_module, "_Plan", counting_plan)
-    node = lean.node("plan")
-    node.create_timer(0.005, lambda: None)
-    lean.spin_for(0.1)
-    assert len(built) == 1
-    sub = node.create_subscription(Float64, "p", lambda m: None, RELIABLE)
-    lean.spin_for(0.05)
-    assert len(built) == 2
-    node.destroy_subscription(sub)
-    lean.spin_for(0.05)
-    assert len(built) == 3
-    lean.node("plan2")
-    lean.spin_for(0.05)
-    assert len(built) == 4
-
-
-def test_lean_a_wake_while_the_plan_is_built_is_not_lost(lean: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Interleaving made deterministic: another thread's create_subscription lands inside _Plan()."""
-    node = lean.node("race")
-    got: list[float] = []
-    created = []
-    original = executor_module._Plan
-
-    def racing_plan(*args: object):
-        plan = original(*args)  # the spinning thread has read the entity lists ...
-        if not created:  # ... when another thread creates a subscription (and wakes the executor)
-            created.append(node.create_subscription(Float64, "race", lambda m: got.append(m.data), RELIABLE))
-        return plan
-
-    monkeypatch.setattr(executor_module, "_Plan", racing_plan)
-    pub = node.create_publisher(Float64, "race", RELIABLE)
-    lean.executor.spin_once(timeout_sec=0.01)  # builds the plan; the race happens inside
-    assert lean.spin_until(lambda: pub.get_subscription_count() > 0)
-    pub.publish(Float64(data=3.0))
-    assert lean.spin_until(lambda: got == [3.0], timeout=1.0)

@@ -5,7 +5,7 @@
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500 --cloud  # the load case of the issue
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500          # ... as a MarkerArray
     loop_bench --executor events                                       # another executor
-    loop_bench --compare-executors lean,events,rclpy --rounds 3        # alternating rounds
+    loop_bench --compare-executors events,rclpy --rounds 3             # alternating rounds
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -29,9 +29,9 @@ Two floors put the figures in context:
   running process (gaps > 1 ms between two clock reads: host preemption on a VM). A loop
   cannot be answered while its process is not running.
 
-``--executor`` picks the executor both processes spin in (``lean``: LeanExecutor, ``events``:
+``--executor`` picks the executor both processes spin in (``events``:
 rclpy.experimental.EventsExecutor, ``rclpy``: SingleThreadedExecutor; default RELDIST_EXECUTOR,
-else lean). ``--compare-executors`` runs ``--rounds`` rounds, each measuring every listed
+else events). ``--compare-executors`` runs ``--rounds`` rounds, each measuring every listed
 executor once (the order rotates from round to round), and prints one line per run and the
 median of each executor, so that a change of the machine's load hits them all alike.
 
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from reldist_ros.nodes.executor import EXECUTOR_KINDS
+from reldist_ros.nodes.executor import DEFAULT_EXECUTOR, EXECUTOR_KINDS
 from reldist_ros.tools.demo import isolated_env
 from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--executor",
         choices=EXECUTOR_KINDS,
-        default=os.environ.get("RELDIST_EXECUTOR") or "lean",
-        help="executor of the sim, the load node and the controller (default: RELDIST_EXECUTOR, else lean)",
+        default=os.environ.get("RELDIST_EXECUTOR") or DEFAULT_EXECUTOR,
+        help="executor of the sim, the load node and the controller (default: RELDIST_EXECUTOR, else events)",
     )
     parser.add_argument(
         "--compare-executors",
