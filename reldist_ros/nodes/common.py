@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Hashable, Mapping
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -79,12 +79,15 @@ def parameter_value(params: list[Parameter], name: str, current: Any) -> Any:
     return current
 
 
+N = TypeVar("N", bound=Node)
+
+
 def run_node(
-    factory: Callable[[], Node],
+    factory: Callable[[], N],
     args: list[str] | None = None,
     *,
-    done: Callable[[Node], bool] | None = None,
-    close: Callable[[Node], int] | None = None,
+    done: Callable[[N], bool] | None = None,
+    close: Callable[[N], int] | None = None,
     error_code: int = EXIT_CONFIG_ERROR,
 ) -> int:
     """Jazzy main(): init, build the node, spin it (:func:`make_executor`) until stopped, clean up.
@@ -127,7 +130,7 @@ def run_node(
     return code
 
 
-def _bind(done: Callable[[Node], bool] | None, node: Node) -> Callable[[], bool] | None:
+def _bind(done: Callable[[N], bool] | None, node: N) -> Callable[[], bool] | None:
     return None if done is None else lambda: done(node)
 
 

@@ -21,6 +21,7 @@ from reldist_ros.core.exceptions import InvalidInput
 from reldist_ros.core.space import MAX_OBSTACLE_RADIUS
 
 FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.intp]
 
 QUATERNION_TOLERANCE = 1e-3  # | |q| - 1 | above this is not a unit quaternion
 MAX_MARKERS = 1000  # markers per MarkerArray message beyond which the message is refused
@@ -132,10 +133,9 @@ def markers_to_updates(
 
 
 def _sphere(m: object, key: Hashable, world_frame: str) -> ObstacleUpdate:
-    if m.type != MARKER_SPHERE:  # type: ignore[attr-defined]
-        raise InvalidInput(
-            f"obstacles: marker {key} has type {m.type}, only SPHERE (2) is supported; dropped"
-        )  # type: ignore[attr-defined]
+    kind = m.type  # type: ignore[attr-defined]
+    if kind != MARKER_SPHERE:
+        raise InvalidInput(f"obstacles: marker {key} has type {kind}, only SPHERE (2) is supported; dropped")
     check_frame(m.header.frame_id, world_frame, f"obstacles: marker {key}")  # type: ignore[attr-defined]
     p = m.pose.position  # type: ignore[attr-defined]
     centre = (float(p.x), float(p.y), float(p.z))
@@ -163,7 +163,7 @@ class JointStateMapper:
         self._cache: dict[tuple[str, ...], npt.NDArray[np.intp]] = {}
 
     def positions(
-        self, names: Sequence[str], values: Sequence[float], what: str = "joint_states"
+        self, names: Sequence[str], values: npt.ArrayLike, what: str = "joint_states"
     ) -> FloatArray:
         """Q (nv,) in command order from a message's ``name`` and ``position`` arrays."""
         key = tuple(names)
@@ -172,9 +172,10 @@ class JointStateMapper:
             index = self._index(key, what)
             if len(self._cache) < 64:
                 self._cache[key] = index
-        if len(values) != len(key):
-            raise InvalidInput(f"{what}: {len(key)} names but {len(values)} positions; dropped")
-        q = np.asarray(values, dtype=float)[index]
+        q = np.asarray(values, dtype=float)
+        if q.shape != (len(key),):
+            raise InvalidInput(f"{what}: {len(key)} names but {q.size} positions; dropped")
+        q = q[index]
         if not np.all(np.isfinite(q)):
             raise InvalidInput(f"{what}: non-finite positions {q.tolist()}; dropped")
         return q
@@ -197,8 +198,8 @@ _PC2_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
 
 def cloud_to_spheres(
     msg: object, world_frame: str, max_points: int = 100_000
-) -> tuple[FloatArray, FloatArray, int]:
-    """Centres (n, 3) [m] and radii (n,) [m] of a sensor_msgs/PointCloud2 of spheres.
+) -> tuple[IndexArray, FloatArray, FloatArray]:
+    """Indices (n,) of the points kept, centres (n, 3) [m] and radii (n,) [m] of a PointCloud2 of spheres.
 
     The cloud needs FLOAT32 fields ``x``, ``y``, ``z`` and ``radius`` (a perception pipeline's
     obstacle output: one point per sphere). Parsed with numpy straight from the message's
@@ -241,7 +242,7 @@ def cloud_to_spheres(
         & (radii > 0)
         & (radii <= MAX_OBSTACLE_RADIUS)
     )
-    return np.nonzero(ok)[0], centres[ok], radii[ok]
+    return np.flatnonzero(ok), centres[ok], radii[ok]
 
 
 def stamp_ns(header: object) -> int:

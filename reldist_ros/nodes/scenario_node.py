@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Hashable
-from typing import Any
+from typing import Any, cast
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
@@ -123,7 +123,7 @@ class ScenarioNode(Node):
             self._obstacle_pub.publish(markers)
 
     def _marker(self, key: Hashable, action: int, stamp: Any) -> Marker:
-        ns, i = key  # type: ignore[misc]
+        ns, i = cast(tuple[Any, Any], key)  # scenario obstacles are keyed (ns, id)
         m = Marker(ns=str(ns), id=int(i), type=Marker.SPHERE, action=action, color=OBSTACLE_COLOUR)
         m.header.frame_id, m.header.stamp = self.world_frame, stamp
         m.pose.orientation.w = 1.0
