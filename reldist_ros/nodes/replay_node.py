@@ -57,6 +57,7 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
 from rosbags.interfaces import Qos, QosDurability, QosReliability
 from rosgraph_msgs.msg import Clock as ClockMsg
 
@@ -217,21 +218,24 @@ class ReplayNode(Node):
         """Bag topic -> publisher (for tests: wait until subscribers are matched)."""
         return dict(self._publishers_by_topic)
 
-    def _on_clock(self, _msg: ClockMsg) -> None:
+    def _on_clock(self, msg: ClockMsg) -> None:
         self._clock_seen = True
         # Publish what is due at each step of a simulator's clock, not only at the wall rate
         # of the timer: a lock-step simulator may run several times faster than real time.
-        self.tick()
+        # The message's time, not the node clock: rclpy's TimeSource updates that from its own
+        # /clock subscription, which an EventsExecutor may run after this one.
+        self.tick(Time.from_msg(msg.clock).nanoseconds)
 
-    def tick(self) -> None:
-        """Publish every message that is due on the node clock."""
+    def tick(self, now_ns: int | None = None) -> None:
+        """Publish every message that is due at ``now_ns`` [ns] (default: the node clock's now)."""
         if self.done:
             return
         if not self._clock_seen:
             return  # no /clock received yet
         if not self._subscribers_ready():
             return
-        now_ns = self.get_clock().now().nanoseconds
+        if now_ns is None:
+            now_ns = self.get_clock().now().nanoseconds
         wall = self._steady.now().nanoseconds
         for due_ns, msg in self.playback.due_timed(now_ns, self.lead_ns):
             self._publishers_by_topic[msg.topic].publish(msg.data)
