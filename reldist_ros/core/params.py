@@ -1,0 +1,298 @@
+"""The parameter table: every node parameter once, with its default, unit, range and contract.
+
+One :class:`Param` per parameter: name, default, unit, valid range (or choices), whether it
+may change at run time, and a description. The nodes declare exactly these (with a ROS
+``ParameterDescriptor`` built from them, see ``reldist_ros.nodes.common.declare_table``), the
+session and the core validate with :meth:`Param.check`, and ``config/<robot>.yaml`` (a ROS
+parameter file) gives per-robot defaults. A value that passes :meth:`Param.check` is safe to
+use: no combination of valid values can produce a non-finite step.
+
+Runtime parameters take effect when set; all others are ``read_only`` (a ROS client that
+tries to set one is refused with the reason).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from reldist_ros.core.exceptions import InvalidParameter
+
+Value = bool | int | float | str | list[float]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One parameter's contract.
+
+    ``low`` / ``high`` bound numbers (inclusive unless ``low_open`` / ``high_open``), ``choices``
+    the allowed strings. Integers and floats are told apart by the type of ``default``.
+    """
+
+    name: str
+    default: Value
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] | None = None
+    runtime: bool = False
+
+    def check(self, value: Any) -> Value:
+        """``value`` coerced to the parameter's type, or InvalidParameter naming what is wrong."""
+        d = self.default
+        if isinstance(d, bool):
+            if not isinstance(value, bool):
+                raise InvalidParameter(f"{self.name}={value!r} must be true or false")
+            return value
+        if isinstance(d, str):
+            if not isinstance(value, str):
+                raise InvalidParameter(f"{self.name}={value!r} must be a string")
+            if self.choices is not None and value not in self.choices:
+                raise InvalidParameter(f"{self.name}={value!r} must be one of {list(self.choices)}")
+            return value
+        if isinstance(d, list):
+            if not isinstance(value, list | tuple) or not all(_is_number(x) for x in value):
+                raise InvalidParameter(f"{self.name}={value!r} must be a list of numbers")
+            items = [float(x) for x in value]
+            for x in items:
+                self._check_range(x, value)
+            return items
+        if isinstance(d, int):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise InvalidParameter(f"{self.name}={value!r} must be an integer")
+            self._check_range(value, value)
+            return value
+        if not _is_number(value):
+            raise InvalidParameter(f"{self.name}={value!r} must be a number")
+        x = float(value)
+        self._check_range(x, value)
+        return x
+
+    def _check_range(self, x: float, shown: Any) -> None:
+        ok = math.isfinite(x)
+        if ok and self.low is not None:
+            ok = x > self.low if self.low_open else x >= self.low
+        if ok and self.high is not None:
+            ok = x < self.high if self.high_open else x <= self.high
+        if not ok:
+            raise InvalidParameter(
+                f"{self.name}={shown!r} {self.unit_text}is out of range: must be {self.range_text}"
+            )
+
+    @property
+    def unit_text(self) -> str:
+        """``[unit] `` or nothing."""
+        return f"[{self.unit}] " if self.unit else ""
+
+    @property
+    def range_text(self) -> str:
+        """The valid range in words, e.g. ``in (0, 1]``."""
+        if self.choices is not None:
+            return f"one of {list(self.choices)}"
+        if self.low is None and self.high is None:
+            return "finite"
+        lo = "-inf" if self.low is None else f"{self.low:g}"
+        hi = "inf" if self.high is None else f"{self.high:g}"
+        left = "(" if self.low_open or self.low is None else "["
+        right = ")" if self.high_open or self.high is None else "]"
+        return f"in {left}{lo}, {hi}{right}"
+
+    @property
+    def doc(self) -> str:
+        """The description with unit, range and mutability: what ``ros2 param describe`` shows."""
+        parts = [self.description]
+        if self.unit:
+            parts.append(f"Unit: {self.unit}.")
+        if self.choices is not None or self.low is not None or self.high is not None:
+            parts.append(f"Valid: {self.range_text}.")
+        parts.append("Changeable at run time." if self.runtime else "Read-only after start.")
+        return " ".join(parts)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+class ParamTable(Mapping[str, Param]):
+    """An ordered, read-only set of :class:`Param` by name."""
+
+    def __init__(self, params: Iterable[Param]) -> None:
+        """The table of ``params`` (names must be unique)."""
+        self._params: dict[str, Param] = {}
+        for p in params:
+            if p.name in self._params:
+                raise ValueError(f"parameter {p.name!r} defined twice")
+            self._params[p.name] = p
+
+    def __getitem__(self, name: str) -> Param:
+        """The parameter ``name``."""
+        return self._params[name]
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        """Names in table order."""
+        return iter(self._params)
+
+    def __len__(self) -> int:
+        """Number of parameters."""
+        return len(self._params)
+
+    def defaults(self) -> dict[str, Value]:
+        """Every parameter at its default."""
+        return {n: _copy(p.default) for n, p in self._params.items()}
+
+    def resolve(self, *layers: Mapping[str, Any], where: str = "parameters") -> dict[str, Value]:
+        """Defaults, replaced layer by layer (later wins), each value checked.
+
+        Raises InvalidParameter naming an unknown key (with the known ones) or a bad value.
+        """
+        values = self.defaults()
+        for layer in layers:
+            unknown = sorted(set(layer) - set(self._params))
+            if unknown:
+                raise InvalidParameter(
+                    f"{where}: unknown parameters {unknown}; known: {sorted(self._params)}"
+                )
+            for name, value in layer.items():
+                values[name] = self._params[name].check(value)
+        return values
+
+    def check_all(self, values: Mapping[str, Any]) -> dict[str, Value]:
+        """Every value of ``values`` checked (a complete set; cross-checks included)."""
+        out = {n: self._params[n].check(v) for n, v in values.items() if n in self._params}
+        return out
+
+    def subset(self, names: Iterable[str]) -> ParamTable:
+        """The table of only these names."""
+        return ParamTable(self._params[n] for n in names)
+
+
+def _copy(v: Value) -> Value:
+    return list(v) if isinstance(v, list) else v
+
+
+# --- The controller -----------------------------------------------------------------------
+# fmt: off
+# The core's gains: ControllerParams and RelativeDistanceSpace take these (core/controller.py).
+CORE = ParamTable([
+    Param("gain", 20.0, "Gain of the step on the relative-distance error Phi* - Phi.",
+          "1/s", 0.0, 1000.0, low_open=True, runtime=True),
+    Param("damping", 0.02, "Damping lambda of the damped least-squares step.",
+          "", 0.0, 10.0, runtime=True),
+    Param("velocity_scale", 1.0, "Fraction of the URDF joint velocity limits the controller may use.",
+          "", 0.0, 1.0, low_open=True, runtime=True),
+    Param("limit_margin", 0.15, "The joint-limit cost (c_rest) acts inside this distance of each limit.",
+          "rad", 0.01, 1.0, runtime=True),
+    Param("limit_weight", 5.0, "Weight of the joint-limit cost (0 = off; the limits are always held).",
+          "", 0.0, 1000.0, runtime=True),
+    Param("rest_gain", 0.0, "Null-space pull towards the rest posture (the robot file's home); 0 = off.",
+          "1/s", 0.0, 100.0, runtime=True),
+    Param("trust_ratio", 0.05, "A goal point moves sideways at most this fraction of its distance per step.",
+          "", 0.0, 1.0, low_open=True, runtime=True),
+    Param("trust_floor", 1e-3, "Distance below which the trust region no longer shrinks.",
+          "m", 0.0, 1.0, low_open=True, runtime=True),
+    Param("w_safe", 0.5, "phi*_obs and weight of new obstacle edges (Eq. 18); existing ones keep theirs.",
+          "", 0.0, 100.0, low_open=True, runtime=True),
+    Param("obstacle_k", 20.0, "Growth constant k of the obstacle edges, psi = 1 - exp(-k d) (Eq. 6).",
+          "1/m", 0.0, 1000.0, low_open=True, runtime=True),
+    Param("obstacle_influence", 0.3, "Obstacle edges are active while the surface distance is below this.",
+          "m", 0.0, 10.0, low_open=True, runtime=True),
+    Param("obstacle_lookahead", 0.1, "Moving obstacles also count where they will be this far ahead.",
+          "s", 0.0, 2.0, runtime=True),
+])
+
+ROBOT = Param("robot", "lwr", "Robot name: robots/<robot>.yaml describes it, config/<robot>.yaml holds "
+              "the parameters of its nodes.")
+
+NODE = ParamTable([
+    ROBOT,
+    Param("rate", 500.0, "Control rate: at most this many states are answered per second (sim time: the "
+          "period the states come at).", "Hz", 0.0, 10000.0, low_open=True, runtime=True),
+    Param("state_timeout", 0.1, "No joint_states for this long: hold the last measured position.",
+          "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long is removed; 0 = never "
+          "(obstacles live until DELETE, DELETEALL or their marker lifetime).",
+          "s", 0.0, 3600.0, runtime=True),
+    Param("world_frame", "world", "frame_id every target and obstacle must carry (no tf2: others are "
+          "dropped)."),
+    Param("command_type", "joint_state", "Command message: sensor_msgs/JointState, a one-point "
+          "trajectory_msgs/JointTrajectory or std_msgs/Float64MultiArray positions.",
+          choices=("joint_state", "trajectory", "float64_array")),
+    Param("command_topic", "joint_commands", "Topic of the joint commands."),
+    Param("initial_target", "current", "Before the first target: 'current' holds the pose of the first "
+          "joint state, 'robot_file' goes to the robot file's initial targets (both avoid obstacles), "
+          "'wait' publishes nothing (replays use it, so that every run starts alike).",
+          choices=("current", "robot_file", "wait")),
+    Param("demonstration", "", "File of demonstrated configurations (.csv or .npy, one row of joint "
+          "positions [rad] per sample in command order); its first row gives phi*_link. Empty: the home "
+          "pose's link distances."),
+    Param("status_rate", 10.0, "reldist/status rate.", "Hz", 0.0, 1000.0, low_open=True, runtime=True),
+    Param("markers_rate", 10.0, "reldist/markers rate; 0 = off. Markers never delay a command.",
+          "Hz", 0.0, 1000.0, runtime=True),
+    Param("max_markers", 1000, "A MarkerArray with more markers is dropped whole (big scenes: "
+          "obstacle_cloud).",
+          "", 1, 100000, runtime=True),
+])
+
+CONTROLLER = ParamTable([*NODE.values(), *CORE.values()])
+
+# --- The simulated hardware ---------------------------------------------------------------
+SIM = ParamTable([
+    ROBOT,
+    Param("physics_rate", 1000.0, "PyBullet steps per simulated second.", "Hz", 1.0, 100000.0),
+    Param("publish_rate", 500.0, "Real time: joint_states rate (at most physics_rate).", "Hz", 1.0, 100000.0),
+    Param("lockstep", False, "true: sim time advances one control_period per answered command, with /clock."),
+    Param("control_period", 0.002, "Lock-step period and command ramp length (whole physics steps).",
+          "s", 0.0, 1.0, low_open=True),
+    Param("lockstep_timeout", 1.0, "Lock-step: advance, holding position, when no answer came for this long "
+          "(wall time).", "s", 0.0, 3600.0, low_open=True, runtime=True),
+    Param("republish_period", 0.1, "Lock-step: re-publish the waiting state this often (wall time).",
+          "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("command_timeout", 0.1, "Real time: hold the last commanded position after this long without "
+          "a command.", "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long (sim time) is removed; "
+          "0 = never.",
+          "s", 0.0, 3600.0, runtime=True),
+    Param("world_frame", "world", "frame_id every obstacle must carry."),
+    Param("clearance_max_distance", 1.0, "sim/clearance is capped at this distance.",
+          "m", 0.0, 100.0, low_open=True, runtime=True),
+    Param("clearance_rate", 100.0, "Real time: sim/clearance at most this often (lock-step: every state).",
+          "Hz", 0.0, 100000.0, low_open=True),
+    Param("clearance_links", "all", "Links sim/clearance measures: all, or those a controlled joint moves.",
+          choices=("all", "moving")),
+    Param("status_rate", 1.0, "sim/status rate (wall time); 0 = off.", "Hz", 0.0, 1000.0),
+    Param("gravity", True, "Simulate gravity."),
+    Param("gravity_compensation", False, "Cancel gravity on the moving links (robot-internal)."),
+    Param("position_gain", 0.5, "PyBullet servo positionGain.", "", 0.0, 1.0, low_open=True),
+    Param("velocity_gain", 1.0, "PyBullet servo velocityGain.", "", 0.0, 10.0),
+    Param("initial_positions", [0.0], "Initial joint positions in command order (default: the robot "
+          "file's home).", "rad"),
+])
+# fmt: on
+
+TABLES: dict[str, ParamTable] = {"reldist_controller": CONTROLLER, "reldist_sim": SIM}
+
+
+def check_controller(values: Mapping[str, Any]) -> None:
+    """Cross-checks of a complete controller parameter set (InvalidParameter)."""
+    if values.get("command_type") != "joint_state" and not str(values.get("command_topic", "")):
+        raise InvalidParameter("command_topic must not be empty")
+
+
+def check_sim(values: Mapping[str, Any]) -> None:
+    """Cross-checks of a complete sim parameter set (InvalidParameter)."""
+    steps = float(values["control_period"]) * float(values["physics_rate"])
+    if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
+        raise InvalidParameter(
+            f"control_period={values['control_period']!r} s must be a whole number of physics steps "
+            f"(physics_rate={values['physics_rate']!r} Hz)"
+        )
+    if float(values["publish_rate"]) > float(values["physics_rate"]):
+        raise InvalidParameter(
+            f"publish_rate={values['publish_rate']!r} Hz must not exceed "
+            f"physics_rate={values['physics_rate']!r} Hz"
+        )
