@@ -29,11 +29,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import yaml
 
 from reldist_ros.core.exceptions import ConfigError, UnknownRobot
 
 PACKAGE = "reldist_ros"
+FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,18 @@ class RobotSpec:
             if t.name == name:
                 return t
         raise ConfigError(f"{self.name}: no target {name!r}; targets are {[t.name for t in self.targets]}")
+
+
+def quaternion_matrix(quaternion: tuple[float, float, float, float] | npt.ArrayLike) -> FloatArray:
+    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = (float(v) for v in np.asarray(quaternion, dtype=float).reshape(4))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def share_dir() -> Path:

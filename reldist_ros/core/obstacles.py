@@ -155,7 +155,7 @@ class ObstacleSet:
         Returns the number of obstacles that were new.
         """
         n = len(keys)
-        c, r, v = self._checked(n, centres, radii, w_safe, velocities)
+        c, r, v = self.checked(n, centres, radii, w_safe, velocities)
         if len(set(keys)) != n:
             raise InvalidInput("obstacles: keys given twice in one update")
         added = 0
@@ -188,7 +188,7 @@ class ObstacleSet:
         """
         idx = np.asarray(index).reshape(-1)
         k = idx.shape[0]
-        c, r, v = self._checked(k, centres, radii, w_safe, velocities)
+        c, r, v = self.checked(k, centres, radii, w_safe, velocities)
         if k and not np.issubdtype(idx.dtype, np.integer):
             raise InvalidInput("obstacle cloud: the indices must be integers")
         idx = idx.astype(np.intp)
@@ -314,7 +314,7 @@ class ObstacleSet:
             cached = self._norms = (self._version, sq, float(sq.max()) if sq.size else 0.0, speeds)
         return cached[1], cached[2], cached[3]
 
-    def _checked(
+    def checked(
         self,
         n: int,
         centres: npt.ArrayLike,

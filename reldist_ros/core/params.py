@@ -145,7 +145,7 @@ class ParamTable(Mapping[str, Param]):
         """Every parameter at its default."""
         return {n: _copy(p.default) for n, p in self._params.items()}
 
-    def resolve(self, *layers: Mapping[str, Any], where: str = "parameters") -> dict[str, Value]:
+    def resolve(self, *layers: Mapping[str, Any], where: str = "parameters") -> dict[str, Any]:
         """Defaults, replaced layer by layer (later wins), each value checked.
 
         Raises InvalidParameter naming an unknown key (with the known ones) or a bad value.

@@ -12,13 +12,12 @@ import heapq
 import itertools
 import math
 from collections.abc import Callable, Hashable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.exceptions import InvalidInput
-from reldist_ros.core.space import MAX_OBSTACLE_RADIUS
+from reldist_ros.core.obstacles import MAX_OBSTACLE_RADIUS, ObstacleUpdate
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -71,17 +70,6 @@ def pose_to_arrays(msg: object, world_frame: str, what: str = "target") -> tuple
         raise InvalidInput(f"{what}: orientation {quat.tolist()} is not a unit quaternion (norm {norm:.6f})")
     quat /= norm
     return p, quaternion_to_matrix(*quat)
-
-
-@dataclass(frozen=True)
-class ObstacleUpdate:
-    """One validated obstacle operation from a MarkerArray."""
-
-    action: str  # "upsert", "delete" or "clear"
-    key: Hashable = None  # (ns, id)
-    centre: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m], world frame
-    radius: float = 0.0  # [m]
-    lifetime: float = 0.0  # [s], 0 = until deleted or timed out
 
 
 def markers_to_updates(

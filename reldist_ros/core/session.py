@@ -1,0 +1,556 @@
+"""The controller session: everything that decides what the robot does, free of ROS.
+
+The split moveit_servo makes between ``Servo`` and ``ServoNode``: a :class:`Session` owns the
+relative-distance-space :class:`~reldist_ros.core.controller.Controller`, a
+:class:`TargetTracker` (target velocities from header stamps, extrapolation, stopped
+targets), an :class:`~reldist_ros.core.obstacles.ObstacleTracker` (keys, finite-difference
+velocities from header stamps, expiry), the status (:class:`Mode` and counters of dropped
+inputs by reason) and the parameters (the table of :mod:`reldist_ros.core.params`). The
+controller node only converts messages to and from it.
+
+Time. Every call takes ``now_ns``, the caller's clock. Inputs are applied on the *input
+clock*: in sim time (``inputs_at_stamps``) the stamp of the current joint state, so that what
+happens depends on the stamps alone (lock-step determinism); in wall time ``now_ns`` itself.
+
+The hot path is :meth:`Session.on_state`: one joint state in, one :class:`Command` out (or
+None while waiting). Before the first target the session holds the pose of the first state
+(``initial_target`` = current) or goes to the robot file's initial targets (= robot_file), and
+avoids obstacles meanwhile; with ``wait`` it commands nothing until every target has come.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from collections.abc import Hashable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.config import RobotSpec, quaternion_matrix
+from reldist_ros.core.controller import Controller, ControllerParams, StepResult
+from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
+from reldist_ros.core.params import CONTROLLER
+from reldist_ros.core.retarget import Demonstration
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace, validate_obstacle_params
+
+FloatArray = npt.NDArray[np.float64]
+
+CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
+TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
+EXTRAPOLATE_NS = 100_000_000  # move a moving target on by its velocity for at most this long
+TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
+MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
+MAX_TARGET_RATE = 10.0  # [rad/s]
+EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stopped-target checks, on the input clock
+
+
+class Mode(enum.Enum):
+    """What the session is doing (the status a client can act on)."""
+
+    WAITING = "waiting"  # no joint state yet (or initial_target = wait and a target missing)
+    HOLDING_POSE = "holding pose"  # no target yet: holds the first state's pose, avoiding obstacles
+    INITIAL_TARGET = "initial target"  # no target yet: the robot file's initial targets
+    TRACKING = "tracking"
+    STALE_INPUT = "stale input"  # joint states stopped: holding the last measured position
+    FAULT = "fault"  # the step failed: zero velocity at the measured position
+
+
+@dataclass(frozen=True)
+class Command:
+    """One joint command, answering the joint state of ``stamp_ns``."""
+
+    stamp_ns: int
+    position: FloatArray  # (nv,) [rad], inside the position limits
+    velocity: FloatArray  # (nv,) [rad/s], inside the velocity limits
+    mode: Mode
+    step: StepResult | None  # None when holding without a step
+
+
+def target_velocity(
+    before: tuple[int, FloatArray, FloatArray] | None, now: tuple[int, FloatArray, FloatArray]
+) -> tuple[FloatArray, FloatArray]:
+    """Linear [m/s] and angular [rad/s] velocity between two stamped poses (t_ns, p, R).
+
+    Zero when there is no earlier pose, the stamps are too close or too far apart, or the
+    implied speed is beyond what a tracked object does (a jump).
+    """
+    zero = np.zeros(3)
+    if before is None:
+        return zero, zero
+    dt = (now[0] - before[0]) * 1e-9
+    if not 1e-3 < dt <= 0.5:
+        return zero, zero
+    v = (now[1] - before[1]) / dt
+    r_rel = now[2] @ before[2].T
+    w = 0.5 * np.array([r_rel[2, 1] - r_rel[1, 2], r_rel[0, 2] - r_rel[2, 0], r_rel[1, 0] - r_rel[0, 1]]) / dt
+    if np.linalg.norm(v) > MAX_TARGET_SPEED or np.linalg.norm(w) > MAX_TARGET_RATE:
+        return zero, zero
+    return v, w
+
+
+@dataclass
+class _Target:
+    t_ns: int  # time of the pose: its header stamp, or the input clock if unstamped
+    position: FloatArray  # (3,) [m]
+    rotation: FloatArray  # (3, 3)
+    velocity: FloatArray  # (3,) [m/s]
+    angular_velocity: FloatArray  # (3,) [rad/s]
+    received_ns: int  # input clock when it came
+
+
+class TargetTracker:
+    """The latest pose of each target, its velocity, and where it is now.
+
+    A target's velocity is the finite difference of its last two poses by header stamp (the
+    same stamp twice keeps the velocity). Between messages a moving target is extrapolated
+    by its velocity for at most EXTRAPOLATE_NS; one not updated for TARGET_STILL_NS is taken
+    as standing still.
+    """
+
+    def __init__(self, names: Iterable[str]) -> None:
+        """A tracker of the targets called ``names``."""
+        self.names = tuple(names)
+        self._targets: dict[str, _Target] = {}
+
+    def __contains__(self, name: object) -> bool:
+        """Whether target ``name`` has come."""
+        return name in self._targets
+
+    @property
+    def missing(self) -> list[str]:
+        """The targets that have not come yet."""
+        return [n for n in self.names if n not in self._targets]
+
+    def update(
+        self, name: str, position: FloatArray, rotation: FloatArray, stamp_ns: int, now_ns: int
+    ) -> None:
+        """Record a pose of target ``name`` (stamp 0 = unstamped: ``now_ns`` is its time)."""
+        t_ns = stamp_ns if stamp_ns > 0 else now_ns
+        last = self._targets.get(name)
+        if last is not None and stamp_ns > 0 and last.t_ns == stamp_ns:
+            v, w = last.velocity, last.angular_velocity  # the same instant again
+        else:
+            before = None if last is None else (last.t_ns, last.position, last.rotation)
+            v, w = target_velocity(before, (t_ns, position, rotation))
+        self._targets[name] = _Target(t_ns, position, rotation, v, w, now_ns)
+
+    def poses(self, now_ns: int) -> list[tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]]:
+        """(name, position, rotation, velocity, angular velocity) of every target at ``now_ns``."""
+        out = []
+        for name, tg in self._targets.items():
+            if now_ns - tg.received_ns > TARGET_STILL_NS:  # stopped being published: stopped moving
+                tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
+            p = tg.position
+            ahead = now_ns - tg.t_ns
+            if 0 < ahead <= EXTRAPOLATE_NS and tg.velocity.any():
+                p = p + tg.velocity * (ahead * 1e-9)
+            out.append((name, p, tg.rotation, tg.velocity, tg.angular_velocity))
+        return out
+
+    def restart(self) -> None:
+        """Forget the poses' times (the clock restarted): velocities start from zero again."""
+        for tg in self._targets.values():
+            tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
+            tg.t_ns = tg.received_ns = -(10**18)
+
+
+@dataclass(frozen=True)
+class SessionStatus:
+    """A snapshot of the session for diagnostics."""
+
+    mode: Mode
+    message: str
+    values: dict[str, Any]
+
+
+def make_space_and_controller(model: RobotModel, values: Mapping[str, Any]) -> Controller:
+    """The space (robot file's goals) and controller of a resolved parameter set."""
+    space = RelativeDistanceSpace(
+        model,
+        w_safe=float(values["w_safe"]),
+        obstacle_k=float(values["obstacle_k"]),
+        obstacle_influence=float(values["obstacle_influence"]),
+        obstacle_lookahead=float(values["obstacle_lookahead"]),
+    )
+    return Controller(model, space, controller_params_of(values))
+
+
+def controller_params_of(values: Mapping[str, Any]) -> ControllerParams:
+    """ControllerParams from a resolved parameter set (its fields by name)."""
+    names = {f.name for f in fields(ControllerParams)}
+    return ControllerParams(**{n: values[n] for n in names if n in values}).validated()
+
+
+def load_demonstration(path: str, nv: int) -> tuple[FloatArray, FloatArray]:
+    """(times (T,) [s], configurations (T, nv) [rad]) from a .csv or .npy file.
+
+    Rows of nv values are configurations sampled 1 s apart... unless a row has nv + 1 values:
+    then the first column is the time [s]. Raises InvalidParameter naming the problem.
+    """
+    p = Path(path)
+    try:
+        data = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2, comments="#")
+    except (OSError, ValueError) as exc:
+        raise InvalidParameter(f"demonstration={path!r}: cannot read it ({exc})") from None
+    data = np.atleast_2d(np.asarray(data, dtype=float))
+    if data.shape[1] == nv:
+        times = np.arange(data.shape[0], dtype=float)
+        qs = data
+    elif data.shape[1] == nv + 1:
+        times, qs = data[:, 0], data[:, 1:]
+    else:
+        raise InvalidParameter(
+            f"demonstration={path!r}: rows must have {nv} joint positions (or a time and {nv}), "
+            f"got {data.shape[1]}"
+        )
+    if data.shape[0] == 0 or not np.all(np.isfinite(data)):
+        raise InvalidParameter(f"demonstration={path!r}: needs at least one row of finite numbers")
+    return times, qs
+
+
+class Session:
+    """One robot's controller behind the nodes: inputs in, one command per joint state out."""
+
+    def __init__(
+        self,
+        spec: RobotSpec,
+        values: Mapping[str, Any] | None = None,
+        *,
+        inputs_at_stamps: bool = False,
+        model: RobotModel | None = None,
+    ) -> None:
+        """A session for ``spec`` with parameters ``values`` (CONTROLLER table names; missing = default).
+
+        ``inputs_at_stamps``: the caller runs on sim time (inputs act at the state stamps).
+        Raises InvalidParameter / ConfigError for a bad parameter or file.
+        """
+        self.spec = spec
+        self.params: dict[str, Any] = CONTROLLER.resolve(values or {}, where=f"{spec.name} controller")
+        validate_obstacle_params(*(float(self.params[k]) for k in _OBSTACLE_KEYS))
+        self.model = model or RobotModel(spec)
+        self.ctrl = make_space_and_controller(self.model, self.params)
+        self.space = self.ctrl.space
+        self.inputs_at_stamps = inputs_at_stamps
+        self.targets = TargetTracker(t.name for t in spec.targets)
+        self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
+        self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
+        self.drops: Counter[str] = Counter()  # dropped inputs by reason
+        self.counters: Counter[str] = Counter()  # states, commands, holds, faults, restarts, ...
+        self.mode = Mode.WAITING
+        self.last: StepResult | None = None
+        self.step_times: deque[float] = deque(maxlen=2000)  # [s] controller steps
+        self.q: FloatArray | None = None  # the last measured configuration
+        self.state_stamp_ns = -1
+        self.state_received_ns = 0
+        self.fault = ""  # why the last command was zeroed
+        self._held_pose_set = False
+        self._next_expiry_ns: int | None = None
+        self._start_ns: int | None = None  # input clock at the first state (demonstration time)
+        self.demonstration: Demonstration | None = None
+        self._set_link_targets(str(self.params["demonstration"]))
+
+    # ---------------------------------------------------------------- parameters
+    def check_parameters(self, changes: Mapping[str, Any]) -> dict[str, Any]:
+        """The full parameter set with ``changes`` applied, checked; raises InvalidParameter.
+
+        Read-only parameters may only be "changed" to their current value.
+        """
+        new = dict(self.params)
+        for name, value in changes.items():
+            if name not in CONTROLLER:
+                raise InvalidParameter(f"unknown parameter {name!r}")
+            p = CONTROLLER[name]
+            checked = p.check(value)
+            if not p.runtime and checked != self.params[name]:
+                raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
+            new[name] = checked
+        validate_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
+        controller_params_of(new)
+        return new
+
+    def set_parameters(self, changes: Mapping[str, Any]) -> None:
+        """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
+        new = self.check_parameters(changes)
+        self.ctrl.set_params(controller_params_of(new))
+        self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
+        if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
+            self.obstacles.set_timeout(float(new["obstacle_timeout"]))
+        self.params = new
+
+    @property
+    def period(self) -> float:
+        """[s] the control period, 1 / rate."""
+        return 1.0 / float(self.params["rate"])
+
+    def _set_link_targets(self, demonstration: str) -> None:
+        """phi*_link: the home pose's link distances, or the demonstration's (Eq. 4, 7)."""
+        if not self.space.link_pairs:
+            return
+        if demonstration:
+            times, qs = load_demonstration(demonstration, self.model.nv)
+            try:
+                self.demonstration = Demonstration.from_configurations(self.space, times, qs)
+            except InvalidInput as exc:
+                raise InvalidParameter(f"demonstration={demonstration!r}: {exc}") from None
+            self.space.set_link_targets(self.demonstration.link_targets(0.0))
+        else:
+            self.space.set_link_targets(self.space.link_values(self.model.compute(self.model.home)))
+
+    # ---------------------------------------------------------------- inputs
+    def input_clock(self, now_ns: int) -> int:
+        """[ns] the time inputs are applied at: in sim time the stamp of the current state."""
+        if self.inputs_at_stamps and self.state_stamp_ns >= 0:
+            return self.state_stamp_ns
+        return now_ns
+
+    def drop(self, reason: str) -> None:
+        """Count an input dropped for ``reason`` (e.g. "target: frame")."""
+        self.drops[reason] += 1
+
+    def set_target(
+        self, name: str, position: FloatArray, rotation: FloatArray, stamp_ns: int, now_ns: int
+    ) -> None:
+        """A validated pose of target ``name`` (world frame)."""
+        if name not in self.targets.names:
+            self.drop("target: unknown name")
+            raise InvalidInput(f"unknown target {name!r}; targets are {list(self.targets.names)}")
+        self.targets.update(name, position, rotation, stamp_ns, self.input_clock(now_ns))
+        self.counters["targets"] += 1
+
+    def apply_obstacles(self, updates: Sequence[ObstacleUpdate], stamp_ns: int, now_ns: int) -> list[str]:
+        """Validated obstacle operations of one message, in order; returns warnings."""
+        now = self.input_clock(now_ns)
+        warnings: list[str] = []
+        batch: list[ObstacleUpdate] = []
+        for u in updates:
+            if u.action == "upsert":
+                batch.append(u)
+                continue
+            warnings += self._upsert(batch, stamp_ns, now)
+            batch = []
+            if u.action == "clear":
+                self.space.obstacles.clear()
+                self.obstacles.clear()
+            elif self.space.remove_obstacle(u.key):
+                self.obstacles.forget(u.key)
+            else:
+                self.drop("obstacles: delete of an unknown key")
+                warnings.append(f"obstacles: DELETE of unknown marker {u.key}; ignored")
+        warnings += self._upsert(batch, stamp_ns, now)
+        self.counters["obstacle_messages"] += 1
+        return warnings
+
+    def _upsert(self, batch: list[ObstacleUpdate], stamp_ns: int, now: int) -> list[str]:
+        if not batch:
+            return []
+        keys: list[Hashable] = [u.key for u in batch]
+        centres = np.array([u.centre for u in batch], dtype=float)
+        radii = np.array([u.radius for u in batch], dtype=float)
+        try:
+            self.space.obstacles.checked(len(keys), centres, radii, self.space.w_safe, None)
+        except InvalidInput as exc:
+            self.drop("obstacles: bad values")
+            return [str(exc)]
+        velocities = self.obstacles.observe(keys, centres, [u.lifetime for u in batch], stamp_ns, now)
+        self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
+        return []
+
+    def set_cloud(
+        self, index: npt.ArrayLike, centres: npt.ArrayLike, radii: npt.ArrayLike, stamp_ns: int, now_ns: int
+    ) -> None:
+        """The whole current obstacle cloud, keyed (CLOUD_NS, index); raises InvalidInput if bad."""
+        now = self.input_clock(now_ns)
+        idx = np.asarray(index).reshape(-1)
+        try:
+            c, r, _ = self.space.obstacles.checked(idx.shape[0], centres, radii, self.space.w_safe, None)
+            if idx.shape[0] and (
+                not np.issubdtype(idx.dtype, np.integer)
+                or idx.min() < 0
+                or np.unique(idx).shape[0] != idx.shape[0]
+            ):
+                raise InvalidInput("obstacle cloud: the indices must be distinct integers >= 0")
+        except InvalidInput:
+            self.drop("obstacle_cloud: bad values")
+            raise
+        velocities = self.obstacles.observe_cloud(idx, c, stamp_ns, now)
+        self.space.obstacles.set_cloud(
+            CLOUD_NS, idx.astype(np.intp), c, r, self.space.w_safe, velocities, now
+        )
+        self.counters["clouds"] += 1
+
+    def expire(self, now_ns: int) -> tuple[list[Hashable], bool]:
+        """Remove what expired at ``now_ns``: (the keyed obstacles, whether the whole cloud)."""
+        gone, cloud_gone = self.obstacles.expired(self.input_clock(now_ns))
+        for key in gone:
+            self.space.remove_obstacle(key)
+        if cloud_gone:
+            self.space.obstacles.set_cloud(CLOUD_NS, [], np.zeros((0, 3)), [], self.space.w_safe)
+        self.counters["expired"] += len(gone) + int(cloud_gone)
+        return gone, cloud_gone
+
+    # ---------------------------------------------------------------- the hot path
+    def on_state(self, q: FloatArray, stamp_ns: int, now_ns: int) -> Command | None:
+        """Answer the joint state ``q`` (command order, validated) of ``stamp_ns``; None = nothing yet.
+
+        ``now_ns`` is the caller's clock at receipt (staleness). Raises InvalidInput for a stamp
+        slightly older than the last one (dropped); a stamp far older means a restarted driver:
+        the session starts over from it (counted as "restarts").
+        """
+        if stamp_ns < self.state_stamp_ns:
+            if self.state_stamp_ns - stamp_ns < TIME_RESET_NS:
+                self.drop("joint_states: stamp went backwards")
+                raise InvalidInput(
+                    f"joint_states: stamp went backwards ({stamp_ns} ns < {self.state_stamp_ns} ns); dropped"
+                )
+            self.counters["restarts"] += 1
+            self.targets.restart()
+            self._next_expiry_ns = None
+        self.q = q
+        self.state_stamp_ns = stamp_ns
+        self.state_received_ns = now_ns
+        self.counters["states"] += 1
+        now = self.input_clock(now_ns)
+        if self._start_ns is None:
+            self._start_ns = now
+        if (
+            self._next_expiry_ns is None
+            or now >= self._next_expiry_ns
+            or now < self._next_expiry_ns - EXPIRY_PERIOD_NS
+        ):
+            self._next_expiry_ns = now + EXPIRY_PERIOD_NS
+            self.expire(now_ns)
+        return self._step(q, stamp_ns, now)
+
+    def _step(self, q: FloatArray, stamp_ns: int, now: int) -> Command | None:
+        mode = self._apply_targets(q, now)
+        if mode is None:
+            self.mode = Mode.WAITING
+            return None
+        if self.demonstration is not None and self._start_ns is not None:
+            self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        try:
+            r = self.ctrl.step(q, self.period)
+        except ReldistError as exc:
+            self.counters["faults"] += 1
+            self.mode = Mode.FAULT
+            self.fault = str(exc)
+            return self._hold_command(q, stamp_ns, Mode.FAULT)
+        self.last = r
+        self.step_times.append(r.compute_time)
+        if r.fault:
+            self.counters["faults"] += 1
+            self.fault = r.fault
+            mode = Mode.FAULT
+        self.mode = mode
+        self.counters["commands"] += 1
+        return Command(stamp_ns, r.q_cmd, r.dq, mode, r)
+
+    def _apply_targets(self, q: FloatArray, now: int) -> Mode | None:
+        """Place the goal vertices; the mode they give (None: wait, nothing to command)."""
+        missing = self.targets.missing
+        if missing:
+            how = self.params["initial_target"]
+            if how == "wait":
+                return None
+            if not self._held_pose_set:  # once: later targets replace it target by target
+                self._place_initial_targets(q, str(how), missing)
+                self._held_pose_set = True
+        for name, p, rot, v, w in self.targets.poses(now):
+            self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+        if not missing:
+            return Mode.TRACKING
+        return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
+
+    def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
+        if how == "robot_file":
+            for name in names:
+                t = self.spec.target(name)
+                self.space.set_target_pose(name, t.position, quaternion_matrix(t.orientation))
+            return
+        state = self.model.compute(q)  # "current": every goal of these targets where its point is
+        for i, g in enumerate(self.space.goal_specs):
+            if g.target in names:
+                self.space.set_goal(g.name, state.positions[self.space.goals.point[i]])
+
+    def hold_if_stale(self, now_ns: int) -> Command | None:
+        """A command holding the last measured position if states stopped (``state_timeout``)."""
+        if self.q is None or self.mode is Mode.WAITING:
+            return None
+        if (now_ns - self.state_received_ns) * 1e-9 <= float(self.params["state_timeout"]):
+            return None
+        if self.mode is not Mode.STALE_INPUT:
+            self.counters["stale"] += 1
+        self.mode = Mode.STALE_INPUT
+        return self._hold_command(self.q, max(self.state_stamp_ns, 0), Mode.STALE_INPUT)
+
+    def is_stale(self, now_ns: int) -> bool:
+        """Whether the last joint state is older than ``state_timeout`` at ``now_ns``."""
+        return (now_ns - self.state_received_ns) * 1e-9 > float(self.params["state_timeout"])
+
+    def _hold_command(self, q: FloatArray, stamp_ns: int, mode: Mode) -> Command:
+        self.counters["holds"] += 1
+        return Command(stamp_ns, self.model.clamp(q), np.zeros(self.model.nv), mode, None)
+
+    # ---------------------------------------------------------------- status
+    def status(self) -> SessionStatus:
+        """Mode, a one-line message and the values of reldist/status."""
+        mode = self.mode
+        missing = self.targets.missing
+        if mode is Mode.WAITING:
+            what = (["joint_states"] if self.q is None else []) + [f"target {m!r}" for m in missing]
+            message = f"waiting for {', '.join(what) or 'the next state'}"
+        elif mode is Mode.HOLDING_POSE:
+            message = (
+                f"holding the first measured pose until {', '.join(missing)} come(s); avoiding obstacles"
+            )
+        elif mode is Mode.INITIAL_TARGET:
+            message = f"at the robot file's initial target(s) until {', '.join(missing)} come(s); avoiding"
+        elif mode is Mode.STALE_INPUT:
+            message = f"stale input: no joint_states for more than {self.params['state_timeout']} s: holding"
+        elif mode is Mode.FAULT:
+            message = f"fault: {self.fault}; zero velocity"
+        else:
+            message = "tracking"
+        values: dict[str, Any] = {
+            "mode": mode.value,
+            "obstacles": len(self.space.obstacles),
+            "holding": mode in (Mode.STALE_INPUT, Mode.HOLDING_POSE, Mode.INITIAL_TARGET),
+        }
+        values.update({f"count/{k}": v for k, v in sorted(self.counters.items())})
+        values.update({f"dropped/{k}": v for k, v in sorted(self.drops.items())})
+        values["dropped"] = sum(self.drops.values())
+        r = self.last
+        if r is not None:
+            ev = r.evaluation
+            values.update(
+                cost=ev.cost,
+                vertices=self.model.num_points + len(self.spec.goals) + len(self.space.obstacles),
+                edges_link=ev.count("link"),
+                edges_goal=ev.count("goal"),
+                edges_obstacle=ev.count("obstacle"),
+                goal_error_m=float(ev.goal_distances[self.tip_goal])
+                if self.tip_goal is not None
+                else math.nan,
+                min_obstacle_distance_m=ev.min_obstacle_distance,
+                velocity_scaling=r.velocity_scaling,
+                clamped_joints=r.clamped_joints,
+            )
+            for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
+                values[f"goal_error_m/{name}"] = float(d)
+            for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
+                values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
+        if self.step_times:
+            steps = np.array(self.step_times)
+            values["step_time_us"] = float(np.mean(steps) * 1e6)
+            values["step_time_us_max"] = float(np.max(steps) * 1e6)
+        return SessionStatus(mode, message, values)
+
+
+_OBSTACLE_KEYS = ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
