@@ -36,6 +36,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *tree("config"),
+        *tree("robots"),
         *tree("urdf"),
         *tree("bags"),
     ],

@@ -3,6 +3,8 @@
 The node runs on sim time driven by this test: the test publishes /clock and joint_states
 (stamped with the sim time), the node answers every state with one command. The "robot" is
 perfect: its next state is the commanded position. Nothing depends on wall-clock speed.
+The assertions read what the node publishes (commands, reldist/status counters) and its
+public session; the session's own logic is tested without DDS in test_session.py.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import numpy as np
 import pytest
 import rclpy
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
@@ -69,11 +72,13 @@ class Rig:
     peer: rclpy.node.Node
     executor: SingleThreadedExecutor
     commands: list[JointState] = field(default_factory=list)
+    statuses: list[DiagnosticArray] = field(default_factory=list)
     t_ns: int = 0
     q: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.peer.create_subscription(JointState, "joint_commands", self.commands.append, 100)
+        self.peer.create_subscription(DiagnosticArray, "reldist/status", self.statuses.append, 100)
         self.js = self.peer.create_publisher(JointState, "joint_states", 10)
         self.clock = self.peer.create_publisher(Clock, "/clock", 10)
         self.target_pub = self.peer.create_publisher(PoseStamped, "target", 10)
@@ -120,12 +125,40 @@ class Rig:
         self.obstacle_pub.publish(MarkerArray(markers=list(markers)))
         self.spin(5)
 
+    def status(self) -> dict[str, str]:
+        """The key/values and message of the next reldist/status the node publishes."""
+        n = len(self.statuses)
+        for _ in range(200):
+            self.executor.spin_once(timeout_sec=0.01)
+            if len(self.statuses) > n:
+                break
+        assert len(self.statuses) > n, "no reldist/status published"
+        s = self.statuses[-1].status[0]
+        return {
+            "message": s.message,
+            "level": int.from_bytes(s.level, "little"),
+            **{kv.key: kv.value for kv in s.values},
+        }
 
-@pytest.fixture
-def rig(ros_context: rclpy.Context) -> Iterator[Rig]:
+    def count(self, key: str) -> int:
+        return int(self.status().get(key, "0"))
+
+    def wait_count(self, key: str, value: int, tries: int = 50) -> int:
+        """The counter ``key`` once it reads ``value`` (a big message takes a while to arrive)."""
+        got = self.count(key)
+        for _ in range(tries):
+            if got == value:
+                break
+            self.spin(5)
+            got = self.count(key)
+        return got
+
+
+def make_rig(ros_context: rclpy.Context, **params) -> Iterator[Rig]:
+    overrides = {"use_sim_time": True, "markers_rate": 0.0, "status_rate": 100.0, "initial_target": "wait"}
     node = ControllerNode(
         context=ros_context,
-        parameter_overrides=[Parameter("use_sim_time", value=True), Parameter("markers_rate", value=0.0)],
+        parameter_overrides=[Parameter(k, value=v) for k, v in {**overrides, **params}.items()],
     )
     peer = rclpy.create_node("peer", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
@@ -142,6 +175,17 @@ def rig(ros_context: rclpy.Context) -> Iterator[Rig]:
         peer.destroy_node()
 
 
+@pytest.fixture
+def rig(ros_context: rclpy.Context) -> Iterator[Rig]:
+    yield from make_rig(ros_context)
+
+
+@pytest.fixture
+def idle_rig(ros_context: rclpy.Context) -> Iterator[Rig]:
+    """A rig whose node runs with the default initial_target (hold the current pose)."""
+    yield from make_rig(ros_context, initial_target="current")
+
+
 def assert_safe(rig: Rig, cmd: JointState) -> None:
     m = rig.node.model
     q = np.array(cmd.position)
@@ -152,13 +196,40 @@ def assert_safe(rig: Rig, cmd: JointState) -> None:
     assert np.all(np.abs(dq) <= m.v_max * (1 + 1e-9))
 
 
-def test_parameters_come_from_the_robot_file_and_overrides_win(ros_context: rclpy.Context) -> None:
-    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter("gain", value=7.5)])
+def test_parameters_come_from_the_parameter_file_and_overrides_win(ros_context: rclpy.Context) -> None:
+    node = ControllerNode(
+        context=ros_context,
+        parameter_overrides=[Parameter("gain", value=7.5), Parameter("robot", value="baxter")],
+    )
     try:
-        assert node.get_parameter("robot").value == "lwr"
-        assert node.get_parameter("w_safe").value == pytest.approx(node.spec.controller["w_safe"])
+        assert node.get_parameter("robot").value == "baxter"
+        # config/baxter.yaml sets obstacle_lookahead 0 (the table's default is 0.1)
+        assert (
+            node.get_parameter("obstacle_lookahead").value
+            == 0.0
+            == node.spec.controller["obstacle_lookahead"]
+        )
         assert node.get_parameter("gain").value == 7.5
-        assert node.ctrl.params.gain == 7.5
+        assert node.session.ctrl.params.gain == 7.5
+    finally:
+        node.destroy_node()
+
+
+def test_every_parameter_is_described_with_unit_range_and_mutability(ros_context: rclpy.Context) -> None:
+    from reldist_ros.core.params import CONTROLLER
+
+    node = ControllerNode(context=ros_context)
+    try:
+        for name, p in CONTROLLER.items():
+            d = node.describe_parameter(name)
+            assert p.description in d.description, name
+            assert d.read_only == (not p.runtime), name
+            if isinstance(p.default, float) and p.low is not None:
+                r = d.floating_point_range[0]
+                assert (r.from_value, r.to_value) == (p.low, p.high), name
+        # A read-only parameter cannot be set; a runtime one outside its range is refused by ROS.
+        assert not node.set_parameters([Parameter("command_type", value="trajectory")])[0].successful
+        assert not node.set_parameters([Parameter("gain", value=5000.0)])[0].successful
     finally:
         node.destroy_node()
 
@@ -168,40 +239,67 @@ def test_unknown_robot_is_a_clear_error(ros_context: rclpy.Context) -> None:
         ControllerNode(context=ros_context, parameter_overrides=[Parameter("robot", value="nope")])
 
 
-def test_waits_silently_for_state_and_target_then_answers_each_state(rig: Rig) -> None:
+def test_with_initial_target_wait_nothing_is_commanded_until_the_target_then_every_state(rig: Rig) -> None:
     assert rig.step() is None  # no target yet: nothing is published
+    assert rig.status()["mode"] == "waiting"
     rig.target((0.55, 0.05, 0.25))
     cmd = rig.step()
     assert cmd is not None and cmd.header.stamp == stamp(rig.t_ns)  # answers that very state
     for _ in range(400):
         assert_safe(rig, rig.step())
-    tip = rig.node.space.goal_index("tip")
-    assert rig.node._last.evaluation.goal_distances[tip] < 5e-4
+    status = rig.status()
+    assert status["mode"] == "tracking" and float(status["goal_error_m"]) < 5e-4
+    assert int(status["count/commands"]) == 401
 
 
-def test_bad_targets_are_dropped(rig: Rig) -> None:
+def test_before_any_target_the_arm_holds_its_pose_and_avoids(idle_rig: Rig) -> None:
+    """The default initial_target: an idle arm is protected (issue #10)."""
+    rig = idle_rig
+    cmd = rig.step()
+    assert cmd is not None and np.all(np.array(cmd.velocity) == 0.0)  # holds where it is
+    q0 = rig.q.copy()
+    for _ in range(50):
+        rig.step()
+    np.testing.assert_allclose(rig.q, q0, atol=1e-9)
+    status = rig.status()
+    assert status["mode"] == "holding pose" and "avoiding" in status["message"]
+    # A sphere right next to the forearm: the arm gives way although no target ever came.
+    state = rig.node.model.compute(rig.q)
+    forearm = state.positions[rig.node.model.point_index("link4_1")]
+    rig.obstacles(sphere(("hand", 0), tuple(forearm + [0.0, 0.13, 0.0]), 0.10))
+    for _ in range(100):
+        rig.step()
+    assert np.linalg.norm(rig.q - q0) > 0.01
+    assert float(rig.status()["min_obstacle_distance_m"]) > 0.0
+
+
+def test_bad_targets_are_dropped_and_counted(rig: Rig) -> None:
     rig.target((0.55, 0.0, 0.25))
     rig.step()
-    good = rig.node.space.world_goals.copy()
-    for bad in (
+    good = rig.node.session.space.world_goals.copy()
+    bad = (
         pose((math.nan, 0.0, 0.25)),
         pose((0.5, math.inf, 0.25)),
         pose((0.5, 0.0, 0.25), q=(1.0, 0.0, 0.0, 1.0)),  # not unit
         pose((0.5, 0.0, 0.25), q=(0.0, 0.0, 0.0, 0.0)),
         pose((0.5, 0.0, 0.25), frame="base_link"),  # no tf2: refused, not guessed
         pose((0.5, 0.0, 0.25), frame=""),
-    ):
-        rig.target_pub.publish(bad)
+    )
+    for msg in bad:
+        rig.target_pub.publish(msg)
         rig.spin(5)
-        np.testing.assert_array_equal(rig.node.space.world_goals, good)
         assert_safe(rig, rig.step())
+    np.testing.assert_array_equal(rig.node.session.space.world_goals, good)
+    status = rig.status()
+    assert int(status["dropped"]) == len(bad)
+    assert int(status["dropped/target: frame"]) == 2
 
 
 def test_bad_obstacles_are_dropped_and_good_ones_kept(rig: Rig) -> None:
     rig.target((0.55, 0.0, 0.25))
     rig.step()
     rig.obstacles(sphere(("a", 0), (0.3, 0.3, 0.6), 0.1))
-    assert len(rig.node.space.obstacles) == 1
+    assert rig.count("obstacles") == 1
     rig.obstacles(
         sphere(("bad", 0), (math.nan, 0, 0), 0.1),
         sphere(("bad", 1), (0.3, 0.3, 0.6), 0.0),
@@ -215,22 +313,26 @@ def test_bad_obstacles_are_dropped_and_good_ones_kept(rig: Rig) -> None:
         sphere(("good", 0), (0.3, -0.3, 0.6), 0.1),
         sphere(("never", 9), (0, 0, 0), 0.1, action=Marker.DELETE),  # unknown key: warned, ignored
     )
-    assert set(rig.node.space.obstacles.keys) == {("a", 0), ("good", 0)}
-    rig.obstacles(*[sphere(("flood", i), (0.3, 0.3, 0.6), 0.1) for i in range(10_000)])
-    assert set(rig.node.space.obstacles.keys) == {("a", 0), ("good", 0)}  # refused whole
+    assert set(rig.node.session.space.obstacles.keys) == {("a", 0), ("good", 0)}
+    status = rig.status()
+    assert int(status["dropped/obstacles: frame"]) == 1 and int(status["dropped/obstacles: type"]) == 1
+    assert int(status["dropped/obstacles: delete of an unknown key"]) == 1
+    rig.obstacles(*[sphere(("flood", i), (0.3, 0.3, 0.6), 0.1) for i in range(1001)])  # > max_markers
+    assert rig.wait_count("dropped/obstacles: too many", 1) == 1
+    assert rig.count("obstacles") == 2  # refused whole
     assert_safe(rig, rig.step())
     rig.obstacles(sphere(("a", 0), (0, 0, 0), 0.1, action=Marker.DELETE))
-    assert set(rig.node.space.obstacles.keys) == {("good", 0)}
+    assert set(rig.node.session.space.obstacles.keys) == {("good", 0)}
     rig.obstacles(Marker(action=Marker.DELETEALL))
-    assert len(rig.node.space.obstacles) == 0
+    assert rig.count("obstacles") == 0
 
 
 def test_bad_joint_states_are_dropped(rig: Rig) -> None:
     rig.target((0.55, 0.0, 0.25))
     rig.step()
     names = list(rig.node.model.joint_names)
-    q_before = rig.node._q.copy()
-    stamp_before = rig.node._state_stamp_ns
+    before = rig.count("count/states")
+    stamp_before = rig.t_ns
     bad_states = [
         (names[:-1], list(rig.q[:-1]), None),  # a joint missing
         (names + ["no_such_joint"], list(rig.q) + [0.0], None),  # unknown name
@@ -238,11 +340,15 @@ def test_bad_joint_states_are_dropped(rig: Rig) -> None:
         (names, [math.nan] + list(rig.q[1:]), None),  # NaN
         (names, list(rig.q + 0.1), stamp_before - PERIOD_NS),  # stamp goes backwards
     ]
-    for n, p, s in bad_states:
-        rig.publish_state(n, p, s)
+    n = len(rig.commands)
+    for names_, positions, s in bad_states:
+        rig.publish_state(names_, positions, s)
         rig.spin(5)
-        np.testing.assert_array_equal(rig.node._q, q_before)
-    assert rig.node._state_stamp_ns == stamp_before
+    assert len(rig.commands) == n  # none answered
+    status = rig.status()
+    assert int(status["count/states"]) == before
+    assert int(status["dropped/joint_states: bad message"]) == 4
+    assert int(status["dropped/joint_states: stamp went backwards"]) == 1
     assert_safe(rig, rig.step())
 
 
@@ -250,50 +356,64 @@ def test_stale_states_hold_then_resume(rig: Rig) -> None:
     rig.target((0.6, 0.1, 0.3))
     rig.step()
     rig.step()
-    assert not rig.node._holding
+    assert rig.status()["mode"] == "tracking"
     # The clock runs on but no state comes (a dead driver): after state_timeout the node holds.
     n = len(rig.commands)
     for _ in range(100):  # 0.2 s of sim time
         rig.t_ns += PERIOD_NS
         rig.clock.publish(Clock(clock=stamp(rig.t_ns)))
         rig.spin(2)
-    assert rig.node._holding
+    status = rig.status()
+    assert status["mode"] == "stale input" and status["level"] == 1  # WARN
     holds = rig.commands[n:]
     assert holds and all(np.all(np.array(c.velocity) == 0.0) for c in holds)
     np.testing.assert_allclose(holds[-1].position, rig.last_state)  # the last measured position
     cmd = rig.step()  # states are back
-    assert cmd is not None and not rig.node._holding and np.any(np.array(cmd.velocity) != 0.0)
+    assert cmd is not None and np.any(np.array(cmd.velocity) != 0.0)
+    assert rig.status()["mode"] == "tracking"
 
 
-def test_obstacles_expire_by_lifetime_and_timeout(rig: Rig) -> None:
-    rig.target((0.55, 0.0, 0.25))
-    rig.step()
-    rig.obstacles(
-        sphere(("life", 0), (0.3, 0.3, 0.6), 0.1, lifetime=0.1), sphere(("stale", 0), (0.3, -0.3, 0.6), 0.1)
-    )
-    assert len(rig.node.space.obstacles) == 2
-    for _ in range(100):  # 0.2 s
+def test_obstacles_expire_by_lifetime_and_timeout(ros_context: rclpy.Context) -> None:
+    for rig in make_rig(ros_context, obstacle_timeout=1.0):
+        rig.target((0.55, 0.0, 0.25))
         rig.step()
-    assert set(rig.node.space.obstacles.keys) == {("stale", 0)}
-    for _ in range(450):  # obstacle_timeout is 1 s
-        rig.step()
-    assert len(rig.node.space.obstacles) == 0
+        rig.obstacles(
+            sphere(("life", 0), (0.3, 0.3, 0.6), 0.1, lifetime=0.1),
+            sphere(("stale", 0), (0.3, -0.3, 0.6), 0.1),
+        )
+        assert rig.count("obstacles") == 2
+        for _ in range(100):  # 0.2 s
+            rig.step()
+        assert set(rig.node.session.space.obstacles.keys) == {("stale", 0)}
+        for _ in range(450):  # obstacle_timeout is 1 s
+            rig.step()
+        assert rig.count("obstacles") == 0 and rig.count("count/expired") == 2
+        # obstacle_timeout 0 (the default): an obstacle stays until deleted.
+        assert rig.node.set_parameters([Parameter("obstacle_timeout", value=0.0)])[0].successful
+        rig.obstacles(sphere(("stays", 0), (0.3, -0.3, 0.6), 0.1))
+        for _ in range(600):
+            rig.step()
+        assert rig.count("obstacles") == 1
 
 
-def test_invalid_runtime_parameters_are_refused(rig: Rig) -> None:
+def test_invalid_runtime_parameters_are_refused_and_valid_ones_take_effect(rig: Rig) -> None:
     for name, value in (
         ("gain", -1.0),
         ("rate", 0.0),
         ("damping", math.nan),
         ("obstacle_k", -3.0),
         ("velocity_scale", 2.0),
+        ("limit_margin", 0.0),  # used to pass and divide by zero
         ("command_type", "torque"),
+        ("initial_target", "current"),  # read-only
     ):
         result: SetParametersResult = rig.node.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful and result.reason, (name, value)
-    assert rig.node.ctrl.params.gain == rig.node.get_parameter("gain").value > 0
+    assert rig.node.session.ctrl.params.gain == rig.node.get_parameter("gain").value > 0
     assert rig.node.set_parameters([Parameter("gain", value=5.0)])[0].successful
-    assert rig.node.ctrl.params.gain == 5.0
+    assert rig.node.session.ctrl.params.gain == 5.0
+    assert rig.node.set_parameters([Parameter("obstacle_influence", value=0.2)])[0].successful
+    assert rig.node.session.space.obstacle_edges.influence == 0.2
 
 
 def test_every_command_is_safe_over_random_input_streams(rig: Rig) -> None:
@@ -345,8 +465,34 @@ def test_markers_show_what_the_last_step_saw_even_after_obstacles_left(rig: Rig)
     rig.spin(10)
     assert published, "no markers published"
     lines = {m.ns: m for m in published[-1].markers}
-    assert len(lines["edges_obstacle"].points) == 2 * rig.node._last.evaluation.count("obstacle") > 0
+    assert len(lines["edges_obstacle"].points) == 2 * rig.node.session.last.evaluation.count("obstacle") > 0
     assert len(lines["edges_goal"].points) == 2 * len(rig.node.spec.goals)
+
+
+def test_markers_and_status_never_come_between_a_state_and_its_command(ros_context: rclpy.Context) -> None:
+    """Markers and status are built after a command is out, never between a state and its command."""
+    for rig in make_rig(ros_context, markers_rate=100.0):
+        order: list[str] = []
+
+        def recording(name: str, call):
+            def record(*args, **kwargs):
+                order.append(name)  # noqa: B023 (one rig: the loop runs once)
+                return call(*args, **kwargs)
+
+            return record
+
+        for name in ("_cmd_pub", "_markers_pub", "_status_pub"):
+            pub = getattr(rig.node, name)
+            pub.publish = recording(name, pub.publish)
+        codec = rig.node._codec
+        codec.decode = recording("state", codec.decode)
+        rig.target((0.55, 0.0, 0.25))
+        for _ in range(30):
+            rig.step()
+        assert "_markers_pub" in order and "_status_pub" in order
+        for i, name in enumerate(order[:-1]):
+            if name == "state":
+                assert order[i + 1] == "_cmd_pub", order[i : i + 3]
 
 
 def cloud(centres: np.ndarray, radii: np.ndarray, frame: str = "world"):
@@ -377,27 +523,45 @@ def test_an_obstacle_cloud_is_the_current_set_of_spheres(rig: Rig) -> None:
     radii[7] = np.nan  # dropped, the rest kept
     pub.publish(cloud(centres, radii))
     rig.spin(20)
-    assert len(rig.node.space.obstacles) == 499
-    np.testing.assert_allclose(rig.node.space.obstacles.centre_of(("cloud", 3)), centres[3], atol=1e-6)
+    assert rig.count("obstacles") == 499
+    np.testing.assert_allclose(
+        rig.node.session.space.obstacles.centre_of(("cloud", 3)), centres[3], atol=1e-6
+    )
     assert_safe(rig, rig.step())
     pub.publish(cloud(centres[:10], np.full(10, 0.05)))  # the cloud shrank: the rest left
     rig.spin(20)
-    assert len(rig.node.space.obstacles) == 10
+    assert rig.count("obstacles") == 10
     pub.publish(cloud(centres[:10], np.full(10, 0.05), frame="camera"))  # no tf2: refused
     rig.spin(10)
-    assert len(rig.node.space.obstacles) == 10
+    assert rig.count("obstacles") == 10 and rig.count("dropped/obstacle_cloud: frame") == 1
 
 
-def test_a_params_file_overrides_the_robot_file(ros_context: rclpy.Context, tmp_path) -> None:
+def test_a_params_file_overrides_the_shipped_defaults(ros_context: rclpy.Context, tmp_path) -> None:
     params = tmp_path / "controller.yaml"
     params.write_text(
-        "reldist_controller:\n  ros__parameters:\n    gain: 12.5\n    obstacle_influence: 0.2\n"
+        "/**/reldist_controller:\n  ros__parameters:\n    gain: 12.5\n    obstacle_influence: 0.2\n"
     )
     node = ControllerNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(params)])
     try:
-        assert node.ctrl.params.gain == 12.5
-        assert node.space.obstacle_edges.influence == 0.2
-        assert node.get_parameter("w_safe").value == node.spec.controller["w_safe"]  # untouched: the YAML's
+        assert node.session.ctrl.params.gain == 12.5
+        assert node.session.space.obstacle_edges.influence == 0.2
+        assert node.get_parameter("w_safe").value == 0.5  # untouched: the table's default
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("robot", ["lwr", "baxter", "iiwa"])
+def test_the_shipped_parameter_files_are_accepted_by_params_file(
+    ros_context: rclpy.Context, robot: str
+) -> None:
+    from reldist_ros.core.config import share_dir
+
+    path = share_dir() / "config" / f"{robot}.yaml"
+    node = ControllerNode(context=ros_context, cli_args=["--ros-args", "--params-file", str(path)])
+    try:
+        assert node.get_parameter("robot").value == robot
+        for name, value in node.spec.controller.items():
+            assert node.get_parameter(name).value == value
     finally:
         node.destroy_node()
 
@@ -410,51 +574,34 @@ def stamped(msg, ns: int):
 
 
 def test_in_sim_time_an_input_acts_at_the_state_of_its_stamp(rig: Rig) -> None:
-    """Early inputs wait in the inbox, so arrival order does not change what the node does."""
+    """Early inputs wait in the session's inbox, so arrival order does not change what the node does."""
     from rclpy.serialization import serialize_message
 
+    space = rig.node.session.space
     a, b = np.array([0.55, 0.05, 0.25]), np.array([0.50, 0.10, 0.30])
     rig.target(tuple(a))  # unstamped: at once
     rig.step()
-    tip = rig.node.space.goal_index("tip")
-    goal_a = rig.node.space.world_goals[tip].copy()
+    tip = space.goal_index("tip")
+    goal_a = space.world_goals[tip].copy()
     ahead = rig.t_ns + 3 * PERIOD_NS
     data = serialize_message(stamped(pose(tuple(b)), ahead))
     rig.target_pub.publish(data)
     rig.target_pub.publish(data)  # the same bytes again: a replay repeating itself
     rig.spin(10)
-    assert rig.node._inbox.repeats == 1 and len(rig.node._inbox) == 1
+    assert rig.node.session.inbox.repeats == 1 and len(rig.node.session.inbox) == 1
     for _ in range(2):
         rig.step()
-        np.testing.assert_array_equal(rig.node.space.world_goals[tip], goal_a)
+        np.testing.assert_array_equal(space.world_goals[tip], goal_a)
     rig.step()
     assert rig.t_ns == ahead
-    moved = rig.node.space.world_goals[tip] - goal_a
+    moved = space.world_goals[tip] - goal_a
     assert np.linalg.norm(moved) == pytest.approx(np.linalg.norm(b - a))
 
     key = ("person", 1)
     due = rig.t_ns + 2 * PERIOD_NS
     rig.obstacles(stamped(sphere(key, (1.5, 0.0, 0.5), 0.2), due))
-    assert key not in rig.node.space.obstacles
+    assert key not in space.obstacles
     rig.step()
-    assert key not in rig.node.space.obstacles
+    assert key not in space.obstacles
     rig.step()
-    assert key in rig.node.space.obstacles
-
-
-def test_a_repeated_target_keeps_its_velocity(rig: Rig) -> None:
-    from rclpy.serialization import serialize_message
-
-    rig.step()
-    t1 = rig.t_ns
-    rig.target_pub.publish(stamped(pose((0.55, 0.05, 0.25)), t1))
-    rig.spin(5)
-    rig.step()
-    data = serialize_message(stamped(pose((0.55, 0.0505, 0.25)), rig.t_ns))  # 0.5 mm in y
-    rig.target_pub.publish(data)
-    rig.spin(5)
-    v = rig.node._target_velocity["target"][0].copy()
-    np.testing.assert_allclose(v, [0.0, 0.25, 0.0], atol=1e-9)  # in 2 ms: 0.25 m/s
-    rig.target_pub.publish(data)  # the same instant again, after it was applied
-    rig.spin(5)
-    np.testing.assert_array_equal(rig.node._target_velocity["target"][0], v)
+    assert key in space.obstacles

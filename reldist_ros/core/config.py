@@ -1,6 +1,14 @@
-"""Robots as data: load ``config/<robot>.yaml`` into frozen, validated specs.
+"""Robots as data: load ``robots/<robot>.yaml`` into frozen, validated specs.
 
-A robot file has four sections (see ``config/lwr.yaml`` for a commented example):
+Two kinds of file, kept apart so that neither can be mistaken for the other:
+
+* ``robots/<robot>.yaml``, the robot description: one ``robot`` section (below);
+* ``config/<robot>.yaml``, a ROS 2 parameter file (``/**/<node>: ros__parameters:``) with the
+  robot's parameter values for the nodes (``reldist_controller``, ``reldist_sim``): what
+  ``--params-file`` takes, and the defaults a node started with ``-p robot:=<robot>`` uses.
+  :func:`load_robot` attaches them to the spec (``controller``, ``sim``).
+
+The robot section (see ``robots/lwr.yaml`` for a commented example):
 
 ``robot``
     ``urdf`` (a URI, see :func:`resolve_uri`), ``joints`` (the controlled joints, in command
@@ -10,11 +18,6 @@ A robot file has four sections (see ``config/lwr.yaml`` for a commented example)
     sphere), ``targets`` (the poses that come in on topics), ``goals`` (goal edges),
     ``link_edges`` (``none``, ``all`` or a list of point-name pairs) and ``report``
     (which goal the tip error and the orientation offset are measured on).
-``controller``
-    defaults of the controller node's ROS parameters.
-``sim``
-    defaults of the sim node's ROS parameters.
-
 Only ``yaml.safe_load`` is used; every value is checked here, so that a bad file fails at
 start-up with a message that names the key, never in the control loop.
 """
@@ -24,7 +27,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -99,8 +102,8 @@ class RobotSpec:
     goals: tuple[GoalSpec, ...]
     link_edges: tuple[tuple[str, str], ...]
     report: ReportSpec
-    controller: dict[str, Any] = field(default_factory=dict)
-    sim: dict[str, Any] = field(default_factory=dict)
+    controller: dict[str, Any] = field(default_factory=dict)  # config/<robot>.yaml, reldist_controller
+    sim: dict[str, Any] = field(default_factory=dict)  # config/<robot>.yaml, reldist_sim
     source: Path | None = None  # the YAML file it came from
 
     def point_index(self, name: str) -> int:
@@ -135,7 +138,7 @@ def quaternion_matrix(quaternion: tuple[float, float, float, float] | npt.ArrayL
 def share_dir() -> Path:
     """The share directory that belongs to the running code.
 
-    Code imported from a source checkout uses that checkout's config/ and urdf/; code imported
+    Code imported from a source checkout uses that checkout's robots/, config/ and urdf/; code imported
     from an install prefix finds its share directory through the ament index, exactly as
     ``ros2 run`` finds the executables. ``RELDIST_ROS_SHARE`` overrides both.
     """
@@ -143,7 +146,7 @@ def share_dir() -> Path:
     if env:
         return Path(env)
     source = Path(__file__).resolve().parents[2]
-    if (source / "package.xml").is_file() and (source / "config").is_dir():
+    if (source / "package.xml").is_file() and (source / "robots").is_dir():
         return source
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -191,8 +194,8 @@ def example_robot_data_share() -> Path:
 
 
 def available_robots() -> list[str]:
-    """Names of the robots that have a config/<name>.yaml."""
-    return sorted(p.stem for p in (share_dir() / "config").glob("*.yaml") if _is_robot_file(p))
+    """Names of the robots that have a robots/<name>.yaml."""
+    return sorted(p.stem for p in (share_dir() / "robots").glob("*.yaml") if _is_robot_file(p))
 
 
 def _is_robot_file(path: Path) -> bool:
@@ -205,13 +208,61 @@ def _is_robot_file(path: Path) -> bool:
 
 
 def load_robot(name: str) -> RobotSpec:
-    """Load and validate ``config/<name>.yaml`` (raises UnknownRobot / ConfigError)."""
+    """Load and validate ``robots/<name>.yaml`` with its ``config/<name>.yaml`` parameters.
+
+    Raises UnknownRobot / ConfigError.
+    """
     if not isinstance(name, str) or not name.replace("_", "").isalnum():
         raise UnknownRobot(str(name), available_robots())
-    path = share_dir() / "config" / f"{name}.yaml"
+    path = share_dir() / "robots" / f"{name}.yaml"
     if not path.is_file() or not _is_robot_file(path):
         raise UnknownRobot(name, available_robots())
-    return load_robot_file(path)
+    spec = load_robot_file(path)
+    params = share_dir() / "config" / f"{name}.yaml"
+    if not params.is_file():
+        return spec
+    return replace(
+        spec,
+        controller=load_parameters(params, CONTROLLER_NODE, name),
+        sim=load_parameters(params, SIM_NODE, name),
+    )
+
+
+CONTROLLER_NODE = "reldist_controller"
+SIM_NODE = "reldist_sim"
+
+
+def load_parameters(path: Path, node: str, robot: str | None = None) -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a ROS 2 parameter file (without ``robot``).
+
+    Keys ``node``, ``/node`` and ``/**/node`` name the node; ``/**`` (every node) is merged
+    under them. Raises ConfigError if the file is not a parameter file, or names another
+    robot than ``robot``.
+    """
+    try:
+        with Path(path).open() as f:
+            data = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read the parameter file: {exc}") from None
+    if not isinstance(data, dict) or "robot" in data:
+        raise ConfigError(
+            f"{path}: not a ROS 2 parameter file (expected '/**/{node}: ros__parameters: ...'"
+            + ("; this is a robot description: those live in robots/" if "robot" in (data or {}) else "")
+            + ")"
+        )
+    values: dict[str, Any] = {}
+    for key in ("/**", node, f"/{node}", f"/**/{node}"):
+        section = data.get(key)
+        if section is None:
+            continue
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if not isinstance(params, dict):
+            raise ConfigError(f"{path}: '{key}' must hold a 'ros__parameters' mapping")
+        values.update(params)
+    named = values.pop("robot", robot)
+    if robot is not None and named != robot:
+        raise ConfigError(f"{path}: {node} has robot: {named!r}, but the file is for {robot!r}")
+    return values
 
 
 def load_robot_file(path: Path) -> RobotSpec:
@@ -220,6 +271,12 @@ def load_robot_file(path: Path) -> RobotSpec:
         data = yaml.safe_load(f)
     if not isinstance(data, dict) or not isinstance(data.get("robot"), dict):
         raise ConfigError(f"{path}: top level must be a mapping with a 'robot' section")
+    other = sorted(set(data) - {"robot"})
+    if other:
+        raise ConfigError(
+            f"{path}: unknown top-level sections {other}: a robot file has only 'robot' "
+            "(node parameters go in the parameter file config/<robot>.yaml)"
+        )
     r = data["robot"]
     name = _str(r, "name", path)
     where = f"{path} robot"
@@ -269,8 +326,6 @@ def load_robot_file(path: Path) -> RobotSpec:
         goals=goals,
         link_edges=link_edges,
         report=ReportSpec(tip_goal=tip_goal, axis_goal=str(axis_goal) if axis_goal else None),
-        controller=dict(data.get("controller") or {}),
-        sim=dict(data.get("sim") or {}),
         source=Path(path),
     )
 

@@ -14,7 +14,7 @@ class ConfigError(ReldistError):
 
 
 class UnknownRobot(ConfigError):
-    """No config/<robot>.yaml exists for the requested robot name."""
+    """No robots/<robot>.yaml exists for the requested robot name."""
 
     def __init__(self, name: str, available: Iterable[str]) -> None:
         self.name = name

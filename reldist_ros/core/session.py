@@ -23,7 +23,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import Counter, deque
-from collections.abc import Hashable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -34,6 +34,7 @@ import numpy.typing as npt
 from reldist_ros.core.config import RobotSpec, quaternion_matrix
 from reldist_ros.core.controller import Controller, ControllerParams, StepResult
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.inbox import StampedInbox
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.retarget import Demonstration
@@ -238,6 +239,7 @@ class Session:
         self.ctrl = make_space_and_controller(self.model, self.params)
         self.space = self.ctrl.space
         self.inputs_at_stamps = inputs_at_stamps
+        self.inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
         self.targets = TargetTracker(t.name for t in spec.targets)
         self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
@@ -309,6 +311,17 @@ class Session:
         if self.inputs_at_stamps and self.state_stamp_ns >= 0:
             return self.state_stamp_ns
         return now_ns
+
+    def offer(self, stamp_ns: int, apply: Callable[[], None], key: Hashable = None) -> None:
+        """Apply an input now (wall time), or in sim time at the state of its stamp.
+
+        ``apply`` makes the input's call (e.g. :meth:`set_target`); ``key`` (its serialised
+        bytes) tells an exact repeat of a held input, which is skipped.
+        """
+        if self.inputs_at_stamps:
+            self.inbox.offer(stamp_ns, self.state_stamp_ns, apply, key)
+        else:
+            apply()
 
     def drop(self, reason: str) -> None:
         """Count an input dropped for ``reason`` (e.g. "target: frame")."""
@@ -396,12 +409,14 @@ class Session:
         return gone, cloud_gone
 
     # ---------------------------------------------------------------- the hot path
-    def on_state(self, q: FloatArray, stamp_ns: int, now_ns: int) -> Command | None:
-        """Answer the joint state ``q`` (command order, validated) of ``stamp_ns``; None = nothing yet.
+    def on_state(self, q: FloatArray, stamp_ns: int, now_ns: int, answer: bool = True) -> Command | None:
+        """Take the joint state ``q`` (command order, validated) of ``stamp_ns``; the command answering it.
 
-        ``now_ns`` is the caller's clock at receipt (staleness). Raises InvalidInput for a stamp
-        slightly older than the last one (dropped); a stamp far older means a restarted driver:
-        the session starts over from it (counted as "restarts").
+        ``now_ns`` is the caller's clock at receipt (staleness). In sim time the inputs held
+        for this stamp are applied first. ``answer`` False only records the state (the node
+        answers at most at ``rate``). None: nothing to command yet (waiting). Raises
+        InvalidInput for a stamp slightly older than the last one (dropped); a stamp far older
+        means a restarted driver: the session starts over from it ("restarts").
         """
         if stamp_ns < self.state_stamp_ns:
             if self.state_stamp_ns - stamp_ns < TIME_RESET_NS:
@@ -411,24 +426,30 @@ class Session:
                 )
             self.counters["restarts"] += 1
             self.targets.restart()
+            self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
         self.q = q
         self.state_stamp_ns = stamp_ns
         self.state_received_ns = now_ns
         self.counters["states"] += 1
+        if self.inputs_at_stamps:
+            self.inbox.release(stamp_ns)  # the inputs meant for this state, before its step
         now = self.input_clock(now_ns)
         if self._start_ns is None:
             self._start_ns = now
-        if (
-            self._next_expiry_ns is None
-            or now >= self._next_expiry_ns
-            or now < self._next_expiry_ns - EXPIRY_PERIOD_NS
-        ):
+        nxt = self._next_expiry_ns
+        if nxt is None or now >= nxt or now < nxt - EXPIRY_PERIOD_NS:
             self._next_expiry_ns = now + EXPIRY_PERIOD_NS
             self.expire(now_ns)
-        return self._step(q, stamp_ns, now)
+        if not answer:
+            return None
+        return self.answer(now_ns)
 
-    def _step(self, q: FloatArray, stamp_ns: int, now: int) -> Command | None:
+    def answer(self, now_ns: int) -> Command | None:
+        """The command answering the last joint state (None: none yet, or waiting)."""
+        if self.q is None:
+            return None
+        q, stamp_ns, now = self.q, self.state_stamp_ns, self.input_clock(now_ns)
         mode = self._apply_targets(q, now)
         if mode is None:
             self.mode = Mode.WAITING

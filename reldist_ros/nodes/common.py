@@ -8,6 +8,8 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -15,7 +17,8 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 
 from reldist_ros.core.config import RobotSpec, load_robot
-from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.core.exceptions import InvalidParameter, ReldistError
+from reldist_ros.core.params import ROBOT, Param, ParamTable
 from reldist_ros.nodes.executor import make_executor
 from reldist_ros.nodes.inputs import INPUT_DEPTH
 
@@ -25,28 +28,56 @@ EXIT_CONFIG_ERROR = 2
 
 
 def declare_robot(node: Node) -> RobotSpec:
-    """Declare the ``robot`` parameter (default lwr) and load config/<robot>.yaml."""
-    name = node.declare_parameter("robot", "lwr").value
+    """Declare the read-only ``robot`` parameter (default lwr) and load robots/<robot>.yaml.
+
+    The spec carries the robot's node parameters from config/<robot>.yaml (its
+    ``controller`` and ``sim`` sections), the defaults :func:`declare_table` uses.
+    """
+    name = node.declare_parameter("robot", str(ROBOT.default), descriptor(ROBOT)).value
     return load_robot(str(name))
 
 
-def declare_section(
-    node: Node, defaults: Mapping[str, Any], yaml_section: Mapping[str, Any]
-) -> dict[str, Any]:
-    """Declare every key of ``defaults``; the YAML value, if any, replaces the code default.
+def descriptor(p: Param) -> ParameterDescriptor:
+    """The ROS ParameterDescriptor of a table entry: description with unit and range, read_only."""
+    d = ParameterDescriptor(name=p.name, description=p.doc, read_only=not p.runtime)
+    if p.choices is not None:
+        d.additional_constraints = f"one of {list(p.choices)}"
+    elif isinstance(p.default, bool) or p.low is None or p.high is None:
+        pass
+    elif isinstance(p.default, int):
+        d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+    elif isinstance(p.default, float):
+        d.floating_point_range = [
+            FloatingPointRange(from_value=float(p.low), to_value=float(p.high), step=0.0)
+        ]
+    return d
 
-    ROS overrides (``-p name:=value``, ``--params-file``) win over both, as declare_parameter
-    applies them. Returns the resulting values.
+
+def declare_table(
+    node: Node, table: ParamTable, file_values: Mapping[str, Any], defaults: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Declare every parameter of ``table`` but ``robot``, each with its descriptor.
+
+    Defaults: the table's, replaced by ``defaults`` (node-computed, e.g. the robot's home),
+    replaced by ``file_values`` (config/<robot>.yaml); ROS overrides (``-p``,
+    ``--params-file``) win over all, as declare_parameter applies them. Returns the checked
+    values; raises InvalidParameter naming an unknown or bad one.
     """
-    unknown = sorted(set(yaml_section) - set(defaults))
+    unknown = sorted(set(file_values) - set(table))
     if unknown:
-        raise ReldistError(f"unknown parameters {unknown} in the robot file; known: {sorted(defaults)}")
-    values = {}
-    for name, default in defaults.items():
-        value = yaml_section.get(name, default)
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
+        raise InvalidParameter(f"unknown parameters {unknown} in config/; known: {sorted(table)}")
+    values: dict[str, Any] = {}
+    for name, p in table.items():
+        if name == "robot":
+            continue
+        value = file_values.get(name, (defaults or {}).get(name, p.default))
+        if isinstance(p.default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        values[name] = node.declare_parameter(name, value).value
+        try:
+            got = node.declare_parameter(name, value, descriptor(p)).value
+        except (ParameterException, TypeError, ValueError) as exc:
+            raise InvalidParameter(f"parameter {name}: {exc}") from None
+        values[name] = p.check(got)
     return values
 
 

@@ -1,9 +1,11 @@
 """The sim node: a PyBullet robot that takes joint commands and reports joint states.
 
 Thin rclpy glue on :class:`~reldist_ros.sim.world.World` (one PyBullet client, touched only
-from the executor thread). Parameters: ``robot`` (config/<robot>.yaml), then the keys of
-:data:`DEFAULTS`, whose defaults the robot file's ``sim:`` section replaces; ROS overrides
-(``-p``, ``--params-file``) win over both. They are read once, at start.
+from the executor thread). Parameters: ``robot`` (robots/<robot>.yaml), then the SIM table of
+:mod:`reldist_ros.core.params` (``ros2 param describe`` shows unit, range, mutability), whose
+defaults config/<robot>.yaml replaces; ROS overrides (``-p``, ``--params-file``) win over
+both. Runtime parameters (timeouts, clearance cap) take effect when set; the others are
+read-only.
 
 Topics (relative names, so a namespace moves them all, except ``/clock``):
 
@@ -56,20 +58,24 @@ from typing import Any
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
 
-from reldist_ros.core.exceptions import ConfigError, InvalidInput, InvalidParameter
+from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
+from reldist_ros.core.params import SIM, check_sim
 from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     declare_robot,
-    declare_section,
+    declare_table,
     diagnostic_array,
     run_node,
     subscribe_stamped,
@@ -77,7 +83,6 @@ from reldist_ros.nodes.common import (
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
-    ObstacleUpdate,
     StampedInbox,
     cloud_to_spheres,
     header_stamp_ns,
@@ -85,27 +90,8 @@ from reldist_ros.nodes.inputs import (
     markers_to_updates,
 )
 from reldist_ros.nodes.loop_stats import LoopStats
-from reldist_ros.sim.world import DEFAULT_POSITION_GAIN, DEFAULT_VELOCITY_GAIN, World
+from reldist_ros.sim.world import World
 
-DEFAULTS: dict[str, Any] = {
-    "physics_rate": 1000.0,  # [Hz] PyBullet steps per simulated second
-    "publish_rate": 500.0,  # [Hz] real-time mode: joint_states (and clearance) rate
-    "lockstep": False,  # true: sim time advances one control_period per answered command
-    "control_period": 0.002,  # [s] lock-step period and command ramp length
-    "lockstep_timeout": 1.0,  # [s wall] lock-step: advance holding position without an answer
-    "republish_period": 0.1,  # [s wall] lock-step: re-publish the waiting state this often
-    "command_timeout": 0.1,  # [s] real-time: hold position after this long without a command
-    "obstacle_timeout": 1.0,  # [s sim] obstacles not refreshed for this long expire (0: never)
-    "world_frame": "world",  # frame_id that obstacle markers must carry
-    "clearance_max_distance": 1.0,  # [m] sim/clearance is capped here
-    "clearance_rate": 100.0,  # [Hz] real-time mode: sim/clearance at most this often
-    "clearance_links": "all",  # all | moving (leave out links no controlled joint moves)
-    "status_rate": 1.0,  # [Hz wall] sim/status (0: off)
-    "gravity": True,
-    "gravity_compensation": False,  # cancel gravity on the moving links (robot-internal)
-    "position_gain": DEFAULT_POSITION_GAIN,  # PyBullet servo positionGain
-    "velocity_gain": DEFAULT_VELOCITY_GAIN,  # PyBullet servo velocityGain
-}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time
 
@@ -136,9 +122,9 @@ class SimNode(Node):
         """Load the robot file, declare parameters, build the world; raises ReldistError if misconfigured."""
         super().__init__("reldist_sim", **kwargs)
         self.spec = declare_robot(self)
-        defaults = {**DEFAULTS, "initial_positions": [float(x) for x in self.spec.home]}
-        self.p = declare_section(self, defaults, self.spec.sim)
-        self._check_parameters()
+        home = {"initial_positions": [float(x) for x in self.spec.home]}
+        self.p = declare_table(self, SIM, self.spec.sim, defaults=home)
+        check_sim(self.p)
         self.lockstep = bool(self.p["lockstep"])
         self.world = World.from_spec(
             self.spec,
@@ -160,8 +146,8 @@ class SimNode(Node):
         self.period_ns = self._ns(self.period_steps)
         self._clearance_links = self.world.moving_links if self.p["clearance_links"] == "moving" else None
         self._command = Command(q0, np.zeros(self.world.nv), 0)
-        self._obstacle_seen: dict[Any, tuple[int, float]] = {}  # key -> (sim step, lifetime [s])
-        self._next_expiry_scan = 0  # sim step before which no obstacle can expire
+        # Which obstacles exist: refreshes, lifetimes and timeouts on sim time (as the controller's).
+        self.obstacles = ObstacleTracker(float(self.p["obstacle_timeout"]))
         self._clearance_steps = self.world.physics_rate / float(self.p["clearance_rate"])
         self._clearance_step: int | None = None  # sim step of the last clearance computed
         self.stats = {"applied": 0, "dropped": 0, "stale": 0, "timeouts": 0, "published": 0}
@@ -183,6 +169,8 @@ class SimNode(Node):
         subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, self._offer)
         self.create_subscription(JointState, "joint_commands", self._on_command, qos, raw=True)
         self._cloud_keys: set[Any] = set()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
         if float(self.p["status_rate"]) > 0:
             self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status, clock=self._wall)
 
@@ -278,21 +266,23 @@ class SimNode(Node):
         updates, errors = markers_to_updates(msg, str(self.p["world_frame"]))
         for e in errors[:3]:
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
+        stamp = markers_stamp_ns(msg)
         # Runs of consecutive upserts go to the world in one bulk call (order is kept).
         run: list[Any] = []
         for u in updates:
             if u.action in ("clear", "delete"):
-                self._upsert(run)
+                self._upsert(run, stamp)
                 run = []
                 if u.action == "clear":
                     self.world.clear_obstacles()
-                    self._obstacle_seen.clear()
+                    self.obstacles.clear()
+                    self._cloud_keys = set()
                 else:
                     self.world.remove_obstacle(u.key)
-                    self._obstacle_seen.pop(u.key, None)
+                    self.obstacles.forget(u.key)
             else:
                 run.append(u)
-        self._upsert(run)
+        self._upsert(run, stamp)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         """The whole current set of ("cloud", index) spheres, as the controller reads it.
@@ -308,20 +298,10 @@ class SimNode(Node):
         current = set(keys)
         for key in self._cloud_keys.difference(current):
             self.world.remove_obstacle(key)
-            self._obstacle_seen.pop(key, None)
         self._cloud_keys = current
-        if not keys:
-            return
-        errors = self._world_upsert(keys, centres, radii)
-        if errors is None:
-            return
-        step = self.world.steps
-        accepted = keys if not errors else [k for k in keys if self.world.has_obstacle(k)]
-        self._obstacle_seen.update(dict.fromkeys(accepted, (step, 0.0)))
-        timeout = float(self.p["obstacle_timeout"])
-        if accepted and timeout > 0:  # cloud spheres have no lifetime of their own
-            deadline = step + math.floor(timeout * self.world.physics_rate)
-            self._next_expiry_scan = min(self._next_expiry_scan, deadline)
+        self.obstacles.observe_cloud(index, centres, header_stamp_ns(msg), self.sim_time_ns)
+        if keys:
+            self._world_upsert(keys, centres, radii)
 
     def _world_upsert(self, keys: list[Any], centres: FloatArray, radii: FloatArray) -> list[str] | None:
         """Upsert spheres into the world, warning of those it refused; None if it refused all."""
@@ -334,26 +314,21 @@ class SimNode(Node):
             self.get_logger().warning(e, throttle_duration_sec=WARN_PERIOD)
         return errors
 
-    def _upsert(self, updates: list[ObstacleUpdate]) -> None:
+    def _upsert(self, updates: list[ObstacleUpdate], stamp_ns: int) -> None:
         if not updates:
             return
         centres = np.array([u.centre for u in updates], dtype=float).reshape(len(updates), 3)
         radii = np.array([u.radius for u in updates], dtype=float)
         if self._world_upsert([u.key for u in updates], centres, radii) is None:
             return
-        step = self.world.steps
-        timeout = float(self.p["obstacle_timeout"])
-        shortest = math.inf  # [s] the soonest any of these can expire
-        for u in updates:
-            if self.world.has_obstacle(u.key):  # accepted by the world
-                self._obstacle_seen[u.key] = (step, u.lifetime)
-                if u.lifetime > 0:
-                    shortest = min(shortest, u.lifetime)
-        if timeout > 0:
-            shortest = min(shortest, timeout)
-        if math.isfinite(shortest):
-            deadline = step + math.floor(shortest * self.world.physics_rate)
-            self._next_expiry_scan = min(self._next_expiry_scan, deadline)
+        accepted = [i for i, u in enumerate(updates) if self.world.has_obstacle(u.key)]
+        self.obstacles.observe(
+            [updates[i].key for i in accepted],
+            centres[accepted],
+            [updates[i].lifetime for i in accepted],
+            stamp_ns,
+            self.sim_time_ns,
+        )
 
     # ----------------------------------------------------------------- lock-step
     def _advance(self, command: Command) -> None:
@@ -421,24 +396,14 @@ class SimNode(Node):
         self._expire_obstacles()
 
     def _expire_obstacles(self) -> None:
-        # A refresh only postpones an expiry, so no obstacle can expire before the earliest
-        # deadline found by the last scan: scan again only from then on.
-        if self.world.steps < self._next_expiry_scan or not self._obstacle_seen:
-            return
-        timeout = float(self.p["obstacle_timeout"])
-        rate = self.world.physics_rate
-        next_scan = math.inf
-        for key, (step, lifetime) in list(self._obstacle_seen.items()):
-            age = (self.world.steps - step) * self.world.dt
-            if (lifetime > 0 and age > lifetime) or (timeout > 0 and age > timeout):
+        gone, cloud_gone = self.obstacles.expired(self.sim_time_ns)
+        for key in gone:
+            self.world.remove_obstacle(key)
+            self.get_logger().debug(f"obstacle {key} expired")
+        if cloud_gone:
+            for key in self._cloud_keys:
                 self.world.remove_obstacle(key)
-                del self._obstacle_seen[key]
-                self.get_logger().debug(f"obstacle {key} expired after {age:.2f} s without an update")
-                continue
-            limits = [x for x in (lifetime, timeout) if x > 0]
-            if limits:
-                next_scan = min(next_scan, step + math.floor(min(limits) * rate))
-        self._next_expiry_scan = int(next_scan) if math.isfinite(next_scan) else 2**62
+            self._cloud_keys = set()
 
     def _publish_state(self) -> None:
         stamp_ns = self.sim_time_ns
@@ -469,7 +434,7 @@ class SimNode(Node):
         values = {
             "sim_time_s": self.sim_time_ns * 1e-9,
             **self.stats,
-            "obstacles": len(self._obstacle_seen),
+            "obstacles": len(self.obstacles),
             "clearance_m": self.last_clearance,
             "loop_states": loop.states,
             "loop_missed_fraction": loop.missed_fraction,
@@ -486,35 +451,36 @@ class SimNode(Node):
     def _ns(self, steps: int) -> int:
         return round(steps * 1e9 / self.world.physics_rate)
 
-    def _check_parameters(self) -> None:
-        p = self.p
-        for name in (
-            "physics_rate",
-            "publish_rate",
-            "control_period",
-            "lockstep_timeout",
-            "republish_period",
-            "clearance_rate",
-        ):
-            v = p[name]
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise InvalidParameter(f"{name}={v!r} must be a finite number > 0")
-        for name in ("command_timeout", "obstacle_timeout", "clearance_max_distance", "status_rate"):
-            v = p[name]
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise InvalidParameter(f"{name}={v!r} must be a finite number >= 0")
-        steps = p["control_period"] * p["physics_rate"]
-        if round(steps) < 1 or abs(steps - round(steps)) > 1e-6:
-            raise InvalidParameter(
-                f"control_period={p['control_period']!r} s must be a whole number of physics steps "
-                f"(physics_rate={p['physics_rate']!r} Hz)"
-            )
-        if p["publish_rate"] > p["physics_rate"]:
-            raise InvalidParameter(
-                f"publish_rate={p['publish_rate']!r} Hz must not exceed physics_rate={p['physics_rate']!r} Hz"
-            )
-        if p["clearance_links"] not in ("all", "moving"):
-            raise ConfigError(f"clearance_links={p['clearance_links']!r} must be 'all' or 'moving'")
+    # ----------------------------------------------------------------- parameters
+    def _changes(self, params: list[Parameter]) -> dict[str, Any]:
+        return {p.name: p.value for p in params if p.name in SIM and p.name != "robot"}
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate a set-parameters request against the table (read-only ones refused)."""
+        try:
+            new = dict(self.p)
+            for name, value in self._changes(params).items():
+                checked = SIM[name].check(value)
+                if not SIM[name].runtime and checked != self.p[name]:
+                    raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
+                new[name] = checked
+            check_sim(new)
+        except (ReldistError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        for p in params:
+            if p.name == "robot" and p.value != self.spec.name:
+                return SetParametersResult(
+                    successful=False, reason="robot is read-only: it cannot change at run time"
+                )
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        """Every runtime parameter takes effect now (the others are read-only)."""
+        changes = self._changes(params)
+        self.p.update({n: SIM[n].check(v) for n, v in changes.items()})
+        if "obstacle_timeout" in changes:
+            self.obstacles.set_timeout(float(self.p["obstacle_timeout"]))
+            self._expire_obstacles()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,113 @@
+# Rethink Baxter (14 DOF, example-robot-data): the liquid pouring task of the paper (Sec. IV-B).
+#
+# The left hand holds a cup, the right hand a bottle. One relative distance space encodes
+# both hands: the cup follows its target pose and stays upright; the bottle tip is kept
+# directly above the cup (a robot-robot goal edge: both ends move with the robot) and the
+# bottle centre above that, on the cup axis, so that the bottle stays orthogonal to the cup
+# (phi*_goal(centre) = d_c = 0, Sec. IV-B). w_tip > w_obstacle >> w_virtual, as for the LWR.
+#
+# Units: metres, radians, seconds. The world frame is Baxter's `base` frame (z up, x forward;
+# the base sits on the pedestal about 0.93 m above the floor).
+robot:
+  name: baxter
+  urdf: example-robot-data://robots/baxter_description/urdf/baxter.urdf
+
+  # Controlled joints, in command order: left arm then right arm, shoulder to wrist.
+  joints: [left_s0, left_s1, left_e0, left_e1, left_w0, left_w1, left_w2,
+           right_s0, right_s1, right_e0, right_e1, right_w0, right_w1, right_w2]
+  # Held still: the head and the (closed) grippers.
+  locked_joints:
+    head_pan: 0.0
+    l_gripper_l_finger_joint: 0.0
+    l_gripper_r_finger_joint: 0.0
+    r_gripper_l_finger_joint: 0.0
+    r_gripper_r_finger_joint: 0.0
+
+  # Home [rad]: both arms bent in front of the torso. The left gripper is horizontal, pointing
+  # inwards (its z axis ~ -y), its x axis up: it holds the cup by the wall, the cup upright,
+  # the cup centre at (0.620, -0.030, -0.020) m, about table height. The right gripper points
+  # straight down above it with the bottle tip 10 cm above the cup centre: every goal below
+  # is met at home (errors < 1 mm). Joint limits are at least 0.8 rad away.
+  home: [0.192, 0.238, -0.67, 1.546, -0.699, 0.945, -0.329,
+         0.797, -1.186, 0.53, 1.563, -0.201, 1.248, 0.0]
+
+  # Virtual points. Collision spheres (radius 0.09 m; 0.06 m on the fingers) enclose the URDF
+  # collision cylinders and boxes (radius 0.06 m) of every link moved by an arm joint: a
+  # 9 cm sphere covers a 6 cm cylinder over +-6.6 cm along its axis. Spheres on a joint axis
+  # cover the next link's cylinder along that axis whatever the joint angle (the e0 and w0
+  # housings are covered by the s1 and e1 groups). The fixed torso, head and pedestal are NOT
+  # modelled: no joint moves them, so their edges would have zero Jacobian rows. The same
+  # offsets serve both arms (their link frames are identical from the arm mount on).
+  # test/test_robots.py checks the enclosure against PyBullet.
+  points:
+    # --- left arm ---
+    - {name: l_shoulder_0, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.06], radius: 0.09}
+    - {name: l_shoulder_1, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.136], radius: 0.09}
+    - {name: l_shoulder_2, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.21], radius: 0.09}
+    # s1 housing, e0 housing and upper arm (along the e0 axis = lower_shoulder x).
+    - {name: l_upper_arm_0, frame: left_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    - {name: l_upper_arm_1, frame: left_lower_shoulder, offset: [0.11, 0.0, 0.0], radius: 0.09}
+    - {name: l_upper_arm_2, frame: left_lower_shoulder, offset: [0.23, 0.0, 0.0], radius: 0.09}
+    - {name: l_upper_arm_3, frame: left_lower_shoulder, offset: [0.33, 0.0, 0.0], radius: 0.09}
+    # e1 housing, w0 housing and forearm (along the w0 axis = lower_elbow x).
+    - {name: l_forearm_0, frame: left_lower_elbow, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    - {name: l_forearm_1, frame: left_lower_elbow, offset: [0.1, 0.0, 0.0], radius: 0.09}
+    - {name: l_forearm_2, frame: left_lower_elbow, offset: [0.2, 0.0, 0.0], radius: 0.09}
+    - {name: l_forearm_3, frame: left_lower_elbow, offset: [0.3, 0.0, 0.0], radius: 0.09}
+    # w1 housing.
+    - {name: l_wrist_0, frame: left_lower_forearm, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    # Wrist (w2), hand, gripper base and fingers, along the wrist z axis.
+    - {name: l_hand_0, frame: left_wrist, offset: [0.0, 0.0, -0.0165], radius: 0.09}
+    - {name: l_hand_1, frame: left_wrist, offset: [0.0, 0.0, 0.06], radius: 0.09}
+    - {name: l_hand_2, frame: left_wrist, offset: [0.0, 0.0, 0.16], radius: 0.09}
+    - {name: l_fingers, frame: left_wrist, offset: [0.0, 0.0, 0.23], radius: 0.06}
+    # --- right arm (same offsets) ---
+    - {name: r_shoulder_0, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.06], radius: 0.09}
+    - {name: r_shoulder_1, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.136], radius: 0.09}
+    - {name: r_shoulder_2, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.21], radius: 0.09}
+    - {name: r_upper_arm_0, frame: right_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    - {name: r_upper_arm_1, frame: right_lower_shoulder, offset: [0.11, 0.0, 0.0], radius: 0.09}
+    - {name: r_upper_arm_2, frame: right_lower_shoulder, offset: [0.23, 0.0, 0.0], radius: 0.09}
+    - {name: r_upper_arm_3, frame: right_lower_shoulder, offset: [0.33, 0.0, 0.0], radius: 0.09}
+    - {name: r_forearm_0, frame: right_lower_elbow, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    - {name: r_forearm_1, frame: right_lower_elbow, offset: [0.1, 0.0, 0.0], radius: 0.09}
+    - {name: r_forearm_2, frame: right_lower_elbow, offset: [0.2, 0.0, 0.0], radius: 0.09}
+    - {name: r_forearm_3, frame: right_lower_elbow, offset: [0.3, 0.0, 0.0], radius: 0.09}
+    - {name: r_wrist_0, frame: right_lower_forearm, offset: [0.0, 0.0, 0.0], radius: 0.09}
+    - {name: r_hand_0, frame: right_wrist, offset: [0.0, 0.0, -0.0165], radius: 0.09}
+    - {name: r_hand_1, frame: right_wrist, offset: [0.0, 0.0, 0.06], radius: 0.09}
+    - {name: r_hand_2, frame: right_wrist, offset: [0.0, 0.0, 0.16], radius: 0.09}
+    - {name: r_fingers, frame: right_wrist, offset: [0.0, 0.0, 0.23], radius: 0.06}
+    # --- task points (radius 0) ---
+    # The cup, held by its wall: its centre 5 cm beyond the left fingertips (left_gripper
+    # frame, along z). The cup axis is the gripper's x axis (up at home).
+    - {name: cup, frame: left_gripper, offset: [0.0, 0.0, 0.05], radius: 0.0}
+    # 10 cm below the cup centre on the cup axis: kept 10 cm below the target = cup upright.
+    - {name: cup_axis, frame: left_gripper, offset: [-0.1, 0.0, 0.05], radius: 0.0}
+    # The goal vertices of the bottle, on the cup axis: d = 10 cm and 20 cm above the cup centre.
+    - {name: above_cup, frame: left_gripper, offset: [0.1, 0.0, 0.05], radius: 0.0}
+    - {name: above_above_cup, frame: left_gripper, offset: [0.2, 0.0, 0.05], radius: 0.0}
+    # The bottle in the right hand, along right_gripper z: its tip 12 cm beyond the
+    # fingertips, its centre 10 cm behind the tip.
+    - {name: bottle_tip, frame: right_gripper, offset: [0.0, 0.0, 0.12], radius: 0.0}
+    - {name: bottle_centre, frame: right_gripper, offset: [0.0, 0.0, 0.02], radius: 0.0}
+
+  # The cup's desired pose (PoseStamped, world frame); z up = cup upright. Initially the
+  # home cup pose.
+  targets:
+    - {name: target, topic: target, position: [0.62, -0.03, -0.02], orientation: [0.0, 0.0, 0.0, 1.0]}
+
+  goals:
+    # The cup follows its target...
+    - {name: cup, point: cup, target: target, offset: [0.0, 0.0, 0.0], weight: 1.0, k: 10.0}
+    # ...and stays upright: cup_axis 10 cm below the target along the target's z axis.
+    - {name: cup_up, point: cup_axis, target: target, offset: [0.0, 0.0, -0.1], weight: 0.1, k: 10.0}
+    # Robot-robot goal edges: the bottle tip directly above the cup (phi*(tip) = 0)...
+    - {name: bottle_tip, point: bottle_tip, attach: above_cup, weight: 2.0, k: 20.0}
+    # ...and the bottle centre above that on the cup axis: bottle orthogonal to the cup
+    # (phi*(centre) = d_c = 0).
+    - {name: bottle_centre, point: bottle_centre, attach: above_above_cup, weight: 0.1, k: 10.0, desired: 0.0}
+
+  link_edges: none
+  # Tip error: bottle tip to above_cup; orientation offset: bottle axis vs the cup axis.
+  report: {tip_goal: bottle_tip, axis_goal: bottle_centre}
