@@ -126,6 +126,7 @@ class ControllerNode(Node):
         self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
 
         self._last_tick_stamp_ns: int | None = None
+        self._last_cmd: Command | None = None  # the last command answering a state
         self._tick_times: deque[int] = deque(maxlen=2000)  # node-clock ns of recent commands
         self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
         self._cpu: deque[float] = deque(maxlen=2000)  # [s] CPU of a whole state callback
@@ -139,6 +140,7 @@ class ControllerNode(Node):
         self._start_wall = time.monotonic()
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._clock_warned = False
+        self._clock_seen = False  # a /clock > 0 came: the sim-time clock runs
 
         qos = QoSProfile(depth=10)
         self._codec = JointStateCodec(self.model.joint_names)
@@ -188,6 +190,12 @@ class ControllerNode(Node):
         restarts = self.session.counters["restarts"]
         if self._sim_time:
             last = self._last_tick_stamp_ns
+            if stamp == last and self._last_cmd is not None:
+                # A lock-step sim re-publishing the state it waits on: our answer was lost (e.g.
+                # before discovery completed). The same command again; a copy that arrives
+                # after the first is stale for the sim and ignored.
+                self._publish_command(self._last_cmd)
+                self.session.counters["repeated_answers"] += 1
             answer = last is None or stamp - last >= self._period_ns - 1000 or stamp < last
         else:
             answer = rx - self._last_tick_perf >= 0.9 * self._period_ns * 1e-9
@@ -218,6 +226,7 @@ class ControllerNode(Node):
         if cmd is None:
             return
         self._last_tick_stamp_ns = stamp
+        self._last_cmd = cmd
         self._publish_command(cmd)
         self._tick_times.append(self._now_ns())
         if rx is not None:
@@ -288,7 +297,8 @@ class ControllerNode(Node):
 
     def _check_clock(self) -> None:
         """use_sim_time without /clock: everything waits; say so once."""
-        if self._clock_warned or self._now_ns() > 0:
+        if self._clock_warned or self._clock_seen or self._now_ns() > 0:
+            self._clock_seen = True
             return
         if time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
             self.get_logger().warning(
@@ -382,7 +392,7 @@ class ControllerNode(Node):
         if len(self._tick_times) > 1:
             span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan
-        if self._sim_time and self._now_ns() == 0:
+        if self._sim_time and not self._clock_seen and self._now_ns() == 0:
             values["clock"] = "no /clock yet (use_sim_time is true)"
         self._status_pub.publish(
             diagnostic_array(self, "reldist_controller", self.spec.name, LEVELS[s.mode], s.message, values)
