@@ -35,6 +35,9 @@ from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
 SIM_DEFAULTS = {"lockstep_timeout": 5.0}
+# The paper's experiments start with their targets known: the controller answers its first
+# state with them (not with the held pose of an idle arm), so that every run starts alike.
+CONTROLLER_DEFAULTS = {"initial_target": "wait"}
 REPLAY_LEAD = 0.5  # [s sim] the replay publishes this early; at lock-step speed 0.1-0.3 s of wall
 
 
@@ -133,7 +136,7 @@ def run_system(
         start(
             "controller",
             "controller",
-            {"robot": robot, "use_sim_time": sim_time, **(controller_params or {})},
+            {"robot": robot, "use_sim_time": sim_time, **CONTROLLER_DEFAULTS, **(controller_params or {})},
         )
         monitor = Monitor(env, sim_time) if progress else None
         deadline = time.monotonic() + timeout
