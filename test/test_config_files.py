@@ -1,4 +1,4 @@
-"""Robot descriptions (robots/) and ROS parameter files (config/): kept apart, errors that name the problem."""
+"""Robot descriptions (robots/) and ROS parameter files (config/): kept apart, clear errors."""
 
 from __future__ import annotations
 
