@@ -26,6 +26,7 @@ EXECUTABLES = {
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",
     "loop_bench": "reldist_ros.tools.loop_bench:main",
+    "params_doc": "reldist_ros.tools.params_doc:main",
 }
 
 setup(

@@ -227,9 +227,9 @@ NODE = ParamTable([
           "joint state, 'robot_file' goes to the robot file's initial targets (both avoid obstacles), "
           "'wait' publishes nothing (replays use it, so that every run starts alike).",
           choices=("current", "robot_file", "wait")),
-    Param("demonstration", "", "File of demonstrated configurations (.csv or .npy, one row of joint "
-          "positions [rad] per sample in command order); its first row gives phi*_link. Empty: the home "
-          "pose's link distances."),
+    Param("demonstration", "", "File of demonstrated configurations for pose retargeting (.csv or .npy: "
+          "rows of joint positions [rad] in command order, 1 s apart, or each led by its time [s]); "
+          "phi*_link follows it from the first state on. Empty: the home pose's link distances."),
     Param("status_rate", 10.0, "reldist/status rate.", "Hz", 0.0, 1000.0, low_open=True, runtime=True),
     Param("markers_rate", 10.0, "reldist/markers rate; 0 = off. Markers never delay a command.",
           "Hz", 0.0, 1000.0, runtime=True),
