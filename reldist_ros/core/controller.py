@@ -43,21 +43,56 @@ from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 FloatArray = npt.NDArray[np.float64]
 
 
+AVOIDANCE_MODES = ("qp", "cost", "stop", "off")
+OBSTACLE_DISTANCES = ("surface", "centre")
+
+
 @dataclass(frozen=True)
 class ControllerParams:
-    """Gains of the controller; see :meth:`validated` for the valid ranges."""
+    """Gains and the control law; see :meth:`validated` for the valid ranges.
+
+    The law (how obstacles enter the step):
+
+    * ``avoidance``: ``"qp"`` the safety layer (near pairs are velocity-damper constraints
+      of a small QP whose objective is the task step, see reldist_ros/core/safety.py);
+      ``"cost"`` obstacle edges in the cost only (the damped least-squares step of Eq. 1-3);
+      ``"stop"`` obstacles ignored by the step, then the whole command scaled to zero by
+      proximity (as MoveIt Servo's collision checking does):
+      ``clip((d_min - stop_distance) / (slow_distance - stop_distance), 0, 1)`` on the sphere
+      model's smallest surface distance; ``"off"`` obstacles ignored (the counterfactual of
+      every safety test).
+    * ``obstacle_distance``: ``"surface"`` psi on the surface distance of the two spheres;
+      ``"centre"`` psi on the centre distance (paper-literal).
+    * ``feedforward``: cancel the drift of Phi caused by moving targets and obstacles.
+    * ``trust_region``: scale the task correction so goal points move sideways little.
+    """
 
     gain: float = 20.0  # [1/s] on the relative-distance error
     damping: float = 0.02  # lambda of the damped pseudo-inverse
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
-    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin
+    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin (0 = off)
     limit_weight: float = 5.0  # weight of the joint-limit cost
     rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
     trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
     trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
+    avoidance: str = "qp"  # qp | cost | stop | off
+    obstacle_distance: str = "surface"  # surface | centre
+    feedforward: bool = True
+    trust_region: bool = True
+    stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
+    slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
 
     def validated(self) -> ControllerParams:
         """Self if every value is in range, else InvalidParameter naming the bad one."""
+        if self.avoidance not in AVOIDANCE_MODES:
+            raise InvalidParameter(f"avoidance={self.avoidance!r} is not one of {list(AVOIDANCE_MODES)}")
+        if self.obstacle_distance not in OBSTACLE_DISTANCES:
+            raise InvalidParameter(
+                f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
+            )
+        for name in ("feedforward", "trust_region"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
         checks = {
             "gain": self.gain > 0,
             "damping": self.damping >= 0,
@@ -67,10 +102,12 @@ class ControllerParams:
             "rest_gain": self.rest_gain >= 0,
             "trust_ratio": self.trust_ratio > 0,
             "trust_floor": self.trust_floor > 0,
+            "stop_distance": True,
+            "slow_distance": self.slow_distance > self.stop_distance,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
-            if not (ok and math.isfinite(value)):
+            if not (ok and isinstance(value, int | float) and math.isfinite(value)):
                 raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
         return self
 
@@ -96,7 +133,7 @@ class StepResult:
 
 
 # Controller and space parameters under the names the controller node declares (config/*.yaml).
-CORE_DEFAULTS: dict[str, float] = {
+CORE_DEFAULTS: dict[str, float | str | bool] = {
     "gain": 20.0,  # [1/s]
     "damping": 0.02,
     "velocity_scale": 1.0,
@@ -109,14 +146,58 @@ CORE_DEFAULTS: dict[str, float] = {
     "obstacle_k": 20.0,  # [1/m]
     "obstacle_influence": 0.3,  # [m]
     "obstacle_lookahead": 0.1,  # [s]
+    "avoidance": "qp",  # qp | cost | stop | off (see ControllerParams)
+    "obstacle_distance": "surface",  # surface | centre
+    "feedforward": True,
+    "trust_region": True,
+    "stop_distance": 0.02,  # [m] avoidance "stop"
+    "slow_distance": 0.15,  # [m] avoidance "stop"
 }
+
+# The control laws compared by the benchmarks and tests: overrides of CORE_DEFAULTS.
+LAWS: dict[str, dict[str, float | str | bool]] = {
+    # The paper as written: psi on the centre distance, phi* = w_safe, plain DLS (Eq. 1-3, 18).
+    "paper": {
+        "avoidance": "cost",
+        "obstacle_distance": "centre",
+        "feedforward": False,
+        "trust_region": False,
+        "obstacle_lookahead": 0.0,
+    },
+    # The controller before the safety layer: obstacle cost edges on the surface distance,
+    # velocity feedforward, lookahead and the trust region.
+    "cost": {"avoidance": "cost", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    # Obstacles ignored by the step; the command scaled to zero by proximity (MoveIt Servo).
+    "stop": {"avoidance": "stop", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    # The safety layer: velocity-damper constraints in a QP with the task as objective.
+    "qp": {"avoidance": "qp", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    # Obstacles ignored: the arm tracks its targets (the counterfactual of safety tests).
+    "off": {"avoidance": "off", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+}
+
+
+def _typed(name: str, value: Any, default: Any) -> Any:
+    """``value`` as the type of ``default`` (bool, str or float), or InvalidParameter."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        raise InvalidParameter(f"controller parameter {name}={value!r} must be true or false")
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InvalidParameter(f"controller parameter {name}={value!r} must be a string")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise InvalidParameter(f"controller parameter {name}={value!r} must be a number")
+    return float(value)
 
 
 def controller_params(values: Mapping[str, Any]) -> ControllerParams:
     """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default)."""
     v = {**CORE_DEFAULTS, **values}
     names = [f.name for f in fields(ControllerParams)]
-    return ControllerParams(**{n: float(v[n]) for n in names}).validated()
+    return ControllerParams(**{n: _typed(n, v[n], CORE_DEFAULTS[n]) for n in names}).validated()
 
 
 def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) -> Controller:
@@ -132,6 +213,7 @@ def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) 
         obstacle_k=float(v["obstacle_k"]),
         obstacle_influence=float(v["obstacle_influence"]),
         obstacle_lookahead=float(v["obstacle_lookahead"]),
+        obstacle_distance=str(v["obstacle_distance"]),
     )
     return Controller(model, space, controller_params(v))
 
@@ -157,7 +239,10 @@ class Controller:
 
     def _set_margins(self) -> None:
         p = self.params
-        margin = p.limit_margin if p.limit_weight > 0 else 0.0
+        self.space.set_obstacle_distance(p.obstacle_distance)
+        # The joint-limit cost needs a margin to act in; with none, the hard limits remain.
+        self._limit_on = p.limit_margin > 0 and p.limit_weight > 0
+        margin = p.limit_margin if self._limit_on else 0.0
         self._margin_lo = self.model.q_lower + margin
         self._margin_hi = self.model.q_upper - margin
         self._damping2 = p.damping**2
@@ -186,25 +271,34 @@ class Controller:
         p = self.params
         model = self.model
         jac = ev.jacobian  # (X, nv)
+        error = ev.phi_star - ev.phi  # (X,)
+        phi_dot = ev.phi_dot if p.feedforward else None
+        n_obs = ev.blocks[2].size
+        if n_obs and p.avoidance in ("off", "stop"):  # the step ignores the obstacle edges
+            n_task = jac.shape[0] - n_obs
+            jac, error = jac[:n_task], error[:n_task]
+            if phi_dot is not None:
+                phi_dot = phi_dot[:n_task]
         hess = jac.T @ jac  # (nv, nv)
         hess[self._diag] += self._damping2
-        grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,) feedback
-        if ((q < self._margin_lo) | (q > self._margin_hi)).any():
+        grad = jac.T @ error  # (nv,) feedback
+        if self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any():
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
         feedforward = None
-        if ev.phi_dot is None:
+        if phi_dot is None:
             dq = cast(FloatArray, np.linalg.solve(hess, grad))
         else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ ev.phi_dot))))
+            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ phi_dot))))
             dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
-        trust = self._trust_scale(ev, dq, dt)  # on the correction; the feedforward moves with the goals
-        if trust < 1.0:
-            dq *= trust
+        if p.trust_region:  # on the correction; the feedforward moves with the goals
+            trust = self._trust_scale(ev, dq, dt)
+            if trust < 1.0:
+                dq *= trust
         if feedforward is not None:
             dq += feedforward
         ratio = (np.abs(dq) * self._inv_v_max).max()
@@ -214,10 +308,23 @@ class Controller:
             dq *= scaling
         q_next = q + dq * dt
         if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
-            return dq, 0, scaling  # the common case: no position limit in reach this step
-        if ev.phi_dot is not None:
-            grad = grad - (jac.T @ ev.phi_dot) / p.gain
-        return self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
+            clamped = 0  # the common case: no position limit in reach this step
+        else:
+            if phi_dot is not None:
+                grad = grad - (jac.T @ phi_dot) / p.gain
+            dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
+        if p.avoidance == "stop" and n_obs:
+            stop = self._stop_scale(ev)
+            if stop < 1.0:  # inside [q, q + dq dt]: still within the position limits
+                dq *= stop
+                scaling *= stop
+        return dq, clamped, scaling
+
+    def _stop_scale(self, ev: SpaceEvaluation) -> float:
+        """MoveIt Servo's proximity scaling: 0 at stop_distance, 1 from slow_distance on."""
+        p = self.params
+        d_min = ev.min_obstacle_distance
+        return min(1.0, max(0.0, (d_min - p.stop_distance) / (p.slow_distance - p.stop_distance)))
 
     def _solve_clamped(
         self, q: FloatArray, hess: FloatArray, grad: FloatArray, jac: FloatArray, v_max: FloatArray, dt: float

@@ -10,7 +10,7 @@ relative-distance Jacobian (Eq. 9-13). The controller only stacks blocks and sol
 * obstacle edges (Eq. 5, 6, 12, 13, 16-18): as goal edges with the surface distance
   ``d = |p_j - c_e| - r_j - r_e`` (centre distance minus both radii, negative when the
   spheres overlap) and ``phi* = w_safe``. Only pairs closer than the influence distance
-  are active.
+  are active. ``centre=True`` puts psi on the centre distance instead (the paper as written).
 
 Coincident points (d = 0) have no defined direction: the difference vector is 0 there, so the
 value is exact, the Jacobian row is 0 and nothing becomes NaN.
@@ -186,6 +186,9 @@ class ObstacleEdges:
     k: float  # [1/m]
     influence: float  # [m] an edge is active while its surface distance is below this
     lookahead: float  # [s] also use the obstacle centre predicted this far ahead
+    # psi on the centre distance |p_j - c_e| (paper-literal) instead of the surface distance;
+    # the activation (influence) and the reported distance stay on the surface distance.
+    centre: bool = False
     rows_of: slice | IntArray = field(init=False)  # how to take the collision points' rows
     radii_column: FloatArray = field(init=False)  # (Mc, 1) [m]
     # The prefilter's bounding spheres: runs of PREFILTER_GROUP consecutive collision points.
@@ -246,7 +249,7 @@ class ObstacleEdges:
             jj, ee = np.nonzero(active)
             if jj.size < COMPACT_FRACTION * surface.size:  # a big scene, mostly far away
                 return self._compact(state, jj, ee, diff, centre_dist, surface, velocities, w_safe)
-        e = np.exp(surface * -self.k)
+        e = np.exp((centre_dist if self.centre else surface) * -self.k)
         e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
         # Eq. 12-13 on the surface distance (radii are constant).
         scale = e * (w_safe * self.k) / np.maximum(centre_dist, EPS_DISTANCE)
@@ -374,8 +377,9 @@ class ObstacleEdges:
         d = surface[jj, ee]
         dv = diff[jj, ee]  # (n, 3)
         w = w_safe[ee]
-        e = np.exp(d * -self.k)
-        scale = e * (w * self.k) / np.maximum(centre_dist[jj, ee], EPS_DISTANCE)
+        dc = centre_dist[jj, ee]
+        e = np.exp((dc if self.centre else d) * -self.k)
+        scale = e * (w * self.k) / np.maximum(dc, EPS_DISTANCE)
         rows = np.einsum("ni,nik->nk", dv * scale[:, None], state.jacobians[self.points[jj]])
         phi_dot = None
         if velocities is not None:

@@ -495,8 +495,13 @@ class RelativeDistanceSpace:
         obstacle_influence: float = 0.3,
         obstacle_lookahead: float = 0.0,
         w_safe: float = 1.0,
+        obstacle_distance: str = "surface",
     ) -> None:
-        """Build the edges of ``model``; goals and link pairs default to the robot spec's."""
+        """Build the edges of ``model``; goals and link pairs default to the robot spec's.
+
+        ``obstacle_distance``: ``"surface"`` (psi on the spheres' surface distance) or
+        ``"centre"`` (psi on the centre distance, the paper as written).
+        """
         self.model = model
         spec = model.spec
         goals = spec.goals if goals is None else goals
@@ -537,6 +542,7 @@ class RelativeDistanceSpace:
             influence=float(obstacle_influence),
             lookahead=float(obstacle_lookahead),
         )
+        self.set_obstacle_distance(obstacle_distance)
         self.w_safe = float(w_safe)
         self.obstacles = ObstacleSet()
         self._empty_link = empty_block(KIND_LINK, model.nv)
@@ -557,6 +563,13 @@ class RelativeDistanceSpace:
             self.obstacle_edges, k=float(k), influence=float(influence), lookahead=float(lookahead)
         )
         self.w_safe = float(w_safe)
+
+    def set_obstacle_distance(self, mode: str) -> None:
+        """Put psi of the obstacle edges on the ``"surface"`` or the ``"centre"`` distance."""
+        if mode not in ("surface", "centre"):
+            raise ConfigError(f"obstacle distance {mode!r} is not 'surface' or 'centre'")
+        if self.obstacle_edges.centre != (mode == "centre"):
+            self.obstacle_edges = replace(self.obstacle_edges, centre=mode == "centre")
 
     def goal_index(self, name: str) -> int:
         """Row of goal ``name`` among the goal edges."""
