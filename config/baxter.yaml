@@ -109,6 +109,9 @@ robot:
     - {name: bottle_centre, point: bottle_centre, attach: above_above_cup, weight: 0.1, k: 10.0, desired: 0.0}
 
   link_edges: none
+  # The two arms keep clear of each other: every collision sphere of one group against every
+  # one of the other (the safety layer's robot-robot rows; the sim's sim/self_clearance).
+  self_collision: [["l_*"], ["r_*"]]
   # Tip error: bottle tip to above_cup; orientation offset: bottle axis vs the cup axis.
   report: {tip_goal: bottle_tip, axis_goal: bottle_centre}
 

@@ -119,3 +119,61 @@ def test_phi_dot_of_moving_targets_and_obstacles(model: RobotModel, seed: int) -
 
     num = (phi_at(H) - phi_at(-H)) / (2 * H)
     assert np.max(np.abs(num - ev.phi_dot)) < TOL
+
+
+@pytest.mark.parametrize("seed", SEEDS[:5])
+def test_damper_rows_are_the_derivatives_of_the_distances(model: RobotModel, seed: int) -> None:
+    """Each safety-layer row n^T J (obstacle pairs) or n^T (J_a - J_b) (robot-robot pairs)
+    is dd/dq of that pair's surface distance, by central differences; the pairs left out
+    are exactly those whose distance no joint changes."""
+    from reldist_ros.core.safety import SafetyParams, obstacle_rows, self_rows
+
+    rng = np.random.default_rng(300 + seed)
+    q = model.random_configuration(rng)
+    state = model.compute(q)
+    coll = np.nonzero(model.radii > 0)[0].astype(np.intp)
+    # Obstacles near random collision points, one moving: every pair within a huge influence.
+    centres = state.positions[rng.choice(coll, 3)] + rng.normal(0.0, 0.15, (3, 3))
+    radii = np.array([0.05, 0.08, 0.03])
+    velocities = np.zeros((3, 3))
+    velocities[1] = rng.normal(0.0, 0.5, 3)
+    params = SafetyParams(influence=100.0)
+    rows = obstacle_rows(state, coll, model.radii[coll], centres, radii, velocities, params)
+
+    def all_obstacle_distances(x: np.ndarray) -> np.ndarray:  # (Mc * 3,) pair j, e at j * 3 + e
+        p = model.compute(x).positions[coll]
+        d = np.linalg.norm(p[:, None, :] - centres, axis=2) - model.radii[coll][:, None] - radii
+        return d.reshape(-1)
+
+    num = numeric_jacobian(all_obstacle_distances, q)
+    index = {(j, e): k for k, (j, e) in enumerate((j, e) for j in coll for e in range(3))}
+    kept = [index[(j, e)] for j, e in zip(rows.first, rows.second, strict=True)]
+    assert len(kept) > 0
+    np.testing.assert_allclose(all_obstacle_distances(q)[kept], rows.distance, atol=1e-12)
+    assert np.max(np.abs(num[kept] - rows.a)) < TOL
+    dropped = np.setdiff1d(np.arange(num.shape[0]), kept)
+    assert np.max(np.abs(num[dropped]), initial=0.0) < 1e-6
+    # b = n^T v_e - xi (d - d_s - tau s): the bound of d_dot + n^T v_e, s the approach speed.
+    n = state.positions[rows.first] - centres[rows.second]
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    along = np.einsum("mi,mi->m", n, velocities[rows.second])
+    margin = params.distance + params.speed_time * np.maximum(along, 0.0)
+    np.testing.assert_allclose(rows.b, along - params.damper * (rows.distance - margin), atol=1e-12)
+
+    # Robot-robot pairs: all pairs of collision points of two halves of the point list.
+    half = coll.size // 2
+    first, second = np.repeat(coll[:half], coll.size - half), np.tile(coll[half:], half)
+    pairs = self_rows(state, first, second, model.radii, params)
+
+    def all_pair_distances(x: np.ndarray) -> np.ndarray:
+        p = model.compute(x).positions
+        return np.linalg.norm(p[first] - p[second], axis=1) - model.radii[first] - model.radii[second]
+
+    num = numeric_jacobian(all_pair_distances, q)
+    index = {(a, b): k for k, (a, b) in enumerate(zip(first, second, strict=True))}
+    kept = [index[(a, b)] for a, b in zip(pairs.first, pairs.second, strict=True)]
+    assert len(kept) > 0
+    np.testing.assert_allclose(all_pair_distances(q)[kept], pairs.distance, atol=1e-12)
+    assert np.max(np.abs(num[kept] - pairs.a)) < TOL
+    dropped = np.setdiff1d(np.arange(num.shape[0]), kept)
+    assert np.max(np.abs(num[dropped]), initial=0.0) < 1e-6

@@ -6,6 +6,8 @@ PyBullet on the real link geometry (reldist_ros/sim/world.py).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 
@@ -13,6 +15,7 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.controller import CORE_DEFAULTS, LAWS, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidParameter
 from reldist_ros.core.robot import RobotModel
+from reldist_ros.sim.world import World
 
 DT = 0.002  # [s]
 
@@ -97,3 +100,243 @@ def test_zero_limit_margin_gives_a_finite_step(lwr: RobotModel) -> None:
         r = ctrl.step(q, DT)
         assert r.fault is None and np.all(np.isfinite(r.dq))
         assert np.all(r.q_cmd >= lwr.q_lower) and np.all(r.q_cmd <= lwr.q_upper)
+
+
+# --- the safety layer ("qp") ---------------------------------------------------------------
+
+HAND = 0.05  # [m] radius of the pushing sphere
+
+
+def tool_pose(model: RobotModel, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pen tip position and a rotation whose z axis is the pen axis at q."""
+    st = model.compute(q)
+    tip = st.positions[model.point_index("pen_tip")]
+    z = tip - st.positions[model.point_index("pen_back")]
+    z /= np.linalg.norm(z)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    return tip, np.column_stack([x, np.cross(z, x), z])
+
+
+@dataclass
+class Push:
+    """What one push did: PyBullet and sphere-model minimum clearance [m], and more."""
+
+    clearance: float
+    sphere: float
+    displacement: float  # [m] largest move of a collision point from home
+    tip_max: float  # [m] largest tip error
+    statuses: dict[str, int]
+
+
+def push(
+    world: World, model: RobotModel, name: str, point: str, direction, speed: float, hold: float = 0.5
+) -> Push:
+    """A sphere from 0.45 m away driven at ``speed`` [m/s] onto ``point``'s home position
+    (where the link was), then held there; the LWR holds its pen where it is (ideal loop).
+
+    PyBullet's clearance of the real link geometry is measured every other step, and every
+    step while the sphere model is within 5 cm.
+    """
+    ctrl = law(model, name)
+    tip, rot = tool_pose(model, model.home)
+    ctrl.space.set_target_pose("target", tip, rot)
+    q = model.home.copy()
+    home = model.compute(q).positions
+    coll = np.nonzero(model.radii > 0)[0]
+    p0 = home[model.point_index(point)].copy()
+    u = np.asarray(direction, dtype=float) / np.linalg.norm(direction)
+    start, t_move = 0.45, 0.45 / speed
+
+    def centre(t: float) -> np.ndarray:
+        return p0 + u * max(start - speed * t, 0.0)
+
+    world.clear_obstacles()
+    out = Push(np.inf, np.inf, 0.0, 0.0, {})
+    for i in range(round((t_move + hold) / DT)):
+        t = i * DT
+        ctrl.space.add_obstacle("hand", centre(t), HAND, velocity=-u * speed if t < t_move else (0, 0, 0))
+        r = ctrl.step(q, DT)
+        assert r.fault is None and np.all(np.isfinite(r.q_cmd))
+        assert np.all(r.q_cmd >= model.q_lower) and np.all(r.q_cmd <= model.q_upper)
+        assert np.all(np.abs(r.dq) <= model.v_max * (1 + 1e-9))
+        if r.safety is not None:
+            out.statuses[r.safety.status] = out.statuses.get(r.safety.status, 0) + 1
+        q = r.q_cmd
+        positions = model.compute(q).positions
+        c = centre(t + DT)  # where the sphere is when q_cmd is reached
+        sphere = float((np.linalg.norm(positions[coll] - c, axis=1) - model.radii[coll] - HAND).min())
+        out.sphere = min(out.sphere, sphere)
+        if i % 2 == 0 or sphere < 0.05:
+            world.reset(q)
+            world.upsert_obstacle("hand", c, HAND)
+            out.clearance = min(out.clearance, world.clearance())
+        out.displacement = max(
+            out.displacement, float(np.linalg.norm(positions[coll] - home[coll], axis=1).max())
+        )
+        out.tip_max = max(out.tip_max, float(r.evaluation.goal_distances[ctrl.space.goal_index("tip")]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def lwr_world():
+    world = World.from_spec(load_robot("lwr"))
+    try:
+        yield world
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize("speed", [0.25, 0.5, 0.75, 1.0])
+def test_a_push_into_the_forearm_collides_without_avoidance_and_not_with_the_qp(
+    lwr: RobotModel, lwr_world: World, speed: float
+) -> None:
+    """The counterfactual first: the arm that only tracks its target is hit."""
+    direction = (0.0, 1.0, 0.3)
+    off = push(lwr_world, lwr, "off", "link4_1", direction, speed)
+    assert off.clearance < -0.05, f"avoidance off: {off.clearance * 1e3:.1f} mm (the push must hit)"
+    qp = push(lwr_world, lwr, "qp", "link4_1", direction, speed)
+    cost = push(lwr_world, lwr, "cost", "link4_1", direction, speed)
+    print(
+        f"\nv={speed} m/s  PyBullet min clearance [mm]: off {off.clearance * 1e3:.1f}, "
+        f"qp {qp.clearance * 1e3:.1f} (sphere model {qp.sphere * 1e3:.1f}, moved {qp.displacement * 1e3:.0f}"
+        f" mm, tip error <= {qp.tip_max * 1e3:.1f} mm, {qp.statuses}), cost {cost.clearance * 1e3:.1f}"
+        f" (moved {cost.displacement * 1e3:.0f} mm)"
+    )
+    assert qp.clearance > 0.0, f"qp: {qp.clearance * 1e3:.1f} mm"
+    assert qp.statuses.get("qp", 0) > 0  # the constraints did the work
+
+
+def near_scene(
+    model: RobotModel, rng: np.random.Generator, n: int = 4, speed: float = 0.5, gaps=(-0.02, 0.1)
+):
+    """A qp controller at a random configuration with ``n`` moving spheres near its links,
+    each at a surface distance [m] in ``gaps`` from the nearest collision sphere."""
+    ctrl = law(model, "qp")
+    q = model.random_configuration(rng, 0.2)
+    state = model.compute(q)
+    coll = np.nonzero(model.radii > 0)[0]
+    k = 0
+    while k < n:
+        j = rng.choice(coll)
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        c = state.positions[j] + u * (model.radii[j] + 0.04 + rng.uniform(*gaps))
+        nearest = (np.linalg.norm(state.positions[coll] - c, axis=1) - model.radii[coll] - 0.04).min()
+        if gaps[0] <= nearest <= gaps[1]:
+            ctrl.space.add_obstacle(k, c, 0.04, velocity=-u * rng.uniform(0.0, speed))
+            k += 1
+    return ctrl, q
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed: int) -> None:
+    """Residuals: A dq >= b, the box; and no feasible point nearer dq_task in the H metric."""
+    from reldist_ros.core.safety import FEASIBILITY_TOL
+
+    rng = np.random.default_rng(seed)
+    # Slow spheres beyond d_s: b <= 0, so dq = 0 is feasible; a far target makes the task
+    # step large, so that it misses some rows.
+    ctrl, q = near_scene(lwr, rng, n=6, speed=0.05, gaps=(0.03, 0.1))
+    target = rng.uniform(-0.8, 0.8, 3) + [0.0, 0.0, 0.5]
+    ctrl.space.set_target_pose("target", target, np.eye(3))
+    r = ctrl.step(q, DT)
+    assert r.safety is not None and r.damper_rows is not None and r.damper_rows.size > 0
+    rows = r.damper_rows
+    lo, hi = ctrl.velocity_box(q, DT)
+    assert np.all(r.dq >= lo) and np.all(r.dq <= hi)
+    assert r.safety.status in ("qp", "task"), r.safety.status  # feasible by construction
+    assert np.all(rows.a @ r.dq >= rows.b - FEASIBILITY_TOL), (rows.b - rows.a @ r.dq).max()
+    # Optimality: the plain step (avoidance off, no constraint) is dq_task; every feasible
+    # point on the segment from the solution towards random box points costs no less.
+    task = law(lwr, "off")
+    task.space.set_target_pose("target", target, np.eye(3))
+    for k, (c, rad, v, _) in enumerate(zip(*ctrl.space.obstacles.arrays(), strict=False)):
+        task.space.add_obstacle(k, c, rad, velocity=v)
+    dq_task = task.step(q, DT).dq
+    if r.safety.status == "task":  # the plain step met every row: it is the solution
+        np.testing.assert_allclose(r.dq, dq_task, rtol=0, atol=1e-12)  # up to the clip into the box
+        return
+    assert np.abs(dq_task - r.dq).max() > 1e-6
+
+    # The objective, with the Hessian the controller used (recomputed: the plain DLS one).
+    ev = task.space.evaluate(lwr.compute(q))
+    n_task = ev.jacobian.shape[0] - ev.blocks[2].size
+    jac = ev.jacobian[:n_task]
+    hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(lwr.nv)
+
+    def cost(x: np.ndarray) -> float:
+        return float((x - dq_task) @ hess @ (x - dq_task))
+
+    best = cost(r.dq)
+    for _ in range(200):
+        other = rng.uniform(lo, hi)
+        for s in (1e-3, 1e-2, 0.1):
+            x = r.dq + s * (other - r.dq)
+            if np.all(rows.a @ x >= rows.b):
+                assert cost(x) >= best - 1e-12 * max(1.0, best)
+
+
+def test_the_qp_is_the_plain_step_when_no_pair_is_near(lwr: RobotModel) -> None:
+    """No obstacle in influence: bit-identical to 'cost'. In the cost's influence (0.3 m) but
+    beyond d_i: the step of 'off' (the qp keeps no obstacle cost edges)."""
+    q = lwr.home + 0.05
+    elbow = lwr.compute(q).positions[lwr.point_index("elbow")]
+    r_elbow = lwr.radii[lwr.point_index("elbow")]
+    for gap, same_as in [(0.5, "cost"), (0.2, "off")]:
+        steps = {}
+        for name in ("qp", same_as):
+            ctrl = law(lwr, name)
+            ctrl.space.add_obstacle(
+                "hand", elbow + [0.0, r_elbow + 0.04 + gap, 0.0], 0.04, velocity=(0, -0.1, 0)
+            )
+            steps[name] = ctrl.step(q, DT)
+        assert steps["qp"].safety is None and steps["qp"].damper_rows is None
+        np.testing.assert_array_equal(steps["qp"].dq, steps[same_as].dq)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_limits_are_never_crossed_and_nothing_is_nan(lwr: RobotModel, seed: int) -> None:
+    """Random configurations up to the joint limits, spheres overlapping the links and fast
+    (3 m/s, infeasible to escape): always finite, inside the position and velocity limits."""
+    rng = np.random.default_rng(1000 + seed)
+    ctrl, _ = near_scene(lwr, rng, n=6, speed=3.0)
+    q = rng.uniform(lwr.q_lower, lwr.q_upper)
+    q[rng.random(lwr.nv) < 0.3] = lwr.q_upper[0]  # some beyond their limits: clipped back
+    q = np.clip(q, lwr.q_lower - 0.05, lwr.q_upper + 0.05)
+    ctrl.space.set_target_pose("target", rng.uniform(-1, 1, 3), np.eye(3))
+    statuses = set()
+    for _ in range(20):
+        r = ctrl.step(q, DT)
+        assert r.fault is None and np.all(np.isfinite(r.dq))
+        assert np.all(r.q_cmd >= lwr.q_lower) and np.all(r.q_cmd <= lwr.q_upper)
+        inside = (q >= lwr.q_lower) & (q <= lwr.q_upper)
+        assert np.all(np.abs(r.dq[inside]) <= lwr.v_max[inside] * (1 + 1e-9))
+        if r.safety is not None:
+            statuses.add(r.safety.status)
+        q = r.q_cmd
+    assert statuses <= {"task", "qp", "slack"}
+
+
+def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
+    lwr: RobotModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from reldist_ros.core import safety
+
+    rng = np.random.default_rng(5)
+    ctrl, q = near_scene(lwr, rng, n=6, speed=3.0)
+    ctrl.space.add_obstacle(
+        "fast", lwr.compute(q).positions[lwr.point_index("wrist")], 0.1, velocity=(9, 0, 0)
+    )
+    r = ctrl.step(q, DT)
+    assert r.safety is not None and r.safety.status == "slack" and r.safety.violation > 0
+    lo, hi = ctrl.velocity_box(q, DT)
+    assert np.all(r.dq >= lo) and np.all(r.dq <= hi)
+    # The solver fails: the escape step, inside the box, moving the near pairs apart.
+    monkeypatch.setattr(safety.daqp, "solve", lambda *a, **k: (np.full(a[0].shape[0], np.nan), 0.0, -4, {}))
+    r = ctrl.step(q, DT)
+    assert r.safety is not None and r.safety.status == "escape"
+    assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
+    rows = r.damper_rows
+    assert rows is not None
+    assert float(np.maximum(rows.b, 0) @ (rows.a @ r.dq)) > 0  # apart, on the whole

@@ -227,3 +227,42 @@ def test_a_bulk_upsert_moves_and_recreates_by_key(lwr: World) -> None:
         got_c, got_r = lwr.obstacle(k)
         np.testing.assert_allclose(got_c, c)
         assert got_r == r
+
+
+def test_self_clearance_of_baxters_arms() -> None:
+    """Arm-to-arm distance: the prefiltered query equals the brute force, never below the
+    sphere model (the spheres enclose the links), and negative once the arms cross."""
+    spec = load_robot("baxter")
+    model = RobotModel(spec)
+    world = World.from_spec(spec)
+    try:
+        left, right = world.self_collision_groups(spec)
+        assert "left_lower_elbow" in left and "l_gripper_l_finger_tip" in left
+        assert "right_wrist" in right and not set(left) & set(right)
+        assert not any(n.startswith(("left", "l_")) for n in right)
+        points = np.nonzero(model.radii > 0)[0]
+        a = [i for i in points if model.point_names[i].startswith("l_")]
+        b = [i for i in points if model.point_names[i].startswith("r_")]
+
+        def spheres(q: np.ndarray) -> float:
+            p = model.compute(q).positions
+            d = np.linalg.norm(p[a][:, None] - p[b][None], axis=2)
+            return float((d - model.radii[a][:, None] - model.radii[b][None]).min())
+
+        rng = np.random.default_rng(3)
+        crossed = model.clamp(model.home + np.eye(model.nv)[0] * -0.7 + np.eye(model.nv)[7] * 0.7)
+        poses = [model.home, crossed] + [model.random_configuration(rng) for _ in range(4)]
+        for q in poses:
+            world.reset(q)
+            d = world.self_clearance((left, right))
+            assert d == pytest.approx(world.self_clearance_brute_force((left, right)), abs=1e-9)
+            assert d >= spheres(q) - 1e-6
+        world.reset(model.home)
+        assert world.self_clearance((left, right)) > 0.15  # the arms work apart at home
+        world.reset(crossed)
+        assert world.self_clearance((left, right)) < 0.0  # shoulders turned in: the arms meet
+        assert world.self_clearance((left, right), max_distance=0.05) < 0.0
+        world.reset(model.home)
+        assert world.self_clearance((left, right), max_distance=0.05) == 0.05  # capped
+    finally:
+        world.close()

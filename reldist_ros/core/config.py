@@ -8,8 +8,10 @@ A robot file has four sections (see ``config/lwr.yaml`` for a commented example)
     ``home`` (rad, one per controlled joint), ``points`` (virtual points: ``name``, ``frame``,
     ``offset`` [m] in that frame, ``radius`` [m]; a point with a radius > 0 is a collision
     sphere), ``targets`` (the poses that come in on topics), ``goals`` (goal edges),
-    ``link_edges`` (``none``, ``all`` or a list of point-name pairs) and ``report``
-    (which goal the tip error and the orientation offset are measured on).
+    ``link_edges`` (``none``, ``all`` or a list of point-name pairs), ``report``
+    (which goal the tip error and the orientation offset are measured on) and, optionally,
+    ``self_collision``: groups of points (names, or prefixes ending in ``*``) whose collision
+    spheres must keep clear of every other group's (Baxter's two arms).
 ``controller``
     defaults of the controller node's ROS parameters.
 ``sim``
@@ -100,6 +102,8 @@ class RobotSpec:
     controller: dict[str, Any] = field(default_factory=dict)
     sim: dict[str, Any] = field(default_factory=dict)
     source: Path | None = None  # the YAML file it came from
+    # Groups of point names; the collision points of different groups must not meet.
+    self_collision: tuple[tuple[str, ...], ...] = ()
 
     def point_index(self, name: str) -> int:
         """Index of the point called ``name`` (raises ConfigError listing the valid names)."""
@@ -258,7 +262,37 @@ def load_robot_file(path: Path) -> RobotSpec:
         controller=dict(data.get("controller") or {}),
         sim=dict(data.get("sim") or {}),
         source=Path(path),
+        self_collision=_self_collision(r.get("self_collision"), points, f"{where}.self_collision"),
     )
+
+
+def _self_collision(v: Any, points: tuple[PointSpec, ...], where: str) -> tuple[tuple[str, ...], ...]:
+    """Groups of point names from names or ``prefix*`` patterns; disjoint, each with a collision point."""
+    if v is None:
+        return ()
+    if not (isinstance(v, list) and len(v) >= 2 and all(isinstance(g, list) and g for g in v)):
+        raise ConfigError(
+            f"{where}: expected a list of at least two non-empty lists of point names, got {v!r}"
+        )
+    names = [p.name for p in points]
+    groups: list[tuple[str, ...]] = []
+    seen: set[str] = set()
+    for i, group in enumerate(v):
+        members: list[str] = []
+        for entry in group:
+            if not isinstance(entry, str) or not entry:
+                raise ConfigError(f"{where}[{i}]: expected point names, got {entry!r}")
+            found = [n for n in names if n.startswith(entry[:-1])] if entry.endswith("*") else [entry]
+            if not found or any(n not in names for n in found):
+                raise ConfigError(f"{where}[{i}]: {entry!r} matches none of the points {names}")
+            members += [n for n in found if n not in members]
+        if seen.intersection(members):
+            raise ConfigError(f"{where}[{i}]: points {sorted(seen.intersection(members))} are in two groups")
+        if not any(p.radius > 0 for p in points if p.name in members):
+            raise ConfigError(f"{where}[{i}]: the group has no collision point (radius > 0)")
+        seen.update(members)
+        groups.append(tuple(members))
+    return tuple(groups)
 
 
 def _str(d: dict[str, Any], key: str, where: object) -> str:

@@ -38,6 +38,16 @@ import numpy.typing as npt
 
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.robot import PointState, RobotModel
+from reldist_ros.core.safety import (
+    DamperRows,
+    SafeStep,
+    SafetyParams,
+    empty_rows,
+    obstacle_rows,
+    self_rows,
+    solve_step,
+    stack_rows,
+)
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -81,6 +91,15 @@ class ControllerParams:
     trust_region: bool = True
     stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
     slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
+    # "qp" (reldist_ros/core/safety.py): d_dot >= -xi (d - d_s) for pairs closer than d_i,
+    # d_s and d_i grown by tau times the approach speed.
+    safety_distance: float = 0.02  # [m] d_s, the clearance kept (sphere model), >= 0
+    safety_influence: float = 0.12  # [m] d_i > d_s: closer pairs are constrained
+    safety_damper: float = 10.0  # [1/s] xi > 0: rate at which the excess clearance may shrink
+    safety_speed_time: float = 0.05  # [s] tau >= 0: margins grow by tau * approach speed
+    # "qp": keep the obstacle cost edges in the objective too. Off by default: they hold the
+    # arm ~180 mm from a hand pushed into the forearm (the constraints alone: ~25 mm).
+    obstacle_cost: bool = False
 
     def validated(self) -> ControllerParams:
         """Self if every value is in range, else InvalidParameter naming the bad one."""
@@ -90,7 +109,7 @@ class ControllerParams:
             raise InvalidParameter(
                 f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
             )
-        for name in ("feedforward", "trust_region"):
+        for name in ("feedforward", "trust_region", "obstacle_cost"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
         checks = {
@@ -104,6 +123,10 @@ class ControllerParams:
             "trust_floor": self.trust_floor > 0,
             "stop_distance": True,
             "slow_distance": self.slow_distance > self.stop_distance,
+            "safety_distance": self.safety_distance >= 0,
+            "safety_influence": self.safety_influence > self.safety_distance,
+            "safety_damper": self.safety_damper > 0,
+            "safety_speed_time": self.safety_speed_time >= 0,
         }
         for name, ok in checks.items():
             value = getattr(self, name)
@@ -125,6 +148,8 @@ class StepResult:
     clamped_joints: int  # joints held at a position limit this step
     fault: str | None  # why the command was zeroed, if it was
     compute_time: float  # [s] wall time of the step
+    safety: SafeStep | None = None  # avoidance "qp" with near pairs: what the safety layer did
+    damper_rows: DamperRows | None = None  # ... and its constraints
 
     @property
     def cost(self) -> float:
@@ -152,6 +177,11 @@ CORE_DEFAULTS: dict[str, float | str | bool] = {
     "trust_region": True,
     "stop_distance": 0.02,  # [m] avoidance "stop"
     "slow_distance": 0.15,  # [m] avoidance "stop"
+    "safety_distance": 0.02,  # [m] avoidance "qp": d_s
+    "safety_influence": 0.12,  # [m] avoidance "qp": d_i
+    "safety_damper": 10.0,  # [1/s] avoidance "qp": xi
+    "safety_speed_time": 0.05,  # [s] avoidance "qp": tau
+    "obstacle_cost": False,  # avoidance "qp": obstacle cost edges in the objective too
 }
 
 # The control laws compared by the benchmarks and tests: overrides of CORE_DEFAULTS.
@@ -170,7 +200,13 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
     # Obstacles ignored by the step; the command scaled to zero by proximity (MoveIt Servo).
     "stop": {"avoidance": "stop", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
     # The safety layer: velocity-damper constraints in a QP with the task as objective.
-    "qp": {"avoidance": "qp", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    "qp": {
+        "avoidance": "qp",
+        "obstacle_distance": "surface",
+        "feedforward": True,
+        "trust_region": True,
+        "obstacle_cost": False,
+    },
     # Obstacles ignored: the arm tracks its targets (the counterfactual of safety tests).
     "off": {"avoidance": "off", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
 }
@@ -248,6 +284,13 @@ class Controller:
         self._damping2 = p.damping**2
         self._inv_v_max = 1.0 / (self.model.v_max * p.velocity_scale)
         self._trust_ratio = p.trust_ratio
+        self._safety = SafetyParams(
+            distance=p.safety_distance,
+            influence=p.safety_influence,
+            damper=p.safety_damper,
+            speed_time=p.safety_speed_time,
+            self_distance=p.safety_distance,
+        )
 
     def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
         """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
@@ -260,21 +303,61 @@ class Controller:
             raise InvalidInput(f"period dt must be > 0, got {dt}")
         state = model.compute(q)
         ev = self.space.evaluate(state)
-        dq, clamped, scaling = self._solve(q, ev, dt)
+        dq, clamped, scaling, hess = self._solve(q, ev, dt)
+        safe = rows = None
+        if self.params.avoidance == "qp":
+            rows = self.damper_rows(state)
+            if rows.size:  # the QP only where a pair is near: else the plain step
+                lo, hi = self.velocity_box(q, dt)
+                safe = solve_step(hess, np.minimum(np.maximum(dq, lo), hi), rows, lo, hi)
+                dq = safe.dq
+            else:
+                rows = None
         fault = None
         if not math.isfinite(dq @ dq):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
         q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)
-        return StepResult(q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0)
+        return StepResult(
+            q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
+        )
 
-    def _solve(self, q: FloatArray, ev: SpaceEvaluation, dt: float) -> tuple[FloatArray, int, float]:
+    def damper_rows(self, state: PointState) -> DamperRows:
+        """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
+        edges = self.space.obstacle_edges
+        centres, radii, velocities, _ = self.space.obstacles.arrays()
+        rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        first, second = self.space.self_pairs
+        if first.shape[0]:
+            rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
+        return rows if rows.size else empty_rows(self.model.nv)
+
+    def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+        """(lo, hi) (nv,) [rad/s]: the velocity limits and the position limits within ``dt``.
+
+        A joint already beyond a position limit gets lo = hi: back inside at its velocity limit.
+        """
+        model = self.model
+        v_max = model.v_max * self.params.velocity_scale
+        lo = np.maximum(-v_max, (model.q_lower - q) / dt)
+        hi = np.minimum(v_max, (model.q_upper - q) / dt)
+        outside = lo > hi
+        if outside.any():
+            back = np.where(np.abs(lo) < np.abs(hi), lo, hi)
+            lo[outside] = hi[outside] = back[outside]
+        return lo, hi
+
+    def _solve(
+        self, q: FloatArray, ev: SpaceEvaluation, dt: float
+    ) -> tuple[FloatArray, int, float, FloatArray]:
+        """(dq, clamped joints, velocity scaling, the Hessian of the step's quadratic)."""
         p = self.params
         model = self.model
         jac = ev.jacobian  # (X, nv)
         error = ev.phi_star - ev.phi  # (X,)
         phi_dot = ev.phi_dot if p.feedforward else None
         n_obs = ev.blocks[2].size
-        if n_obs and p.avoidance in ("off", "stop"):  # the step ignores the obstacle edges
+        if n_obs and (p.avoidance in ("off", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
+            # The step ignores the obstacle edges.
             n_task = jac.shape[0] - n_obs
             jac, error = jac[:n_task], error[:n_task]
             if phi_dot is not None:
@@ -318,7 +401,7 @@ class Controller:
             if stop < 1.0:  # inside [q, q + dq dt]: still within the position limits
                 dq *= stop
                 scaling *= stop
-        return dq, clamped, scaling
+        return dq, clamped, scaling, hess
 
     def _stop_scale(self, ev: SpaceEvaluation) -> float:
         """MoveIt Servo's proximity scaling: 0 at stop_distance, 1 from slow_distance on."""

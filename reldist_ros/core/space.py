@@ -543,6 +543,21 @@ class RelativeDistanceSpace:
             lookahead=float(obstacle_lookahead),
         )
         self.set_obstacle_distance(obstacle_distance)
+        # Robot-robot collision pairs (the safety layer's self-collision rows): every
+        # collision point of one self_collision group with every one of the other.
+        groups = getattr(spec, "self_collision", ())
+        pairs = [
+            (model.point_index(a), model.point_index(b))
+            for g, first in enumerate(groups)
+            for second in groups[g + 1 :]
+            for a in first
+            for b in second
+            if model.radii[model.point_index(a)] > 0 and model.radii[model.point_index(b)] > 0
+        ]
+        self.self_pairs: tuple[IntArray, IntArray] = (
+            np.array([a for a, _ in pairs], dtype=np.intp),
+            np.array([b for _, b in pairs], dtype=np.intp),
+        )
         self.w_safe = float(w_safe)
         self.obstacles = ObstacleSet()
         self._empty_link = empty_block(KIND_LINK, model.nv)

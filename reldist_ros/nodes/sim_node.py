@@ -21,7 +21,9 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
   wall Hz: counters, and the loop seen from the hardware side - the fraction of states not
   answered, of those answered within their period, and the state -> answering command round
   trip p50/p99/max, since the previous status; see :mod:`reldist_ros.nodes.loop_stats`) and,
-  in lock-step, ``/clock``.
+  in lock-step, ``/clock``; for robots with ``self_collision`` groups, with every
+  ``sim/clearance``, ``sim/self_clearance`` (std_msgs/Float64, PyBullet's distance [m]
+  between the links of different groups: Baxter's arms).
 
 A command is a target for the end of one control period: the servos follow the ramp
 ``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
@@ -172,6 +174,11 @@ class SimNode(Node):
         qos = QoSProfile(depth=10)
         self._state_pub = self.create_publisher(JointState, "joint_states", qos)
         self._clearance_pub = self.create_publisher(Float64, "sim/clearance", qos)
+        # sim/self_clearance: PyBullet's arm-to-arm distance, for robots with self_collision groups.
+        self._self_groups = self.world.self_collision_groups(self.spec) if self.spec.self_collision else ()
+        self._self_clearance_pub = (
+            self.create_publisher(Float64, "sim/self_clearance", qos) if self._self_groups else None
+        )
         self._status_pub = self.create_publisher(DiagnosticArray, "sim/status", qos)
         self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
         self._codec = JointStateCodec(self.spec.joints)
@@ -460,6 +467,11 @@ class SimNode(Node):
             clearance = self.world.clearance(float(self.p["clearance_max_distance"]), self._clearance_links)
             self._clearance_pub.publish(Float64(data=clearance))
             self.last_clearance = clearance
+            if self._self_clearance_pub is not None:
+                limit = float(self.p["clearance_max_distance"])
+                self._self_clearance_pub.publish(
+                    Float64(data=self.world.self_clearance(self._self_groups, limit))
+                )
             self._clearance_step = steps
         self.stats["published"] += 1
 

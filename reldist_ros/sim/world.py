@@ -19,6 +19,8 @@ holds every other movable joint at its locked value.
 * **Clearance** is the minimum signed distance [m] between the robot's collision geometry
   (all links, as PyBullet sees it: primitives and convex hulls of meshes) and all obstacles,
   negative when penetrating; an independent check of the controller's sphere model.
+  **Self clearance** (:meth:`World.self_clearance`) is the same between groups of the
+  robot's own links (Baxter's left arm against its right arm).
 
 ``package://`` mesh URIs (Baxter's meshes) are resolved by loading a temporary copy of the
 URDF with absolute mesh paths. URDF cylinders are loaded as implicit cylinders, whose
@@ -433,6 +435,90 @@ class World:
             d = min(d, self._distance(int(body), max_distance, indices))
         return d
 
+    def self_clearance(self, groups: Sequence[Sequence[str]], max_distance: float = 1.0) -> float:
+        """Minimum signed distance [m] between links of different ``groups`` (< 0: penetration).
+
+        ``groups`` are lists of link names (see :meth:`self_collision_groups`); capped at
+        ``max_distance``. Link pairs are asked of PyBullet nearest axis-aligned bound first,
+        and no more once a bound passes the best distance so far.
+        """
+        pairs, bound = self._self_pairs(groups)
+        d = float(max_distance)
+        for k in np.argsort(bound, kind="stable").tolist():
+            if bound[k] > d:
+                break
+            d = min(d, self._link_distance(*pairs[k], d))
+        return d
+
+    def self_clearance_brute_force(self, groups: Sequence[Sequence[str]], max_distance: float = 1.0) -> float:
+        """:meth:`self_clearance` asking PyBullet for every link pair (a check)."""
+        pairs, _ = self._self_pairs(groups)
+        d = float(max_distance)
+        for a, b in pairs:
+            d = min(d, self._link_distance(a, b, float(max_distance)))
+        return d
+
+    def self_collision_groups(self, spec: RobotSpec) -> tuple[tuple[str, ...], ...]:
+        """The link names of each of ``spec.self_collision``'s point groups.
+
+        A group's links are those that carry its points' frames and every link below them in
+        the URDF tree (hands, grippers, fingers), leaving out the links of another group.
+        """
+        children: dict[int, list[int]] = {}
+        for i in range(len(self.link_names)):
+            children.setdefault(self._p.getJointInfo(self.robot, i)[16], []).append(i)
+        frames = {p.name: p.frame for p in spec.points}
+        out: list[set[int]] = []
+        for group in spec.self_collision:
+            todo = [self.link_index(frames[n]) for n in group]
+            links: set[int] = set()
+            while todo:
+                i = todo.pop()
+                if i not in links:
+                    links.add(i)
+                    todo += children.get(i, [])
+            out.append(links)
+        shared = set.intersection(*out) if out else set()
+        names = []
+        for links in out:
+            kept = sorted(i for i in links - shared if i >= 0 and self._has_collision(i))
+            names.append(tuple(self.link_names[i] for i in kept))
+        return tuple(names)
+
+    def _has_collision(self, link: int) -> bool:
+        return bool(self._q.getCollisionShapeData(self._query_robot, link))
+
+    def _self_pairs(self, groups: Sequence[Sequence[str]]) -> tuple[list[tuple[int, int]], FloatArray]:
+        """The link pairs of different groups and a lower bound [m] of each distance (AABBs)."""
+        self._mirror()
+        idx = [[self.link_index(n) for n in g] for g in groups]
+        pairs = [
+            (a, b) for g, first in enumerate(idx) for second in idx[g + 1 :] for a in first for b in second
+        ]
+        if not pairs:
+            return pairs, np.zeros(0)
+        links = sorted({i for pair in pairs for i in pair})
+        box = {i: np.asarray(self._q.getAABB(self._query_robot, i), dtype=float) for i in links}
+        lo_a = np.array([box[a][0] for a, _ in pairs])
+        hi_a = np.array([box[a][1] for a, _ in pairs])
+        lo_b = np.array([box[b][0] for _, b in pairs])
+        hi_b = np.array([box[b][1] for _, b in pairs])
+        gap3 = np.maximum(np.maximum(lo_a - hi_b, lo_b - hi_a), 0.0)  # (P, 3)
+        gap = np.sqrt(np.einsum("pk,pk->p", gap3, gap3))
+        # A millimetre of slack against rounding (the boxes hold the padded geometry); boxes
+        # that overlap bound nothing (the links may penetrate by any depth).
+        return pairs, np.where(gap > 0.0, gap - 1e-3, -np.inf)
+
+    def _link_distance(self, a: int, b: int, max_distance: float) -> float:
+        """PyBullet's distance between links ``a`` and ``b`` of the robot (query world, posed)."""
+        robot = self._query_robot
+        points = self._q.getClosestPoints(
+            bodyA=robot, bodyB=robot, distance=float(max_distance), linkIndexA=a, linkIndexB=b
+        )
+        if not points:
+            return float(max_distance)
+        return float(min(min(pt[8] for pt in points), max_distance))
+
     def _near(self, max_distance: float, links: list[int] | None) -> npt.NDArray[np.int_]:
         """Slots of the obstacles that may lie within ``max_distance`` of the robot (synced)."""
         near, _ = self._candidates(max_distance, links)
@@ -463,9 +549,13 @@ class World:
         maybe = np.flatnonzero(np.sqrt(np.einsum("nk,nk->n", gap, gap)) - self._radii <= limit + 1e-9)
         c = c[None, maybe, :]  # (1, n, 3)
         gap3 = np.maximum(np.maximum(lo[:, None, :] - c, c - hi[:, None, :]), 0.0)  # (L, n, 3)
-        surface = np.sqrt(np.einsum("lnk,lnk->ln", gap3, gap3)).min(axis=0) - self._radii[maybe]  # (n,)
+        box_gap = np.sqrt(np.einsum("lnk,lnk->ln", gap3, gap3)).min(axis=0)  # (n,)
+        surface = box_gap - self._radii[maybe]
         inside = surface <= limit
-        return maybe[inside], surface[inside] - 1e-3
+        # A sphere that reaches into a box may penetrate the link by more than its radius:
+        # no lower bound then (-inf), so that the nearest-bound-first search never stops early.
+        bound = np.where(box_gap[inside] > 0.0, surface[inside] - 1e-3, -np.inf)
+        return maybe[inside], bound
 
     def _sync(self, slots: npt.NDArray[np.int_]) -> None:
         """Move the PyBullet bodies of ``slots`` whose position lags their centre."""

@@ -1,0 +1,271 @@
+"""The safety layer: velocity-damper constraints on the step, solved as a small QP.
+
+Obstacle edges in the cost (Eq. 18) trade clearance for the task: the step is a compromise
+between goal and obstacle rows. Here clearance is never traded. Each near pair, a collision
+sphere j and an obstacle sphere e (or two collision spheres of different arms) at surface
+distance ``d < d_i``, becomes one inequality on the joint velocity dq (the velocity damper of
+Faverjon and Tournassoud, as in Kanoun et al.)::
+
+    d_dot = n^T (J_j dq - v_e) >= -xi (d - d_s)                                    (1)
+
+with ``n`` the unit vector from the obstacle centre to the point, ``v_e`` the obstacle
+velocity (0 if unknown) and ``J_j`` the point's position Jacobian: the distance may shrink
+at most at the rate ``xi`` times its excess over the safety distance ``d_s``, so it never
+goes below ``d_s`` (exactly so in continuous time). For a robot-robot pair (a, b) the row is
+``n^T (J_a - J_b)`` with ``n`` from b to a, and no velocity term.
+
+The margins grow with the speed at which the obstacle approaches the point,
+``s = max(0, n^T v_e)`` (the paper, after Eq. 18: "these distances may vary based on ...
+their velocities"): ``d_s + tau s`` and ``d_i + tau s``. A slow hand gets the small margin,
+a fast one an early reaction.
+
+:func:`solve_step` finds the dq closest to the task step ``dq_task`` in the metric of the
+task's Hessian ``H`` (the damped least-squares quadratic the controller minimises)::
+
+    min 0.5 (dq - dq_task)^T H (dq - dq_task)   s.t.  A dq >= b,  lo <= dq <= hi   (2)
+
+The box holds the joint velocity limits and the position limits within one period. When no
+dq meets every row (an obstacle faster than the arm can escape), the rows get slack variables
+with a large penalty: the step then violates the dampers as little as the limits allow. If
+the solver fails anyway, the fallback is the least-squares escape step (rows as equations,
+scaled into the velocity limits and clipped into the box). Never NaN, always in the box.
+
+Solver: DAQP (dual active set, dense; Arnstrom et al. 2022), picked by measurement among
+quadprog, DAQP, ProxQP and OSQP on these problem sizes (nv 7 and 14, up to 40 rows).
+"""
+
+from __future__ import annotations
+
+from ctypes import c_int
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.edges import EPS_DISTANCE
+from reldist_ros.core.robot import PointState
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+KIND_OBSTACLE_PAIR = 0
+KIND_SELF_PAIR = 1
+SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
+HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
+FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (solver tolerance)
+# [m/rad] rows this small are left out: no joint moves that pair's distance (points on a
+# fixed link or on the only joint axis that moves them), so no dq can meet or miss them.
+ROW_FLOOR = 1e-9
+BIG = 1e30  # no upper bound (DAQP)
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The velocity damper of (1); every distance in metres.
+
+    ``distance`` (d_s, > 0 typically 0.02): the clearance kept; ``influence`` (d_i >
+    distance, 0.1-0.15): pairs closer than this are constrained; ``damper`` (xi [1/s], > 0):
+    how fast the excess clearance may be used up; ``speed_time`` (tau [s], >= 0): both
+    margins grow by tau times the approach speed [m/s]; ``self_distance`` [m]: d_s of
+    robot-robot pairs (they have no velocity term).
+    """
+
+    distance: float = 0.02
+    influence: float = 0.12
+    damper: float = 10.0
+    speed_time: float = 0.05
+    self_distance: float = 0.02
+
+
+@dataclass(frozen=True)
+class DamperRows:
+    """The constraints ``A dq >= b`` of the near pairs at one state (m rows)."""
+
+    a: FloatArray  # (m, nv) [m/rad] n^T J of each pair
+    b: FloatArray  # (m,) [m/s] lower bound of n^T J dq
+    distance: FloatArray  # (m,) [m] surface distance d of each pair
+    margin: FloatArray  # (m,) [m] the safety distance d_s (+ tau s) of each pair
+    kind: IntArray  # (m,) KIND_OBSTACLE_PAIR or KIND_SELF_PAIR
+    first: IntArray  # (m,) robot point (obstacle pairs) or point a (self pairs)
+    second: IntArray  # (m,) obstacle slot (obstacle pairs) or point b (self pairs)
+
+    @property
+    def size(self) -> int:
+        """Number of rows m."""
+        return int(self.b.shape[0])
+
+    def violation(self, dq: FloatArray) -> float:
+        """Largest amount [m/s] by which ``dq`` misses a row (<= 0: every row is met)."""
+        return float((self.b - self.a @ dq).max(initial=-np.inf))
+
+
+def empty_rows(nv: int) -> DamperRows:
+    """No constraint."""
+    z, i = np.zeros(0), np.zeros(0, dtype=np.intp)
+    return DamperRows(np.zeros((0, nv)), z, z, z, i, i, i)
+
+
+def obstacle_rows(
+    state: PointState,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray | None,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the (collision point, obstacle) pairs inside their influence distance.
+
+    ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``centres``
+    (E, 3) [m], ``radii`` (E,) [m] and ``velocities`` (E, 3) [m/s] (None: all still).
+    """
+    nv = state.jacobians.shape[2]
+    if centres.shape[0] == 0 or points.shape[0] == 0:
+        return empty_rows(nv)
+    diff = state.positions[points][:, None, :] - centres  # (Mc, E, 3) obstacle -> point
+    centre_dist = np.sqrt(np.einsum("mei,mei->me", diff, diff))
+    surface = centre_dist - point_radii[:, None] - radii  # (Mc, E)
+    unit = diff / np.maximum(centre_dist, EPS_DISTANCE)[:, :, None]
+    if velocities is None:
+        approach = np.zeros_like(surface)
+    else:  # n^T v_e > 0: the obstacle moves towards the point
+        approach = np.maximum(np.einsum("mei,ei->me", unit, velocities), 0.0)
+    grow = params.speed_time * approach
+    jj, ee = np.nonzero(surface < params.influence + grow)
+    if jj.shape[0] == 0:
+        return empty_rows(nv)
+    n = unit[jj, ee]  # (m, 3)
+    a = np.einsum("mi,mik->mk", n, state.jacobians[points[jj]])
+    d = surface[jj, ee]
+    margin = params.distance + grow[jj, ee]
+    v_along = np.zeros(jj.shape[0]) if velocities is None else np.einsum("mi,mi->m", n, velocities[ee])
+    b = v_along - params.damper * (d - margin)  # n^T J dq >= n^T v_e - xi (d - d_s)
+    kind = np.full(jj.shape[0], KIND_OBSTACLE_PAIR, dtype=np.intp)
+    return _controllable(DamperRows(a, b, d, margin, kind, points[jj].astype(np.intp), ee.astype(np.intp)))
+
+
+def self_rows(
+    state: PointState,
+    first: IntArray,
+    second: IntArray,
+    radii: FloatArray,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the robot-robot pairs (first[i], second[i]) inside the influence distance.
+
+    ``radii`` (M,) [m] are every robot point's radius; the row is n^T (J_a - J_b) with n
+    from b to a, and d_s is ``params.self_distance``.
+    """
+    nv = state.jacobians.shape[2]
+    if first.shape[0] == 0:
+        return empty_rows(nv)
+    pos = state.positions
+    diff = pos[first] - pos[second]
+    centre_dist = np.sqrt(np.einsum("pi,pi->p", diff, diff))
+    surface = centre_dist - radii[first] - radii[second]
+    near = np.nonzero(surface < params.influence)[0]
+    if near.shape[0] == 0:
+        return empty_rows(nv)
+    a_idx, b_idx = first[near], second[near]
+    n = diff[near] / np.maximum(centre_dist[near], EPS_DISTANCE)[:, None]
+    jac = state.jacobians
+    a = np.einsum("pi,pik->pk", n, jac[a_idx]) - np.einsum("pi,pik->pk", n, jac[b_idx])
+    d = surface[near]
+    margin = np.full(near.shape[0], params.self_distance)
+    b = -params.damper * (d - margin)
+    kind = np.full(near.shape[0], KIND_SELF_PAIR, dtype=np.intp)
+    return _controllable(DamperRows(a, b, d, margin, kind, a_idx, b_idx))
+
+
+def _controllable(rows: DamperRows) -> DamperRows:
+    """The rows that some joint can change (|a| > ROW_FLOOR)."""
+    keep = np.einsum("mk,mk->m", rows.a, rows.a) > ROW_FLOOR * ROW_FLOOR
+    if keep.all():
+        return rows
+    return DamperRows(*(x[keep] for x in _fields(rows)))
+
+
+def stack_rows(first: DamperRows, second: DamperRows) -> DamperRows:
+    """Both sets of rows in one."""
+    if second.size == 0:
+        return first
+    if first.size == 0:
+        return second
+    return DamperRows(*(np.concatenate((x, y)) for x, y in zip(_fields(first), _fields(second), strict=True)))
+
+
+def _fields(r: DamperRows) -> tuple[npt.NDArray[np.generic], ...]:
+    return (r.a, r.b, r.distance, r.margin, r.kind, r.first, r.second)
+
+
+@dataclass(frozen=True)
+class SafeStep:
+    """What :func:`solve_step` did."""
+
+    dq: FloatArray  # (nv,) [rad/s]
+    status: str  # "task" (dq_task met every row), "qp", "slack" (infeasible), "escape" (solver failed)
+    violation: float  # [m/s] largest damper violation of dq (<= tolerance unless slack/escape)
+
+
+def solve_step(
+    hess: FloatArray, dq_task: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
+) -> SafeStep:
+    """The QP (2): dq closest to ``dq_task`` in the metric ``hess`` that meets the rows and the box.
+
+    ``dq_task`` must lie in the box [lo, hi] (the controller's step always does): when it
+    already meets every row it is the solution, and no QP is solved.
+    """
+    nv = dq_task.shape[0]
+    worst = rows.violation(dq_task)
+    if worst <= 0.0:
+        return SafeStep(dq_task, "task", worst)
+    h = hess + HESSIAN_FLOOR * np.eye(nv)
+    f = -(h @ dq_task)
+    a = np.ascontiguousarray(rows.a)
+    m = rows.size
+    sense = np.zeros(nv + m, dtype=c_int)
+    x, _, flag, _ = daqp.solve(
+        h, f, a, np.concatenate((hi, np.full(m, BIG))), np.concatenate((lo, rows.b)), sense
+    )
+    if flag >= 1 and np.all(np.isfinite(x)):
+        return _in_box(x, lo, hi, rows, "qp")
+    # Infeasible: slack s >= 0 per row, A dq + s >= b, penalty SLACK_WEIGHT |s|^2 / 2.
+    h2 = np.zeros((nv + m, nv + m))
+    h2[:nv, :nv] = h
+    h2[nv:, nv:] = SLACK_WEIGHT * np.eye(m)
+    f2 = np.concatenate((f, np.zeros(m)))
+    a2 = np.ascontiguousarray(np.hstack((a, np.eye(m))))
+    upper = np.concatenate((hi, np.full(m, BIG), np.full(m, BIG)))
+    lower = np.concatenate((lo, np.zeros(m), rows.b))
+    sense = np.zeros(2 * m + nv, dtype=c_int)
+    x2, _, flag, _ = daqp.solve(h2, f2, a2, upper, lower, sense)
+    if flag >= 1 and np.all(np.isfinite(x2)):
+        return _in_box(x2[:nv], lo, hi, rows, "slack")
+    return _in_box(escape_step(rows, lo, hi), lo, hi, rows, "escape")
+
+
+def escape_step(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> FloatArray:
+    """The least-squares dq with A dq = max(b, 0), scaled into the box's velocities.
+
+    The defined fallback when the QP solver fails: every near pair moves apart as fast as
+    its row asks (damped pseudo-inverse), one factor for all joints keeps the direction.
+    """
+    a = rows.a
+    target = np.maximum(rows.b, 0.0)
+    dq = a.T @ np.linalg.solve(a @ a.T + 1e-6 * np.eye(rows.size), target)
+    if not np.all(np.isfinite(dq)):
+        return np.clip(np.zeros_like(lo), lo, hi)
+    reach = np.where(dq > 0, hi, -lo)  # the box's room in the direction of each joint
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(reach > 0, np.abs(dq) / reach, np.where(dq != 0, np.inf, 0.0))
+    worst = float(ratio.max(initial=0.0))
+    if worst > 1.0:
+        dq = dq / worst if np.isfinite(worst) else np.zeros_like(dq)
+    return dq
+
+
+def _in_box(dq: FloatArray, lo: FloatArray, hi: FloatArray, rows: DamperRows, status: str) -> SafeStep:
+    """``dq`` clipped into the box (a no-op beyond the solver's tolerance)."""
+    dq = np.minimum(np.maximum(dq, lo), hi)
+    return SafeStep(dq, status, rows.violation(dq))
