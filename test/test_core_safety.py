@@ -11,10 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from reldist_ros.core.config import load_robot
-from reldist_ros.core.controller import CORE_DEFAULTS, LAWS, controller_params, make_controller
+from reldist_ros.core.config import GoalSpec, load_robot
+from reldist_ros.core.controller import CORE_DEFAULTS, LAWS, Controller, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidParameter
 from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace
 from reldist_ros.sim.world import World
 
 DT = 0.002  # [s]
@@ -340,3 +341,49 @@ def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
     rows = r.damper_rows
     assert rows is not None
     assert float(np.maximum(rows.b, 0) @ (rows.a @ r.dq)) > 0  # apart, on the whole
+
+
+@pytest.fixture(scope="module")
+def baxter_world():
+    world = World.from_spec(load_robot("baxter"))  # slow (meshes): once for the module
+    try:
+        yield world
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize("self_rows", [False, True])
+def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, self_rows: bool) -> None:
+    """Both fingertips pulled to the same point (a pinch by the task): without the arm-arm
+    rows the arms collide (PyBullet self clearance < 0, the counterfactual); with them they
+    stop apart, the sphere model at d_s."""
+    spec = load_robot("baxter")
+    model = RobotModel(spec)
+    goals = tuple(
+        GoalSpec(p, p, "target", None, (0.0, 0.0, 0.0), 1.0, 10.0, 0.0) for p in ("l_fingers", "r_fingers")
+    )
+    space = RelativeDistanceSpace(model, goals=goals)
+    assert space.self_pairs[0].size == 16 * 16
+    if not self_rows:
+        space.self_pairs = (np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
+    ctrl = Controller(model, space, controller_params({**spec.controller, **LAWS["qp"]}))
+    q = model.home.copy()
+    home = model.compute(q).positions
+    meet = 0.5 * (home[model.point_index("l_fingers")] + home[model.point_index("r_fingers")])
+    space.set_target_pose("target", meet, np.eye(3))
+    world = baxter_world
+    groups = world.self_collision_groups(spec)
+    clearance = np.inf
+    for i in range(600):
+        r = ctrl.step(q, DT)
+        assert r.fault is None and np.all(np.abs(r.dq) <= model.v_max * (1 + 1e-9))
+        q = r.q_cmd
+        if i % 4 == 0:
+            world.reset(q)
+            clearance = min(clearance, world.self_clearance(groups))
+    if self_rows:
+        assert clearance > 0.0, f"the arms met: {clearance * 1e3:.1f} mm"
+        rows = ctrl.damper_rows(model.compute(q))
+        assert rows.size > 0 and rows.distance.min() > ctrl.params.safety_distance - 2e-3
+    else:
+        assert clearance < 0.0, f"without arm-arm rows the pinch must collide ({clearance * 1e3:.1f} mm)"
