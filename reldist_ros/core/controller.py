@@ -22,6 +22,16 @@ One :meth:`Controller.step` at the measured configuration q:
    one factor so that every |dq_i| <= v_max_i (the direction is kept, never clipped per
    joint). A non-finite result becomes a zero command.
 
+5. the law (``ControllerParams.avoidance``, named sets in :data:`LAWS`): ``"qp"`` leaves
+   the obstacle edges out of the quadratic above and hands the step to the safety layer
+   (reldist_ros/core/safety.py): near obstacle and robot-robot pairs become velocity-damper
+   constraints, and a small QP finds the dq nearest the task step (in the metric of the
+   quadratic's Hessian) that meets them inside the velocity and position limits. The trust
+   region acts on the task step only, so it never throttles avoidance. With no pair near,
+   no QP is solved: the step is the plain one. ``"cost"`` keeps the obstacle edges in the
+   quadratic (the paper's way); ``"stop"`` ignores them and scales the command to zero by
+   proximity; ``"off"`` ignores them.
+
 The command is ``q_cmd = q + dq * dt``, always inside [q_lower, q_upper].
 """
 
