@@ -59,3 +59,21 @@ def test_the_tables_check_types_ranges_and_choices() -> None:
         CONTROLLER.resolve({"gian": 1.0})
     assert CONTROLLER.resolve({"gain": 3})["gain"] == 3.0  # ints are numbers
     assert Param("x", 1.0, "x", low=0.0, high=1.0, low_open=True).range_text == "in (0, 1]"
+
+
+def test_the_core_defaults_are_the_tables() -> None:
+    """One place for every default: ControllerParams, CORE_DEFAULTS and the space agree with the table."""
+    from dataclasses import fields
+
+    from reldist_ros.core.controller import CORE_DEFAULTS, ControllerParams
+    from reldist_ros.core.params import CORE
+    from reldist_ros.core.robot import RobotModel
+    from reldist_ros.core.space import RelativeDistanceSpace
+
+    defaults = CORE.defaults()
+    assert defaults == CORE_DEFAULTS
+    for f in fields(ControllerParams):
+        assert f.default == defaults[f.name], f.name
+    space = RelativeDistanceSpace(RobotModel(load_robot("lwr")))
+    assert space.w_safe == defaults["w_safe"]
+    assert space.obstacle_edges.lookahead == defaults["obstacle_lookahead"]

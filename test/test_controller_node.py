@@ -403,7 +403,9 @@ def test_invalid_runtime_parameters_are_refused_and_valid_ones_take_effect(rig: 
         ("damping", math.nan),
         ("obstacle_k", -3.0),
         ("velocity_scale", 2.0),
-        ("limit_margin", 0.0),  # used to pass and divide by zero
+        ("damping", 0.0),  # would make J^T J singular
+        ("safety_influence", 0.01),  # below safety_distance
+        ("avoidance", "none"),
         ("command_type", "torque"),
         ("initial_target", "current"),  # read-only
     ):

@@ -204,7 +204,11 @@ def test_every_valid_parameter_value_gives_a_finite_step(lwr) -> None:
             if (value == p.low and p.low_open) or (value == p.high and p.high_open):
                 value = value + (1e-6 if value == p.low else -1e-6) * max(1.0, abs(value))
             value = type(p.default)(value)
-            s = Session(lwr, {name: value, "initial_target": "robot_file"})
+            try:
+                s = Session(lwr, {name: value, "initial_target": "robot_file"})
+            except InvalidParameter as exc:  # valid alone, not with the others' defaults (a cross-check)
+                assert name in str(exc) and "must exceed" in str(exc), exc
+                continue
             s.apply_obstacles([ObstacleUpdate("upsert", ("o", 0), (0.4, 0.1, 0.5), 0.1)], 0, 0)
             q = s.model.random_configuration(rng, margin=0.0)
             for i in range(3):
@@ -218,8 +222,11 @@ def test_parameter_changes_are_checked_and_read_only_ones_refused(lwr) -> None:
     s = Session(lwr)
     with pytest.raises(InvalidParameter, match="read-only"):
         s.check_parameters({"command_type": "trajectory"})
-    with pytest.raises(InvalidParameter, match="limit_margin"):
-        s.check_parameters({"limit_margin": 0.0})
+    with pytest.raises(InvalidParameter, match="damping"):
+        s.check_parameters({"damping": 0.0})  # J^T J of a redundant arm is singular
+    with pytest.raises(InvalidParameter, match="safety_influence"):
+        s.check_parameters({"safety_influence": 0.01})  # below safety_distance
+    s.check_parameters({"limit_margin": 0.0})  # the limit cost off: fine
     with pytest.raises(InvalidParameter, match="unknown"):
         s.check_parameters({"no_such": 1.0})
     s.set_parameters({"gain": 5.0, "obstacle_timeout": 2.0, "obstacle_influence": 0.2})

@@ -141,6 +141,13 @@ class ParamTable(Mapping[str, Param]):
         """Number of parameters."""
         return len(self._params)
 
+    def number(self, name: str) -> float:
+        """The default of the numeric parameter ``name``."""
+        d = self._params[name].default
+        if isinstance(d, bool) or not isinstance(d, int | float):
+            raise TypeError(f"parameter {name!r} is not a number")
+        return float(d)
+
     def defaults(self) -> dict[str, Value]:
         """Every parameter at its default."""
         return {n: _copy(p.default) for n, p in self._params.items()}
@@ -181,12 +188,12 @@ def _copy(v: Value) -> Value:
 CORE = ParamTable([
     Param("gain", 20.0, "Gain of the step on the relative-distance error Phi* - Phi.",
           "1/s", 0.0, 1000.0, low_open=True, runtime=True),
-    Param("damping", 0.02, "Damping lambda of the damped least-squares step.",
-          "", 0.0, 10.0, runtime=True),
+    Param("damping", 0.02, "Damping lambda of the damped least-squares step (> 0: with fewer task rows "
+          "than joints J^T J is singular).", "", 0.001, 10.0, runtime=True),
     Param("velocity_scale", 1.0, "Fraction of the URDF joint velocity limits the controller may use.",
           "", 0.0, 1.0, low_open=True, runtime=True),
-    Param("limit_margin", 0.15, "The joint-limit cost (c_rest) acts inside this distance of each limit.",
-          "rad", 0.01, 1.0, runtime=True),
+    Param("limit_margin", 0.15, "The joint-limit cost (c_rest) acts inside this distance of each limit "
+          "(0 = off; the limits themselves are always held).", "rad", 0.0, 1.0, runtime=True),
     Param("limit_weight", 5.0, "Weight of the joint-limit cost (0 = off; the limits are always held).",
           "", 0.0, 1000.0, runtime=True),
     Param("rest_gain", 0.0, "Null-space pull towards the rest posture (the robot file's home); 0 = off.",
@@ -203,6 +210,32 @@ CORE = ParamTable([
           "m", 0.0, 10.0, low_open=True, runtime=True),
     Param("obstacle_lookahead", 0.1, "Moving obstacles also count where they will be this far ahead.",
           "s", 0.0, 2.0, runtime=True),
+    # The law: how obstacles enter the step (core/controller.py, core/safety.py).
+    Param("avoidance", "qp", "qp: near pairs are velocity-damper constraints of a QP whose objective is "
+          "the task (clearance is never traded for it); cost: obstacle edges in the cost only (the paper); "
+          "stop: obstacles ignored, the command scaled to zero by proximity (MoveIt Servo's way); off: "
+          "obstacles ignored.", choices=("qp", "cost", "stop", "off"), runtime=True),
+    Param("obstacle_distance", "surface", "psi of obstacle edges on the surface distance (centre distance "
+          "minus both radii) or on the centre distance (paper-literal).", choices=("surface", "centre"),
+          runtime=True),
+    Param("feedforward", True, "Cancel the drift of Phi caused by moving targets and obstacles (their "
+          "velocities).", runtime=True),
+    Param("trust_region", True, "Scale the task correction so that goal points move sideways little per "
+          "step (never the avoidance).", runtime=True),
+    Param("obstacle_cost", False, "qp: keep the obstacle cost edges in the objective too (more distance, "
+          "more flinching).", runtime=True),
+    Param("safety_distance", 0.02, "qp: the clearance d_s kept between collision spheres and obstacles.",
+          "m", 0.0, 1.0, runtime=True),
+    Param("safety_influence", 0.12, "qp: pairs closer than d_i are constrained (must exceed "
+          "safety_distance).", "m", 0.0, 2.0, low_open=True, runtime=True),
+    Param("safety_damper", 10.0, "qp: xi, the rate at which the clearance above d_s may shrink "
+          "(d_dot >= -xi (d - d_s)).", "1/s", 0.0, 1000.0, low_open=True, runtime=True),
+    Param("safety_speed_time", 0.05, "qp: d_s and d_i grow by this time the approach speed (slow hands "
+          "get a small margin, fast ones an early reaction).", "s", 0.0, 2.0, runtime=True),
+    Param("stop_distance", 0.02, "stop: the command is zero at or below this clearance.",
+          "m", 0.0, 1.0, runtime=True),
+    Param("slow_distance", 0.15, "stop: the command is unscaled at or above this clearance (must exceed "
+          "stop_distance).", "m", 0.0, 2.0, low_open=True, runtime=True),
 ])
 
 ROBOT = Param("robot", "lwr", "Robot name: robots/<robot>.yaml describes it, config/<robot>.yaml holds "

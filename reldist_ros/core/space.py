@@ -34,6 +34,7 @@ from reldist_ros.core.edges import (
 )
 from reldist_ros.core.exceptions import ConfigError, InvalidInput
 from reldist_ros.core.obstacles import MAX_OBSTACLE_RADIUS, Obstacle, ObstacleSet
+from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 
 FloatArray = npt.NDArray[np.float64]
@@ -114,12 +115,17 @@ class RelativeDistanceSpace:
         goals: tuple[GoalSpec, ...] | None = None,
         link_pairs: tuple[tuple[str, str], ...] | None = None,
         link_weight: float = 1.0,
-        obstacle_k: float = 20.0,
-        obstacle_influence: float = 0.3,
-        obstacle_lookahead: float = 0.0,
-        w_safe: float = 1.0,
+        obstacle_k: float = CORE.number("obstacle_k"),
+        obstacle_influence: float = CORE.number("obstacle_influence"),
+        obstacle_lookahead: float = CORE.number("obstacle_lookahead"),
+        w_safe: float = CORE.number("w_safe"),
+        obstacle_distance: str = "surface",
     ) -> None:
-        """Build the edges of ``model``; goals and link pairs default to the robot spec's."""
+        """Build the edges of ``model``; goals and link pairs default to the robot spec's.
+
+        ``obstacle_distance``: ``"surface"`` (psi on the spheres' surface distance) or
+        ``"centre"`` (psi on the centre distance, the paper as written).
+        """
         self.model = model
         spec = model.spec
         goals = spec.goals if goals is None else goals
@@ -160,6 +166,22 @@ class RelativeDistanceSpace:
             influence=float(obstacle_influence),
             lookahead=float(obstacle_lookahead),
         )
+        self.set_obstacle_distance(obstacle_distance)
+        # Robot-robot collision pairs (the safety layer's self-collision rows): every
+        # collision point of one self_collision group with every one of the other.
+        groups = getattr(spec, "self_collision", ())
+        pairs = [
+            (model.point_index(a), model.point_index(b))
+            for g, first in enumerate(groups)
+            for second in groups[g + 1 :]
+            for a in first
+            for b in second
+            if model.radii[model.point_index(a)] > 0 and model.radii[model.point_index(b)] > 0
+        ]
+        self.self_pairs: tuple[IntArray, IntArray] = (
+            np.array([a for a, _ in pairs], dtype=np.intp),
+            np.array([b for _, b in pairs], dtype=np.intp),
+        )
         self.w_safe = float(w_safe)
         self.obstacles = ObstacleSet()
         self._empty_link = empty_block(KIND_LINK, model.nv)
@@ -180,6 +202,13 @@ class RelativeDistanceSpace:
             self.obstacle_edges, k=float(k), influence=float(influence), lookahead=float(lookahead)
         )
         self.w_safe = float(w_safe)
+
+    def set_obstacle_distance(self, mode: str) -> None:
+        """Put psi of the obstacle edges on the ``"surface"`` or the ``"centre"`` distance."""
+        if mode not in ("surface", "centre"):
+            raise ConfigError(f"obstacle distance {mode!r} is not 'surface' or 'centre'")
+        if self.obstacle_edges.centre != (mode == "centre"):
+            self.obstacle_edges = replace(self.obstacle_edges, centre=mode == "centre")
 
     def goal_index(self, name: str) -> int:
         """Row of goal ``name`` among the goal edges."""
