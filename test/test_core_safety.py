@@ -262,7 +262,7 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
 
     # The objective, with the Hessian the controller used (recomputed: the plain DLS one).
     ev = task.space.evaluate(lwr.compute(q))
-    n_task = ev.jacobian.shape[0] - ev.blocks[2].size
+    n_task = ev.jacobian.shape[0] - ev.obstacle.size
     jac = ev.jacobian[:n_task]
     hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(lwr.nv)
 

@@ -76,7 +76,7 @@ def test_influence_distance_switches_obstacle_edges(planar: RobotModel) -> None:
     space.add_obstacle("o", [1.0, 0.4, 0.0], 0.1)  # moved: elbow 0.2 (active), mid 0.32 (not)
     ev = space.evaluate(planar.compute(q))
     assert ev.count("obstacle") == 1
-    obs = ev.blocks[2]
+    obs = ev.obstacle
     np.testing.assert_allclose(obs.distance[obs.active], [0.2])
     inactive = ~obs.active
     np.testing.assert_array_equal(obs.phi[inactive], obs.phi_star[inactive])  # no cost, no push
@@ -90,15 +90,15 @@ def test_coincident_points_give_finite_values(planar: RobotModel) -> None:
     space.add_obstacle("o", [1.0, 0.0, 0.0], 0.1)  # centred on the elbow
     ev = space.evaluate(planar.compute(q))
     assert np.all(np.isfinite(ev.phi)) and np.all(np.isfinite(ev.jacobian))
-    assert ev.blocks[1].distance[0] == 0.0
-    np.testing.assert_array_equal(ev.blocks[1].jacobian[0], 0.0)
+    assert ev.goal.distance[0] == 0.0
+    np.testing.assert_array_equal(ev.goal.jacobian[0], 0.0)
 
 
 def rows_by_key(space: RelativeDistanceSpace, q: np.ndarray) -> dict[tuple[int, object], tuple[float, float]]:
     ev = space.evaluate(space.model.compute(q))
     rows, jj, ee = ev.obstacle_pairs()
     keys = space.obstacles.keys
-    obs = ev.blocks[2]
+    obs = ev.obstacle
     return {(int(j), keys[e]): (obs.phi[i], obs.phi_star[i]) for i, j, e in zip(rows, jj, ee, strict=True)}
 
 
@@ -108,7 +108,7 @@ def test_add_and_remove_keep_the_existing_plan(planar: RobotModel) -> None:
     for i in range(5):
         space.add_obstacle(i, [0.5 + 0.1 * i, 0.8, 0.0], 0.05)
     before = rows_by_key(space, q)
-    goal_before = space.evaluate(planar.compute(q)).blocks[1].phi_star.copy()
+    goal_before = space.evaluate(planar.compute(q)).goal.phi_star.copy()
     space.add_obstacle("new", [1.2, -0.5, 0.0], 0.1, w_safe=0.9)
     after_add = rows_by_key(space, q)
     assert {k: v for k, v in after_add.items() if k[1] != "new"} == before
@@ -116,7 +116,7 @@ def test_add_and_remove_keep_the_existing_plan(planar: RobotModel) -> None:
     space.remove_obstacle(1)
     after_remove = rows_by_key(space, q)
     assert after_remove == {k: v for k, v in after_add.items() if k[1] != 1}
-    np.testing.assert_array_equal(space.evaluate(planar.compute(q)).blocks[1].phi_star, goal_before)
+    np.testing.assert_array_equal(space.evaluate(planar.compute(q)).goal.phi_star, goal_before)
 
 
 def test_obstacle_set_is_constant_time_swap_remove() -> None:
@@ -176,7 +176,7 @@ def test_a_big_far_scene_keeps_only_its_active_edges(planar: RobotModel) -> None
         space.add_obstacle(("near", i), c, 0.05, velocity=(0.0, -0.2, 0.0))
     state = planar.compute(q)
     ev = space.evaluate(state)
-    obs = ev.blocks[2]
+    obs = ev.obstacle
     assert obs.pairs is not None and COMPACT_MIN_PAIRS < 2 * 1002  # compact
     rows, points, slots = ev.obstacle_pairs()
     keys = space.obstacles.keys
@@ -193,10 +193,10 @@ def test_a_big_far_scene_keeps_only_its_active_edges(planar: RobotModel) -> None
     }
     want = {
         (int(p), dense.obstacles.keys[e]): (
-            ev_d.blocks[2].phi[r],
-            ev_d.blocks[2].phi_star[r],
-            tuple(ev_d.blocks[2].jacobian[r]),
-            ev_d.blocks[2].phi_dot[r],
+            ev_d.obstacle.phi[r],
+            ev_d.obstacle.phi_star[r],
+            tuple(ev_d.obstacle.jacobian[r]),
+            ev_d.obstacle.phi_dot[r],
         )
         for r, p, e in zip(r_d, p_d, e_d, strict=True)
     }
@@ -231,7 +231,7 @@ def obstacle_table(obstacles: ObstacleSet) -> dict:
 def edges_by_key(space: RelativeDistanceSpace, state) -> dict:
     ev = space.evaluate(state)
     rows, jj, ee = ev.obstacle_pairs()
-    keys, obs = space.obstacles.keys, ev.blocks[2]
+    keys, obs = space.obstacles.keys, ev.obstacle
     phi_dot = obs.phi_dot if obs.phi_dot is not None else np.zeros(obs.size)
     return {
         (int(j), keys[e]): (obs.phi[i], obs.phi_star[i], obs.distance[i], obs.jacobian[i], phi_dot[i])

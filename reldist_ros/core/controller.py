@@ -352,7 +352,7 @@ class Controller:
         jac = ev.jacobian  # (X, nv)
         error = ev.phi_star - ev.phi  # (X,)
         phi_dot = ev.phi_dot if p.feedforward else None
-        n_obs = ev.blocks[2].size
+        n_obs = ev.obstacle.size
         if n_obs and (p.avoidance in ("off", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
             # The step ignores the obstacle edges.
             n_task = jac.shape[0] - n_obs
@@ -444,7 +444,7 @@ class Controller:
 
     def _trust_scale(self, ev: SpaceEvaluation, dq: FloatArray, dt: float) -> float:
         """Largest factor <= 1 that keeps every goal point inside its trust region."""
-        goal = ev.blocks[1]
+        goal = ev.goal
         if goal.size == 0:
             return 1.0
         assert goal.direction is not None and goal.point_jacobian is not None

@@ -18,6 +18,7 @@ value is exact, the Jacobian row is 0 and nothing becomes NaN.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -34,9 +35,18 @@ COMPACT_FRACTION = 0.25  # ... when fewer than this fraction of them is active
 PREFILTER_MIN_OBSTACLES = 32  # beyond this many obstacles, far ones are dropped first (O(E) test)
 PREFILTER_GROUP = 5  # collision points per bounding sphere of the prefilter
 
-KIND_LINK = "link"
-KIND_GOAL = "goal"
-KIND_OBSTACLE = "obstacle"
+
+class EdgeKind(enum.StrEnum):
+    """The three kinds of edge (Sec. II); a str enum, so ``kind == "goal"`` still reads."""
+
+    LINK = "link"  # robot point to robot point, psi = d (Eq. 4)
+    GOAL = "goal"  # robot point to a goal vertex, psi = 1 - exp(-k d) (Eq. 6)
+    OBSTACLE = "obstacle"  # collision point to an obstacle vertex, phi* = w_safe (Eq. 18)
+
+
+KIND_LINK = EdgeKind.LINK
+KIND_GOAL = EdgeKind.GOAL
+KIND_OBSTACLE = EdgeKind.OBSTACLE
 
 
 @dataclass(frozen=True)
@@ -47,7 +57,7 @@ class EdgeBlock:
     so it adds nothing to the cost or the step (obstacle edges keep a dense layout).
     """
 
-    kind: str
+    kind: EdgeKind
     phi: FloatArray  # (n,) current weighted values Phi
     phi_star: FloatArray  # (n,) desired values Phi*
     distance: FloatArray  # (n,) [m] d of each edge
@@ -73,7 +83,7 @@ class EdgeBlock:
         return self.size if self.active is None else int(np.count_nonzero(self.active))
 
 
-def empty_block(kind: str, nv: int) -> EdgeBlock:
+def empty_block(kind: EdgeKind, nv: int) -> EdgeBlock:
     """A block with no edges."""
     z = np.zeros(0)
     return EdgeBlock(kind, z, z, z, np.zeros((0, nv)))

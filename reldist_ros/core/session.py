@@ -39,7 +39,7 @@ from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.space import RelativeDistanceSpace, validate_obstacle_params
+from reldist_ros.core.space import EdgeKind, RelativeDistanceSpace, validate_obstacle_params
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -553,9 +553,9 @@ class Session:
             values.update(
                 cost=ev.cost,
                 vertices=self.model.num_points + len(self.spec.goals) + len(self.space.obstacles),
-                edges_link=ev.count("link"),
-                edges_goal=ev.count("goal"),
-                edges_obstacle=ev.count("obstacle"),
+                edges_link=ev.count(EdgeKind.LINK),
+                edges_goal=ev.count(EdgeKind.GOAL),
+                edges_obstacle=ev.count(EdgeKind.OBSTACLE),
                 goal_error_m=float(ev.goal_distances[self.tip_goal])
                 if self.tip_goal is not None
                 else math.nan,

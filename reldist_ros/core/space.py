@@ -27,6 +27,7 @@ from reldist_ros.core.edges import (
     KIND_LINK,
     KIND_OBSTACLE,
     EdgeBlock,
+    EdgeKind,
     GoalEdges,
     LinkEdges,
     ObstacleEdges,
@@ -60,12 +61,27 @@ class SpaceEvaluation:
     phi: FloatArray  # (X,)
     phi_star: FloatArray  # (X,)
     jacobian: FloatArray  # (X, nv)
-    blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle
+    blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle: see the properties of the same names
     obstacle_points: IntArray  # (Mc,) robot point index of each row group of the obstacle block
     goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
     phi_dot: FloatArray | None = None  # (X,) dPhi/dt from moving targets and obstacles, if any
     obstacle_centres: FloatArray | None = None  # (E, 3) [m] the obstacle vertices evaluated
     goal_vertices: FloatArray | None = None  # (G, 3) [m] the world goal vertices evaluated
+
+    @property
+    def link(self) -> EdgeBlock:
+        """The link edges' block (Eq. 4, 11)."""
+        return self.blocks[0]
+
+    @property
+    def goal(self) -> EdgeBlock:
+        """The goal edges' block (Eq. 5, 6, 12, 13), one row per goal in config order."""
+        return self.blocks[1]
+
+    @property
+    def obstacle(self) -> EdgeBlock:
+        """The obstacle edges' block (Eq. 16-18): dense (point x obstacle) or compact (``pairs``)."""
+        return self.blocks[2]
 
     @property
     def error(self) -> FloatArray:
@@ -77,7 +93,7 @@ class SpaceEvaluation:
         """c_D = ||Phi* - Phi|| (Sec. II)."""
         return float(np.linalg.norm(self.phi_star - self.phi))
 
-    def count(self, kind: str) -> int:
+    def count(self, kind: EdgeKind | str) -> int:
         """Number of active edges of ``kind``."""
         return sum(b.active_count for b in self.blocks if b.kind == kind)
 
@@ -88,7 +104,7 @@ class SpaceEvaluation:
 
     def obstacle_pairs(self) -> tuple[IntArray, IntArray, IntArray]:
         """(row, robot point, obstacle slot) of each active obstacle edge."""
-        obs = self.blocks[2]
+        obs = self.obstacle
         if obs.pairs is not None:  # compact layout: every row is an active pair
             jj, ee = obs.pairs
             return np.arange(jj.shape[0]), self.obstacle_points[jj], ee
@@ -102,7 +118,7 @@ class SpaceEvaluation:
     @property
     def min_obstacle_distance(self) -> float:
         """Smallest surface distance [m] over obstacle edges (inf if none)."""
-        d = self.blocks[2].distance
+        d = self.obstacle.distance
         return float(d.min()) if d.size else float("inf")
 
 
@@ -327,6 +343,7 @@ __all__ = [
     "KIND_LINK",
     "KIND_OBSTACLE",
     "MAX_OBSTACLE_RADIUS",
+    "EdgeKind",
     "Obstacle",
     "ObstacleSet",
     "RelativeDistanceSpace",
