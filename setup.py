@@ -30,6 +30,7 @@ EXECUTABLES = {
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",
     "loop_bench": "reldist_ros.tools.loop_bench:main",
+    "params_doc": "reldist_ros.tools.params_doc:main",
 }
 
 setup(
@@ -40,7 +41,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *tree("config"),  # ROS parameter files
-        *tree("robots"),  # robot descriptions (nothing while the folder does not exist)
+        *tree("robots"),  # robot descriptions
         *tree("launch"),
         *tree("urdf"),
         *tree("bags"),

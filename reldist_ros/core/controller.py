@@ -22,6 +22,16 @@ One :meth:`Controller.step` at the measured configuration q:
    one factor so that every |dq_i| <= v_max_i (the direction is kept, never clipped per
    joint). A non-finite result becomes a zero command.
 
+5. the law (``ControllerParams.avoidance``, named sets in :data:`LAWS`): ``"qp"`` leaves
+   the obstacle edges out of the quadratic above and hands the step to the safety layer
+   (reldist_ros/core/safety.py): near obstacle and robot-robot pairs become velocity-damper
+   constraints, and a small QP finds the dq nearest the task step (in the metric of the
+   quadratic's Hessian) that meets them inside the velocity and position limits. The trust
+   region acts on the task step only, so it never throttles avoidance. With no pair near,
+   no QP is solved: the step is the plain one. ``"cost"`` keeps the obstacle edges in the
+   quadratic (the paper's way); ``"stop"`` ignores them and scales the command to zero by
+   proximity; ``"off"`` ignores them.
+
 The command is ``q_cmd = q + dq * dt``, always inside [q_lower, q_upper].
 """
 
@@ -37,40 +47,107 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
+from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
+from reldist_ros.core.safety import (
+    DamperRows,
+    SafeStep,
+    SafetyParams,
+    empty_rows,
+    obstacle_rows,
+    self_rows,
+    solve_step,
+    stack_rows,
+)
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
 
 
+AVOIDANCE_MODES = ("qp", "cost", "stop", "off")
+OBSTACLE_DISTANCES = ("surface", "centre")
+
+
 @dataclass(frozen=True)
 class ControllerParams:
-    """Gains of the controller; see :meth:`validated` for the valid ranges."""
+    """Gains and the control law; see :meth:`validated` for the valid ranges.
+
+    The law (how obstacles enter the step):
+
+    * ``avoidance``: ``"qp"`` the safety layer (near pairs are velocity-damper constraints
+      of a small QP whose objective is the task step, see reldist_ros/core/safety.py);
+      ``"cost"`` obstacle edges in the cost only (the damped least-squares step of Eq. 1-3);
+      ``"stop"`` obstacles ignored by the step, then the whole command scaled to zero by
+      proximity (as MoveIt Servo's collision checking does):
+      ``clip((d_min - stop_distance) / (slow_distance - stop_distance), 0, 1)`` on the sphere
+      model's smallest surface distance; ``"off"`` obstacles ignored (the counterfactual of
+      every safety test).
+    * ``obstacle_distance``: ``"surface"`` psi on the surface distance of the two spheres;
+      ``"centre"`` psi on the centre distance (paper-literal).
+    * ``feedforward``: cancel the drift of Phi caused by moving targets and obstacles.
+    * ``trust_region``: scale the task correction so goal points move sideways little.
+    """
 
     gain: float = 20.0  # [1/s] on the relative-distance error
     damping: float = 0.02  # lambda of the damped pseudo-inverse
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
-    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin
+    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin (0 = off)
     limit_weight: float = 5.0  # weight of the joint-limit cost
     rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
     trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
     trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
+    avoidance: str = "qp"  # qp | cost | stop | off
+    obstacle_distance: str = "surface"  # surface | centre
+    feedforward: bool = True
+    trust_region: bool = True
+    stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
+    slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
+    # "qp" (reldist_ros/core/safety.py): d_dot >= -xi (d - d_s) for pairs closer than d_i,
+    # d_s and d_i grown by tau times the approach speed.
+    safety_distance: float = 0.02  # [m] d_s, the clearance kept (sphere model), >= 0
+    safety_influence: float = 0.12  # [m] d_i > d_s: closer pairs are constrained
+    safety_damper: float = 10.0  # [1/s] xi > 0: rate at which the excess clearance may shrink
+    safety_speed_time: float = 0.05  # [s] tau >= 0: margins grow by tau * approach speed
+    # "qp": keep the obstacle cost edges in the objective too. Off by default: they hold the
+    # arm ~180 mm from a hand pushed into the forearm (the constraints alone: ~25 mm).
+    obstacle_cost: bool = False
 
     def validated(self) -> ControllerParams:
         """Self if every value is in range, else InvalidParameter naming the bad one."""
+        if self.avoidance not in AVOIDANCE_MODES:
+            raise InvalidParameter(f"avoidance={self.avoidance!r} is not one of {list(AVOIDANCE_MODES)}")
+        if self.obstacle_distance not in OBSTACLE_DISTANCES:
+            raise InvalidParameter(
+                f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
+            )
+        for name in ("feedforward", "trust_region", "obstacle_cost"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
         checks = {
             "gain": self.gain > 0,
-            "damping": self.damping >= 0,
+            "damping": self.damping >= 1e-3,  # J^T J of a redundant arm is singular
             "velocity_scale": 0 < self.velocity_scale <= 1,
             "limit_margin": self.limit_margin >= 0,
             "limit_weight": self.limit_weight >= 0,
             "rest_gain": self.rest_gain >= 0,
             "trust_ratio": self.trust_ratio > 0,
             "trust_floor": self.trust_floor > 0,
+            "stop_distance": True,
+            "slow_distance": self.slow_distance > self.stop_distance,
+            "safety_distance": self.safety_distance >= 0,
+            "safety_influence": self.safety_influence > self.safety_distance,
+            "safety_damper": self.safety_damper > 0,
+            "safety_speed_time": self.safety_speed_time >= 0,
         }
+        above = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
         for name, ok in checks.items():
             value = getattr(self, name)
-            if not (ok and math.isfinite(value)):
+            if not (ok and isinstance(value, int | float) and math.isfinite(value)):
+                if name in above:
+                    other = above[name]
+                    raise InvalidParameter(
+                        f"controller parameter {name}={value!r} must exceed {other}={getattr(self, other)!r}"
+                    )
                 raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
         return self
 
@@ -88,6 +165,8 @@ class StepResult:
     clamped_joints: int  # joints held at a position limit this step
     fault: str | None  # why the command was zeroed, if it was
     compute_time: float  # [s] wall time of the step
+    safety: SafeStep | None = None  # avoidance "qp" with near pairs: what the safety layer did
+    damper_rows: DamperRows | None = None  # ... and its constraints
 
     @property
     def cost(self) -> float:
@@ -96,27 +175,62 @@ class StepResult:
 
 
 # Controller and space parameters under the names the controller node declares (config/*.yaml).
-CORE_DEFAULTS: dict[str, float] = {
-    "gain": 20.0,  # [1/s]
-    "damping": 0.02,
-    "velocity_scale": 1.0,
-    "limit_margin": 0.15,  # [rad]
-    "limit_weight": 5.0,
-    "rest_gain": 0.0,  # [1/s]
-    "trust_ratio": 0.05,
-    "trust_floor": 1e-3,  # [m]
-    "w_safe": 0.5,  # phi*_obs and weight of new obstacle edges (Eq. 18); < w_tip as in Sec. IV-A
-    "obstacle_k": 20.0,  # [1/m]
-    "obstacle_influence": 0.3,  # [m]
-    "obstacle_lookahead": 0.1,  # [s]
+# Controller and space parameters under the names the controller node declares: the
+# defaults of the parameter table (reldist_ros/core/params.py), the one place they live.
+CORE_DEFAULTS: dict[str, float | str | bool] = {
+    k: v for k, v in CORE.defaults().items() if not isinstance(v, list)
 }
+
+# The control laws compared by the benchmarks and tests: overrides of CORE_DEFAULTS.
+LAWS: dict[str, dict[str, float | str | bool]] = {
+    # The paper as written: psi on the centre distance, phi* = w_safe, plain DLS (Eq. 1-3, 18).
+    "paper": {
+        "avoidance": "cost",
+        "obstacle_distance": "centre",
+        "feedforward": False,
+        "trust_region": False,
+        "obstacle_lookahead": 0.0,
+    },
+    # The controller before the safety layer: obstacle cost edges on the surface distance,
+    # velocity feedforward, lookahead and the trust region.
+    "cost": {"avoidance": "cost", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    # Obstacles ignored by the step; the command scaled to zero by proximity (MoveIt Servo).
+    "stop": {"avoidance": "stop", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    # The safety layer: velocity-damper constraints in a QP with the task as objective.
+    "qp": {
+        "avoidance": "qp",
+        "obstacle_distance": "surface",
+        "feedforward": True,
+        "trust_region": True,
+        "obstacle_cost": False,
+    },
+    # Obstacles ignored: the arm tracks its targets (the counterfactual of safety tests).
+    "off": {"avoidance": "off", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+}
+
+
+def _typed(name: str, value: Any, default: Any) -> Any:
+    """``value`` as the type of ``default`` (bool, str or float), or InvalidParameter."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "false"):
+            return value.lower() == "true"
+        raise InvalidParameter(f"controller parameter {name}={value!r} must be true or false")
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise InvalidParameter(f"controller parameter {name}={value!r} must be a string")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise InvalidParameter(f"controller parameter {name}={value!r} must be a number")
+    return float(value)
 
 
 def controller_params(values: Mapping[str, Any]) -> ControllerParams:
     """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default)."""
     v = {**CORE_DEFAULTS, **values}
     names = [f.name for f in fields(ControllerParams)]
-    return ControllerParams(**{n: float(v[n]) for n in names}).validated()
+    return ControllerParams(**{n: _typed(n, v[n], CORE_DEFAULTS[n]) for n in names}).validated()
 
 
 def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) -> Controller:
@@ -132,6 +246,7 @@ def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) 
         obstacle_k=float(v["obstacle_k"]),
         obstacle_influence=float(v["obstacle_influence"]),
         obstacle_lookahead=float(v["obstacle_lookahead"]),
+        obstacle_distance=str(v["obstacle_distance"]),
     )
     return Controller(model, space, controller_params(v))
 
@@ -157,12 +272,22 @@ class Controller:
 
     def _set_margins(self) -> None:
         p = self.params
-        margin = p.limit_margin if p.limit_weight > 0 else 0.0
+        self.space.set_obstacle_distance(p.obstacle_distance)
+        # The joint-limit cost needs a margin to act in; with none, the hard limits remain.
+        self._limit_on = p.limit_margin > 0 and p.limit_weight > 0
+        margin = p.limit_margin if self._limit_on else 0.0
         self._margin_lo = self.model.q_lower + margin
         self._margin_hi = self.model.q_upper - margin
         self._damping2 = p.damping**2
         self._inv_v_max = 1.0 / (self.model.v_max * p.velocity_scale)
         self._trust_ratio = p.trust_ratio
+        self._safety = SafetyParams(
+            distance=p.safety_distance,
+            influence=p.safety_influence,
+            damper=p.safety_damper,
+            speed_time=p.safety_speed_time,
+            self_distance=p.safety_distance,
+        )
 
     def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
         """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
@@ -175,36 +300,85 @@ class Controller:
             raise InvalidInput(f"period dt must be > 0, got {dt}")
         state = model.compute(q)
         ev = self.space.evaluate(state)
-        dq, clamped, scaling = self._solve(q, ev, dt)
+        dq, clamped, scaling, hess = self._solve(q, ev, dt)
+        safe = rows = None
+        if self.params.avoidance == "qp":
+            rows = self.damper_rows(state)
+            if rows.size:  # the QP only where a pair is near: else the plain step
+                lo, hi = self.velocity_box(q, dt)
+                safe = solve_step(hess, np.minimum(np.maximum(dq, lo), hi), rows, lo, hi)
+                dq = safe.dq
+            else:
+                rows = None
         fault = None
         if not math.isfinite(dq @ dq):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
         q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)
-        return StepResult(q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0)
+        return StepResult(
+            q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
+        )
 
-    def _solve(self, q: FloatArray, ev: SpaceEvaluation, dt: float) -> tuple[FloatArray, int, float]:
+    def damper_rows(self, state: PointState) -> DamperRows:
+        """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
+        edges = self.space.obstacle_edges
+        centres, radii, velocities, _ = self.space.obstacles.arrays()
+        rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        first, second = self.space.self_pairs
+        if first.shape[0]:
+            rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
+        return rows if rows.size else empty_rows(self.model.nv)
+
+    def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
+        """(lo, hi) (nv,) [rad/s]: the velocity limits and the position limits within ``dt``.
+
+        A joint already beyond a position limit gets lo = hi: back inside at its velocity limit.
+        """
+        model = self.model
+        v_max = model.v_max * self.params.velocity_scale
+        lo = np.maximum(-v_max, (model.q_lower - q) / dt)
+        hi = np.minimum(v_max, (model.q_upper - q) / dt)
+        outside = lo > hi
+        if outside.any():
+            back = np.where(np.abs(lo) < np.abs(hi), lo, hi)
+            lo[outside] = hi[outside] = back[outside]
+        return lo, hi
+
+    def _solve(
+        self, q: FloatArray, ev: SpaceEvaluation, dt: float
+    ) -> tuple[FloatArray, int, float, FloatArray]:
+        """(dq, clamped joints, velocity scaling, the Hessian of the step's quadratic)."""
         p = self.params
         model = self.model
         jac = ev.jacobian  # (X, nv)
+        error = ev.phi_star - ev.phi  # (X,)
+        phi_dot = ev.phi_dot if p.feedforward else None
+        n_obs = ev.obstacle.size
+        if n_obs and (p.avoidance in ("off", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
+            # The step ignores the obstacle edges.
+            n_task = jac.shape[0] - n_obs
+            jac, error = jac[:n_task], error[:n_task]
+            if phi_dot is not None:
+                phi_dot = phi_dot[:n_task]
         hess = jac.T @ jac  # (nv, nv)
         hess[self._diag] += self._damping2
-        grad = jac.T @ (ev.phi_star - ev.phi)  # (nv,) feedback
-        if ((q < self._margin_lo) | (q > self._margin_hi)).any():
+        grad = jac.T @ error  # (nv,) feedback
+        if self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any():
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
         feedforward = None
-        if ev.phi_dot is None:
+        if phi_dot is None:
             dq = cast(FloatArray, np.linalg.solve(hess, grad))
         else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ ev.phi_dot))))
+            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ phi_dot))))
             dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
-        trust = self._trust_scale(ev, dq, dt)  # on the correction; the feedforward moves with the goals
-        if trust < 1.0:
-            dq *= trust
+        if p.trust_region:  # on the correction; the feedforward moves with the goals
+            trust = self._trust_scale(ev, dq, dt)
+            if trust < 1.0:
+                dq *= trust
         if feedforward is not None:
             dq += feedforward
         ratio = (np.abs(dq) * self._inv_v_max).max()
@@ -214,10 +388,23 @@ class Controller:
             dq *= scaling
         q_next = q + dq * dt
         if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
-            return dq, 0, scaling  # the common case: no position limit in reach this step
-        if ev.phi_dot is not None:
-            grad = grad - (jac.T @ ev.phi_dot) / p.gain
-        return self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
+            clamped = 0  # the common case: no position limit in reach this step
+        else:
+            if phi_dot is not None:
+                grad = grad - (jac.T @ phi_dot) / p.gain
+            dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
+        if p.avoidance == "stop" and n_obs:
+            stop = self._stop_scale(ev)
+            if stop < 1.0:  # inside [q, q + dq dt]: still within the position limits
+                dq *= stop
+                scaling *= stop
+        return dq, clamped, scaling, hess
+
+    def _stop_scale(self, ev: SpaceEvaluation) -> float:
+        """MoveIt Servo's proximity scaling: 0 at stop_distance, 1 from slow_distance on."""
+        p = self.params
+        d_min = ev.min_obstacle_distance
+        return min(1.0, max(0.0, (d_min - p.stop_distance) / (p.slow_distance - p.stop_distance)))
 
     def _solve_clamped(
         self, q: FloatArray, hess: FloatArray, grad: FloatArray, jac: FloatArray, v_max: FloatArray, dt: float
@@ -257,7 +444,7 @@ class Controller:
 
     def _trust_scale(self, ev: SpaceEvaluation, dq: FloatArray, dt: float) -> float:
         """Largest factor <= 1 that keeps every goal point inside its trust region."""
-        goal = ev.blocks[1]
+        goal = ev.goal
         if goal.size == 0:
             return 1.0
         assert goal.direction is not None and goal.point_jacobian is not None
