@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable, Hashable, Mapping
 from typing import Any, TypeVar
@@ -144,6 +145,10 @@ def run_node(
     try:
         if not stop.requested:
             node = factory()
+            # Everything built so far (models, PyBullet, messages) lives as long as the node:
+            # out of the collector's sight, a full collection costs ~0 instead of ~30 ms (one
+            # measured on the controller at start-up: 15 periods of a 500 Hz loop lost).
+            gc.freeze()
             executor.add_node(node)
             spin_until_stopped(executor, node.context, stop, _bind(done, node))
     except (KeyboardInterrupt, ExternalShutdownException):
