@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import subprocess
 import tempfile
@@ -67,6 +68,17 @@ def strip_ros_args(args: Sequence[str]) -> list[str]:
     return args[: args.index("--ros-args")] if "--ros-args" in args else args
 
 
+# Plain scalars that YAML (as rcl reads -p values) takes for a bool, a null or a number.
+_YAML_NOT_STRING = re.compile(r"(?i:y|yes|n|no|true|false|on|off|null|~)$|[-+]?(\.?[0-9].*|\.inf|\.nan)$")
+
+
+def _yaml_string(value: str) -> str:
+    """``value`` as a YAML scalar that reads back as that string (quoted when it must be)."""
+    if value and not _YAML_NOT_STRING.match(value) and not any(c in value for c in "'\"[]{},:#&*!|>%@`"):
+        return value
+    return "'" + value.replace("'", "''") + "'"
+
+
 def param_value(value: Any) -> str:
     """Format a Python value for ``-p name:=value`` (rcl parses it as YAML)."""
     if isinstance(value, bool):
@@ -74,7 +86,7 @@ def param_value(value: Any) -> str:
     if isinstance(value, (list, tuple)):
         return "[" + ",".join(param_value(v) for v in value) + "]"
     if isinstance(value, str):
-        return value if value else "''"
+        return _yaml_string(value)
     return repr(value) if isinstance(value, float) else str(value)
 
 
