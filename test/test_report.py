@@ -27,7 +27,17 @@ from reldist_ros.tools import report
 from reldist_ros.tools.report import KEYS, analyse, main, read_run
 
 REQUIRED = set(KEYS)
-OPTIONAL = {"bag", "robot", "samples", "settle_s", "input_end_s"}
+OPTIONAL = {"bag", "robot", "samples", "settle_s", "input_end_s", "refused_markers", "phases"}
+PHASE_KEYS = {
+    "samples",
+    "tip_error_mm_mean",
+    "tip_error_mm_sd",
+    "tip_error_mm_max",
+    "orientation_deg_mean",
+    "orientation_deg_max",
+    "min_clearance_mm",
+    "collision_samples",
+}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 T0_NS = 3_000_000_000  # [ns] sim time of the first joint state
 JS_PERIOD_NS = 10_000_000  # 100 Hz joint states
@@ -66,13 +76,21 @@ def pose_stamped(ns: int, p: np.ndarray, rot: np.ndarray) -> Any:
     return message_class(geo + "PoseStamped")(header=_header(ns, "world"), pose=pose)
 
 
-def sphere_marker(ns: int, key: tuple[str, int], centre: np.ndarray, diameter: float, action: int = 0) -> Any:
+def sphere_marker(
+    ns: int,
+    key: tuple[str, int],
+    centre: np.ndarray,
+    diameter: float,
+    action: int = 0,
+    frame: str = "world",
+    kind: int = 2,
+) -> Any:
     geo = "geometry_msgs/msg/"
     return message_class("visualization_msgs/msg/Marker")(
-        header=_header(ns, "world"),
+        header=_header(ns, frame),
         ns=key[0],
         id=key[1],
-        type=2,
+        type=kind,
         action=action,
         pose=message_class(geo + "Pose")(
             position=message_class(geo + "Point")(x=centre[0], y=centre[1], z=centre[2]),
@@ -466,3 +484,169 @@ def test_a_state_published_again_is_one_sample(tmp_path: Path) -> None:
     run = read_run(bag)
     assert len(run.series.t) == 201 and np.all(np.diff(run.series.t) > 0)
     assert analyse(bag)["samples"] == 101
+
+
+def markers(*items: Any) -> Any:
+    return message_class("visualization_msgs/msg/MarkerArray")(markers=list(items))
+
+
+def test_phases_before_during_and_after_the_obstacle(tmp_path: Path) -> None:
+    """A static arm; the target is 3 mm off while a sphere is present (0.8-1.4 s), 2 mm off
+    until 1.7 s after it left, then exact; clearance 200 mm, -2 mm during, 300 mm after."""
+    q = trajectory(0)
+    p, rot = tip_pose(q)
+    msgs: list[tuple[str, Any, int]] = []
+    centre = np.array([0.45, 0.2, 0.45])
+    for i in range(201):  # 0 ... 2 s
+        ns = T0_NS + i * JS_PERIOD_NS
+        t = i * 0.01
+        msgs.append(("/joint_states", joint_state(ns, q), ns))
+        during = 80 <= i <= 140
+        shift = 0.003 if during else (0.002 if 140 < i < 170 else 0.0)
+        msgs.append(("/target", pose_stamped(ns, p + [shift, 0.0, 0.0], rot), ns))
+        value = -0.002 if 100 <= i <= 110 else (0.2 if t < 0.8 else (0.1 if during else 0.3))
+        msgs.append(("/sim/clearance", message_class("std_msgs/msg/Float64")(data=value), ns))
+        if 80 <= i <= 140 and i % 2 == 0:  # at 50 Hz
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1)), ns))
+        if i == 141:
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action=2)), ns))
+    bag = tmp_path / "phases"
+    write_bag(bag, msgs)
+    m = analyse(bag, settle=0.5)
+    ph = m["phases"]
+    assert ph["obstacle_from_s"] == pytest.approx(0.8) and ph["obstacle_to_s"] == pytest.approx(1.4)
+    before, during, after = ph["before"], ph["during"], ph["after"]
+    for row in (before, during, after):
+        assert set(row) >= PHASE_KEYS
+    assert before["samples"] == 30  # 0.50 ... 0.79 s (settle 0.5)
+    assert during["samples"] == 61  # 0.80 ... 1.40 s
+    assert after["samples"] == 60  # 1.41 ... 2.00 s
+    assert before["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert during["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-6)
+    assert during["tip_error_mm_max"] == pytest.approx(3.0, abs=1e-6)
+    assert after["tip_error_mm_max"] == pytest.approx(2.0, abs=1e-6)
+    assert after["tip_error_mm_mean"] == pytest.approx(2.0 * 29 / 60, abs=1e-6)  # 1.41 ... 1.69 s
+    assert after["recovered_s"] == pytest.approx(1.70 - 1.40)
+    # Clearance from the start of the run (before settle too), as the whole-run figure.
+    assert before["min_clearance_mm"] == pytest.approx(200.0)
+    assert during["min_clearance_mm"] == pytest.approx(-2.0)
+    assert during["collision_samples"] == 11
+    assert after["min_clearance_mm"] == pytest.approx(300.0) and after["collision_samples"] == 0
+    assert m["collision_samples"] == 11  # the whole run agrees
+    assert m["tip_error_mm_mean"] == pytest.approx((61 * 3.0 + 29 * 2.0) / 151, abs=1e-6)
+
+
+def test_phases_text_block(tmp_path: Path, capsys: pytest.CaptureFixture[str], bags: dict[str, Path]) -> None:
+    assert main([str(bags["collide"]), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    # make_bag's sphere is refreshed every 0.1 s, within the LWR's 1 s obstacle timeout: always present.
+    assert "by phase (obstacles present 0.00-2.00 s)" in out
+    assert "before  no samples" in out
+    assert "during  tip" in out and "collision samples 2" in out
+    m = analyse(bags["collide"])
+    assert m["phases"]["during"]["collision_samples"] == 2
+    assert m["phases"]["after"]["samples"] == 0
+
+
+def test_no_obstacle_no_phases(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "free", obstacle=False, clearance=[1.0])
+    m = analyse(bag)
+    assert m["phases"] is None
+    assert m["refused_markers"] == 0
+
+
+def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
+    # One marker at 0.3 s, never refreshed: the LWR's obstacle_timeout (1 s) removes it at 1.3 s.
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+    ns = T0_NS + 300_000_000
+    msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), np.array([0.4, 0.3, 0.5]), 0.1)), ns))
+    write_bag(tmp_path / "timeout", msgs)
+    run = read_run(tmp_path / "timeout")
+    assert SPEC.sim["obstacle_timeout"] == 1.0
+    run = replace(run, input_end=2.0)
+    ph = report.phases(run)
+    assert ph is not None
+    assert ph["obstacle_from_s"] == pytest.approx(0.3) and ph["obstacle_to_s"] == pytest.approx(1.3)
+    live = run.obstacles.present(run.series.t)
+    expected = [bool(run.obstacles.at(float(t))) for t in run.series.t]
+    assert live.tolist() == expected
+
+
+@pytest.mark.parametrize(
+    ("case", "refused"),
+    [
+        ("other_frame", 1),  # frame "map", not the world frame
+        ("cube", 1),  # type CUBE (1): only spheres are obstacles
+        ("zero_radius", 1),
+        ("huge_radius", 1),  # beyond MAX_OBSTACLE_RADIUS
+        ("nan_centre", 1),
+        ("duplicate_key", 2),  # the same key twice in one message: both refused
+    ],
+)
+def test_markers_the_controller_refuses_are_no_obstacles(tmp_path: Path, case: str, refused: int) -> None:
+    """The report validates markers as the controller does (inputs.markers_to_updates)."""
+    from reldist_ros.core.space import MAX_OBSTACLE_RADIUS
+    from reldist_ros.nodes.inputs import markers_to_updates
+
+    good = np.array([0.4, 0.3, 0.5])
+    bad = {
+        "other_frame": [sphere_marker(T0_NS, ("hand", 0), good, 0.1, frame="map")],
+        "cube": [sphere_marker(T0_NS, ("hand", 0), good, 0.1, kind=1)],
+        "zero_radius": [sphere_marker(T0_NS, ("hand", 0), good, 0.0)],
+        "huge_radius": [sphere_marker(T0_NS, ("hand", 0), good, 2.0 * MAX_OBSTACLE_RADIUS + 0.01)],
+        "nan_centre": [sphere_marker(T0_NS, ("hand", 0), np.array([0.4, math.nan, 0.5]), 0.1)],
+        "duplicate_key": [
+            sphere_marker(T0_NS, ("hand", 0), good, 0.1),
+            sphere_marker(T0_NS, ("hand", 0), good + 0.1, 0.1),
+        ],
+    }[case]
+    # The controller's own check refuses them (the same function, so the same answer).
+    updates, errors = markers_to_updates(markers(*bad), "world")
+    assert updates == [] and errors
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+        msgs.append(("/sim/clearance", message_class("std_msgs/msg/Float64")(data=1.0), ns))
+        if i % 10 == 0:
+            # A good sphere in the same message is kept: it is judged on its own.
+            extra = [sphere_marker(ns, ("other", 1), np.array([0.3, -0.4, 0.6]), 0.1)] if i >= 150 else []
+            msgs.append(("/obstacles", markers(*bad, *extra), ns))
+    bag = tmp_path / case
+    write_bag(bag, msgs)
+    run = read_run(bag)
+    m = report.summarise(run)
+    assert m["refused_markers"] == refused * 21
+    assert m["phases"]["obstacle_from_s"] == pytest.approx(1.5)  # only the good sphere counts
+    assert set(run.obstacles.at(1.0)) == set()
+    assert set(run.obstacles.at(1.6)) == {("other", 1)}
+    if case == "other_frame":  # in the controller's frame, it is an obstacle
+        accepted = read_run(bag, world_frame="map")
+        assert set(accepted.obstacles.at(1.0)) == {("hand", 0)}
+
+
+def test_targets_the_controller_refuses_are_not_goals(tmp_path: Path) -> None:
+    """A target in another frame or with a non-unit quaternion is dropped, as the controller does."""
+    q = trajectory(0)
+    p, rot = tip_pose(q)
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, q), ns))
+    msgs.append(("/target", pose_stamped(T0_NS, p, rot), T0_NS))  # exact
+    bad_frame = pose_stamped(T0_NS + 500_000_000, p + [0.003, 0.0, 0.0], rot)
+    bad_frame.header.frame_id = "map"
+    msgs.append(("/target", bad_frame, T0_NS + 500_000_000))
+    scaled = pose_stamped(T0_NS + 1_000_000_000, p + [0.003, 0.0, 0.0], rot)
+    o = scaled.pose.orientation
+    o.x, o.y, o.z, o.w = 0.9 * o.x, 0.9 * o.y, 0.9 * o.z, 0.9 * o.w  # |q| = 0.9: refused
+    msgs.append(("/target", scaled, T0_NS + 1_000_000_000))
+    write_bag(tmp_path / "bad_targets", msgs)
+    m = analyse(tmp_path / "bad_targets", settle=0.0)
+    assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # neither bad pose was taken
+    # With "map" as the world frame only the second is taken (from 0.5 s on: 3 mm off).
+    shifted = analyse(tmp_path / "bad_targets", settle=0.5, world_frame="map")
+    assert shifted["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-6)

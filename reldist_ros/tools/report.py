@@ -20,7 +20,17 @@ and over the whole run up to the end of the input:
 * **min clearance** [mm] of ``sim/clearance`` (PyBullet's robot-obstacle distance) and the
   number of its samples below zero (collision samples);
 * **control rate** [Hz]: ``(n - 1) / (t_last - t_first)`` of the ``joint_commands`` stamps
-  (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp.
+  (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp;
+
+and the same **by phase** (``phases``): before, during and after the obstacles (from the
+first to the last sample at which one is present), with the largest tip error and orientation
+offset of each phase, and how long after the obstacles left the tip took to come back below
+1 mm for good.
+
+Inputs count as the controller takes them: targets and markers go through the controller's
+own validation (:mod:`reldist_ros.nodes.inputs`: the world frame ``--world-frame``, unit
+quaternions, SPHERE markers with 0 < radius <= the obstacle limit, a key once per message);
+what it refuses is not a target or an obstacle here (``refused_markers`` counts the markers).
 
 Means and standard deviations are over samples, one per joint-state stamp (a state published
 again is the same sample; population sd, ddof = 0). Times are header
@@ -33,6 +43,7 @@ bag), clearance over time, and a snapshot of the scene at the closest approach r
 PyBullet with the current edges drawn on top (goal edges green, obstacle edges red, Fig. 5).
 
     report BAG [BAG ...] [--json] [--settle S] [--no-plots] [--out DIR] [--robot NAME]
+           [--world-frame FRAME]
 """
 
 from __future__ import annotations
@@ -58,6 +69,7 @@ from reldist_ros.tools.launch import strip_ros_args
 FloatArray = npt.NDArray[np.float64]
 
 DEFAULT_SETTLE = 1.0  # [s] samples before this (since the first joint state) are not measured
+DEFAULT_WORLD_FRAME = "world"  # the controller's default world_frame
 KEYS = (
     "tip_error_mm_mean",
     "tip_error_mm_sd",
@@ -75,8 +87,6 @@ CLEARANCE = "sim/clearance"
 CLOCK = "/clock"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
-_MARKER_SPHERE = 2
-_ACTION_ADD, _ACTION_DELETE, _ACTION_DELETEALL = 0, 2, 3
 _GOAL_RGB = (0.0, 0.75, 0.0)  # goal edges (Fig. 5)
 _OBSTACLE_RGB = (0.9, 0.0, 0.0)  # obstacle edges (Fig. 5)
 
@@ -172,6 +182,33 @@ class ObstacleTrack:
         """Whether any obstacle was added during the run."""
         return any(e.action == "upsert" for e in self.events)
 
+    def present(self, t: FloatArray) -> npt.NDArray[np.bool_]:
+        """Whether any obstacle is live at each time of ``t`` (N,) [s], as :meth:`at` would say.
+
+        One pass over the events for sorted ``t`` (any order is accepted).
+        """
+        order = np.argsort(t, kind="stable")
+        out = np.zeros(len(t), dtype=bool)
+        live: dict[Hashable, tuple[float, float]] = {}  # key -> (last seen, lifetime)
+        k, events = 0, self.events
+        for i in order.tolist():
+            ti = float(t[i])
+            while k < len(events) and events[k].t <= ti:
+                e = events[k]
+                if e.action == "clear":
+                    live.clear()
+                elif e.action == "delete":
+                    live.pop(e.key, None)
+                else:
+                    live[e.key] = (e.t, e.lifetime)
+                k += 1
+            for seen, lifetime in live.values():
+                age = ti - seen
+                if not ((lifetime > 0 and age > lifetime) or (self.timeout > 0 and age > self.timeout)):
+                    out[i] = True
+                    break
+        return out
+
 
 @dataclass(frozen=True)
 class RunSeries:
@@ -197,6 +234,7 @@ class Run:
     targets: dict[str, PoseTrack] = field(default_factory=dict)
     obstacles: ObstacleTrack = field(default_factory=lambda: ObstacleTrack(()))
     input_end: float = math.inf  # [s] the last target or obstacle message (inf: none)
+    refused_markers: int = 0  # obstacle markers the controller's validation refuses (not obstacles)
 
     @property
     def name(self) -> str:
@@ -280,12 +318,16 @@ def identify_robot(joint_names: Iterable[str], robot: str | RobotSpec | None = N
     return best[0]
 
 
-def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
+def read_run(
+    bag: str | Path, robot: str | RobotSpec | None = None, world_frame: str = DEFAULT_WORLD_FRAME
+) -> Run:
     """Read one bag and compute its time series.
 
     Args:
         bag: The bag folder.
         robot: Robot name (or spec); default: identified from the joint names.
+        world_frame: The controller's ``world_frame``: targets and markers in another frame
+            are refused, as the controller refuses them.
 
     Raises:
         ReportError: No bag, no joint_states in it, or the robot cannot be identified.
@@ -334,7 +376,7 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     # Targets of every goal, by target name.
     targets: dict[str, PoseTrack] = {}
     for name in sorted({g.target for g in spec.goals if g.target is not None}):
-        targets[name] = _pose_track(spec, name, topics, prefix, path, rel, sim_time)
+        targets[name] = _pose_track(spec, name, topics, prefix, path, rel, sim_time, world_frame)
 
     clearance_t, clearance_mm = np.zeros(0), np.zeros(0)
     clearance_topic = _relative(topics, prefix, CLEARANCE)
@@ -351,14 +393,15 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
         command_t = np.sort(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
 
     obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", 0.0) or 0.0))
+    refused_markers = 0
     obstacle_topic = _relative(topics, prefix, OBSTACLES)
     if obstacle_topic is not None:
         # At the markers' stamp (a replay with a lead sends them early), else the log time.
-        events = [
-            e
-            for _, _, t, m in read_messages(path, [obstacle_topic])
-            for e in _marker_events(m, float(rel(markers_stamp_ns(m) or t)))
-        ]
+        events: list[ObstacleEvent] = []
+        for _, _, t, m in read_messages(path, [obstacle_topic]):
+            found, refused = _marker_events(m, float(rel(markers_stamp_ns(m) or t)), world_frame)
+            events += found
+            refused_markers += refused
         events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
         obstacles = ObstacleTrack(tuple(events), obstacles.timeout)
     input_times = [track.t[-1] for track in targets.values() if track.t.size]
@@ -368,7 +411,7 @@ def read_run(bag: str | Path, robot: str | RobotSpec | None = None) -> Run:
     tip_error_mm, orientation_deg = _errors(spec, q, t, targets)
     series = RunSeries(t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
     input_end = float(max(input_times)) if input_times else math.inf
-    return Run(path, spec, t0, q, series, targets, obstacles, input_end)
+    return Run(path, spec, t0, q, series, targets, obstacles, input_end, refused_markers)
 
 
 def _pose_track(
@@ -379,9 +422,12 @@ def _pose_track(
     path: Path,
     rel: Any,
     sim_time: bool = False,
+    world_frame: str = DEFAULT_WORLD_FRAME,
 ) -> PoseTrack:
+    """The poses of target ``name`` the controller would take (its own validation)."""
     from reldist_ros.bag.reader import read_messages
-    from reldist_ros.nodes.inputs import quaternion_to_matrix
+    from reldist_ros.core.exceptions import InvalidInput
+    from reldist_ros.nodes.inputs import pose_to_arrays, quaternion_to_matrix
 
     target = spec.target(name)
     init_p = np.array(target.position, dtype=float)
@@ -390,14 +436,11 @@ def _pose_track(
     poses = [(t, m) for _, _, t, m in read_messages(path, [topic])] if topic is not None else []
     keep = []
     for t_ns, m in zip(_times_ns(poses, sim_time), [m for _, m in poses], strict=True):
-        o = m.pose.orientation
-        quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
-        p = m.pose.position
-        pos = np.array([p.x, p.y, p.z], dtype=float)
-        norm = float(np.linalg.norm(quat))
-        if not (np.all(np.isfinite(pos)) and math.isfinite(norm) and norm > 0.5):
+        try:
+            pos, rot = pose_to_arrays(m, world_frame, f"target {name}")
+        except InvalidInput:
             continue  # the controller drops such a pose too
-        keep.append((int(t_ns), pos, quaternion_to_matrix(*(quat / norm))))
+        keep.append((int(t_ns), pos, rot))
     keep.sort(key=lambda x: x[0])
     if not keep:
         return PoseTrack(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), init_p, init_r)
@@ -410,24 +453,18 @@ def _pose_track(
     )
 
 
-def _marker_events(msg: Any, t: float) -> list[ObstacleEvent]:
-    events = []
-    for m in msg.markers:
-        if m.action == _ACTION_DELETEALL:
-            events.append(ObstacleEvent(float(t), "clear"))
-            continue
-        key = (str(m.ns), int(m.id))
-        if m.action == _ACTION_DELETE:
-            events.append(ObstacleEvent(float(t), "delete", key))
-        elif m.action == _ACTION_ADD and m.type == _MARKER_SPHERE and float(m.scale.x) > 0:
-            p = m.pose.position
-            lifetime = float(m.lifetime.sec) + 1e-9 * float(m.lifetime.nanosec)
-            centre = (float(p.x), float(p.y), float(p.z))
-            if all(math.isfinite(c) for c in centre):
-                events.append(
-                    ObstacleEvent(float(t), "upsert", key, centre, 0.5 * float(m.scale.x), lifetime)
-                )
-    return events
+def _marker_events(msg: Any, t: float, world_frame: str) -> tuple[list[ObstacleEvent], int]:
+    """The operations of one MarkerArray the controller would apply, and how many it refuses.
+
+    The controller's own validation (:func:`reldist_ros.nodes.inputs.markers_to_updates`):
+    the world frame, SPHERE type, finite centre, 0 < radius <= MAX_OBSTACLE_RADIUS, a key given
+    once per message, at most MAX_MARKERS markers; a refused marker is not an obstacle here.
+    """
+    from reldist_ros.nodes.inputs import markers_to_updates
+
+    updates, _ = markers_to_updates(msg, world_frame)
+    events = [ObstacleEvent(float(t), u.action, u.key, u.centre, u.radius, u.lifetime) for u in updates]
+    return events, len(msg.markers) - len(updates)  # each marker taken gives one operation
 
 
 def _goal(spec: RobotSpec, name: str) -> GoalSpec:
@@ -508,15 +545,82 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "control_rate_hz": rate,
         "duration_s": float(s.t[-1] - s.t[0]),
         "input_end_s": _finite_or_none(end),
+        "refused_markers": run.refused_markers,
+        "phases": phases(run, settle),
     }
     return out
 
 
+PHASES = ("before", "during", "after")
+RECOVERED_MM = 1.0  # [mm] "after": the tip is back once its error stays below this
+
+
+def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
+    """Metrics before, during and after the obstacles; None when no obstacle was ever present.
+
+    "during" runs from the first to the last joint-state sample at which an obstacle is live
+    (as the controller keeps it: until deleted, cleared, or older than its lifetime or the
+    robot file's obstacle_timeout), "before" and "after" are the rest up to the end of the
+    input. Tip and orientation are measured from ``settle`` as for the whole run; clearance
+    from the start, as for the whole run. "after" also gives ``recovered_s``: how long after
+    the obstacle left the tip error came below RECOVERED_MM for good (None if it did not).
+    """
+    s = run.series
+    end = run.input_end
+    upto = s.t <= end
+    live = run.obstacles.present(s.t) & upto
+    if not live.any():
+        return None
+    t_on, t_off = float(s.t[live][0]), float(s.t[live][-1])
+    windows = {
+        "before": (-math.inf, t_on, False),  # [lo, hi) or [lo, hi]
+        "during": (t_on, t_off, True),
+        "after": (t_off, end, True),
+    }
+    out: dict[str, Any] = {"obstacle_from_s": t_on, "obstacle_to_s": t_off}
+    for name, (lo, hi, closed) in windows.items():
+        if name == "after":
+            in_t, in_c = (s.t > lo) & (s.t <= hi), (s.clearance_t > lo) & (s.clearance_t <= hi)
+        elif closed:
+            in_t, in_c = (s.t >= lo) & (s.t <= hi), (s.clearance_t >= lo) & (s.clearance_t <= hi)
+        else:
+            in_t, in_c = (s.t >= lo) & (s.t < hi), (s.clearance_t >= lo) & (s.clearance_t < hi)
+        measured = in_t & (s.t >= settle)
+        tip = s.tip_error_mm[measured]
+        ori = s.orientation_deg[measured]
+        ori = ori[np.isfinite(ori)]
+        clearance = s.clearance_mm[in_c & ~np.isnan(s.clearance_mm)]
+        row: dict[str, Any] = {
+            "samples": int(np.count_nonzero(measured)),
+            "tip_error_mm_mean": _finite_or_none(float(np.mean(tip))) if tip.size else None,
+            "tip_error_mm_sd": _finite_or_none(float(np.std(tip))) if tip.size else None,
+            "tip_error_mm_max": _finite_or_none(float(np.max(tip))) if tip.size else None,
+            "orientation_deg_mean": _finite_or_none(float(np.mean(ori))) if ori.size else None,
+            "orientation_deg_max": _finite_or_none(float(np.max(ori))) if ori.size else None,
+            "min_clearance_mm": _finite_or_none(float(np.min(clearance))) if clearance.size else None,
+            "collision_samples": int(np.count_nonzero(clearance < 0)),
+        }
+        if name == "after":
+            row["recovered_s"] = None
+            if tip.size:
+                above = np.nonzero(tip >= RECOVERED_MM)[0]
+                times = s.t[measured]
+                if not above.size:
+                    row["recovered_s"] = max(0.0, float(times[0]) - t_off)
+                elif above[-1] + 1 < tip.size:
+                    row["recovered_s"] = float(times[above[-1] + 1]) - t_off
+        out[name] = row
+    return out
+
+
 def analyse(
-    bag: str | Path, robot: str | RobotSpec | None = None, settle: float = DEFAULT_SETTLE
+    bag: str | Path,
+    robot: str | RobotSpec | None = None,
+    settle: float = DEFAULT_SETTLE,
+    world_frame: str = DEFAULT_WORLD_FRAME,
 ) -> dict[str, Any]:
-    """Metrics of one bag: the keys of :data:`KEYS` plus bag, robot, samples, settle_s, input_end_s."""
-    return summarise(read_run(bag, robot), settle)
+    """Metrics of one bag (:func:`summarise`): :data:`KEYS` and the rest of its keys."""
+    return summarise(read_run(bag, robot, world_frame), settle)
 
 
 def closest_approach(run: Run) -> tuple[int, str]:
@@ -563,9 +667,38 @@ def format_block(m: dict[str, Any]) -> str:
         f"  control rate        {rate} (joint_commands per second of sim time)",
         f"  duration            {m['duration_s']:.3f} s (first to last joint_states stamp)",
     ]
+    if m.get("refused_markers"):
+        lines.append(
+            f"  refused markers     {m['refused_markers']} (the controller drops them: not obstacles)"
+        )
+    ph = m.get("phases")
+    if ph is not None:
+        lines.append(
+            f"  by phase (obstacles present {ph['obstacle_from_s']:.2f}-{ph['obstacle_to_s']:.2f} s):"
+        )
+        for name in PHASES:
+            lines.append(f"    {name:<7} {_phase_line(ph[name])}")
     if m["samples"] == 0:
         lines.insert(2, f"  warning: no joint_states sample after {m['settle_s']:g} s; lower --settle")
     return "\n".join(lines)
+
+
+def _phase_line(row: dict[str, Any]) -> str:
+    if row["samples"] == 0 and row["min_clearance_mm"] is None:
+        return "no samples"
+    tip = "tip n/a"
+    if row["tip_error_mm_mean"] is not None:
+        spread = _pm(row["tip_error_mm_mean"], row["tip_error_mm_sd"], "mm", 3)
+        tip = f"tip {spread} (max {row['tip_error_mm_max']:.3f})"
+    ori = (
+        "" if row["orientation_deg_mean"] is None else f", orientation {row['orientation_deg_mean']:.2f} deg"
+    )
+    clear = "n/a" if row["min_clearance_mm"] is None else f"{row['min_clearance_mm']:.1f} mm"
+    text = f"{tip}{ori}, min clearance {clear}, collision samples {row['collision_samples']}"
+    if "recovered_s" in row:
+        back = "not back" if row["recovered_s"] is None else f"back in {row['recovered_s']:.2f} s"
+        text += f", tip < {RECOVERED_MM:g} mm: {back}"
+    return text
 
 
 # --------------------------------------------------------------------------------------------
@@ -865,12 +998,18 @@ def main(argv: list[str] | None = None) -> int:
         "--out", type=Path, default=None, help="folder for the PNGs (default: beside the bag)"
     )
     parser.add_argument("--robot", default=None, help="robot name (default: from the joint names)")
+    parser.add_argument(
+        "--world-frame",
+        default=DEFAULT_WORLD_FRAME,
+        help="the controller's world_frame: targets and markers in another frame are refused "
+        f"as the controller refuses them (default {DEFAULT_WORLD_FRAME})",
+    )
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     if not (math.isfinite(args.settle) and args.settle >= 0):
         print(f"report: error: --settle must be a finite number >= 0, got {args.settle}", file=sys.stderr)
         return 2
     try:
-        runs = [read_run(bag, args.robot) for bag in args.bags]
+        runs = [read_run(bag, args.robot, args.world_frame) for bag in args.bags]
         metrics = [summarise(run, args.settle) for run in runs]
         plots = [] if args.no_plots else write_plots(runs, args.settle, args.out)
     except ReldistError as exc:
