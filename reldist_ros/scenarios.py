@@ -5,21 +5,34 @@ and the obstacle spheres present at t. Everything is a pure function of (robot f
 t), so a run is reproducible on sim time. Obstacles are placed relative to where the robot's
 virtual points are at its home configuration, so the scenarios follow the robot files.
 
+Every obstacle threatens: its path goes through where the arm's links are at home (or along
+the task), so an arm that only tracked its targets would be hit (test/test_scenarios.py shows
+it for each, in an ideal loop; test/test_system.py in the running system, avoidance off).
+
 LWR (mock-up welding, Sec. IV-A; the target's z axis is the desired pen axis, pointing down):
 
 * ``lwr_s1_static`` - a static weld target, no obstacles (8 s).
 * ``lwr_s2_moving`` - the target runs along a straight seam at 5 cm/s, then moves between
   seeded random points on the plane, one every second (about 8 cm/s, 20 cm/s at most; 12 s).
 * ``lwr_s3_obstacles`` - the target moves along the seam while two spheres, present from the
-  start, sway next to the elbow and the forearm (12 s).
+  start, sway in from the sides to 7 cm from the elbow's and the forearm's axes and out again
+  (the elbow at 3 s and 9 s, the forearm at 6 s; 12 s).
 * ``lwr_s4_unexpected`` - a static target; at 2 s a "human arm" of four spheres enters, comes
   at the forearm until it must give way, and leaves again; it is removed at 11 s (13 s).
+* ``lwr_s5_push`` - a static target; at 1.5 s a hand comes from the side into the forearm, to
+  4 cm from its axis at 3.5 s, stays there until 6.5 s and leaves by 9 s (12 s).
 
 Baxter (liquid pouring, Sec. IV-B; the target is the cup's desired pose):
 
-* ``baxter_s1_bottle_side`` - a person's arm perturbs the bottle (right) arm (10 s).
+* ``baxter_s1_bottle_side`` - a person's arm comes from the side at the bottle (right) arm's
+  wrist, to 7 cm from it, and leaves (10 s).
 * ``baxter_s2_cup_side`` - a person's arm pushes at the cup (left) arm (10 s).
 * ``baxter_s3_moving_cup`` - the cup target is moved between seeded random points, fast (10 s).
+* ``baxter_s4_between_arms`` - a person in front of the robot reaches between the arms down to
+  the cup in the left gripper, stays 2 s and leaves (11 s).
+
+:func:`random_obstacles` makes seeded LWR streams of spheres wandering through the arm (the
+random streams of test/test_system.py).
 """
 
 from __future__ import annotations
@@ -40,6 +53,13 @@ Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]  # p
 Sphere = tuple[tuple[float, float, float], float]  # centre [m], radius [m]
 
 HUMAN_NS = "human"  # marker namespace of the person's arm spheres
+# How close the obstacles come [m], from the centre of the sphere they come at to the link's
+# axis where it is at home (or along the task): each would hit the arm if it did not move.
+S3_NEAR = 0.07  # lwr_s3_obstacles: closest distance of each sphere's centre to its link
+S3_SWAY = 0.22  # lwr_s3_obstacles: how far the spheres sway out again
+S5_DEPTH = 0.04  # lwr_s5_push: the hand's centre stops this far from the forearm's axis
+B1_GAP = 0.07  # baxter_s1_bottle_side: the hand's centre stops this far from the wrist
+B4_END = np.array([0.0, -0.05, 0.06])  # baxter_s4_between_arms: the hand's end, from the cup grip
 
 
 @dataclass(frozen=True)
@@ -154,8 +174,13 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
 
     def s3(t: float) -> Scene:
         tip = p0 + [0.0, 0.1 * math.sin(2 * math.pi * t / 10.0), 0.0]  # seam, up to 6.3 cm/s
-        a = elbow + [0.0, 0.24 + 0.05 * math.sin(2 * math.pi * t / 6.0), 0.0]
-        b = forearm + [0.0, -0.23 - 0.04 * math.cos(2 * math.pi * t / 7.0), -0.05]
+        # Two spheres sway in from the sides and back, each time to a few centimetres from the
+        # axis of the link they come at (where it is at home): the elbow from +y every 6 s
+        # (closest at 3 s and 9 s), the forearm from -y every 12 s (closest at 6 s).
+        sway_a = 0.5 - 0.5 * math.cos(2 * math.pi * t / 6.0)  # 0 far, 1 closest
+        sway_b = 0.5 - 0.5 * math.cos(2 * math.pi * t / 12.0)
+        a = elbow + [0.0, S3_NEAR + (1.0 - sway_a) * S3_SWAY, 0.02]
+        b = forearm + [0.0, -S3_NEAR - (1.0 - sway_b) * S3_SWAY, -0.03]
         return Scene(at(tip), {("obstacle", 0): (_v(a), 0.06), ("obstacle", 1): (_v(b), 0.05)})
 
     side = home["link4_1"]
@@ -169,6 +194,15 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, 0.9 - closeness * (0.9 - 0.09), 0.03]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
+    def s5(t: float) -> Scene:
+        if t < 1.5 or t >= 9.0:
+            return Scene(at(p0))
+        closeness = approach_profile(t, 1.5, 3.5, 6.5, 9.0)
+        # The hand comes from 0.6 m to the side into the forearm, to S5_DEPTH from its axis
+        # (where the forearm is at home), stays there 3 s and leaves.
+        hand = side + [0.0, S5_DEPTH + (1.0 - closeness) * (0.6 - S5_DEPTH), 0.0]
+        return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
+
     return {
         "lwr_s1_static": Scenario("lwr_s1_static", "lwr", 8.0, "static weld target, no obstacles", s1),
         "lwr_s2_moving": Scenario(
@@ -179,6 +213,9 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         ),
         "lwr_s4_unexpected": Scenario(
             "lwr_s4_unexpected", "lwr", 13.0, "a human arm enters during execution, comes close, leaves", s4
+        ),
+        "lwr_s5_push": Scenario(
+            "lwr_s5_push", "lwr", 12.0, "a hand pushes into the forearm, stays 3 s, leaves", s5
         ),
     }
 
@@ -192,22 +229,35 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
     def at(p: FloatArray) -> dict[str, Pose]:
         return {"target": (_v(p), quat)}
 
-    right = home[home.nearest_collision_point(home["bottle_centre"], -1.0)]
     left = home[home.nearest_collision_point(home["cup"], +1.0)]
+    bottle_wrist = home["r_hand_0"]
 
-    def person(t: float, point: FloatArray, side: float, gap: float) -> dict[Hashable, Sphere]:
+    def person(
+        t: float, point: FloatArray, side: float, gap: float, dz: float = 0.02
+    ) -> dict[Hashable, Sphere]:
         """A person's arm coming at ``point`` from the robot's ``side``, to ``gap`` [m] from its centre."""
         if t < 1.5 or t >= 9.0:
             return {}
         closeness = approach_profile(t, 1.5, 4.5, 6.5, 9.0)
-        hand = point + [0.0, side * (0.9 - closeness * (0.9 - gap)), 0.02]
+        hand = point + [0.0, side * (0.9 - closeness * (0.9 - gap)), dz]
         return human_arm(hand, np.array([0.0, side, 0.1]))
 
     def s1(t: float) -> Scene:
-        return Scene(at(c0), person(t, right, -1.0, 0.20))
+        return Scene(at(c0), person(t, bottle_wrist, -1.0, B1_GAP, 0.0))
 
     def s2(t: float) -> Scene:
         return Scene(at(c0), person(t, left, +1.0, 0.18))
+
+    cup_grip = home["l_hand_1"]
+    reach = np.array([1.0, 0.0, 0.6])  # the person stands in front of the robot, hand lowered
+
+    def s4(t: float) -> Scene:
+        if t < 1.5 or t >= 9.0:
+            return Scene(at(c0))
+        closeness = approach_profile(t, 1.5, 4.0, 6.0, 9.0)
+        # The hand comes from the front, between the arms, down to the cup in the left gripper.
+        hand = cup_grip + B4_END + (1.0 - closeness) * 0.7 * reach / np.linalg.norm(reach)
+        return Scene(at(c0), human_arm(hand, reach))
 
     rng = np.random.default_rng(seed)
     moves = random_waypoints(rng, c0, np.array([0.08, 0.08, 0.06]), 18)
@@ -229,6 +279,13 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         "baxter_s3_moving_cup": Scenario(
             "baxter_s3_moving_cup", "baxter", 10.0, "the cup target moves randomly and fast", s3
         ),
+        "baxter_s4_between_arms": Scenario(
+            "baxter_s4_between_arms",
+            "baxter",
+            11.0,
+            "a hand comes between the arms to the cup, stays 2 s, leaves",
+            s4,
+        ),
     }
 
 
@@ -237,8 +294,19 @@ BUILDERS: dict[str, Callable[[RobotSpec, int], dict[str, Scenario]]] = {
     "baxter": _baxter_scenarios,
 }
 NAMES: dict[str, str] = {  # scenario -> robot
-    **{n: "lwr" for n in ("lwr_s1_static", "lwr_s2_moving", "lwr_s3_obstacles", "lwr_s4_unexpected")},
-    **{n: "baxter" for n in ("baxter_s1_bottle_side", "baxter_s2_cup_side", "baxter_s3_moving_cup")},
+    **{
+        n: "lwr"
+        for n in ("lwr_s1_static", "lwr_s2_moving", "lwr_s3_obstacles", "lwr_s4_unexpected", "lwr_s5_push")
+    },
+    **{
+        n: "baxter"
+        for n in (
+            "baxter_s1_bottle_side",
+            "baxter_s2_cup_side",
+            "baxter_s3_moving_cup",
+            "baxter_s4_between_arms",
+        )
+    },
 }
 
 
@@ -251,3 +319,89 @@ def load_scenario(name: str, seed: int = 0, spec: RobotSpec | None = None) -> Sc
     if spec.name != robot:
         raise ConfigError(f"scenario {name!r} is for robot {robot!r}, not {spec.name!r}")
     return BUILDERS[robot](spec, seed)[name]
+
+
+# The links the random spheres of random_obstacles come at: upper arm, elbow and forearm. The
+# base, link 1 and the shoulder stay where they are whatever the joints do, and the wrist,
+# flange and pen are held by the weld target: a sphere there could not be escaped.
+RANDOM_HIT_POINTS = ("link3_0", "link3_1", "link3_2", "elbow", "link4_0", "link4_1", "link5_0", "link5_1")
+RANDOM_SPHERES = 3
+RANDOM_RADIUS = 0.05  # [m]
+RANDOM_HIT_DEPTH = 0.04  # [m] a sphere comes this far into the link's sphere (0.07 m, the URDF's 0.06 m)
+LINK_RADIUS = 0.07  # [m] the LWR's collision spheres (config/lwr.yaml)
+RANDOM_FREE_GAP = 0.1  # [m] a free waypoint is this far from the arm at home (sphere model)
+
+
+def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None = None) -> Scenario:
+    """A static weld target and three spheres wandering through where the LWR's links are.
+
+    Each sphere moves between seeded waypoints, one a second: a free point near the arm, then
+    straight at a collision point of the upper arm, the elbow or the forearm at home, to
+    RANDOM_HIT_DEPTH inside its sphere (about 3 cm into the URDF's link), then a free point
+    again, and so on; the
+    spheres take turns, so that one of them is on the arm at each whole second from 1 s on.
+    The target does not move, so an arm that did not avoid would stay at home and be hit by
+    every sphere. Free points are RANDOM_FREE_GAP clear of the arm at home (sphere model), 0.25 m
+    away from the tip and the pen, above the table
+    (z > 0.35 m) and off the base's axis; consecutive waypoints are at most 0.3 m apart
+    (under 0.45 m/s at the fastest).
+    """
+    spec = spec or load_robot("lwr")
+    if spec.name != "lwr":
+        raise ConfigError(f"random_obstacles is for robot 'lwr', not {spec.name!r}")
+    home = _Home(spec)
+    target = spec.target("target")
+    p0 = np.array(target.position)
+    quat = target.orientation
+    rng = np.random.default_rng(seed)
+
+    body = np.array([home[n] for n, r in home.radii.items() if r > 0])  # (Mc, 3) at home
+    body_radii = np.array([r for r in home.radii.values() if r > 0])
+
+    def free(p: FloatArray) -> bool:
+        gap = np.linalg.norm(body - p, axis=1) - body_radii - RANDOM_RADIUS
+        return bool(
+            gap.min() > RANDOM_FREE_GAP
+            and np.linalg.norm(p - p0) > 0.25
+            and np.linalg.norm(p - (p0 + [0.0, 0.0, 0.15])) > 0.25
+            and 0.35 < p[2] < 0.95
+            and np.hypot(p[0], p[1]) > 0.2
+        )
+
+    def free_between(p: FloatArray, nxt: FloatArray | None) -> FloatArray:
+        """A free point within 0.3 m of ``p`` (and of ``nxt``, the link point that follows, if any)."""
+        for _ in range(100_000):
+            q = p + rng.uniform(-0.3, 0.3, 3)
+            if free(q) and np.linalg.norm(q - p) <= 0.3 and (nxt is None or np.linalg.norm(q - nxt) <= 0.3):
+                return q
+        raise ConfigError(f"random_obstacles: no free waypoint near {p.round(3).tolist()}")
+
+    count = math.ceil(duration) + 2
+    paths = []
+    for k in range(RANDOM_SPHERES):
+        # Sphere k is on the arm at t = i s for every i > 0 with (i + k) % RANDOM_SPHERES == 0.
+        on_arm = [i > 0 and (i + k) % RANDOM_SPHERES == 0 for i in range(count)]
+        links = [
+            home[RANDOM_HIT_POINTS[int(rng.integers(len(RANDOM_HIT_POINTS)))]] if h else None for h in on_arm
+        ]
+        points = [np.array([0.3, 0.35 * (-1.0) ** (k + seed), 0.55 + 0.1 * k])]  # free, off to a side
+        for i in range(1, count):
+            link = links[i]
+            if link is None:
+                points.append(free_between(points[-1], links[i + 1] if i + 1 < count else None))
+                continue
+            # Straight at the link point from the free point before, to RANDOM_HIT_DEPTH inside
+            # the link's sphere (its centre 0.07 + 0.05 - depth from the link point).
+            u = (points[-1] - link) / np.linalg.norm(points[-1] - link)
+            points.append(link + u * (LINK_RADIUS + RANDOM_RADIUS - RANDOM_HIT_DEPTH))
+        paths.append(np.array(points))
+
+    def scene(t: float) -> Scene:
+        obstacles = {
+            ("wander", k): (_v(along_waypoints(path, 1.0, t)), RANDOM_RADIUS) for k, path in enumerate(paths)
+        }
+        return Scene({"target": (_v(p0), quat)}, obstacles)
+
+    return Scenario(
+        f"lwr_random_{seed}", "lwr", float(duration), "three spheres wandering through the arm", scene
+    )

@@ -1,0 +1,166 @@
+"""The scenarios threaten: without avoidance each obstacle would hit the arm.
+
+The counterfactual, in the core alone: the robot's own controller with ``avoidance="off"``
+(obstacles ignored: the arm only tracks its targets) drives an ideal position-controlled arm
+(q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
+URDF's link geometry) is measured against the scenario's obstacles at every step: every
+obstacle (every sphere of the random streams, every obstacle of S3, the person's arm of the
+others) must come inside a link. test/test_system.py shows the same in the running system and
+that the avoiding controller keeps clear of them. Also: the obstacles move slower than a
+person's hand does (so that a push is escapable within the joint velocity limits), every
+scenario is registered and shipped as a bag, and the shipped bags hold what the scenario
+functions give today.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable
+from functools import cache
+
+import numpy as np
+import pytest
+
+from reldist_ros.core.config import load_robot, share_dir
+from reldist_ros.core.controller import make_controller
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.nodes.inputs import quaternion_to_matrix
+from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, random_obstacles
+
+DT = 0.01  # [s] ideal loop period of the counterfactual
+MAX_OBSTACLE_SPEED = 1.0  # [m/s] no obstacle of a scenario moves faster
+RANDOM_SEEDS = (1, 2)  # the random streams of test/test_system.py
+HIT_DEPTH = {"lwr_s4_unexpected": 0.01}  # [m] how far the obstacles come into a link at least (0.02)
+
+
+def _obstacle_scenarios() -> list[str]:
+    out = []
+    for name in NAMES:
+        sc = load_scenario(name)
+        if any(sc.scene(t).obstacles for t in np.arange(0.0, sc.duration, 0.1)):
+            out.append(name)
+    return out
+
+
+OBSTACLE_SCENARIOS = _obstacle_scenarios()
+
+
+def scenario(name: str) -> Scenario:
+    if name.startswith("random_"):
+        return random_obstacles(int(name.removeprefix("random_")))
+    return load_scenario(name)
+
+
+@cache
+def counterfactual(name: str) -> dict[Hashable, float]:
+    """Min PyBullet distance [m] of each obstacle key to the arm, which tracks and does not avoid."""
+    from reldist_ros.sim.world import World
+
+    sc = scenario(name)
+    spec = load_robot(sc.robot)
+    model = RobotModel(spec)
+    ctrl = make_controller(model, {**spec.controller, "avoidance": "off"})
+    q = np.asarray(spec.home, dtype=float)
+    closest: dict[Hashable, float] = {}
+    with World.from_spec(spec) as world:
+        for k in range(round(sc.duration / DT)):
+            t = k * DT
+            scene, ahead = sc.scene(t), sc.scene(t + DT)
+            for target, (p, quat) in scene.targets.items():
+                v = (np.array(ahead.targets[target][0]) - p) / DT
+                ctrl.space.set_target_pose(target, p, quaternion_to_matrix(*quat), velocity=v)
+            ctrl.space.obstacles.clear()
+            for key, (c, r) in scene.obstacles.items():
+                ctrl.space.add_obstacle(key, c, r)  # given, and ignored by the law
+            q = ctrl.step(q, DT).q_cmd
+            world.reset(q)
+            world.clear_obstacles()
+            for key, (c, r) in scene.obstacles.items():
+                world.upsert_obstacle(key, c, r)
+            for key, d in world.obstacle_distances().items():
+                closest[key] = min(closest.get(key, math.inf), d)
+    return closest
+
+
+def test_the_obstacle_scenarios() -> None:
+    assert set(OBSTACLE_SCENARIOS) == {
+        "lwr_s3_obstacles",
+        "lwr_s4_unexpected",
+        "lwr_s5_push",
+        "baxter_s1_bottle_side",
+        "baxter_s2_cup_side",
+        "baxter_s4_between_arms",
+    }
+
+
+@pytest.mark.parametrize("name", OBSTACLE_SCENARIOS + [f"random_{s}" for s in RANDOM_SEEDS])
+def test_without_avoidance_the_obstacles_hit_the_arm(name: str) -> None:
+    closest = counterfactual(name)
+    print(
+        f"{name}: avoidance off, closest approach per obstacle [mm]: "
+        + ", ".join(f"{k}: {1000 * d:+.1f}" for k, d in sorted(closest.items(), key=str))
+    )
+    if name.startswith("random_") or name == "lwr_s3_obstacles":
+        deepest = max(closest.values())  # every sphere of these streams comes into a link
+    else:
+        deepest = min(closest.values())  # the person's arm (one of its spheres) does
+    assert deepest < -HIT_DEPTH.get(name, 0.02), closest
+
+
+@pytest.mark.parametrize("name", [*NAMES, *(f"random_{s}" for s in RANDOM_SEEDS)])
+def test_obstacles_move_slower_than_a_hand(name: str) -> None:
+    sc = scenario(name)
+    dt = 0.01
+    fastest = 0.0
+    for t in np.arange(0.0, sc.duration - dt, dt):
+        a, b = sc.scene(float(t)).obstacles, sc.scene(float(t + dt)).obstacles
+        for key in set(a) & set(b):
+            fastest = max(fastest, float(np.linalg.norm(np.subtract(b[key][0], a[key][0]))) / dt)
+    assert fastest <= MAX_OBSTACLE_SPEED, f"{name}: an obstacle moves at {fastest:.2f} m/s"
+
+
+def test_scenarios_are_registered_and_pure() -> None:
+    for robot, build in BUILDERS.items():
+        built = build(load_robot(robot), 0)
+        assert {n for n, r in NAMES.items() if r == robot} == set(built)
+        for name, sc in built.items():
+            assert sc.name == name and sc.robot == robot
+            again = load_scenario(name)
+            for t in (0.0, 1.7, sc.duration / 2, sc.duration - 0.01):
+                assert again.scene(t) == sc.scene(t)  # a pure function of (robot, seed, t)
+    assert random_obstacles(1).scene(3.3) == random_obstacles(1).scene(3.3)
+    assert random_obstacles(1).scene(3.3) != random_obstacles(2).scene(3.3)
+
+
+@pytest.mark.parametrize("name", list(NAMES))
+def test_the_shipped_bag_holds_the_scenario(name: str) -> None:
+    """Each scenario is shipped in bags/, recorded from today's scenario function."""
+    from reldist_ros.bag.reader import read_messages
+    from reldist_ros.nodes.inputs import header_stamp_ns, markers_stamp_ns, markers_to_updates
+
+    bag = share_dir() / "bags" / name
+    assert (bag / "metadata.yaml").is_file(), f"{bag} is missing: bash scripts/make_bags.sh {name}"
+    sc = load_scenario(name)
+    spec = load_robot(sc.robot)
+    checked = 0
+    topics = [f"/{t.topic}" for t in spec.targets] + ["/obstacles"]
+    for k, (topic, _, _, msg) in enumerate(read_messages(bag, topics)):
+        if k % 25:
+            continue
+        if topic == "/obstacles":
+            t = markers_stamp_ns(msg) * 1e-9
+            expected = sc.scene(t).obstacles
+            updates, errors = markers_to_updates(msg, "world")
+            assert not errors
+            for u in updates:
+                if u.action == "upsert":
+                    assert u.key in expected, (t, u.key)
+                    np.testing.assert_allclose(u.centre, expected[u.key][0], atol=1e-9)
+                    assert u.radius == pytest.approx(expected[u.key][1])
+                    checked += 1
+        else:
+            t = header_stamp_ns(msg) * 1e-9
+            p = msg.pose.position
+            np.testing.assert_allclose([p.x, p.y, p.z], sc.scene(t).targets["target"][0], atol=1e-9)
+            checked += 1
+    assert checked > 20
