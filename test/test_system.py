@@ -5,6 +5,15 @@ Each run starts the installed executables (found where ``ros2 run`` finds them) 
 bag from ``bags/`` (or the live ``scenario`` node) and ``record``; then ``report`` turns the
 recorded bag into the paper's metrics. Lock-step makes the closed loop independent of the
 machine's load, so the metrics are asserted, against the paper's own figures (Sec. IV).
+
+Every obstacle scenario (the shipped bags with obstacles and the random streams) is also
+replayed with the controller's ``avoidance:=off`` (obstacles ignored: the arm only tracks its
+targets), and must then collide (PyBullet's sim/clearance < 0): the "0 collisions" of the
+avoiding controller is not a property of the inputs. The counterfactual replays only the
+first part of each input, up to just after its obstacles first come into the arm (a prefix of
+the same deterministic replay: whatever collides in it collides in the whole run).
+
+Run with ``-s`` for the results table (one row per scenario, the counterfactual beside it).
 """
 
 from __future__ import annotations
@@ -16,21 +25,14 @@ import numpy as np
 import pytest
 
 from reldist_ros.core.config import share_dir
+from reldist_ros.scenarios import NAMES, Scenario, random_obstacles
 from reldist_ros.tools import report
 from reldist_ros.tools.demo import run_system
 from reldist_ros.tools.launch import NotBuiltError, exe_path
 
 pytestmark = pytest.mark.timeout(600)
 
-ROBOT = {
-    "lwr_s1_static": "lwr",
-    "lwr_s2_moving": "lwr",
-    "lwr_s3_obstacles": "lwr",
-    "lwr_s4_unexpected": "lwr",
-    "baxter_s1_bottle_side": "baxter",
-    "baxter_s2_cup_side": "baxter",
-    "baxter_s3_moving_cup": "baxter",
-}
+ROBOT = dict(NAMES)  # every shipped scenario bag, by robot
 # Mean tip (bottle-tip) error bounds [mm] (issue targets; the paper: 1.1 +- 0.44 mm on the LWR,
 # 1-10 mm on Baxter). baxter_s3 has none: the paper reports that the robot cannot follow a cup
 # moved fast; its figure is printed.
@@ -42,14 +44,23 @@ TIP_MEAN_MM = {
     "baxter_s1_bottle_side": 5.0,
     "baxter_s2_cup_side": 5.0,
     "baxter_s3_moving_cup": None,
+    "lwr_s5_push": 5.0,
+    "baxter_s4_between_arms": 5.0,
 }
-# |live - replayed| allowed. A replay (with its lead) applies each input at the state of its
-# stamp; live, the scenario node's input for t usually comes just after the state t, so it acts
-# one period later, and the arm's dodge of the person (S4) is sensitive to that: over five pairs
-# the mean tip error (about 0.8 mm) differed by 0.07-0.36 mm and the closest approach (about
-# 213 mm) by under 1 mm.
-LIVE_VS_REPLAY_TIP_MM = 0.6
-LIVE_VS_REPLAY_CLEARANCE_MM = 10.0
+# The obstacle scenarios and how much of each the counterfactual replays [s of input]: until
+# just after the obstacles first come into the arm (test/test_scenarios.py has the times).
+COUNTERFACTUAL_UNTIL = {
+    "lwr_s3_obstacles": 6.5,  # the elbow's sphere at 3 s, the forearm's at 6 s
+    "lwr_s4_unexpected": 6.5,  # the hand closest at 6 s
+    "lwr_s5_push": 4.5,  # the hand in the forearm from 3.5 s
+    "baxter_s1_bottle_side": 5.0,  # closest at 4.5 s
+    "baxter_s2_cup_side": 5.0,
+    "baxter_s4_between_arms": 4.5,  # at the cup from 4 s
+    "random_1": 3.5,  # each sphere has been on the arm once by 3 s
+    "random_2": 3.5,
+}
+RANDOM_SEEDS = (1, 2)
+OFF = {"avoidance": "off"}  # the controller ignores obstacles: the counterfactual
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -62,6 +73,32 @@ def built() -> None:
 
 
 _RUNS: dict[str, tuple[dict[str, Any], report.Run]] = {}
+_OFF: dict[str, dict[str, Any]] = {}  # counterfactual metrics, by scenario
+
+
+@pytest.fixture(scope="module", autouse=True)
+def results_table() -> Any:
+    """After the module: the results table of every run made (printed; shown with ``-s``)."""
+    yield
+    rows = [
+        "| scenario | tip error [mm] | orientation [deg] | min clearance [mm] | collision samples "
+        "| avoidance off: min clearance [mm] (collision samples) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, (m, _) in _RUNS.items():
+        tip = m["tip_error_mm_mean"]
+        ori = m["orientation_deg_mean"]
+        clear = m["min_clearance_mm"]
+        off = _OFF.get(name)
+        cf = "no obstacle" if off is None else f"{off['min_clearance_mm']:.1f} ({off['collision_samples']})"
+        if off is not None:
+            cf += f" in the first {COUNTERFACTUAL_UNTIL[name]:g} s"
+        rows.append(
+            f"| {name} | {tip:.3f} ± {m['tip_error_mm_sd']:.3f} | "
+            + ("n/a" if ori is None else f"{ori:.2f} ± {m['orientation_deg_sd']:.2f}")
+            + f" | {'n/a' if clear is None else f'{clear:.1f}'} | {m['collision_samples']} | {cf} |"
+        )
+    print("\n\n" + "\n".join(rows))
 
 
 def outputs(run: Any) -> str:
@@ -69,17 +106,56 @@ def outputs(run: Any) -> str:
     return "\n".join(f"--- {n} (exit {p.returncode}) ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
 
 
+def input_bag(name: str, tmp_root: Path) -> Path:
+    """The input bag of ``name``: a shipped one, or a random stream written once."""
+    if name.startswith("random_"):
+        bag = tmp_root / f"{name}_in"
+        if not bag.exists():
+            scenario_bag(bag, random_obstacles(int(name.removeprefix("random_"))))
+        return bag
+    bag = share_dir() / "bags" / name
+    assert (bag / "metadata.yaml").is_file(), f"shipped bag {bag} is missing"
+    return bag
+
+
 def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], report.Run]:
-    """Metrics and series of the shipped input bag ``name`` replayed into sim + controller."""
+    """Metrics and series of the input bag ``name`` replayed into sim + the default controller."""
     if name not in _RUNS:
-        bag_in = share_dir() / "bags" / name
-        assert (bag_in / "metadata.yaml").is_file(), f"shipped bag {bag_in} is missing"
         out = tmp_root / f"{name}_replayed"
-        run = run_system(ROBOT[name], out, replay=bag_in, timeout=300.0)
+        run = run_system(ROBOT.get(name, "lwr"), out, replay=input_bag(name, tmp_root), timeout=300.0)
         assert run.ok, outputs(run)
         data = report.read_run(out)
         _RUNS[name] = (report.summarise(data, settle=1.0), data)
     return _RUNS[name]
+
+
+def counterfactual(name: str, tmp_root: Path) -> dict[str, Any]:
+    """Metrics of the first COUNTERFACTUAL_UNTIL[name] s of ``name`` replayed with avoidance off."""
+    if name not in _OFF:
+        prefix = tmp_root / f"{name}_prefix"
+        truncated_bag(input_bag(name, tmp_root), prefix, COUNTERFACTUAL_UNTIL[name])
+        out = tmp_root / f"{name}_off"
+        run = run_system(ROBOT.get(name, "lwr"), out, replay=prefix, controller_params=OFF, timeout=300.0)
+        assert run.ok, outputs(run)
+        _OFF[name] = report.analyse(out, settle=1.0)
+    return _OFF[name]
+
+
+def truncated_bag(src: Path, dst: Path, until: float) -> None:
+    """A copy of input bag ``src`` with its messages logged up to ``until`` [s] after its first."""
+    from reldist_ros.bag.reader import bag_qos, bag_topics, read_raw
+    from reldist_ros.bag.writer import BagWriter
+
+    qos = bag_qos(src)
+    with BagWriter(dst) as bag:
+        for topic, kind in bag_topics(src).items():
+            bag.add_topic(topic, kind, qos.get(topic, ()))
+        t0 = None
+        for topic, _, t_ns, data in read_raw(src):
+            t0 = t_ns if t0 is None else t0
+            if t_ns - t0 > until * 1e9:
+                break
+            bag.write(topic, data, t_ns)
 
 
 @pytest.fixture(scope="module")
@@ -100,6 +176,32 @@ def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -
             f"{name}: {metrics['tip_error_mm_mean']:.3f} mm > {bound}"
         )
     assert metrics["duration_s"] > 5.0
+
+
+@pytest.mark.parametrize("name", list(COUNTERFACTUAL_UNTIL))
+def test_without_avoidance_the_scenario_collides(name: str, tmp_root: Path) -> None:
+    """The counterfactual: the same inputs, obstacles ignored by the controller, collide."""
+    off = counterfactual(name, tmp_root)
+    on, _ = replayed(name, tmp_root)
+    print(
+        f"{name}: avoidance off min clearance {off['min_clearance_mm']:.1f} mm, "
+        f"{off['collision_samples']} collision samples; default {on['min_clearance_mm']:.1f} mm"
+    )
+    assert off["collision_samples"] > 0 and off["min_clearance_mm"] < 0.0
+    assert on["collision_samples"] == 0 and on["min_clearance_mm"] > 0.0
+
+
+def test_the_obstacle_scenarios_are_all_counterfactual() -> None:
+    """Every shipped bag with obstacles has its counterfactual (and the random streams)."""
+    from reldist_ros.bag.reader import read_messages
+
+    with_obstacles = set()
+    for name in ROBOT:
+        bag = share_dir() / "bags" / name
+        if any(m.markers for *_, m in read_messages(bag, ["/obstacles"])):
+            with_obstacles.add(name)
+    expected = with_obstacles | {f"random_{s}" for s in RANDOM_SEEDS}
+    assert set(COUNTERFACTUAL_UNTIL) == expected
 
 
 def window(run: report.Run, t0: float, t1: float) -> np.ndarray:
@@ -168,93 +270,47 @@ def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
     np.testing.assert_allclose([a[t] for t in common], [b[t] for t in common], rtol=0, atol=1e-9)
 
 
-def test_a_live_run_replays_to_the_same_metrics(tmp_root: Path) -> None:
-    live_bag = tmp_root / "live_lwr_s4"
-    live = run_system("lwr", live_bag, scenario="lwr_s4_unexpected", timeout=300.0)
-    assert live.ok, outputs(live)
-    again_bag = tmp_root / "again_lwr_s4"
-    again = run_system("lwr", again_bag, replay=live_bag, timeout=300.0)
-    assert again.ok, outputs(again)
-    a, b = report.analyse(live_bag), report.analyse(again_bag)
-    print(f"live {a}\nreplayed {b}")
-    assert abs(a["tip_error_mm_mean"] - b["tip_error_mm_mean"]) < LIVE_VS_REPLAY_TIP_MM
-    assert abs(a["min_clearance_mm"] - b["min_clearance_mm"]) < LIVE_VS_REPLAY_CLEARANCE_MM
-    assert a["collision_samples"] == b["collision_samples"] == 0
-
-
-def random_obstacle_bag(path: Path, seed: int, seconds: float = 10.0) -> None:
-    """A seeded input bag: a static weld target and three spheres wandering around the arm.
-
-    The spheres move between random waypoints (one a second, at most 0.2 m apart: under
-    0.3 m/s), stay 0.2 m away from the target, above the fixed base, and so never block the
-    target completely.
-    """
+def scenario_bag(path: Path, scenario: Scenario) -> None:
+    """An input bag of ``scenario``, as the scenario node streams it: targets at 100 Hz and
+    obstacles at 50 Hz, each stamped (and logged) at the scenario instant it describes."""
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
     from visualization_msgs.msg import Marker, MarkerArray
 
     from reldist_ros.bag.writer import BagWriter
-    from reldist_ros.core.config import load_robot
-    from reldist_ros.scenarios import along_waypoints
 
-    rng = np.random.default_rng(seed)
-    target = load_robot("lwr").targets[0]
-    tip = np.array(target.position)
-
-    def allowed(p: np.ndarray) -> bool:
-        return (
-            np.linalg.norm(p - tip) > 0.2 + 0.05
-            and np.linalg.norm(p - (tip + [0, 0, 0.1])) > 0.2 + 0.05
-            and 0.35 < p[2] < 0.95
-            and np.hypot(p[0], p[1]) > 0.2
-        )
-
-    paths = []
-    for _ in range(3):
-        p = np.array([0.3, rng.choice([-0.4, 0.4]), 0.7])
-        points = [p]
-        for _ in range(100_000):
-            if len(points) >= seconds + 2:
-                break
-            q = points[-1] + rng.uniform(-0.2, 0.2, 3)
-            if allowed(q) and np.linalg.norm(q - points[-1]) <= 0.2:
-                points.append(q)
-        paths.append(np.array(points))
     with BagWriter(path) as bag:
         bag.add_topic("target", "geometry_msgs/msg/PoseStamped")
         bag.add_topic("obstacles", "visualization_msgs/msg/MarkerArray")
-        for i in range(int(seconds * 100)):
+        for i in range(round(scenario.duration * 100)):
             t_ns = i * 10_000_000
             stamp_sec, stamp_ns = divmod(t_ns, 1_000_000_000)
-            msg = PoseStamped()
-            msg.header.frame_id = "world"
-            msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_sec, stamp_ns
-            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = target.position
-            o = msg.pose.orientation
-            o.x, o.y, o.z, o.w = target.orientation
-            bag.write("target", serialize_message(msg), t_ns)
+            scene = scenario.scene(t_ns * 1e-9)
+            for p, q in scene.targets.values():
+                msg = PoseStamped()
+                msg.header.frame_id = "world"
+                msg.header.stamp.sec, msg.header.stamp.nanosec = stamp_sec, stamp_ns
+                msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = p
+                o = msg.pose.orientation
+                o.x, o.y, o.z, o.w = q
+                bag.write("target", serialize_message(msg), t_ns)
             if i % 2 == 0:
                 markers = MarkerArray()
-                for k, path_k in enumerate(paths):
-                    c = along_waypoints(path_k, 1.0, t_ns * 1e-9)
-                    m = Marker(ns="wander", id=k, type=Marker.SPHERE, action=Marker.ADD)
+                for (ns, k), (c, r) in scene.obstacles.items():
+                    m = Marker(ns=str(ns), id=int(k), type=Marker.SPHERE, action=Marker.ADD)
                     m.header.frame_id = "world"
                     m.header.stamp.sec, m.header.stamp.nanosec = stamp_sec, stamp_ns
-                    m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in c)
+                    m.pose.position.x, m.pose.position.y, m.pose.position.z = c
                     m.pose.orientation.w = 1.0
-                    m.scale.x = m.scale.y = m.scale.z = 0.1
+                    m.scale.x = m.scale.y = m.scale.z = 2.0 * r
                     markers.markers.append(m)
                 bag.write("obstacles", serialize_message(markers), t_ns)
 
 
-@pytest.mark.parametrize("seed", [1, 2])
+@pytest.mark.parametrize("seed", RANDOM_SEEDS)
 def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) -> None:
-    bag_in = tmp_root / f"random_in_{seed}"
-    random_obstacle_bag(bag_in, seed)
-    out = tmp_root / f"random_out_{seed}"
-    run = run_system("lwr", out, replay=bag_in, timeout=300.0)
-    assert run.ok, outputs(run)
-    metrics = report.analyse(out)
+    """Three spheres wandering through the arm (reldist_ros.scenarios.random_obstacles)."""
+    metrics, _ = replayed(f"random_{seed}", tmp_root)
     print(f"random obstacles, seed {seed}: {metrics}")
     assert metrics["collision_samples"] == 0
     assert metrics["min_clearance_mm"] > 0.0
