@@ -387,3 +387,30 @@ def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, s
         assert rows.size > 0 and rows.distance.min() > ctrl.params.safety_distance - 2e-3
     else:
         assert clearance < 0.0, f"without arm-arm rows the pinch must collide ({clearance * 1e3:.1f} mm)"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_prefilter_of_big_scenes_keeps_every_constrained_pair(lwr: RobotModel, seed: int) -> None:
+    """Beyond PREFILTER_MIN_OBSTACLES obstacles the far ones are dropped before the rows are
+    made: the same rows (pairs, slots, values) as without the prefilter, fast spheres too."""
+    from reldist_ros.core.safety import obstacle_rows
+
+    rng = np.random.default_rng(seed)
+    ctrl = law(lwr, "qp")
+    q = lwr.random_configuration(rng)
+    state = lwr.compute(q)
+    n = 400
+    centres = state.positions[rng.choice(np.nonzero(lwr.radii > 0)[0], n)] + rng.normal(0.0, 0.4, (n, 3))
+    velocities = rng.normal(0.0, 1.0, (n, 3))
+    ctrl.space.obstacles.set_cloud("cloud", np.arange(n), centres, rng.uniform(0.01, 0.1, n), 0.5, velocities)
+    rows = ctrl.damper_rows(state)
+    edges = ctrl.space.obstacle_edges
+    c, r, v, _ = ctrl.space.obstacles.arrays()
+    every = obstacle_rows(state, edges.points, edges.radii, c, r, v, ctrl._safety)
+    assert 0 < every.size < edges.points.size * n  # near and far ones
+    order = np.lexsort((rows.second, rows.first))
+    order_all = np.lexsort((every.second, every.first))
+    np.testing.assert_array_equal(rows.first[order], every.first[order_all])
+    np.testing.assert_array_equal(rows.second[order], every.second[order_all])
+    np.testing.assert_allclose(rows.a[order], every.a[order_all], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rows.b[order], every.b[order_all], rtol=0, atol=1e-15)

@@ -40,12 +40,13 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
@@ -263,6 +264,8 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
+        # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
+        self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._set_margins()
 
     def set_params(self, params: ControllerParams) -> None:
@@ -322,11 +325,29 @@ class Controller:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
+        near = None
+        if centres.shape[0] > PREFILTER_MIN_OBSTACLES:  # a big scene: far obstacles dropped first
+            near = self._safety_filter(edges).near_slots(
+                state, centres, radii, velocities, self.space.obstacles.norms()
+            )
+            centres, radii = centres[near], radii[near]
+            velocities = None if velocities is None else velocities[near]
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        if near is not None and rows.size:
+            rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
         first, second = self.space.self_pairs
         if first.shape[0]:
             rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
         return rows if rows.size else empty_rows(self.model.nv)
+
+    def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
+        """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""
+        sp = self._safety
+        cached = self._filter
+        if cached is None or cached[0] is not edges or cached[1] != (sp.influence, sp.speed_time):
+            filt = replace(edges, influence=sp.influence, lookahead=sp.speed_time)
+            cached = self._filter = (edges, (sp.influence, sp.speed_time), filt)
+        return cached[2]
 
     def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
         """(lo, hi) (nv,) [rad/s]: the velocity limits and the position limits within ``dt``.

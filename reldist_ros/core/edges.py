@@ -305,6 +305,21 @@ class ObstacleEdges:
         bound += 1e-12 * (sq_max + float(mid2.max()))
         return np.nonzero(np.logical_or.reduce(d2 < bound, axis=0))[0]
 
+    def near_slots(
+        self,
+        state: PointState,
+        centres: FloatArray,
+        radii: FloatArray,
+        velocities: FloatArray | None,
+        obstacle_norms: tuple[FloatArray, float, FloatArray | None] | None = None,
+    ) -> IntArray:
+        """Slots of the obstacles that may come within ``influence + lookahead |v|`` of a point.
+
+        The prefilter of :meth:`_near` (exact as a filter): the safety layer uses it with its
+        own influence and speed time.
+        """
+        return self._near(state, centres, radii, velocities, obstacle_norms)
+
     @staticmethod
     def _norms_of(
         centres: FloatArray, velocities: FloatArray | None
