@@ -260,11 +260,18 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
         return
     assert np.abs(dq_task - r.dq).max() > 1e-6
 
-    # The objective, with the Hessian the controller used (recomputed: the plain DLS one).
-    ev = task.space.evaluate(lwr.compute(q))
+    # The objective, recomputed: the DLS Hessian (goal rows, damping; no joint near its limit
+    # margin) plus the 3-D motion of each goal point weighted by its slope w k exp(-k d).
+    state = lwr.compute(q)
+    ev = task.space.evaluate(state)
     n_task = ev.jacobian.shape[0] - ev.blocks[2].size
     jac = ev.jacobian[:n_task]
     hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(lwr.nv)
+    for g in lwr.spec.goals:
+        i = task.space.goal_index(g.name)
+        slope = g.weight * g.k * np.exp(-g.k * ev.goal_distances[i])
+        point_jac = state.jacobians[lwr.point_index(g.point)]  # (3, nv); world goals
+        hess += slope**2 * point_jac.T @ point_jac
 
     def cost(x: np.ndarray) -> float:
         return float((x - dq_task) @ hess @ (x - dq_task))

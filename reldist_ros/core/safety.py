@@ -19,8 +19,9 @@ The margins grow with the speed at which the obstacle approaches the point,
 their velocities"): ``d_s + tau s`` and ``d_i + tau s``. A slow hand gets the small margin,
 a fast one an early reaction.
 
-:func:`solve_step` finds the dq closest to the task step ``dq_task`` in the metric of the
-task's Hessian ``H`` (the damped least-squares quadratic the controller minimises)::
+:func:`solve_step` finds the dq closest to the task step ``dq_task`` in the metric ``H`` of
+the task (the controller passes the Hessian of its damped least-squares quadratic plus the
+3-D motion of every goal point, so that the task gives way as little as it can)::
 
     min 0.5 (dq - dq_task)^T H (dq - dq_task)   s.t.  A dq >= b,  lo <= dq <= hi   (2)
 
