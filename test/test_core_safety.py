@@ -131,7 +131,14 @@ class Push:
 
 
 def push(
-    world: World, model: RobotModel, name: str, point: str, direction, speed: float, hold: float = 0.5
+    world: World,
+    model: RobotModel,
+    name: str,
+    point: str,
+    direction,
+    speed: float,
+    hold: float = 0.5,
+    **extra: object,
 ) -> Push:
     """A sphere from 0.45 m away driven at ``speed`` [m/s] onto ``point``'s home position
     (where the link was), then held there; the LWR holds its pen where it is (ideal loop).
@@ -139,7 +146,7 @@ def push(
     PyBullet's clearance of the real link geometry is measured every other step, and every
     step while the sphere model is within 5 cm.
     """
-    ctrl = law(model, name)
+    ctrl = law(model, name, **extra)
     tip, rot = tool_pose(model, model.home)
     ctrl.space.set_target_pose("target", tip, rot)
     q = model.home.copy()
@@ -206,6 +213,17 @@ def test_a_push_into_the_forearm_collides_without_avoidance_and_not_with_the_qp(
     )
     assert qp.clearance > 0.0, f"qp: {qp.clearance * 1e3:.1f} mm"
     assert qp.statuses.get("qp", 0) > 0  # the constraints did the work
+
+
+def test_the_trust_region_does_not_throttle_avoidance(lwr: RobotModel, lwr_world: World) -> None:
+    """A trust region that freezes the task step (ratio 1e-6) leaves the constraints whole:
+    still clear of a 0.5 m/s push (the cost law, reported: escapes by its feedforward alone)."""
+    frozen = {"trust_ratio": 1e-6, "trust_floor": 1e-6}
+    qp = push(lwr_world, lwr, "qp", "link4_1", (0.0, 1.0, 0.3), 0.5, **frozen)
+    cost = push(lwr_world, lwr, "cost", "link4_1", (0.0, 1.0, 0.3), 0.5, **frozen)
+    print(f"\ntrust ratio 1e-6: qp {qp.clearance * 1e3:.1f} mm, cost {cost.clearance * 1e3:.1f} mm")
+    assert qp.clearance > 0.0
+    assert qp.statuses.get("qp", 0) > 0
 
 
 def near_scene(
