@@ -556,7 +556,7 @@ def test_no_obstacle_no_phases(tmp_path: Path) -> None:
 
 
 def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
-    # One marker at 0.3 s, never refreshed: the LWR's obstacle_timeout (1 s) removes it at 1.3 s.
+    # One marker at 0.3 s, never refreshed: an obstacle_timeout of 1 s removes it at 1.3 s.
     msgs: list[tuple[str, Any, int]] = []
     for i in range(201):
         ns = T0_NS + i * JS_PERIOD_NS
@@ -565,8 +565,9 @@ def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
     msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), np.array([0.4, 0.3, 0.5]), 0.1)), ns))
     write_bag(tmp_path / "timeout", msgs)
     run = read_run(tmp_path / "timeout")
-    assert SPEC.sim["obstacle_timeout"] == 1.0
-    run = replace(run, input_end=2.0)
+    assert run.obstacles.timeout == 0.0  # the sim's default: obstacles never time out
+    assert report.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
+    run = replace(run, input_end=2.0, obstacles=report.ObstacleTrack(run.obstacles.events, 1.0))
     ph = report.phases(run)
     assert ph is not None
     assert ph["obstacle_from_s"] == pytest.approx(0.3) and ph["obstacle_to_s"] == pytest.approx(1.3)

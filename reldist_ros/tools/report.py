@@ -392,7 +392,10 @@ def read_run(
         commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
         command_t = np.sort(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
 
-    obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", 0.0) or 0.0))
+    from reldist_ros.core.params import SIM
+
+    # As the sim keeps them (it measures the clearance): config/<robot>.yaml, else its default.
+    obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", SIM.number("obstacle_timeout"))))
     refused_markers = 0
     obstacle_topic = _relative(topics, prefix, OBSTACLES)
     if obstacle_topic is not None:
@@ -560,7 +563,7 @@ def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
 
     "during" runs from the first to the last joint-state sample at which an obstacle is live
     (as the controller keeps it: until deleted, cleared, or older than its lifetime or the
-    robot file's obstacle_timeout), "before" and "after" are the rest up to the end of the
+    sim's obstacle_timeout), "before" and "after" are the rest up to the end of the
     input. Tip and orientation are measured from ``settle`` as for the whole run; clearance
     from the start, as for the whole run. "after" also gives ``recovered_s``: how long after
     the obstacle left the tip error came below RECOVERED_MM for good (None if it did not).
