@@ -328,8 +328,9 @@ RANDOM_HIT_POINTS = ("link3_0", "link3_1", "link3_2", "elbow", "link4_0", "link4
 RANDOM_SPHERES = 3
 RANDOM_RADIUS = 0.05  # [m]
 RANDOM_HIT_DEPTH = 0.04  # [m] a sphere comes this far into the link's sphere (0.07 m, the URDF's 0.06 m)
-LINK_RADIUS = 0.07  # [m] the LWR's collision spheres (config/lwr.yaml)
 RANDOM_FREE_GAP = 0.1  # [m] a free waypoint is this far from the arm at home (sphere model)
+RANDOM_STEP = 0.3  # [m] consecutive waypoints are at most this far apart (one a second)
+RANDOM_REACH = 0.2  # [m] per second a free point may be further from the link of the next hit
 
 
 def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None = None) -> Scenario:
@@ -338,13 +339,12 @@ def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None =
     Each sphere moves between seeded waypoints, one a second: a free point near the arm, then
     straight at a collision point of the upper arm, the elbow or the forearm at home, to
     RANDOM_HIT_DEPTH inside its sphere (about 3 cm into the URDF's link), then a free point
-    again, and so on; the
-    spheres take turns, so that one of them is on the arm at each whole second from 1 s on.
-    The target does not move, so an arm that did not avoid would stay at home and be hit by
-    every sphere. Free points are RANDOM_FREE_GAP clear of the arm at home (sphere model), 0.25 m
-    away from the tip and the pen, above the table
-    (z > 0.35 m) and off the base's axis; consecutive waypoints are at most 0.3 m apart
-    (under 0.45 m/s at the fastest).
+    again, and so on; the spheres take turns, so that one of them is on the arm at each whole
+    second from 1 s on. The target does not move, so an arm that did not avoid would stay at
+    home and be hit by every sphere. Free points are RANDOM_FREE_GAP clear of the arm at home
+    (sphere model), 0.25 m away from the tip and the pen, above the table (z > 0.35 m) and off
+    the base's axis; consecutive waypoints are at most 0.32 m apart (under 0.5 m/s), but for
+    the first step from the start, off to one side of the arm (at most 0.5 m: 0.75 m/s).
     """
     spec = spec or load_robot("lwr")
     if spec.name != "lwr":
@@ -368,32 +368,39 @@ def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None =
             and np.hypot(p[0], p[1]) > 0.2
         )
 
-    def free_between(p: FloatArray, nxt: FloatArray | None) -> FloatArray:
-        """A free point within 0.3 m of ``p`` (and of ``nxt``, the link point that follows, if any)."""
+    def free_near(p: FloatArray, link: FloatArray | None, steps: int) -> FloatArray:
+        """A free point within 0.3 m of ``p``, from which the hit at ``link`` in ``steps`` s is in reach."""
+        reach = RANDOM_STEP + RANDOM_REACH * (steps - 1) + 0.1  # the hit stops ~0.08 m short of the link
         for _ in range(100_000):
-            q = p + rng.uniform(-0.3, 0.3, 3)
-            if free(q) and np.linalg.norm(q - p) <= 0.3 and (nxt is None or np.linalg.norm(q - nxt) <= 0.3):
+            q = p + rng.uniform(-RANDOM_STEP, RANDOM_STEP, 3)
+            if (
+                free(q)
+                and np.linalg.norm(q - p) <= RANDOM_STEP
+                and (link is None or np.linalg.norm(q - link) <= reach)
+            ):
                 return q
-        raise ConfigError(f"random_obstacles: no free waypoint near {p.round(3).tolist()}")
+        raise ConfigError(f"random_obstacles: seed {seed}: no free waypoint near {p.round(3).tolist()}")
 
     count = math.ceil(duration) + 2
     paths = []
     for k in range(RANDOM_SPHERES):
         # Sphere k is on the arm at t = i s for every i > 0 with (i + k) % RANDOM_SPHERES == 0.
         on_arm = [i > 0 and (i + k) % RANDOM_SPHERES == 0 for i in range(count)]
-        links = [
-            home[RANDOM_HIT_POINTS[int(rng.integers(len(RANDOM_HIT_POINTS)))]] if h else None for h in on_arm
-        ]
+        names = [RANDOM_HIT_POINTS[int(rng.integers(len(RANDOM_HIT_POINTS)))] if h else None for h in on_arm]
+        links = [None if n is None else home[n] for n in names]
         points = [np.array([0.3, 0.35 * (-1.0) ** (k + seed), 0.55 + 0.1 * k])]  # free, off to a side
         for i in range(1, count):
             link = links[i]
             if link is None:
-                points.append(free_between(points[-1], links[i + 1] if i + 1 < count else None))
+                j = next((j for j in range(i + 1, count) if links[j] is not None), None)
+                points.append(
+                    free_near(points[-1], None if j is None else links[j], 0 if j is None else j - i)
+                )
                 continue
             # Straight at the link point from the free point before, to RANDOM_HIT_DEPTH inside
-            # the link's sphere (its centre 0.07 + 0.05 - depth from the link point).
+            # the link's sphere.
             u = (points[-1] - link) / np.linalg.norm(points[-1] - link)
-            points.append(link + u * (LINK_RADIUS + RANDOM_RADIUS - RANDOM_HIT_DEPTH))
+            points.append(link + u * (home.radii[str(names[i])] + RANDOM_RADIUS - RANDOM_HIT_DEPTH))
         paths.append(np.array(points))
 
     def scene(t: float) -> Scene:

@@ -164,3 +164,30 @@ def test_the_shipped_bag_holds_the_scenario(name: str) -> None:
             np.testing.assert_allclose([p.x, p.y, p.z], sc.scene(t).targets["target"][0], atol=1e-9)
             checked += 1
     assert checked > 20
+
+
+def test_random_streams_go_through_the_arm_for_any_seed() -> None:
+    """Every seed gives a stream whose spheres come into a link at home at their turn."""
+    from reldist_ros.scenarios import RANDOM_HIT_DEPTH, RANDOM_SPHERES
+
+    model = RobotModel(load_robot("lwr"))
+    state = model.compute(np.asarray(model.home, dtype=float))
+    collision = model.radii > 0
+    centres, radii = state.positions[collision], model.radii[collision]
+    for seed in range(1, 21):
+        sc = random_obstacles(seed)
+        waypoints = np.array(
+            [
+                [sc.scene(float(t)).obstacles[("wander", k)][0] for k in range(RANDOM_SPHERES)]
+                for t in range(11)
+            ]
+        )  # (11, 3, 3): at each whole second
+        steps = np.linalg.norm(np.diff(waypoints, axis=0), axis=2)
+        assert steps[0].max() <= 0.5 and steps[1:].max() <= 0.32, seed
+        for t in range(1, 11):
+            for k in range(RANDOM_SPHERES):
+                depth = radii + 0.05 - np.linalg.norm(centres - waypoints[t, k], axis=1)
+                if (t + k) % RANDOM_SPHERES == 0:  # its turn: RANDOM_HIT_DEPTH into a link's sphere
+                    assert depth.max() >= RANDOM_HIT_DEPTH - 1e-9, (seed, t, k)
+                else:  # a free point, clear of the arm
+                    assert depth.max() < -0.1, (seed, t, k)
