@@ -651,3 +651,17 @@ def test_targets_the_controller_refuses_are_not_goals(tmp_path: Path) -> None:
     # With "map" as the world frame only the second is taken (from 0.5 s on: 3 mm off).
     shifted = analyse(tmp_path / "bad_targets", settle=0.5, world_frame="map")
     assert shifted["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-6)
+
+
+def test_a_command_sent_again_is_one_command(tmp_path: Path) -> None:
+    """The controller re-sends its answer when a lock-step sim re-publishes the state it waits on."""
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+    for k in range(1001):  # 500 Hz over 2 s, some answers sent three times
+        ns = T0_NS + k * 2_000_000
+        for again in range(3 if k % 100 == 7 else 1):
+            msgs.append(("/joint_commands", joint_state(ns, HOME), ns + again * 100_000_000))
+    write_bag(tmp_path / "resent", msgs)
+    assert analyse(tmp_path / "resent")["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)

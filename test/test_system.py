@@ -225,9 +225,12 @@ def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> Non
     s = run.series
     assert np.all(s.clearance_mm > 0.0)
     assert s.tip_error_mm[window(run, 12.0, 1e9)].max() < 0.5  # the arm left at 11 s
-    # The pen's orientation gives way first (w_tip > w_obstacle >> w_virtual, Sec. IV-A).
+    # The arm gives way with the pen's orientation, not its tip (w_tip > w_obstacle >> w_virtual,
+    # Sec. IV-A): the offset grows well beyond its quiet level, the tip stays within 1 mm.
+    # (With the safety layer the arm moves just enough to keep its margin: about 0.6 deg.)
     close, quiet = window(run, 4.0, 9.0), window(run, 1.0, 2.0)
-    assert s.orientation_deg[close].max() > 3.0 > 10 * s.orientation_deg[quiet].max()
+    assert s.orientation_deg[close].max() > 10 * s.orientation_deg[quiet].max()
+    assert s.tip_error_mm[close].max() < 1.0
     assert metrics["tip_error_mm_mean"] < 5.0
 
 

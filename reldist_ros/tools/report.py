@@ -20,7 +20,8 @@ and over the whole run up to the end of the input:
 * **min clearance** [mm] of ``sim/clearance`` (PyBullet's robot-obstacle distance) and the
   number of its samples below zero (collision samples);
 * **control rate** [Hz]: ``(n - 1) / (t_last - t_first)`` of the ``joint_commands`` stamps
-  (sim time), and the **duration** [s] from the first to the last ``joint_states`` stamp;
+  (sim time; a command re-sent with its stamp counts once), and the **duration** [s] from
+  the first to the last ``joint_states`` stamp;
 
 and the same **by phase** (``phases``): before, during and after the obstacles (from the
 first to the last sample at which one is present), with the largest tip error and orientation
@@ -390,7 +391,9 @@ def read_run(
     command_topic = _relative(topics, prefix, JOINT_COMMANDS)
     if command_topic is not None:
         commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
-        command_t = np.sort(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
+        # One per stamp: an answer re-sent for a state the lock-step sim published again is
+        # the same command.
+        command_t = np.unique(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
 
     from reldist_ros.core.params import SIM
 
