@@ -131,7 +131,14 @@ class Push:
 
 
 def push(
-    world: World, model: RobotModel, name: str, point: str, direction, speed: float, hold: float = 0.5
+    world: World,
+    model: RobotModel,
+    name: str,
+    point: str,
+    direction,
+    speed: float,
+    hold: float = 0.5,
+    **extra: object,
 ) -> Push:
     """A sphere from 0.45 m away driven at ``speed`` [m/s] onto ``point``'s home position
     (where the link was), then held there; the LWR holds its pen where it is (ideal loop).
@@ -139,7 +146,7 @@ def push(
     PyBullet's clearance of the real link geometry is measured every other step, and every
     step while the sphere model is within 5 cm.
     """
-    ctrl = law(model, name)
+    ctrl = law(model, name, **extra)
     tip, rot = tool_pose(model, model.home)
     ctrl.space.set_target_pose("target", tip, rot)
     q = model.home.copy()
@@ -208,6 +215,17 @@ def test_a_push_into_the_forearm_collides_without_avoidance_and_not_with_the_qp(
     assert qp.statuses.get("qp", 0) > 0  # the constraints did the work
 
 
+def test_the_trust_region_does_not_throttle_avoidance(lwr: RobotModel, lwr_world: World) -> None:
+    """A trust region that freezes the task step (ratio 1e-6) leaves the constraints whole:
+    still clear of a 0.5 m/s push (the cost law, reported: escapes by its feedforward alone)."""
+    frozen = {"trust_ratio": 1e-6, "trust_floor": 1e-6}
+    qp = push(lwr_world, lwr, "qp", "link4_1", (0.0, 1.0, 0.3), 0.5, **frozen)
+    cost = push(lwr_world, lwr, "cost", "link4_1", (0.0, 1.0, 0.3), 0.5, **frozen)
+    print(f"\ntrust ratio 1e-6: qp {qp.clearance * 1e3:.1f} mm, cost {cost.clearance * 1e3:.1f} mm")
+    assert qp.clearance > 0.0
+    assert qp.statuses.get("qp", 0) > 0
+
+
 def near_scene(
     model: RobotModel, rng: np.random.Generator, n: int = 4, speed: float = 0.5, gaps=(-0.02, 0.1)
 ):
@@ -260,11 +278,18 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
         return
     assert np.abs(dq_task - r.dq).max() > 1e-6
 
-    # The objective, with the Hessian the controller used (recomputed: the plain DLS one).
-    ev = task.space.evaluate(lwr.compute(q))
+    # The objective, recomputed: the DLS Hessian (goal rows, damping; no joint near its limit
+    # margin) plus the 3-D motion of each goal point weighted by its slope w k exp(-k d).
+    state = lwr.compute(q)
+    ev = task.space.evaluate(state)
     n_task = ev.jacobian.shape[0] - ev.obstacle.size
     jac = ev.jacobian[:n_task]
     hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(lwr.nv)
+    for g in lwr.spec.goals:
+        i = task.space.goal_index(g.name)
+        slope = g.weight * g.k * np.exp(-g.k * ev.goal_distances[i])
+        point_jac = state.jacobians[lwr.point_index(g.point)]  # (3, nv); world goals
+        hess += slope**2 * point_jac.T @ point_jac
 
     def cost(x: np.ndarray) -> float:
         return float((x - dq_task) @ hess @ (x - dq_task))
@@ -387,3 +412,30 @@ def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, s
         assert rows.size > 0 and rows.distance.min() > ctrl.params.safety_distance - 2e-3
     else:
         assert clearance < 0.0, f"without arm-arm rows the pinch must collide ({clearance * 1e3:.1f} mm)"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_prefilter_of_big_scenes_keeps_every_constrained_pair(lwr: RobotModel, seed: int) -> None:
+    """Beyond PREFILTER_MIN_OBSTACLES obstacles the far ones are dropped before the rows are
+    made: the same rows (pairs, slots, values) as without the prefilter, fast spheres too."""
+    from reldist_ros.core.safety import obstacle_rows
+
+    rng = np.random.default_rng(seed)
+    ctrl = law(lwr, "qp")
+    q = lwr.random_configuration(rng)
+    state = lwr.compute(q)
+    n = 400
+    centres = state.positions[rng.choice(np.nonzero(lwr.radii > 0)[0], n)] + rng.normal(0.0, 0.4, (n, 3))
+    velocities = rng.normal(0.0, 1.0, (n, 3))
+    ctrl.space.obstacles.set_cloud("cloud", np.arange(n), centres, rng.uniform(0.01, 0.1, n), 0.5, velocities)
+    rows = ctrl.damper_rows(state)
+    edges = ctrl.space.obstacle_edges
+    c, r, v, _ = ctrl.space.obstacles.arrays()
+    every = obstacle_rows(state, edges.points, edges.radii, c, r, v, ctrl._safety)
+    assert 0 < every.size < edges.points.size * n  # near and far ones
+    order = np.lexsort((rows.second, rows.first))
+    order_all = np.lexsort((every.second, every.first))
+    np.testing.assert_array_equal(rows.first[order], every.first[order_all])
+    np.testing.assert_array_equal(rows.second[order], every.second[order_all])
+    np.testing.assert_allclose(rows.a[order], every.a[order_all], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(rows.b[order], every.b[order_all], rtol=0, atol=1e-15)
