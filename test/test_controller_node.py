@@ -405,7 +405,7 @@ def test_invalid_runtime_parameters_are_refused_and_valid_ones_take_effect(rig: 
         ("velocity_scale", 2.0),
         ("damping", 0.0),  # would make J^T J singular
         ("safety_influence", 0.01),  # below safety_distance
-        ("avoidance", "none"),
+        ("avoidance", "off"),  # a string, but not one of the choices
         ("command_type", "torque"),
         ("initial_target", "current"),  # read-only
     ):

@@ -1,6 +1,6 @@
 """The scenarios threaten: without avoidance each obstacle would hit the arm.
 
-The counterfactual, in the core alone: the robot's own controller with ``avoidance="off"``
+The counterfactual, in the core alone: the robot's own controller with ``avoidance="none"``
 (obstacles ignored: the arm only tracks its targets) drives an ideal position-controlled arm
 (q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
 URDF's link geometry) is measured against the scenario's obstacles at every step: every
@@ -59,7 +59,7 @@ def counterfactual(name: str) -> dict[Hashable, float]:
     sc = scenario(name)
     spec = load_robot(sc.robot)
     model = RobotModel(spec)
-    ctrl = make_controller(model, {**spec.controller, "avoidance": "off"})
+    ctrl = make_controller(model, {**spec.controller, "avoidance": "none"})
     q = np.asarray(spec.home, dtype=float)
     closest: dict[Hashable, float] = {}
     with World.from_spec(spec) as world:

@@ -7,7 +7,7 @@ recorded bag into the paper's metrics. Lock-step makes the closed loop independe
 machine's load, so the metrics are asserted, against the paper's own figures (Sec. IV).
 
 Every obstacle scenario (the shipped bags with obstacles and the random streams) is also
-replayed with the controller's ``avoidance:=off`` (obstacles ignored: the arm only tracks its
+replayed with the controller's ``avoidance:=none`` (obstacles ignored: the arm only tracks its
 targets), and must then collide (PyBullet's sim/clearance < 0): the "0 collisions" of the
 avoiding controller is not a property of the inputs. The counterfactual replays only the
 first part of each input, up to just after its obstacles first come into the arm (a prefix of
@@ -60,7 +60,7 @@ COUNTERFACTUAL_UNTIL = {
     "random_2": 3.5,
 }
 RANDOM_SEEDS = (1, 2)
-OFF = {"avoidance": "off"}  # the controller ignores obstacles: the counterfactual
+OFF = {"avoidance": "none"}  # the controller ignores obstacles: the counterfactual
 
 
 @pytest.fixture(scope="module", autouse=True)

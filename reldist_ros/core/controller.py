@@ -31,7 +31,7 @@ One :meth:`Controller.step` at the measured configuration q:
    region acts on the task step only, so it never throttles avoidance. With no pair near,
    no QP is solved: the step is the plain one. ``"cost"`` keeps the obstacle edges in the
    quadratic (the paper's way); ``"stop"`` ignores them and scales the command to zero by
-   proximity; ``"off"`` ignores them.
+   proximity; ``"none"`` ignores them (not "off", which YAML reads as false).
 
 The command is ``q_cmd = q + dq * dt``, always inside [q_lower, q_upper].
 """
@@ -66,7 +66,7 @@ from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 FloatArray = npt.NDArray[np.float64]
 
 
-AVOIDANCE_MODES = ("qp", "cost", "stop", "off")
+AVOIDANCE_MODES = ("qp", "cost", "stop", "none")
 OBSTACLE_DISTANCES = ("surface", "centre")
 
 
@@ -82,7 +82,7 @@ class ControllerParams:
       ``"stop"`` obstacles ignored by the step, then the whole command scaled to zero by
       proximity (as MoveIt Servo's collision checking does):
       ``clip((d_min - stop_distance) / (slow_distance - stop_distance), 0, 1)`` on the sphere
-      model's smallest surface distance; ``"off"`` obstacles ignored (the counterfactual of
+      model's smallest surface distance; ``"none"`` obstacles ignored (the counterfactual of
       every safety test).
     * ``obstacle_distance``: ``"surface"`` psi on the surface distance of the two spheres;
       ``"centre"`` psi on the centre distance (paper-literal).
@@ -98,7 +98,7 @@ class ControllerParams:
     rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
     trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
     trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
-    avoidance: str = "qp"  # qp | cost | stop | off
+    avoidance: str = "qp"  # qp | cost | stop | none
     obstacle_distance: str = "surface"  # surface | centre
     feedforward: bool = True
     trust_region: bool = True
@@ -207,7 +207,7 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
         "obstacle_cost": False,
     },
     # Obstacles ignored: the arm tracks its targets (the counterfactual of safety tests).
-    "off": {"avoidance": "off", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
+    "off": {"avoidance": "none", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
 }
 
 
@@ -350,7 +350,7 @@ class Controller:
         (measured: a 0.25 m/s push into the LWR forearm moved the pen tip up to 12 mm; with
         this metric 0.3 mm).
         """
-        goal = ev.blocks[1]
+        goal = ev.goal
         if goal.size == 0 or goal.point_jacobian is None:
             return np.zeros((self.model.nv, self.model.nv))
         gs = self.space.goals
@@ -392,7 +392,7 @@ class Controller:
         error = ev.phi_star - ev.phi  # (X,)
         phi_dot = ev.phi_dot if p.feedforward else None
         n_obs = ev.obstacle.size
-        if n_obs and (p.avoidance in ("off", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
+        if n_obs and (p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
             # The step ignores the obstacle edges.
             n_task = jac.shape[0] - n_obs
             jac, error = jac[:n_task], error[:n_task]

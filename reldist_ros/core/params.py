@@ -213,8 +213,9 @@ CORE = ParamTable([
     # The law: how obstacles enter the step (core/controller.py, core/safety.py).
     Param("avoidance", "qp", "qp: near pairs are velocity-damper constraints of a QP whose objective is "
           "the task (clearance is never traded for it); cost: obstacle edges in the cost only (the paper); "
-          "stop: obstacles ignored, the command scaled to zero by proximity (MoveIt Servo's way); off: "
-          "obstacles ignored.", choices=("qp", "cost", "stop", "off"), runtime=True),
+          "stop: obstacles ignored, the command scaled to zero by proximity (MoveIt Servo's way); none: "
+          "obstacles ignored (`none`, not `off`, which YAML and `-p` read as false).",
+          choices=("qp", "cost", "stop", "none"), runtime=True),
     Param("obstacle_distance", "surface", "psi of obstacle edges on the surface distance (centre distance "
           "minus both radii) or on the centre distance (paper-literal).", choices=("surface", "centre"),
           runtime=True),
