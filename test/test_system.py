@@ -123,9 +123,13 @@ def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> Non
     s = run.series
     assert np.all(s.clearance_mm > 0.0)
     assert s.tip_error_mm[window(run, 12.0, 1e9)].max() < 0.5  # the arm left at 11 s
-    # The pen's orientation gives way first (w_tip > w_obstacle >> w_virtual, Sec. IV-A).
+    # The pen's orientation gives way first (w_tip > w_obstacle >> w_virtual, Sec. IV-A): the
+    # pen back (10 cm behind the tip) moves off its goal more than the tip does. (The qp law
+    # needs little of either: about 0.6 deg and 0.2 mm in the ideal loop.)
     close, quiet = window(run, 4.0, 9.0), window(run, 1.0, 2.0)
-    assert s.orientation_deg[close].max() > 3.0 > 10 * s.orientation_deg[quiet].max()
+    back_mm = 100.0 * np.radians(s.orientation_deg[close].max())  # [mm] at the pen back
+    assert back_mm > s.tip_error_mm[close].max()
+    assert s.orientation_deg[close].max() > 10 * s.orientation_deg[quiet].max()
     assert metrics["tip_error_mm_mean"] < 5.0
 
 
