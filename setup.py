@@ -26,6 +26,7 @@ EXECUTABLES = {
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",
     "loop_bench": "reldist_ros.tools.loop_bench:main",
+    "safety_bench": "reldist_ros.tools.safety_bench:main",
 }
 
 setup(
