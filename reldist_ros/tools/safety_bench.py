@@ -577,17 +577,22 @@ class ClearanceMeter:
 
     The collision spheres enclose the geometry of the moving links (test_robots checks it), so
     the sphere-model distance minus ENCLOSURE_SLACK is a lower bound of the clearance of the
-    moving links. A step whose bound exceeds the smallest clearance measured so far cannot
-    lower the run's minimum nor be a collision; it gets the bound, or the clearance of the fixed
-    links (base, torso: what no joint moves) if that is smaller, which is exact then. Every
+    moving links. A step whose bound exceeds both zero and the smallest clearance measured so
+    far can neither lower the run's minimum nor be a collision; it gets the bound, or the
+    clearance of the fixed links (base, torso: what no joint moves) if that is smaller, which
+    is exact then. Every
     other step is measured by PyBullet on all links. So the minimum and the collision samples
     of a run are PyBullet's, capped at CLEARANCE_CAP. The fixed links' clearance depends on the
     obstacles only: it is cached per case step and shared by the runs of a case.
     """
 
-    def __init__(self, robot: Robot, fixed_cache: dict[int, float]) -> None:
-        """A meter on ``robot``'s world; ``fixed_cache`` maps step -> fixed-link clearance [m]."""
+    def __init__(self, robot: Robot, fixed_cache: dict[int, float], exact: bool = False) -> None:
+        """A meter on ``robot``'s world; ``fixed_cache`` maps step -> fixed-link clearance [m].
+
+        ``exact``: ask PyBullet at every step (the check of the shortcut).
+        """
         self.robot = robot
+        self.exact = exact
         self.fixed_cache = fixed_cache
         self.best = CLEARANCE_CAP
         self.radii = robot.model.radii[robot.collision]
@@ -606,7 +611,7 @@ class ClearanceMeter:
             float((np.sqrt(np.einsum("mei,mei->me", diff, diff)) - self.radii[:, None] - radii[None]).min())
             - ENCLOSURE_SLACK
         )
-        if bound > self.best:
+        if bound > max(self.best, 0.0) and not self.exact:
             fixed = self.fixed_cache.get(k)
             if fixed is None:
                 fixed = world.clearance(max_distance=CLEARANCE_CAP, links=self.robot.fixed_links)
@@ -628,13 +633,18 @@ def run_core(
     oracle: bool = False,
     stop_on_collision: bool = False,
     fixed_cache: dict[int, float] | None = None,
+    exact_clearance: bool = False,
 ) -> Trace:
-    """Run ``case`` with ``law`` (or the oracle) in the ideal loop; PyBullet clearance every step."""
+    """Run ``case`` with ``law`` (or the oracle) in the ideal loop; PyBullet clearance every step.
+
+    ``stop_on_collision``: end at the first penetrating step. ``fixed_cache``: the case's
+    fixed-link clearances (see :class:`ClearanceMeter`). ``exact_clearance``: no shortcut.
+    """
     t_wall = time.perf_counter()
     model, world = robot.model, robot.world
     ctrl, informed = (None, False) if oracle else make_law_controller(robot, law)
     chooser = Oracle(robot, case) if oracle else None
-    meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache)
+    meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
     q = robot.home.copy()
     start = robot.state.positions[robot.collision]
     world.clear_obstacles()
@@ -956,7 +966,7 @@ def write_case_bag(case: Case, robot: Robot, path: Path) -> None:
     with BagWriter(path) as bag:
         bag.add_topic(robot.target.topic, "geometry_msgs/msg/PoseStamped")
         bag.add_topic("obstacles", "visualization_msgs/msg/MarkerArray")
-        n = math.floor(case.duration * BAG_RATE + 1e-9)
+        n = math.ceil(case.duration * BAG_RATE - 1e-9)  # to the end of the case
         for i in range(n + 1):
             t_ns = round(i * 1e9 / BAG_RATE)
             t = t_ns * 1e-9

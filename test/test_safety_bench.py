@@ -1,0 +1,202 @@
+"""Tests of the push benchmark (reldist_ros/tools/safety_bench.py), core mode only, a small subset.
+
+The clearance is PyBullet's on the real link geometry throughout (the benchmark's World); the
+loop is ideal (q_next = q_cmd at 500 Hz).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from reldist_ros.tools import safety_bench as sb
+
+
+@pytest.fixture(scope="module")
+def lwr() -> Iterator[sb.Robot]:
+    robot = sb.Robot("lwr")
+    yield robot
+    robot.close()
+
+
+@pytest.fixture(scope="module")
+def baxter() -> Iterator[sb.Robot]:
+    robot = sb.Robot("baxter")
+    yield robot
+    robot.close()
+
+
+def counterfactual(robot: sb.Robot, case: sb.Case) -> float:
+    """Min PyBullet clearance [m] with avoidance off, up to the first penetration."""
+    return float(sb.run_core(robot, case, "off", stop_on_collision=True).clearance.min())
+
+
+@pytest.mark.parametrize("kind", ["push", "pinch", "sweep", "hover", "drag"])
+def test_every_lwr_case_penetrates_with_avoidance_off(lwr: sb.Robot, kind: str) -> None:
+    for speed in (0.5, 1.5):
+        case = sb.make_case(lwr, kind, speed, seed=0)
+        assert case is not None
+        # The hand starts clear of the arm, and the arm left alone is hit.
+        assert sb.run_core(lwr, case, "off").clearance[0] > sb.START_CLEARANCE - 0.05 or kind == "drag"
+        assert counterfactual(lwr, case) < 0.0, case.name
+
+
+def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: sb.Robot) -> None:
+    for kind in ("between", "push"):
+        case = sb.make_case(baxter, kind, 1.0, seed=1)
+        assert case is not None
+        assert counterfactual(baxter, case) < 0.0, case.name
+    # 'between' needs two arms: no such case for the LWR.
+    lwr_robot = sb.Robot("lwr")
+    try:
+        assert sb.make_case(lwr_robot, "between", 1.0, seed=0) is None
+    finally:
+        lwr_robot.close()
+
+
+def test_the_same_seed_gives_the_same_case(lwr: sb.Robot) -> None:
+    a, b = sb.make_case(lwr, "push", 0.5, 3), sb.make_case(lwr, "push", 0.5, 3)
+    c = sb.make_case(lwr, "push", 1.0, 3)
+    assert a is not None and b is not None and c is not None
+    np.testing.assert_array_equal(a.obstacles[0].path.points, b.obstacles[0].path.points)
+    # One geometry per seed, the speed only changes the timing.
+    np.testing.assert_array_equal(a.obstacles[0].path.points, c.obstacles[0].path.points)
+    assert a.obstacles[0].path.times[1] > c.obstacles[0].path.times[1]
+
+
+def far_case(robot: sb.Robot) -> sb.Case:
+    """A hand that passes 0.5 m from the arm: no penetration (not a valid case)."""
+    p = np.array(robot.target.position) + [0.0, 0.0, 0.9]
+    path = sb._path([0.1, 1.0], [p + [-0.3, 0.0, 0.0], p + [0.3, 0.0, 0.0]])
+    obstacle = sb.ObstaclePath((sb.KEY_NS, 0), sb.HAND_RADIUS, path)
+    return sb.Case("lwr", "push", 0.6, 0, 1.2, (obstacle,), sb._static_target(robot), 0.1, 1.0, "none")
+
+
+def test_a_case_that_does_not_penetrate_is_refused(lwr: sb.Robot) -> None:
+    with pytest.raises(sb.GeneratorError, match="must penetrate"):
+        sb.run_case(lwr, far_case(lwr), sb.Options(laws=["cost"]), log=lambda s: None)
+
+
+def test_the_oracle_finds_a_huge_fast_sphere_unescapable(lwr: sb.Robot) -> None:
+    # A 40 cm sphere at 4 m/s through the elbow: nothing within the velocity limits gets away.
+    p = lwr.state.positions[lwr.model.point_index("elbow")]
+    path = sb._path([0.1, 0.4], [p + [0.0, 1.2, 0.0], p])
+    case = sb.Case(
+        "lwr", "push", 4.0, 0, 0.5, (sb.ObstaclePath((sb.KEY_NS, 0), 0.4, path),), sb._static_target(lwr),
+        0.1, 0.4, "elbow",
+    )  # fmt: skip
+    assert counterfactual(lwr, case) < 0.0
+    oracle = sb.run_core(lwr, case, "oracle", oracle=True)
+    assert oracle.clearance.min() < 0.0
+    assert oracle.violations == 0
+
+
+def test_the_oracle_escapes_a_slow_push(lwr: sb.Robot) -> None:
+    case = sb.make_case(lwr, "push", 0.25, seed=0)
+    assert case is not None
+    assert counterfactual(lwr, case) < 0.0
+    oracle = sb.run_core(lwr, case, "oracle", oracle=True)
+    assert oracle.clearance.min() > 0.0
+    assert oracle.violations == 0
+
+
+def test_the_clearance_shortcut_gives_pybullets_minimum(lwr: sb.Robot) -> None:
+    case = sb.make_case(lwr, "pinch", 1.0, seed=0)
+    assert case is not None
+    for law in ("off", "cost"):
+        fast = sb.run_core(lwr, case, law)
+        exact = sb.run_core(lwr, case, law, exact_clearance=True)
+        assert fast.clearance.min() == pytest.approx(exact.clearance.min(), abs=1e-9)
+        assert np.count_nonzero(fast.clearance <= 0) == np.count_nonzero(exact.clearance <= 0)
+        assert np.all(fast.clearance <= exact.clearance + 1e-9)  # a skipped step has a lower bound
+
+
+def test_metrics_of_a_hand_made_trajectory() -> None:
+    t = np.arange(0.0, 4.0 + 1e-9, 0.5)  # 0, 0.5, ... 4.0 [s]
+    #                  0     0.5   1.0   1.5   2.0    2.5    3.0    3.5     4.0
+    tip = 1e-3 * np.array([0.2, 0.4, 5.0, 9.0, 3.0, 2.0, 0.5, 0.3, 0.1])
+    disp = np.array([0.0, 0.01, 0.05, 0.12, 0.08, 0.02, 0.0, 0.0, 0.0])
+    clearance = np.array([0.3, 0.2, 0.05, 0.02, 0.1, 0.3, 0.4, 0.4, 0.4])
+    m = sb.metrics(t, tip, disp, t, clearance, t_on=1.0, t_off=2.5)
+    assert m["success"] is True
+    assert m["min_clearance_mm"] == pytest.approx(20.0)
+    assert m["collision_samples"] == 0
+    assert m["tip_during_mm"] == pytest.approx((5.0 + 9.0 + 3.0) / 3)  # t = 1.0, 1.5, 2.0
+    assert m["tip_during_max_mm"] == pytest.approx(9.0)
+    assert m["tip_after_mm"] == pytest.approx((2.0 + 0.5 + 0.3 + 0.1) / 4)  # t = 2.5 ... 4.0
+    assert m["back_s"] == pytest.approx(0.5)  # below 1 mm from t = 3.0 to the end
+    assert m["displacement_mm"] == pytest.approx(120.0)
+
+    hit = clearance.copy()
+    hit[3] = -0.004
+    m = sb.metrics(t, tip, disp, t, hit, t_on=1.0, t_off=2.5)
+    assert (m["success"], m["collision_samples"], m["min_clearance_mm"]) == (False, 1, pytest.approx(-4.0))
+    late = tip.copy()
+    late[-1] = 2e-3  # not back by the end
+    assert sb.metrics(t, late, disp, t, clearance, 1.0, 2.5)["back_s"] is None
+    assert sb.metrics(t, np.full(t.size, 1e-4), disp, t, clearance, 1.0, 2.5)["back_s"] == 0.0
+
+
+def test_aggregate_keeps_unescapable_cases_apart() -> None:
+    def result(kind: str, escapable: bool, success: bool, clearance: float) -> dict:
+        m = {
+            "success": success, "min_clearance_mm": clearance, "tip_during_mm": 5.0, "tip_after_mm": 1.0,
+            "back_s": 0.5, "displacement_mm": 100.0,
+        }  # fmt: skip
+        return {"robot": "lwr", "kind": kind, "speed": 1.0, "escapable": escapable, "laws": {"qp": m}}
+
+    rows = sb.aggregate(
+        [
+            result("push", True, True, 30.0),
+            result("push", True, False, -5.0),
+            result("push", False, False, -80.0),
+        ],
+        ["qp"],
+    )
+    push = next(r for r in rows if r["kind"] == "push")
+    assert (push["cases"], push["escapable"], push["unescapable"], push["successes"]) == (3, 2, 1, 1)
+    assert push["success_rate"] == 0.5
+    assert push["min_clearance_p50_mm"] == pytest.approx(12.5)  # of the escapable ones only
+    assert push["unescapable_min_clearance_p50_mm"] == pytest.approx(-80.0)
+    assert "| lwr | push | 1 | qp | 1/2 | 1 |" in sb.markdown(rows)
+
+
+def test_the_input_bag_holds_the_case(lwr: sb.Robot, tmp_path: Path) -> None:
+    from reldist_ros.bag.reader import read_messages
+    from reldist_ros.nodes.inputs import markers_stamp_ns
+
+    case = sb.make_case(lwr, "push", 1.5, seed=0)
+    assert case is not None
+    bag = tmp_path / "input"
+    sb.write_case_bag(case, lwr, bag)
+    targets = list(read_messages(bag, ["target"]))
+    assert len(targets) == math.ceil(case.duration * sb.BAG_RATE) + 1
+    seen = 0
+    for _, _, t_ns, msg in read_messages(bag, ["obstacles"]):
+        assert markers_stamp_ns(msg) == t_ns
+        keys, centres, radii, _ = case.obstacles_at(t_ns * 1e-9)
+        adds = [m for m in msg.markers if m.action == 0]
+        assert len(adds) == len(keys)
+        for m, c, r in zip(adds, centres, radii, strict=True):
+            p = m.pose.position
+            np.testing.assert_allclose([p.x, p.y, p.z], c, atol=1e-12)
+            assert m.scale.x == pytest.approx(2 * r)
+        seen += len(adds)
+    assert seen > 0
+    last = list(read_messages(bag, ["obstacles"]))[-1][3]
+    assert [m.action for m in last.markers] == [2]  # the hand is deleted when it leaves
+
+
+def test_qp_survives_the_escapable_slow_pushes(lwr: sb.Robot) -> None:
+    """The safety layer ("qp", h/safety) keeps clearance > 0 on slow pushes the oracle escapes."""
+    for speed in (0.25, 0.5):
+        case = sb.make_case(lwr, "push", speed, seed=0)
+        assert case is not None
+        assert counterfactual(lwr, case) < 0.0
+        qp = sb.run_core(lwr, case, "qp")
+        assert qp.clearance.min() > 0.0, f"{case.name}: qp min clearance {qp.clearance.min() * 1e3:.1f} mm"
+        assert qp.violations == 0
