@@ -174,7 +174,7 @@ def test_the_input_bag_holds_the_case(lwr: sb.Robot, tmp_path: Path) -> None:
     bag = tmp_path / "input"
     sb.write_case_bag(case, lwr, bag)
     targets = list(read_messages(bag, ["target"]))
-    assert len(targets) == math.ceil(case.duration * sb.BAG_RATE) + 1
+    assert len(targets) == math.ceil((case.duration + sb.BAG_PAD) * sb.BAG_RATE) + 1
     seen = 0
     for _, _, t_ns, msg in read_messages(bag, ["obstacles"]):
         assert markers_stamp_ns(msg) == t_ns

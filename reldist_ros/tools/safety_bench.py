@@ -952,8 +952,19 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
 # The system modes: input bags and run_system
 
 
-def write_case_bag(case: Case, robot: Robot, path: Path) -> None:
-    """The case as an input bag: ``target`` PoseStamped and ``obstacles`` MarkerArray at 100 Hz, sim time."""
+BAG_PAD = 1.0  # [s] the input bags go on this long after the case (a replay stops a little early)
+# [s] real time: the case starts this long after the bag does. run_system starts the replay
+# before the controller, which is up 2-4 s later on this machine (lock-step waits for it).
+REALTIME_LEAD_IN = 10.0
+
+
+def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, lead_in: float = 0.0) -> None:
+    """The case as an input bag: ``target`` PoseStamped and ``obstacles`` MarkerArray at 100 Hz, sim time.
+
+    Stamps and log times are the case's time plus ``lead_in`` (the target held at its start,
+    no obstacle, before the case); the bag goes on ``pad`` s after the case (the target held,
+    no obstacle), so that a replay covers the whole case.
+    """
     from geometry_msgs.msg import PoseStamped
     from rclpy.serialization import serialize_message
     from visualization_msgs.msg import Marker, MarkerArray
@@ -966,10 +977,10 @@ def write_case_bag(case: Case, robot: Robot, path: Path) -> None:
     with BagWriter(path) as bag:
         bag.add_topic(robot.target.topic, "geometry_msgs/msg/PoseStamped")
         bag.add_topic("obstacles", "visualization_msgs/msg/MarkerArray")
-        n = math.ceil(case.duration * BAG_RATE - 1e-9)  # to the end of the case
+        n = math.ceil((case.duration + pad + lead_in) * BAG_RATE - 1e-9)
         for i in range(n + 1):
             t_ns = round(i * 1e9 / BAG_RATE)
-            t = t_ns * 1e-9
+            t = t_ns * 1e-9 - lead_in  # case time
             sec, nsec = divmod(t_ns, 1_000_000_000)
             msg = PoseStamped()
             msg.header.frame_id = world_frame
@@ -1020,37 +1031,95 @@ def run_system_case(
     if not run.ok:
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())
         raise GeneratorError(f"{case.name} {law}: the system run did not finish\n{tail}")
-    rec = report.read_run(out, robot.spec)
-    offset = _case_time_offset(out, robot, rec) if realtime else rec.t0_ns * 1e-9
-    s = rec.series
-    positions = np.array([robot.model.compute(q).positions[robot.collision] for q in rec.q])
+    if realtime:
+        t, q, tip, clearance_t, clearance, command_t = _realtime_series(out, robot, case)
+        rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
+    else:
+        rec = report.read_run(out, robot.spec)
+        s = rec.series
+        offset = rec.t0_ns * 1e-9  # sim time is the case's time (the bag's stamps from 0)
+        t, q, tip = s.t + offset, rec.q, s.tip_error_mm * 1e-3
+        clearance_t, clearance, command_t = (
+            s.clearance_t + offset,
+            s.clearance_mm * 1e-3,
+            s.command_t + offset,
+        )
+        rate = report.summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
+    if not command_t.size or command_t[0] > 0.0:
+        raise GeneratorError(f"{case.name} {law}: the controller was not commanding when the case began")
+    keep = t <= case.duration + 1e-9  # the case, not the bag's padding
+    keep_c = clearance_t <= case.duration + 1e-9
+    if not np.any(keep) or t[keep][-1] < case.duration - 0.05:
+        end = float(t[-1]) if t.size else 0.0
+        raise GeneratorError(
+            f"{case.name} {law}: the run ended at {end:.2f} s, before the case ({case.duration:.2f} s)"
+        )
+    q = q[keep]
+    positions = np.array([robot.model.compute(qi).positions[robot.collision] for qi in q])
     disp = np.max(np.linalg.norm(positions - robot.state.positions[robot.collision], axis=2), axis=1)
     trace = Trace(
-        t=s.t + offset,
-        q=rec.q,
-        tip_error=s.tip_error_mm * 1e-3,
+        t=t[keep],
+        q=q,
+        tip_error=tip[keep],
         displacement=disp,
-        clearance_t=s.clearance_t + offset,
-        clearance=s.clearance_mm * 1e-3,
+        clearance_t=clearance_t[keep_c],
+        clearance=clearance[keep_c],
         wall_time=time.perf_counter() - t0,
     )
-    summary = report.summarise(rec, settle=0.0)
-    return trace, {"control_rate_hz": summary["control_rate_hz"], "bag": str(out)}
+    return trace, {"control_rate_hz": rate, "bag": str(out)}
 
 
-def _case_time_offset(bag: Path, robot: Robot, rec: Any) -> float:
-    """[s] case time of the run's time 0 in real time: receive time - stamp of the recorded targets."""
-    from reldist_ros.bag.reader import read_messages
+def _realtime_series(
+    bag: Path, robot: Robot, case: Case
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(t, q, tip error [m], clearance t, clearance [m], command t) of a real-time run, case time.
+
+    In real time every time is the recorder's receive (wall) time: the sim's stamps are its
+    simulated clock, which falls behind the wall when it cannot keep up. The case's time 0 is
+    REALTIME_LEAD_IN after the replay's start (receive time - stamp of the recorded targets,
+    median). The tip error is computed against the case's own target path.
+    """
+    from reldist_ros.bag.reader import bag_topics, read_messages
     from reldist_ros.nodes.inputs import header_stamp_ns
 
-    lags = [
-        (t - header_stamp_ns(m)) for _, _, t, m in read_messages(bag, [robot.target.topic.lstrip("/")])
-    ] or [
-        (t - header_stamp_ns(m)) for _, _, t, m in read_messages(bag, ["/" + robot.target.topic.lstrip("/")])
-    ]
-    if not lags:
+    topics = bag_topics(bag)
+
+    def topic(name: str) -> str | None:
+        return next((t for t in topics if t.lstrip("/") == name.lstrip("/")), None)
+
+    def messages(name: str) -> list[tuple[int, Any]]:
+        found = topic(name)
+        return [] if found is None else [(t, m) for _, _, t, m in read_messages(bag, [found])]
+
+    targets = messages(robot.target.topic)
+    if not targets:
         raise GeneratorError(f"{bag}: no recorded target to align the case time with")
-    return (rec.t0_ns - float(np.median(lags))) * 1e-9
+    start_ns = float(np.median([t - header_stamp_ns(m) for t, m in targets]))
+
+    def case_time(ns: Sequence[int]) -> FloatArray:
+        return (np.asarray(ns, dtype=float) - start_ns) * 1e-9 - REALTIME_LEAD_IN
+
+    states = messages("joint_states")
+    names = list(robot.spec.joints)
+    rows = [(t, m) for t, m in states if set(names) <= set(m.name)]
+    q = np.array([[m.position[list(m.name).index(j)] for j in names] for _, m in rows], dtype=float)
+    t = case_time([t for t, _ in rows])
+    tip = np.zeros(len(rows))
+    for i, (qi, ti) in enumerate(zip(q, t, strict=True)):
+        positions = robot.model.compute(qi).positions
+        tip[i] = float(
+            np.linalg.norm(positions[robot.tip_point] - _tip_vertex(robot, case, float(ti), positions))
+        )
+    clearance = messages("sim/clearance")
+    commands = messages("joint_commands")
+    return (
+        t,
+        q,
+        tip,
+        case_time([t for t, _ in clearance]),
+        np.array([float(m.data) for _, m in clearance]),
+        case_time([t for t, _ in commands]),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -1101,7 +1170,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         assert opts.out is not None
         bag_in = opts.out / case.name / "input"
         bag_in.parent.mkdir(parents=True, exist_ok=True)
-        write_case_bag(case, robot, bag_in)
+        write_case_bag(case, robot, bag_in, lead_in=REALTIME_LEAD_IN if opts.mode == "realtime" else 0.0)
         trace, extra = run_system_case(
             robot, case, "off", bag_in, opts.out / case.name / "off", opts.mode == "realtime"
         )
