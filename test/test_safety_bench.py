@@ -49,7 +49,11 @@ def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: sb.Robot) 
     for kind in ("between", "push"):
         case = sb.make_case(baxter, kind, 1.0, seed=1)
         assert case is not None
-        assert counterfactual(baxter, case) < 0.0, case.name
+        trace = sb.run_core(baxter, case, "off", stop_on_collision=True)
+        assert trace.clearance.min() < 0.0, case.name
+        # The arms' mutual clearance is measured too (every SELF_EVERY steps): apart at home.
+        assert trace.self_clearance.size == len(range(0, trace.t.size, sb.SELF_EVERY))
+        assert trace.self_clearance[0] > 0.05
     # 'between' needs two arms: no such case for the LWR.
     lwr_robot = sb.Robot("lwr")
     try:
@@ -200,3 +204,16 @@ def test_qp_survives_the_escapable_slow_pushes(lwr: sb.Robot) -> None:
         qp = sb.run_core(lwr, case, "qp")
         assert qp.clearance.min() > 0.0, f"{case.name}: qp min clearance {qp.clearance.min() * 1e3:.1f} mm"
         assert qp.violations == 0
+
+
+def test_json_output_is_one_clean_document(capfd: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    code = sb.main(["--json", "--robots", "lwr", "--kinds", "push", "--speeds", "1.5", "--laws", "qp"])
+    out = capfd.readouterr().out
+    assert code == 0
+    result = json.loads(out)  # nothing but the JSON on stdout (PyBullet's prints go elsewhere)
+    (case,) = result["cases"]
+    assert case["off"]["success"] is False and case["off"]["penetrates_at_s"] > 0
+    assert set(case["laws"]) == {"qp"}
+    assert [r["kind"] for r in result["rows"]] == ["push", "all"]

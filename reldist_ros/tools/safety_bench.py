@@ -85,13 +85,14 @@ and of the displacement.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import time
 import zlib
-from collections.abc import Callable, Hashable, Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -228,13 +229,16 @@ class Robot:
         self.model = RobotModel(self.spec)
         self.home = self.model.home.copy()
         self.state = self.model.compute(self.home)
-        self.world = World.from_spec(self.spec)
+        with _quiet_stdout():  # PyBullet's C code prints URDF warnings on fd 1 (would spoil --json)
+            self.world = World.from_spec(self.spec)
         self.collision = np.nonzero(self.model.radii > 0)[0]  # (Mc,) point indices
         self.target = self.spec.targets[0]
         self.rotation = quaternion_to_matrix(*self.target.orientation)
         tip_goal = next(g for g in self.spec.goals if g.name == self.spec.report.tip_goal)
         self.tip_goal = tip_goal
         self.tip_point = self.model.point_index(tip_goal.point)
+        # Baxter: the link groups whose mutual (arm <-> arm) clearance is measured too.
+        self.self_groups = self.world.self_collision_groups(self.spec) if self.spec.self_collision else ()
         self.fixed_links = [self.world.base_link] + [
             n for n in self.world.link_names if n not in self.world.moving_links
         ]
@@ -299,6 +303,21 @@ class Robot:
             else:
                 hi = mid
         return start + hi * (end - start)
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """File descriptor 1 to /dev/null for the duration (C-level prints included)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
 
 
 def _perpendicular(rng: np.random.Generator, axis: FloatArray) -> FloatArray:
@@ -558,6 +577,7 @@ class Trace:
     clearance: FloatArray  # (K,) [m] PyBullet, < 0: penetration
     violations: int = 0  # commands that were non-finite or outside the velocity/position limits
     wall_time: float = 0.0  # [s]
+    self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))  # [m] arm <-> arm, sampled
 
 
 def _tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:
@@ -569,6 +589,7 @@ def _tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> Fl
 
 
 CLEARANCE_CAP = 1.0  # [m] clearances above this are reported as this
+SELF_EVERY = 5  # arm <-> arm clearance (robots with self_collision groups) every 5 steps (10 ms)
 ENCLOSURE_SLACK = 0.01  # [m] allowance on the collision spheres' enclosure of the link geometry
 
 
@@ -650,7 +671,7 @@ def run_core(
     world.clear_obstacles()
     known: set[Hashable] = set()
     n_steps = round(case.duration / DT)
-    ts, qs, tips, disp, clear = [], [], [], [], []
+    ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
     violations = 0
     lo_v, hi_v = -model.v_max * (1 + 1e-9), model.v_max * (1 + 1e-9)
     for k in range(n_steps + 1):
@@ -680,6 +701,9 @@ def run_core(
             dq = chooser.choose(q, state, t)
             q_next = np.clip(q + dq * DT, model.q_lower, model.q_upper)
         d = meter.sample(k, q, positions, centres, radii)
+        if robot.self_groups and k % SELF_EVERY == 0:
+            world.reset(q)
+            selfs.append(world.self_clearance(robot.self_groups, max_distance=CLEARANCE_CAP))
         ts.append(t)
         qs.append(q)
         clear.append(d)
@@ -710,6 +734,7 @@ def run_core(
         clearance=np.array(clear),
         violations=violations,
         wall_time=time.perf_counter() - t_wall,
+        self_clearance=np.array(selfs),
     )
 
 
@@ -862,6 +887,7 @@ def trace_metrics(trace: Trace, case: Case) -> dict[str, Any]:
         case.t_on,
         case.t_off,
     )
+    out["self_clearance_mm"] = float(1e3 * trace.self_clearance.min()) if trace.self_clearance.size else None
     out["violations"] = trace.violations
     out["wall_s"] = round(trace.wall_time, 2)
     return out
@@ -905,6 +931,9 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
                     "back_s": float(np.median(backs)) if backs else None,
                     "not_back": sum(b == math.inf for b in backs),
                     "displacement_mm": _percentile([m["displacement_mm"] for m in esc], 50),
+                    "self_clearance_p50_mm": _percentile(
+                        [m["self_clearance_mm"] for m in esc if m.get("self_clearance_mm") is not None], 50
+                    ),
                     "unescapable_min_clearance_p50_mm": _percentile(
                         [m["min_clearance_mm"] for m in unesc], 50
                     ),
@@ -930,9 +959,9 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
     """The rows as a markdown table (``kinds``: per kind, else the 'all' rows only)."""
     head = (
         "| robot | kind | speed [m/s] | law | success | unesc. | min clr p5 [mm] | p50 [mm] | "
-        "tip during [mm] | tip after [mm] | back [s] | displ. [mm] |"
+        "tip during [mm] | tip after [mm] | back [s] | displ. [mm] | arm-arm p50 [mm] |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         if (r["kind"] == "all") == kinds:
             continue
@@ -943,7 +972,8 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
         lines.append(
             f"| {r['robot']} | {r['kind']} | {r['speed']:g} | {r['law']} | {success} | {r['unescapable']} | "
             f"{_f(r['min_clearance_p5_mm'])} | {_f(r['min_clearance_p50_mm'])} | {_f(r['tip_during_mm'])} | "
-            f"{_f(r['tip_after_mm'], 2)} | {back} | {_f(r['displacement_mm'], 0)} |"
+            f"{_f(r['tip_after_mm'], 2)} | {back} | {_f(r['displacement_mm'], 0)} | "
+            f"{_f(r.get('self_clearance_p50_mm'))} |"
         )
     return "\n".join(lines)
 
@@ -1196,7 +1226,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
     summary = ", ".join(f"{law} {_f(m['min_clearance_mm'])}" for law, m in result["laws"].items())
     oracle_txt = "" if result["oracle"] is None else f", oracle {_f(result['oracle']['min_clearance_mm'])}"
     log(
-        f"{case.name}: min clearance [mm] off {_f(off_m['min_clearance_mm'])}, {summary}{oracle_txt}"
+        f"{case.name}: off hits at {off_m['penetrates_at_s']:.2f} s; min clearance [mm] {summary}{oracle_txt}"
         f"{'' if result['escapable'] else '  (unescapable)'}"
     )
     return result
