@@ -47,9 +47,13 @@ moving each joint of the best candidate to its bound or zero. If even the oracle
 than solving the max-min LP exactly, and knows the arm only as its collision spheres (which
 enclose the link geometry, so it errs on the safe side); it can therefore call a case
 unescapable that a cleverer plan would escape. Acceleration limits are ignored, as in the ideal
-loop. When any law keeps clearance > 0 on a case, the case is escapable by demonstration
-whatever the oracle did; by default the oracle only runs on cases where some law collided
-(``--oracle always`` runs it on every case).
+loop (the oracle always runs there, whatever the mode). When any law keeps clearance > 0 on a
+case, the case is escapable by demonstration whatever the oracle did; by default the oracle
+only runs on cases where some law collided (``--oracle always`` runs it on every case).
+
+The clearance of a core run is PyBullet's at every step, with an exact shortcut (see
+:class:`ClearanceMeter`); for Baxter the arm <-> arm clearance (World.self_clearance) is
+sampled every 10 ms as well (core mode only).
 
 **Modes** (the same cases, ``--mode``):
 
@@ -60,7 +64,16 @@ whatever the oracle did; by default the oracle only runs on cases where some law
   input bag (``target`` PoseStamped and ``obstacles`` MarkerArray at 100 Hz, stamped in sim time)
   and replayed with :func:`reldist_ros.tools.demo.run_system`; metrics from the recorded run
   (:func:`reldist_ros.tools.report.read_run`; ``sim/clearance`` is PyBullet's);
-* ``realtime``: the same bags with the sim and the controller in real time.
+* ``realtime``: the same bags through the sim and the controller in real time, as
+  a user runs them; times are the recorder's receive times (the sim's stamps are its simulated
+  clock, which falls behind the wall when it cannot keep up).
+
+The bags begin with a lead-in (the target held, no obstacle; LEAD_IN: 2 s of sim time in
+lock-step, 10 s in real time): run_system starts the controller last, and the sim does not
+wait for its first answer, so without it the case would begin before the controller is up
+(0.37 s of sim time had passed at its first command in lock-step on this machine). A run
+whose controller was not commanding when the case began raises GeneratorError. In every
+mode the case is first run with ``off`` in that mode, and must penetrate there too.
 
 **Laws** side by side (``--laws``): ``paper`` (paper-literal), ``cost`` (today's controller),
 ``stop`` (baseline), ``qp`` (the safety layer); ``off`` is the counterfactual only. They are
@@ -77,7 +90,7 @@ escapable cases, p5/p50 of the min clearance, means of the tip errors, median of
 and of the displacement.
 
     safety_bench                                  # default core run (speeds 0.5 1.0, seed 0)
-    safety_bench --speeds 0.25 0.5 0.75 1.0 1.5 --seeds 0 1 2   # the full core run
+    safety_bench --speeds 0.25 0.5 0.75 1.0 1.5   # the full core run (add --seeds 0 1 2 ...)
     safety_bench --mode lockstep --robots lwr --kinds push --speeds 0.5 1.0
     safety_bench --json                           # a machine-readable dict instead of the tables
 """
@@ -983,9 +996,9 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
 
 
 BAG_PAD = 1.0  # [s] the input bags go on this long after the case (a replay stops a little early)
-# [s] real time: the case starts this long after the bag does. run_system starts the replay
-# before the controller, which is up 2-4 s later on this machine (lock-step waits for it).
-REALTIME_LEAD_IN = 10.0
+# [s] the case starts this long after its bag does: run_system starts the controller last
+# (2-4 s of wall time after the replay on this machine) and the sim does not wait for it.
+LEAD_IN = {"lockstep": 2.0, "realtime": 10.0}
 
 
 def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, lead_in: float = 0.0) -> None:
@@ -1055,7 +1068,8 @@ def run_system_case(
         out,
         replay=input_bag,
         realtime=realtime,
-        controller_params=law_overrides(law),
+        # Strings quoted: rcl reads -p values as YAML, where a bare off / on / yes is a bool.
+        controller_params={k: f"'{v}'" if isinstance(v, str) else v for k, v in law_overrides(law).items()},
         timeout=600.0,
     )
     if not run.ok:
@@ -1067,7 +1081,7 @@ def run_system_case(
     else:
         rec = report.read_run(out, robot.spec)
         s = rec.series
-        offset = rec.t0_ns * 1e-9  # sim time is the case's time (the bag's stamps from 0)
+        offset = rec.t0_ns * 1e-9 - LEAD_IN["lockstep"]  # sim time = the bag's stamps
         t, q, tip = s.t + offset, rec.q, s.tip_error_mm * 1e-3
         clearance_t, clearance, command_t = (
             s.clearance_t + offset,
@@ -1106,7 +1120,7 @@ def _realtime_series(
 
     In real time every time is the recorder's receive (wall) time: the sim's stamps are its
     simulated clock, which falls behind the wall when it cannot keep up. The case's time 0 is
-    REALTIME_LEAD_IN after the replay's start (receive time - stamp of the recorded targets,
+    LEAD_IN["realtime"] after the replay's start (receive time - stamp of the recorded targets,
     median). The tip error is computed against the case's own target path.
     """
     from reldist_ros.bag.reader import bag_topics, read_messages
@@ -1127,7 +1141,7 @@ def _realtime_series(
     start_ns = float(np.median([t - header_stamp_ns(m) for t, m in targets]))
 
     def case_time(ns: Sequence[int]) -> FloatArray:
-        return (np.asarray(ns, dtype=float) - start_ns) * 1e-9 - REALTIME_LEAD_IN
+        return (np.asarray(ns, dtype=float) - start_ns) * 1e-9 - LEAD_IN["realtime"]
 
     states = messages("joint_states")
     names = list(robot.spec.joints)
@@ -1200,11 +1214,16 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         assert opts.out is not None
         bag_in = opts.out / case.name / "input"
         bag_in.parent.mkdir(parents=True, exist_ok=True)
-        write_case_bag(case, robot, bag_in, lead_in=REALTIME_LEAD_IN if opts.mode == "realtime" else 0.0)
+        write_case_bag(case, robot, bag_in, lead_in=LEAD_IN[opts.mode])
         trace, extra = run_system_case(
             robot, case, "off", bag_in, opts.out / case.name / "off", opts.mode == "realtime"
         )
         sys_off = trace_metrics(trace, case) | extra
+        if sys_off["success"]:
+            raise GeneratorError(
+                f"{case.name}: in {opts.mode} with avoidance off the arm keeps "
+                f"{sys_off['min_clearance_mm']:.1f} mm of clearance; every case must penetrate"
+            )
         result["off_system"] = sys_off
     for law in opts.laws:
         if bag_in is None:
