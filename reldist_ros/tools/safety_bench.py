@@ -1091,13 +1091,16 @@ def run_system_case(
         rate = report.summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
     if not command_t.size or command_t[0] > 0.0:
         raise GeneratorError(f"{case.name} {law}: the controller was not commanding when the case began")
-    keep = t <= case.duration + 1e-9  # the case, not the bag's padding
-    keep_c = clearance_t <= case.duration + 1e-9
-    if not np.any(keep) or t[keep][-1] < case.duration - 0.05:
+    keep = (t >= 0.0) & (t <= case.duration + 1e-9)  # the case, not the lead-in or the padding
+    keep_c = (clearance_t >= 0.0) & (clearance_t <= case.duration + 1e-9)
+    if not np.any(keep) or t[-1] < case.duration - 0.05:
         end = float(t[-1]) if t.size else 0.0
         raise GeneratorError(
             f"{case.name} {law}: the run ended at {end:.2f} s, before the case ({case.duration:.2f} s)"
         )
+    # A recorder that falls behind loses messages: the largest hole in the recorded clearance.
+    holes = np.diff(np.concatenate(([0.0], clearance_t[keep_c], [case.duration])))
+    gap = float(holes.max())
     q = q[keep]
     positions = np.array([robot.model.compute(qi).positions[robot.collision] for qi in q])
     disp = np.max(np.linalg.norm(positions - robot.state.positions[robot.collision], axis=2), axis=1)
@@ -1110,7 +1113,7 @@ def run_system_case(
         clearance=clearance[keep_c],
         wall_time=time.perf_counter() - t0,
     )
-    return trace, {"control_rate_hz": rate, "bag": str(out)}
+    return trace, {"control_rate_hz": rate, "clearance_gap_s": gap, "bag": str(out)}
 
 
 def _realtime_series(
@@ -1234,6 +1237,9 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
                 robot, case, law, bag_in, opts.out / case.name / law, opts.mode == "realtime"
             )
             result["laws"][law] = trace_metrics(trace, case) | extra
+    for law, m in result["laws"].items():
+        if m.get("clearance_gap_s", 0.0) > 0.02:
+            log(f"{case.name} {law}: the recording has a {m['clearance_gap_s']:.3f} s hole in sim/clearance")
     escaped = any(m["success"] for m in result["laws"].values())
     if opts.oracle == "always" or not escaped:
         o = trace_metrics(run_core(robot, case, "oracle", oracle=True, fixed_cache=cache), case)
