@@ -1075,6 +1075,7 @@ def run_system_case(
     if not run.ok:
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())
         raise GeneratorError(f"{case.name} {law}: the system run did not finish\n{tail}")
+    _settled_bag(out)
     if realtime:
         t, q, tip, clearance_t, clearance, command_t = _realtime_series(out, robot, case)
         rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
@@ -1114,6 +1115,22 @@ def run_system_case(
         wall_time=time.perf_counter() - t0,
     )
     return trace, {"control_rate_hz": rate, "clearance_gap_s": gap, "bag": str(out)}
+
+
+def _settled_bag(bag: Path, timeout: float = 15.0) -> None:
+    """Wait until the recorder has closed ``bag`` (its metadata.yaml is there), else recover it.
+
+    Seen once under load: run_system returned while the bag still lacked its summary (a
+    truncated last record), and the same bag was complete a minute later.
+    """
+    from reldist_ros.bag.reader import recover
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if (bag / "metadata.yaml").is_file():
+            return
+        time.sleep(0.5)
+    recover(bag)  # a recorder that was killed leaves no summary: made readable
 
 
 def _realtime_series(
