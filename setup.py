@@ -26,6 +26,7 @@ EXECUTABLES = {
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",
     "loop_bench": "reldist_ros.tools.loop_bench:main",
+    "params_doc": "reldist_ros.tools.params_doc:main",
     "safety_bench": "reldist_ros.tools.safety_bench:main",
 }
 
@@ -37,6 +38,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         *tree("config"),
+        *tree("robots"),
         *tree("urdf"),
         *tree("bags"),
     ],

@@ -22,6 +22,16 @@ One :meth:`Controller.step` at the measured configuration q:
    one factor so that every |dq_i| <= v_max_i (the direction is kept, never clipped per
    joint). A non-finite result becomes a zero command.
 
+5. the law (``ControllerParams.avoidance``, named sets in :data:`LAWS`): ``"qp"`` leaves
+   the obstacle edges out of the quadratic above and hands the step to the safety layer
+   (reldist_ros/core/safety.py): near obstacle and robot-robot pairs become velocity-damper
+   constraints, and a small QP finds the dq nearest the task step (in the metric of the
+   quadratic's Hessian) that meets them inside the velocity and position limits. The trust
+   region acts on the task step only, so it never throttles avoidance. With no pair near,
+   no QP is solved: the step is the plain one. ``"cost"`` keeps the obstacle edges in the
+   quadratic (the paper's way); ``"stop"`` ignores them and scales the command to zero by
+   proximity; ``"off"`` ignores them.
+
 The command is ``q_cmd = q + dq * dt``, always inside [q_lower, q_upper].
 """
 
@@ -30,13 +40,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
+from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety import (
     DamperRows,
@@ -114,7 +126,7 @@ class ControllerParams:
                 raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
         checks = {
             "gain": self.gain > 0,
-            "damping": self.damping >= 0,
+            "damping": self.damping >= 1e-3,  # J^T J of a redundant arm is singular
             "velocity_scale": 0 < self.velocity_scale <= 1,
             "limit_margin": self.limit_margin >= 0,
             "limit_weight": self.limit_weight >= 0,
@@ -128,9 +140,15 @@ class ControllerParams:
             "safety_damper": self.safety_damper > 0,
             "safety_speed_time": self.safety_speed_time >= 0,
         }
+        above = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
         for name, ok in checks.items():
             value = getattr(self, name)
             if not (ok and isinstance(value, int | float) and math.isfinite(value)):
+                if name in above:
+                    other = above[name]
+                    raise InvalidParameter(
+                        f"controller parameter {name}={value!r} must exceed {other}={getattr(self, other)!r}"
+                    )
                 raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
         return self
 
@@ -158,30 +176,10 @@ class StepResult:
 
 
 # Controller and space parameters under the names the controller node declares (config/*.yaml).
+# Controller and space parameters under the names the controller node declares: the
+# defaults of the parameter table (reldist_ros/core/params.py), the one place they live.
 CORE_DEFAULTS: dict[str, float | str | bool] = {
-    "gain": 20.0,  # [1/s]
-    "damping": 0.02,
-    "velocity_scale": 1.0,
-    "limit_margin": 0.15,  # [rad]
-    "limit_weight": 5.0,
-    "rest_gain": 0.0,  # [1/s]
-    "trust_ratio": 0.05,
-    "trust_floor": 1e-3,  # [m]
-    "w_safe": 0.5,  # phi*_obs and weight of new obstacle edges (Eq. 18); < w_tip as in Sec. IV-A
-    "obstacle_k": 20.0,  # [1/m]
-    "obstacle_influence": 0.3,  # [m]
-    "obstacle_lookahead": 0.1,  # [s]
-    "avoidance": "qp",  # qp | cost | stop | off (see ControllerParams)
-    "obstacle_distance": "surface",  # surface | centre
-    "feedforward": True,
-    "trust_region": True,
-    "stop_distance": 0.02,  # [m] avoidance "stop"
-    "slow_distance": 0.15,  # [m] avoidance "stop"
-    "safety_distance": 0.02,  # [m] avoidance "qp": d_s
-    "safety_influence": 0.12,  # [m] avoidance "qp": d_i
-    "safety_damper": 10.0,  # [1/s] avoidance "qp": xi
-    "safety_speed_time": 0.05,  # [s] avoidance "qp": tau
-    "obstacle_cost": False,  # avoidance "qp": obstacle cost edges in the objective too
+    k: v for k, v in CORE.defaults().items() if not isinstance(v, list)
 }
 
 # The control laws compared by the benchmarks and tests: overrides of CORE_DEFAULTS.
@@ -266,6 +264,8 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
+        # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
+        self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._set_margins()
 
     def set_params(self, params: ControllerParams) -> None:
@@ -325,11 +325,29 @@ class Controller:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
+        near = None
+        if centres.shape[0] > PREFILTER_MIN_OBSTACLES:  # a big scene: far obstacles dropped first
+            near = self._safety_filter(edges).near_slots(
+                state, centres, radii, velocities, self.space.obstacles.norms()
+            )
+            centres, radii = centres[near], radii[near]
+            velocities = None if velocities is None else velocities[near]
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        if near is not None and rows.size:
+            rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
         first, second = self.space.self_pairs
         if first.shape[0]:
             rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
         return rows if rows.size else empty_rows(self.model.nv)
+
+    def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
+        """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""
+        sp = self._safety
+        cached = self._filter
+        if cached is None or cached[0] is not edges or cached[1] != (sp.influence, sp.speed_time):
+            filt = replace(edges, influence=sp.influence, lookahead=sp.speed_time)
+            cached = self._filter = (edges, (sp.influence, sp.speed_time), filt)
+        return cached[2]
 
     def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
         """(lo, hi) (nv,) [rad/s]: the velocity limits and the position limits within ``dt``.
