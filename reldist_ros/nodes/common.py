@@ -29,6 +29,11 @@ from reldist_ros.nodes.shutdown import spin_until_stopped
 Offer = Callable[[int, Callable[[], None], Hashable], None]
 
 EXIT_CONFIG_ERROR = 2
+# Publishers of the loop and its measures keep this many messages for reliable readers that
+# lag (a recorder in a lock-step run at a few thousand messages per second): with a history
+# of 10, Fast DDS overwrote samples a busy recorder had not acknowledged, and bags had holes
+# of 20-320 ms. Subscriptions that act on the latest state keep a short queue of their own.
+PUBLISH_QOS = QoSProfile(depth=1000)
 
 
 def declare_robot(node: Node) -> RobotSpec:

@@ -57,6 +57,7 @@ from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.session import Command, Mode, Session
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
+    PUBLISH_QOS,
     declare_robot,
     declare_table,
     diagnostic_array,
@@ -155,7 +156,7 @@ class ControllerNode(Node):
         # came with a state is stored before that state's tick.
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
         self._cmd_pub = self.create_publisher(
-            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], qos
+            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], PUBLISH_QOS
         )
         self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
         self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)

@@ -65,7 +65,7 @@ DEFAULT_TOPICS = [
     "/clock",
 ]
 DISCOVERY_PERIOD = 0.5  # [s] steady clock
-SUBSCRIPTION_DEPTH = 100  # [messages] keep-last queue of each recording subscription
+SUBSCRIPTION_DEPTH = 1000  # [messages] keep-last queue of each recording subscription (see PUBLISH_QOS)
 
 
 def import_message_class(msgtype: str) -> Any:

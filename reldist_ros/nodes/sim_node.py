@@ -76,6 +76,7 @@ from reldist_ros.core.params import SIM, check_sim
 from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
+    PUBLISH_QOS,
     declare_robot,
     declare_table,
     diagnostic_array,
@@ -158,15 +159,15 @@ class SimNode(Node):
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         qos = QoSProfile(depth=10)
-        self._state_pub = self.create_publisher(JointState, "joint_states", qos)
-        self._clearance_pub = self.create_publisher(Float64, "sim/clearance", qos)
+        self._state_pub = self.create_publisher(JointState, "joint_states", PUBLISH_QOS)
+        self._clearance_pub = self.create_publisher(Float64, "sim/clearance", PUBLISH_QOS)
         # sim/self_clearance: PyBullet's arm-to-arm distance, for robots with self_collision groups.
         self._self_groups = self.world.self_collision_groups(self.spec) if self.spec.self_collision else ()
         self._self_clearance_pub = (
-            self.create_publisher(Float64, "sim/self_clearance", qos) if self._self_groups else None
+            self.create_publisher(Float64, "sim/self_clearance", PUBLISH_QOS) if self._self_groups else None
         )
         self._status_pub = self.create_publisher(DiagnosticArray, "sim/status", qos)
-        self._clock_pub = self.create_publisher(ClockMsg, "/clock", qos) if self.lockstep else None
+        self._clock_pub = self.create_publisher(ClockMsg, "/clock", PUBLISH_QOS) if self.lockstep else None
         self._codec = JointStateCodec(self.spec.joints)
         # Lock-step: obstacles wait for the sim time of their stamp (clearance is measured
         # against the scene of each state's instant, whenever the message arrived). Commands
