@@ -404,7 +404,7 @@ def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None =
         paths.append(np.array(points))
 
     def scene(t: float) -> Scene:
-        obstacles = {
+        obstacles: dict[Hashable, Sphere] = {
             ("wander", k): (_v(along_waypoints(path, 1.0, t)), RANDOM_RADIUS) for k, path in enumerate(paths)
         }
         return Scene({"target": (_v(p0), quat)}, obstacles)

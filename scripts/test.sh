@@ -4,7 +4,7 @@
 #   bash scripts/test.sh                 # everything
 #   bash scripts/test.sh -k layout -x    # arguments go to pytest
 #
-# Steps: ruff check, ruff format --check, mypy reldist_ros/core, pytest test/. All steps run
+# Steps: ruff check, ruff format --check, mypy reldist_ros (the whole package), pytest test/. All steps run
 # even when one fails; the last line sums them up and the exit code is non-zero if any
 # failed. pytest collecting no test (its exit code 5) counts as a failure.
 # Each run gets its own ROS_DOMAIN_ID (from the PID, 1..101) and localhost-only discovery,
@@ -52,7 +52,7 @@ step() {
 
 step "ruff-check" ruff check .
 step "ruff-format" ruff format --check .
-step "mypy" mypy reldist_ros/core
+step "mypy" mypy reldist_ros
 
 echo
 echo "=== test.sh: pytest: pytest $*"

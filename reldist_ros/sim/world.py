@@ -277,7 +277,7 @@ class World:
     # --- obstacles ---------------------------------------------------------------------------
     def upsert_obstacle(self, key: Hashable, centre: npt.ArrayLike, radius: float) -> None:
         """Add the sphere obstacle ``key`` or move/resize it; centre [m] world frame, radius [m]."""
-        self.upsert_obstacles([key], [centre], [radius])
+        self.upsert_obstacles([key], np.asarray(centre, dtype=float).reshape(1, 3), [radius])
 
     def upsert_obstacles(
         self, keys: Sequence[Hashable], centres: npt.ArrayLike, radii: npt.ArrayLike
@@ -301,7 +301,7 @@ class World:
         ok_c = np.all(np.isfinite(c), axis=1)
         ok_r = np.isfinite(r) & (r > 0)
         if not (ok_c.all() and ok_r.all()):
-            for i in np.flatnonzero(~(ok_c & ok_r)):
+            for i in np.flatnonzero(~(ok_c & ok_r)).tolist():
                 what = (
                     "centre must be 3 finite numbers" if not ok_c[i] else "radius must be a finite number > 0"
                 )
@@ -447,7 +447,8 @@ class World:
         for k in np.argsort(bound, kind="stable").tolist():
             if bound[k] > d:
                 break
-            d = min(d, self._link_distance(*pairs[k], d))
+            a, b = pairs[k]
+            d = min(d, self._link_distance(a, b, d))
         return d
 
     def self_clearance_brute_force(self, groups: Sequence[Sequence[str]], max_distance: float = 1.0) -> float:

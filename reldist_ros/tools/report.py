@@ -413,9 +413,9 @@ def read_run(
     input_times = [track.t[-1] for track in targets.values() if track.t.size]
     input_times += [obstacles.events[-1].t] if obstacles.events else []
 
-    t = rel(t_ns)
-    tip_error_mm, orientation_deg = _errors(spec, q, t, targets)
-    series = RunSeries(t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
+    state_t = rel(t_ns)
+    tip_error_mm, orientation_deg = _errors(spec, q, state_t, targets)
+    series = RunSeries(state_t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
     input_end = float(max(input_times)) if input_times else math.inf
     return Run(path, spec, t0, q, series, targets, obstacles, input_end, refused_markers)
 

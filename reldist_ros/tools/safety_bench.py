@@ -109,7 +109,7 @@ from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -279,8 +279,8 @@ class Robot:
     def axis(self, i: int) -> FloatArray:
         """Unit direction of the link at collision point ``i`` (from its neighbours on the chain)."""
         p = self.state.positions
-        order = list(self.collision)
-        k = order.index(i)
+        order = [int(j) for j in self.collision]
+        k = order.index(int(i))
         near = [order[j] for j in (k - 1, k + 1) if 0 <= j < len(order)]
         near = [j for j in near if np.linalg.norm(p[j] - p[i]) < 0.15]
         if not near:
@@ -1036,7 +1036,8 @@ def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, l
             keys, centres, radii, _ = case.obstacles_at(t)
             markers = MarkerArray()
             for key, c, r in zip(keys, centres, radii, strict=True):
-                m = Marker(ns=str(key[0]), id=int(key[1]), type=Marker.SPHERE, action=Marker.ADD)
+                ns, i = cast(tuple[str, int], key)
+                m = Marker(ns=str(ns), id=int(i), type=Marker.SPHERE, action=Marker.ADD)
                 m.header.frame_id = world_frame
                 m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
                 m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(x) for x in c)
@@ -1044,7 +1045,8 @@ def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, l
                 m.scale.x = m.scale.y = m.scale.z = 2.0 * float(r)
                 markers.markers.append(m)
             for key in present - set(keys):
-                m = Marker(ns=str(key[0]), id=int(key[1]), type=Marker.SPHERE, action=Marker.DELETE)
+                ns, i = cast(tuple[str, int], key)
+                m = Marker(ns=str(ns), id=int(i), type=Marker.SPHERE, action=Marker.DELETE)
                 m.header.frame_id = world_frame
                 m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
                 markers.markers.append(m)
