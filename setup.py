@@ -31,6 +31,7 @@ EXECUTABLES = {
     "bench": "reldist_ros.tools.bench:main",
     "loop_bench": "reldist_ros.tools.loop_bench:main",
     "params_doc": "reldist_ros.tools.params_doc:main",
+    "results": "reldist_ros.tools.results:main",
     "safety_bench": "reldist_ros.tools.safety_bench:main",
 }
 
