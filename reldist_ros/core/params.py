@@ -13,6 +13,7 @@ tries to set one is refused with the reason).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from typing import Any
 
 from reldist_ros.core.exceptions import InvalidParameter
 
-Value = bool | int | float | str | list[float]
+Value = bool | int | float | str | list[float] | list[str]
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class Param:
     high_open: bool = False
     choices: tuple[str, ...] | None = None
     runtime: bool = False
+    items: str = "float"  # the element type of a list parameter: "float" or "str"
 
     def check(self, value: Any) -> Value:
         """``value`` coerced to the parameter's type, or InvalidParameter naming what is wrong."""
@@ -56,12 +58,16 @@ class Param:
                 raise InvalidParameter(f"{self.name}={value!r} must be one of {list(self.choices)}")
             return value
         if isinstance(d, list):
+            if self.items == "str":
+                if not isinstance(value, list | tuple) or not all(isinstance(x, str) for x in value):
+                    raise InvalidParameter(f"{self.name}={value!r} must be a list of strings")
+                return [str(x) for x in value]
             if not isinstance(value, list | tuple) or not all(_is_number(x) for x in value):
                 raise InvalidParameter(f"{self.name}={value!r} must be a list of numbers")
-            items = [float(x) for x in value]
-            for x in items:
+            numbers = [float(x) for x in value]
+            for x in numbers:
                 self._check_range(x, value)
-            return items
+            return numbers
         if isinstance(d, int):
             if isinstance(value, bool) or not isinstance(value, int):
                 raise InvalidParameter(f"{self.name}={value!r} must be an integer")
@@ -179,7 +185,7 @@ class ParamTable(Mapping[str, Param]):
 
 
 def _copy(v: Value) -> Value:
-    return list(v) if isinstance(v, list) else v
+    return copy.copy(v)
 
 
 # --- The controller -----------------------------------------------------------------------
@@ -308,7 +314,42 @@ SIM = ParamTable([
 ])
 # fmt: on
 
-TABLES: dict[str, ParamTable] = {"reldist_controller": CONTROLLER, "reldist_sim": SIM}
+# --- The input and recording nodes (their values are checked by the nodes themselves) ------
+# fmt: off
+SCENARIO = ParamTable([
+    Param("scenario", "lwr_s4_unexpected", "The scenario to stream (reldist_ros/scenarios.py)."),
+    Param("seed", 0, "Seed of the scenario's random parts.", "", 0, 2**31 - 1),
+    Param("rate", 100.0, "Target message rate.", "Hz", 0.0, 1000.0, low_open=True),
+    Param("obstacle_rate", 50.0, "Obstacle message rate.", "Hz", 0.0, 1000.0, low_open=True),
+    Param("world_frame", "world", "frame_id of the targets and obstacles."),
+])
+
+RECORD = ParamTable([
+    Param("topics", ["joint_states"], "Topics to record (relative names resolve in the node's namespace).",
+          items="str"),
+    Param("output", "", "Bag folder to create (must not exist); empty: runs/reldist_<date>_<time>."),
+])
+
+REPLAY = ParamTable([
+    Param("bag", "", "Bag folder, or the name of an installed bag (e.g. lwr_s4_unexpected)."),
+    Param("topics", [], "Topics to publish, as stored in the bag; empty: the input topics.", items="str"),
+    Param("rate", 100.0, "Rate of the steady-clock timer that checks what is due.", "Hz", 0.0, 10000.0,
+          low_open=True),
+    Param("loop", False, "Start over after the last message."),
+    Param("time_origin", "first_message", "first_message (as ros2 bag play) or zero (a bag recorded on sim "
+          "time from 0 keeps its own time line).", choices=("first_message", "zero")),
+    Param("lead", 0.0, "Publish each message this long before it is due (deterministic lock-step "
+          "replays: 0.5).", "s", 0.0, 2.0),
+])
+# fmt: on
+
+TABLES: dict[str, ParamTable] = {
+    "reldist_controller": CONTROLLER,
+    "reldist_sim": SIM,
+    "reldist_scenario": SCENARIO,
+    "record": RECORD,
+    "replay": REPLAY,
+}
 
 
 def check_controller(values: Mapping[str, Any]) -> None:

@@ -53,7 +53,8 @@ from rosbags.interfaces import (
 
 from reldist_ros.bag.writer import FLUSH_PERIOD, BagError, BagWriter, qos_time
 from reldist_ros.core.exceptions import ReldistError
-from reldist_ros.nodes.common import run_node
+from reldist_ros.core.params import RECORD
+from reldist_ros.nodes.common import descriptor, run_node
 
 DEFAULT_TOPICS = [
     "joint_states",
@@ -135,8 +136,8 @@ class RecordNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("record", **kwargs)
         try:
-            self.declare_parameter("topics", DEFAULT_TOPICS)
-            self.declare_parameter("output", "")
+            self.declare_parameter("topics", DEFAULT_TOPICS, descriptor(RECORD["topics"]))
+            self.declare_parameter("output", "", descriptor(RECORD["output"]))
         except ParameterException as err:
             raise ReldistError(f"invalid parameter: {err}") from None
 

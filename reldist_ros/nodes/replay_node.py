@@ -64,7 +64,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from reldist_ros.bag.reader import Playback, bag_qos, load_playback
 from reldist_ros.bag.writer import BagError
 from reldist_ros.core.exceptions import ReldistError
-from reldist_ros.nodes.common import run_node
+from reldist_ros.core.params import REPLAY
+from reldist_ros.nodes.common import descriptor, run_node
 from reldist_ros.nodes.executor import make_executor
 from reldist_ros.nodes.inputs import HOLD_MAX_AHEAD_NS
 from reldist_ros.nodes.record_node import import_message_class
@@ -149,12 +150,12 @@ class ReplayNode(Node):
             # The standard parameter defaults to false; a replay follows /clock by default.
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
         try:
-            self.declare_parameter("bag", "")
-            self.declare_parameter("topics", Parameter.Type.STRING_ARRAY)
-            self.declare_parameter("rate", DEFAULT_RATE)
-            self.declare_parameter("loop", False)
-            self.declare_parameter("time_origin", "first_message")
-            self.declare_parameter("lead", 0.0)
+            self.declare_parameter("bag", "", descriptor(REPLAY["bag"]))
+            self.declare_parameter("topics", Parameter.Type.STRING_ARRAY, descriptor(REPLAY["topics"]))
+            self.declare_parameter("rate", DEFAULT_RATE, descriptor(REPLAY["rate"]))
+            self.declare_parameter("loop", False, descriptor(REPLAY["loop"]))
+            self.declare_parameter("time_origin", "first_message", descriptor(REPLAY["time_origin"]))
+            self.declare_parameter("lead", 0.0, descriptor(REPLAY["lead"]))
         except ParameterException as err:
             raise ReldistError(f"invalid parameter: {err}") from None
 

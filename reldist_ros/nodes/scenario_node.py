@@ -22,6 +22,7 @@ from typing import Any, cast
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_msgs.msg import ColorRGBA
@@ -29,7 +30,8 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.exceptions import ConfigError
-from reldist_ros.nodes.common import run_node
+from reldist_ros.core.params import SCENARIO
+from reldist_ros.nodes.common import descriptor, run_node
 from reldist_ros.scenarios import NAMES, Scene, load_scenario
 
 REPUBLISH_PERIOD = 0.2  # [s wall] while the sim clock stands still
@@ -42,11 +44,13 @@ class ScenarioNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         """Declare the parameters and start streaming."""
         super().__init__("reldist_scenario", **kwargs)
-        name = str(self.declare_parameter("scenario", "lwr_s4_unexpected").value)
-        seed = int(self.declare_parameter("seed", 0).value)
-        rate = float(self.declare_parameter("rate", 100.0).value)
-        self.obstacle_period = 1.0 / float(self.declare_parameter("obstacle_rate", 50.0).value)
-        self.world_frame = str(self.declare_parameter("world_frame", "world").value)
+        try:
+            p = {n: self.declare_parameter(n, s.default, descriptor(s)).value for n, s in SCENARIO.items()}
+        except ParameterException as exc:
+            raise ConfigError(f"invalid parameter: {exc}") from None
+        name, seed, rate = str(p["scenario"]), int(p["seed"]), float(p["rate"])
+        self.obstacle_period = 1.0 / float(p["obstacle_rate"])
+        self.world_frame = str(p["world_frame"])
         if not 0 < rate <= 1000:
             raise ConfigError(f"rate={rate} must be in (0, 1000] Hz")
         if not 0 < self.obstacle_period < 1e3:

@@ -24,7 +24,7 @@ def _default(p: Param) -> str:
     if isinstance(d, bool):
         return str(d).lower()
     if isinstance(d, list):
-        return "robot's home" if p.name == "initial_positions" else str(d)
+        return "robot's home" if p.name == "initial_positions" else "`[" + ", ".join(map(str, d)) + "]`"
     if isinstance(d, str):
         return f"`{d}`" if d else '`""`'
     return f"{d:g}"
