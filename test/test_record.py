@@ -354,7 +354,7 @@ def test_record_refuses_an_existing_output_folder(domain: int, tmp_path: Path) -
     with procs.running("record", params={"output": str(out), "topics": ["a"]}) as rec:
         code = rec.wait(timeout=20.0)
         output = rec.output()
-    assert code == 1, output
+    assert code == 2, output  # a start-up error: one line, exit 2
     assert "exists already" in output and "not overwriting" in output, output
     assert "Traceback" not in output, output
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]

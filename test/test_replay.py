@@ -339,19 +339,19 @@ def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, targ
 @pytest.mark.timeout(30)
 def test_replay_executable_reports_bad_input(domain: int, tmp_path: Path) -> None:
     with procs.running("replay", params={"bag": str(tmp_path / "nothing")}) as proc:
-        assert proc.wait(timeout=20.0) == 1
+        assert proc.wait(timeout=20.0) == 2
         output = proc.output()
     assert "no bag at" in output and "Traceback" not in output, output
 
     (tmp_path / "not_a_bag").mkdir()
     (tmp_path / "not_a_bag" / "not_a_bag.mcap").write_bytes(b"\x89MCAP0\r\n")
     with procs.running("replay", params={"bag": str(tmp_path / "not_a_bag")}) as proc:
-        assert proc.wait(timeout=20.0) == 1
+        assert proc.wait(timeout=20.0) == 2
         output = proc.output()
     assert "recover" in output and "Traceback" not in output, output
 
     with procs.running("replay", params={"bag": ""}) as proc:
-        assert proc.wait(timeout=20.0) == 1
+        assert proc.wait(timeout=20.0) == 2
         output = proc.output()
     assert "parameter 'bag' is required" in output and "Traceback" not in output, output
 

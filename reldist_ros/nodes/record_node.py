@@ -251,10 +251,10 @@ class RecordNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Entry point of the ``record`` executable; returns the exit code.
 
-    0 after SIGINT / SIGTERM with the bag closed; 1 if the bag could not be created, written
-    or closed, or a parameter is invalid.
+    0 after SIGINT / SIGTERM with the bag closed; 2 (one line) if the bag cannot be created or
+    a parameter is invalid at start-up; 1 if the bag could not be written or closed.
     """
-    return run_node(RecordNode, args, done=lambda node: node.failed, close=_close, error_code=1)
+    return run_node(RecordNode, args, done=lambda node: node.failed, close=_close)
 
 
 def _close(node: RecordNode) -> int:

@@ -328,8 +328,8 @@ def replay(
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of the ``replay`` executable; returns the exit code (1: bad bag or parameter)."""
-    return run_node(ReplayNode, args, done=lambda node: node.done, error_code=1)
+    """Entry point of the ``replay`` executable; returns the exit code (2: bad bag or parameter, one line)."""
+    return run_node(ReplayNode, args, done=lambda node: node.done)
 
 
 if __name__ == "__main__":
