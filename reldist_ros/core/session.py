@@ -32,14 +32,14 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.config import RobotSpec, quaternion_matrix
-from reldist_ros.core.controller import Controller, ControllerParams, StepResult
+from reldist_ros.core.controller import ControllerParams, StepResult, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.space import EdgeKind, RelativeDistanceSpace, validate_obstacle_params
+from reldist_ros.core.space import EdgeKind, validate_obstacle_params
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -171,18 +171,6 @@ class SessionStatus:
     values: dict[str, Any]
 
 
-def make_space_and_controller(model: RobotModel, values: Mapping[str, Any]) -> Controller:
-    """The space (robot file's goals) and controller of a resolved parameter set."""
-    space = RelativeDistanceSpace(
-        model,
-        w_safe=float(values["w_safe"]),
-        obstacle_k=float(values["obstacle_k"]),
-        obstacle_influence=float(values["obstacle_influence"]),
-        obstacle_lookahead=float(values["obstacle_lookahead"]),
-    )
-    return Controller(model, space, controller_params_of(values))
-
-
 def controller_params_of(values: Mapping[str, Any]) -> ControllerParams:
     """ControllerParams from a resolved parameter set (its fields by name)."""
     names = {f.name for f in fields(ControllerParams)}
@@ -227,16 +215,20 @@ class Session:
         inputs_at_stamps: bool = False,
         model: RobotModel | None = None,
     ) -> None:
-        """A session for ``spec`` with parameters ``values`` (CONTROLLER table names; missing = default).
+        """A session for ``spec`` with parameters ``values`` (CONTROLLER table names; missing: the
+        robot's parameter file's, else the table's default).
 
         ``inputs_at_stamps``: the caller runs on sim time (inputs act at the state stamps).
         Raises InvalidParameter / ConfigError for a bad parameter or file.
         """
         self.spec = spec
-        self.params: dict[str, Any] = CONTROLLER.resolve(values or {}, where=f"{spec.name} controller")
+        # The table's defaults, the robot's parameter file (config/<robot>.yaml), then ``values``.
+        self.params: dict[str, Any] = CONTROLLER.resolve(
+            spec.controller, values or {}, where=f"{spec.name} controller"
+        )
         validate_obstacle_params(*(float(self.params[k]) for k in _OBSTACLE_KEYS))
         self.model = model or RobotModel(spec)
-        self.ctrl = make_space_and_controller(self.model, self.params)
+        self.ctrl = make_controller(self.model, self.params)
         self.space = self.ctrl.space
         self.inputs_at_stamps = inputs_at_stamps
         self.inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
