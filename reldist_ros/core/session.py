@@ -215,8 +215,9 @@ class Session:
         inputs_at_stamps: bool = False,
         model: RobotModel | None = None,
     ) -> None:
-        """A session for ``spec`` with parameters ``values`` (CONTROLLER table names; missing: the
-        robot's parameter file's, else the table's default).
+        """A session for ``spec`` with parameters ``values`` (CONTROLLER names; see below for missing ones).
+
+        A parameter not in ``values`` takes the robot's parameter file's value, else the table's.
 
         ``inputs_at_stamps``: the caller runs on sim time (inputs act at the state stamps).
         Raises InvalidParameter / ConfigError for a bad parameter or file.
