@@ -37,7 +37,7 @@ import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Hashable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -277,7 +277,7 @@ class World:
     # --- obstacles ---------------------------------------------------------------------------
     def upsert_obstacle(self, key: Hashable, centre: npt.ArrayLike, radius: float) -> None:
         """Add the sphere obstacle ``key`` or move/resize it; centre [m] world frame, radius [m]."""
-        self.upsert_obstacles([key], np.asarray(centre, dtype=float).reshape(1, 3), [radius])
+        self.upsert_obstacles([key], cast(npt.ArrayLike, [centre]), [radius])
 
     def upsert_obstacles(
         self, keys: Sequence[Hashable], centres: npt.ArrayLike, radii: npt.ArrayLike
