@@ -1070,8 +1070,8 @@ def run_system_case(
         out,
         replay=input_bag,
         realtime=realtime,
-        # Strings quoted: rcl reads -p values as YAML, where a bare off / on / yes is a bool.
-        controller_params={k: f"'{v}'" if isinstance(v, str) else v for k, v in law_overrides(law).items()},
+        # launch.param_value quotes the strings YAML would misread (off, on, yes ...).
+        controller_params=law_overrides(law),
         timeout=600.0,
     )
     if not run.ok:
