@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -217,3 +218,31 @@ def test_json_output_is_one_clean_document(capfd: pytest.CaptureFixture[str]) ->
     assert case["off"]["success"] is False and case["off"]["penetrates_at_s"] > 0
     assert set(case["laws"]) == {"qp"}
     assert [r["kind"] for r in result["rows"]] == ["push", "all"]
+
+
+def test_system_runs_give_the_controller_the_law_as_it_is(
+    lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Regression: the system modes quoted string parameters a second time ("'none'")."""
+    import yaml
+
+    from reldist_ros.tools import demo
+    from reldist_ros.tools.launch import param_value
+
+    seen: dict = {}
+
+    class Failed:
+        ok = False
+        procs: ClassVar[dict] = {}
+
+    def fake_run_system(robot, out, **kwargs):
+        seen.update(kwargs["controller_params"])
+        return Failed()
+
+    monkeypatch.setattr(demo, "run_system", fake_run_system)
+    case = sb.make_case(lwr, "push", 0.5, 0)
+    with pytest.raises(sb.GeneratorError):
+        sb.run_system_case(lwr, case, "off", tmp_path / "in", tmp_path / "out", realtime=False)
+    assert seen["avoidance"] == "none"
+    for value in seen.values():  # what the controller's -p parsing (YAML) will read
+        assert yaml.safe_load(param_value(value)) == value
