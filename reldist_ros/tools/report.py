@@ -775,8 +775,12 @@ class Camera:
 
 
 @contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """Silence file descriptor 1 (PyBullet's C code prints ``argv[0]=`` there on connect)."""
+def quiet_stdout() -> Iterator[None]:
+    """Silence file descriptor 1 for the duration (C-level prints included).
+
+    PyBullet's C code prints there (``argv[0]=`` on connect, URDF warnings on load); safety_bench
+    uses this too, whose ``--json`` output they would spoil.
+    """
     sys.stdout.flush()
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
@@ -898,7 +902,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     tip_goal = _goal(run.spec, run.spec.report.tip_goal)
     tip_vertex = goal_vertices(run.spec, tip_goal, positions[None], run.series.t[i : i + 1], run.targets)[0]
 
-    with _quiet_stdout():
+    with quiet_stdout():
         scene = _Scene(run.spec)
     try:
         scene.set(run.q[i], obstacles)

@@ -98,14 +98,13 @@ and of the displacement.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
 import sys
 import time
 import zlib
-from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -236,13 +235,14 @@ class Robot:
         """Load ``config/<name>.yaml``, build the model and a PyBullet world (closed by close())."""
         from reldist_ros.nodes.inputs import quaternion_to_matrix
         from reldist_ros.sim.world import World
+        from reldist_ros.tools.report import quiet_stdout
 
         self.name = name
         self.spec: RobotSpec = load_robot(name)
         self.model = RobotModel(self.spec)
         self.home = self.model.home.copy()
         self.state = self.model.compute(self.home)
-        with _quiet_stdout():  # PyBullet's C code prints URDF warnings on fd 1 (would spoil --json)
+        with quiet_stdout():  # PyBullet's C code prints URDF warnings on fd 1 (would spoil --json)
             self.world = World.from_spec(self.spec)
         self.collision = np.nonzero(self.model.radii > 0)[0]  # (Mc,) point indices
         self.target = self.spec.targets[0]
@@ -316,21 +316,6 @@ class Robot:
             else:
                 hi = mid
         return start + hi * (end - start)
-
-
-@contextlib.contextmanager
-def _quiet_stdout() -> Iterator[None]:
-    """File descriptor 1 to /dev/null for the duration (C-level prints included)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 def _perpendicular(rng: np.random.Generator, axis: FloatArray) -> FloatArray:
