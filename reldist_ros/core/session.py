@@ -24,7 +24,7 @@ import enum
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.config import RobotSpec, quaternion_matrix
-from reldist_ros.core.controller import ControllerParams, StepResult, make_controller
+from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
@@ -171,12 +171,6 @@ class SessionStatus:
     values: dict[str, Any]
 
 
-def controller_params_of(values: Mapping[str, Any]) -> ControllerParams:
-    """ControllerParams from a resolved parameter set (its fields by name)."""
-    names = {f.name for f in fields(ControllerParams)}
-    return ControllerParams(**{n: values[n] for n in names if n in values}).validated()
-
-
 def load_demonstration(path: str, nv: int) -> tuple[FloatArray, FloatArray]:
     """(times (T,) [s], configurations (T, nv) [rad]) from a .csv or .npy file.
 
@@ -227,7 +221,6 @@ class Session:
         self.params: dict[str, Any] = CONTROLLER.resolve(
             spec.controller, values or {}, where=f"{spec.name} controller"
         )
-        validate_obstacle_params(*(float(self.params[k]) for k in _OBSTACLE_KEYS))
         self.model = model or RobotModel(spec)
         self.ctrl = make_controller(self.model, self.params)
         self.space = self.ctrl.space
@@ -267,13 +260,13 @@ class Session:
                 raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
             new[name] = checked
         validate_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
-        controller_params_of(new)
+        controller_params(new)
         return new
 
     def set_parameters(self, changes: Mapping[str, Any]) -> None:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
-        self.ctrl.set_params(controller_params_of(new))
+        self.ctrl.set_params(controller_params(new))
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
@@ -497,7 +490,7 @@ class Session:
         """A command holding the last measured position if states stopped (``state_timeout``)."""
         if self.q is None or self.mode is Mode.WAITING:
             return None
-        if (now_ns - self.state_received_ns) * 1e-9 <= float(self.params["state_timeout"]):
+        if not self.is_stale(now_ns):
             return None
         if self.mode is not Mode.STALE_INPUT:
             self.counters["stale"] += 1
