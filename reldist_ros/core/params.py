@@ -174,14 +174,22 @@ class ParamTable(Mapping[str, Param]):
                 values[name] = self._params[name].check(value)
         return values
 
-    def check_all(self, values: Mapping[str, Any]) -> dict[str, Value]:
-        """Every value of ``values`` checked (a complete set; cross-checks included)."""
-        out = {n: self._params[n].check(v) for n, v in values.items() if n in self._params}
-        return out
+    def changed(self, current: Mapping[str, Any], changes: Mapping[str, Any]) -> dict[str, Any]:
+        """``current`` with ``changes`` applied, each checked (a set-parameters request).
 
-    def subset(self, names: Iterable[str]) -> ParamTable:
-        """The table of only these names."""
-        return ParamTable(self._params[n] for n in names)
+        Raises InvalidParameter for an unknown name, a bad value, or a read-only parameter
+        "changed" to anything but its current value.
+        """
+        new = dict(current)
+        for name, value in changes.items():
+            if name not in self._params:
+                raise InvalidParameter(f"unknown parameter {name!r}")
+            p = self._params[name]
+            checked = p.check(value)
+            if not p.runtime and checked != current[name]:
+                raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
+            new[name] = checked
+        return new
 
 
 def _copy(v: Value) -> Value:

@@ -250,15 +250,7 @@ class Session:
 
         Read-only parameters may only be "changed" to their current value.
         """
-        new = dict(self.params)
-        for name, value in changes.items():
-            if name not in CONTROLLER:
-                raise InvalidParameter(f"unknown parameter {name!r}")
-            p = CONTROLLER[name]
-            checked = p.check(value)
-            if not p.runtime and checked != self.params[name]:
-                raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
-            new[name] = checked
+        new = CONTROLLER.changed(self.params, changes)
         validate_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         controller_params(new)
         return new

@@ -471,13 +471,7 @@ class SimNode(Node):
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate a set-parameters request against the table (read-only ones refused)."""
         try:
-            new = dict(self.p)
-            for name, value in self._changes(params).items():
-                checked = SIM[name].check(value)
-                if not SIM[name].runtime and checked != self.p[name]:
-                    raise InvalidParameter(f"{name} is read-only: it cannot change at run time")
-                new[name] = checked
-            check_sim(new)
+            check_sim(SIM.changed(self.p, self._changes(params)))
         except (ReldistError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         for p in params:
@@ -490,7 +484,7 @@ class SimNode(Node):
     def _after_set_parameters(self, params: list[Parameter]) -> None:
         """Every runtime parameter takes effect now (the others are read-only)."""
         changes = self._changes(params)
-        self.p.update({n: SIM[n].check(v) for n, v in changes.items()})
+        self.p = SIM.changed(self.p, changes)
         if "obstacle_timeout" in changes:
             self.obstacles.set_timeout(float(self.p["obstacle_timeout"]))
             self._expire_obstacles()
