@@ -302,6 +302,27 @@ def test_obstacles_expire_on_sim_time(make_rig) -> None:
     assert rig.sim.world.obstacle_keys == ()
 
 
+def test_runtime_parameters_take_effect_and_read_only_ones_are_refused(make_rig) -> None:
+    """ros2 param set /reldist_sim obstacle_timeout used to report success and be ignored."""
+    from rclpy.parameter import Parameter
+
+    rig = make_rig("lwr", lockstep=True, obstacle_timeout=0.0)
+    home = np.asarray(rig.sim.spec.home)
+    rig.obstacles.publish(MarkerArray(markers=[sphere("stays", 1, (2.0, 0.0, 0.0), 0.1)]))
+    assert rig.spin_until(lambda: len(rig.sim.world.obstacle_keys) == 1)
+    for _ in range(20):  # 40 ms: timeout 0 keeps it
+        rig.answer(home)
+    assert rig.sim.world.obstacle_keys == (("stays", 1),)
+    assert rig.sim.set_parameters([Parameter("obstacle_timeout", value=0.02)])[0].successful
+    for _ in range(12):  # 24 ms > 20 ms without a refresh
+        rig.answer(home)
+    assert rig.sim.world.obstacle_keys == ()
+    for name, value in (("physics_rate", 500.0), ("obstacle_timeout", -1.0), ("robot", "baxter")):
+        result = rig.sim.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and result.reason, (name, value)
+    assert rig.sim.p["physics_rate"] == 1000.0
+
+
 def test_lockstep_obstacles_act_at_the_sim_time_of_their_stamp(make_rig) -> None:
     """Clearance is of the scene at each state's instant, however early the marker came."""
     rig = make_rig("lwr", lockstep=True, obstacle_timeout=0.0)
