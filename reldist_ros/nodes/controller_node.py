@@ -212,12 +212,11 @@ class ControllerNode(Node):
         self._state_seq += 1
         if answer:
             self._answered(cmd, stamp, rx, cpu0)
-        if not self._sim_time:
+        if answer and not self._sim_time:
             watchdog = self._my_timers["control"]
-            if answer and watchdog.timer_period_ns != self._watchdog_ns:
+            if watchdog.timer_period_ns != self._watchdog_ns:
                 watchdog.timer_period_ns = self._watchdog_ns
-            if answer:
-                watchdog.reset()  # the states drive the loop: the timer waits 1.5 periods
+            watchdog.reset()  # the states drive the loop: the timer waits 1.5 periods
 
     def _answered(self, cmd: Command | None, stamp: int, rx: float | None, cpu0: float | None) -> None:
         """Publish the command answering the state of ``stamp`` and what is due after it."""
@@ -277,17 +276,13 @@ class ControllerNode(Node):
     # ----------------------------------------------------------------- control
     def _on_timer(self) -> None:
         now = self._now_ns()
+        timer = self._my_timers["control"]
+        if timer.timer_period_ns != self._period_ns:
+            timer.timer_period_ns = self._period_ns  # no state drives the loop: tick at `rate`
         if not self._sim_time and self._state_seq != self._ticked_seq and self.session.q is not None:
             # A state that came too early after the last tick: answer it now.
-            timer = self._my_timers["control"]
-            if timer.timer_period_ns != self._period_ns:
-                timer.timer_period_ns = self._period_ns
             self._answered(self.session.answer(now), self.session.state_stamp_ns, None, None)
             return
-        else:
-            timer = self._my_timers["control"]
-            if timer.timer_period_ns != self._period_ns:
-                timer.timer_period_ns = self._period_ns  # no state drives the loop: tick at `rate`
         hold = self.session.hold_if_stale(now)
         if hold is not None:
             self._say_mode()
