@@ -104,6 +104,7 @@ class _Target:
     velocity: FloatArray  # (3,) [m/s]
     angular_velocity: FloatArray  # (3,) [rad/s]
     received_ns: int  # input clock when it came
+    placed: bool = False  # the space holds this pose (a still target needs no new placement)
 
 
 class TargetTracker:
@@ -143,16 +144,26 @@ class TargetTracker:
         self._targets[name] = _Target(t_ns, position, rotation, v, w, now_ns)
 
     def poses(self, now_ns: int) -> list[tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]]:
-        """(name, position, rotation, velocity, angular velocity) of every target at ``now_ns``."""
+        """(name, position, rotation, velocity, angular velocity) at ``now_ns`` of the targets to place.
+
+        Those are the moving ones (extrapolated) and those whose pose or velocity changed since
+        the last call; a target standing still is returned once (placing it costs ~14 us a step).
+        """
         out = []
         for name, tg in self._targets.items():
-            if now_ns - tg.received_ns > TARGET_STILL_NS:  # stopped being published: stopped moving
+            stopped = now_ns - tg.received_ns > TARGET_STILL_NS  # no longer published: standing still
+            if stopped and (tg.velocity.any() or tg.angular_velocity.any()):
                 tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
+                tg.placed = False
+            moving = bool(tg.velocity.any())
+            if tg.placed and not moving:
+                continue
             p = tg.position
             ahead = now_ns - tg.t_ns
-            if 0 < ahead <= EXTRAPOLATE_NS and tg.velocity.any():
+            if 0 < ahead <= EXTRAPOLATE_NS and moving:
                 p = p + tg.velocity * (ahead * 1e-9)
             out.append((name, p, tg.rotation, tg.velocity, tg.angular_velocity))
+            tg.placed = not moving
         return out
 
     def restart(self) -> None:
@@ -160,6 +171,7 @@ class TargetTracker:
         for tg in self._targets.values():
             tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
             tg.t_ns = tg.received_ns = -(10**18)
+            tg.placed = False
 
 
 @dataclass(frozen=True)
