@@ -180,12 +180,6 @@ def rig(ros_context: rclpy.Context) -> Iterator[Rig]:
     yield from make_rig(ros_context)
 
 
-@pytest.fixture
-def idle_rig(ros_context: rclpy.Context) -> Iterator[Rig]:
-    """A rig whose node runs with the default initial_target (hold the current pose)."""
-    yield from make_rig(ros_context, initial_target="current")
-
-
 def assert_safe(rig: Rig, cmd: JointState) -> None:
     m = rig.node.model
     q = np.array(cmd.position)
@@ -252,9 +246,11 @@ def test_with_initial_target_wait_nothing_is_commanded_until_the_target_then_eve
     assert int(status["count/commands"]) == 401
 
 
-def test_before_any_target_the_arm_holds_its_pose_and_avoids(idle_rig: Rig) -> None:
-    """The default initial_target: an idle arm is protected (issue #10)."""
-    rig = idle_rig
+def hold_then_push(rig: Rig) -> tuple[np.ndarray, float]:
+    """No target ever: 50 held steps, then a hand overlapping the forearm by 2 cm for 100 more.
+
+    Returns (q before the hand, the sphere-model distance at the end [m]).
+    """
     cmd = rig.step()
     assert cmd is not None and np.all(np.array(cmd.velocity) == 0.0)  # holds where it is
     q0 = rig.q.copy()
@@ -263,14 +259,25 @@ def test_before_any_target_the_arm_holds_its_pose_and_avoids(idle_rig: Rig) -> N
     np.testing.assert_allclose(rig.q, q0, atol=1e-9)
     status = rig.status()
     assert status["mode"] == "holding pose" and "avoiding" in status["message"]
-    # A sphere right next to the forearm: the arm gives way although no target ever came.
     state = rig.node.model.compute(rig.q)
     forearm = state.positions[rig.node.model.point_index("link4_1")]
-    rig.obstacles(sphere(("hand", 0), tuple(forearm + [0.0, 0.13, 0.0]), 0.10))
+    # 7 cm forearm sphere + 5 cm hand, centres 10 cm apart: 2 cm inside.
+    rig.obstacles(sphere(("hand", 0), tuple(forearm + [0.0, 0.10, 0.0]), 0.10))
     for _ in range(100):
         rig.step()
-    assert np.linalg.norm(rig.q - q0) > 0.01
-    assert float(rig.status()["min_obstacle_distance_m"]) > 0.0
+    return q0, float(rig.status()["min_obstacle_distance_m"])
+
+
+def test_before_any_target_the_arm_holds_its_pose_and_avoids(ros_context: rclpy.Context) -> None:
+    """The default initial_target: an idle arm is protected (issue #10); without avoidance it stays hit."""
+    for rig in make_rig(ros_context, initial_target="current", avoidance="none"):
+        q0, distance = hold_then_push(rig)
+        np.testing.assert_allclose(rig.q, q0, atol=1e-9)
+        assert distance < -0.01  # the counterfactual: the hand stays inside the arm
+    for rig in make_rig(ros_context, initial_target="current"):
+        q0, distance = hold_then_push(rig)
+        assert np.linalg.norm(rig.q - q0) > 0.01  # the arm gave way although no target came
+        assert distance > 0.0
 
 
 def test_bad_targets_are_dropped_and_counted(rig: Rig) -> None:
