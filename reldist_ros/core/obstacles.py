@@ -467,15 +467,6 @@ class ObstacleTracker:
         """Number of obstacles tracked (keyed ones and cloud spheres)."""
         return len(self._keyed) + (0 if self._cloud is None else int(self._cloud[2].shape[0]))
 
-    def __contains__(self, key: object) -> bool:
-        """Whether the keyed obstacle ``key`` is tracked."""
-        return key in self._keyed
-
-    @property
-    def keys(self) -> tuple[Hashable, ...]:
-        """The keyed obstacles tracked."""
-        return tuple(self._keyed)
-
     def observe(
         self,
         keys: list[Hashable],

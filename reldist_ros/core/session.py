@@ -121,10 +121,6 @@ class TargetTracker:
         self.names = tuple(names)
         self._targets: dict[str, _Target] = {}
 
-    def __contains__(self, name: object) -> bool:
-        """Whether target ``name`` has come."""
-        return name in self._targets
-
     @property
     def missing(self) -> list[str]:
         """The targets that have not come yet."""
