@@ -196,6 +196,7 @@ class ReplayNode(Node):
                 to_rclpy_qos(offered.get(topic, []), min_depth=MIN_DEPTH + burst.get(topic, 0)),
             )
         self._clock_seen = not self.use_sim_time
+        self._clock_ns = 0  # [ns] time of the last /clock message (sim time)
         if self.use_sim_time:
             self.create_subscription(ClockMsg, "/clock", self._on_clock, QoSProfile(depth=1))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -225,7 +226,8 @@ class ReplayNode(Node):
         # of the timer: a lock-step simulator may run several times faster than real time.
         # The message's time, not the node clock: rclpy's TimeSource updates that from its own
         # /clock subscription, which an EventsExecutor may run after this one.
-        self.tick(Time.from_msg(msg.clock).nanoseconds)
+        self._clock_ns = Time.from_msg(msg.clock).nanoseconds
+        self.tick(self._clock_ns)
 
     def tick(self, now_ns: int | None = None) -> None:
         """Publish every message that is due at ``now_ns`` [ns] (default: the node clock's now)."""
@@ -236,7 +238,11 @@ class ReplayNode(Node):
         if not self._subscribers_ready():
             return
         if now_ns is None:
-            now_ns = self.get_clock().now().nanoseconds
+            # In sim time the last /clock message's time, never the node clock: that one may
+            # still lag behind a /clock already handled, and a clock seen going back shifts
+            # the playback (due_timed keeps the relative timing) so that messages went out
+            # one clock step early.
+            now_ns = self._clock_ns if self.use_sim_time else self.get_clock().now().nanoseconds
         wall = self._steady.now().nanoseconds
         for due_ns, msg in self.playback.due_timed(now_ns, self.lead_ns):
             self._publishers_by_topic[msg.topic].publish(msg.data)
