@@ -1,0 +1,53 @@
+"""bench: the floor computes the same edges as the space, and the output has every key.
+
+No speed is asserted: the figures depend on the machine.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from reldist_ros.core.controller import CORE_DEFAULTS, LAWS
+from reldist_ros.tools import bench
+
+
+def _reference_dq(ctrl, q: np.ndarray, with_obstacles: bool) -> np.ndarray:
+    """The damped least-squares dq from the space's own Phi, Phi*, J (no limits, no gain)."""
+    ev = ctrl.space.evaluate(ctrl.model.compute(q))
+    n = ev.jacobian.shape[0] - (0 if with_obstacles else ev.obstacle.size)
+    jac, err = ev.jacobian[:n], ev.error[:n]
+    hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(ctrl.model.nv)
+    return np.linalg.solve(hess, jac.T @ err)
+
+
+@pytest.mark.parametrize("robot", ["lwr", "baxter"])
+@pytest.mark.parametrize("law", ["qp", "cost"])
+def test_floor_solves_the_space_edges(robot: str, law: str) -> None:
+    ctrl = bench.robot_controller(robot, 4)
+    ctrl.set_params(type(ctrl.params)(**{**ctrl.params.__dict__, **LAWS[law]}))
+    rng = np.random.default_rng(3)
+    q = ctrl.model.random_configuration(rng, margin=0.2)
+    # The space's lookahead would move the moving obstacles' edges: the floor has none.
+    ctrl.space.set_obstacle_params(ctrl.space.obstacle_edges.k, np.inf, 0.0, ctrl.space.w_safe)
+    dq = bench.Floor(ctrl).step(q)
+    np.testing.assert_allclose(dq, _reference_dq(ctrl, q, law == "cost"), rtol=1e-9, atol=1e-12)
+
+
+def test_bench_json_has_floor_and_robot_rows(capsys: pytest.CaptureFixture[str]) -> None:
+    assert CORE_DEFAULTS["avoidance"] == "qp"
+    assert (
+        bench.main(["--json", "--seconds", "0.02", "--sizes", "10", "--robots", "lwr", "--obstacles", "4"])
+        == 0
+    )
+    rows = json.loads(capsys.readouterr().out)
+    assert [(r["robot"], r["obstacles"]) for r in rows] == [("lwr", 2), ("lwr", 4)]
+    for r in rows:
+        assert set(bench.JSON_KEYS) <= set(r)
+        assert r["rate_hz"] > 0 and r["floor_hz"] > 0
+        assert r["ratio"] == pytest.approx(r["floor_hz"] / r["rate_hz"], rel=0.02)
+    real = rows[1]
+    assert real["M"] == 22 and real["E"] == 2 + 4 and real["qp_rows"] > 0  # near pairs exercised
+    assert real["qp"] in ("task", "qp", "slack", "escape")
