@@ -47,11 +47,14 @@ from typing import Any, cast
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES, ObstacleEdges
+from reldist_ros.core import kernels
+from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety import (
+    KIND_OBSTACLE_PAIR,
+    ROW_FLOOR,
     DamperRows,
     SafeStep,
     SafetyParams,
@@ -64,6 +67,7 @@ from reldist_ros.core.safety import (
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 
 AVOIDANCE_MODES = ("qp", "cost", "stop", "none")
@@ -265,6 +269,7 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
+        self._no_limit = np.zeros(model.nv)  # the joint-limit cost outside its margin
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._set_margins()
@@ -334,6 +339,8 @@ class Controller:
             )
             centres, radii = centres[near], radii[near]
             velocities = None if velocities is None else velocities[near]
+        if kernels.ACTIVE.numba:
+            return self._damper_rows_compiled(state, centres, radii, velocities, near)
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
         if near is not None and rows.size:
             rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
@@ -341,6 +348,44 @@ class Controller:
         if first.shape[0]:
             rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
         return rows if rows.size else empty_rows(self.model.nv)
+
+    def _damper_rows_compiled(
+        self,
+        state: PointState,
+        centres: FloatArray,
+        radii: FloatArray,
+        velocities: FloatArray | None,
+        near: IntArray | None,
+    ) -> DamperRows:
+        """damper_rows by kernels.damper_rows: obstacle_rows and self_rows in one pass."""
+        edges, sp = self.space.obstacle_edges, self._safety
+        first, second = self.space.self_pairs
+        a, b, d, margin, kind, one, two = kernels.damper_rows(
+            state.positions,
+            state.jacobians,
+            edges.points,
+            edges.radii,
+            centres,
+            radii,
+            velocities if velocities is not None else centres,
+            velocities is not None,
+            first,
+            second,
+            self.model.radii,
+            sp.distance,
+            sp.influence,
+            sp.damper,
+            sp.speed_time,
+            sp.self_distance,
+            EPS_DISTANCE,
+            ROW_FLOOR,
+        )
+        if b.shape[0] == 0:
+            return empty_rows(self.model.nv)
+        if near is not None:  # back to slots of the obstacle set
+            obstacle = kind == KIND_OBSTACLE_PAIR
+            two[obstacle] = near[two[obstacle]]
+        return DamperRows(a, b, d, margin, kind, one, two)
 
     def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
         """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
@@ -398,19 +443,30 @@ class Controller:
             jac, error = jac[:n_task], error[:n_task]
             if phi_dot is not None:
                 phi_dot = phi_dot[:n_task]
-        hess = jac.T @ jac  # (nv, nv)
-        hess[self._diag] += self._damping2
-        grad = jac.T @ error  # (nv,) feedback
-        if self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any():
-            lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
-            hess[self._diag] += lim_h
-            grad += lim_g
+        in_margin = self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any()
         feedforward = None
-        if phi_dot is None:
-            dq = cast(FloatArray, np.linalg.solve(hess, grad))
-        else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jac.T @ phi_dot))))
-            dq, feedforward = both[:, 0], -both[:, 1]
+        if kernels.ACTIVE.numba:  # the same quadratic and solve in one kernel
+            lim_h, lim_g = self._limit_cost(q) if in_margin else (self._no_limit, self._no_limit)
+            hess, grad, dq, ff, jpd = kernels.damped_step(
+                jac, ev.phi_star, ev.phi, ev.phi_dot if phi_dot is not None else ev.phi,
+                jac.shape[0], phi_dot is not None, self._damping2, lim_h, lim_g,
+            )  # fmt: skip
+            if phi_dot is not None:
+                feedforward = ff
+        else:
+            hess = jac.T @ jac  # (nv, nv)
+            hess[self._diag] += self._damping2
+            grad = jac.T @ error  # (nv,) feedback
+            if in_margin:
+                lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
+                hess[self._diag] += lim_h
+                grad += lim_g
+            if phi_dot is None:
+                dq = cast(FloatArray, np.linalg.solve(hess, grad))
+            else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
+                jpd = jac.T @ phi_dot
+                both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jpd))))
+                dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
@@ -430,7 +486,7 @@ class Controller:
             clamped = 0  # the common case: no position limit in reach this step
         else:
             if phi_dot is not None:
-                grad = grad - (jac.T @ phi_dot) / p.gain
+                grad = grad - jpd / p.gain
             dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
@@ -487,6 +543,18 @@ class Controller:
         if goal.size == 0:
             return 1.0
         assert goal.direction is not None and goal.point_jacobian is not None
+        if kernels.ACTIVE.numba:
+            return float(
+                kernels.trust_scale(
+                    goal.point_jacobian,
+                    goal.direction,
+                    goal.distance,
+                    dq,
+                    dt,
+                    self._trust_ratio,
+                    self.params.trust_floor,
+                )
+            )
         move = goal.point_jacobian @ (dq * dt)  # (G, 3) [m] of each goal point (relative if attached)
         along = np.einsum("gi,gi->g", move, goal.direction)
         sideways2 = np.einsum("gi,gi->g", move, move) - along * along  # (G,) [m^2]

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core import kernels
 from reldist_ros.core.robot import PointState
 
 FloatArray = npt.NDArray[np.float64]
@@ -147,6 +148,30 @@ class GoalEdges:
         ignored) give ``phi_dot`` = -w k exp(-k d) u . v_goal.
         """
         pos, jac = state.positions, state.jacobians
+        if kernels.ACTIVE.numba:
+            moving = goal_velocities is not None
+            phi, d, unit, jrel, rows, phi_dot = kernels.goal_edges(
+                pos,
+                jac,
+                self.point,
+                self.attach,
+                self.weight,
+                self.k,
+                world_goals,
+                goal_velocities if goal_velocities is not None else world_goals,
+                moving,
+                EPS_DISTANCE,
+            )
+            return EdgeBlock(
+                KIND_GOAL,
+                phi,
+                self.desired,
+                d,
+                rows,
+                direction=unit,
+                point_jacobian=jrel,
+                phi_dot=phi_dot if moving else None,
+            )
         att_rows, att_points = self.attached_rows, self.attached_points
         goal_pos = world_goals
         if att_rows.size:
@@ -245,6 +270,8 @@ class ObstacleEdges:
             near = self._near(state, centres, radii, velocities, obstacle_norms)
             if near.shape[0] < centres.shape[0]:
                 return self._subset(state, near, centres, radii, velocities, w_safe)
+        if kernels.ACTIVE.numba:
+            return self._compiled(state, centres, radii, velocities, w_safe)
         diff = state.positions[rows_of][:, None, :] - centres  # (Mc, E, 3)
         centre_dist = norms(diff)  # (Mc, E)
         if self.lookahead > 0.0 and velocities is not None:
@@ -297,6 +324,19 @@ class ObstacleEdges:
         rounding errors.
         """
         sq, sq_max, speeds = self._norms_of(centres, velocities) if obstacle_norms is None else obstacle_norms
+        if kernels.ACTIVE.numba:
+            bound = radii if speeds is None or self.lookahead == 0.0 else radii + self.lookahead * speeds
+            return kernels.near_slots(
+                state.positions,
+                self.points,
+                self.group_starts,
+                self.group_radii,
+                centres,
+                bound,
+                sq,
+                sq_max,
+                self.influence,
+            )
         p = state.positions[self.rows_of]  # (Mc, 3)
         starts = self.group_starts
         mid = np.add.reduceat(p, starts, axis=0) / self.group_sizes  # (G, 3)
@@ -356,6 +396,8 @@ class ObstacleEdges:
             return EdgeBlock(KIND_OBSTACLE, z, z, z, np.zeros((0, nv)), None, pairs=(none, none))
         c, r = centres[near], radii[near]
         v = None if velocities is None else velocities[near]
+        if kernels.ACTIVE.numba:
+            return self._compiled(state, c, r, v, w_safe[near], slots=near)
         diff = state.positions[self.rows_of][:, None, :] - c  # (Mc, n, 3)
         centre_dist = norms(diff)
         ahead = None
@@ -381,6 +423,55 @@ class ObstacleEdges:
                 pairs=(jj, ee),
             )
         return self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near], slots=near[ee])
+
+    def _compiled(
+        self,
+        state: PointState,
+        centres: FloatArray,
+        radii: FloatArray,
+        velocities: FloatArray | None,
+        w_safe: FloatArray,
+        slots: IntArray | None = None,
+    ) -> EdgeBlock:
+        """The block by kernels.obstacle_edges: dense, or compact as evaluate/_subset decide.
+
+        ``slots`` (the prefilter's subset of obstacle slots): always the compact layout.
+        """
+        moving = velocities is not None
+        phi, phi_star, surface, rows, active, phi_dot, count = kernels.obstacle_edges(
+            state.positions,
+            state.jacobians,
+            self.points,
+            self.radii,
+            centres,
+            radii,
+            velocities if velocities is not None else centres,
+            moving,
+            w_safe,
+            self.k,
+            self.influence,
+            self.lookahead,
+            self.centre,
+            EPS_DISTANCE,
+        )
+        n = surface.shape[0]
+        if slots is None and not (n > COMPACT_MIN_PAIRS and count < COMPACT_FRACTION * n):
+            return EdgeBlock(
+                KIND_OBSTACLE, phi, phi_star, surface, rows, active, phi_dot=phi_dot if moving else None
+            )
+        idx = np.nonzero(active)[0]
+        ne = centres.shape[0]
+        jj, ee = idx // ne, idx % ne
+        return EdgeBlock(
+            KIND_OBSTACLE,
+            phi[idx],
+            phi_star[idx],
+            surface[idx],
+            rows[idx],
+            None,
+            phi_dot=phi_dot[idx] if moving else None,
+            pairs=(jj, ee if slots is None else slots[ee]),
+        )
 
     def _compact(
         self,

@@ -1,15 +1,30 @@
-"""Which implementation of the hot path runs: the numpy reference or its numba twin.
+"""Compiled twins (numba) of the control step's hot loops, and which implementation runs.
 
-``RELDIST_KERNELS=numpy`` (or ``numba``) in the environment picks one for the process;
-unset, numba is used when it imports and numpy otherwise (with one warning). Every compiled
-kernel has its numpy reference next to its caller, and the tests compare the two to
-round-off (test/test_kernels.py).
+The numpy/Pinocchio code next to each caller is the reference (robot.py, edges.py,
+safety.py); every kernel here computes the same arrays, in one pass of plain loops instead
+of some ten numpy calls of ~1 us each (at the paper's X = 10-30 a step is Python call
+overhead, not arithmetic). test/test_kernels.py compares the two to round-off on seeded
+inputs, for every edge kind and every shipped robot.
+
+``RELDIST_KERNELS=numpy`` (or ``numba``) in the environment picks the implementation for
+the process; unset, numba runs when it imports and numpy otherwise (one warning).
+:func:`using` switches for a block (the tests). The kernels are compiled on first use and
+cached on disk (``cache=True``): a new process loads them instead of compiling again.
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
 import warnings
+from collections.abc import Iterator
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
 
 KERNEL_CHOICES = ("numpy", "numba")
 
@@ -22,15 +37,407 @@ def _pick() -> str:
         return "numpy"
     try:
         import numba  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - numba is a pinned dependency
+    except ImportError as exc:  # numba is a pinned dependency; without it the reference runs
         warnings.warn(f"numba is not importable ({exc}): the numpy kernels run", RuntimeWarning, stacklevel=2)
         return "numpy"
     return "numba"
 
 
-KERNELS = _pick()
+class _Active:
+    """The implementation in use (read at every call, so :func:`using` takes effect at once)."""
+
+    numba: bool = _pick() == "numba"
+
+
+ACTIVE = _Active()
 
 
 def kernel_name() -> str:
     """The implementation in use: ``"numpy"`` or ``"numba"``."""
-    return KERNELS
+    return "numba" if ACTIVE.numba else "numpy"
+
+
+@contextlib.contextmanager
+def using(name: str) -> Iterator[None]:
+    """Run a block with the ``"numpy"`` or ``"numba"`` kernels (numba must be importable)."""
+    if name not in KERNEL_CHOICES:
+        raise ValueError(f"kernels {name!r} is not one of {list(KERNEL_CHOICES)}")
+    if name == "numba":
+        import numba  # noqa: F401  (ImportError here: the caller asked for what is not there)
+    before = ACTIVE.numba
+    ACTIVE.numba = name == "numba"
+    try:
+        yield
+    finally:
+        ACTIVE.numba = before
+
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - then the kernels stay plain Python and are not called
+
+    def njit(*args, **kwargs):  # type: ignore[no-untyped-def]
+        """A no-op decorator in numba's place."""
+        return lambda f: f
+
+
+@njit(cache=True, nogil=True)
+def point_state(
+    placements: FloatArray,  # (njoints, 4, 4) world placements of the joints
+    jac6: FloatArray,  # (6, nv_model) Pinocchio's data.J: (v, omega) at the world origin
+    perm: IntArray,  # (nv,) model dof of each command dof
+    parents: IntArray,  # (M,) parent joint of each point
+    offsets: FloatArray,  # (M, 3) point offsets in their parent joint frames
+    support: FloatArray,  # (M, nv) 1 where command dof k moves point m
+) -> tuple[FloatArray, FloatArray]:
+    """Positions (M, 3) and Jacobians (M, 3, nv): p = oMi p_i, J_k = v_k + omega_k x p."""
+    m_points, nv = support.shape
+    pos = np.empty((m_points, 3))
+    jac = np.zeros((m_points, 3, nv))
+    for m in range(m_points):
+        t = placements[parents[m]]
+        ox, oy, oz = offsets[m, 0], offsets[m, 1], offsets[m, 2]
+        px = t[0, 0] * ox + t[0, 1] * oy + t[0, 2] * oz + t[0, 3]
+        py = t[1, 0] * ox + t[1, 1] * oy + t[1, 2] * oz + t[1, 3]
+        pz = t[2, 0] * ox + t[2, 1] * oy + t[2, 2] * oz + t[2, 3]
+        pos[m, 0], pos[m, 1], pos[m, 2] = px, py, pz
+        for k in range(nv):
+            if support[m, k] != 0.0:
+                c = perm[k]
+                wx, wy, wz = jac6[3, c], jac6[4, c], jac6[5, c]
+                jac[m, 0, k] = jac6[0, c] + (wy * pz - wz * py)
+                jac[m, 1, k] = jac6[1, c] + (wz * px - wx * pz)
+                jac[m, 2, k] = jac6[2, c] + (wx * py - wy * px)
+    return pos, jac
+
+
+@njit(cache=True, nogil=True)
+def goal_edges(
+    pos: FloatArray,  # (M, 3)
+    jac: FloatArray,  # (M, 3, nv)
+    point: IntArray,  # (n,)
+    attach: IntArray,  # (n,) robot point of the goal vertex or -1
+    weight: FloatArray,  # (n,)
+    k: FloatArray,  # (n,)
+    world_goals: FloatArray,  # (n, 3)
+    goal_velocities: FloatArray,  # (n, 3), read only if moving
+    moving: bool,
+    eps: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(phi, d, unit (n, 3), J_j - J_l (n, 3, nv), rows (n, nv), phi_dot) of the goal edges."""
+    n, nv = point.shape[0], jac.shape[2]
+    phi, dist, phi_dot = np.empty(n), np.empty(n), np.zeros(n)
+    unit, jrel, rows = np.empty((n, 3)), np.empty((n, 3, nv)), np.empty((n, nv))
+    for i in range(n):
+        j, a = point[i], attach[i]
+        g = pos[a] if a >= 0 else world_goals[i]
+        dx, dy, dz = pos[j, 0] - g[0], pos[j, 1] - g[1], pos[j, 2] - g[2]
+        d = math.sqrt((dx * dx + dz * dz) + dy * dy)
+        e = math.exp(-k[i] * d)
+        den = max(d, eps)
+        ux, uy, uz = dx / den, dy / den, dz / den
+        slope = weight[i] * k[i] * e
+        phi[i], dist[i] = weight[i] * (1.0 - e), d
+        unit[i, 0], unit[i, 1], unit[i, 2] = ux, uy, uz
+        for r in range(3):
+            for c in range(nv):
+                jrel[i, r, c] = jac[j, r, c] - jac[a, r, c] if a >= 0 else jac[j, r, c]
+        sx, sy, sz = ux * slope, uy * slope, uz * slope
+        for c in range(nv):
+            rows[i, c] = sx * jrel[i, 0, c] + sy * jrel[i, 1, c] + sz * jrel[i, 2, c]
+        if moving and a < 0:
+            v = goal_velocities[i]
+            phi_dot[i] = -slope * ((ux * v[0] + uz * v[2]) + uy * v[1])
+    return phi, dist, unit, jrel, rows, phi_dot
+
+
+@njit(cache=True, nogil=True)
+def obstacle_edges(
+    pos: FloatArray,  # (M, 3)
+    jac: FloatArray,  # (M, 3, nv)
+    points: IntArray,  # (Mc,) collision points
+    point_radii: FloatArray,  # (Mc,)
+    centres: FloatArray,  # (E, 3)
+    radii: FloatArray,  # (E,)
+    velocities: FloatArray,  # (E, 3), read only if moving
+    moving: bool,
+    w_safe: FloatArray,  # (E,)
+    k: float,
+    influence: float,
+    lookahead: float,
+    centre: bool,
+    eps: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_], FloatArray, int]:
+    """Dense obstacle block, row j * E + e: (phi, phi*, surface, rows, active, phi_dot, active count).
+
+    As ObstacleEdges.evaluate: the difference vector of the lookahead centre where that is
+    closer; an inactive pair has phi = phi* and a zero row.
+    """
+    mc, ne, nv = points.shape[0], centres.shape[0], jac.shape[2]
+    n = mc * ne
+    phi, phi_star, surface, phi_dot = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
+    rows = np.zeros((n, nv))
+    active = np.zeros(n, dtype=np.bool_)
+    count = 0
+    ahead = lookahead > 0.0 and moving
+    for jm in range(mc):
+        p = points[jm]
+        px, py, pz = pos[p, 0], pos[p, 1], pos[p, 2]
+        for e in range(ne):
+            r = jm * ne + e
+            dx, dy, dz = px - centres[e, 0], py - centres[e, 1], pz - centres[e, 2]
+            dc = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            if ahead:
+                ax = dx - lookahead * velocities[e, 0]
+                ay = dy - lookahead * velocities[e, 1]
+                az = dz - lookahead * velocities[e, 2]
+                da = math.sqrt((ax * ax + az * az) + ay * ay)
+                if da < dc:
+                    dx, dy, dz, dc = ax, ay, az, da
+            s = dc - point_radii[jm] - radii[e]
+            w = w_safe[e]
+            surface[r], phi_star[r] = s, w
+            if not s < influence:
+                phi[r] = w - w * 0.0
+                continue
+            active[r] = True
+            count += 1
+            ex = math.exp((dc if centre else s) * -k)
+            phi[r] = w - w * ex
+            scale = ex * (w * k) / max(dc, eps)
+            sx, sy, sz = dx * scale, dy * scale, dz * scale
+            for c in range(nv):
+                rows[r, c] = sx * jac[p, 0, c] + sy * jac[p, 1, c] + sz * jac[p, 2, c]
+            if moving:
+                phi_dot[r] = -scale * (
+                    (dx * velocities[e, 0] + dz * velocities[e, 2]) + dy * velocities[e, 1]
+                )
+    return phi, phi_star, surface, rows, active, phi_dot, count
+
+
+@njit(cache=True, nogil=True)
+def damper_rows(
+    pos: FloatArray,  # (M, 3)
+    jac: FloatArray,  # (M, 3, nv)
+    points: IntArray,  # (Mc,) collision points
+    point_radii: FloatArray,  # (Mc,)
+    centres: FloatArray,  # (E, 3)
+    radii: FloatArray,  # (E,)
+    velocities: FloatArray,  # (E, 3), read only if moving
+    moving: bool,
+    first: IntArray,  # (P,) robot-robot pairs
+    second: IntArray,  # (P,)
+    all_radii: FloatArray,  # (M,)
+    distance: float,
+    influence: float,
+    damper: float,
+    speed_time: float,
+    self_distance: float,
+    eps: float,
+    row_floor: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray, IntArray]:
+    """safety.obstacle_rows then safety.self_rows, stacked, in one pass (same rows, same order).
+
+    Returns (a, b, distance, margin, kind, first, second) of the controllable rows.
+    """
+    mc, ne, npairs, nv = points.shape[0], centres.shape[0], first.shape[0], jac.shape[2]
+    cap = mc * ne + npairs
+    a = np.empty((cap, nv))
+    b, dist, margin = np.empty(cap), np.empty(cap), np.empty(cap)
+    kind, one, two = np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp)
+    m = 0
+    floor2 = row_floor * row_floor
+    for jm in range(mc):
+        p = points[jm]
+        for e in range(ne):
+            dx, dy, dz = pos[p, 0] - centres[e, 0], pos[p, 1] - centres[e, 1], pos[p, 2] - centres[e, 2]
+            dc = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            s = dc - point_radii[jm] - radii[e]
+            den = max(dc, eps)
+            ux, uy, uz = dx / den, dy / den, dz / den
+            along = 0.0
+            approach = 0.0
+            if moving:
+                along = (ux * velocities[e, 0] + uz * velocities[e, 2]) + uy * velocities[e, 1]
+                approach = max(along, 0.0)
+            grow = speed_time * approach
+            if not s < influence + grow:
+                continue
+            norm2 = 0.0
+            for c in range(nv):
+                v = ux * jac[p, 0, c] + uy * jac[p, 1, c] + uz * jac[p, 2, c]
+                a[m, c] = v
+                norm2 += v * v
+            if not norm2 > floor2:
+                continue
+            mg = distance + grow
+            b[m] = along - damper * (s - mg)
+            dist[m], margin[m], kind[m], one[m], two[m] = s, mg, 0, p, e
+            m += 1
+    for i in range(npairs):
+        pa, pb = first[i], second[i]
+        dx, dy, dz = pos[pa, 0] - pos[pb, 0], pos[pa, 1] - pos[pb, 1], pos[pa, 2] - pos[pb, 2]
+        dc = math.sqrt((dx * dx + dz * dz) + dy * dy)
+        s = dc - all_radii[pa] - all_radii[pb]
+        if not s < influence:
+            continue
+        den = max(dc, eps)
+        ux, uy, uz = dx / den, dy / den, dz / den
+        norm2 = 0.0
+        for c in range(nv):
+            v = (ux * jac[pa, 0, c] + uy * jac[pa, 1, c] + uz * jac[pa, 2, c]) - (
+                ux * jac[pb, 0, c] + uy * jac[pb, 1, c] + uz * jac[pb, 2, c]
+            )
+            a[m, c] = v
+            norm2 += v * v
+        if not norm2 > floor2:
+            continue
+        b[m] = -damper * (s - self_distance)
+        dist[m], margin[m], kind[m], one[m], two[m] = s, self_distance, 1, pa, pb
+        m += 1
+    return a[:m], b[:m], dist[:m], margin[:m], kind[:m], one[:m], two[:m]
+
+
+@njit(cache=True, nogil=True)
+def damped_step(
+    jac: FloatArray,  # (X, nv)
+    phi_star: FloatArray,  # (X,)
+    phi: FloatArray,  # (X,)
+    phi_dot: FloatArray,  # (X,), read only if with_ff
+    n_rows: int,  # the first n_rows rows are in the cost
+    with_ff: bool,
+    damping2: float,
+    lim_h: FloatArray,  # (nv,) diagonal Hessian of the joint-limit cost
+    lim_g: FloatArray,  # (nv,) its gradient
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The damped least-squares solve of Controller._solve, by Cholesky.
+
+    Returns (H = J^T J + lambda^2 I + diag(lim_h), g = J^T (Phi* - Phi) + lim_g,
+    H^-1 g, -H^-1 J^T dPhi/dt (0 unless with_ff), J^T dPhi/dt) over the first ``n_rows`` rows.
+    A Hessian that is not positive definite gives NaN (the controller's non-finite fault).
+    """
+    nv = jac.shape[1]
+    hess = np.zeros((nv, nv))
+    grad = np.zeros(nv)
+    jpd = np.zeros(nv)
+    for r in range(n_rows):
+        er = phi_star[r] - phi[r]
+        pd = phi_dot[r] if with_ff else 0.0
+        for i in range(nv):
+            ji = jac[r, i]
+            if ji == 0.0:
+                continue
+            grad[i] += ji * er
+            jpd[i] += ji * pd
+            for j in range(i, nv):
+                hess[i, j] += ji * jac[r, j]
+    for i in range(nv):
+        hess[i, i] += damping2
+        hess[i, i] += lim_h[i]
+        grad[i] += lim_g[i]
+        for j in range(i):
+            hess[i, j] = hess[j, i]
+    chol = np.zeros((nv, nv))  # H = L L^T
+    for i in range(nv):
+        for j in range(i + 1):
+            s = hess[i, j]
+            for c in range(j):
+                s -= chol[i, c] * chol[j, c]
+            if i == j:
+                chol[i, i] = math.sqrt(s) if s > 0.0 else math.nan
+            else:
+                chol[i, j] = s / chol[j, j]
+    dq, ff = grad.copy(), jpd.copy()
+    for i in range(nv):  # L y = b
+        for c in range(i):
+            dq[i] -= chol[i, c] * dq[c]
+            ff[i] -= chol[i, c] * ff[c]
+        dq[i] /= chol[i, i]
+        ff[i] /= chol[i, i]
+    for i in range(nv - 1, -1, -1):  # L^T x = y
+        for c in range(i + 1, nv):
+            dq[i] -= chol[c, i] * dq[c]
+            ff[i] -= chol[c, i] * ff[c]
+        dq[i] /= chol[i, i]
+        ff[i] /= chol[i, i]
+    for i in range(nv):
+        ff[i] = -ff[i]
+    return hess, grad, dq, ff, jpd
+
+
+@njit(cache=True, nogil=True)
+def trust_scale(
+    point_jacobian: FloatArray,  # (G, 3, nv) J_j - J_l of each goal edge
+    direction: FloatArray,  # (G, 3) unit vectors of the goal edges
+    distance: FloatArray,  # (G,) [m]
+    dq: FloatArray,  # (nv,)
+    dt: float,
+    ratio: float,
+    floor: float,
+) -> float:
+    """Controller._trust_scale: the largest factor <= 1 keeping goal points' sideways motion."""
+    g_n, nv = distance.shape[0], dq.shape[0]
+    worst = -math.inf
+    for g in range(g_n):
+        mx = my = mz = 0.0
+        for c in range(nv):
+            step = dq[c] * dt
+            mx += point_jacobian[g, 0, c] * step
+            my += point_jacobian[g, 1, c] * step
+            mz += point_jacobian[g, 2, c] * step
+        along = mx * direction[g, 0] + my * direction[g, 1] + mz * direction[g, 2]
+        sideways2 = (mx * mx + my * my + mz * mz) - along * along
+        allowed = ratio * max(distance[g], floor)
+        worst = max(worst, sideways2 / (allowed * allowed))
+    return 1.0 if worst <= 1.0 else 1.0 / math.sqrt(worst)
+
+
+@njit(cache=True, nogil=True)
+def near_slots(
+    pos: FloatArray,  # (M, 3)
+    points: IntArray,  # (Mc,) collision points
+    group_starts: IntArray,  # (G,)
+    group_radii: FloatArray,  # (G,)
+    centres: FloatArray,  # (E, 3)
+    bound: FloatArray,  # (E,) [m] r_e (+ lookahead |v_e|)
+    sq: FloatArray,  # (E,) |c_e|^2
+    sq_max: float,
+    influence: float,
+) -> IntArray:
+    """ObstacleEdges._near: the slots that some group sphere may reach (same test, same margins)."""
+    mc, ne, ng = points.shape[0], centres.shape[0], group_starts.shape[0]
+    mid = np.zeros((ng, 3))
+    reach = np.empty(ng)
+    mid2 = np.empty(ng)
+    mid2_max = -math.inf
+    for g in range(ng):
+        start = group_starts[g]
+        stop = group_starts[g + 1] if g + 1 < ng else mc
+        for j in range(start, stop):
+            for c in range(3):
+                mid[g, c] += pos[points[j], c]
+        for c in range(3):
+            mid[g, c] /= stop - start
+        far2 = -math.inf
+        for j in range(start, stop):
+            dx = pos[points[j], 0] - mid[g, 0]
+            dy = pos[points[j], 1] - mid[g, 1]
+            dz = pos[points[j], 2] - mid[g, 2]
+            far2 = max(far2, dx * dx + dy * dy + dz * dz)
+        reach[g] = math.sqrt(far2) + group_radii[g]
+        mid2[g] = mid[g, 0] * mid[g, 0] + mid[g, 1] * mid[g, 1] + mid[g, 2] * mid[g, 2]
+        mid2_max = max(mid2_max, mid2[g])
+    tol = 1e-12 * (sq_max + mid2_max)
+    out = np.empty(ne, dtype=np.intp)
+    n = 0
+    for e in range(ne):
+        for g in range(ng):
+            d2 = (mid[g, 0] * centres[e, 0] + mid[g, 1] * centres[e, 1] + mid[g, 2] * centres[e, 2]) * -2.0
+            d2 += sq[e]
+            d2 += mid2[g]
+            b = bound[e] + (reach[g] + (influence + 1e-9))
+            if d2 < b * b + tol:
+                out[n] = e
+                n += 1
+                break
+    return out[:n]

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from reldist_ros.core import kernels
 from reldist_ros.core.config import RobotSpec
 from reldist_ros.core.exceptions import ConfigError, FrameNotFound, JointNotFound
 
@@ -118,6 +119,8 @@ class RobotModel:
                     continue
                 support[i, inv[model.joints[jid].idx_v]] = 1.0
         self._support = support[:, None, :]  # (M, 1, nv)
+        self._support_2d = support  # (M, nv), the kernel's
+        self._offsets = np.ascontiguousarray(self._offsets_h[:, :3, 0])  # (M, 3), the kernel's
         self._q_model = np.zeros(self.nv)
         self._identity = bool(np.all(self._perm == np.arange(self.nv)))
 
@@ -135,6 +138,8 @@ class RobotModel:
         q = np.array(q, dtype=float)  # a copy: the state keeps its own q
         if q.shape != (self.nv,):
             raise ValueError(f"q must have shape ({self.nv},), got {q.shape}")
+        if kernels.ACTIVE.numba:
+            return self._compute_compiled(q)
         if self._identity:
             pin.computeJointJacobians(self.model, self.data, q)
             jac6 = self.data.J  # (6, nv)
@@ -148,6 +153,21 @@ class RobotModel:
         skew = (positions @ _SKEW_MAP).reshape(-1, 3, 3)  # (M, 3, 3) [p]x
         # v_p = v + omega x p = v - [p]x omega
         jacobians = (jac6[:3] - skew @ jac6[3:]) * self._support  # (M, 3, nv)
+        positions.flags.writeable = False
+        jacobians.flags.writeable = False
+        return PointState(q=q, positions=positions, jacobians=jacobians)
+
+    def _compute_compiled(self, q: FloatArray) -> PointState:
+        """compute() with the point Jacobians assembled by kernels.point_state (one loop)."""
+        if self._identity:
+            pin.computeJointJacobians(self.model, self.data, q)
+        else:
+            self._q_model[self._perm] = q
+            pin.computeJointJacobians(self.model, self.data, self._q_model)
+        placements = np.array([x.homogeneous for x in self.data.oMi.tolist()])  # (njoints, 4, 4)
+        positions, jacobians = kernels.point_state(
+            placements, self.data.J, self._perm, self._parents, self._offsets, self._support_2d
+        )
         positions.flags.writeable = False
         jacobians.flags.writeable = False
         return PointState(q=q, positions=positions, jacobians=jacobians)

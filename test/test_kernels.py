@@ -1,0 +1,202 @@
+"""The numba kernels against their numpy/Pinocchio reference, to round-off (core/kernels.py).
+
+Seeded inputs on every shipped robot: the point state, every edge kind (link, world and
+robot-robot goals, obstacle edges dense, compact and behind the prefilter, moving or not,
+surface or centre distance), the safety layer's rows and whole controller steps under every
+law (near joint limits too). The finite-difference checks of test_core_jacobians run on the
+default kernels (numba when it imports); this file ties the numpy path to them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+import pytest
+
+from reldist_ros.core import kernels
+from reldist_ros.core.config import GoalSpec, available_robots, load_robot
+from reldist_ros.core.controller import LAWS, Controller, make_controller
+from reldist_ros.core.edges import COMPACT_MIN_PAIRS, PREFILTER_MIN_OBSTACLES
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace
+
+pytest.importorskip("numba")
+
+ROBOTS = available_robots()
+SEEDS = range(4)
+RTOL, ATOL = 1e-9, 1e-12
+# A step solves with H = J^T J + lambda^2 I (lambda = 0.02): its condition number, up to
+# ~1e5, magnifies the round-off of the two summation orders.
+STEP_TOL = (1e-7, 1e-9)
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def model(request: pytest.FixtureRequest) -> RobotModel:
+    return RobotModel(load_robot(request.param))
+
+
+def both(f):
+    """(f() with the numpy kernels, f() with the numba kernels)."""
+    with kernels.using("numpy"):
+        ref = f()
+    with kernels.using("numba"):
+        fast = f()
+    return ref, fast
+
+
+def assert_same(ref: object, fast: object, what: str, tol: tuple[float, float] = (RTOL, ATOL)) -> None:
+    """Equal to round-off: arrays by value and dtype kind, dataclasses field by field."""
+    if ref is None or fast is None:
+        assert ref is None and fast is None, f"{what}: {ref!r} vs {fast!r}"
+    elif isinstance(ref, tuple):
+        assert isinstance(fast, tuple) and len(ref) == len(fast), what
+        for i, (a, b) in enumerate(zip(ref, fast, strict=True)):
+            assert_same(a, b, f"{what}[{i}]", tol)
+    elif hasattr(ref, "__dataclass_fields__"):
+        for f in fields(ref):  # type: ignore[arg-type]
+            if f.name != "compute_time":
+                assert_same(getattr(ref, f.name), getattr(fast, f.name), f"{what}.{f.name}", tol)
+    elif isinstance(ref, np.ndarray):
+        assert isinstance(fast, np.ndarray) and ref.shape == fast.shape, (
+            f"{what}: shape {ref.shape} vs {fast}"
+        )
+        assert ref.dtype.kind == fast.dtype.kind, f"{what}: dtype {ref.dtype} vs {fast.dtype}"
+        if ref.dtype.kind == "f":
+            np.testing.assert_allclose(fast, ref, rtol=tol[0], atol=tol[1], err_msg=what)
+        else:
+            np.testing.assert_array_equal(fast, ref, err_msg=what)
+    elif isinstance(ref, float):
+        assert fast == pytest.approx(ref, rel=tol[0], abs=tol[1]), what
+    else:
+        assert ref == fast, what
+
+
+def test_kernel_choice() -> None:
+    assert kernels.kernel_name() in kernels.KERNEL_CHOICES
+    with kernels.using("numpy"):
+        assert kernels.kernel_name() == "numpy"
+    with pytest.raises(ValueError, match="not one of"), kernels.using("fortran"):
+        pass
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_point_state(model: RobotModel, seed: int) -> None:
+    q = model.random_configuration(np.random.default_rng(seed))
+    ref, fast = both(lambda: model.compute(q))
+    assert_same(ref, fast, "state")
+
+
+def spaces(model: RobotModel, rng: np.random.Generator) -> dict[str, RelativeDistanceSpace]:
+    """Spaces with every edge kind and the three obstacle layouts."""
+    names = model.point_names
+    goals = (
+        GoalSpec("world", names[-1], "target", None, (0.0, 0.0, 0.0), 1.0, 7.0, 0.0),
+        GoalSpec("robot_robot", names[0], None, names[-1], (0.0, 0.0, 0.0), 0.3, 5.0, 0.0),
+    )
+    pairs = tuple((names[i], names[j]) for i in range(len(names)) for j in range(i + 1, len(names)))[:12]
+    out = {}
+    n_coll = int(np.sum(model.radii > 0))
+    cases = {
+        "dense": (3, 100.0, 0.1, "surface"),
+        "centre": (3, 100.0, 0.0, "centre"),
+        "compact": (COMPACT_MIN_PAIRS // max(1, n_coll) + 2, 0.3, 0.1, "surface"),
+        "prefilter": (PREFILTER_MIN_OBSTACLES + 40, 0.3, 0.1, "surface"),
+    }
+    for name, (n_obs, influence, lookahead, mode) in cases.items():
+        space = RelativeDistanceSpace(
+            model,
+            goals=goals,
+            link_pairs=pairs,
+            obstacle_k=15.0,
+            obstacle_influence=influence,
+            obstacle_lookahead=lookahead,
+            obstacle_distance=mode,
+        )
+        space.set_goal("world", rng.uniform(-0.5, 0.5, 3) + [0.5, 0.0, 0.5])
+        space.set_target_pose(
+            "target", rng.uniform(-0.5, 0.5, 3), np.eye(3), velocity=rng.normal(0.0, 0.1, 3)
+        )
+        space.set_link_targets(rng.uniform(0.1, 0.5, len(pairs)))
+        for i in range(n_obs):
+            velocity = rng.normal(0.0, 0.5, 3) if i % 2 else np.zeros(3)
+            centre = rng.uniform(-1.5, 1.5, 3) + [0.0, 0.0, 0.6]
+            space.add_obstacle(f"o{i}", centre, rng.uniform(0.02, 0.1), velocity=velocity)
+        out[name] = space
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_space_evaluation(model: RobotModel, seed: int) -> None:
+    rng = np.random.default_rng(10 + seed)
+    q = model.random_configuration(rng)
+    state = model.compute(q)
+    for name, space in spaces(model, rng).items():
+        ref, fast = both(lambda space=space: space.evaluate(state))
+        assert_same(ref, fast, name)
+        if name == "compact" and ref.obstacle.size:
+            assert ref.obstacle.pairs is not None  # the layout the case is for
+        # Without moving vertices (no phi_dot at all), too.
+        still = RelativeDistanceSpace(model, goals=space.goal_specs, link_pairs=space.link_pairs)
+        c, r, _, w = space.obstacles.arrays()
+        for i in range(c.shape[0]):
+            still.add_obstacle(i, c[i], r[i], w_safe=w[i])
+        assert_same(*both(lambda still=still: still.evaluate(state)), f"{name}, still")
+
+
+def near_controller(robot: str, law: str, n: int, rng: np.random.Generator) -> Controller:
+    """The robot file's controller under ``law`` with ``n`` moving obstacles close to the arm."""
+    model = RobotModel(load_robot(robot))
+    ctrl = make_controller(model, {**model.spec.controller, **LAWS[law]})
+    state = model.compute(model.home)
+    coll = np.nonzero(model.radii > 0)[0]
+    for i in range(n):
+        j = rng.choice(coll)
+        d = rng.normal(size=3)
+        centre = state.positions[j] + d / np.linalg.norm(d) * (model.radii[j] + rng.uniform(0.03, 0.2))
+        ctrl.space.add_obstacle(i, centre, 0.04, velocity=rng.normal(0.0, 0.2, 3))
+    for t in model.spec.targets:
+        ctrl.space.set_target_pose(t.name, t.position, np.eye(3), velocity=(0.0, 0.05, 0.0))
+    return ctrl
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("n", [4, PREFILTER_MIN_OBSTACLES + 8])
+def test_damper_rows(robot: str, n: int) -> None:
+    rng = np.random.default_rng(n)
+    ctrl = near_controller(robot, "qp", n, rng)
+    for _ in range(3):
+        q = ctrl.model.clamp(ctrl.model.home + rng.normal(0.0, 0.3, ctrl.model.nv))
+        state = ctrl.model.compute(q)
+        ref, fast = both(lambda state=state: ctrl.damper_rows(state))
+        assert ref.size > 0
+        assert_same(ref, fast, "rows")
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("law", sorted(LAWS))
+def test_controller_steps(robot: str, law: str) -> None:
+    """Closed-loop steps from the same q agree to round-off (both kernels get the same q)."""
+    rng = np.random.default_rng(len(law))
+    ctrl = near_controller(robot, law, 6, rng)
+    model = ctrl.model
+    starts = [model.home, model.q_lower + 0.05, model.q_upper - 0.01, model.random_configuration(rng)]
+    for q in starts:
+        for _ in range(5):
+            ref, fast = both(lambda q=q: ctrl.step(q, 0.002))
+            assert_same(ref, fast, f"step from {np.round(q, 3)}", STEP_TOL)
+            q = ref.q_cmd
+
+
+def test_rest_posture_and_clamping() -> None:
+    """The null-space rest term and the clamped re-solve (joints held at a limit)."""
+    ctrl = near_controller("lwr", "qp", 3, np.random.default_rng(5))
+    ctrl.set_params(replace(ctrl.params, rest_gain=2.0, limit_margin=0.0))
+    rng = np.random.default_rng(6)
+    clamped = 0
+    for _ in range(10):
+        q = ctrl.model.random_configuration(rng)
+        ref, fast = both(lambda q=q: ctrl.step(q, 0.5))  # a long period: limits within reach
+        assert_same(ref, fast, "step", STEP_TOL)
+        clamped += ref.clamped_joints
+    assert clamped > 0
