@@ -68,6 +68,7 @@ from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+_NO_GOALS2, _NO_GOALS3 = np.zeros((0, 3)), np.zeros((0, 3, 1))  # kernel arguments that are not read
 
 
 AVOIDANCE_MODES = ("qp", "cost", "stop", "none")
@@ -158,6 +159,7 @@ class ControllerParams:
         return self
 
 
+@kernels.quick_init
 @dataclass(frozen=True)
 class StepResult:
     """What one controller step computed."""
@@ -269,7 +271,6 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
-        self._no_limit = np.zeros(model.nv)  # the joint-limit cost outside its margin
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._set_margins()
@@ -289,6 +290,9 @@ class Controller:
         self._margin_hi = self.model.q_upper - margin
         self._damping2 = p.damping**2
         self._inv_v_max = 1.0 / (self.model.v_max * p.velocity_scale)
+        self._v_max = self.model.v_max * p.velocity_scale
+        # The step ignores the obstacle edges (they are the safety layer's, or nobody's).
+        self._obstacles_out = p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)
         self._trust_ratio = p.trust_ratio
         self._safety = SafetyParams(
             distance=p.safety_distance,
@@ -313,7 +317,15 @@ class Controller:
         safe = rows = None
         if self.params.avoidance == "qp":
             rows = self.damper_rows(state)
-            if rows.size:  # the QP only where a pair is near: else the plain step
+            if rows.size and kernels.ACTIVE.numba:
+                gs, goal = self.space.goals, ev.goal
+                metric, start, lo, hi = kernels.qp_inputs(
+                    hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
+                    gs.weight, gs.k, goal.distance, q, model.q_lower, model.q_upper, self._v_max, dt, dq,
+                )  # fmt: skip
+                safe = solve_step(metric, start, rows, lo, hi)
+                dq = safe.dq
+            elif rows.size:  # the QP only where a pair is near: else the plain step
                 lo, hi = self.velocity_box(q, dt)
                 metric = hess + self._goal_point_metric(ev)
                 safe = solve_step(metric, np.minimum(np.maximum(dq, lo), hi), rows, lo, hi)
@@ -432,6 +444,8 @@ class Controller:
     ) -> tuple[FloatArray, int, float, FloatArray]:
         """(dq, clamped joints, velocity scaling, the Hessian of the step's quadratic)."""
         p = self.params
+        if kernels.ACTIVE.numba and p.rest_gain == 0:  # the rest posture: the reference only
+            return self._solve_compiled(q, ev, dt)
         model = self.model
         jac = ev.jacobian  # (X, nv)
         error = ev.phi_star - ev.phi  # (X,)
@@ -443,30 +457,20 @@ class Controller:
             jac, error = jac[:n_task], error[:n_task]
             if phi_dot is not None:
                 phi_dot = phi_dot[:n_task]
-        in_margin = self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any()
+        hess = jac.T @ jac  # (nv, nv)
+        hess[self._diag] += self._damping2
+        grad = jac.T @ error  # (nv,) feedback
+        if self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any():
+            lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
+            hess[self._diag] += lim_h
+            grad += lim_g
         feedforward = None
-        if kernels.ACTIVE.numba:  # the same quadratic and solve in one kernel
-            lim_h, lim_g = self._limit_cost(q) if in_margin else (self._no_limit, self._no_limit)
-            hess, grad, dq, ff, jpd = kernels.damped_step(
-                jac, ev.phi_star, ev.phi, ev.phi_dot if phi_dot is not None else ev.phi,
-                jac.shape[0], phi_dot is not None, self._damping2, lim_h, lim_g,
-            )  # fmt: skip
-            if phi_dot is not None:
-                feedforward = ff
-        else:
-            hess = jac.T @ jac  # (nv, nv)
-            hess[self._diag] += self._damping2
-            grad = jac.T @ error  # (nv,) feedback
-            if in_margin:
-                lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
-                hess[self._diag] += lim_h
-                grad += lim_g
-            if phi_dot is None:
-                dq = cast(FloatArray, np.linalg.solve(hess, grad))
-            else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-                jpd = jac.T @ phi_dot
-                both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jpd))))
-                dq, feedforward = both[:, 0], -both[:, 1]
+        if phi_dot is None:
+            dq = cast(FloatArray, np.linalg.solve(hess, grad))
+        else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
+            jpd = jac.T @ phi_dot
+            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jpd))))
+            dq, feedforward = both[:, 0], -both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
@@ -491,6 +495,36 @@ class Controller:
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
             if stop < 1.0:  # inside [q, q + dq dt]: still within the position limits
+                dq *= stop
+                scaling *= stop
+        return dq, clamped, scaling, hess
+
+    def _solve_compiled(
+        self, q: FloatArray, ev: SpaceEvaluation, dt: float
+    ) -> tuple[FloatArray, int, float, FloatArray]:
+        """_solve by kernels.task_step: the same quadratic, trust region and limits."""
+        p, model = self.params, self.model
+        jac = ev.jacobian
+        n_obs = ev.obstacle.size
+        n_rows = jac.shape[0] - (n_obs if n_obs and self._obstacles_out else 0)
+        with_ff = p.feedforward and ev.phi_dot is not None
+        goal = ev.goal
+        trust_on = p.trust_region and goal.size > 0 and goal.point_jacobian is not None
+        hess, grad, jpd, dq, scaling, inside = kernels.task_step(
+            jac, ev.phi_star, ev.phi, ev.phi_dot if with_ff else ev.phi, n_rows, with_ff, self._damping2,
+            q, model.q_lower, model.q_upper, self._limit_on, p.limit_margin, p.limit_weight, p.gain,
+            trust_on, goal.point_jacobian if trust_on else _NO_GOALS3,
+            goal.direction if trust_on else _NO_GOALS2, goal.distance, dt, self._trust_ratio, p.trust_floor,
+            self._inv_v_max,
+        )  # fmt: skip
+        clamped = 0
+        if not inside:
+            if with_ff:
+                grad = grad - jpd / p.gain
+            dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac[:n_rows], self._v_max, dt)
+        if p.avoidance == "stop" and n_obs:
+            stop = self._stop_scale(ev)
+            if stop < 1.0:
                 dq *= stop
                 scaling *= stop
         return dq, clamped, scaling, hess
@@ -543,18 +577,6 @@ class Controller:
         if goal.size == 0:
             return 1.0
         assert goal.direction is not None and goal.point_jacobian is not None
-        if kernels.ACTIVE.numba:
-            return float(
-                kernels.trust_scale(
-                    goal.point_jacobian,
-                    goal.direction,
-                    goal.distance,
-                    dq,
-                    dt,
-                    self._trust_ratio,
-                    self.params.trust_floor,
-                )
-            )
         move = goal.point_jacobian @ (dq * dt)  # (G, 3) [m] of each goal point (relative if attached)
         along = np.einsum("gi,gi->g", move, goal.direction)
         sideways2 = np.einsum("gi,gi->g", move, move) - along * along  # (G,) [m^2]

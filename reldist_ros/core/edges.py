@@ -50,6 +50,7 @@ KIND_GOAL = EdgeKind.GOAL
 KIND_OBSTACLE = EdgeKind.OBSTACLE
 
 
+@kernels.quick_init
 @dataclass(frozen=True)
 class EdgeBlock:
     """Values, targets and Jacobian rows of one kind of edge (n edges, nv dofs).

@@ -15,10 +15,12 @@ cached on disk (``cache=True``): a new process loads them instead of compiling a
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import os
 import warnings
 from collections.abc import Iterator
+from typing import TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -70,6 +72,38 @@ def using(name: str) -> Iterator[None]:
         yield
     finally:
         ACTIVE.numba = before
+
+
+T = TypeVar("T")
+
+
+def quick_init(cls: type[T]) -> type[T]:
+    """Give a frozen dataclass an ``__init__`` that fills the instance dict directly.
+
+    Same signature and defaults as the generated one, which sets each field through
+    ``object.__setattr__`` (~1 us for ten fields); the instance stays frozen. For the result
+    objects built at every step (no ``__post_init__``, no default factories).
+    """
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__} has a __post_init__")
+    names, params, defaults = [], [], {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if f.default_factory is not dataclasses.MISSING or not f.init:
+            raise TypeError(f"{cls.__name__}.{f.name}: only plain fields")
+        names.append(f.name)
+        if f.default is dataclasses.MISSING:
+            params.append(f.name)
+        else:
+            defaults[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+    lines = [f"def __init__(self, {', '.join(params)}):", "    d = self.__dict__"]
+    lines += [f"    d[{n!r}] = {n}" for n in names]
+    exec("\n".join(lines), defaults)  # the source above, made of the field names only
+    init = defaults["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__doc__ = f"A {cls.__name__} of the given fields."
+    cls.__init__ = init  # type: ignore[misc]
+    return cls
 
 
 try:
@@ -441,3 +475,125 @@ def near_slots(
                 n += 1
                 break
     return out[:n]
+
+
+@njit(cache=True, nogil=True)
+def limit_cost(
+    q: FloatArray, q_lower: FloatArray, q_upper: FloatArray, margin: float, weight: float
+) -> tuple[FloatArray, FloatArray]:
+    """Controller._limit_cost: diagonal Hessian and gradient of c_rest (0 outside the margin)."""
+    nv = q.shape[0]
+    lim_h, lim_g = np.empty(nv), np.empty(nv)
+    for i in range(nv):
+        depth_lo = max((q_lower[i] + margin - q[i]) / margin, 0.0)
+        depth_hi = max((q[i] - (q_upper[i] - margin)) / margin, 0.0)
+        w = weight * (depth_lo + depth_hi)
+        lim_h[i] = w
+        lim_g[i] = w * ((depth_lo - depth_hi) * margin)
+    return lim_h, lim_g
+
+
+@njit(cache=True, nogil=True)
+def task_step(
+    jac: FloatArray,  # (X, nv)
+    phi_star: FloatArray,  # (X,)
+    phi: FloatArray,  # (X,)
+    phi_dot: FloatArray,  # (X,), read only if with_ff
+    n_rows: int,
+    with_ff: bool,
+    damping2: float,
+    q: FloatArray,  # (nv,) [rad]
+    q_lower: FloatArray,
+    q_upper: FloatArray,
+    limit_on: bool,
+    limit_margin: float,
+    limit_weight: float,
+    gain: float,
+    trust_on: bool,
+    point_jacobian: FloatArray,  # (G, 3, nv) of the goal edges
+    direction: FloatArray,  # (G, 3)
+    distance: FloatArray,  # (G,)
+    dt: float,
+    trust_ratio: float,
+    trust_floor: float,
+    inv_v_max: FloatArray,  # (nv,) 1 / (v_max velocity_scale)
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, bool]:
+    """Controller._solve up to the position-limit check (no rest posture), in one call.
+
+    (H, g, J^T dPhi/dt, dq, velocity scaling, q + dq dt inside the position limits).
+    """
+    nv = q.shape[0]
+    if limit_on:
+        lim_h, lim_g = limit_cost(q, q_lower, q_upper, limit_margin, limit_weight)
+    else:
+        lim_h, lim_g = np.zeros(nv), np.zeros(nv)
+    hess, grad, dq, ff, jpd = damped_step(
+        jac, phi_star, phi, phi_dot, n_rows, with_ff, damping2, lim_h, lim_g
+    )
+    for i in range(nv):
+        dq[i] *= gain
+    if trust_on:
+        trust = trust_scale(point_jacobian, direction, distance, dq, dt, trust_ratio, trust_floor)
+        if trust < 1.0:
+            for i in range(nv):
+                dq[i] *= trust
+    if with_ff:
+        for i in range(nv):
+            dq[i] += ff[i]
+    ratio = -math.inf
+    for i in range(nv):
+        ratio = max(ratio, abs(dq[i]) * inv_v_max[i])
+    scaling = 1.0
+    if ratio > 1.0:
+        scaling = 1.0 / ratio
+        for i in range(nv):
+            dq[i] *= scaling
+    inside = True
+    for i in range(nv):
+        q_next = q[i] + dq[i] * dt
+        if not (q_next >= q_lower[i] and q_next <= q_upper[i]):
+            inside = False
+    return hess, grad, jpd, dq, scaling, inside
+
+
+@njit(cache=True, nogil=True)
+def qp_inputs(
+    hess: FloatArray,  # (nv, nv)
+    point_jacobian: FloatArray,  # (G, 3, nv)
+    weight: FloatArray,  # (G,)
+    k: FloatArray,  # (G,)
+    distance: FloatArray,  # (G,)
+    q: FloatArray,
+    q_lower: FloatArray,
+    q_upper: FloatArray,
+    v_max: FloatArray,  # (nv,) scaled velocity limits
+    dt: float,
+    dq: FloatArray,  # (nv,) the task step
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The safety QP's inputs: (H + goal-point metric, dq clipped into the box, lo, hi).
+
+    As Controller._goal_point_metric and Controller.velocity_box.
+    """
+    nv, ng = q.shape[0], distance.shape[0]
+    metric = np.zeros((nv, nv))
+    for g in range(ng):
+        slope = weight[g] * k[g] * math.exp(-k[g] * distance[g])
+        for i in range(3):
+            for a in range(nv):
+                pa = point_jacobian[g, i, a] * slope
+                if pa == 0.0:
+                    continue
+                for b in range(nv):
+                    metric[a, b] += pa * (point_jacobian[g, i, b] * slope)
+    for a in range(nv):
+        for b in range(nv):
+            metric[a, b] = hess[a, b] + metric[a, b]
+    lo, hi, start = np.empty(nv), np.empty(nv), np.empty(nv)
+    for i in range(nv):
+        lo[i] = max(-v_max[i], (q_lower[i] - q[i]) / dt)
+        hi[i] = min(v_max[i], (q_upper[i] - q[i]) / dt)
+        if lo[i] > hi[i]:  # beyond a position limit: back inside at the velocity limit
+            back = lo[i] if abs(lo[i]) < abs(hi[i]) else hi[i]
+            lo[i] = hi[i] = back
+        start[i] = min(max(dq[i], lo[i]), hi[i])
+    return metric, start, lo, hi

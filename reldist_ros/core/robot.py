@@ -34,6 +34,7 @@ _SKEW_MAP[2, 3], _SKEW_MAP[0, 5] = 1.0, -1.0  # row 1: (z, 0, -x)
 _SKEW_MAP[1, 6], _SKEW_MAP[0, 7] = -1.0, 1.0  # row 2: (-y, x, 0)
 
 
+@kernels.quick_init
 @dataclass(frozen=True)
 class PointState:
     """Positions and Jacobians of all virtual points at one configuration (read-only)."""

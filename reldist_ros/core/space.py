@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core import kernels
 from reldist_ros.core.config import GoalSpec
 from reldist_ros.core.edges import (
     KIND_GOAL,
@@ -54,6 +55,7 @@ def validate_obstacle_params(k: float, influence: float, lookahead: float, w_saf
         raise ConfigError(f"w_safe must be > 0, got {w_safe}")
 
 
+@kernels.quick_init
 @dataclass(frozen=True)
 class SpaceEvaluation:
     """Phi, Phi* and J of all active edges at one configuration, with per-kind slices."""

@@ -6,6 +6,7 @@
     loop_bench --obstacles 500 --obstacle-rate 100 --rate 500          # ... as a MarkerArray
     loop_bench --executor events                                       # another executor
     loop_bench --compare-executors events,rclpy --rounds 3             # alternating rounds
+    loop_bench --compare --json --rounds 3 --seconds 10                # echo vs controller
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -28,6 +29,14 @@ Two floors put the figures in context:
 * before the run, a 2 s busy loop measures how much time the machine itself takes away from a
   running process (gaps > 1 ms between two clock reads: host preemption on a VM). A loop
   cannot be answered while its process is not running.
+
+``--compare`` runs the echo node and the controller alternately (``--rounds`` rounds of
+one run each, so a change of the machine's load hits both) and prints a line per run and the
+medians; with ``--json`` the medians as ``{"echo": {...}, "controller": {...}}`` with
+``answered_hz`` (states answered within their period, per second), ``missed_fraction``,
+``p50_ms`` and ``p99_ms`` (round trip), ``cpu_us_per_cycle`` (the process's CPU time per
+answered state, from /proc) and, for the controller, its own ``cpu_us_per_cycle_p50/p99``
+(reldist/status) and ``answered_vs_echo``.
 
 ``--executor`` picks the executor both processes spin in (``events``:
 rclpy.experimental.EventsExecutor, ``rclpy``: SingleThreadedExecutor; default RELDIST_EXECUTOR,
@@ -83,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KINDS",
         help=f"comma-separated executors to measure in alternating rounds, e.g. {','.join(EXECUTOR_KINDS)}",
     )
-    parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare-executors")
+    parser.add_argument(
+        "--compare", action="store_true", help="the echo node and the controller in alternating rounds"
+    )
+    parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare and --compare-executors")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.echo_node:
@@ -94,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         if not kinds or unknown:
             parser.error(f"--compare-executors: unknown executors {unknown}; known: {list(EXECUTOR_KINDS)}")
         return compare_executors(args, kinds)
+    if args.compare:
+        return compare_echo(args)
     result = run_once(args)
     if result is None:
         return 1
@@ -174,6 +188,81 @@ def compare_executors(args: argparse.Namespace, kinds: list[str]) -> int:
     if args.json:
         print(json.dumps(results))
     return 0 if all(results.values()) else 1
+
+
+COMPARE_KEYS = (  # (JSON key, label, format) of --compare
+    ("answered_hz", "answered Hz", "{:11.1f}"),
+    ("missed_fraction", "missed", "{:7.3f}"),
+    ("p50_ms", "p50 ms", "{:7.3f}"),
+    ("p99_ms", "p99 ms", "{:7.3f}"),
+    ("cpu_us_per_cycle", "CPU us/cycle", "{:12.0f}"),
+    ("cpu_us_per_cycle_p50", "ctl CPU p50", "{:11.0f}"),
+    ("cpu_us_per_cycle_p99", "ctl CPU p99", "{:11.0f}"),
+    ("step_time_us", "step us", "{:7.0f}"),
+    ("machine_gap_fraction", "host lost", "{:9.3f}"),
+)
+
+
+def compare_figures(result: dict[str, Any], rate: float) -> dict[str, float]:
+    """The --compare figures of one run."""
+    answered = result["rate_hz"]
+    return {
+        "answered_hz": answered,
+        "missed_fraction": result["missed_fraction"],
+        "p50_ms": result["latency_p50_ms"],
+        "p99_ms": result["latency_p99_ms"],
+        # The process's CPU per answered state (both nodes, same measure).
+        "cpu_us_per_cycle": result["controller_cpu_fraction"] / answered * 1e6 if answered > 0 else math.nan,
+        "cpu_us_per_cycle_p50": result.get("controller_cpu_us_p50", math.nan),
+        "cpu_us_per_cycle_p99": result.get("controller_cpu_us_p99", math.nan),
+        "step_time_us": result["step_time_us"],
+        "machine_gap_fraction": result["machine_gap_fraction"],
+        "rate_hz": rate,
+    }
+
+
+def compare_echo(args: argparse.Namespace) -> int:
+    """``--rounds`` rounds, each running the echo node and the controller once (order alternating)."""
+    runs: dict[str, list[dict[str, float]]] = {"echo": [], "controller": []}
+    out = sys.stderr if args.json else sys.stdout
+    print(
+        f"loop_bench {args.robot}: {args.rate:.0f} Hz, {args.seconds:.0f} s per run, "
+        f"{args.obstacles} obstacles, executor {args.executor}, echo and controller alternately, "
+        f"{args.rounds} rounds",
+        file=out,
+        flush=True,
+    )
+    header = " ".join(f"{label:>{len(fmt.format(0))}}" for _, label, fmt in COMPARE_KEYS)
+    print(f"{'round':>5} {'node':>10} {header}", file=out, flush=True)
+    for r in range(args.rounds):
+        for name in ("echo", "controller") if r % 2 == 0 else ("controller", "echo"):
+            args.echo = name == "echo"
+            result = run_once(args)
+            if result is None:
+                print(f"{r:>5} {name:>10} no commands received", file=out, flush=True)
+                continue
+            fig = compare_figures(result, args.rate)
+            runs[name].append(fig)
+            cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
+            print(f"{r:>5} {name:>10} {cells}", file=out, flush=True)
+    medians = {
+        name: {k: float(np.median([f[k] for f in figs])) for k in figs[0]} | {"runs": len(figs)}
+        for name, figs in runs.items()
+        if figs
+    }
+    if "echo" in medians and "controller" in medians:
+        medians["controller"]["answered_vs_echo"] = (
+            medians["controller"]["answered_hz"] / medians["echo"]["answered_hz"]
+        )
+    print("median:", file=out)
+    for name, fig in medians.items():
+        cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
+        print(f"{'':>5} {name:>10} {cells}  ({fig['runs']} runs)", file=out)
+    if "answered_vs_echo" in medians.get("controller", {}):
+        print(f"controller / echo answered: {medians['controller']['answered_vs_echo']:.3f}", file=out)
+    if args.json:  # NaN (a figure the node does not have) as null
+        print(json.dumps({n: {k: None if v != v else v for k, v in f.items()} for n, f in medians.items()}))
+    return 0 if all(runs.values()) else 1
 
 
 def print_result(args: argparse.Namespace, result: dict[str, Any]) -> None:
@@ -411,6 +500,8 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
         "step_time_us": float(status.get("step_time_us", "nan")),
         "controller_latency_us_p50": float(status.get("latency_us_p50", "nan")),
         "controller_latency_us_p99": float(status.get("latency_us_p99", "nan")),
+        "controller_cpu_us_p50": float(status.get("cpu_us_per_cycle_p50", "nan")),
+        "controller_cpu_us_p99": float(status.get("cpu_us_per_cycle_p99", "nan")),
         "controller_loop_rate_hz": float(status.get("loop_rate_hz", "nan")),
         "sim_cpu_fraction": cpu / elapsed,  # this process: sim + load node
         "controller_cpu_fraction": other_cpu / elapsed,
