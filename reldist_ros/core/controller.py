@@ -333,6 +333,14 @@ class Controller:
             else:
                 rows = None
         fault = None
+        if kernels.ACTIVE.numba:
+            q_cmd, finite = kernels.command(q, dq, dt, model.q_lower, model.q_upper)
+            if not finite:
+                dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
+                q_cmd = np.minimum(np.maximum(q, model.q_lower), model.q_upper)
+            return StepResult(
+                q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
+            )
         if not math.isfinite(dq @ dq):
             dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
         q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)

@@ -597,3 +597,43 @@ def qp_inputs(
             lo[i] = hi[i] = back
         start[i] = min(max(dq[i], lo[i]), hi[i])
     return metric, start, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def command(
+    q: FloatArray, dq: FloatArray, dt: float, q_lower: FloatArray, q_upper: FloatArray
+) -> tuple[FloatArray, bool]:
+    """(q + dq dt clipped into the position limits, dq finite): the step's command."""
+    nv = q.shape[0]
+    q_cmd = np.empty(nv)
+    total = 0.0
+    for i in range(nv):
+        total += dq[i] * dq[i]
+        q_cmd[i] = min(max(q[i] + dq[i] * dt, q_lower[i]), q_upper[i])
+    return q_cmd, math.isfinite(total)
+
+
+@njit(cache=True, nogil=True)
+def stack_blocks(
+    phi: tuple[FloatArray, FloatArray, FloatArray],
+    phi_star: tuple[FloatArray, FloatArray, FloatArray],
+    jac: tuple[FloatArray, FloatArray, FloatArray],
+    phi_dot: tuple[FloatArray, FloatArray, FloatArray],
+    has_dot: tuple[bool, bool, bool],
+    nv: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Phi, Phi*, J and dPhi/dt of three blocks stacked (np.concatenate of each; 0 for no phi_dot)."""
+    n = phi[0].shape[0] + phi[1].shape[0] + phi[2].shape[0]
+    out_phi, out_star, out_dot = np.empty(n), np.empty(n), np.zeros(n)
+    out_jac = np.empty((n, nv))
+    r = 0
+    for b in range(3):
+        p, s, j, d, h = phi[b], phi_star[b], jac[b], phi_dot[b], has_dot[b]
+        for i in range(p.shape[0]):
+            out_phi[r], out_star[r] = p[i], s[i]
+            if h:
+                out_dot[r] = d[i]
+            for c in range(nv):
+                out_jac[r, c] = j[i, c]
+            r += 1
+    return out_phi, out_star, out_jac, out_dot

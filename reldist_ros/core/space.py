@@ -312,6 +312,31 @@ class RelativeDistanceSpace:
         centres, radii, velocities, w_safe = self.obstacles.arrays()
         obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
         blocks = (link, goal, obs)
+        if kernels.ACTIVE.numba and (link.size or obs.size):
+            has_dot = (link.phi_dot is not None, goal.phi_dot is not None, obs.phi_dot is not None)
+            phi, phi_star, jac, phi_dot = kernels.stack_blocks(
+                (link.phi, goal.phi, obs.phi),
+                (link.phi_star, goal.phi_star, obs.phi_star),
+                (link.jacobian, goal.jacobian, obs.jacobian),
+                (
+                    link.phi if link.phi_dot is None else link.phi_dot,
+                    goal.phi if goal.phi_dot is None else goal.phi_dot,
+                    obs.phi if obs.phi_dot is None else obs.phi_dot,
+                ),
+                has_dot,
+                self.model.nv,
+            )
+            return SpaceEvaluation(
+                phi=phi,
+                phi_star=phi_star,
+                jacobian=jac,
+                blocks=blocks,
+                obstacle_points=self.obstacle_edges.points,
+                goal_distances=goal.distance,
+                phi_dot=phi_dot if has_dot[1] or has_dot[2] else None,
+                obstacle_centres=centres.copy(),
+                goal_vertices=self.world_goals.copy(),
+            )
         if not link.size and not obs.size:
             phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
         elif not link.size:
