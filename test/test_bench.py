@@ -51,3 +51,26 @@ def test_bench_json_has_floor_and_robot_rows(capsys: pytest.CaptureFixture[str])
     real = rows[1]
     assert real["M"] == 22 and real["E"] == 2 + 4 and real["qp_rows"] > 0  # near pairs exercised
     assert real["qp"] in ("task", "qp", "slack", "escape")
+
+
+def test_loop_bench_compare_figures() -> None:
+    """--compare's figures of one run: CPU per answered state from the process CPU fraction."""
+    from reldist_ros.tools.loop_bench import COMPARE_KEYS, compare_figures
+
+    run = {
+        "rate_hz": 800.0,
+        "missed_fraction": 0.2,
+        "latency_p50_ms": 0.4,
+        "latency_p99_ms": 2.0,
+        "controller_cpu_fraction": 0.4,
+        "controller_cpu_us_p50": 120.0,
+        "controller_cpu_us_p99": 300.0,
+        "step_time_us": 40.0,
+        "machine_gap_fraction": 0.01,
+    }
+    fig = compare_figures(run, 1000.0)
+    assert {k for k, _, _ in COMPARE_KEYS} <= set(fig)
+    assert fig["answered_hz"] == 800.0 and fig["cpu_us_per_cycle"] == pytest.approx(500.0)
+    assert fig["cpu_us_per_cycle_p50"] == 120.0
+    echo = compare_figures({**run, "controller_cpu_us_p50": float("nan")}, 1000.0)
+    assert echo["cpu_us_per_cycle_p50"] != echo["cpu_us_per_cycle_p50"]  # NaN: the echo has no status

@@ -200,3 +200,22 @@ def test_rest_posture_and_clamping() -> None:
         assert_same(ref, fast, "step", STEP_TOL)
         clamped += ref.clamped_joints
     assert clamped > 0
+
+
+def test_warm_up_leaves_nothing_to_compile() -> None:
+    """After the first controller of a process, no step loads or compiles a kernel (no stall
+    when an obstacle first comes near), whatever the law, the robot and the scene."""
+    with kernels.using("numba"):
+        make_controller(RobotModel(load_robot("lwr")))  # warms up (once per process)
+        compiled = {
+            n: len(f.signatures) for n in dir(kernels) if hasattr(f := getattr(kernels, n), "signatures")
+        }
+        rng = np.random.default_rng(7)
+        for robot in ROBOTS:
+            for law in sorted(LAWS):
+                for n in (0, 5, PREFILTER_MIN_OBSTACLES + 3):
+                    ctrl = near_controller(robot, law, n, rng)
+                    q = ctrl.model.home
+                    for _ in range(3):
+                        q = ctrl.step(q, 0.002).q_cmd
+        assert {n: len(getattr(kernels, n).signatures) for n in compiled} == compiled

@@ -241,6 +241,51 @@ def controller_params(values: Mapping[str, Any]) -> ControllerParams:
     return ControllerParams(**{n: _typed(n, v[n], CORE_DEFAULTS[n]) for n in names}).validated()
 
 
+_WARM = {"done": False}  # the kernels of this process are loaded (see warm_up_kernels)
+
+
+def warm_up_kernels(model: RobotModel) -> None:
+    """Load (or, the first time after an install, compile) every kernel variant the step uses.
+
+    Numba compiles a kernel on its first call for each new combination of argument types
+    (read-only or not, ...) and keeps it on disk; loading one still takes ~10-50 ms. Done here
+    once per process, in scratch scenes on ``model`` (no obstacle, near ones, a prefiltered
+    crowd, a compact scene; moving and still; every law), so that no step pays it mid-run,
+    e.g. when the first obstacle comes near. A no-op with the numpy kernels.
+    """
+    if _WARM["done"] or not kernels.ACTIVE.numba:
+        return
+    _WARM["done"] = True
+    state = model.compute(model.home)
+    coll = np.nonzero(model.radii > 0)[0]
+    rng = np.random.default_rng(0)
+    crowd = PREFILTER_MIN_OBSTACLES + 8
+    for law, n, moving, rest in (
+        ("qp", 0, False, 0.0),
+        ("qp", 4, True, 0.0),
+        ("qp", 4, False, 0.0),
+        ("qp", 4, True, 1.0),  # the rest posture: the reference solve, its strided dq
+        ("qp", crowd, True, 0.0),
+        ("qp", crowd, False, 0.0),
+        ("cost", PREFILTER_MIN_OBSTACLES, True, 0.0),
+        ("stop", 4, True, 1.0),
+    ):
+        space = RelativeDistanceSpace(model)
+        ctrl = Controller(model, space, replace(ControllerParams(), **LAWS[law], rest_gain=rest))
+        for i in range(n if coll.size else 0):
+            j = coll[i % coll.size]
+            d = rng.normal(size=3)
+            gap = model.radii[j] + 0.05 + (0.05 if i % 3 == 0 else 1.0)  # a third near, the rest far
+            v = rng.normal(0.0, 0.1, 3) if moving else np.zeros(3)
+            space.add_obstacle(i, state.positions[j] + gap * d / np.linalg.norm(d), 0.05, velocity=v)
+        for t in model.spec.targets:
+            space.set_target_pose(
+                t.name, t.position, np.eye(3), velocity=(0.0, 0.01, 0.0) if moving else None
+            )
+        for q in (model.home, model.q_upper):  # inside, and at the limits (the clamped re-solve)
+            ctrl.step(q, 0.01)
+
+
 def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) -> Controller:
     """A space with the robot file's goals and a controller, from CORE_DEFAULTS-named values.
 
@@ -274,6 +319,7 @@ class Controller:
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._set_margins()
+        warm_up_kernels(model)
 
     def set_params(self, params: ControllerParams) -> None:
         """Replace the gains (raises InvalidParameter and keeps the old ones if invalid)."""
