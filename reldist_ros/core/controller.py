@@ -271,7 +271,7 @@ def warm_up_kernels(model: RobotModel) -> None:
         ("stop", 4, True, 1.0),
     ):
         space = RelativeDistanceSpace(model)
-        ctrl = Controller(model, space, replace(ControllerParams(), **LAWS[law], rest_gain=rest))
+        ctrl = Controller(model, space, controller_params({**LAWS[law], "rest_gain": rest}))
         for i in range(n if coll.size else 0):
             j = coll[i % coll.size]
             d = rng.normal(size=3)
@@ -565,11 +565,11 @@ class Controller:
         goal = ev.goal
         trust_on = p.trust_region and goal.size > 0 and goal.point_jacobian is not None
         hess, grad, jpd, dq, scaling, inside = kernels.task_step(
-            jac, ev.phi_star, ev.phi, ev.phi_dot if with_ff else ev.phi, n_rows, with_ff, self._damping2,
-            q, model.q_lower, model.q_upper, self._limit_on, p.limit_margin, p.limit_weight, p.gain,
-            trust_on, goal.point_jacobian if trust_on else _NO_GOALS3,
-            goal.direction if trust_on else _NO_GOALS2, goal.distance, dt, self._trust_ratio, p.trust_floor,
-            self._inv_v_max,
+            jac, ev.phi_star, ev.phi, cast(FloatArray, ev.phi_dot if with_ff else ev.phi), n_rows, with_ff,
+            self._damping2, q, model.q_lower, model.q_upper, self._limit_on, p.limit_margin, p.limit_weight,
+            p.gain, trust_on, cast(FloatArray, goal.point_jacobian if trust_on else _NO_GOALS3),
+            cast(FloatArray, goal.direction if trust_on else _NO_GOALS2), goal.distance, dt,
+            self._trust_ratio, p.trust_floor, self._inv_v_max,
         )  # fmt: skip
         clamped = 0
         if not inside:

@@ -151,7 +151,7 @@ class GoalEdges:
         pos, jac = state.positions, state.jacobians
         if kernels.ACTIVE.numba:
             moving = goal_velocities is not None
-            phi, d, unit, jrel, rows, phi_dot = kernels.goal_edges(
+            phi, d, unit, jrel, rows, dot = kernels.goal_edges(
                 pos,
                 jac,
                 self.point,
@@ -171,7 +171,7 @@ class GoalEdges:
                 rows,
                 direction=unit,
                 point_jacobian=jrel,
-                phi_dot=phi_dot if moving else None,
+                phi_dot=dot if moving else None,
             )
         att_rows, att_points = self.attached_rows, self.attached_points
         goal_pos = world_goals

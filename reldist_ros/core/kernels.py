@@ -102,7 +102,7 @@ def quick_init(cls: type[T]) -> type[T]:
     init = defaults["__init__"]
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__doc__ = f"A {cls.__name__} of the given fields."
-    cls.__init__ = init  # type: ignore[misc]
+    cls.__init__ = init  # type: ignore[method-assign]
     return cls
 
 
@@ -110,7 +110,7 @@ try:
     from numba import njit
 except ImportError:  # pragma: no cover - then the kernels stay plain Python and are not called
 
-    def njit(*args, **kwargs):  # type: ignore[no-untyped-def]
+    def njit(*args, **kwargs):  # type: ignore[no-untyped-def, no-redef]
         """A no-op decorator in numba's place."""
         return lambda f: f
 

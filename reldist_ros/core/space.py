@@ -314,7 +314,7 @@ class RelativeDistanceSpace:
         blocks = (link, goal, obs)
         if kernels.ACTIVE.numba and (link.size or obs.size):
             has_dot = (link.phi_dot is not None, goal.phi_dot is not None, obs.phi_dot is not None)
-            phi, phi_star, jac, phi_dot = kernels.stack_blocks(
+            phi, phi_star, jac, dot = kernels.stack_blocks(
                 (link.phi, goal.phi, obs.phi),
                 (link.phi_star, goal.phi_star, obs.phi_star),
                 (link.jacobian, goal.jacobian, obs.jacobian),
@@ -333,7 +333,7 @@ class RelativeDistanceSpace:
                 blocks=blocks,
                 obstacle_points=self.obstacle_edges.points,
                 goal_distances=goal.distance,
-                phi_dot=phi_dot if has_dot[1] or has_dot[2] else None,
+                phi_dot=dot if has_dot[1] or has_dot[2] else None,
                 obstacle_centres=centres.copy(),
                 goal_vertices=self.world_goals.copy(),
             )
