@@ -179,7 +179,8 @@ class ControllerNode(Node):
         self.get_logger().warning(text, throttle_duration_sec=WARN_PERIOD)
 
     def _on_joint_state(self, data: bytes) -> None:
-        cpu0, rx = time.process_time(), time.perf_counter()
+        # This thread's CPU clock: the process's (all DDS threads) costs up to ~100 us a read here.
+        cpu0, rx = time.thread_time(), time.perf_counter()
         try:
             msg = self._codec.decode(data)  # CDR bytes: rclpy's message objects cost ~3x more
             q = self.mapper.positions(msg.name, msg.position)
@@ -232,7 +233,7 @@ class ControllerNode(Node):
         if rx is not None:
             self._latencies.append(time.perf_counter() - rx)
         if cpu0 is not None:
-            self._cpu.append(time.process_time() - cpu0)
+            self._cpu.append(time.thread_time() - cpu0)
         self._after_command()
 
     def _target_handler(self, name: str) -> Callable[[PoseStamped], None]:
@@ -319,12 +320,13 @@ class ControllerNode(Node):
 
     def _publish_command(self, cmd: Command) -> None:
         q_cmd, dq = cmd.position, cmd.velocity
-        if not (np.all(np.isfinite(q_cmd)) and np.all(np.isfinite(dq))):  # the core never does this
+        # One check for all: a sum is finite only if every term is (the core never fails it).
+        if not math.isfinite(float(q_cmd.sum()) + float(dq.sum())):
             self.get_logger().error(
                 "refusing to publish a non-finite command", throttle_duration_sec=WARN_PERIOD
             )
             return
-        q_cmd = np.clip(q_cmd, self.model.q_lower, self.model.q_upper)
+        q_cmd = np.minimum(np.maximum(q_cmd, self.model.q_lower), self.model.q_upper)
         stamp_ns = max(cmd.stamp_ns, 0)
         kind = self.p["command_type"]
         msg: Any

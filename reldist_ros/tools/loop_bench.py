@@ -34,9 +34,10 @@ Two floors put the figures in context:
 one run each, so a change of the machine's load hits both) and prints a line per run and the
 medians; with ``--json`` the medians as ``{"echo": {...}, "controller": {...}}`` with
 ``answered_hz`` (states answered within their period, per second), ``missed_fraction``,
-``p50_ms`` and ``p99_ms`` (round trip), ``cpu_us_per_cycle`` (the process's CPU time per
-answered state, from /proc) and, for the controller, its own ``cpu_us_per_cycle_p50/p99``
-(reldist/status) and ``answered_vs_echo``.
+``p50_ms`` and ``p99_ms`` (round trip), ``cpu_us_per_cycle`` (the process's CPU time, all
+threads, per answered state, from /proc) and, for the controller, its own
+``cpu_us_per_cycle_p50/p99`` (reldist/status: the executor thread's CPU from a state to its
+command), ``step_time_us`` and ``answered_vs_echo``.
 
 ``--executor`` picks the executor both processes spin in (``events``:
 rclpy.experimental.EventsExecutor, ``rclpy``: SingleThreadedExecutor; default RELDIST_EXECUTOR,
@@ -206,6 +207,8 @@ COMPARE_KEYS = (  # (JSON key, label, format) of --compare
 def compare_figures(result: dict[str, Any], rate: float) -> dict[str, float]:
     """The --compare figures of one run."""
     answered = result["rate_hz"]
+    nan = math.nan
+    own = not result.get("echo", False)  # an echo run has no controller status (a stale one is not its)
     return {
         "answered_hz": answered,
         "missed_fraction": result["missed_fraction"],
@@ -213,9 +216,9 @@ def compare_figures(result: dict[str, Any], rate: float) -> dict[str, float]:
         "p99_ms": result["latency_p99_ms"],
         # The process's CPU per answered state (both nodes, same measure).
         "cpu_us_per_cycle": result["controller_cpu_fraction"] / answered * 1e6 if answered > 0 else math.nan,
-        "cpu_us_per_cycle_p50": result.get("controller_cpu_us_p50", math.nan),
-        "cpu_us_per_cycle_p99": result.get("controller_cpu_us_p99", math.nan),
-        "step_time_us": result["step_time_us"],
+        "cpu_us_per_cycle_p50": result.get("controller_cpu_us_p50", nan) if own else nan,
+        "cpu_us_per_cycle_p99": result.get("controller_cpu_us_p99", nan) if own else nan,
+        "step_time_us": result["step_time_us"] if own else nan,
         "machine_gap_fraction": result["machine_gap_fraction"],
         "rate_hz": rate,
     }
