@@ -87,6 +87,17 @@ def test_point_state(model: RobotModel, seed: int) -> None:
     assert_same(ref, fast, "state")
 
 
+def test_point_state_through_pinocchio_for_other_joints(model: RobotModel) -> None:
+    """A chain with a joint type chain_state does not know: Pinocchio's pass, then point_state."""
+    q = model.random_configuration(np.random.default_rng(3))
+    chain, model._chain = model._chain, None
+    try:
+        assert_same(*both(lambda: model.compute(q)), "state")
+    finally:
+        model._chain = chain
+    assert chain is not None  # every shipped robot has revolute joints only
+
+
 def spaces(model: RobotModel, rng: np.random.Generator) -> dict[str, RelativeDistanceSpace]:
     """Spaces with every edge kind and the three obstacle layouts."""
     names = model.point_names

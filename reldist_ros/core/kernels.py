@@ -637,3 +637,110 @@ def stack_blocks(
                 out_jac[r, c] = j[i, c]
             r += 1
     return out_phi, out_star, out_jac, out_dot
+
+
+@njit(cache=True, nogil=True)
+def chain_state(
+    q_model: FloatArray,  # (nv,) [rad or m] model order
+    joint_parent: IntArray,  # (njoints,) parent joint (0 = universe)
+    joint_kind: IntArray,  # (njoints,) 0 universe, 1 revolute, 2 prismatic
+    joint_dof: IntArray,  # (njoints,) model dof of each joint
+    joint_axis: FloatArray,  # (njoints, 3) unit axis in the joint frame
+    place_rot: FloatArray,  # (njoints, 3, 3) joint placement in the parent frame (rotation)
+    place_pos: FloatArray,  # (njoints, 3) ... and translation
+    joint_of_dof: IntArray,  # (nv,) joint of each model dof
+    perm: IntArray,  # (nv,) model dof of each command dof
+    parents: IntArray,  # (M,) parent joint of each point
+    offsets: FloatArray,  # (M, 3) point offsets in their parent joint frames
+    support: FloatArray,  # (M, nv) 1 where command dof k moves point m
+) -> tuple[FloatArray, FloatArray]:
+    """Positions (M, 3) and Jacobians (M, 3, nv) by the chain's forward kinematics, in one pass.
+
+    oMi = oMi[parent] * placement * exp(axis q) for the revolute and prismatic joints
+    (Pinocchio's model, reduced to the controlled joints); a point p moved by revolute joint
+    i (world axis w, origin o) has the column w x (p - o), by a prismatic one w. The same
+    figures as RobotModel.compute's Pinocchio pass (test_kernels compares them).
+    """
+    nj = joint_parent.shape[0]
+    rot = np.empty((nj, 3, 3))
+    pos_j = np.empty((nj, 3))
+    rot[0] = np.eye(3)
+    pos_j[0] = 0.0
+    local, loc_r, loc_t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    for i in range(1, nj):
+        par = joint_parent[i]
+        kind = joint_kind[i]
+        x = q_model[joint_dof[i]]
+        # placement then the joint's own motion: R = Rp * exp([a] x), t = tp (+ Rp a x if prismatic)
+        if kind == 1:
+            ax, ay, az = joint_axis[i, 0], joint_axis[i, 1], joint_axis[i, 2]
+            c, sn = math.cos(x), math.sin(x)
+            t1 = 1.0 - c
+            local[0, 0] = c + ax * ax * t1
+            local[0, 1] = ax * ay * t1 - az * sn
+            local[0, 2] = ax * az * t1 + ay * sn
+            local[1, 0] = ay * ax * t1 + az * sn
+            local[1, 1] = c + ay * ay * t1
+            local[1, 2] = ay * az * t1 - ax * sn
+            local[2, 0] = az * ax * t1 - ay * sn
+            local[2, 1] = az * ay * t1 + ax * sn
+            local[2, 2] = c + az * az * t1
+        else:
+            for r in range(3):
+                for cc in range(3):
+                    local[r, cc] = 1.0 if r == cc else 0.0
+        for r in range(3):
+            tr = place_pos[i, r]
+            if kind == 2:
+                a_in_parent = place_rot[i, r, 0] * joint_axis[i, 0] + place_rot[i, r, 1] * joint_axis[i, 1]
+                tr += (a_in_parent + place_rot[i, r, 2] * joint_axis[i, 2]) * x
+            loc_t[r] = tr
+            for cc in range(3):
+                loc_r[r, cc] = (
+                    place_rot[i, r, 0] * local[0, cc] + place_rot[i, r, 1] * local[1, cc]
+                ) + place_rot[i, r, 2] * local[2, cc]
+        for r in range(3):  # compose with the parent joint's world placement
+            for cc in range(3):
+                rot[i, r, cc] = (rot[par, r, 0] * loc_r[0, cc] + rot[par, r, 1] * loc_r[1, cc]) + rot[
+                    par, r, 2
+                ] * loc_r[2, cc]
+            pos_j[i, r] = (
+                (rot[par, r, 0] * loc_t[0] + rot[par, r, 1] * loc_t[1]) + rot[par, r, 2] * loc_t[2]
+            ) + pos_j[par, r]
+    m_points, nv = support.shape
+    pos = np.empty((m_points, 3))
+    jac = np.zeros((m_points, 3, nv))
+    for m in range(m_points):
+        j = parents[m]
+        ox, oy, oz = offsets[m, 0], offsets[m, 1], offsets[m, 2]
+        px = rot[j, 0, 0] * ox + rot[j, 0, 1] * oy + rot[j, 0, 2] * oz + pos_j[j, 0]
+        py = rot[j, 1, 0] * ox + rot[j, 1, 1] * oy + rot[j, 1, 2] * oz + pos_j[j, 1]
+        pz = rot[j, 2, 0] * ox + rot[j, 2, 1] * oy + rot[j, 2, 2] * oz + pos_j[j, 2]
+        pos[m, 0], pos[m, 1], pos[m, 2] = px, py, pz
+        for k in range(nv):
+            if support[m, k] == 0.0:
+                continue
+            i = joint_of_dof[perm[k]]
+            wx = (
+                rot[i, 0, 0] * joint_axis[i, 0]
+                + rot[i, 0, 1] * joint_axis[i, 1]
+                + rot[i, 0, 2] * joint_axis[i, 2]
+            )
+            wy = (
+                rot[i, 1, 0] * joint_axis[i, 0]
+                + rot[i, 1, 1] * joint_axis[i, 1]
+                + rot[i, 1, 2] * joint_axis[i, 2]
+            )
+            wz = (
+                rot[i, 2, 0] * joint_axis[i, 0]
+                + rot[i, 2, 1] * joint_axis[i, 1]
+                + rot[i, 2, 2] * joint_axis[i, 2]
+            )
+            if joint_kind[i] == 1:
+                rx, ry, rz = px - pos_j[i, 0], py - pos_j[i, 1], pz - pos_j[i, 2]
+                jac[m, 0, k] = wy * rz - wz * ry
+                jac[m, 1, k] = wz * rx - wx * rz
+                jac[m, 2, k] = wx * ry - wy * rx
+            else:
+                jac[m, 0, k], jac[m, 1, k], jac[m, 2, k] = wx, wy, wz
+    return pos, jac

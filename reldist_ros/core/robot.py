@@ -11,6 +11,11 @@ Point Jacobians are assembled from Pinocchio's world-frame joint Jacobian ``data
 the linear velocity of a world point p moved by dof k is ``v_k + omega_k x p`` (``data.J``
 holds the spatial velocity at the world origin), masked to the dofs that support the point's
 parent joint. Every edge reads this state; no edge recomputes kinematics.
+
+With the numba kernels (reldist_ros/core/kernels.py) the same state comes from
+``kernels.chain_state``: the reduced model's chain of revolute and prismatic joints (its
+placements and axes taken from Pinocchio at start-up) in one compiled pass, which saves
+reading Pinocchio's placements joint by joint; the tests compare it to this pass.
 """
 
 from __future__ import annotations
@@ -26,6 +31,9 @@ from reldist_ros.core.config import RobotSpec
 from reldist_ros.core.exceptions import ConfigError, FrameNotFound, JointNotFound
 
 FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+# (joint parents, kinds, dofs, axes, placement rotations, translations, joint of each dof)
+Chain = tuple[IntArray, IntArray, IntArray, FloatArray, FloatArray, FloatArray, IntArray]
 
 # (3, 9): p @ _SKEW_MAP reshaped to (3, 3) is the cross-product matrix [p]x.
 _SKEW_MAP = np.zeros((3, 9))
@@ -124,6 +132,7 @@ class RobotModel:
         self._offsets = np.ascontiguousarray(self._offsets_h[:, :3, 0])  # (M, 3), the kernel's
         self._q_model = np.zeros(self.nv)
         self._identity = bool(np.all(self._perm == np.arange(self.nv)))
+        self._chain = self._chain_arrays()
 
     @property
     def num_points(self) -> int:
@@ -158,8 +167,57 @@ class RobotModel:
         jacobians.flags.writeable = False
         return PointState(q=q, positions=positions, jacobians=jacobians)
 
+    def _chain_arrays(self) -> Chain | None:
+        """The chain as arrays for kernels.chain_state; None if a joint is of another type.
+
+        Revolute (RX, RY, RZ, RevoluteUnaligned) and prismatic (PX, PY, PZ,
+        PrismaticUnaligned) joints, one dof each; the axes are read off Pinocchio's own
+        joint Jacobian at the neutral configuration (world axis = placement rotation @ axis).
+        """
+        model = self.model
+        nj = model.njoints
+        kind = np.zeros(nj, dtype=np.intp)
+        dof = np.zeros(nj, dtype=np.intp)
+        axis = np.zeros((nj, 3))
+        rot = np.zeros((nj, 3, 3))
+        pos = np.zeros((nj, 3))
+        joint_of_dof = np.zeros(self.nv, dtype=np.intp)
+        data = model.createData()
+        pin.computeJointJacobians(model, data, pin.neutral(model))
+        for i in range(1, nj):
+            joint = model.joints[i]
+            name = joint.shortname()
+            if joint.nv != 1:
+                return None
+            if name in ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"):
+                kind[i] = 1
+                world = data.J[3:, joint.idx_v]
+            elif name in ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"):
+                kind[i] = 2
+                world = data.J[:3, joint.idx_v]
+            else:
+                return None
+            axis[i] = data.oMi[i].rotation.T @ world
+            dof[i] = joint.idx_q
+            joint_of_dof[joint.idx_v] = i
+            rot[i] = model.jointPlacements[i].rotation
+            pos[i] = model.jointPlacements[i].translation
+        parents = np.array(model.parents, dtype=np.intp)
+        return (parents, kind, dof, axis, rot, pos, joint_of_dof)
+
     def _compute_compiled(self, q: FloatArray) -> PointState:
-        """compute() with the point Jacobians assembled by kernels.point_state (one loop)."""
+        """compute() by kernels.chain_state: the chain's kinematics and the point Jacobians."""
+        chain = self._chain
+        if chain is not None:
+            qm = q if self._identity else self._q_model
+            if not self._identity:
+                qm[self._perm] = q
+            positions, jacobians = kernels.chain_state(
+                qm, *chain, self._perm, self._parents, self._offsets, self._support_2d
+            )
+            positions.flags.writeable = False
+            jacobians.flags.writeable = False
+            return PointState(q=q, positions=positions, jacobians=jacobians)
         if self._identity:
             pin.computeJointJacobians(self.model, self.data, q)
         else:
