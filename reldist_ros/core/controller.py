@@ -365,6 +365,7 @@ class Controller:
             rows = self.damper_rows(state)
             if rows.size and kernels.ACTIVE.numba:
                 gs, goal = self.space.goals, ev.goal
+                dq = np.ascontiguousarray(dq)  # the rest posture's solve gives a strided one
                 metric, start, lo, hi = kernels.qp_inputs(
                     hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
                     gs.weight, gs.k, goal.distance, q, model.q_lower, model.q_upper, self._v_max, dt, dq,
@@ -380,6 +381,7 @@ class Controller:
                 rows = None
         fault = None
         if kernels.ACTIVE.numba:
+            dq = np.ascontiguousarray(dq)
             q_cmd, finite = kernels.command(q, dq, dt, model.q_lower, model.q_upper)
             if not finite:
                 dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
@@ -424,6 +426,10 @@ class Controller:
         near: IntArray | None,
     ) -> DamperRows:
         """damper_rows by kernels.damper_rows: obstacle_rows and self_rows in one pass."""
+        if near is not None:  # read-only like the obstacle set's own views: one compiled variant
+            for x in (centres, radii, velocities):
+                if x is not None:
+                    x.flags.writeable = False
         edges, sp = self.space.obstacle_edges, self._safety
         first, second = self.space.self_pairs
         a, b, d, margin, kind, one, two = kernels.damper_rows(

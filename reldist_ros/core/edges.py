@@ -327,6 +327,7 @@ class ObstacleEdges:
         sq, sq_max, speeds = self._norms_of(centres, velocities) if obstacle_norms is None else obstacle_norms
         if kernels.ACTIVE.numba:
             bound = radii if speeds is None or self.lookahead == 0.0 else radii + self.lookahead * speeds
+            bound.flags.writeable = False  # as the set's radii: one compiled variant
             return kernels.near_slots(
                 state.positions,
                 self.points,
@@ -398,7 +399,11 @@ class ObstacleEdges:
         c, r = centres[near], radii[near]
         v = None if velocities is None else velocities[near]
         if kernels.ACTIVE.numba:
-            return self._compiled(state, c, r, v, w_safe[near], slots=near)
+            w = w_safe[near]
+            for x in (c, r, v, w):  # read-only like the set's own views: one compiled variant
+                if x is not None:
+                    x.flags.writeable = False
+            return self._compiled(state, c, r, v, w, slots=near)
         diff = state.positions[self.rows_of][:, None, :] - c  # (Mc, n, 3)
         centre_dist = norms(diff)
         ahead = None
