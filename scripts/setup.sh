@@ -89,6 +89,22 @@ colcon build --paths . --event-handlers console_direct- \
 for f in install/setup.bash install/reldist_ros/share/reldist_ros/package.xml; do
     [[ -f "$f" ]] || die "colcon build finished but $f is missing"
 done
+# --- numba kernels ----------------------------------------------------------------------
+# The control step's compiled kernels (reldist_ros/core/kernels.py) are cached next to the
+# installed sources; compiling them is ~30 s once per build of changed sources, so it is paid
+# here rather than by the first node or test (a cache hit takes about a second).
+echo "setup.sh: numba kernels (compiled once, then loaded from the cache)"
+(
+    set +u
+    # shellcheck disable=SC1091
+    . "$ROOT/scripts/env.sh"
+    cd "$ROOT/build"  # import the installed package, not the sources in the working directory
+    python -c 'from reldist_ros.core.config import load_robot
+from reldist_ros.core.controller import make_controller
+from reldist_ros.core.robot import RobotModel
+make_controller(RobotModel(load_robot("lwr")))'
+) || die "the package does not import after the build (see above)"
+
 # scripts/test.sh rebuilds when sources are newer than this stamp.
 mv -f build/.reldist_ros-building build/.reldist_ros-built
 echo "setup.sh: OK in $((SECONDS - start)) s (now: bash scripts/run.sh demo | bash scripts/test.sh)"
