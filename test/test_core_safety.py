@@ -439,3 +439,68 @@ def test_the_prefilter_of_big_scenes_keeps_every_constrained_pair(lwr: RobotMode
     np.testing.assert_array_equal(rows.second[order], every.second[order_all])
     np.testing.assert_allclose(rows.a[order], every.a[order_all], rtol=0, atol=1e-15)
     np.testing.assert_allclose(rows.b[order], every.b[order_all], rtol=0, atol=1e-15)
+
+
+@pytest.fixture(scope="module")
+def baxter() -> RobotModel:
+    return RobotModel(load_robot("baxter"))
+
+
+def pinched(model: RobotModel, point: str, gap: float, speed: float, offset: float = 0.0):
+    """Two hands (r 5 cm) on either side of ``point`` at home, each ``gap`` [m] from its sphere,
+    closing at ``speed`` [m/s]; the point ``offset`` [m] off their segment. (state, centres,
+    radii, velocities, point index, the across direction of the offset)."""
+    state = model.compute(model.home)
+    j = model.point_index(point)
+    p = state.positions[j]
+    n = np.array([0.0, 1.0, 0.0])
+    side = np.array([1.0, 0.0, 0.0])
+    reach = model.radii[j] + 0.05 + gap
+    base = p - offset * side
+    centres = np.array([base + reach * n, base - reach * n])
+    velocities = np.array([-speed * n, speed * n])
+    return state, centres, np.array([0.05, 0.05]), velocities, j, side
+
+
+def test_a_closing_pinch_gets_a_row_across_the_gap_and_a_wide_still_one_none(baxter: RobotModel) -> None:
+    from reldist_ros.core.safety import KIND_PINCH, SafetyParams, obstacle_rows, pinch_rows
+
+    params = SafetyParams()
+    coll = np.nonzero(baxter.radii > 0)[0]
+    state, c, r, v, j, side = pinched(baxter, "l_upper_arm_2", 0.1, 1.0, offset=0.01)
+    rows = pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params)
+    assert rows.size >= 1 and np.all(rows.kind == KIND_PINCH)
+    k = int(np.flatnonzero(rows.first == j)[0])
+    # The hull's normal is across the gap (the offset's side), not along the hands' line.
+    np.testing.assert_allclose(rows.a[k], side @ state.jacobians[j], atol=1e-12)
+    assert rows.distance[k] < 0 and rows.b[k] > 0  # inside the hull: out, at once
+    # The pair's own rows cannot both be met along the normal: that is what the hull is for.
+    own = obstacle_rows(state, coll, baxter.radii[coll], c, r, v, params)
+    pair = own.first == j
+    assert pair.sum() == 2 and own.b[pair].sum() > 0
+    # Still hands that leave the arm room, and hands whose gap closes too slowly to matter: none.
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.1, 0.0, offset=0.01)
+    assert pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params).size == 0
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.6, 0.05, offset=0.01)
+    assert pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params).size == 0
+
+
+def test_the_pinch_row_is_the_gradient_of_the_hull_distance(baxter: RobotModel) -> None:
+    """a = d(hull distance)/dq by central finite differences (the foot slides on the segment)."""
+    from reldist_ros.core.safety import SafetyParams, pinch_rows
+
+    coll = np.nonzero(baxter.radii > 0)[0]
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.05, 1.0, offset=0.03)
+    rows = pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, SafetyParams())
+    k = int(np.flatnonzero(rows.first == j)[0])
+
+    def hull(q: np.ndarray) -> float:
+        p = baxter.compute(q).positions[j]
+        seg = c[1] - c[0]
+        s = np.clip((p - c[0]) @ seg / (seg @ seg), 0.0, 1.0)
+        return float(np.linalg.norm(p - c[0] - s * seg) - baxter.radii[j] - 0.05)
+
+    q0, h = baxter.home, 1e-6
+    fd = np.array([(hull(q0 + h * e) - hull(q0 - h * e)) / (2 * h) for e in np.eye(baxter.nv)])
+    assert abs(hull(q0) - rows.distance[k]) < 1e-12
+    np.testing.assert_allclose(rows.a[k], fd, atol=1e-7)

@@ -246,3 +246,22 @@ def test_system_runs_give_the_controller_the_law_as_it_is(
     assert seen["avoidance"] == "none"
     for value in seen.values():  # what the controller's -p parsing (YAML) will read
         assert yaml.safe_load(param_value(value)) == value
+
+
+def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
+    baxter: sb.Robot, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """baxter_pinch at 1 m/s: the arm without avoidance is hit; the qp keeps clear; the qp
+    without its pinch rows (the hands' own rows only) is hit too (measured: -10 mm)."""
+    from reldist_ros.core import controller, safety
+
+    case = sb.make_case(baxter, "pinch", 1.0, 0)
+    assert case is not None
+    assert counterfactual(baxter, case) < 0.0
+    qp = sb.run_core(baxter, case, "qp")
+    assert qp.clearance.min() > 0.0, f"qp: {qp.clearance.min() * 1e3:.1f} mm"
+    monkeypatch.setattr(
+        controller, "pinch_rows", lambda state, *a: safety.empty_rows(state.jacobians.shape[2])
+    )
+    without = sb.run_core(baxter, case, "qp", stop_on_collision=True)
+    assert without.clearance.min() < 0.0

@@ -57,6 +57,7 @@ from reldist_ros.core.safety import (
     SafetyParams,
     empty_rows,
     obstacle_rows,
+    pinch_rows,
     self_rows,
     solve_step,
     stack_rows,
@@ -335,6 +336,11 @@ class Controller:
             centres, radii = centres[near], radii[near]
             velocities = None if velocities is None else velocities[near]
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        if centres.shape[0] > 1:  # two obstacles closing on a point from both sides: out of the gap
+            v_max = self.model.v_max * self.params.velocity_scale
+            sp = self._safety
+            gaps = pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, sp)
+            rows = stack_rows(rows, gaps)
         if near is not None and rows.size:
             rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
         first, second = self.space.self_pairs

@@ -52,6 +52,9 @@ IntArray = npt.NDArray[np.intp]
 
 KIND_OBSTACLE_PAIR = 0
 KIND_SELF_PAIR = 1
+KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch_rows)
+PINCH_OFFSET = 1e-3  # [m] a point nearer a pinch's segment than this is on it
+PINCH_HORIZON = 1.0  # [s] cap of the time a point needs to get out of a gap (T_out)
 SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (solver tolerance)
@@ -177,6 +180,104 @@ def self_rows(
     b = -params.damper * (d - margin)
     kind = np.full(near.shape[0], KIND_SELF_PAIR, dtype=np.intp)
     return _controllable(DamperRows(a, b, d, margin, kind, a_idx, b_idx))
+
+
+def pinch_rows(
+    state: PointState,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray | None,
+    v_max: FloatArray,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the gaps between two obstacles that close on a point lying between them.
+
+    Two obstacles on opposite sides of a point ask it, by their rows (1), to move away from
+    both at once; when the gap between them closes faster than the dampers allow, no motion
+    along their normals meets both, and to first order a motion across the gap changes
+    neither distance: nothing asks for the only escape, out of the gap (measured: Baxter's
+    upper arm pinched at 0.75 and 1 m/s stayed between the hands until they met it). So the
+    pair's hull, the segment c1 c2 swept by the spheres, gets a row of its own, with the
+    surface distance ``|p - f| - r_j - r(f)`` from the point p to its foot f on the segment
+    and the normal from f to p (across the gap; on the segment itself, the direction across
+    it in which the point moves fastest: the top singular vector of (I - u u^T) J_j diag(v_max)).
+
+    The hull replaces nothing (the pair's own rows stay) and is a constraint only while the
+    gap would close on the point before it could get out::
+
+        g - 2 (r_j + d_s) < w (T_out + 1 / xi),    T_out = (r_j + r + d_s - |p - f|)+ / s_j
+
+    with g the gap between the spheres' surfaces, w > 0 its closing speed, s_j the point's
+    top speed across the gap (the singular value above) [m/s], T_out at most PINCH_HORIZON;
+    and only while f lies inside the segment and the hull is nearer than d_i (+ tau s).
+    ``v_max`` (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is
+    then the point not fitting between them.
+    """
+    nv = state.jacobians.shape[2]
+    e = centres.shape[0]
+    if e < 2 or points.shape[0] == 0:
+        return empty_rows(nv)
+    vel = np.zeros_like(centres) if velocities is None else velocities
+    p = state.positions[points]  # (Mc, 3)
+    jac = state.jacobians[points] * v_max  # (Mc, 3, nv) [m/s per unit of the box]
+    widest = 2.0 * (float(point_radii.max()) + params.distance)
+    out: list[tuple[FloatArray, float, float, float, int, int]] = []
+    for e1 in range(e - 1):
+        for e2 in range(e1 + 1, e):
+            seg = centres[e2] - centres[e1]
+            length = float(np.sqrt(seg @ seg))
+            if length <= EPS_DISTANCE:
+                continue
+            u = seg / length
+            gap = length - radii[e1] - radii[e2]
+            closing = max(0.0, -float((vel[e2] - vel[e1]) @ u))  # [m/s] the gap shrinks at this rate
+            if gap - widest >= closing * (1.0 / params.damper + PINCH_HORIZON):  # no point is caught
+                continue
+            s = (p - centres[e1]) @ seg / (length * length)  # (Mc,) foot on the segment, 0..1
+            inside = np.flatnonzero((s > 0.0) & (s < 1.0))
+            for k in inside:
+                foot = centres[e1] + s[k] * seg
+                off = p[k] - foot
+                dist = float(np.sqrt(off @ off))
+                r_hull = radii[e1] + s[k] * (radii[e2] - radii[e1])
+                surface = dist - point_radii[k] - r_hull
+                v_foot = vel[e1] + s[k] * (vel[e2] - vel[e1])
+                if surface >= params.influence + params.speed_time * float(np.sqrt(v_foot @ v_foot)):
+                    continue  # beyond the influence distance, however the margin grows
+                across = jac[k] - np.outer(u, u @ jac[k])  # (3, nv)
+                left, sv, _ = np.linalg.svd(across)
+                speed = float(sv[0])
+                if speed <= ROW_FLOOR:
+                    continue
+                room = gap - 2.0 * (point_radii[k] + params.distance)
+                t_out = min(PINCH_HORIZON, max(0.0, point_radii[k] + r_hull + params.distance - dist) / speed)
+                if room >= closing * (t_out + 1.0 / params.damper):
+                    continue
+                if dist > PINCH_OFFSET:
+                    normal = off / dist
+                else:
+                    normal = left[:, 0] if off @ left[:, 0] >= 0 else -left[:, 0]
+                v_along = float(normal @ v_foot)
+                margin = params.distance + params.speed_time * max(0.0, v_along)
+                if surface >= params.influence + margin - params.distance:
+                    continue
+                row = normal @ state.jacobians[points[k]]
+                out.append((row, v_along - params.damper * (surface - margin), surface, margin, k, e1))
+    if not out:
+        return empty_rows(nv)
+    return _controllable(
+        DamperRows(
+            np.array([o[0] for o in out]),
+            np.array([o[1] for o in out]),
+            np.array([o[2] for o in out]),
+            np.array([o[3] for o in out]),
+            np.full(len(out), KIND_PINCH, dtype=np.intp),
+            points[np.array([o[4] for o in out], dtype=np.intp)].astype(np.intp),
+            np.array([o[5] for o in out], dtype=np.intp),
+        )
+    )
 
 
 def _controllable(rows: DamperRows) -> DamperRows:
