@@ -614,3 +614,24 @@ def test_in_sim_time_an_input_acts_at_the_state_of_its_stamp(rig: Rig) -> None:
     assert key not in space.obstacles
     rig.step()
     assert key in space.obstacles
+
+
+def test_the_first_command_that_avoids_publishes_its_chain(ros_context: rclpy.Context) -> None:
+    """reldist/chain: one message when the arm starts avoiding a hand, none without avoidance.
+
+    It names the obstacle input the reacting command used (header stamp, receipt), the state
+    it answered and its publication, in that order on the node clock (sim time here).
+    """
+    for law, expected in (("none", 0), ("qp", 1)):
+        for rig in make_rig(ros_context, initial_target="current", avoidance=law):
+            chains: list[DiagnosticArray] = []
+            rig.peer.create_subscription(DiagnosticArray, "reldist/chain", chains.append, 10)
+            rig.spin(5)
+            hold_then_push(rig)
+            rig.spin(20)
+            assert len(chains) == expected, law
+    values = {kv.key: int(kv.value) for kv in chains[0].status[0].values if kv.key.endswith("_ns")}
+    assert values["obstacle_receipt_ns"] <= values["state_receipt_ns"] <= values["command_ns"]
+    assert values["obstacle_stamp_ns"] <= values["obstacle_receipt_ns"]
+    assert values["state_stamp_ns"] % PERIOD_NS == 0 and values["state_stamp_ns"] > 0
+    assert {kv.key: kv.value for kv in chains[0].status[0].values}["safety"] in ("qp", "slack")

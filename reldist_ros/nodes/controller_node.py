@@ -133,6 +133,13 @@ class ControllerNode(Node):
         self._cpu: deque[float] = deque(maxlen=2000)  # [s] CPU of a whole state callback
         self._obstacle_age: deque[float] = deque(maxlen=500)  # [s] receipt - header stamp (wall time)
         self._last_tick_perf = 0.0
+        # The chain of a reaction (reldist/chain): the newest obstacle input (header stamp,
+        # node-clock receipt) [ns], the receipt of the state being answered [ns], and whether
+        # the previous command avoided.
+        self._obstacle_rx: tuple[int, int] | None = None
+        self._state_rx_ns = 0
+        self._avoiding = False
+        self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
         self._state_seq = 0  # joint states accepted
         self._ticked_seq = 0  # the state the last tick answered
         self._waiting_said = False
@@ -160,6 +167,7 @@ class ControllerNode(Node):
         )
         self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
         self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
+        self._chain_pub = self.create_publisher(DiagnosticArray, "reldist/chain", qos)
         self._my_timers: dict[str, Any] = {}
         self._make_timers()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -188,6 +196,7 @@ class ControllerNode(Node):
             self._warn(str(exc))
             return
         stamp = msg.stamp_ns
+        self._state_rx_ns = self._now_ns()
         restarts = self.session.counters["restarts"]
         if self._sim_time:
             last = self._last_tick_stamp_ns
@@ -229,6 +238,7 @@ class ControllerNode(Node):
         self._last_cmd = cmd
         self._publish_command(cmd)
         self._tick_times.append(self._now_ns())
+        self._note_reaction(cmd, self._tick_times[-1])
         if rx is not None:
             self._latencies.append(time.perf_counter() - rx)
         if cpu0 is not None:
@@ -254,6 +264,8 @@ class ControllerNode(Node):
             self._warn(e)
         stamp = markers_stamp_ns(msg)
         now = self._now_ns()
+        if updates:
+            self._obstacle_rx = (stamp, now)
         if not self._sim_time and stamp > 0:
             self._obstacle_age.append((now - stamp) * 1e-9)
         for w in self.session.apply_obstacles(updates, stamp, now):
@@ -264,7 +276,9 @@ class ControllerNode(Node):
         try:
             index, centres, radii = cloud_to_spheres(msg, self.p["world_frame"])
             dropped = int(msg.width) * int(msg.height) - index.shape[0]
-            self.session.set_cloud(index, centres, radii, header_stamp_ns(msg), self._now_ns())
+            now = self._now_ns()
+            self.session.set_cloud(index, centres, radii, header_stamp_ns(msg), now)
+            self._obstacle_rx = (header_stamp_ns(msg), now)
         except InvalidInput as exc:
             self.session.drop(_reason(str(exc)))
             self._warn(str(exc))
@@ -349,8 +363,47 @@ class ControllerNode(Node):
         self._cmd_pub.publish(msg)
 
     # ----------------------------------------------------------------- status and markers
+    def _note_reaction(self, cmd: Command, published_ns: int) -> None:
+        """Keep the chain of a command that starts avoiding (published after it, on reldist/chain).
+
+        A command avoids when obstacles shaped it: with "qp" the safety layer moved the step
+        off the task's, with the other laws an obstacle edge was inside its influence ("none":
+        never). The chain, on the node clock [ns]: the header stamp and receipt of the newest
+        obstacle input, the stamp and receipt of the state answered, the command's publication.
+        """
+        r = cmd.step
+        law = self.p["avoidance"]
+        if r is None or law == "none":
+            avoiding = False
+        elif law == "qp":
+            avoiding = r.safety is not None and r.safety.status != "task"
+        else:
+            avoiding = r.evaluation.obstacle.size > 0
+        if avoiding and not self._avoiding and self._obstacle_rx is not None:
+            self._chain = {
+                "obstacle_stamp_ns": self._obstacle_rx[0],
+                "obstacle_receipt_ns": self._obstacle_rx[1],
+                "state_stamp_ns": cmd.stamp_ns,
+                "state_receipt_ns": self._state_rx_ns,
+                "command_ns": published_ns,
+                "step_us": r.compute_time * 1e6 if r is not None else 0.0,
+                "law": law,
+                "safety": r.safety.status if r is not None and r.safety is not None else "",
+            }
+        self._avoiding = avoiding
+
+    def _publish_chain(self) -> None:
+        chain, self._chain = self._chain, None
+        if chain is not None:
+            msg = diagnostic_array(
+                self, "reldist_controller/chain", self.spec.name, DiagnosticStatus.OK, "avoiding", chain
+            )
+            self._chain_pub.publish(msg)
+
     def _after_command(self) -> None:
         """Status and markers when due: right after a command, never between a state and its command."""
+        if self._chain is not None:
+            self._guarded(self._publish_chain)
         now = time.perf_counter()
         if now >= self._due["status"]:
             self._due["status"] = now + 1.0 / float(self.p["status_rate"])
