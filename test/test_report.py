@@ -27,7 +27,17 @@ from reldist_ros.tools import report
 from reldist_ros.tools.report import KEYS, analyse, main, read_run
 
 REQUIRED = set(KEYS)
-OPTIONAL = {"bag", "robot", "samples", "settle_s", "input_end_s", "refused_markers", "phases"}
+OPTIONAL = {
+    "bag",
+    "robot",
+    "samples",
+    "settle_s",
+    "input_end_s",
+    "refused_markers",
+    "phases",
+    "min_self_clearance_mm",
+    "self_collision_samples",
+}
 PHASE_KEYS = {
     "samples",
     "tip_error_mm_mean",
@@ -665,3 +675,43 @@ def test_a_command_sent_again_is_one_command(tmp_path: Path) -> None:
             msgs.append(("/joint_commands", joint_state(ns, HOME), ns + again * 100_000_000))
     write_bag(tmp_path / "resent", msgs)
     assert analyse(tmp_path / "resent")["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)
+
+
+def test_arm_to_arm_clearance_over_the_run_and_by_phase(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Baxter: sim/self_clearance is 150 mm before a hand, 40 mm (and -1 mm once) while it is
+    between the arms (0.8-1.4 s), 120 mm after; the LWR bags have no such topic (None)."""
+    spec = load_robot("baxter")
+    names = RobotModel(spec).urdf_joint_names
+    home = dict(zip(spec.joints, spec.home, strict=True))
+    q = np.array([home.get(n, 0.0) for n in names])
+    f64 = message_class("std_msgs/msg/Float64")
+    msgs: list[tuple[str, Any, int]] = []
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, q, names), ns))
+        during = 80 <= i <= 140
+        own = 0.15 if i < 80 else (0.04 if during else 0.12)
+        msgs.append(("/sim/self_clearance", f64(data=-0.001 if i == 100 else own), ns))
+        msgs.append(("/sim/clearance", f64(data=0.3), ns))
+        if during and i % 2 == 0:
+            msgs.append(
+                ("/obstacles", markers(sphere_marker(ns, ("hand", 0), np.array([0.6, 0.0, 0.3]), 0.1)), ns)
+            )
+        if i == 141:
+            marker = sphere_marker(ns, ("hand", 0), np.array([0.6, 0.0, 0.3]), 0.1, action=2)
+            msgs.append(("/obstacles", markers(marker), ns))
+    bag = tmp_path / "arms"
+    write_bag(bag, msgs)
+    m = analyse(bag, settle=0.0)
+    assert m["min_self_clearance_mm"] == pytest.approx(-1.0) and m["self_collision_samples"] == 1
+    ph = m["phases"]
+    assert ph["before"]["min_self_clearance_mm"] == pytest.approx(150.0)
+    assert ph["during"]["min_self_clearance_mm"] == pytest.approx(-1.0)
+    assert ph["after"]["min_self_clearance_mm"] == pytest.approx(120.0)
+    assert main([str(bag), "--no-plots", "--settle", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "arm-arm clearance   -1.0 mm, 1 samples < 0" in out and "arm-arm 120.0 mm" in out
+    lwr = analyse(make_bag(tmp_path / "lwr", clearance=[0.2]))
+    assert lwr["min_self_clearance_mm"] is None and lwr["phases"]["during"]["min_self_clearance_mm"] is None

@@ -62,7 +62,9 @@ DEFAULT_TOPICS = [
     "target",
     "obstacles",
     "reldist/status",
+    "reldist/chain",
     "sim/clearance",
+    "sim/self_clearance",
     "/clock",
 ]
 DISCOVERY_PERIOD = 0.5  # [s] steady clock

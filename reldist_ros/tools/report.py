@@ -19,6 +19,9 @@ and over the whole run up to the end of the input:
 
 * **min clearance** [mm] of ``sim/clearance`` (PyBullet's robot-obstacle distance) and the
   number of its samples below zero (collision samples);
+* **min arm-arm clearance** [mm] of ``sim/self_clearance`` (PyBullet's distance between the
+  links of different self-collision groups: Baxter's two arms) and its samples below zero,
+  when the run has that topic (None otherwise);
 * **control rate** [Hz]: ``(n - 1) / (t_last - t_first)`` of the ``joint_commands`` stamps
   (sim time; a command re-sent with its stamp counts once), and the **duration** [s] from
   the first to the last ``joint_states`` stamp;
@@ -85,6 +88,7 @@ JOINT_STATES = "joint_states"
 JOINT_COMMANDS = "joint_commands"
 OBSTACLES = "obstacles"
 CLEARANCE = "sim/clearance"
+SELF_CLEARANCE = "sim/self_clearance"
 CLOCK = "/clock"
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
@@ -221,6 +225,8 @@ class RunSeries:
     clearance_t: FloatArray  # (K,) sim/clearance times
     clearance_mm: FloatArray  # (K,) [mm], < 0: penetration
     command_t: FloatArray  # (C,) joint_commands stamps
+    self_clearance_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) sim/self_clearance times
+    self_clearance_mm: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) [mm] arm <-> arm
 
 
 @dataclass(frozen=True)
@@ -379,13 +385,18 @@ def read_run(
     for name in sorted({g.target for g in spec.goals if g.target is not None}):
         targets[name] = _pose_track(spec, name, topics, prefix, path, rel, sim_time, world_frame)
 
-    clearance_t, clearance_mm = np.zeros(0), np.zeros(0)
-    clearance_topic = _relative(topics, prefix, CLEARANCE)
-    if clearance_topic is not None:
-        values = [(t, float(m.data)) for _, _, t, m in read_messages(path, [clearance_topic])]
-        if values:
-            clearance_t = rel([t for t, _ in values])
-            clearance_mm = 1000.0 * np.array([v for _, v in values])
+    def distances(name: str) -> tuple[FloatArray, FloatArray]:
+        """(times [s], values [mm]) of a Float64 distance topic [m] (empty if absent)."""
+        topic = _relative(topics, prefix, name)
+        if topic is None:
+            return np.zeros(0), np.zeros(0)
+        values = [(t, float(m.data)) for _, _, t, m in read_messages(path, [topic])]
+        if not values:
+            return np.zeros(0), np.zeros(0)
+        return rel([t for t, _ in values]), 1000.0 * np.array([v for _, v in values])
+
+    clearance_t, clearance_mm = distances(CLEARANCE)
+    self_t, self_mm = distances(SELF_CLEARANCE)
 
     command_t = np.zeros(0)
     command_topic = _relative(topics, prefix, JOINT_COMMANDS)
@@ -415,7 +426,9 @@ def read_run(
 
     state_t = rel(t_ns)
     tip_error_mm, orientation_deg = _errors(spec, q, state_t, targets)
-    series = RunSeries(state_t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t)
+    series = RunSeries(
+        state_t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t, self_t, self_mm
+    )
     input_end = float(max(input_times)) if input_times else math.inf
     return Run(path, spec, t0, q, series, targets, obstacles, input_end, refused_markers)
 
@@ -533,6 +546,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
     ori = ori[np.isfinite(ori)]
     clearance = s.clearance_mm[~np.isnan(s.clearance_mm) & (s.clearance_t <= end)]
     min_clearance = float(np.min(clearance)) if clearance.size else math.inf
+    own = s.self_clearance_mm[~np.isnan(s.self_clearance_mm) & (s.self_clearance_t <= end)]
     command_t = s.command_t[s.command_t <= end]
     n_cmd = len(command_t)
     span = float(command_t[-1] - command_t[0]) if n_cmd >= 2 else 0.0
@@ -548,6 +562,8 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "orientation_deg_sd": _finite_or_none(float(np.std(ori))) if ori.size else None,
         "min_clearance_mm": _finite_or_none(min_clearance),
         "collision_samples": int(np.count_nonzero(clearance < 0)),
+        "min_self_clearance_mm": _finite_or_none(float(np.min(own))) if own.size else None,
+        "self_collision_samples": int(np.count_nonzero(own < 0)),
         "control_rate_hz": rate,
         "duration_s": float(s.t[-1] - s.t[0]),
         "input_end_s": _finite_or_none(end),
@@ -596,6 +612,9 @@ def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
         ori = s.orientation_deg[measured]
         ori = ori[np.isfinite(ori)]
         clearance = s.clearance_mm[in_c & ~np.isnan(s.clearance_mm)]
+        st = s.self_clearance_t
+        in_s = (st > lo) & (st <= hi) if name == "after" else ((st >= lo) & (st <= hi if closed else st < hi))
+        own = s.self_clearance_mm[in_s & ~np.isnan(s.self_clearance_mm)]
         row: dict[str, Any] = {
             "samples": int(np.count_nonzero(measured)),
             "tip_error_mm_mean": _finite_or_none(float(np.mean(tip))) if tip.size else None,
@@ -605,6 +624,7 @@ def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
             "orientation_deg_max": _finite_or_none(float(np.max(ori))) if ori.size else None,
             "min_clearance_mm": _finite_or_none(float(np.min(clearance))) if clearance.size else None,
             "collision_samples": int(np.count_nonzero(clearance < 0)),
+            "min_self_clearance_mm": _finite_or_none(float(np.min(own))) if own.size else None,
         }
         if name == "after":
             row["recovered_s"] = None
@@ -670,6 +690,13 @@ def format_block(m: dict[str, Any]) -> str:
         f"  orientation offset  {_pm(m['orientation_deg_mean'], m['orientation_deg_sd'], 'deg', 2)}",
         f"  min clearance       {clearance} ({whole})",
         f"  collision samples   {m['collision_samples']} (sim/clearance < 0, {whole})",
+    ]
+    if m.get("min_self_clearance_mm") is not None:
+        lines.append(
+            f"  arm-arm clearance   {m['min_self_clearance_mm']:.1f} mm, "
+            f"{m['self_collision_samples']} samples < 0 (sim/self_clearance, {whole})"
+        )
+    lines += [
         f"  control rate        {rate} (joint_commands per second of sim time)",
         f"  duration            {m['duration_s']:.3f} s (first to last joint_states stamp)",
     ]
@@ -701,6 +728,8 @@ def _phase_line(row: dict[str, Any]) -> str:
     )
     clear = "n/a" if row["min_clearance_mm"] is None else f"{row['min_clearance_mm']:.1f} mm"
     text = f"{tip}{ori}, min clearance {clear}, collision samples {row['collision_samples']}"
+    if row.get("min_self_clearance_mm") is not None:
+        text += f", arm-arm {row['min_self_clearance_mm']:.1f} mm"
     if "recovered_s" in row:
         back = "not back" if row["recovered_s"] is None else f"back in {row['recovered_s']:.2f} s"
         text += f", tip < {RECOVERED_MM:g} mm: {back}"
