@@ -911,6 +911,17 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
             unesc = [c["laws"][law] for c in runs if not c["escapable"]]
             clearances = [m["min_clearance_mm"] for m in esc]
             backs = [m["back_s"] if m["back_s"] is not None else math.inf for m in esc]
+            chain = {}
+            for stage in CHAIN_STAGES:  # real time: the reaction chain over every run (escapable or not)
+                values = [m[f"chain_{stage}_ms"] for m in (c["laws"][law] for c in runs)]
+                values = [x for x in values if x is not None]
+                chain[f"chain_{stage}_p50_ms"] = _percentile(values, 50)
+                chain[f"chain_{stage}_p95_ms"] = _percentile(values, 95)
+            gaps = [m["command_gap_max_ms"] for m in (c["laws"][law] for c in runs)]
+            gaps = [x for x in gaps if x is not None]
+            rates = [m["control_rate_hz"] for m in (c["laws"][law] for c in runs) if "control_rate_hz" in m]
+            chain["command_gap_max_ms"] = max(gaps) if gaps else None
+            chain["control_rate_hz_p50"] = _percentile(rates, 50)
             rows.append(
                 {
                     "robot": robot,
@@ -936,6 +947,7 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
                         [m["min_clearance_mm"] for m in unesc], 50
                     ),
                 }
+                | chain
             )
     return rows
 
@@ -972,6 +984,26 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
             f"{_f(r['min_clearance_p5_mm'])} | {_f(r['min_clearance_p50_mm'])} | {_f(r['tip_during_mm'])} | "
             f"{_f(r['tip_after_mm'], 2)} | {back} | {_f(r['displacement_mm'], 0)} | "
             f"{_f(r.get('self_clearance_p50_mm'))} |"
+        )
+    return "\n".join(lines)
+
+
+def chain_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The reaction chain per robot x law x speed (real time; the 'all' rows), p50 / p95 [ms]."""
+    head = (
+        "| robot | speed [m/s] | law | stamp->receipt | receipt->state | state->command | "
+        "command->state | total | worst command gap [ms] | rate p50 [Hz] |"
+    )
+    lines = [head, "|" + "---|" * 10]
+    for r in rows:
+        if r["kind"] != "all" or r.get("chain_total_p50_ms") is None:
+            continue
+        cells = " | ".join(
+            f"{_f(r[f'chain_{k}_p50_ms'])} / {_f(r[f'chain_{k}_p95_ms'])}" for k in CHAIN_STAGES
+        )
+        lines.append(
+            f"| {r['robot']} | {r['speed']:g} | {r['law']} | {cells} | {_f(r['command_gap_max_ms'])} | "
+            f"{_f(r['control_rate_hz_p50'], 0)} |"
         )
     return "\n".join(lines)
 
@@ -1063,9 +1095,11 @@ def run_system_case(
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())
         raise GeneratorError(f"{case.name} {law}: the system run did not finish\n{tail}")
     _settled_bag(out)
+    chain: dict[str, Any] = {}
     if realtime:
         t, q, tip, clearance_t, clearance, command_t = _realtime_series(out, robot, case)
         rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
+        chain = reaction_chain(out, robot, case)
     else:
         rec = report.read_run(out, robot.spec)
         s = rec.series
@@ -1101,7 +1135,74 @@ def run_system_case(
         clearance=clearance[keep_c],
         wall_time=time.perf_counter() - t0,
     )
-    return trace, {"control_rate_hz": rate, "clearance_gap_s": gap, "bag": str(out)}
+    inside = command_t[(command_t >= 0.0) & (command_t <= case.duration)]
+    worst = float(np.diff(inside).max()) if inside.size > 1 else None
+    extra = {"control_rate_hz": rate, "clearance_gap_s": gap, "command_gap_max_ms": _ms(worst)}
+    extra["bag"] = str(out)
+    return trace, extra | chain
+
+
+def _ms(x: float | None) -> float | None:
+    return None if x is None else 1e3 * x
+
+
+CHAIN_STAGES = ("stamp_to_receipt", "receipt_to_state", "state_to_command", "command_to_state", "total")
+
+
+def reaction_chain(bag: Path, robot: Robot, case: Case) -> dict[str, Any]:
+    """The chain of the first reaction to the case's obstacles in a real-time run [ms per stage].
+
+    From the controller's ``reldist/chain`` (the first command that avoided after the case's
+    first obstacle appeared: the newest obstacle message it used, header stamp and receipt;
+    the receipt of the state it answered; its publication) and the recorder's receive times:
+
+    * ``stamp_to_receipt``: the obstacle message's header stamp -> its receipt by the
+      controller. The replay publishes the bag's bytes, stamps and all, so a stamp is put on
+      the wall clock by the run's fastest delivery (the smallest receive - stamp of the
+      recorded obstacles): the stage is the delay beyond that delivery;
+    * ``receipt_to_state``: -> the receipt of the joint state the reacting command answers
+      (0 if that state came first: the command used an obstacle that came while it waited);
+    * ``state_to_command``: -> the command published;
+    * ``command_to_state``: the command received by the recorder -> the first joint state
+      received after it (the sim's next state, the first to show it);
+    * ``total``: the obstacle stamp -> that state.
+
+    Empty if the run has no reaction (no ``reldist/chain`` message after the first obstacle).
+    """
+    from reldist_ros.bag.reader import bag_topics, read_messages
+    from reldist_ros.nodes.inputs import header_stamp_ns, markers_stamp_ns
+
+    topics = {t.lstrip("/"): t for t in bag_topics(bag)}
+    if "reldist/chain" not in topics or "obstacles" not in topics:
+        return {}
+    obstacles = [(t, m) for _, _, t, m in read_messages(bag, [topics["obstacles"]])]
+    delivery = min(t - markers_stamp_ns(m) for t, m in obstacles)  # [ns] wall = stamp + this
+    first = min(markers_stamp_ns(m) for _, m in obstacles if any(k.action == 0 for k in m.markers))
+    onset = None
+    for _, _, _, m in read_messages(bag, [topics["reldist/chain"]]):
+        v = {kv.key: kv.value for kv in m.status[0].values}
+        if int(v["obstacle_stamp_ns"]) >= first:
+            onset = v
+            break
+    if onset is None:
+        return {}
+    o_stamp, o_rx = int(onset["obstacle_stamp_ns"]), int(onset["obstacle_receipt_ns"])
+    s_rx, c_ns = int(onset["state_receipt_ns"]), int(onset["command_ns"])
+    stamp = int(onset["state_stamp_ns"])
+    command_rx = next(
+        (t for _, _, t, m in read_messages(bag, [topics["joint_commands"]]) if header_stamp_ns(m) == stamp),
+        c_ns,
+    )
+    shown = next((t for _, _, t, _ in read_messages(bag, [topics["joint_states"]]) if t > command_rx), None)
+    wall_stamp = o_stamp + delivery
+    stages = {
+        "stamp_to_receipt": o_rx - wall_stamp,
+        "receipt_to_state": max(0, s_rx - o_rx),
+        "state_to_command": c_ns - max(s_rx, o_rx),
+        "command_to_state": None if shown is None else shown - command_rx,
+        "total": None if shown is None else shown - wall_stamp,
+    }
+    return {f"chain_{k}_ms": (None if v is None else v * 1e-6) for k, v in stages.items()}
 
 
 def _settled_bag(bag: Path, timeout: float = 15.0) -> None:
@@ -1264,6 +1365,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
 def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """Generate and run every case of ``opts``; the JSON-ready result."""
     t0 = time.perf_counter()
+    load_before = os.getloadavg()
     for law in opts.laws:
         law_overrides(law)  # unknown laws fail before anything runs
     results = []
@@ -1289,6 +1391,8 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "cases": results,
         "rows": aggregate(results, opts.laws),
         "wall_s": round(time.perf_counter() - t0, 1),
+        # the 1/5/15-min load averages at the start and the end (the machine is shared)
+        "load_average": {"start": list(load_before), "end": list(os.getloadavg())},
     }
 
 
@@ -1352,10 +1456,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if laws_table() is None:
         print("note: no LAWS table (safety layer not merged): 'off' = the controller without obstacles")
-    print(f"\nsafety_bench, mode {opts.mode}, pid {os.getpid()}, {result['wall_s']} s wall\n")
+    load = result["load_average"]
+    print(
+        f"\nsafety_bench, mode {opts.mode}, pid {os.getpid()}, {result['wall_s']} s wall, load average "
+        f"{load['start'][0]:.2f} at the start, {load['end'][0]:.2f} at the end "
+        f"(15 min: {load['end'][2]:.2f})\n"
+    )
     print(markdown(result["rows"], kinds=False))
     print()
     print(markdown(result["rows"], kinds=True))
+    if opts.mode == "realtime":
+        print("\nreaction chain (real time), p50 / p95 [ms]:\n")
+        print(chain_markdown(result["rows"]))
     return 0
 
 
