@@ -265,3 +265,65 @@ def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
     )
     without = sb.run_core(baxter, case, "qp", stop_on_collision=True)
     assert without.clearance.min() < 0.0
+
+
+def test_the_reaction_chain_of_a_recorded_run(lwr: sb.Robot, tmp_path: Path) -> None:
+    """Stages from a hand-made real-time recording: obstacles delivered 5 ms after their
+    stamps (the fastest delivery) but the one the reacting command used 12 ms after; the
+    state it answered came 1 ms later, the command 0.5 ms after that, the next state 2 ms
+    after the command reached the recorder."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from reldist_ros.bag.writer import BagWriter
+    from reldist_ros.nodes.cdr import JointStateCodec
+
+    codec = JointStateCodec(["a"])
+    ms = 1_000_000
+    wall = 50_000 * ms  # the replay's stamps are 0-based; its wall clock starts here (+ 5 ms delivery)
+
+    def header(msg, ns: int):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        return msg
+
+    bag_path = tmp_path / "run"
+    with BagWriter(bag_path) as bag:
+        for topic, kind in (
+            ("obstacles", "visualization_msgs/msg/MarkerArray"),
+            ("reldist/chain", "diagnostic_msgs/msg/DiagnosticArray"),
+            ("joint_commands", "sensor_msgs/msg/JointState"),
+            ("joint_states", "sensor_msgs/msg/JointState"),
+        ):
+            bag.add_topic(topic, kind)
+        for k in range(5):  # 100 Hz from 100 ms
+            stamp = (100 + 10 * k) * ms
+            m = header(Marker(ns="hand", id=0, type=Marker.SPHERE, action=Marker.ADD), stamp)
+            late = 12 * ms if k == 3 else 5 * ms
+            bag.write("obstacles", serialize_message(MarkerArray(markers=[m])), wall + stamp + late)
+        o_stamp, o_rx = 130 * ms, wall + 142 * ms
+        state_stamp, s_rx, c_ns = 77 * ms, o_rx + ms, o_rx + ms + ms // 2
+        values = {
+            "obstacle_stamp_ns": o_stamp,
+            "obstacle_receipt_ns": o_rx,
+            "state_stamp_ns": state_stamp,
+            "state_receipt_ns": s_rx,
+            "command_ns": c_ns,
+        }
+        status = DiagnosticStatus(values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        bag.write("reldist/chain", serialize_message(DiagnosticArray(status=[status])), c_ns + ms)
+        for stamp, rx in ((state_stamp - 2 * ms, c_ns - 3 * ms), (state_stamp, c_ns + ms // 5)):
+            bag.write("joint_commands", codec.encode(stamp, np.zeros(1), np.zeros(1)), rx)
+        for rx in (c_ns - ms, c_ns + ms // 5 + 2 * ms, c_ns + 5 * ms):
+            bag.write("joint_states", codec.encode(0, np.zeros(1), np.zeros(1)), rx)
+    case = sb.make_case(lwr, "push", 0.5, 0)
+    chain = sb.reaction_chain(bag_path, lwr, case)
+    expect = {
+        "stamp_to_receipt": 7.0,
+        "receipt_to_state": 1.0,
+        "state_to_command": 0.5,
+        "command_to_state": 2.0,
+    }
+    for stage, value in expect.items():
+        assert chain[f"chain_{stage}_ms"] == pytest.approx(value, abs=1e-6), stage
+    assert chain["chain_total_ms"] == pytest.approx(7.0 + 1.0 + 0.5 + 0.2 + 2.0, abs=1e-6)
