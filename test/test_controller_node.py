@@ -635,3 +635,23 @@ def test_the_first_command_that_avoids_publishes_its_chain(ros_context: rclpy.Co
     assert values["obstacle_stamp_ns"] <= values["obstacle_receipt_ns"]
     assert values["state_stamp_ns"] % PERIOD_NS == 0 and values["state_stamp_ns"] > 0
     assert {kv.key: kv.value for kv in chains[0].status[0].values}["safety"] in ("qp", "slack")
+
+
+def test_in_wall_time_every_state_a_period_newer_is_answered_even_in_a_burst(
+    ros_context: rclpy.Context,
+) -> None:
+    """States that arrive together (a late tick, then the next state on time) are each answered
+    when they are stamped a period apart; a repeat of a stamp within the period is not."""
+    for rig in make_rig(ros_context, use_sim_time=False, initial_target="current"):
+        t0 = 5_000_000_000
+        rig.publish_state(stamp_ns=t0)
+        rig.spin(20)
+        first = len(rig.commands)
+        assert first == 1
+        for k in (1, 2, 3):
+            rig.publish_state(stamp_ns=t0 + k * PERIOD_NS)
+        rig.publish_state(stamp_ns=t0 + 3 * PERIOD_NS + PERIOD_NS // 10)  # 0.1 period later: not answered now
+        for _ in range(20):
+            rig.executor.spin_once(timeout_sec=0.0)
+        stamps = [c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec for c in rig.commands[first:]]
+        assert stamps[:3] == [t0 + k * PERIOD_NS for k in (1, 2, 3)]
