@@ -14,6 +14,11 @@ at most at the rate ``xi`` times its excess over the safety distance ``d_s``, so
 goes below ``d_s`` (exactly so in continuous time). For a robot-robot pair (a, b) the row is
 ``n^T (J_a - J_b)`` with ``n`` from b to a, and no velocity term.
 
+Two obstacles closing on one point from opposite sides (a pinch) cannot both be met by
+motion along their normals, and to first order a motion across the gap changes neither
+distance: :func:`pinch_rows` adds a row (1) on the hull of the pair (the segment between
+their centres, swept by the spheres), whose normal points out of the gap.
+
 The margins grow with the speed at which the obstacle approaches the point,
 ``s = max(0, n^T v_e)`` (the paper, after Eq. 18: "these distances may vary based on ...
 their velocities"): ``d_s + tau s`` and ``d_i + tau s``. A slow hand gets the small margin,
