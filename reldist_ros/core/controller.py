@@ -336,7 +336,7 @@ class Controller:
             centres, radii = centres[near], radii[near]
             velocities = None if velocities is None else velocities[near]
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
-        if centres.shape[0] > 1:  # two obstacles closing on a point from both sides: out of the gap
+        if centres.shape[0] > 1 and near is None:  # hands closing on a point from both sides (small scenes)
             v_max = self.model.v_max * self.params.velocity_scale
             sp = self._safety
             gaps = pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, sp)

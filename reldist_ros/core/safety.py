@@ -59,7 +59,8 @@ KIND_OBSTACLE_PAIR = 0
 KIND_SELF_PAIR = 1
 KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch_rows)
 PINCH_OFFSET = 1e-3  # [m] a point nearer a pinch's segment than this is on it
-PINCH_HORIZON = 1.0  # [s] cap of the time a point needs to get out of a gap (T_out)
+PINCH_HORIZON = 0.5  # [s] pinch look-ahead: obstacles this far ahead at their speed count; cap of T_out
+PINCH_PAIRS = 4  # at most this many obstacle pairs per point get a pinch row (nearest first)
 SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (solver tolerance)
@@ -209,78 +210,93 @@ def pinch_rows(
     and the normal from f to p (across the gap; on the segment itself, the direction across
     it in which the point moves fastest: the top singular vector of (I - u u^T) J_j diag(v_max)).
 
-    The hull replaces nothing (the pair's own rows stay) and is a constraint only while the
-    gap would close on the point before it could get out::
+    The pairs are two obstacles on opposite sides of the point (n1 . n2 < 0; at most
+    PINCH_PAIRS per point, nearest first) that are inside the influence distance or would
+    be within PINCH_HORIZON at their approach speed (``d - s T < d_i``: an escape across a
+    gap takes longer than one away from a single hand, so it starts earlier). The hull
+    replaces nothing (the pair's own rows stay) and is a constraint only while the gap
+    would close on the point before it could get out::
 
         g - 2 (r_j + d_s) < w (T_out + 1 / xi),    T_out = (r_j + r + d_s - |p - f|)+ / s_j
 
     with g the gap between the spheres' surfaces, w > 0 its closing speed, s_j the point's
     top speed across the gap (the singular value above) [m/s], T_out at most PINCH_HORIZON;
     and only while f lies inside the segment and the hull is nearer than d_i (+ tau s).
-    ``v_max`` (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is
-    then the point not fitting between them.
+    The controller adds them in small scenes only (at most PREFILTER_MIN_OBSTACLES
+    obstacles: hands; the cost grows with the square of the obstacles near a point, and
+    in a cloud the hull of two neighbouring spheres is mostly the cloud itself).
+    ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``v_max``
+    (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is then the
+    point not fitting between them.
     """
     nv = state.jacobians.shape[2]
     e = centres.shape[0]
     if e < 2 or points.shape[0] == 0:
         return empty_rows(nv)
     vel = np.zeros_like(centres) if velocities is None else velocities
-    p = state.positions[points]  # (Mc, 3)
-    jac = state.jacobians[points] * v_max  # (Mc, 3, nv) [m/s per unit of the box]
-    widest = 2.0 * (float(point_radii.max()) + params.distance)
-    out: list[tuple[FloatArray, float, float, float, int, int]] = []
-    for e1 in range(e - 1):
-        for e2 in range(e1 + 1, e):
-            seg = centres[e2] - centres[e1]
-            length = float(np.sqrt(seg @ seg))
-            if length <= EPS_DISTANCE:
-                continue
-            u = seg / length
-            gap = length - radii[e1] - radii[e2]
-            closing = max(0.0, -float((vel[e2] - vel[e1]) @ u))  # [m/s] the gap shrinks at this rate
-            if gap - widest >= closing * (1.0 / params.damper + PINCH_HORIZON):  # no point is caught
-                continue
-            s = (p - centres[e1]) @ seg / (length * length)  # (Mc,) foot on the segment, 0..1
-            inside = np.flatnonzero((s > 0.0) & (s < 1.0))
-            for k in inside:
-                foot = centres[e1] + s[k] * seg
-                off = p[k] - foot
-                dist = float(np.sqrt(off @ off))
-                r_hull = radii[e1] + s[k] * (radii[e2] - radii[e1])
-                surface = dist - point_radii[k] - r_hull
-                v_foot = vel[e1] + s[k] * (vel[e2] - vel[e1])
-                if surface >= params.influence + params.speed_time * float(np.sqrt(v_foot @ v_foot)):
-                    continue  # beyond the influence distance, however the margin grows
-                across = jac[k] - np.outer(u, u @ jac[k])  # (3, nv)
-                left, sv, _ = np.linalg.svd(across)
-                speed = float(sv[0])
-                if speed <= ROW_FLOOR:
-                    continue
-                room = gap - 2.0 * (point_radii[k] + params.distance)
-                t_out = min(PINCH_HORIZON, max(0.0, point_radii[k] + r_hull + params.distance - dist) / speed)
-                if room >= closing * (t_out + 1.0 / params.damper):
-                    continue
-                if dist > PINCH_OFFSET:
-                    normal = off / dist
-                else:
-                    normal = left[:, 0] if off @ left[:, 0] >= 0 else -left[:, 0]
-                v_along = float(normal @ v_foot)
-                margin = params.distance + params.speed_time * max(0.0, v_along)
-                if surface >= params.influence + margin - params.distance:
-                    continue
-                row = normal @ state.jacobians[points[k]]
-                out.append((row, v_along - params.damper * (surface - margin), surface, margin, k, e1))
-    if not out:
+    pos = state.positions[points]  # (Mc, 3)
+    diff = pos[:, None, :] - centres  # (Mc, E, 3) obstacle -> point
+    centre_dist = np.sqrt(np.einsum("mei,mei->me", diff, diff))
+    units = diff / np.maximum(centre_dist, EPS_DISTANCE)[:, :, None]
+    approach = np.maximum(np.einsum("mei,ei->me", units, vel), 0.0)
+    surface_all = centre_dist - point_radii[:, None] - radii  # (Mc, E)
+    reach = surface_all - PINCH_HORIZON * approach < params.influence  # (Mc, E) candidates
+    if np.count_nonzero(reach.sum(axis=1) >= 2) == 0:
         return empty_rows(nv)
+    i1, i2 = np.triu_indices(e, 1)  # (Q,) every pair of obstacles
+    seg = centres[i2] - centres[i1]  # (Q, 3)
+    length2 = np.maximum(np.einsum("qi,qi->q", seg, seg), EPS_DISTANCE**2)
+    frac = np.einsum("qmi,qi->qm", pos[None] - centres[i1][:, None], seg) / length2[:, None]  # (Q, Mc)
+    opposite = np.einsum("mqi,mqi->mq", units[:, i1], units[:, i2]) < 0.0  # (Mc, Q)
+    cand = (reach[:, i1] & reach[:, i2] & opposite).T & (frac > 0.0) & (frac < 1.0)
+    qq, kk = np.nonzero(cand)  # (K,) pair, point
+    if qq.shape[0] == 0:
+        return empty_rows(nv)
+    a1, a2, f = i1[qq], i2[qq], frac[qq, kk]
+    length = np.sqrt(length2[qq])
+    u = seg[qq] / length[:, None]  # (K, 3) along the gap
+    off = pos[kk] - (centres[a1] + f[:, None] * seg[qq])  # (K, 3) foot -> point
+    dist = np.sqrt(np.einsum("ki,ki->k", off, off))
+    r_hull = radii[a1] + f * (radii[a2] - radii[a1])
+    r_j = point_radii[kk]
+    surface = dist - r_j - r_hull
+    gap = length - radii[a1] - radii[a2]
+    closing = np.maximum(0.0, -np.einsum("ki,ki->k", vel[a2] - vel[a1], u))  # [m/s] the gap shrinks
+    jac = state.jacobians[points[kk]]  # (K, 3, nv)
+    across = (jac - u[:, :, None] * np.einsum("ki,kin->kn", u, jac)[:, None, :]) * v_max  # (K, 3, nv)
+    w, vecs = np.linalg.eigh(np.einsum("kin,kjn->kij", across, across))  # ascending
+    speed = np.sqrt(np.maximum(w[:, -1], 0.0))  # [m/s] top speed across the gap
+    t_out = np.minimum(
+        PINCH_HORIZON, np.maximum(0.0, r_j + r_hull + params.distance - dist) / np.maximum(speed, ROW_FLOOR)
+    )
+    caught = (speed > ROW_FLOOR) & (
+        gap - 2.0 * (r_j + params.distance) < closing * (t_out + 1.0 / params.damper)
+    )
+    top = vecs[:, :, -1]  # (K, 3) the direction across the gap the point moves fastest in
+    top = np.where((np.einsum("ki,ki->k", off, top) >= 0.0)[:, None], top, -top)
+    normal = np.where((dist > PINCH_OFFSET)[:, None], off / np.maximum(dist, EPS_DISTANCE)[:, None], top)
+    v_foot = vel[a1] + f[:, None] * (vel[a2] - vel[a1])
+    v_along = np.einsum("ki,ki->k", normal, v_foot)
+    grow = params.speed_time * np.maximum(0.0, v_along)
+    keep = np.flatnonzero(caught & (surface < params.influence + grow))
+    if keep.shape[0] == 0:
+        return empty_rows(nv)
+    # At most PINCH_PAIRS per point, its nearest pairs first.
+    keep = keep[np.lexsort((surface_all[kk[keep], a1[keep]] + surface_all[kk[keep], a2[keep]], kk[keep]))]
+    first = np.ones(keep.shape[0], dtype=bool)
+    first[1:] = kk[keep][1:] != kk[keep][:-1]
+    rank = np.arange(keep.shape[0]) - np.maximum.accumulate(np.where(first, np.arange(keep.shape[0]), 0))
+    keep = keep[rank < PINCH_PAIRS]
+    margin = params.distance + grow[keep]
     return _controllable(
         DamperRows(
-            np.array([o[0] for o in out]),
-            np.array([o[1] for o in out]),
-            np.array([o[2] for o in out]),
-            np.array([o[3] for o in out]),
-            np.full(len(out), KIND_PINCH, dtype=np.intp),
-            points[np.array([o[4] for o in out], dtype=np.intp)].astype(np.intp),
-            np.array([o[5] for o in out], dtype=np.intp),
+            np.einsum("ki,kin->kn", normal[keep], jac[keep]),
+            v_along[keep] - params.damper * (surface[keep] - margin),
+            surface[keep],
+            margin,
+            np.full(keep.shape[0], KIND_PINCH, dtype=np.intp),
+            points[kk[keep]].astype(np.intp),
+            a1[keep].astype(np.intp),
         )
     )
 
