@@ -913,11 +913,11 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
             backs = [m["back_s"] if m["back_s"] is not None else math.inf for m in esc]
             chain = {}
             for stage in CHAIN_STAGES:  # real time: the reaction chain over every run (escapable or not)
-                values = [m[f"chain_{stage}_ms"] for m in (c["laws"][law] for c in runs)]
+                values = [m.get(f"chain_{stage}_ms") for m in (c["laws"][law] for c in runs)]
                 values = [x for x in values if x is not None]
                 chain[f"chain_{stage}_p50_ms"] = _percentile(values, 50)
                 chain[f"chain_{stage}_p95_ms"] = _percentile(values, 95)
-            gaps = [m["command_gap_max_ms"] for m in (c["laws"][law] for c in runs)]
+            gaps = [m.get("command_gap_max_ms") for m in (c["laws"][law] for c in runs)]
             gaps = [x for x in gaps if x is not None]
             rates = [m["control_rate_hz"] for m in (c["laws"][law] for c in runs) if "control_rate_hz" in m]
             chain["command_gap_max_ms"] = max(gaps) if gaps else None
