@@ -637,21 +637,33 @@ def test_the_first_command_that_avoids_publishes_its_chain(ros_context: rclpy.Co
     assert {kv.key: kv.value for kv in chains[0].status[0].values}["safety"] in ("qp", "slack")
 
 
-def test_in_wall_time_every_state_a_period_newer_is_answered_even_in_a_burst(
+def test_in_wall_time_a_fresh_state_is_answered_at_once_and_a_queued_one_is_not(
     ros_context: rclpy.Context,
 ) -> None:
-    """States that arrive together (a late tick, then the next state on time) are each answered
-    when they are stamped a period apart; a repeat of a stamp within the period is not."""
+    """Wall time, stamps on the node's clock (as a driver stamps them). A state stamped a period
+    after the last answered one is answered at once even if it arrives right after that tick
+    (the arrival rule alone waits 0.9 periods). States that waited in a queue (their delay,
+    receipt - stamp, well above the smallest seen) are not all answered: the controller drops
+    a backlog instead of working through it."""
+    import time
+
+    def stamps(commands: list[JointState]) -> list[int]:
+        return [c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec for c in commands]
+
     for rig in make_rig(ros_context, use_sim_time=False, initial_target="current"):
-        t0 = 5_000_000_000
-        rig.publish_state(stamp_ns=t0)
-        rig.spin(20)
-        first = len(rig.commands)
-        assert first == 1
-        for k in (1, 2, 3):
-            rig.publish_state(stamp_ns=t0 + k * PERIOD_NS)
-        rig.publish_state(stamp_ns=t0 + 3 * PERIOD_NS + PERIOD_NS // 10)  # 0.1 period later: not answered now
-        for _ in range(20):
+        ahead = 50_000_000  # [ns] stamps ahead of the wall: a stall of the test cannot make them stale
+        base = time.time_ns() + ahead
+        for k in range(4):  # the delay floor: states on time
+            rig.publish_state(stamp_ns=base + k * 5 * PERIOD_NS)
+            rig.spin(5)
+        n = len(rig.commands)
+        a = base + 4 * 5 * PERIOD_NS
+        rig.publish_state(stamp_ns=a)
+        while len(rig.commands) == n:  # A's command, then at once B
+            rig.executor.spin_once(timeout_sec=0.01)
+        n = len(rig.commands)
+        b = a + 20 * PERIOD_NS  # stamped later, published right after A's tick
+        rig.publish_state(stamp_ns=b)
+        for _ in range(5):
             rig.executor.spin_once(timeout_sec=0.0)
-        stamps = [c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec for c in rig.commands[first:]]
-        assert stamps[:3] == [t0 + k * PERIOD_NS for k in (1, 2, 3)]
+        assert b in stamps(rig.commands[n:])

@@ -16,8 +16,8 @@ and whether it may change at run time), defaults from config/<robot>.yaml.
 Timing:
 
 * wall time (``use_sim_time`` false): each joint state is answered once, at most at ``rate``
-  Hz: at once when it arrives stamped at least 0.9 periods after the state of the previous
-  tick (or, by arrival, 0.9 periods after that tick), else by the control timer. That
+  Hz: at once when it arrives fresh (not queued) stamped at least 0.9 periods after the
+  state of the previous tick, or 0.9 periods after that tick, else by the control timer. That
   timer runs at ``rate`` only while no state drives the loop: each state-driven tick pushes
   it back by 1.5 periods, so a steady state stream costs no timer wake-ups. Without states
   the timer holds (stale input);
@@ -139,6 +139,7 @@ class ControllerNode(Node):
         # the previous command avoided.
         self._obstacle_rx: tuple[int, int] | None = None
         self._state_rx_ns = 0
+        self._delay_floor = 2**62  # [ns] the smallest state delay (receipt - stamp) seen lately
         self._avoiding = False
         self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
         self._state_seq = 0  # joint states accepted
@@ -209,12 +210,19 @@ class ControllerNode(Node):
                 self.session.counters["repeated_answers"] += 1
             answer = last is None or stamp - last >= self._period_ns - 1000 or stamp < last
         else:
-            # A state stamped a period after the last one answered is answered at once, however
-            # late its predecessor's tick ran (measured: with the arrival rule alone, 30% of a
-            # 500 Hz sim's states went unanswered under load, each a period the arm held still).
+            # A fresh state stamped a period after the last one answered is answered at once,
+            # however late its predecessor's tick ran (measured: with the arrival rule alone,
+            # 30% of a 500 Hz sim's states went unanswered under load, each a period the arm
+            # held still). Fresh: its delay (receipt - stamp) within a period of the smallest
+            # delay seen lately; a state that waited in a queue is answered by the arrival
+            # rule only, so a controller that falls behind drops states instead of growing a
+            # backlog (measured: obstacles reached it 0.45-0.7 s late when it answered them all).
+            period = self._period_ns
+            delay = self._state_rx_ns - stamp
+            self._delay_floor = min(delay, self._delay_floor + period // 10)
             last = self._last_tick_stamp_ns
-            newer = last is not None and stamp - last >= 0.9 * self._period_ns
-            answer = newer or rx - self._last_tick_perf >= 0.9 * self._period_ns * 1e-9
+            fresh = last is not None and stamp - last >= 0.9 * period and delay - self._delay_floor < period
+            answer = fresh or rx - self._last_tick_perf >= 0.9 * period * 1e-9
         try:
             cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer)
         except InvalidInput as exc:
