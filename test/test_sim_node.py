@@ -422,3 +422,26 @@ def test_realtime_clearance_rate_and_bulk_obstacles(make_rig) -> None:
     rig.spin_for(1.0)
     states, clearances = len(rig.states) - states, len(rig.clearances) - clearances
     assert states > 50 and 0 < clearances <= states / 5  # 20 Hz of clearance, 200 Hz of states
+
+
+@pytest.mark.parametrize("robot", ["lwr", "baxter"])
+def test_lockstep_joints_move_at_the_commanded_velocity(make_rig, robot: str) -> None:
+    """Commands from the measured state, as the controller sends them (q + dq dt, dq): each
+    period ends where its command said and the joints run at the commanded velocity (with
+    the servo aimed two physics steps ahead they ran at 2/3 of it)."""
+    rig = make_rig(robot, lockstep=True)
+    q = np.asarray(rig.states[-1].position)
+    dq = np.zeros(q.shape[0])
+    dq[:2] = (1.0, -1.0)  # [rad/s] shoulder joints of the first arm
+    lag, mid = 0.0, q
+    for k in range(60):
+        q_cmd = q + dq * 0.002
+        rig.answer(q_cmd, dq)
+        q = np.array(rig.states[-1].position)
+        if k >= 10:  # past the start from rest
+            lag = max(lag, float(np.max(np.abs(q - q_cmd))))
+        if k == 29:
+            mid = q
+    speed = (q[:2] - mid[:2]) / (30 * 0.002)  # the last 30 periods
+    np.testing.assert_allclose(speed, dq[:2], rtol=0.02)
+    assert lag < 2e-3  # [rad] (Baxter's heavy shoulder: up to 1.2 mrad off at a period's end)

@@ -99,9 +99,6 @@ WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time
 
 
-SERVO_LEAD_STEPS = 2  # aim the servo this many physics steps ahead on the ramp (see _step_physics)
-
-
 @dataclass
 class Command:
     """The command being executed: a ramp that ends at ``position`` at sim step ``end_step``."""
@@ -111,9 +108,14 @@ class Command:
     end_step: int  # physics step count at which the ramp reaches ``position``
 
     def target(self, step: int, dt: float) -> tuple[FloatArray, FloatArray]:
-        """Servo target (q, dq) for the physics step that ends at step count ``step``."""
+        """Servo target (q, dq) for the physics step that starts at step count ``step``.
+
+        On the ramp: the ramp's point at the step's start, with the ramp's velocity as the
+        feed-forward (PyBullet's servo then ends each period on the ramp's end, at the
+        commanded velocity); from the end of the ramp on: hold ``position``.
+        """
         remaining = self.end_step - step
-        if remaining < 0:  # past the end of the ramp: hold
+        if remaining <= 0:  # the ramp is over: hold
             return self.position, np.zeros_like(self.velocity)
         return self.position - self.velocity * (remaining * dt), self.velocity
 
@@ -395,10 +397,13 @@ class SimNode(Node):
     # ----------------------------------------------------------------- common
     def _step_physics(self, n: int) -> None:
         for _ in range(n):
-            # PyBullet's servo reaches a position target one physics step after it is set (its
-            # velocity motor closes the error over the step), so aim one step ahead: then the
-            # joints are where the ramp is at the end of each period, as a stiff servo would be.
-            q, dq = self._command.target(self.world.steps + SERVO_LEAD_STEPS, self.world.dt)
+            # The ramp's point at the start of the step with its velocity as feed-forward: the
+            # joints end each period where the ramp ends, at its velocity, as a stiff servo
+            # would. (Aiming two steps ahead, as before, held the ramp's end with zero velocity
+            # over a period's last step: the joints ran at 2/3 of every commanded velocity,
+            # measured on both robots, so the arm escaped at 2/3 of the speed the safety
+            # layer planned.)
+            q, dq = self._command.target(self.world.steps, self.world.dt)
             self.world.set_command(q, dq)
             self.world.step()
         self._expire_obstacles()
