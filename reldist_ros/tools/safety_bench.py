@@ -69,8 +69,9 @@ sampled every 10 ms as well (core mode only).
   clock, which falls behind the wall when it cannot keep up).
 
 The bags begin with a lead-in (the target held, no obstacle; LEAD_IN: 2 s of sim time in
-lock-step, 10 s in real time): run_system starts the controller last, and the sim does not
-wait for its first answer, so without it the case would begin before the controller is up
+lock-step, 15 s in real time, since a loaded machine took more than 10 s to start Baxter's
+controller): run_system starts the controller last, and the sim does not wait for its first
+answer, so without it the case would begin before the controller is up
 (0.37 s of sim time had passed at its first command in lock-step on this machine). A run
 whose controller was not commanding when the case began raises GeneratorError. In every
 mode the case is first run with ``off`` in that mode, and must penetrate there too.
@@ -1015,7 +1016,7 @@ def chain_markdown(rows: Sequence[dict[str, Any]]) -> str:
 BAG_PAD = 1.0  # [s] the input bags go on this long after the case (a replay stops a little early)
 # [s] the case starts this long after its bag does: run_system starts the controller last
 # (2-4 s of wall time after the replay on this machine) and the sim does not wait for it.
-LEAD_IN = {"lockstep": 2.0, "realtime": 10.0}
+LEAD_IN = {"lockstep": 2.0, "realtime": 15.0}
 
 
 def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, lead_in: float = 0.0) -> None:
