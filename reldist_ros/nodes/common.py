@@ -182,16 +182,17 @@ def subscribe_stamped(
     handler: Callable[[Any], None],
     stamp_of: Callable[[Any], int],
     offer: Offer,
+    depth: int = INPUT_DEPTH,
 ) -> Any:
     """Subscribe an input topic whose messages go through ``offer(stamp, apply, key)``.
 
     The subscription is raw: each message is deserialised here, and its bytes are the key by
     which :class:`~reldist_ros.nodes.inputs.StampedInbox` knows an exact repeat. ``apply``
-    calls ``handler(msg)``; ``stamp_of(msg)`` is its stamp [ns].
+    calls ``handler(msg)``; ``stamp_of(msg)`` is its stamp [ns]. ``depth``: its keep-last queue.
     """
 
     def on_bytes(data: bytes) -> None:
         msg = deserialize_message(data, msgtype)
         offer(stamp_of(msg), lambda: handler(msg), data)
 
-    return node.create_subscription(msgtype, topic, on_bytes, QoSProfile(depth=INPUT_DEPTH), raw=True)
+    return node.create_subscription(msgtype, topic, on_bytes, QoSProfile(depth=depth), raw=True)

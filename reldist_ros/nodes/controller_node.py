@@ -66,6 +66,7 @@ from reldist_ros.nodes.common import (
     subscribe_stamped,
 )
 from reldist_ros.nodes.inputs import (
+    INPUT_DEPTH,
     JointStateMapper,
     cloud_to_spheres,
     header_stamp_ns,
@@ -74,6 +75,7 @@ from reldist_ros.nodes.inputs import (
     pose_to_arrays,
 )
 
+WALL_INPUT_DEPTH = 3  # [messages] obstacle queue in wall time (see __init__)
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
@@ -159,8 +161,13 @@ class ControllerNode(Node):
             subscribe_stamped(
                 self, PoseStamped, t.topic, self._target_handler(t.name), header_stamp_ns, offer
             )
-        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, offer)
-        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, offer)
+        # Wall time: the newest obstacles matter, not a backlog. With a 100-deep queue a loaded
+        # controller worked through obstacle messages 0.4-0.7 s old while it answered every
+        # state on time (measured in safety_bench realtime, the stamp -> receipt stage).
+        # Sim time keeps the deep queue: its inputs are held until the state of their stamp.
+        depth = INPUT_DEPTH if self._sim_time else WALL_INPUT_DEPTH
+        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, offer, depth)
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, offer, depth)
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
