@@ -327,3 +327,18 @@ def test_the_reaction_chain_of_a_recorded_run(lwr: sb.Robot, tmp_path: Path) -> 
     for stage, value in expect.items():
         assert chain[f"chain_{stage}_ms"] == pytest.approx(value, abs=1e-6), stage
     assert chain["chain_total_ms"] == pytest.approx(7.0 + 1.0 + 0.5 + 0.2 + 2.0, abs=1e-6)
+
+
+def test_a_system_run_that_cannot_be_made_is_left_out_and_said(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A controller too slow to start on a loaded machine skips its case; the others still run."""
+    real = sb.run_case
+
+    def flaky(robot, case, opts, log):
+        if case.speed == 0.25:
+            raise sb.SystemRunError(f"{case.name} off: the controller was not commanding when the case began")
+        return real(robot, case, opts, log)
+
+    monkeypatch.setattr(sb, "run_case", flaky)
+    out = sb.run_bench(sb.Options(robots=("lwr",), kinds=("push",), speeds=(0.25, 0.5), laws=("qp",)))
+    assert [s["case"] for s in out["skipped"]] == ["lwr_push_v0.25_s0"]
+    assert [c["case"] for c in out["cases"]] == ["lwr_push_v0.5_s0"]

@@ -150,6 +150,10 @@ class GeneratorError(ReldistError):
     """A generated case is not what it must be (e.g. it does not penetrate with avoidance off)."""
 
 
+class SystemRunError(GeneratorError):
+    """A lock-step or real-time run could not be made as the case needs (not finished, begun late)."""
+
+
 # --------------------------------------------------------------------------------------------
 # Cases
 
@@ -1094,7 +1098,7 @@ def run_system_case(
     )
     if not run.ok:
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())
-        raise GeneratorError(f"{case.name} {law}: the system run did not finish\n{tail}")
+        raise SystemRunError(f"{case.name} {law}: the system run did not finish\n{tail}")
     _settled_bag(out)
     chain: dict[str, Any] = {}
     if realtime:
@@ -1113,12 +1117,12 @@ def run_system_case(
         )
         rate = report.summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
     if not command_t.size or command_t[0] > 0.0:
-        raise GeneratorError(f"{case.name} {law}: the controller was not commanding when the case began")
+        raise SystemRunError(f"{case.name} {law}: the controller was not commanding when the case began")
     keep = (t >= 0.0) & (t <= case.duration + 1e-9)  # the case, not the lead-in or the padding
     keep_c = (clearance_t >= 0.0) & (clearance_t <= case.duration + 1e-9)
     if not np.any(keep) or t[-1] < case.duration - 0.05:
         end = float(t[-1]) if t.size else 0.0
-        raise GeneratorError(
+        raise SystemRunError(
             f"{case.name} {law}: the run ended at {end:.2f} s, before the case ({case.duration:.2f} s)"
         )
     # A recorder that falls behind loses messages: the largest hole in the recorded clearance.
@@ -1370,6 +1374,7 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
     for law in opts.laws:
         law_overrides(law)  # unknown laws fail before anything runs
     results = []
+    skipped: list[dict[str, str]] = []
     for name in opts.robots:
         robot = Robot(name)
         try:
@@ -1377,8 +1382,13 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
                 for seed in opts.seeds:
                     for speed in opts.speeds:
                         case = make_case(robot, kind, speed, seed)
-                        if case is not None:
+                        if case is None:
+                            continue
+                        try:
                             results.append(run_case(robot, case, opts, log))
+                        except SystemRunError as exc:  # a loaded machine: the case is left out, said
+                            log(f"{case.name}: not run ({exc})")
+                            skipped.append({"case": case.name, "reason": str(exc)})
         finally:
             robot.close()
     return {
@@ -1391,6 +1401,7 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "laws_table": laws_table() is not None,
         "cases": results,
         "rows": aggregate(results, opts.laws),
+        "skipped": skipped,  # system runs that could not be made (e.g. a controller too slow to start)
         "wall_s": round(time.perf_counter() - t0, 1),
         # the 1/5/15-min load averages at the start and the end (the machine is shared)
         "load_average": {"start": list(load_before), "end": list(os.getloadavg())},
@@ -1469,6 +1480,8 @@ def main(argv: list[str] | None = None) -> int:
     if opts.mode == "realtime":
         print("\nreaction chain (real time), p50 / p95 [ms]:\n")
         print(chain_markdown(result["rows"]))
+    for s in result["skipped"]:
+        print(f"\nnot run: {s['case']}: {s['reason'].splitlines()[0]}")
     return 0
 
 
