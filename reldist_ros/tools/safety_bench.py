@@ -1142,7 +1142,11 @@ def run_system_case(
     )
     inside = command_t[(command_t >= 0.0) & (command_t <= case.duration)]
     worst = float(np.diff(inside).max()) if inside.size > 1 else None
-    extra = {"control_rate_hz": rate, "clearance_gap_s": gap, "command_gap_max_ms": _ms(worst)}
+    extra: dict[str, Any] = {
+        "control_rate_hz": rate,
+        "clearance_gap_s": gap,
+        "command_gap_max_ms": _ms(worst),
+    }
     extra["bag"] = str(out)
     return trace, extra | chain
 
