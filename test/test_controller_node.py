@@ -614,3 +614,56 @@ def test_in_sim_time_an_input_acts_at_the_state_of_its_stamp(rig: Rig) -> None:
     assert key not in space.obstacles
     rig.step()
     assert key in space.obstacles
+
+
+def test_the_first_command_that_avoids_publishes_its_chain(ros_context: rclpy.Context) -> None:
+    """reldist/chain: one message when the arm starts avoiding a hand, none without avoidance.
+
+    It names the obstacle input the reacting command used (header stamp, receipt), the state
+    it answered and its publication, in that order on the node clock (sim time here).
+    """
+    for law, expected in (("none", 0), ("qp", 1)):
+        for rig in make_rig(ros_context, initial_target="current", avoidance=law):
+            chains: list[DiagnosticArray] = []
+            rig.peer.create_subscription(DiagnosticArray, "reldist/chain", chains.append, 10)
+            rig.spin(5)
+            hold_then_push(rig)
+            rig.spin(20)
+            assert len(chains) == expected, law
+    values = {kv.key: int(kv.value) for kv in chains[0].status[0].values if kv.key.endswith("_ns")}
+    assert values["obstacle_receipt_ns"] <= values["state_receipt_ns"] <= values["command_ns"]
+    assert values["obstacle_stamp_ns"] <= values["obstacle_receipt_ns"]
+    assert values["state_stamp_ns"] % PERIOD_NS == 0 and values["state_stamp_ns"] > 0
+    assert {kv.key: kv.value for kv in chains[0].status[0].values}["safety"] in ("qp", "slack")
+
+
+def test_in_wall_time_a_fresh_state_is_answered_at_once_and_a_queued_one_is_not(
+    ros_context: rclpy.Context,
+) -> None:
+    """Wall time, stamps on the node's clock (as a driver stamps them). A state stamped a period
+    after the last answered one is answered at once even if it arrives right after that tick
+    (the arrival rule alone waits 0.9 periods). States that waited in a queue (their delay,
+    receipt - stamp, well above the smallest seen) are not all answered: the controller drops
+    a backlog instead of working through it."""
+    import time
+
+    def stamps(commands: list[JointState]) -> list[int]:
+        return [c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec for c in commands]
+
+    for rig in make_rig(ros_context, use_sim_time=False, initial_target="current"):
+        ahead = 50_000_000  # [ns] stamps ahead of the wall: a stall of the test cannot make them stale
+        base = time.time_ns() + ahead
+        for k in range(4):  # the delay floor: states on time
+            rig.publish_state(stamp_ns=base + k * 5 * PERIOD_NS)
+            rig.spin(5)
+        n = len(rig.commands)
+        a = base + 4 * 5 * PERIOD_NS
+        rig.publish_state(stamp_ns=a)
+        while len(rig.commands) == n:  # A's command, then at once B
+            rig.executor.spin_once(timeout_sec=0.01)
+        n = len(rig.commands)
+        b = a + 20 * PERIOD_NS  # stamped later, published right after A's tick
+        rig.publish_state(stamp_ns=b)
+        for _ in range(5):
+            rig.executor.spin_once(timeout_sec=0.0)
+        assert b in stamps(rig.commands[n:])

@@ -246,3 +246,99 @@ def test_system_runs_give_the_controller_the_law_as_it_is(
     assert seen["avoidance"] == "none"
     for value in seen.values():  # what the controller's -p parsing (YAML) will read
         assert yaml.safe_load(param_value(value)) == value
+
+
+def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
+    baxter: sb.Robot, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """baxter_pinch at 1 m/s: the arm without avoidance is hit; the qp keeps clear; the qp
+    without its pinch rows (the hands' own rows only) is hit too (measured: -10 mm)."""
+    from reldist_ros.core import controller, safety
+
+    case = sb.make_case(baxter, "pinch", 1.0, 0)
+    assert case is not None
+    assert counterfactual(baxter, case) < 0.0
+    qp = sb.run_core(baxter, case, "qp")
+    assert qp.clearance.min() > 0.0, f"qp: {qp.clearance.min() * 1e3:.1f} mm"
+    monkeypatch.setattr(
+        controller, "pinch_rows", lambda state, *a: safety.empty_rows(state.jacobians.shape[2])
+    )
+    without = sb.run_core(baxter, case, "qp", stop_on_collision=True)
+    assert without.clearance.min() < 0.0
+
+
+def test_the_reaction_chain_of_a_recorded_run(lwr: sb.Robot, tmp_path: Path) -> None:
+    """Stages from a hand-made real-time recording: obstacles delivered 5 ms after their
+    stamps (the fastest delivery) but the one the reacting command used 12 ms after; the
+    state it answered came 1 ms later, the command 0.5 ms after that, the next state 2 ms
+    after the command reached the recorder."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from reldist_ros.bag.writer import BagWriter
+    from reldist_ros.nodes.cdr import JointStateCodec
+
+    codec = JointStateCodec(["a"])
+    ms = 1_000_000
+    wall = 50_000 * ms  # the replay's stamps are 0-based; its wall clock starts here (+ 5 ms delivery)
+
+    def header(msg, ns: int):
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+        return msg
+
+    bag_path = tmp_path / "run"
+    with BagWriter(bag_path) as bag:
+        for topic, kind in (
+            ("obstacles", "visualization_msgs/msg/MarkerArray"),
+            ("reldist/chain", "diagnostic_msgs/msg/DiagnosticArray"),
+            ("joint_commands", "sensor_msgs/msg/JointState"),
+            ("joint_states", "sensor_msgs/msg/JointState"),
+        ):
+            bag.add_topic(topic, kind)
+        for k in range(5):  # 100 Hz from 100 ms
+            stamp = (100 + 10 * k) * ms
+            m = header(Marker(ns="hand", id=0, type=Marker.SPHERE, action=Marker.ADD), stamp)
+            late = 12 * ms if k == 3 else 5 * ms
+            bag.write("obstacles", serialize_message(MarkerArray(markers=[m])), wall + stamp + late)
+        o_stamp, o_rx = 130 * ms, wall + 142 * ms
+        state_stamp, s_rx, c_ns = 77 * ms, o_rx + ms, o_rx + ms + ms // 2
+        values = {
+            "obstacle_stamp_ns": o_stamp,
+            "obstacle_receipt_ns": o_rx,
+            "state_stamp_ns": state_stamp,
+            "state_receipt_ns": s_rx,
+            "command_ns": c_ns,
+        }
+        status = DiagnosticStatus(values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        bag.write("reldist/chain", serialize_message(DiagnosticArray(status=[status])), c_ns + ms)
+        for stamp, rx in ((state_stamp - 2 * ms, c_ns - 3 * ms), (state_stamp, c_ns + ms // 5)):
+            bag.write("joint_commands", codec.encode(stamp, np.zeros(1), np.zeros(1)), rx)
+        for rx in (c_ns - ms, c_ns + ms // 5 + 2 * ms, c_ns + 5 * ms):
+            bag.write("joint_states", codec.encode(0, np.zeros(1), np.zeros(1)), rx)
+    case = sb.make_case(lwr, "push", 0.5, 0)
+    chain = sb.reaction_chain(bag_path, lwr, case)
+    expect = {
+        "stamp_to_receipt": 7.0,
+        "receipt_to_state": 1.0,
+        "state_to_command": 0.5,
+        "command_to_state": 2.0,
+    }
+    for stage, value in expect.items():
+        assert chain[f"chain_{stage}_ms"] == pytest.approx(value, abs=1e-6), stage
+    assert chain["chain_total_ms"] == pytest.approx(7.0 + 1.0 + 0.5 + 0.2 + 2.0, abs=1e-6)
+
+
+def test_a_system_run_that_cannot_be_made_is_left_out_and_said(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A controller too slow to start on a loaded machine skips its case; the others still run."""
+    real = sb.run_case
+
+    def flaky(robot, case, opts, log):
+        if case.speed == 0.25:
+            raise sb.SystemRunError(f"{case.name} off: the controller was not commanding when the case began")
+        return real(robot, case, opts, log)
+
+    monkeypatch.setattr(sb, "run_case", flaky)
+    out = sb.run_bench(sb.Options(robots=("lwr",), kinds=("push",), speeds=(0.25, 0.5), laws=("qp",)))
+    assert [s["case"] for s in out["skipped"]] == ["lwr_push_v0.25_s0"]
+    assert [c["case"] for c in out["cases"]] == ["lwr_push_v0.5_s0"]

@@ -60,6 +60,7 @@ from reldist_ros.core.safety import (
     SafetyParams,
     empty_rows,
     obstacle_rows,
+    pinch_rows,
     self_rows,
     solve_step,
     stack_rows,
@@ -410,6 +411,11 @@ class Controller:
         if kernels.ACTIVE.numba:
             return self._damper_rows_compiled(state, centres, radii, velocities, near)
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
+        if centres.shape[0] > 1 and near is None:  # hands closing on a point from both sides (small scenes)
+            v_max = self.model.v_max * self.params.velocity_scale
+            sp = self._safety
+            gaps = pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, sp)
+            rows = stack_rows(rows, gaps)
         if near is not None and rows.size:
             rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
         first, second = self.space.self_pairs

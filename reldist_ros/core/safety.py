@@ -14,6 +14,11 @@ at most at the rate ``xi`` times its excess over the safety distance ``d_s``, so
 goes below ``d_s`` (exactly so in continuous time). For a robot-robot pair (a, b) the row is
 ``n^T (J_a - J_b)`` with ``n`` from b to a, and no velocity term.
 
+Two obstacles closing on one point from opposite sides (a pinch) cannot both be met by
+motion along their normals, and to first order a motion across the gap changes neither
+distance: :func:`pinch_rows` adds a row (1) on the hull of the pair (the segment between
+their centres, swept by the spheres), whose normal points out of the gap.
+
 The margins grow with the speed at which the obstacle approaches the point,
 ``s = max(0, n^T v_e)`` (the paper, after Eq. 18: "these distances may vary based on ...
 their velocities"): ``d_s + tau s`` and ``d_i + tau s``. A slow hand gets the small margin,
@@ -52,6 +57,10 @@ IntArray = npt.NDArray[np.intp]
 
 KIND_OBSTACLE_PAIR = 0
 KIND_SELF_PAIR = 1
+KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch_rows)
+PINCH_OFFSET = 1e-3  # [m] a point nearer a pinch's segment than this is on it
+PINCH_HORIZON = 0.5  # [s] pinch look-ahead: obstacles this far ahead at their speed count; cap of T_out
+PINCH_PAIRS = 4  # at most this many obstacle pairs per point get a pinch row (nearest first)
 SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (solver tolerance)
@@ -177,6 +186,119 @@ def self_rows(
     b = -params.damper * (d - margin)
     kind = np.full(near.shape[0], KIND_SELF_PAIR, dtype=np.intp)
     return _controllable(DamperRows(a, b, d, margin, kind, a_idx, b_idx))
+
+
+def pinch_rows(
+    state: PointState,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray | None,
+    v_max: FloatArray,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the gaps between two obstacles that close on a point lying between them.
+
+    Two obstacles on opposite sides of a point ask it, by their rows (1), to move away from
+    both at once; when the gap between them closes faster than the dampers allow, no motion
+    along their normals meets both, and to first order a motion across the gap changes
+    neither distance: nothing asks for the only escape, out of the gap (measured: Baxter's
+    upper arm pinched at 0.75 and 1 m/s stayed between the hands until they met it). So the
+    pair's hull, the segment c1 c2 swept by the spheres, gets a row of its own, with the
+    surface distance ``|p - f| - r_j - r(f)`` from the point p to its foot f on the segment
+    and the normal from f to p (across the gap; on the segment itself, the direction across
+    it in which the point moves fastest: the top singular vector of (I - u u^T) J_j diag(v_max)).
+
+    The pairs are two obstacles on opposite sides of the point (n1 . n2 < 0; at most
+    PINCH_PAIRS per point, nearest first) that are inside the influence distance or would
+    be within PINCH_HORIZON at their approach speed (``d - s T < d_i``: an escape across a
+    gap takes longer than one away from a single hand, so it starts earlier). The hull
+    replaces nothing (the pair's own rows stay) and is a constraint only while the gap
+    would close on the point before it could get out::
+
+        g - 2 (r_j + d_s) < w (T_out + 1 / xi),    T_out = (r_j + r + d_s - |p - f|)+ / s_j
+
+    with g the gap between the spheres' surfaces, w > 0 its closing speed, s_j the point's
+    top speed across the gap (the singular value above) [m/s], T_out at most PINCH_HORIZON;
+    and only while f lies inside the segment and the hull is nearer than d_i (+ tau s).
+    The controller adds them in small scenes only (at most PREFILTER_MIN_OBSTACLES
+    obstacles: hands; the cost grows with the square of the obstacles near a point, and
+    in a cloud the hull of two neighbouring spheres is mostly the cloud itself).
+    ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``v_max``
+    (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is then the
+    point not fitting between them.
+    """
+    nv = state.jacobians.shape[2]
+    e = centres.shape[0]
+    if e < 2 or points.shape[0] == 0:
+        return empty_rows(nv)
+    vel = np.zeros_like(centres) if velocities is None else velocities
+    pos = state.positions[points]  # (Mc, 3)
+    diff = pos[:, None, :] - centres  # (Mc, E, 3) obstacle -> point
+    centre_dist = np.sqrt(np.einsum("mei,mei->me", diff, diff))
+    units = diff / np.maximum(centre_dist, EPS_DISTANCE)[:, :, None]
+    approach = np.maximum(np.einsum("mei,ei->me", units, vel), 0.0)
+    surface_all = centre_dist - point_radii[:, None] - radii  # (Mc, E)
+    reach = surface_all - PINCH_HORIZON * approach < params.influence  # (Mc, E) candidates
+    if np.count_nonzero(reach.sum(axis=1) >= 2) == 0:
+        return empty_rows(nv)
+    i1, i2 = np.triu_indices(e, 1)  # (Q,) every pair of obstacles
+    seg = centres[i2] - centres[i1]  # (Q, 3)
+    length2 = np.maximum(np.einsum("qi,qi->q", seg, seg), EPS_DISTANCE**2)
+    frac = np.einsum("qmi,qi->qm", pos[None] - centres[i1][:, None], seg) / length2[:, None]  # (Q, Mc)
+    opposite = np.einsum("mqi,mqi->mq", units[:, i1], units[:, i2]) < 0.0  # (Mc, Q)
+    cand = (reach[:, i1] & reach[:, i2] & opposite).T & (frac > 0.0) & (frac < 1.0)
+    qq, kk = np.nonzero(cand)  # (K,) pair, point
+    if qq.shape[0] == 0:
+        return empty_rows(nv)
+    a1, a2, f = i1[qq], i2[qq], frac[qq, kk]
+    length = np.sqrt(length2[qq])
+    u = seg[qq] / length[:, None]  # (K, 3) along the gap
+    off = pos[kk] - (centres[a1] + f[:, None] * seg[qq])  # (K, 3) foot -> point
+    dist = np.sqrt(np.einsum("ki,ki->k", off, off))
+    r_hull = radii[a1] + f * (radii[a2] - radii[a1])
+    r_j = point_radii[kk]
+    surface = dist - r_j - r_hull
+    gap = length - radii[a1] - radii[a2]
+    closing = np.maximum(0.0, -np.einsum("ki,ki->k", vel[a2] - vel[a1], u))  # [m/s] the gap shrinks
+    jac = state.jacobians[points[kk]]  # (K, 3, nv)
+    across = (jac - u[:, :, None] * np.einsum("ki,kin->kn", u, jac)[:, None, :]) * v_max  # (K, 3, nv)
+    w, vecs = np.linalg.eigh(np.einsum("kin,kjn->kij", across, across))  # ascending
+    speed = np.sqrt(np.maximum(w[:, -1], 0.0))  # [m/s] top speed across the gap
+    t_out = np.minimum(
+        PINCH_HORIZON, np.maximum(0.0, r_j + r_hull + params.distance - dist) / np.maximum(speed, ROW_FLOOR)
+    )
+    caught = (speed > ROW_FLOOR) & (
+        gap - 2.0 * (r_j + params.distance) < closing * (t_out + 1.0 / params.damper)
+    )
+    top = vecs[:, :, -1]  # (K, 3) the direction across the gap the point moves fastest in
+    top = np.where((np.einsum("ki,ki->k", off, top) >= 0.0)[:, None], top, -top)
+    normal = np.where((dist > PINCH_OFFSET)[:, None], off / np.maximum(dist, EPS_DISTANCE)[:, None], top)
+    v_foot = vel[a1] + f[:, None] * (vel[a2] - vel[a1])
+    v_along = np.einsum("ki,ki->k", normal, v_foot)
+    grow = params.speed_time * np.maximum(0.0, v_along)
+    keep = np.flatnonzero(caught & (surface < params.influence + grow))
+    if keep.shape[0] == 0:
+        return empty_rows(nv)
+    # At most PINCH_PAIRS per point, its nearest pairs first.
+    keep = keep[np.lexsort((surface_all[kk[keep], a1[keep]] + surface_all[kk[keep], a2[keep]], kk[keep]))]
+    first = np.ones(keep.shape[0], dtype=bool)
+    first[1:] = kk[keep][1:] != kk[keep][:-1]
+    rank = np.arange(keep.shape[0]) - np.maximum.accumulate(np.where(first, np.arange(keep.shape[0]), 0))
+    keep = keep[rank < PINCH_PAIRS]
+    margin = params.distance + grow[keep]
+    return _controllable(
+        DamperRows(
+            np.einsum("ki,kin->kn", normal[keep], jac[keep]),
+            v_along[keep] - params.damper * (surface[keep] - margin),
+            surface[keep],
+            margin,
+            np.full(keep.shape[0], KIND_PINCH, dtype=np.intp),
+            points[kk[keep]].astype(np.intp),
+            a1[keep].astype(np.intp),
+        )
+    )
 
 
 def _controllable(rows: DamperRows) -> DamperRows:

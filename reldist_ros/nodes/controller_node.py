@@ -16,10 +16,11 @@ and whether it may change at run time), defaults from config/<robot>.yaml.
 Timing:
 
 * wall time (``use_sim_time`` false): each joint state is answered once, at most at ``rate``
-  Hz: at once when it arrives, or, if it came less than 0.9 periods after the previous tick,
-  by the control timer. That timer runs at ``rate`` only while no state drives the loop: each
-  state-driven tick pushes it back by 1.5 periods, so a steady state stream costs no timer
-  wake-ups. Without states the timer holds (stale input);
+  Hz: at once when it arrives fresh (not queued) stamped at least 0.9 periods after the
+  state of the previous tick, or 0.9 periods after that tick, else by the control timer. That
+  timer runs at ``rate`` only while no state drives the loop: each state-driven tick pushes
+  it back by 1.5 periods, so a steady state stream costs no timer wake-ups. Without states
+  the timer holds (stale input);
 * sim time (``use_sim_time`` true): a tick runs when a joint state arrives whose stamp is one
   period past the state of the previous tick, so with the lock-step simulator every state is
   answered exactly once, whatever the machine load; inputs act at the state of their stamp.
@@ -65,6 +66,7 @@ from reldist_ros.nodes.common import (
     subscribe_stamped,
 )
 from reldist_ros.nodes.inputs import (
+    INPUT_DEPTH,
     JointStateMapper,
     cloud_to_spheres,
     header_stamp_ns,
@@ -73,6 +75,7 @@ from reldist_ros.nodes.inputs import (
     pose_to_arrays,
 )
 
+WALL_INPUT_DEPTH = 3  # [messages] obstacle queue in wall time (see __init__)
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
@@ -133,6 +136,14 @@ class ControllerNode(Node):
         self._cpu: deque[float] = deque(maxlen=2000)  # [s] CPU of a whole state callback
         self._obstacle_age: deque[float] = deque(maxlen=500)  # [s] receipt - header stamp (wall time)
         self._last_tick_perf = 0.0
+        # The chain of a reaction (reldist/chain): the newest obstacle input (header stamp,
+        # node-clock receipt) [ns], the receipt of the state being answered [ns], and whether
+        # the previous command avoided.
+        self._obstacle_rx: tuple[int, int] | None = None
+        self._state_rx_ns = 0
+        self._delay_floor = 2**62  # [ns] the smallest state delay (receipt - stamp) seen lately
+        self._avoiding = False
+        self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
         self._state_seq = 0  # joint states accepted
         self._ticked_seq = 0  # the state the last tick answered
         self._waiting_said = False
@@ -150,8 +161,13 @@ class ControllerNode(Node):
             subscribe_stamped(
                 self, PoseStamped, t.topic, self._target_handler(t.name), header_stamp_ns, offer
             )
-        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, offer)
-        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, offer)
+        # Wall time: the newest obstacles matter, not a backlog. With a 100-deep queue a loaded
+        # controller worked through obstacle messages 0.4-0.7 s old while it answered every
+        # state on time (measured in safety_bench realtime, the stamp -> receipt stage).
+        # Sim time keeps the deep queue: its inputs are held until the state of their stamp.
+        depth = INPUT_DEPTH if self._sim_time else WALL_INPUT_DEPTH
+        subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, offer, depth)
+        subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, offer, depth)
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
         self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
@@ -160,6 +176,7 @@ class ControllerNode(Node):
         )
         self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
         self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
+        self._chain_pub = self.create_publisher(DiagnosticArray, "reldist/chain", qos)
         self._my_timers: dict[str, Any] = {}
         self._make_timers()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -189,6 +206,7 @@ class ControllerNode(Node):
             self._warn(str(exc))
             return
         stamp = msg.stamp_ns
+        self._state_rx_ns = self._now_ns()
         restarts = self.session.counters["restarts"]
         if self._sim_time:
             last = self._last_tick_stamp_ns
@@ -200,7 +218,19 @@ class ControllerNode(Node):
                 self.session.counters["repeated_answers"] += 1
             answer = last is None or stamp - last >= self._period_ns - 1000 or stamp < last
         else:
-            answer = rx - self._last_tick_perf >= 0.9 * self._period_ns * 1e-9
+            # A fresh state stamped a period after the last one answered is answered at once,
+            # however late its predecessor's tick ran (measured: with the arrival rule alone,
+            # 30% of a 500 Hz sim's states went unanswered under load, each a period the arm
+            # held still). Fresh: its delay (receipt - stamp) within a period of the smallest
+            # delay seen lately; a state that waited in a queue is answered by the arrival
+            # rule only, so a controller that falls behind drops states instead of growing a
+            # backlog (measured: obstacles reached it 0.45-0.7 s late when it answered them all).
+            period = self._period_ns
+            delay = self._state_rx_ns - stamp
+            self._delay_floor = min(delay, self._delay_floor + period // 10)
+            last = self._last_tick_stamp_ns
+            fresh = last is not None and stamp - last >= 0.9 * period and delay - self._delay_floor < period
+            answer = fresh or rx - self._last_tick_perf >= 0.9 * period * 1e-9
         try:
             cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer)
         except InvalidInput as exc:
@@ -230,6 +260,7 @@ class ControllerNode(Node):
         self._last_cmd = cmd
         self._publish_command(cmd)
         self._tick_times.append(self._now_ns())
+        self._note_reaction(cmd, self._tick_times[-1])
         if rx is not None:
             self._latencies.append(time.perf_counter() - rx)
         if cpu0 is not None:
@@ -255,6 +286,8 @@ class ControllerNode(Node):
             self._warn(e)
         stamp = markers_stamp_ns(msg)
         now = self._now_ns()
+        if updates:
+            self._obstacle_rx = (stamp, now)
         if not self._sim_time and stamp > 0:
             self._obstacle_age.append((now - stamp) * 1e-9)
         for w in self.session.apply_obstacles(updates, stamp, now):
@@ -265,7 +298,9 @@ class ControllerNode(Node):
         try:
             index, centres, radii = cloud_to_spheres(msg, self.p["world_frame"])
             dropped = int(msg.width) * int(msg.height) - index.shape[0]
-            self.session.set_cloud(index, centres, radii, header_stamp_ns(msg), self._now_ns())
+            now = self._now_ns()
+            self.session.set_cloud(index, centres, radii, header_stamp_ns(msg), now)
+            self._obstacle_rx = (header_stamp_ns(msg), now)
         except InvalidInput as exc:
             self.session.drop(_reason(str(exc)))
             self._warn(str(exc))
@@ -351,8 +386,47 @@ class ControllerNode(Node):
         self._cmd_pub.publish(msg)
 
     # ----------------------------------------------------------------- status and markers
+    def _note_reaction(self, cmd: Command, published_ns: int) -> None:
+        """Keep the chain of a command that starts avoiding (published after it, on reldist/chain).
+
+        A command avoids when obstacles shaped it: with "qp" the safety layer moved the step
+        off the task's, with the other laws an obstacle edge was inside its influence ("none":
+        never). The chain, on the node clock [ns]: the header stamp and receipt of the newest
+        obstacle input, the stamp and receipt of the state answered, the command's publication.
+        """
+        r = cmd.step
+        law = self.p["avoidance"]
+        if r is None or law == "none":
+            avoiding = False
+        elif law == "qp":
+            avoiding = r.safety is not None and r.safety.status != "task"
+        else:
+            avoiding = r.evaluation.obstacle.size > 0
+        if avoiding and not self._avoiding and self._obstacle_rx is not None:
+            self._chain = {
+                "obstacle_stamp_ns": self._obstacle_rx[0],
+                "obstacle_receipt_ns": self._obstacle_rx[1],
+                "state_stamp_ns": cmd.stamp_ns,
+                "state_receipt_ns": self._state_rx_ns,
+                "command_ns": published_ns,
+                "step_us": r.compute_time * 1e6 if r is not None else 0.0,
+                "law": law,
+                "safety": r.safety.status if r is not None and r.safety is not None else "",
+            }
+        self._avoiding = avoiding
+
+    def _publish_chain(self) -> None:
+        chain, self._chain = self._chain, None
+        if chain is not None:
+            msg = diagnostic_array(
+                self, "reldist_controller/chain", self.spec.name, DiagnosticStatus.OK, "avoiding", chain
+            )
+            self._chain_pub.publish(msg)
+
     def _after_command(self) -> None:
         """Status and markers when due: right after a command, never between a state and its command."""
+        if self._chain is not None:
+            self._guarded(self._publish_chain)
         now = time.perf_counter()
         if now >= self._due["status"]:
             self._due["status"] = now + 1.0 / float(self.p["status_rate"])
