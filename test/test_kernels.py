@@ -27,8 +27,9 @@ ROBOTS = available_robots()
 SEEDS = range(4)
 RTOL, ATOL = 1e-9, 1e-12
 # A step solves with H = J^T J + lambda^2 I (lambda = 0.02): its condition number, up to
-# ~1e5, magnifies the round-off of the two summation orders.
-STEP_TOL = (1e-7, 1e-9)
+# ~1e5, magnifies the round-off of the two summation orders; with a pinch (two hands on
+# opposite sides, nearly opposed rows) the QP's answer moves by up to ~1e-8 rad/s with it.
+STEP_TOL = (1e-7, 2e-8)
 
 
 @pytest.fixture(scope="module", params=ROBOTS)

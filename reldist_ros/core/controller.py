@@ -245,6 +245,19 @@ def controller_params(values: Mapping[str, Any]) -> ControllerParams:
 _WARM = {"done": False}  # the kernels of this process are loaded (see warm_up_kernels)
 
 
+def _take(rows: DamperRows, index: IntArray) -> DamperRows:
+    """The rows at ``index``."""
+    return DamperRows(
+        rows.a[index],
+        rows.b[index],
+        rows.distance[index],
+        rows.margin[index],
+        rows.kind[index],
+        rows.first[index],
+        rows.second[index],
+    )
+
+
 def warm_up_kernels(model: RobotModel) -> None:
     """Load (or, the first time after an install, compile) every kernel variant the step uses.
 
@@ -411,11 +424,8 @@ class Controller:
         if kernels.ACTIVE.numba:
             return self._damper_rows_compiled(state, centres, radii, velocities, near)
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
-        if centres.shape[0] > 1 and near is None:  # hands closing on a point from both sides (small scenes)
-            v_max = self.model.v_max * self.params.velocity_scale
-            sp = self._safety
-            gaps = pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, sp)
-            rows = stack_rows(rows, gaps)
+        if centres.shape[0] > 1 and near is None:
+            rows = stack_rows(rows, self._pinch_rows(state, centres, radii, velocities))
         if near is not None and rows.size:
             rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
         first, second = self.space.self_pairs
@@ -458,12 +468,27 @@ class Controller:
             EPS_DISTANCE,
             ROW_FLOOR,
         )
-        if b.shape[0] == 0:
+        rows = DamperRows(a, b, d, margin, kind, one, two)
+        if centres.shape[0] > 1 and near is None:
+            gaps = self._pinch_rows(state, centres, radii, velocities)
+            if gaps.size:  # in the reference's order: obstacle pairs, pinches, robot-robot pairs
+                n = int(np.count_nonzero(kind == KIND_OBSTACLE_PAIR))
+                take = np.arange(b.shape[0])
+                rows = stack_rows(stack_rows(_take(rows, take[:n]), gaps), _take(rows, take[n:]))
+        if rows.size == 0:
             return empty_rows(self.model.nv)
         if near is not None:  # back to slots of the obstacle set
             obstacle = kind == KIND_OBSTACLE_PAIR
             two[obstacle] = near[two[obstacle]]
-        return DamperRows(a, b, d, margin, kind, one, two)
+        return rows
+
+    def _pinch_rows(
+        self, state: PointState, centres: FloatArray, radii: FloatArray, velocities: FloatArray | None
+    ) -> DamperRows:
+        """Rows of hands closing on a point from both sides (small scenes; safety.pinch_rows)."""
+        edges = self.space.obstacle_edges
+        v_max = self.model.v_max * self.params.velocity_scale
+        return pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, self._safety)
 
     def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
         """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
