@@ -30,6 +30,7 @@
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
   <exec_depend>python3-daqp-pip</exec_depend>
+  <exec_depend>python3-ompl-pip</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>example-robot-data</exec_depend>

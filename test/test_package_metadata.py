@@ -51,6 +51,7 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "python3-pybullet-pip": "pybullet",
     "python3-pybullet": "pybullet",
     "python3-daqp-pip": "daqp",
+    "python3-ompl-pip": "ompl",
     "python3-rosbags-pip": "rosbags",
     "python3-matplotlib": "matplotlib",
     "python3-pytest": "pytest",

@@ -286,7 +286,32 @@ NODE = ParamTable([
           "", 1, 100000, runtime=True),
 ])
 
-CONTROLLER = ParamTable([*NODE.values(), *CORE.values()])
+# Local minima (core/minima.py, core/planner.py): detection, then recovery along a planned path.
+PLANNERS = ("RRTConnect", "RRT", "BKPIECE1", "LBKPIECE1", "KPIECE1", "PRM")
+RECOVERY = ParamTable([
+    Param("recovery", "plan", "Local minima: plan = detect a stalled arm (status: local minimum) and "
+          "follow a path planned around the obstacles by OMPL in a background process; detect = the "
+          "status only; off = neither.", choices=("plan", "detect", "off"), runtime=True),
+    Param("minimum_window", 1.0, "A stall: the cost has not decreased by more than minimum_epsilon for "
+          "this long...", "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("minimum_epsilon", 0.002, "... (cost ||Phi* - Phi||) while the command stays below "
+          "minimum_speed...", "", 0.0, 10.0, runtime=True),
+    Param("minimum_speed", 0.01, "... (largest joint speed), no obstacle moves and the tip goal error "
+          "exceeds minimum_goal_error.", "rad/s", 0.0, 10.0, runtime=True),
+    Param("minimum_goal_error", 0.01, "Tip goal error above which an arm at rest is in a local minimum.",
+          "m", 0.0, 10.0, low_open=True, runtime=True),
+    Param("planner", "RRTConnect", "OMPL planner of the recovery (chosen by measurement: trap_bench "
+          "--planners).", choices=PLANNERS, runtime=True),
+    Param("plan_time", 1.0, "OMPL search time of one plan.", "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("plan_margin", 0.04, "Clearance of every planned configuration on the sphere model (above "
+          "safety_distance, so the path and the safety layer agree).", "m", 0.0, 1.0, runtime=True),
+    Param("follow_speed", 0.3, "Largest speed of the intermediate goals along a planned path.",
+          "m/s", 0.0, 5.0, low_open=True, runtime=True),
+    Param("follow_lead", 0.03, "The intermediate goals advance while the tip is this close to its own.",
+          "m", 0.0, 1.0, low_open=True, runtime=True),
+])
+
+CONTROLLER = ParamTable([*NODE.values(), *CORE.values(), *RECOVERY.values()])
 
 # --- The simulated hardware ---------------------------------------------------------------
 SIM = ParamTable([

@@ -35,8 +35,10 @@ from reldist_ros.core.config import RobotSpec, quaternion_matrix
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
+from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
+from reldist_ros.core.planner import PlannerWorker
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import EdgeKind, validate_obstacle_params
@@ -61,6 +63,8 @@ class Mode(enum.Enum):
     TRACKING = "tracking"
     STALE_INPUT = "stale input"  # joint states stopped: holding the last measured position
     FAULT = "fault"  # the step failed: zero velocity at the measured position
+    LOCAL_MINIMUM = "local minimum"  # stalled short of the goal (core/minima.py); planning, or not
+    RECOVERING = "recovering"  # following a planned path out of a local minimum
 
 
 @dataclass(frozen=True)
@@ -251,6 +255,21 @@ class Session:
         self._start_ns: int | None = None  # input clock at the first state (demonstration time)
         self.demonstration: Demonstration | None = None
         self._set_link_targets(str(self.params["demonstration"]))
+        # Local minima (core/minima.py): the detector, and the recovery (its planner process
+        # starts at the first stall).
+        self.stall = StallDetector(stall_params(self.params))
+        self.recovery = (
+            Recovery(
+                self.space, recovery_params(self.params), lambda: PlannerWorker(self.spec), self.tip_goal
+            )
+            if self.tip_goal is not None
+            else None
+        )
+
+    def close(self) -> None:
+        """Stop the planner process, if one was started."""
+        if self.recovery is not None:
+            self.recovery.close()
 
     # ---------------------------------------------------------------- parameters
     def check_parameters(self, changes: Mapping[str, Any]) -> dict[str, Any]:
@@ -270,6 +289,11 @@ class Session:
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
+        self.stall.params = stall_params(new)
+        if self.recovery is not None:
+            self.recovery.params = recovery_params(new)
+            if new["recovery"] != "plan":
+                self.recovery.abort(f"recovery: {new['recovery']}")
         self.params = new
 
     @property
@@ -412,6 +436,9 @@ class Session:
                 )
             self.counters["restarts"] += 1
             self.targets.restart()
+            self.stall.reset()
+            if self.recovery is not None:
+                self.recovery.abort("the clock restarted")
             self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
         self.q = q
@@ -442,6 +469,9 @@ class Session:
             return None
         if self.demonstration is not None and self._start_ns is not None:
             self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        rec = self.recovery
+        if rec is not None and rec.active:
+            rec.before_step(q, now * 1e-9, self.period, self._tip_distance())
         try:
             r = self.ctrl.step(q, self.period)
         except ReldistError as exc:
@@ -455,6 +485,8 @@ class Session:
             self.counters["faults"] += 1
             self.fault = r.fault
             mode = Mode.FAULT
+        elif mode is Mode.TRACKING and self.tip_goal is not None and self.params["recovery"] != "off":
+            mode = self._local_minimum(q, r, now * 1e-9)
         self.mode = mode
         self.counters["commands"] += 1
         return Command(stamp_ns, r.q_cmd, r.dq, mode, r)
@@ -469,11 +501,57 @@ class Session:
             if not self._held_pose_set:  # once: later targets replace it target by target
                 self._place_initial_targets(q, str(how), missing)
                 self._held_pose_set = True
+        placed = False
         for name, p, rot, v, w in self.targets.poses(now):
             self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+            placed = True
+        rec = self.recovery
+        if placed and rec is not None and rec.active and (missing or rec.targets_moved()):
+            rec.abort("the target moved")  # the direct goal again; a new stall plans anew
+            self.stall.reset()
         if not missing:
             return Mode.TRACKING
         return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
+
+    # ---------------------------------------------------------------- local minima
+    def _tip_distance(self) -> float:
+        """[m] the last step's tip goal distance (to the goal vertex it had)."""
+        r = self.last
+        if r is None or self.tip_goal is None:
+            return math.inf
+        return float(r.evaluation.goal_distances[self.tip_goal])
+
+    def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
+        """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
+        assert self.tip_goal is not None
+        ev = r.evaluation
+        moving = self.space.obstacles.arrays()[2] is not None
+        speed = float(np.abs(r.dq).max())
+        stalled = self.stall.update(t, ev.cost, float(ev.goal_distances[self.tip_goal]), speed, moving)
+        rec = self.recovery
+        plan = rec is not None and self.params["recovery"] == "plan"
+        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect(t):
+            rec.warm()
+        if stalled:
+            if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
+                self.counters["local_minima"] += 1
+            if plan and rec is not None and (rec.phase is Phase.FOLLOWING or rec.may_retry(t)):
+                rec.request(q, t, replan=rec.phase is Phase.FOLLOWING)  # (stuck on the path: again)
+                self.stall.reset()
+        if rec is not None and rec.phase is Phase.FOLLOWING:
+            return Mode.RECOVERING
+        if stalled or (rec is not None and rec.phase is Phase.PLANNING):
+            return Mode.LOCAL_MINIMUM
+        return Mode.TRACKING
+
+    def _direct_error(self, r: StepResult) -> float:
+        """[m] the tip's distance to the target's goal vertex (not to an intermediate one)."""
+        assert self.tip_goal is not None
+        rec = self.recovery
+        if rec is None or rec.direct is None or not rec.active:
+            return float(r.evaluation.goal_distances[self.tip_goal])
+        point = self.space.goals.point[self.tip_goal]
+        return float(np.linalg.norm(r.state.positions[point] - rec.direct[self.tip_goal]))
 
     def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
         if how == "robot_file":
@@ -506,6 +584,24 @@ class Session:
         return Command(stamp_ns, self.model.clamp(q), np.zeros(self.model.nv), mode, None)
 
     # ---------------------------------------------------------------- status
+    def _minimum_message(self, mode: Mode) -> str:
+        r, rec = self.last, self.recovery
+        error = math.nan if r is None else self._direct_error(r)
+        head = f"local minimum: tip goal error {error:.3f} m, no progress"
+        how = self.params["recovery"]
+        if rec is None or how != "plan":
+            return f"{head}; recovery: {how} (reactive only)"
+        if mode is Mode.RECOVERING:
+            return (
+                f"recovering from a local minimum: following a planned path ({rec.progress:.0%}); "
+                f"tip goal error {error:.3f} m"
+            )
+        if rec.phase is Phase.PLANNING:
+            return f"{head}; planning a path ({self.params['planner']}), reactive meanwhile"
+        if rec.phase is Phase.FAILED:
+            return f"{head}; no plan ({rec.reason}): reactive only"
+        return head
+
     def status(self) -> SessionStatus:
         """Mode, a one-line message and the values of reldist/status."""
         mode = self.mode
@@ -523,6 +619,8 @@ class Session:
             message = f"stale input: no joint_states for more than {self.params['state_timeout']} s: holding"
         elif mode is Mode.FAULT:
             message = f"fault: {self.fault}; zero velocity"
+        elif mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
+            message = self._minimum_message(mode)
         else:
             message = "tracking"
         values: dict[str, Any] = {
@@ -551,6 +649,11 @@ class Session:
             )
             for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
                 values[f"goal_error_m/{name}"] = float(d)
+            if self.tip_goal is not None:
+                values["goal_error_m"] = self._direct_error(r)  # to the target, also while recovering
+        values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
+        if self.recovery is not None:
+            values.update(self.recovery.status())
             for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
                 values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
         if self.step_times:
@@ -561,3 +664,24 @@ class Session:
 
 
 _OBSTACLE_KEYS = ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
+
+
+def stall_params(values: Mapping[str, Any]) -> StallParams:
+    """The detector's thresholds from the ``minimum_*`` parameters."""
+    return StallParams(
+        window=float(values["minimum_window"]),
+        epsilon=float(values["minimum_epsilon"]),
+        speed=float(values["minimum_speed"]),
+        goal_error=float(values["minimum_goal_error"]),
+    )
+
+
+def recovery_params(values: Mapping[str, Any]) -> RecoveryParams:
+    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters."""
+    return RecoveryParams(
+        planner=str(values["planner"]),
+        time_limit=float(values["plan_time"]),
+        margin=float(values["plan_margin"]),
+        follow_speed=float(values["follow_speed"]),
+        follow_lead=float(values["follow_lead"]),
+    )

@@ -83,6 +83,8 @@ LEVELS = {
     Mode.TRACKING: DiagnosticStatus.OK,
     Mode.STALE_INPUT: DiagnosticStatus.WARN,
     Mode.FAULT: DiagnosticStatus.ERROR,
+    Mode.LOCAL_MINIMUM: DiagnosticStatus.WARN,
+    Mode.RECOVERING: DiagnosticStatus.OK,
 }
 
 COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
@@ -172,6 +174,11 @@ class ControllerNode(Node):
         )
 
     # ----------------------------------------------------------------- inputs
+    def destroy_node(self) -> None:
+        """Stop the session's planner process (if a local minimum started one), then the node."""
+        self.session.close()
+        super().destroy_node()
+
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 

@@ -1,0 +1,343 @@
+"""Local minima of the reactive law: detect a stalled arm, recover along a planned path.
+
+The relative distance space is a potential field, and the arm can come to rest in front of
+an obstacle with its goal behind it (Yang, Ivan, Merkt, Vijayakumar 2016 name this). Two
+parts, both free of ROS:
+
+* :class:`StallDetector`: the goal error stays above ``minimum_goal_error`` while the cost
+  ||Phi* - Phi|| has not decreased by more than ``minimum_epsilon`` for ``minimum_window``
+  seconds, the commanded joint speed is below ``minimum_speed`` and no obstacle moves. O(1)
+  per step (a few comparisons).
+* :class:`Recovery`: on a stall (``recovery: plan``) it sends a
+  :class:`~reldist_ros.core.planner.PlanRequest` (the configuration, the goal vertices and the
+  obstacle spheres) to a :class:`~reldist_ros.core.planner.PlannerWorker` (a process: the
+  control loop never waits), and once a path comes, moves the world goal vertices along the
+  forward kinematics of the path (intermediate goals, at most ``follow_speed`` and only while
+  the tip keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
+  the safety layer active as always. At the end of the path the goal vertices go back to the
+  targets' (the direct goal). The remaining path is checked against the obstacles every
+  CHECK_PERIOD on the spheres along it; a path the scene has made invalid is replanned. A
+  failed or bad plan leaves the arm reactive, and the status says why.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.planner import PlannerWorker, PlanRequest, PlanResult
+from reldist_ros.core.space import RelativeDistanceSpace
+
+FloatArray = npt.NDArray[np.float64]
+
+CHECK_PERIOD = 0.1  # [s] the remaining path is checked against the obstacles this often
+RETRY_AFTER = 5.0  # [s] a failed plan is retried after this long if the arm is still stalled
+TARGET_MOVED = 0.01  # [m] a goal vertex moved this far from the one planned for: the plan is dropped
+START_TOLERANCE = 0.3  # [rad] a path must start this close to the configuration at its receipt
+
+
+@dataclass(frozen=True)
+class StallParams:
+    """The detector's thresholds (the ``minimum_*`` parameters)."""
+
+    window: float = 1.0  # [s]
+    epsilon: float = 0.002  # cost decrease that counts as progress over the window
+    speed: float = 0.01  # [rad/s] largest |dq_i| of a stalled arm
+    goal_error: float = 0.01  # [m] tip goal error above which a rest is a stall
+
+
+class StallDetector:
+    """Whether the arm is stalled short of its goal (see the module docstring)."""
+
+    def __init__(self, params: StallParams) -> None:
+        """A detector with ``params``."""
+        self.params = params
+        self._since: float | None = None  # [s] start of the current stretch without progress
+        self._cost0 = math.inf  # cost at its start
+        self.stalled = False
+
+    def reset(self) -> None:
+        """Forget the stretch (the goal changed, a recovery started or ended)."""
+        self._since = None
+        self.stalled = False
+
+    def update(self, t: float, cost: float, goal_error: float, speed: float, obstacles_moving: bool) -> bool:
+        """Take one step's figures at time ``t`` [s]; whether the arm is stalled now."""
+        p = self.params
+        if goal_error <= p.goal_error or speed > p.speed or obstacles_moving or not math.isfinite(cost):
+            self._since = None
+            self.stalled = False
+            return False
+        if self._since is None or cost < self._cost0 - p.epsilon or t < self._since:
+            self._since, self._cost0 = t, cost  # progress (or a new stretch): the window starts here
+            self.stalled = False
+            return False
+        self.stalled = t - self._since >= p.window
+        return self.stalled
+
+    def suspect(self, t: float) -> bool:
+        """Whether half a window has passed without progress (time to get the planner ready)."""
+        return self._since is not None and t - self._since >= 0.5 * self.params.window
+
+
+class Phase(enum.Enum):
+    """What the recovery is doing."""
+
+    IDLE = "idle"  # no stall (or detection only)
+    PLANNING = "planning"  # a request is with the planner
+    FOLLOWING = "following"  # the goal vertices move along a planned path
+    FAILED = "failed"  # the last plan failed or was bad: reactive only, retried later
+
+
+@dataclass(frozen=True)
+class RecoveryParams:
+    """How the recovery plans and follows (the ``plan_*`` and ``follow_*`` parameters)."""
+
+    planner: str = "RRTConnect"
+    time_limit: float = 1.0  # [s] of OMPL search
+    margin: float = 0.04  # [m] clearance of the planned configurations (sphere model)
+    follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
+    follow_lead: float = 0.03  # [m] the path advances while the tip is this close to its goal
+
+
+class Recovery:
+    """Plans around a local minimum and moves the goal vertices along the path (module docstring)."""
+
+    def __init__(
+        self,
+        space: RelativeDistanceSpace,
+        params: RecoveryParams,
+        worker: Callable[[], PlannerWorker],
+        tip_goal: int,
+    ) -> None:
+        """Recovery on ``space``; ``worker`` makes the planner process when it is first needed."""
+        self.space = space
+        self.params = params
+        self._make_worker = worker
+        self.worker: PlannerWorker | None = None
+        self.tip = tip_goal
+        self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals the path moves
+        self.phase = Phase.IDLE
+        self.reason = ""  # why the last plan failed
+        self.result: PlanResult | None = None
+        self.direct: FloatArray | None = None  # (G, 3) the targets' goal vertices, planned for
+        self._arc: FloatArray = np.zeros(0)  # (K,) [m] arc length of the goal points along the path
+        self._s = 0.0  # [m] arc position of the intermediate goals
+        self._next_check = 0.0
+        self._retry_at = -math.inf
+        self._seed = 0
+        self.plans = 0  # requests sent
+        self.failures = 0
+        self.recoveries = 0  # paths followed to their end
+        self.replans = 0
+        self.plan_times: list[float] = []  # [s] wall time from request to result
+
+    @property
+    def active(self) -> bool:
+        """Whether the goal vertices are the path's (following) or held for a plan in flight."""
+        return self.phase in (Phase.PLANNING, Phase.FOLLOWING)
+
+    @property
+    def progress(self) -> float:
+        """Fraction of the path followed (0 when not following)."""
+        if self.phase is not Phase.FOLLOWING or self._arc.shape[0] == 0 or self._arc[-1] <= 0:
+            return 0.0
+        return float(min(1.0, self._s / self._arc[-1]))
+
+    def close(self) -> None:
+        """Stop the planner process."""
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None
+
+    # ------------------------------------------------------------------ requests
+    def warm(self) -> None:
+        """Start the planner process now (a stall is coming, perhaps): it takes about a second."""
+        if self.worker is None:
+            self.worker = self._make_worker()
+        self.worker.start()
+
+    def request(self, q: FloatArray, t: float, replan: bool = False) -> None:
+        """Send a plan request from ``q`` for the current goal vertices and obstacles."""
+        if self.worker is None:
+            self.worker = self._make_worker()
+        if self.worker.busy:
+            return
+        centres, radii, _, _ = self.space.obstacles.arrays()
+        if self.direct is None or not replan:
+            self.direct = self.space.world_goals.copy()
+        p = self.params
+        self._seed += 1
+        self.worker.submit(
+            PlanRequest(
+                q_start=np.array(q, dtype=float),
+                world_goals=self.direct.copy(),
+                centres=np.array(centres, dtype=float),
+                radii=np.array(radii, dtype=float),
+                margin=p.margin,
+                time_limit=p.time_limit,
+                planner=p.planner,
+                seed=self._seed,
+            )
+        )
+        self.plans += 1
+        self.replans += int(replan)
+        self.phase = Phase.PLANNING
+
+    def may_retry(self, t: float) -> bool:
+        """Whether a stall may trigger a new request now."""
+        return self.phase is Phase.IDLE or (self.phase is Phase.FAILED and t >= self._retry_at)
+
+    def _fail(self, reason: str, t: float) -> None:
+        self.reason = reason
+        self.failures += 1
+        self.phase = Phase.FAILED
+        self._retry_at = t + RETRY_AFTER
+        self._restore()
+
+    def _restore(self) -> None:
+        """The goal vertices back to the targets' (the direct goal)."""
+        if self.direct is not None:
+            for i in self.world_rows:
+                self.space.world_goals[i] = self.direct[i]
+        self._arc = np.zeros(0)
+
+    def abort(self, reason: str = "") -> None:
+        """Back to the direct goal and idle (the target moved, the recovery was switched off)."""
+        if self.phase is Phase.FOLLOWING:
+            self._restore()
+        if self.worker is not None and self.worker.busy:
+            self.worker.cancel()
+        self.phase = Phase.IDLE
+        self.reason = reason
+        self.direct = None
+
+    def targets_moved(self) -> bool:
+        """Whether the targets' goal vertices (just placed in the space) differ from those planned for."""
+        if self.direct is None:
+            return False
+        rows = self.world_rows
+        return bool(np.abs(self.space.world_goals[rows] - self.direct[rows]).max(initial=0.0) > TARGET_MOVED)
+
+    # ------------------------------------------------------------------ each step
+    def before_step(self, q: FloatArray, t: float, dt: float, tip_distance: float) -> None:
+        """Poll the planner and place the intermediate goals for this step.
+
+        ``tip_distance`` [m] is the last step's tip goal distance (to the goal it had then).
+        """
+        if self.phase is Phase.PLANNING:
+            assert self.worker is not None
+            result = self.worker.poll()
+            if result is not None:
+                self._received(result, q, t)
+        if self.phase is not Phase.FOLLOWING:
+            return
+        if t >= self._next_check:
+            self._next_check = t + CHECK_PERIOD
+            if self._remaining_clearance() < 0.5 * self.params.margin:
+                self.request(q, t, replan=True)  # the intermediate goals stay where they are meanwhile
+                return
+        if tip_distance < self.params.follow_lead:
+            self._s = min(float(self._arc[-1]), self._s + self.params.follow_speed * dt)
+        at_end = self._s >= self._arc[-1]
+        if at_end and tip_distance < self.params.follow_lead:
+            self.recoveries += 1
+            self._restore()
+            self.phase = Phase.IDLE
+            self.direct = None
+            return
+        self._place()
+
+    def _received(self, result: PlanResult, q: FloatArray, t: float) -> None:
+        assert self.worker is not None and self.worker.started_at is not None
+        self.plan_times.append(time.perf_counter() - self.worker.started_at)
+        self.result = result
+        if not result.ok:
+            self._fail(result.reason, t)
+            return
+        path = result.path
+        nv = self.space.model.nv
+        model = self.space.model
+        if (
+            path.ndim != 2
+            or path.shape[1] != nv
+            or path.shape[0] < 1
+            or not np.all(np.isfinite(path))
+            or np.any(path < model.q_lower - 1e-9)
+            or np.any(path > model.q_upper + 1e-9)
+            or result.goal_points.shape[:2] != (path.shape[0], self.space.goals.point.shape[0])
+            or not np.all(np.isfinite(result.goal_points))
+        ):
+            self._fail("bad plan: not a path inside the joint limits", t)
+            return
+        if float(np.abs(path[0] - q).max()) > START_TOLERANCE:
+            self._fail("bad plan: it starts away from the arm", t)
+            return
+        gp = result.goal_points[:, self.world_rows]  # (K, Gw, 3)
+        step = (
+            np.linalg.norm(np.diff(gp, axis=0), axis=2).max(axis=1, initial=0.0)
+            if gp.shape[0] > 1
+            else np.zeros(0)
+        )
+        self._arc = np.concatenate(([0.0], np.cumsum(step)))
+        self._s = 0.0
+        self._next_check = t
+        self.phase = Phase.FOLLOWING
+        if self._remaining_clearance() < 0.0:
+            self._fail("bad plan: the scene changed while planning", t)
+            return
+        self._place()
+
+    def _index(self) -> tuple[int, float]:
+        arc = self._arc
+        k = int(np.searchsorted(arc, self._s, side="right")) - 1
+        k = min(max(k, 0), arc.shape[0] - 1)
+        if k == arc.shape[0] - 1:
+            return k, 0.0
+        span = arc[k + 1] - arc[k]
+        return k, 0.0 if span <= 0 else float((self._s - arc[k]) / span)
+
+    def _place(self) -> None:
+        assert self.result is not None
+        k, f = self._index()
+        gp = self.result.goal_points
+        at = gp[k] if f == 0.0 else (1.0 - f) * gp[k] + f * gp[k + 1]
+        for i in self.world_rows:
+            self.space.world_goals[i] = at[i]
+
+    def _remaining_clearance(self) -> float:
+        """Smallest sphere-model clearance [m] from the obstacles of the path still ahead."""
+        assert self.result is not None
+        centres, radii, _, _ = self.space.obstacles.arrays()
+        if centres.shape[0] == 0:
+            return math.inf
+        k, _ = self._index()
+        pts = self.result.collision_points[k:]  # (K', Mc, 3)
+        r = self.result.collision_radii
+        diff = pts[:, :, None, :] - centres[None, None]
+        d = np.sqrt(np.einsum("kmei,kmei->kme", diff, diff)) - r[None, :, None] - radii[None, None]
+        return float(d.min(initial=math.inf))
+
+    def status(self) -> dict[str, Any]:
+        """The recovery's figures for reldist/status."""
+        out: dict[str, Any] = {
+            "recovery/phase": self.phase.value,
+            "recovery/plans": self.plans,
+            "recovery/failures": self.failures,
+            "recovery/recoveries": self.recoveries,
+            "recovery/replans": self.replans,
+        }
+        if self.phase is Phase.FOLLOWING:
+            out["recovery/progress"] = self.progress
+        if self.reason:
+            out["recovery/reason"] = self.reason
+        if self.plan_times:
+            out["recovery/plan_time_s_last"] = self.plan_times[-1]
+        return out

@@ -1,0 +1,557 @@
+"""The global planner of the local-minimum recovery: OMPL in joint space on the controller's spheres.
+
+When the reactive law stalls (reldist_ros/core/minima.py), the session asks for a path:
+
+1. **Goal**: joint configurations that satisfy the goal edges: damped least squares on the
+   goal points from several seeds (the current configuration, home, seeded random ones); only
+   configurations with every goal point within ``IK_TOLERANCE`` and valid (below) are kept.
+2. **Validity**: :class:`SphereChecker`, the sphere model the controller avoids with: every
+   collision point (radius > 0) against every obstacle sphere, and the robot file's
+   self-collision groups, each surface distance at least ``margin``; inside the joint limits.
+3. **Path**: an OMPL planner (:data:`PLANNERS`; RRTConnect by default, chosen by measurement:
+   see tools/trap_bench.py ``--planners``) in the joint space bounded by the joint limits,
+   simplified, then interpolated to at most ``max_step`` rad between waypoints.
+
+:func:`plan` does all of it, free of ROS and threads. :class:`PlannerWorker` runs it in a
+separate process: the validity checks are Python callbacks, which take the GIL for every
+state, and in a thread they stalled a 500 Hz loop (measured: a loop sleeping 0.5 ms ran at
+5.8 ms per iteration while RRTConnect searched in a thread, max 14 ms). The control loop only
+submits a :class:`PlanRequest` and polls.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import pickle
+import queue
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, BinaryIO, cast
+
+import numpy as np
+import numpy.typing as npt
+import pinocchio as pin
+
+from reldist_ros.core.config import RobotSpec
+from reldist_ros.core.exceptions import InvalidParameter
+from reldist_ros.core.params import PLANNERS
+from reldist_ros.core.robot import RobotModel
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+IK_TOLERANCE = 1e-3  # [m] a goal configuration has its tip goal this close
+IK_STEPS = 60  # damped least-squares iterations per seed
+IK_DAMPING = 0.05  # lambda of the IK's damped least squares
+IK_MAX_STEP = 0.3  # [rad] largest joint step of one IK iteration
+IK_SEEDS = 8  # seeds tried at most (current, home, then random)
+GOALS = 3  # valid goal configurations passed to OMPL at most
+START_BALL = 0.15  # [rad] around a start closer than the margin, clearance >= 0 is enough
+SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path
+CHECK_RESOLUTION = 0.02  # [rad] OMPL checks motions at this joint-space spacing (fraction below)
+
+
+class PositionsFK:
+    """World positions (M, 3) of a robot's virtual points: forward kinematics only, no Jacobians.
+
+    The same points as :meth:`RobotModel.compute` (test_planner checks it), from the public
+    parts of the model: its reduced Pinocchio model and the robot file's point frames.
+    """
+
+    def __init__(self, model: RobotModel) -> None:
+        """The points of ``model``'s robot file on its reduced Pinocchio model."""
+        pm = model.model
+        self.model = pm
+        self.data = pm.createData()
+        spec = model.spec
+        self.idx_q = np.array([pm.joints[pm.getJointId(j)].idx_q for j in spec.joints], dtype=np.intp)
+        parents, offsets = [], []
+        for p in spec.points:
+            frame = pm.frames[pm.getFrameId(p.frame)]
+            parents.append(frame.parentJoint)
+            offsets.append(frame.placement.act(np.asarray(p.offset, dtype=float)))
+        self.parents = np.array(parents, dtype=np.intp)
+        self.offsets_h = np.ones((len(offsets), 4, 1))  # (M, 4, 1) homogeneous, in the parent joint frames
+        if offsets:
+            self.offsets_h[:, :3, 0] = np.array(offsets, dtype=float)
+        self._q = np.zeros(pm.nq)
+
+    def __call__(self, q: FloatArray) -> FloatArray:
+        """(M, 3) [m] at ``q`` (command order)."""
+        self._q[self.idx_q] = q
+        pin.forwardKinematics(self.model, self.data, self._q)
+        placements = np.array([x.homogeneous for x in self.data.oMi.tolist()])  # (njoints, 4, 4)
+        return (placements[self.parents] @ self.offsets_h)[:, :3, 0]
+
+
+@dataclass(frozen=True)
+class SphereChecker:
+    """Validity on the controller's sphere model: clearance >= ``margin`` everywhere, limits held.
+
+    ``centres`` (E, 3) [m] and ``radii`` (E,) [m] are the obstacle spheres, ``margin`` [m] the
+    surface distance every collision sphere keeps from them and from the spheres of the other
+    self-collision groups.
+    """
+
+    model: RobotModel
+    centres: FloatArray
+    radii: FloatArray
+    margin: float
+    self_first: IntArray
+    self_second: IntArray
+    fk: PositionsFK = field(repr=False)
+    collision: IntArray = field(init=False, repr=False)
+    point_radii: FloatArray = field(init=False, repr=False)
+    calls: list[int] = field(default_factory=lambda: [0], repr=False)
+
+    def __post_init__(self) -> None:
+        """Precompute the collision points and their radii."""
+        collision = np.nonzero(self.model.radii > 0)[0].astype(np.intp)
+        object.__setattr__(self, "collision", collision)
+        object.__setattr__(self, "point_radii", self.model.radii[collision])
+
+    @classmethod
+    def build(
+        cls,
+        model: RobotModel,
+        centres: npt.ArrayLike,
+        radii: npt.ArrayLike,
+        margin: float,
+        self_pairs: tuple[IntArray, IntArray] | None = None,
+        fk: PositionsFK | None = None,
+    ) -> SphereChecker:
+        """A checker for these obstacles; ``self_pairs`` as RelativeDistanceSpace.self_pairs."""
+        c = np.asarray(centres, dtype=float).reshape(-1, 3)
+        r = np.asarray(radii, dtype=float).reshape(-1)
+        first, second = self_pairs if self_pairs is not None else (np.zeros(0, np.intp), np.zeros(0, np.intp))
+        return cls(model, c, r, float(margin), first, second, fk or PositionsFK(model))
+
+    def clearance(self, positions: FloatArray) -> float:
+        """Smallest surface distance [m] of the points ``positions`` (M, 3): obstacles and self pairs."""
+        best = np.inf
+        if self.radii.shape[0]:
+            p = positions[self.collision]
+            diff = p[:, None, :] - self.centres[None]
+            d = np.sqrt(np.einsum("mei,mei->me", diff, diff)) - self.point_radii[:, None] - self.radii[None]
+            best = float(d.min())
+        if self.self_first.shape[0]:
+            diff = positions[self.self_first] - positions[self.self_second]
+            rr = self.model.radii[self.self_first] + self.model.radii[self.self_second]
+            best = min(best, float((np.sqrt(np.einsum("ni,ni->n", diff, diff)) - rr).min()))
+        return best
+
+    def valid(self, q: FloatArray) -> bool:
+        """Whether ``q`` is inside the joint limits with clearance >= margin."""
+        self.calls[0] += 1
+        if np.any(q < self.model.q_lower) or np.any(q > self.model.q_upper):
+            return False
+        return self.clearance(self.fk(q)) >= self.margin
+
+    def path_clearance(self, path: FloatArray) -> float:
+        """Smallest clearance [m] over the configurations of ``path`` (K, nv)."""
+        return min((self.clearance(self.fk(q)) for q in path), default=np.inf)
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """What the planner needs: start, goal vertices and the obstacles at the stall."""
+
+    q_start: FloatArray  # (nv,) [rad]
+    world_goals: FloatArray  # (G, 3) [m] the goal vertices (rows of attached goals unused)
+    centres: FloatArray  # (E, 3) [m] obstacle spheres
+    radii: FloatArray  # (E,) [m]
+    margin: float = 0.04  # [m] clearance every planned configuration keeps (sphere model)
+    time_limit: float = 1.0  # [s] of OMPL search
+    planner: str = "RRTConnect"
+    seed: int = 0
+    max_step: float = 0.02  # [rad] largest joint step between the returned waypoints
+    ik_seeds: int = IK_SEEDS
+    attempts: int = 3  # searches within time_limit; the shortest path is kept
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planned path, or why there is none."""
+
+    ok: bool
+    reason: str  # "" when ok, else why not (no goal configuration, start invalid, no path)
+    path: FloatArray  # (K, nv) [rad] from the start to a goal configuration (empty if not ok)
+    goal_points: FloatArray  # (K, G, 3) [m] the goal points along the path (world frame)
+    ik_time: float  # [s]
+    plan_time: float  # [s] OMPL solve + simplification
+    total_time: float  # [s] inside plan(), excluding process start-up
+    checks: int  # validity checks made
+    goals_found: int  # valid goal configurations
+    collision_points: FloatArray = field(default_factory=lambda: np.zeros((0, 0, 3)))  # (K, Mc, 3) [m]
+    collision_radii: FloatArray = field(default_factory=lambda: np.zeros(0))  # (Mc,) [m]
+
+
+def _no_plan(
+    reason: str, nv: int, g: int, t0: float, ik: float, plan_t: float, checks: int, goals: int
+) -> PlanResult:
+    return PlanResult(
+        False,
+        reason,
+        np.zeros((0, nv)),
+        np.zeros((0, g, 3)),
+        ik,
+        plan_t,
+        time.perf_counter() - t0,
+        checks,
+        goals,
+    )
+
+
+def goal_configurations(
+    model: RobotModel,
+    world_goals: FloatArray,
+    seeds: list[FloatArray],
+    checker: SphereChecker,
+    want: int = GOALS,
+) -> list[FloatArray]:
+    """Valid configurations meeting the goal edges, by damped least squares from each of ``seeds``.
+
+    Every goal edge with phi* = 0 (all shipped goals) asks its point onto its goal vertex (a
+    world point, or the robot point it is attached to): residual ``vertex - point`` (3,) with
+    Jacobian ``J_point - J_vertex``; all weighted alike, so that the orientation goals are met
+    as well as the tip. Steps are capped at IK_MAX_STEP rad and kept inside the joint limits.
+    """
+    spec = model.spec
+    zero = [i for i, g in enumerate(spec.goals) if g.desired == 0.0]
+    point = np.array([model.point_index(spec.goals[i].point) for i in zero], dtype=np.intp)
+    attach = np.array(
+        [model.point_index(spec.goals[i].attach) if spec.goals[i].attach else -1 for i in zero], dtype=np.intp
+    )
+    tip = next((k for k, i in enumerate(zero) if spec.goals[i].name == spec.report.tip_goal), 0)
+    world = world_goals[zero]
+    found: list[FloatArray] = []
+    for q0 in seeds:
+        q = model.clamp(q0)
+        err = np.inf
+        for _ in range(IK_STEPS):
+            state = model.compute(q)
+            pos, jac = state.positions, state.jacobians
+            vertex = np.where(attach[:, None] >= 0, pos[np.maximum(attach, 0)], world)
+            r = vertex - pos[point]  # (G, 3)
+            jr = jac[point] - np.where(attach[:, None, None] >= 0, jac[np.maximum(attach, 0)], 0.0)
+            err = float(np.linalg.norm(r[tip]))
+            if np.abs(r).max() < 0.2 * IK_TOLERANCE:
+                break
+            j2 = jr.reshape(-1, model.nv)
+            dq = np.linalg.solve(j2.T @ j2 + IK_DAMPING**2 * np.eye(model.nv), j2.T @ r.reshape(-1))
+            step = np.abs(dq).max()
+            if step > IK_MAX_STEP:
+                dq *= IK_MAX_STEP / step
+            q = model.clamp(q + dq)
+        if err < IK_TOLERANCE and checker.valid(q):
+            if all(np.abs(q - f).max() > 0.05 for f in found):
+                found.append(q.copy())
+            if len(found) >= want:
+                break
+    return found
+
+
+def _planner(name: str, si: Any) -> Any:
+    from ompl import geometric as og
+
+    if name not in PLANNERS:
+        raise InvalidParameter(f"planner={name!r} is not one of {list(PLANNERS)}")
+    return getattr(og, name)(si)
+
+
+def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
+    """A collision-free joint path from ``request.q_start`` to a configuration meeting the goals."""
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    t0 = time.perf_counter()
+    nv, n_goals = model.nv, request.world_goals.shape[0]
+    from reldist_ros.core.space import RelativeDistanceSpace  # the self pairs of the robot file
+
+    self_pairs = RelativeDistanceSpace(model).self_pairs
+    checker = SphereChecker.build(model, request.centres, request.radii, request.margin, self_pairs)
+    q_start = np.asarray(request.q_start, dtype=float)
+    rng = np.random.default_rng(request.seed)
+    # The reactive law keeps safety_distance (< margin) from obstacles: a start closer than the
+    # margin is left under the relaxed check (clearance >= 0) within START_BALL rad of it.
+    relaxed = SphereChecker.build(model, request.centres, request.radii, 0.0, self_pairs, checker.fk)
+    start_ok = checker.valid(q_start)
+    if not start_ok and not relaxed.valid(q_start):
+        return _no_plan("the start is in collision", nv, n_goals, t0, 0.0, 0.0, checker.calls[0], 0)
+    seeds = [q_start, model.home] + [
+        model.random_configuration(rng, 0.1) for _ in range(max(0, request.ik_seeds - 2))
+    ]
+    goals = goal_configurations(model, request.world_goals, seeds, checker)
+    t_ik = time.perf_counter() - t0
+    if not goals:
+        return _no_plan(
+            "no collision-free configuration meets the goal", nv, n_goals, t0, t_ik, 0.0, checker.calls[0], 0
+        )
+
+    ou.setLogLevel(ou.LOG_NONE)
+    ou.RNG.setSeed(int(request.seed) + 1)
+    space = ob.RealVectorStateSpace(nv)
+    bounds = ob.RealVectorBounds(nv)
+    for i in range(nv):
+        bounds.setLow(i, float(model.q_lower[i]))
+        bounds.setHigh(i, float(model.q_upper[i]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    q_buf = np.zeros(nv)
+
+    def valid(state: Any) -> bool:
+        for i in range(nv):
+            q_buf[i] = state[i]
+        if checker.valid(q_buf):
+            return True
+        return not start_ok and float(np.abs(q_buf - q_start).max()) < START_BALL and relaxed.valid(q_buf)
+
+    ss.setStateValidityChecker(valid)
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(CHECK_RESOLUTION / max(space.getMaximumExtent(), 1e-9))
+    start = space.allocState()
+    for i in range(nv):
+        start[i] = float(q_start[i])
+    ss.setStartState(start)
+    goal_states = ob.GoalStates(si)
+    kept = []
+    for g in goals:
+        s = space.allocState()
+        for i in range(nv):
+            s[i] = float(g[i])
+        goal_states.addState(s)
+        kept.append(s)
+    ss.setGoal(goal_states)
+    ss.setPlanner(_planner(request.planner, si))
+    # Several searches while the budget lasts (at most request.attempts): the shortest path
+    # wins, by the joint-space length after shortcutting (one search's paths vary 2-3x).
+    t1 = time.perf_counter()
+    best: FloatArray | None = None
+    status: Any = None
+    for _ in range(max(1, request.attempts)):
+        left = float(request.time_limit) - (time.perf_counter() - t1)
+        if left <= 0.0 or (best is not None and left < 0.25 * float(request.time_limit)):
+            break
+        ss.clear()
+        status = ss.solve(left)
+        if not ss.haveExactSolutionPath():
+            continue
+        ss.simplifySolution(SIMPLIFY_TIME)
+        p = ss.getSolutionPath()
+        way = np.array([[p.getState(k)[i] for i in range(nv)] for k in range(p.getStateCount())])
+        if best is None or _length(way) < _length(best):
+            best = way
+    t_plan = time.perf_counter() - t1
+    checks = checker.calls[0] + relaxed.calls[0]
+    if best is None:
+        return _no_plan(
+            f"no path found in {request.time_limit:g} s ({status})",
+            nv,
+            n_goals,
+            t0,
+            t_ik,
+            t_plan,
+            checks,
+            len(goals),
+        )
+    way = best
+    path = densify(way, request.max_step)
+    fk = checker.fk
+    goal_point = np.array([model.point_index(g.point) for g in model.spec.goals], dtype=np.intp)
+    positions = np.array([fk(q) for q in path])  # (K, M, 3)
+    return PlanResult(
+        True,
+        "",
+        path,
+        positions[:, goal_point].reshape(-1, n_goals, 3),
+        t_ik,
+        t_plan,
+        time.perf_counter() - t0,
+        checks,
+        len(goals),
+        positions[:, checker.collision],
+        checker.point_radii.copy(),
+    )
+
+
+def _length(way: FloatArray) -> float:
+    """Joint-space length [rad] of a polyline (K, nv)."""
+    return float(np.linalg.norm(np.diff(way, axis=0), axis=1).sum())
+
+
+def densify(waypoints: FloatArray, max_step: float) -> FloatArray:
+    """``waypoints`` (K, nv) with points added so that no joint moves more than ``max_step`` between two."""
+    if waypoints.shape[0] < 2:
+        return waypoints.copy()
+    out = [waypoints[:1]]
+    for a, b in itertools.pairwise(waypoints):
+        n = max(1, int(np.ceil(np.abs(b - a).max() / max_step)))
+        s = np.arange(1, n + 1)[:, None] / n
+        out.append(a + s * (b - a))
+    return np.vstack(out)
+
+
+# ---------------------------------------------------------------- the worker process
+def _send(stream: BinaryIO, message: object) -> None:
+    data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    stream.write(struct.pack("<Q", len(data)) + data)
+    stream.flush()
+
+
+def _receive(stream: BinaryIO) -> Any:
+    """One message, or None at the end of the stream."""
+    head = stream.read(8)
+    if len(head) < 8:
+        return None
+    (n,) = struct.unpack("<Q", head)
+    data = stream.read(n)
+    return None if len(data) < n else pickle.loads(data)  # our own child process
+
+
+def serve(requests: BinaryIO, results: BinaryIO) -> None:
+    """The worker's loop: the robot spec first, then (id, PlanRequest) -> (id, PlanResult), until EOF."""
+    spec = _receive(requests)
+    if spec is None:
+        return
+    model = RobotModel(spec)
+    import ompl.geometric  # noqa: F401  (loaded before the first request)
+
+    _send(results, (0, None))  # ready
+    while True:
+        message = _receive(requests)
+        if message is None:
+            return
+        ident, request = message
+        try:
+            result = plan(model, request)
+        except Exception as exc:  # a failed plan, said so; the worker lives on
+            result = _failed(f"planner error: {exc!r}")
+        _send(results, (ident, result))
+
+
+class PlannerWorker:
+    """One planning process for one robot: :meth:`submit` a request, :meth:`poll` for its result.
+
+    The process (``python -m reldist_ros.core.planner FD``: a fresh interpreter, whatever the
+    caller's main module or threads) is started by :meth:`start` or the first :meth:`submit` and
+    lives until :meth:`close` (or the caller's exit: it ends at the end of its input). Requests
+    go to its stdin, results come back on a pipe of their own, read by a thread that only
+    waits on it (the GIL is free while it waits). One request at a time.
+    """
+
+    def __init__(self, spec: RobotSpec) -> None:
+        """A worker for the robot of ``spec``."""
+        self.spec = spec
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._results: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._ident = 0
+        self._waiting: int | None = None  # id of the request in flight
+        self.started_at: float | None = None  # perf_counter of the submission in flight
+        self.ready = threading.Event()
+
+    def start(self) -> None:
+        """Start the process (it loads the robot and OMPL: about a second) if it is not running."""
+        if self._proc is not None and self._proc.poll() is None:
+            return
+        read_fd, write_fd = os.pipe()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "reldist_ros.core.planner", str(write_fd)],
+            stdin=subprocess.PIPE,
+            pass_fds=(write_fd,),
+        )
+        os.close(write_fd)
+        results = os.fdopen(read_fd, "rb")
+        self.ready.clear()
+        threading.Thread(target=self._read, args=(results,), daemon=True, name="planner-results").start()
+        assert self._proc.stdin is not None
+        _send(self._proc.stdin, self.spec)
+
+    def _read(self, results: BinaryIO) -> None:
+        with results:
+            while True:
+                message = _receive(results)
+                if message is None:
+                    self._results.put((-1, None))  # the process ended
+                    return
+                if message[0] == 0:
+                    self.ready.set()
+                else:
+                    self._results.put(message)
+
+    @property
+    def busy(self) -> bool:
+        """Whether a request is in flight."""
+        return self._waiting is not None
+
+    def submit(self, request: PlanRequest) -> None:
+        """Start planning ``request`` (raises RuntimeError if one is in flight)."""
+        if self._waiting is not None:
+            raise RuntimeError("a plan is already in flight")
+        self.start()
+        assert self._proc is not None and self._proc.stdin is not None
+        self._ident += 1
+        self._waiting = self._ident
+        self.started_at = time.perf_counter()
+        try:
+            _send(self._proc.stdin, (self._ident, request))
+        except OSError as exc:
+            self._results.put((self._ident, _failed(f"planner process gone: {exc}")))
+
+    def poll(self) -> PlanResult | None:
+        """The result once it is there (then the worker is free again), else None. Never blocks."""
+        while self._waiting is not None:
+            try:
+                ident, result = self._results.get_nowait()
+            except queue.Empty:
+                return None
+            if ident == -1:  # the process ended: the next submit starts another
+                self._waiting = None
+                return _failed("the planner process ended")
+            if ident == self._waiting:
+                self._waiting = None
+                return cast(PlanResult, result)
+        return None  # (a result of a cancelled request is dropped above)
+
+    def wait(self, timeout: float = 60.0) -> PlanResult | None:
+        """Block until the result is there or ``timeout`` [s] passed (benchmarks and tests only)."""
+        end = time.perf_counter() + timeout
+        while self._waiting is not None and time.perf_counter() < end:
+            result = self.poll()
+            if result is not None:
+                return result
+            time.sleep(0.002)
+        return None
+
+    def cancel(self) -> None:
+        """Forget the request in flight (its result is dropped when it comes)."""
+        self._waiting = None
+
+    def close(self) -> None:
+        """Stop the process (its input ends; killed if it is still there after a second)."""
+        self._waiting = None
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            assert proc.stdin is not None
+            proc.stdin.close()
+            proc.wait(timeout=1.0)
+        except (OSError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait()
+
+
+def _failed(reason: str) -> PlanResult:
+    return PlanResult(False, reason, np.zeros((0, 0)), np.zeros((0, 0, 3)), 0.0, 0.0, 0.0, 0, 0)
+
+
+if __name__ == "__main__":  # the worker process of PlannerWorker
+    from reldist_ros.core import planner as _planner_module  # the classes the parent unpickles
+
+    _planner_module.serve(sys.stdin.buffer, os.fdopen(int(sys.argv[1]), "wb"))
