@@ -4,10 +4,10 @@ The relative distance space is a potential field, and the arm can come to rest i
 an obstacle with its goal behind it (Yang, Ivan, Merkt, Vijayakumar 2016 name this). Two
 parts, both free of ROS:
 
-* :class:`StallDetector`: the goal error stays above ``minimum_goal_error`` while the cost
-  ||Phi* - Phi|| has not decreased by more than ``minimum_epsilon`` for ``minimum_window``
-  seconds, the commanded joint speed is below ``minimum_speed`` and no obstacle moves. O(1)
-  per step (a few comparisons).
+* :class:`StallDetector`: the task goal error (the heaviest goal with a world vertex) stays
+  above ``minimum_goal_error`` and has not decreased by more than ``minimum_epsilon`` for
+  ``minimum_window`` seconds, the task point's mean speed over that time is below
+  ``minimum_speed`` and no obstacle moves. O(1) per step (a few comparisons).
 * :class:`Recovery`: on a stall (``recovery: plan``) it sends a
   :class:`~reldist_ros.core.planner.PlanRequest` (the configuration, the goal vertices and the
   obstacle spheres) to a :class:`~reldist_ros.core.planner.PlannerWorker` (a process: the
@@ -16,8 +16,9 @@ parts, both free of ROS:
   the tip keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
   the safety layer active as always. At the end of the path the goal vertices go back to the
   targets' (the direct goal). The remaining path is checked against the obstacles every
-  CHECK_PERIOD on the spheres along it; a path the scene has made invalid is replanned. A
-  failed or bad plan leaves the arm reactive, and the status says why.
+  CHECK_PERIOD on the spheres along it: a waypoint whose clearance falls below what it had at
+  the plan's receipt (at most half ``plan_margin``) makes the path invalid, and it is
+  replanned. A failed or bad plan leaves the arm reactive, and the status says why.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ CHECK_PERIOD = 0.1  # [s] the remaining path is checked against the obstacles th
 RETRY_AFTER = 5.0  # [s] a failed plan is retried after this long if the arm is still stalled
 TARGET_MOVED = 0.01  # [m] a goal vertex moved this far from the one planned for: the plan is dropped
 START_TOLERANCE = 0.3  # [rad] a path must start this close to the configuration at its receipt
+BLOCKED_SLACK = 1e-3  # [m] a waypoint may lose this much clearance before the path counts as blocked
 
 
 @dataclass(frozen=True)
@@ -48,8 +50,8 @@ class StallParams:
     """The detector's thresholds (the ``minimum_*`` parameters)."""
 
     window: float = 1.0  # [s]
-    epsilon: float = 0.002  # cost decrease that counts as progress over the window
-    speed: float = 0.01  # [rad/s] largest |dq_i| of a stalled arm
+    epsilon: float = 0.002  # [m] fall of the task goal error that counts as progress
+    speed: float = 0.01  # [m/s] largest mean speed of the task point of a stalled arm
     goal_error: float = 0.01  # [m] tip goal error above which a rest is a stall
 
 
@@ -60,7 +62,8 @@ class StallDetector:
         """A detector with ``params``."""
         self.params = params
         self._since: float | None = None  # [s] start of the current stretch without progress
-        self._cost0 = math.inf  # cost at its start
+        self._error0 = math.inf  # task goal error at its start
+        self._p0: FloatArray = np.zeros(3)  # task point at its start
         self.stalled = False
 
     def reset(self) -> None:
@@ -68,23 +71,39 @@ class StallDetector:
         self._since = None
         self.stalled = False
 
-    def update(self, t: float, cost: float, goal_error: float, speed: float, obstacles_moving: bool) -> bool:
-        """Take one step's figures at time ``t`` [s]; whether the arm is stalled now."""
+    def update(self, t: float, goal_error: float, point: FloatArray, obstacles_moving: bool) -> bool:
+        """Take one step's task goal error [m] and task point (3,) [m] at ``t`` [s]; stalled now?
+
+        Progress is a fall of the task goal error by more than ``epsilon`` [m]; the speed is the
+        task point's mean over the stretch, ``|p - p0| / (t - t0)`` [m/s]. (Not the total cost
+        and the joint speed: Baxter in front of a patch keeps drifting in the null space of its
+        goals at 0.1 rad/s, the cost falling 1 %/s from the obstacle and secondary edges, its
+        cup 21 cm from the target all the while; and a command that chatters, the task and
+        the safety layer at odds, is no motion either.)
+        """
         p = self.params
-        if goal_error <= p.goal_error or speed > p.speed or obstacles_moving or not math.isfinite(cost):
+        if goal_error <= p.goal_error or obstacles_moving or not math.isfinite(goal_error):
             self._since = None
             self.stalled = False
             return False
-        if self._since is None or cost < self._cost0 - p.epsilon or t < self._since:
-            self._since, self._cost0 = t, cost  # progress (or a new stretch): the window starts here
+        if self._since is None or goal_error < self._error0 - p.epsilon or t < self._since:
+            self._since, self._error0, self._p0 = t, goal_error, point.copy()  # progress, or a new stretch
             self.stalled = False
             return False
-        self.stalled = t - self._since >= p.window
-        return self.stalled
+        elapsed = t - self._since
+        if elapsed < p.window:
+            return False
+        if float(np.linalg.norm(point - self._p0)) > p.speed * elapsed:
+            self._since, self._error0, self._p0 = t, goal_error, point.copy()  # moving on: not at rest
+            self.stalled = False
+            return False
+        self.stalled = True
+        return True
 
-    def suspect(self, t: float) -> bool:
-        """Whether half a window has passed without progress (time to get the planner ready)."""
-        return self._since is not None and t - self._since >= 0.5 * self.params.window
+    @property
+    def suspect(self) -> bool:
+        """Whether a stretch without progress has begun (time to get the planner ready)."""
+        return self._since is not None
 
 
 class Phase(enum.Enum):
@@ -105,6 +124,7 @@ class RecoveryParams:
     margin: float = 0.04  # [m] clearance of the planned configurations (sphere model)
     follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
     follow_lead: float = 0.03  # [m] the path advances while the tip is this close to its goal
+    follow_posture: float = 5.0  # [1/s] null-space pull towards the path's configuration
 
 
 class Recovery:
@@ -126,10 +146,13 @@ class Recovery:
         self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals the path moves
         self.phase = Phase.IDLE
         self.reason = ""  # why the last plan failed
+        self.failed_error: float | None = None  # [m] task goal error when it failed
         self.result: PlanResult | None = None
         self.direct: FloatArray | None = None  # (G, 3) the targets' goal vertices, planned for
         self._arc: FloatArray = np.zeros(0)  # (K,) [m] arc length of the goal points along the path
         self._s = 0.0  # [m] arc position of the intermediate goals
+        self.posture: FloatArray | None = None  # (nv,) [rad] the path's configuration there
+        self._keep: FloatArray = np.zeros(0)  # (K,) [m] clearance each waypoint must keep
         self._next_check = 0.0
         self._retry_at = -math.inf
         self._seed = 0
@@ -137,7 +160,8 @@ class Recovery:
         self.failures = 0
         self.recoveries = 0  # paths followed to their end
         self.replans = 0
-        self.plan_times: list[float] = []  # [s] wall time from request to result
+        self.plan_times: list[float] = []  # [s] wall time from request to result (latency)
+        self.compute_times: list[float] = []  # [s] the planner's own time (IK + search) per result
 
     @property
     def active(self) -> bool:
@@ -198,6 +222,7 @@ class Recovery:
     def _fail(self, reason: str, t: float) -> None:
         self.reason = reason
         self.failures += 1
+        self.failed_error = None  # (the session notes the task goal error at the failure)
         self.phase = Phase.FAILED
         self._retry_at = t + RETRY_AFTER
         self._restore()
@@ -241,7 +266,7 @@ class Recovery:
             return
         if t >= self._next_check:
             self._next_check = t + CHECK_PERIOD
-            if self._remaining_clearance() < 0.5 * self.params.margin:
+            if self._path_blocked():
                 self.request(q, t, replan=True)  # the intermediate goals stay where they are meanwhile
                 return
         if tip_distance < self.params.follow_lead:
@@ -258,6 +283,7 @@ class Recovery:
     def _received(self, result: PlanResult, q: FloatArray, t: float) -> None:
         assert self.worker is not None and self.worker.started_at is not None
         self.plan_times.append(time.perf_counter() - self.worker.started_at)
+        self.compute_times.append(result.total_time)
         self.result = result
         if not result.ok:
             self._fail(result.reason, t)
@@ -288,9 +314,12 @@ class Recovery:
         )
         self._arc = np.concatenate(([0.0], np.cumsum(step)))
         self._s = 0.0
-        self._next_check = t
+        self._next_check = t + CHECK_PERIOD
         self.phase = Phase.FOLLOWING
-        if self._remaining_clearance() < 0.0:
+        # What each waypoint must keep: its clearance now (the start may be closer than the
+        # margin) up to half the margin.
+        self._keep = np.minimum(self._clearances(0), 0.5 * self.params.margin) - BLOCKED_SLACK
+        if np.any(self._keep < -BLOCKED_SLACK):
             self._fail("bad plan: the scene changed while planning", t)
             return
         self._place()
@@ -307,23 +336,36 @@ class Recovery:
     def _place(self) -> None:
         assert self.result is not None
         k, f = self._index()
-        gp = self.result.goal_points
+        gp, path = self.result.goal_points, self.result.path
         at = gp[k] if f == 0.0 else (1.0 - f) * gp[k] + f * gp[k + 1]
         for i in self.world_rows:
             self.space.world_goals[i] = at[i]
+        self.posture = path[k] if f == 0.0 else (1.0 - f) * path[k] + f * path[k + 1]
 
-    def _remaining_clearance(self) -> float:
-        """Smallest sphere-model clearance [m] from the obstacles of the path still ahead."""
+    def posture_now(self) -> FloatArray | None:
+        """(nv,) [rad] the path's configuration at the intermediate goals (None: not following).
+
+        The session pulls the arm towards it in the null space of the task, so that the arm
+        follows the planned configurations and not only the planned goal points.
+        """
+        return self.posture if self.phase is Phase.FOLLOWING else None
+
+    def _clearances(self, k: int) -> FloatArray:
+        """(K - k,) [m] sphere-model clearance from today's obstacles of waypoints k, k + 1, ..."""
         assert self.result is not None
         centres, radii, _, _ = self.space.obstacles.arrays()
-        if centres.shape[0] == 0:
-            return math.inf
-        k, _ = self._index()
         pts = self.result.collision_points[k:]  # (K', Mc, 3)
+        if centres.shape[0] == 0:
+            return np.full(pts.shape[0], math.inf)
         r = self.result.collision_radii
         diff = pts[:, :, None, :] - centres[None, None]
         d = np.sqrt(np.einsum("kmei,kmei->kme", diff, diff)) - r[None, :, None] - radii[None, None]
-        return float(d.min(initial=math.inf))
+        return d.min(axis=(1, 2))
+
+    def _path_blocked(self) -> bool:
+        """Whether the scene has made the path ahead invalid: a waypoint lost what it must keep."""
+        k, _ = self._index()
+        return bool(np.any(self._clearances(k) < self._keep[k:]))
 
     def status(self) -> dict[str, Any]:
         """The recovery's figures for reldist/status."""

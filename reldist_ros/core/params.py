@@ -292,13 +292,14 @@ RECOVERY = ParamTable([
     Param("recovery", "plan", "Local minima: plan = detect a stalled arm (status: local minimum) and "
           "follow a path planned around the obstacles by OMPL in a background process; detect = the "
           "status only; off = neither.", choices=("plan", "detect", "off"), runtime=True),
-    Param("minimum_window", 1.0, "A stall: the cost has not decreased by more than minimum_epsilon for "
-          "this long...", "s", 0.0, 60.0, low_open=True, runtime=True),
-    Param("minimum_epsilon", 0.002, "... (cost ||Phi* - Phi||) while the command stays below "
-          "minimum_speed...", "", 0.0, 10.0, runtime=True),
-    Param("minimum_speed", 0.01, "... (largest joint speed), no obstacle moves and the tip goal error "
-          "exceeds minimum_goal_error.", "rad/s", 0.0, 10.0, runtime=True),
-    Param("minimum_goal_error", 0.01, "Tip goal error above which an arm at rest is in a local minimum.",
+    Param("minimum_window", 1.0, "A stall: the task goal error has not fallen by more than "
+          "minimum_epsilon for this long...", "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("minimum_epsilon", 0.002, "... while the task point's mean speed stays below minimum_speed...",
+          "m", 0.0, 10.0, runtime=True),
+    Param("minimum_speed", 0.01, "... (a chattering command is at rest too), no obstacle moves and the "
+          "task goal error exceeds minimum_goal_error.", "m/s", 0.0, 10.0, runtime=True),
+    Param("minimum_goal_error", 0.01, "Task goal error (the heaviest goal with a world vertex: the "
+          "LWR's tip, Baxter's cup) above which an arm at rest is in a local minimum.",
           "m", 0.0, 10.0, low_open=True, runtime=True),
     Param("planner", "RRTConnect", "OMPL planner of the recovery (chosen by measurement: trap_bench "
           "--planners).", choices=PLANNERS, runtime=True),
@@ -309,6 +310,8 @@ RECOVERY = ParamTable([
           "m/s", 0.0, 5.0, low_open=True, runtime=True),
     Param("follow_lead", 0.03, "The intermediate goals advance while the tip is this close to its own.",
           "m", 0.0, 1.0, low_open=True, runtime=True),
+    Param("follow_posture", 5.0, "Null-space pull towards the planned configurations while following "
+          "a path (rest_gain meanwhile).", "1/s", 0.0, 100.0, runtime=True),
 ])
 
 CONTROLLER = ParamTable([*NODE.values(), *CORE.values(), *RECOVERY.values()])

@@ -21,6 +21,7 @@ submits a :class:`PlanRequest` and polls.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import pickle
@@ -49,10 +50,11 @@ IK_TOLERANCE = 1e-3  # [m] a goal configuration has its tip goal this close
 IK_STEPS = 60  # damped least-squares iterations per seed
 IK_DAMPING = 0.05  # lambda of the IK's damped least squares
 IK_MAX_STEP = 0.3  # [rad] largest joint step of one IK iteration
-IK_SEEDS = 8  # seeds tried at most (current, home, then random)
+IK_SEEDS = 16  # seeds tried at most (current, home, then random; ~2 ms each)
 GOALS = 3  # valid goal configurations passed to OMPL at most
 START_BALL = 0.15  # [rad] around a start closer than the margin, clearance >= 0 is enough
 SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path
+PLANNER_NICE = 10  # the worker process's niceness: the control loop wins a busy CPU
 CHECK_RESOLUTION = 0.02  # [rad] OMPL checks motions at this joint-space spacing (fraction below)
 
 
@@ -227,7 +229,6 @@ def goal_configurations(
     attach = np.array(
         [model.point_index(spec.goals[i].attach) if spec.goals[i].attach else -1 for i in zero], dtype=np.intp
     )
-    tip = next((k for k, i in enumerate(zero) if spec.goals[i].name == spec.report.tip_goal), 0)
     world = world_goals[zero]
     found: list[FloatArray] = []
     for q0 in seeds:
@@ -239,7 +240,7 @@ def goal_configurations(
             vertex = np.where(attach[:, None] >= 0, pos[np.maximum(attach, 0)], world)
             r = vertex - pos[point]  # (G, 3)
             jr = jac[point] - np.where(attach[:, None, None] >= 0, jac[np.maximum(attach, 0)], 0.0)
-            err = float(np.linalg.norm(r[tip]))
+            err = float(np.sqrt(np.einsum("gi,gi->g", r, r)).max())  # every goal point
             if np.abs(r).max() < 0.2 * IK_TOLERANCE:
                 break
             j2 = jr.reshape(-1, model.nv)
@@ -330,7 +331,14 @@ def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
     ss.setGoal(goal_states)
     ss.setPlanner(_planner(request.planner, si))
     # Several searches while the budget lasts (at most request.attempts): the shortest path
-    # wins, by the joint-space length after shortcutting (one search's paths vary 2-3x).
+    # wins, by the length of the tip's path after shortcutting (one search's vary 2-3x).
+    tip_name = model.spec.report.tip_goal
+    tip_point = model.point_index(next(g.point for g in model.spec.goals if g.name == tip_name))
+
+    def tip_length(way: FloatArray) -> float:
+        pts = np.array([checker.fk(q)[tip_point] for q in densify(way, 0.1)])
+        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
     t1 = time.perf_counter()
     best: FloatArray | None = None
     status: Any = None
@@ -345,7 +353,7 @@ def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
         ss.simplifySolution(SIMPLIFY_TIME)
         p = ss.getSolutionPath()
         way = np.array([[p.getState(k)[i] for i in range(nv)] for k in range(p.getStateCount())])
-        if best is None or _length(way) < _length(best):
+        if best is None or tip_length(way) < tip_length(best):
             best = way
     t_plan = time.perf_counter() - t1
     checks = checker.calls[0] + relaxed.calls[0]
@@ -419,6 +427,8 @@ def serve(requests: BinaryIO, results: BinaryIO) -> None:
     spec = _receive(requests)
     if spec is None:
         return
+    with contextlib.suppress(OSError):
+        os.nice(PLANNER_NICE)  # the control loop gets the CPU first (2 cores shared)
     model = RobotModel(spec)
     import ompl.geometric  # noqa: F401  (loaded before the first request)
 
@@ -452,6 +462,7 @@ class PlannerWorker:
         self._results: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._ident = 0
         self._waiting: int | None = None  # id of the request in flight
+        self._pending: PlanResult | None = None  # a result :meth:`wait` has taken
         self.started_at: float | None = None  # perf_counter of the submission in flight
         self.ready = threading.Event()
 
@@ -505,36 +516,49 @@ class PlannerWorker:
 
     def poll(self) -> PlanResult | None:
         """The result once it is there (then the worker is free again), else None. Never blocks."""
+        result = self._take(block=False)
+        if result is not None:
+            self._waiting = None
+        return result
+
+    def _take(self, block: bool, timeout: float = 0.0) -> PlanResult | None:
+        if self._pending is not None:
+            return self._pending if block else self._pop_pending()
         while self._waiting is not None:
             try:
-                ident, result = self._results.get_nowait()
+                ident, result = self._results.get(block, timeout if block else None)
             except queue.Empty:
                 return None
             if ident == -1:  # the process ended: the next submit starts another
-                self._waiting = None
-                return _failed("the planner process ended")
-            if ident == self._waiting:
-                self._waiting = None
-                return cast(PlanResult, result)
-        return None  # (a result of a cancelled request is dropped above)
+                result = _failed("the planner process ended")
+            elif ident != self._waiting:
+                continue  # the result of a cancelled request
+            if block:
+                self._pending = cast(PlanResult, result)
+                return self._pending
+            return cast(PlanResult, result)
+        return None
+
+    def _pop_pending(self) -> PlanResult | None:
+        result, self._pending = self._pending, None
+        return result
 
     def wait(self, timeout: float = 60.0) -> PlanResult | None:
-        """Block until the result is there or ``timeout`` [s] passed (benchmarks and tests only)."""
-        end = time.perf_counter() + timeout
-        while self._waiting is not None and time.perf_counter() < end:
-            result = self.poll()
-            if result is not None:
-                return result
-            time.sleep(0.002)
-        return None
+        """Block until the result is there (or ``timeout`` [s]); the next :meth:`poll` returns it.
+
+        For lock-step tests and offline use only: the control loop never waits.
+        """
+        return self._take(block=True, timeout=timeout)
 
     def cancel(self) -> None:
         """Forget the request in flight (its result is dropped when it comes)."""
         self._waiting = None
+        self._pending = None
 
     def close(self) -> None:
         """Stop the process (its input ends; killed if it is still there after a second)."""
         self._waiting = None
+        self._pending = None
         proc, self._proc = self._proc, None
         if proc is None:
             return

@@ -20,6 +20,7 @@ avoids obstacles meanwhile; with ``wait`` it commands nothing until every target
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections import Counter, deque
@@ -241,6 +242,10 @@ class Session:
         self.targets = TargetTracker(t.name for t in spec.targets)
         self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
+        # The goal whose error decides a local minimum: the heaviest goal with a world vertex
+        # (the LWR's pen tip; Baxter's cup: its bottle goals are attached to the other hand).
+        world = [i for i in range(len(spec.goals)) if self.space.goals.attach[i] < 0]
+        self.task_goal = max(world, key=lambda i: self.space.goals.weight[i]) if world else None
         self.drops: Counter[str] = Counter()  # dropped inputs by reason
         self.counters: Counter[str] = Counter()  # states, commands, holds, faults, restarts, ...
         self.mode = Mode.WAITING
@@ -258,11 +263,12 @@ class Session:
         # Local minima (core/minima.py): the detector, and the recovery (its planner process
         # starts at the first stall).
         self.stall = StallDetector(stall_params(self.params))
+        self._posture_on = False  # the controller's rest posture is a path's (see _follow_posture)
         self.recovery = (
             Recovery(
-                self.space, recovery_params(self.params), lambda: PlannerWorker(self.spec), self.tip_goal
+                self.space, recovery_params(self.params), lambda: PlannerWorker(self.spec), self.task_goal
             )
-            if self.tip_goal is not None
+            if self.task_goal is not None
             else None
         )
 
@@ -286,6 +292,7 @@ class Session:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
         self.ctrl.set_params(controller_params(new))
+        self._posture_on = False  # (re-applied at the next step while following a path)
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
@@ -472,6 +479,7 @@ class Session:
         rec = self.recovery
         if rec is not None and rec.active:
             rec.before_step(q, now * 1e-9, self.period, self._tip_distance())
+        self._follow_posture(None if rec is None else rec.posture_now())
         try:
             r = self.ctrl.step(q, self.period)
         except ReldistError as exc:
@@ -485,7 +493,7 @@ class Session:
             self.counters["faults"] += 1
             self.fault = r.fault
             mode = Mode.FAULT
-        elif mode is Mode.TRACKING and self.tip_goal is not None and self.params["recovery"] != "off":
+        elif mode is Mode.TRACKING and self.task_goal is not None and self.params["recovery"] != "off":
             mode = self._local_minimum(q, r, now * 1e-9)
         self.mode = mode
         self.counters["commands"] += 1
@@ -501,13 +509,14 @@ class Session:
             if not self._held_pose_set:  # once: later targets replace it target by target
                 self._place_initial_targets(q, str(how), missing)
                 self._held_pose_set = True
-        placed = False
-        for name, p, rot, v, w in self.targets.poses(now):
+        poses = self.targets.poses(now)
+        for name, p, rot, v, w in poses:
             self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
-            placed = True
         rec = self.recovery
-        if placed and rec is not None and rec.active and (missing or rec.targets_moved()):
+        if poses and rec is not None and rec.active and (missing or rec.targets_moved()):
             rec.abort("the target moved")  # the direct goal again; a new stall plans anew
+            for name, p, rot, v, w in poses:  # (abort put back the goals planned for)
+                self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
             self.stall.reset()
         if not missing:
             return Mode.TRACKING
@@ -515,22 +524,22 @@ class Session:
 
     # ---------------------------------------------------------------- local minima
     def _tip_distance(self) -> float:
-        """[m] the last step's tip goal distance (to the goal vertex it had)."""
+        """[m] the last step's task goal distance (to the goal vertex it had)."""
         r = self.last
-        if r is None or self.tip_goal is None:
+        if r is None or self.task_goal is None:
             return math.inf
-        return float(r.evaluation.goal_distances[self.tip_goal])
+        return float(r.evaluation.goal_distances[self.task_goal])
 
     def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
         """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
-        assert self.tip_goal is not None
+        assert self.task_goal is not None
         ev = r.evaluation
         moving = self.space.obstacles.arrays()[2] is not None
-        speed = float(np.abs(r.dq).max())
-        stalled = self.stall.update(t, ev.cost, float(ev.goal_distances[self.tip_goal]), speed, moving)
+        point = r.state.positions[self.space.goals.point[self.task_goal]]
+        stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
         rec = self.recovery
         plan = rec is not None and self.params["recovery"] == "plan"
-        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect(t):
+        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect:
             rec.warm()
         if stalled:
             if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
@@ -542,16 +551,47 @@ class Session:
             return Mode.RECOVERING
         if stalled or (rec is not None and rec.phase is Phase.PLANNING):
             return Mode.LOCAL_MINIMUM
+        if rec is not None and rec.phase is Phase.FAILED:
+            error = float(ev.goal_distances[self.task_goal])
+            if rec.failed_error is None:
+                rec.failed_error = error
+            if error >= rec.failed_error - self.stall.params.epsilon:
+                return Mode.LOCAL_MINIMUM  # still where the plan failed
+            rec.phase = Phase.IDLE  # progress again, reactively
         return Mode.TRACKING
 
-    def _direct_error(self, r: StepResult) -> float:
-        """[m] the tip's distance to the target's goal vertex (not to an intermediate one)."""
-        assert self.tip_goal is not None
+    def _follow_posture(self, posture: FloatArray | None) -> None:
+        """While following a path: the controller's rest posture is the path's configuration.
+
+        (c_rest's null-space term, ``rest_gain`` = ``follow_posture``); the rest posture and
+        gain of the parameters otherwise. A no-op while nothing changes.
+        """
+        ctrl = self.ctrl
+        if posture is None:
+            if self._posture_on:
+                ctrl.rest[:] = self.model.home
+                ctrl.set_params(controller_params(self.params))
+                self._posture_on = False
+            return
+        ctrl.rest[:] = posture
+        if not self._posture_on:
+            gain = float(self.params["follow_posture"])
+            ctrl.set_params(dataclasses.replace(ctrl.params, rest_gain=max(gain, ctrl.params.rest_gain)))
+            self._posture_on = True
+
+    def direct_error(self, r: StepResult, goal: int | None = None) -> float:
+        """[m] goal ``goal``'s (default: the task goal's) distance to the target's vertex.
+
+        While a recovery moves the world goal vertices, the distance to the targets' vertex,
+        not to the intermediate one.
+        """
+        i = self.task_goal if goal is None else goal
+        assert i is not None
         rec = self.recovery
-        if rec is None or rec.direct is None or not rec.active:
-            return float(r.evaluation.goal_distances[self.tip_goal])
-        point = self.space.goals.point[self.tip_goal]
-        return float(np.linalg.norm(r.state.positions[point] - rec.direct[self.tip_goal]))
+        if rec is None or rec.direct is None or not rec.active or self.space.goals.attach[i] >= 0:
+            return float(r.evaluation.goal_distances[i])
+        point = self.space.goals.point[i]
+        return float(np.linalg.norm(r.state.positions[point] - rec.direct[i]))
 
     def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
         if how == "robot_file":
@@ -586,15 +626,16 @@ class Session:
     # ---------------------------------------------------------------- status
     def _minimum_message(self, mode: Mode) -> str:
         r, rec = self.last, self.recovery
-        error = math.nan if r is None else self._direct_error(r)
-        head = f"local minimum: tip goal error {error:.3f} m, no progress"
+        error = math.nan if r is None else self.direct_error(r)
+        name = "" if self.task_goal is None else self.space.goal_names[self.task_goal]
+        head = f"local minimum: {name} goal error {error:.3f} m, no progress"
         how = self.params["recovery"]
         if rec is None or how != "plan":
             return f"{head}; recovery: {how} (reactive only)"
         if mode is Mode.RECOVERING:
             return (
                 f"recovering from a local minimum: following a planned path ({rec.progress:.0%}); "
-                f"tip goal error {error:.3f} m"
+                f"{name} goal error {error:.3f} m"
             )
         if rec.phase is Phase.PLANNING:
             return f"{head}; planning a path ({self.params['planner']}), reactive meanwhile"
@@ -650,7 +691,9 @@ class Session:
             for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
                 values[f"goal_error_m/{name}"] = float(d)
             if self.tip_goal is not None:
-                values["goal_error_m"] = self._direct_error(r)  # to the target, also while recovering
+                values["goal_error_m"] = self.direct_error(r, self.tip_goal)  # (the target's vertex)
+            if self.task_goal is not None:
+                values["local_minimum/goal_error_m"] = self.direct_error(r)
         values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
         if self.recovery is not None:
             values.update(self.recovery.status())
@@ -684,4 +727,5 @@ def recovery_params(values: Mapping[str, Any]) -> RecoveryParams:
         margin=float(values["plan_margin"]),
         follow_speed=float(values["follow_speed"]),
         follow_lead=float(values["follow_lead"]),
+        follow_posture=float(values["follow_posture"]),
     )
