@@ -33,6 +33,7 @@ EXECUTABLES = {
     "params_doc": "reldist_ros.tools.params_doc:main",
     "results": "reldist_ros.tools.results:main",
     "safety_bench": "reldist_ros.tools.safety_bench:main",
+    "trap_bench": "reldist_ros.tools.trap_bench:main",
 }
 
 setup(
