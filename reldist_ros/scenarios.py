@@ -21,6 +21,10 @@ LWR (mock-up welding, Sec. IV-A; the target's z axis is the desired pen axis, po
   at the forearm until it must give way, and leaves again; it is removed at 11 s (13 s).
 * ``lwr_s5_push`` - a static target; at 1.5 s a hand comes from the side into the forearm, to
   4 cm from its axis at 3.5 s, stays there until 6.5 s and leaves by 9 s (12 s).
+* ``lwr_s6_trap`` - a local minimum (issue 12): a 20 x 20 cm patch of 25 spheres stands 20 cm
+  to the side of the pen tip from the start; from 0.5 s to 2.5 s the target glides 40 cm to
+  the side, behind the patch. The reactive law alone stalls in front of it; the recovery plans
+  around it (core/minima.py) and reaches the target (18 s).
 
 Baxter (liquid pouring, Sec. IV-B; the target is the cup's desired pose):
 
@@ -58,6 +62,9 @@ HUMAN_NS = "human"  # marker namespace of the person's arm spheres
 S3_NEAR = 0.07  # lwr_s3_obstacles: closest distance of each sphere's centre to its link
 S3_SWAY = 0.22  # lwr_s3_obstacles: how far the spheres sway out again
 S5_DEPTH = 0.04  # lwr_s5_push: the hand's centre stops this far from the forearm's axis
+S6_GAP = 0.2  # [m] lwr_s6_trap: the patch's plane is this far from the tip, towards the target
+S6_REACH = 0.4  # [m] lwr_s6_trap: the target jumps this far (+y), behind the patch
+S6_RADIUS = 0.04  # [m] of the patch's spheres, 5 cm apart
 B1_GAP = 0.07  # baxter_s1_bottle_side: the hand's centre stops this far from the wrist
 B4_END = np.array([0.0, -0.05, 0.06])  # baxter_s4_between_arms: the hand's end, from the cup grip
 
@@ -203,6 +210,17 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, S5_DEPTH + (1.0 - closeness) * (0.6 - S5_DEPTH), 0.0]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
+    patch = {
+        ("patch", 5 * i + j): (_v(p0 + [0.05 * (i - 2), S6_GAP, 0.05 * (j - 2)]), S6_RADIUS)
+        for i in range(5)
+        for j in range(5)
+    }
+
+    def s6(t: float) -> Scene:
+        # The target glides behind the patch (at most 0.3 m/s: the arm comes up to the patch
+        # slowly, as a user moving a marker would make it).
+        return Scene(at(p0 + [0.0, S6_REACH * smoothstep((t - 0.5) / 2.0), 0.0]), patch)
+
     return {
         "lwr_s1_static": Scenario("lwr_s1_static", "lwr", 8.0, "static weld target, no obstacles", s1),
         "lwr_s2_moving": Scenario(
@@ -216,6 +234,9 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         ),
         "lwr_s5_push": Scenario(
             "lwr_s5_push", "lwr", 12.0, "a hand pushes into the forearm, stays 3 s, leaves", s5
+        ),
+        "lwr_s6_trap": Scenario(
+            "lwr_s6_trap", "lwr", 18.0, "the target glides behind a patch of spheres: a local minimum", s6
         ),
     }
 
@@ -296,7 +317,14 @@ BUILDERS: dict[str, Callable[[RobotSpec, int], dict[str, Scenario]]] = {
 NAMES: dict[str, str] = {  # scenario -> robot
     **{
         n: "lwr"
-        for n in ("lwr_s1_static", "lwr_s2_moving", "lwr_s3_obstacles", "lwr_s4_unexpected", "lwr_s5_push")
+        for n in (
+            "lwr_s1_static",
+            "lwr_s2_moving",
+            "lwr_s3_obstacles",
+            "lwr_s4_unexpected",
+            "lwr_s5_push",
+            "lwr_s6_trap",
+        )
     },
     **{
         n: "baxter"

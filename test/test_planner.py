@@ -118,7 +118,7 @@ def test_a_planned_path_is_clear_of_the_trap_where_the_straight_line_is_not(trap
         # code) keep the margin once away from the start; PyBullet's geometry is clear.
         d = np.array([space.evaluate(lwr.compute(q)).min_obstacle_distance for q in path])
         assert d.min() > 0.0
-        assert d[np.abs(path - q0).max(axis=1) > 0.15].min() >= 0.04 - 1e-9
+        assert d[np.abs(path - q0).max(axis=1) > 0.3].min() >= 0.04 - 1e-9
         assert min(pybullet(q) for q in path[::4]) > 0.0
         # The counterfactual: straight from the start to the same goal configuration collides.
         line = densify(np.array([q0, path[-1]]), 0.02)

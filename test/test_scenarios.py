@@ -90,6 +90,7 @@ def test_the_obstacle_scenarios() -> None:
         "baxter_s1_bottle_side",
         "baxter_s2_cup_side",
         "baxter_s4_between_arms",
+        "lwr_s6_trap",
     }
 
 

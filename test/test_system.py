@@ -46,6 +46,7 @@ TIP_MEAN_MM = {
     "baxter_s3_moving_cup": None,
     "lwr_s5_push": 5.0,
     "baxter_s4_between_arms": 5.0,
+    "lwr_s6_trap": None,  # a 1 m detour around the patch: its end is asserted instead (below)
 }
 # The obstacle scenarios and how much of each the counterfactual replays [s of input]: until
 # just after the obstacles first come into the arm (test/test_scenarios.py has the times).
@@ -56,6 +57,7 @@ COUNTERFACTUAL_UNTIL = {
     "baxter_s1_bottle_side": 5.0,  # closest at 4.5 s
     "baxter_s2_cup_side": 5.0,
     "baxter_s4_between_arms": 4.5,  # at the cup from 4 s
+    "lwr_s6_trap": 3.0,  # the target glides behind the patch from 0.5 s: straight through it
     "random_1": 3.5,  # each sphere has been on the arm once by 3 s
     "random_2": 3.5,
 }
@@ -319,3 +321,30 @@ def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) 
     print(f"random obstacles, seed {seed}: {metrics}")
     assert metrics["collision_samples"] == 0
     assert metrics["min_clearance_mm"] > 0.0
+
+
+TRAP_UNTIL = 5.0  # [s] of lwr_s6_trap replayed with the recovery off: stalled from about 2.5 s
+
+
+def test_the_pen_reaches_the_target_behind_the_patch(tmp_root: Path) -> None:
+    """lwr_s6_trap (issue 12): the local minimum is left along a planned path, with no collision.
+
+    The counterfactual: the same inputs with ``recovery: detect`` stall in front of the patch.
+    """
+    metrics, run = replayed("lwr_s6_trap", tmp_root)
+    s = run.series
+    assert metrics["collision_samples"] == 0 and np.all(s.clearance_mm > 0.0)
+    end = window(run, s.t[-1] - 0.5, 1e9)
+    assert s.tip_error_mm[end].max() < 5.0, s.tip_error_mm[end].max()
+    prefix = tmp_root / "lwr_s6_trap_prefix_stall"
+    truncated_bag(input_bag("lwr_s6_trap", tmp_root), prefix, TRAP_UNTIL)
+    out = tmp_root / "lwr_s6_trap_detect"
+    off = run_system("lwr", out, replay=prefix, controller_params={"recovery": "detect"}, timeout=300.0)
+    assert off.ok, outputs(off)
+    stalled = report.read_run(out).series
+    last = stalled.t >= stalled.t[-1] - 0.5
+    print(
+        f"lwr_s6_trap: recovery on: tip {s.tip_error_mm[end].max():.2f} mm at the end, clearance "
+        f">= {s.clearance_mm.min():.1f} mm; recovery off: tip {stalled.tip_error_mm[last].min():.0f} mm"
+    )
+    assert stalled.tip_error_mm[last].min() > 100.0  # stalled in front of the patch

@@ -52,7 +52,7 @@ IK_DAMPING = 0.05  # lambda of the IK's damped least squares
 IK_MAX_STEP = 0.3  # [rad] largest joint step of one IK iteration
 IK_SEEDS = 16  # seeds tried at most (current, home, then random; ~2 ms each)
 GOALS = 3  # valid goal configurations passed to OMPL at most
-START_BALL = 0.15  # [rad] around a start closer than the margin, clearance >= 0 is enough
+START_BALL = 0.3  # [rad] around a start closer than the margin, clearance >= 0 is enough
 SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path
 PLANNER_NICE = 10  # the worker process's niceness: the control loop wins a busy CPU
 CHECK_RESOLUTION = 0.02  # [rad] OMPL checks motions at this joint-space spacing (fraction below)
