@@ -100,10 +100,9 @@ class StallDetector:
         self.stalled = True
         return True
 
-    @property
-    def suspect(self) -> bool:
-        """Whether a stretch without progress has begun (time to get the planner ready)."""
-        return self._since is not None
+    def suspect(self, t: float) -> bool:
+        """Whether a quarter window has passed without progress (time to get the planner ready)."""
+        return self._since is not None and t - self._since >= 0.25 * self.params.window
 
 
 class Phase(enum.Enum):

@@ -539,7 +539,7 @@ class Session:
         stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
         rec = self.recovery
         plan = rec is not None and self.params["recovery"] == "plan"
-        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect:
+        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect(t):
             rec.warm()
         if stalled:
             if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):

@@ -61,10 +61,12 @@ DT_NS = 2_000_000  # [ns] 500 Hz
 SUCCESS = 0.005  # [m] tip goal error of a reached goal
 RADIUS = 0.04  # [m] of the trap spheres
 SPACING = 0.05  # [m] between them
-DURATION = 14.0  # [s] of sim time at most per run
+DURATION = 20.0  # [s] of sim time at most per run with recovery (it ends 0.5 s after reaching the goal)
+REACTIVE_DURATION = 8.0  # [s] of sim time of a reactive-only run (stalled by 3-4 s in every case)
 STALL_CHECK = 4.0  # [s] the reactive-only run of the check
 OFFLINE_TIME = 5.0  # [s] the offline plan's budget
 PYBULLET_NEAR = 0.05  # [m] sphere clearance below which PyBullet measures
+START_GAP = 0.01  # [m] a case's spheres are at least this far from the arm at home (sphere model)
 KINDS = {"lwr": ("patch", "wall", "pocket"), "baxter": ("patch",)}
 BAXTER_ANGLE = math.pi  # the cup target goes this way (-x: back towards the torso)
 BAXTER_DISTANCE = (0.3, 0.35)  # [m]
@@ -271,7 +273,15 @@ def _p(values: Sequence[float], q: float, scale: float = 1.0) -> float | None:
 
 
 def check_case(case: TrapCase) -> tuple[bool, str, PlanResult | None]:
-    """Whether ``case`` is a trap: the reactive law stalls, and an offline plan exists."""
+    """Whether ``case`` is a trap: clear of the arm at home, the reactive law stalls, a plan exists."""
+    home_model = RobotModel(load_robot(case.robot))
+    positions = home_model.compute(home_model.home).positions[home_model.radii > 0]
+    gap = (
+        np.linalg.norm(positions[:, None] - case.centres[None], axis=2)
+        - home_model.radii[home_model.radii > 0][:, None]
+    )
+    if float((gap - case.radii[None]).min()) < START_GAP:
+        return False, f"the spheres are within {START_GAP * 100:.0f} cm of the arm at home", None
     reactive = run(case, "detect", duration=STALL_CHECK, stop_when_reached=True)
     if not reactive["stalled"] or reactive["final_error_mm"] < SUCCESS * 1e3:
         return False, f"the reactive law does not stall (error {reactive['final_error_mm']:.1f} mm)", None
@@ -464,7 +474,8 @@ def main(argv: list[str] | None = None) -> int:
             log(f"{case.name}: skipped ({why})")
             continue
         for mode in ("detect", "plan"):
-            r = run(case, mode, paced=mode == "plan", planner=args.planner)
+            duration = DURATION if mode == "plan" else REACTIVE_DURATION
+            r = run(case, mode, duration=duration, paced=mode == "plan", planner=args.planner)
             runs.append(r)
             log(
                 f"{case.name} {mode}: success {r['success']}, final {r['final_error_mm']:.1f} mm, "
