@@ -287,7 +287,9 @@ NODE = ParamTable([
 ])
 
 # Local minima (core/minima.py, core/planner.py): detection, then recovery along a planned path.
-PLANNERS = ("RRTConnect", "RRT", "BKPIECE1", "LBKPIECE1", "KPIECE1", "PRM")
+# (Not PRM nor AORRTC: with a Python validity checker they hung past their time limit here;
+# PRM grows its roadmap on a thread of its own.)
+PLANNERS = ("RRTConnect", "RRT", "BKPIECE1", "LBKPIECE1", "KPIECE1")
 RECOVERY = ParamTable([
     Param("recovery", "plan", "Local minima: plan = detect a stalled arm (status: local minimum) and "
           "follow a path planned around the obstacles by OMPL in a background process; detect = the "
