@@ -20,6 +20,7 @@ avoids obstacles meanwhile; with ``wait`` it commands nothing until every target
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections import Counter, deque
@@ -35,8 +36,10 @@ from reldist_ros.core.config import RobotSpec, quaternion_matrix
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
+from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
+from reldist_ros.core.planner import PlannerWorker
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import EdgeKind, validate_obstacle_params
@@ -61,6 +64,8 @@ class Mode(enum.Enum):
     TRACKING = "tracking"
     STALE_INPUT = "stale input"  # joint states stopped: holding the last measured position
     FAULT = "fault"  # the step failed: zero velocity at the measured position
+    LOCAL_MINIMUM = "local minimum"  # stalled short of the goal (core/minima.py); planning, or not
+    RECOVERING = "recovering"  # following a planned path out of a local minimum
 
 
 @dataclass(frozen=True)
@@ -237,6 +242,10 @@ class Session:
         self.targets = TargetTracker(t.name for t in spec.targets)
         self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
+        # The goal whose error decides a local minimum: the heaviest goal with a world vertex
+        # (the LWR's pen tip; Baxter's cup: its bottle goals are attached to the other hand).
+        world = [i for i in range(len(spec.goals)) if self.space.goals.attach[i] < 0]
+        self.task_goal = max(world, key=lambda i: self.space.goals.weight[i]) if world else None
         self.drops: Counter[str] = Counter()  # dropped inputs by reason
         self.counters: Counter[str] = Counter()  # states, commands, holds, faults, restarts, ...
         self.mode = Mode.WAITING
@@ -251,6 +260,22 @@ class Session:
         self._start_ns: int | None = None  # input clock at the first state (demonstration time)
         self.demonstration: Demonstration | None = None
         self._set_link_targets(str(self.params["demonstration"]))
+        # Local minima (core/minima.py): the detector, and the recovery (its planner process
+        # starts at the first stall).
+        self.stall = StallDetector(stall_params(self.params))
+        self._posture_on = False  # the controller's rest posture is a path's (see _follow_posture)
+        self.recovery = (
+            Recovery(
+                self.space, recovery_params(self.params), lambda: PlannerWorker(self.spec), self.task_goal
+            )
+            if self.task_goal is not None
+            else None
+        )
+
+    def close(self) -> None:
+        """Stop the planner process, if one was started."""
+        if self.recovery is not None:
+            self.recovery.close()
 
     # ---------------------------------------------------------------- parameters
     def check_parameters(self, changes: Mapping[str, Any]) -> dict[str, Any]:
@@ -267,9 +292,15 @@ class Session:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
         self.ctrl.set_params(controller_params(new))
+        self._posture_on = False  # (re-applied at the next step while following a path)
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
+        self.stall.params = stall_params(new)
+        if self.recovery is not None:
+            self.recovery.params = recovery_params(new)
+            if new["recovery"] != "plan":
+                self.recovery.abort(f"recovery: {new['recovery']}")
         self.params = new
 
     @property
@@ -412,6 +443,9 @@ class Session:
                 )
             self.counters["restarts"] += 1
             self.targets.restart()
+            self.stall.reset()
+            if self.recovery is not None:
+                self.recovery.abort("the clock restarted")
             self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
         self.q = q
@@ -442,6 +476,10 @@ class Session:
             return None
         if self.demonstration is not None and self._start_ns is not None:
             self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        rec = self.recovery
+        if rec is not None and rec.active:
+            rec.before_step(q, now * 1e-9, self.period, self._tip_distance())
+        self._follow_posture(None if rec is None else rec.posture_now())
         try:
             r = self.ctrl.step(q, self.period)
         except ReldistError as exc:
@@ -455,6 +493,8 @@ class Session:
             self.counters["faults"] += 1
             self.fault = r.fault
             mode = Mode.FAULT
+        elif mode is Mode.TRACKING and self.task_goal is not None and self.params["recovery"] != "off":
+            mode = self._local_minimum(q, r, now * 1e-9)
         self.mode = mode
         self.counters["commands"] += 1
         return Command(stamp_ns, r.q_cmd, r.dq, mode, r)
@@ -469,11 +509,89 @@ class Session:
             if not self._held_pose_set:  # once: later targets replace it target by target
                 self._place_initial_targets(q, str(how), missing)
                 self._held_pose_set = True
-        for name, p, rot, v, w in self.targets.poses(now):
+        poses = self.targets.poses(now)
+        for name, p, rot, v, w in poses:
             self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+        rec = self.recovery
+        if poses and rec is not None and rec.active and (missing or rec.targets_moved()):
+            rec.abort("the target moved")  # the direct goal again; a new stall plans anew
+            for name, p, rot, v, w in poses:  # (abort put back the goals planned for)
+                self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+            self.stall.reset()
         if not missing:
             return Mode.TRACKING
         return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
+
+    # ---------------------------------------------------------------- local minima
+    def _tip_distance(self) -> float:
+        """[m] the last step's task goal distance (to the goal vertex it had)."""
+        r = self.last
+        if r is None or self.task_goal is None:
+            return math.inf
+        return float(r.evaluation.goal_distances[self.task_goal])
+
+    def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
+        """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
+        assert self.task_goal is not None
+        ev = r.evaluation
+        moving = self.space.obstacles.arrays()[2] is not None
+        point = r.state.positions[self.space.goals.point[self.task_goal]]
+        stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
+        rec = self.recovery
+        plan = rec is not None and self.params["recovery"] == "plan"
+        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect(t):
+            rec.warm()
+        if stalled:
+            if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
+                self.counters["local_minima"] += 1
+            if plan and rec is not None and (rec.phase is Phase.FOLLOWING or rec.may_retry(t)):
+                rec.request(q, t, replan=rec.phase is Phase.FOLLOWING)  # (stuck on the path: again)
+                self.stall.reset()
+        if rec is not None and rec.phase is Phase.FOLLOWING:
+            return Mode.RECOVERING
+        if stalled or (rec is not None and rec.phase is Phase.PLANNING):
+            return Mode.LOCAL_MINIMUM
+        if rec is not None and rec.phase is Phase.FAILED:
+            error = float(ev.goal_distances[self.task_goal])
+            if rec.failed_error is None:
+                rec.failed_error = error
+            if error >= rec.failed_error - self.stall.params.epsilon:
+                return Mode.LOCAL_MINIMUM  # still where the plan failed
+            rec.phase = Phase.IDLE  # progress again, reactively
+        return Mode.TRACKING
+
+    def _follow_posture(self, posture: FloatArray | None) -> None:
+        """While following a path: the controller's rest posture is the path's configuration.
+
+        (c_rest's null-space term, ``rest_gain`` = ``follow_posture``); the rest posture and
+        gain of the parameters otherwise. A no-op while nothing changes.
+        """
+        ctrl = self.ctrl
+        if posture is None:
+            if self._posture_on:
+                ctrl.rest[:] = self.model.home
+                ctrl.set_params(controller_params(self.params))
+                self._posture_on = False
+            return
+        ctrl.rest[:] = posture
+        if not self._posture_on:
+            gain = float(self.params["follow_posture"])
+            ctrl.set_params(dataclasses.replace(ctrl.params, rest_gain=max(gain, ctrl.params.rest_gain)))
+            self._posture_on = True
+
+    def direct_error(self, r: StepResult, goal: int | None = None) -> float:
+        """[m] goal ``goal``'s (default: the task goal's) distance to the target's vertex.
+
+        While a recovery moves the world goal vertices, the distance to the targets' vertex,
+        not to the intermediate one.
+        """
+        i = self.task_goal if goal is None else goal
+        assert i is not None
+        rec = self.recovery
+        if rec is None or rec.direct is None or not rec.active or self.space.goals.attach[i] >= 0:
+            return float(r.evaluation.goal_distances[i])
+        point = self.space.goals.point[i]
+        return float(np.linalg.norm(r.state.positions[point] - rec.direct[i]))
 
     def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
         if how == "robot_file":
@@ -506,6 +624,25 @@ class Session:
         return Command(stamp_ns, self.model.clamp(q), np.zeros(self.model.nv), mode, None)
 
     # ---------------------------------------------------------------- status
+    def _minimum_message(self, mode: Mode) -> str:
+        r, rec = self.last, self.recovery
+        error = math.nan if r is None else self.direct_error(r)
+        name = "" if self.task_goal is None else self.space.goal_names[self.task_goal]
+        head = f"local minimum: {name} goal error {error:.3f} m, no progress"
+        how = self.params["recovery"]
+        if rec is None or how != "plan":
+            return f"{head}; recovery: {how} (reactive only)"
+        if mode is Mode.RECOVERING:
+            return (
+                f"recovering from a local minimum: following a planned path ({rec.progress:.0%}); "
+                f"{name} goal error {error:.3f} m"
+            )
+        if rec.phase is Phase.PLANNING:
+            return f"{head}; planning a path ({self.params['planner']}), reactive meanwhile"
+        if rec.phase is Phase.FAILED:
+            return f"{head}; no plan ({rec.reason}): reactive only"
+        return head
+
     def status(self) -> SessionStatus:
         """Mode, a one-line message and the values of reldist/status."""
         mode = self.mode
@@ -523,6 +660,8 @@ class Session:
             message = f"stale input: no joint_states for more than {self.params['state_timeout']} s: holding"
         elif mode is Mode.FAULT:
             message = f"fault: {self.fault}; zero velocity"
+        elif mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
+            message = self._minimum_message(mode)
         else:
             message = "tracking"
         values: dict[str, Any] = {
@@ -551,6 +690,13 @@ class Session:
             )
             for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
                 values[f"goal_error_m/{name}"] = float(d)
+            if self.tip_goal is not None:
+                values["goal_error_m"] = self.direct_error(r, self.tip_goal)  # (the target's vertex)
+            if self.task_goal is not None:
+                values["local_minimum/goal_error_m"] = self.direct_error(r)
+        values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
+        if self.recovery is not None:
+            values.update(self.recovery.status())
             for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
                 values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
         if self.step_times:
@@ -561,3 +707,25 @@ class Session:
 
 
 _OBSTACLE_KEYS = ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
+
+
+def stall_params(values: Mapping[str, Any]) -> StallParams:
+    """The detector's thresholds from the ``minimum_*`` parameters."""
+    return StallParams(
+        window=float(values["minimum_window"]),
+        epsilon=float(values["minimum_epsilon"]),
+        speed=float(values["minimum_speed"]),
+        goal_error=float(values["minimum_goal_error"]),
+    )
+
+
+def recovery_params(values: Mapping[str, Any]) -> RecoveryParams:
+    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters."""
+    return RecoveryParams(
+        planner=str(values["planner"]),
+        time_limit=float(values["plan_time"]),
+        margin=float(values["plan_margin"]),
+        follow_speed=float(values["follow_speed"]),
+        follow_lead=float(values["follow_lead"]),
+        follow_posture=float(values["follow_posture"]),
+    )
