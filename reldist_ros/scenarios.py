@@ -210,7 +210,7 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, S5_DEPTH + (1.0 - closeness) * (0.6 - S5_DEPTH), 0.0]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
-    patch = {
+    patch: dict[Hashable, Sphere] = {
         ("patch", 5 * i + j): (_v(p0 + [0.05 * (i - 2), S6_GAP, 0.05 * (j - 2)]), S6_RADIUS)
         for i in range(5)
         for j in range(5)

@@ -32,7 +32,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, cast
+from typing import IO, Any, BinaryIO, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -226,9 +226,8 @@ def goal_configurations(
     spec = model.spec
     zero = [i for i, g in enumerate(spec.goals) if g.desired == 0.0]
     point = np.array([model.point_index(spec.goals[i].point) for i in zero], dtype=np.intp)
-    attach = np.array(
-        [model.point_index(spec.goals[i].attach) if spec.goals[i].attach else -1 for i in zero], dtype=np.intp
-    )
+    goals = [spec.goals[i] for i in zero]
+    attach = np.array([model.point_index(g.attach) if g.attach else -1 for g in goals], dtype=np.intp)
     world = world_goals[zero]
     found: list[FloatArray] = []
     for q0 in seeds:
@@ -406,7 +405,7 @@ def densify(waypoints: FloatArray, max_step: float) -> FloatArray:
 
 
 # ---------------------------------------------------------------- the worker process
-def _send(stream: BinaryIO, message: object) -> None:
+def _send(stream: IO[bytes], message: object) -> None:
     data = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
     stream.write(struct.pack("<Q", len(data)) + data)
     stream.flush()

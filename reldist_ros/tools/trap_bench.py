@@ -192,7 +192,9 @@ def run(
     q = s.model.home.copy()
     s.on_state(q, 0, 0)
     s.set_target("target", case.target, case.rotation, 0, 0)
-    errors, planning_steps, other_steps = [], [], []
+    errors: list[float] = []
+    planning_steps: list[float] = []
+    other_steps: list[float] = []
     reached_at = None
     stalled = False
     wall0 = time.perf_counter()
@@ -389,7 +391,9 @@ def compare_planners(
             log(f"{case.name}: skipped ({why})")
     models = {r: RobotModel(load_robot(r)) for r in {c.robot for c, _ in starts.values()}}
     for name in planners:
-        times, lengths, ok = [], [], 0
+        times: list[float] = []
+        lengths: list[float] = []
+        solved = 0
         n = 0
         for case, q0 in starts.values():
             model = models[case.robot]
@@ -412,13 +416,13 @@ def compare_planners(
                 n += 1
                 times.append(res.total_time)
                 if res.ok:
-                    ok += 1
+                    solved += 1
                     lengths.append(float(np.linalg.norm(np.diff(res.path, axis=0), axis=1).sum()))
         rows.append(
             {
                 "planner": name,
                 "runs": n,
-                "success_rate": ok / n if n else None,
+                "success_rate": solved / n if n else None,
                 "time_s_p50": _p(times, 50),
                 "time_s_p95": _p(times, 95),
                 "path_rad_median": _p(lengths, 50),
