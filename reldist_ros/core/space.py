@@ -312,6 +312,7 @@ class RelativeDistanceSpace:
         centres, radii, velocities, w_safe = self.obstacles.arrays()
         obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
         blocks = (link, goal, obs)
+        phi_dot: FloatArray | None = None
         if kernels.ACTIVE.numba and (link.size or obs.size):
             has_dot = (link.phi_dot is not None, goal.phi_dot is not None, obs.phi_dot is not None)
             phi, phi_star, jac, dot = kernels.stack_blocks(
@@ -326,32 +327,23 @@ class RelativeDistanceSpace:
                 has_dot,
                 self.model.nv,
             )
-            return SpaceEvaluation(
-                phi=phi,
-                phi_star=phi_star,
-                jacobian=jac,
-                blocks=blocks,
-                obstacle_points=self.obstacle_edges.points,
-                goal_distances=goal.distance,
-                phi_dot=dot if has_dot[1] or has_dot[2] else None,
-                obstacle_centres=centres.copy(),
-                goal_vertices=self.world_goals.copy(),
-            )
-        if not link.size and not obs.size:
-            phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
-        elif not link.size:
-            phi = np.concatenate((goal.phi, obs.phi))
-            phi_star = np.concatenate((goal.phi_star, obs.phi_star))
-            jac = np.concatenate((goal.jacobian, obs.jacobian))
+            if has_dot[1] or has_dot[2]:
+                phi_dot = dot
         else:
-            phi = np.concatenate([b.phi for b in blocks])
-            phi_star = np.concatenate([b.phi_star for b in blocks])
-            jac = np.concatenate([b.jacobian for b in blocks])
-        phi_dot = None
-        if goal.phi_dot is not None or obs.phi_dot is not None:
-            phi_dot = np.concatenate(
-                [b.phi_dot if b.phi_dot is not None else np.zeros(b.size) for b in blocks]
-            )
+            if not link.size and not obs.size:
+                phi, phi_star, jac = goal.phi, goal.phi_star, goal.jacobian
+            elif not link.size:
+                phi = np.concatenate((goal.phi, obs.phi))
+                phi_star = np.concatenate((goal.phi_star, obs.phi_star))
+                jac = np.concatenate((goal.jacobian, obs.jacobian))
+            else:
+                phi = np.concatenate([b.phi for b in blocks])
+                phi_star = np.concatenate([b.phi_star for b in blocks])
+                jac = np.concatenate([b.jacobian for b in blocks])
+            if goal.phi_dot is not None or obs.phi_dot is not None:
+                phi_dot = np.concatenate(
+                    [b.phi_dot if b.phi_dot is not None else np.zeros(b.size) for b in blocks]
+                )
         return SpaceEvaluation(
             phi=phi,
             phi_star=phi_star,
