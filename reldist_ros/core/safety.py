@@ -262,6 +262,32 @@ def pinch_rows(
     surface = dist - r_j - r_hull
     gap = length - radii[a1] - radii[a2]
     closing = np.maximum(0.0, -np.einsum("ki,ki->k", vel[a2] - vel[a1], u))  # [m/s] the gap shrinks
+    v_foot = vel[a1] + f[:, None] * (vel[a2] - vel[a1])
+    # Candidates that cannot pass the two tests below go first (there t_out <= PINCH_HORIZON and
+    # grow <= tau |v_foot|): the Jacobian products and eigen-decompositions are most of the cost,
+    # and most candidates (hands that move together, wide gaps) fail here.
+    maybe = np.flatnonzero(
+        (gap - 2.0 * (r_j + params.distance) < closing * (PINCH_HORIZON + 1.0 / params.damper) + 1e-12)
+        & (
+            surface
+            < params.influence + params.speed_time * np.sqrt(np.einsum("ki,ki->k", v_foot, v_foot)) + 1e-12
+        )
+    )
+    if maybe.shape[0] == 0:
+        return empty_rows(nv)
+    if maybe.shape[0] < qq.shape[0]:
+        qq, kk, a1, a2, f, u, off, dist = (
+            qq[maybe],
+            kk[maybe],
+            a1[maybe],
+            a2[maybe],
+            f[maybe],
+            u[maybe],
+            off[maybe],
+            dist[maybe],
+        )
+        r_hull, r_j, surface, gap = r_hull[maybe], r_j[maybe], surface[maybe], gap[maybe]
+        closing, v_foot = closing[maybe], v_foot[maybe]
     jac = state.jacobians[points[kk]]  # (K, 3, nv)
     across = (jac - u[:, :, None] * np.einsum("ki,kin->kn", u, jac)[:, None, :]) * v_max  # (K, 3, nv)
     w, vecs = np.linalg.eigh(np.einsum("kin,kjn->kij", across, across))  # ascending
@@ -275,7 +301,6 @@ def pinch_rows(
     top = vecs[:, :, -1]  # (K, 3) the direction across the gap the point moves fastest in
     top = np.where((np.einsum("ki,ki->k", off, top) >= 0.0)[:, None], top, -top)
     normal = np.where((dist > PINCH_OFFSET)[:, None], off / np.maximum(dist, EPS_DISTANCE)[:, None], top)
-    v_foot = vel[a1] + f[:, None] * (vel[a2] - vel[a1])
     v_along = np.einsum("ki,ki->k", normal, v_foot)
     grow = params.speed_time * np.maximum(0.0, v_along)
     keep = np.flatnonzero(caught & (surface < params.influence + grow))
