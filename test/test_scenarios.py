@@ -51,6 +51,11 @@ def scenario(name: str) -> Scenario:
     return load_scenario(name)
 
 
+# Scenarios whose counterfactual is decided early [s]: lwr_s6_trap's pen goes straight through
+# the patch by 3 s, and its 25 spheres make each step's PyBullet query slow.
+COUNTERFACTUAL_UNTIL = {"lwr_s6_trap": 3.0}
+
+
 @cache
 def counterfactual(name: str) -> dict[Hashable, float]:
     """Min PyBullet distance [m] of each obstacle key to the arm, which tracks and does not avoid."""
@@ -63,7 +68,7 @@ def counterfactual(name: str) -> dict[Hashable, float]:
     q = np.asarray(spec.home, dtype=float)
     closest: dict[Hashable, float] = {}
     with World.from_spec(spec) as world:
-        for k in range(round(sc.duration / DT)):
+        for k in range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT)):
             t = k * DT
             scene, ahead = sc.scene(t), sc.scene(t + DT)
             for target, (p, quat) in scene.targets.items():
