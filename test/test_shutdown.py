@@ -7,7 +7,10 @@ often while a process is still importing or building its node, otherwise while t
 :func:`catches_sigterm` for the instants before it). A launch's Ctrl-C sends SIGINT to every
 process at once; a launch that escalates sends SIGTERM. Every process must exit with 0 and
 print no traceback. The recorder's bag must be complete (readable without recovery) after
-SIGINT.
+SIGINT. A process still running EXIT_TIMEOUT after its signal fails, with every thread's stack
+(SIGUSR1) in the report; since the watchdog of reldist_ros.nodes.shutdown, one stuck in the
+teardown of rcl / DDS exits 0 after its grace and is reported as a warning with its stacks
+(test/test_stop_watchdog.py tests the watchdog itself).
 
 Before the fix (rclpy's own signal handlers, KeyboardInterrupt anywhere) stops ended in
 ``RCLError: Failed to publish: publisher's context is invalid``, a KeyboardInterrupt inside
@@ -25,6 +28,7 @@ import random
 import signal
 import subprocess
 import time
+import warnings
 from pathlib import Path
 
 import procs
@@ -99,6 +103,8 @@ def finish(running: dict[str, procs.Launched]) -> dict[str, tuple[int | None, st
             code = p.returncode
         except subprocess.TimeoutExpired:  # still running: a failure, reported below
             code = None
+            p.proc.send_signal(signal.SIGUSR1)  # every thread's stack into its output
+            time.sleep(0.5)
         p.stop(timeout=1.0)
         out[name] = (code, p.output())
         p.close()
@@ -106,10 +112,17 @@ def finish(running: dict[str, procs.Launched]) -> dict[str, tuple[int | None, st
 
 
 def problems(results: dict[str, tuple[int | None, str]], label: str) -> list[str]:
+    """The failed stops; a stop that the watchdog ended in rcl / DDS teardown is only warned of.
+
+    (That one exits 0 within the grace, as a user's Ctrl-C must, with the stacks in its output.)
+    """
     found = []
     for name, (code, output) in results.items():
         if code != 0 or "Traceback" in output:
-            found.append(f"{label}: {name} exited with {code}:\n{output[-3000:]}")
+            found.append(f"{label}: {name} exited with {code}:\n{output[-6000:]}")
+        elif "has not finished after" in output:
+            message = f"{label}: {name}'s teardown was ended by the watchdog:\n{output[-6000:]}"
+            warnings.warn(message, stacklevel=1)
     return found
 
 

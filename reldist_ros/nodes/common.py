@@ -147,6 +147,7 @@ def run_node(
     node = None
     code = 0
     executor = make_executor()
+    unwake = stop.add_waker(executor.wake)  # a signal ends the executor's wait at once
     try:
         if not stop.requested:
             node = factory()
@@ -162,10 +163,13 @@ def run_node(
         print(f"error: {exc}", file=sys.stderr)
         code = error_code
     finally:
+        unwake()
         executor.shutdown()
-        if node is not None:
-            if close is not None:
+        if node is not None and close is not None:
+            with stop.holding():  # closing the node's work (a bag) may take long: not a hang
                 code = close(node) or code
+        stop.exit_code = code
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
