@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -142,3 +143,35 @@ def test_a_request_wakes_the_registered_executors_once_each() -> None:
     stop.request(signal.SIGINT)
     assert stop.requested and stop.signum == signal.SIGINT
     assert woken == ["a"]
+
+
+def test_a_launched_child_goes_when_its_parent_is_killed() -> None:
+    """tools.launch.Launched: a benchmark killed with SIGKILL leaves no child running."""
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import time\n"
+            "from reldist_ros.tools.launch import Launched\n"
+            "child = Launched(['sleep', '60'])\n"
+            "print(child.proc.pid, flush=True)\n"
+            "time.sleep(60)\n",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert parent.stdout is not None
+    pid = int(parent.stdout.readline())
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 5.0
+    while Path(f"/proc/{pid}").exists() and "Z" not in _state(pid):
+        assert time.monotonic() < deadline, f"child {pid} still runs 5 s after its parent was killed"
+        time.sleep(0.05)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    except OSError:
+        return "Z"

@@ -12,12 +12,16 @@ Used by the ``demo`` executable (there is no ``launch`` package here) and by the
 The executable is ``<prefix of reldist_ros>/lib/reldist_ros/<name>``, the prefix coming from
 the ament index (AMENT_PREFIX_PATH, set by ``. scripts/env.sh`` or ``source install/setup.bash``).
 On leaving the ``with`` block the process gets SIGINT (what Ctrl-C sends, and what rclpy turns
-into a clean shutdown), up to ``stop_timeout`` seconds to exit, then SIGKILL.
+into a clean shutdown), up to ``stop_timeout`` seconds to exit, then SIGKILL. Should this
+process die without that (SIGKILL, a crash), Linux sends each child SIGTERM
+(``PR_SET_PDEATHSIG``): a benchmark killed in its middle leaves no sim or controller behind.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import functools
 import os
 import re
 import signal
@@ -29,6 +33,27 @@ from pathlib import Path
 from typing import Any
 
 PACKAGE = "reldist_ros"
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _libc_prctl() -> Any:
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # not Linux: children may outlive a killed parent
+        return None
+
+
+_PRCTL = _libc_prctl()  # looked up here, not in the forked child
+
+
+def _die_with_parent(parent: int) -> None:
+    """In the forked child, before exec: SIGTERM when the parent dies (kept across exec)."""
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # it died before the prctl
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 class NotBuiltError(RuntimeError):
@@ -132,6 +157,8 @@ class Launched:
                 env=full_env,
                 cwd=cwd,
                 start_new_session=True,  # our SIGINT reaches it; a Ctrl-C meant for pytest does not
+                # (the death signal is per thread: start a Launched from a thread that outlives it)
+                preexec_fn=functools.partial(_die_with_parent, os.getpid()),
             )
 
     @property
