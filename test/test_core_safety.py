@@ -368,6 +368,92 @@ def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
     assert float(np.maximum(rows.b, 0) @ (rows.a @ r.dq)) > 0  # apart, on the whole
 
 
+def slack_qp_reference(h, f, rows, lo, hi):
+    """The slack QP as it was first written: nv + m variables, a slack per row (DAQP)."""
+    from ctypes import c_int
+
+    import daqp
+
+    from reldist_ros.core.safety import BIG, SLACK_WEIGHT
+
+    nv, m = h.shape[0], rows.size
+    h2 = np.zeros((nv + m, nv + m))
+    h2[:nv, :nv] = h
+    h2[nv:, nv:] = SLACK_WEIGHT * np.eye(m)
+    a2 = np.ascontiguousarray(np.hstack((rows.a, np.eye(m))))
+    upper = np.concatenate((hi, np.full(2 * m, BIG)))
+    lower = np.concatenate((lo, np.zeros(m), rows.b))
+    x, _, flag, _ = daqp.solve(
+        h2, np.concatenate((f, np.zeros(m))), a2, upper, lower, np.zeros(2 * m + nv, c_int)
+    )
+    assert flag >= 1
+    return x[:nv]
+
+
+@pytest.mark.parametrize("m", [3, 12, 60])
+def test_slack_step_is_the_slack_qp_with_its_slacks_eliminated(m: int) -> None:
+    """Random infeasible rows: the nv-variable finite Newton solve gives the (nv + m)-variable
+    slack QP's dq and objective."""
+    from reldist_ros.core.safety import DamperRows, slack_objective, slack_step
+
+    rng = np.random.default_rng(m)
+    for _ in range(40):
+        jac = rng.normal(size=(10, 7))
+        h, f = jac.T @ jac + 1e-3 * np.eye(7), rng.normal(size=7)
+        lo, hi = -rng.uniform(0.5, 1.5, 7), rng.uniform(0.5, 1.5, 7)
+        z = np.zeros(m)
+        rows = DamperRows(
+            rng.normal(size=(m, 7)),
+            rng.normal(0.5, 1.0, m),
+            z,
+            z,
+            z.astype(int),
+            z.astype(int),
+            z.astype(int),
+        )
+        dq = slack_step(h, f, rows, lo, hi, np.clip(np.linalg.solve(h, -f), lo, hi))
+        assert dq is not None
+        ref = np.clip(slack_qp_reference(h, f, rows, lo, hi), lo, hi)
+        np.testing.assert_allclose(dq, ref, rtol=0, atol=1e-7)
+        assert slack_objective(h, f, rows, dq) <= slack_objective(h, f, rows, ref) + 1e-9 * max(
+            1.0, abs(slack_objective(h, f, rows, ref))
+        )
+
+
+def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
+    lwr: RobotModel, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """120 small spheres in and around the arm: infeasible rows by the hundred (a perception
+    cloud through the links). The step is the full slack QP's (which took seconds per step
+    at 400 spheres; see slack_step), inside the box and finite."""
+    from reldist_ros.core import controller, safety
+
+    seen = []
+
+    def solve_step(*args):
+        seen.append(args)
+        return safety.solve_step(*args)
+
+    monkeypatch.setattr(controller, "solve_step", solve_step)
+    rng = np.random.default_rng(3)
+    ctrl = law(lwr, "qp")
+    q = lwr.home.copy()
+    state = lwr.compute(q)
+    n = 120
+    centres = state.positions[rng.choice(np.nonzero(lwr.radii > 0)[0], n)] + rng.normal(0.0, 0.08, (n, 3))
+    ctrl.space.obstacles.set_cloud(
+        "cloud", np.arange(n), centres, rng.uniform(0.01, 0.03, n), 0.5, rng.normal(0.0, 0.3, (n, 3))
+    )
+    r = ctrl.step(q, DT)
+    assert r.safety is not None and r.safety.status == "slack", r.safety
+    ((metric, start, rows, lo, hi),) = seen
+    assert rows.size > 100
+    assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
+    h = metric + safety.HESSIAN_FLOOR * np.eye(lwr.nv)  # as solve_step makes it
+    ref = np.clip(slack_qp_reference(h, -(h @ start), rows, lo, hi), lo, hi)
+    np.testing.assert_allclose(r.dq, ref, rtol=0, atol=1e-6)
+
+
 @pytest.fixture(scope="module")
 def baxter_world():
     world = World.from_spec(load_robot("baxter"))  # slow (meshes): once for the module

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 from ctypes import c_int
 from dataclasses import dataclass
+from typing import cast
 
 import daqp
 import numpy as np
@@ -68,6 +69,7 @@ FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (so
 # fixed link or on the only joint axis that moves them), so no dq can meet or miss them.
 ROW_FLOOR = 1e-9
 BIG = 1e30  # no upper bound (DAQP)
+SLACK_ITERATIONS = 50  # finite Newton iterations of slack_step (a few in practice)
 
 
 @dataclass(frozen=True)
@@ -378,19 +380,64 @@ def solve_step(
     )
     if flag >= 1 and np.all(np.isfinite(x)):
         return _in_box(x, lo, hi, rows, "qp")
-    # Infeasible: slack s >= 0 per row, A dq + s >= b, penalty SLACK_WEIGHT |s|^2 / 2.
-    h2 = np.zeros((nv + m, nv + m))
-    h2[:nv, :nv] = h
-    h2[nv:, nv:] = SLACK_WEIGHT * np.eye(m)
-    f2 = np.concatenate((f, np.zeros(m)))
-    a2 = np.ascontiguousarray(np.hstack((a, np.eye(m))))
-    upper = np.concatenate((hi, np.full(m, BIG), np.full(m, BIG)))
-    lower = np.concatenate((lo, np.zeros(m), rows.b))
-    sense = np.zeros(2 * m + nv, dtype=c_int)
-    x2, _, flag, _ = daqp.solve(h2, f2, a2, upper, lower, sense)
-    if flag >= 1 and np.all(np.isfinite(x2)):
-        return _in_box(x2[:nv], lo, hi, rows, "slack")
+    slack = slack_step(h, f, rows, lo, hi, dq_task)
+    if slack is not None:
+        return _in_box(slack, lo, hi, rows, "slack")
     return _in_box(escape_step(rows, lo, hi), lo, hi, rows, "escape")
+
+
+def slack_objective(h: FloatArray, f: FloatArray, rows: DamperRows, dq: FloatArray) -> float:
+    """½ dqᵀ h dq + fᵀ dq + SLACK_WEIGHT/2 |max(b - A dq, 0)|²: the slack QP at its best slacks."""
+    short = np.maximum(rows.b - rows.a @ dq, 0.0)
+    return float(0.5 * dq @ h @ dq + f @ dq + 0.5 * SLACK_WEIGHT * short @ short)
+
+
+def slack_step(
+    h: FloatArray, f: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray, start: FloatArray
+) -> FloatArray | None:
+    """The infeasible rows' fallback: the slack QP with its slacks eliminated.
+
+    The slack QP — a slack s_i >= 0 per row, A dq + s >= b, penalty SLACK_WEIGHT |s|² / 2 —
+    has nv + m variables and 2m + nv constraints; a cloud of a few hundred spheres around the
+    arm made it a dense QP of ~900 variables (seconds per step, 3.4 s measured). At its optimum
+    s = max(b - A dq, 0), so it is the box-constrained minimum over dq alone of the convex,
+    piecewise quadratic :func:`slack_objective`, found here by the finite Newton method with
+    Armijo steps (Mangasarian 2002, for the same objective in L2 SVMs): each iteration a box QP
+    in nv variables on the rows short at the current dq. It ends when the rows short at the
+    model's minimum are the rows the model was built on (then that minimum is the optimum).
+    None if it does not converge in SLACK_ITERATIONS or the solver fails.
+    """
+    a, b = rows.a, rows.b
+    nv = h.shape[0]
+    none = np.zeros((0, nv))
+    no_sense = np.zeros(nv, dtype=c_int)
+    dq = np.minimum(np.maximum(start, lo), hi)
+    value = slack_objective(h, f, rows, dq)
+    for _ in range(SLACK_ITERATIONS):
+        short = b - a @ dq > 0.0
+        a_s = a[short]
+        model_h = h + SLACK_WEIGHT * (a_s.T @ a_s)
+        model_f = f - SLACK_WEIGHT * (a_s.T @ b[short])
+        y, _, flag, _ = daqp.solve(model_h, model_f, none, hi.copy(), lo.copy(), no_sense)
+        if flag < 1 or not np.all(np.isfinite(y)):
+            return None
+        y = np.minimum(np.maximum(y, lo), hi)
+        if np.array_equal(b - a @ y > 0.0, short):
+            return cast(FloatArray, y)  # the model is the objective around y: optimal
+        step = y - dq
+        gradient = h @ dq + f - SLACK_WEIGHT * (a_s.T @ (b[short] - a_s @ dq))
+        slope = float(gradient @ step)  # < 0: y is the model's minimum, the model is exact at dq
+        t = 1.0
+        while t > 1e-12:
+            trial = dq + t * step
+            trial_value = slack_objective(h, f, rows, trial)
+            if trial_value <= value + 1e-4 * t * slope:
+                break
+            t *= 0.5
+        else:
+            return cast(FloatArray, dq)  # no descent left: dq is optimal to round-off
+        dq, value = trial, trial_value
+    return None
 
 
 def escape_step(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> FloatArray:
