@@ -18,7 +18,8 @@ from reldist_ros.core import kernels
 from reldist_ros.core.config import GoalSpec, available_robots, load_robot
 from reldist_ros.core.controller import LAWS, Controller, make_controller
 from reldist_ros.core.edges import COMPACT_MIN_PAIRS, PREFILTER_MIN_OBSTACLES
-from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.robot import PointState, RobotModel
+from reldist_ros.core.safety import KIND_PINCH
 from reldist_ros.core.space import RelativeDistanceSpace
 
 pytest.importorskip("numba")
@@ -183,6 +184,66 @@ def test_damper_rows(robot: str, n: int) -> None:
         ref, fast = both(lambda state=state: ctrl.damper_rows(state))
         assert ref.size > 0
         assert_same(ref, fast, "rows")
+
+
+def pinch_scene(ctrl: Controller, rng: np.random.Generator, on_segment: bool) -> PointState:
+    """Pairs of hands (r 5 cm) on either side of random collision points, closing at 0-1.5 m/s,
+    each 0-25 cm from its sphere; the point exactly on their segment if ``on_segment``."""
+    model = ctrl.model
+    for key in ctrl.space.obstacles.keys:
+        ctrl.space.remove_obstacle(key)
+    state = model.compute(model.clamp(model.home + rng.normal(0.0, 0.2, model.nv)))
+    coll = np.nonzero(model.radii > 0)[0]
+    for i in range(int(rng.integers(1, 4))):
+        j = rng.choice(coll)
+        normal = rng.normal(size=3)
+        normal /= np.linalg.norm(normal)
+        side = np.cross(normal, rng.normal(size=3))
+        side /= np.linalg.norm(side)
+        offset = 0.0 if on_segment else rng.uniform(0.0, 0.06)
+        base = state.positions[j] - offset * side
+        speed = rng.uniform(0.0, 1.5)
+        for sign in (1.0, -1.0):
+            reach = model.radii[j] + 0.05 + rng.uniform(0.0, 0.25)
+            jitter = np.zeros(3) if on_segment else rng.normal(0.0, 0.01, 3)
+            velocity = -sign * speed * normal + rng.normal(0.0, 0.05, 3)
+            ctrl.space.add_obstacle((i, sign), base + sign * reach * normal + jitter, 0.05, velocity=velocity)
+    return state
+
+
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_pinch_rows(robot: str) -> None:
+    """Seeded scenes of hands closing on a point from both sides (pinch rows, safety.pinch_rows,
+    beside the hands' own rows): the kernel's rows equal the reference's to round-off, in the
+    same order, the point on the segment (the eigenvector branch) included."""
+    rng = np.random.default_rng(11)
+    ctrl = make_controller(RobotModel(load_robot(robot)))
+    pinches = {False: 0, True: 0}
+    for n in range(60):
+        on_segment = n % 3 == 0
+        state = pinch_scene(ctrl, rng, on_segment)
+        ref, fast = both(lambda state=state: ctrl.damper_rows(state))
+        assert_same(ref, fast, f"scene {n}")
+        pinches[on_segment] += int(np.count_nonzero(ref.kind == KIND_PINCH))
+    assert pinches[False] > 20 and pinches[True] > 10, pinches  # the scenes have real pinches
+
+
+def test_a_replaced_pinch_rows_is_called_by_the_compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The counterfactual of the pinch tests (controller.pinch_rows replaced) reaches the kernels'
+    path too: without it the compiled rows would keep their pinches."""
+    from reldist_ros.core import controller, safety
+
+    ctrl = make_controller(RobotModel(load_robot("baxter")))
+    rng = np.random.default_rng(12)
+    with kernels.using("numba"):
+        for _ in range(20):
+            state = pinch_scene(ctrl, rng, False)
+            if np.any(ctrl.damper_rows(state).kind == KIND_PINCH):
+                break
+        else:
+            pytest.fail("no pinch row in 20 scenes")
+        monkeypatch.setattr(controller, "pinch_rows", lambda st, *a: safety.empty_rows(st.jacobians.shape[2]))
+        assert not np.any(ctrl.damper_rows(state).kind == KIND_PINCH)
 
 
 @pytest.mark.parametrize("robot", ROBOTS)

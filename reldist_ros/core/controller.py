@@ -47,13 +47,17 @@ from typing import Any, cast
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core import kernels
+from reldist_ros.core import kernels, safety
 from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety import (
     KIND_OBSTACLE_PAIR,
+    PINCH_HORIZON,
+    PINCH_OFFSET,
+    PINCH_PAIRS,
+    PINCH_SIDE_TOL,
     ROW_FLOOR,
     DamperRows,
     SafeStep,
@@ -441,13 +445,19 @@ class Controller:
         velocities: FloatArray | None,
         near: IntArray | None,
     ) -> DamperRows:
-        """damper_rows by kernels.damper_rows: obstacle_rows and self_rows in one pass."""
+        """damper_rows by kernels.damper_rows: obstacle_rows, pinch_rows and self_rows in one pass.
+
+        A ``pinch_rows`` replaced in this module (the counterfactual of the pinch tests) is
+        called instead of the kernel's twin.
+        """
         if near is not None:  # read-only like the obstacle set's own views: one compiled variant
             for x in (centres, radii, velocities):
                 if x is not None:
                     x.flags.writeable = False
         edges, sp = self.space.obstacle_edges, self._safety
         first, second = self.space.self_pairs
+        pinch = centres.shape[0] > 1 and near is None
+        compiled_pinch = pinch and pinch_rows is safety.pinch_rows  # (the tests may replace it)
         a, b, d, margin, kind, one, two = kernels.damper_rows(
             state.positions,
             state.jacobians,
@@ -467,9 +477,15 @@ class Controller:
             sp.self_distance,
             EPS_DISTANCE,
             ROW_FLOOR,
+            compiled_pinch,
+            self._v_max,
+            PINCH_HORIZON,
+            PINCH_PAIRS,
+            PINCH_OFFSET,
+            PINCH_SIDE_TOL,
         )
         rows = DamperRows(a, b, d, margin, kind, one, two)
-        if centres.shape[0] > 1 and near is None:
+        if pinch and not compiled_pinch:
             gaps = self._pinch_rows(state, centres, radii, velocities)
             if gaps.size:  # in the reference's order: obstacle pairs, pinches, robot-robot pairs
                 n = int(np.count_nonzero(kind == KIND_OBSTACLE_PAIR))

@@ -269,20 +269,36 @@ def damper_rows(
     self_distance: float,
     eps: float,
     row_floor: float,
+    pinch: bool,  # add the pinch rows (safety.pinch_rows) between the two blocks
+    v_max: FloatArray,  # (nv,) [rad/s] the pinch rows' joint speeds
+    pinch_horizon: float,
+    pinch_pairs: int,
+    pinch_offset: float,
+    pinch_side_tol: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray, IntArray]:
-    """safety.obstacle_rows then safety.self_rows, stacked, in one pass (same rows, same order).
+    """safety.obstacle_rows, pinch_rows (if ``pinch``), self_rows: stacked, in one pass.
 
+    The same rows in the same order. The pinch screening reads the differences, normals and
+    distances of the obstacle block: a scene without two obstacles within reach of one point
+    costs a few comparisons.
     Returns (a, b, distance, margin, kind, first, second) of the controllable rows.
     """
     mc, ne, npairs, nv = points.shape[0], centres.shape[0], first.shape[0], jac.shape[2]
-    cap = mc * ne + npairs
+    with_pinch = pinch and ne >= 2 and mc > 0
+    cap = mc * ne + npairs + (mc * pinch_pairs if with_pinch else 0)
     a = np.empty((cap, nv))
     b, dist, margin = np.empty(cap), np.empty(cap), np.empty(cap)
     kind, one, two = np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp), np.empty(cap, dtype=np.intp)
+    # per (point, obstacle): unit normal, surface distance, within the pinch reach
+    units = np.empty((mc, ne, 3)) if with_pinch else np.empty((0, 0, 3))
+    surface_all = np.empty((mc, ne)) if with_pinch else np.empty((0, 0))
+    reach = np.zeros((mc, ne), dtype=np.bool_) if with_pinch else np.zeros((0, 0), dtype=np.bool_)
+    any_pinch = False
     m = 0
     floor2 = row_floor * row_floor
     for jm in range(mc):
         p = points[jm]
+        n_reach = 0
         for e in range(ne):
             dx, dy, dz = pos[p, 0] - centres[e, 0], pos[p, 1] - centres[e, 1], pos[p, 2] - centres[e, 2]
             dc = math.sqrt((dx * dx + dz * dz) + dy * dy)
@@ -294,6 +310,12 @@ def damper_rows(
             if moving:
                 along = (ux * velocities[e, 0] + uz * velocities[e, 2]) + uy * velocities[e, 1]
                 approach = max(along, 0.0)
+            if with_pinch:
+                units[jm, e, 0], units[jm, e, 1], units[jm, e, 2] = ux, uy, uz
+                surface_all[jm, e] = s
+                if s - pinch_horizon * approach < influence:
+                    reach[jm, e] = True
+                    n_reach += 1
             grow = speed_time * approach
             if not s < influence + grow:
                 continue
@@ -308,6 +330,14 @@ def damper_rows(
             b[m] = along - damper * (s - mg)
             dist[m], margin[m], kind[m], one[m], two[m] = s, mg, 0, p, e
             m += 1
+        if n_reach >= 2:
+            any_pinch = True
+    if any_pinch:
+        m = _pinch_block(
+            pos, jac, points, point_radii, centres, radii, velocities, moving, units, surface_all, reach,
+            v_max, distance, influence, damper, speed_time, eps, row_floor, pinch_horizon, pinch_pairs,
+            pinch_offset, pinch_side_tol, a, b, dist, margin, kind, one, two, m,
+        )  # fmt: skip
     for i in range(npairs):
         pa, pb = first[i], second[i]
         dx, dy, dz = pos[pa, 0] - pos[pb, 0], pos[pa, 1] - pos[pb, 1], pos[pa, 2] - pos[pb, 2]
@@ -330,6 +360,213 @@ def damper_rows(
         dist[m], margin[m], kind[m], one[m], two[m] = s, self_distance, 1, pa, pb
         m += 1
     return a[:m], b[:m], dist[:m], margin[:m], kind[:m], one[:m], two[:m]
+
+
+@njit(cache=True, nogil=True)
+def _top_across(
+    jac: FloatArray,  # (M, 3, nv)
+    p: int,
+    ux: float,
+    uy: float,
+    uz: float,
+    v_max: FloatArray,  # (nv,)
+) -> tuple[float, float, float, float]:
+    """(top eigenvalue, its unit eigenvector) of C C^T, C = (I - u u^T) J_p diag(v_max) (3, nv).
+
+    C C^T has u in its null space: its top eigenpair is that of the 2 x 2 matrix in a basis
+    (e1, e2) of the plane across u, in closed form (numpy.linalg.eigh in safety.pinch_rows).
+    """
+    nv = jac.shape[2]
+    # e1: across u, from the axis least aligned with u; e2 = u x e1
+    if abs(ux) <= abs(uy) and abs(ux) <= abs(uz):
+        ax, ay, az = 0.0, -uz, uy  # x_axis x u
+    elif abs(uy) <= abs(uz):
+        ax, ay, az = uz, 0.0, -ux  # y_axis x u
+    else:
+        ax, ay, az = -uy, ux, 0.0  # z_axis x u
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    ax, ay, az = ax / na, ay / na, az / na
+    bx, by, bz = uy * az - uz * ay, uz * ax - ux * az, ux * ay - uy * ax
+    s11 = s12 = s22 = 0.0
+    for c in range(nv):
+        jx, jy, jz = jac[p, 0, c], jac[p, 1, c], jac[p, 2, c]
+        along = ux * jx + uy * jy + uz * jz
+        cx, cy, cz = (jx - ux * along) * v_max[c], (jy - uy * along) * v_max[c], (jz - uz * along) * v_max[c]
+        p1 = ax * cx + ay * cy + az * cz
+        p2 = bx * cx + by * cy + bz * cz
+        s11 += p1 * p1
+        s12 += p1 * p2
+        s22 += p2 * p2
+    half = 0.5 * (s11 - s22)
+    top = 0.5 * (s11 + s22) + math.sqrt(half * half + s12 * s12)
+    theta = 0.5 * math.atan2(2.0 * s12, s11 - s22)
+    ct, st = math.cos(theta), math.sin(theta)
+    return top, ct * ax + st * bx, ct * ay + st * by, ct * az + st * bz
+
+
+@njit(cache=True, nogil=True)
+def _pinch_block(
+    pos: FloatArray,
+    jac: FloatArray,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray,
+    moving: bool,
+    units: FloatArray,  # (Mc, E, 3) obstacle -> point normals
+    surface_all: FloatArray,  # (Mc, E) surface distances
+    reach: npt.NDArray[np.bool_],  # (Mc, E) within the pinch reach
+    v_max: FloatArray,
+    distance: float,
+    influence: float,
+    damper: float,
+    speed_time: float,
+    eps: float,
+    row_floor: float,
+    horizon: float,
+    pairs: int,
+    offset: float,
+    side_tol: float,
+    a: FloatArray,
+    b: FloatArray,
+    dist: FloatArray,
+    margin: FloatArray,
+    kind: IntArray,
+    one: IntArray,
+    two: IntArray,
+    m: int,
+) -> int:
+    """safety.pinch_rows into the rows from ``m`` on; returns the new row count."""
+    mc, ne, nv = points.shape[0], centres.shape[0], jac.shape[2]
+    cap = mc * ne * (ne - 1) // 2
+    keep_k = np.empty(cap, dtype=np.intp)  # point (index into points)
+    keep_a1 = np.empty(cap, dtype=np.intp)
+    keep_key = np.empty(cap)
+    keep_n = np.empty((cap, 3))  # the row's normal
+    keep_v = np.empty(cap)  # v_along
+    keep_s = np.empty(cap)  # hull surface distance
+    keep_g = np.empty(cap)  # grow
+    n_keep = 0
+    inv_damper = 1.0 / damper
+    for a1 in range(ne):
+        for a2 in range(a1 + 1, ne):
+            sx, sy, sz = (
+                centres[a2, 0] - centres[a1, 0],
+                centres[a2, 1] - centres[a1, 1],
+                centres[a2, 2] - centres[a1, 2],
+            )
+            length2 = max((sx * sx + sz * sz) + sy * sy, eps * eps)
+            length = math.sqrt(length2)
+            ux, uy, uz = sx / length, sy / length, sz / length
+            gap = length - radii[a1] - radii[a2]
+            closing = 0.0
+            wx = wy = wz = 0.0  # v2 - v1
+            if moving:
+                wx = velocities[a2, 0] - velocities[a1, 0]
+                wy = velocities[a2, 1] - velocities[a1, 1]
+                wz = velocities[a2, 2] - velocities[a1, 2]
+                closing = max(0.0, -((wx * ux + wz * uz) + wy * uy))
+            for k in range(mc):
+                if not (reach[k, a1] and reach[k, a2]):
+                    continue
+                n1x, n1y, n1z = units[k, a1, 0], units[k, a1, 1], units[k, a1, 2]
+                n2x, n2y, n2z = units[k, a2, 0], units[k, a2, 1], units[k, a2, 2]
+                if not (n1x * n2x + n1z * n2z) + n1y * n2y < 0.0:
+                    continue
+                p = points[k]
+                rx, ry, rz = (
+                    pos[p, 0] - centres[a1, 0],
+                    pos[p, 1] - centres[a1, 1],
+                    pos[p, 2] - centres[a1, 2],
+                )
+                f = ((rx * sx + rz * sz) + ry * sy) / length2
+                if not (f > 0.0 and f < 1.0):
+                    continue
+                ox = pos[p, 0] - (centres[a1, 0] + f * sx)  # foot -> point
+                oy = pos[p, 1] - (centres[a1, 1] + f * sy)
+                oz = pos[p, 2] - (centres[a1, 2] + f * sz)
+                d = math.sqrt((ox * ox + oz * oz) + oy * oy)
+                r_hull = radii[a1] + f * (radii[a2] - radii[a1])
+                r_j = point_radii[k]
+                surface = d - r_j - r_hull
+                vfx = vfy = vfz = 0.0
+                if moving:
+                    vfx = velocities[a1, 0] + f * wx
+                    vfy = velocities[a1, 1] + f * wy
+                    vfz = velocities[a1, 2] + f * wz
+                need = gap - 2.0 * (r_j + distance)
+                if not need < closing * (horizon + inv_damper) + 1e-12:
+                    continue
+                if (
+                    not surface
+                    < influence + speed_time * math.sqrt((vfx * vfx + vfz * vfz) + vfy * vfy) + 1e-12
+                ):
+                    continue
+                w_top, tx, ty, tz = _top_across(jac, p, ux, uy, uz, v_max)
+                speed = math.sqrt(max(w_top, 0.0))
+                t_out = min(horizon, max(0.0, r_j + r_hull + distance - d) / max(speed, row_floor))
+                if not (speed > row_floor and need < closing * (t_out + inv_damper)):
+                    continue
+                if d > offset:
+                    den = max(d, eps)
+                    nx, ny, nz = ox / den, oy / den, oz / den
+                else:  # on the segment: across it, the way the point moves fastest, towards off
+                    side = (ox * tx + oz * tz) + oy * ty
+                    if not abs(side) > side_tol:  # on it to round-off: the largest component > 0
+                        side = tx
+                        if abs(ty) > abs(side):
+                            side = ty
+                        if abs(tz) > abs(side):
+                            side = tz
+                    if not side >= 0.0:
+                        tx, ty, tz = -tx, -ty, -tz
+                    nx, ny, nz = tx, ty, tz
+                v_along = (nx * vfx + nz * vfz) + ny * vfy
+                grow = speed_time * max(0.0, v_along)
+                if not surface < influence + grow:
+                    continue
+                keep_k[n_keep], keep_a1[n_keep] = k, a1
+                keep_key[n_keep] = surface_all[k, a1] + surface_all[k, a2]
+                keep_n[n_keep, 0], keep_n[n_keep, 1], keep_n[n_keep, 2] = nx, ny, nz
+                keep_v[n_keep], keep_s[n_keep], keep_g[n_keep] = v_along, surface, grow
+                n_keep += 1
+    if n_keep == 0:
+        return m
+    # By point, then nearest pair first (stable: np.lexsort), at most ``pairs`` per point.
+    order = np.arange(n_keep)
+    for i in range(1, n_keep):  # insertion sort: few candidates
+        o = order[i]
+        j = i - 1
+        while j >= 0 and (
+            keep_k[order[j]] > keep_k[o]
+            or (keep_k[order[j]] == keep_k[o] and keep_key[order[j]] > keep_key[o])
+        ):
+            order[j + 1] = order[j]
+            j -= 1
+        order[j + 1] = o
+    floor2 = row_floor * row_floor
+    rank = 0
+    for i in range(n_keep):
+        o = order[i]
+        k = keep_k[o]
+        rank = rank + 1 if i > 0 and keep_k[order[i - 1]] == k else 0
+        if rank >= pairs:
+            continue
+        p = points[k]
+        nx, ny, nz = keep_n[o, 0], keep_n[o, 1], keep_n[o, 2]
+        norm2 = 0.0
+        for c in range(nv):
+            v = nx * jac[p, 0, c] + ny * jac[p, 1, c] + nz * jac[p, 2, c]
+            a[m, c] = v
+            norm2 += v * v
+        if not norm2 > floor2:
+            continue
+        mg = distance + keep_g[o]
+        b[m] = keep_v[o] - damper * (keep_s[o] - mg)
+        dist[m], margin[m], kind[m], one[m], two[m] = keep_s[o], mg, 2, p, keep_a1[o]
+        m += 1
+    return m
 
 
 @njit(cache=True, nogil=True)

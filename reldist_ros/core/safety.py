@@ -60,6 +60,7 @@ KIND_SELF_PAIR = 1
 KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch_rows)
 PINCH_OFFSET = 1e-3  # [m] a point nearer a pinch's segment than this is on it
 PINCH_HORIZON = 0.5  # [s] pinch look-ahead: obstacles this far ahead at their speed count; cap of T_out
+PINCH_SIDE_TOL = 1e-12  # [m] a point this near a pinch's segment is on it to round-off
 PINCH_PAIRS = 4  # at most this many obstacle pairs per point get a pinch row (nearest first)
 SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
@@ -299,7 +300,11 @@ def pinch_rows(
         gap - 2.0 * (r_j + params.distance) < closing * (t_out + 1.0 / params.damper)
     )
     top = vecs[:, :, -1]  # (K, 3) the direction across the gap the point moves fastest in
-    top = np.where((np.einsum("ki,ki->k", off, top) >= 0.0)[:, None], top, -top)
+    # Towards the point's side; exactly on the segment (|off . top| at round-off) the sign of an
+    # eigenvector is the solver's, so there the largest component of top is made positive.
+    side = np.einsum("ki,ki->k", off, top)
+    big = np.take_along_axis(top, np.abs(top).argmax(axis=1)[:, None], axis=1)[:, 0]
+    top = np.where(np.where(np.abs(side) > PINCH_SIDE_TOL, side, big)[:, None] >= 0.0, top, -top)
     normal = np.where((dist > PINCH_OFFSET)[:, None], off / np.maximum(dist, EPS_DISTANCE)[:, None], top)
     v_along = np.einsum("ki,ki->k", normal, v_foot)
     grow = params.speed_time * np.maximum(0.0, v_along)
