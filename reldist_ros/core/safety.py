@@ -42,6 +42,7 @@ quadprog, DAQP, ProxQP and OSQP on these problem sizes (nv 7 and 14, up to 40 ro
 
 from __future__ import annotations
 
+import math
 from ctypes import c_int
 from dataclasses import dataclass
 
@@ -69,6 +70,7 @@ FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (so
 # fixed link or on the only joint axis that moves them), so no dq can meet or miss them.
 ROW_FLOOR = 1e-9
 BIG = 1e30  # no upper bound (DAQP)
+_C_INT = np.dtype(c_int)  # DAQP's constraint senses (converting the ctypes type costs ~3 us a call)
 
 
 @dataclass(frozen=True)
@@ -108,7 +110,9 @@ class DamperRows:
 
     def violation(self, dq: FloatArray) -> float:
         """Largest amount [m/s] by which ``dq`` misses a row (<= 0: every row is met)."""
-        return float((self.b - self.a @ dq).max(initial=-np.inf))
+        if self.b.shape[0] == 0:
+            return -math.inf
+        return float(np.subtract(self.b, self.a @ dq).max())
 
 
 def empty_rows(nv: int) -> DamperRows:
@@ -373,11 +377,12 @@ def solve_step(
     worst = rows.violation(dq_task)
     if worst <= 0.0:
         return SafeStep(dq_task, "task", worst)
-    h = hess + HESSIAN_FLOOR * np.eye(nv)
+    h = hess.copy()
+    h.flat[:: nv + 1] += HESSIAN_FLOOR
     f = -(h @ dq_task)
     a = np.ascontiguousarray(rows.a)
     m = rows.size
-    sense = np.zeros(nv + m, dtype=c_int)
+    sense = np.zeros(nv + m, dtype=_C_INT)
     x, _, flag, _ = daqp.solve(
         h, f, a, np.concatenate((hi, np.full(m, BIG))), np.concatenate((lo, rows.b)), sense
     )
@@ -391,7 +396,7 @@ def solve_step(
     a2 = np.ascontiguousarray(np.hstack((a, np.eye(m))))
     upper = np.concatenate((hi, np.full(m, BIG), np.full(m, BIG)))
     lower = np.concatenate((lo, np.zeros(m), rows.b))
-    sense = np.zeros(2 * m + nv, dtype=c_int)
+    sense = np.zeros(2 * m + nv, dtype=_C_INT)
     x2, _, flag, _ = daqp.solve(h2, f2, a2, upper, lower, sense)
     if flag >= 1 and np.all(np.isfinite(x2)):
         return _in_box(x2[:nv], lo, hi, rows, "slack")
