@@ -75,6 +75,20 @@ class JointStateCodec:
         self._fixed = bytes(body)
         self._seen_block = b""  # names block (count .. last name) of the last message read
         self._seen_names: tuple[str, ...] = ()
+        # A command (position and velocity of every joint, no effort) has one layout: its bytes
+        # are kept and only the stamp and the values are written (see encode).
+        n = len(self.names)
+        self._buf = bytearray(self._encode(0, np.zeros(n), np.zeros(n), None))
+        offsets, at = [], len(ENCAPSULATION) + 8 + len(self._fixed)
+        for _ in range(2):  # (as _encode pads them) count at 4, values at 8, relative to the payload
+            at = 4 + _align(at - 4, 4) + 4
+            at = 4 + _align(at - 4, 8)
+            offsets.append(at)
+            at += 8 * n
+        self._position, self._velocity = np.zeros(0), np.zeros(0)  # no joints: no kept layout
+        if n:
+            self._position = np.frombuffer(self._buf, dtype="<f8", count=n, offset=offsets[0])
+            self._velocity = np.frombuffer(self._buf, dtype="<f8", count=n, offset=offsets[1])
 
     def encode(
         self,
@@ -84,6 +98,28 @@ class JointStateCodec:
         effort: npt.ArrayLike | None = None,
     ) -> bytes:
         """The CDR bytes of a JointState stamped ``stamp_ns`` with the codec's names."""
+        n = self._position.shape[0]
+        if (
+            effort is None
+            and n
+            and isinstance(position, np.ndarray)
+            and isinstance(velocity, np.ndarray)
+            and position.shape == velocity.shape == (n,)
+        ):  # a command: the kept layout, written in place (~1 us instead of ~7)
+            _STAMP.pack_into(self._buf, 4, *divmod(int(stamp_ns), 1_000_000_000))
+            self._position[:] = position
+            self._velocity[:] = velocity
+            return bytes(self._buf)
+        return self._encode(stamp_ns, position, velocity, effort)
+
+    def _encode(
+        self,
+        stamp_ns: int,
+        position: npt.ArrayLike,
+        velocity: npt.ArrayLike | None,
+        effort: npt.ArrayLike | None,
+    ) -> bytes:
+        """The CDR bytes of any JointState with the codec's names, field by field."""
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         out = bytearray(ENCAPSULATION)
         out += _STAMP.pack(sec, nanosec)

@@ -117,6 +117,22 @@ def _reason(error: str) -> str:
     return f"{topic.split()[0] if topic else 'input'}: {label}"
 
 
+def _percentiles(window: deque[float], scale: float) -> tuple[float, float]:
+    """(p50, p99) of ``window`` times ``scale``, numpy's linear interpolation, from one sort.
+
+    Status runs between two commands: np.percentile twice on np.array of a 2000-long deque
+    costs ~300 us there, this ~30 us.
+    """
+    a = np.sort(np.fromiter(window, float, len(window)))
+    out = []
+    for q in (0.5, 0.99):
+        at = q * (a.shape[0] - 1)
+        lo = int(at)
+        hi = min(lo + 1, a.shape[0] - 1)
+        out.append(float(a[lo] + (a[hi] - a[lo]) * (at - lo)) * scale)
+    return out[0], out[1]
+
+
 class ControllerNode(Node):
     """Relative-distance-space controller for one robot."""
 
@@ -197,7 +213,15 @@ class ControllerNode(Node):
         super().destroy_node()
 
     def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        """The node clock [ns].
+
+        In wall time that is the system clock (rcl's ROS time without a /clock override reads
+        CLOCK_REALTIME), read directly: rclpy's Time object costs ~3 us, and a state callback
+        reads the clock four times.
+        """
+        if self._sim_time:
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
 
     def _warn(self, text: str) -> None:
         self.get_logger().warning(text, throttle_duration_sec=WARN_PERIOD)
@@ -457,17 +481,13 @@ class ControllerNode(Node):
         values = dict(s.values)
         values["inbox_held"] = len(self.session.inbox)
         if self._latencies:
-            lat = np.array(self._latencies) * 1e6
-            values["latency_us_p50"] = float(np.percentile(lat, 50))
-            values["latency_us_p99"] = float(np.percentile(lat, 99))
+            values["latency_us_p50"], values["latency_us_p99"] = _percentiles(self._latencies, 1e6)
         if self._cpu:
-            cpu = np.array(self._cpu) * 1e6
-            values["cpu_us_per_cycle_p50"] = float(np.percentile(cpu, 50))
-            values["cpu_us_per_cycle_p99"] = float(np.percentile(cpu, 99))
+            values["cpu_us_per_cycle_p50"], values["cpu_us_per_cycle_p99"] = _percentiles(self._cpu, 1e6)
         if self._obstacle_age:
-            age = np.array(self._obstacle_age) * 1e3
-            values["obstacle_age_ms_p50"] = float(np.percentile(age, 50))
-            values["obstacle_age_ms_max"] = float(np.max(age))
+            p50, _ = _percentiles(self._obstacle_age, 1e3)
+            values["obstacle_age_ms_p50"] = p50
+            values["obstacle_age_ms_max"] = float(max(self._obstacle_age) * 1e3)
         if len(self._tick_times) > 1:
             span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan
