@@ -174,10 +174,14 @@ def near_controller(robot: str, law: str, n: int, rng: np.random.Generator) -> C
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
-@pytest.mark.parametrize("n", [4, PREFILTER_MIN_OBSTACLES + 8])
-def test_damper_rows(robot: str, n: int) -> None:
+@pytest.mark.parametrize("n, far", [(4, 0), (PREFILTER_MIN_OBSTACLES + 8, 0), (PREFILTER_MIN_OBSTACLES, 10)])
+def test_damper_rows(robot: str, n: int, far: int) -> None:
+    """Small scenes (pinch rows), big ones every obstacle near (the set's own arrays) and big
+    ones with far obstacles (the prefilter's subset, slots mapped back)."""
     rng = np.random.default_rng(n)
     ctrl = near_controller(robot, "qp", n, rng)
+    for i in range(far):
+        ctrl.space.add_obstacle(("far", i), rng.normal(size=3) + [0.0, 0.0, 8.0], 0.05, velocity=np.ones(3))
     for _ in range(3):
         q = ctrl.model.clamp(ctrl.model.home + rng.normal(0.0, 0.3, ctrl.model.nv))
         state = ctrl.model.compute(q)

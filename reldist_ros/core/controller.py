@@ -419,14 +419,18 @@ class Controller:
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
         near = None
-        if centres.shape[0] > PREFILTER_MIN_OBSTACLES:  # a big scene: far obstacles dropped first
+        prefiltered = centres.shape[0] > PREFILTER_MIN_OBSTACLES
+        if prefiltered:  # a big scene: far obstacles dropped first
             near = self._safety_filter(edges).near_slots(
                 state, centres, radii, velocities, self.space.obstacles.norms()
             )
-            centres, radii = centres[near], radii[near]
-            velocities = None if velocities is None else velocities[near]
+            if kernels.ACTIVE.numba and near.shape[0] == centres.shape[0]:
+                near = None  # every one is near: the set's own arrays, slots unchanged
+            else:
+                centres, radii = centres[near], radii[near]
+                velocities = None if velocities is None else velocities[near]
         if kernels.ACTIVE.numba:
-            return self._damper_rows_compiled(state, centres, radii, velocities, near)
+            return self._damper_rows_compiled(state, centres, radii, velocities, near, not prefiltered)
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
         if centres.shape[0] > 1 and near is None:
             rows = stack_rows(rows, self._pinch_rows(state, centres, radii, velocities))
@@ -444,6 +448,7 @@ class Controller:
         radii: FloatArray,
         velocities: FloatArray | None,
         near: IntArray | None,
+        small: bool,
     ) -> DamperRows:
         """damper_rows by kernels.damper_rows: obstacle_rows, pinch_rows and self_rows in one pass.
 
@@ -456,7 +461,7 @@ class Controller:
                     x.flags.writeable = False
         edges, sp = self.space.obstacle_edges, self._safety
         first, second = self.space.self_pairs
-        pinch = centres.shape[0] > 1 and near is None
+        pinch = centres.shape[0] > 1 and small  # pinch rows in small scenes only (see pinch_rows)
         compiled_pinch = pinch and pinch_rows is safety.pinch_rows  # (the tests may replace it)
         a, b, d, margin, kind, one, two = kernels.damper_rows(
             state.positions,

@@ -296,6 +296,15 @@ def damper_rows(
     any_pinch = False
     m = 0
     floor2 = row_floor * row_floor
+    # Beyond influence + tau |v_e| no pair has a row (its approach speed is at most |v_e|): those
+    # skip the normal (not with pinch rows, whose screening reads every normal).
+    reach_e = np.empty(ne)
+    for e in range(ne):
+        speed = 0.0
+        if moving:
+            vx, vy, vz = velocities[e, 0], velocities[e, 1], velocities[e, 2]
+            speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        reach_e[e] = influence + speed_time * speed * (1.0 + 1e-9) + 1e-12
     for jm in range(mc):
         p = points[jm]
         n_reach = 0
@@ -303,6 +312,8 @@ def damper_rows(
             dx, dy, dz = pos[p, 0] - centres[e, 0], pos[p, 1] - centres[e, 1], pos[p, 2] - centres[e, 2]
             dc = math.sqrt((dx * dx + dz * dz) + dy * dy)
             s = dc - point_radii[jm] - radii[e]
+            if not with_pinch and s >= reach_e[e]:
+                continue
             den = max(dc, eps)
             ux, uy, uz = dx / den, dy / den, dz / den
             along = 0.0
