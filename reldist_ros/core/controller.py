@@ -336,6 +336,7 @@ class Controller:
         self._diag = np.diag_indices(model.nv)
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
+        self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
         self._set_margins()
         warm_up_kernels(model)
 
@@ -418,6 +419,8 @@ class Controller:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
+        if centres.shape[0] == 0 and self.space.self_pairs[0].shape[0] == 0:
+            return self._no_rows  # nothing to constrain (a single arm, no obstacle)
         near = None
         prefiltered = centres.shape[0] > PREFILTER_MIN_OBSTACLES
         if prefiltered:  # a big scene: far obstacles dropped first
@@ -439,7 +442,7 @@ class Controller:
         first, second = self.space.self_pairs
         if first.shape[0]:
             rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
-        return rows if rows.size else empty_rows(self.model.nv)
+        return rows if rows.size else self._no_rows
 
     def _damper_rows_compiled(
         self,
@@ -497,7 +500,7 @@ class Controller:
                 take = np.arange(b.shape[0])
                 rows = stack_rows(stack_rows(_take(rows, take[:n]), gaps), _take(rows, take[n:]))
         if rows.size == 0:
-            return empty_rows(self.model.nv)
+            return self._no_rows
         if near is not None:  # back to slots of the obstacle set
             obstacle = kind == KIND_OBSTACLE_PAIR
             two[obstacle] = near[two[obstacle]]

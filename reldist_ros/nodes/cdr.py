@@ -75,6 +75,11 @@ class JointStateCodec:
         self._fixed = bytes(body)
         self._seen_block = b""  # names block (count .. last name) of the last message read
         self._seen_names: tuple[str, ...] = ()
+        # (payload length, end of the compared bytes, those bytes, frame_id, (count offset,
+        # values offset, count) of the three arrays, names) of the last message decoded
+        self._seen_layout: (
+            tuple[int, int, bytes, str, tuple[tuple[int, int, int], ...], tuple[str, ...]] | None
+        ) = None
         # A command (position and velocity of every joint, no effort) has one layout: its bytes
         # are kept and only the stamp and the values are written (see encode).
         n = len(self.names)
@@ -141,6 +146,17 @@ class JointStateCodec:
         if len(buf) < 4 + 8 + 4 or bytes(buf[:2]) != ENCAPSULATION[:2]:
             raise InvalidInput("joint state: not a little-endian CDR message")
         p = buf[4:]
+        layout = self._seen_layout
+        if (
+            layout is not None
+            and len(p) == layout[0]
+            and p[8 : layout[1]] == layout[2]
+            and _U32.unpack_from(p, layout[4][1][0])[0] == layout[4][1][2]
+            and _U32.unpack_from(p, layout[4][2][0])[0] == layout[4][2][2]
+        ):  # the frame, names and counts of the last message read: its offsets, only new values
+            sec, nanosec = _STAMP.unpack_from(p, 0)
+            arrays = [np.frombuffer(p, "<f8", n, at) if n else np.zeros(0) for _, at, n in layout[4]]
+            return JointStateView(sec * 1_000_000_000 + nanosec, layout[3], layout[5], *arrays)
         try:
             sec, nanosec = _STAMP.unpack_from(p, 0)
             frame_id, off = _read_string(p, 8)
@@ -161,10 +177,11 @@ class JointStateCodec:
                     name_list.append(text)
                 names = tuple(name_list)
                 self._seen_block, self._seen_names = bytes(p[names_start:off]), names
-            arrays = []
+            arrays, where = [], []  # where: (count offset, values offset, count) of each array
             for _ in range(3):
                 off = _align(off, 4)
                 (n,) = _U32.unpack_from(p, off)
+                at = off
                 off += 4
                 if n > MAX_JOINTS:
                     raise InvalidInput(f"joint state: an array of {n} values")
@@ -173,11 +190,17 @@ class JointStateCodec:
                     if off + 8 * n > len(p):
                         raise InvalidInput("joint state: truncated")
                     arrays.append(np.frombuffer(p, dtype="<f8", count=n, offset=off))
+                    where.append((at, off, n))
                     off += 8 * n
                 else:
                     arrays.append(np.zeros(0))
+                    where.append((at, off, 0))
         except struct.error:
             raise InvalidInput("joint state: truncated or malformed CDR") from None
+        # Frame, names and the position count (bytes 8 .. its end), the other two counts and the
+        # length fix every offset: the next message that has the same is read at these.
+        end = where[0][0] + 4
+        self._seen_layout = (len(p), end, bytes(p[8:end]), frame_id, tuple(where), names)
         return JointStateView(sec * 1_000_000_000 + nanosec, frame_id, names, *arrays)
 
     def _names_end(self, p: memoryview, start: int, count: int) -> int | None:
