@@ -44,6 +44,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, cast
 
+import daqp
 import numpy as np
 import numpy.typing as npt
 
@@ -53,6 +54,8 @@ from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety import (
+    BIG,
+    HESSIAN_FLOOR,
     KIND_OBSTACLE_PAIR,
     PINCH_HORIZON,
     PINCH_OFFSET,
@@ -389,7 +392,7 @@ class Controller:
                     hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
                     gs.weight, gs.k, goal.distance, q, model.q_lower, model.q_upper, self._v_max, dt, dq,
                 )  # fmt: skip
-                safe = solve_step(metric, start, rows, lo, hi)
+                safe = self._solve_qp_compiled(metric, start, rows, lo, hi)
                 dq = safe.dq
             elif rows.size:  # the QP only where a pair is near: else the plain step
                 lo, hi = self.velocity_box(q, dt)
@@ -414,6 +417,26 @@ class Controller:
         return StepResult(
             q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
         )
+
+    def _solve_qp_compiled(
+        self, metric: FloatArray, start: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
+    ) -> SafeStep:
+        """safety.solve_step with its arrays built and checked by kernels (the same DAQP problem).
+
+        The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
+        """
+        a = np.ascontiguousarray(rows.a)
+        worst, h, f, upper, lower, sense = kernels.qp_problem(
+            metric, start, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
+        )
+        if worst <= 0.0:
+            return SafeStep(start, "task", worst)
+        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
+        if flag >= 1:
+            dq, violation, finite = kernels.qp_answer(x, lo, hi, a, rows.b)
+            if finite:
+                return SafeStep(dq, "qp", violation)
+        return solve_step(metric, start, rows, lo, hi)
 
     def damper_rows(self, state: PointState) -> DamperRows:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""

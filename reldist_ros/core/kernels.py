@@ -848,6 +848,67 @@ def qp_inputs(
 
 
 @njit(cache=True, nogil=True)
+def qp_problem(
+    metric: FloatArray,  # (nv, nv) the QP's metric (qp_inputs)
+    start: FloatArray,  # (nv,) the task step in the box
+    a: FloatArray,  # (m, nv) damper rows
+    b: FloatArray,  # (m,)
+    lo: FloatArray,  # (nv,)
+    hi: FloatArray,
+    hessian_floor: float,
+    big: float,
+) -> tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.int32]]:
+    """safety.solve_step's first DAQP problem: (worst miss of ``start``, H, f, upper, lower, sense).
+
+    worst = max(b - a start) (<= 0: ``start`` meets every row, no QP); H = metric + floor I,
+    f = -H start, upper = (hi, big...), lower = (lo, b), sense 0.
+    """
+    nv, m = start.shape[0], b.shape[0]
+    worst = -math.inf
+    for r in range(m):
+        s = 0.0
+        for c in range(nv):
+            s += a[r, c] * start[c]
+        worst = max(worst, b[r] - s)
+    h = metric.copy()
+    for i in range(nv):
+        h[i, i] += hessian_floor
+    f = np.empty(nv)
+    for i in range(nv):
+        s = 0.0
+        for c in range(nv):
+            s += h[i, c] * start[c]
+        f[i] = -s
+    upper, lower = np.empty(nv + m), np.empty(nv + m)
+    for i in range(nv):
+        upper[i], lower[i] = hi[i], lo[i]
+    for r in range(m):
+        upper[nv + r], lower[nv + r] = big, b[r]
+    return worst, h, f, upper, lower, np.zeros(nv + m, dtype=np.int32)
+
+
+@njit(cache=True, nogil=True)
+def qp_answer(
+    x: FloatArray, lo: FloatArray, hi: FloatArray, a: FloatArray, b: FloatArray
+) -> tuple[FloatArray, float, bool]:
+    """(x clipped into the box, its largest row miss max(b - a dq), x finite): safety._in_box."""
+    nv, m = x.shape[0], b.shape[0]
+    dq = np.empty(nv)
+    finite = True
+    for i in range(nv):
+        if not math.isfinite(x[i]):
+            finite = False
+        dq[i] = min(max(x[i], lo[i]), hi[i])
+    worst = -math.inf
+    for r in range(m):
+        s = 0.0
+        for c in range(nv):
+            s += a[r, c] * dq[c]
+        worst = max(worst, b[r] - s)
+    return dq, worst, finite
+
+
+@njit(cache=True, nogil=True)
 def command(
     q: FloatArray, dq: FloatArray, dt: float, q_lower: FloatArray, q_upper: FloatArray
 ) -> tuple[FloatArray, bool]:
