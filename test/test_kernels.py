@@ -265,6 +265,36 @@ def test_controller_steps(robot: str, law: str) -> None:
             q = ref.q_cmd
 
 
+@pytest.mark.parametrize("robot", ROBOTS)
+def test_the_safety_qp(robot: str) -> None:
+    """Controller._solve_qp_compiled (DAQP's arrays and the answer's check by kernels) against
+    safety.solve_step on the same problems: a crowd of near obstacles and task steps that run
+    into them (the QP binds), and the same rows made infeasible (the slack fallback)."""
+    from reldist_ros.core.safety import solve_step
+    from reldist_ros.tools.bench import robot_controller
+
+    rng = np.random.default_rng(13)
+    ctrl = robot_controller(robot, 50)  # moving spheres 3-15 cm from the arm at home
+    model = ctrl.model
+    seen: dict[str, int] = {}
+    for n in range(12):
+        q = model.clamp(model.home + rng.normal(0.0, 0.05, model.nv))
+        state = model.compute(q)
+        rows = ctrl.damper_rows(state)
+        if n % 4 == 3:  # every row asks for more than the box allows
+            rows = replace(rows, b=rows.b + 50.0)
+        metric = np.eye(model.nv) + 0.1 * rng.normal(size=(model.nv, model.nv))
+        metric = metric @ metric.T
+        lo, hi = ctrl.velocity_box(q, 0.002)
+        start = np.clip(rng.normal(0.0, 0.5, model.nv), lo, hi)
+        ref = solve_step(metric, start, rows, lo, hi)
+        with kernels.using("numba"):
+            fast = ctrl._solve_qp_compiled(metric, start, rows, lo, hi)
+        assert_same(ref, fast, f"problem {n}", STEP_TOL)
+        seen[ref.status] = seen.get(ref.status, 0) + 1
+    assert seen.get("qp", 0) >= 4 and seen.get("slack", 0) >= 1, seen
+
+
 def test_rest_posture_and_clamping() -> None:
     """The null-space rest term and the clamped re-solve (joints held at a limit)."""
     ctrl = near_controller("lwr", "qp", 3, np.random.default_rng(5))
