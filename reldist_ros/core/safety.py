@@ -232,7 +232,8 @@ def pinch_rows(
     in a cloud the hull of two neighbouring spheres is mostly the cloud itself).
     ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``v_max``
     (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is then the
-    point not fitting between them.
+    point not fitting between them. kernels.damper_rows is the compiled twin (the same rows,
+    test_kernels compares them).
     """
     nv = state.jacobians.shape[2]
     e = centres.shape[0]
