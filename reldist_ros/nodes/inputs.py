@@ -161,7 +161,8 @@ class JointStateMapper:
         if q.shape != (len(key),):
             raise InvalidInput(f"{what}: {len(key)} names but {q.size} positions; dropped")
         q = q[index]
-        if not np.all(np.isfinite(q)):
+        # (q @ q is finite when every value is, unless they are huge: then the elementwise test)
+        if not math.isfinite(float(q @ q)) and not np.all(np.isfinite(q)):
             raise InvalidInput(f"{what}: non-finite positions {q.tolist()}; dropped")
         return q
 
