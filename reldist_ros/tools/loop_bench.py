@@ -7,6 +7,7 @@
     loop_bench --executor events                                       # another executor
     loop_bench --compare-executors events,rclpy --rounds 3             # alternating rounds
     loop_bench --compare --json --rounds 3 --seconds 10                # echo vs controller
+    loop_bench --sections --json                                       # where a callback's time goes
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -44,6 +45,15 @@ rclpy.experimental.EventsExecutor, ``rclpy``: SingleThreadedExecutor; default RE
 else events). ``--compare-executors`` runs ``--rounds`` rounds, each measuring every listed
 executor once (the order rotates from round to round), and prints one line per run and the
 median of each executor, so that a change of the machine's load hits them all alike.
+
+``--sections`` runs no loop: the controller node in this process (wall time, a target offset
+from the robot file's), fed ``--seconds`` worth of CDR joint states at ``--rate`` straight
+into its state callback (no DDS on the way in; commands are published), once back to back
+and once with the rest of each period idle (a sleep, as in the loop, where the caches go
+cold between two states). It prints the median of each section [us]: decode, positions
+(names and values checked), the session's on_state with the controller step in it (and the
+step's kinematics, space evaluation, task solve, damper rows), the command's encoding and
+publication, what follows it (status when due), and the whole callback.
 
 A figure, not a test: it depends on the machine and its load.
 """
@@ -97,10 +107,17 @@ def main(argv: list[str] | None = None) -> int:
         "--compare", action="store_true", help="the echo node and the controller in alternating rounds"
     )
     parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare and --compare-executors")
+    parser.add_argument(
+        "--sections",
+        action="store_true",
+        help="in-process: the controller's state callback by section, states back to back and spaced",
+    )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.echo_node:
         return echo_node(args.robot)
+    if args.sections:
+        return callback_sections(args)
     if args.compare_executors:
         kinds = [k.strip() for k in args.compare_executors.split(",") if k.strip()]
         unknown = sorted(set(kinds) - set(EXECUTOR_KINDS))
@@ -117,6 +134,110 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print_result(args, result)
     return 0
+
+
+SECTIONS = (  # (label, owner path from the node, method): timed by wrapping the method
+    ("decode", "_codec", "decode"),
+    ("positions", "mapper", "positions"),
+    ("session.on_state", "session", "on_state"),
+    ("step", "session.ctrl", "step"),
+    ("step.kinematics", "session.ctrl.model", "compute"),
+    ("step.evaluate", "session.ctrl.space", "evaluate"),
+    ("step.solve", "session.ctrl", "_solve"),
+    ("step.damper_rows", "session.ctrl", "damper_rows"),
+    ("answered", "", "_answered"),
+    ("publish_command", "", "_publish_command"),
+    ("publish", "_cmd_pub", "publish"),
+    ("after_command", "", "_after_command"),
+    ("callback", "", "_on_joint_state"),
+)
+
+
+def callback_sections(args: argparse.Namespace) -> int:
+    """``--sections``: the median time of each part of the controller's state callback [us]."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+
+    from reldist_ros.nodes.cdr import JointStateCodec
+    from reldist_ros.nodes.controller_node import ControllerNode
+
+    env = isolated_env({})
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = ControllerNode(
+        context=context,
+        parameter_overrides=[
+            Parameter("robot", value=args.robot),
+            Parameter("rate", value=float(args.rate)),
+            Parameter("markers_rate", value=0.0),
+        ],
+    )
+    try:
+        times: dict[str, list[float]] = {label: [] for label, _, _ in SECTIONS}
+        for label, path, name in SECTIONS:
+            owner: Any = node
+            for part in filter(None, path.split(".")):
+                owner = getattr(owner, part)
+            setattr(owner, name, _timed(getattr(owner, name), times[label]))
+        target = node.spec.targets[0]
+        pose = PoseStamped()
+        pose.header.frame_id = node.p["world_frame"]
+        x, y, z = (float(v) for v in np.add(target.position, [0.05, 0.05, -0.05]))
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        pose.pose.orientation.w = 1.0
+        pose.header.stamp.sec, pose.header.stamp.nanosec = divmod(time.time_ns(), 1_000_000_000)
+        node._on_target(target.name, pose)
+        codec = JointStateCodec(node.model.joint_names)
+        period = 1.0 / args.rate
+        n = max(200, int(args.seconds * args.rate))
+        out: dict[str, dict[str, float]] = {}
+        for spaced in (False, True):
+            for v in times.values():
+                v.clear()
+            q = node.model.home.copy()
+            for _ in range(n):
+                data = codec.encode(time.time_ns(), q, np.zeros_like(q))
+                t0 = time.perf_counter()
+                node._last_tick_perf = 0.0  # answer every state
+                node._on_joint_state(data)
+                if node._last_cmd is not None:
+                    q = node._last_cmd.position
+                if spaced:
+                    time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+            skip = n // 10  # the first ones load what a run has loaded long before
+            out["spaced" if spaced else "back_to_back"] = {
+                label: round(float(np.median(v[skip:])) * 1e6, 1) for label, v in times.items() if v[skip:]
+            }
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if args.json:
+        print(json.dumps({"robot": args.robot, "rate_hz": args.rate, "states": n, **out}))
+        return 0
+    print(
+        f"loop_bench --sections {args.robot}: the controller's state callback in this process, "
+        f"{n} states back to back and spaced at {args.rate:.0f} Hz; median per section [us], "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
+    print(f"{'section':>20} {'back to back':>13} {'spaced':>8}")
+    for label in out["back_to_back"]:
+        print(f"{label:>20} {out['back_to_back'][label]:>13.1f} {out['spaced'].get(label, math.nan):>8.1f}")
+    return 0
+
+
+def _timed(method: Any, into: list[float]) -> Any:
+    """``method`` appending its wall time [s] to ``into`` at every call."""
+
+    def timed(*a: Any, **k: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return method(*a, **k)
+        finally:
+            into.append(time.perf_counter() - t0)
+
+    return timed
 
 
 def run_once(args: argparse.Namespace) -> dict[str, Any] | None:
