@@ -44,16 +44,23 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, cast
 
+import daqp
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core import kernels
+from reldist_ros.core import kernels, safety
 from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety import (
+    BIG,
+    HESSIAN_FLOOR,
     KIND_OBSTACLE_PAIR,
+    PINCH_HORIZON,
+    PINCH_OFFSET,
+    PINCH_PAIRS,
+    PINCH_SIDE_TOL,
     ROW_FLOOR,
     DamperRows,
     SafeStep,
@@ -332,6 +339,7 @@ class Controller:
         self._diag = np.diag_indices(model.nv)
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
+        self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
         self._set_margins()
         warm_up_kernels(model)
 
@@ -384,7 +392,7 @@ class Controller:
                     hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
                     gs.weight, gs.k, goal.distance, q, model.q_lower, model.q_upper, self._v_max, dt, dq,
                 )  # fmt: skip
-                safe = solve_step(metric, start, rows, lo, hi)
+                safe = self._solve_qp_compiled(metric, start, rows, lo, hi)
                 dq = safe.dq
             elif rows.size:  # the QP only where a pair is near: else the plain step
                 lo, hi = self.velocity_box(q, dt)
@@ -410,19 +418,45 @@ class Controller:
             q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
         )
 
+    def _solve_qp_compiled(
+        self, metric: FloatArray, start: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
+    ) -> SafeStep:
+        """safety.solve_step with its arrays built and checked by kernels (the same DAQP problem).
+
+        The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
+        """
+        a = np.ascontiguousarray(rows.a)
+        worst, h, f, upper, lower, sense = kernels.qp_problem(
+            metric, start, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
+        )
+        if worst <= 0.0:
+            return SafeStep(start, "task", worst)
+        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
+        if flag >= 1:
+            dq, violation, finite = kernels.qp_answer(x, lo, hi, a, rows.b)
+            if finite:
+                return SafeStep(dq, "qp", violation)
+        return solve_step(metric, start, rows, lo, hi)
+
     def damper_rows(self, state: PointState) -> DamperRows:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
+        if centres.shape[0] == 0 and self.space.self_pairs[0].shape[0] == 0:
+            return self._no_rows  # nothing to constrain (a single arm, no obstacle)
         near = None
-        if centres.shape[0] > PREFILTER_MIN_OBSTACLES:  # a big scene: far obstacles dropped first
+        prefiltered = centres.shape[0] > PREFILTER_MIN_OBSTACLES
+        if prefiltered:  # a big scene: far obstacles dropped first
             near = self._safety_filter(edges).near_slots(
                 state, centres, radii, velocities, self.space.obstacles.norms()
             )
-            centres, radii = centres[near], radii[near]
-            velocities = None if velocities is None else velocities[near]
+            if kernels.ACTIVE.numba and near.shape[0] == centres.shape[0]:
+                near = None  # every one is near: the set's own arrays, slots unchanged
+            else:
+                centres, radii = centres[near], radii[near]
+                velocities = None if velocities is None else velocities[near]
         if kernels.ACTIVE.numba:
-            return self._damper_rows_compiled(state, centres, radii, velocities, near)
+            return self._damper_rows_compiled(state, centres, radii, velocities, near, not prefiltered)
         rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
         if centres.shape[0] > 1 and near is None:
             rows = stack_rows(rows, self._pinch_rows(state, centres, radii, velocities))
@@ -431,7 +465,7 @@ class Controller:
         first, second = self.space.self_pairs
         if first.shape[0]:
             rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
-        return rows if rows.size else empty_rows(self.model.nv)
+        return rows if rows.size else self._no_rows
 
     def _damper_rows_compiled(
         self,
@@ -440,14 +474,21 @@ class Controller:
         radii: FloatArray,
         velocities: FloatArray | None,
         near: IntArray | None,
+        small: bool,
     ) -> DamperRows:
-        """damper_rows by kernels.damper_rows: obstacle_rows and self_rows in one pass."""
+        """damper_rows by kernels.damper_rows: obstacle_rows, pinch_rows and self_rows in one pass.
+
+        A ``pinch_rows`` replaced in this module (the counterfactual of the pinch tests) is
+        called instead of the kernel's twin.
+        """
         if near is not None:  # read-only like the obstacle set's own views: one compiled variant
             for x in (centres, radii, velocities):
                 if x is not None:
                     x.flags.writeable = False
         edges, sp = self.space.obstacle_edges, self._safety
         first, second = self.space.self_pairs
+        pinch = centres.shape[0] > 1 and small  # pinch rows in small scenes only (see pinch_rows)
+        compiled_pinch = pinch and pinch_rows is safety.pinch_rows  # (the tests may replace it)
         a, b, d, margin, kind, one, two = kernels.damper_rows(
             state.positions,
             state.jacobians,
@@ -467,16 +508,22 @@ class Controller:
             sp.self_distance,
             EPS_DISTANCE,
             ROW_FLOOR,
+            compiled_pinch,
+            self._v_max,
+            PINCH_HORIZON,
+            PINCH_PAIRS,
+            PINCH_OFFSET,
+            PINCH_SIDE_TOL,
         )
         rows = DamperRows(a, b, d, margin, kind, one, two)
-        if centres.shape[0] > 1 and near is None:
+        if pinch and not compiled_pinch:
             gaps = self._pinch_rows(state, centres, radii, velocities)
             if gaps.size:  # in the reference's order: obstacle pairs, pinches, robot-robot pairs
                 n = int(np.count_nonzero(kind == KIND_OBSTACLE_PAIR))
                 take = np.arange(b.shape[0])
                 rows = stack_rows(stack_rows(_take(rows, take[:n]), gaps), _take(rows, take[n:]))
         if rows.size == 0:
-            return empty_rows(self.model.nv)
+            return self._no_rows
         if near is not None:  # back to slots of the obstacle set
             obstacle = kind == KIND_OBSTACLE_PAIR
             two[obstacle] = near[two[obstacle]]

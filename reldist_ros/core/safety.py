@@ -42,6 +42,7 @@ quadprog, DAQP, ProxQP and OSQP on these problem sizes (nv 7 and 14, up to 40 ro
 
 from __future__ import annotations
 
+import math
 from ctypes import c_int
 from dataclasses import dataclass
 from typing import cast
@@ -61,6 +62,7 @@ KIND_SELF_PAIR = 1
 KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch_rows)
 PINCH_OFFSET = 1e-3  # [m] a point nearer a pinch's segment than this is on it
 PINCH_HORIZON = 0.5  # [s] pinch look-ahead: obstacles this far ahead at their speed count; cap of T_out
+PINCH_SIDE_TOL = 1e-12  # [m] a point this near a pinch's segment is on it to round-off
 PINCH_PAIRS = 4  # at most this many obstacle pairs per point get a pinch row (nearest first)
 SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (O(1))
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
@@ -70,6 +72,7 @@ FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (so
 ROW_FLOOR = 1e-9
 BIG = 1e30  # no upper bound (DAQP)
 SLACK_ITERATIONS = 50  # finite Newton iterations of slack_step (a few in practice)
+_C_INT = np.dtype(c_int)  # DAQP's constraint senses (converting the ctypes type costs ~3 us a call)
 
 
 @dataclass(frozen=True)
@@ -109,7 +112,9 @@ class DamperRows:
 
     def violation(self, dq: FloatArray) -> float:
         """Largest amount [m/s] by which ``dq`` misses a row (<= 0: every row is met)."""
-        return float((self.b - self.a @ dq).max(initial=-np.inf))
+        if self.b.shape[0] == 0:
+            return -math.inf
+        return float(np.subtract(self.b, self.a @ dq).max())
 
 
 def empty_rows(nv: int) -> DamperRows:
@@ -229,7 +234,8 @@ def pinch_rows(
     in a cloud the hull of two neighbouring spheres is mostly the cloud itself).
     ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``v_max``
     (nv,) [rad/s]; obstacles without velocities (None) are still, so a pinch is then the
-    point not fitting between them.
+    point not fitting between them. kernels.damper_rows is the compiled twin (the same rows,
+    test_kernels compares them).
     """
     nv = state.jacobians.shape[2]
     e = centres.shape[0]
@@ -301,7 +307,11 @@ def pinch_rows(
         gap - 2.0 * (r_j + params.distance) < closing * (t_out + 1.0 / params.damper)
     )
     top = vecs[:, :, -1]  # (K, 3) the direction across the gap the point moves fastest in
-    top = np.where((np.einsum("ki,ki->k", off, top) >= 0.0)[:, None], top, -top)
+    # Towards the point's side; exactly on the segment (|off . top| at round-off) the sign of an
+    # eigenvector is the solver's, so there the largest component of top is made positive.
+    side = np.einsum("ki,ki->k", off, top)
+    big = np.take_along_axis(top, np.abs(top).argmax(axis=1)[:, None], axis=1)[:, 0]
+    top = np.where(np.where(np.abs(side) > PINCH_SIDE_TOL, side, big)[:, None] >= 0.0, top, -top)
     normal = np.where((dist > PINCH_OFFSET)[:, None], off / np.maximum(dist, EPS_DISTANCE)[:, None], top)
     v_along = np.einsum("ki,ki->k", normal, v_foot)
     grow = params.speed_time * np.maximum(0.0, v_along)
@@ -370,11 +380,12 @@ def solve_step(
     worst = rows.violation(dq_task)
     if worst <= 0.0:
         return SafeStep(dq_task, "task", worst)
-    h = hess + HESSIAN_FLOOR * np.eye(nv)
+    h = hess.copy()
+    h.flat[:: nv + 1] += HESSIAN_FLOOR
     f = -(h @ dq_task)
     a = np.ascontiguousarray(rows.a)
     m = rows.size
-    sense = np.zeros(nv + m, dtype=c_int)
+    sense = np.zeros(nv + m, dtype=_C_INT)
     x, _, flag, _ = daqp.solve(
         h, f, a, np.concatenate((hi, np.full(m, BIG))), np.concatenate((lo, rows.b)), sense
     )
@@ -410,7 +421,7 @@ def slack_step(
     a, b = rows.a, rows.b
     nv = h.shape[0]
     none = np.zeros((0, nv))
-    no_sense = np.zeros(nv, dtype=c_int)
+    no_sense = np.zeros(nv, dtype=_C_INT)
     dq = np.minimum(np.maximum(start, lo), hi)
     value = slack_objective(h, f, rows, dq)
     for _ in range(SLACK_ITERATIONS):
