@@ -375,8 +375,8 @@ class Controller:
         t0 = time.perf_counter()
         q = np.asarray(q, dtype=float)
         model = self.model
-        if q.shape != (model.nv,) or not math.isfinite(q @ q):
-            raise InvalidInput(f"configuration must be {model.nv} finite numbers, got {q.tolist()}")
+        if q.shape != (model.nv,) or not math.isfinite(q @ q):  # (q @ q: inf for |q| > 1e154 too)
+            raise InvalidInput(f"configuration must be {model.nv} finite numbers < 1e150, got {q.tolist()}")
         if not (dt > 0 and math.isfinite(dt)):
             raise InvalidInput(f"period dt must be > 0, got {dt}")
         state = model.compute(q)
