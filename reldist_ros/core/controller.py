@@ -190,7 +190,6 @@ class StepResult:
         return self.evaluation.cost
 
 
-# Controller and space parameters under the names the controller node declares (config/*.yaml).
 # Controller and space parameters under the names the controller node declares: the
 # defaults of the parameter table (reldist_ros/core/params.py), the one place they live.
 CORE_DEFAULTS: dict[str, float | str | bool] = {
