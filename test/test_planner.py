@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from reldist_ros.core import kernels
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.planner import (
     IK_TOLERANCE,
@@ -73,6 +74,48 @@ def test_sphere_clearance_is_the_smallest_pair_distance(model) -> None:
         assert checker.valid(q) == (brute >= 0.03)
     outside = model.q_upper + 0.01
     assert not checker.valid(outside)
+
+
+def test_the_compiled_checks_are_the_numpy_checker(model) -> None:
+    """The numba clearance (its own chain kinematics) and segment check against the numpy /
+    Pinocchio checker, with the obstacles near the arm (and Baxter's arm-arm pairs)."""
+    rng = np.random.default_rng(5)
+    space = RelativeDistanceSpace(model)
+    home = model.compute(model.home).positions[model.radii > 0]
+    near = rng.integers(0, home.shape[0], 40)
+    radii = rng.uniform(0.02, 0.08, 40)
+    away = rng.normal(size=(40, 3))
+    away *= (radii + model.radii[model.radii > 0][near] + 0.1)[:, None] / np.linalg.norm(away, axis=1)[
+        :, None
+    ]
+    centres = home[near] + away
+    gaps = (
+        np.linalg.norm(home[:, None] - centres[None], axis=2) - model.radii[model.radii > 0][:, None] - radii
+    )
+    keep = np.nonzero(gaps.min(axis=0) > 0.05)[0][:6]  # near the arm at home, clear of it
+    centres, radii = centres[keep], radii[keep]
+    assert centres.shape[0] == 6
+    checker = SphereChecker.build(model, centres, radii, 0.02, space.self_pairs)
+    assert checker.compiled  # the shipped robots are chains of revolute joints
+    assert (checker.self_first.shape[0] > 0) == (model.spec.name == "baxter")
+    qs = [model.random_configuration(rng) for _ in range(60)]
+    for q in qs:
+        assert checker.clearance_at(q) == pytest.approx(checker.clearance(checker.fk(q)), abs=1e-12)
+    verdicts = set()
+    for _ in range(30):  # segments from near home, some clear, some into the obstacles
+        a = model.clamp(model.home + rng.normal(0.0, 0.1, model.nv))
+        b = model.clamp(a + rng.normal(0.0, 0.3, model.nv))
+        with kernels.using("numpy"):
+            expected = checker.first_invalid(a, b, 40)
+            per_state = [checker.valid(a + (k / 40) * (b - a)) for k in range(1, 41)]
+        assert checker.first_invalid(a, b, 40) == expected
+        assert expected == (per_state.index(False) + 1 if False in per_state else 0)
+        verdicts.add(expected == 0)
+    assert verdicts == {True, False}  # both kinds of segments were seen
+    free = SphereChecker.build(model, np.zeros((0, 3)), np.zeros(0), 0.02)
+    outside = model.q_upper + 0.01
+    assert not checker.valid(outside) and not free.valid(outside)
+    assert free.first_invalid(model.home, outside, 10) == 10  # the end only is outside the limits
 
 
 def test_goal_configurations_meet_every_goal_and_are_valid(trap, lwr) -> None:

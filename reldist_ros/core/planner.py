@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import os
 import pickle
 import queue
@@ -38,8 +39,10 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from reldist_ros.core import kernels
 from reldist_ros.core.config import RobotSpec
 from reldist_ros.core.exceptions import InvalidParameter
+from reldist_ros.core.kernels import njit
 from reldist_ros.core.params import PLANNERS
 from reldist_ros.core.robot import RobotModel
 
@@ -91,6 +94,177 @@ class PositionsFK:
         return (placements[self.parents] @ self.offsets_h)[:, :3, 0]
 
 
+@njit(cache=True, nogil=True)
+def _clearance_at(
+    q: FloatArray,  # (nv,) [rad] command order
+    perm: IntArray,  # (nv,) model dof of each command dof
+    joint_parent: IntArray,  # (njoints,) the chain (RobotModel's kernels.chain_state arrays)
+    joint_kind: IntArray,
+    joint_dof: IntArray,
+    joint_axis: FloatArray,
+    place_rot: FloatArray,
+    place_pos: FloatArray,
+    parents: IntArray,  # (Mk,) parent joint of each checked point: the collision points first
+    offsets: FloatArray,  # (Mk, 3) its offset in that joint's frame
+    point_radii: FloatArray,  # (Mk,) [m]
+    n_obst: int,  # the first n_obst points (the collision points) are checked against obstacles
+    centres: FloatArray,  # (E, 3) [m]
+    radii: FloatArray,  # (E,) [m]
+    self_first: IntArray,  # (S,) self pairs, indices into the checked points
+    self_second: IntArray,
+    rot: FloatArray,  # (njoints, 3, 3) scratch
+    pos_j: FloatArray,  # (njoints, 3) scratch
+    pts: FloatArray,  # (Mc, 3) scratch: the collision points' world positions
+) -> float:
+    """SphereChecker.clearance of the collision points at ``q``, positions-only chain kinematics.
+
+    The same placements as kernels.chain_state (oMi = oMi[parent] * placement * exp(axis q));
+    test_planner compares it with the numpy / Pinocchio checker.
+    """
+    nj = joint_parent.shape[0]
+    rot[0] = np.eye(3)
+    pos_j[0] = 0.0
+    local = np.empty((3, 3))
+    loc_r = np.empty((3, 3))
+    loc_t = np.empty(3)
+    qm = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        qm[perm[k]] = q[k]
+    for i in range(1, nj):
+        par = joint_parent[i]
+        kind = joint_kind[i]
+        x = qm[joint_dof[i]]
+        if kind == 1:
+            ax, ay, az = joint_axis[i, 0], joint_axis[i, 1], joint_axis[i, 2]
+            c, sn = math.cos(x), math.sin(x)
+            t1 = 1.0 - c
+            local[0, 0] = c + ax * ax * t1
+            local[0, 1] = ax * ay * t1 - az * sn
+            local[0, 2] = ax * az * t1 + ay * sn
+            local[1, 0] = ay * ax * t1 + az * sn
+            local[1, 1] = c + ay * ay * t1
+            local[1, 2] = ay * az * t1 - ax * sn
+            local[2, 0] = az * ax * t1 - ay * sn
+            local[2, 1] = az * ay * t1 + ax * sn
+            local[2, 2] = c + az * az * t1
+        else:
+            for r in range(3):
+                for cc in range(3):
+                    local[r, cc] = 1.0 if r == cc else 0.0
+        for r in range(3):
+            tr = place_pos[i, r]
+            if kind == 2:
+                tr += (
+                    place_rot[i, r, 0] * joint_axis[i, 0]
+                    + place_rot[i, r, 1] * joint_axis[i, 1]
+                    + place_rot[i, r, 2] * joint_axis[i, 2]
+                ) * x
+            loc_t[r] = tr
+            for cc in range(3):
+                loc_r[r, cc] = (
+                    place_rot[i, r, 0] * local[0, cc] + place_rot[i, r, 1] * local[1, cc]
+                ) + place_rot[i, r, 2] * local[2, cc]
+        for r in range(3):
+            acc = pos_j[par, r]
+            for cc in range(3):
+                acc += rot[par, r, cc] * loc_t[cc]
+                rot[i, r, cc] = (rot[par, r, 0] * loc_r[0, cc] + rot[par, r, 1] * loc_r[1, cc]) + rot[
+                    par, r, 2
+                ] * loc_r[2, cc]
+            pos_j[i, r] = acc
+    for m in range(parents.shape[0]):
+        j = parents[m]
+        for r in range(3):
+            pts[m, r] = (
+                pos_j[j, r]
+                + (rot[j, r, 0] * offsets[m, 0] + rot[j, r, 1] * offsets[m, 1])
+                + rot[j, r, 2] * offsets[m, 2]
+            )
+    best = np.inf
+    for m in range(n_obst):
+        for e in range(centres.shape[0]):
+            dx = pts[m, 0] - centres[e, 0]
+            dy = pts[m, 1] - centres[e, 1]
+            dz = pts[m, 2] - centres[e, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[m] - radii[e]
+            if d < best:
+                best = d
+    for s in range(self_first.shape[0]):
+        a, b = self_first[s], self_second[s]
+        dx = pts[a, 0] - pts[b, 0]
+        dy = pts[a, 1] - pts[b, 1]
+        dz = pts[a, 2] - pts[b, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[a] - point_radii[b]
+        if d < best:
+            best = d
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _first_invalid(
+    qa: FloatArray,  # (nv,) [rad] a segment's start (not checked: valid already)
+    qb: FloatArray,  # (nv,) its end
+    steps: int,  # the states a + k / steps (b - a), k = 1..steps, are checked in order
+    lower: FloatArray,
+    upper: FloatArray,
+    margin: float,
+    perm: IntArray,
+    joint_parent: IntArray,
+    joint_kind: IntArray,
+    joint_dof: IntArray,
+    joint_axis: FloatArray,
+    place_rot: FloatArray,
+    place_pos: FloatArray,
+    parents: IntArray,
+    offsets: FloatArray,
+    point_radii: FloatArray,
+    n_obst: int,
+    centres: FloatArray,
+    radii: FloatArray,
+    self_first: IntArray,
+    self_second: IntArray,
+) -> int:
+    """The first k in 1..steps whose state is outside the limits or closer than ``margin``; 0: none."""
+    nj = joint_parent.shape[0]
+    rot = np.empty((nj, 3, 3))
+    pos_j = np.empty((nj, 3))
+    pts = np.empty((parents.shape[0], 3))
+    q = np.empty(qa.shape[0])
+    for k in range(1, steps + 1):
+        f = k / steps
+        out = False
+        for i in range(qa.shape[0]):
+            q[i] = qa[i] + f * (qb[i] - qa[i])
+            if q[i] < lower[i] or q[i] > upper[i]:
+                out = True
+        if out:
+            return k
+        c = _clearance_at(
+            q,
+            perm,
+            joint_parent,
+            joint_kind,
+            joint_dof,
+            joint_axis,
+            place_rot,
+            place_pos,
+            parents,
+            offsets,
+            point_radii,
+            n_obst,
+            centres,
+            radii,
+            self_first,
+            self_second,
+            rot,
+            pos_j,
+            pts,
+        )
+        if c < margin:
+            return k
+    return 0
+
+
 @dataclass(frozen=True)
 class SphereChecker:
     """Validity on the controller's sphere model: clearance >= ``margin`` everywhere, limits held.
@@ -110,12 +284,46 @@ class SphereChecker:
     collision: IntArray = field(init=False, repr=False)
     point_radii: FloatArray = field(init=False, repr=False)
     calls: list[int] = field(default_factory=lambda: [0], repr=False)
+    _kernel: tuple[Any, ...] | None = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        """Precompute the collision points and their radii."""
+        """Precompute the collision points and their radii, and the compiled check's arrays."""
         collision = np.nonzero(self.model.radii > 0)[0].astype(np.intp)
         object.__setattr__(self, "collision", collision)
         object.__setattr__(self, "point_radii", self.model.radii[collision])
+        chain = self.model._chain  # kernels.chain_state's arrays (None: a joint of another kind)
+        kernel: tuple[Any, ...] | None = None
+        if chain is not None:
+            # The checked points: the collision points, then any other point of a self pair.
+            extra = sorted(
+                set(self.self_first.tolist()) | set(self.self_second.tolist()) - set(collision.tolist())
+            )
+            points = np.concatenate([collision, np.array(extra, dtype=np.intp)]).astype(np.intp)
+            where = {int(m): k for k, m in enumerate(points)}
+            parents, kind, dof, axis, rot, pos, _ = chain
+            kernel = (
+                np.ascontiguousarray(self.fk.idx_q),
+                parents,
+                kind,
+                dof,
+                axis,
+                rot,
+                pos,
+                np.ascontiguousarray(self.fk.parents[points]),
+                np.ascontiguousarray(self.fk.offsets_h[points, :3, 0]),
+                np.ascontiguousarray(self.model.radii[points], dtype=float),
+                int(collision.shape[0]),
+                np.ascontiguousarray(self.centres),
+                np.ascontiguousarray(self.radii),
+                np.array([where[int(a)] for a in self.self_first], dtype=np.intp),
+                np.array([where[int(b)] for b in self.self_second], dtype=np.intp),
+            )
+        object.__setattr__(self, "_kernel", kernel)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the checks run compiled (numba kernels in use and the chain is supported)."""
+        return self._kernel is not None and kernels.ACTIVE.numba
 
     @classmethod
     def build(
@@ -150,9 +358,40 @@ class SphereChecker:
     def valid(self, q: FloatArray) -> bool:
         """Whether ``q`` is inside the joint limits with clearance >= margin."""
         self.calls[0] += 1
+        if self.compiled:
+            return self.first_invalid(q, q, 1, count=False) == 0
         if np.any(q < self.model.q_lower) or np.any(q > self.model.q_upper):
             return False
         return self.clearance(self.fk(q)) >= self.margin
+
+    def first_invalid(self, qa: FloatArray, qb: FloatArray, steps: int, count: bool = True) -> int:
+        """The first k in 1..``steps`` whose state qa + k / steps (qb - qa) is not valid; 0: all are.
+
+        One compiled call for the whole segment (the numpy path checks state by state).
+        """
+        if count:
+            self.calls[0] += steps
+        if self.compiled:
+            assert self._kernel is not None
+            m = self.model
+            return int(_first_invalid(qa, qb, int(steps), m.q_lower, m.q_upper, self.margin, *self._kernel))
+        for k in range(1, steps + 1):
+            q = qa + (k / steps) * (qb - qa)
+            if np.any(q < self.model.q_lower) or np.any(q > self.model.q_upper):
+                return k
+            if self.clearance(self.fk(q)) < self.margin:
+                return k
+        return 0
+
+    def clearance_at(self, q: FloatArray) -> float:
+        """The clearance [m] at ``q`` (compiled when it can be)."""
+        if self.compiled:
+            assert self._kernel is not None
+            k = self._kernel
+            nj = k[1].shape[0]
+            scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((k[7].shape[0], 3)))
+            return float(_clearance_at(np.asarray(q, dtype=float), *k, *scratch))
+        return self.clearance(self.fk(q))
 
     def path_clearance(self, path: FloatArray) -> float:
         """Smallest clearance [m] over the configurations of ``path`` (K, nv)."""
@@ -264,6 +503,50 @@ def _planner(name: str, si: Any) -> Any:
     return getattr(og, name)(si)
 
 
+def _segment_validator(ob: Any) -> type:
+    """The class of :class:`SegmentValidator` (its base comes from the lazily imported OMPL)."""
+
+    class _Segment(ob.MotionValidator):  # type: ignore[misc, name-defined]
+        """OMPL motion checks as one compiled call per segment (SphereChecker.first_invalid).
+
+        The states a + k / n (b - a), k = 1..n, n = ceil(|b - a| / CHECK_RESOLUTION) (the
+        spacing of OMPL's discrete motion validator at this resolution; the start is valid).
+        """
+
+        def __init__(self, si: Any, checker: SphereChecker, nv: int) -> None:
+            super().__init__(si)
+            self.checker = checker
+            self.nv = nv
+            self.a = np.zeros(nv)
+            self.b = np.zeros(nv)
+            self.motions = 0
+
+        def checkMotion(self, s1: Any, s2: Any, *last: Any) -> bool:  # noqa: N802  (OMPL's name)
+            if last:
+                raise NotImplementedError("checkMotion with lastValid")
+            a, b = self.a, self.b
+            for i in range(self.nv):
+                a[i] = s1[i]
+                b[i] = s2[i]
+            self.motions += 1
+            n = max(1, math.ceil(float(np.linalg.norm(b - a)) / CHECK_RESOLUTION))
+            return self.checker.first_invalid(a, b, n) == 0
+
+    return _Segment
+
+
+_SEGMENT: list[type] = []
+
+
+def SegmentValidator(si: Any, checker: SphereChecker, nv: int) -> Any:  # noqa: N802  (a class, made lazily)
+    """An OMPL MotionValidator checking each segment on ``checker`` in one call."""
+    from ompl import base as ob
+
+    if not _SEGMENT:
+        _SEGMENT.append(_segment_validator(ob))
+    return _SEGMENT[0](si, checker, nv)
+
+
 def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
     """A collision-free joint path from ``request.q_start`` to a configuration meeting the goals."""
     from ompl import base as ob
@@ -315,6 +598,9 @@ def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(CHECK_RESOLUTION / max(space.getMaximumExtent(), 1e-9))
+    if start_ok:  # (a start inside the relaxed ball: OMPL's own motion checks, state by state)
+        validator = SegmentValidator(si, checker, nv)
+        si.setMotionValidator(validator)
     start = space.allocState()
     for i in range(nv):
         start[i] = float(q_start[i])
