@@ -53,10 +53,11 @@ IK_TOLERANCE = 1e-3  # [m] a goal configuration has its tip goal this close
 IK_STEPS = 60  # damped least-squares iterations per seed
 IK_DAMPING = 0.05  # lambda of the IK's damped least squares
 IK_MAX_STEP = 0.3  # [rad] largest joint step of one IK iteration
-IK_SEEDS = 16  # seeds tried at most (current, home, then random; ~2 ms each)
+IK_SEEDS = 48  # seeds tried at most (current, home, then random and near those two; 2-10 ms each)
 GOALS = 3  # valid goal configurations passed to OMPL at most
 START_BALL = 0.3  # [rad] around a start closer than the margin, clearance >= 0 is enough
-SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path
+SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path at most
+REFINE_TIME = 0.15  # [s] after the first path, more searches (attempts) only until this much search time
 PLANNER_NICE = 10  # the worker process's niceness: the control loop wins a busy CPU
 CHECK_RESOLUTION = 0.02  # [rad] OMPL checks motions at this joint-space spacing (fraction below)
 
@@ -495,6 +496,35 @@ def goal_configurations(
     return found
 
 
+def _goals_key(model: RobotModel, world_goals: FloatArray) -> bytes:
+    return model.spec.name.encode() + np.round(np.asarray(world_goals, dtype=float), 6).tobytes()
+
+
+def _cached_goals(
+    cache: dict[bytes, list[FloatArray]] | None,
+    model: RobotModel,
+    world_goals: FloatArray,
+    checker: SphereChecker,
+) -> list[FloatArray]:
+    """The goal configurations found for these goal vertices before, still valid (IK once per target)."""
+    found = [] if cache is None else cache.get(_goals_key(model, world_goals), [])
+    return [q.copy() for q in found if checker.valid(q)]
+
+
+def ik_seeds(
+    model: RobotModel, q_start: FloatArray, request: PlanRequest, rng: np.random.Generator
+) -> list[FloatArray]:
+    """The IK's seeds: the start, home, then alternately uniform ones and ones near the start / home."""
+    seeds = [q_start, model.home]
+    for k in range(max(0, request.ik_seeds - 2)):
+        if k % 2 == 0:
+            seeds.append(model.random_configuration(rng, 0.1))
+        else:
+            near = q_start if k % 4 == 1 else model.home
+            seeds.append(model.clamp(near + rng.normal(0.0, 0.5, model.nv)))
+    return seeds
+
+
 def _planner(name: str, si: Any) -> Any:
     from ompl import geometric as og
 
@@ -547,8 +577,14 @@ def SegmentValidator(si: Any, checker: SphereChecker, nv: int) -> Any:  # noqa: 
     return _SEGMENT[0](si, checker, nv)
 
 
-def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
-    """A collision-free joint path from ``request.q_start`` to a configuration meeting the goals."""
+def plan(
+    model: RobotModel, request: PlanRequest, cache: dict[bytes, list[FloatArray]] | None = None
+) -> PlanResult:
+    """A collision-free joint path from ``request.q_start`` to a configuration meeting the goals.
+
+    ``cache`` (the worker's): the goal configurations of the last goal vertices, kept, so that a
+    replan for the same target re-checks them instead of running the IK again.
+    """
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -567,10 +603,14 @@ def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
     start_ok = checker.valid(q_start)
     if not start_ok and not relaxed.valid(q_start):
         return _no_plan("the start is in collision", nv, n_goals, t0, 0.0, 0.0, checker.calls[0], 0)
-    seeds = [q_start, model.home] + [
-        model.random_configuration(rng, 0.1) for _ in range(max(0, request.ik_seeds - 2))
-    ]
-    goals = goal_configurations(model, request.world_goals, seeds, checker)
+    goals = _cached_goals(cache, model, request.world_goals, checker)
+    if not goals:
+        goals = goal_configurations(
+            model, request.world_goals, ik_seeds(model, q_start, request, rng), checker
+        )
+        if cache is not None:  # the last target's only
+            cache.clear()
+            cache[_goals_key(model, request.world_goals)] = [g.copy() for g in goals]
     t_ik = time.perf_counter() - t0
     if not goals:
         return _no_plan(
@@ -628,8 +668,9 @@ def plan(model: RobotModel, request: PlanRequest) -> PlanResult:
     best: FloatArray | None = None
     status: Any = None
     for _ in range(max(1, request.attempts)):
-        left = float(request.time_limit) - (time.perf_counter() - t1)
-        if left <= 0.0 or (best is not None and left < 0.25 * float(request.time_limit)):
+        spent = time.perf_counter() - t1
+        left = float(request.time_limit) - spent
+        if left <= 0.0 or (best is not None and spent > min(REFINE_TIME, 0.75 * float(request.time_limit))):
             break
         ss.clear()
         status = ss.solve(left)
@@ -715,8 +756,8 @@ def serve(requests: BinaryIO, results: BinaryIO) -> None:
     with contextlib.suppress(OSError):
         os.nice(PLANNER_NICE)  # the control loop gets the CPU first (2 cores shared)
     model = RobotModel(spec)
-    import ompl.geometric  # noqa: F401  (loaded before the first request)
-
+    warm_up(model)  # OMPL and the compiled checks loaded before the first request
+    cache: dict[bytes, list[FloatArray]] = {}
     _send(results, (0, None))  # ready
     while True:
         message = _receive(requests)
@@ -724,10 +765,18 @@ def serve(requests: BinaryIO, results: BinaryIO) -> None:
             return
         ident, request = message
         try:
-            result = plan(model, request)
+            result = plan(model, request, cache)
         except Exception as exc:  # a failed plan, said so; the worker lives on
             result = _failed(f"planner error: {exc!r}")
         _send(results, (ident, result))
+
+
+def warm_up(model: RobotModel) -> None:
+    """One small plan (home to its own goal points, one far obstacle): every kernel and OMPL loaded."""
+    state = model.compute(model.home)
+    goals = np.array([state.positions[model.point_index(g.point)] for g in model.spec.goals]).reshape(-1, 3)
+    far = state.positions.mean(axis=0) + [0.0, 0.0, 5.0]
+    plan(model, PlanRequest(model.home, goals, far[None], np.array([0.1]), time_limit=0.05, ik_seeds=2))
 
 
 class PlannerWorker:
