@@ -141,6 +141,32 @@ def test_without_avoidance_the_arm_goes_through_the_patch() -> None:
     assert run["clearance"].min() < 0.0
 
 
+@cache
+def _baxter_runs(how: str) -> tuple[dict, Session]:
+    baxter, case = load_robot("baxter"), make_case("baxter", "patch", 0)
+    s = _session(baxter, case, recovery=how)
+    return drive(s, case, 16.0 if how == "plan" else 3.0), s
+
+
+def test_baxter_brings_the_cup_behind_the_patch_and_the_bottle_back_above_it() -> None:
+    """Baxter's trap (the cup target 30 cm back, a patch in between): the bottle goals, attached
+    to the cup, follow the path's own bottle positions while following, and are attached again
+    at its end."""
+    run, s = _baxter_runs("plan")
+    assert Mode.LOCAL_MINIMUM in run["modes"] and Mode.RECOVERING in run["modes"]
+    assert run["errors"][-1] < 0.005  # [m] the cup on its target
+    assert run["clearance"].min() > 0.0  # PyBullet, the URDF's geometry
+    assert s.space.goals.attached_rows.size == 2  # the bottle goals attached again
+    assert s.last is not None and s.last.evaluation.goal_distances.max() < 0.005  # the bottle above the cup
+    assert run["status"].values["recovery/recoveries"] >= 1
+
+
+def test_baxter_without_recovery_stalls_in_front_of_the_patch() -> None:
+    run, _ = _baxter_runs("detect")
+    assert run["errors"][-1] > 0.15 and run["modes"][-1] is Mode.LOCAL_MINIMUM
+    assert run["clearance"].min() > 0.0
+
+
 # ---------------------------------------------------------------- bad plans, replans, moved targets
 class FakeWorker:
     """A planner worker that answers with a given result (or the real plan) at the first poll."""

@@ -13,7 +13,7 @@ parts, both free of ROS:
   obstacle spheres) to a :class:`~reldist_ros.core.planner.PlannerWorker` (a process: the
   control loop never waits), and once a path comes, moves the world goal vertices along the
   forward kinematics of the path (intermediate goals, at most ``follow_speed`` and only while
-  the tip keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
+  every goal point keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
   the safety layer active as always. At the end of the path the goal vertices go back to the
   targets' (the direct goal). The remaining path is checked against the obstacles every
   CHECK_PERIOD on the spheres along it: a waypoint whose clearance falls below what it had at
@@ -23,6 +23,7 @@ parts, both free of ROS:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import time
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.edges import GoalEdges
 from reldist_ros.core.planner import PlannerWorker, PlanRequest, PlanResult
 from reldist_ros.core.space import RelativeDistanceSpace
 
@@ -122,7 +124,7 @@ class RecoveryParams:
     time_limit: float = 1.0  # [s] of OMPL search
     margin: float = 0.04  # [m] clearance of the planned configurations (sphere model)
     follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
-    follow_lead: float = 0.03  # [m] the path advances while the tip is this close to its goal
+    follow_lead: float = 0.03  # [m] the path advances while every goal point is this close to its goal
     follow_posture: float = 5.0  # [1/s] null-space pull towards the path's configuration
 
 
@@ -142,7 +144,9 @@ class Recovery:
         self._make_worker = worker
         self.worker: PlannerWorker | None = None
         self.tip = tip_goal
-        self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals the path moves
+        self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals of the targets
+        self.path_rows = np.arange(space.goals.attach.shape[0])  # the goals the path moves: all
+        self._attached: GoalEdges | None = None  # the space's goal edges while theirs are detached
         self.phase = Phase.IDLE
         self.reason = ""  # why the last plan failed
         self.failed_error: float | None = None  # [m] task goal error when it failed
@@ -227,15 +231,33 @@ class Recovery:
         self._restore()
 
     def _restore(self) -> None:
-        """The goal vertices back to the targets' (the direct goal)."""
+        """The goal vertices back to the targets' (the direct goal), the attached goals attached again."""
+        if self._attached is not None:
+            self.space.goals = self._attached
+            self._attached = None
         if self.direct is not None:
             for i in self.world_rows:
                 self.space.world_goals[i] = self.direct[i]
         self._arc = np.zeros(0)
 
+    def _detach(self) -> None:
+        """While following: every goal vertex a world point moved along the path.
+
+        An attached goal (Baxter's bottle tip above its cup) follows the path's own positions
+        of its point, so that the arm follows the planned configurations, which keep clear of
+        the obstacles; kept attached, the bottle arm went where the cup took it and pressed
+        against the patch (the cup 3 cm behind its intermediate goal, the path 30 % done after
+        18 s). The path ends in a configuration that meets the attached goals, and they are
+        attached again there (or when the recovery ends otherwise).
+        """
+        goals = self.space.goals
+        if self._attached is None and goals.attached_rows.size:
+            self._attached = goals
+            self.space.goals = dataclasses.replace(goals, attach=np.full_like(goals.attach, -1))
+
     def abort(self, reason: str = "") -> None:
         """Back to the direct goal and idle (the target moved, the recovery was switched off)."""
-        if self.phase is Phase.FOLLOWING:
+        if self.phase is Phase.FOLLOWING or self._attached is not None:
             self._restore()
         if self.worker is not None and self.worker.busy:
             self.worker.cancel()
@@ -254,7 +276,10 @@ class Recovery:
     def before_step(self, q: FloatArray, t: float, dt: float, tip_distance: float) -> None:
         """Poll the planner and place the intermediate goals for this step.
 
-        ``tip_distance`` [m] is the last step's tip goal distance (to the goal it had then).
+        ``tip_distance`` [m] is the last step's largest goal distance (to the goals it had
+        then): the path advances only while every goal point keeps up with its intermediate goal
+        (with the tip's alone, Baxter's bottle fell 5 cm behind onto another arm configuration,
+        from which the controller met neither).
         """
         if self.phase is Phase.PLANNING:
             assert self.worker is not None
@@ -305,7 +330,7 @@ class Recovery:
         if float(np.abs(path[0] - q).max()) > START_TOLERANCE:
             self._fail("bad plan: it starts away from the arm", t)
             return
-        gp = result.goal_points[:, self.world_rows]  # (K, Gw, 3)
+        gp = result.goal_points[:, self.path_rows]  # (K, G, 3)
         step = (
             np.linalg.norm(np.diff(gp, axis=0), axis=2).max(axis=1, initial=0.0)
             if gp.shape[0] > 1
@@ -321,6 +346,7 @@ class Recovery:
         if np.any(self._keep < -BLOCKED_SLACK):
             self._fail("bad plan: the scene changed while planning", t)
             return
+        self._detach()
         self._place()
 
     def _index(self) -> tuple[int, float]:
@@ -337,7 +363,7 @@ class Recovery:
         k, f = self._index()
         gp, path = self.result.goal_points, self.result.path
         at = gp[k] if f == 0.0 else (1.0 - f) * gp[k] + f * gp[k + 1]
-        for i in self.world_rows:
+        for i in self.path_rows:
             self.space.world_goals[i] = at[i]
         self.posture = path[k] if f == 0.0 else (1.0 - f) * path[k] + f * path[k + 1]
 

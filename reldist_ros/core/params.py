@@ -306,12 +306,15 @@ RECOVERY = ParamTable([
     Param("planner", "RRTConnect", "OMPL planner of the recovery (chosen by measurement: trap_bench "
           "--planners).", choices=PLANNERS, runtime=True),
     Param("plan_time", 1.0, "OMPL search time of one plan.", "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("plan_warm", True, "Start the planner process (about a second of CPU at niceness 10, idle "
+          "afterwards) when tracking starts, so that the first plan does not wait for it; false: at the "
+          "first sign of a stall (a quarter of minimum_window without progress).", runtime=True),
     Param("plan_margin", 0.04, "Clearance of every planned configuration on the sphere model (above "
           "safety_distance, so the path and the safety layer agree).", "m", 0.0, 1.0, runtime=True),
     Param("follow_speed", 0.3, "Largest speed of the intermediate goals along a planned path.",
           "m/s", 0.0, 5.0, low_open=True, runtime=True),
-    Param("follow_lead", 0.03, "The intermediate goals advance while the tip is this close to its own.",
-          "m", 0.0, 1.0, low_open=True, runtime=True),
+    Param("follow_lead", 0.03, "The intermediate goals advance while every goal point is this close to "
+          "its own.", "m", 0.0, 1.0, low_open=True, runtime=True),
     Param("follow_posture", 5.0, "Null-space pull towards the planned configurations while following "
           "a path (rest_gain meanwhile).", "1/s", 0.0, 100.0, runtime=True),
 ])

@@ -261,7 +261,7 @@ class Session:
         self.demonstration: Demonstration | None = None
         self._set_link_targets(str(self.params["demonstration"]))
         # Local minima (core/minima.py): the detector, and the recovery (its planner process
-        # starts at the first stall).
+        # starts when tracking starts, plan_warm, or at the first sign of a stall).
         self.stall = StallDetector(stall_params(self.params))
         self._posture_on = False  # the controller's rest posture is a path's (see _follow_posture)
         self.recovery = (
@@ -478,7 +478,7 @@ class Session:
             self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
         rec = self.recovery
         if rec is not None and rec.active:
-            rec.before_step(q, now * 1e-9, self.period, self._tip_distance())
+            rec.before_step(q, now * 1e-9, self.period, self._path_distance())
         self._follow_posture(None if rec is None else rec.posture_now())
         try:
             r = self.ctrl.step(q, self.period)
@@ -523,12 +523,12 @@ class Session:
         return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
 
     # ---------------------------------------------------------------- local minima
-    def _tip_distance(self) -> float:
-        """[m] the last step's task goal distance (to the goal vertex it had)."""
+    def _path_distance(self) -> float:
+        """[m] the last step's largest goal distance (every goal vertex moves along a planned path)."""
         r = self.last
-        if r is None or self.task_goal is None:
+        if r is None or r.evaluation.goal_distances.size == 0:
             return math.inf
-        return float(r.evaluation.goal_distances[self.task_goal])
+        return float(r.evaluation.goal_distances.max())
 
     def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
         """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
@@ -539,8 +539,9 @@ class Session:
         stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
         rec = self.recovery
         plan = rec is not None and self.params["recovery"] == "plan"
-        if plan and not stalled and rec is not None and rec.worker is None and self.stall.suspect(t):
-            rec.warm()
+        warm = self.params["plan_warm"] or (not stalled and self.stall.suspect(t))
+        if plan and rec is not None and rec.worker is None and warm:
+            rec.warm()  # (the process loads in the background; the loop does not wait)
         if stalled:
             if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
                 self.counters["local_minima"] += 1
@@ -563,8 +564,11 @@ class Session:
     def _follow_posture(self, posture: FloatArray | None) -> None:
         """While following a path: the controller's rest posture is the path's configuration.
 
-        (c_rest's null-space term, ``rest_gain`` = ``follow_posture``); the rest posture and
-        gain of the parameters otherwise. A no-op while nothing changes.
+        (c_rest's null-space term, ``rest_gain`` = ``follow_posture``), and no trust region: it
+        scales the task correction down when goal points would move sideways, and along a
+        curved path they do (Baxter's bottle 30 mm behind its intermediate goal for seconds
+        with it, within 7 mm without; the avoidance is never scaled). The rest posture, gain and
+        trust region of the parameters otherwise. A no-op while nothing changes.
         """
         ctrl = self.ctrl
         if posture is None:
@@ -576,7 +580,8 @@ class Session:
         ctrl.rest[:] = posture
         if not self._posture_on:
             gain = float(self.params["follow_posture"])
-            ctrl.set_params(dataclasses.replace(ctrl.params, rest_gain=max(gain, ctrl.params.rest_gain)))
+            rest = max(gain, ctrl.params.rest_gain)
+            ctrl.set_params(dataclasses.replace(ctrl.params, rest_gain=rest, trust_region=False))
             self._posture_on = True
 
     def direct_error(self, r: StepResult, goal: int | None = None) -> float:
