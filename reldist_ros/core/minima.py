@@ -13,7 +13,7 @@ parts, both free of ROS:
   obstacle spheres) to a :class:`~reldist_ros.core.planner.PlannerWorker` (a process: the
   control loop never waits), and once a path comes, moves the world goal vertices along the
   forward kinematics of the path (intermediate goals, at most ``follow_speed`` and only while
-  every goal point keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
+  the main goal points keep within ``follow_lead`` of their intermediate goals) with the obstacle edges and
   the safety layer active as always. At the end of the path the goal vertices go back to the
   targets' (the direct goal). The remaining path is checked against the obstacles every
   CHECK_PERIOD on the spheres along it: a waypoint whose clearance falls below what it had at
@@ -44,6 +44,7 @@ CHECK_PERIOD = 0.1  # [s] the remaining path is checked against the obstacles th
 RETRY_AFTER = 5.0  # [s] a failed plan is retried after this long if the arm is still stalled
 TARGET_MOVED = 0.01  # [m] a goal vertex moved this far from the one planned for: the plan is dropped
 START_TOLERANCE = 0.3  # [rad] a path must start this close to the configuration at its receipt
+STUCK_AFTER = 1.0  # [s] a path whose intermediate goals have not advanced this long is replanned
 BLOCKED_SLACK = 1e-3  # [m] a waypoint may lose this much clearance before the path counts as blocked
 
 
@@ -124,7 +125,7 @@ class RecoveryParams:
     time_limit: float = 1.0  # [s] of OMPL search
     margin: float = 0.04  # [m] clearance of the planned configurations (sphere model)
     follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
-    follow_lead: float = 0.03  # [m] the path advances while every goal point is this close to its goal
+    follow_lead: float = 0.03  # [m] the path advances while the main goal points are this close to theirs
     follow_posture: float = 5.0  # [1/s] null-space pull towards the path's configuration
 
 
@@ -154,6 +155,7 @@ class Recovery:
         self.direct: FloatArray | None = None  # (G, 3) the targets' goal vertices, planned for
         self._arc: FloatArray = np.zeros(0)  # (K,) [m] arc length of the goal points along the path
         self._s = 0.0  # [m] arc position of the intermediate goals
+        self._advanced_at = 0.0  # [s] when the intermediate goals last advanced
         self.posture: FloatArray | None = None  # (nv,) [rad] the path's configuration there
         self._keep: FloatArray = np.zeros(0)  # (K,) [m] clearance each waypoint must keep
         self._next_check = 0.0
@@ -276,10 +278,11 @@ class Recovery:
     def before_step(self, q: FloatArray, t: float, dt: float, tip_distance: float) -> None:
         """Poll the planner and place the intermediate goals for this step.
 
-        ``tip_distance`` [m] is the last step's largest goal distance (to the goals it had
-        then): the path advances only while every goal point keeps up with its intermediate goal
-        (with the tip's alone, Baxter's bottle fell 5 cm behind onto another arm configuration,
-        from which the controller met neither).
+        ``tip_distance`` [m] is the last step's largest distance of the main goals (weighed at
+        least the task goal: the LWR's tip, Baxter's cup and bottle tip) to the goals they had
+        then: the path advances only while they keep up with their intermediate goals. A path
+        that has not advanced for STUCK_AFTER is planned again from where the arm is (the arm
+        can rest a few mm from its intermediate goal, pressed against an obstacle: no stall).
         """
         if self.phase is Phase.PLANNING:
             assert self.worker is not None
@@ -295,6 +298,10 @@ class Recovery:
                 return
         if tip_distance < self.params.follow_lead:
             self._s = min(float(self._arc[-1]), self._s + self.params.follow_speed * dt)
+            self._advanced_at = t
+        elif t - self._advanced_at > STUCK_AFTER:
+            self.request(q, t, replan=True)
+            return
         at_end = self._s >= self._arc[-1]
         if at_end and tip_distance < self.params.follow_lead:
             self.recoveries += 1
@@ -338,6 +345,7 @@ class Recovery:
         )
         self._arc = np.concatenate(([0.0], np.cumsum(step)))
         self._s = 0.0
+        self._advanced_at = t
         self._next_check = t + CHECK_PERIOD
         self.phase = Phase.FOLLOWING
         # What each waypoint must keep: its clearance now (the start may be closer than the

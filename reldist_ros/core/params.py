@@ -313,8 +313,8 @@ RECOVERY = ParamTable([
           "safety_distance, so the path and the safety layer agree).", "m", 0.0, 1.0, runtime=True),
     Param("follow_speed", 0.3, "Largest speed of the intermediate goals along a planned path.",
           "m/s", 0.0, 5.0, low_open=True, runtime=True),
-    Param("follow_lead", 0.03, "The intermediate goals advance while every goal point is this close to "
-          "its own.", "m", 0.0, 1.0, low_open=True, runtime=True),
+    Param("follow_lead", 0.03, "The intermediate goals advance while the main goal points (weighed at "
+          "least the task goal) are this close to their own.", "m", 0.0, 1.0, low_open=True, runtime=True),
     Param("follow_posture", 5.0, "Null-space pull towards the planned configurations while following "
           "a path (rest_gain meanwhile).", "1/s", 0.0, 100.0, runtime=True),
 ])

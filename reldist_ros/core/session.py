@@ -524,11 +524,12 @@ class Session:
 
     # ---------------------------------------------------------------- local minima
     def _path_distance(self) -> float:
-        """[m] the last step's largest goal distance (every goal vertex moves along a planned path)."""
+        """[m] the last step's largest distance of the goals weighed at least the task goal."""
         r = self.last
-        if r is None or r.evaluation.goal_distances.size == 0:
+        if r is None or self.task_goal is None:
             return math.inf
-        return float(r.evaluation.goal_distances.max())
+        w = self.space.goals.weight
+        return float(r.evaluation.goal_distances[w >= w[self.task_goal]].max())
 
     def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
         """Detection after a tracking step, and a plan request on a stall; the mode it gives."""

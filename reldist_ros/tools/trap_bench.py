@@ -7,7 +7,7 @@ Seeded trap scenes: a still target behind obstacle spheres, the arm at home in f
 * ``wall`` (LWR): a 40 x 15 cm wall of spheres there.
 * ``pocket`` (LWR): a U-shaped pocket open towards the tip (a patch and two side walls), the
   target behind its bottom.
-* ``patch`` (Baxter): the cup target 30-35 cm back towards the torso (seeded +-0.3 rad), a
+* ``patch`` (Baxter): the cup target 30-35 cm back towards the torso (seeded 0-0.3 rad to -y), a
   20 x 20 cm patch of spheres in between; the bottle hand follows above the cup. (Not the
   issue's "reaching behind its other arm": with the cup to the right, under the bottle arm,
   no configuration meets the goals clear of the other arm; see the report.)
@@ -114,7 +114,8 @@ def make_case(robot: str, kind: str, seed: int, model: RobotModel | None = None)
         angle = side * (math.pi / 2 + rng.uniform(0.0, 0.5))
         distance = rng.uniform(0.35, 0.45)
     else:
-        angle = BAXTER_ANGLE + side * rng.uniform(0.0, 0.3)
+        # Turned towards -y only: towards +y the patch stood in the left forearm at home.
+        angle = BAXTER_ANGLE + rng.uniform(0.0, 0.3)
         distance = rng.uniform(*BAXTER_DISTANCE)
     u = np.array([math.cos(angle), math.sin(angle), 0.0])  # tip -> target
     v = np.cross(z, u)
