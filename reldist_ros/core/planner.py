@@ -53,6 +53,7 @@ IK_TOLERANCE = 1e-3  # [m] a goal configuration has its tip goal this close
 IK_STEPS = 60  # damped least-squares iterations per seed
 IK_DAMPING = 0.05  # lambda of the IK's damped least squares
 IK_MAX_STEP = 0.3  # [rad] largest joint step of one IK iteration
+IK_GIVE_UP = (25, 0.02)  # a seed still this far [m] from a goal after this many iterations is dropped
 IK_SEEDS = 48  # seeds tried at most (current, home, then random and near those two; 2-10 ms each)
 GOALS = 3  # valid goal configurations passed to OMPL at most
 START_BALL = 0.3  # [rad] around a start closer than the margin, clearance >= 0 is enough
@@ -473,7 +474,9 @@ def goal_configurations(
     for q0 in seeds:
         q = model.clamp(q0)
         err = np.inf
-        for _ in range(IK_STEPS):
+        for it in range(IK_STEPS):
+            if it == IK_GIVE_UP[0] and err > IK_GIVE_UP[1]:
+                break  # not converging from this seed: the next one
             state = model.compute(q)
             pos, jac = state.positions, state.jacobians
             vertex = np.where(attach[:, None] >= 0, pos[np.maximum(attach, 0)], world)
