@@ -141,6 +141,21 @@ def test_without_avoidance_the_arm_goes_through_the_patch() -> None:
     assert run["clearance"].min() < 0.0
 
 
+def test_in_lock_step_sim_time_the_recovery_is_repeatable(lwr, case) -> None:
+    """Sim time (inputs at stamps): the session waits for a plan at the state it asked at
+    (plan_sim_wait), so two runs of the same inputs are the same run, step for step."""
+    runs = []
+    for _ in range(2):
+        s = Session(lwr, {"initial_target": "current", "recovery": "plan"}, inputs_at_stamps=True)
+        for k, (c, r) in enumerate(zip(case.centres, case.radii, strict=True)):
+            s.space.add_obstacle(("trap", k), c, float(r))
+        runs.append(drive(s, case, 9.0, wait_for_plans=False))
+    a, b = runs
+    assert Mode.RECOVERING in a["modes"] and a["errors"][-1] < 0.001
+    np.testing.assert_array_equal(a["errors"], b["errors"])
+    assert a["modes"] == b["modes"]
+
+
 @cache
 def _baxter_runs(how: str) -> tuple[dict, Session]:
     baxter, case = load_robot("baxter"), make_case("baxter", "patch", 0)

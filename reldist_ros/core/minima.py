@@ -44,6 +44,7 @@ CHECK_PERIOD = 0.1  # [s] the remaining path is checked against the obstacles th
 RETRY_AFTER = 5.0  # [s] a failed plan is retried after this long if the arm is still stalled
 TARGET_MOVED = 0.01  # [m] a goal vertex moved this far from the one planned for: the plan is dropped
 START_TOLERANCE = 0.3  # [rad] a path must start this close to the configuration at its receipt
+START_WAIT = 10.0  # [s] sim time: a request waits this long at most for a starting planner process
 STUCK_AFTER = 1.0  # [s] a path whose intermediate goals have not advanced this long is replanned
 BLOCKED_SLACK = 1e-3  # [m] a waypoint may lose this much clearance before the path counts as blocked
 
@@ -127,6 +128,7 @@ class RecoveryParams:
     follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
     follow_lead: float = 0.03  # [m] the path advances while the main goal points are this close to theirs
     follow_posture: float = 5.0  # [1/s] null-space pull towards the path's configuration
+    sim_wait: float = 0.0  # [s] wall time a request waits for its result (lock-step sim time only; 0: never)
 
 
 class Recovery:
@@ -214,8 +216,15 @@ class Recovery:
                 time_limit=p.time_limit,
                 planner=p.planner,
                 seed=self._seed,
+                deterministic=p.sim_wait > 0.0,
             )
         )
+        if p.sim_wait > 0.0:
+            # Lock-step sim time: the result is there for the next state, whatever the
+            # machine's load (the sim clock waits for this answer), so a replay is repeatable.
+            # (A process still starting is waited for too: plan_warm starts it long before.)
+            self.worker.ready.wait(START_WAIT)
+            self.worker.wait(p.sim_wait)
         self.plans += 1
         self.replans += int(replan)
         self.phase = Phase.PLANNING

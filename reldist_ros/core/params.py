@@ -309,6 +309,10 @@ RECOVERY = ParamTable([
     Param("plan_warm", True, "Start the planner process (about a second of CPU at niceness 10, idle "
           "afterwards) when tracking starts, so that the first plan does not wait for it; false: at the "
           "first sign of a stall (a quarter of minimum_window without progress).", runtime=True),
+    Param("plan_sim_wait", 0.8, "Sim time only: the controller waits up to this long (wall time) for a plan "
+          "at the state it asked at, so that a lock-step replay is repeatable (below the sim's "
+          "lockstep_timeout); 0: never. In wall time the control loop never waits.", "s", 0.0, 10.0,
+          runtime=True),
     Param("plan_margin", 0.04, "Clearance of every planned configuration on the sphere model (above "
           "safety_distance, so the path and the safety layer agree).", "m", 0.0, 1.0, runtime=True),
     Param("follow_speed", 0.3, "Largest speed of the intermediate goals along a planned path.",

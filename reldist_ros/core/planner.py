@@ -392,7 +392,7 @@ class SphereChecker:
             k = self._kernel
             nj = k[1].shape[0]
             scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((k[7].shape[0], 3)))
-            return float(_clearance_at(np.asarray(q, dtype=float), *k, *scratch))
+            return float(_clearance_at(np.asarray(q, dtype=float), *k, *scratch))  # type: ignore[call-arg]
         return self.clearance(self.fk(q))
 
     def path_clearance(self, path: FloatArray) -> float:
@@ -415,6 +415,7 @@ class PlanRequest:
     max_step: float = 0.02  # [rad] largest joint step between the returned waypoints
     ik_seeds: int = IK_SEEDS
     attempts: int = 3  # searches within time_limit; the shortest path is kept
+    deterministic: bool = False  # every attempt runs (no REFINE_TIME cut): the same request, the same path
 
 
 @dataclass(frozen=True)
@@ -539,7 +540,7 @@ def _planner(name: str, si: Any) -> Any:
 def _segment_validator(ob: Any) -> type:
     """The class of :class:`SegmentValidator` (its base comes from the lazily imported OMPL)."""
 
-    class _Segment(ob.MotionValidator):  # type: ignore[misc, name-defined]
+    class _Segment(ob.MotionValidator):
         """OMPL motion checks as one compiled call per segment (SphereChecker.first_invalid).
 
         The states a + k / n (b - a), k = 1..n, n = ceil(|b - a| / CHECK_RESOLUTION) (the
@@ -673,7 +674,8 @@ def plan(
     for _ in range(max(1, request.attempts)):
         spent = time.perf_counter() - t1
         left = float(request.time_limit) - spent
-        if left <= 0.0 or (best is not None and spent > min(REFINE_TIME, 0.75 * float(request.time_limit))):
+        refined = best is not None and spent > min(REFINE_TIME, 0.75 * float(request.time_limit))
+        if left <= 0.0 or (refined and not request.deterministic):
             break
         ss.clear()
         status = ss.solve(left)

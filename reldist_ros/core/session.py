@@ -266,7 +266,10 @@ class Session:
         self._posture_on = False  # the controller's rest posture is a path's (see _follow_posture)
         self.recovery = (
             Recovery(
-                self.space, recovery_params(self.params), lambda: PlannerWorker(self.spec), self.task_goal
+                self.space,
+                recovery_params(self.params, self.inputs_at_stamps),
+                lambda: PlannerWorker(self.spec),
+                self.task_goal,
             )
             if self.task_goal is not None
             else None
@@ -298,7 +301,7 @@ class Session:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
         self.stall.params = stall_params(new)
         if self.recovery is not None:
-            self.recovery.params = recovery_params(new)
+            self.recovery.params = recovery_params(new, self.inputs_at_stamps)
             if new["recovery"] != "plan":
                 self.recovery.abort(f"recovery: {new['recovery']}")
         self.params = new
@@ -725,8 +728,11 @@ def stall_params(values: Mapping[str, Any]) -> StallParams:
     )
 
 
-def recovery_params(values: Mapping[str, Any]) -> RecoveryParams:
-    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters."""
+def recovery_params(values: Mapping[str, Any], sim_time: bool = False) -> RecoveryParams:
+    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters.
+
+    ``sim_time``: the session runs on lock-step sim time (``plan_sim_wait`` applies).
+    """
     return RecoveryParams(
         planner=str(values["planner"]),
         time_limit=float(values["plan_time"]),
@@ -734,4 +740,5 @@ def recovery_params(values: Mapping[str, Any]) -> RecoveryParams:
         follow_speed=float(values["follow_speed"]),
         follow_lead=float(values["follow_lead"]),
         follow_posture=float(values["follow_posture"]),
+        sim_wait=float(values["plan_sim_wait"]) if sim_time else 0.0,
     )
