@@ -59,7 +59,9 @@ GOALS = 3  # valid goal configurations passed to OMPL at most
 START_BALL = 0.3  # [rad] around a start closer than the margin, clearance >= 0 is enough
 SIMPLIFY_TIME = 0.2  # [s] of shortcutting the path at most
 REFINE_TIME = 0.15  # [s] after the first path, more searches (attempts) only until this much search time
-PLANNER_NICE = 10  # the worker process's niceness: the control loop wins a busy CPU
+# The worker process's niceness: the control loop wins a busy CPU (at 10, a 0.2 s plan took
+# 1-3 s of wall time at load 4-5; the plans are short since the checks are compiled).
+PLANNER_NICE = 5
 CHECK_RESOLUTION = 0.02  # [rad] OMPL checks motions at this joint-space spacing (fraction below)
 
 
