@@ -9,8 +9,9 @@ Seeded trap scenes: a still target behind obstacle spheres, the arm at home in f
   target behind its bottom.
 * ``patch`` (Baxter): the cup target 30-35 cm back towards the torso (seeded 0-0.3 rad to -y), a
   20 x 20 cm patch of spheres in between; the bottle hand follows above the cup. (Not the
-  issue's "reaching behind its other arm": with the cup to the right, under the bottle arm,
-  no configuration meets the goals clear of the other arm; see the report.)
+  issue's "reaching behind its other arm": the bottle arm moves with the cup, and of 18 cup
+  targets tried to the right of and behind it, inside its arch and beyond, the reactive law
+  reached or crept on to every one, or no configuration met the goals clear of the other arm.)
 
 Each case is first checked: the reactive law alone (``recovery: detect``) must stall (the
 detector says local minimum and the tip goal error stays above 5 mm), and the planner must
