@@ -141,6 +141,47 @@ def test_without_avoidance_the_arm_goes_through_the_patch() -> None:
     assert run["clearance"].min() < 0.0
 
 
+def test_in_lock_step_sim_time_the_recovery_is_repeatable(lwr, case) -> None:
+    """Sim time (inputs at stamps): the session waits for a plan at the state it asked at
+    (plan_sim_wait), so two runs of the same inputs are the same run, step for step."""
+    runs = []
+    for _ in range(2):
+        s = Session(lwr, {"initial_target": "current", "recovery": "plan"}, inputs_at_stamps=True)
+        for k, (c, r) in enumerate(zip(case.centres, case.radii, strict=True)):
+            s.space.add_obstacle(("trap", k), c, float(r))
+        runs.append(drive(s, case, 4.0, wait_for_plans=False))  # the plan comes at 1.5 s
+    a, b = runs
+    assert Mode.RECOVERING in a["modes"]
+    np.testing.assert_array_equal(a["errors"], b["errors"])
+    assert a["modes"] == b["modes"]
+
+
+@cache
+def _baxter_runs(how: str) -> tuple[dict, Session]:
+    baxter, case = load_robot("baxter"), make_case("baxter", "patch", 0)
+    s = _session(baxter, case, recovery=how)
+    return drive(s, case, 16.0 if how == "plan" else 3.0), s
+
+
+def test_baxter_brings_the_cup_behind_the_patch_and_the_bottle_back_above_it() -> None:
+    """Baxter's trap (the cup target 30 cm back, a patch in between): the bottle goals, attached
+    to the cup, follow the path's own bottle positions while following, and are attached again
+    at its end."""
+    run, s = _baxter_runs("plan")
+    assert Mode.LOCAL_MINIMUM in run["modes"] and Mode.RECOVERING in run["modes"]
+    assert run["errors"][-1] < 0.005  # [m] the cup on its target
+    assert run["clearance"].min() > 0.0  # PyBullet, the URDF's geometry
+    assert s.space.goals.attached_rows.size == 2  # the bottle goals attached again
+    assert s.last is not None and s.last.evaluation.goal_distances.max() < 0.005  # the bottle above the cup
+    assert run["status"].values["recovery/recoveries"] >= 1
+
+
+def test_baxter_without_recovery_stalls_in_front_of_the_patch() -> None:
+    run, _ = _baxter_runs("detect")
+    assert run["errors"][-1] > 0.15 and run["modes"][-1] is Mode.LOCAL_MINIMUM
+    assert run["clearance"].min() > 0.0
+
+
 # ---------------------------------------------------------------- bad plans, replans, moved targets
 class FakeWorker:
     """A planner worker that answers with a given result (or the real plan) at the first poll."""

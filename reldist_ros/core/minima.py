@@ -13,7 +13,7 @@ parts, both free of ROS:
   obstacle spheres) to a :class:`~reldist_ros.core.planner.PlannerWorker` (a process: the
   control loop never waits), and once a path comes, moves the world goal vertices along the
   forward kinematics of the path (intermediate goals, at most ``follow_speed`` and only while
-  the tip keeps within ``follow_lead`` of its intermediate goal) with the obstacle edges and
+  the main goal points keep within ``follow_lead`` of their intermediate goals) with the obstacle edges and
   the safety layer active as always. At the end of the path the goal vertices go back to the
   targets' (the direct goal). The remaining path is checked against the obstacles every
   CHECK_PERIOD on the spheres along it: a waypoint whose clearance falls below what it had at
@@ -23,6 +23,7 @@ parts, both free of ROS:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import time
@@ -33,6 +34,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.edges import GoalEdges
 from reldist_ros.core.planner import PlannerWorker, PlanRequest, PlanResult
 from reldist_ros.core.space import RelativeDistanceSpace
 
@@ -42,6 +44,8 @@ CHECK_PERIOD = 0.1  # [s] the remaining path is checked against the obstacles th
 RETRY_AFTER = 5.0  # [s] a failed plan is retried after this long if the arm is still stalled
 TARGET_MOVED = 0.01  # [m] a goal vertex moved this far from the one planned for: the plan is dropped
 START_TOLERANCE = 0.3  # [rad] a path must start this close to the configuration at its receipt
+START_WAIT = 10.0  # [s] sim time: a request waits this long at most for a starting planner process
+STUCK_AFTER = 1.0  # [s] a path whose intermediate goals have not advanced this long is replanned
 BLOCKED_SLACK = 1e-3  # [m] a waypoint may lose this much clearance before the path counts as blocked
 
 
@@ -122,8 +126,9 @@ class RecoveryParams:
     time_limit: float = 1.0  # [s] of OMPL search
     margin: float = 0.04  # [m] clearance of the planned configurations (sphere model)
     follow_speed: float = 0.3  # [m/s] largest speed of the intermediate goals
-    follow_lead: float = 0.03  # [m] the path advances while the tip is this close to its goal
+    follow_lead: float = 0.03  # [m] the path advances while the main goal points are this close to theirs
     follow_posture: float = 5.0  # [1/s] null-space pull towards the path's configuration
+    sim_wait: float = 0.0  # [s] wall time a request waits for its result (lock-step sim time only; 0: never)
 
 
 class Recovery:
@@ -142,7 +147,9 @@ class Recovery:
         self._make_worker = worker
         self.worker: PlannerWorker | None = None
         self.tip = tip_goal
-        self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals the path moves
+        self.world_rows = np.nonzero(space.goals.attach < 0)[0]  # the goals of the targets
+        self.path_rows = np.arange(space.goals.attach.shape[0])  # the goals the path moves: all
+        self._attached: GoalEdges | None = None  # the space's goal edges while theirs are detached
         self.phase = Phase.IDLE
         self.reason = ""  # why the last plan failed
         self.failed_error: float | None = None  # [m] task goal error when it failed
@@ -150,6 +157,7 @@ class Recovery:
         self.direct: FloatArray | None = None  # (G, 3) the targets' goal vertices, planned for
         self._arc: FloatArray = np.zeros(0)  # (K,) [m] arc length of the goal points along the path
         self._s = 0.0  # [m] arc position of the intermediate goals
+        self._advanced_at = 0.0  # [s] when the intermediate goals last advanced
         self.posture: FloatArray | None = None  # (nv,) [rad] the path's configuration there
         self._keep: FloatArray = np.zeros(0)  # (K,) [m] clearance each waypoint must keep
         self._next_check = 0.0
@@ -208,8 +216,15 @@ class Recovery:
                 time_limit=p.time_limit,
                 planner=p.planner,
                 seed=self._seed,
+                deterministic=p.sim_wait > 0.0,
             )
         )
+        if p.sim_wait > 0.0:
+            # Lock-step sim time: the result is there for the next state, whatever the
+            # machine's load (the sim clock waits for this answer), so a replay is repeatable.
+            # (A process still starting is waited for too: plan_warm starts it long before.)
+            self.worker.ready.wait(START_WAIT)
+            self.worker.wait(p.sim_wait)
         self.plans += 1
         self.replans += int(replan)
         self.phase = Phase.PLANNING
@@ -227,15 +242,33 @@ class Recovery:
         self._restore()
 
     def _restore(self) -> None:
-        """The goal vertices back to the targets' (the direct goal)."""
+        """The goal vertices back to the targets' (the direct goal), the attached goals attached again."""
+        if self._attached is not None:
+            self.space.goals = self._attached
+            self._attached = None
         if self.direct is not None:
             for i in self.world_rows:
                 self.space.world_goals[i] = self.direct[i]
         self._arc = np.zeros(0)
 
+    def _detach(self) -> None:
+        """While following: every goal vertex a world point moved along the path.
+
+        An attached goal (Baxter's bottle tip above its cup) follows the path's own positions
+        of its point, so that the arm follows the planned configurations, which keep clear of
+        the obstacles; kept attached, the bottle arm went where the cup took it and pressed
+        against the patch (the cup 3 cm behind its intermediate goal, the path 30 % done after
+        18 s). The path ends in a configuration that meets the attached goals, and they are
+        attached again there (or when the recovery ends otherwise).
+        """
+        goals = self.space.goals
+        if self._attached is None and goals.attached_rows.size:
+            self._attached = goals
+            self.space.goals = dataclasses.replace(goals, attach=np.full_like(goals.attach, -1))
+
     def abort(self, reason: str = "") -> None:
         """Back to the direct goal and idle (the target moved, the recovery was switched off)."""
-        if self.phase is Phase.FOLLOWING:
+        if self.phase is Phase.FOLLOWING or self._attached is not None:
             self._restore()
         if self.worker is not None and self.worker.busy:
             self.worker.cancel()
@@ -254,7 +287,11 @@ class Recovery:
     def before_step(self, q: FloatArray, t: float, dt: float, tip_distance: float) -> None:
         """Poll the planner and place the intermediate goals for this step.
 
-        ``tip_distance`` [m] is the last step's tip goal distance (to the goal it had then).
+        ``tip_distance`` [m] is the last step's largest distance of the main goals (weighed at
+        least the task goal: the LWR's tip, Baxter's cup and bottle tip) to the goals they had
+        then: the path advances only while they keep up with their intermediate goals. A path
+        that has not advanced for STUCK_AFTER is planned again from where the arm is (the arm
+        can rest a few mm from its intermediate goal, pressed against an obstacle: no stall).
         """
         if self.phase is Phase.PLANNING:
             assert self.worker is not None
@@ -270,6 +307,10 @@ class Recovery:
                 return
         if tip_distance < self.params.follow_lead:
             self._s = min(float(self._arc[-1]), self._s + self.params.follow_speed * dt)
+            self._advanced_at = t
+        elif t - self._advanced_at > STUCK_AFTER:
+            self.request(q, t, replan=True)
+            return
         at_end = self._s >= self._arc[-1]
         if at_end and tip_distance < self.params.follow_lead:
             self.recoveries += 1
@@ -305,7 +346,7 @@ class Recovery:
         if float(np.abs(path[0] - q).max()) > START_TOLERANCE:
             self._fail("bad plan: it starts away from the arm", t)
             return
-        gp = result.goal_points[:, self.world_rows]  # (K, Gw, 3)
+        gp = result.goal_points[:, self.path_rows]  # (K, G, 3)
         step = (
             np.linalg.norm(np.diff(gp, axis=0), axis=2).max(axis=1, initial=0.0)
             if gp.shape[0] > 1
@@ -313,6 +354,7 @@ class Recovery:
         )
         self._arc = np.concatenate(([0.0], np.cumsum(step)))
         self._s = 0.0
+        self._advanced_at = t
         self._next_check = t + CHECK_PERIOD
         self.phase = Phase.FOLLOWING
         # What each waypoint must keep: its clearance now (the start may be closer than the
@@ -321,6 +363,7 @@ class Recovery:
         if np.any(self._keep < -BLOCKED_SLACK):
             self._fail("bad plan: the scene changed while planning", t)
             return
+        self._detach()
         self._place()
 
     def _index(self) -> tuple[int, float]:
@@ -337,7 +380,7 @@ class Recovery:
         k, f = self._index()
         gp, path = self.result.goal_points, self.result.path
         at = gp[k] if f == 0.0 else (1.0 - f) * gp[k] + f * gp[k + 1]
-        for i in self.world_rows:
+        for i in self.path_rows:
             self.space.world_goals[i] = at[i]
         self.posture = path[k] if f == 0.0 else (1.0 - f) * path[k] + f * path[k + 1]
 
