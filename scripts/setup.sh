@@ -90,9 +90,10 @@ for f in install/setup.bash install/reldist_ros/share/reldist_ros/package.xml; d
     [[ -f "$f" ]] || die "colcon build finished but $f is missing"
 done
 # --- numba kernels ----------------------------------------------------------------------
-# The control step's compiled kernels (reldist_ros/core/kernels.py) are cached next to the
-# installed sources; compiling them is ~30 s once per build of changed sources, so it is paid
-# here rather than by the first node or test (a cache hit takes about a second).
+# The control step's and the planner's compiled kernels (core/kernels.py, core/planner.py) are
+# cached next to the installed sources; compiling them is ~30 s + 10-18 s once per build of
+# changed sources, so it is paid here rather than by the first node, plan or test (a cache hit
+# takes about a second).
 echo "setup.sh: numba kernels (compiled once, then loaded from the cache)"
 (
     set +u
@@ -101,8 +102,11 @@ echo "setup.sh: numba kernels (compiled once, then loaded from the cache)"
     cd "$ROOT/build"  # import the installed package, not the sources in the working directory
     python -c 'from reldist_ros.core.config import load_robot
 from reldist_ros.core.controller import make_controller
+from reldist_ros.core.planner import warm_up
 from reldist_ros.core.robot import RobotModel
-make_controller(RobotModel(load_robot("lwr")))'
+model = RobotModel(load_robot("lwr"))
+make_controller(model)
+warm_up(model)  # the planner process kernels (validity checks), 10-18 s to compile'
 ) || die "the package does not import after the build (see above)"
 
 # scripts/test.sh rebuilds when sources are newer than this stamp.
