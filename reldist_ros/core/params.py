@@ -306,7 +306,7 @@ RECOVERY = ParamTable([
     Param("planner", "RRTConnect", "OMPL planner of the recovery (chosen by measurement: trap_bench "
           "--planners).", choices=PLANNERS, runtime=True),
     Param("plan_time", 1.0, "OMPL search time of one plan.", "s", 0.0, 60.0, low_open=True, runtime=True),
-    Param("plan_warm", True, "Start the planner process (about a second of CPU at niceness 10, idle "
+    Param("plan_warm", True, "Start the planner process (about a second of CPU at niceness 5, idle "
           "afterwards) when tracking starts, so that the first plan does not wait for it; false: at the "
           "first sign of a stall (a quarter of minimum_window without progress).", runtime=True),
     Param("plan_sim_wait", 0.8, "Sim time only: the controller waits up to this long (wall time) for a plan "
