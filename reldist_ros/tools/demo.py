@@ -48,6 +48,15 @@ def input_topics(robot: str) -> tuple[str, ...]:
     return (*(t.topic for t in load_robot(robot).targets), "obstacles")
 
 
+def _figure(status: dict[str, str], key: str, scale: float, width: int, digits: int) -> str:
+    """``status[key]`` times ``scale``, formatted; a dash while the controller has not said it."""
+    try:
+        value = float(status[key]) * scale
+    except (KeyError, ValueError):
+        return "-".rjust(width)
+    return "-".rjust(width) if math.isnan(value) else f"{value:{width}.{digits}f}"
+
+
 @dataclass
 class Run:
     """One system run: what was started and where it recorded."""
@@ -206,12 +215,11 @@ class Monitor:
         """One progress line."""
         t = self.node.get_clock().now().nanoseconds * 1e-9
         s = self.status
-        tip = float(s.get("goal_error_m", "nan")) * 1e3
         clear = "none" if math.isinf(self.clearance) else f"{self.clearance * 1e3:6.1f} mm"
         return (
-            f"t = {t:6.2f} s  tip error {tip:7.2f} mm  clearance {clear}  "
-            f"obstacles {s.get('obstacles', '?'):>2}  edges(obs) {s.get('edges_obstacle', '?'):>3}  "
-            f"step {float(s.get('step_time_us', 'nan')):6.0f} us"
+            f"t = {t:6.2f} s  tip error {_figure(s, 'goal_error_m', 1e3, 7, 2)} mm  clearance {clear}  "
+            f"obstacles {s.get('obstacles', '-'):>2}  edges(obs) {s.get('edges_obstacle', '-'):>3}  "
+            f"step {_figure(s, 'step_time_us', 1.0, 6, 0)} us"
         )
 
     def close(self) -> None:
