@@ -307,8 +307,9 @@ RECOVERY = ParamTable([
           "--planners).", choices=PLANNERS, runtime=True),
     Param("plan_time", 1.0, "OMPL search time of one plan.", "s", 0.0, 60.0, low_open=True, runtime=True),
     Param("plan_warm", True, "Start the planner process (about a second of CPU at niceness 5, idle "
-          "afterwards) when tracking starts, so that the first plan does not wait for it; false: at the "
-          "first sign of a stall (a quarter of minimum_window without progress).", runtime=True),
+          "afterwards) when the controller node starts (a core Session: when tracking starts), so that "
+          "neither the first plan nor the real-time loop waits for it; false: at the first sign of a "
+          "stall (a quarter of minimum_window without progress).", runtime=True),
     Param("plan_sim_wait", 0.8, "Sim time only: the controller waits up to this long (wall time) for a plan "
           "at the state it asked at, so that a lock-step replay is repeatable (below the sim's "
           "lockstep_timeout); 0: never. In wall time the control loop never waits.", "s", 0.0, 10.0,

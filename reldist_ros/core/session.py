@@ -275,6 +275,22 @@ class Session:
             else None
         )
 
+    def plan_warm_now(self) -> bool:
+        """Start the planner process now if ``plan_warm`` and ``recovery:=plan`` ask for one.
+
+        A node calls it when it starts: the process's second of CPU (loading the robot, OMPL,
+        the kernels, a warm-up plan) then comes before any motion. Started with the first
+        target instead, it took the CPU from the real-time loop just as a push came (safety_bench
+        --mode realtime, Baxter, 0.25-0.5 m/s: 3 of 6 pushes collided, 6 of 6 clear without it).
+        Otherwise the first tracking step starts it. Whether it started one.
+        """
+        rec = self.recovery
+        wanted = self.params["recovery"] == "plan" and self.params["plan_warm"]
+        if rec is None or rec.worker is not None or not wanted:
+            return False
+        rec.warm()
+        return True
+
     def close(self) -> None:
         """Stop the planner process, if one was started."""
         if self.recovery is not None:

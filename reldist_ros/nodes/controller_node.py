@@ -143,6 +143,8 @@ class ControllerNode(Node):
         values = declare_table(self, CONTROLLER, self.spec.controller)
         self._sim_time = bool(self.get_parameter("use_sim_time").value)
         self.session = Session(self.spec, values, inputs_at_stamps=self._sim_time)
+        if self.session.plan_warm_now():  # its second of CPU now, not when the arm starts moving
+            self.get_logger().info("planner process starting (plan_warm)")
         self.model = self.session.model
         self.p = self.session.params
         self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
