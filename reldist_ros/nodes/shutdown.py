@@ -22,9 +22,9 @@ no traceback to say where. So the C-level handler also writes the signal number 
 (:func:`signal.set_wakeup_fd`), and a watcher thread reading it records the request, wakes the
 executor (:meth:`StopRequest.add_waker`) and starts a watchdog: a stop not finished after
 :data:`GRACE` seconds (time in :meth:`StopRequest.holding`, e.g. a bag being closed, does not
-count) prints every thread's stack with one line saying so, then ends the process: exit code 0
-the node's own code
-if it had already closed its work (stuck in the teardown of rcl / DDS), else 1.
+count) prints every thread's stack with one line saying so, then ends the process: with the
+node's own exit code if it had already closed its work (stuck in the teardown of rcl / DDS),
+else with 1.
 SIGUSR1 prints the stacks at any time (``kill -USR1 <pid>``).
 """
 
@@ -94,6 +94,7 @@ class StopRequest:
 
 def _watch(read_fd: int, stop: StopRequest, grace: float) -> None:
     """The watcher thread: signal numbers from the wakeup pipe; the watchdog after the first."""
+    watchdog: threading.Thread | None = None
     while True:
         try:
             data = os.read(read_fd, 64)
@@ -103,20 +104,20 @@ def _watch(read_fd: int, stop: StopRequest, grace: float) -> None:
         if not signums:
             continue
         stop.request(signums[0])
-        if not getattr(stop, "_watchdog", None):
-            stop._watchdog = threading.Thread(  # type: ignore[attr-defined]
+        if watchdog is None:
+            watchdog = threading.Thread(
                 target=_watchdog, args=(stop, grace), name="reldist-stop-watchdog", daemon=True
             )
-            stop._watchdog.start()  # type: ignore[attr-defined]
+            watchdog.start()
 
 
-def _watchdog(stop: StopRequest, grace: float, clock: Callable[[], float] = time.monotonic) -> None:
+def _watchdog(stop: StopRequest, grace: float) -> None:
     """End a stop that has not finished within ``grace`` s (time held does not count)."""
     left = grace
-    last = clock()
+    last = time.monotonic()
     while left > 0:
         time.sleep(min(0.1, left))
-        now = clock()
+        now = time.monotonic()
         if not stop.held:
             left -= now - last
         last = now
