@@ -32,6 +32,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.exceptions import InvalidParameter, UnknownRobot
+from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.sim_node import SimNode
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -445,3 +446,73 @@ def test_lockstep_joints_move_at_the_commanded_velocity(make_rig, robot: str) ->
     speed = (q[:2] - mid[:2]) / (30 * 0.002)  # the last 30 periods
     np.testing.assert_allclose(speed, dq[:2], rtol=0.02)
     assert lag < 2e-3  # [rad] (Baxter's heavy shoulder: up to 1.2 mrad off at a period's end)
+
+
+def _drive_realtime(sim: SimNode, dq: np.ndarray, cycles: int, state_every: int, latency: int) -> float:
+    """A controller answering each real-time state the way the node does, on the sim's own steps.
+
+    No spinning and no wall clock: the sim's physics is stepped by hand. Every ``state_every``
+    physics steps a state is taken; ``latency`` steps later the command answering it (stamped
+    with the state's stamp, ``q + dq * control_period``, ``dq``) arrives. Returns the mean
+    speed of joint 0 over the second half of the run [rad/s].
+    """
+    codec = JointStateCodec(sim.spec.joints)
+    half = []
+    for k in range(cycles):
+        stamp, q = sim.sim_time_ns, sim.world.joint_state()[0]
+        if k == cycles // 2:
+            half = [q[0], sim.world.steps]
+        sim._step_physics(latency)
+        sim._on_command(codec.encode(stamp, q + dq * 0.002, dq))
+        sim._step_physics(state_every - latency)
+    q_end = sim.world.joint_state()[0][0]
+    return float((q_end - half[0]) / ((sim.world.steps - half[1]) * sim.world.dt))
+
+
+@pytest.mark.parametrize("robot", ["lwr", "baxter"])
+def test_realtime_ramp_runs_on_the_answered_state_time_line(make_rig, robot: str) -> None:
+    """A real-time command ends a control period after the state it answers, not after its
+    receipt, and its ramp goes on until the next command: a loop whose commands arrive a
+    physics step after their state moves the joints at the commanded velocity (a ramp timed
+    from the receipt restarts behind the joints every period: half of it)."""
+    rig = make_rig(robot, lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=0.002)
+    dq = np.zeros(rig.sim.world.nv)
+    dq[0] = 0.5  # [rad/s]
+    speed = _drive_realtime(rig.sim, dq, cycles=80, state_every=2, latency=1)
+    assert speed == pytest.approx(dq[0], rel=0.03)
+
+
+@pytest.mark.parametrize("extrapolation", [0.0, 0.004])
+def test_realtime_ramp_goes_on_while_the_next_command_is_late(make_rig, extrapolation: float) -> None:
+    """States (and so commands) every 3 ms against a 2 ms ramp, as a loaded sim publishes: the
+    ramp holds for the rest of each cycle without extrapolation, and keeps the commanded
+    velocity with 4 ms of it."""
+    rig = make_rig(
+        "lwr", lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=extrapolation
+    )
+    dq = np.zeros(rig.sim.world.nv)
+    dq[0] = 0.5
+    speed = _drive_realtime(rig.sim, dq, cycles=80, state_every=3, latency=1)
+    if extrapolation:
+        assert speed == pytest.approx(dq[0], rel=0.03)
+    else:
+        assert speed < 0.75 * dq[0]
+
+
+def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> None:
+    """Without a next command the ramp goes on for command_extrapolation, then holds there."""
+    rig = make_rig("lwr", lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=0.01)
+    sim = rig.sim
+    codec = JointStateCodec(sim.spec.joints)
+    q = sim.world.joint_state()[0]
+    dq = np.zeros(sim.world.nv)
+    dq[1] = 1.0
+    sim._on_command(codec.encode(sim.sim_time_ns, q + dq * 0.002, dq))
+    sim._step_physics(200)
+    expected = q + dq * 0.012  # the period's ramp and 10 ms more
+    np.testing.assert_allclose(sim.world.joint_state()[0], expected, atol=2e-4)
+    # At a joint limit the hold is the limit.
+    top = sim.world.q_upper.copy()
+    sim._on_command(codec.encode(sim.sim_time_ns, np.minimum(top, q + 0.001), np.full(sim.world.nv, 5.0)))
+    sim._step_physics(300)
+    assert np.all(sim.world.joint_state()[0] <= top + 1e-3)

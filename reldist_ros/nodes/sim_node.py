@@ -29,6 +29,12 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
 
 A command is a target for the end of one control period: the servos follow the ramp
 ``q(t) = position - velocity * (t_end - t)`` that reaches ``position`` at ``t_end``, then hold it.
+``t_end`` is one ``control_period`` after the state the command answers (its header stamp), in
+both modes: the time the command spent in transport and in the controller does not shorten
+the period's motion. In real time a command whose stamp is none of this sim's states is timed
+from its receipt, and a ramp goes on at its velocity for ``command_extrapolation`` seconds past
+``t_end`` when the next command is late (a controller that misses states, or a sim that
+publishes less often than the control period), then holds.
 
 Real-time mode (``lockstep`` false): a steady-clock timer at ``publish_rate`` steps the
 physics so that sim time tracks wall time (stamps = the ROS clock at start + sim time),
@@ -106,18 +112,24 @@ class Command:
     position: FloatArray  # (nv,) [rad]
     velocity: FloatArray  # (nv,) [rad/s]
     end_step: int  # physics step count at which the ramp reaches ``position``
+    extra_steps: int = 0  # real time: steps the ramp goes on past ``end_step`` before holding
 
     def target(self, step: int, dt: float) -> tuple[FloatArray, FloatArray]:
         """Servo target (q, dq) for the physics step that starts at step count ``step``.
 
         On the ramp: the ramp's point at the step's start, with the ramp's velocity as the
         feed-forward (PyBullet's servo then ends each period on the ramp's end, at the
-        commanded velocity); from the end of the ramp on: hold ``position``.
+        commanded velocity); the ramp goes on at its velocity for ``extra_steps`` past its
+        end (a late next command), then holds where it stopped.
         """
         remaining = self.end_step - step
-        if remaining <= 0:  # the ramp is over: hold
-            return self.position, np.zeros_like(self.velocity)
+        if remaining <= -self.extra_steps:  # the ramp is over: hold its last point
+            return self.last_point(dt), np.zeros_like(self.velocity)
         return self.position - self.velocity * (remaining * dt), self.velocity
+
+    def last_point(self, dt: float) -> FloatArray:
+        """Where the ramp stops: ``position``, or past it by ``extra_steps`` at its velocity."""
+        return self.position + self.velocity * (self.extra_steps * dt) if self.extra_steps else self.position
 
 
 class SimNode(Node):
@@ -244,7 +256,7 @@ class SimNode(Node):
                 self.get_logger().info("joint_commands are back: resuming")
                 self._holding = False
             self._last_command_wall = now
-            self._command = Command(q, dq, self.world.steps + self.period_steps)
+            self._command = Command(q, dq, self._ramp_end(stamp), self._extra_steps)
             self.stats["applied"] += 1
             return
         now_ns = self.sim_time_ns
@@ -366,6 +378,26 @@ class SimNode(Node):
             self._republished_wall = now
 
     # ----------------------------------------------------------------- real time
+    def _ramp_end(self, stamp_ns: int) -> int:
+        """The physics step at which a real-time command answering the state of ``stamp_ns`` ends.
+
+        A period after that state, as in lock-step: the ramp runs on the state's time line, so
+        the transport and the controller's time do not shorten every period's motion (timed
+        from its receipt, a command's ramp restarted from the answered state's position each
+        time, and the joints moved 0.60x the commanded distance in a Baxter push at ~400 Hz).
+        A stamp that is none of this sim's states (a controller stamping its own clock) is
+        timed from its receipt.
+        """
+        steps = self.world.steps
+        state_step = round((stamp_ns - self._stamp_base_ns) * self.world.physics_rate * 1e-9)
+        if 0 <= state_step <= steps and self._stamp_base_ns + self._ns(state_step) == stamp_ns:
+            return state_step + self.period_steps
+        return steps + self.period_steps
+
+    @property
+    def _extra_steps(self) -> int:
+        return round(float(self.p["command_extrapolation"]) * self.world.physics_rate)
+
     def _on_realtime_timer(self) -> None:
         now = time.monotonic()
         if self._wall_start is None:
@@ -388,7 +420,7 @@ class SimNode(Node):
                 f"no joint_commands for {self.p['command_timeout']:g} s: holding the last commanded position"
             )
             self._holding = True
-            held = self._command.position
+            held = self._command.last_point(self.world.dt)
             self._command = Command(held, np.zeros_like(held), self.world.steps)
         if due > 0:
             self._step_physics(due)

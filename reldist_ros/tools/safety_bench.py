@@ -1078,7 +1078,13 @@ def write_case_bag(case: Case, robot: Robot, path: Path, pad: float = BAG_PAD, l
 
 
 def run_system_case(
-    robot: Robot, case: Case, law: str, input_bag: Path, out: Path, realtime: bool
+    robot: Robot,
+    case: Case,
+    law: str,
+    input_bag: Path,
+    out: Path,
+    realtime: bool,
+    sim_params: dict[str, Any] | None = None,
 ) -> tuple[Trace, dict[str, Any]]:
     """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time)."""
     from reldist_ros.tools import report
@@ -1094,6 +1100,7 @@ def run_system_case(
         realtime=realtime,
         # launch.param_value quotes the strings YAML would misread (off, on, yes ...).
         controller_params=law_overrides(law),
+        sim_params=sim_params,
         timeout=600.0,
     )
     if not run.ok:
@@ -1299,6 +1306,7 @@ class Options:
     laws: Sequence[str] = field(default_factory=available_laws)
     oracle: str = "needed"  # "needed" | "always"
     out: Path | None = None  # lock-step / real-time bags
+    sim_params: dict[str, Any] = field(default_factory=dict)  # sim node overrides (lock-step / real time)
 
 
 def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]) -> dict[str, Any]:
@@ -1333,7 +1341,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         bag_in.parent.mkdir(parents=True, exist_ok=True)
         write_case_bag(case, robot, bag_in, lead_in=LEAD_IN[opts.mode])
         trace, extra = run_system_case(
-            robot, case, "off", bag_in, opts.out / case.name / "off", opts.mode == "realtime"
+            robot, case, "off", bag_in, opts.out / case.name / "off", opts.mode == "realtime", opts.sim_params
         )
         sys_off = trace_metrics(trace, case) | extra
         if sys_off["success"]:
@@ -1348,7 +1356,13 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         else:
             assert opts.out is not None
             trace, extra = run_system_case(
-                robot, case, law, bag_in, opts.out / case.name / law, opts.mode == "realtime"
+                robot,
+                case,
+                law,
+                bag_in,
+                opts.out / case.name / law,
+                opts.mode == "realtime",
+                opts.sim_params,
             )
             result["laws"][law] = trace_metrics(trace, case) | extra
     for law, m in result["laws"].items():
@@ -1403,6 +1417,7 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "seeds": list(opts.seeds),
         "laws": list(opts.laws),
         "laws_table": laws_table() is not None,
+        "sim_params": dict(opts.sim_params),
         "cases": results,
         "rows": aggregate(results, opts.laws),
         "skipped": skipped,  # system runs that could not be made (e.g. a controller too slow to start)
@@ -1410,6 +1425,19 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         # the 1/5/15-min load averages at the start and the end (the machine is shared)
         "load_average": {"start": list(load_before), "end": list(os.getloadavg())},
     }
+
+
+def _name_values(parser: argparse.ArgumentParser, items: Sequence[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` strings as a dict, each VALUE read as YAML (a parser error if malformed)."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            parser.error(f"--sim-param {item!r}: expected NAME=VALUE")
+        out[name] = yaml.safe_load(value)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1445,6 +1473,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="bag folder of lockstep/realtime (default runs/safety_bench_<time>)",
     )
+    parser.add_argument(
+        "--sim-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a sim node parameter for lockstep/realtime runs (repeatable; VALUE read as YAML)",
+    )
     parser.add_argument("--json", action="store_true", help="print a JSON dict instead of the tables")
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     out = args.out
@@ -1459,6 +1494,7 @@ def main(argv: list[str] | None = None) -> int:
         laws=args.laws if args.laws is not None else available_laws(),
         oracle=args.oracle,
         out=out,
+        sim_params=_name_values(parser, args.sim_param),
     )
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
     try:
