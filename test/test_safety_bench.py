@@ -6,7 +6,9 @@ loop is ideal (q_next = q_cmd at 500 Hz).
 
 from __future__ import annotations
 
+import argparse
 import math
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import ClassVar
@@ -342,3 +344,38 @@ def test_a_system_run_that_cannot_be_made_is_left_out_and_said(monkeypatch: pyte
     out = sb.run_bench(sb.Options(robots=("lwr",), kinds=("push",), speeds=(0.25, 0.5), laws=("qp",)))
     assert [s["case"] for s in out["skipped"]] == ["lwr_push_v0.25_s0"]
     assert [c["case"] for c in out["cases"]] == ["lwr_push_v0.5_s0"]
+
+
+def test_sim_params_reach_the_system_runs(
+    lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--sim-param NAME=VALUE`` (YAML values) is handed to the sim of every system run."""
+    from reldist_ros.tools import demo
+
+    parser = argparse.ArgumentParser()
+    params = sb._name_values(parser, ["command_extrapolation=0.004", "gravity=false"])
+    assert params == {"command_extrapolation": 0.004, "gravity": False}
+    with pytest.raises(SystemExit):
+        sb._name_values(parser, ["command_extrapolation"])
+    seen: dict = {}
+
+    class Failed:
+        ok = False
+        procs: ClassVar[dict] = {}
+
+    def fake_run_system(robot, out, **kwargs):
+        seen.update(kwargs["sim_params"])
+        return Failed()
+
+    monkeypatch.setattr(demo, "run_system", fake_run_system)
+    case = sb.make_case(lwr, "push", 0.5, 0)
+    with pytest.raises(sb.SystemRunError):
+        sb.run_system_case(lwr, case, "qp", tmp_path / "in", tmp_path / "out", True, params)
+    assert seen == params
+
+
+def test_a_busy_machine_burns_while_inside_and_stops_after() -> None:
+    with sb.busy_machine(2) as burners:
+        time.sleep(0.3)
+        assert len(burners) == 2 and all(b.returncode is None for b in burners)
+    assert all(b.returncode is not None for b in burners)

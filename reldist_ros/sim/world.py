@@ -231,10 +231,13 @@ class World:
     def set_command(self, q_target: npt.ArrayLike, dq_target: npt.ArrayLike | None = None) -> None:
         """Servo the controlled joints to ``q_target`` [rad] with feed-forward ``dq_target`` [rad/s].
 
-        The target is clipped into the joint limits; it holds until the next call.
+        The target is clipped into the joint limits, and a clipped joint gets no feed-forward
+        (it holds at its limit); the target holds until the next call.
         """
-        q = np.clip(self._vector(q_target, "q_target"), self.q_lower, self.q_upper)
+        raw = self._vector(q_target, "q_target")
+        q = np.clip(raw, self.q_lower, self.q_upper)
         dq = np.zeros(self.nv) if dq_target is None else self._vector(dq_target, "dq_target")
+        dq = np.where(q == raw, dq, 0.0)
         self._p.setJointMotorControlArray(
             self.robot,
             self.joint_indices.tolist(),

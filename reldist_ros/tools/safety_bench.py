@@ -99,13 +99,14 @@ and of the displacement.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import time
 import zlib
-from collections.abc import Callable, Hashable, Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -1307,6 +1308,7 @@ class Options:
     oracle: str = "needed"  # "needed" | "always"
     out: Path | None = None  # lock-step / real-time bags
     sim_params: dict[str, Any] = field(default_factory=dict)  # sim node overrides (lock-step / real time)
+    busy: int = 0  # CPU-burning processes kept running through the whole bench (a busy machine)
 
 
 def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]) -> dict[str, Any]:
@@ -1385,14 +1387,27 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
     return result
 
 
-def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
-    """Generate and run every case of ``opts``; the JSON-ready result."""
-    t0 = time.perf_counter()
-    load_before = os.getloadavg()
-    for law in opts.laws:
-        law_overrides(law)  # unknown laws fail before anything runs
-    results = []
-    skipped: list[dict[str, str]] = []
+@contextlib.contextmanager
+def busy_machine(n: int) -> Iterator[list[Any]]:
+    """``n`` processes that burn a core each (plain ``while True``, niceness 0) while inside.
+
+    Yields their :class:`~reldist_ros.tools.launch.Launched`; they are stopped on the way out.
+    """
+    from reldist_ros.tools.launch import Launched
+
+    burners = [Launched([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        yield burners
+    finally:
+        for b in burners:
+            b.stop(timeout=2.0)
+            b.close()
+
+
+def _run_cases(
+    opts: Options, log: Callable[[str], None], results: list[dict[str, Any]], skipped: list[dict[str, str]]
+) -> None:
+    """Every case of ``opts`` into ``results`` (or ``skipped``, with the reason)."""
     for name in opts.robots:
         robot = Robot(name)
         try:
@@ -1409,6 +1424,18 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
                             skipped.append({"case": case.name, "reason": str(exc)})
         finally:
             robot.close()
+
+
+def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
+    """Generate and run every case of ``opts``; the JSON-ready result."""
+    t0 = time.perf_counter()
+    load_before = os.getloadavg()
+    for law in opts.laws:
+        law_overrides(law)  # unknown laws fail before anything runs
+    results: list[dict[str, Any]] = []
+    skipped: list[dict[str, str]] = []
+    with busy_machine(opts.busy):
+        _run_cases(opts, log, results, skipped)
     return {
         "mode": opts.mode,
         "robots": list(opts.robots),
@@ -1418,6 +1445,7 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "laws": list(opts.laws),
         "laws_table": laws_table() is not None,
         "sim_params": dict(opts.sim_params),
+        "busy": opts.busy,
         "cases": results,
         "rows": aggregate(results, opts.laws),
         "skipped": skipped,  # system runs that could not be made (e.g. a controller too slow to start)
@@ -1480,6 +1508,13 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME=VALUE",
         help="a sim node parameter for lockstep/realtime runs (repeatable; VALUE read as YAML)",
     )
+    parser.add_argument(
+        "--busy",
+        type=int,
+        default=0,
+        metavar="N",
+        help="keep N CPU-burning processes running through the bench (a busy machine; default 0)",
+    )
     parser.add_argument("--json", action="store_true", help="print a JSON dict instead of the tables")
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     out = args.out
@@ -1495,6 +1530,7 @@ def main(argv: list[str] | None = None) -> int:
         oracle=args.oracle,
         out=out,
         sim_params=_name_values(parser, args.sim_param),
+        busy=args.busy,
     )
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
     try:
