@@ -222,14 +222,9 @@ def test_json_output_is_one_clean_document(capfd: pytest.CaptureFixture[str]) ->
     assert [r["kind"] for r in result["rows"]] == ["push", "all"]
 
 
-def test_system_runs_give_the_controller_the_law_as_it_is(
-    lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Regression: the system modes quoted string parameters a second time ("'none'")."""
-    import yaml
-
+def _failing_system_runs(monkeypatch: pytest.MonkeyPatch) -> dict:
+    """Make demo.run_system fail at once; the keyword arguments of its last call."""
     from reldist_ros.tools import demo
-    from reldist_ros.tools.launch import param_value
 
     seen: dict = {}
 
@@ -238,15 +233,27 @@ def test_system_runs_give_the_controller_the_law_as_it_is(
         procs: ClassVar[dict] = {}
 
     def fake_run_system(robot, out, **kwargs):
-        seen.update(kwargs["controller_params"])
+        seen.update(kwargs)
         return Failed()
 
     monkeypatch.setattr(demo, "run_system", fake_run_system)
+    return seen
+
+
+def test_system_runs_give_the_controller_the_law_as_it_is(
+    lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Regression: the system modes quoted string parameters a second time ("'none'")."""
+    import yaml
+
+    from reldist_ros.tools.launch import param_value
+
+    seen = _failing_system_runs(monkeypatch)
     case = sb.make_case(lwr, "push", 0.5, 0)
     with pytest.raises(sb.GeneratorError):
         sb.run_system_case(lwr, case, "off", tmp_path / "in", tmp_path / "out", realtime=False)
-    assert seen["avoidance"] == "none"
-    for value in seen.values():  # what the controller's -p parsing (YAML) will read
+    assert seen["controller_params"]["avoidance"] == "none"
+    for value in seen["controller_params"].values():  # what the controller's -p parsing (YAML) will read
         assert yaml.safe_load(param_value(value)) == value
 
 
@@ -350,28 +357,16 @@ def test_sim_params_reach_the_system_runs(
     lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """``--sim-param NAME=VALUE`` (YAML values) is handed to the sim of every system run."""
-    from reldist_ros.tools import demo
-
     parser = argparse.ArgumentParser()
     params = sb._name_values(parser, ["command_extrapolation=0.004", "gravity=false"])
     assert params == {"command_extrapolation": 0.004, "gravity": False}
     with pytest.raises(SystemExit):
         sb._name_values(parser, ["command_extrapolation"])
-    seen: dict = {}
-
-    class Failed:
-        ok = False
-        procs: ClassVar[dict] = {}
-
-    def fake_run_system(robot, out, **kwargs):
-        seen.update(kwargs["sim_params"])
-        return Failed()
-
-    monkeypatch.setattr(demo, "run_system", fake_run_system)
+    seen = _failing_system_runs(monkeypatch)
     case = sb.make_case(lwr, "push", 0.5, 0)
     with pytest.raises(sb.SystemRunError):
         sb.run_system_case(lwr, case, "qp", tmp_path / "in", tmp_path / "out", True, params)
-    assert seen == params
+    assert seen["sim_params"] == params
 
 
 def test_a_busy_machine_burns_while_inside_and_stops_after() -> None:
