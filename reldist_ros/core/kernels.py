@@ -949,7 +949,7 @@ def stack_blocks(
 
 
 @njit(cache=True, nogil=True)
-def chain_state(
+def chain_placements(
     q_model: FloatArray,  # (nv,) [rad or m] model order
     joint_parent: IntArray,  # (njoints,) parent joint (0 = universe)
     joint_kind: IntArray,  # (njoints,) 0 universe, 1 revolute, 2 prismatic
@@ -957,22 +957,17 @@ def chain_state(
     joint_axis: FloatArray,  # (njoints, 3) unit axis in the joint frame
     place_rot: FloatArray,  # (njoints, 3, 3) joint placement in the parent frame (rotation)
     place_pos: FloatArray,  # (njoints, 3) ... and translation
-    joint_of_dof: IntArray,  # (nv,) joint of each model dof
-    perm: IntArray,  # (nv,) model dof of each command dof
-    parents: IntArray,  # (M,) parent joint of each point
-    offsets: FloatArray,  # (M, 3) point offsets in their parent joint frames
-    support: FloatArray,  # (M, nv) 1 where command dof k moves point m
-) -> tuple[FloatArray, FloatArray]:
-    """Positions (M, 3) and Jacobians (M, 3, nv) by the chain's forward kinematics, in one pass.
+    rot: FloatArray,  # (njoints, 3, 3) out: each joint's world rotation
+    pos_j: FloatArray,  # (njoints, 3) out: ... and origin
+) -> None:
+    """Every joint's world placement at ``q_model``: oMi = oMi[parent] * placement * exp(axis q).
 
-    oMi = oMi[parent] * placement * exp(axis q) for the revolute and prismatic joints
-    (Pinocchio's model, reduced to the controlled joints); a point p moved by revolute joint
-    i (world axis w, origin o) has the column w x (p - o), by a prismatic one w. The same
-    figures as RobotModel.compute's Pinocchio pass (test_kernels compares them).
+    Shared by :func:`chain_state` and the planner's validity checks (:func:`sphere_clearance`),
+    which live in this file for that reason: numba's cache of a function is invalidated by a
+    change of its own file only, so a kernel that called this one from another file would keep
+    running the old code after an edit here.
     """
     nj = joint_parent.shape[0]
-    rot = np.empty((nj, 3, 3))
-    pos_j = np.empty((nj, 3))
     rot[0] = np.eye(3)
     pos_j[0] = 0.0
     local, loc_r, loc_t = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
@@ -1016,6 +1011,36 @@ def chain_state(
             pos_j[i, r] = (
                 (rot[par, r, 0] * loc_t[0] + rot[par, r, 1] * loc_t[1]) + rot[par, r, 2] * loc_t[2]
             ) + pos_j[par, r]
+
+
+@njit(cache=True, nogil=True)
+def chain_state(
+    q_model: FloatArray,  # (nv,) [rad or m] model order
+    joint_parent: IntArray,  # (njoints,) parent joint (0 = universe)
+    joint_kind: IntArray,  # (njoints,) 0 universe, 1 revolute, 2 prismatic
+    joint_dof: IntArray,  # (njoints,) model dof of each joint
+    joint_axis: FloatArray,  # (njoints, 3) unit axis in the joint frame
+    place_rot: FloatArray,  # (njoints, 3, 3) joint placement in the parent frame (rotation)
+    place_pos: FloatArray,  # (njoints, 3) ... and translation
+    joint_of_dof: IntArray,  # (nv,) joint of each model dof
+    perm: IntArray,  # (nv,) model dof of each command dof
+    parents: IntArray,  # (M,) parent joint of each point
+    offsets: FloatArray,  # (M, 3) point offsets in their parent joint frames
+    support: FloatArray,  # (M, nv) 1 where command dof k moves point m
+) -> tuple[FloatArray, FloatArray]:
+    """Positions (M, 3) and Jacobians (M, 3, nv) by the chain's forward kinematics, in one pass.
+
+    oMi = oMi[parent] * placement * exp(axis q) for the revolute and prismatic joints
+    (Pinocchio's model, reduced to the controlled joints); a point p moved by revolute joint
+    i (world axis w, origin o) has the column w x (p - o), by a prismatic one w. The same
+    figures as RobotModel.compute's Pinocchio pass (test_kernels compares them).
+    """
+    nj = joint_parent.shape[0]
+    rot = np.empty((nj, 3, 3))
+    pos_j = np.empty((nj, 3))
+    chain_placements(
+        q_model, joint_parent, joint_kind, joint_dof, joint_axis, place_rot, place_pos, rot, pos_j
+    )
     m_points, nv = support.shape
     pos = np.empty((m_points, 3))
     jac = np.zeros((m_points, 3, nv))
@@ -1053,3 +1078,127 @@ def chain_state(
             else:
                 jac[m, 0, k], jac[m, 1, k], jac[m, 2, k] = wx, wy, wz
     return pos, jac
+
+
+@njit(cache=True, nogil=True)
+def sphere_clearance(
+    q: FloatArray,  # (nv,) [rad] command order
+    perm: IntArray,  # (nv,) model dof of each command dof
+    joint_parent: IntArray,  # (njoints,) the chain (RobotModel's kernels.chain_state arrays)
+    joint_kind: IntArray,
+    joint_dof: IntArray,
+    joint_axis: FloatArray,
+    place_rot: FloatArray,
+    place_pos: FloatArray,
+    parents: IntArray,  # (Mk,) parent joint of each checked point: the collision points first
+    offsets: FloatArray,  # (Mk, 3) its offset in that joint's frame
+    point_radii: FloatArray,  # (Mk,) [m]
+    n_obst: int,  # the first n_obst points (the collision points) are checked against obstacles
+    centres: FloatArray,  # (E, 3) [m]
+    radii: FloatArray,  # (E,) [m]
+    self_first: IntArray,  # (S,) self pairs, indices into the checked points
+    self_second: IntArray,
+    rot: FloatArray,  # (njoints, 3, 3) scratch
+    pos_j: FloatArray,  # (njoints, 3) scratch
+    pts: FloatArray,  # (Mc, 3) scratch: the collision points' world positions
+) -> float:
+    """SphereChecker.clearance of the collision points at ``q``, positions-only chain kinematics.
+
+    The planner's validity check (core/planner.py), on :func:`chain_placements` as
+    :func:`chain_state`; test_planner compares it with the numpy / Pinocchio checker.
+    """
+    qm = np.empty(q.shape[0])
+    for k in range(q.shape[0]):
+        qm[perm[k]] = q[k]
+    chain_placements(qm, joint_parent, joint_kind, joint_dof, joint_axis, place_rot, place_pos, rot, pos_j)
+    for m in range(parents.shape[0]):
+        j = parents[m]
+        for r in range(3):
+            pts[m, r] = (
+                pos_j[j, r]
+                + (rot[j, r, 0] * offsets[m, 0] + rot[j, r, 1] * offsets[m, 1])
+                + rot[j, r, 2] * offsets[m, 2]
+            )
+    best = np.inf
+    for m in range(n_obst):
+        for e in range(centres.shape[0]):
+            dx = pts[m, 0] - centres[e, 0]
+            dy = pts[m, 1] - centres[e, 1]
+            dz = pts[m, 2] - centres[e, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[m] - radii[e]
+            if d < best:
+                best = d
+    for s in range(self_first.shape[0]):
+        a, b = self_first[s], self_second[s]
+        dx = pts[a, 0] - pts[b, 0]
+        dy = pts[a, 1] - pts[b, 1]
+        dz = pts[a, 2] - pts[b, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[a] - point_radii[b]
+        if d < best:
+            best = d
+    return best
+
+
+@njit(cache=True, nogil=True)
+def first_invalid(
+    qa: FloatArray,  # (nv,) [rad] a segment's start (not checked: valid already)
+    qb: FloatArray,  # (nv,) its end
+    steps: int,  # the states a + k / steps (b - a), k = 1..steps, are checked in order
+    lower: FloatArray,
+    upper: FloatArray,
+    margin: float,
+    perm: IntArray,
+    joint_parent: IntArray,
+    joint_kind: IntArray,
+    joint_dof: IntArray,
+    joint_axis: FloatArray,
+    place_rot: FloatArray,
+    place_pos: FloatArray,
+    parents: IntArray,
+    offsets: FloatArray,
+    point_radii: FloatArray,
+    n_obst: int,
+    centres: FloatArray,
+    radii: FloatArray,
+    self_first: IntArray,
+    self_second: IntArray,
+) -> int:
+    """The first k in 1..steps whose state is outside the limits or closer than ``margin``; 0: none."""
+    nj = joint_parent.shape[0]
+    rot = np.empty((nj, 3, 3))
+    pos_j = np.empty((nj, 3))
+    pts = np.empty((parents.shape[0], 3))
+    q = np.empty(qa.shape[0])
+    for k in range(1, steps + 1):
+        f = k / steps
+        out = False
+        for i in range(qa.shape[0]):
+            q[i] = qa[i] + f * (qb[i] - qa[i])
+            if q[i] < lower[i] or q[i] > upper[i]:
+                out = True
+        if out:
+            return k
+        c = sphere_clearance(
+            q,
+            perm,
+            joint_parent,
+            joint_kind,
+            joint_dof,
+            joint_axis,
+            place_rot,
+            place_pos,
+            parents,
+            offsets,
+            point_radii,
+            n_obst,
+            centres,
+            radii,
+            self_first,
+            self_second,
+            rot,
+            pos_j,
+            pts,
+        )
+        if c < margin:
+            return k
+    return 0

@@ -42,7 +42,6 @@ import pinocchio as pin
 from reldist_ros.core import kernels
 from reldist_ros.core.config import RobotSpec
 from reldist_ros.core.exceptions import InvalidParameter
-from reldist_ros.core.kernels import njit
 from reldist_ros.core.params import PLANNERS
 from reldist_ros.core.robot import RobotModel
 
@@ -96,177 +95,6 @@ class PositionsFK:
         pin.forwardKinematics(self.model, self.data, self._q)
         placements = np.array([x.homogeneous for x in self.data.oMi.tolist()])  # (njoints, 4, 4)
         return (placements[self.parents] @ self.offsets_h)[:, :3, 0]
-
-
-@njit(cache=True, nogil=True)
-def _clearance_at(
-    q: FloatArray,  # (nv,) [rad] command order
-    perm: IntArray,  # (nv,) model dof of each command dof
-    joint_parent: IntArray,  # (njoints,) the chain (RobotModel's kernels.chain_state arrays)
-    joint_kind: IntArray,
-    joint_dof: IntArray,
-    joint_axis: FloatArray,
-    place_rot: FloatArray,
-    place_pos: FloatArray,
-    parents: IntArray,  # (Mk,) parent joint of each checked point: the collision points first
-    offsets: FloatArray,  # (Mk, 3) its offset in that joint's frame
-    point_radii: FloatArray,  # (Mk,) [m]
-    n_obst: int,  # the first n_obst points (the collision points) are checked against obstacles
-    centres: FloatArray,  # (E, 3) [m]
-    radii: FloatArray,  # (E,) [m]
-    self_first: IntArray,  # (S,) self pairs, indices into the checked points
-    self_second: IntArray,
-    rot: FloatArray,  # (njoints, 3, 3) scratch
-    pos_j: FloatArray,  # (njoints, 3) scratch
-    pts: FloatArray,  # (Mc, 3) scratch: the collision points' world positions
-) -> float:
-    """SphereChecker.clearance of the collision points at ``q``, positions-only chain kinematics.
-
-    The same placements as kernels.chain_state (oMi = oMi[parent] * placement * exp(axis q));
-    test_planner compares it with the numpy / Pinocchio checker.
-    """
-    nj = joint_parent.shape[0]
-    rot[0] = np.eye(3)
-    pos_j[0] = 0.0
-    local = np.empty((3, 3))
-    loc_r = np.empty((3, 3))
-    loc_t = np.empty(3)
-    qm = np.empty(q.shape[0])
-    for k in range(q.shape[0]):
-        qm[perm[k]] = q[k]
-    for i in range(1, nj):
-        par = joint_parent[i]
-        kind = joint_kind[i]
-        x = qm[joint_dof[i]]
-        if kind == 1:
-            ax, ay, az = joint_axis[i, 0], joint_axis[i, 1], joint_axis[i, 2]
-            c, sn = math.cos(x), math.sin(x)
-            t1 = 1.0 - c
-            local[0, 0] = c + ax * ax * t1
-            local[0, 1] = ax * ay * t1 - az * sn
-            local[0, 2] = ax * az * t1 + ay * sn
-            local[1, 0] = ay * ax * t1 + az * sn
-            local[1, 1] = c + ay * ay * t1
-            local[1, 2] = ay * az * t1 - ax * sn
-            local[2, 0] = az * ax * t1 - ay * sn
-            local[2, 1] = az * ay * t1 + ax * sn
-            local[2, 2] = c + az * az * t1
-        else:
-            for r in range(3):
-                for cc in range(3):
-                    local[r, cc] = 1.0 if r == cc else 0.0
-        for r in range(3):
-            tr = place_pos[i, r]
-            if kind == 2:
-                tr += (
-                    place_rot[i, r, 0] * joint_axis[i, 0]
-                    + place_rot[i, r, 1] * joint_axis[i, 1]
-                    + place_rot[i, r, 2] * joint_axis[i, 2]
-                ) * x
-            loc_t[r] = tr
-            for cc in range(3):
-                loc_r[r, cc] = (
-                    place_rot[i, r, 0] * local[0, cc] + place_rot[i, r, 1] * local[1, cc]
-                ) + place_rot[i, r, 2] * local[2, cc]
-        for r in range(3):
-            acc = pos_j[par, r]
-            for cc in range(3):
-                acc += rot[par, r, cc] * loc_t[cc]
-                rot[i, r, cc] = (rot[par, r, 0] * loc_r[0, cc] + rot[par, r, 1] * loc_r[1, cc]) + rot[
-                    par, r, 2
-                ] * loc_r[2, cc]
-            pos_j[i, r] = acc
-    for m in range(parents.shape[0]):
-        j = parents[m]
-        for r in range(3):
-            pts[m, r] = (
-                pos_j[j, r]
-                + (rot[j, r, 0] * offsets[m, 0] + rot[j, r, 1] * offsets[m, 1])
-                + rot[j, r, 2] * offsets[m, 2]
-            )
-    best = np.inf
-    for m in range(n_obst):
-        for e in range(centres.shape[0]):
-            dx = pts[m, 0] - centres[e, 0]
-            dy = pts[m, 1] - centres[e, 1]
-            dz = pts[m, 2] - centres[e, 2]
-            d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[m] - radii[e]
-            if d < best:
-                best = d
-    for s in range(self_first.shape[0]):
-        a, b = self_first[s], self_second[s]
-        dx = pts[a, 0] - pts[b, 0]
-        dy = pts[a, 1] - pts[b, 1]
-        dz = pts[a, 2] - pts[b, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz) - point_radii[a] - point_radii[b]
-        if d < best:
-            best = d
-    return best
-
-
-@njit(cache=True, nogil=True)
-def _first_invalid(
-    qa: FloatArray,  # (nv,) [rad] a segment's start (not checked: valid already)
-    qb: FloatArray,  # (nv,) its end
-    steps: int,  # the states a + k / steps (b - a), k = 1..steps, are checked in order
-    lower: FloatArray,
-    upper: FloatArray,
-    margin: float,
-    perm: IntArray,
-    joint_parent: IntArray,
-    joint_kind: IntArray,
-    joint_dof: IntArray,
-    joint_axis: FloatArray,
-    place_rot: FloatArray,
-    place_pos: FloatArray,
-    parents: IntArray,
-    offsets: FloatArray,
-    point_radii: FloatArray,
-    n_obst: int,
-    centres: FloatArray,
-    radii: FloatArray,
-    self_first: IntArray,
-    self_second: IntArray,
-) -> int:
-    """The first k in 1..steps whose state is outside the limits or closer than ``margin``; 0: none."""
-    nj = joint_parent.shape[0]
-    rot = np.empty((nj, 3, 3))
-    pos_j = np.empty((nj, 3))
-    pts = np.empty((parents.shape[0], 3))
-    q = np.empty(qa.shape[0])
-    for k in range(1, steps + 1):
-        f = k / steps
-        out = False
-        for i in range(qa.shape[0]):
-            q[i] = qa[i] + f * (qb[i] - qa[i])
-            if q[i] < lower[i] or q[i] > upper[i]:
-                out = True
-        if out:
-            return k
-        c = _clearance_at(
-            q,
-            perm,
-            joint_parent,
-            joint_kind,
-            joint_dof,
-            joint_axis,
-            place_rot,
-            place_pos,
-            parents,
-            offsets,
-            point_radii,
-            n_obst,
-            centres,
-            radii,
-            self_first,
-            self_second,
-            rot,
-            pos_j,
-            pts,
-        )
-        if c < margin:
-            return k
-    return 0
 
 
 @dataclass(frozen=True)
@@ -378,7 +206,9 @@ class SphereChecker:
         if self.compiled:
             assert self._kernel is not None
             m = self.model
-            return int(_first_invalid(qa, qb, int(steps), m.q_lower, m.q_upper, self.margin, *self._kernel))
+            return int(
+                kernels.first_invalid(qa, qb, int(steps), m.q_lower, m.q_upper, self.margin, *self._kernel)
+            )
         for k in range(1, steps + 1):
             q = qa + (k / steps) * (qb - qa)
             if np.any(q < self.model.q_lower) or np.any(q > self.model.q_upper):
@@ -394,7 +224,7 @@ class SphereChecker:
             k = self._kernel
             nj = k[1].shape[0]
             scratch = (np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((k[7].shape[0], 3)))
-            return float(_clearance_at(np.asarray(q, dtype=float), *k, *scratch))  # type: ignore[call-arg]
+            return float(kernels.sphere_clearance(np.asarray(q, dtype=float), *k, *scratch))  # type: ignore[call-arg]
         return self.clearance(self.fk(q))
 
     def path_clearance(self, path: FloatArray) -> float:
