@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet as pb
 import pytest
 
 from reldist_ros.core.config import load_robot
@@ -266,3 +267,41 @@ def test_self_clearance_of_baxters_arms() -> None:
         assert world.self_clearance((left, right), max_distance=0.05) == 0.05  # capped
     finally:
         world.close()
+
+
+def test_gravity_compensation_is_minus_m_g_at_every_link_a_joint_moves() -> None:
+    """The compensated world (run without gravity) follows the same path as a world with gravity
+    and -m g applied at the centre of mass of every free link with mass, every step; without
+    that force the arm sags away from it."""
+    spec = load_robot("baxter")
+    worlds = [World.from_spec(spec, gravity_compensation=c) for c in (True, False, False)]
+    compensated, by_hand, _ = worlds
+    try:
+        p, robot = by_hand._p, by_hand.robot
+        info = [p.getJointInfo(robot, i) for i in range(p.getNumJoints(robot))]
+        parent = {row[0]: row[16] for row in info}
+        kind = {row[0]: row[2] for row in info}
+
+        def free(i: int) -> bool:
+            return i >= 0 and (kind[i] != pb.JOINT_FIXED or free(parent[i]))
+
+        links = [i for i in kind if free(i) and p.getDynamicsInfo(robot, i)[0] > 0]
+        forces = [(-p.getDynamicsInfo(robot, i)[0] * by_hand.gravity).tolist() for i in links]
+        assert len(links) > 14  # the arms, the grippers and the locked head
+        target = np.asarray(spec.home) + 0.3 * np.sin(np.arange(len(spec.joints)))
+        for w in worlds:
+            w.set_command(target)
+        for _ in range(400):
+            states = p.getLinkStates(robot, links, computeForwardKinematics=True)
+            for i, force, state in zip(links, forces, states, strict=True):
+                p.applyExternalForce(robot, i, force, state[0], pb.WORLD_FRAME)
+            for w in worlds:
+                w.step()
+        q = [w.joint_state()[0] for w in worlds]
+        np.testing.assert_allclose(q[0], q[1], atol=1e-6)
+        assert np.max(np.abs(q[2] - q[1])) > 1e-3  # it sags without the force: this can fail
+        for name in compensated.locked_names:
+            assert compensated.joint_position(name) == pytest.approx(by_hand.joint_position(name), abs=1e-6)
+    finally:
+        for w in worlds:
+            w.close()

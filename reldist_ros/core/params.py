@@ -355,7 +355,7 @@ SIM = ParamTable([
           choices=("all", "moving")),
     Param("status_rate", 1.0, "sim/status rate (wall time); 0 = off.", "Hz", 0.0, 1000.0),
     Param("gravity", True, "Simulate gravity."),
-    Param("gravity_compensation", False, "Cancel gravity on the moving links (robot-internal)."),
+    Param("gravity_compensation", False, "Cancel gravity on every link a joint can move (robot-internal)."),
     Param("position_gain", 0.5, "PyBullet servo positionGain.", "", 0.0, 1.0, low_open=True),
     Param("velocity_gain", 1.0, "PyBullet servo velocityGain.", "", 0.0, 10.0),
     Param("initial_positions", [0.0], "Initial joint positions in command order (default: the robot "

@@ -70,10 +70,12 @@ class World:
         position_gain: PyBullet positionGain of the servos.
         velocity_gain: PyBullet velocityGain of the servos.
         gravity: whether gravity acts on the robot.
-        gravity_compensation: cancel gravity on the moving links with an external force at
-            each link's centre of mass, every step: what the robot's own joint controllers do
-            (Baxter's s1 motors alone cannot hold a stretched arm). The servos then carry
-            only the dynamic loads.
+        gravity_compensation: cancel gravity on every link a joint can move, as the robot's own
+            joint controllers do (Baxter's s1 motors alone cannot hold a stretched arm); the
+            servos then carry only the dynamic loads. The physics world holds the robot alone
+            (obstacles live in the query world), so this is done by running it without
+            gravity: the same as -m g at each such link's centre of mass every step (test_world
+            compares the two), at 286 instead of 474 us per Baxter physics step.
     """
 
     def __init__(
@@ -104,8 +106,10 @@ class World:
 
         self._p: Any = _Client()
         self._p.setTimeStep(self.dt)
-        self.gravity = np.array(GRAVITY if gravity else (0.0, 0.0, 0.0))  # [m/s^2]
-        self._p.setGravity(*self.gravity.tolist())
+        self.gravity = np.array(GRAVITY if gravity else (0.0, 0.0, 0.0))  # [m/s^2] on the robot
+        self.gravity_compensation = bool(gravity_compensation)
+        acting = np.zeros(3) if self.gravity_compensation else self.gravity  # what the physics applies
+        self._p.setGravity(*acting.tolist())
         self._q: Any = _Client()  # the query world: obstacles and a kinematic copy of the robot
         self.robot, self._query_robot = self._load_robot(self.urdf)
         self._mirrored: tuple[int, int] | None = None  # (steps, resets) the copy was posed at
@@ -148,10 +152,6 @@ class World:
             return i >= 0 and (i in controlled or moves(parent[i]))
 
         self.moving_links: tuple[str, ...] = tuple(n for i, n in enumerate(self.link_names) if moves(i))
-        self.gravity_compensation = bool(gravity_compensation)
-        moving = [i for i, n in enumerate(self.link_names) if n in self.moving_links]
-        masses = [self._p.getDynamicsInfo(self.robot, i)[0] for i in moving]
-        self._compensated = [(i, -m * self.gravity) for i, m in zip(moving, masses, strict=True) if m > 0]
 
         # Obstacles: key -> slot; slot i holds body, centre and radius in parallel arrays
         # (removal moves the last slot into the hole). A body is moved in PyBullet lazily:
@@ -252,17 +252,8 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance the physics by ``n`` steps of 1/physics_rate s each."""
         for _ in range(int(n)):
-            if self.gravity_compensation and self._compensated:
-                self._compensate_gravity()
             self._p.stepSimulation()
         self.steps += int(n)
-
-    def _compensate_gravity(self) -> None:
-        # External forces last one step: apply -m g at every moving link's centre of mass.
-        indices = [i for i, _ in self._compensated]
-        states = self._p.getLinkStates(self.robot, indices, computeForwardKinematics=True)
-        for (i, force), state in zip(self._compensated, states, strict=True):
-            self._p.applyExternalForce(self.robot, i, force.tolist(), state[0], pb.WORLD_FRAME)
 
     def joint_state(self) -> tuple[FloatArray, FloatArray]:
         """(q (nv,) [rad], dq (nv,) [rad/s]) of the controlled joints, command order."""
