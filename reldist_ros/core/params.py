@@ -42,7 +42,7 @@ class Param:
     high_open: bool = False
     choices: tuple[str, ...] | None = None
     runtime: bool = False
-    items: str = "float"  # the element type of a list parameter: "float" or "str"
+    items: str = "float"  # the element type of a list parameter: "float", "int" or "str"
 
     def check(self, value: Any) -> Value:
         """``value`` coerced to the parameter's type, or InvalidParameter naming what is wrong."""
@@ -62,6 +62,14 @@ class Param:
                 if not isinstance(value, list | tuple) or not all(isinstance(x, str) for x in value):
                     raise InvalidParameter(f"{self.name}={value!r} must be a list of strings")
                 return [str(x) for x in value]
+            if self.items == "int":
+                if not isinstance(value, list | tuple) or not all(
+                    isinstance(x, int) and not isinstance(x, bool) for x in value
+                ):
+                    raise InvalidParameter(f"{self.name}={value!r} must be a list of integers")
+                for x in value:
+                    self._check_range(x, value)
+                return [int(x) for x in value]
             if not isinstance(value, list | tuple) or not all(_is_number(x) for x in value):
                 raise InvalidParameter(f"{self.name}={value!r} must be a list of numbers")
             numbers = [float(x) for x in value]
@@ -284,6 +292,14 @@ NODE = ParamTable([
     Param("max_markers", 1000, "A MarkerArray with more markers is dropped whole (big scenes: "
           "obstacle_cloud).",
           "", 1, 100000, runtime=True),
+    # Real-time practice as ros2_control's controller_manager (its cpu_affinity, thread_priority).
+    Param("cpu_affinity", [], "CPUs the node's process runs on (all its threads, the DDS ones too; "
+          "os.sched_setaffinity); empty = any. Not permitted or no such CPU: one warning, the node "
+          "runs on.", "", 0, 1023, items="int"),
+    Param("thread_priority", 0, "SCHED_FIFO priority of the executor thread (the one that answers "
+          "the states; os.sched_setscheduler, reset on fork: the planner process does not inherit "
+          "it); 0 = off (the normal scheduler). Not permitted: one warning, the node runs on.",
+          "", 0, 99),
 ])
 
 # Local minima (core/minima.py, core/planner.py): detection, then recovery along a planned path.

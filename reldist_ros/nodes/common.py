@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import os
 import sys
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any, TypeVar
 
 import rclpy
@@ -83,11 +85,54 @@ def declare_table(
         if isinstance(p.default, float) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         try:
-            got = node.declare_parameter(name, value, descriptor(p)).value
+            d = descriptor(p)
+            # rclpy types an empty list as a byte array: an override such as [1] needs dynamic
+            # typing (Param.check below still checks its items).
+            d.dynamic_typing = isinstance(value, list) and not value
+            got = node.declare_parameter(name, value, d).value
         except (ParameterException, TypeError, ValueError) as exc:
             raise InvalidParameter(f"parameter {name}: {exc}") from None
         values[name] = p.check(got)
     return values
+
+
+def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: int) -> list[str]:
+    """Pin the process to ``cpu_affinity`` and run the calling thread at SCHED_FIFO ``thread_priority``.
+
+    As ros2_control's controller_manager does with its ``cpu_affinity`` and ``thread_priority``.
+    Call it from the thread that will spin the executor. ``cpu_affinity`` (empty: leave as is)
+    applies to every thread of the process, the DDS threads too (threads started later inherit
+    it). ``thread_priority`` (0: leave as is) applies to the calling thread only, with
+    SCHED_RESET_ON_FORK: a thread or process it starts later runs at the normal policy (a
+    planner process at SCHED_FIFO would take a core). What is not permitted (no CAP_SYS_NICE
+    nor rtprio limit, a CPU that is not there) is one warning naming the parameter; the node
+    runs on. Returns the warnings.
+    """
+    warnings = []
+    if cpu_affinity:
+        cpus = set(cpu_affinity)
+        try:
+            for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+                with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+                    os.sched_setaffinity(tid, cpus)
+        except (OSError, ValueError) as exc:
+            warnings.append(
+                f"cpu_affinity={sorted(cpus)}: not applied ({exc}); the node runs on CPUs "
+                f"{sorted(os.sched_getaffinity(0))}"
+            )
+    if thread_priority > 0:
+        try:
+            os.sched_setscheduler(
+                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(thread_priority))
+            )
+        except (OSError, ValueError) as exc:
+            warnings.append(
+                f"thread_priority={thread_priority}: SCHED_FIFO not permitted ({exc}; needs "
+                "CAP_SYS_NICE or an rtprio limit); the node runs at the normal priority"
+            )
+    for w in warnings:
+        logger.warning(w)
+    return warnings
 
 
 def format_value(v: Any) -> str:

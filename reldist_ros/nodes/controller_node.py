@@ -59,6 +59,7 @@ from reldist_ros.core.session import Command, Mode, Session
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
+    apply_realtime,
     declare_robot,
     declare_table,
     diagnostic_array,
@@ -201,6 +202,8 @@ class ControllerNode(Node):
         self._make_timers()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+        # Last: the planner process (plan_warm) has started and keeps the normal scheduler.
+        apply_realtime(self.get_logger(), self.p["cpu_affinity"], int(self.p["thread_priority"]))
         self.get_logger().info(
             f"robot {self.spec.name}: {self.model.nv} joints, {self.model.num_points} points, "
             f"{len(self.spec.goals)} goals, rate {self.p['rate']} Hz, "
