@@ -108,14 +108,40 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare and --compare-executors")
     parser.add_argument(
+        "--cpu-affinity",
+        type=_cpu_list,
+        default=[],
+        metavar="CPUS",
+        help="the echo's and the controller's cpu_affinity, e.g. 1 or 0,1 (default: any CPU)",
+    )
+    parser.add_argument(
+        "--thread-priority",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="the echo's and the controller's thread_priority (SCHED_FIFO 1-99; default 0: off)",
+    )
+    parser.add_argument(
+        "--sim-cpu-affinity", type=_cpu_list, default=[], metavar="CPUS", help="this process's (the sim's)"
+    )
+    parser.add_argument(
+        "--sim-thread-priority", type=int, default=0, metavar="PRIO", help="the sim's executor thread's"
+    )
+    parser.add_argument(
+        "--compare-realtime",
+        action="store_true",
+        help="--compare, each round also with --thread-priority/--cpu-affinity (and the sim's) applied",
+    )
+    parser.add_argument(
         "--sections",
         action="store_true",
         help="in-process: the controller's state callback by section, states back to back and spaced",
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    args.realtime = not args.compare_realtime  # the flags apply (--compare-realtime: every other run)
     if args.echo_node:
-        return echo_node(args.robot)
+        return echo_node(args.robot, args.cpu_affinity, args.thread_priority)
     if args.sections:
         return callback_sections(args)
     if args.compare_executors:
@@ -124,7 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         if not kinds or unknown:
             parser.error(f"--compare-executors: unknown executors {unknown}; known: {list(EXECUTOR_KINDS)}")
         return compare_executors(args, kinds)
-    if args.compare:
+    if args.compare or args.compare_realtime:
+        if args.compare_realtime and not (args.thread_priority or args.cpu_affinity):
+            parser.error("--compare-realtime: give --thread-priority and/or --cpu-affinity")
         return compare_echo(args)
     result = run_once(args)
     if result is None:
@@ -151,6 +179,18 @@ SECTIONS = (  # (label, owner path from the node, method): timed by wrapping the
     ("after_command", "", "_after_command"),
     ("callback", "", "_on_joint_state"),
 )
+
+
+def _cpu_list(text: str) -> list[int]:
+    """``0,2-3`` (taskset -c) as [0, 2, 3]."""
+    cpus: list[int] = []
+    try:
+        for part in filter(None, text.split(",")):
+            lo, _, hi = part.partition("-")
+            cpus.extend(range(int(lo), int(hi or lo) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a CPU list such as 1 or 0,2-3") from None
+    return cpus
 
 
 def callback_sections(args: argparse.Namespace) -> int:
@@ -245,10 +285,15 @@ def run_once(args: argparse.Namespace) -> dict[str, Any] | None:
     floor = machine_gaps(2.0)
     env = isolated_env({"RELDIST_EXECUTOR": args.executor})
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    rt = {"cpu_affinity": args.cpu_affinity, "thread_priority": args.thread_priority} if args.realtime else {}
     command = (
         [sys.executable, "-m", "reldist_ros.tools.loop_bench", "--echo-node", "--robot", args.robot]
+        + [f"--cpu-affinity={','.join(map(str, rt.get('cpu_affinity', [])))}"]
+        + [f"--thread-priority={rt.get('thread_priority', 0)}"]
         if args.echo
-        else ros_command("controller", params={"robot": args.robot, "rate": args.rate, "markers_rate": 0.0})
+        else ros_command(
+            "controller", params={"robot": args.robot, "rate": args.rate, "markers_rate": 0.0, **rt}
+        )
     )
     controller = Launched(command, env=env)
     try:
@@ -347,46 +392,66 @@ def compare_figures(result: dict[str, Any], rate: float) -> dict[str, float]:
 
 def compare_echo(args: argparse.Namespace) -> int:
     """``--rounds`` rounds, each running the echo node and the controller once (order alternating)."""
-    runs: dict[str, list[dict[str, float]]] = {"echo": [], "controller": []}
+    names = ["echo", "controller"] + (["echo_rt", "controller_rt"] if args.compare_realtime else [])
+    runs: dict[str, list[dict[str, float]]] = {n: [] for n in names}
     out = sys.stderr if args.json else sys.stdout
     print(
         f"loop_bench {args.robot}: {args.rate:.0f} Hz, {args.seconds:.0f} s per run, "
         f"{args.obstacles} obstacles, executor {args.executor}, echo and controller alternately, "
-        f"{args.rounds} rounds",
+        f"{args.rounds} rounds; {realtime_text(args)}, load {os.getloadavg()[0]:.2f}",
         file=out,
         flush=True,
     )
     header = " ".join(f"{label:>{len(fmt.format(0))}}" for _, label, fmt in COMPARE_KEYS)
-    print(f"{'round':>5} {'node':>10} {header}", file=out, flush=True)
+    print(f"{'round':>5} {'node':>13} {header}", file=out, flush=True)
     for r in range(args.rounds):
-        for name in ("echo", "controller") if r % 2 == 0 else ("controller", "echo"):
-            args.echo = name == "echo"
+        order = ["echo", "controller"] if r % 2 == 0 else ["controller", "echo"]
+        if args.compare_realtime:  # the real-time settings on and off, alternating too
+            order = [f"{n}_rt" for n in order] + order if r % 2 else order + [f"{n}_rt" for n in order]
+        for name in order:
+            args.echo = name.startswith("echo")
+            args.realtime = name.endswith("_rt") or not args.compare_realtime
             result = run_once(args)
             if result is None:
-                print(f"{r:>5} {name:>10} no commands received", file=out, flush=True)
+                print(f"{r:>5} {name:>13} no commands received", file=out, flush=True)
                 continue
             fig = compare_figures(result, args.rate)
             runs[name].append(fig)
             cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
-            print(f"{r:>5} {name:>10} {cells}", file=out, flush=True)
+            print(f"{r:>5} {name:>13} {cells}", file=out, flush=True)
     medians = {
         name: {k: float(np.median([f[k] for f in figs])) for k in figs[0]} | {"runs": len(figs)}
         for name, figs in runs.items()
         if figs
     }
-    if "echo" in medians and "controller" in medians:
-        medians["controller"]["answered_vs_echo"] = (
-            medians["controller"]["answered_hz"] / medians["echo"]["answered_hz"]
-        )
+    for suffix in ("", "_rt"):
+        if f"echo{suffix}" in medians and f"controller{suffix}" in medians:
+            medians[f"controller{suffix}"]["answered_vs_echo"] = (
+                medians[f"controller{suffix}"]["answered_hz"] / medians[f"echo{suffix}"]["answered_hz"]
+            )
     print("median:", file=out)
     for name, fig in medians.items():
         cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
-        print(f"{'':>5} {name:>10} {cells}  ({fig['runs']} runs)", file=out)
-    if "answered_vs_echo" in medians.get("controller", {}):
-        print(f"controller / echo answered: {medians['controller']['answered_vs_echo']:.3f}", file=out)
+        print(f"{'':>5} {name:>13} {cells}  ({fig['runs']} runs)", file=out)
+    for name in ("controller", "controller_rt"):
+        if "answered_vs_echo" in medians.get(name, {}):
+            print(f"{name} / echo{name[10:]} answered: {medians[name]['answered_vs_echo']:.3f}", file=out)
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", file=out)
     if args.json:  # NaN (a figure the node does not have) as null
         print(json.dumps({n: {k: None if v != v else v for k, v in f.items()} for n, f in medians.items()}))
     return 0 if all(runs.values()) else 1
+
+
+def realtime_text(args: argparse.Namespace) -> str:
+    """The real-time settings of a run in words."""
+    if not (args.thread_priority or args.cpu_affinity or args.sim_thread_priority or args.sim_cpu_affinity):
+        return "no real-time settings"
+    return (
+        ("every other run " if args.compare_realtime else "")
+        + f"echo/controller thread_priority {args.thread_priority} "
+        f"cpu_affinity {args.cpu_affinity or 'any'}, sim thread_priority {args.sim_thread_priority} "
+        f"cpu_affinity {args.sim_cpu_affinity or 'any'}"
+    )
 
 
 def print_result(args: argparse.Namespace, result: dict[str, Any]) -> None:
@@ -438,8 +503,11 @@ def machine_gaps(seconds: float) -> dict[str, float]:
     return {"machine_gap_fraction": lost / seconds, "machine_gap_max_ms": longest * 1e3}
 
 
-def echo_node(robot: str) -> int:
-    """Answer every joint_states at once with a hold command of its stamp (``--echo``)."""
+def echo_node(robot: str, cpu_affinity: list[int], thread_priority: int) -> int:
+    """Answer every joint_states at once with a hold command of its stamp (``--echo``).
+
+    ``cpu_affinity`` and ``thread_priority`` as the controller's parameters of those names.
+    """
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -447,7 +515,7 @@ def echo_node(robot: str) -> int:
     from reldist_ros.core.config import load_robot
     from reldist_ros.core.exceptions import InvalidInput
     from reldist_ros.nodes.cdr import JointStateCodec
-    from reldist_ros.nodes.common import run_node
+    from reldist_ros.nodes.common import apply_realtime, run_node
     from reldist_ros.nodes.inputs import JointStateMapper
 
     joints = load_robot(robot).joints
@@ -466,6 +534,7 @@ def echo_node(robot: str) -> int:
                 pass
 
         node.create_subscription(JointState, "joint_states", on_state, 10, raw=True)
+        apply_realtime(node.get_logger(), cpu_affinity, thread_priority)
         return node
 
     return run_node(make, [])
@@ -559,6 +628,7 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
 
+    from reldist_ros.nodes.common import apply_realtime
     from reldist_ros.nodes.executor import make_executor
     from reldist_ros.nodes.sim_node import SimNode
 
@@ -586,6 +656,9 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
     executor = make_executor(context=ctx, kind=args.executor)
     executor.add_node(sim)
     executor.add_node(node)
+    cpus = os.sched_getaffinity(0)
+    if args.realtime:  # after the machine's busy loop (never at SCHED_FIFO), undone after the run
+        apply_realtime(node.get_logger(), args.sim_cpu_affinity, args.sim_thread_priority)
     try:
         deadline = time.perf_counter() + 30.0  # wait for the loop to come up
         while sim.stats["applied"] == 0 and time.perf_counter() < deadline:
@@ -611,6 +684,10 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
         sim.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+        if args.realtime and args.sim_thread_priority:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if args.realtime and args.sim_cpu_affinity:
+            os.sched_setaffinity(0, cpus)  # this thread; the run's other threads have ended
     cycles = elapsed * args.rate
     return {
         "rate_hz": loop.answered / elapsed,

@@ -1,0 +1,171 @@
+"""Real-time settings: ``cpu_affinity`` and ``thread_priority`` (as ros2_control's controller_manager).
+
+Default off (the process as started); ``thread_priority`` runs the executor thread at
+SCHED_FIFO and nothing it starts later (SCHED_RESET_ON_FORK: a planner process at SCHED_FIFO
+would take a core); ``cpu_affinity`` pins every thread of the process. What the system does
+not permit is one warning naming the parameter, and the node runs on. No figure here:
+``loop_bench --compare-realtime`` measures what they bring.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+import procs
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+
+from reldist_ros.core.exceptions import InvalidParameter
+from reldist_ros.core.params import CONTROLLER
+from reldist_ros.nodes.common import apply_realtime
+from reldist_ros.nodes.controller_node import ControllerNode
+from reldist_ros.tools.loop_bench import _cpu_list
+
+T = TypeVar("T")
+FIFO = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+
+
+class Log:
+    """A logger that keeps the warnings."""
+
+    def __init__(self) -> None:
+        self.warnings: list[str] = []
+
+    def warning(self, text: str) -> None:
+        self.warnings.append(text)
+
+
+def in_thread(fn: Callable[[], T]) -> T:
+    """``fn()`` in a thread of its own (a policy set there dies with it); its result."""
+    out: list[T] = []
+    t = threading.Thread(target=lambda: out.append(fn()))
+    t.start()
+    t.join(10.0)
+    return out[0]
+
+
+def fifo_permitted() -> bool:
+    return not in_thread(lambda: apply_realtime(Log(), [], 1))
+
+
+def test_the_settings_are_off_by_default_read_only_and_leave_the_scheduler_alone(
+    ros_context: rclpy.Context,
+) -> None:
+    policy, cpus = os.sched_getscheduler(0), os.sched_getaffinity(0)
+    node = ControllerNode(context=ros_context, parameter_overrides=[Parameter("markers_rate", value=0.0)])
+    try:
+        assert node.get_parameter("cpu_affinity").value in ([], None)
+        assert node.get_parameter("thread_priority").value == 0
+        for name in ("cpu_affinity", "thread_priority"):
+            assert node.describe_parameter(name).read_only, name
+        assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == (policy, cpus)
+    finally:
+        node.destroy_node()
+
+
+def test_bad_values_are_configuration_errors(ros_context: rclpy.Context) -> None:
+    assert CONTROLLER["cpu_affinity"].check([0, 1]) == [0, 1]
+    assert CONTROLLER["thread_priority"].check(80) == 80
+    for name, bad in (
+        ("thread_priority", 100),
+        ("thread_priority", -1),
+        ("cpu_affinity", [-1]),
+        ("cpu_affinity", [0.5]),
+        ("cpu_affinity", [True]),
+    ):
+        with pytest.raises(InvalidParameter, match=name):
+            CONTROLLER[name].check(bad)
+    with pytest.raises(InvalidParameter, match="thread_priority"):
+        ControllerNode(context=ros_context, parameter_overrides=[Parameter("thread_priority", value=100)])
+
+
+def test_thread_priority_is_the_calling_thread_s_alone_not_what_it_starts() -> None:
+    if not fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here (the warning is tested below)")
+
+    def inside() -> tuple[int, int, int, int]:
+        assert apply_realtime(Log(), [], 3) == []
+        child: list[int] = []
+        t = threading.Thread(target=lambda: child.append(os.sched_getscheduler(0)))
+        t.start()
+        t.join()
+        process = subprocess.run(
+            [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, child[0], int(process.stdout)
+
+    policy, priority, thread_policy, process_policy = in_thread(inside)
+    assert (policy, priority) == (FIFO, 3)
+    assert thread_policy == process_policy == os.SCHED_OTHER
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # this thread: untouched
+
+
+def test_what_is_not_permitted_is_one_warning_naming_the_parameter(monkeypatch: pytest.MonkeyPatch) -> None:
+    cpus = os.sched_getaffinity(0)
+    log = Log()
+    # No such CPU: the kernel refuses (EINVAL), the process keeps its CPUs.
+    assert len(apply_realtime(log, [1023], 0)) == 1
+    assert "cpu_affinity=[1023]" in log.warnings[0]
+    assert os.sched_getaffinity(0) == cpus
+
+    def refuse(*_: object) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)
+    log = Log()
+    assert apply_realtime(log, [], 50) == log.warnings
+    assert len(log.warnings) == 1 and "thread_priority=50" in log.warnings[0]
+    assert "not permitted" in log.warnings[0]
+
+
+def _policies(pid: int) -> dict[int, tuple[int, set[int]]]:
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            out[int(tid)] = (os.sched_getscheduler(int(tid)), os.sched_getaffinity(int(tid)))
+    return out
+
+
+def test_the_controller_applies_them_to_its_threads_and_stops_cleanly_on_sigterm(domain: int) -> None:
+    permitted = fifo_permitted()
+    params = {"cpu_affinity": [0], "thread_priority": 2, "markers_rate": 0.0, "plan_warm": False}
+    with procs.running("controller", params=params) as proc:
+        proc.wait_for("robot lwr", timeout=60.0)
+        pid = proc.proc.pid
+        deadline = time.monotonic() + 20.0
+        while True:  # the settings come with the node, the log line with them
+            threads = _policies(pid)
+            if threads.get(pid, (None,))[0] == (FIFO if permitted else os.SCHED_OTHER):
+                break
+            assert time.monotonic() < deadline, f"{threads}\n{proc.output()}"
+            time.sleep(0.05)
+        assert all(cpus == {0} for _, cpus in threads.values()), threads
+        others = {policy for tid, (policy, _) in threads.items() if tid != pid}
+        assert others == {os.SCHED_OTHER}, threads  # the DDS threads keep the normal scheduler
+        if permitted:
+            assert os.sched_getparam(pid).sched_priority == 2
+        else:
+            proc.wait_for("thread_priority=2", timeout=5.0)
+        proc.proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15.0) == 0, proc.output()
+    assert "Traceback" not in proc.output()
+
+
+def test_loop_bench_reads_cpu_lists_as_taskset_does() -> None:
+    assert _cpu_list("1") == [1]
+    assert _cpu_list("0,2-3") == [0, 2, 3]
+    with pytest.raises(argparse.ArgumentTypeError, match="CPU list"):
+        _cpu_list("one")
