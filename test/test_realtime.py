@@ -64,7 +64,7 @@ def test_the_settings_are_off_by_default_read_only_and_leave_the_scheduler_alone
     policy, cpus = os.sched_getscheduler(0), os.sched_getaffinity(0)
     node = ControllerNode(context=ros_context, parameter_overrides=[Parameter("markers_rate", value=0.0)])
     try:
-        assert node.get_parameter("cpu_affinity").value in ([], None)
+        assert node.get_parameter("cpu_affinity").value == [] == node.p["cpu_affinity"]
         assert node.get_parameter("thread_priority").value == 0
         for name in ("cpu_affinity", "thread_priority"):
             assert node.describe_parameter(name).read_only, name
@@ -162,6 +162,13 @@ def test_the_controller_applies_them_to_its_threads_and_stops_cleanly_on_sigterm
         proc.proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=15.0) == 0, proc.output()
     assert "Traceback" not in proc.output()
+
+
+def test_an_empty_cpu_list_on_the_command_line_is_the_default(domain: int) -> None:
+    # rcl reads `-p cpu_affinity:=[]` as an untyped empty list (None in rclpy), not as [].
+    with procs.running("controller", params={"cpu_affinity": [], "markers_rate": 0.0}) as proc:
+        proc.wait_for("robot lwr", timeout=60.0)
+        assert proc.returncode is None, proc.output()
 
 
 def test_loop_bench_reads_cpu_lists_as_taskset_does() -> None:

@@ -90,6 +90,8 @@ def declare_table(
             # typing (Param.check below still checks its items).
             d.dynamic_typing = isinstance(value, list) and not value
             got = node.declare_parameter(name, value, d).value
+            if got is None and isinstance(p.default, list):  # -p name:=[] is an untyped empty list
+                got = []
         except (ParameterException, TypeError, ValueError) as exc:
             raise InvalidParameter(f"parameter {name}: {exc}") from None
         values[name] = p.check(got)
