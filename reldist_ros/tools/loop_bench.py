@@ -8,6 +8,8 @@
     loop_bench --compare-executors events,rclpy --rounds 3             # alternating rounds
     loop_bench --compare --json --rounds 3 --seconds 10                # echo vs controller
     loop_bench --sections --json                                       # where a callback's time goes
+    loop_bench --sections --idle spin                                  # ... with the thread kept hot
+    loop_bench --compare-realtime --thread-priority 10 --sim-thread-priority 10  # SCHED_FIFO or not
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -53,7 +55,18 @@ and once with the rest of each period idle (a sleep, as in the loop, where the c
 cold between two states). It prints the median of each section [us]: decode, positions
 (names and values checked), the session's on_state with the controller step in it (and the
 step's kinematics, space evaluation, task solve, damper rows), the command's encoding and
-publication, what follows it (status when due), and the whole callback.
+publication, what follows it (status when due), and the whole callback. ``--idle spin``
+waits by a busy loop instead of the sleep (the thread stays on its CPU), ``--idle tail``
+sleeps and spins the last 150 us: whether keeping the thread hot would pay.
+
+Real-time settings, as ros2_control's controller_manager has them: ``--thread-priority`` and
+``--cpu-affinity`` are given alike to the echo node and the controller (its ``thread_priority``
+and ``cpu_affinity`` parameters: SCHED_FIFO for the executor thread, the process pinned),
+``--sim-thread-priority`` and ``--sim-cpu-affinity`` to this process (the sim's executor
+thread, after the machine's busy loop, which never runs at SCHED_FIFO). ``--compare-realtime``
+is ``--compare`` with each round run twice, with and without them (order alternating), and
+prints ``echo``, ``controller``, ``echo_rt`` and ``controller_rt``, each controller with its
+``answered_vs_echo`` against the echo of the same settings.
 
 A figure, not a test: it depends on the machine and its load.
 """
@@ -136,6 +149,13 @@ def main(argv: list[str] | None = None) -> int:
         "--sections",
         action="store_true",
         help="in-process: the controller's state callback by section, states back to back and spaced",
+    )
+    parser.add_argument(
+        "--idle",
+        choices=("sleep", "spin", "tail"),
+        default="sleep",
+        help="--sections: how the spaced states' thread waits (sleep as the loop; spin: a busy loop; "
+        f"tail: sleep, then spin the last {SPIN_TAIL * 1e6:.0f} us)",
     )
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
@@ -245,7 +265,7 @@ def callback_sections(args: argparse.Namespace) -> int:
                 if node._last_cmd is not None:
                     q = node._last_cmd.position
                 if spaced:
-                    time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+                    idle(max(0.0, period - (time.perf_counter() - t0)), args.idle)
             skip = n // 10  # the first ones load what a run has loaded long before
             out["spaced" if spaced else "back_to_back"] = {
                 label: round(float(np.median(v[skip:])) * 1e6, 1) for label, v in times.items() if v[skip:]
@@ -254,17 +274,33 @@ def callback_sections(args: argparse.Namespace) -> int:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     if args.json:
-        print(json.dumps({"robot": args.robot, "rate_hz": args.rate, "states": n, **out}))
+        print(json.dumps({"robot": args.robot, "rate_hz": args.rate, "states": n, "idle": args.idle, **out}))
         return 0
     print(
         f"loop_bench --sections {args.robot}: the controller's state callback in this process, "
-        f"{n} states back to back and spaced at {args.rate:.0f} Hz; median per section [us], "
-        f"load {os.getloadavg()[0]:.1f}"
+        f"{n} states back to back and spaced at {args.rate:.0f} Hz (idle: {args.idle}); "
+        f"median per section [us], load {os.getloadavg()[0]:.1f}"
     )
     print(f"{'section':>20} {'back to back':>13} {'spaced':>8}")
     for label in out["back_to_back"]:
         print(f"{label:>20} {out['back_to_back'][label]:>13.1f} {out['spaced'].get(label, math.nan):>8.1f}")
     return 0
+
+
+def idle(seconds: float, how: str) -> None:
+    """Wait ``seconds`` as ``how`` says (``--idle``).
+
+    ``sleep``; ``spin``: a busy loop (the thread stays on its CPU); ``tail``: sleep, then spin
+    the last :data:`SPIN_TAIL` s.
+    """
+    end = time.perf_counter() + seconds
+    if how == "sleep" or (how == "tail" and seconds > SPIN_TAIL):
+        time.sleep(seconds if how == "sleep" else seconds - SPIN_TAIL)
+    while time.perf_counter() < end:
+        pass
+
+
+SPIN_TAIL = 150e-6  # [s] --idle tail
 
 
 def _timed(method: Any, into: list[float]) -> Any:
