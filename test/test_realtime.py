@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 import procs
@@ -55,7 +57,14 @@ def in_thread(fn: Callable[[], T]) -> T:
 
 
 def fifo_permitted() -> bool:
-    return not in_thread(lambda: apply_realtime(Log(), [], 1))
+    def attempt() -> bool:
+        try:
+            os.sched_setscheduler(0, FIFO, os.sched_param(1))  # this thread only, which then ends
+        except OSError:
+            return False
+        return True
+
+    return in_thread(attempt)
 
 
 def test_the_settings_are_off_by_default_read_only_and_leave_the_scheduler_alone(
@@ -89,28 +98,41 @@ def test_bad_values_are_configuration_errors(ros_context: rclpy.Context) -> None
         ControllerNode(context=ros_context, parameter_overrides=[Parameter("thread_priority", value=100)])
 
 
-def test_thread_priority_is_the_calling_thread_s_alone_not_what_it_starts() -> None:
+CHILD = """
+import json, os, subprocess, sys, threading
+from reldist_ros.nodes.common import apply_realtime
+
+class Log:
+    def warning(self, text):
+        print(text, file=sys.stderr)
+
+there, done = threading.Event(), threading.Event()
+early = threading.Thread(target=lambda: (there.set(), done.wait()))
+early.start()
+there.wait()
+assert apply_realtime(Log(), [], 3) == []
+late = []
+t = threading.Thread(target=lambda: late.append(os.sched_getscheduler(0)))
+t.start()
+t.join()
+process = subprocess.run([sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
+                         capture_output=True, text=True, check=True)
+print(json.dumps([os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
+                  os.sched_getscheduler(early.native_id), late[0], int(process.stdout)]))
+done.set()
+"""
+
+
+def test_thread_priority_is_the_process_s_threads_not_what_they_start() -> None:
     if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here (the warning is tested below)")
-
-    def inside() -> tuple[int, int, int, int]:
-        assert apply_realtime(Log(), [], 3) == []
-        child: list[int] = []
-        t = threading.Thread(target=lambda: child.append(os.sched_getscheduler(0)))
-        t.start()
-        t.join()
-        process = subprocess.run(
-            [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority, child[0], int(process.stdout)
-
-    policy, priority, thread_policy, process_policy = in_thread(inside)
+    # It sets every thread of the process: in a process of its own, not pytest's.
+    out = subprocess.run([sys.executable, "-c", CHILD], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    policy, priority, early, late, process = json.loads(out.stdout)
     assert (policy, priority) == (FIFO, 3)
-    assert thread_policy == process_policy == os.SCHED_OTHER
-    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # this thread: untouched
+    assert early == FIFO  # a thread that was there (the DDS threads are)
+    assert late == process == os.SCHED_OTHER  # started afterwards: the normal scheduler
 
 
 def test_what_is_not_permitted_is_one_warning_naming_the_parameter(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -153,8 +175,10 @@ def test_the_controller_applies_them_to_its_threads_and_stops_cleanly_on_sigterm
             assert time.monotonic() < deadline, f"{threads}\n{proc.output()}"
             time.sleep(0.05)
         assert all(cpus == {0} for _, cpus in threads.values()), threads
-        others = {policy for tid, (policy, _) in threads.items() if tid != pid}
-        assert others == {os.SCHED_OTHER}, threads  # the DDS threads keep the normal scheduler
+        dds = {tid for tid in threads if Path(f"/proc/{pid}/task/{tid}/comm").read_text().startswith("dds.")}
+        assert dds, threads
+        for tid in dds:  # the DDS threads that were there when the node started
+            assert threads[tid][0] == (FIFO if permitted else os.SCHED_OTHER), (tid, threads)
         if permitted:
             assert os.sched_getparam(pid).sched_priority == 2
         else:

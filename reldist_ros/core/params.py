@@ -296,9 +296,10 @@ NODE = ParamTable([
     Param("cpu_affinity", [], "CPUs the node's process runs on (all its threads, the DDS ones too; "
           "os.sched_setaffinity); empty = any. Not permitted or no such CPU: one warning, the node "
           "runs on.", "", 0, 1023, items="int"),
-    Param("thread_priority", 0, "SCHED_FIFO priority of the executor thread (the one that answers "
-          "the states; os.sched_setscheduler, reset on fork: the planner process does not inherit "
-          "it); 0 = off (the normal scheduler). Not permitted: one warning, the node runs on.",
+    Param("thread_priority", 0, "SCHED_FIFO priority of the executor thread and of the DDS threads "
+          "the process has when the node starts (os.sched_setscheduler, reset on fork: threads and "
+          "processes started later, the planner's, do not inherit it); 0 = off (the normal "
+          "scheduler). Not permitted: one warning, the node runs on.",
           "", 0, 99),
 ])
 

@@ -102,19 +102,23 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
     """Pin the process to ``cpu_affinity`` and run the calling thread at SCHED_FIFO ``thread_priority``.
 
     As ros2_control's controller_manager does with its ``cpu_affinity`` and ``thread_priority``.
-    Call it from the thread that will spin the executor. ``cpu_affinity`` (empty: leave as is)
-    applies to every thread of the process, the DDS threads too (threads started later inherit
-    it). ``thread_priority`` (0: leave as is) applies to the calling thread only, with
-    SCHED_RESET_ON_FORK: a thread or process it starts later runs at the normal policy (a
-    planner process at SCHED_FIFO would take a core). What is not permitted (no CAP_SYS_NICE
-    nor rtprio limit, a CPU that is not there) is one warning naming the parameter; the node
-    runs on. Returns the warnings.
+    Call it from the thread that will spin the executor, once the node's subscriptions exist.
+    ``cpu_affinity`` (empty: leave as is) applies to every thread of the process, the DDS
+    threads too (threads started later inherit it). ``thread_priority`` (0: leave as is)
+    applies to the calling thread and to every thread the process has now: the DDS threads
+    that receive a state and hand it to the executor are on the loop's path too (measured:
+    ``loop_bench --compare-realtime`` with the executor thread alone at SCHED_FIFO answered
+    880-910 of 1000 states per second, with the DDS threads too as many as the echo node).
+    Each with SCHED_RESET_ON_FORK: a thread or process started later runs at the normal
+    policy (a planner process at SCHED_FIFO would take a core). What is not permitted (no
+    CAP_SYS_NICE nor rtprio limit, a CPU that is not there) is one warning naming the
+    parameter; the node runs on. Returns the warnings.
     """
     warnings = []
     if cpu_affinity:
         cpus = set(cpu_affinity)
         try:
-            for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+            for tid in _threads():
                 with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
                     os.sched_setaffinity(tid, cpus)
         except (OSError, ValueError) as exc:
@@ -124,9 +128,11 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
             )
     if thread_priority > 0:
         try:
-            os.sched_setscheduler(
-                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(thread_priority))
-            )
+            policy, param = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(thread_priority))
+            os.sched_setscheduler(0, policy, param)  # first: a refusal is one warning, nothing half done
+            for tid in _threads():
+                with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
+                    os.sched_setscheduler(tid, policy, param)
         except (OSError, ValueError) as exc:
             warnings.append(
                 f"thread_priority={thread_priority}: SCHED_FIFO not permitted ({exc}; needs "
@@ -135,6 +141,11 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
     for w in warnings:
         logger.warning(w)
     return warnings
+
+
+def _threads() -> list[int]:
+    """The thread ids of this process."""
+    return sorted(int(t) for t in os.listdir("/proc/self/task"))
 
 
 def format_value(v: Any) -> str:

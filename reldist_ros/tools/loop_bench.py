@@ -61,9 +61,10 @@ sleeps and spins the last 150 us: whether keeping the thread hot would pay.
 
 Real-time settings, as ros2_control's controller_manager has them: ``--thread-priority`` and
 ``--cpu-affinity`` are given alike to the echo node and the controller (its ``thread_priority``
-and ``cpu_affinity`` parameters: SCHED_FIFO for the executor thread, the process pinned),
+and ``cpu_affinity`` parameters: SCHED_FIFO for the executor and DDS threads, the process
+pinned),
 ``--sim-thread-priority`` and ``--sim-cpu-affinity`` to this process (the sim's executor
-thread, after the machine's busy loop, which never runs at SCHED_FIFO). ``--compare-realtime``
+and DDS threads, after the machine's busy loop, which never runs at SCHED_FIFO). ``--compare-realtime``
 is ``--compare`` with each round run twice, with and without them (order alternating), and
 prints ``echo``, ``controller``, ``echo_rt`` and ``controller_rt``, each controller with its
 ``answered_vs_echo`` against the echo of the same settings.
@@ -74,6 +75,7 @@ A figure, not a test: it depends on the machine and its load.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -720,8 +722,10 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
         sim.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        if args.realtime and args.sim_thread_priority:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        if args.realtime and args.sim_thread_priority:  # every thread left, as apply_realtime set them
+            for tid in os.listdir("/proc/self/task"):
+                with contextlib.suppress(ProcessLookupError):
+                    os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
         if args.realtime and args.sim_cpu_affinity:
             os.sched_setaffinity(0, cpus)  # this thread; the run's other threads have ended
     cycles = elapsed * args.rate
