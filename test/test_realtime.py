@@ -161,10 +161,16 @@ def _policies(pid: int) -> dict[int, tuple[int, set[int]]]:
     return out
 
 
-def test_the_controller_applies_them_to_its_threads_and_stops_cleanly_on_sigterm(domain: int) -> None:
+@pytest.mark.parametrize(
+    ("executable", "params"),
+    [("controller", {"markers_rate": 0.0, "plan_warm": False}), ("sim", {"status_rate": 0.0})],
+)
+def test_the_nodes_apply_them_to_their_threads_and_stop_cleanly_on_sigterm(
+    domain: int, executable: str, params: dict
+) -> None:
     permitted = fifo_permitted()
-    params = {"cpu_affinity": [0], "thread_priority": 2, "markers_rate": 0.0, "plan_warm": False}
-    with procs.running("controller", params=params) as proc:
+    params = {"cpu_affinity": [0], "thread_priority": 2, **params}
+    with procs.running(executable, params=params) as proc:
         proc.wait_for("robot lwr", timeout=60.0)
         pid = proc.proc.pid
         deadline = time.monotonic() + 20.0

@@ -356,7 +356,7 @@ def test_a_system_run_that_cannot_be_made_is_left_out_and_said(monkeypatch: pyte
 def test_sim_params_reach_the_system_runs(
     lwr: sb.Robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """``--sim-param NAME=VALUE`` (YAML values) is handed to the sim of every system run."""
+    """``--sim-param`` / ``--controller-param NAME=VALUE`` (YAML values) reach every system run."""
     parser = argparse.ArgumentParser()
     params = sb._name_values(parser, ["command_extrapolation=0.004", "gravity=false"])
     assert params == {"command_extrapolation": 0.004, "gravity": False}
@@ -365,8 +365,11 @@ def test_sim_params_reach_the_system_runs(
     seen = _failing_system_runs(monkeypatch)
     case = sb.make_case(lwr, "push", 0.5, 0)
     with pytest.raises(sb.SystemRunError):
-        sb.run_system_case(lwr, case, "qp", tmp_path / "in", tmp_path / "out", True, params)
+        sb.run_system_case(
+            lwr, case, "qp", tmp_path / "in", tmp_path / "out", True, params, {"thread_priority": 5}
+        )
     assert seen["sim_params"] == params
+    assert seen["controller_params"] == sb.law_overrides("qp") | {"thread_priority": 5}
 
 
 def test_a_busy_machine_burns_while_inside_and_stops_after() -> None:

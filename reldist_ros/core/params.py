@@ -21,7 +21,7 @@ from typing import Any
 
 from reldist_ros.core.exceptions import InvalidParameter
 
-Value = bool | int | float | str | list[float] | list[str]
+Value = bool | int | float | str | list[float] | list[int] | list[str]
 
 
 @dataclass(frozen=True)
@@ -264,6 +264,19 @@ CORE = ParamTable([
 ROBOT = Param("robot", "lwr", "Robot name: robots/<robot>.yaml describes it, config/<robot>.yaml holds "
               "the parameters of its nodes.")
 
+# Real-time practice as ros2_control's controller_manager (its cpu_affinity, thread_priority):
+# the controller's and the sim's (nodes/common.py apply_realtime).
+REALTIME = (
+    Param("cpu_affinity", [], "CPUs the node's process runs on (all its threads, the DDS ones too; "
+          "os.sched_setaffinity); empty = any. Not permitted or no such CPU: one warning, the node "
+          "runs on.", "", 0, 1023, items="int"),
+    Param("thread_priority", 0, "SCHED_FIFO priority of the executor thread and of the DDS threads "
+          "the process has when the node starts (os.sched_setscheduler, reset on fork: threads and "
+          "processes started later, the planner's, do not inherit it); 0 = off (the normal "
+          "scheduler). Not permitted: one warning, the node runs on.",
+          "", 0, 99),
+)
+
 NODE = ParamTable([
     ROBOT,
     Param("rate", 500.0, "Control rate: at most this many states are answered per second (sim time: the "
@@ -292,15 +305,7 @@ NODE = ParamTable([
     Param("max_markers", 1000, "A MarkerArray with more markers is dropped whole (big scenes: "
           "obstacle_cloud).",
           "", 1, 100000, runtime=True),
-    # Real-time practice as ros2_control's controller_manager (its cpu_affinity, thread_priority).
-    Param("cpu_affinity", [], "CPUs the node's process runs on (all its threads, the DDS ones too; "
-          "os.sched_setaffinity); empty = any. Not permitted or no such CPU: one warning, the node "
-          "runs on.", "", 0, 1023, items="int"),
-    Param("thread_priority", 0, "SCHED_FIFO priority of the executor thread and of the DDS threads "
-          "the process has when the node starts (os.sched_setscheduler, reset on fork: threads and "
-          "processes started later, the planner's, do not inherit it); 0 = off (the normal "
-          "scheduler). Not permitted: one warning, the node runs on.",
-          "", 0, 99),
+    *REALTIME,
 ])
 
 # Local minima (core/minima.py, core/planner.py): detection, then recovery along a planned path.
@@ -377,6 +382,7 @@ SIM = ParamTable([
     Param("velocity_gain", 1.0, "PyBullet servo velocityGain.", "", 0.0, 10.0),
     Param("initial_positions", [0.0], "Initial joint positions in command order (default: the robot "
           "file's home).", "rad"),
+    *REALTIME,
 ])
 # fmt: on
 

@@ -83,6 +83,7 @@ from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
+    apply_realtime,
     declare_robot,
     declare_table,
     diagnostic_array,
@@ -211,6 +212,8 @@ class SimNode(Node):
             self._last_command_wall: float | None = None
             self._holding = False
             self.create_timer(1.0 / float(self.p["publish_rate"]), self._on_realtime_timer, clock=self._wall)
+        # Last: every thread the node has (executor, DDS) at the priority asked for, if any.
+        apply_realtime(self.get_logger(), self.p["cpu_affinity"], int(self.p["thread_priority"]))
         self.get_logger().info(
             f"robot {self.spec.name}: {self.world.nv} joints at {self.world.physics_rate:g} Hz, "
             + (

@@ -1086,6 +1086,7 @@ def run_system_case(
     out: Path,
     realtime: bool,
     sim_params: dict[str, Any] | None = None,
+    controller_params: dict[str, Any] | None = None,
 ) -> tuple[Trace, dict[str, Any]]:
     """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time)."""
     from reldist_ros.tools import report
@@ -1100,7 +1101,7 @@ def run_system_case(
         replay=input_bag,
         realtime=realtime,
         # launch.param_value quotes the strings YAML would misread (off, on, yes ...).
-        controller_params=law_overrides(law),
+        controller_params=law_overrides(law) | dict(controller_params or {}),
         sim_params=sim_params,
         timeout=600.0,
     )
@@ -1308,6 +1309,9 @@ class Options:
     oracle: str = "needed"  # "needed" | "always"
     out: Path | None = None  # lock-step / real-time bags
     sim_params: dict[str, Any] = field(default_factory=dict)  # sim node overrides (lock-step / real time)
+    controller_params: dict[str, Any] = field(
+        default_factory=dict
+    )  # ... and the controller's (after the law's)
     busy: int = 0  # CPU-burning processes kept running through the whole bench (a busy machine)
 
 
@@ -1343,7 +1347,14 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         bag_in.parent.mkdir(parents=True, exist_ok=True)
         write_case_bag(case, robot, bag_in, lead_in=LEAD_IN[opts.mode])
         trace, extra = run_system_case(
-            robot, case, "off", bag_in, opts.out / case.name / "off", opts.mode == "realtime", opts.sim_params
+            robot,
+            case,
+            "off",
+            bag_in,
+            opts.out / case.name / "off",
+            opts.mode == "realtime",
+            opts.sim_params,
+            opts.controller_params,
         )
         sys_off = trace_metrics(trace, case) | extra
         if sys_off["success"]:
@@ -1365,6 +1376,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
                 opts.out / case.name / law,
                 opts.mode == "realtime",
                 opts.sim_params,
+                opts.controller_params,
             )
             result["laws"][law] = trace_metrics(trace, case) | extra
     for law, m in result["laws"].items():
@@ -1445,6 +1457,7 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "laws": list(opts.laws),
         "laws_table": laws_table() is not None,
         "sim_params": dict(opts.sim_params),
+        "controller_params": dict(opts.controller_params),
         "busy": opts.busy,
         "cases": results,
         "rows": aggregate(results, opts.laws),
@@ -1509,6 +1522,13 @@ def main(argv: list[str] | None = None) -> int:
         help="a sim node parameter for lockstep/realtime runs (repeatable; VALUE read as YAML)",
     )
     parser.add_argument(
+        "--controller-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a controller parameter for lockstep/realtime runs, after the law's (repeatable; YAML)",
+    )
+    parser.add_argument(
         "--busy",
         type=int,
         default=0,
@@ -1530,6 +1550,7 @@ def main(argv: list[str] | None = None) -> int:
         oracle=args.oracle,
         out=out,
         sim_params=_name_values(parser, args.sim_param),
+        controller_params=_name_values(parser, args.controller_param),
         busy=args.busy,
     )
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
