@@ -358,10 +358,10 @@ def test_sim_params_reach_the_system_runs(
 ) -> None:
     """``--sim-param`` / ``--controller-param NAME=VALUE`` (YAML values) reach every system run."""
     parser = argparse.ArgumentParser()
-    params = sb._name_values(parser, ["command_extrapolation=0.004", "gravity=false"])
+    params = sb._name_values(parser, "--sim-param", ["command_extrapolation=0.004", "gravity=false"])
     assert params == {"command_extrapolation": 0.004, "gravity": False}
     with pytest.raises(SystemExit):
-        sb._name_values(parser, ["command_extrapolation"])
+        sb._name_values(parser, "--sim-param", ["command_extrapolation"])
     seen = _failing_system_runs(monkeypatch)
     case = sb.make_case(lwr, "push", 0.5, 0)
     with pytest.raises(sb.SystemRunError):

@@ -118,7 +118,7 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
     if cpu_affinity:
         cpus = set(cpu_affinity)
         try:
-            for tid in _threads():
+            for tid in thread_ids():
                 with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
                     os.sched_setaffinity(tid, cpus)
         except (OSError, ValueError) as exc:
@@ -130,7 +130,7 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
         try:
             policy, param = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(int(thread_priority))
             os.sched_setscheduler(0, policy, param)  # first: a refusal is one warning, nothing half done
-            for tid in _threads():
+            for tid in thread_ids():
                 with contextlib.suppress(ProcessLookupError):  # a thread that ended meanwhile
                     os.sched_setscheduler(tid, policy, param)
         except (OSError, ValueError) as exc:
@@ -143,7 +143,7 @@ def apply_realtime(logger: Any, cpu_affinity: Sequence[int], thread_priority: in
     return warnings
 
 
-def _threads() -> list[int]:
+def thread_ids() -> list[int]:
     """The thread ids of this process."""
     return sorted(int(t) for t in os.listdir("/proc/self/task"))
 

@@ -130,7 +130,7 @@ class Command:
 
     def last_point(self, dt: float) -> FloatArray:
         """Where the ramp stops: ``position``, or past it by ``extra_steps`` at its velocity."""
-        return self.position + self.velocity * (self.extra_steps * dt) if self.extra_steps else self.position
+        return self.position + self.velocity * (self.extra_steps * dt)
 
 
 class SimNode(Node):

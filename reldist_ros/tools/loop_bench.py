@@ -666,7 +666,7 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter import Parameter
 
-    from reldist_ros.nodes.common import apply_realtime
+    from reldist_ros.nodes.common import apply_realtime, thread_ids
     from reldist_ros.nodes.executor import make_executor
     from reldist_ros.nodes.sim_node import SimNode
 
@@ -723,9 +723,9 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         if args.realtime and args.sim_thread_priority:  # every thread left, as apply_realtime set them
-            for tid in os.listdir("/proc/self/task"):
+            for tid in thread_ids():
                 with contextlib.suppress(ProcessLookupError):
-                    os.sched_setscheduler(int(tid), os.SCHED_OTHER, os.sched_param(0))
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
         if args.realtime and args.sim_cpu_affinity:
             os.sched_setaffinity(0, cpus)  # this thread; the run's other threads have ended
     cycles = elapsed * args.rate

@@ -1346,17 +1346,23 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         bag_in = opts.out / case.name / "input"
         bag_in.parent.mkdir(parents=True, exist_ok=True)
         write_case_bag(case, robot, bag_in, lead_in=LEAD_IN[opts.mode])
+
+    def system_run(law: str) -> dict[str, Any]:
+        assert opts.out is not None and bag_in is not None
         trace, extra = run_system_case(
             robot,
             case,
-            "off",
+            law,
             bag_in,
-            opts.out / case.name / "off",
+            opts.out / case.name / law,
             opts.mode == "realtime",
             opts.sim_params,
             opts.controller_params,
         )
-        sys_off = trace_metrics(trace, case) | extra
+        return trace_metrics(trace, case) | extra
+
+    if bag_in is not None:
+        sys_off = system_run("off")
         if sys_off["success"]:
             raise GeneratorError(
                 f"{case.name}: in {opts.mode} with avoidance off the arm keeps "
@@ -1367,18 +1373,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         if bag_in is None:
             result["laws"][law] = trace_metrics(run_core(robot, case, law, fixed_cache=cache), case)
         else:
-            assert opts.out is not None
-            trace, extra = run_system_case(
-                robot,
-                case,
-                law,
-                bag_in,
-                opts.out / case.name / law,
-                opts.mode == "realtime",
-                opts.sim_params,
-                opts.controller_params,
-            )
-            result["laws"][law] = trace_metrics(trace, case) | extra
+            result["laws"][law] = system_run(law)
     for law, m in result["laws"].items():
         if m.get("clearance_gap_s", 0.0) > 0.02:
             log(f"{case.name} {law}: the recording has a {m['clearance_gap_s']:.3f} s hole in sim/clearance")
@@ -1417,9 +1412,11 @@ def busy_machine(n: int) -> Iterator[list[Any]]:
 
 
 def _run_cases(
-    opts: Options, log: Callable[[str], None], results: list[dict[str, Any]], skipped: list[dict[str, str]]
-) -> None:
-    """Every case of ``opts`` into ``results`` (or ``skipped``, with the reason)."""
+    opts: Options, log: Callable[[str], None]
+) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+    """Every case of ``opts``: the results, and the cases left out (with the reason)."""
+    results: list[dict[str, Any]] = []
+    skipped: list[dict[str, str]] = []
     for name in opts.robots:
         robot = Robot(name)
         try:
@@ -1436,6 +1433,7 @@ def _run_cases(
                             skipped.append({"case": case.name, "reason": str(exc)})
         finally:
             robot.close()
+    return results, skipped
 
 
 def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
@@ -1444,10 +1442,8 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
     load_before = os.getloadavg()
     for law in opts.laws:
         law_overrides(law)  # unknown laws fail before anything runs
-    results: list[dict[str, Any]] = []
-    skipped: list[dict[str, str]] = []
     with busy_machine(opts.busy):
-        _run_cases(opts, log, results, skipped)
+        results, skipped = _run_cases(opts, log)
     return {
         "mode": opts.mode,
         "robots": list(opts.robots),
@@ -1468,15 +1464,15 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
     }
 
 
-def _name_values(parser: argparse.ArgumentParser, items: Sequence[str]) -> dict[str, Any]:
-    """``NAME=VALUE`` strings as a dict, each VALUE read as YAML (a parser error if malformed)."""
+def _name_values(parser: argparse.ArgumentParser, option: str, items: Sequence[str]) -> dict[str, Any]:
+    """``option``'s ``NAME=VALUE`` strings as a dict, VALUE read as YAML (a parser error if malformed)."""
     import yaml
 
     out: dict[str, Any] = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or not name:
-            parser.error(f"--sim-param {item!r}: expected NAME=VALUE")
+            parser.error(f"{option} {item!r}: expected NAME=VALUE")
         out[name] = yaml.safe_load(value)
     return out
 
@@ -1549,8 +1545,8 @@ def main(argv: list[str] | None = None) -> int:
         laws=args.laws if args.laws is not None else available_laws(),
         oracle=args.oracle,
         out=out,
-        sim_params=_name_values(parser, args.sim_param),
-        controller_params=_name_values(parser, args.controller_param),
+        sim_params=_name_values(parser, "--sim-param", args.sim_param),
+        controller_params=_name_values(parser, "--controller-param", args.controller_param),
         busy=args.busy,
     )
     log = (lambda s: print(s, file=sys.stderr, flush=True)) if args.json else (lambda s: print(s, flush=True))
