@@ -31,6 +31,28 @@ robot:
   home: [0.192, 0.238, -0.67, 1.546, -0.699, 0.945, -0.329,
          0.797, -1.186, 0.53, 1.563, -0.201, 1.248, 0.0]
 
+  # Acceleration [rad/s^2] and jerk [rad/s^3] limits, in the layout of a MoveIt / ros2_control
+  # joint_limits.yaml (a user's own file overrides them: parameter joint_limits_file). Rethink
+  # publishes no joint acceleration or jerk limits for Baxter's series-elastic arms, so these
+  # are our own conservative choice, at most 20 rad/s^2 as issue #17 asks: 10 on the
+  # shoulder and elbow joints (URDF velocity 1.5 rad/s), 20 on the wrist (4 rad/s); each
+  # reaches its full acceleration in 10 ms. Velocity limits are the URDF's.
+  joint_limits:
+    left_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    left_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    left_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    left_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    left_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    left_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    left_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    right_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    right_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    right_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    right_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
+    right_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    right_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    right_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+
   # Virtual points. Collision spheres (radius 0.09 m; 0.06 m on the fingers) enclose the URDF
   # collision cylinders and boxes (radius 0.06 m) of every link moved by an arm joint: a
   # 9 cm sphere covers a 6 cm cylinder over +-6.6 cm along its axis. Spheres on a joint axis

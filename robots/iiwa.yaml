@@ -17,6 +17,21 @@ robot:
   # Smallest singular value of the 6-D flange Jacobian here: 0.22.
   home: [0.0, 0.4117, 0.0, -1.4609, 0.0, 1.269, 0.0]
 
+  # Acceleration [rad/s^2] and jerk [rad/s^3] limits, in the layout of a MoveIt / ros2_control
+  # joint_limits.yaml (a user's own file overrides them: parameter joint_limits_file). KUKA
+  # publishes no joint acceleration or jerk limits for the LBR iiwa in its data sheet (FRI faults on commands
+  # its drives cannot follow), so these are our own conservative choice, at most 20 rad/s^2 as
+  # issue #17 asks: 15 on the big axes A1-A4, 20 on the wrist; each reaches its full
+  # acceleration in 10 ms. Velocity limits are the URDF's.
+  joint_limits:
+    lbr_iiwa_joint_1: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lbr_iiwa_joint_2: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lbr_iiwa_joint_3: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lbr_iiwa_joint_4: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lbr_iiwa_joint_5: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    lbr_iiwa_joint_6: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    lbr_iiwa_joint_7: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+
   # Collision spheres enclose PyBullet's collision geometry of each link (the convex hulls
   # of meshes/link_<i>.stl plus PyBullet's 1 mm collision margin). They were fitted per link
   # by a greedy set cover of ray-cast surface samples (centres on a 1 cm grid in the link

@@ -22,6 +22,21 @@ robot:
   # value of the 6-D tip Jacobian here: 0.21 (well away from singularities).
   home: [0.0, 0.5313, 0.0, -1.5116, 0.0, 1.0987, 0.0]
 
+  # Acceleration [rad/s^2] and jerk [rad/s^3] limits, in the layout of a MoveIt / ros2_control
+  # joint_limits.yaml (a user's own file overrides them: parameter joint_limits_file). KUKA
+  # publishes no joint acceleration or jerk limits for the LWR 4+ (FRI faults on commands its
+  # drives cannot follow), so these are our own conservative choice, at most 20 rad/s^2 as
+  # issue #17 asks: 15 on the big axes A1-A4, 20 on the wrist; each reaches its full
+  # acceleration in 10 ms. Velocity limits are the URDF's.
+  joint_limits:
+    lwr_joint_1: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lwr_joint_2: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lwr_joint_3: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lwr_joint_4: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
+    lwr_joint_5: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    lwr_joint_6: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    lwr_joint_7: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+
   # Virtual points p_j (Sec. II). radius > 0: a collision sphere. The paper models the LWR
   # links with spheres of radius 7 cm. They sit on the link axes, spaced so that their union
   # encloses the URDF collision geometry (cylinders of radius 6 cm): a 7 cm sphere covers a

@@ -39,6 +39,7 @@ import numpy.typing as npt
 import yaml
 
 from reldist_ros.core.exceptions import ConfigError, UnknownRobot
+from reldist_ros.core.limits import JointLimitSpec, load_joint_limits_file, merged_limits, parse_joint_limits
 
 PACKAGE = "reldist_ros"
 FloatArray = npt.NDArray[np.float64]
@@ -110,6 +111,9 @@ class RobotSpec:
     source: Path | None = None  # the YAML file it came from
     # Groups of point names; the collision points of different groups must not meet.
     self_collision: tuple[tuple[str, ...], ...] = ()
+    # Per-joint acceleration and jerk limits (and lowered velocity limits), by joint name:
+    # the robot file's ``joint_limits:`` (MoveIt's joint_limits.yaml layout; core/limits.py).
+    joint_limits: dict[str, JointLimitSpec] = field(default_factory=dict)
 
     def point_index(self, name: str) -> int:
         """Index of the point called ``name`` (raises ConfigError listing the valid names)."""
@@ -233,6 +237,15 @@ def load_robot(name: str) -> RobotSpec:
     )
 
 
+def with_joint_limits_file(spec: RobotSpec, path: str) -> RobotSpec:
+    """``spec`` with the limits of a MoveIt-style joint_limits.yaml over its own (``""``: unchanged)."""
+    if not path:
+        return spec
+    return replace(
+        spec, joint_limits=merged_limits(spec.joint_limits, load_joint_limits_file(path, spec.joints))
+    )
+
+
 CONTROLLER_NODE = "reldist_controller"
 SIM_NODE = "reldist_sim"
 
@@ -333,6 +346,7 @@ def load_robot_file(path: Path) -> RobotSpec:
         report=ReportSpec(tip_goal=tip_goal, axis_goal=str(axis_goal) if axis_goal else None),
         source=Path(path),
         self_collision=_self_collision(r.get("self_collision"), points, f"{where}.self_collision"),
+        joint_limits=parse_joint_limits(r.get("joint_limits"), joints, f"{where}.joint_limits"),
     )
 
 

@@ -106,6 +106,8 @@ class ControllerParams:
     gain: float = 20.0  # [1/s] on the relative-distance error
     damping: float = 0.02  # lambda of the damped pseudo-inverse
     velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
+    acceleration_scale: float = 1.0  # fraction of the robot file's acceleration limits allowed
+    jerk_scale: float = 1.0  # fraction of the robot file's jerk limits allowed
     limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin (0 = off)
     limit_weight: float = 5.0  # weight of the joint-limit cost
     rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
@@ -142,6 +144,8 @@ class ControllerParams:
             "gain": self.gain > 0,
             "damping": self.damping >= 1e-3,  # J^T J of a redundant arm is singular
             "velocity_scale": 0 < self.velocity_scale <= 1,
+            "acceleration_scale": 0 < self.acceleration_scale <= 1,
+            "jerk_scale": 0 < self.jerk_scale <= 1,
             "limit_margin": self.limit_margin >= 0,
             "limit_weight": self.limit_weight >= 0,
             "rest_gain": self.rest_gain >= 0,

@@ -214,6 +214,10 @@ CORE = ParamTable([
           "than joints J^T J is singular).", "", 0.001, 10.0, runtime=True),
     Param("velocity_scale", 1.0, "Fraction of the URDF joint velocity limits the controller may use.",
           "", 0.0, 1.0, low_open=True, runtime=True),
+    Param("acceleration_scale", 1.0, "Fraction of the robot file's joint acceleration limits the commands "
+          "may use (core/limits.py).", "", 0.0, 1.0, low_open=True, runtime=True),
+    Param("jerk_scale", 1.0, "Fraction of the robot file's joint jerk limits the commands may use.",
+          "", 0.0, 1.0, low_open=True, runtime=True),
     Param("limit_margin", 0.15, "The joint-limit cost (c_rest) acts inside this distance of each limit "
           "(0 = off; the limits themselves are always held).", "rad", 0.0, 1.0, runtime=True),
     Param("limit_weight", 5.0, "Weight of the joint-limit cost (0 = off; the limits are always held).",
@@ -296,6 +300,9 @@ NODE = ParamTable([
           "joint state, 'robot_file' goes to the robot file's initial targets (both avoid obstacles), "
           "'wait' publishes nothing (replays use it, so that every run starts alike).",
           choices=("current", "robot_file", "wait")),
+    Param("joint_limits_file", "", "A MoveIt / ros2_control joint_limits.yaml whose max_acceleration, "
+          "max_jerk (and lower max_velocity) replace the robot file's, joint by joint; empty = the robot "
+          "file's joint_limits."),
     Param("demonstration", "", "File of demonstrated configurations for pose retargeting (.csv or .npy: "
           "rows of joint positions [rad] in command order, 1 s apart, or each led by its time [s]); "
           "phi*_link follows it from the first state on. Empty: the home pose's link distances."),

@@ -29,6 +29,7 @@ import pinocchio as pin
 from reldist_ros.core import kernels
 from reldist_ros.core.config import RobotSpec
 from reldist_ros.core.exceptions import ConfigError, FrameNotFound, JointNotFound
+from reldist_ros.core.limits import limit_arrays
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -98,6 +99,11 @@ class RobotModel:
             raise ConfigError(f"{spec.name}: every controlled joint needs finite position limits")
         if np.any(self.v_max <= 0) or not np.all(np.isfinite(self.v_max)):
             raise ConfigError(f"{spec.name}: every controlled joint needs a velocity limit > 0")
+        # Acceleration and jerk limits [rad/s^2], [rad/s^3] from the robot file (core/limits.py);
+        # a declared max_velocity lowers the URDF's.
+        self.v_max, self.a_max, self.j_max = limit_arrays(
+            spec.joint_limits, spec.joints, self.v_max, f"{spec.name} joint_limits"
+        )
         self.home = np.asarray(spec.home, dtype=float)
         if np.any(self.home < self.q_lower) or np.any(self.home > self.q_upper):
             raise ConfigError(f"{spec.name}: home {self.home.tolist()} is outside the joint limits")

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core.config import RobotSpec, quaternion_matrix
+from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_limits_file
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
@@ -229,11 +229,12 @@ class Session:
         ``inputs_at_stamps``: the caller runs on sim time (inputs act at the state stamps).
         Raises InvalidParameter / ConfigError for a bad parameter or file.
         """
-        self.spec = spec
         # The table's defaults, the robot's parameter file (config/<robot>.yaml), then ``values``.
         self.params: dict[str, Any] = CONTROLLER.resolve(
             spec.controller, values or {}, where=f"{spec.name} controller"
         )
+        spec = with_joint_limits_file(spec, str(self.params["joint_limits_file"]))
+        self.spec = spec
         self.model = model or RobotModel(spec)
         self.ctrl = make_controller(self.model, self.params)
         self.space = self.ctrl.space
