@@ -36,22 +36,24 @@ robot:
   # publishes no joint acceleration or jerk limits for Baxter's series-elastic arms, so these
   # are our own conservative choice, at most 20 rad/s^2 as issue #17 asks: 10 on the
   # shoulder and elbow joints (URDF velocity 1.5 rad/s), 20 on the wrist (4 rad/s); each
-  # reaches its full acceleration in 10 ms. Velocity limits are the URDF's.
+  # reaches its full acceleration in 2 ms (Franka publishes 7500 rad/s^3 with 15 rad/s^2 for its big
+  # axes: the same order). Velocity limits are the URDF's. Chosen by measurement: at 1/5 of
+  # these (10 ms to full acceleration) the gain-20 loop overshoots and settles slowly.
   joint_limits:
-    left_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    left_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    left_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    left_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    left_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    left_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    left_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    right_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    right_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    right_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    right_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 1000.0}
-    right_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    right_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    right_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    left_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    left_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    left_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    left_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    left_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    left_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    left_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    right_s0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    right_s1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    right_e0: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    right_e1: {has_acceleration_limits: true, max_acceleration: 10.0, has_jerk_limits: true, max_jerk: 5000.0}
+    right_w0: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    right_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    right_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
 
   # Virtual points. Collision spheres (radius 0.09 m; 0.06 m on the fingers) enclose the URDF
   # collision cylinders and boxes (radius 0.06 m) of every link moved by an arm joint: a

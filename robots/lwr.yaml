@@ -27,15 +27,17 @@ robot:
   # publishes no joint acceleration or jerk limits for the LWR 4+ (FRI faults on commands its
   # drives cannot follow), so these are our own conservative choice, at most 20 rad/s^2 as
   # issue #17 asks: 15 on the big axes A1-A4, 20 on the wrist; each reaches its full
-  # acceleration in 10 ms. Velocity limits are the URDF's.
+  # acceleration in 2 ms (Franka publishes 7500 rad/s^3 with 15 rad/s^2 for its big
+  # axes: the same order). Velocity limits are the URDF's. Chosen by measurement: at 1/5 of
+  # these (10 ms to full acceleration) the gain-20 loop overshoots and settles slowly.
   joint_limits:
-    lwr_joint_1: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
-    lwr_joint_2: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
-    lwr_joint_3: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
-    lwr_joint_4: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 1500.0}
-    lwr_joint_5: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    lwr_joint_6: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
-    lwr_joint_7: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 2000.0}
+    lwr_joint_1: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 7500.0}
+    lwr_joint_2: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 7500.0}
+    lwr_joint_3: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 7500.0}
+    lwr_joint_4: {has_acceleration_limits: true, max_acceleration: 15.0, has_jerk_limits: true, max_jerk: 7500.0}
+    lwr_joint_5: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    lwr_joint_6: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
+    lwr_joint_7: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
 
   # Virtual points p_j (Sec. II). radius > 0: a collision sphere. The paper models the LWR
   # links with spheres of radius 7 cm. They sit on the link axes, spaced so that their union

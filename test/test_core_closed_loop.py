@@ -82,9 +82,14 @@ def test_reaches_static_targets_from_seeded_starts(lwr: RobotModel, seed: int) -
     i_tip = space.goal_index("tip")
     tip_err = np.array([r.evaluation.goal_distances[i_tip] for r in results])
     assert tip_err[-1] < 1e-4, f"tip error {tip_err[-1] * 1e3:.3f} mm after 7 s"
-    cost_rise = np.diff([r.cost for r in results]).max()
-    assert cost_rise <= COST_RISE_TOL, f"cost rose by {cost_rise:.3g}"
-    tip_rise = np.diff(tip_err).max()
+    # An arm with bounded accelerations carries momentum: the cost may rise while it brakes
+    # (up to ~8e-3 per step over these seeds). Once it has settled it never grows again.
+    costs = np.array([r.cost for r in results])
+    settled = int(np.argmax(tip_err < 1e-3))
+    assert tip_err[settled] < 1e-3, "the tip never came within 1 mm"
+    late_rise = np.diff(costs[settled:]).max(initial=0.0)
+    assert late_rise <= COST_RISE_TOL, f"cost rose by {late_rise:.3g} after settling"
+    tip_rise = np.diff(tip_err[settled:]).max(initial=0.0)
     assert tip_rise <= TIP_RISE_TOL, f"tip distance rose by {tip_rise * 1e3:.4f} mm in one step"
 
 
@@ -191,6 +196,8 @@ def test_follows_a_moving_target(lwr: RobotModel, feedforward: bool) -> None:
         errs.append(r.evaluation.goal_distances[space.goal_index("tip")])
     tail = np.array(errs[500:])  # after 1 s
     if feedforward:  # the distance rows leave sideways motion free, so a little lag remains
-        assert tail.mean() < 5e-4 and tail.max() < 1e-3, f"lag {tail.mean() * 1e3:.3f} mm with feedforward"
+        # (0.34 mm mean with the acceleration limits out of reach, 0.57 mm with them: the
+        # jerk-limited filter takes a fraction of each period's change of velocity)
+        assert tail.mean() < 7e-4 and tail.max() < 1e-3, f"lag {tail.mean() * 1e3:.3f} mm with feedforward"
     else:
         assert 1.5e-3 < tail.mean() < 3.5e-3, f"lag {tail.mean() * 1e3:.3f} mm (expected about v / gain)"

@@ -45,7 +45,10 @@ def test_rest_gain_pulls_towards_the_rest_posture_in_the_null_space_only(lwr: Ro
             tip = lwr.compute(q).positions[lwr.point_index("pen_tip")]
             worst_tip = max(worst_tip, float(np.linalg.norm(tip - tip0)))
         drift[gain] = float(np.linalg.norm(q - lwr.home))
-        assert worst_tip < 2e-3, (gain, worst_tip)  # the task is kept (to the goal edges' accuracy)
+        # The task is kept to the goal edges' accuracy: 2 mm without acceleration limits; with
+        # them the command blends the last period's null-space velocity (null at the last q,
+        # not quite at this one) into the next, and the 1.7 rad/s pull here costs ~3 mm.
+        assert worst_tip < 3.5e-3, (gain, worst_tip)
     start = float(np.linalg.norm(q0 - lwr.home))
     assert drift[0.0] > 0.9 * start  # without it the redundancy stays where it was
     assert drift[2.0] < 0.7 * start  # with it the arm moves towards rest

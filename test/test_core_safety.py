@@ -26,6 +26,16 @@ def lwr() -> RobotModel:
     return RobotModel(load_robot("lwr"))
 
 
+def unlimited(model: RobotModel) -> RobotModel:
+    """``model`` with acceleration and jerk limits out of reach: a law's step as it asks it."""
+    from dataclasses import replace
+
+    from reldist_ros.core.limits import JointLimitSpec
+
+    big = {j: JointLimitSpec(None, 1e9, 1e12) for j in model.spec.joints}
+    return RobotModel(replace(model.spec, joint_limits=big))
+
+
 def law(model: RobotModel, name: str, **extra: object):
     """A controller of ``model`` with the robot file's values and law ``name``."""
     return make_controller(model, {**model.spec.controller, **LAWS[name], **extra})
@@ -81,6 +91,7 @@ def test_off_ignores_obstacles_and_cost_reacts(lwr: RobotModel) -> None:
 
 
 def test_stop_scales_the_command_by_proximity(lwr: RobotModel) -> None:
+    lwr = unlimited(lwr)  # the law's scaling itself (the acceleration box would clip both)
     q = lwr.home + 0.05
     free = law(lwr, "off").step(q, DT).dq
     elbow = lwr.compute(q).positions[lwr.point_index("elbow")]
@@ -90,7 +101,8 @@ def test_stop_scales_the_command_by_proximity(lwr: RobotModel) -> None:
         ctrl.space.add_obstacle("hand", elbow + [0.0, r_elbow + 0.04 + gap, 0.0], 0.04)
         r = ctrl.step(q, DT)
         assert r.evaluation.min_obstacle_distance == pytest.approx(gap, abs=1e-9)
-        np.testing.assert_allclose(r.dq, expected * free, atol=1e-12)
+        # (rtol: the jerk filter's root, sqrt(dt^2 + 2 w / J) - dt, at J = 1e12 cancels digits)
+        np.testing.assert_allclose(r.dq, expected * free, rtol=1e-6, atol=1e-12)
 
 
 def test_zero_limit_margin_gives_a_finite_step(lwr: RobotModel) -> None:
@@ -256,6 +268,9 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
     rng = np.random.default_rng(seed)
     # Slow spheres beyond d_s: b <= 0, so dq = 0 is feasible; a far target makes the task
     # step large, so that it misses some rows.
+    # The QP as posed, with the acceleration limits out of reach: at rest a sphere moving
+    # along a row the arm can hardly brake makes the stopping-distance rows infeasible.
+    lwr = unlimited(lwr)
     ctrl, q = near_scene(lwr, rng, n=6, speed=0.05, gaps=(0.03, 0.1))
     target = rng.uniform(-0.8, 0.8, 3) + [0.0, 0.0, 0.5]
     ctrl.space.set_target_pose("target", target, np.eye(3))

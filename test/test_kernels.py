@@ -29,8 +29,10 @@ SEEDS = range(4)
 RTOL, ATOL = 1e-9, 1e-12
 # A step solves with H = J^T J + lambda^2 I (lambda = 0.02): its condition number, up to
 # ~1e5, magnifies the round-off of the two summation orders; with a pinch (two hands on
-# opposite sides, nearly opposed rows) the QP's answer moves by up to ~1e-8 rad/s with it.
-STEP_TOL = (1e-7, 2e-8)
+# opposite sides, nearly opposed rows) the QP's answer moves by up to ~1e-8 rad/s with it,
+# and with every joint at the edge of its acceleration box (the slack QP) a joint that moves
+# no row (the LWR's flange, Baxter's right w2) by up to ~1e-7 rad/s.
+STEP_TOL = (1e-7, 2e-7)
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
@@ -38,10 +40,17 @@ def model(request: pytest.FixtureRequest) -> RobotModel:
     return RobotModel(load_robot(request.param))
 
 
-def both(f):
-    """(f() with the numpy kernels, f() with the numba kernels)."""
+def both(f, ctrl=None):
+    """(f() with the numpy kernels, f() with the numba kernels).
+
+    ``ctrl``: a controller whose command state (the last command's velocity and
+    acceleration) both calls start from: the second call must not see the first one's.
+    """
+    state = None if ctrl is None else (ctrl.command_velocity.copy(), ctrl.command_acceleration.copy())
     with kernels.using("numpy"):
         ref = f()
+    if ctrl is not None and state is not None:
+        ctrl.command_velocity, ctrl.command_acceleration = state[0].copy(), state[1].copy()
     with kernels.using("numba"):
         fast = f()
     return ref, fast
@@ -260,7 +269,7 @@ def test_controller_steps(robot: str, law: str) -> None:
     starts = [model.home, model.q_lower + 0.05, model.q_upper - 0.01, model.random_configuration(rng)]
     for q in starts:
         for _ in range(5):
-            ref, fast = both(lambda q=q: ctrl.step(q, 0.002))
+            ref, fast = both(lambda q=q: ctrl.step(q, 0.002), ctrl)
             assert_same(ref, fast, f"step from {np.round(q, 3)}", STEP_TOL)
             q = ref.q_cmd
 
@@ -285,7 +294,8 @@ def test_the_safety_qp(robot: str) -> None:
             rows = replace(rows, b=rows.b + 50.0)
         metric = np.eye(model.nv) + 0.1 * rng.normal(size=(model.nv, model.nv))
         metric = metric @ metric.T
-        lo, hi = ctrl.velocity_box(q, 0.002)
+        # (0.5 s: the box the acceleration limits allow then is as wide as the velocity limits)
+        lo, hi = ctrl.velocity_box(q, 0.5)
         start = np.clip(rng.normal(0.0, 0.5, model.nv), lo, hi)
         ref = solve_step(metric, start, rows, lo, hi)
         with kernels.using("numba"):
@@ -303,7 +313,7 @@ def test_rest_posture_and_clamping() -> None:
     clamped = 0
     for _ in range(10):
         q = ctrl.model.random_configuration(rng)
-        ref, fast = both(lambda q=q: ctrl.step(q, 0.5))  # a long period: limits within reach
+        ref, fast = both(lambda q=q: ctrl.step(q, 0.5), ctrl)  # a long period: limits within reach
         assert_same(ref, fast, "step", STEP_TOL)
         clamped += ref.clamped_joints
     assert clamped > 0

@@ -48,7 +48,7 @@ import daqp
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core import kernels, safety
+from reldist_ros.core import kernels, limits, safety
 from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
@@ -65,6 +65,7 @@ from reldist_ros.core.safety import (
     DamperRows,
     SafeStep,
     SafetyParams,
+    braking_rows,
     empty_rows,
     obstacle_rows,
     pinch_rows,
@@ -343,6 +344,10 @@ class Controller:
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
+        # The drive's state as commanded: the last command's velocity and acceleration. Every
+        # command is reachable from it within its limits (core/limits.py).
+        self.command_velocity = np.zeros(model.nv)  # (nv,) [rad/s]
+        self.command_acceleration = np.zeros(model.nv)  # (nv,) [rad/s^2]
         self._set_margins()
         warm_up_kernels(model)
 
@@ -362,6 +367,8 @@ class Controller:
         self._damping2 = p.damping**2
         self._inv_v_max = 1.0 / (self.model.v_max * p.velocity_scale)
         self._v_max = self.model.v_max * p.velocity_scale
+        self._a_max = self.model.a_max * p.acceleration_scale
+        self._j_max = self.model.j_max * p.jerk_scale
         # The step ignores the obstacle edges (they are the safety layer's, or nobody's).
         self._obstacles_out = p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)
         self._trust_ratio = p.trust_ratio
@@ -373,8 +380,37 @@ class Controller:
             self_distance=p.safety_distance,
         )
 
-    def step(self, q: npt.ArrayLike, dt: float) -> StepResult:
-        """One control step at measured ``q`` [rad] for a period ``dt`` [s]."""
+    def reset_motion(self, velocity: npt.ArrayLike | None = None) -> None:
+        """Start the command stream over from ``velocity`` [rad/s] (default: rest), zero acceleration.
+
+        The session calls it where the drive's state is no longer the last command's: the first
+        state, a restarted driver, states back after a gap (the measured velocity).
+        """
+        v = np.zeros(self.model.nv) if velocity is None else np.asarray(velocity, dtype=float)
+        if v.shape != (self.model.nv,) or not np.all(np.isfinite(v)):
+            raise InvalidInput(f"velocity must be {self.model.nv} finite numbers, got {v.tolist()}")
+        self.command_velocity = np.clip(v, -self._v_max, self._v_max)
+        self.command_acceleration = np.zeros(self.model.nv)
+
+    def brake(self, since: float) -> FloatArray:
+        """The next velocity of a stop within the limits: each joint towards 0 by at most A ``since``.
+
+        For commands without a step (stale states, a failed step): the stream stays within
+        the acceleration limits down to rest (no step to zero), and the command state follows.
+        """
+        v = self.command_velocity
+        dv = self._a_max * max(since, 0.0)
+        v_new = np.sign(v) * np.maximum(np.abs(v) - dv, 0.0)
+        self.command_acceleration = (v_new - v) / since if since > 0 else np.zeros_like(v)
+        self.command_velocity = v_new
+        return v_new.copy()
+
+    def step(self, q: npt.ArrayLike, dt: float, since: float | None = None) -> StepResult:
+        """One control step at measured ``q`` [rad] for a period ``dt`` [s].
+
+        ``since`` [s]: the time since the last command (default ``dt``): the command's velocity
+        is reachable from the last command's within it (core/limits.py).
+        """
         t0 = time.perf_counter()
         q = np.asarray(q, dtype=float)
         model = self.model
@@ -382,25 +418,37 @@ class Controller:
             raise InvalidInput(f"configuration must be {model.nv} finite numbers < 1e150, got {q.tolist()}")
         if not (dt > 0 and math.isfinite(dt)):
             raise InvalidInput(f"period dt must be > 0, got {dt}")
+        since = dt if since is None else since
+        if not (since > 0 and math.isfinite(since)):
+            raise InvalidInput(f"time since the last command must be > 0, got {since}")
         state = model.compute(q)
         ev = self.space.evaluate(state)
         dq, clamped, scaling, hess = self._solve(q, ev, dt)
+        # (the error the step corrects is |dq| / gain before the velocity limits scaled it)
+        stoppable = limits.stoppable_scale(dq, self.params.gain * max(scaling, 1e-9), self._a_max)
+        if stoppable < 1.0:  # no faster than the arm can stop on the error it corrects
+            dq = dq * stoppable
+            scaling *= stoppable
+        # Into the velocities reachable within the acceleration and jerk limits (one factor).
+        lo, hi, dq, reach = self._motion_box(q, dt, since, dq)
+        scaling *= reach
         safe = rows = None
         if self.params.avoidance == "qp":
             rows = self.damper_rows(state)
             if rows.size and kernels.ACTIVE.numba:
                 gs, goal = self.space.goals, ev.goal
-                dq = np.ascontiguousarray(dq)  # the rest posture's solve gives a strided one
-                metric, start, lo, hi = kernels.qp_inputs(
+                kernels.braking_rows(rows.a, rows.b, rows.distance, rows.margin, self._a_max,
+                                     self._safety.damper, safety.BRAKE_FRACTION)  # fmt: skip
+                metric = kernels.qp_inputs(
                     hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
-                    gs.weight, gs.k, goal.distance, q, model.q_lower, model.q_upper, self._v_max, dt, dq,
+                    gs.weight, gs.k, goal.distance,
                 )  # fmt: skip
-                safe = self._solve_qp_compiled(metric, start, rows, lo, hi)
+                safe = self._solve_qp_compiled(metric, dq, rows, lo, hi)
                 dq = safe.dq
             elif rows.size:  # the QP only where a pair is near: else the plain step
-                lo, hi = self.velocity_box(q, dt)
+                rows = braking_rows(rows, self._a_max, self._safety.damper)
                 metric = hess + self._goal_point_metric(ev)
-                safe = solve_step(metric, np.minimum(np.maximum(dq, lo), hi), rows, lo, hi)
+                safe = solve_step(metric, dq, rows, lo, hi)
                 dq = safe.dq
             else:
                 rows = None
@@ -409,17 +457,43 @@ class Controller:
             dq = np.ascontiguousarray(dq)
             q_cmd, finite = kernels.command(q, dq, dt, model.q_lower, model.q_upper)
             if not finite:
-                dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
-                q_cmd = np.minimum(np.maximum(q, model.q_lower), model.q_upper)
+                dq, fault, scaling = self.brake(since), "non-finite step", 0.0
+                q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)
+            else:
+                self._commanded(dq, since)
             return StepResult(
                 q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
             )
         if not math.isfinite(dq @ dq):
-            dq, fault, scaling = np.zeros_like(dq), "non-finite step", 0.0
+            dq, fault, scaling = self.brake(since), "non-finite step", 0.0
+        else:
+            self._commanded(dq, since)
         q_cmd = np.minimum(np.maximum(q + dq * dt, model.q_lower), model.q_upper)
         return StepResult(
             q, dq, q_cmd, ev, state, scaling, clamped, fault, time.perf_counter() - t0, safe, rows
         )
+
+    def _commanded(self, dq: FloatArray, since: float) -> None:
+        """The command state after commanding ``dq``."""
+        self.command_acceleration = (dq - self.command_velocity) / since
+        self.command_velocity = dq.copy()
+
+    def _motion_box(
+        self, q: FloatArray, dt: float, since: float, target: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+        """(lo, hi, the velocity towards ``target`` in [lo, hi], the fraction kept): core/limits.py."""
+        v, a = self.command_velocity, self.command_acceleration
+        m = self.model
+        if kernels.ACTIVE.numba:
+            return kernels.motion_box(
+                q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max,
+                limits.BRAKE_FRACTION, np.ascontiguousarray(target),
+            )  # fmt: skip
+        lo, hi = limits.velocity_box(
+            q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max
+        )
+        dq, factor = limits.track_into_box(v, target, since, self._j_max, lo, hi)
+        return lo, hi, dq, factor
 
     def _solve_qp_compiled(
         self, metric: FloatArray, start: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
@@ -566,18 +640,12 @@ class Controller:
         return cached[2]
 
     def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-        """(lo, hi) (nv,) [rad/s]: the velocity limits and the position limits within ``dt``.
+        """(lo, hi) (nv,) [rad/s]: the velocities the next command may take, ``dt`` after the last.
 
-        A joint already beyond a position limit gets lo = hi: back inside at its velocity limit.
+        The velocity, position, acceleration and jerk limits from the command state
+        (limits.velocity_box); the safety QP's variable box.
         """
-        model = self.model
-        v_max = model.v_max * self.params.velocity_scale
-        lo = np.maximum(-v_max, (model.q_lower - q) / dt)
-        hi = np.minimum(v_max, (model.q_upper - q) / dt)
-        outside = lo > hi
-        if outside.any():
-            back = np.where(np.abs(lo) < np.abs(hi), lo, hi)
-            lo[outside] = hi[outside] = back[outside]
+        lo, hi, _, _ = self._motion_box(q, dt, dt, np.zeros(self.model.nv))
         return lo, hi
 
     def _solve(

@@ -811,18 +811,9 @@ def qp_inputs(
     weight: FloatArray,  # (G,)
     k: FloatArray,  # (G,)
     distance: FloatArray,  # (G,)
-    q: FloatArray,
-    q_lower: FloatArray,
-    q_upper: FloatArray,
-    v_max: FloatArray,  # (nv,) scaled velocity limits
-    dt: float,
-    dq: FloatArray,  # (nv,) the task step
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """The safety QP's inputs: (H + goal-point metric, dq clipped into the box, lo, hi).
-
-    As Controller._goal_point_metric and Controller.velocity_box.
-    """
-    nv, ng = q.shape[0], distance.shape[0]
+) -> FloatArray:
+    """The safety QP's metric: H + the goal-point metric (Controller._goal_point_metric)."""
+    nv, ng = hess.shape[0], distance.shape[0]
     metric = np.zeros((nv, nv))
     for g in range(ng):
         slope = weight[g] * k[g] * math.exp(-k[g] * distance[g])
@@ -836,15 +827,7 @@ def qp_inputs(
     for a in range(nv):
         for b in range(nv):
             metric[a, b] = hess[a, b] + metric[a, b]
-    lo, hi, start = np.empty(nv), np.empty(nv), np.empty(nv)
-    for i in range(nv):
-        lo[i] = max(-v_max[i], (q_lower[i] - q[i]) / dt)
-        hi[i] = min(v_max[i], (q_upper[i] - q[i]) / dt)
-        if lo[i] > hi[i]:  # beyond a position limit: back inside at the velocity limit
-            back = lo[i] if abs(lo[i]) < abs(hi[i]) else hi[i]
-            lo[i] = hi[i] = back
-        start[i] = min(max(dq[i], lo[i]), hi[i])
-    return metric, start, lo, hi
+    return metric
 
 
 @njit(cache=True, nogil=True)
@@ -1202,3 +1185,98 @@ def first_invalid(
         if c < margin:
             return k
     return 0
+
+
+@njit(cache=True, nogil=True)
+def _accel_bound(v: float, dt: float, cap: float, j: float) -> float:
+    """limits.accel_bound of one joint."""
+    room = cap - v
+    if room < 0.0:
+        return room / dt
+    return j * (math.sqrt(dt * dt + 2.0 * room / j) - dt)
+
+
+@njit(cache=True, nogil=True)
+def motion_box(
+    q: FloatArray,  # (nv,) [rad]
+    v: FloatArray,  # (nv,) [rad/s] the last command's velocity
+    a: FloatArray,  # (nv,) [rad/s^2] ... and acceleration
+    dt: float,  # [s] since the last command
+    dt_pos: float,  # [s] the period the command is held for
+    q_lower: FloatArray,
+    q_upper: FloatArray,
+    v_max: FloatArray,  # (nv,) scaled limits
+    a_max: FloatArray,
+    j_max: FloatArray,
+    brake_fraction: float,
+    target: FloatArray,  # (nv,) [rad/s] the task step
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """limits.velocity_box and limits.track_into_box in one pass: (lo, hi, dq, fraction kept)."""
+    nv = q.shape[0]
+    lo, hi = np.empty(nv), np.empty(nv)
+    for i in range(nv):
+        am, jm = a_max[i], j_max[i]
+        brake = brake_fraction * am
+        cap_hi = min(v_max[i], math.sqrt(2.0 * brake * max(q_upper[i] - q[i], 0.0)))
+        cap_lo = min(v_max[i], math.sqrt(2.0 * brake * max(q[i] - q_lower[i], 0.0)))
+        a_hi_v = _accel_bound(v[i], dt, cap_hi, jm)
+        a_lo_v = -_accel_bound(-v[i], dt, cap_lo, jm)
+        a_hi = min(min(am, a[i] + jm * dt), a_hi_v)
+        a_lo = max(max(-am, a[i] - jm * dt), a_lo_v)
+        if a_lo > a_hi:
+            a_hi = min(am, a_hi_v)
+            a_lo = max(-am, a_lo_v)
+        if a_lo > a_hi:
+            a_lo = a_hi = max(a_hi_v, -am) if v[i] > 0.0 else min(a_lo_v, am)
+        v_lo, v_hi = v[i] + a_lo * dt, v[i] + a_hi * dt
+        p_hi = max((q_upper[i] - q[i]) / dt_pos, -v_max[i])
+        p_lo = min((q_lower[i] - q[i]) / dt_pos, v_max[i])
+        v_hi = min(max(v_hi, p_lo), p_hi)
+        v_lo = max(min(v_lo, p_hi), p_lo)
+        lo[i], hi[i] = min(v_lo, v_hi), v_hi
+    dq = np.empty(nv)
+    kept = 1.0
+    free = blocked = False
+    for i in range(nv):
+        want = target[i] - v[i]
+        if not abs(want) > 1e-12:
+            continue
+        root = j_max[i] * (math.sqrt(dt * dt + 2.0 * abs(want) / j_max[i]) - dt)
+        acc = root if want > 0.0 else -root
+        reach = min(max(v[i] + acc * dt, lo[i]), hi[i])
+        fraction = (reach - v[i]) / want
+        if fraction > 0.0:
+            kept = min(kept, fraction)
+            free = True
+        elif not free:
+            blocked = True
+    if blocked and not free:
+        kept = 0.0
+    for i in range(nv):
+        dq[i] = min(max(v[i] + kept * (target[i] - v[i]), lo[i]), hi[i])
+    return lo, hi, dq, kept
+
+
+@njit(cache=True, nogil=True)
+def braking_rows(
+    a: FloatArray,  # (m, nv) damper rows
+    b: FloatArray,  # (m,) their bounds, changed in place
+    distance: FloatArray,  # (m,) [m]
+    margin: FloatArray,  # (m,) [m]
+    a_max: FloatArray,  # (nv,) [rad/s^2] scaled limits
+    damper: float,
+    fraction: float,
+) -> None:
+    """safety.braking_rows: each bound tightened to the stopping distance, in place."""
+    m, nv = a.shape[0], a.shape[1]
+    for r in range(m):
+        gap = distance[r] - margin[r]
+        if not gap > 0.0:
+            continue
+        reach = 0.0
+        for c in range(nv):
+            reach += abs(a[r, c]) * a_max[c]
+        cap = math.sqrt(2.0 * fraction * reach * gap)
+        excess = damper * gap - cap
+        if excess > 0.0:
+            b[r] += excess

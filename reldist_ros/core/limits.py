@@ -15,9 +15,10 @@ acceleration or jerk leaves its limits, so the controller keeps every command in
   acceleration that the jerk limit can bring to zero in time (v + a^2 / 2J <= cap).
   Where the jerk limit and the caps conflict (after a fault, a lowered scale), the caps win;
   where the position limit and the acceleration limit conflict, the position limit wins.
-* :func:`scale_into_box`: the task step moved into the box along the line from the velocity
-  the joints coast to (v + a dt), by one factor for all joints: the direction of the change
-  is kept, never clipped joint by joint (the velocity limits' rule, one derivative down).
+* :func:`track_into_box`: the next velocity towards the task step, as a jerk-limited filter
+  would take it (each joint's acceleration lands on the step once the jerk limit brings it
+  to zero), inside the box; :func:`stoppable_scale` keeps a proportional step no faster than
+  the arm can stop on the error it corrects.
 
 Pure numpy; kernels.py has the compiled twin of both functions (test_kernels compares).
 """
@@ -159,13 +160,15 @@ def limit_arrays(
     return v_max, a_max, j_max
 
 
-def _accel_bound(v: float, a: float, dt: float, cap: float, j: float) -> float:
-    """The largest acceleration this period that keeps v + a dt + max(a, 0)^2 / 2J <= cap."""
+def accel_bound(v: FloatArray, dt: float, cap: FloatArray, j_max: FloatArray) -> FloatArray:
+    """The largest accelerations this period that keep v + a dt + max(a, 0)^2 / 2J <= cap.
+
+    Above the cap already: the (negative) acceleration that reaches it within dt. Else the
+    positive root of a^2 / 2J + a dt - (cap - v) = 0.
+    """
     room = cap - v
-    if room < 0.0:  # above the cap already: the acceleration that reaches it (negative)
-        return room / dt
-    # a^2 / 2J + a dt - room = 0, the positive root
-    return j * (math.sqrt(dt * dt + 2.0 * room / j) - dt)
+    root = j_max * (np.sqrt(dt * dt + 2.0 * np.maximum(room, 0.0) / j_max) - dt)
+    return np.where(room < 0.0, room / dt, root)
 
 
 def velocity_box(
@@ -173,6 +176,7 @@ def velocity_box(
     v: FloatArray,
     a: FloatArray,
     dt: float,
+    dt_pos: float,
     q_lower: FloatArray,
     q_upper: FloatArray,
     v_max: FloatArray,
@@ -181,60 +185,85 @@ def velocity_box(
 ) -> tuple[FloatArray, FloatArray]:
     """(lo, hi) (nv,) [rad/s]: the velocities a command may take ``dt`` after (q, v, a).
 
-    ``v``, ``a`` are the last command's velocity and acceleration (the drive's state).
-    Inside: |v'| <= v_max, |v' - v| <= A dt, |(v' - v)/dt - a| <= J dt, the braking caps of
-    the module text, and q + v' dt inside the position limits.
+    ``v``, ``a`` are the last command's velocity and acceleration (the drive's state), ``dt``
+    the time since it [s], ``dt_pos`` the period the command is held for (q + v' dt_pos must
+    stay inside the position limits). Inside: |v'| <= v_max, |v' - v| <= A dt,
+    |(v' - v)/dt - a| <= J dt, and the braking caps of the module text. kernels.motion_box
+    is the compiled twin.
     """
-    nv = q.shape[0]
-    lo, hi = np.empty(nv), np.empty(nv)
-    for i in range(nv):
-        lo[i], hi[i] = _joint_box(q[i], v[i], a[i], dt, q_lower[i], q_upper[i], v_max[i], a_max[i], j_max[i])
-    return lo, hi
-
-
-def _joint_box(
-    q: float, v: float, a: float, dt: float, ql: float, qu: float, vm: float, am: float, jm: float
-) -> tuple[float, float]:
-    """velocity_box for one joint (the compiled twin in kernels.py is the same code)."""
-    brake = BRAKE_FRACTION * am
-    cap_hi = min(vm, math.sqrt(2.0 * brake * max(qu - q, 0.0)))
-    cap_lo = min(vm, math.sqrt(2.0 * brake * max(q - ql, 0.0)))
-    a_hi_v = _accel_bound(v, a, dt, cap_hi, jm)
-    a_lo_v = -_accel_bound(-v, -a, dt, cap_lo, jm)
-    a_hi = min(am, a + jm * dt, a_hi_v)
-    a_lo = max(-am, a - jm * dt, a_lo_v)
-    if a_lo > a_hi:  # the jerk limit cannot meet the caps: the caps and A win
-        a_hi = min(am, a_hi_v)
-        a_lo = max(-am, a_lo_v)
-        if a_lo > a_hi:  # beyond a cap by more than A brakes in a period: full braking
-            a_lo = a_hi = min(max(a_hi_v, -am), am) if v > 0 else max(min(a_lo_v, am), -am)
+    brake = BRAKE_FRACTION * a_max
+    cap_hi = np.minimum(v_max, np.sqrt(2.0 * brake * np.maximum(q_upper - q, 0.0)))
+    cap_lo = np.minimum(v_max, np.sqrt(2.0 * brake * np.maximum(q - q_lower, 0.0)))
+    a_hi_v = accel_bound(v, dt, cap_hi, j_max)
+    a_lo_v = -accel_bound(-v, dt, cap_lo, j_max)
+    a_hi = np.minimum(np.minimum(a_max, a + j_max * dt), a_hi_v)
+    a_lo = np.maximum(np.maximum(-a_max, a - j_max * dt), a_lo_v)
+    jerk_conflict = a_lo > a_hi  # the jerk limit cannot meet the caps: the caps and A win
+    a_hi = np.where(jerk_conflict, np.minimum(a_max, a_hi_v), a_hi)
+    a_lo = np.where(jerk_conflict, np.maximum(-a_max, a_lo_v), a_lo)
+    # Beyond a cap by more than A brakes in a period: full braking towards it.
+    brake_now = np.where(v > 0.0, np.maximum(a_hi_v, -a_max), np.minimum(a_lo_v, a_max))
+    over = a_lo > a_hi
+    a_hi = np.where(over, brake_now, a_hi)
+    a_lo = np.where(over, brake_now, a_lo)
     lo, hi = v + a_lo * dt, v + a_hi * dt
-    # The position limits within dt win over everything (never commanded outside them).
-    p_hi, p_lo = (qu - q) / dt, (ql - q) / dt
-    if p_lo > p_hi:
-        p_lo = p_hi = 0.0
-    hi = min(max(hi, p_lo), p_hi)
-    lo = max(min(lo, p_hi), p_lo)
-    if lo > hi:
-        lo = hi
-    return lo, hi
+    # The position limits within dt_pos win over the acceleration limits (never commanded
+    # outside them); a joint already beyond one goes back at most at its velocity limit.
+    p_hi = np.maximum((q_upper - q) / dt_pos, -v_max)
+    p_lo = np.minimum((q_lower - q) / dt_pos, v_max)
+    hi = np.minimum(np.maximum(hi, p_lo), p_hi)
+    lo = np.maximum(np.minimum(lo, p_hi), p_lo)
+    return np.minimum(lo, hi), hi
 
 
-def scale_into_box(
-    v: FloatArray, a: FloatArray, dt: float, target: FloatArray, lo: FloatArray, hi: FloatArray
-) -> tuple[FloatArray, float]:
-    """(the velocity in [lo, hi] nearest ``target`` along the line from the coast point, factor).
+def stoppable_scale(dq: FloatArray, gain: float, a_max: FloatArray) -> float:
+    """The factor <= 1 that keeps a proportional step within what the arm can stop on.
 
-    The coast point c = v + a dt clipped into the box; the answer is c + s (target - c) with
-    the largest s in [0, 1] inside the box (s = 1: the target itself).
+    ``gain``: dq / gain is the joint error the step corrects (a step the velocity limits
+    scaled by s: gain * s).
+
+    A step dq = K e towards a joint error e asks, as e shrinks, for the deceleration
+    K |dq|: above |dq| = A / K a proportional law overshoots an acceleration-limited arm (and
+    the overshoot grows: the cycle diverges). The square-root law of time-optimal stopping
+    caps each joint's speed at sqrt(2 f A |e|), |e| = |dq| / K, f = BRAKE_FRACTION: linear
+    near the goal, the speed the arm can still brake from further out. One factor for all
+    joints keeps the direction.
     """
-    c = np.minimum(np.maximum(v + a * dt, lo), hi)
-    d = target - c
-    s = 1.0
-    for i in range(c.shape[0]):
-        if d[i] > 0.0 and c[i] + d[i] > hi[i]:
-            s = min(s, (hi[i] - c[i]) / d[i])
-        elif d[i] < 0.0 and c[i] + d[i] < lo[i]:
-            s = min(s, (lo[i] - c[i]) / d[i])
-    s = max(s, 0.0)
-    return np.minimum(np.maximum(c + s * d, lo), hi), s
+    speed = np.abs(dq)
+    allowed = np.sqrt(2.0 * BRAKE_FRACTION * a_max * speed / gain)
+    over = speed > allowed
+    if not over.any():
+        return 1.0
+    return float(np.min(allowed[over] / speed[over]))
+
+
+def track_into_box(
+    v: FloatArray,
+    target: FloatArray,
+    dt: float,
+    j_max: FloatArray,
+    lo: FloatArray,
+    hi: FloatArray,
+) -> tuple[FloatArray, float]:
+    """(the next velocity towards ``target`` inside [lo, hi], the fraction f of the change taken).
+
+    Each joint i may take the acceleration a_i that reaches ``target`` once the jerk limit has
+    brought it back to zero, v + a dt + a |a| / 2J = target (one period of a time-optimal
+    jerk-limited profile), inside the box: a fraction f_i of its change target_i - v_i. The
+    command is v + f (target - v) with f = min_i f_i <= 1 over the joints with f_i > 0, then
+    the box: one factor for all joints keeps the direction of the change (a null-space motion
+    stays in the null space), and no joint takes more than it can shed in time. A joint whose
+    box allows no progress at all (f_i <= 0: held at a position limit) is clipped, not
+    followed: it would freeze the whole arm. Clipping the target into the
+    box joint by joint (greedy) overshoots: a joint builds up acceleration it cannot shed and
+    the stream oscillates around the target (measured: +-0.06 rad/s every 10 periods at
+    rest on the LWR, the pen circling 1 mm off its goal). kernels.motion_box is the twin.
+    """
+    want = target - v
+    a = np.sign(want) * j_max * (np.sqrt(dt * dt + 2.0 * np.abs(want) / j_max) - dt)
+    reach = np.minimum(np.maximum(v + a * dt, lo), hi)
+    moving = np.abs(want) > 1e-12
+    fractions = (reach - v)[moving] / want[moving]
+    free = fractions > 0.0  # a joint its box stops (at a position limit) is clipped, not followed
+    f = float(min(np.min(fractions[free]), 1.0)) if free.any() else (0.0 if moving.any() else 1.0)
+    return np.minimum(np.maximum(v + f * want, lo), hi), f

@@ -72,6 +72,9 @@ FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (so
 ROW_FLOOR = 1e-9
 BIG = 1e30  # no upper bound (DAQP)
 SLACK_ITERATIONS = 50  # finite Newton iterations of slack_step (a few in practice)
+# braking_rows: a pair's gap may close only as fast as this fraction of the arm's largest
+# deceleration of it can still stop before d_s (the rest: jerk ramps, the other rows, the task).
+BRAKE_FRACTION = 0.5
 _C_INT = np.dtype(c_int)  # DAQP's constraint senses (converting the ctypes type costs ~3 us a call)
 
 
@@ -344,6 +347,25 @@ def _controllable(rows: DamperRows) -> DamperRows:
     if keep.all():
         return rows
     return DamperRows(*(x[keep] for x in _fields(rows)))
+
+
+def braking_rows(rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRows:
+    """The rows with each bound tightened to the stopping distance: d_dot >= -sqrt(2 a_n (d - d_s)).
+
+    A velocity damper d_dot >= v_e - xi (d - d_s) lets a pair close at xi (d - d_s), which far
+    out is faster than the arm can stop within (d - d_s) when its accelerations are bounded.
+    a_n = BRAKE_FRACTION * sum_i |a_i| A_i is the deceleration of the pair's distance the
+    joints' acceleration limits A give along the row a; the closing speed is capped at
+    sqrt(2 a_n (d - d_s)), the speed from which that deceleration stops at d_s. Rows already
+    at or inside their margin keep their bound. kernels.braking_rows is the compiled twin.
+    """
+    if rows.size == 0:
+        return rows
+    gap = rows.distance - rows.margin  # (m,) [m]
+    reach = BRAKE_FRACTION * (np.abs(rows.a) @ a_max)  # (m,) [m/s^2]
+    cap = np.sqrt(2.0 * reach * np.maximum(gap, 0.0))
+    excess = np.where(gap > 0.0, np.maximum(damper * gap - cap, 0.0), 0.0)
+    return DamperRows(rows.a, rows.b + excess, rows.distance, rows.margin, rows.kind, rows.first, rows.second)
 
 
 def stack_rows(first: DamperRows, second: DamperRows) -> DamperRows:

@@ -48,6 +48,9 @@ FloatArray = npt.NDArray[np.float64]
 
 CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
+# [rad] a measured position this far from the last command's: the drive did not follow it
+# (it faulted and held, or another source moved it); the command stream starts over there.
+TRACKING_LOST = 0.05
 EXTRAPOLATE_NS = 100_000_000  # move a moving target on by its velocity for at most this long
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
@@ -253,6 +256,9 @@ class Session:
         self.last: StepResult | None = None
         self.step_times: deque[float] = deque(maxlen=2000)  # [s] controller steps
         self.q: FloatArray | None = None  # the last measured configuration
+        self.v: FloatArray | None = None  # ... its velocity, if the state had one
+        self._last_command: Command | None = None  # the last command sent (the drive's reference)
+        self._last_command_ns = -1  # its stamp (the answered state's)
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
@@ -446,8 +452,18 @@ class Session:
         return gone, cloud_gone
 
     # ---------------------------------------------------------------- the hot path
-    def on_state(self, q: FloatArray, stamp_ns: int, now_ns: int, answer: bool = True) -> Command | None:
+    def on_state(
+        self,
+        q: FloatArray,
+        stamp_ns: int,
+        now_ns: int,
+        answer: bool = True,
+        velocity: FloatArray | None = None,
+    ) -> Command | None:
         """Take the joint state ``q`` (command order, validated) of ``stamp_ns``; the command answering it.
+
+        ``velocity``: the state's joint velocities (command order), if it has them: the
+        command stream starts from them after a gap.
 
         ``now_ns`` is the caller's clock at receipt (staleness). In sim time the inputs held
         for this stamp are applied first. ``answer`` False only records the state (the node
@@ -468,7 +484,9 @@ class Session:
                 self.recovery.abort("the clock restarted")
             self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
+            self._last_command = None  # the command stream starts over
         self.q = q
+        self.v = velocity
         self.state_stamp_ns = stamp_ns
         self.state_received_ns = now_ns
         self.counters["states"] += 1
@@ -500,8 +518,9 @@ class Session:
         if rec is not None and rec.active:
             rec.before_step(q, now * 1e-9, self.period, self._path_distance())
         self._follow_posture(None if rec is None else rec.posture_now())
+        since = self._since_last_command(q, stamp_ns)
         try:
-            r = self.ctrl.step(q, self.period)
+            r = self.ctrl.step(q, self.period, since)
         except ReldistError as exc:
             self.counters["faults"] += 1
             self.mode = Mode.FAULT
@@ -517,7 +536,30 @@ class Session:
             mode = self._local_minimum(q, r, now * 1e-9)
         self.mode = mode
         self.counters["commands"] += 1
-        return Command(stamp_ns, r.q_cmd, r.dq, mode, r)
+        return self._sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
+
+    def _sent(self, cmd: Command) -> Command:
+        self._last_command, self._last_command_ns = cmd, cmd.stamp_ns
+        return cmd
+
+    def _since_last_command(self, q: FloatArray, stamp_ns: int) -> float:
+        """[s] the time the next command's velocity change spreads over (core/limits.py).
+
+        The stamp difference to the last command's (the drive judges the stream on the
+        stamps). The stream starts over, from the measured velocity (or rest), at the first
+        state, after a gap of more than ``state_timeout``, and where the drive did not follow
+        the last command (TRACKING_LOST: it faulted and held): counted as "stream_restarts".
+        """
+        last = self._last_command
+        gap = (stamp_ns - self._last_command_ns) * 1e-9
+        lost = last is not None and float(np.max(np.abs(q - last.position))) > TRACKING_LOST
+        if last is None or not 0 < gap <= float(self.params["state_timeout"]) or lost:
+            v = self.v if self.v is not None and np.all(np.isfinite(self.v)) else None
+            self.ctrl.reset_motion(None if v is None else np.clip(v, -self.model.v_max, self.model.v_max))
+            if last is not None:
+                self.counters["stream_restarts"] += 1
+            return self.period
+        return gap
 
     def _apply_targets(self, q: FloatArray, now: int) -> Mode | None:
         """Place the goal vertices; the mode they give (None: wait, nothing to command)."""
@@ -646,8 +688,19 @@ class Session:
         return (now_ns - self.state_received_ns) * 1e-9 > float(self.params["state_timeout"])
 
     def _hold_command(self, q: FloatArray, stamp_ns: int, mode: Mode) -> Command:
+        """A stop within the acceleration limits: the last command's velocity braked by A per period.
+
+        From the last command's position on (at rest: ``q``), never a step to zero velocity.
+        """
         self.counters["holds"] += 1
-        return Command(stamp_ns, self.model.clamp(q), np.zeros(self.model.nv), mode, None)
+        last = self._last_command
+        v = self.ctrl.brake(self.period)
+        base = q if last is None else last.position
+        position = self.model.clamp(base + v * self.period)
+        cmd = Command(stamp_ns, position, v, mode, None)
+        if last is not None:
+            self._last_command = cmd  # (the stamp stays the last answered state's)
+        return cmd
 
     # ---------------------------------------------------------------- status
     def _minimum_message(self, mode: Mode) -> str:

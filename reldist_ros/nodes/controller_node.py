@@ -237,6 +237,11 @@ class ControllerNode(Node):
         try:
             msg = self._codec.decode(data)  # CDR bytes: rclpy's message objects cost ~3x more
             q = self.mapper.positions(msg.name, msg.position)
+            v = (
+                self.mapper.positions(msg.name, msg.velocity, what="joint_states velocity")
+                if len(msg.velocity) == len(msg.name)
+                else None
+            )
         except InvalidInput as exc:
             self.session.drop("joint_states: bad message")
             self._warn(str(exc))
@@ -268,7 +273,7 @@ class ControllerNode(Node):
             fresh = last is not None and stamp - last >= 0.9 * period and delay - self._delay_floor < period
             answer = fresh or rx - self._last_tick_perf >= 0.9 * period * 1e-9
         try:
-            cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer)
+            cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer, velocity=v)
         except InvalidInput as exc:
             self._warn(str(exc))
             return

@@ -4,6 +4,9 @@ robot:
   urdf: planar2.urdf
   joints: [j1, j2]
   home: [0.0, 0.5]
+  joint_limits:  # (a test robot: round numbers)
+    j1: {max_acceleration: 10.0, max_jerk: 5000.0}
+    j2: {max_acceleration: 10.0, max_jerk: 5000.0}
   points:
     - {name: elbow, frame: link2, offset: [0.0, 0.0, 0.0], radius: 0.1}
     - {name: mid, frame: link2, offset: [0.25, 0.0, 0.0], radius: 0.05}
