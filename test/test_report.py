@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ OPTIONAL = {
     "phases",
     "min_self_clearance_mm",
     "self_collision_samples",
+    "motion",
 }
 PHASE_KEYS = {
     "samples",
@@ -66,12 +68,14 @@ def _header(ns: int, frame: str = "") -> Any:
     return message_class("std_msgs/msg/Header")(stamp=_t(ns), frame_id=frame)
 
 
-def joint_state(ns: int, q: np.ndarray, names: tuple[str, ...] = SPEC.joints) -> Any:
+def joint_state(
+    ns: int, q: np.ndarray, names: tuple[str, ...] = SPEC.joints, velocity: np.ndarray | None = None
+) -> Any:
     return message_class("sensor_msgs/msg/JointState")(
         header=_header(ns),
         name=list(names),
         position=np.asarray(q, dtype=np.float64),
-        velocity=np.zeros(0),
+        velocity=np.zeros(0) if velocity is None else np.asarray(velocity, dtype=np.float64),
         effort=np.zeros(0),
     )
 
@@ -153,6 +157,7 @@ def make_bag(
     obstacle: bool = True,
     prefix: str = "/",
     names: tuple[str, ...] = SPEC.joints,
+    command_velocity: Callable[[float], np.ndarray] | None = None,  # [rad/s] at t [s] since T0
 ) -> Path:
     shift = np.zeros(3) if shift is None else shift
     msgs: list[tuple[str, Any, int]] = []
@@ -174,7 +179,8 @@ def make_bag(
         period = round(1e9 / command_rate_hz)
         for k in range(DURATION_NS // period + 1):
             ns = T0_NS + k * period
-            msgs.append((prefix + "joint_commands", joint_state(ns, HOME, names), ns))
+            v = None if command_velocity is None else command_velocity((ns - T0_NS) * 1e-9)
+            msgs.append((prefix + "joint_commands", joint_state(ns, HOME, names, v), ns))
     write_bag(path, msgs)
     return path
 
@@ -715,3 +721,74 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
     assert "arm-arm clearance   -1.0 mm, 1 samples < 0" in out and "arm-arm 120.0 mm" in out
     lwr = analyse(make_bag(tmp_path / "lwr", clearance=[0.2]))
     assert lwr["min_self_clearance_mm"] is None and lwr["phases"]["during"]["min_self_clearance_mm"] is None
+
+
+# --------------------------------------------------------------------------------------------
+# Commanded motion (reldist_ros.analysis.motion in the report)
+
+COMMAND_DT = 0.002  # [s] make_bag's commands at 500 Hz
+
+
+def smooth_velocity(t: float) -> np.ndarray:
+    """[rad/s] |a| <= 0.3 pi rad/s^2: far below the reversal step."""
+    return 0.3 * np.sin(math.pi * t + np.arange(len(SPEC.joints)))
+
+
+def chattering_velocity(t: float, on: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
+    """smooth_velocity, joint 3 alternating +-0.03 rad/s every command inside ``on``: +-30 rad/s^2."""
+    v = smooth_velocity(t)
+    if on[0] - 1e-9 <= t <= on[1] + 1e-9:
+        v[2] += 0.03 if round(t / COMMAND_DT) % 2 == 0 else -0.03
+    return v
+
+
+def test_a_chattering_command_reverses_and_a_smooth_one_does_not(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    smooth = make_bag(tmp_path / "smooth", obstacle=False, command_velocity=smooth_velocity)
+    chatter = make_bag(tmp_path / "chatter", obstacle=False, command_velocity=chattering_velocity)
+    m = analyse(smooth)["motion"]
+    assert m["joints"] == list(SPEC.joints)
+    assert m["run"]["reversals_total"] == 0 and m["run"]["reversal_rate"] == 0.0
+    assert m["run"]["peak_accel"] < 0.3 * math.pi + 1e-6
+    assert m["a_max"] == RobotModel(SPEC).a_max.tolist() and m["phases"] is None
+    c = analyse(chatter)["motion"]["run"]
+    assert c["reversals_total"] > 0
+    # Every one of its 1000 steps is a +-60 rad/s^2 swing about the smooth motion.
+    assert c["reversals"][2] == 999 and c["reversal_rate_joint"] == SPEC.joints[2]
+    assert c["reversal_rate"] == pytest.approx(999 / 2.0)
+    assert c["peak_accel"] == pytest.approx(30.0, abs=1.0) and c["peak_accel_joint"] == SPEC.joints[2]
+    assert c["peak_accel_ratio"] == pytest.approx(c["peak_accel"] / 15.0)
+    assert main([str(chatter), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "commanded motion" in out and "499.5/s (joint 3), 999 in all" in out
+    assert "a_max 15/15/15/15/20/20/20 rad/s^2" in out
+
+
+def test_commanded_motion_by_phase(tmp_path: Path) -> None:
+    """Chatter only while the sphere is present (0.8-1.4 s): the phases before and after have none."""
+    msgs: list[tuple[str, Any, int]] = []
+    centre = np.array([0.45, 0.2, 0.45])
+    p, rot = tip_pose(HOME)
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+        msgs.append(("/target", pose_stamped(ns, p, rot), ns))  # the input goes on to 2 s
+        if 80 <= i <= 140 and i % 2 == 0:
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1)), ns))
+        if i == 141:
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action=2)), ns))
+    for k in range(1001):
+        ns = T0_NS + k * 2_000_000
+        v = chattering_velocity(k * COMMAND_DT, on=(0.8, 1.4))
+        msgs.append(("/joint_commands", joint_state(ns, HOME, velocity=v), ns))
+    write_bag(tmp_path / "phased", msgs)
+    mo = analyse(tmp_path / "phased")["motion"]
+    ph = mo["phases"]
+    assert ph["before"]["reversals_total"] == 0 and ph["after"]["reversals_total"] == 0
+    assert ph["during"]["reversals"][2] == 299  # 0.80 ... 1.40 s: 301 commands, 300 steps
+    assert ph["before"]["samples"] + ph["during"]["samples"] + ph["after"]["samples"] == 1001
+    assert ph["during"]["samples"] == 301
+    assert ph["before"]["peak_accel"] < 1.0 and ph["during"]["peak_accel"] > 25.0
+    # The run's figure counts the two steps across the edges of "during" too.
+    assert mo["run"]["reversals"][2] == 299 + 2

@@ -29,7 +29,14 @@ and over the whole run up to the end of the input:
 and the same **by phase** (``phases``): before, during and after the obstacles (from the
 first to the last sample at which one is present), with the largest tip error and orientation
 offset of each phase, and how long after the obstacles left the tip took to come back below
-1 mm for good.
+1 mm for good;
+
+and the **commanded motion** (``motion``, :mod:`reldist_ros.analysis.motion`) of the
+``joint_commands`` velocities up to the end of the input, and by the same phases: the peak
+per-step acceleration [rad/s^2] and its joint, its ratio to the robot file's a_max, the 99th
+percentile of |jerk| [rad/s^3], and reversals (sign changes of a joint's acceleration with
+|a| > 10 rad/s^2 on both steps: chatter) per second, with the limits (v_max, a_max, j_max).
+None when the commands carry no velocities.
 
 Inputs count as the controller takes them: targets and markers go through the controller's
 own validation (:mod:`reldist_ros.nodes.inputs`: the world frame ``--world-frame``, unit
@@ -227,6 +234,8 @@ class RunSeries:
     command_t: FloatArray  # (C,) joint_commands stamps
     self_clearance_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) sim/self_clearance times
     self_clearance_mm: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) [mm] arm <-> arm
+    command_velocity_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (V,) joint_commands stamps
+    command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))  # (V, nv) [rad/s]
 
 
 @dataclass(frozen=True)
@@ -341,7 +350,6 @@ def read_run(
         BagError: The bag cannot be read.
     """
     from reldist_ros.bag.reader import bag_topics, read_messages
-    from reldist_ros.nodes.inputs import markers_stamp_ns
 
     path = Path(bag)
     if not path.exists():
@@ -356,25 +364,7 @@ def read_run(
         raise ReportError(f"bag {str(path)!r}: topic {js_topic!r} has no messages")
     spec = identify_robot(states[0][1].name, robot)
 
-    # q (N, nv) in command order, by stamp; messages lacking a joint are skipped.
-    stamps = _times_ns(states, sim_time)
-    qs, ts = [], []
-    index_cache: dict[tuple[str, ...], list[int] | None] = {}
-    for (_, m), stamp in zip(states, stamps, strict=True):
-        key = tuple(m.name)
-        if key not in index_cache:
-            index_cache[key] = [key.index(j) for j in spec.joints] if set(spec.joints) <= set(key) else None
-        idx = index_cache[key]
-        if idx is None or len(m.position) != len(key):
-            continue
-        qs.append(np.asarray(m.position, dtype=float)[idx])
-        ts.append(stamp)
-    if not qs:
-        raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
-    # One sample per stamp: a state published again with its stamp (a lock-step sim waiting
-    # for its answer re-publishes it) is the same sample.
-    t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
-    q = np.array(qs)[first]  # (N, nv)
+    t_ns, q = _joint_states(states, spec, sim_time, path)
     t0 = int(t_ns[0])
 
     def rel(ns: npt.ArrayLike) -> FloatArray:
@@ -398,39 +388,116 @@ def read_run(
     clearance_t, clearance_mm = distances(CLEARANCE)
     self_t, self_mm = distances(SELF_CLEARANCE)
 
-    command_t = np.zeros(0)
-    command_topic = _relative(topics, prefix, JOINT_COMMANDS)
-    if command_topic is not None:
-        commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
-        # One per stamp: an answer re-sent for a state the lock-step sim published again is
-        # the same command.
-        command_t = np.unique(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
+    command_t, velocity_t, velocity = _commands(spec, topics, prefix, path, rel, sim_time)
 
-    from reldist_ros.core.params import SIM
-
-    # As the sim keeps them (it measures the clearance): config/<robot>.yaml, else its default.
-    obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", SIM.number("obstacle_timeout"))))
-    refused_markers = 0
-    obstacle_topic = _relative(topics, prefix, OBSTACLES)
-    if obstacle_topic is not None:
-        # At the markers' stamp (a replay with a lead sends them early), else the log time.
-        events: list[ObstacleEvent] = []
-        for _, _, t, m in read_messages(path, [obstacle_topic]):
-            found, refused = _marker_events(m, float(rel(markers_stamp_ns(m) or t)), world_frame)
-            events += found
-            refused_markers += refused
-        events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
-        obstacles = ObstacleTrack(tuple(events), obstacles.timeout)
+    obstacles, refused_markers = _obstacle_track(spec, topics, prefix, path, rel, world_frame)
     input_times = [track.t[-1] for track in targets.values() if track.t.size]
     input_times += [obstacles.events[-1].t] if obstacles.events else []
 
     state_t = rel(t_ns)
     tip_error_mm, orientation_deg = _errors(spec, q, state_t, targets)
     series = RunSeries(
-        state_t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t, self_t, self_mm
+        state_t,
+        tip_error_mm,
+        orientation_deg,
+        clearance_t,
+        clearance_mm,
+        command_t,
+        self_t,
+        self_mm,
+        velocity_t,
+        velocity,
     )
     input_end = float(max(input_times)) if input_times else math.inf
     return Run(path, spec, t0, q, series, targets, obstacles, input_end, refused_markers)
+
+
+def _joint_states(
+    states: Sequence[tuple[int, Any]], spec: RobotSpec, sim_time: bool, path: Path
+) -> tuple[npt.NDArray[np.int64], FloatArray]:
+    """Stamps (N,) [ns] and positions q (N, nv) [rad] (command order) of the joint states.
+
+    Messages lacking a joint are skipped. One sample per stamp: a state published again with
+    its stamp (a lock-step sim waiting for its answer re-publishes it) is the same sample.
+    """
+    stamps = _times_ns(states, sim_time)
+    qs, ts = [], []
+    index_cache: dict[tuple[str, ...], list[int] | None] = {}
+    for (_, m), stamp in zip(states, stamps, strict=True):
+        idx = _joint_index(index_cache, tuple(m.name), spec.joints)
+        if idx is None or len(m.position) != len(m.name):
+            continue
+        qs.append(np.asarray(m.position, dtype=float)[idx])
+        ts.append(stamp)
+    if not qs:
+        raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
+    t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
+    return t_ns, np.array(qs)[first]
+
+
+def _obstacle_track(
+    spec: RobotSpec, topics: dict[str, str], prefix: str, path: Path, rel: Any, world_frame: str
+) -> tuple[ObstacleTrack, int]:
+    """The obstacles the controller takes from the bag's markers, and how many markers it refuses."""
+    from reldist_ros.bag.reader import read_messages
+    from reldist_ros.core.params import SIM
+    from reldist_ros.nodes.inputs import markers_stamp_ns
+
+    # As the sim keeps them (it measures the clearance): config/<robot>.yaml, else its default.
+    timeout = float(spec.sim.get("obstacle_timeout", SIM.number("obstacle_timeout")))
+    topic = _relative(topics, prefix, OBSTACLES)
+    if topic is None:
+        return ObstacleTrack((), timeout), 0
+    # At the markers' stamp (a replay with a lead sends them early), else the log time.
+    events: list[ObstacleEvent] = []
+    refused_markers = 0
+    for _, _, t, m in read_messages(path, [topic]):
+        found, refused = _marker_events(m, float(rel(markers_stamp_ns(m) or t)), world_frame)
+        events += found
+        refused_markers += refused
+    events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
+    return ObstacleTrack(tuple(events), timeout), refused_markers
+
+
+def _joint_index(
+    cache: dict[tuple[str, ...], list[int] | None], names: tuple[str, ...], joints: Sequence[str]
+) -> list[int] | None:
+    """Where each of ``joints`` is in a message's ``names`` (None: one is missing); cached."""
+    if names not in cache:
+        cache[names] = [names.index(j) for j in joints] if set(joints) <= set(names) else None
+    return cache[names]
+
+
+def _commands(
+    spec: RobotSpec, topics: dict[str, str], prefix: str, path: Path, rel: Any, sim_time: bool
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The joint commands: stamps (C,) [s], and the commanded velocities' (V,) [s], (V, nv) [rad/s].
+
+    One per stamp (the first): an answer re-sent for a state the lock-step sim published again
+    is the same command. Velocities (command order) come from the JointState commands that
+    carry one for each controlled joint; none otherwise (a trajectory command, a test bag).
+    """
+    from reldist_ros.bag.reader import read_messages
+
+    nv = len(spec.joints)
+    topic = _relative(topics, prefix, JOINT_COMMANDS)
+    commands = [(t, m) for _, _, t, m in read_messages(path, [topic])] if topic is not None else []
+    if not commands:
+        return np.zeros(0), np.zeros(0), np.zeros((0, nv))
+    stamps = _times_ns(commands, sim_time)
+    command_t = np.unique(rel(stamps))
+    rows, row_ns = [], []
+    cache: dict[tuple[str, ...], list[int] | None] = {}
+    if topics[str(topic)] == JOINT_STATE_TYPE:
+        for (_, m), stamp in zip(commands, stamps, strict=True):
+            idx = _joint_index(cache, tuple(m.name), spec.joints)
+            if idx is not None and len(m.velocity) == len(m.name):
+                rows.append(np.asarray(m.velocity, dtype=float)[idx])
+                row_ns.append(int(stamp))
+    if not rows:
+        return command_t, np.zeros(0), np.zeros((0, nv))
+    velocity_ns, first = np.unique(np.array(row_ns, dtype=np.int64), return_index=True)
+    return command_t, rel(velocity_ns), np.array(rows)[first]
 
 
 def _pose_track(
@@ -570,6 +637,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "refused_markers": run.refused_markers,
         "phases": phases(run, settle),
     }
+    out["motion"] = motion_summary(run, out["phases"])
     return out
 
 
@@ -636,6 +704,69 @@ def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
                 elif above[-1] + 1 < tip.size:
                     row["recovered_s"] = float(times[above[-1] + 1]) - t_off
         out[name] = row
+    return out
+
+
+def run_number(spec: RobotSpec, name: str) -> tuple[float, str]:
+    """A numeric controller parameter of the run, and where its value comes from.
+
+    A bag does not record the nodes' parameters: this is config/<robot>.yaml's value, else the
+    parameter table's default (a ``-p`` override of the run is not known here).
+    """
+    from reldist_ros.core.params import CONTROLLER
+
+    if name in spec.controller:
+        return float(spec.controller[name]), f"config/{spec.name}.yaml"
+    return CONTROLLER.number(name), "default"
+
+
+def joint_limits(spec: RobotSpec) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(v_max [rad/s], a_max [rad/s^2], j_max [rad/s^3]) (nv,) of the robot file, command order."""
+    from reldist_ros.core.robot import RobotModel
+
+    model = RobotModel(spec)
+    return model.v_max, model.a_max, model.j_max
+
+
+def motion_summary(run: Run, ph: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The commanded motion (:func:`reldist_ros.analysis.motion.motion_metrics`) and the limits.
+
+    Over the commands up to the end of the input (``run``), and by phase (``ph``, the output
+    of :func:`phases`: before the obstacles, while present, after), each phase taking the
+    commands stamped in it. The ratios are to the robot file's acceleration limits (a drive's;
+    the controller's ``acceleration_scale`` lowers what it aims at, not them). None when the
+    bag's joint_commands carry no velocities (or fewer than MIN_SAMPLES).
+    """
+    from reldist_ros.analysis.motion import MIN_SAMPLES, REVERSAL_STEP, motion_metrics
+
+    s = run.series
+    upto = s.command_velocity_t <= run.input_end
+    t, v = s.command_velocity_t[upto], s.command_velocity[upto]
+    if t.size < MIN_SAMPLES:
+        return None
+    names = list(run.spec.joints)
+    v_max, a_max, j_max = joint_limits(run.spec)
+    scale, source = run_number(run.spec, "acceleration_scale")
+    out: dict[str, Any] = {
+        "joints": names,
+        "v_max": v_max.tolist(),
+        "a_max": a_max.tolist(),
+        "j_max": j_max.tolist(),
+        "acceleration_scale": float(scale),
+        "acceleration_scale_source": source,
+        "reversal_step": REVERSAL_STEP,
+        "run": motion_metrics(t, v, a_max).as_dict(names),
+        "phases": None,
+    }
+    if ph is not None:
+        after = float(np.nextafter(ph["obstacle_to_s"], math.inf))  # "during" ends with its sample
+        windows = {
+            "before": (-math.inf, ph["obstacle_from_s"]),
+            "during": (ph["obstacle_from_s"], after),
+            "after": (after, math.inf),
+        }
+        found = motion_metrics(t, v, a_max, windows)
+        out["phases"] = {k: None if m is None else m.as_dict(names) for k, m in found.items()}
     return out
 
 
@@ -711,9 +842,66 @@ def format_block(m: dict[str, Any]) -> str:
         )
         for name in PHASES:
             lines.append(f"    {name:<7} {_phase_line(ph[name])}")
+    lines += _motion_lines(m.get("motion"), whole)
     if m["samples"] == 0:
         lines.insert(2, f"  warning: no joint_states sample after {m['settle_s']:g} s; lower --settle")
     return "\n".join(lines)
+
+
+def _motion_lines(mo: dict[str, Any] | None, whole: str) -> list[str]:
+    """The commanded-motion lines of the text block (:func:`motion_summary`)."""
+    if mo is None:
+        return ["  commanded motion    n/a (no joint_commands velocities)"]
+    short = _short_names(mo["joints"])
+
+    def joint(r: dict[str, Any], key: str) -> str:
+        return "joint " + short[mo["joints"].index(r[key])]
+
+    def peak(r: dict[str, Any]) -> str:
+        return (
+            f"{r['peak_accel']:.1f} rad/s^2 ({joint(r, 'peak_accel_joint')} at {r['peak_accel_t']:.2f} s), "
+            f"{r['peak_accel_ratio']:.2f} x a_max ({joint(r, 'peak_accel_ratio_joint')})"
+        )
+
+    def reversals(r: dict[str, Any]) -> str:
+        if r["reversals_total"] == 0:
+            return "none"
+        return (
+            f"{r['reversal_rate']:.1f}/s ({joint(r, 'reversal_rate_joint')}), {r['reversals_total']} in all"
+        )
+
+    def values(key: str) -> str:
+        return "/".join(f"{x:.3g}" for x in mo[key])
+
+    r = mo["run"]
+    scale = "" if mo["acceleration_scale"] == 1.0 else f"; acceleration_scale {mo['acceleration_scale']:g}"
+    lines = [
+        f"  commanded motion    (joint_commands velocities, per step; {whole})",
+        f"    peak |a|          {peak(r)}",
+        f"    jerk p99          {r['jerk_p99']:.3g} rad/s^3 (max {r['jerk_max']:.3g})",
+        f"    reversals         {reversals(r)} (sign changes of a joint's a, |a| > "
+        f"{mo['reversal_step']:g} rad/s^2 on both steps)",
+        f"    limits            a_max {values('a_max')} rad/s^2, j_max {values('j_max')} rad/s^3, "
+        f"v_max {values('v_max')} rad/s (robot file, joints {'/'.join(short)}{scale})",
+    ]
+    if mo["phases"] is not None:
+        lines.append("  commanded motion by phase:")
+        for name in PHASES:
+            p = mo["phases"][name]
+            text = (
+                "fewer than 3 commands"
+                if p is None
+                else f"peak |a| {peak(p)}; jerk p99 {p['jerk_p99']:.3g} rad/s^3; reversals {reversals(p)}"
+            )
+            lines.append(f"    {name:<7} {text}")
+    return lines
+
+
+def _short_names(joints: Sequence[str]) -> list[str]:
+    """Joint names without their common prefix (lwr_joint_1 -> 1), for legends and text."""
+    prefix = os.path.commonprefix(list(joints)) if len(joints) > 1 else ""  # noqa: RUF071 (characters)
+    cut = max(prefix.rfind(c) for c in "_/-. ") + 1  # at a separator: joint_1, joint_10 -> 1, 10
+    return [j[cut:] for j in joints]
 
 
 def _phase_line(row: dict[str, Any]) -> str:
