@@ -724,7 +724,7 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
 
 
 # --------------------------------------------------------------------------------------------
-# Commanded motion (reldist_ros.analysis.motion in the report)
+# Commanded motion (reldist_ros.analysis.motion in the report) and the motion figure
 
 COMMAND_DT = 0.002  # [s] make_bag's commands at 500 Hz
 
@@ -792,3 +792,28 @@ def test_commanded_motion_by_phase(tmp_path: Path) -> None:
     assert ph["before"]["peak_accel"] < 1.0 and ph["during"]["peak_accel"] > 25.0
     # The run's figure counts the two steps across the edges of "during" too.
     assert mo["run"]["reversals"][2] == 299 + 2
+
+
+def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "moving", command_velocity=chattering_velocity, clearance=[0.05, 0.04])
+    assert main([str(bag), "--out", str(tmp_path / "plots")]) == 0
+    _assert_png(tmp_path / "plots" / "moving_motion.png")
+    plain = make_bag(tmp_path / "still", clearance=[0.05])  # joint_commands without velocities
+    assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
+    assert not (tmp_path / "plots" / "still_motion.png").exists()
+    assert report.summarise(read_run(plain))["motion"] is None
+
+
+def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:
+    msgs: list[tuple[str, Any, int]] = []
+    centre = np.array([0.45, 0.2, 0.45])
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+        for on, off in ((20, 50), (120, 160)):
+            if i in (on, off):
+                action = 0 if i == on else 2  # ADD, DELETE
+                msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action)), ns))
+    write_bag(tmp_path / "twice", msgs)
+    spans = report._obstacle_spans(read_run(tmp_path / "twice"))
+    np.testing.assert_allclose(spans, [(0.2, 0.49), (1.2, 1.59)], atol=1e-9)

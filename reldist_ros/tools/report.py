@@ -970,6 +970,103 @@ def plot_series(runs: Sequence[Run], settle: float, out: Path, stem: str) -> lis
     return paths
 
 
+def _joint_colours(n: int) -> list[Any]:
+    """One colour per joint: matplotlib's cycle (C0-C9), tab20 beyond ten joints."""
+    from matplotlib import colormaps
+
+    return [f"C{k}" for k in range(n)] if n <= 10 else [colormaps["tab20"](k % 20) for k in range(n)]
+
+
+def _obstacle_spans(run: Run) -> list[tuple[float, float]]:
+    """(from, to) [s] of each stretch of joint-state samples with an obstacle present."""
+    t = run.series.t
+    live = run.obstacles.present(t).astype(np.int8)
+    if not live.any():
+        return []
+    change = np.diff(np.concatenate([[0], live, [0]]))
+    starts, ends = np.nonzero(change == 1)[0], np.nonzero(change == -1)[0] - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)]
+
+
+def _limit_lines(
+    ax: Any, limits: FloatArray, short: Sequence[str], colours: Sequence[Any], unit: str
+) -> None:
+    """+-limit of every joint, dashed in its colour; joints that share a value share the line.
+
+    A line shared by n joints is dashed in their n colours in turn, labelled with the joints.
+    """
+    groups: dict[float, list[int]] = {}
+    for k, value in enumerate(limits.tolist()):
+        groups.setdefault(value, []).append(k)
+    for value, joints in groups.items():
+        n = len(joints)
+        for i, k in enumerate(joints):
+            style = (4.0 * i, (4.0, 4.0 * (2 * n - 1)))  # n = 1: plain dashes
+            label = f"±{value:.3g} {unit} (joints {', '.join(short[j] for j in joints)})" if i == 0 else None
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * value, color=colours[k], linestyle=style, linewidth=1.0, label=label)
+                label = None
+
+
+SYMLOG_ABOVE = 3.0  # the acceleration axis turns symlog (linear within +-a_max) past this x a_max
+
+
+def plot_motion(run: Run, path: Path) -> Path | None:
+    """Commanded joint velocity and acceleration over time; None without command velocities.
+
+    Two stacked panels, one line per joint (its per-step acceleration at the step's mid-time,
+    :func:`reldist_ros.analysis.motion.accelerations`), the robot file's +-v_max and +-a_max
+    dashed in the joints' colours, and the time with obstacles present shaded: chatter is the
+    acceleration alternating every period, a step a single spike through the a_max lines.
+    When the accelerations go past SYMLOG_ABOVE x a_max, their axis is linear within +-a_max
+    and logarithmic beyond, so that both the limits and the spikes can be read. The title
+    gives the report's figures (:func:`motion_summary`: to the end of the input).
+    """
+    from matplotlib.figure import Figure
+
+    from reldist_ros.analysis.motion import accelerations
+
+    s = run.series
+    mo = motion_summary(run)
+    if mo is None:
+        return None
+    t, v = s.command_velocity_t, s.command_velocity
+    t_a, a = accelerations(t, v)
+    v_max, a_max, _ = joint_limits(run.spec)
+    short = _short_names(run.spec.joints)
+    colours = _joint_colours(len(short))
+    fig = Figure(figsize=(10.0, 6.4), dpi=100, layout="constrained")
+    ax_v, ax_a = fig.subplots(2, 1, sharex=True)
+    spans = _obstacle_spans(run)
+    panels = ((ax_v, t, v, v_max, "rad/s", "velocity"), (ax_a, t_a, a, a_max, "rad/s²", "acceleration"))
+    for ax, x, y, limits, unit, what in panels:
+        for k in range(y.shape[1]):
+            ax.plot(x, y[:, k], color=colours[k], linewidth=0.8, label=f"joint {short[k]}")
+        _limit_lines(ax, limits, short, colours, unit)
+        for n, (lo, hi) in enumerate(spans):
+            ax.axvspan(lo, hi, color="0.9", zorder=0, label="obstacles present" if n == 0 else None)
+        ax.set_ylabel(f"commanded {what} [{unit}]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    if a.size and float(np.max(np.abs(a))) > SYMLOG_ABOVE * float(np.max(a_max)):
+        ax_a.set_yscale("symlog", linthresh=float(np.max(a_max)))
+        ax_a.set_ylabel("commanded acceleration [rad/s²]\n(linear within ±a_max, log beyond)")
+    ax_v.set_title(f"{run.name}: commanded joint motion (joint_commands)")
+    r = mo["run"]
+    rate = "none"
+    if r["reversals_total"]:
+        rate = f"{r['reversal_rate']:.1f}/s (joint {short[mo['joints'].index(r['reversal_rate_joint'])]})"
+    worst = short[mo["joints"].index(r["peak_accel_ratio_joint"])]
+    ax_a.set_title(
+        f"to the last input: peak |a| {r['peak_accel']:.3g} rad/s² = {r['peak_accel_ratio']:.2f} x a_max "
+        f"(joint {worst}); jerk p99 {r['jerk_p99']:.3g} rad/s³; reversals {rate}",
+        fontsize=9,
+    )
+    ax_a.set_xlabel("time [s]")
+    fig.savefig(path)
+    return path
+
+
 @dataclass(frozen=True)
 class Camera:
     """PyBullet view and projection matrices (column-major lists of 16) and the image size."""
@@ -1200,6 +1297,9 @@ def write_plots(runs: Sequence[Run], settle: float, out: Path | None) -> list[Pa
             name = f"{run.name}_{k}_snapshot"
         used.add(name)
         paths.append(plot_snapshot(run, where / f"{name}.png"))
+        motion = plot_motion(run, where / f"{name.removesuffix('_snapshot')}_motion.png")
+        if motion is not None:
+            paths.append(motion)
     return paths
 
 
