@@ -724,7 +724,8 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
 
 
 # --------------------------------------------------------------------------------------------
-# Commanded motion (reldist_ros.analysis.motion in the report) and the motion figure
+# Commanded motion (reldist_ros.analysis.motion in the report), the motion figure, the clearance
+# plot's zoom and d_s
 
 COMMAND_DT = 0.002  # [s] make_bag's commands at 500 Hz
 
@@ -802,6 +803,23 @@ def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
     assert not (tmp_path / "plots" / "still_motion.png").exists()
     assert report.summarise(read_run(plain))["motion"] is None
+
+
+def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    bag = make_bag(tmp_path / "near", clearance=[0.5] * 100 + [0.031] + [1.0] * 100)
+    run = read_run(bag)
+    ax = Figure().add_subplot()
+    report._clearance_guides(ax, [run])
+    assert ax.get_ylim() == pytest.approx((0.0, 31.0 + 200.0))
+    d_s = [line for line in ax.get_lines() if str(line.get_label()).startswith("d_s = 20 mm")]
+    assert len(d_s) == 1 and "default" in str(d_s[0].get_label())
+    assert d_s[0].get_ydata()[0] == pytest.approx(20.0)
+    # Below zero: 10 mm under the deepest sample.
+    ax = Figure().add_subplot()
+    report._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
+    assert ax.get_ylim() == pytest.approx((-14.0, 196.0))
 
 
 def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:

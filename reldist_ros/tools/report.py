@@ -962,12 +962,46 @@ def plot_series(runs: Sequence[Run], settle: float, out: Path, stem: str) -> lis
             ax.plot(x, y, linewidth=1.0, label=run.name)
         if suffix == "clearance":
             ax.axhline(0.0, color="k", linewidth=0.8)
+            _clearance_guides(ax, runs)
         ax.axvline(settle, color="0.5", linestyle="--", linewidth=0.8, label=f"settle {settle:g} s")
-        ax.legend(loc="best", fontsize="small")
+        if suffix == "clearance":  # zoomed on the closest approach: the curve fills the axes
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        else:
+            ax.legend(loc="best", fontsize="small")
         path = out / f"{stem}_{suffix}.png"
         fig.savefig(path)
         paths.append(path)
     return paths
+
+
+CLEARANCE_ZOOM_MM = 200.0  # [mm] the clearance plot shows this much above the smallest clearance
+CLEARANCE_BELOW_MM = 10.0  # [mm] and this much below it (at least down to 0)
+
+
+def _clearance_guides(ax: Any, runs: Sequence[Run]) -> None:
+    """d_s as a dashed line, each run's minimum marked, the y axis on the closest 200 mm."""
+    lows = []
+    for k, run in enumerate(runs):
+        s = run.series
+        finite = np.isfinite(s.clearance_mm)
+        if not finite.any():
+            continue
+        j = int(np.argmin(np.where(finite, s.clearance_mm, np.inf)))
+        lows.append(float(s.clearance_mm[j]))
+        label = f"min {s.clearance_mm[j]:.1f} mm at {s.clearance_t[j]:.2f} s"
+        ax.plot(s.clearance_t[j], s.clearance_mm[j], "v", color=f"C{k}", markersize=6, label=label)
+    drawn = set()
+    for run in runs:
+        d_s, source = run_number(run.spec, "safety_distance")
+        if (d_s, source) in drawn:
+            continue
+        drawn.add((d_s, source))
+        where = "default" if source == "default" else source
+        label = f"d_s = {1000.0 * d_s:g} mm\n(safety_distance, {where};\nthe run's value is not recorded)"
+        ax.axhline(1000.0 * d_s, color="tab:red", linestyle="--", linewidth=1.0, label=label)
+    if lows:
+        low = min(lows)
+        ax.set_ylim(min(0.0, low - CLEARANCE_BELOW_MM), low + CLEARANCE_ZOOM_MM)
 
 
 def _joint_colours(n: int) -> list[Any]:
