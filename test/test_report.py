@@ -725,7 +725,7 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
 
 # --------------------------------------------------------------------------------------------
 # Commanded motion (reldist_ros.analysis.motion in the report), the motion figure, the clearance
-# plot's zoom and d_s
+# plot's zoom and d_s, the obstacles of the snapshot
 
 COMMAND_DT = 0.002  # [s] make_bag's commands at 500 Hz
 
@@ -820,6 +820,20 @@ def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Pa
     ax = Figure().add_subplot()
     report._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
     assert ax.get_ylim() == pytest.approx((-14.0, 196.0))
+
+
+def test_a_sphere_is_drawn_with_its_projected_radius() -> None:
+    import pybullet as pb
+
+    target = [0.3, 0.1, 0.4]
+    view = pb.computeViewMatrixFromYawPitchRoll(target, 2.0, 30.0, -20.0, 0.0, 2)
+    proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
+    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    image = cam.circle(np.array(target), 0.1)
+    assert image is not None
+    (x, y), r_px = image
+    assert (x, y) == pytest.approx((320.0, 240.0), abs=1e-3)  # float32 matrices
+    assert r_px == pytest.approx(240.0 / math.tan(math.radians(25.0)) * 0.1 / 2.0, rel=1e-3)
 
 
 def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:

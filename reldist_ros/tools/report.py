@@ -1121,6 +1121,18 @@ class Camera:
         px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * self.width, (1.0 - ndc[:, 1]) * 0.5 * self.height])
         return px, front
 
+    def circle(self, centre: FloatArray, radius: float) -> tuple[FloatArray, float] | None:
+        """The image of a sphere (centre (3,) [m], radius [m]): pixel centre (2,), radius [px].
+
+        The radius is that of the sphere's rim across the line of sight (the camera's up axis);
+        None when the centre is behind the camera.
+        """
+        up = np.array(self.view).reshape(4, 4, order="F")[1, :3]  # camera up, world frame
+        px, front = self.project(np.array([centre, centre + radius * up]))
+        if not front.all():
+            return None
+        return px[0], float(np.linalg.norm(px[1] - px[0]))
+
 
 @contextlib.contextmanager
 def quiet_stdout() -> Iterator[None]:
@@ -1239,8 +1251,60 @@ def snapshot_edges(
     return positions, goal_edges, obstacle_edges
 
 
+def _snapshot_camera(scene: _Scene, bounds: tuple[FloatArray, FloatArray], width: int, height: int) -> Camera:
+    """A camera looking at the box ``bounds`` (lo (3,), hi (3,) [m]) from the front left, all in view."""
+    lo, hi = bounds
+    fov = 50.0  # [deg] vertical
+    distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
+    pb = scene.pb
+    view = pb.computeViewMatrixFromYawPitchRoll(
+        cameraTargetPosition=((lo + hi) / 2.0).tolist(),
+        distance=distance,
+        yaw=50.0,
+        pitch=-20.0,
+        roll=0.0,
+        upAxisIndex=2,
+        physicsClientId=scene.client,
+    )
+    proj = pb.computeProjectionMatrixFOV(
+        fov=fov,
+        aspect=width / height,
+        nearVal=0.05,
+        farVal=4.0 * distance + 5.0,
+        physicsClientId=scene.client,
+    )
+    return Camera(tuple(view), tuple(proj), width, height)
+
+
+def _draw_obstacles(ax: Any, camera: Camera, obstacles: dict[Hashable, tuple[FloatArray, float]]) -> None:
+    """The obstacle spheres as circles of their projected radius (the render does not show them)."""
+    from matplotlib.patches import Circle
+
+    radii = sorted(1000.0 * r for _, r in obstacles.values())
+    if not radii:
+        return
+    size = f"r {radii[0]:.0f} mm" if radii[0] == radii[-1] else f"r {radii[0]:.0f}-{radii[-1]:.0f} mm"
+    label: str | None = f"obstacles ({len(radii)}, {size})"
+    for centre, radius in obstacles.values():
+        image = camera.circle(centre, radius)
+        if image is None:
+            continue
+        (x, y), r_px = image
+        ax.add_patch(
+            Circle(
+                (x, y),
+                r_px,
+                facecolor=(*_OBSTACLE_RGB, 0.18),
+                edgecolor=_OBSTACLE_RGB,
+                linewidth=1.2,
+                label=label,
+            )
+        )
+        label = None
+
+
 def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> Path:
-    """Render the scene at the closest approach with the edges drawn on top (Fig. 5)."""
+    """Render the scene at the closest approach with the obstacles and edges drawn on top (Fig. 5)."""
     from matplotlib.figure import Figure
 
     i, what = closest_approach(run)
@@ -1250,40 +1314,20 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     tip_goal = _goal(run.spec, run.spec.report.tip_goal)
     tip_vertex = goal_vertices(run.spec, tip_goal, positions[None], run.series.t[i : i + 1], run.targets)[0]
 
+    # Frame the virtual points (with their spheres), the goal vertices and the obstacles: the
+    # arms, not Baxter's pedestal.
+    radii = np.array([p.radius for p in run.spec.points])[:, None]
+    lo, hi = np.min(positions - radii, axis=0), np.max(positions + radii, axis=0)
+    for a, b in goal_edges:
+        lo, hi = np.minimum(lo, np.minimum(a, b)), np.maximum(hi, np.maximum(a, b))
+    for centre, radius in obstacles.values():
+        lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
     with quiet_stdout():
         scene = _Scene(run.spec)
     try:
         scene.set(run.q[i], obstacles)
         scene.sphere(tip_vertex, 0.012, (0.0, 0.8, 0.0, 1.0))
-        # Frame the virtual points (with their spheres), the goal vertices and the obstacles:
-        # the arms, not Baxter's pedestal.
-        radii = np.array([p.radius for p in run.spec.points])[:, None]
-        lo, hi = np.min(positions - radii, axis=0), np.max(positions + radii, axis=0)
-        for a, b in goal_edges:
-            lo, hi = np.minimum(lo, np.minimum(a, b)), np.maximum(hi, np.maximum(a, b))
-        for centre, radius in obstacles.values():
-            lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
-        centre = (lo + hi) / 2.0
-        fov = 50.0  # [deg] vertical
-        distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
-        pb = scene.pb
-        view = pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=centre.tolist(),
-            distance=distance,
-            yaw=50.0,
-            pitch=-20.0,
-            roll=0.0,
-            upAxisIndex=2,
-            physicsClientId=scene.client,
-        )
-        proj = pb.computeProjectionMatrixFOV(
-            fov=fov,
-            aspect=width / height,
-            nearVal=0.05,
-            farVal=4.0 * distance + 5.0,
-            physicsClientId=scene.client,
-        )
-        camera = Camera(tuple(view), tuple(proj), width, height)
+        camera = _snapshot_camera(scene, (lo, hi), width, height)
         image = scene.render(camera)
     finally:
         scene.close()
@@ -1294,6 +1338,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.axis("off")
+    _draw_obstacles(ax, camera, obstacles)
     for edges, rgb, label in (
         (goal_edges, _GOAL_RGB, "goal edges"),
         (obstacle_edges, _OBSTACLE_RGB, "obstacle edges"),
@@ -1309,7 +1354,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
         if j >= 0 and math.isfinite(s.clearance_mm[j]):
             clearance = f", clearance {s.clearance_mm[j]:.1f} mm"
     ax.set_title(f"{run.name}: {what} at t = {t:.2f} s{clearance}", fontsize=9, y=0.94)
-    if goal_edges or obstacle_edges:
+    if goal_edges or obstacle_edges or obstacles:
         ax.legend(loc="lower right", fontsize="small")
     fig.savefig(path)
     return path
