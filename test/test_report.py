@@ -849,3 +849,42 @@ def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:
     write_bag(tmp_path / "twice", msgs)
     spans = report._obstacle_spans(read_run(tmp_path / "twice"))
     np.testing.assert_allclose(spans, [(0.2, 0.49), (1.2, 1.59)], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """bags/lwr_s4_unexpected (inputs only) replayed into the sim and the controller, recorded.
+
+    The shipped bags hold only the input topics; a run needs the system (processes, as
+    test_system.py starts them; some 20 s in lock-step).
+    """
+    from reldist_ros.core.config import share_dir
+    from reldist_ros.tools.demo import run_system
+    from reldist_ros.tools.launch import NotBuiltError, exe_path
+
+    try:
+        for exe in ("sim", "controller", "replay", "record"):
+            exe_path(exe)
+    except NotBuiltError as exc:
+        pytest.fail(str(exc))
+    out = tmp_path_factory.mktemp("shipped") / "lwr_s4_unexpected"
+    run = run_system("lwr", out, replay=share_dir() / "bags" / "lwr_s4_unexpected", timeout=300.0)
+    assert run.ok, "\n".join(f"--- {n} ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
+    return out
+
+
+@pytest.mark.timeout(600)
+def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
+    assert main([str(shipped_run), "--out", str(tmp_path)]) == 0
+    for kind in ("tip_error", "orientation", "clearance", "snapshot", "motion"):
+        _assert_png(tmp_path / f"lwr_s4_unexpected_{kind}.png")
+    m = analyse(shipped_run)
+    mo = m["motion"]
+    assert mo is not None and mo["phases"] is not None
+    rows = [mo["run"], *(mo["phases"][p] for p in report.PHASES)]
+    for row in rows:
+        assert row is not None
+        for key in ("peak_accel", "peak_accel_ratio", "jerk_p99", "jerk_max", "reversal_rate"):
+            assert math.isfinite(row[key]) and row[key] >= 0.0, key
+    assert mo["run"]["samples"] > 5000  # 13 s at 500 Hz
+    assert math.isfinite(m["min_clearance_mm"])

@@ -50,8 +50,12 @@ sim time starts at 0), else log times; markers: each message's latest stamp, els
 time.
 
 Plots (PNG, Agg): tip error and orientation offset over time (Fig. 8a/b, 10a/b; one line per
-bag), clearance over time, and a snapshot of the scene at the closest approach rendered by
-PyBullet with the current edges drawn on top (goal edges green, obstacle edges red, Fig. 5).
+bag); clearance over time, zoomed on the closest 200 mm, with each run's minimum and the
+controller's d_s (``safety_distance``: config/<robot>.yaml or the default, as a bag does not
+record parameters); per run, a snapshot of the scene at the closest approach rendered by
+PyBullet with the obstacle spheres and the current edges drawn on top (goal edges green,
+obstacle edges red, Fig. 5), and the commanded joint velocities and accelerations over time
+with +-v_max and +-a_max and the obstacles' time shaded (``<bag>_motion.png``).
 
     report BAG [BAG ...] [--json] [--settle S] [--no-plots] [--out DIR] [--robot NAME]
            [--world-frame FRAME]
