@@ -12,6 +12,7 @@ import math
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -37,6 +38,7 @@ OPTIONAL = {
     "phases",
     "min_self_clearance_mm",
     "self_collision_samples",
+    "motion",
 }
 PHASE_KEYS = {
     "samples",
@@ -66,12 +68,14 @@ def _header(ns: int, frame: str = "") -> Any:
     return message_class("std_msgs/msg/Header")(stamp=_t(ns), frame_id=frame)
 
 
-def joint_state(ns: int, q: np.ndarray, names: tuple[str, ...] = SPEC.joints) -> Any:
+def joint_state(
+    ns: int, q: np.ndarray, names: tuple[str, ...] = SPEC.joints, velocity: np.ndarray | None = None
+) -> Any:
     return message_class("sensor_msgs/msg/JointState")(
         header=_header(ns),
         name=list(names),
         position=np.asarray(q, dtype=np.float64),
-        velocity=np.zeros(0),
+        velocity=np.zeros(0) if velocity is None else np.asarray(velocity, dtype=np.float64),
         effort=np.zeros(0),
     )
 
@@ -153,6 +157,7 @@ def make_bag(
     obstacle: bool = True,
     prefix: str = "/",
     names: tuple[str, ...] = SPEC.joints,
+    command_velocity: Callable[[float], np.ndarray] | None = None,  # [rad/s] at t [s] since T0
 ) -> Path:
     shift = np.zeros(3) if shift is None else shift
     msgs: list[tuple[str, Any, int]] = []
@@ -174,7 +179,8 @@ def make_bag(
         period = round(1e9 / command_rate_hz)
         for k in range(DURATION_NS // period + 1):
             ns = T0_NS + k * period
-            msgs.append((prefix + "joint_commands", joint_state(ns, HOME, names), ns))
+            v = None if command_velocity is None else command_velocity((ns - T0_NS) * 1e-9)
+            msgs.append((prefix + "joint_commands", joint_state(ns, HOME, names, v), ns))
     write_bag(path, msgs)
     return path
 
@@ -715,3 +721,170 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
     assert "arm-arm clearance   -1.0 mm, 1 samples < 0" in out and "arm-arm 120.0 mm" in out
     lwr = analyse(make_bag(tmp_path / "lwr", clearance=[0.2]))
     assert lwr["min_self_clearance_mm"] is None and lwr["phases"]["during"]["min_self_clearance_mm"] is None
+
+
+# --------------------------------------------------------------------------------------------
+# Commanded motion (reldist_ros.analysis.motion in the report), the motion figure, the clearance
+# plot's zoom and d_s, the obstacles of the snapshot
+
+COMMAND_DT = 0.002  # [s] make_bag's commands at 500 Hz
+
+
+def smooth_velocity(t: float) -> np.ndarray:
+    """[rad/s] |a| <= 0.3 pi rad/s^2: far below the reversal step."""
+    return 0.3 * np.sin(math.pi * t + np.arange(len(SPEC.joints)))
+
+
+def chattering_velocity(t: float, on: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
+    """smooth_velocity, joint 3 alternating +-0.03 rad/s every command inside ``on``: +-30 rad/s^2."""
+    v = smooth_velocity(t)
+    if on[0] - 1e-9 <= t <= on[1] + 1e-9:
+        v[2] += 0.03 if round(t / COMMAND_DT) % 2 == 0 else -0.03
+    return v
+
+
+def test_a_chattering_command_reverses_and_a_smooth_one_does_not(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    smooth = make_bag(tmp_path / "smooth", obstacle=False, command_velocity=smooth_velocity)
+    chatter = make_bag(tmp_path / "chatter", obstacle=False, command_velocity=chattering_velocity)
+    m = analyse(smooth)["motion"]
+    assert m["joints"] == list(SPEC.joints)
+    assert m["run"]["reversals_total"] == 0 and m["run"]["reversal_rate"] == 0.0
+    assert m["run"]["peak_accel"] < 0.3 * math.pi + 1e-6
+    assert m["a_max"] == RobotModel(SPEC).a_max.tolist() and m["phases"] is None
+    c = analyse(chatter)["motion"]["run"]
+    assert c["reversals_total"] > 0
+    # Every one of its 1000 steps is a +-60 rad/s^2 swing about the smooth motion.
+    assert c["reversals"][2] == 999 and c["reversal_rate_joint"] == SPEC.joints[2]
+    assert c["reversal_rate"] == pytest.approx(999 / 2.0)
+    assert c["peak_accel"] == pytest.approx(30.0, abs=1.0) and c["peak_accel_joint"] == SPEC.joints[2]
+    assert c["peak_accel_ratio"] == pytest.approx(c["peak_accel"] / 15.0)
+    assert main([str(chatter), "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    assert "commanded motion" in out and "499.5/s (joint 3), 999 in all" in out
+    assert "a_max 15/15/15/15/20/20/20 rad/s^2" in out
+
+
+def test_commanded_motion_by_phase(tmp_path: Path) -> None:
+    """Chatter only while the sphere is present (0.8-1.4 s): the phases before and after have none."""
+    msgs: list[tuple[str, Any, int]] = []
+    centre = np.array([0.45, 0.2, 0.45])
+    p, rot = tip_pose(HOME)
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+        msgs.append(("/target", pose_stamped(ns, p, rot), ns))  # the input goes on to 2 s
+        if 80 <= i <= 140 and i % 2 == 0:
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1)), ns))
+        if i == 141:
+            msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action=2)), ns))
+    for k in range(1001):
+        ns = T0_NS + k * 2_000_000
+        v = chattering_velocity(k * COMMAND_DT, on=(0.8, 1.4))
+        msgs.append(("/joint_commands", joint_state(ns, HOME, velocity=v), ns))
+    write_bag(tmp_path / "phased", msgs)
+    mo = analyse(tmp_path / "phased")["motion"]
+    ph = mo["phases"]
+    assert ph["before"]["reversals_total"] == 0 and ph["after"]["reversals_total"] == 0
+    assert ph["during"]["reversals"][2] == 299  # 0.80 ... 1.40 s: 301 commands, 300 steps
+    assert ph["before"]["samples"] + ph["during"]["samples"] + ph["after"]["samples"] == 1001
+    assert ph["during"]["samples"] == 301
+    assert ph["before"]["peak_accel"] < 1.0 and ph["during"]["peak_accel"] > 25.0
+    # The run's figure counts the two steps across the edges of "during" too.
+    assert mo["run"]["reversals"][2] == 299 + 2
+
+
+def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
+    bag = make_bag(tmp_path / "moving", command_velocity=chattering_velocity, clearance=[0.05, 0.04])
+    assert main([str(bag), "--out", str(tmp_path / "plots")]) == 0
+    _assert_png(tmp_path / "plots" / "moving_motion.png")
+    plain = make_bag(tmp_path / "still", clearance=[0.05])  # joint_commands without velocities
+    assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
+    assert not (tmp_path / "plots" / "still_motion.png").exists()
+    assert report.summarise(read_run(plain))["motion"] is None
+
+
+def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    bag = make_bag(tmp_path / "near", clearance=[0.5] * 100 + [0.031] + [1.0] * 100)
+    run = read_run(bag)
+    ax = Figure().add_subplot()
+    report._clearance_guides(ax, [run])
+    assert ax.get_ylim() == pytest.approx((0.0, 31.0 + 200.0))
+    d_s = [line for line in ax.get_lines() if str(line.get_label()).startswith("d_s = 20 mm")]
+    assert len(d_s) == 1 and "default" in str(d_s[0].get_label())
+    assert d_s[0].get_ydata()[0] == pytest.approx(20.0)
+    # Below zero: 10 mm under the deepest sample.
+    ax = Figure().add_subplot()
+    report._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
+    assert ax.get_ylim() == pytest.approx((-14.0, 196.0))
+
+
+def test_a_sphere_is_drawn_with_its_projected_radius() -> None:
+    import pybullet as pb
+
+    target = [0.3, 0.1, 0.4]
+    view = pb.computeViewMatrixFromYawPitchRoll(target, 2.0, 30.0, -20.0, 0.0, 2)
+    proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
+    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    image = cam.circle(np.array(target), 0.1)
+    assert image is not None
+    (x, y), r_px = image
+    assert (x, y) == pytest.approx((320.0, 240.0), abs=1e-3)  # float32 matrices
+    assert r_px == pytest.approx(240.0 / math.tan(math.radians(25.0)) * 0.1 / 2.0, rel=1e-3)
+
+
+def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:
+    msgs: list[tuple[str, Any, int]] = []
+    centre = np.array([0.45, 0.2, 0.45])
+    for i in range(201):
+        ns = T0_NS + i * JS_PERIOD_NS
+        msgs.append(("/joint_states", joint_state(ns, HOME), ns))
+        for on, off in ((20, 50), (120, 160)):
+            if i in (on, off):
+                action = 0 if i == on else 2  # ADD, DELETE
+                msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action)), ns))
+    write_bag(tmp_path / "twice", msgs)
+    spans = report._obstacle_spans(read_run(tmp_path / "twice"))
+    np.testing.assert_allclose(spans, [(0.2, 0.49), (1.2, 1.59)], atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """bags/lwr_s4_unexpected (inputs only) replayed into the sim and the controller, recorded.
+
+    The shipped bags hold only the input topics; a run needs the system (processes, as
+    test_system.py starts them; some 20 s in lock-step).
+    """
+    from reldist_ros.core.config import share_dir
+    from reldist_ros.tools.demo import run_system
+    from reldist_ros.tools.launch import NotBuiltError, exe_path
+
+    try:
+        for exe in ("sim", "controller", "replay", "record"):
+            exe_path(exe)
+    except NotBuiltError as exc:
+        pytest.fail(str(exc))
+    out = tmp_path_factory.mktemp("shipped") / "lwr_s4_unexpected"
+    run = run_system("lwr", out, replay=share_dir() / "bags" / "lwr_s4_unexpected", timeout=300.0)
+    assert run.ok, "\n".join(f"--- {n} ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
+    return out
+
+
+@pytest.mark.timeout(600)
+def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
+    assert main([str(shipped_run), "--out", str(tmp_path)]) == 0
+    for kind in ("tip_error", "orientation", "clearance", "snapshot", "motion"):
+        _assert_png(tmp_path / f"lwr_s4_unexpected_{kind}.png")
+    m = analyse(shipped_run)
+    mo = m["motion"]
+    assert mo is not None and mo["phases"] is not None
+    rows = [mo["run"], *(mo["phases"][p] for p in report.PHASES)]
+    for row in rows:
+        assert row is not None
+        for key in ("peak_accel", "peak_accel_ratio", "jerk_p99", "jerk_max", "reversal_rate"):
+            assert math.isfinite(row[key]) and row[key] >= 0.0, key
+    assert mo["run"]["samples"] > 5000  # 13 s at 500 Hz
+    assert math.isfinite(m["min_clearance_mm"])

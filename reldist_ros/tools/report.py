@@ -29,7 +29,14 @@ and over the whole run up to the end of the input:
 and the same **by phase** (``phases``): before, during and after the obstacles (from the
 first to the last sample at which one is present), with the largest tip error and orientation
 offset of each phase, and how long after the obstacles left the tip took to come back below
-1 mm for good.
+1 mm for good;
+
+and the **commanded motion** (``motion``, :mod:`reldist_ros.analysis.motion`) of the
+``joint_commands`` velocities up to the end of the input, and by the same phases: the peak
+per-step acceleration [rad/s^2] and its joint, its ratio to the robot file's a_max, the 99th
+percentile of |jerk| [rad/s^3], and reversals (sign changes of a joint's acceleration with
+|a| > 10 rad/s^2 on both steps: chatter) per second, with the limits (v_max, a_max, j_max).
+None when the commands carry no velocities.
 
 Inputs count as the controller takes them: targets and markers go through the controller's
 own validation (:mod:`reldist_ros.nodes.inputs`: the world frame ``--world-frame``, unit
@@ -43,8 +50,12 @@ sim time starts at 0), else log times; markers: each message's latest stamp, els
 time.
 
 Plots (PNG, Agg): tip error and orientation offset over time (Fig. 8a/b, 10a/b; one line per
-bag), clearance over time, and a snapshot of the scene at the closest approach rendered by
-PyBullet with the current edges drawn on top (goal edges green, obstacle edges red, Fig. 5).
+bag); clearance over time, zoomed on the closest 200 mm, with each run's minimum and the
+controller's d_s (``safety_distance``: config/<robot>.yaml or the default, as a bag does not
+record parameters); per run, a snapshot of the scene at the closest approach rendered by
+PyBullet with the obstacle spheres and the current edges drawn on top (goal edges green,
+obstacle edges red, Fig. 5), and the commanded joint velocities and accelerations over time
+with +-v_max and +-a_max and the obstacles' time shaded (``<bag>_motion.png``).
 
     report BAG [BAG ...] [--json] [--settle S] [--no-plots] [--out DIR] [--robot NAME]
            [--world-frame FRAME]
@@ -227,6 +238,8 @@ class RunSeries:
     command_t: FloatArray  # (C,) joint_commands stamps
     self_clearance_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) sim/self_clearance times
     self_clearance_mm: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) [mm] arm <-> arm
+    command_velocity_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (V,) joint_commands stamps
+    command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))  # (V, nv) [rad/s]
 
 
 @dataclass(frozen=True)
@@ -341,7 +354,6 @@ def read_run(
         BagError: The bag cannot be read.
     """
     from reldist_ros.bag.reader import bag_topics, read_messages
-    from reldist_ros.nodes.inputs import markers_stamp_ns
 
     path = Path(bag)
     if not path.exists():
@@ -356,25 +368,7 @@ def read_run(
         raise ReportError(f"bag {str(path)!r}: topic {js_topic!r} has no messages")
     spec = identify_robot(states[0][1].name, robot)
 
-    # q (N, nv) in command order, by stamp; messages lacking a joint are skipped.
-    stamps = _times_ns(states, sim_time)
-    qs, ts = [], []
-    index_cache: dict[tuple[str, ...], list[int] | None] = {}
-    for (_, m), stamp in zip(states, stamps, strict=True):
-        key = tuple(m.name)
-        if key not in index_cache:
-            index_cache[key] = [key.index(j) for j in spec.joints] if set(spec.joints) <= set(key) else None
-        idx = index_cache[key]
-        if idx is None or len(m.position) != len(key):
-            continue
-        qs.append(np.asarray(m.position, dtype=float)[idx])
-        ts.append(stamp)
-    if not qs:
-        raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
-    # One sample per stamp: a state published again with its stamp (a lock-step sim waiting
-    # for its answer re-publishes it) is the same sample.
-    t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
-    q = np.array(qs)[first]  # (N, nv)
+    t_ns, q = _joint_states(states, spec, sim_time, path)
     t0 = int(t_ns[0])
 
     def rel(ns: npt.ArrayLike) -> FloatArray:
@@ -398,39 +392,116 @@ def read_run(
     clearance_t, clearance_mm = distances(CLEARANCE)
     self_t, self_mm = distances(SELF_CLEARANCE)
 
-    command_t = np.zeros(0)
-    command_topic = _relative(topics, prefix, JOINT_COMMANDS)
-    if command_topic is not None:
-        commands = [(t, m) for _, _, t, m in read_messages(path, [command_topic])]
-        # One per stamp: an answer re-sent for a state the lock-step sim published again is
-        # the same command.
-        command_t = np.unique(rel(_times_ns(commands, sim_time))) if commands else np.zeros(0)
+    command_t, velocity_t, velocity = _commands(spec, topics, prefix, path, rel, sim_time)
 
-    from reldist_ros.core.params import SIM
-
-    # As the sim keeps them (it measures the clearance): config/<robot>.yaml, else its default.
-    obstacles = ObstacleTrack((), float(spec.sim.get("obstacle_timeout", SIM.number("obstacle_timeout"))))
-    refused_markers = 0
-    obstacle_topic = _relative(topics, prefix, OBSTACLES)
-    if obstacle_topic is not None:
-        # At the markers' stamp (a replay with a lead sends them early), else the log time.
-        events: list[ObstacleEvent] = []
-        for _, _, t, m in read_messages(path, [obstacle_topic]):
-            found, refused = _marker_events(m, float(rel(markers_stamp_ns(m) or t)), world_frame)
-            events += found
-            refused_markers += refused
-        events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
-        obstacles = ObstacleTrack(tuple(events), obstacles.timeout)
+    obstacles, refused_markers = _obstacle_track(spec, topics, prefix, path, rel, world_frame)
     input_times = [track.t[-1] for track in targets.values() if track.t.size]
     input_times += [obstacles.events[-1].t] if obstacles.events else []
 
     state_t = rel(t_ns)
     tip_error_mm, orientation_deg = _errors(spec, q, state_t, targets)
     series = RunSeries(
-        state_t, tip_error_mm, orientation_deg, clearance_t, clearance_mm, command_t, self_t, self_mm
+        state_t,
+        tip_error_mm,
+        orientation_deg,
+        clearance_t,
+        clearance_mm,
+        command_t,
+        self_t,
+        self_mm,
+        velocity_t,
+        velocity,
     )
     input_end = float(max(input_times)) if input_times else math.inf
     return Run(path, spec, t0, q, series, targets, obstacles, input_end, refused_markers)
+
+
+def _joint_states(
+    states: Sequence[tuple[int, Any]], spec: RobotSpec, sim_time: bool, path: Path
+) -> tuple[npt.NDArray[np.int64], FloatArray]:
+    """Stamps (N,) [ns] and positions q (N, nv) [rad] (command order) of the joint states.
+
+    Messages lacking a joint are skipped. One sample per stamp: a state published again with
+    its stamp (a lock-step sim waiting for its answer re-publishes it) is the same sample.
+    """
+    stamps = _times_ns(states, sim_time)
+    qs, ts = [], []
+    index_cache: dict[tuple[str, ...], list[int] | None] = {}
+    for (_, m), stamp in zip(states, stamps, strict=True):
+        idx = _joint_index(index_cache, tuple(m.name), spec.joints)
+        if idx is None or len(m.position) != len(m.name):
+            continue
+        qs.append(np.asarray(m.position, dtype=float)[idx])
+        ts.append(stamp)
+    if not qs:
+        raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
+    t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
+    return t_ns, np.array(qs)[first]
+
+
+def _obstacle_track(
+    spec: RobotSpec, topics: dict[str, str], prefix: str, path: Path, rel: Any, world_frame: str
+) -> tuple[ObstacleTrack, int]:
+    """The obstacles the controller takes from the bag's markers, and how many markers it refuses."""
+    from reldist_ros.bag.reader import read_messages
+    from reldist_ros.core.params import SIM
+    from reldist_ros.nodes.inputs import markers_stamp_ns
+
+    # As the sim keeps them (it measures the clearance): config/<robot>.yaml, else its default.
+    timeout = float(spec.sim.get("obstacle_timeout", SIM.number("obstacle_timeout")))
+    topic = _relative(topics, prefix, OBSTACLES)
+    if topic is None:
+        return ObstacleTrack((), timeout), 0
+    # At the markers' stamp (a replay with a lead sends them early), else the log time.
+    events: list[ObstacleEvent] = []
+    refused_markers = 0
+    for _, _, t, m in read_messages(path, [topic]):
+        found, refused = _marker_events(m, float(rel(markers_stamp_ns(m) or t)), world_frame)
+        events += found
+        refused_markers += refused
+    events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order
+    return ObstacleTrack(tuple(events), timeout), refused_markers
+
+
+def _joint_index(
+    cache: dict[tuple[str, ...], list[int] | None], names: tuple[str, ...], joints: Sequence[str]
+) -> list[int] | None:
+    """Where each of ``joints`` is in a message's ``names`` (None: one is missing); cached."""
+    if names not in cache:
+        cache[names] = [names.index(j) for j in joints] if set(joints) <= set(names) else None
+    return cache[names]
+
+
+def _commands(
+    spec: RobotSpec, topics: dict[str, str], prefix: str, path: Path, rel: Any, sim_time: bool
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The joint commands: stamps (C,) [s], and the commanded velocities' (V,) [s], (V, nv) [rad/s].
+
+    One per stamp (the first): an answer re-sent for a state the lock-step sim published again
+    is the same command. Velocities (command order) come from the JointState commands that
+    carry one for each controlled joint; none otherwise (a trajectory command, a test bag).
+    """
+    from reldist_ros.bag.reader import read_messages
+
+    nv = len(spec.joints)
+    topic = _relative(topics, prefix, JOINT_COMMANDS)
+    commands = [(t, m) for _, _, t, m in read_messages(path, [topic])] if topic is not None else []
+    if not commands:
+        return np.zeros(0), np.zeros(0), np.zeros((0, nv))
+    stamps = _times_ns(commands, sim_time)
+    command_t = np.unique(rel(stamps))
+    rows, row_ns = [], []
+    cache: dict[tuple[str, ...], list[int] | None] = {}
+    if topics[str(topic)] == JOINT_STATE_TYPE:
+        for (_, m), stamp in zip(commands, stamps, strict=True):
+            idx = _joint_index(cache, tuple(m.name), spec.joints)
+            if idx is not None and len(m.velocity) == len(m.name):
+                rows.append(np.asarray(m.velocity, dtype=float)[idx])
+                row_ns.append(int(stamp))
+    if not rows:
+        return command_t, np.zeros(0), np.zeros((0, nv))
+    velocity_ns, first = np.unique(np.array(row_ns, dtype=np.int64), return_index=True)
+    return command_t, rel(velocity_ns), np.array(rows)[first]
 
 
 def _pose_track(
@@ -570,6 +641,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "refused_markers": run.refused_markers,
         "phases": phases(run, settle),
     }
+    out["motion"] = motion_summary(run, out["phases"])
     return out
 
 
@@ -636,6 +708,69 @@ def phases(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any] | None:
                 elif above[-1] + 1 < tip.size:
                     row["recovered_s"] = float(times[above[-1] + 1]) - t_off
         out[name] = row
+    return out
+
+
+def run_number(spec: RobotSpec, name: str) -> tuple[float, str]:
+    """A numeric controller parameter of the run, and where its value comes from.
+
+    A bag does not record the nodes' parameters: this is config/<robot>.yaml's value, else the
+    parameter table's default (a ``-p`` override of the run is not known here).
+    """
+    from reldist_ros.core.params import CONTROLLER
+
+    if name in spec.controller:
+        return float(spec.controller[name]), f"config/{spec.name}.yaml"
+    return CONTROLLER.number(name), "default"
+
+
+def joint_limits(spec: RobotSpec) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(v_max [rad/s], a_max [rad/s^2], j_max [rad/s^3]) (nv,) of the robot file, command order."""
+    from reldist_ros.core.robot import RobotModel
+
+    model = RobotModel(spec)
+    return model.v_max, model.a_max, model.j_max
+
+
+def motion_summary(run: Run, ph: dict[str, Any] | None = None) -> dict[str, Any] | None:
+    """The commanded motion (:func:`reldist_ros.analysis.motion.motion_metrics`) and the limits.
+
+    Over the commands up to the end of the input (``run``), and by phase (``ph``, the output
+    of :func:`phases`: before the obstacles, while present, after), each phase taking the
+    commands stamped in it. The ratios are to the robot file's acceleration limits (a drive's;
+    the controller's ``acceleration_scale`` lowers what it aims at, not them). None when the
+    bag's joint_commands carry no velocities (or fewer than MIN_SAMPLES).
+    """
+    from reldist_ros.analysis.motion import MIN_SAMPLES, REVERSAL_STEP, motion_metrics
+
+    s = run.series
+    upto = s.command_velocity_t <= run.input_end
+    t, v = s.command_velocity_t[upto], s.command_velocity[upto]
+    if t.size < MIN_SAMPLES:
+        return None
+    names = list(run.spec.joints)
+    v_max, a_max, j_max = joint_limits(run.spec)
+    scale, source = run_number(run.spec, "acceleration_scale")
+    out: dict[str, Any] = {
+        "joints": names,
+        "v_max": v_max.tolist(),
+        "a_max": a_max.tolist(),
+        "j_max": j_max.tolist(),
+        "acceleration_scale": float(scale),
+        "acceleration_scale_source": source,
+        "reversal_step": REVERSAL_STEP,
+        "run": motion_metrics(t, v, a_max).as_dict(names),
+        "phases": None,
+    }
+    if ph is not None:
+        after = float(np.nextafter(ph["obstacle_to_s"], math.inf))  # "during" ends with its sample
+        windows = {
+            "before": (-math.inf, ph["obstacle_from_s"]),
+            "during": (ph["obstacle_from_s"], after),
+            "after": (after, math.inf),
+        }
+        found = motion_metrics(t, v, a_max, windows)
+        out["phases"] = {k: None if m is None else m.as_dict(names) for k, m in found.items()}
     return out
 
 
@@ -711,9 +846,66 @@ def format_block(m: dict[str, Any]) -> str:
         )
         for name in PHASES:
             lines.append(f"    {name:<7} {_phase_line(ph[name])}")
+    lines += _motion_lines(m.get("motion"), whole)
     if m["samples"] == 0:
         lines.insert(2, f"  warning: no joint_states sample after {m['settle_s']:g} s; lower --settle")
     return "\n".join(lines)
+
+
+def _motion_lines(mo: dict[str, Any] | None, whole: str) -> list[str]:
+    """The commanded-motion lines of the text block (:func:`motion_summary`)."""
+    if mo is None:
+        return ["  commanded motion    n/a (no joint_commands velocities)"]
+    short = _short_names(mo["joints"])
+
+    def joint(r: dict[str, Any], key: str) -> str:
+        return "joint " + short[mo["joints"].index(r[key])]
+
+    def peak(r: dict[str, Any]) -> str:
+        return (
+            f"{r['peak_accel']:.1f} rad/s^2 ({joint(r, 'peak_accel_joint')} at {r['peak_accel_t']:.2f} s), "
+            f"{r['peak_accel_ratio']:.2f} x a_max ({joint(r, 'peak_accel_ratio_joint')})"
+        )
+
+    def reversals(r: dict[str, Any]) -> str:
+        if r["reversals_total"] == 0:
+            return "none"
+        return (
+            f"{r['reversal_rate']:.1f}/s ({joint(r, 'reversal_rate_joint')}), {r['reversals_total']} in all"
+        )
+
+    def values(key: str) -> str:
+        return "/".join(f"{x:.3g}" for x in mo[key])
+
+    r = mo["run"]
+    scale = "" if mo["acceleration_scale"] == 1.0 else f"; acceleration_scale {mo['acceleration_scale']:g}"
+    lines = [
+        f"  commanded motion    (joint_commands velocities, per step; {whole})",
+        f"    peak |a|          {peak(r)}",
+        f"    jerk p99          {r['jerk_p99']:.3g} rad/s^3 (max {r['jerk_max']:.3g})",
+        f"    reversals         {reversals(r)} (sign changes of a joint's a, |a| > "
+        f"{mo['reversal_step']:g} rad/s^2 on both steps)",
+        f"    limits            a_max {values('a_max')} rad/s^2, j_max {values('j_max')} rad/s^3, "
+        f"v_max {values('v_max')} rad/s (robot file, joints {'/'.join(short)}{scale})",
+    ]
+    if mo["phases"] is not None:
+        lines.append("  commanded motion by phase:")
+        for name in PHASES:
+            p = mo["phases"][name]
+            text = (
+                "fewer than 3 commands"
+                if p is None
+                else f"peak |a| {peak(p)}; jerk p99 {p['jerk_p99']:.3g} rad/s^3; reversals {reversals(p)}"
+            )
+            lines.append(f"    {name:<7} {text}")
+    return lines
+
+
+def _short_names(joints: Sequence[str]) -> list[str]:
+    """Joint names without their common prefix (lwr_joint_1 -> 1), for legends and text."""
+    prefix = os.path.commonprefix(list(joints)) if len(joints) > 1 else ""  # noqa: RUF071 (characters)
+    cut = max(prefix.rfind(c) for c in "_/-. ") + 1  # at a separator: joint_1, joint_10 -> 1, 10
+    return [j[cut:] for j in joints]
 
 
 def _phase_line(row: dict[str, Any]) -> str:
@@ -774,12 +966,143 @@ def plot_series(runs: Sequence[Run], settle: float, out: Path, stem: str) -> lis
             ax.plot(x, y, linewidth=1.0, label=run.name)
         if suffix == "clearance":
             ax.axhline(0.0, color="k", linewidth=0.8)
+            _clearance_guides(ax, runs)
         ax.axvline(settle, color="0.5", linestyle="--", linewidth=0.8, label=f"settle {settle:g} s")
-        ax.legend(loc="best", fontsize="small")
+        if suffix == "clearance":  # zoomed on the closest approach: the curve fills the axes
+            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+        else:
+            ax.legend(loc="best", fontsize="small")
         path = out / f"{stem}_{suffix}.png"
         fig.savefig(path)
         paths.append(path)
     return paths
+
+
+CLEARANCE_ZOOM_MM = 200.0  # [mm] the clearance plot shows this much above the smallest clearance
+CLEARANCE_BELOW_MM = 10.0  # [mm] and this much below it (at least down to 0)
+
+
+def _clearance_guides(ax: Any, runs: Sequence[Run]) -> None:
+    """d_s as a dashed line, each run's minimum marked, the y axis on the closest 200 mm."""
+    lows = []
+    for k, run in enumerate(runs):
+        s = run.series
+        finite = np.isfinite(s.clearance_mm)
+        if not finite.any():
+            continue
+        j = int(np.argmin(np.where(finite, s.clearance_mm, np.inf)))
+        lows.append(float(s.clearance_mm[j]))
+        label = f"min {s.clearance_mm[j]:.1f} mm at {s.clearance_t[j]:.2f} s"
+        ax.plot(s.clearance_t[j], s.clearance_mm[j], "v", color=f"C{k}", markersize=6, label=label)
+    drawn = set()
+    for run in runs:
+        d_s, source = run_number(run.spec, "safety_distance")
+        if (d_s, source) in drawn:
+            continue
+        drawn.add((d_s, source))
+        where = "default" if source == "default" else source
+        label = f"d_s = {1000.0 * d_s:g} mm\n(safety_distance, {where};\nthe run's value is not recorded)"
+        ax.axhline(1000.0 * d_s, color="tab:red", linestyle="--", linewidth=1.0, label=label)
+    if lows:
+        low = min(lows)
+        ax.set_ylim(min(0.0, low - CLEARANCE_BELOW_MM), low + CLEARANCE_ZOOM_MM)
+
+
+def _joint_colours(n: int) -> list[Any]:
+    """One colour per joint: matplotlib's cycle (C0-C9), tab20 beyond ten joints."""
+    from matplotlib import colormaps
+
+    return [f"C{k}" for k in range(n)] if n <= 10 else [colormaps["tab20"](k % 20) for k in range(n)]
+
+
+def _obstacle_spans(run: Run) -> list[tuple[float, float]]:
+    """(from, to) [s] of each stretch of joint-state samples with an obstacle present."""
+    t = run.series.t
+    live = run.obstacles.present(t).astype(np.int8)
+    if not live.any():
+        return []
+    change = np.diff(np.concatenate([[0], live, [0]]))
+    starts, ends = np.nonzero(change == 1)[0], np.nonzero(change == -1)[0] - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends, strict=True)]
+
+
+def _limit_lines(
+    ax: Any, limits: FloatArray, short: Sequence[str], colours: Sequence[Any], unit: str
+) -> None:
+    """+-limit of every joint, dashed in its colour; joints that share a value share the line.
+
+    A line shared by n joints is dashed in their n colours in turn, labelled with the joints.
+    """
+    groups: dict[float, list[int]] = {}
+    for k, value in enumerate(limits.tolist()):
+        groups.setdefault(value, []).append(k)
+    for value, joints in groups.items():
+        n = len(joints)
+        for i, k in enumerate(joints):
+            style = (4.0 * i, (4.0, 4.0 * (2 * n - 1)))  # n = 1: plain dashes
+            label = f"±{value:.3g} {unit} (joints {', '.join(short[j] for j in joints)})" if i == 0 else None
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * value, color=colours[k], linestyle=style, linewidth=1.0, label=label)
+                label = None
+
+
+SYMLOG_ABOVE = 3.0  # the acceleration axis turns symlog (linear within +-a_max) past this x a_max
+
+
+def plot_motion(run: Run, path: Path) -> Path | None:
+    """Commanded joint velocity and acceleration over time; None without command velocities.
+
+    Two stacked panels, one line per joint (its per-step acceleration at the step's mid-time,
+    :func:`reldist_ros.analysis.motion.accelerations`), the robot file's +-v_max and +-a_max
+    dashed in the joints' colours, and the time with obstacles present shaded: chatter is the
+    acceleration alternating every period, a step a single spike through the a_max lines.
+    When the accelerations go past SYMLOG_ABOVE x a_max, their axis is linear within +-a_max
+    and logarithmic beyond, so that both the limits and the spikes can be read. The title
+    gives the report's figures (:func:`motion_summary`: to the end of the input).
+    """
+    from matplotlib.figure import Figure
+
+    from reldist_ros.analysis.motion import accelerations
+
+    s = run.series
+    mo = motion_summary(run)
+    if mo is None:
+        return None
+    t, v = s.command_velocity_t, s.command_velocity
+    t_a, a = accelerations(t, v)
+    v_max, a_max, _ = joint_limits(run.spec)
+    short = _short_names(run.spec.joints)
+    colours = _joint_colours(len(short))
+    fig = Figure(figsize=(10.0, 6.4), dpi=100, layout="constrained")
+    ax_v, ax_a = fig.subplots(2, 1, sharex=True)
+    spans = _obstacle_spans(run)
+    panels = ((ax_v, t, v, v_max, "rad/s", "velocity"), (ax_a, t_a, a, a_max, "rad/s²", "acceleration"))
+    for ax, x, y, limits, unit, what in panels:
+        for k in range(y.shape[1]):
+            ax.plot(x, y[:, k], color=colours[k], linewidth=0.8, label=f"joint {short[k]}")
+        _limit_lines(ax, limits, short, colours, unit)
+        for n, (lo, hi) in enumerate(spans):
+            ax.axvspan(lo, hi, color="0.9", zorder=0, label="obstacles present" if n == 0 else None)
+        ax.set_ylabel(f"commanded {what} [{unit}]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
+    if a.size and float(np.max(np.abs(a))) > SYMLOG_ABOVE * float(np.max(a_max)):
+        ax_a.set_yscale("symlog", linthresh=float(np.max(a_max)))
+        ax_a.set_ylabel("commanded acceleration [rad/s²]\n(linear within ±a_max, log beyond)")
+    ax_v.set_title(f"{run.name}: commanded joint motion (joint_commands)")
+    r = mo["run"]
+    rate = "none"
+    if r["reversals_total"]:
+        rate = f"{r['reversal_rate']:.1f}/s (joint {short[mo['joints'].index(r['reversal_rate_joint'])]})"
+    worst = short[mo["joints"].index(r["peak_accel_ratio_joint"])]
+    ax_a.set_title(
+        f"to the last input: peak |a| {r['peak_accel']:.3g} rad/s² = {r['peak_accel_ratio']:.2f} x a_max "
+        f"(joint {worst}); jerk p99 {r['jerk_p99']:.3g} rad/s³; reversals {rate}",
+        fontsize=9,
+    )
+    ax_a.set_xlabel("time [s]")
+    fig.savefig(path)
+    return path
 
 
 @dataclass(frozen=True)
@@ -801,6 +1124,18 @@ class Camera:
         ndc = h[:, :2] / w[:, None]
         px = np.column_stack([(ndc[:, 0] + 1.0) * 0.5 * self.width, (1.0 - ndc[:, 1]) * 0.5 * self.height])
         return px, front
+
+    def circle(self, centre: FloatArray, radius: float) -> tuple[FloatArray, float] | None:
+        """The image of a sphere (centre (3,) [m], radius [m]): pixel centre (2,), radius [px].
+
+        The radius is that of the sphere's rim across the line of sight (the camera's up axis);
+        None when the centre is behind the camera.
+        """
+        up = np.array(self.view).reshape(4, 4, order="F")[1, :3]  # camera up, world frame
+        px, front = self.project(np.array([centre, centre + radius * up]))
+        if not front.all():
+            return None
+        return px[0], float(np.linalg.norm(px[1] - px[0]))
 
 
 @contextlib.contextmanager
@@ -920,8 +1255,60 @@ def snapshot_edges(
     return positions, goal_edges, obstacle_edges
 
 
+def _snapshot_camera(scene: _Scene, bounds: tuple[FloatArray, FloatArray], width: int, height: int) -> Camera:
+    """A camera looking at the box ``bounds`` (lo (3,), hi (3,) [m]) from the front left, all in view."""
+    lo, hi = bounds
+    fov = 50.0  # [deg] vertical
+    distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
+    pb = scene.pb
+    view = pb.computeViewMatrixFromYawPitchRoll(
+        cameraTargetPosition=((lo + hi) / 2.0).tolist(),
+        distance=distance,
+        yaw=50.0,
+        pitch=-20.0,
+        roll=0.0,
+        upAxisIndex=2,
+        physicsClientId=scene.client,
+    )
+    proj = pb.computeProjectionMatrixFOV(
+        fov=fov,
+        aspect=width / height,
+        nearVal=0.05,
+        farVal=4.0 * distance + 5.0,
+        physicsClientId=scene.client,
+    )
+    return Camera(tuple(view), tuple(proj), width, height)
+
+
+def _draw_obstacles(ax: Any, camera: Camera, obstacles: dict[Hashable, tuple[FloatArray, float]]) -> None:
+    """The obstacle spheres as circles of their projected radius (the render does not show them)."""
+    from matplotlib.patches import Circle
+
+    radii = sorted(1000.0 * r for _, r in obstacles.values())
+    if not radii:
+        return
+    size = f"r {radii[0]:.0f} mm" if radii[0] == radii[-1] else f"r {radii[0]:.0f}-{radii[-1]:.0f} mm"
+    label: str | None = f"obstacles ({len(radii)}, {size})"
+    for centre, radius in obstacles.values():
+        image = camera.circle(centre, radius)
+        if image is None:
+            continue
+        (x, y), r_px = image
+        ax.add_patch(
+            Circle(
+                (x, y),
+                r_px,
+                facecolor=(*_OBSTACLE_RGB, 0.18),
+                edgecolor=_OBSTACLE_RGB,
+                linewidth=1.2,
+                label=label,
+            )
+        )
+        label = None
+
+
 def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> Path:
-    """Render the scene at the closest approach with the edges drawn on top (Fig. 5)."""
+    """Render the scene at the closest approach with the obstacles and edges drawn on top (Fig. 5)."""
     from matplotlib.figure import Figure
 
     i, what = closest_approach(run)
@@ -931,40 +1318,20 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     tip_goal = _goal(run.spec, run.spec.report.tip_goal)
     tip_vertex = goal_vertices(run.spec, tip_goal, positions[None], run.series.t[i : i + 1], run.targets)[0]
 
+    # Frame the virtual points (with their spheres), the goal vertices and the obstacles: the
+    # arms, not Baxter's pedestal.
+    radii = np.array([p.radius for p in run.spec.points])[:, None]
+    lo, hi = np.min(positions - radii, axis=0), np.max(positions + radii, axis=0)
+    for a, b in goal_edges:
+        lo, hi = np.minimum(lo, np.minimum(a, b)), np.maximum(hi, np.maximum(a, b))
+    for centre, radius in obstacles.values():
+        lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
     with quiet_stdout():
         scene = _Scene(run.spec)
     try:
         scene.set(run.q[i], obstacles)
         scene.sphere(tip_vertex, 0.012, (0.0, 0.8, 0.0, 1.0))
-        # Frame the virtual points (with their spheres), the goal vertices and the obstacles:
-        # the arms, not Baxter's pedestal.
-        radii = np.array([p.radius for p in run.spec.points])[:, None]
-        lo, hi = np.min(positions - radii, axis=0), np.max(positions + radii, axis=0)
-        for a, b in goal_edges:
-            lo, hi = np.minimum(lo, np.minimum(a, b)), np.maximum(hi, np.maximum(a, b))
-        for centre, radius in obstacles.values():
-            lo, hi = np.minimum(lo, centre - radius), np.maximum(hi, centre + radius)
-        centre = (lo + hi) / 2.0
-        fov = 50.0  # [deg] vertical
-        distance = 0.5 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
-        pb = scene.pb
-        view = pb.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=centre.tolist(),
-            distance=distance,
-            yaw=50.0,
-            pitch=-20.0,
-            roll=0.0,
-            upAxisIndex=2,
-            physicsClientId=scene.client,
-        )
-        proj = pb.computeProjectionMatrixFOV(
-            fov=fov,
-            aspect=width / height,
-            nearVal=0.05,
-            farVal=4.0 * distance + 5.0,
-            physicsClientId=scene.client,
-        )
-        camera = Camera(tuple(view), tuple(proj), width, height)
+        camera = _snapshot_camera(scene, (lo, hi), width, height)
         image = scene.render(camera)
     finally:
         scene.close()
@@ -975,6 +1342,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
     ax.set_xlim(0, width)
     ax.set_ylim(height, 0)
     ax.axis("off")
+    _draw_obstacles(ax, camera, obstacles)
     for edges, rgb, label in (
         (goal_edges, _GOAL_RGB, "goal edges"),
         (obstacle_edges, _OBSTACLE_RGB, "obstacle edges"),
@@ -990,7 +1358,7 @@ def plot_snapshot(run: Run, path: Path, width: int = 640, height: int = 480) -> 
         if j >= 0 and math.isfinite(s.clearance_mm[j]):
             clearance = f", clearance {s.clearance_mm[j]:.1f} mm"
     ax.set_title(f"{run.name}: {what} at t = {t:.2f} s{clearance}", fontsize=9, y=0.94)
-    if goal_edges or obstacle_edges:
+    if goal_edges or obstacle_edges or obstacles:
         ax.legend(loc="lower right", fontsize="small")
     fig.savefig(path)
     return path
@@ -1012,6 +1380,9 @@ def write_plots(runs: Sequence[Run], settle: float, out: Path | None) -> list[Pa
             name = f"{run.name}_{k}_snapshot"
         used.add(name)
         paths.append(plot_snapshot(run, where / f"{name}.png"))
+        motion = plot_motion(run, where / f"{name.removesuffix('_snapshot')}_motion.png")
+        if motion is not None:
+            paths.append(motion)
     return paths
 
 
