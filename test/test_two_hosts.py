@@ -1,0 +1,558 @@
+"""The controller on one computer, the robot's hardware node on another, over DDS as users deploy it.
+
+Two network namespaces joined by a veth pair (test/netns.py) stand in for the two computers:
+host A runs ``sim`` (the LWR in real time, not lock-step), host B runs ``controller``. DDS is
+Fast DDS over UDPv4 only (no shared memory, which would join the hosts through /dev/shm
+whatever the link does), discovering by unicast initial peers, ROS_AUTOMATIC_DISCOVERY_RANGE
+=SUBNET, on a domain of this run. A tiny rclpy pub/sub crosses the link first.
+
+A process cannot change namespace mid-run, so the test's hands are test/two_hosts_peer.py,
+one on each host: on B it publishes the pen target (the LWR's home tip (0.55, 0, 0.25) m, then
++-5 cm in y at up to 5 cm/s, pen axis down) and records what B receives; on A it records what
+the sim's host receives (joint_states as the sim publishes them, joint_commands as they arrive
+at the sim). Both keep DDS's reception and source timestamps, on CLOCK_MONOTONIC, which the
+namespaces share.
+
+Checks, all from those recordings:
+
+1. the loop runs across the link: commands answer the sim's states, the pen follows the target;
+2. the link is cut for 3 s (``ip link set <veth> down`` on A: tc netem is not everywhere)
+   while the target moves: the arm stops within the sim's ``command_timeout`` of the last
+   command it received (plus a little transport) and stays put (velocity 0, positions
+   constant) while cut;
+3. the link comes back: DDS delivers states again (the loop topics are reliable: first the
+   sim's backlog, states sent while cut), the controller answers the first state it sees
+   within ~0.1 s, its commands reach the sim once DDS has caught up that direction too
+   (bounded; the figures are printed), and the pen follows again;
+4. the controller is SIGKILLed, then started again: the same.
+
+``test_no_acceleration_step_at_resume`` checks that the commands at each resume stay within
+the robot's acceleration limits (``RobotModel.a_max``); the controller on this branch does
+not bound accelerations yet (#17), so it is expected to fail until it does.
+
+Run with ``-s`` for the measured figures. Needs root and iproute2 (``ip netns``); skipped,
+with the reason, where either is missing.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import sys
+import time
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import netns
+import numpy as np
+import pytest
+
+from reldist_ros.core.config import load_robot
+from reldist_ros.core.params import SIM
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.tools.launch import Launched, NotBuiltError, ros_command
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+
+PEER = Path(__file__).resolve().parent / "two_hosts_peer.py"
+ROBOT = "lwr"
+SIM_PARAMS = SIM.resolve(load_robot(ROBOT).sim)
+COMMAND_TIMEOUT = float(SIM_PARAMS["command_timeout"])  # [s] the sim holds after this long
+CONTROL_PERIOD = float(SIM_PARAMS["control_period"])  # [s] a command's ramp
+
+# Scenario [s]
+TARGET_DELAY = 1.0  # the target moves this long after B sees the first command
+LOOP_TIME = 4.0  # the target moves this long before the cut
+CUT_TIME = 3.0
+SETTLE_TIME = 1.5  # after a resume, before the pen is asked to follow again
+FOLLOW_TIME = 1.5  # the pen is asked to follow for this long
+KILLED_TIME = 1.0  # the controller stays dead this long
+
+# Bounds
+STOP_MARGIN = 0.1  # [s] transport and a busy machine, beyond command_timeout
+STILL_SPEED = 0.01  # [rad/s] the arm is still below this, on every joint
+STILL_SPREAD = 1e-3  # [rad] and its positions spread at most this much while still
+REACTION_MAX = 0.1 + 0.15  # [s] first state the controller sees -> it sends a command answering one
+RECONNECT_MAX = 6.0  # [s] link up -> commands at the sim (reliable repair; Fast DDS heartbeats: 3 s)
+RESTART_MAX = 30.0  # [s] controller started again -> its first command at the sim
+ANSWERED_MIN = 0.5  # fraction of the sim's states that the controller answers in a running loop
+TIP_MEAN_MM = 5.0  # [mm] mean pen tip error while following
+ACCEL_WINDOW = 1.0  # [s] after each resume, the commands checked against a_max
+ACCEL_TOLERANCE = 1.01  # rounding in a limiter that works on its own period
+
+
+# --- the hosts ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Hosts:
+    link: netns.Link
+    env: dict[str, dict[str, str]]  # host name -> environment additions of its processes
+    probe: dict[str, str]  # host name -> what its pub/sub probe printed
+
+
+def peer_env(extra: dict[str, str]) -> dict[str, str]:
+    """``extra``, and PYTHONPATH so that the peer script imports this reldist_ros."""
+    import reldist_ros
+
+    root = str(Path(reldist_ros.__file__).resolve().parents[1])
+    path = os.environ.get("PYTHONPATH", "")
+    return {**extra, "PYTHONPATH": root + (os.pathsep + path if path else "")}
+
+
+@pytest.fixture(scope="module")
+def hosts(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Hosts]:
+    reason = netns.unavailable()
+    if reason is not None:
+        print(f"\ntest_two_hosts skipped: {reason}")
+        pytest.skip(reason)
+    try:
+        for exe in ("sim", "controller"):
+            ros_command(exe)
+    except NotBuiltError as exc:
+        pytest.fail(str(exc))
+    tmp = tmp_path_factory.mktemp("two_hosts")
+    domain_id = 1 + (os.getpid() + zlib.crc32(__name__.encode())) % 101
+    with netns.two_hosts() as link:
+        env = {
+            h.name: peer_env(netns.dds_env(netns.fastdds_profile(h, other, tmp), domain_id))
+            for h, other in ((link.a, link.b), (link.b, link.a))
+        }
+        # A tiny pub/sub first: each side hears the other, over UDP only.
+        probes = {
+            h.name: Launched(h.command([sys.executable, str(PEER), "probe", h.name]), env=env[h.name])
+            for h in (link.a, link.b)
+        }
+        try:
+            for p in probes.values():
+                p.wait(timeout=40.0)
+        finally:
+            for p in probes.values():
+                p.stop()
+                p.close()
+        out = {name: p.output() for name, p in probes.items()}
+        for name, p in probes.items():
+            assert p.returncode == 0, f"{name}'s probe heard nothing across the link:\n{out[name]}"
+        print(f"\nhosts {link.a.name} {link.a.address} (sim) <-> {link.b.name} {link.b.address} (controller)")
+        for name, text in out.items():
+            print(f"  probe on {name}: {text.strip().splitlines()[-1]}")
+        yield Hosts(link, env, out)
+
+
+def test_a_tiny_pub_sub_crosses_the_link(hosts: Hosts) -> None:
+    a, b = hosts.link.a.name, hosts.link.b.name
+    assert f"heard {b!r}" in hosts.probe[a] and f"heard {a!r}" in hosts.probe[b]
+    for text in hosts.probe.values():
+        assert "shared memory: none" in text, text
+    for extra in hosts.env.values():
+        assert extra["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"
+
+
+# --- the run --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Stream:
+    """One topic as one host received it."""
+
+    t: np.ndarray  # (n,) [s] CLOCK_MONOTONIC at arrival (DDS reception)
+    sent: np.ndarray  # (n,) [s] CLOCK_MONOTONIC when its writer sent it
+    stamp: np.ndarray  # (n,) [ns] header stamp
+    q: np.ndarray  # (n, nv) [rad]
+    dq: np.ndarray  # (n, nv) [rad/s]
+
+    @classmethod
+    def load(cls, data: dict[str, np.ndarray], topic: str) -> Stream:
+        """``topic``'s arrays of a peer's recording, in order of arrival."""
+        order = np.argsort(data[f"{topic}_t"], kind="stable")
+        return cls(*(data[f"{topic}_{k}"][order] for k in ("t", "sent", "stamp_ns", "q", "dq")))
+
+    def between(self, t0: float, t1: float) -> np.ndarray:
+        return (self.t >= t0) & (self.t < t1)
+
+    def last_before(self, t: float) -> int:
+        """Index of the last arrival before ``t``."""
+        i = int(np.searchsorted(self.t, t)) - 1
+        assert i >= 0, f"nothing arrived before {t:.3f}"
+        return i
+
+
+@dataclass(frozen=True)
+class Received:
+    """What one host received (and, on B, the targets it sent)."""
+
+    states: Stream
+    commands: Stream
+    target_t: np.ndarray  # (k,) [s]
+    target_xyz: np.ndarray  # (k, 3) [m]
+    moving_from: float  # [s] the target's start
+
+    @classmethod
+    def load(cls, path: Path) -> Received:
+        data = dict(np.load(path))
+        return cls(
+            Stream.load(data, "joint_states"),
+            Stream.load(data, "joint_commands"),
+            data["target_t"],
+            data["target_xyz"],
+            float(data["target_moving_from"]),
+        )
+
+
+@dataclass(frozen=True)
+class Outage:
+    """The link cut, or the controller dead: from ``begin`` (cut/kill) to ``end`` (restored/started)."""
+
+    name: str
+    begin: float  # [s] the ip command started / the SIGKILL
+    begun: float  # [s] the ip command returned / the process gone
+    end: float  # [s] the link is up again / the controller started again
+    ready: float  # [s] the link is up again / the new controller's node exists
+
+
+@dataclass(frozen=True)
+class Run:
+    a: Received  # on the sim's host
+    b: Received  # on the controller's host
+    outages: tuple[Outage, Outage]
+    start: float  # [s] the first process started
+    first_command: float  # [s] the first command at the sim
+    end: float  # [s] the end of the scenario
+    outputs: dict[str, str]
+    runtime: float  # [s] of the scenario
+
+
+_ARRIVAL = re.compile(r"^joint_commands at (\d+\.\d+)", re.MULTILINE)
+
+
+def commands_seen(peer: Launched) -> list[float]:
+    """Arrival times the peer printed: the first joint_commands and each after a pause."""
+    return [float(t) for t in _ARRIVAL.findall(peer.output())]
+
+
+def wait_commands_after(peer: Launched, t: float, timeout: float, *others: Launched) -> float:
+    """Block until ``peer`` prints joint_commands arriving after ``t``; that arrival time."""
+    deadline = time.monotonic() + timeout
+    while True:
+        later = [x for x in commands_seen(peer) if x > t]
+        if later:
+            return later[0]
+        for p in (peer, *others):
+            assert p.returncode is None, f"{p.command[:6]} exited with {p.returncode}:\n{p.output()[-3000:]}"
+        assert time.monotonic() < deadline, f"no joint_commands within {timeout} s:\n" + "\n".join(
+            p.output()[-2000:] for p in (peer, *others)
+        )
+        time.sleep(0.02)
+
+
+def sleep_until(t: float) -> None:
+    time.sleep(max(0.0, t - time.monotonic()))
+
+
+@pytest.fixture(scope="module")
+def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
+    """The scenario, once for the module's tests: loop, cut, link back, controller killed and back."""
+    link, env = hosts.link, hosts.env
+    a, b = link.a, link.b
+    tmp = tmp_path_factory.mktemp("two_hosts_run")
+    records = {h.name: tmp / f"{h.name}.npz" for h in (a, b)}
+
+    def controller() -> Launched:
+        return Launched(b.command(ros_command("controller", params={"robot": ROBOT})), env=env[b.name])
+
+    start = time.monotonic()
+    peer_a = Launched(a.command([sys.executable, str(PEER), "record", str(records[a.name])]), env=env[a.name])
+    peer_b = Launched(
+        b.command([sys.executable, str(PEER), "record", str(records[b.name]), "--target", str(TARGET_DELAY)]),
+        env=env[b.name],
+    )
+    sim = Launched(a.command(ros_command("sim", params={"robot": ROBOT, "lockstep": False})), env=env[a.name])
+    ctl = controller()
+    outputs: dict[str, str] = {}
+    try:
+        first = wait_commands_after(peer_a, 0.0, 90.0, sim, ctl, peer_b)
+        for name, p in (("sim", sim), ("controller", ctl)):  # `ip netns exec` execs them: same pid
+            fastdds, shm = netns.dds_mappings(p.proc.pid)
+            assert fastdds and not shm, (
+                f"the {name} (pid {p.proc.pid}): Fast DDS {fastdds}, shared memory {shm}"
+            )
+        sleep_until(first + TARGET_DELAY + LOOP_TIME)
+
+        cut = time.monotonic()
+        link.set_up(False)  # the cable of the sim's computer pulled
+        cut_done = time.monotonic()
+        sleep_until(cut + CUT_TIME)
+        link.set_up(True)
+        restored = time.monotonic()
+        back = wait_commands_after(peer_a, restored, RECONNECT_MAX + 5.0, sim, ctl, peer_b)
+        sleep_until(max(back, restored) + SETTLE_TIME + FOLLOW_TIME)
+
+        kill = time.monotonic()
+        ctl.proc.send_signal(signal.SIGKILL)  # the controller process only, as a crash
+        ctl.proc.wait(timeout=10.0)
+        killed = time.monotonic()
+        ctl.stop()  # whatever it started (its planner process) goes too
+        outputs["controller (killed)"] = ctl.output()
+        ctl.close()
+        sleep_until(kill + KILLED_TIME)
+        restart = time.monotonic()
+        ctl = controller()
+        ctl.wait_for("robot lwr:", timeout=RESTART_MAX, poll=0.01)  # its node exists
+        started = time.monotonic()
+        back = wait_commands_after(peer_a, restart, RESTART_MAX, sim, ctl, peer_b)
+        sleep_until(back + SETTLE_TIME + FOLLOW_TIME)
+        end = time.monotonic()
+    finally:
+        for p in (ctl, sim, peer_a, peer_b):
+            p.stop(timeout=10.0)
+            p.close()
+        outputs |= {"controller": ctl.output(), "sim": sim.output(), "peer A": peer_a.output()}
+        outputs["peer B"] = peer_b.output()
+    for name in ("peer A", "peer B"):
+        assert "wrote " in outputs[name], outputs[name]
+    runtime = time.monotonic() - start
+    return Run(
+        Received.load(records[a.name]),
+        Received.load(records[b.name]),
+        (
+            Outage("link cut", cut, cut_done, restored, restored),
+            Outage("controller killed", kill, killed, restart, started),
+        ),
+        start,
+        first,
+        end,
+        outputs,
+        runtime,
+    )
+
+
+# --- analysis -------------------------------------------------------------------------------
+_MODEL: RobotModel | None = None
+
+
+def model() -> RobotModel:
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = RobotModel(load_robot(ROBOT))
+    return _MODEL
+
+
+def tip_error_mm(run: Run, t0: float, t1: float) -> tuple[float, float, float]:
+    """Pen tip vs target over the sim's states arriving in [t0, t1): mean, max error, target y range [mm]."""
+    s = run.a.states
+    m = s.between(t0, t1)
+    assert m.sum() > 50, f"only {m.sum()} states in [{t0:.2f}, {t1:.2f})"
+    tip = model().point_index("pen_tip")
+    tips = np.array([model().compute(q).positions[tip] for q in s.q[m]])  # (n, 3) [m]
+    b = run.b
+    target = np.stack([np.interp(s.t[m], b.target_t, b.target_xyz[:, k]) for k in range(3)], axis=1)
+    e = np.linalg.norm(tips - target, axis=1) * 1e3
+    return float(e.mean()), float(e.max()), float(np.ptp(target[:, 1]) * 1e3)
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """One outage, as the hosts saw it."""
+
+    last_command: float  # [s] the last command the sim received before the outage
+    gap: float  # [s] from it to the next command
+    stop: float  # [s] last command -> the arm still for good (until the outage ended)
+    held_speed: float  # [rad/s] the largest joint speed while still
+    held_spread: float  # [rad] the largest spread of a joint's position while still
+    reconnect_any: float  # [s] link up / controller started -> the first state at B
+    reconnect: float  # [s] link up / controller started -> the first state the controller sees
+    backlog: float  # [s] the age of the first state to reach the controller's host afterwards
+    reaction: float  # [s] the first state the controller sees -> it sends a command answering one
+    at_sim: float  # [s] the first state the controller sees -> a command answering one at the sim
+    resumed: int  # index in run.a.commands of that command
+    fresh: int  # index in run.a.commands of the first command answering a state sent afterwards
+    stale: int  # commands that reached the sim after the outage but before it (the holds)
+    stale_offset: float  # [rad] the farthest of them from where the sim held the arm
+
+
+def recovery(run: Run, out: Outage) -> Recovery:
+    """Stop, hold and resume around ``out``, from the recordings."""
+    states, commands = run.a.states, run.a.commands
+    i = commands.last_before(out.end)
+    last, next_ = commands.t[i], commands.t[i + 1]
+    # Still for good: the first state after which every state is, until the outage ends (the
+    # link up, the new controller started: nothing can reach the sim before).
+    m = (states.t > last) & (states.t < out.end)
+    speed = np.abs(states.dq[m]).max(axis=1)  # (n,) [rad/s]
+    moving = np.flatnonzero(speed >= STILL_SPEED)
+    k = 0 if moving.size == 0 else moving[-1] + 1
+    assert k < speed.size, f"{out.name}: the arm never came to rest (last speed {speed[-1]:.3f} rad/s)"
+    still = np.flatnonzero(m)[k:]
+    held = states.q[still[-1]]
+
+    # A resumed command answers a state newer than any the controller answered before the
+    # outage ended (not one of the holds it publishes while states are stale: those carry the
+    # stamp of the last state it had). B records what the controller sends, uncut.
+    sent = run.b.commands
+    before = sent.stamp[sent.t < out.end]
+    newest = int(before.max()) if before.size else 0
+    new_b = np.flatnonzero((sent.t > out.end) & (sent.stamp > newest))
+    new_a = np.flatnonzero((commands.t > out.end) & (commands.stamp > newest))
+    assert new_b.size and new_a.size, f"{out.name}: no command answered a new state afterwards"
+    first_b, r = int(new_b[0]), int(new_a[0])
+    # The first state the controller sees again: the one its first new command answers, when B
+    # (a reader on the controller's host, as reliable) got it, or when the controller answered
+    # it if that was earlier (the two readers are served apart, a few ms, more when repaired).
+    # After a cut the first states to come are the sim's backlog, sent while cut.
+    seen_b = run.b.states
+    after = np.flatnonzero(seen_b.t > out.end)
+    js = after[seen_b.stamp[after] == sent.stamp[first_b]]
+    assert js.size, f"{out.name}: B never received the state the first new command answers"
+    j, first_after = int(js[0]), int(after[0])
+    seen = min(seen_b.t[j], sent.sent[first_b])
+    stale = np.flatnonzero((commands.t > out.end) & (commands.t < commands.t[r]))
+    # The first command answering a state the sim sent after the outage (not its backlog).
+    sent_after = states.stamp[states.sent > out.end]
+    fresh = new_a[np.isin(commands.stamp[new_a], sent_after)]
+    assert fresh.size, f"{out.name}: no command answered a state sent after the outage"
+    return Recovery(
+        last_command=last,
+        gap=next_ - last,
+        stop=states.t[still[0]] - last,
+        held_speed=float(speed[k:].max()),
+        held_spread=float(np.ptp(states.q[still], axis=0).max()),
+        reconnect_any=float(seen_b.t[first_after] - out.end),
+        reconnect=float(seen - out.end),
+        backlog=float(seen_b.t[first_after] - seen_b.sent[first_after]),
+        reaction=float(sent.sent[first_b] - seen),
+        at_sim=float(commands.t[r] - seen),
+        resumed=r,
+        fresh=int(fresh[0]),
+        stale=int(stale.size),
+        stale_offset=float(np.abs(commands.q[stale] - held).max()) if stale.size else 0.0,
+    )
+
+
+def answered_fraction(run: Run, t0: float, t1: float) -> float:
+    """Fraction of the sim's states in [t0, t1) that a command at the sim answers (same stamp)."""
+    s = run.a.states
+    stamps = s.stamp[s.between(t0, t1)]
+    return float(np.isin(stamps, run.a.commands.stamp).mean())
+
+
+def resume_accelerations(run: Run, rec: Recovery) -> np.ndarray:
+    """(n, nv) [rad/s^2] the accelerations the commands ask for in ACCEL_WINDOW after a resume.
+
+    From the first command answering a state the sim sent after the outage: that one against
+    the state it answers (the arm the sim held still: the commands before it, if any, answered
+    the backlog, and a ramp on a state's time line that far back is over at once) over one
+    control period, the time a command gives the drive; then each command against the one
+    before it over their stamp difference.
+    """
+    c, s = run.a.commands, run.a.states
+    r = rec.fresh
+    window = np.flatnonzero((c.t >= c.t[r]) & (c.t < c.t[r] + ACCEL_WINDOW) & (c.stamp >= c.stamp[r]))
+    stamps, order = np.unique(c.stamp[window], return_index=True)  # by stamp, one per state
+    dq = c.dq[window][order]  # (n, nv)
+    j = np.flatnonzero(s.stamp == c.stamp[r])
+    assert j.size, "the sim's host has no record of the state the first fresh command answers"
+    first = (dq[0] - s.dq[j[0]]) / CONTROL_PERIOD
+    rest = np.diff(dq, axis=0) / (np.diff(stamps)[:, None] * 1e-9)
+    return np.vstack([first, rest])
+
+
+# --- the tests ------------------------------------------------------------------------------
+def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> None:
+    """Checks 1-4: the loop, the link cut and back, the controller killed and back."""
+    assert "Traceback" not in "".join(run.outputs.values()), "\n".join(run.outputs.values())
+    cut, kill = run.outages
+    print(
+        f"\nscenario {run.runtime:.1f} s: the first command at the sim {run.first_command - run.start:.1f} s "
+        f"after the start; {run.a.states.t.size} states and {run.a.commands.t.size} commands at the sim"
+    )
+
+    # 1. The loop across the link: commands answer the sim's states, the pen follows.
+    t0, t1 = run.b.moving_from + 0.5, cut.begin
+    answered = answered_fraction(run, t0, t1)
+    mean_mm, max_mm, range_mm = tip_error_mm(run, t0, t1)
+    print(
+        f"loop: {answered:.0%} of the sim's states answered; pen tip error {mean_mm:.2f} mm mean, "
+        f"{max_mm:.1f} mm max, the target over {range_mm:.0f} mm in y"
+    )
+    assert answered >= ANSWERED_MIN
+    assert range_mm > 40.0  # the target did move
+    assert mean_mm < TIP_MEAN_MM
+
+    for out, follow_until in ((cut, kill.begin), (kill, run.end)):
+        rec = recovery(run, out)
+        what, back = ("cut", "the link came up") if out is cut else ("kill", "the restart")
+        print(
+            f"{out.name}: the last command {rec.last_command - out.begin:+.3f} s after the {what} began "
+            f"({out.begun - out.begin:.3f} s for it), the next {rec.gap:.2f} s later; "
+            f"the arm still {rec.stop * 1e3:.0f} ms after the last command (command_timeout "
+            f"{COMMAND_TIMEOUT:g} s), held within {rec.held_spread:.1e} rad at <= {rec.held_speed:.1e} rad/s"
+        )
+        if out is cut:
+            first = (
+                f"the first state reached the controller's host {rec.reconnect_any:.2f} s after the link "
+                f"came up ({rec.backlog:.2f} s old: the sim's reliable backlog), the one it answered first "
+                f"{rec.reconnect:.2f} s after"
+            )
+        else:
+            first = (
+                f"the state the new controller answered first reached its host {rec.reconnect:.2f} s after "
+                f"the restart (its node existed {out.ready - out.end:.2f} s after it)"
+            )
+        print(
+            f"{out.name}: {first}; the answer was sent {rec.reaction * 1e3:.0f} ms later and reached the sim "
+            f"{rec.at_sim * 1e3:.0f} ms after that state reached the controller's host "
+            f"({rec.reconnect + rec.at_sim:.2f} s after {back})"
+            + (
+                f"; before it {rec.stale} stale commands (holds), at most {rec.stale_offset:.1e} rad "
+                "from where the sim held the arm"
+                if rec.stale
+                else ""
+            )
+        )
+        # The gap in commands is this outage (not a stall of a busy machine), and as long as it.
+        if out is cut:
+            assert out.begin - 0.5 <= rec.last_command <= out.begun + 0.05
+            assert rec.gap >= CUT_TIME - 0.5
+            # B got no state while cut: the hosts share nothing but the link.
+            b_states = run.b.states
+            j = b_states.last_before(out.end)
+            assert b_states.t[j + 1] - b_states.t[j] >= CUT_TIME - 0.5
+        else:
+            assert rec.last_command <= out.begun + 0.05
+        # 2. / 4. It stops within command_timeout (+ transport) and stays put.
+        assert rec.stop <= COMMAND_TIMEOUT + STOP_MARGIN
+        assert rec.held_speed < STILL_SPEED
+        assert rec.held_spread < STILL_SPREAD
+        # 3. / 4. It resumes: the controller answers at once the states it sees again, and DDS
+        # brings them and its commands across in bounded time; the pen follows.
+        assert rec.reaction <= REACTION_MAX
+        assert rec.at_sim <= RECONNECT_MAX
+        assert rec.reconnect + rec.at_sim <= (RECONNECT_MAX if out is cut else RESTART_MAX)
+        mean_mm, max_mm, range_mm = tip_error_mm(
+            run, run.a.commands.t[rec.resumed] + SETTLE_TIME, follow_until
+        )
+        print(
+            f"{out.name}: {SETTLE_TIME:g} s after the resume, pen tip error {mean_mm:.2f} mm mean, "
+            f"{max_mm:.1f} mm max, the target over {range_mm:.0f} mm in y"
+        )
+        assert mean_mm < TIP_MEAN_MM
+    holds = run.outputs["sim"].count("holding the last commanded position")
+    assert holds >= 2, run.outputs["sim"]
+
+
+@pytest.mark.xfail(reason="#17: the controller does not bound accelerations yet", strict=False)
+def test_no_acceleration_step_at_resume(run: Run) -> None:
+    """Checks 3 and 4, no step: the commands after each resume stay within a_max."""
+    a_max = model().a_max  # (nv,) [rad/s^2]
+    report, ratios = [], []
+    for out in run.outages:
+        acc = resume_accelerations(run, recovery(run, out))  # (n, nv)
+        ratio = np.abs(acc) / a_max
+        k, joint = np.unravel_index(int(ratio.argmax()), ratio.shape)
+        report.append(
+            f"{out.name}: peak {abs(acc[k, joint]):.0f} rad/s^2 on joint {joint + 1} "
+            f"(a_max {a_max[joint]:g}), {'the first fresh command' if k == 0 else f'command {k + 1}'} "
+            f"of {len(acc)} in {ACCEL_WINDOW:g} s"
+        )
+        ratios.append(float(ratio.max()))
+    print("\n" + "\n".join(report))
+    assert max(ratios) <= ACCEL_TOLERANCE, "\n".join(report)
