@@ -6,19 +6,22 @@ each host, as a plain rclpy node:
 * ``probe NAME``: publishes std_msgs/String NAME on ``probe`` at 20 Hz until it has heard
   another name there, then 1 s more (so the other hears it too); exit 0, or 1 after
   ``--timeout`` s without hearing anyone. The DDS link works both ways.
-* ``record OUT``: records every ``joint_states`` and ``joint_commands`` this host receives
-  until SIGINT or SIGTERM, then writes them to OUT (.npz: ``<topic>_t`` when DDS received it
-  and ``<topic>_sent`` when its writer sent it, DDS's own timestamps, which a busy Python
-  process does not delay, turned from CLOCK_REALTIME to CLOCK_MONOTONIC, which every namespace
-  shares, so the hosts' times compare; ``<topic>_stamp_ns``, ``<topic>_q``, ``<topic>_dq``;
-  the targets it sent, ``target_t`` and ``target_xyz``, and ``target_moving_from``). Prints
-  each topic's first arrival and every arrival after a pause of more than GAP (callback time,
-  for the test's pacing). With ``--target DELAY``, publishes the LWR's pen target on
-  ``target`` at 50 Hz: (0.55, 0, 0.25) m until DELAY s after the first joint_commands, then
-  (0.55, 0.05 sin(t - t0), 0.25) m (5 cm/s at most), pen axis down (orientation x=1, w=0).
+* ``record OUT``: records every ``joint_states`` and ``joint_commands`` (or ``--topics``)
+  sent to this host, as a best-effort reader (one that changes nothing in the loop), until
+  SIGINT or SIGTERM, then
+  writes them to OUT (.npz: ``<topic>_t`` when DDS received it and ``<topic>_sent`` when its
+  writer sent it, DDS's own timestamps, which a busy Python process does not delay, turned
+  from CLOCK_REALTIME to CLOCK_MONOTONIC, which every namespace shares, so the hosts' times
+  compare; ``<topic>_stamp_ns``, ``<topic>_q``, ``<topic>_dq``; the targets it sent,
+  ``target_t`` and ``target_xyz``, and ``target_moving_from``). Prints each topic's first
+  arrival and every arrival after a pause of more than GAP (callback time, for the test's
+  pacing). With ``--target DELAY``, publishes the LWR's pen target on ``target`` at 50 Hz:
+  (0.55, 0, 0.25) m until DELAY s after it gets SIGUSR1 (the test sends it once the loop
+  runs), then (0.55, 0.05 sin(t - t0), 0.25) m (5 cm/s at most), pen axis down (orientation
+  x=1, w=0).
 
 Both roles print the Fast DDS shared-memory segments they have mapped ("none": UDP only).
-Subscriptions take the bytes (``raw=True``) and decode them at the end: four 500 Hz streams
+Subscriptions take the bytes (``raw=True``) and decode them at the end: three 500 Hz streams
 on a busy 2-core machine.
 """
 
@@ -37,7 +40,7 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -49,7 +52,7 @@ TARGET_AMPLITUDE = 0.05  # [m] in y
 TARGET_OMEGA = 1.0  # [rad/s]: at most 5 cm/s
 TARGET_RATE = 50.0  # [Hz]
 TOPICS = ("joint_states", "joint_commands")
-DEPTH = 1000  # reader history of the recordings (the writers keep 1000 too)
+DEPTH = 1000  # reader history of the recordings
 GAP = 0.05  # [s] a pause in a stream longer than this is printed when the stream resumes
 
 _stop = False
@@ -91,11 +94,18 @@ def probe(name: str, timeout: float) -> int:
     return 0 if heard else 1
 
 
-def record(out: Path, target_delay: float | None) -> int:
+def record(out: Path, topics: list[str], target_delay: float | None) -> int:
     node = rclpy.create_node("two_hosts_peer")
     # (DDS reception [ns], the writer's source timestamp [ns], the CDR bytes), on CLOCK_REALTIME
-    raw: dict[str, list[tuple[int, int, bytes]]] = {t: [] for t in TOPICS}
-    moving_from = [math.inf]  # [s monotonic] the target's start, once the loop runs
+    raw: dict[str, list[tuple[int, int, bytes]]] = {t: [] for t in topics}
+    moving_from = [math.inf]  # [s monotonic] the target's start: DELAY s after SIGUSR1
+
+    def on_start(signum: int, frame: object) -> None:
+        if target_delay is not None and moving_from[0] == math.inf:
+            moving_from[0] = time.monotonic() + target_delay
+            print(f"the target moves from {moving_from[0]:.6f}", flush=True)
+
+    signal.signal(signal.SIGUSR1, on_start)
 
     def keep(topic: str) -> Callable[[bytes, dict[str, Any]], None]:
         store = raw[topic]
@@ -106,17 +116,18 @@ def record(out: Path, target_delay: float | None) -> int:
             if not store or now - last[0] > GAP:
                 after = f" after {now - last[0]:.3f} s" if store else ""
                 print(f"{topic} at {now:.6f}{after}", flush=True)
-                if topic == "joint_commands" and target_delay is not None and not store:
-                    moving_from[0] = now + target_delay
             last[0] = now
             store.append((info["received_timestamp"], info["source_timestamp"], data))
 
         return on_message
 
-    # Reliable like the controller's and the sim's readers, but deeper than their 10: a busy
-    # recorder that falls behind must not lose the samples it is there to time.
-    for topic in TOPICS:
-        node.create_subscription(JointState, topic, keep(topic), QoSProfile(depth=DEPTH), raw=True)
+    # Best effort: an observer that changes nothing. A reliable reader would take part in the
+    # writer's repairs after a cut (acknowledgements, heartbeats, resends) and change what it
+    # measures; so it never sees what a writer repairs. Deep: a busy recorder that falls behind
+    # must not lose the samples it is there to time.
+    qos = QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+    for topic in topics:
+        node.create_subscription(JointState, topic, keep(topic), qos, raw=True)
     targets: list[tuple[float, tuple[float, float, float]]] = []
     if target_delay is not None:
         pub = node.create_publisher(PoseStamped, "target", 10)
@@ -149,8 +160,8 @@ def record(out: Path, target_delay: float | None) -> int:
         arrays[f"{topic}_t"] = (np.array([t for t, *_ in messages], dtype=np.int64) - realtime_ns) * 1e-9
         arrays[f"{topic}_sent"] = (np.array([t for _, t, _ in messages], dtype=np.int64) - realtime_ns) * 1e-9
         arrays[f"{topic}_stamp_ns"] = np.array([v.stamp_ns for v in views], dtype=np.int64)
-        arrays[f"{topic}_q"] = np.array([v.position for v in views], dtype=float).reshape(len(views), -1)
-        arrays[f"{topic}_dq"] = np.array([v.velocity for v in views], dtype=float).reshape(len(views), -1)
+        arrays[f"{topic}_q"] = np.array([v.position for v in views], dtype=float)
+        arrays[f"{topic}_dq"] = np.array([v.velocity for v in views], dtype=float)
     arrays["target_t"] = np.array([t for t, _ in targets], dtype=float)
     arrays["target_xyz"] = np.array([p for _, p in targets], dtype=float).reshape(-1, 3)
     arrays["target_moving_from"] = np.array(moving_from[0])
@@ -174,6 +185,7 @@ def main() -> int:
     r = sub.add_parser("record")
     r.add_argument("out", type=Path)
     r.add_argument("--target", type=float, default=None, metavar="DELAY")
+    r.add_argument("--topics", nargs="+", choices=TOPICS, default=list(TOPICS))
     args = parser.parse_args()
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
@@ -181,7 +193,7 @@ def main() -> int:
     try:
         if args.role == "probe":
             return probe(args.name, args.timeout)
-        return record(args.out, args.target)
+        return record(args.out, args.topics, args.target)
     finally:
         rclpy.try_shutdown()
 
