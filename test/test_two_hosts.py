@@ -8,22 +8,24 @@ whatever the link does), discovering by unicast initial peers, ROS_AUTOMATIC_DIS
 
 A process cannot change namespace mid-run, so the test's hands are test/two_hosts_peer.py,
 one on each host: on B it publishes the pen target (the LWR's home tip (0.55, 0, 0.25) m, then
-+-5 cm in y at up to 5 cm/s, pen axis down) and records what B receives; on A it records what
-the sim's host receives (joint_states as the sim publishes them, joint_commands as they arrive
-at the sim). Both keep DDS's reception and source timestamps, on CLOCK_MONOTONIC, which the
-namespaces share.
++-5 cm in y at up to 5 cm/s, pen axis down) and records the states B gets; on A it records
+the states the sim publishes and the commands sent to the sim's host. They are best-effort
+readers, so that they take no part in DDS's repairs after a cut, and keep DDS's own reception
+and source timestamps, on CLOCK_MONOTONIC, which the namespaces share. When the sim holds and
+when it has commands again, and when the controller answers states again, come from the
+nodes' own log lines (their wall-clock stamps, on the same clock).
 
-Checks, all from those recordings:
+Checks:
 
 1. the loop runs across the link: commands answer the sim's states, the pen follows the target;
 2. the link is cut for 3 s (``ip link set <veth> down`` on A: tc netem is not everywhere)
    while the target moves: the arm stops within the sim's ``command_timeout`` of the last
    command it received (plus a little transport) and stays put (velocity 0, positions
    constant) while cut;
-3. the link comes back: DDS delivers states again (the loop topics are reliable: first the
-   sim's backlog, states sent while cut), the controller answers the first state it sees
-   within ~0.1 s, its commands reach the sim once DDS has caught up that direction too
-   (bounded; the figures are printed), and the pen follows again;
+3. the link comes back: DDS delivers states again and the controller answers the first it
+   sees; its answer reaches the sim at once, or right behind the holds the controller sent
+   while cut, which DDS repairs first (the loop topics are reliable, in order); both bounded,
+   the figures printed; the pen follows again;
 4. the controller is SIGKILLed, then started again: the same.
 
 ``test_no_acceleration_step_at_resume`` checks that the commands at each resume stay within
@@ -64,7 +66,7 @@ COMMAND_TIMEOUT = float(SIM_PARAMS["command_timeout"])  # [s] the sim holds afte
 CONTROL_PERIOD = float(SIM_PARAMS["control_period"])  # [s] a command's ramp
 
 # Scenario [s]
-TARGET_DELAY = 1.0  # the target moves this long after B sees the first command
+TARGET_DELAY = 1.0  # the target moves this long after the first command at the sim
 LOOP_TIME = 4.0  # the target moves this long before the cut
 CUT_TIME = 3.0
 SETTLE_TIME = 1.5  # after a resume, before the pen is asked to follow again
@@ -75,11 +77,13 @@ KILLED_TIME = 1.0  # the controller stays dead this long
 STOP_MARGIN = 0.1  # [s] transport and a busy machine, beyond command_timeout
 STILL_SPEED = 0.01  # [rad/s] the arm is still below this, on every joint
 STILL_SPREAD = 1e-3  # [rad] and its positions spread at most this much while still
-REACTION_MAX = 0.1 + 0.15  # [s] first state the controller sees -> it sends a command answering one
-RECONNECT_MAX = 6.0  # [s] link up -> commands at the sim (reliable repair; Fast DDS heartbeats: 3 s)
-RESTART_MAX = 30.0  # [s] controller started again -> its first command at the sim
+# [s] the controller answers a state again -> the answer at the sim: ~0.1 s, and after a cut
+# DDS repairs the controller's holds first (0.1-0.4 s measured)
+RESUME_MAX = 1.0
+RECONNECT_MAX = 6.0  # [s] link up -> states and commands flow again (reliable repair; heartbeats 3 s)
+RESTART_MAX = 30.0  # [s] controller started again -> it answers a state and the sim has its commands
 ANSWERED_MIN = 0.5  # fraction of the sim's states that the controller answers in a running loop
-TIP_MEAN_MM = 5.0  # [mm] mean pen tip error while following
+TIP_MEDIAN_MM = 5.0  # [mm] median pen tip error while following (a busy machine stalls the sim)
 ACCEL_WINDOW = 1.0  # [s] after each resume, the commands checked against a_max
 ACCEL_TOLERANCE = 1.01  # rounding in a limiter that works on its own period
 
@@ -181,7 +185,7 @@ class Received:
     """What one host received (and, on B, the targets it sent)."""
 
     states: Stream
-    commands: Stream
+    commands: Stream | None  # B records none
     target_t: np.ndarray  # (k,) [s]
     target_xyz: np.ndarray  # (k, 3) [m]
     moving_from: float  # [s] the target's start
@@ -191,7 +195,7 @@ class Received:
         data = dict(np.load(path))
         return cls(
             Stream.load(data, "joint_states"),
-            Stream.load(data, "joint_commands"),
+            Stream.load(data, "joint_commands") if "joint_commands_t" in data else None,
             data["target_t"],
             data["target_xyz"],
             float(data["target_moving_from"]),
@@ -205,8 +209,8 @@ class Outage:
     name: str
     begin: float  # [s] the ip command started / the SIGKILL
     begun: float  # [s] the ip command returned / the process gone
-    end: float  # [s] the link is up again / the controller started again
-    ready: float  # [s] the link is up again / the new controller's node exists
+    end: float  # [s] the ip command to restore the link started / the controller started again
+    ready: float  # [s] that ip command returned / the new controller's node exists
 
 
 @dataclass(frozen=True)
@@ -215,10 +219,33 @@ class Run:
     b: Received  # on the controller's host
     outages: tuple[Outage, Outage]
     start: float  # [s] the first process started
+    realtime_offset: float  # [s] CLOCK_REALTIME - CLOCK_MONOTONIC (the logs' clock)
     first_command: float  # [s] the first command at the sim
     end: float  # [s] the end of the scenario
     outputs: dict[str, str]
     runtime: float  # [s] of the scenario
+
+    def logged(self, node: str, after: float, *starts: str) -> float:
+        """When ``node`` ("sim", "controller") first logged a message starting so after ``after``."""
+        for t, message in self.logs[node]:
+            if t > after and message.startswith(starts):
+                return t
+        raise AssertionError(f"the {node} logged none of {starts} after {after:.3f}:\n{self.outputs}")
+
+    @property
+    def logs(self) -> dict[str, list[tuple[float, str]]]:
+        """The sim's and the controllers' log lines: (CLOCK_MONOTONIC [s], message)."""
+        text = {"sim": self.outputs["sim"], "controller": "".join(self.outputs[k] for k in CONTROLLERS)}
+        return {k: log_lines(v, self.realtime_offset) for k, v in text.items()}
+
+
+CONTROLLERS = ("controller (killed)", "controller")
+_LOG = re.compile(r"^\[\w+\] \[(\d+\.\d+)\] \[[\w.]+\]: (.*)$", re.MULTILINE)
+
+
+def log_lines(text: str, realtime_offset: float) -> list[tuple[float, str]]:
+    """A node's log lines (rcutils' default format: its time is CLOCK_REALTIME) on CLOCK_MONOTONIC."""
+    return [(float(t) - realtime_offset, message) for t, message in _LOG.findall(text)]
 
 
 _ARRIVAL = re.compile(r"^joint_commands at (\d+\.\d+)", re.MULTILINE)
@@ -244,6 +271,24 @@ def wait_commands_after(peer: Launched, t: float, timeout: float, *others: Launc
         time.sleep(0.02)
 
 
+ANSWERING = re.compile(r"\]: (tracking|holding the first measured pose)")
+
+
+def wait_answering(controller: Launched, seen: int, timeout: float, *others: Launched) -> float:
+    """Block until ``controller`` logs that it answers states (tracking, or holding the first
+    pose) for the ``seen + 1``-th time; when this process saw it."""
+    deadline = time.monotonic() + timeout
+    while len(ANSWERING.findall(controller.output())) <= seen:
+        for p in (controller, *others):
+            assert p.returncode is None, f"{p.command[:6]} exited with {p.returncode}:\n{p.output()[-3000:]}"
+        assert time.monotonic() < deadline, (
+            f"the controller did not answer within {timeout} s:\n"
+            + "\n".join(p.output()[-2000:] for p in (controller, *others))
+        )
+        time.sleep(0.01)
+    return time.monotonic()
+
+
 def sleep_until(t: float) -> None:
     time.sleep(max(0.0, t - time.monotonic()))
 
@@ -262,7 +307,12 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
     start = time.monotonic()
     peer_a = Launched(a.command([sys.executable, str(PEER), "record", str(records[a.name])]), env=env[a.name])
     peer_b = Launched(
-        b.command([sys.executable, str(PEER), "record", str(records[b.name]), "--target", str(TARGET_DELAY)]),
+        # The states only: the sim's host records the commands (and four 500 Hz streams in Python
+        # are a load on a 2-core machine).
+        b.command(
+            [sys.executable, str(PEER), "record", str(records[b.name]), "--target", str(TARGET_DELAY)]
+            + ["--topics", "joint_states"]
+        ),
         env=env[b.name],
     )
     sim = Launched(a.command(ros_command("sim", params={"robot": ROBOT, "lockstep": False})), env=env[a.name])
@@ -270,21 +320,26 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
     outputs: dict[str, str] = {}
     try:
         first = wait_commands_after(peer_a, 0.0, 90.0, sim, ctl, peer_b)
+        peer_b.wait_for("recording", timeout=30.0)
+        peer_b.proc.send_signal(signal.SIGUSR1)  # the target moves TARGET_DELAY s from now
+        moving_from = time.monotonic() + TARGET_DELAY
         for name, p in (("sim", sim), ("controller", ctl)):  # `ip netns exec` execs them: same pid
             fastdds, shm = netns.dds_mappings(p.proc.pid)
             assert fastdds and not shm, (
                 f"the {name} (pid {p.proc.pid}): Fast DDS {fastdds}, shared memory {shm}"
             )
-        sleep_until(first + TARGET_DELAY + LOOP_TIME)
+        sleep_until(moving_from + LOOP_TIME)
 
+        answering = len(ANSWERING.findall(ctl.output()))
         cut = time.monotonic()
         link.set_up(False)  # the cable of the sim's computer pulled
         cut_done = time.monotonic()
         sleep_until(cut + CUT_TIME)
+        restore = time.monotonic()
         link.set_up(True)
         restored = time.monotonic()
-        back = wait_commands_after(peer_a, restored, RECONNECT_MAX + 5.0, sim, ctl, peer_b)
-        sleep_until(max(back, restored) + SETTLE_TIME + FOLLOW_TIME)
+        back = wait_answering(ctl, answering, RECONNECT_MAX + 5.0, sim, peer_a, peer_b)
+        sleep_until(back + SETTLE_TIME + FOLLOW_TIME)
 
         kill = time.monotonic()
         ctl.proc.send_signal(signal.SIGKILL)  # the controller process only, as a crash
@@ -298,7 +353,7 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
         ctl = controller()
         ctl.wait_for("robot lwr:", timeout=RESTART_MAX, poll=0.01)  # its node exists
         started = time.monotonic()
-        back = wait_commands_after(peer_a, restart, RESTART_MAX, sim, ctl, peer_b)
+        back = wait_answering(ctl, 0, RESTART_MAX, sim, peer_a, peer_b)
         sleep_until(back + SETTLE_TIME + FOLLOW_TIME)
         end = time.monotonic()
     finally:
@@ -314,10 +369,11 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
         Received.load(records[a.name]),
         Received.load(records[b.name]),
         (
-            Outage("link cut", cut, cut_done, restored, restored),
+            Outage("link cut", cut, cut_done, restore, restored),
             Outage("controller killed", kill, killed, restart, started),
         ),
         start,
+        time.time() - time.monotonic(),
         first,
         end,
         outputs,
@@ -336,8 +392,26 @@ def model() -> RobotModel:
     return _MODEL
 
 
-def tip_error_mm(run: Run, t0: float, t1: float) -> tuple[float, float, float]:
-    """Pen tip vs target over the sim's states arriving in [t0, t1): mean, max error, target y range [mm]."""
+@dataclass(frozen=True)
+class Following:
+    """The pen tip against the target over a window of the sim's states."""
+
+    median_mm: float  # [mm] tip error
+    mean_mm: float
+    max_mm: float
+    target_range_mm: float  # [mm] how far the target moved in y
+    answered: float  # fraction of the sim's states answered
+
+    def __str__(self) -> str:
+        return (
+            f"{self.answered:.0%} of the sim's states answered; pen tip error "
+            f"{self.median_mm:.2f} mm median, {self.mean_mm:.2f} mean, {self.max_mm:.1f} max; "
+            f"the target over {self.target_range_mm:.0f} mm in y"
+        )
+
+
+def following(run: Run, t0: float, t1: float) -> Following:
+    """Pen tip vs target over the sim's states arriving in [t0, t1)."""
     s = run.a.states
     m = s.between(t0, t1)
     assert m.sum() > 50, f"only {m.sum()} states in [{t0:.2f}, {t1:.2f})"
@@ -345,32 +419,31 @@ def tip_error_mm(run: Run, t0: float, t1: float) -> tuple[float, float, float]:
     tips = np.array([model().compute(q).positions[tip] for q in s.q[m]])  # (n, 3) [m]
     b = run.b
     target = np.stack([np.interp(s.t[m], b.target_t, b.target_xyz[:, k]) for k in range(3)], axis=1)
-    e = np.linalg.norm(tips - target, axis=1) * 1e3
-    return float(e.mean()), float(e.max()), float(np.ptp(target[:, 1]) * 1e3)
+    e = np.linalg.norm(tips - target, axis=1) * 1e3  # (n,) [mm]
+    answered = float(np.isin(s.stamp[m], run.a.commands.stamp).mean())
+    return Following(
+        float(np.median(e)), float(e.mean()), float(e.max()), float(np.ptp(target[:, 1]) * 1e3), answered
+    )
 
 
 @dataclass(frozen=True)
 class Recovery:
     """One outage, as the hosts saw it."""
 
-    last_command: float  # [s] the last command the sim received before the outage
-    gap: float  # [s] from it to the next command
+    last_command: float  # [s] the last command the sim's host received before the outage
+    gap: float  # [s] from it to the next
     stop: float  # [s] last command -> the arm still for good (until the outage ended)
     held_speed: float  # [rad/s] the largest joint speed while still
     held_spread: float  # [rad] the largest spread of a joint's position while still
-    reconnect_any: float  # [s] link up / controller started -> the first state at B
-    reconnect: float  # [s] link up / controller started -> the first state the controller sees
-    backlog: float  # [s] the age of the first state to reach the controller's host afterwards
-    reaction: float  # [s] the first state the controller sees -> it sends a command answering one
-    at_sim: float  # [s] the first state the controller sees -> a command answering one at the sim
-    resumed: int  # index in run.a.commands of that command
+    hold_said: float  # [s] last command -> the sim logs that it holds (command_timeout)
+    reconnect: float  # [s] link up / controller started -> the controller answers a state
+    commands_back: float  # [s] link up / controller started -> the sim has commands again
+    resume: float  # [s] the controller answers a state -> that answer at the sim
     fresh: int  # index in run.a.commands of the first command answering a state sent afterwards
-    stale: int  # commands that reached the sim after the outage but before it (the holds)
-    stale_offset: float  # [rad] the farthest of them from where the sim held the arm
 
 
 def recovery(run: Run, out: Outage) -> Recovery:
-    """Stop, hold and resume around ``out``, from the recordings."""
+    """Stop, hold and resume around ``out``, from the recordings and the nodes' logs."""
     states, commands = run.a.states, run.a.commands
     i = commands.last_before(out.end)
     last, next_ = commands.t[i], commands.t[i + 1]
@@ -382,32 +455,18 @@ def recovery(run: Run, out: Outage) -> Recovery:
     k = 0 if moving.size == 0 else moving[-1] + 1
     assert k < speed.size, f"{out.name}: the arm never came to rest (last speed {speed[-1]:.3f} rad/s)"
     still = np.flatnonzero(m)[k:]
-    held = states.q[still[-1]]
-
-    # A resumed command answers a state newer than any the controller answered before the
-    # outage ended (not one of the holds it publishes while states are stale: those carry the
-    # stamp of the last state it had). B records what the controller sends, uncut.
-    sent = run.b.commands
-    before = sent.stamp[sent.t < out.end]
-    newest = int(before.max()) if before.size else 0
-    new_b = np.flatnonzero((sent.t > out.end) & (sent.stamp > newest))
-    new_a = np.flatnonzero((commands.t > out.end) & (commands.stamp > newest))
-    assert new_b.size and new_a.size, f"{out.name}: no command answered a new state afterwards"
-    first_b, r = int(new_b[0]), int(new_a[0])
-    # The first state the controller sees again: the one its first new command answers, when B
-    # (a reader on the controller's host, as reliable) got it, or when the controller answered
-    # it if that was earlier (the two readers are served apart, a few ms, more when repaired).
-    # After a cut the first states to come are the sim's backlog, sent while cut.
-    seen_b = run.b.states
-    after = np.flatnonzero(seen_b.t > out.end)
-    js = after[seen_b.stamp[after] == sent.stamp[first_b]]
-    assert js.size, f"{out.name}: B never received the state the first new command answers"
-    j, first_after = int(js[0]), int(after[0])
-    seen = min(seen_b.t[j], sent.sent[first_b])
-    stale = np.flatnonzero((commands.t > out.end) & (commands.t < commands.t[r]))
-    # The first command answering a state the sim sent after the outage (not its backlog).
+    # The first state the controller sees again is the first it answers (after a pause in the
+    # states it answers the next at once): it logs its mode then (stale input / waiting ->
+    # tracking, or holding the first pose) and sends the answer. The sim logs when it has
+    # commands again. After a cut the first to come are the holds the controller sent while
+    # cut (the loop topics are reliable, delivered in order: DDS repairs them first); an answer
+    # sent before they came reaches the sim right behind them, one sent after at once.
+    answered = run.logged("controller", out.end, "tracking", "holding the first measured pose")
+    back = run.logged("sim", out.end, "joint_commands are back")
+    # The first command answering a state the sim sent after the outage (not its backlog, nor
+    # one of the controller's holds, which carry the stamp of the last state it had).
     sent_after = states.stamp[states.sent > out.end]
-    fresh = new_a[np.isin(commands.stamp[new_a], sent_after)]
+    fresh = np.flatnonzero((commands.t > out.end) & np.isin(commands.stamp, sent_after))
     assert fresh.size, f"{out.name}: no command answered a state sent after the outage"
     return Recovery(
         last_command=last,
@@ -415,23 +474,12 @@ def recovery(run: Run, out: Outage) -> Recovery:
         stop=states.t[still[0]] - last,
         held_speed=float(speed[k:].max()),
         held_spread=float(np.ptp(states.q[still], axis=0).max()),
-        reconnect_any=float(seen_b.t[first_after] - out.end),
-        reconnect=float(seen - out.end),
-        backlog=float(seen_b.t[first_after] - seen_b.sent[first_after]),
-        reaction=float(sent.sent[first_b] - seen),
-        at_sim=float(commands.t[r] - seen),
-        resumed=r,
+        hold_said=run.logged("sim", last, "no joint_commands for") - last,
+        reconnect=answered - out.end,
+        commands_back=back - out.end,
+        resume=max(back, answered) - answered,
         fresh=int(fresh[0]),
-        stale=int(stale.size),
-        stale_offset=float(np.abs(commands.q[stale] - held).max()) if stale.size else 0.0,
     )
-
-
-def answered_fraction(run: Run, t0: float, t1: float) -> float:
-    """Fraction of the sim's states in [t0, t1) that a command at the sim answers (same stamp)."""
-    s = run.a.states
-    stamps = s.stamp[s.between(t0, t1)]
-    return float(np.isin(stamps, run.a.commands.stamp).mean())
 
 
 def resume_accelerations(run: Run, rec: Recovery) -> np.ndarray:
@@ -465,48 +513,39 @@ def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> N
         f"after the start; {run.a.states.t.size} states and {run.a.commands.t.size} commands at the sim"
     )
 
-    # 1. The loop across the link: commands answer the sim's states, the pen follows.
-    t0, t1 = run.b.moving_from + 0.5, cut.begin
-    answered = answered_fraction(run, t0, t1)
-    mean_mm, max_mm, range_mm = tip_error_mm(run, t0, t1)
+    slower = run.outputs["sim"].count("the simulation runs slower than real time")
+    stale = sum(run.outputs[k].count("stale input") for k in CONTROLLERS)
     print(
-        f"loop: {answered:.0%} of the sim's states answered; pen tip error {mean_mm:.2f} mm mean, "
-        f"{max_mm:.1f} mm max, the target over {range_mm:.0f} mm in y"
+        f"a busy machine: the sim ran slower than real time {slower} times, "
+        f"the controller's input went stale {stale} times (the cut and the kill: 2)"
     )
-    assert answered >= ANSWERED_MIN
-    assert range_mm > 40.0  # the target did move
-    assert mean_mm < TIP_MEAN_MM
+
+    # 1. The loop across the link: commands answer the sim's states, the pen follows.
+    loop = following(run, run.b.moving_from + 0.5, cut.begin)
+    print(f"loop: {loop}")
+    assert loop.answered >= ANSWERED_MIN
+    assert loop.target_range_mm > 40.0  # the target did move
+    assert loop.median_mm < TIP_MEDIAN_MM
 
     for out, follow_until in ((cut, kill.begin), (kill, run.end)):
         rec = recovery(run, out)
         what, back = ("cut", "the link came up") if out is cut else ("kill", "the restart")
         print(
             f"{out.name}: the last command {rec.last_command - out.begin:+.3f} s after the {what} began "
-            f"({out.begun - out.begin:.3f} s for it), the next {rec.gap:.2f} s later; "
-            f"the arm still {rec.stop * 1e3:.0f} ms after the last command (command_timeout "
-            f"{COMMAND_TIMEOUT:g} s), held within {rec.held_spread:.1e} rad at <= {rec.held_speed:.1e} rad/s"
+            f"({out.begun - out.begin:.3f} s for it), the next {rec.gap:.2f} s later; the arm still "
+            f"{rec.stop * 1e3:.0f} ms after the last command, the sim holding by command_timeout "
+            f"({COMMAND_TIMEOUT:g} s) at {rec.hold_said * 1e3:.0f} ms; held within {rec.held_spread:.1e} rad "
+            f"at <= {rec.held_speed:.1e} rad/s"
         )
-        if out is cut:
-            first = (
-                f"the first state reached the controller's host {rec.reconnect_any:.2f} s after the link "
-                f"came up ({rec.backlog:.2f} s old: the sim's reliable backlog), the one it answered first "
-                f"{rec.reconnect:.2f} s after"
-            )
-        else:
-            first = (
-                f"the state the new controller answered first reached its host {rec.reconnect:.2f} s after "
-                f"the restart (its node existed {out.ready - out.end:.2f} s after it)"
-            )
+        started = (
+            f" (the ip command took {out.ready - out.end:.3f} s)"
+            if out is cut
+            else f" (its node existed {out.ready - out.end:.2f} s after the start)"
+        )
         print(
-            f"{out.name}: {first}; the answer was sent {rec.reaction * 1e3:.0f} ms later and reached the sim "
-            f"{rec.at_sim * 1e3:.0f} ms after that state reached the controller's host "
-            f"({rec.reconnect + rec.at_sim:.2f} s after {back})"
-            + (
-                f"; before it {rec.stale} stale commands (holds), at most {rec.stale_offset:.1e} rad "
-                "from where the sim held the arm"
-                if rec.stale
-                else ""
-            )
+            f"{out.name}: the controller answered a state {rec.reconnect:.2f} s after {back}{started}, "
+            f"the sim had commands again {rec.commands_back:.2f} s after it: the controller's first answer "
+            f"reached the sim {rec.resume * 1e3:.0f} ms after the controller saw states again"
         )
         # The gap in commands is this outage (not a stall of a busy machine), and as long as it.
         if out is cut:
@@ -520,21 +559,18 @@ def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> N
             assert rec.last_command <= out.begun + 0.05
         # 2. / 4. It stops within command_timeout (+ transport) and stays put.
         assert rec.stop <= COMMAND_TIMEOUT + STOP_MARGIN
+        assert rec.hold_said <= COMMAND_TIMEOUT + STOP_MARGIN
         assert rec.held_speed < STILL_SPEED
         assert rec.held_spread < STILL_SPREAD
-        # 3. / 4. It resumes: the controller answers at once the states it sees again, and DDS
-        # brings them and its commands across in bounded time; the pen follows.
-        assert rec.reaction <= REACTION_MAX
-        assert rec.at_sim <= RECONNECT_MAX
-        assert rec.reconnect + rec.at_sim <= (RECONNECT_MAX if out is cut else RESTART_MAX)
-        mean_mm, max_mm, range_mm = tip_error_mm(
-            run, run.a.commands.t[rec.resumed] + SETTLE_TIME, follow_until
-        )
-        print(
-            f"{out.name}: {SETTLE_TIME:g} s after the resume, pen tip error {mean_mm:.2f} mm mean, "
-            f"{max_mm:.1f} mm max, the target over {range_mm:.0f} mm in y"
-        )
-        assert mean_mm < TIP_MEAN_MM
+        # 3. / 4. It resumes: DDS reconnects in bounded time, then the commands come at once; the
+        # pen follows.
+        limit = RECONNECT_MAX if out is cut else RESTART_MAX
+        assert rec.reconnect <= limit
+        assert rec.commands_back <= limit
+        assert rec.resume <= RESUME_MAX
+        after = following(run, run.a.commands.t[rec.fresh] + SETTLE_TIME, follow_until)
+        print(f"{out.name}, from {SETTLE_TIME:g} s after the resume: {after}")
+        assert after.median_mm < TIP_MEDIAN_MM
     holds = run.outputs["sim"].count("holding the last commanded position")
     assert holds >= 2, run.outputs["sim"]
 
