@@ -1,6 +1,6 @@
 """Local minima (core/minima.py): the stall detector, and the Session's recovery in the ideal loop.
 
-The trap is tools/trap_bench.py's LWR ``patch`` (seed 0): a 20 x 20 cm patch of spheres halfway
+The trap is tools/trap_bench.py's LWR ``patch`` (seed 0): a 30 x 30 cm patch of spheres halfway
 between the pen tip and a target 40 cm behind it. The loop is lock-step sim time (q_next =
 q_cmd, 2 ms); a test that needs the plan waits for the planner process before the next state
 (the controller never does; tools/trap_bench.py runs it in real time and measures the loop).
@@ -124,13 +124,13 @@ def test_with_recovery_the_pen_reaches_the_target_behind_the_patch_without_touch
 
 def test_without_recovery_the_arm_stalls_in_front_of_the_patch_and_says_so() -> None:
     run = _runs("detect")
-    assert run["errors"][-1] > 0.2  # [m] 8-10 cm in front of the patch, as the issue found
+    assert run["errors"][-1] > 0.2  # [m] stalled in front of the patch
     assert run["modes"][-1] is Mode.LOCAL_MINIMUM
     v = run["status"].values
     assert v["mode"] == "local minimum" and v["local_minimum"] and v["count/local_minima"] == 1
     assert v["goal_error_m"] == pytest.approx(run["errors"][-1])
     assert v["local_minimum/goal_error_m"] == pytest.approx(run["errors"][-1])
-    assert "local minimum: tip goal error 0.2" in run["status"].message
+    assert "local minimum: tip goal error 0.3" in run["status"].message
     assert "recovery/plans" in v and v["recovery/plans"] == 0
     assert run["clearance"].min() > 0.0
 

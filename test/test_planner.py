@@ -1,7 +1,7 @@
 """The recovery's planner (core/planner.py): its kinematics, validity, IK and paths, each against
 something independent (RobotModel.compute, the space's own obstacle edges, PyBullet).
 
-The trap: the LWR's pen tip at home, a 20 x 20 cm patch of spheres halfway to a target 40 cm
+The trap: the LWR's pen tip at home, a 30 x 30 cm patch of spheres halfway to a target 40 cm
 behind it (tools/trap_bench.py's ``patch`` case, seed 0).
 """
 

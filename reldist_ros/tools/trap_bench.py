@@ -2,13 +2,13 @@
 
 Seeded trap scenes: a still target behind obstacle spheres, the arm at home in front of them.
 
-* ``patch`` (LWR): a 20 x 20 cm patch of 25 spheres (r = 4 cm) halfway between the pen tip and a
+* ``patch`` (LWR): a 30 x 30 cm patch of 49 spheres (r = 4 cm) halfway between the pen tip and a
   target 35-45 cm away, in a seeded horizontal direction.
-* ``wall`` (LWR): a 40 x 15 cm wall of spheres there.
+* ``wall`` (LWR): a 50 x 20 cm wall of spheres there.
 * ``pocket`` (LWR): a U-shaped pocket open towards the tip (a patch and two side walls), the
   target behind its bottom.
 * ``patch`` (Baxter): the cup target 30-35 cm back towards the torso (seeded 0-0.3 rad to -y), a
-  20 x 20 cm patch of spheres in between; the bottle hand follows above the cup. (Not the
+  30 x 30 cm patch of spheres in between; the bottle hand follows above the cup. (Not the
   issue's "reaching behind its other arm": the bottle arm moves with the cup, and of 18 cup
   targets tried to the right of and behind it, inside its arch and beyond, the reactive law
   reached or crept on to every one, or no configuration met the goals clear of the other arm.)
@@ -62,6 +62,7 @@ DT_NS = 2_000_000  # [ns] 500 Hz
 SUCCESS = 0.005  # [m] tip goal error of a reached goal
 RADIUS = 0.04  # [m] of the trap spheres
 SPACING = 0.05  # [m] between them
+PATCH = 7  # spheres along each side of a patch (and of a pocket's bottom)
 DURATION = 20.0  # [s] of sim time at most per run with recovery (it ends 0.5 s after reaching the goal)
 REACTIVE_DURATION = 8.0  # [s] of sim time of a reactive-only run (stalled by 3-4 s in every case)
 STALL_CHECK = 4.0  # [s] the reactive-only run of the check
@@ -122,14 +123,17 @@ def make_case(robot: str, kind: str, seed: int, model: RobotModel | None = None)
     v = np.cross(z, u)
     target = tip + distance * u
     middle = tip + 0.5 * distance * u
+    # (7 wide: the controller with bounded accelerations slides round the 5 x 5 patch of
+    # issue 12, 25 x 25 cm, and every 9 x 4 wall and pocket of it, reactively and clear.)
     if kind == "patch":
-        centres = _grid(middle, v, z, 5, 5)
+        centres = _grid(middle, v, z, PATCH, PATCH)
     elif kind == "wall":
-        centres = _grid(middle, v, z, 9, 4)
+        centres = _grid(middle, v, z, 11, 5)
     elif kind == "pocket":
-        bottom = _grid(middle, v, z, 5, 5)
+        bottom = _grid(middle, v, z, PATCH, PATCH)
+        side = (PATCH - 1) / 2 * SPACING + 0.02
         walls = [
-            _grid(middle - (0.06 + 0.05 * k) * u + s * 0.12 * v, u, z, 1, 5)
+            _grid(middle - (0.06 + 0.05 * k) * u + s * side * v, u, z, 1, PATCH)
             for k in range(3)
             for s in (-1.0, 1.0)
         ]
