@@ -373,8 +373,22 @@ def test_stale_states_hold_then_resume(rig: Rig) -> None:
     status = rig.status()
     assert status["mode"] == "stale input" and status["level"] == 1  # WARN
     holds = rig.commands[n:]
-    assert holds and all(np.all(np.array(c.velocity) == 0.0) for c in holds)
-    np.testing.assert_allclose(holds[-1].position, rig.last_state)  # the last measured position
+    # A stop within the acceleration limits (no step to zero), at rest where the braking took
+    # the last command: within a period's travel of it.
+    model = rig.node.session.model
+    dt = PERIOD_NS * 1e-9
+    prev = np.array(rig.commands[n - 1].velocity)
+    assert holds
+    for c in holds:
+        v = np.array(c.velocity)
+        assert np.all(np.abs(v - prev) <= model.a_max * dt * (1 + 1e-9) + 1e-12)
+        assert np.all(np.abs(v) <= np.abs(prev) + 1e-12)
+        prev = v
+    assert np.all(np.array(holds[-1].velocity) == 0.0)
+    travel = np.abs(np.array(rig.commands[n - 1].velocity)) * dt * len(holds)
+    assert np.all(
+        np.abs(np.array(holds[-1].position) - np.array(rig.commands[n - 1].position)) <= travel + 1e-12
+    )
     cmd = rig.step()  # states are back
     assert cmd is not None and np.any(np.array(cmd.velocity) != 0.0)
     assert rig.status()["mode"] == "tracking"

@@ -78,6 +78,7 @@ from reldist_ros.nodes.inputs import (
 
 WALL_INPUT_DEPTH = 3  # [messages] obstacle queue in wall time (see __init__)
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
+CHAIN_QUIET_NS = 100_000_000  # [ns] reldist/chain: a new onset of avoidance after this long without
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
 LEVELS = {
@@ -163,7 +164,7 @@ class ControllerNode(Node):
         self._obstacle_rx: tuple[int, int] | None = None
         self._state_rx_ns = 0
         self._delay_floor = 2**62  # [ns] the smallest state delay (receipt - stamp) seen lately
-        self._avoiding = False
+        self._avoided_ns = -(10**18)  # stamp of the last command that avoided
         self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
         self._state_seq = 0  # joint states accepted
         self._ticked_seq = 0  # the state the last tick answered
@@ -443,7 +444,12 @@ class ControllerNode(Node):
             avoiding = r.safety is not None and r.safety.status != "task"
         else:
             avoiding = r.evaluation.obstacle.size > 0
-        if avoiding and not self._avoiding and self._obstacle_rx is not None:
+        # An onset: avoiding after CHAIN_QUIET_NS without (the safety QP's active set comes and
+        # goes from one period to the next while a hand stays near: one episode, one chain).
+        onset = avoiding and cmd.stamp_ns - self._avoided_ns > CHAIN_QUIET_NS
+        if avoiding:
+            self._avoided_ns = cmd.stamp_ns
+        if onset and self._obstacle_rx is not None:
             self._chain = {
                 "obstacle_stamp_ns": self._obstacle_rx[0],
                 "obstacle_receipt_ns": self._obstacle_rx[1],
@@ -454,7 +460,6 @@ class ControllerNode(Node):
                 "law": law,
                 "safety": r.safety.status if r is not None and r.safety is not None else "",
             }
-        self._avoiding = avoiding
 
     def _publish_chain(self) -> None:
         chain, self._chain = self._chain, None
