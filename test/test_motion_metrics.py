@@ -164,3 +164,15 @@ def test_as_dict_names_the_joints() -> None:
     assert d["reversals"] == [0, 0, 0] and d["accel_ratio"][2] == pytest.approx(500.0 / 20.0)
     with pytest.raises(MotionDataError, match="2 joint names for 3 joints"):
         motion_metrics(t, v, A_MAX).as_dict(["a", "b"])
+
+
+def test_a_jerk_limited_chatter_is_a_reversal_too() -> None:
+    """+20, 0, -20, 0, ... rad/s^2: no two consecutive steps above 10, but every half-wave is."""
+    from reldist_ros.analysis.motion import reversal_counts
+
+    a = np.array([20.0, 0.0, -20.0, 0.0] * 25)[:, None]
+    assert reversal_counts(a)[0] == 49
+    smooth = np.array([20.0, 5.0, -5.0, -20.0])[:, None]  # one swing through zero: one reversal
+    assert reversal_counts(smooth)[0] == 1
+    small = np.array([9.0, 0.0, -9.0, 0.0] * 25)[:, None]  # below the step: none
+    assert reversal_counts(small)[0] == 0

@@ -170,17 +170,28 @@ def jerks(t_a: npt.ArrayLike, a: npt.ArrayLike) -> tuple[FloatArray, FloatArray]
 def reversal_counts(a: npt.ArrayLike, step: float = REVERSAL_STEP) -> IntArray:
     """Reversals of each joint: (nv,) counts.
 
+    A joint's accelerations fall into half-waves, the runs of one sign (zeros belong to
+    none); a reversal is a change from one half-wave to the next of the other sign where
+    both reach |a| > step. Sign changes between consecutive steps alone would miss a
+    jerk-limited chatter (+20, 0, -20 rad/s^2: no two consecutive steps above 10).
+
     Args:
         a: (S, nv) [rad/s^2] per-step accelerations.
-        step: [rad/s^2] a sign change between consecutive steps counts when both have
-            |a| > step.
+        step: [rad/s^2] the peak both half-waves of a reversal exceed.
     """
     a_arr = np.asarray(a, dtype=np.float64)
     if a_arr.ndim != 2:
         raise MotionDataError(f"accelerations must be (S, nv), got shape {a_arr.shape}")
-    big = np.abs(a_arr) > step
-    flips = (np.sign(a_arr[1:]) * np.sign(a_arr[:-1]) < 0) & big[1:] & big[:-1]
-    return np.asarray(flips.sum(axis=0), dtype=np.int64)
+    counts = np.zeros(a_arr.shape[1], dtype=np.int64)
+    for j in range(a_arr.shape[1]):
+        x = a_arr[:, j]
+        x = x[x != 0.0]
+        if x.size < 2:
+            continue
+        starts = np.flatnonzero(np.concatenate(([True], np.sign(x[1:]) != np.sign(x[:-1]))))
+        peaks = np.maximum.reduceat(np.abs(x), starts) > step  # (half-waves,)
+        counts[j] = int(np.count_nonzero(peaks[1:] & peaks[:-1]))
+    return counts
 
 
 def _limits(a_max: npt.ArrayLike, nv: int) -> FloatArray:
