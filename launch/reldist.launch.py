@@ -62,7 +62,11 @@ def generate_launch_description() -> LaunchDescription:
                 name="reldist_sim",
                 namespace=ns,
                 output="screen",
-                parameters=[params_file, {"lockstep": sim_time, "use_sim_time": sim_time}],
+                parameters=[
+                    params_file,
+                    # TODO(#17): strict_limits on once the controller bounds accelerations
+                    {"lockstep": sim_time, "use_sim_time": sim_time, "strict_limits": False},
+                ],
             ),
             Node(
                 package="reldist_ros",

@@ -37,6 +37,9 @@ from reldist_ros.nodes.sim_node import SimNode
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PERIOD_NS = 2_000_000  # control_period 0.002 s
+# These tests drive the servos and the ramp with step commands (0 to full speed in one period,
+# or a position jump), which a strict drive refuses; the strict limits have tests of their own.
+STEPS_ALLOWED = {"strict_limits": False}
 _ns_counter = itertools.count()
 
 
@@ -195,7 +198,7 @@ def test_lockstep_waits_for_the_first_command_then_advances_one_period_per_answe
 
 
 def test_lockstep_commands_move_the_robot(make_rig) -> None:
-    rig = make_rig("lwr", lockstep=True)
+    rig = make_rig("lwr", lockstep=True, **STEPS_ALLOWED)
     home = np.asarray(rig.sim.spec.home)
     goal = home + np.array([0.2, -0.1, 0.1, 0.1, -0.1, 0.1, 0.3])
     q = home.copy()
@@ -344,7 +347,7 @@ def test_lockstep_obstacles_act_at_the_sim_time_of_their_stamp(make_rig) -> None
 
 
 def test_realtime_mode_follows_commands_and_holds(make_rig) -> None:
-    rig = make_rig("lwr", lockstep=False, publish_rate=100.0, command_timeout=0.1)
+    rig = make_rig("lwr", lockstep=False, publish_rate=100.0, command_timeout=0.1, **STEPS_ALLOWED)
     home = np.asarray(rig.sim.spec.home)
     assert rig.spin_until(lambda: len(rig.states) >= 5)
     stamps = [rig.stamp(s) for s in rig.states]
@@ -430,7 +433,7 @@ def test_lockstep_joints_move_at_the_commanded_velocity(make_rig, robot: str) ->
     """Commands from the measured state, as the controller sends them (q + dq dt, dq): each
     period ends where its command said and the joints run at the commanded velocity (with
     the servo aimed two physics steps ahead they ran at 2/3 of it)."""
-    rig = make_rig(robot, lockstep=True)
+    rig = make_rig(robot, lockstep=True, **STEPS_ALLOWED)
     q = np.asarray(rig.states[-1].position)
     dq = np.zeros(q.shape[0])
     dq[:2] = (1.0, -1.0)  # [rad/s] shoulder joints of the first arm
@@ -475,7 +478,14 @@ def test_realtime_ramp_runs_on_the_answered_state_time_line(make_rig, robot: str
     receipt, and its ramp goes on until the next command: a loop whose commands arrive a
     physics step after their state moves the joints at the commanded velocity (a ramp timed
     from the receipt restarts behind the joints every period: half of it)."""
-    rig = make_rig(robot, lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=0.002)
+    rig = make_rig(
+        robot,
+        lockstep=False,
+        publish_rate=1.0,
+        command_timeout=10.0,
+        command_extrapolation=0.002,
+        **STEPS_ALLOWED,
+    )
     dq = np.zeros(rig.sim.world.nv)
     dq[0] = 0.5  # [rad/s]
     speed = _drive_realtime(rig.sim, dq, cycles=80, state_every=2, latency=1)
@@ -488,7 +498,12 @@ def test_realtime_ramp_goes_on_while_the_next_command_is_late(make_rig, extrapol
     ramp holds for the rest of each cycle without extrapolation, and keeps the commanded
     velocity with 4 ms of it."""
     rig = make_rig(
-        "lwr", lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=extrapolation
+        "lwr",
+        lockstep=False,
+        publish_rate=1.0,
+        command_timeout=10.0,
+        command_extrapolation=extrapolation,
+        **STEPS_ALLOWED,
     )
     dq = np.zeros(rig.sim.world.nv)
     dq[0] = 0.5
@@ -501,7 +516,14 @@ def test_realtime_ramp_goes_on_while_the_next_command_is_late(make_rig, extrapol
 
 def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> None:
     """Without a next command the ramp goes on for command_extrapolation, then holds there."""
-    rig = make_rig("lwr", lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=0.01)
+    rig = make_rig(
+        "lwr",
+        lockstep=False,
+        publish_rate=1.0,
+        command_timeout=10.0,
+        command_extrapolation=0.01,
+        **STEPS_ALLOWED,
+    )
     sim = rig.sim
     codec = JointStateCodec(sim.spec.joints)
     q = sim.world.joint_state()[0]

@@ -238,3 +238,59 @@ def scale_into_box(
             s = min(s, (lo[i] - c[i]) / d[i])
     s = max(s, 0.0)
     return np.minimum(np.maximum(c + s * d, lo), hi), s
+
+
+# --- The drive's side: what a strict drive (KUKA FRI) refuses -----------------------------
+VELOCITY_TOLERANCE = 1e-6  # relative
+ACCELERATION_TOLERANCE = 0.01  # relative, plus ACCELERATION_FLOOR
+ACCELERATION_FLOOR = 1e-9  # [rad/s^2]
+STEP_TOLERANCE = 0.05  # relative, plus STEP_FLOOR
+STEP_FLOOR = 1e-4  # [rad]
+
+
+@dataclass(frozen=True)
+class CommandFault:
+    """Why a drive refuses a command: ``joint`` (index) has ``kind`` = ``value`` above ``limit``."""
+
+    joint: int
+    kind: str  # "velocity" [rad/s], "acceleration" [rad/s^2] or "position step" [rad]
+    value: float
+    limit: float
+
+
+def command_fault(
+    position: FloatArray,
+    velocity: FloatArray,
+    previous_velocity: FloatArray,
+    dt: float,
+    measured: FloatArray,
+    period: float,
+    v_max: FloatArray,
+    a_max: FloatArray,
+) -> CommandFault | None:
+    """The first limit a command breaks, as a strict drive judges it; None if it keeps them all.
+
+    ``position``, ``velocity`` (nv,): the command; ``previous_velocity`` the velocity of the
+    last command accepted (or the measured one after a start, a hold or a fault), ``dt`` [s]
+    the time between the two (> 0); ``measured`` (nv,) the joints' position now; ``period``
+    the control period. Refused: |velocity| > v_max (relative tolerance 1e-6), |velocity -
+    previous_velocity| / dt > a_max (1 % + 1e-9), |position - measured| > v_max period
+    (5 % + 0.1 mrad). The jerk limit is not judged (a drive filters it; the controller keeps it).
+    """
+    speed = np.abs(velocity)
+    bad = np.flatnonzero(speed > v_max * (1.0 + VELOCITY_TOLERANCE))
+    if bad.size:
+        i = int(bad[0])
+        return CommandFault(i, "velocity", float(velocity[i]), float(v_max[i]))
+    accel = np.abs(velocity - previous_velocity) / dt
+    bad = np.flatnonzero(accel > a_max * (1.0 + ACCELERATION_TOLERANCE) + ACCELERATION_FLOOR)
+    if bad.size:
+        i = int(bad[0])
+        return CommandFault(i, "acceleration", float(accel[i]), float(a_max[i]))
+    step = np.abs(position - measured)
+    reach = v_max * period * (1.0 + STEP_TOLERANCE) + STEP_FLOOR
+    bad = np.flatnonzero(step > reach)
+    if bad.size:
+        i = int(bad[0])
+        return CommandFault(i, "position step", float(step[i]), float(reach[i]))
+    return None

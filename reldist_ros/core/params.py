@@ -268,6 +268,10 @@ CORE = ParamTable([
 ROBOT = Param("robot", "lwr", "Robot name: robots/<robot>.yaml describes it, config/<robot>.yaml holds "
               "the parameters of its nodes.")
 
+JOINT_LIMITS_FILE = Param("joint_limits_file", "", "A MoveIt / ros2_control joint_limits.yaml whose "
+                          "max_acceleration, max_jerk (and lower max_velocity) replace the robot file's, "
+                          "joint by joint; empty = the robot file's joint_limits.")
+
 # Real-time practice as ros2_control's controller_manager (its cpu_affinity, thread_priority):
 # the controller's and the sim's (nodes/common.py apply_realtime).
 REALTIME = (
@@ -300,9 +304,7 @@ NODE = ParamTable([
           "joint state, 'robot_file' goes to the robot file's initial targets (both avoid obstacles), "
           "'wait' publishes nothing (replays use it, so that every run starts alike).",
           choices=("current", "robot_file", "wait")),
-    Param("joint_limits_file", "", "A MoveIt / ros2_control joint_limits.yaml whose max_acceleration, "
-          "max_jerk (and lower max_velocity) replace the robot file's, joint by joint; empty = the robot "
-          "file's joint_limits."),
+    JOINT_LIMITS_FILE,
     Param("demonstration", "", "File of demonstrated configurations for pose retargeting (.csv or .npy: "
           "rows of joint positions [rad] in command order, 1 s apart, or each led by its time [s]); "
           "phi*_link follows it from the first state on. Empty: the home pose's link distances."),
@@ -389,6 +391,14 @@ SIM = ParamTable([
     Param("velocity_gain", 1.0, "PyBullet servo velocityGain.", "", 0.0, 10.0),
     Param("initial_positions", [0.0], "Initial joint positions in command order (default: the robot "
           "file's home).", "rad"),
+    Param("command_claim", True, "joint_commands are taken from one publisher only, the first one (as "
+          "ros2_control lets one controller claim a command interface); others are refused and counted "
+          "(sim/status refused_source). The claim passes on once that publisher is gone."),
+    Param("strict_limits", True, "Refuse a command above the joint limits, as a KUKA FRI drive faults: its "
+          "velocity above v_max, its velocity change over the stamps' difference above the robot file's "
+          "max_acceleration, or its position further than one period at v_max from the measured one; "
+          "the sim then holds the measured position (sim/status limit_faults)."),
+    JOINT_LIMITS_FILE,
     *REALTIME,
 ])
 # fmt: on

@@ -17,9 +17,10 @@ Topics (relative names, so a namespace moves them all, except ``/clock``):
   a nonzero ``lifetime`` expires the marker, and one not refreshed for ``obstacle_timeout``
   sim seconds expires too; other markers are dropped with a throttled warning);
 * publishes ``joint_states`` (controlled joints: names, positions, velocities; header stamp
-  = sim time), ``sim/clearance`` (std_msgs/Float64, PyBullet's minimum robot-obstacle
-  distance [m], capped at ``clearance_max_distance``; real time: at most ``clearance_rate``
-  Hz, lock-step: with every joint_states), ``sim/status`` (DiagnosticArray at ``status_rate``
+  = sim time in lock-step, the node clock at publication in real time), ``sim/clearance``
+  (std_msgs/Float64, PyBullet's minimum robot-obstacle distance [m], capped at
+  ``clearance_max_distance``; real time: at most ``clearance_rate`` Hz, lock-step: with every
+  joint_states), ``sim/status`` (DiagnosticArray at ``status_rate``
   wall Hz: counters, and the loop seen from the hardware side - the fraction of states not
   answered, of those answered within their period, and the state -> answering command round
   trip p50/p99/max, since the previous status; see :mod:`reldist_ros.nodes.loop_stats`) and,
@@ -36,9 +37,30 @@ from its receipt, and a ramp goes on at its velocity for ``command_extrapolation
 ``t_end`` when the next command is late (a controller that misses states, or a sim that
 publishes less often than the control period), then holds.
 
+One command source (``command_claim``, as ros2_control lets one controller claim a command
+interface): the sim takes ``joint_commands`` from the first publisher whose command arrives,
+identified by its GID (:mod:`reldist_ros.nodes.gid_subscription`); commands of any other
+publisher are refused and counted (sim/status ``refused_source``) with a throttled warning
+naming the topic and the GID. The claim passes to the next publisher once the graph no longer
+lists the bound one (checked every 0.2 s: a controller that stopped is gone at once, one
+killed when DDS drops its participant), so a restarted controller is taken.
+
+Strict limits (``strict_limits``, as a KUKA FRI drive faults): a command whose velocity
+exceeds v_max (the URDF's, lowered by ``joint_limits_file``), whose velocity change since the
+last accepted command over the difference of their stamps exceeds the robot file's
+max_acceleration, or whose position is further from the measured one than a period at v_max
+(see :func:`reldist_ros.core.limits.command_fault`), is refused and counted (sim/status
+``limit_faults``, a throttled warning naming the joint and the value); the sim holds the
+measured position at rest. The first command after the start, a hold, a timeout or a fault
+is judged against the measured velocity over one control period, so a ramp from rest within
+the limits is accepted again. Lock-step: the refused command's period passes, holding.
+
 Real-time mode (``lockstep`` false): a steady-clock timer at ``publish_rate`` steps the
-physics so that sim time tracks wall time (stamps = the ROS clock at start + sim time),
-applies the latest command and publishes. Without a command for ``command_timeout`` s the
+physics so that sim time tracks wall time, applies the latest command and publishes. A state
+is stamped with the node clock at its publication, as a driver stamps a measurement (not the
+clock at start plus the physics run: that fell behind by the start-up and by every time the
+sim dropped, 40-50 ms); the sim remembers the physics step of each recent stamp, so that a
+command's ramp is timed from the step of the state it answers. Without a command for ``command_timeout`` s the
 robot holds the last commanded position (zero velocity) until commands come back.
 
 Lock-step mode (``lockstep`` true), deterministic whatever the machine load:
@@ -60,6 +82,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections import deque
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
@@ -76,7 +99,9 @@ from sensor_msgs.msg import JointState, PointCloud2
 from std_msgs.msg import Float64
 from visualization_msgs.msg import MarkerArray
 
+from reldist_ros.core.config import with_joint_limits_file
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.limits import CommandFault, command_fault, limit_arrays
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import SIM, check_sim
 from reldist_ros.core.robot import FloatArray
@@ -90,6 +115,7 @@ from reldist_ros.nodes.common import (
     run_node,
     subscribe_stamped,
 )
+from reldist_ros.nodes.gid_subscription import GidSubscription
 from reldist_ros.nodes.inputs import (
     CLOUD_NS,
     JointStateMapper,
@@ -104,6 +130,14 @@ from reldist_ros.sim.world import World
 
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time
+SOURCE_CHECK_PERIOD = 0.2  # [s wall] command_claim: how often the graph is asked whether the source is gone
+SOURCE_GRACE = 2.0  # [s wall] a bound source the graph has never listed yet counts as there this long
+STAMP_MEMORY = 512  # real time: the (stamp, step) of this many recent states (1 s at 500 Hz)
+
+
+def gid_text(gid: bytes) -> str:
+    """A publisher GID as ``ros2 topic info --verbose`` prints it (hex bytes joined by dots)."""
+    return ".".join(f"{b:02x}" for b in gid)
 
 
 @dataclass
@@ -143,6 +177,7 @@ class SimNode(Node):
         home = {"initial_positions": [float(x) for x in self.spec.home]}
         self.p = declare_table(self, SIM, self.spec.sim, defaults=home)
         check_sim(self.p)
+        self.spec = with_joint_limits_file(self.spec, str(self.p["joint_limits_file"]))
         self.lockstep = bool(self.p["lockstep"])
         self.world = World.from_spec(
             self.spec,
@@ -159,6 +194,13 @@ class SimNode(Node):
                 f"initial_positions={q0.tolist()} must be {self.world.nv} values inside the joint limits"
             )
         self.world.reset(q0)
+        try:  # the drive's limits (strict_limits): the URDF's velocities, the robot file's accelerations
+            self.v_max, self.a_max, _ = limit_arrays(
+                self.spec.joint_limits, self.spec.joints, self.world.v_max, f"{self.spec.name} joint_limits"
+            )
+        except ReldistError:
+            self.world.close()
+            raise
         self.mapper = JointStateMapper(self.spec.joints, self.spec.joints)
         self.period_steps = round(float(self.p["control_period"]) * self.world.physics_rate)
         self.period_ns = self._ns(self.period_steps)
@@ -168,7 +210,22 @@ class SimNode(Node):
         self.obstacles = ObstacleTracker(float(self.p["obstacle_timeout"]))
         self._clearance_steps = self.world.physics_rate / float(self.p["clearance_rate"])
         self._clearance_step: int | None = None  # sim step of the last clearance computed
-        self.stats = {"applied": 0, "dropped": 0, "stale": 0, "timeouts": 0, "published": 0}
+        self.stats = {
+            "applied": 0,
+            "dropped": 0,
+            "stale": 0,
+            "timeouts": 0,
+            "published": 0,
+            "refused_source": 0,  # command_claim: commands from a publisher other than the bound one
+            "limit_faults": 0,  # strict_limits: commands refused for breaking a joint limit
+        }
+        # command_claim: the GID of the publisher whose commands are taken (None: the next one's).
+        self.command_source: bytes | None = None
+        self._source_listed = False  # has the graph listed the bound source yet?
+        self._source_bound_wall = 0.0
+        # strict_limits: (stamp [ns], velocity) of the last command accepted; None after a start,
+        # a hold or a fault (the next one is judged against the measured velocity).
+        self._last_accepted: tuple[int, FloatArray] | None = None
         self.loop = LoopStats()  # reset with every sim/status
         self.last_clearance = math.nan  # [m] the value last published on sim/clearance
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -190,15 +247,21 @@ class SimNode(Node):
         self._inbox = StampedInbox()
         subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
         subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, self._offer)
-        self.create_subscription(JointState, "joint_commands", self._on_command, qos, raw=True)
+        self._commands = GidSubscription(self, JointState, "joint_commands", self._on_command_from, qos)
+        if self.p["command_claim"]:
+            self.create_timer(SOURCE_CHECK_PERIOD, self._check_source, clock=self._wall)
         self._cloud_keys: set[Any] = set()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         if float(self.p["status_rate"]) > 0:
             self.create_timer(1.0 / float(self.p["status_rate"]), self._publish_status, clock=self._wall)
 
+        # Real time: the (stamp, physics step) of the states published last (_ramp_end maps a
+        # command's stamp back to its state's step); the first is the node's start.
+        self._anchor = (0 if self.lockstep else self.get_clock().now().nanoseconds, 0)
+        self._stamp_steps: dict[int, int] = {}
+        self._stamp_order: deque[int] = deque()
         if self.lockstep:
-            self._stamp_base_ns = 0
             self._answered = False  # has any state been answered yet?
             self._published_wall = time.monotonic()  # when the waiting state was first published
             self._republished_wall = self._published_wall
@@ -207,7 +270,6 @@ class SimNode(Node):
             period = min(float(self.p["republish_period"]), float(self.p["lockstep_timeout"])) / 2
             self.create_timer(period, self._on_lockstep_timer, clock=self._wall)
         else:
-            self._stamp_base_ns = self.get_clock().now().nanoseconds
             self._wall_start: float | None = None
             self._last_command_wall: float | None = None
             self._holding = False
@@ -225,15 +287,92 @@ class SimNode(Node):
 
     def destroy_node(self) -> None:
         """Close the PyBullet client with the node."""
+        self._commands.destroy()
         self.world.close()
         super().destroy_node()
 
     @property
     def sim_time_ns(self) -> int:
-        """[ns] the stamp of the current state (lock-step: sim time since start)."""
-        return self._stamp_base_ns + self._ns(self.world.steps)
+        """[ns] The time of the current state.
+
+        Lock-step: sim time since start; real time: the stamp of the last state published (the
+        clock at its publication) plus the physics run since.
+        """
+        if self.lockstep:
+            return self._ns(self.world.steps)
+        stamp, step = self._anchor
+        return stamp + self._ns(self.world.steps - step)
 
     # ----------------------------------------------------------------- inputs
+    def _on_command_from(self, data: bytes, gid: bytes) -> None:
+        """command_claim: a command is taken from the bound publisher only (the first one)."""
+        if self.p["command_claim"]:
+            if self.command_source is None:
+                self.command_source = gid
+                self._source_listed = False
+                self._source_bound_wall = time.monotonic()
+                self._last_accepted = None  # a new source starts from the measured state
+                self.get_logger().info(
+                    f"{self._commands.topic_name}: taking the commands of publisher {gid_text(gid)}"
+                )
+            elif gid != self.command_source:
+                self.stats["refused_source"] += 1
+                self.get_logger().warning(
+                    f"{self._commands.topic_name}: refused a command from publisher {gid_text(gid)}: "
+                    f"publisher {gid_text(self.command_source)} holds the claim (command_claim)",
+                    throttle_duration_sec=WARN_PERIOD,
+                )
+                return
+        self._on_command(data)
+
+    def _check_source(self) -> None:
+        """command_claim: release the claim once its publisher is gone from the graph."""
+        if self.command_source is None:
+            return
+        gids = {bytes(e.endpoint_gid) for e in self.get_publishers_info_by_topic(self._commands.topic_name)}
+        if self.command_source in gids:
+            self._source_listed = True
+            return
+        # Not listed: gone, or (just bound) not discovered by the graph yet.
+        if not self._source_listed and time.monotonic() - self._source_bound_wall < SOURCE_GRACE:
+            return
+        self.get_logger().info(
+            f"{self._commands.topic_name}: publisher {gid_text(self.command_source)} is gone: "
+            "the next publisher's commands are taken"
+        )
+        self.command_source = None
+
+    def _refused_by_limits(self, q: FloatArray, dq: FloatArray, stamp: int) -> CommandFault | None:
+        """strict_limits: the limit the command breaks (counted, warned of), else None (accepted)."""
+        if not self.p["strict_limits"]:
+            return None
+        measured_q, measured_dq = self.world.joint_state()
+        period = self.period_steps * self.world.dt
+        if self._last_accepted is None:
+            previous, dt = measured_dq, period
+        else:
+            last_stamp, previous = self._last_accepted
+            dt = (stamp - last_stamp) * 1e-9
+            if dt <= 0.0:  # a second answer to one state (real time): a period, as the drive sees it
+                dt = period
+        fault = command_fault(q, dq, previous, dt, measured_q, period, self.v_max, self.a_max)
+        if fault is None:
+            self._last_accepted = (stamp, dq)
+            return None
+        self._last_accepted = None
+        self.stats["limit_faults"] += 1
+        self.get_logger().warning(
+            f"joint_commands: {self.spec.joints[fault.joint]} {fault.kind} {fault.value:.4g} exceeds "
+            f"{fault.limit:.4g} (strict_limits): refused, holding the measured position",
+            throttle_duration_sec=WARN_PERIOD,
+        )
+        return fault
+
+    def _hold_measured(self) -> Command:
+        """The fault's hold: the measured position, at rest."""
+        q = self.world.joint_state()[0]
+        return Command(q, np.zeros_like(q), self.world.steps)
+
     def _on_command(self, data: bytes) -> None:
         received = time.perf_counter()
         try:
@@ -254,6 +393,9 @@ class SimNode(Node):
         stamp = msg.stamp_ns
         self.loop.command_received(stamp, received)
         if not self.lockstep:
+            if self._refused_by_limits(q, dq, stamp) is not None:
+                self._command = self._hold_measured()
+                return
             now = time.monotonic()
             if self._holding:
                 self.get_logger().info("joint_commands are back: resuming")
@@ -278,6 +420,9 @@ class SimNode(Node):
             self.get_logger().info("joint_commands answer again: lock-step resumed")
             self._timeout_said = False
         self._answered = True
+        if self._refused_by_limits(q, dq, stamp) is not None:
+            self._advance(self._hold_measured())  # the period passes, holding (as a faulted drive)
+            return
         self.stats["applied"] += 1
         self._advance(Command(q, dq, self.world.steps + self.period_steps))
 
@@ -374,6 +519,7 @@ class SimNode(Node):
                 )
                 self._timeout_said = True
             self.stats["timeouts"] += 1
+            self._last_accepted = None
             held = self._command.position
             self._advance(Command(held, np.zeros_like(held), self.world.steps))
         elif now - self._republished_wall >= float(self.p["republish_period"]):
@@ -388,14 +534,22 @@ class SimNode(Node):
         the transport and the controller's time do not shorten every period's motion (timed
         from its receipt, a command's ramp restarted from the answered state's position each
         time, and the joints moved 0.60x the commanded distance in a Baxter push at ~400 Hz).
-        A stamp that is none of this sim's states (a controller stamping its own clock) is
-        timed from its receipt.
+        A state's step is found among the recent states published (their stamps are the clock
+        at publication), else on the sim's time line since the last one (``sim_time_ns``: an
+        instant not published). A stamp that is neither (a controller stamping its own clock)
+        is timed from its receipt.
         """
         steps = self.world.steps
-        state_step = round((stamp_ns - self._stamp_base_ns) * self.world.physics_rate * 1e-9)
-        if 0 <= state_step <= steps and self._stamp_base_ns + self._ns(state_step) == stamp_ns:
-            return state_step + self.period_steps
-        return steps + self.period_steps
+        state_step = self._stamp_steps.get(stamp_ns)
+        if state_step is None:
+            anchor_stamp, anchor_step = self._anchor
+            state_step = anchor_step + round((stamp_ns - anchor_stamp) * self.world.physics_rate * 1e-9)
+            if not (
+                anchor_step <= state_step <= steps
+                and anchor_stamp + self._ns(state_step - anchor_step) == stamp_ns
+            ):
+                return steps + self.period_steps
+        return state_step + self.period_steps
 
     @property
     def _extra_steps(self) -> int:
@@ -423,6 +577,7 @@ class SimNode(Node):
                 f"no joint_commands for {self.p['command_timeout']:g} s: holding the last commanded position"
             )
             self._holding = True
+            self._last_accepted = None
             held = self._command.last_point(self.world.dt)
             self._command = Command(held, np.zeros_like(held), self.world.steps)
         if due > 0:
@@ -453,8 +608,27 @@ class SimNode(Node):
                 self.world.remove_obstacle(key)
             self._cloud_keys = set()
 
+    def _state_stamp(self) -> int:
+        """[ns] The stamp of the state published now.
+
+        Lock-step: sim time; real time: the clock now (as a driver stamps a measurement),
+        remembered with its physics step for :meth:`_ramp_end`.
+        """
+        if self.lockstep:
+            return self.sim_time_ns
+        steps = self.world.steps
+        if self._anchor[1] == steps and self._stamp_steps:  # re-published: the same state
+            return self._anchor[0]
+        stamp = max(self.get_clock().now().nanoseconds, self._anchor[0] + 1)
+        self._anchor = (stamp, steps)
+        self._stamp_steps[stamp] = steps
+        self._stamp_order.append(stamp)
+        if len(self._stamp_order) > STAMP_MEMORY:
+            del self._stamp_steps[self._stamp_order.popleft()]
+        return stamp
+
     def _publish_state(self) -> None:
-        stamp_ns = self.sim_time_ns
+        stamp_ns = self._state_stamp()
         sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         if self._clock_pub is not None:
             clock = ClockMsg()

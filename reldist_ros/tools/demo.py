@@ -34,7 +34,10 @@ from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
-SIM_DEFAULTS = {"lockstep_timeout": 5.0}
+SIM_DEFAULTS = {
+    "lockstep_timeout": 5.0,
+    "strict_limits": False,  # TODO(#17): on once the controller bounds accelerations
+}
 # The paper's experiments start with their targets known: the controller answers its first
 # state with them (not with the held pose of an idle arm), so that every run starts alike.
 CONTROLLER_DEFAULTS = {"initial_target": "wait"}

@@ -680,6 +680,7 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
             Parameter("publish_rate", value=float(args.rate)),
             Parameter("physics_rate", value=1000.0),
             Parameter("status_rate", value=0.0),  # its status would reset sim.loop
+            Parameter("strict_limits", value=False),  # TODO(#17): on once the controller bounds accelerations
         ],
     )
     node = rclpy.create_node("reldist_loop_bench", context=ctx)
