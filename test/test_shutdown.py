@@ -23,6 +23,7 @@ RELDIST_SHUTDOWN_ROUNDS sets the number of stops of the loop (default 30).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -187,3 +188,73 @@ def test_record_bag_is_complete_after_sigint_to_the_whole_cell(domain: int, tmp_
     assert (out / "metadata.yaml").is_file(), results["record"][1]
     topics = {m.topic for m in read_raw(out)}  # raises on an incomplete bag
     assert "/joint_states" in topics, topics
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _cpu_ticks(pid: int) -> int:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])  # utime + stime
+
+
+def _planner_idle(pid: int, timeout: float = 60.0) -> None:
+    """Until the planner child has warmed up and waits for a request (its CPU time stands still)."""
+    deadline = time.monotonic() + timeout
+    last = -1
+    while time.monotonic() < deadline:
+        ticks = _cpu_ticks(pid)
+        if ticks == last:
+            return
+        last = ticks
+        time.sleep(0.5)
+    raise AssertionError(f"the planner process {pid} was still busy after {timeout} s")
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("moment", ["waiting", "warming up"])
+def test_ctrl_c_to_the_process_group_stops_the_planner_quietly(domain: int, moment: str) -> None:
+    """A terminal's Ctrl-C: SIGINT to the whole process group, the controller's planner child
+    too (os.killpg; Launched starts the node in a session of its own, so the group is this
+    test's). Exit 0, no traceback, and the planner ends with its parent's pipe. Before the
+    planner ignored the group's signals this printed the child's KeyboardInterrupt traceback
+    from its blocking read (checked by hand: this test failed in both moments)."""
+    command, env = procs.node_command("controller", params={"robot": "lwr", "plan_warm": True})
+    p = procs.Launched(command, env=env)
+    planner = None
+    try:
+        p.wait_for("planner process starting (plan_warm)", timeout=60.0)
+        deadline = time.monotonic() + 30.0
+        while not (kids := _children(p.proc.pid)):
+            assert time.monotonic() < deadline, "no planner process:\n" + p.output()
+            time.sleep(0.05)
+        planner = kids[0]
+        if moment == "waiting":
+            _planner_idle(planner)
+        else:
+            time.sleep(0.5)  # past the interpreter's start, inside its imports and warm-up
+        os.killpg(p.proc.pid, signal.SIGINT)
+        code = p.wait(timeout=EXIT_TIMEOUT)
+        deadline = time.monotonic() + 5.0
+        while Path(f"/proc/{planner}").exists() and "State:\tZ" not in _status(planner):
+            assert time.monotonic() < deadline, f"the planner process {planner} outlived its parent"
+            time.sleep(0.05)
+    finally:
+        p.stop(timeout=5.0)
+        output = p.output()
+        p.close()
+    assert code == 0, output
+    assert "Traceback" not in output, output
+    assert "KeyboardInterrupt" not in output, output
+
+
+def _status(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return "State:\tZ"  # gone

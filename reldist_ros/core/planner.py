@@ -27,6 +27,7 @@ import math
 import os
 import pickle
 import queue
+import signal
 import struct
 import subprocess
 import sys
@@ -608,6 +609,32 @@ def serve(requests: BinaryIO, results: BinaryIO) -> None:
         _send(results, (ident, result))
 
 
+def worker_main(results_fd: int) -> int:
+    """The worker process: :func:`serve` stdin to the pipe ``results_fd``; 0 when its input ends.
+
+    Its parent's pipe closing (the parent stopped, or died) is the only way it ends: the
+    signals a terminal sends to the whole process group (Ctrl-C: SIGINT to the node and to this
+    child alike) are ignored from its first statement on (see :data:`_WORKER_BOOT`), and a
+    parent gone in the middle of an answer ends it quietly too.
+    """
+    try:
+        with os.fdopen(results_fd, "wb") as results:
+            serve(sys.stdin.buffer, results)
+    except (BrokenPipeError, ConnectionResetError):  # the parent went away mid-answer
+        pass
+    return 0
+
+
+# The worker's first statements, before any import: the group's SIGINT and SIGTERM are the
+# parent's to handle (it closes the pipe), never a KeyboardInterrupt traceback in the child.
+_WORKER_BOOT = (
+    "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+    "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+    "import sys; from reldist_ros.core.planner import worker_main; "
+    "sys.exit(worker_main(int(sys.argv[1])))"
+)
+
+
 def warm_up(model: RobotModel) -> None:
     """One small plan (home to its own goal points, one far obstacle): every kernel and OMPL loaded."""
     state = model.compute(model.home)
@@ -619,9 +646,10 @@ def warm_up(model: RobotModel) -> None:
 class PlannerWorker:
     """One planning process for one robot: :meth:`submit` a request, :meth:`poll` for its result.
 
-    The process (``python -m reldist_ros.core.planner FD``: a fresh interpreter, whatever the
-    caller's main module or threads) is started by :meth:`start` or the first :meth:`submit` and
-    lives until :meth:`close` (or the caller's exit: it ends at the end of its input). Requests
+    The process (a fresh interpreter running :func:`worker_main`, whatever the caller's main
+    module or threads) is started by :meth:`start` or the first :meth:`submit` and lives until
+    :meth:`close` (or the caller's exit: it ends at the end of its input; it ignores SIGINT and
+    SIGTERM, which a terminal's Ctrl-C sends to its parent's whole process group). Requests
     go to its stdin, results come back on a pipe of their own, read by a thread that only
     waits on it (the GIL is free while it waits). One request at a time.
     """
@@ -643,7 +671,7 @@ class PlannerWorker:
             return
         read_fd, write_fd = os.pipe()
         self._proc = subprocess.Popen(
-            [sys.executable, "-m", "reldist_ros.core.planner", str(write_fd)],
+            [sys.executable, "-c", _WORKER_BOOT, str(write_fd)],
             stdin=subprocess.PIPE,
             pass_fds=(write_fd,),
         )
@@ -746,7 +774,9 @@ def _failed(reason: str) -> PlanResult:
     return PlanResult(False, reason, np.zeros((0, 0)), np.zeros((0, 0, 3)), 0.0, 0.0, 0.0, 0, 0)
 
 
-if __name__ == "__main__":  # the worker process of PlannerWorker
+if __name__ == "__main__":  # python -m reldist_ros.core.planner FD: the worker, by hand
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     from reldist_ros.core import planner as _planner_module  # the classes the parent unpickles
 
-    _planner_module.serve(sys.stdin.buffer, os.fdopen(int(sys.argv[1]), "wb"))
+    sys.exit(_planner_module.worker_main(int(sys.argv[1])))
