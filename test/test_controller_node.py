@@ -265,7 +265,7 @@ def hold_then_push(rig: Rig) -> tuple[np.ndarray, float]:
     rig.obstacles(sphere(("hand", 0), tuple(forearm + [0.0, 0.10, 0.0]), 0.10))
     for _ in range(100):
         rig.step()
-    return q0, float(rig.status()["min_obstacle_distance_m"])
+    return q0, float(rig.status()["clearance_m"])
 
 
 def test_before_any_target_the_arm_holds_its_pose_and_avoids(ros_context: rclpy.Context) -> None:

@@ -255,3 +255,33 @@ def test_pose_retargeting_from_a_demonstration_file(lwr, tmp_path) -> None:
     assert np.abs(got - want).max() < 1e-3 < before  # reproduced to a millimetre
     with pytest.raises(InvalidParameter, match="demonstration"):
         Session(spec, {"demonstration": str(tmp_path / "missing.csv")})
+
+
+def test_status_reports_the_present_clearance_beside_the_lookahead_distance(lwr) -> None:
+    """A hand approaching the forearm at 1 m/s: the obstacle edges' smallest distance includes
+    the 0.1 s lookahead (where the hand will be), so it reads some 10 cm less than the present
+    clearance; clearance_m is the present one, the brute-force sphere distance of the arm and
+    the hand where it is now. (Before, min_obstacle_distance_m alone, the lookahead value, was
+    read as the clearance: negative while the spheres were still clear.)"""
+    s = Session(lwr, {"initial_target": "current", "avoidance": "none"})
+    forearm = s.model.point_index("link4_1")
+    key = ("hand", 0)
+    q = s.model.home.copy()
+    start = s.model.compute(q).positions[forearm] + np.array([0.0, 0.30, 0.0])
+    for i in range(30):
+        t = i * PERIOD_NS
+        centre = start - np.array([0.0, 1.0 * t * 1e-9, 0.0])  # 1 m/s towards the arm
+        s.apply_obstacles([ObstacleUpdate("upsert", key, tuple(centre), 0.05)], t, t)
+        cmd = s.on_state(q, t, t)
+        q = cmd.position
+    values = s.status().values
+    state = s.model.compute(s.last.q)
+    e = s.space.obstacle_edges
+    brute = min(
+        float(np.linalg.norm(state.positions[j] - centre)) - r - 0.05
+        for j, r in zip(e.points, e.radii, strict=True)
+    )
+    assert values["clearance_m"] == pytest.approx(brute, abs=1e-9)
+    assert values["clearance_m"] > 0.1
+    assert values["min_obstacle_distance_lookahead_m"] == pytest.approx(values["clearance_m"] - 0.1, abs=0.01)
+    assert "min_obstacle_distance_m" not in values

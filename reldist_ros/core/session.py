@@ -710,7 +710,10 @@ class Session:
                 goal_error_m=float(ev.goal_distances[self.tip_goal])
                 if self.tip_goal is not None
                 else math.nan,
-                min_obstacle_distance_m=ev.min_obstacle_distance,
+                # The obstacle edges' smallest distance, the lookahead included (below the
+                # clearance while obstacles approach), and the present clearance beside it.
+                min_obstacle_distance_lookahead_m=ev.min_obstacle_distance,
+                clearance_m=self.space.clearance(r.state),
                 velocity_scaling=r.velocity_scaling,
                 clamped_joints=r.clamped_joints,
             )

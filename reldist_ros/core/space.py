@@ -119,7 +119,12 @@ class SpaceEvaluation:
 
     @property
     def min_obstacle_distance(self) -> float:
-        """Smallest surface distance [m] over obstacle edges (inf if none)."""
+        """Smallest surface distance [m] over obstacle edges (inf if none).
+
+        With the lookahead: a moving obstacle's edge takes the nearer of its present and its
+        predicted position, so this is below the present clearance while obstacles approach
+        (see :meth:`RelativeDistanceSpace.clearance` for the present one).
+        """
         d = self.obstacle.distance
         return float(d.min()) if d.size else float("inf")
 
@@ -300,6 +305,20 @@ class RelativeDistanceSpace:
     def remove_obstacle(self, key: Hashable) -> bool:
         """Remove obstacle vertex ``key``; False if unknown."""
         return self.obstacles.remove(key)
+
+    def clearance(self, state: PointState) -> float:
+        """[m] The present clearance of the sphere model at ``state`` (inf without obstacles).
+
+        The smallest surface distance between the collision spheres and the obstacles where they
+        are now (no lookahead, no influence cut). For the status, not the step (one dense pass).
+        """
+        centres, radii, _, _ = self.obstacles.arrays()
+        e = self.obstacle_edges
+        if centres.shape[0] == 0 or e.points.shape[0] == 0:
+            return math.inf
+        diff = state.positions[e.points][:, None, :] - centres  # (Mc, E, 3)
+        surface = np.sqrt(np.einsum("mei,mei->me", diff, diff)) - e.radii[:, None] - radii
+        return float(surface.min())
 
     def evaluate(self, state: PointState) -> SpaceEvaluation:
         """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
