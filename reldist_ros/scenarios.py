@@ -69,6 +69,26 @@ B1_GAP = 0.07  # baxter_s1_bottle_side: the hand's centre stops this far from th
 B4_END = np.array([0.0, -0.05, 0.06])  # baxter_s4_between_arms: the hand's end, from the cup grip
 
 
+STATIC_REFRESH = 1.0  # [s scenario time] a publisher re-sends an unchanged obstacle set this often
+
+
+def obstacles_due(
+    obstacles: dict[Hashable, Sphere],
+    previous: dict[Hashable, Sphere] | None,
+    changed_before: bool,
+    since: float,
+) -> bool:
+    """Whether an obstacle message is due at a tick of a publisher of scenes.
+
+    ``obstacles`` is this tick's set, ``previous`` the last tick's (None at the first),
+    ``changed_before`` whether that one differed from its own predecessor, ``since`` [s] the
+    scenario time since the last message. Due when the set changed, or changed at the last tick
+    (the first message at rest gives its obstacles a zero velocity), or after STATIC_REFRESH of
+    an unchanged set (late joiners). A set that stands still is not repeated at every tick.
+    """
+    return obstacles != previous or changed_before or since >= STATIC_REFRESH - 1e-9
+
+
 @dataclass(frozen=True)
 class Scene:
     """What the world looks like at one instant."""

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Hashable
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +26,7 @@ from reldist_ros.core.config import load_robot, share_dir
 from reldist_ros.core.controller import make_controller
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.nodes.inputs import quaternion_to_matrix
-from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, random_obstacles
+from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, obstacles_due, random_obstacles
 
 DT = 0.01  # [s] ideal loop period of the counterfactual
 MAX_OBSTACLE_SPEED = 1.0  # [m/s] no obstacle of a scenario moves faster
@@ -197,3 +198,32 @@ def test_random_streams_go_through_the_arm_for_any_seed() -> None:
                     assert depth.max() >= RANDOM_HIT_DEPTH - 1e-9, (seed, t, k)
                 else:  # a free point, clear of the arm
                     assert depth.max() < -0.1, (seed, t, k)
+
+
+MAX_BAG_BYTES = 1_000_000  # every shipped bag (lwr_s6_trap's was 5 MB: 825 copies of one patch)
+
+
+def test_every_shipped_bag_is_under_a_megabyte() -> None:
+    bags = Path(__file__).resolve().parents[1] / "bags"
+    folders = [b for b in bags.iterdir() if b.is_dir()]
+    sizes = {b.name: sum(f.stat().st_size for f in b.rglob("*") if f.is_file()) for b in folders}
+    assert set(sizes) >= set(NAMES)
+    big = {name: size for name, size in sizes.items() if size >= MAX_BAG_BYTES}
+    assert not big, f"bags of 1 MB or more: {big} (bash scripts/make_bags.sh NAME re-records one)"
+
+
+def test_an_unchanged_obstacle_set_is_sent_on_change_then_once_a_second() -> None:
+    """obstacles_due at 50 Hz ticks: a moving set every tick; one that stands still once more
+    (its first message at rest), then once per STATIC_REFRESH; a change at once again."""
+    a = {("o", 0): ((0.0, 0.0, 0.0), 0.1)}
+    b = {("o", 0): ((0.0, 0.0, 0.01), 0.1)}
+    sets = [a, b, a, b] + [a] * 100 + [b]  # moving, then still for 2 s, then moved
+    sent, previous, before, last = [], None, False, -math.inf
+    for k, obstacles in enumerate(sets):
+        t = 0.02 * k
+        due = obstacles_due(obstacles, previous, before, t - last)
+        before, previous = obstacles != previous, obstacles
+        if due:
+            sent.append(k)
+            last = t
+    assert sent == [0, 1, 2, 3, 4, 5, 55, 104]  # 5: the first at rest; 55: a second later

@@ -10,11 +10,16 @@ first target while the lock-step simulator waits for the first command). At the 
 (t >= duration) it deletes its obstacles and exits with code 0.
 
 Topics: one PoseStamped per target of the robot file (``target``), ``obstacles``
-(MarkerArray: ADD for the spheres present, DELETE for the ones that left).
+(MarkerArray: ADD for the spheres present, DELETE for the ones that left). A set of obstacles
+that stands still is not repeated at ``obstacle_rate``: it goes out when it changes, once more
+(the first message at rest: its velocity is zero), then once per second (``STATIC_REFRESH``) of scenario
+time for late joiners, and always with the wall-time republication while the clock stands still
+(:func:`reldist_ros.scenarios.obstacles_due`; lwr_s6_trap's 25 fixed spheres at 50 Hz made a 5 MB bag).
 """
 
 from __future__ import annotations
 
+import math
 import sys
 from collections.abc import Hashable
 from typing import Any, cast
@@ -32,7 +37,7 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.core.params import SCENARIO
 from reldist_ros.nodes.common import descriptor, run_node
-from reldist_ros.scenarios import NAMES, Scene, load_scenario
+from reldist_ros.scenarios import NAMES, Scene, Sphere, load_scenario, obstacles_due
 
 REPUBLISH_PERIOD = 0.2  # [s wall] while the sim clock stands still
 OBSTACLE_COLOUR = ColorRGBA(r=0.9, g=0.5, b=0.2, a=0.8)
@@ -69,6 +74,9 @@ class ScenarioNode(Node):
         self._last_ns: int | None = None
         self._last_wall = 0.0
         self._next_obstacles = 0.0  # [s] scenario time of the next obstacle message
+        self._tick_obstacles: dict[Hashable, Sphere] | None = None  # the set at the last obstacle tick
+        self._changed_before = False  # did it change at the last obstacle tick?
+        self._sent_obstacles_t = -math.inf  # [s] scenario time of the last obstacle message
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / rate, self._on_tick)
         self.create_timer(REPUBLISH_PERIOD / 2, self._on_wall, clock=self._wall)
@@ -96,10 +104,21 @@ class ScenarioNode(Node):
         if t >= self.scenario.duration:
             self._finish()
             return
-        obstacles = force or t >= self._next_obstacles
-        if obstacles:
+        tick = force or t >= self._next_obstacles
+        if tick:
             self._next_obstacles = t + self.obstacle_period
-        self._publish(self.scenario.scene(t), now, obstacles)
+        scene = self.scenario.scene(t)
+        obstacles = False
+        if tick:
+            changed = scene.obstacles != self._tick_obstacles
+            since = t - self._sent_obstacles_t
+            obstacles = force or obstacles_due(
+                scene.obstacles, self._tick_obstacles, self._changed_before, since
+            )
+            self._tick_obstacles, self._changed_before = dict(scene.obstacles), changed
+            if obstacles:
+                self._sent_obstacles_t = t
+        self._publish(scene, now, obstacles)
 
     def _publish(self, scene: Scene, now_ns: int, obstacles: bool) -> None:
         # The stamp is the instant the scene was computed for, so that a subscriber can
