@@ -132,6 +132,7 @@ class GidSubscription(Waitable):
             raise MemoryError("rcutils_uint8_array_init failed")
         self._info = _MessageInfo()
         self._node = node
+        self._destroyed = False
         node.add_waitable(self)
 
     def get_publisher_count(self) -> int:
@@ -140,7 +141,10 @@ class GidSubscription(Waitable):
             return int(self._sub.get_publisher_count())
 
     def destroy(self) -> None:
-        """Remove it from the node and free the rcl subscription and the buffer."""
+        """Remove it from the node and free the rcl subscription and the buffer (once)."""
+        if self._destroyed:
+            return
+        self._destroyed = True
         self._node.remove_waitable(self)
         self._sub.destroy_when_not_in_use()
         if self._buffer.buffer:

@@ -60,8 +60,9 @@ physics so that sim time tracks wall time, applies the latest command and publis
 is stamped with the node clock at its publication, as a driver stamps a measurement (not the
 clock at start plus the physics run: that fell behind by the start-up and by every time the
 sim dropped, 40-50 ms); the sim remembers the physics step of each recent stamp, so that a
-command's ramp is timed from the step of the state it answers. Without a command for ``command_timeout`` s the
-robot holds the last commanded position (zero velocity) until commands come back.
+command's ramp is timed from the step of the state it answers. Without a command for
+``command_timeout`` s the robot holds the last commanded position (zero velocity) until
+commands come back.
 
 Lock-step mode (``lockstep`` true), deterministic whatever the machine load:
 
