@@ -64,8 +64,7 @@ def generate_launch_description() -> LaunchDescription:
                 output="screen",
                 parameters=[
                     params_file,
-                    # TODO(#17): strict_limits on once the controller bounds accelerations
-                    {"lockstep": sim_time, "use_sim_time": sim_time, "strict_limits": False},
+                    {"lockstep": sim_time, "use_sim_time": sim_time},
                 ],
             ),
             Node(

@@ -25,8 +25,6 @@ __all__ = [
 
 def node_command(name: str, *ros_args: str, params: dict[str, Any]) -> tuple[list[str], dict[str, str]]:
     """argv and extra env of executable ``name``: installed if built, else ``python -m``."""
-    if name == "sim":
-        params = {"strict_limits": False, **params}  # TODO(#17): on once the controller bounds accelerations
     try:
         return ros_command(name, *ros_args, params=params), {}
     except (NotBuiltError, OSError):  # OSError: AMENT_PREFIX_PATH not set at all

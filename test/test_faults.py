@@ -78,8 +78,6 @@ def peer(ros_context: rclpy.Context) -> Iterator[Peer]:
 
 
 def start(exe: str, **params: object) -> Launched:
-    if exe == "sim":
-        params = {"strict_limits": False, **params}  # TODO(#17): on once the controller bounds accelerations
     return Launched(ros_command(exe, params=params))
 
 

@@ -8,10 +8,10 @@ command order). Its derivatives are taken step by step, as a drive receives them
   step's mid-time ``m_k = (t_{k-1} + t_k) / 2``: (K - 1, nv);
 * **jerk**: the differences of a over those mid-times, ``(a_k - a_{k-1}) / (m_k - m_{k-1})``
   [rad/s^3], at the mid-times of the mid-times: (K - 2, nv);
-* a **reversal** of a joint: its acceleration changes sign between two consecutive steps
-  while both have ``|a| > REVERSAL_STEP`` (10 rad/s^2). Chatter (a command alternating
-  between two answers period after period) reverses at every step; a smooth command and a
-  single step never do.
+* a **reversal** of a joint: its acceleration goes from one half-wave (a run of one sign)
+  to the next of the other sign, both reaching ``|a| > REVERSAL_STEP`` (10 rad/s^2).
+  Chatter (a command alternating between two answers, every period or, jerk-limited, every
+  few) reverses at every half-wave; a smooth command and a single step never do.
 
 A sample whose stamp is not after the last one kept (a command re-sent with its stamp, a
 stamp going back) is skipped, so every step has dt > 0. Non-finite stamps or velocities are

@@ -36,7 +36,6 @@ START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topi
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
 SIM_DEFAULTS = {
     "lockstep_timeout": 5.0,
-    "strict_limits": False,  # TODO(#17): on once the controller bounds accelerations
 }
 # The paper's experiments start with their targets known: the controller answers its first
 # state with them (not with the held pose of an idle arm), so that every run starts alike.

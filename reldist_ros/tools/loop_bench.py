@@ -680,7 +680,8 @@ def measure(args: argparse.Namespace, other_pid: int | None = None) -> dict[str,
             Parameter("publish_rate", value=float(args.rate)),
             Parameter("physics_rate", value=1000.0),
             Parameter("status_rate", value=0.0),  # its status would reset sim.loop
-            Parameter("strict_limits", value=False),  # TODO(#17): on once the controller bounds accelerations
+            # (the echo node answers a state with itself: a loop-timing probe, not a limited stream)
+            Parameter("strict_limits", value=False),
         ],
     )
     node = rclpy.create_node("reldist_loop_bench", context=ctx)

@@ -34,8 +34,8 @@ offset of each phase, and how long after the obstacles left the tip took to come
 and the **commanded motion** (``motion``, :mod:`reldist_ros.analysis.motion`) of the
 ``joint_commands`` velocities up to the end of the input, and by the same phases: the peak
 per-step acceleration [rad/s^2] and its joint, its ratio to the robot file's a_max, the 99th
-percentile of |jerk| [rad/s^3], and reversals (sign changes of a joint's acceleration with
-|a| > 10 rad/s^2 on both steps: chatter) per second, with the limits (v_max, a_max, j_max).
+percentile of |jerk| [rad/s^3], and reversals (a joint's acceleration from one half-wave to
+the next of the other sign, both beyond 10 rad/s^2: chatter) per second, with the limits (v_max, a_max, j_max).
 None when the commands carry no velocities.
 
 Inputs count as the controller takes them: targets and markers go through the controller's
@@ -883,8 +883,8 @@ def _motion_lines(mo: dict[str, Any] | None, whole: str) -> list[str]:
         f"  commanded motion    (joint_commands velocities, per step; {whole})",
         f"    peak |a|          {peak(r)}",
         f"    jerk p99          {r['jerk_p99']:.3g} rad/s^3 (max {r['jerk_max']:.3g})",
-        f"    reversals         {reversals(r)} (sign changes of a joint's a, |a| > "
-        f"{mo['reversal_step']:g} rad/s^2 on both steps)",
+        f"    reversals         {reversals(r)} (a joint's a from one half-wave to the next of the other "
+        f"sign, both beyond {mo['reversal_step']:g} rad/s^2)",
         f"    limits            a_max {values('a_max')} rad/s^2, j_max {values('j_max')} rad/s^3, "
         f"v_max {values('v_max')} rad/s (robot file, joints {'/'.join(short)}{scale})",
     ]
