@@ -35,7 +35,8 @@ and the **commanded motion** (``motion``, :mod:`reldist_ros.analysis.motion`) of
 ``joint_commands`` velocities up to the end of the input, and by the same phases: the peak
 per-step acceleration [rad/s^2] and its joint, its ratio to the robot file's a_max, the 99th
 percentile of |jerk| [rad/s^3], and reversals (a joint's acceleration from one half-wave to
-the next of the other sign, both beyond 10 rad/s^2: chatter) per second, with the limits (v_max, a_max, j_max).
+the next of the other sign, both beyond 10 rad/s^2: chatter) per second, with the limits
+(v_max, a_max, j_max).
 None when the commands carry no velocities.
 
 Inputs count as the controller takes them: targets and markers go through the controller's
