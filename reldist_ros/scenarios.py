@@ -21,7 +21,7 @@ LWR (mock-up welding, Sec. IV-A; the target's z axis is the desired pen axis, po
   at the forearm until it must give way, and leaves again; it is removed at 11 s (13 s).
 * ``lwr_s5_push`` - a static target; at 1.5 s a hand comes from the side into the forearm, to
   4 cm from its axis at 3.5 s, stays there until 6.5 s and leaves by 9 s (12 s).
-* ``lwr_s6_trap`` - a local minimum (issue 12): a 20 x 20 cm patch of 25 spheres stands 20 cm
+* ``lwr_s6_trap`` - a local minimum (issue 12): a 30 x 30 cm patch of 49 spheres stands 20 cm
   to the side of the pen tip from the start; from 0.5 s to 2.5 s the target glides 40 cm to
   the side, behind the patch. The reactive law alone stalls in front of it; the recovery plans
   around it (core/minima.py) and reaches the target (18 s).
@@ -65,6 +65,9 @@ S5_DEPTH = 0.04  # lwr_s5_push: the hand's centre stops this far from the forear
 S6_GAP = 0.2  # [m] lwr_s6_trap: the patch's plane is this far from the tip, towards the target
 S6_REACH = 0.4  # [m] lwr_s6_trap: the target jumps this far (+y), behind the patch
 S6_RADIUS = 0.04  # [m] of the patch's spheres, 5 cm apart
+# Spheres along each side of the patch (7: 30 x 30 cm; the controller with bounded
+# accelerations slides round the 5-wide patch of issue 12 reactively).
+S6_SIDE = 7
 B1_GAP = 0.07  # baxter_s1_bottle_side: the hand's centre stops this far from the wrist
 B4_END = np.array([0.0, -0.05, 0.06])  # baxter_s4_between_arms: the hand's end, from the cup grip
 
@@ -230,10 +233,11 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, S5_DEPTH + (1.0 - closeness) * (0.6 - S5_DEPTH), 0.0]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
+    mid = (S6_SIDE - 1) / 2
     patch: dict[Hashable, Sphere] = {
-        ("patch", 5 * i + j): (_v(p0 + [0.05 * (i - 2), S6_GAP, 0.05 * (j - 2)]), S6_RADIUS)
-        for i in range(5)
-        for j in range(5)
+        ("patch", S6_SIDE * i + j): (_v(p0 + [0.05 * (i - mid), S6_GAP, 0.05 * (j - mid)]), S6_RADIUS)
+        for i in range(S6_SIDE)
+        for j in range(S6_SIDE)
     }
 
     def s6(t: float) -> Scene:

@@ -53,7 +53,7 @@ def scenario(name: str) -> Scenario:
 
 
 # Scenarios whose counterfactual is decided early [s]: lwr_s6_trap's pen goes straight through
-# the patch by 3 s, and its 25 spheres make each step's PyBullet query slow.
+# the patch by 3 s, and its 49 spheres make each step's PyBullet query slow.
 COUNTERFACTUAL_UNTIL = {"lwr_s6_trap": 3.0}
 
 
