@@ -353,6 +353,9 @@ RECOVERY = ParamTable([
           "least the task goal) are this close to their own.", "m", 0.0, 1.0, low_open=True, runtime=True),
     Param("follow_posture", 5.0, "Null-space pull towards the planned configurations while following "
           "a path (rest_gain meanwhile).", "1/s", 0.0, 100.0, runtime=True),
+    Param("posture_return", 5.0, "After the last obstacle near the arm has gone (0.2 s), null-space pull "
+          "back to the posture the arm had before it came (rest_gain meanwhile); 0 = off.",
+          "1/s", 0.0, 100.0, runtime=True),
 ])
 
 CONTROLLER = ParamTable([*NODE.values(), *CORE.values(), *RECOVERY.values()])

@@ -40,6 +40,7 @@ from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetect
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.planner import PlannerWorker
+from reldist_ros.core.posture import PostureReturn
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import EdgeKind, validate_obstacle_params
@@ -270,7 +271,10 @@ class Session:
         # Local minima (core/minima.py): the detector, and the recovery (its planner process
         # starts when tracking starts, plan_warm, or at the first sign of a stall).
         self.stall = StallDetector(stall_params(self.params))
-        self._posture_on = False  # the controller's rest posture is a path's (see _follow_posture)
+        self._posture_on = (
+            ""  # whose the controller's rest posture is: "path", "back" or "" (_follow_posture)
+        )
+        self.posture = PostureReturn()  # back to the posture before the obstacles (core/posture.py)
         self.recovery = (
             Recovery(
                 self.space,
@@ -318,7 +322,7 @@ class Session:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
         self.ctrl.set_params(controller_params(new))
-        self._posture_on = False  # (re-applied at the next step while following a path)
+        self._posture_on = ""  # (re-applied at the next step while following a path or returning)
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
@@ -485,6 +489,7 @@ class Session:
             self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
             self._last_command = None  # the command stream starts over
+            self.posture.reset()
         self.q = q
         self.v = velocity
         self.state_stamp_ns = stamp_ns
@@ -517,7 +522,12 @@ class Session:
         rec = self.recovery
         if rec is not None and rec.active:
             rec.before_step(q, now * 1e-9, self.period, self._path_distance())
-        self._follow_posture(None if rec is None else rec.posture_now())
+        path = None if rec is None else rec.posture_now()
+        back = None
+        if path is None and float(self.params["posture_return"]) > 0:
+            near = self.last is not None and self.last.evaluation.obstacle.size > 0
+            back = self.posture.update(q, near, now * 1e-9)
+        self._follow_posture(path, back)
         since = self._since_last_command(q, stamp_ns)
         try:
             r = self.ctrl.step(q, self.period, since)
@@ -624,28 +634,35 @@ class Session:
             rec.phase = Phase.IDLE  # progress again, reactively
         return Mode.TRACKING
 
-    def _follow_posture(self, posture: FloatArray | None) -> None:
-        """While following a path: the controller's rest posture is the path's configuration.
+    def _follow_posture(self, path: FloatArray | None, back: FloatArray | None = None) -> None:
+        """The controller's rest posture: a planned path's configuration, or the posture to return to.
 
-        (c_rest's null-space term, ``rest_gain`` = ``follow_posture``), and no trust region: it
-        scales the task correction down when goal points would move sideways, and along a
-        curved path they do (Baxter's bottle 30 mm behind its intermediate goal for seconds
-        with it, within 7 mm without; the avoidance is never scaled). The rest posture, gain and
-        trust region of the parameters otherwise. A no-op while nothing changes.
+        While following a path (c_rest's null-space term, ``rest_gain`` = ``follow_posture``),
+        no trust region: it scales the task correction down when goal points would move
+        sideways, and along a curved path they do (Baxter's bottle 30 mm behind its
+        intermediate goal for seconds with it, within 7 mm without; the avoidance is never
+        scaled). After the obstacles (``back``, core/posture.py): ``rest_gain`` =
+        ``posture_return``, the trust region kept. The rest posture, gain and trust region of
+        the parameters otherwise. A no-op while nothing changes.
         """
         ctrl = self.ctrl
+        posture, whose = (path, "path") if path is not None else (back, "back" if back is not None else "")
         if posture is None:
             if self._posture_on:
                 ctrl.rest[:] = self.model.home
                 ctrl.set_params(controller_params(self.params))
-                self._posture_on = False
+                self._posture_on = ""
             return
         ctrl.rest[:] = posture
-        if not self._posture_on:
-            gain = float(self.params["follow_posture"])
-            rest = max(gain, ctrl.params.rest_gain)
-            ctrl.set_params(dataclasses.replace(ctrl.params, rest_gain=rest, trust_region=False))
-            self._posture_on = True
+        if self._posture_on != whose:
+            base = controller_params(self.params)
+            if whose == "path":
+                rest = max(float(self.params["follow_posture"]), base.rest_gain)
+                ctrl.set_params(dataclasses.replace(base, rest_gain=rest, trust_region=False))
+            else:
+                rest = max(float(self.params["posture_return"]), base.rest_gain)
+                ctrl.set_params(dataclasses.replace(base, rest_gain=rest))
+            self._posture_on = whose
 
     def direct_error(self, r: StepResult, goal: int | None = None) -> float:
         """[m] goal ``goal``'s (default: the task goal's) distance to the target's vertex.
@@ -777,6 +794,8 @@ class Session:
             if self.task_goal is not None:
                 values["local_minimum/goal_error_m"] = self.direct_error(r)
         values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
+        values["posture"] = self.posture.phase.value  # clear / near / returning (core/posture.py)
+        values["count/posture_returns"] = self.posture.returns
         if self.recovery is not None:
             values.update(self.recovery.status())
             for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
