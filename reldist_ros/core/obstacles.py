@@ -334,6 +334,20 @@ class ObstacleSet:
             raise InvalidInput(f"obstacles: w_safe must be > 0, got {w_safe}")
         return c, r, v
 
+    def move(self, keys: list[Hashable], centres: FloatArray) -> None:
+        """New centres (n, 3) of obstacles already in the set, radii and velocities kept.
+
+        For the extrapolation between messages (ObstacleTracker.extrapolated); unknown keys
+        are skipped.
+        """
+        found = [(i, slot) for i, k in enumerate(keys) if (slot := self._slot.get(k)) is not None]
+        if not found:
+            return
+        rows = np.array([i for i, _ in found], dtype=np.intp)
+        slots = np.array([slot for _, slot in found], dtype=np.intp)
+        self._centres[slots] = centres[rows]
+        self._version += 1
+
     def _write(self, slots: IntArray, c: FloatArray, r: FloatArray, v: FloatArray, w_safe: float) -> None:
         self._centres[slots] = c
         self._radii[slots] = r
@@ -505,6 +519,24 @@ class ObstacleTracker:
         if soonest is not None and (self._next_check_ns is None or soonest < self._next_check_ns):
             self._next_check_ns = soonest
         return velocities
+
+    def extrapolated(self, now_ns: int, horizon_ns: int) -> tuple[list[Hashable], FloatArray]:
+        """(keys, centres (n, 3)) of the moving keyed obstacles carried on to ``now_ns``.
+
+        Each from the centre of its last message by its velocity, for at most ``horizon_ns``
+        past that message's time: a stream at 30-50 Hz otherwise jumps by v / rate at every
+        message, and the safety layer's bounds jump with it (measured: lwr_s4's hand at 50 Hz
+        in the ideal loop, the pen 8.3 mm off its target and 160 reversals of the joints'
+        accelerations; carried on, as at 500 Hz). Keys given in the order of the tracker.
+        """
+        keys: list[Hashable] = []
+        rows: list[FloatArray] = []
+        for key, (_, _, t, c, v) in self._keyed.items():
+            ahead = min(now_ns - t, horizon_ns)
+            if ahead > 0 and v.any():
+                keys.append(key)
+                rows.append(c + v * (ahead * 1e-9))
+        return keys, np.array(rows).reshape(len(keys), 3)
 
     def observe_cloud(
         self, index: npt.ArrayLike, centres: npt.ArrayLike, stamp_ns: int, now_ns: int

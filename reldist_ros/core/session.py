@@ -52,7 +52,7 @@ TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restart
 # [rad] a measured position this far from the last command's: the drive did not follow it
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
-EXTRAPOLATE_NS = 100_000_000  # move a moving target on by its velocity for at most this long
+EXTRAPOLATE_NS = 100_000_000  # move a moving target (or obstacle) on by its velocity for at most this long
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
 MAX_TARGET_RATE = 10.0  # [rad/s]
@@ -519,6 +519,9 @@ class Session:
             return None
         if self.demonstration is not None and self._start_ns is not None:
             self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        keys, centres = self.obstacles.extrapolated(now, EXTRAPOLATE_NS)
+        if keys:  # moving obstacles where they are now, not where their last message said
+            self.space.obstacles.move(keys, centres)
         rec = self.recovery
         if rec is not None and rec.active:
             rec.before_step(q, now * 1e-9, self.period, self._path_distance())
