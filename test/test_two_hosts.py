@@ -29,8 +29,12 @@ Checks:
 4. the controller is SIGKILLed, then started again: the same.
 
 ``test_no_acceleration_step_at_resume`` checks that the commands at each resume stay within
-the robot's acceleration limits (``RobotModel.a_max``); the controller on this branch does
-not bound accelerations yet (#17), so it is expected to fail until it does.
+the robot's acceleration limits (``RobotModel.a_max``), as the strict sim does too. It
+found three faults of the boundary, now fixed: states and commands of a DDS backlog
+delivered after the cut were acted on (the controller drops states later than state_timeout,
+the sim answers to states older than command_timeout); and the claim of a SIGKILLed
+controller held for the DDS lease (~20 s), refusing its restart (it lapses after 2 s of
+silence).
 
 Run with ``-s`` for the measured figures. Needs root and iproute2 (``ip netns``); skipped,
 with the reason, where either is missing.
@@ -575,7 +579,6 @@ def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> N
     assert holds >= 2, run.outputs["sim"]
 
 
-@pytest.mark.xfail(reason="#17: the controller does not bound accelerations yet", strict=False)
 def test_no_acceleration_step_at_resume(run: Run) -> None:
     """Checks 3 and 4, no step: the commands after each resume stay within a_max."""
     a_max = model().a_max  # (nv,) [rad/s^2]

@@ -249,6 +249,15 @@ class ControllerNode(Node):
             return
         stamp = msg.stamp_ns
         self._state_rx_ns = self._now_ns()
+        late = self._state_rx_ns - stamp - self._delay_floor  # [ns] beyond the usual transport
+        if not self._sim_time and late > float(self.session.params["state_timeout"]) * 1e9:
+            # Later than state_timeout beyond the smallest delay seen lately (so a clock offset
+            # between two hosts does not count): a backlog DDS delivers after a link outage,
+            # oldest first. No state to act on now. (Sim time: the stamps are the clock.)
+            self.session.drop("joint_states: late by more than state_timeout")
+            self._warn(f"joint_states: {late * 1e-9:.3f} s late on arrival; dropped")
+            self._delay_floor += self._period_ns // 10  # (as for a state answered: it adapts)
+            return
         restarts = self.session.counters["restarts"]
         if self._sim_time:
             last = self._last_tick_stamp_ns

@@ -223,7 +223,7 @@ class SimNode(Node):
         # command_claim: the GID of the publisher whose commands are taken (None: the next one's).
         self.command_source: bytes | None = None
         self._source_listed = False  # has the graph listed the bound source yet?
-        self._source_bound_wall = 0.0
+        self._source_bound_wall = self._source_heard_wall = 0.0
         # strict_limits: (stamp [ns], velocity) of the last command accepted; None after a start,
         # a hold or a fault (the next one is judged against the measured velocity).
         self._last_accepted: tuple[int, FloatArray] | None = None
@@ -308,10 +308,12 @@ class SimNode(Node):
     def _on_command_from(self, data: bytes, gid: bytes) -> None:
         """command_claim: a command is taken from the bound publisher only (the first one)."""
         if self.p["command_claim"]:
+            if gid == self.command_source:
+                self._source_heard_wall = time.monotonic()
             if self.command_source is None:
                 self.command_source = gid
                 self._source_listed = False
-                self._source_bound_wall = time.monotonic()
+                self._source_bound_wall = self._source_heard_wall = time.monotonic()
                 self._last_accepted = None  # a new source starts from the measured state
                 self.get_logger().info(
                     f"{self._commands.topic_name}: taking the commands of publisher {gid_text(gid)}"
@@ -330,15 +332,26 @@ class SimNode(Node):
         """command_claim: release the claim once its publisher is gone from the graph."""
         if self.command_source is None:
             return
-        gids = {bytes(e.endpoint_gid) for e in self.get_publishers_info_by_topic(self._commands.topic_name)}
-        if self.command_source in gids:
-            self._source_listed = True
-            return
-        # Not listed: gone, or (just bound) not discovered by the graph yet.
-        if not self._source_listed and time.monotonic() - self._source_bound_wall < SOURCE_GRACE:
-            return
+        now = time.monotonic()
+        # Silent for longer than the hold's timeout: the arm is held anyway, and a publisher
+        # that died without a word (SIGKILL) stays in the graph for the DDS lease (~20 s),
+        # refusing its restarted controller meanwhile (measured in test_two_hosts).
+        silent = float(self.p["lockstep_timeout" if self.lockstep else "command_timeout"])
+        if now - self._source_heard_wall > max(silent, SOURCE_GRACE):
+            why = f"silent for more than {max(silent, SOURCE_GRACE):g} s"
+        else:
+            gids = {
+                bytes(e.endpoint_gid) for e in self.get_publishers_info_by_topic(self._commands.topic_name)
+            }
+            if self.command_source in gids:
+                self._source_listed = True
+                return
+            # Not listed: gone, or (just bound) not discovered by the graph yet.
+            if not self._source_listed and now - self._source_bound_wall < SOURCE_GRACE:
+                return
+            why = "gone"
         self.get_logger().info(
-            f"{self._commands.topic_name}: publisher {gid_text(self.command_source)} is gone: "
+            f"{self._commands.topic_name}: publisher {gid_text(self.command_source)} is {why}: "
             "the next publisher's commands are taken"
         )
         self.command_source = None
@@ -394,6 +407,11 @@ class SimNode(Node):
         stamp = msg.stamp_ns
         self.loop.command_received(stamp, received)
         if not self.lockstep:
+            if stamp < self.sim_time_ns - round(float(self.p["command_timeout"]) * 1e9):
+                # An answer to a state older than the hold's timeout (a backlog DDS delivers
+                # after a link outage): the arm has been held since; it is not a command now.
+                self.stats["stale"] += 1
+                return
             if self._refused_by_limits(q, dq, stamp) is not None:
                 self._command = self._hold_measured()
                 return
