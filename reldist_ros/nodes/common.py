@@ -16,7 +16,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 
@@ -36,6 +36,20 @@ EXIT_CONFIG_ERROR = 2
 # of 10, Fast DDS overwrote samples a busy recorder had not acknowledged, and bags had holes
 # of 20-320 ms. Subscriptions that act on the latest state keep a short queue of their own.
 PUBLISH_QOS = QoSProfile(depth=1000)
+
+
+def loop_qos(sim_time: bool) -> QoSProfile:
+    """The QoS of the loop's subscriptions (the controller's joint_states, the sim's joint_commands).
+
+    Lock-step sim time: reliable (a lost state or command stalls the loop until it is sent
+    again). Real time: best effort, as ROS's sensor-data profile: a lost sample is replaced by
+    the next one a period later, and after a link outage the reliable writer's history (up to
+    PUBLISH_QOS's 1000 samples, seconds old) is not resent to the loop (measured in
+    test_two_hosts: the controller answered a fresh state 0.28 s after the link came back).
+    """
+    if sim_time:
+        return QoSProfile(depth=10)
+    return QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def declare_robot(node: Node) -> RobotSpec:

@@ -63,6 +63,7 @@ from reldist_ros.nodes.common import (
     declare_robot,
     declare_table,
     diagnostic_array,
+    loop_qos,
     run_node,
     subscribe_stamped,
 )
@@ -192,7 +193,9 @@ class ControllerNode(Node):
         subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, offer, depth)
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, qos, raw=True)
+        self.create_subscription(
+            JointState, "joint_states", self._on_joint_state, loop_qos(self._sim_time), raw=True
+        )
         self._cmd_pub = self.create_publisher(
             COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], PUBLISH_QOS
         )

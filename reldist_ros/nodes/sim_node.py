@@ -113,6 +113,7 @@ from reldist_ros.nodes.common import (
     declare_robot,
     declare_table,
     diagnostic_array,
+    loop_qos,
     run_node,
     subscribe_stamped,
 )
@@ -248,7 +249,9 @@ class SimNode(Node):
         self._inbox = StampedInbox()
         subscribe_stamped(self, MarkerArray, "obstacles", self._on_obstacles, markers_stamp_ns, self._offer)
         subscribe_stamped(self, PointCloud2, "obstacle_cloud", self._on_cloud, header_stamp_ns, self._offer)
-        self._commands = GidSubscription(self, JointState, "joint_commands", self._on_command_from, qos)
+        self._commands = GidSubscription(
+            self, JointState, "joint_commands", self._on_command_from, loop_qos(self.lockstep)
+        )
         if self.p["command_claim"]:
             self.create_timer(SOURCE_CHECK_PERIOD, self._check_source, clock=self._wall)
         self._cloud_keys: set[Any] = set()
