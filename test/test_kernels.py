@@ -14,7 +14,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from reldist_ros.core import kernels
+from reldist_ros.core import kernels, limits, safety
 from reldist_ros.core.config import GoalSpec, available_robots, load_robot
 from reldist_ros.core.controller import LAWS, Controller, make_controller
 from reldist_ros.core.edges import COMPACT_MIN_PAIRS, PREFILTER_MIN_OBSTACLES
@@ -336,3 +336,65 @@ def test_warm_up_leaves_nothing_to_compile() -> None:
                     for _ in range(3):
                         q = ctrl.step(q, 0.002).q_cmd
         assert {n: len(getattr(kernels, n).signatures) for n in compiled} == compiled
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_motion_box(model: RobotModel, seed: int) -> None:
+    """kernels.motion_box is limits.velocity_box then limits.track_into_box, to round-off.
+
+    Random command states (inside the limits and beyond them: after a fault, a lowered
+    scale), joints at and near their position limits, targets pushing into them (a joint its
+    box stops), joints with nothing to change, and a time since the last command other than
+    the period. Checked by hand: ``a[i] + jm * dt`` for ``a_lo``'s jerk term in the kernel,
+    or ``fraction >= 0.0`` (a joint its box stops followed, not clipped), fails here.
+    """
+    rng = np.random.default_rng(100 + seed)
+    ql, qu, nv = model.q_lower, model.q_upper, model.nv
+    vm, am, jm = model.v_max * rng.uniform(0.3, 1.0), model.a_max * 0.8, model.j_max * rng.uniform(0.1, 1.0)
+    kept = []
+    for trial in range(300):
+        q = rng.uniform(ql, qu)
+        edge = rng.random(nv) < 0.2
+        q[edge] = np.where(rng.random(int(edge.sum())) < 0.5, ql[edge], qu[edge]) + rng.normal(
+            0.0, 1e-4, int(edge.sum())
+        ) * (trial % 2)
+        q = np.clip(q, ql, qu)
+        v = rng.uniform(-1.3, 1.3, nv) * vm
+        a = rng.uniform(-2.0, 2.0, nv) * am
+        target = rng.uniform(-1.2, 1.2, nv) * vm
+        same = rng.random(nv) < 0.1
+        target[same] = v[same]
+        if trial % 10 == 1:  # nothing to change (f = 1)
+            target = v + rng.normal(0.0, 1e-13, nv)
+        if trial % 10 == 2:  # at rest at the upper limits, pushed into them: nothing moves (f = 0)
+            q, v, a, target = qu.copy(), np.zeros(nv), np.zeros(nv), vm * 0.5
+        if trial % 10 == 3:  # some of them so (clipped), the others followed
+            q[edge], v[edge], a[edge], target[edge] = qu[edge], 0.0, 0.0, vm[edge] * 0.5
+        dt_pos = 0.002
+        since = dt_pos * rng.choice([1.0, 1.0, 0.5, 2.5])
+        lo, hi = limits.velocity_box(q, v, a, since, dt_pos, ql, qu, vm, am, jm)
+        dq, f = limits.track_into_box(v, target, since, jm, lo, hi)
+        fast = kernels.motion_box(q, v, a, since, dt_pos, ql, qu, vm, am, jm, limits.BRAKE_FRACTION, target)
+        assert_same((lo, hi, dq, f), fast, f"trial {trial}")
+        kept.append(f)
+    assert min(kept) == 0.0 and max(kept) == 1.0 and 0.0 < np.median(kept) < 1.0  # the branches
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_braking_rows(seed: int) -> None:
+    """kernels.braking_rows (in place) is safety.braking_rows, rows at and inside their margin too."""
+    rng = np.random.default_rng(200 + seed)
+    m, nv = 40, 7
+    a = rng.normal(0.0, 0.3, (m, nv)) * (rng.random((m, nv)) < 0.8)
+    margin = rng.uniform(0.0, 0.05, m)
+    distance = margin + rng.uniform(-0.02, 0.5, m)
+    distance[::5] = margin[::5]
+    b = rng.normal(0.0, 0.2, m) - 10.0 * (distance - margin)
+    z = np.zeros(m, dtype=np.intp)
+    a_max = rng.uniform(5.0, 20.0, nv)
+    for damper in (1.0, 10.0, 100.0):
+        ref = safety.braking_rows(safety.DamperRows(a, b, distance, margin, z, z, z), a_max, damper)
+        fast = b.copy()
+        kernels.braking_rows(a, fast, distance, margin, a_max, damper, safety.BRAKE_FRACTION)
+        assert_same(ref.b, fast, f"damper {damper}")
+        assert damper == 1.0 or np.count_nonzero(fast != b) > 5
