@@ -699,7 +699,10 @@ class Session:
         position = self.model.clamp(base + v * self.period)
         cmd = Command(stamp_ns, position, v, mode, None)
         if last is not None:
-            self._last_command = cmd  # (the stamp stays the last answered state's)
+            # The drive judges the next command against this one, by their stamps: a fault's
+            # hold answers a new state, and the next step's velocity change spreads over the
+            # time since it, not since the command before it (that would allow 2 A).
+            self._last_command, self._last_command_ns = cmd, stamp_ns
         return cmd
 
     # ---------------------------------------------------------------- status
