@@ -226,11 +226,6 @@ def test_a_state_far_from_the_last_command_restarts_the_stream(lwr) -> None:
     assert d.s.counters["stream_restarts"] == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a drive held where it faulted is never 'lost': each command is the measured position plus "
-    "one period (<= v_max dt = 3.8-7.1 mrad), so |q - last.position| never reaches TRACKING_LOST",
-)
 def test_a_drive_that_stopped_following_restarts_the_stream(lwr) -> None:
     """States that stay put (velocity 0: the drive faulted and holds) while the commands move
     on: the session should start the stream over before the commands have moved TRACKING_LOST
@@ -250,7 +245,6 @@ def test_a_drive_that_stopped_following_restarts_the_stream(lwr) -> None:
     check_stream(d)
 
 
-@pytest.mark.xfail(strict=True, reason="the same: after one refused command a strict drive refuses all")
 def test_a_strict_drive_takes_commands_again_after_one_refusal(lwr) -> None:
     """A drive that judges as limits.command_fault (the sim's strict_limits) and, after a
     refusal, holds its measured position at rest and judges the next command against that

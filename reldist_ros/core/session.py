@@ -52,6 +52,10 @@ TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restart
 # [rad] a measured position this far from the last command's: the drive did not follow it
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
+# [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
+# held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
+# drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
+TRACKING_MEMORY = 2.0
 EXTRAPOLATE_NS = 100_000_000  # move a moving target (or obstacle) on by its velocity for at most this long
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
@@ -260,6 +264,7 @@ class Session:
         self.v: FloatArray | None = None  # ... its velocity, if the state had one
         self._last_command: Command | None = None  # the last command sent (the drive's reference)
         self._last_command_ns = -1  # its stamp (the answered state's)
+        self._q_ref: FloatArray | None = None  # where the commanded velocities took the arm
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
@@ -561,14 +566,27 @@ class Session:
         The stamp difference to the last command's (the drive judges the stream on the
         stamps). The stream starts over, from the measured velocity (or rest), at the first
         state, after a gap of more than ``state_timeout``, and where the drive did not follow
-        the last command (TRACKING_LOST: it faulted and held): counted as "stream_restarts".
+        the stream (it faulted and held, or something else moved the arm): the measured
+        position more than TRACKING_LOST from the last command's, or from where the commanded
+        velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
+        from the measured position, so a held arm stays within a period of every command's).
+        Counted as "stream_restarts".
         """
         last = self._last_command
         gap = (stamp_ns - self._last_command_ns) * 1e-9
-        lost = last is not None and float(np.max(np.abs(q - last.position))) > TRACKING_LOST
-        if last is None or not 0 < gap <= float(self.params["state_timeout"]) or lost:
+        in_time = 0 < gap <= float(self.params["state_timeout"])
+        lost = False
+        if last is not None and in_time and self._q_ref is not None:
+            # (a drive carries a command on for a period or two, then holds: no more than that)
+            ref = self._q_ref + last.velocity * min(gap, 2.0 * self.period)
+            self._q_ref = q + (ref - q) * math.exp(-gap / TRACKING_MEMORY)
+            lost = (
+                max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
+            )
+        if last is None or not in_time or lost:
             v = self.v if self.v is not None and np.all(np.isfinite(self.v)) else None
             self.ctrl.reset_motion(None if v is None else np.clip(v, -self.model.v_max, self.model.v_max))
+            self._q_ref = q.copy()
             if last is not None:
                 self.counters["stream_restarts"] += 1
             return self.period
