@@ -13,9 +13,10 @@ from functools import cache
 
 import numpy as np
 import pytest
+from scenario_loop import drive
 
-from reldist_ros.core.config import load_robot, quaternion_matrix
-from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
+from reldist_ros.core.config import load_robot
+from reldist_ros.core.obstacles import ObstacleTracker
 from reldist_ros.core.session import Session
 from reldist_ros.scenarios import load_scenario
 
@@ -38,28 +39,7 @@ def _tip_errors(extrapolate: bool) -> np.ndarray:
     s = Session(load_robot(sc.robot), {"recovery": "off"})
     if not extrapolate:
         s.obstacles.extrapolated = lambda now, horizon: ([], np.zeros((0, 3)))  # type: ignore[method-assign]
-    q, dt_ns, known = s.model.home.copy(), 2_000_000, set()
-    errors = []
-    for k in range(round(9.0 / 0.002)):
-        t = k * dt_ns
-        scene = sc.scene(t * 1e-9)
-        for name, (p, quat) in scene.targets.items():
-            s.set_target(name, np.array(p), quaternion_matrix(quat), t, t)
-        if k % 10 == 0:  # the obstacle stream at 50 Hz
-            for key in known - set(scene.obstacles):
-                s.space.remove_obstacle(key)
-            known = set(scene.obstacles)
-            ups = [
-                ObstacleUpdate("upsert", o, np.array(c), float(r), 0.0)
-                for o, (c, r) in scene.obstacles.items()
-            ]
-            if ups:
-                s.apply_obstacles(ups, t, t)
-        cmd = s.on_state(q, t, t)
-        assert cmd is not None
-        q = cmd.position
-        errors.append(s.status().values["goal_error_m"])
-    return np.array(errors)
+    return drive(s, sc, 9.0, obstacle_every=10)["tip"]  # the obstacle stream at 50 Hz
 
 
 @pytest.mark.parametrize("extrapolate", [True, False])

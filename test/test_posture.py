@@ -12,9 +12,9 @@ from functools import cache
 
 import numpy as np
 import pytest
+from scenario_loop import drive
 
-from reldist_ros.core.config import load_robot, quaternion_matrix
-from reldist_ros.core.obstacles import ObstacleUpdate
+from reldist_ros.core.config import load_robot
 from reldist_ros.core.posture import Phase, PostureReturn
 from reldist_ros.core.session import Session
 from reldist_ros.scenarios import load_scenario
@@ -36,31 +36,8 @@ def test_the_posture_before_the_obstacles_is_asked_back_after_the_delay() -> Non
 @cache
 def _run(posture_return: float) -> dict[str, np.ndarray]:
     sc = load_scenario("lwr_s4_unexpected")
-    spec = load_robot(sc.robot)
-    s = Session(spec, {"recovery": "off", "posture_return": posture_return})
-    q, dt_ns, known = s.model.home.copy(), 2_000_000, set()
-    qs, tips, present = [], [], []
-    for k in range(round(sc.duration / 0.002)):
-        t = k * dt_ns
-        scene = sc.scene(t * 1e-9)
-        for name, (p, quat) in scene.targets.items():
-            s.set_target(name, np.array(p), quaternion_matrix(quat), t, t)
-        for key in known - set(scene.obstacles):
-            s.space.remove_obstacle(key)
-        known = set(scene.obstacles)
-        ups = [
-            ObstacleUpdate("upsert", key, np.array(c), float(r), 0.0)
-            for key, (c, r) in scene.obstacles.items()
-        ]
-        if ups:
-            s.apply_obstacles(ups, t, t)
-        cmd = s.on_state(q, t, t)
-        assert cmd is not None
-        q = cmd.position
-        qs.append(q.copy())
-        tips.append(s.status().values["goal_error_m"])
-        present.append(bool(scene.obstacles))
-    return {"q": np.array(qs), "tip": np.array(tips), "present": np.array(present)}
+    s = Session(load_robot(sc.robot), {"recovery": "off", "posture_return": posture_return})
+    return drive(s, sc, sc.duration)
 
 
 @pytest.mark.parametrize("gain", [0.0, 5.0])

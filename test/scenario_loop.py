@@ -1,0 +1,43 @@
+"""A scenario (reldist_ros/scenarios.py) driven through a Session in the ideal loop.
+
+q <- the command every 2 ms, as a perfect position-controlled robot would; the targets
+every step, the obstacles every ``obstacle_every`` steps (a slower stream). Shared by the
+tests that need the whole session (posture return, obstacle streams), not the ROS nodes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reldist_ros.core.config import quaternion_matrix
+from reldist_ros.core.obstacles import ObstacleUpdate
+from reldist_ros.core.session import Session
+from reldist_ros.scenarios import Scenario
+
+DT_NS = 2_000_000
+
+
+def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> dict[str, np.ndarray]:
+    """Run ``sc`` for ``seconds``: configurations (K, nv), tip errors (K,) [m], obstacles present (K,)."""
+    q, known = s.model.home.copy(), set()
+    qs, tips, present = [], [], []
+    for k in range(round(seconds / (DT_NS * 1e-9))):
+        t = k * DT_NS
+        scene = sc.scene(t * 1e-9)
+        for name, (p, quat) in scene.targets.items():
+            s.set_target(name, np.array(p), quaternion_matrix(quat), t, t)
+        if k % obstacle_every == 0:
+            for key in known - set(scene.obstacles):
+                s.space.remove_obstacle(key)
+            known = set(scene.obstacles)
+            items = scene.obstacles.items()
+            ups = [ObstacleUpdate("upsert", o, np.array(c), float(r), 0.0) for o, (c, r) in items]
+            if ups:
+                s.apply_obstacles(ups, t, t)
+        cmd = s.on_state(q, t, t)
+        assert cmd is not None and np.all(np.isfinite(cmd.position))
+        q = cmd.position
+        qs.append(q.copy())
+        tips.append(s.status().values["goal_error_m"])
+        present.append(bool(scene.obstacles))
+    return {"q": np.array(qs), "tip": np.array(tips), "present": np.array(present)}
