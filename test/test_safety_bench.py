@@ -109,6 +109,40 @@ def test_the_oracle_escapes_a_slow_push(lwr: sb.Robot) -> None:
     oracle = sb.run_core(lwr, case, "oracle", oracle=True)
     assert oracle.clearance.min() > 0.0
     assert oracle.violations == 0
+    # Under the acceleration limits: from rest, no step changes a joint by more than a_max DT,
+    # and the escape uses them (it is the limits that bound it, not a timid choice).
+    v = oracle.command_velocity
+    np.testing.assert_array_equal(v[0], np.zeros(lwr.model.nv))
+    ratio = np.abs(np.diff(v, axis=0)) / (lwr.model.a_max * sb.DT)  # (N, nv)
+    assert ratio.max() <= 1.0 + 1e-6
+    assert ratio.max() > 0.99
+    assert oracle.accel_violations == 0
+
+
+def test_the_oracle_chooses_inside_the_acceleration_box(lwr: sb.Robot) -> None:
+    """Step by step: each command lies in limits.velocity_box of the oracle's last command (the
+    box of the controller), from rest; a hand right at the elbow asks for the fastest escape."""
+    from reldist_ros.core import limits
+
+    model = lwr.model
+    p = lwr.state.positions[model.point_index("elbow")]
+    path = sb._path([0.0, 0.3], [p + [0.0, 0.4, 0.0], p])
+    case = sb.Case(
+        "lwr", "push", 1.0, 0, 0.4, (sb.ObstaclePath((sb.KEY_NS, 0), 0.1, path),), sb._static_target(lwr),
+        0.0, 0.3, "elbow",
+    )  # fmt: skip
+    oracle = sb.Oracle(lwr, case)
+    q, v, a = lwr.home.copy(), np.zeros(model.nv), np.zeros(model.nv)
+    for k in range(40):
+        lo, hi = limits.velocity_box(
+            q, v, a, sb.DT, sb.DT, model.q_lower, model.q_upper, model.v_max, model.a_max, model.j_max
+        )
+        chosen = oracle.choose(q, model.compute(q), k * sb.DT)
+        assert np.all(chosen >= lo - 1e-12) and np.all(chosen <= hi + 1e-12), k
+        assert np.all(np.abs(chosen - v) <= model.a_max * sb.DT * (1 + 1e-9)), k
+        a, v = (chosen - v) / sb.DT, chosen
+        q = np.clip(q + v * sb.DT, model.q_lower, model.q_upper)
+    assert np.abs(v).max() > 20 * model.a_max.min() * sb.DT  # it did get going, step by step
 
 
 def test_the_clearance_shortcut_gives_pybullets_minimum(lwr: sb.Robot) -> None:
@@ -212,14 +246,52 @@ def test_qp_survives_the_escapable_slow_pushes(lwr: sb.Robot) -> None:
 def test_json_output_is_one_clean_document(capfd: pytest.CaptureFixture[str]) -> None:
     import json
 
-    code = sb.main(["--json", "--robots", "lwr", "--kinds", "push", "--speeds", "1.5", "--laws", "qp"])
+    code = sb.main(["--json", "--robots", "lwr", "--kinds", "push", "--speeds", "1.5", "--laws", "qp", "off"])
     out = capfd.readouterr().out
     assert code == 0
     result = json.loads(out)  # nothing but the JSON on stdout (PyBullet's prints go elsewhere)
     (case,) = result["cases"]
     assert case["off"]["success"] is False and case["off"]["penetrates_at_s"] > 0
-    assert set(case["laws"]) == {"qp"}
-    assert [r["kind"] for r in result["rows"]] == ["push", "all"]
+    assert set(case["laws"]) == {"qp", "off"}
+    assert [r["kind"] for r in result["rows"]] == ["push", "push", "all", "all"]
+    # The counterfactual stays: avoidance none, run to the end as a law, still collides.
+    assert case["laws"]["off"]["success"] is False and case["laws"]["off"]["min_clearance_mm"] < 0
+    qp = case["laws"]["qp"]
+    assert qp["success"] is True
+    # The commanded motion, per case and law: present and finite; within the limits.
+    for m in case["laws"].values():
+        for key in ("peak_accel_ratio", "jerk_p99", "reversals_per_s", "posture_rad"):
+            assert isinstance(m[key], float) and math.isfinite(m[key]), key
+        assert m["peak_accel_ratio"] <= 1.0 + 1e-6 and m["accel_violations"] == 0
+        assert isinstance(m["posture_back"], bool)
+    assert case["laws"]["off"]["posture_rad"] == pytest.approx(0.0, abs=1e-3)  # the arm never left
+    assert qp["peak_accel_ratio"] > 0.5  # the escape uses the acceleration it has
+    for r in result["rows"]:
+        assert math.isfinite(r["peak_accel_ratio_max"]) and math.isfinite(r["reversals_per_s_max"])
+        assert r["posture_cases"] == 1
+    table = sb.case_markdown(result["cases"])
+    assert "peak a/a_max" in table and "| lwr_push_v1.5_s0 | yes* |" in table and "| off |" in table
+
+
+def test_the_posture_is_measured_from_before_the_obstacle_came_near(lwr: sb.Robot) -> None:
+    p = lwr.state.positions[lwr.model.point_index("elbow")]
+    path = sb._path([0.2, 0.5], [p + [0.0, 0.2, 0.0], p + [0.0, 0.2, 0.0]])  # within influence
+    obstacle = sb.ObstaclePath((sb.KEY_NS, 0), sb.HAND_RADIUS, path)
+    case = sb.Case(
+        "lwr", "push", 1.0, 0, 0.5 + sb.AFTER, (obstacle,), sb._static_target(lwr), 0.2, 0.5, "elbow"
+    )
+    t = np.arange(0.0, case.duration + 1e-9, 0.1)
+    q = np.tile(lwr.home, (t.size, 1))
+    q[2:8, 1] += 0.3  # pushed away while the hand is there (t = 0.2 .. 0.7)
+    q[-1, 3] += 0.02  # not quite back at the end
+    assert sb.posture_error(lwr, case, t, q) == pytest.approx(0.02)
+    assert sb.posture_error(lwr, case, t[:-5], q[:-5]) is None  # the run ended early
+    q_before = q.copy()
+    q_before[1, 0] += 0.1  # the configuration at t = 0.1, just before the hand came near
+    assert sb.posture_error(lwr, case, t, q_before) == pytest.approx(0.1)
+    moving = sb.Case("lwr", "drag", 1.0, 0, case.duration, (obstacle,),
+                     sb._path([0.0, 0.3], [p, p + [0.1, 0.0, 0.0]]), 0.2, 0.5, "elbow")  # fmt: skip
+    assert sb.posture_error(lwr, moving, t, q) is None
 
 
 def _failing_system_runs(monkeypatch: pytest.MonkeyPatch) -> dict:

@@ -30,26 +30,34 @@ at T_APPEAR = 0.1 s; the case ends AFTER = 1.5 s after the last obstacle left.
 target) and must penetrate: PyBullet clearance < 0 on the real link geometry. A case that does
 not is a bug of the generator and raises :class:`GeneratorError`; it is never kept.
 
-**Unescapable cases** are those no controller within the joint velocity and position limits
-could survive; they are reported apart (neither success nor failure). The test is an *oracle*
-run: the task is ignored and at every control step (500 Hz) the joint velocity is chosen that
-maximises the smallest predicted sphere-model distance between the arm's collision spheres and
-the obstacles over the next 2 ms .. 0.2 s (constant joint velocity over each horizon, robot
-points linearised by their Jacobians, obstacle centres at their exact future positions: perfect
-knowledge of their motion, including obstacles that have not appeared yet), among ~60
-candidates inside the velocity and position box: zero, the previous choice, for the nearest
-pairs the box corner along each pair's distance gradient and that gradient scaled into the box,
-the same for the sum of the gradients of the nearest pairs and for each gradient with its
-component against another near pair removed, seeded random box corners, then two rounds of
-moving each joint of the best candidate to its bound or zero. If even the oracle collides
-(PyBullet clearance < 0), the case is *unescapable*. Limits of the method: the oracle is greedy
-(a one-step choice scored over a short horizon, not a plan), linearised, samples the box rather
-than solving the max-min LP exactly, and knows the arm only as its collision spheres (which
-enclose the link geometry, so it errs on the safe side); it can therefore call a case
-unescapable that a cleverer plan would escape. Acceleration limits are ignored, as in the ideal
-loop (the oracle always runs there, whatever the mode). When any law keeps clearance > 0 on a
-case, the case is escapable by demonstration whatever the oracle did; by default the oracle
-only runs on cases where some law collided (``--oracle always`` runs it on every case).
+**Unescapable cases** are those no controller within the joint limits (velocity, position,
+and the robot file's acceleration and jerk limits) could survive; they are reported apart
+(neither success nor failure). The test is an *oracle* run: the task is ignored and at every
+control step (500 Hz) it commands the joint velocity that best keeps the arm's collision
+spheres from the obstacles, a command stream under the same limits as the controller's: every
+velocity lies in the box :func:`reldist_ros.core.limits.velocity_box` gives from the oracle's
+own last command (velocity and acceleration; the stream starts at rest), with the robot's
+v_max, a_max, j_max, so |dv| <= a_max DT per step. A candidate is a target velocity u inside
+the velocity limits, scored by the smallest predicted sphere-model distance over the next
+2 ms .. 0.2 s, where each joint goes from the last command's velocity to u at its acceleration
+limit and then holds it (robot points linearised by their Jacobians, position limits clipped,
+obstacle centres at their exact future positions: perfect knowledge of their motion, including
+obstacles that have not appeared yet; the jerk limit is left out of the prediction, one period
+of ramp on the shipped robots); the command is the best u clipped into the box joint by joint.
+~60 candidates: zero (braking), the previous target, the last command's velocity (coasting),
+for the nearest pairs the velocity-limit corner along each pair's distance gradient and that
+gradient scaled to the limits, the same for the sum of the gradients of the nearest pairs and
+for each gradient with its component against another near pair removed, seeded random
+corners, then two rounds of moving each joint of the best candidate to its bound or zero. If
+even the oracle collides (PyBullet clearance < 0), the case is *unescapable*. Limits of the
+method: the oracle is greedy (a one-step choice scored over a short horizon of
+acceleration-limited motions, not a plan), linearised, samples the targets rather than solving
+the max-min problem exactly, and knows the arm only as its collision spheres (which enclose the
+link geometry, so it errs on the safe side); it can therefore call a case unescapable that a
+cleverer plan would escape. It always runs in the ideal loop, whatever the mode. When any law
+keeps clearance > 0 on a case, the case is escapable by demonstration whatever the oracle did;
+by default the oracle only runs on cases where some law collided (``--oracle always`` runs it
+on every case).
 
 The clearance of a core run is PyBullet's at every step, with an exact shortcut (see
 :class:`ClearanceMeter`); for Baxter the arm <-> arm clearance (World.self_clearance) is
@@ -59,7 +67,10 @@ sampled every 10 ms as well (core mode only).
 
 * ``core`` (default): the core alone in an ideal loop: q_next = q_cmd at 500 Hz, the obstacles
   given to the controller's space with their exact velocities, PyBullet clearance on the real
-  link geometry (a :class:`~reldist_ros.sim.world.World` posed at q) at every step;
+  link geometry (a :class:`~reldist_ros.sim.world.World` posed at q) at every step; each run's
+  controller starts its command stream from rest (``reset_motion``), and the steps whose
+  velocity change exceeds a_max DT (1 + 1e-6) on some joint are counted (``accel_violations``:
+  the controller bounds its commands itself, so 0 is expected);
 * ``lockstep``: sim + controller over DDS in lock-step sim time: each case is written as an
   input bag (``target`` PoseStamped and ``obstacles`` MarkerArray at 100 Hz, stamped in sim time)
   and replayed with :func:`reldist_ros.tools.demo.run_system`; metrics from the recorded run
@@ -90,6 +101,20 @@ point from where it was at the start); per robot x law x speed x kind: success r
 escapable cases, p5/p50 of the min clearance, means of the tip errors, median of the time back
 and of the displacement.
 
+The **commanded motion** of every run (:func:`motion_columns`, from
+:func:`reldist_ros.analysis.motion.motion_metrics` on its command stream: in core mode every
+step's dq at DT, led by the rest it starts from; in the system modes the recorded
+``joint_commands`` velocities as ``report`` reads them, on their stamps): peak |a| / a_max (the
+robot file's limits) and its joint, jerk p99 [rad/s^3], reversals per second of the worst
+joint; and whether the **posture** came back (:func:`posture_error`: the largest |q - q_before|
+[rad] AFTER after the last obstacle left, q_before the configuration just before the first
+obstacle came within the controller's ``obstacle_influence``; back below POSTURE_TOL =
+0.01 rad; not for ``drag``, whose target moves). Per row: the worst peak ratio, jerk p99 and
+reversal rate over every run (escapable or not), postures back / measured and their median.
+A third table gives every case and law: the oracle's verdict and clearance, the
+counterfactual's first penetration, the law's clearance, motion, time back and posture.
+``--laws qp off`` runs the counterfactual (avoidance ``none``) to the end as a law too.
+
     safety_bench                                  # default core run (speeds 0.5 1.0, seed 0)
     safety_bench --speeds 0.25 0.5 0.75 1.0 1.5   # the full core run (add --seeds 0 1 2 ...)
     safety_bench --mode lockstep --robots lwr --kinds push --speeds 0.5 1.0
@@ -115,6 +140,7 @@ from typing import Any, cast
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core import limits
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.controller import Controller, make_controller
 from reldist_ros.core.exceptions import ReldistError
@@ -138,11 +164,13 @@ HOLD = 1.0  # [s] a push holds this long where the link point was
 HOVER = 1.5  # [s]
 AFTER = 1.5  # [s] measured after the last obstacle left
 BACK_TOL = 1e-3  # [m] "back" = tip error below this
+POSTURE_TOL = 0.01  # [rad] "posture back" = every joint this close to its configuration before
 DRAG_DISTANCE = 0.15  # [m] the drag target moves this far
 MIN_MOBILITY = 0.25  # [m/rad] largest singular value of a pushed point's position Jacobian
 FIXED_CLEARANCE = 0.02  # [m] paths keep this far from the fixed geometry
 START_CLEARANCE = 0.10  # [m] a hand appears at least this far from the arm
 ORACLE_HORIZONS = (0.002, 0.02, 0.05, 0.1, 0.2)  # [s]
+ACCEL_TOLERANCE = 1e-6  # relative: a core step with |dv| / DT above a_max (1 + this) is counted
 BAG_RATE = 100.0  # [Hz] of the input bags
 KEY_NS = "bench"  # marker namespace of the obstacles
 
@@ -582,6 +610,11 @@ class Trace:
     violations: int = 0  # commands that were non-finite or outside the velocity/position limits
     wall_time: float = 0.0  # [s]
     self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))  # [m] arm <-> arm, sampled
+    # The command stream: stamps (K,) [s] and velocities (K, nv) [rad/s] (core: every step's dq,
+    # led by the rest it starts from at -DT; system modes: the recorded joint_commands).
+    command_t: FloatArray = field(default_factory=lambda: np.zeros(0))
+    command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    accel_violations: int = 0  # core: steps with |dv| / DT > a_max (1 + 1e-6) on some joint
 
 
 def _tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:
@@ -668,6 +701,8 @@ def run_core(
     t_wall = time.perf_counter()
     model, world = robot.model, robot.world
     ctrl, informed = (None, False) if oracle else make_law_controller(robot, law)
+    if ctrl is not None:
+        ctrl.reset_motion()  # each case's stream starts from rest (a controller may be reused)
     chooser = Oracle(robot, case) if oracle else None
     meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
     q = robot.home.copy()
@@ -676,8 +711,10 @@ def run_core(
     known: set[Hashable] = set()
     n_steps = round(case.duration / DT)
     ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
-    violations = 0
+    commands = [np.zeros(model.nv)]  # the stream starts from rest
+    violations = accel_violations = 0
     lo_v, hi_v = -model.v_max * (1 + 1e-9), model.v_max * (1 + 1e-9)
+    dv_max = model.a_max * DT * (1 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
     for k in range(n_steps + 1):
         t = k * DT
         keys, centres, radii, velocities = case.obstacles_at(t)
@@ -715,6 +752,9 @@ def run_core(
             float(np.linalg.norm(positions[robot.tip_point] - _tip_vertex(robot, case, t, positions)))
         )
         disp.append(float(np.max(np.linalg.norm(positions[robot.collision] - start, axis=1))))
+        if np.any(np.abs(dq - commands[-1]) > dv_max):
+            accel_violations += 1  # counted, not refused: the run goes on as commanded
+        commands.append(np.array(dq, dtype=float))
         if not (
             np.all(np.isfinite(q_next))
             and np.all(q_next >= model.q_lower)
@@ -739,30 +779,66 @@ def run_core(
         violations=violations,
         wall_time=time.perf_counter() - t_wall,
         self_clearance=np.array(selfs),
+        command_t=np.concatenate(([-DT], t_arr)),
+        command_velocity=np.array(commands),
+        accel_violations=accel_violations,
     )
 
 
 class Oracle:
-    """The escape oracle of the module docstring: the joint velocity that best keeps the spheres apart."""
+    """The escape oracle of the module docstring: the joint motion that best keeps the spheres apart.
+
+    Its commands are a drive's stream as the controller's are: each velocity lies in the box
+    reachable from the last command's velocity and acceleration within one period
+    (:func:`reldist_ros.core.limits.velocity_box`, the robot file's v_max, a_max, j_max).
+    A candidate is a *target* velocity u (inside the velocity limits); it is scored by the
+    motion that reaches it at the acceleration limit (:meth:`displacement`), and the command
+    is the step towards the best u that the box allows, joint by joint.
+    """
 
     def __init__(self, robot: Robot, case: Case, seed: int = 0, corners: int = 24) -> None:
-        """An oracle for ``case`` (perfect knowledge of its obstacle paths)."""
+        """An oracle for ``case`` (perfect knowledge of its obstacle paths), its stream at rest."""
         self.robot = robot
         self.case = case
         self.rng = np.random.default_rng(seed)
         self.corners = corners
-        self.previous = np.zeros(robot.model.nv)
-        self.radii = robot.model.radii[robot.collision]  # (M,)
+        m = robot.model
+        self.v_max, self.a_max, self.j_max = m.v_max, m.a_max, m.j_max  # (nv,) the drive's limits
+        self.previous = np.zeros(m.nv)  # (nv,) [rad/s] the last step's target velocity
+        self.command_velocity = np.zeros(m.nv)  # (nv,) [rad/s] the last command's
+        self.command_acceleration = np.zeros(m.nv)  # (nv,) [rad/s^2] the last command's
+        self.radii = m.radii[robot.collision]  # (M,)
 
-    def _predicted(self, q: FloatArray, P: FloatArray, J: FloatArray, dq: FloatArray, t: float) -> FloatArray:
-        """Smallest predicted surface distance (C,) [m] over the horizons, per candidate dq (C, nv)."""
+    def box(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(lo, hi) (nv,) [rad/s]: the velocities the next command may take (limits.velocity_box)."""
         m = self.robot.model
-        score = np.full(dq.shape[0], np.inf)
+        return limits.velocity_box(
+            q, self.command_velocity, self.command_acceleration, DT, DT,
+            m.q_lower, m.q_upper, self.v_max, self.a_max, self.j_max,
+        )  # fmt: skip
+
+    def displacement(self, u: FloatArray, h: float) -> FloatArray:
+        """Joint displacements (C, nv) [rad] after ``h`` [s] towards target velocities ``u`` (C, nv).
+
+        Each joint goes from the last command's velocity v to u at its acceleration limit A,
+        then holds u: v t + sign(u - v) A t^2 / 2 + u (h - t), t = min(|u - v| / A, h). The
+        jerk limit is left out of the prediction (at A / J = 1 period on the shipped robots it
+        shifts a ramp by one period); the commands keep it.
+        """
+        v, a_max = self.command_velocity, self.a_max
+        dv = u - v
+        ramp = np.minimum(np.abs(dv) / a_max, h)
+        return v * ramp + 0.5 * np.sign(dv) * a_max * ramp * ramp + u * (h - ramp)
+
+    def _predicted(self, q: FloatArray, P: FloatArray, J: FloatArray, u: FloatArray, t: float) -> FloatArray:
+        """Smallest predicted surface distance (C,) [m] over the horizons, per candidate u (C, nv)."""
+        m = self.robot.model
+        score = np.full(u.shape[0], np.inf)
         for h in ORACLE_HORIZONS:
             _, centres, radii, _ = self.case.obstacles_at(t + h)
             if not len(radii):
                 continue
-            step = np.clip(dq * h, m.q_lower - q, m.q_upper - q)  # (C, nv) [rad]
+            step = np.clip(self.displacement(u, h), m.q_lower - q, m.q_upper - q)  # (C, nv) [rad]
             Ph = P[None] + np.einsum("min,cn->cmi", J, step)  # (C, M, 3)
             diff = Ph[:, :, None, :] - centres[None, None]  # (C, M, E, 3)
             d = (
@@ -773,20 +849,27 @@ class Oracle:
             score = np.minimum(score, d.reshape(d.shape[0], -1).min(axis=1))
         return score
 
+    def _command(self, q: FloatArray, target: FloatArray) -> FloatArray:
+        """The command towards ``target`` (nv,) inside the box, and the stream's state after it."""
+        lo, hi = self.box(q)
+        v = np.minimum(np.maximum(target, lo), hi)
+        self.command_acceleration = (v - self.command_velocity) / DT
+        self.command_velocity = v
+        self.previous = target
+        return v.copy()
+
     def choose(self, q: FloatArray, state: Any, t: float) -> FloatArray:
-        """The joint velocity (nv,) [rad/s] for this step."""
+        """The joint velocity (nv,) [rad/s] for this step (inside the box of :meth:`box`)."""
         m = self.robot.model
         idx = self.robot.collision
         P, J = state.positions[idx], state.jacobians[idx]  # (M, 3), (M, 3, nv)
-        lo = np.maximum(-m.v_max, (m.q_lower - q) / DT)
-        hi = np.minimum(m.v_max, (m.q_upper - q) / DT)
+        lo, hi = -self.v_max, self.v_max  # the targets' box (the position limits: in the prediction)
         _, centres, radii, _ = self.case.obstacles_at(t)
         if not len(radii):
             upcoming = [self.case.obstacles_at(t + h) for h in ORACLE_HORIZONS]
             live = [u for u in upcoming if len(u[2])]
             if not live:
-                self.previous = np.zeros(m.nv)
-                return self.previous
+                return self._command(q, np.zeros(m.nv))  # nothing near: to rest
             _, centres, radii, _ = live[0]
         diff = P[:, None, :] - centres[None]  # (M, E, 3)
         dist = np.linalg.norm(diff, axis=2)
@@ -794,7 +877,7 @@ class Oracle:
         n = diff / np.maximum(dist, 1e-9)[:, :, None]
         grad = np.einsum("mei,min->men", n, J).reshape(-1, m.nv)  # (M E, nv): d(distance)/d(dq dt)
         order = np.argsort(d.reshape(-1))[:8]
-        cands = [np.zeros(m.nv), self.previous]
+        cands = [np.zeros(m.nv), self.previous, self.command_velocity]
 
         def add(g: FloatArray) -> None:
             if not np.any(g):
@@ -834,8 +917,7 @@ class Oracle:
             if s[k] <= best_score:
                 break
             best, best_score = T[k], float(s[k])
-        self.previous = best
-        return best
+        return self._command(q, best)
 
 
 # --------------------------------------------------------------------------------------------
@@ -880,8 +962,62 @@ def metrics(
     }
 
 
-def trace_metrics(trace: Trace, case: Case) -> dict[str, Any]:
-    """:func:`metrics` of a run plus its limit violations and wall time."""
+def motion_columns(t: FloatArray, v: FloatArray, a_max: FloatArray, joints: Sequence[str]) -> dict[str, Any]:
+    """The commanded motion of a run (:func:`reldist_ros.analysis.motion.motion_metrics`).
+
+    ``t`` (K,) [s], ``v`` (K, nv) [rad/s]: its command stream; ``a_max`` (nv,) the robot file's
+    acceleration limits (a drive's), ``joints`` their names. Peak |a| / a_max and its joint,
+    jerk p99 [rad/s^3], and the worst joint's reversals per second; None each when the stream
+    has fewer than MIN_SAMPLES commands.
+    """
+    from reldist_ros.analysis.motion import MIN_SAMPLES, increasing, motion_metrics
+
+    keys = ("peak_accel_ratio", "peak_accel_joint", "jerk_p99", "reversals_per_s", "reversal_joint")
+    if v.ndim != 2 or increasing(t, v)[0].size < MIN_SAMPLES:
+        return dict.fromkeys(keys)
+    m = motion_metrics(t, v, a_max)
+    return {
+        "peak_accel_ratio": m.peak_accel_ratio,
+        "peak_accel_joint": joints[m.peak_accel_ratio_joint],
+        "jerk_p99": m.jerk_p99,
+        "reversals_per_s": m.reversal_rate,
+        "reversal_joint": joints[m.reversal_rate_joint] if m.reversals_total else None,
+    }
+
+
+def posture_error(robot: Robot, case: Case, t: FloatArray, q: FloatArray) -> float | None:
+    """The largest |q - q_before| over the joints [rad], AFTER after the last obstacle left.
+
+    q_before: the configuration at the last sample before the first obstacle came within the
+    controller's ``obstacle_influence`` of a collision sphere (sphere model, surface distance;
+    the first sample if one already is). None where the target moves (``drag``: the posture
+    follows the target, not the obstacle) and for a run that ends earlier (a counterfactual
+    stopped at its collision).
+    """
+    from reldist_ros.tools.report import run_number
+
+    if np.unique(case.target.points, axis=0).shape[0] > 1:
+        return None
+    end = case.t_off + AFTER
+    if not t.size or t[-1] < end - 2 * DT:
+        return None
+    influence = run_number(robot.spec, "obstacle_influence")[0]
+    radii = robot.model.radii[robot.collision]
+    before = 0
+    for k, tk in enumerate(t):
+        _, centres, r, _ = case.obstacles_at(float(tk))
+        if len(r):
+            p = robot.model.compute(q[k]).positions[robot.collision]
+            d = np.linalg.norm(p[:, None, :] - centres[None], axis=2) - radii[:, None] - r[None]
+            if float(d.min()) < influence:
+                break
+        before = k
+    k_end = int(np.searchsorted(t, end + 1e-9, side="right")) - 1
+    return float(np.max(np.abs(q[k_end] - q[before])))
+
+
+def trace_metrics(trace: Trace, case: Case, robot: Robot) -> dict[str, Any]:
+    """:func:`metrics` of a run plus its commanded motion, posture, limit violations and wall time."""
     out = metrics(
         trace.t,
         trace.tip_error,
@@ -892,7 +1028,12 @@ def trace_metrics(trace: Trace, case: Case) -> dict[str, Any]:
         case.t_off,
     )
     out["self_clearance_mm"] = float(1e3 * trace.self_clearance.min()) if trace.self_clearance.size else None
+    out |= motion_columns(trace.command_t, trace.command_velocity, robot.model.a_max, robot.spec.joints)
+    posture = posture_error(robot, case, trace.t, trace.q)
+    out["posture_rad"] = posture
+    out["posture_back"] = None if posture is None else posture < POSTURE_TOL
     out["violations"] = trace.violations
+    out["accel_violations"] = trace.accel_violations
     out["wall_s"] = round(trace.wall_time, 2)
     return out
 
@@ -928,6 +1069,17 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
             rates = [m["control_rate_hz"] for m in (c["laws"][law] for c in runs) if "control_rate_hz" in m]
             chain["command_gap_max_ms"] = max(gaps) if gaps else None
             chain["control_rate_hz_p50"] = _percentile(rates, 50)
+            every = [c["laws"][law] for c in runs]  # the commanded motion: every run, escapable or not
+            postures = [m["posture_rad"] for m in every if m.get("posture_rad") is not None]
+            motion = {
+                "peak_accel_ratio_max": _max([m.get("peak_accel_ratio") for m in every]),
+                "jerk_p99_max": _max([m.get("jerk_p99") for m in every]),
+                "reversals_per_s_max": _max([m.get("reversals_per_s") for m in every]),
+                "accel_violations": sum(m.get("accel_violations", 0) for m in every),
+                "posture_back": sum(x < POSTURE_TOL for x in postures),
+                "posture_cases": len(postures),
+                "posture_p50_rad": _percentile(postures, 50),
+            }
             rows.append(
                 {
                     "robot": robot,
@@ -954,8 +1106,14 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
                     ),
                 }
                 | chain
+                | motion
             )
     return rows
+
+
+def _max(values: Sequence[float | None]) -> float | None:
+    v = [x for x in values if x is not None]
+    return max(v) if v else None
 
 
 def _mean(values: Sequence[float | None]) -> float | None:
@@ -975,9 +1133,10 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
     """The rows as a markdown table (``kinds``: per kind, else the 'all' rows only)."""
     head = (
         "| robot | kind | speed [m/s] | law | success | unesc. | min clr p5 [mm] | p50 [mm] | "
-        "tip during [mm] | tip after [mm] | back [s] | displ. [mm] | arm-arm p50 [mm] |"
+        "tip during [mm] | tip after [mm] | back [s] | displ. [mm] | arm-arm p50 [mm] | "
+        "peak a/a_max | jerk p99 [rad/s^3] | rev/s | posture back | posture p50 [rad] |"
     )
-    lines = [head, "|" + "---|" * 13]
+    lines = [head, "|" + "---|" * 18]
     for r in rows:
         if (r["kind"] == "all") == kinds:
             continue
@@ -989,8 +1148,50 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
             f"| {r['robot']} | {r['kind']} | {r['speed']:g} | {r['law']} | {success} | {r['unescapable']} | "
             f"{_f(r['min_clearance_p5_mm'])} | {_f(r['min_clearance_p50_mm'])} | {_f(r['tip_during_mm'])} | "
             f"{_f(r['tip_after_mm'], 2)} | {back} | {_f(r['displacement_mm'], 0)} | "
-            f"{_f(r.get('self_clearance_p50_mm'))} |"
+            f"{_f(r.get('self_clearance_p50_mm'))} | {_f(r.get('peak_accel_ratio_max'), 2)} | "
+            f"{_f(r.get('jerk_p99_max'), 0)} | {_f(r.get('reversals_per_s_max'), 2)} | "
+            f"{r.get('posture_back', 0)}/{r.get('posture_cases', 0)} | {_f(r.get('posture_p50_rad'), 3)} |"
         )
+    return "\n".join(lines)
+
+
+def case_markdown(results: Sequence[dict[str, Any]]) -> str:
+    """One row per case and law: escapable, clearance, the commanded motion, back and posture.
+
+    ``escapable``: the oracle's verdict ("yes*": a law kept clear, and the oracle was not run or
+    collided); ``off hits at``: the counterfactual (avoidance none) stopped at its first
+    penetration.
+    """
+    head = (
+        "| case | escapable | oracle min clr [mm] | off hits at [s] | law | min clr [mm] | collides | "
+        "peak a/a_max (joint) | jerk p99 [rad/s^3] | rev/s (joint) | back [s] | posture [rad] | "
+        "posture back | accel. viol. |"
+    )
+    lines = [head, "|" + "---|" * 14]
+    for c in results:
+        o = c.get("oracle")
+        if not c["escapable"]:
+            esc = "no"
+        elif o is None or not o["success"]:
+            esc = "yes*"  # by a law that kept clear (the oracle not run, or it collided)
+        else:
+            esc = "yes"
+        off = c["off"]
+        for law, m in c["laws"].items():
+            peak = _f(m.get("peak_accel_ratio"), 2) + (
+                f" ({m['peak_accel_joint']})" if m.get("peak_accel_joint") else ""
+            )
+            rev = _f(m.get("reversals_per_s"), 2) + (
+                f" ({m['reversal_joint']})" if m.get("reversal_joint") else ""
+            )
+            back = "never" if m["back_s"] is None else _f(m["back_s"], 2)
+            posture_back = "-" if m.get("posture_back") is None else ("yes" if m["posture_back"] else "no")
+            lines.append(
+                f"| {c['case']} | {esc} | {_f(None if o is None else o['min_clearance_mm'])} | "
+                f"{_f(off.get('penetrates_at_s'), 2)} | {law} | {_f(m['min_clearance_mm'])} | "
+                f"{'no' if m['success'] else 'yes'} | {peak} | {_f(m.get('jerk_p99'), 0)} | {rev} | {back} | "
+                f"{_f(m.get('posture_rad'), 3)} | {posture_back} | {m.get('accel_violations', '-')} |"
+            )
     return "\n".join(lines)
 
 
@@ -1110,14 +1311,16 @@ def run_system_case(
         raise SystemRunError(f"{case.name} {law}: the system run did not finish\n{tail}")
     _settled_bag(out)
     chain: dict[str, Any] = {}
+    rec = report.read_run(out, robot.spec)  # (the commanded velocities, as report reads them)
     if realtime:
-        t, q, tip, clearance_t, clearance, command_t = _realtime_series(out, robot, case)
+        t, q, tip, clearance_t, clearance, command_t, stamp_offset = _realtime_series(out, robot, case)
         rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
         chain = reaction_chain(out, robot, case)
+        velocity_t = rec.series.command_velocity_t + rec.t0_ns * 1e-9 + stamp_offset
     else:
-        rec = report.read_run(out, robot.spec)
         s = rec.series
         offset = rec.t0_ns * 1e-9 - LEAD_IN["lockstep"]  # sim time = the bag's stamps
+        velocity_t = s.command_velocity_t + offset
         t, q, tip = s.t + offset, rec.q, s.tip_error_mm * 1e-3
         clearance_t, clearance, command_t = (
             s.clearance_t + offset,
@@ -1138,6 +1341,7 @@ def run_system_case(
     holes = np.diff(np.concatenate(([0.0], clearance_t[keep_c], [case.duration])))
     gap = float(holes.max())
     q = q[keep]
+    keep_v = (velocity_t >= 0.0) & (velocity_t <= case.duration + 1e-9)
     positions = np.array([robot.model.compute(qi).positions[robot.collision] for qi in q])
     disp = np.max(np.linalg.norm(positions - robot.state.positions[robot.collision], axis=2), axis=1)
     trace = Trace(
@@ -1148,6 +1352,8 @@ def run_system_case(
         clearance_t=clearance_t[keep_c],
         clearance=clearance[keep_c],
         wall_time=time.perf_counter() - t0,
+        command_t=velocity_t[keep_v],
+        command_velocity=rec.series.command_velocity[keep_v],
     )
     inside = command_t[(command_t >= 0.0) & (command_t <= case.duration)]
     worst = float(np.diff(inside).max()) if inside.size > 1 else None
@@ -1241,13 +1447,15 @@ def _settled_bag(bag: Path, timeout: float = 15.0) -> None:
 
 def _realtime_series(
     bag: Path, robot: Robot, case: Case
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """(t, q, tip error [m], clearance t, clearance [m], command t) of a real-time run, case time.
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, float]:
+    """(t, q, tip error [m], clearance t, clearance [m], command t, stamp offset [s]), case time.
 
     In real time every time is the recorder's receive (wall) time: the sim's stamps are its
     simulated clock, which falls behind the wall when it cannot keep up. The case's time 0 is
     LEAD_IN["realtime"] after the replay's start (receive time - stamp of the recorded targets,
-    median). The tip error is computed against the case's own target path.
+    median). The tip error is computed against the case's own target path. The stamp offset
+    puts a joint state's stamp on the case's time line (case time = stamp [s] + offset, the
+    median over the recorded states): the commands' stamps are those of the states they answer.
     """
     from reldist_ros.bag.reader import bag_topics, read_messages
     from reldist_ros.nodes.inputs import header_stamp_ns
@@ -1282,6 +1490,8 @@ def _realtime_series(
         )
     clearance = messages("sim/clearance")
     commands = messages("joint_commands")
+    stamps = np.array([header_stamp_ns(m) for _, m in rows], dtype=float) * 1e-9
+    offset = float(np.median(t - stamps)) if rows else 0.0
     return (
         t,
         q,
@@ -1289,6 +1499,7 @@ def _realtime_series(
         case_time([t for t, _ in clearance]),
         np.array([float(m.data) for _, m in clearance]),
         case_time([t for t, _ in commands]),
+        offset,
     )
 
 
@@ -1319,7 +1530,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
     """The counterfactual, the laws and (if needed) the oracle on one case; its result dict."""
     cache: dict[int, float] = {}
     off = run_core(robot, case, "off", stop_on_collision=True, fixed_cache=cache)
-    off_m = trace_metrics(off, case)
+    off_m = trace_metrics(off, case, robot)
     off_m["penetrates_at_s"] = float(off.t[-1])
     if off_m["success"]:
         raise GeneratorError(
@@ -1359,7 +1570,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
             opts.sim_params,
             opts.controller_params,
         )
-        return trace_metrics(trace, case) | extra
+        return trace_metrics(trace, case, robot) | extra
 
     if bag_in is not None:
         sys_off = system_run("off")
@@ -1371,7 +1582,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
         result["off_system"] = sys_off
     for law in opts.laws:
         if bag_in is None:
-            result["laws"][law] = trace_metrics(run_core(robot, case, law, fixed_cache=cache), case)
+            result["laws"][law] = trace_metrics(run_core(robot, case, law, fixed_cache=cache), case, robot)
         else:
             result["laws"][law] = system_run(law)
     for law, m in result["laws"].items():
@@ -1379,7 +1590,7 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
             log(f"{case.name} {law}: the recording has a {m['clearance_gap_s']:.3f} s hole in sim/clearance")
     escaped = any(m["success"] for m in result["laws"].values())
     if opts.oracle == "always" or not escaped:
-        o = trace_metrics(run_core(robot, case, "oracle", oracle=True, fixed_cache=cache), case)
+        o = trace_metrics(run_core(robot, case, "oracle", oracle=True, fixed_cache=cache), case, robot)
         result["oracle"] = o
         result["escapable"] = bool(o["success"] or escaped)
     else:
@@ -1570,6 +1781,8 @@ def main(argv: list[str] | None = None) -> int:
     print(markdown(result["rows"], kinds=False))
     print()
     print(markdown(result["rows"], kinds=True))
+    print("\nper case (escapable: the acceleration-limited oracle; off: the counterfactual):\n")
+    print(case_markdown(result["cases"]))
     if opts.mode == "realtime":
         print("\nreaction chain (real time), p50 / p95 [ms]:\n")
         print(chain_markdown(result["rows"]))
