@@ -7,11 +7,12 @@ cases' checks (the reactive law stalls, a plan exists offline) and the tables.
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
 
-from reldist_ros.tools.trap_bench import aggregate, check_case, make_case, markdown
+from reldist_ros.tools.trap_bench import aggregate, check_case, make_case, markdown, run
 
 
 @pytest.mark.parametrize("kind", ["patch", "wall", "pocket"])
@@ -57,4 +58,17 @@ def test_the_table_puts_the_modes_side_by_side() -> None:
     )
     table = markdown(rows)
     assert "| lwr | reactive only | 2 | 0% |" in table and "| lwr | with recovery | 2 | 100% |" in table
+    assert "peak a/a_max" in table and "rev/s" in table
     json.dumps(rows)  # --json prints them
+
+
+def test_a_run_keeps_the_acceleration_limits_and_says_its_motion() -> None:
+    """The ideal loop through a Session: every command within a_max DT of the last (counted), and
+    the commanded motion of the run (peak |a| / a_max, jerk p99, reversals/s) in its dict."""
+    r = run(make_case("lwr", "patch", 0), "detect", duration=1.0, stop_when_reached=False)
+    assert r["accel_violations"] == 0 and r["velocity_violations"] == 0
+    for key in ("peak_accel_ratio", "jerk_p99", "reversals_per_s"):
+        assert isinstance(r[key], float) and math.isfinite(r[key]), key
+    assert 0.1 < r["peak_accel_ratio"] <= 1.0 + 1e-6  # it moves, within the limits
+    rows = aggregate([r])
+    assert rows[0]["peak_accel_ratio_max"] == r["peak_accel_ratio"] and rows[0]["accel_violations"] == 0

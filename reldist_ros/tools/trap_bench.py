@@ -26,7 +26,11 @@ the end and clearance > 0 throughout), time to goal [s of sim time] (from the ta
 appearance until the tip error stays below 5 mm), planning time (wall, request to result)
 p50/p95, and the loop rate [Hz] and step time p99 [us] while a plan is in flight against the
 rest. Clearance: the sphere model every step, and PyBullet's (the URDF geometry) every 10 ms
-while the spheres are within 5 cm.
+while the spheres are within 5 cm. The session bounds its commands by the robot file's
+acceleration and jerk limits (core/limits.py); each run counts the commands above v_max and
+those whose velocity changed by more than a_max DT (1 + 1e-6) on some joint (0 expected), and
+gives its commanded motion (:func:`reldist_ros.tools.safety_bench.motion_columns`: peak |a| /
+a_max, jerk p99, reversals per second of the worst joint); the table the worst of each.
 
     trap_bench                          # LWR and Baxter, seeds 0 1 2
     trap_bench --robots lwr --seeds 0 1 2 3 4
@@ -55,6 +59,7 @@ from reldist_ros.core.planner import PlanRequest, PlanResult, plan
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.session import Session
 from reldist_ros.tools.launch import strip_ros_args
+from reldist_ros.tools.safety_bench import motion_columns
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -68,6 +73,7 @@ REACTIVE_DURATION = 8.0  # [s] of sim time of a reactive-only run (stalled by 3-
 STALL_CHECK = 4.0  # [s] the reactive-only run of the check
 OFFLINE_TIME = 5.0  # [s] the offline plan's budget
 PYBULLET_NEAR = 0.05  # [m] sphere clearance below which PyBullet measures
+ACCEL_TOLERANCE = 1e-6  # relative: a command above v_max, or changing by more than a_max DT, is counted
 START_GAP = 0.01  # [m] a case's spheres are at least this far from the arm at home (sphere model)
 KINDS = {"lwr": ("patch", "wall", "pocket"), "baxter": ("patch",)}
 BAXTER_ANGLE = math.pi  # the cup target goes this way (-x: back towards the torso)
@@ -196,8 +202,12 @@ def run(
     s = _session(case, recovery, planner)
     meter = _Clearance(case, s)
     q = s.model.home.copy()
-    s.on_state(q, 0, 0)
+    first = s.on_state(q, 0, 0)  # (holding the pose: the stream starts from rest)
     s.set_target("target", case.target, case.rotation, 0, 0)
+    model = s.model
+    velocities = [np.zeros(model.nv) if first is None else first.velocity]  # (the commands at DT_NS k)
+    dv_max = model.a_max * DT_NS * 1e-9 * (1.0 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
+    accel_violations = velocity_violations = 0
     errors: list[float] = []
     planning_steps: list[float] = []
     other_steps: list[float] = []
@@ -215,8 +225,16 @@ def run(
             w1 = time.perf_counter()
             assert cmd is not None and cmd.step is not None
             r = cmd.step
-            if not (np.all(np.isfinite(cmd.position)) and np.all(cmd.position >= s.model.q_lower)):
+            if not (
+                np.all(np.isfinite(cmd.position))
+                and np.all(cmd.position >= model.q_lower)
+                and np.all(cmd.position <= model.q_upper)
+            ):
                 raise AssertionError(f"{case.name}: a non-finite or out-of-limits command")
+            # The joint limits of a drive, counted (not refused): the velocity, its change per step.
+            velocity_violations += int(np.any(np.abs(cmd.velocity) > model.v_max * (1.0 + ACCEL_TOLERANCE)))
+            accel_violations += int(np.any(np.abs(cmd.velocity - velocities[-1]) > dv_max))
+            velocities.append(cmd.velocity)
             q = cmd.position
             err = s.direct_error(r)
             errors.append(err)
@@ -253,6 +271,8 @@ def run(
     flags = np.array([f for _, f in starts[1:]], dtype=bool)
     loop_rate = float(1.0 / periods[flags].mean()) if flags.sum() > 1 else None
     loop_other = float(1.0 / periods[~flags].mean()) if (~flags).sum() > 1 else None
+    stream_t = np.arange(len(velocities), dtype=np.float64) * (DT_NS * 1e-9)
+    motion = motion_columns(stream_t, np.array(velocities), model.a_max, s.spec.joints)
     return {
         "case": case.name,
         "robot": case.robot,
@@ -273,6 +293,9 @@ def run(
         "step_us_p99_other": _p(other_steps, 99, 1e6),
         "step_us_p50_other": _p(other_steps, 50, 1e6),
         "wall_s": time.perf_counter() - wall0,
+        **motion,
+        "accel_violations": accel_violations,
+        "velocity_violations": velocity_violations,
     }
 
 
@@ -349,9 +372,18 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                         min(r["min_clearance_sphere_mm"], r["min_clearance_pybullet_mm"] or math.inf)
                         for r in rs
                     ),
+                    "peak_accel_ratio_max": _max([r.get("peak_accel_ratio") for r in rs]),
+                    "jerk_p99_max": _max([r.get("jerk_p99") for r in rs]),
+                    "reversals_per_s_max": _max([r.get("reversals_per_s") for r in rs]),
+                    "accel_violations": sum(r.get("accel_violations", 0) for r in rs),
                 }
             )
     return rows
+
+
+def _max(values: Sequence[float | None]) -> float | None:
+    v = [x for x in values if x is not None]
+    return max(v) if v else None
 
 
 def _f(x: float | None, fmt: str = "{:.2f}") -> str:
@@ -364,8 +396,8 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
         "| robot | mode | cases | success | time to goal [s] (median) | plan latency p50 / p95 [s] | "
         "planner compute p50 / p95 [s] | "
         "loop [Hz] planning: median (min) / otherwise: median | step p99 planning / other [us] | "
-        "min clearance [mm] |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "min clearance [mm] | peak a/a_max | jerk p99 [rad/s^3] | rev/s | accel. viol. |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
@@ -374,7 +406,9 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
             f"{_f(r['plan_compute_s_p50'])} / {_f(r['plan_compute_s_p95'])} | "
             f"{_f(r['loop_hz_planning_median'], '{:.0f}')} ({_f(r['loop_hz_planning_min'], '{:.0f}')}) / "
             f"{_f(r['loop_hz_other_median'], '{:.0f}')} | {_f(r['step_us_p99_planning'], '{:.0f}')} / "
-            f"{_f(r['step_us_p99_other'], '{:.0f}')} | {r['min_clearance_mm']:.1f} |"
+            f"{_f(r['step_us_p99_other'], '{:.0f}')} | {r['min_clearance_mm']:.1f} | "
+            f"{_f(r.get('peak_accel_ratio_max'))} | {_f(r.get('jerk_p99_max'), '{:.0f}')} | "
+            f"{_f(r.get('reversals_per_s_max'))} | {r.get('accel_violations', '-')} |"
         )
     return "\n".join(out)
 
@@ -492,7 +526,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"time {_f(r['time_to_goal_s'])} s, plans {r['plan_times_s']}, "
                 f"clearance {r['min_clearance_sphere_mm']:.1f} / "
                 f"{_f(r['min_clearance_pybullet_mm'], '{:.1f}')} mm, "
-                f"loop {_f(r['loop_rate_hz_planning'], '{:.0f}')} Hz"
+                f"loop {_f(r['loop_rate_hz_planning'], '{:.0f}')} Hz, "
+                f"peak a/a_max {_f(r['peak_accel_ratio'])}, rev/s {_f(r['reversals_per_s'])}"
             )
     rows = aggregate(runs)
     result = {"rows": rows, "runs": runs, "skipped": skipped, "wall_s": time.perf_counter() - t0}
