@@ -39,11 +39,12 @@ velocity lies in the box :func:`reldist_ros.core.limits.velocity_box` gives from
 own last command (velocity and acceleration; the stream starts at rest), with the robot's
 v_max, a_max, j_max, so |dv| <= a_max DT per step. A candidate is a target velocity u inside
 the velocity limits, scored by the smallest predicted sphere-model distance over the next
-2 ms .. 0.2 s, where each joint goes from the last command's velocity to u at its acceleration
-limit and then holds it (robot points linearised by their Jacobians, position limits clipped,
-obstacle centres at their exact future positions: perfect knowledge of their motion, including
-obstacles that have not appeared yet; the jerk limit is left out of the prediction, one period
-of ramp on the shipped robots); the command is the best u clipped into the box joint by joint.
+2 ms .. 0.5 s (ORACLE_HORIZONS), where each joint goes from the last command's velocity to u
+at its acceleration limit and then holds it (robot points linearised by their Jacobians,
+position limits clipped, obstacle centres at their exact future positions: perfect knowledge
+of their motion, including obstacles that have not appeared yet; the jerk limit is left out
+of the prediction, one period of ramp on the shipped robots); the command is the best u
+clipped into the box joint by joint.
 ~60 candidates: zero (braking), the previous target, the last command's velocity (coasting),
 for the nearest pairs the velocity-limit corner along each pair's distance gradient and that
 gradient scaled to the limits, the same for the sum of the gradients of the nearest pairs and
@@ -169,7 +170,10 @@ DRAG_DISTANCE = 0.15  # [m] the drag target moves this far
 MIN_MOBILITY = 0.25  # [m/rad] largest singular value of a pushed point's position Jacobian
 FIXED_CLEARANCE = 0.02  # [m] paths keep this far from the fixed geometry
 START_CLEARANCE = 0.10  # [m] a hand appears at least this far from the arm
-ORACLE_HORIZONS = (0.002, 0.02, 0.05, 0.1, 0.2)  # [s]
+# [s] Under the acceleration limits a joint needs v_max / a_max = 0.1-0.15 s to reach full speed:
+# up to 0.2 s only, the oracle collided on baxter_pinch_v1_s0 (-8.0 mm) where qp kept 16.7 mm;
+# with 0.3 and 0.5 s it keeps 43.5 mm (no case of the default run did worse).
+ORACLE_HORIZONS = (0.002, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5)
 ACCEL_TOLERANCE = 1e-6  # relative: a core step with |dv| / DT above a_max (1 + this) is counted
 BAG_RATE = 100.0  # [Hz] of the input bags
 KEY_NS = "bench"  # marker namespace of the obstacles
