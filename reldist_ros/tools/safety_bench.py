@@ -618,7 +618,7 @@ class Trace:
     # led by the rest it starts from at -DT; system modes: the recorded joint_commands).
     command_t: FloatArray = field(default_factory=lambda: np.zeros(0))
     command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
-    accel_violations: int = 0  # core: steps with |dv| / DT > a_max (1 + 1e-6) on some joint
+    accel_violations: int | None = None  # core: steps with |dv| / DT > a_max (1 + 1e-6) on a joint
 
 
 def _tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:
@@ -1079,7 +1079,7 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
                 "peak_accel_ratio_max": _max([m.get("peak_accel_ratio") for m in every]),
                 "jerk_p99_max": _max([m.get("jerk_p99") for m in every]),
                 "reversals_per_s_max": _max([m.get("reversals_per_s") for m in every]),
-                "accel_violations": sum(m.get("accel_violations", 0) for m in every),
+                "accel_violations": sum(m.get("accel_violations") or 0 for m in every),
                 "posture_back": sum(x < POSTURE_TOL for x in postures),
                 "posture_cases": len(postures),
                 "posture_p50_rad": _percentile(postures, 50),
@@ -1194,7 +1194,7 @@ def case_markdown(results: Sequence[dict[str, Any]]) -> str:
                 f"| {c['case']} | {esc} | {_f(None if o is None else o['min_clearance_mm'])} | "
                 f"{_f(off.get('penetrates_at_s'), 2)} | {law} | {_f(m['min_clearance_mm'])} | "
                 f"{'no' if m['success'] else 'yes'} | {peak} | {_f(m.get('jerk_p99'), 0)} | {rev} | {back} | "
-                f"{_f(m.get('posture_rad'), 3)} | {posture_back} | {m.get('accel_violations', '-')} |"
+                f"{_f(m.get('posture_rad'), 3)} | {posture_back} | {_f(m.get('accel_violations'), 0)} |"
             )
     return "\n".join(lines)
 
