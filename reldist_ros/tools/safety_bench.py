@@ -1137,8 +1137,8 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
     """The rows as a markdown table (``kinds``: per kind, else the 'all' rows only)."""
     head = (
         "| robot | kind | speed [m/s] | law | success | unesc. | min clr p5 [mm] | p50 [mm] | "
-        "tip during [mm] | tip after [mm] | back [s] | displ. [mm] | arm-arm p50 [mm] | "
-        "peak a/a_max | jerk p99 [rad/s^3] | rev/s | posture back | posture p50 [rad] |"
+        "tip during [mm] | tip after [mm] | back [s] | posture back | posture p50 [rad] | displ. [mm] | "
+        "arm-arm p50 [mm] | peak a/a_max | jerk p99 [rad/s^3] | rev/s |"
     )
     lines = [head, "|" + "---|" * 18]
     for r in rows:
@@ -1151,10 +1151,10 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
         lines.append(
             f"| {r['robot']} | {r['kind']} | {r['speed']:g} | {r['law']} | {success} | {r['unescapable']} | "
             f"{_f(r['min_clearance_p5_mm'])} | {_f(r['min_clearance_p50_mm'])} | {_f(r['tip_during_mm'])} | "
-            f"{_f(r['tip_after_mm'], 2)} | {back} | {_f(r['displacement_mm'], 0)} | "
+            f"{_f(r['tip_after_mm'], 2)} | {back} | {r.get('posture_back', 0)}/{r.get('posture_cases', 0)} | "
+            f"{_f(r.get('posture_p50_rad'), 3)} | {_f(r['displacement_mm'], 0)} | "
             f"{_f(r.get('self_clearance_p50_mm'))} | {_f(r.get('peak_accel_ratio_max'), 2)} | "
-            f"{_f(r.get('jerk_p99_max'), 0)} | {_f(r.get('reversals_per_s_max'), 2)} | "
-            f"{r.get('posture_back', 0)}/{r.get('posture_cases', 0)} | {_f(r.get('posture_p50_rad'), 3)} |"
+            f"{_f(r.get('jerk_p99_max'), 0)} | {_f(r.get('reversals_per_s_max'), 2)} |"
         )
     return "\n".join(lines)
 
