@@ -372,7 +372,11 @@ class SimNode(Node):
             dt = (stamp - last_stamp) * 1e-9
             if dt <= 0.0:  # a second answer to one state (real time): a period, as the drive sees it
                 dt = period
-        fault = command_fault(q, dq, previous, dt, measured_q, period, self.v_max, self.a_max)
+        # The position is judged from the state it answers: the joints have moved on since by at
+        # most v_max times its age (real time: a command answering a state 2 periods old, near
+        # v_max, was refused as a position step, and the stream after it too).
+        age = max(self.sim_time_ns - stamp, 0) * 1e-9
+        fault = command_fault(q, dq, previous, dt, measured_q, period + age, self.v_max, self.a_max)
         if fault is None:
             self._last_accepted = (stamp, dq)
             return None
