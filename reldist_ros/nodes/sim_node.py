@@ -264,6 +264,7 @@ class SimNode(Node):
         # command's stamp back to its state's step); the first is the node's start.
         self._anchor = (0 if self.lockstep else self.get_clock().now().nanoseconds, 0)
         self._stamp_steps: dict[int, int] = {}
+        self._first_stamp_ns: int | None = None  # real time: the first state's stamp (the time line)
         self._stamp_order: deque[int] = deque()
         if self.lockstep:
             self._answered = False  # has any state been answered yet?
@@ -414,9 +415,14 @@ class SimNode(Node):
         stamp = msg.stamp_ns
         self.loop.command_received(stamp, received)
         if not self.lockstep:
-            if stamp < self.sim_time_ns - round(float(self.p["command_timeout"]) * 1e9):
-                # An answer to a state older than the hold's timeout (a backlog DDS delivers
-                # after a link outage): the arm has been held since; it is not a command now.
+            first = self._first_stamp_ns
+            if first is not None and first <= stamp < self.sim_time_ns - round(
+                float(self.p["command_timeout"]) * 1e9
+            ):
+                # An answer to one of its states older than the hold's timeout (a backlog DDS
+                # delivers after a link outage): the arm has been held since; not a command
+                # now. (A stamp off its time line, 0 or a controller's own clock, is timed
+                # from its receipt.)
                 self.stats["stale"] += 1
                 return
             if self._refused_by_limits(q, dq, stamp) is not None:
@@ -647,6 +653,8 @@ class SimNode(Node):
             return self._anchor[0]
         stamp = max(self.get_clock().now().nanoseconds, self._anchor[0] + 1)
         self._anchor = (stamp, steps)
+        if self._first_stamp_ns is None:
+            self._first_stamp_ns = stamp
         self._stamp_steps[stamp] = steps
         self._stamp_order.append(stamp)
         if len(self._stamp_order) > STAMP_MEMORY:
