@@ -585,7 +585,7 @@ class Session:
             )
         if last is None or not in_time or lost:
             v = self.v if self.v is not None and np.all(np.isfinite(self.v)) else None
-            self.ctrl.reset_motion(None if v is None else np.clip(v, -self.model.v_max, self.model.v_max))
+            self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
             self._q_ref = q.copy()
             if last is not None:
                 self.counters["stream_restarts"] += 1
