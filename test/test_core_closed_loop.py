@@ -178,6 +178,34 @@ def test_time_indexed_demonstration_is_followed(lwr: RobotModel) -> None:
     assert max(errs) < 1e-2 and errs[-1] < 1e-3
 
 
+@pytest.mark.parametrize("offset", [None, (1, 0, 0), (0, 1, 0), (0, 0, 1), (-1, -1, 0)])
+def test_the_feedforward_moves_each_goal_point_with_its_target(lwr: RobotModel, offset: tuple | None) -> None:
+    """On its target (d = 0: no edge direction) or a micron off it either way, the step's
+    feedforward moves every goal point with the target's velocity there, v + w x arm: the
+    point Jacobians against the velocities set, independent of the edge directions.
+    (Along the edge direction alone the pen's feedforward was 0 at d = 0 and turned with the
+    micron offset: the chatter of issue #17.)"""
+    space, ctrl = make(lwr)
+    q = lwr.home + 0.1  # (away from the joint-limit margins: no limit cost in the step)
+    tip, rot = pose_of_tool(lwr, q)
+    shift = np.zeros(3) if offset is None else 1e-6 * np.asarray(offset, float) / np.linalg.norm(offset)
+    v, w = np.array([0.02, 0.05, -0.03]), np.array([0.0, 0.0, 0.4])
+    space.set_target_pose("target", tip + shift, rot, velocity=v, angular_velocity=w)
+    state = lwr.compute(q)
+    ev = space.evaluate(state)
+    dq, clamped, scaling, _ = ctrl._solve(q, ev, DT)
+    assert clamped == 0 and scaling == 1.0
+    for g, name in enumerate(space.goal_names):
+        point = state.positions[space.goals.point[g]]
+        expected = v + np.cross(w, point - tip)
+        moved = state.jacobians[space.goals.point[g]] @ dq
+        # (the feedback on a micron: gain 20 x 1e-6 m = 2e-5 m/s; the damping: 1.4 % on the
+        # lighter pen_axis goal)
+        assert np.linalg.norm(moved - expected) < 0.02 * np.linalg.norm(expected) + 3e-5, (
+            f"{name}: moves {np.round(moved, 4)}, its target {np.round(expected, 4)}"
+        )
+
+
 @pytest.mark.parametrize("feedforward", [False, True])
 def test_follows_a_moving_target(lwr: RobotModel, feedforward: bool) -> None:
     """5 cm/s along a seam: a proportional law lags by about v / gain (2.5 mm at gain 20);
@@ -195,9 +223,9 @@ def test_follows_a_moving_target(lwr: RobotModel, feedforward: bool) -> None:
         q = r.q_cmd
         errs.append(r.evaluation.goal_distances[space.goal_index("tip")])
     tail = np.array(errs[500:])  # after 1 s
-    if feedforward:  # the distance rows leave sideways motion free, so a little lag remains
-        # (0.34 mm mean with the acceleration limits out of reach, 0.57 mm with them: the
-        # jerk-limited filter takes a fraction of each period's change of velocity)
-        assert tail.mean() < 7e-4 and tail.max() < 1e-3, f"lag {tail.mean() * 1e3:.3f} mm with feedforward"
+    if feedforward:  # the goal points move with the target: the feedback only corrects
+        # (0.026 mm mean, 0.041 max measured; 0.57 mm mean when the feedforward was the
+        # target's velocity along the edge direction only)
+        assert tail.mean() < 1e-4 and tail.max() < 2e-4, f"lag {tail.mean() * 1e3:.3f} mm with feedforward"
     else:
         assert 1.5e-3 < tail.mean() < 3.5e-3, f"lag {tail.mean() * 1e3:.3f} mm (expected about v / gain)"

@@ -5,11 +5,14 @@ One :meth:`Controller.step` at the measured configuration q:
 1. kinematics of all virtual points (one Pinocchio pass) and the space's Phi, Phi*, J;
 2. the damped least-squares step towards Phi* (c_D of Eq. 3)::
 
-       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi - dPhi/dt_ff / gain) + l)
+       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi) + l) + dq_ff
 
-   where dPhi/dt_ff is the drift of Phi caused by moving targets and obstacles (known from
-   their velocities): cancelling it lets the arm follow a moving target without the lag
-   v / gain of a pure proportional law, and back away from an approaching obstacle at once;
+   where dq_ff cancels the drift of Phi caused by moving targets and obstacles (known from
+   their velocities): it lets the arm follow a moving target without the lag v / gain of a
+   pure proportional law, and back away from an approaching obstacle at once. It is the
+   least-squares velocity against that drift, with each goal edge entered by its goal
+   point's 3-D motion against its target's velocity (:meth:`Controller._feedforward`: the
+   edge direction is undefined on the target);
 
    where (L, l) is c_rest: a quadratic joint-limit cost that grows inside a margin of each
    limit and pushes back towards the range, plus an optional rest posture in the null space;
@@ -77,6 +80,7 @@ from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
+CLAMP_TOLERANCE = 1e-12  # [rad/s] beyond a bound by more than this: crosses it (_solve_clamped)
 _NO_GOALS2, _NO_GOALS3 = np.zeros((0, 3)), np.zeros((0, 3, 1))  # kernel arguments that are not read
 
 
@@ -614,6 +618,37 @@ class Controller:
         v_max = self.model.v_max * self.params.velocity_scale
         return pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, self._safety)
 
+    def _feedforward(
+        self, ev: SpaceEvaluation, hess: FloatArray, jac: FloatArray, phi_dot: FloatArray
+    ) -> FloatArray:
+        """(nv,) [rad/s] the joint velocity that moves with the moving targets and obstacles.
+
+        The least-squares velocity of the step's quadratic against the drift dPhi/dt, except
+        that a goal edge enters with its goal point's 3-D motion: sum_g s_g^2 |P_g dq - v_g|^2
+        (s_g = dphi_g/dd, P_g = J_j - J_l, v_g the world goal's velocity, 0 for an attached
+        goal) in place of its distance row (s_g u_g^T P_g dq + dphi_g/dt)^2. That is the
+        d -> 0 limit of phi_g^2 = s_g^2 d^2, and it is defined at d = 0, where the direction
+        u_g is not: along u_g alone, a tip circling within a millimetre of its target turned
+        the feedforward with u_g every period (measured, lwr_s2 in the ideal loop: 2531
+        acceleration reversals in 12 s, 205 without any feedforward).
+        """
+        goal, n_link = ev.goal, ev.link.size
+        drift = phi_dot.copy()
+        drift[n_link : n_link + goal.size] = 0.0  # the goal edges: by their points below
+        rhs = -(jac.T @ drift)
+        metric = hess
+        if goal.size and goal.point_jacobian is not None:
+            gs = self.space.goals
+            slope = gs.weight * gs.k * np.exp(-gs.k * goal.distance)  # (G,)
+            pj = goal.point_jacobian * slope[:, None, None]  # (G, 3, nv)
+            row = goal.jacobian  # (G, nv) the distance rows in H: s_g u_g^T P_g
+            metric = hess + np.einsum("gik,gil->kl", pj, pj) - row.T @ row
+            if ev.goal_velocities is not None:
+                v = ev.goal_velocities * slope[:, None]
+                v[gs.attach >= 0] = 0.0  # (both ends robot points: all in the Jacobian)
+                rhs += np.einsum("gik,gi->k", pj, v)
+        return cast(FloatArray, np.linalg.solve(metric, rhs))
+
     def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
         """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
 
@@ -673,13 +708,8 @@ class Controller:
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
-        feedforward = None
-        if phi_dot is None:
-            dq = cast(FloatArray, np.linalg.solve(hess, grad))
-        else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
-            jpd = jac.T @ phi_dot
-            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, jpd))))
-            dq, feedforward = both[:, 0], -both[:, 1]
+        dq = cast(FloatArray, np.linalg.solve(hess, grad))
+        feedforward = None if phi_dot is None else self._feedforward(ev, hess, jac, phi_dot)
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
@@ -698,8 +728,8 @@ class Controller:
         if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
             clamped = 0  # the common case: no position limit in reach this step
         else:
-            if phi_dot is not None:
-                grad = grad - jpd / p.gain
+            if feedforward is not None:  # (the re-solve gives gain H^-1 g' = the feedback + it)
+                grad = grad + hess @ feedforward / p.gain
             dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
@@ -717,19 +747,22 @@ class Controller:
         n_obs = ev.obstacle.size
         n_rows = jac.shape[0] - (n_obs if n_obs and self._obstacles_out else 0)
         with_ff = p.feedforward and ev.phi_dot is not None
-        goal = ev.goal
-        trust_on = p.trust_region and goal.size > 0 and goal.point_jacobian is not None
-        hess, grad, jpd, dq, scaling, inside = kernels.task_step(
+        goal, gs = ev.goal, self.space.goals
+        points = goal.size > 0 and goal.point_jacobian is not None
+        trust_on = p.trust_region and points
+        moving = ev.goal_velocities is not None
+        hess, grad, ff, dq, scaling, inside = kernels.task_step(
             jac, ev.phi_star, ev.phi, cast(FloatArray, ev.phi_dot if with_ff else ev.phi), n_rows, with_ff,
             self._damping2, q, model.q_lower, model.q_upper, self._limit_on, p.limit_margin, p.limit_weight,
-            p.gain, trust_on, cast(FloatArray, goal.point_jacobian if trust_on else _NO_GOALS3),
+            p.gain, trust_on, cast(FloatArray, goal.point_jacobian if points else _NO_GOALS3),
             cast(FloatArray, goal.direction if trust_on else _NO_GOALS2), goal.distance, dt,
-            self._trust_ratio, p.trust_floor, self._inv_v_max,
+            self._trust_ratio, p.trust_floor, self._inv_v_max, ev.link.size, gs.weight, gs.k, gs.attach,
+            cast(FloatArray, ev.goal_velocities if moving else _NO_GOALS2), moving,
         )  # fmt: skip
         clamped = 0
         if not inside:
-            if with_ff:
-                grad = grad - jpd / p.gain
+            if with_ff:  # (the re-solve gives gain H^-1 g' = the feedback + the feedforward)
+                grad = grad + hess @ ff / p.gain
             dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac[:n_rows], self._v_max, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
@@ -771,7 +804,9 @@ class Controller:
             ratio = float(np.max(np.abs(dq) / v_max))
             scaling = 1.0 if ratio <= 1.0 else 1.0 / ratio
             dq *= scaling
-            over = free & ((dq > hi) | (dq < lo))
+            # (a joint the common factor put on its velocity limit is at it, not over: by round-off
+            # it could be either, and the fixed set would depend on the last bit)
+            over = free & ((dq > hi + CLAMP_TOLERANCE) | (dq < lo - CLAMP_TOLERANCE))
             if not over.any():
                 break
             # These joints would cross a position limit within dt: hold them at the limit.

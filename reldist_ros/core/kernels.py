@@ -581,36 +581,64 @@ def _pinch_block(
 
 
 @njit(cache=True, nogil=True)
+def cholesky(a: FloatArray) -> FloatArray:
+    """L with a = L L^T (lower); NaN where ``a`` is not positive definite."""
+    n = a.shape[0]
+    chol = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for c in range(j):
+                s -= chol[i, c] * chol[j, c]
+            if i == j:
+                chol[i, i] = math.sqrt(s) if s > 0.0 else math.nan
+            else:
+                chol[i, j] = s / chol[j, j]
+    return chol
+
+
+@njit(cache=True, nogil=True)
+def cholesky_solve(chol: FloatArray, b: FloatArray) -> FloatArray:
+    """The solution x of L L^T x = b, ``chol`` = L from cholesky."""
+    n = b.shape[0]
+    x = b.copy()
+    for i in range(n):  # L y = b
+        for c in range(i):
+            x[i] -= chol[i, c] * x[c]
+        x[i] /= chol[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        for c in range(i + 1, n):
+            x[i] -= chol[c, i] * x[c]
+        x[i] /= chol[i, i]
+    return x
+
+
+@njit(cache=True, nogil=True)
 def damped_step(
     jac: FloatArray,  # (X, nv)
     phi_star: FloatArray,  # (X,)
     phi: FloatArray,  # (X,)
-    phi_dot: FloatArray,  # (X,), read only if with_ff
     n_rows: int,  # the first n_rows rows are in the cost
-    with_ff: bool,
     damping2: float,
     lim_h: FloatArray,  # (nv,) diagonal Hessian of the joint-limit cost
     lim_g: FloatArray,  # (nv,) its gradient
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The damped least-squares solve of Controller._solve, by Cholesky.
 
-    Returns (H = J^T J + lambda^2 I + diag(lim_h), g = J^T (Phi* - Phi) + lim_g,
-    H^-1 g, -H^-1 J^T dPhi/dt (0 unless with_ff), J^T dPhi/dt) over the first ``n_rows`` rows.
-    A Hessian that is not positive definite gives NaN (the controller's non-finite fault).
+    Returns (H = J^T J + lambda^2 I + diag(lim_h), g = J^T (Phi* - Phi) + lim_g, H^-1 g) over
+    the first ``n_rows`` rows. A Hessian that is not positive definite gives NaN (the
+    controller's non-finite fault).
     """
     nv = jac.shape[1]
     hess = np.zeros((nv, nv))
     grad = np.zeros(nv)
-    jpd = np.zeros(nv)
     for r in range(n_rows):
         er = phi_star[r] - phi[r]
-        pd = phi_dot[r] if with_ff else 0.0
         for i in range(nv):
             ji = jac[r, i]
             if ji == 0.0:
                 continue
             grad[i] += ji * er
-            jpd[i] += ji * pd
             for j in range(i, nv):
                 hess[i, j] += ji * jac[r, j]
     for i in range(nv):
@@ -619,32 +647,52 @@ def damped_step(
         grad[i] += lim_g[i]
         for j in range(i):
             hess[i, j] = hess[j, i]
-    chol = np.zeros((nv, nv))  # H = L L^T
-    for i in range(nv):
-        for j in range(i + 1):
-            s = hess[i, j]
-            for c in range(j):
-                s -= chol[i, c] * chol[j, c]
-            if i == j:
-                chol[i, i] = math.sqrt(s) if s > 0.0 else math.nan
-            else:
-                chol[i, j] = s / chol[j, j]
-    dq, ff = grad.copy(), jpd.copy()
-    for i in range(nv):  # L y = b
-        for c in range(i):
-            dq[i] -= chol[i, c] * dq[c]
-            ff[i] -= chol[i, c] * ff[c]
-        dq[i] /= chol[i, i]
-        ff[i] /= chol[i, i]
-    for i in range(nv - 1, -1, -1):  # L^T x = y
-        for c in range(i + 1, nv):
-            dq[i] -= chol[c, i] * dq[c]
-            ff[i] -= chol[c, i] * ff[c]
-        dq[i] /= chol[i, i]
-        ff[i] /= chol[i, i]
-    for i in range(nv):
-        ff[i] = -ff[i]
-    return hess, grad, dq, ff, jpd
+    return hess, grad, cholesky_solve(cholesky(hess), grad)
+
+
+@njit(cache=True, nogil=True)
+def feedforward(
+    hess: FloatArray,  # (nv, nv) the step's Hessian (damped_step)
+    jac: FloatArray,  # (X, nv)
+    phi_dot: FloatArray,  # (X,)
+    n_rows: int,
+    n_link: int,  # the goal rows are n_link .. n_link + G
+    point_jacobian: FloatArray,  # (G, 3, nv) J_j - J_l of the goal edges
+    weight: FloatArray,  # (G,)
+    k: FloatArray,  # (G,)
+    distance: FloatArray,  # (G,) [m]
+    attach: IntArray,  # (G,) robot point of an attached goal, or -1
+    goal_velocities: FloatArray,  # (G, 3) [m/s], read only if goals_moving
+    goals_moving: bool,
+) -> FloatArray:
+    """Controller._feedforward: the goal edges by their points' 3-D motion, the rest by dPhi/dt."""
+    nv, ng = hess.shape[0], distance.shape[0]
+    rhs = np.zeros(nv)
+    for r in range(n_rows):
+        pd = phi_dot[r]
+        if pd == 0.0 or (n_link <= r < n_link + ng):
+            continue
+        for i in range(nv):
+            rhs[i] -= jac[r, i] * pd
+    metric = hess.copy()
+    for g in range(ng):
+        slope = weight[g] * k[g] * math.exp(-k[g] * distance[g])
+        row = n_link + g
+        for a in range(nv):  # minus the distance row's outer product ...
+            ra = jac[row, a]
+            if ra != 0.0:
+                for b in range(nv):
+                    metric[a, b] -= ra * jac[row, b]
+        for i in range(3):  # ... plus the goal point's 3-D metric
+            vi = goal_velocities[g, i] * slope if goals_moving and attach[g] < 0 else 0.0
+            for a in range(nv):
+                pa = point_jacobian[g, i, a] * slope
+                if pa == 0.0:
+                    continue
+                rhs[a] += pa * vi
+                for b in range(nv):
+                    metric[a, b] += pa * (point_jacobian[g, i, b] * slope)
+    return cholesky_solve(cholesky(metric), rhs)
 
 
 @njit(cache=True, nogil=True)
@@ -765,19 +813,30 @@ def task_step(
     trust_ratio: float,
     trust_floor: float,
     inv_v_max: FloatArray,  # (nv,) 1 / (v_max velocity_scale)
+    n_link: int,  # the goal rows are n_link .. n_link + G
+    weight: FloatArray,  # (G,) of the goal edges
+    k: FloatArray,  # (G,)
+    attach: IntArray,  # (G,)
+    goal_velocities: FloatArray,  # (G, 3) [m/s], read only if goals_moving
+    goals_moving: bool,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, bool]:
     """Controller._solve up to the position-limit check (no rest posture), in one call.
 
-    (H, g, J^T dPhi/dt, dq, velocity scaling, q + dq dt inside the position limits).
+    (H, g, the feedforward (0 unless with_ff), dq, velocity scaling, q + dq dt inside the
+    position limits).
     """
     nv = q.shape[0]
     if limit_on:
         lim_h, lim_g = limit_cost(q, q_lower, q_upper, limit_margin, limit_weight)
     else:
         lim_h, lim_g = np.zeros(nv), np.zeros(nv)
-    hess, grad, dq, ff, jpd = damped_step(
-        jac, phi_star, phi, phi_dot, n_rows, with_ff, damping2, lim_h, lim_g
-    )
+    hess, grad, dq = damped_step(jac, phi_star, phi, n_rows, damping2, lim_h, lim_g)
+    ff = np.zeros(nv)
+    if with_ff:
+        ff = feedforward(
+            hess, jac, phi_dot, n_rows, n_link, point_jacobian, weight, k, distance, attach,
+            goal_velocities, goals_moving,
+        )  # fmt: skip
     for i in range(nv):
         dq[i] *= gain
     if trust_on:
@@ -801,7 +860,7 @@ def task_step(
         q_next = q[i] + dq[i] * dt
         if not (q_next >= q_lower[i] and q_next <= q_upper[i]):
             inside = False
-    return hess, grad, jpd, dq, scaling, inside
+    return hess, grad, ff, dq, scaling, inside
 
 
 @njit(cache=True, nogil=True)

@@ -69,6 +69,7 @@ class SpaceEvaluation:
     phi_dot: FloatArray | None = None  # (X,) dPhi/dt from moving targets and obstacles, if any
     obstacle_centres: FloatArray | None = None  # (E, 3) [m] the obstacle vertices evaluated
     goal_vertices: FloatArray | None = None  # (G, 3) [m] the world goal vertices evaluated
+    goal_velocities: FloatArray | None = None  # (G, 3) [m/s] of the world goal vertices, if any moves
 
     @property
     def link(self) -> EdgeBlock:
@@ -373,6 +374,7 @@ class RelativeDistanceSpace:
             phi_dot=phi_dot,
             obstacle_centres=centres.copy(),  # the buffers change in place when obstacles go
             goal_vertices=self.world_goals.copy(),
+            goal_velocities=self.goal_velocities.copy() if self._goals_moving else None,
         )
 
 
