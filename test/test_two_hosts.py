@@ -293,6 +293,18 @@ def wait_answering(controller: Launched, seen: int, timeout: float, *others: Lau
     return time.monotonic()
 
 
+def resumed_at(peer: Launched, since: float, answering: float, *others: Launched) -> float:
+    """By when the sim has fresh commands again, after an outage that ended at ``since``.
+
+    The following is judged from the first fresh command at the sim on, not from the
+    controller's log (``answering``, when this process saw it say so): on a busy machine the
+    first commands to arrive may be the controller's held backlog, the fresh ones up to
+    RESUME_MAX later, and the scenario must run SETTLE_TIME + FOLLOW_TIME past them.
+    """
+    arrived = wait_commands_after(peer, since, RESUME_MAX + 10.0, *others)
+    return max(answering, arrived) + RESUME_MAX
+
+
 def sleep_until(t: float) -> None:
     time.sleep(max(0.0, t - time.monotonic()))
 
@@ -343,7 +355,7 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
         link.set_up(True)
         restored = time.monotonic()
         back = wait_answering(ctl, answering, RECONNECT_MAX + 5.0, sim, peer_a, peer_b)
-        sleep_until(back + SETTLE_TIME + FOLLOW_TIME)
+        sleep_until(resumed_at(peer_a, restore, back, sim, ctl, peer_b) + SETTLE_TIME + FOLLOW_TIME)
 
         kill = time.monotonic()
         ctl.proc.send_signal(signal.SIGKILL)  # the controller process only, as a crash
@@ -358,7 +370,7 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
         ctl.wait_for("robot lwr:", timeout=RESTART_MAX, poll=0.01)  # its node exists
         started = time.monotonic()
         back = wait_answering(ctl, 0, RESTART_MAX, sim, peer_a, peer_b)
-        sleep_until(back + SETTLE_TIME + FOLLOW_TIME)
+        sleep_until(resumed_at(peer_a, restart, back, sim, ctl, peer_b) + SETTLE_TIME + FOLLOW_TIME)
         end = time.monotonic()
     finally:
         for p in (ctl, sim, peer_a, peer_b):
@@ -486,25 +498,32 @@ def recovery(run: Run, out: Outage) -> Recovery:
     )
 
 
-def resume_accelerations(run: Run, rec: Recovery) -> np.ndarray:
-    """(n, nv) [rad/s^2] the accelerations the commands ask for in ACCEL_WINDOW after a resume.
+def resume_accelerations(run: Run, rec: Recovery) -> tuple[np.ndarray, bool]:
+    """(n, nv) [rad/s^2] the accelerations the commands ask for in ACCEL_WINDOW after a resume,
+    as the strict sim judges them (core/limits.command_fault); and whether the first is there.
 
-    From the first command answering a state the sim sent after the outage: that one against
-    the state it answers (the arm the sim held still: the commands before it, if any, answered
-    the backlog, and a ramp on a state's time line that far back is over at once) over one
-    control period, the time a command gives the drive; then each command against the one
-    before it over their stamp difference.
+    From the first command answering a state the sim sent after the outage, in the order they
+    arrived: each against the one before it over their stamp difference, or over a control
+    period where the stamps do not advance (a hold answers the last state again: the sim's
+    rule). The first against the state it answers over one period (the ramp from the arm the
+    sim held still), unless that state is moving already: the recorder discovered the new
+    controller's publisher after the sim did and missed the start of its ramp (False; the sim
+    judged those commands, and refusals are checked from its log).
     """
     c, s = run.a.commands, run.a.states
     r = rec.fresh
-    window = np.flatnonzero((c.t >= c.t[r]) & (c.t < c.t[r] + ACCEL_WINDOW) & (c.stamp >= c.stamp[r]))
-    stamps, order = np.unique(c.stamp[window], return_index=True)  # by stamp, one per state
-    dq = c.dq[window][order]  # (n, nv)
+    window = np.flatnonzero((c.t >= c.t[r]) & (c.t < c.t[r] + ACCEL_WINDOW))
+    window = window[np.argsort(c.t[window], kind="stable")]
+    dq = c.dq[window]  # (n, nv)
+    dt = np.diff(c.stamp[window]) * 1e-9
+    dt[dt <= 0.0] = CONTROL_PERIOD
+    rest = np.diff(dq, axis=0) / dt[:, None]
     j = np.flatnonzero(s.stamp == c.stamp[r])
     assert j.size, "the sim's host has no record of the state the first fresh command answers"
+    if np.abs(s.dq[j[0]]).max() >= STILL_SPEED:
+        return rest, False
     first = (dq[0] - s.dq[j[0]]) / CONTROL_PERIOD
-    rest = np.diff(dq, axis=0) / (np.diff(stamps)[:, None] * 1e-9)
-    return np.vstack([first, rest])
+    return np.vstack([first, rest]), True
 
 
 # --- the tests ------------------------------------------------------------------------------
@@ -584,14 +603,18 @@ def test_no_acceleration_step_at_resume(run: Run) -> None:
     a_max = model().a_max  # (nv,) [rad/s^2]
     report, ratios = [], []
     for out in run.outages:
-        acc = resume_accelerations(run, recovery(run, out))  # (n, nv)
+        acc, whole = resume_accelerations(run, recovery(run, out))  # (n, nv)
         ratio = np.abs(acc) / a_max
         k, joint = np.unravel_index(int(ratio.argmax()), ratio.shape)
+        which = "the first fresh command" if k == 0 and whole else f"command {k + 1 + (not whole)}"
         report.append(
             f"{out.name}: peak {abs(acc[k, joint]):.0f} rad/s^2 on joint {joint + 1} "
-            f"(a_max {a_max[joint]:g}), {'the first fresh command' if k == 0 else f'command {k + 1}'} "
-            f"of {len(acc)} in {ACCEL_WINDOW:g} s"
+            f"(a_max {a_max[joint]:g}), {which} of {len(acc) + (not whole)} in {ACCEL_WINDOW:g} s"
+            + ("" if whole else " (the recorder joined after the ramp began)")
         )
         ratios.append(float(ratio.max()))
     print("\n" + "\n".join(report))
     assert max(ratios) <= ACCEL_TOLERANCE, "\n".join(report)
+    # The sim judged every command, the ones the recorder missed too.
+    refused = [m for _, m in run.logs["sim"] if "(strict_limits): refused" in m]
+    assert not refused, refused
