@@ -177,3 +177,44 @@ def test_damper_rows_are_the_derivatives_of_the_distances(model: RobotModel, see
     assert np.max(np.abs(num[kept] - pairs.a)) < TOL
     dropped = np.setdiff1d(np.arange(num.shape[0]), kept)
     assert np.max(np.abs(num[dropped]), initial=0.0) < 1e-6
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_goal_curvature_is_the_goal_cost_hessian_across_the_edges(model: RobotModel, seed: int) -> None:
+    """Controller._goal_curvature against the Hessian of phi_g^2 / 2 in each goal point's
+    position p, by central differences of its gradient phi s u: across the edge (I - u u^T)
+    it is c_g (I - u u^T), pulled back by P_g = J_j - J_l; at d = 0 c_g is s^2 (the goal's
+    metric is then s^2 I whatever u is)."""
+    from reldist_ros.core.controller import make_controller
+
+    rng = np.random.default_rng(seed)
+    ctrl = make_controller(model)
+    q = model.random_configuration(rng)
+    state = model.compute(q)
+    space = ctrl.space
+    for t in model.spec.targets:  # targets a few cm off their points (world goals), random
+        space.set_target_pose(t.name, np.asarray(t.position) + rng.normal(0.0, 0.05, 3), np.eye(3))
+    ev = space.evaluate(state)
+    curvature, _ = ctrl._goal_curvature(ev)
+    gs, goal = space.goals, ev.goal
+    expected = np.zeros((model.nv, model.nv))
+    h = 1e-7  # [m]
+    for g in range(goal.size):
+        p = state.positions[gs.point[g]]
+        other = state.positions[gs.attach[g]] if gs.attach[g] >= 0 else ev.goal_vertices[g]
+        w, k = gs.weight[g], gs.k[g]
+
+        def gradient(x: np.ndarray, other=other, w=w, k=k) -> np.ndarray:
+            d = np.linalg.norm(x - other)
+            return w * (1 - np.exp(-k * d)) * w * k * np.exp(-k * d) * (x - other) / d
+
+        hessian = np.stack([(gradient(p + h * e) - gradient(p - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+        u = (p - other) / np.linalg.norm(p - other)
+        across = np.eye(3) - np.outer(u, u)
+        block = across @ hessian @ across
+        c = block.trace() / 2.0
+        np.testing.assert_allclose(block, c * across, atol=1e-6 * max(1.0, abs(c)))
+        pj = goal.point_jacobian[g]
+        expected += pj.T @ block @ pj
+    scale = max(1.0, np.abs(expected).max())
+    np.testing.assert_allclose(curvature, expected, atol=1e-6 * scale)

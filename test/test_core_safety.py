@@ -294,7 +294,8 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
     assert np.abs(dq_task - r.dq).max() > 1e-6
 
     # The objective, recomputed: the DLS Hessian (goal rows, damping; no joint near its limit
-    # margin) plus the 3-D motion of each goal point weighted by its slope w k exp(-k d).
+    # margin) with the goal edges' curvature across them, c = phi s / d, plus the 3-D motion of
+    # each goal point weighted by its slope s = w k exp(-k d).
     state = lwr.compute(q)
     ev = task.space.evaluate(state)
     n_task = ev.jacobian.shape[0] - ev.obstacle.size
@@ -302,8 +303,12 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
     hess = jac.T @ jac + ctrl.params.damping**2 * np.eye(lwr.nv)
     for g in lwr.spec.goals:
         i = task.space.goal_index(g.name)
-        slope = g.weight * g.k * np.exp(-g.k * ev.goal_distances[i])
+        d = ev.goal_distances[i]
+        slope = g.weight * g.k * np.exp(-g.k * d)
         point_jac = state.jacobians[lwr.point_index(g.point)]  # (3, nv); world goals
+        u = (state.positions[lwr.point_index(g.point)] - ev.goal_vertices[i]) / d
+        across = g.weight * (1 - np.exp(-g.k * d)) * slope / d
+        hess += across * point_jac.T @ (np.eye(3) - np.outer(u, u)) @ point_jac
         hess += slope**2 * point_jac.T @ point_jac
 
     def cost(x: np.ndarray) -> float:

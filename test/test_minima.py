@@ -130,7 +130,7 @@ def test_without_recovery_the_arm_stalls_in_front_of_the_patch_and_says_so() -> 
     assert v["mode"] == "local minimum" and v["local_minimum"] and v["count/local_minima"] == 1
     assert v["goal_error_m"] == pytest.approx(run["errors"][-1])
     assert v["local_minimum/goal_error_m"] == pytest.approx(run["errors"][-1])
-    assert "local minimum: tip goal error 0.3" in run["status"].message
+    assert f"local minimum: tip goal error {run['errors'][-1]:.3f} m, no progress" in run["status"].message
     assert "recovery/plans" in v and v["recovery/plans"] == 0
     assert run["clearance"].min() > 0.0
 

@@ -3,8 +3,9 @@
 A perception or motion-capture stream comes at 30-50 Hz; the controller runs at 500 Hz. The
 session moves each moving keyed obstacle on from its last message by its velocity (at most
 EXTRAPOLATE_NS), so that the safety layer's bounds do not jump at every message. lwr_s4's
-human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays within 1 mm of its
-target; with the extrapolation taken out (the counterfactual) it is pushed 8 mm off.
+human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays within 2 mm of its
+target (1.53 mm measured; 0.80 with the paper's Gauss-Newton step, goal_curvature off, which
+chatters); with the extrapolation taken out (the counterfactual) it is pushed 11.6 mm off.
 """
 
 from __future__ import annotations
@@ -47,6 +48,6 @@ def test_a_50_hz_obstacle_stream_keeps_the_pen_on_its_target(extrapolate: bool) 
     worst = float(_tip_errors(extrapolate)[round(4.0 / 0.002) :].max())  # while the arm is near
     print(f"extrapolate={extrapolate}: tip error up to {worst * 1e3:.2f} mm")
     if extrapolate:
-        assert worst < 1.5e-3
+        assert worst < 2e-3
     else:
-        assert worst > 4e-3  # the counterfactual: the jumps push the pen off
+        assert worst > 6e-3  # the counterfactual: the jumps push the pen off

@@ -5,14 +5,15 @@ One :meth:`Controller.step` at the measured configuration q:
 1. kinematics of all virtual points (one Pinocchio pass) and the space's Phi, Phi*, J;
 2. the damped least-squares step towards Phi* (c_D of Eq. 3)::
 
-       dq = gain * (J^T J + lambda^2 I + L)^-1 (J^T (Phi* - Phi) + l) + dq_ff
+       dq = gain * H^-1 (J^T (Phi* - Phi) + l) + dq_ff,   H = J^T J + C + lambda^2 I + L
 
-   where dq_ff cancels the drift of Phi caused by moving targets and obstacles (known from
-   their velocities): it lets the arm follow a moving target without the lag v / gain of a
-   pure proportional law, and back away from an approaching obstacle at once. It is the
-   least-squares velocity against that drift, with each goal edge entered by its goal
-   point's 3-D motion against its target's velocity (:meth:`Controller._feedforward`: the
-   edge direction is undefined on the target);
+   where C is the goal edges' curvature across them (:meth:`Controller._goal_curvature`;
+   ``goal_curvature``: without it a goal edge's row leaves its point's sideways motion free
+   and turns with the edge direction, which is undefined on the target), and dq_ff cancels
+   the drift of Phi caused by moving targets and obstacles (known from their velocities): it
+   lets the arm follow a moving target without the lag v / gain of a pure proportional law,
+   and back away from an approaching obstacle at once (H dq_ff = -J^T dPhi/dt, plus the
+   goal points' motion across their edges with C);
 
    where (L, l) is c_rest: a quadratic joint-limit cost that grows inside a margin of each
    limit and pushes back towards the range, plus an optional rest posture in the null space;
@@ -106,6 +107,8 @@ class ControllerParams:
       ``"centre"`` psi on the centre distance (paper-literal).
     * ``feedforward``: cancel the drift of Phi caused by moving targets and obstacles.
     * ``trust_region``: scale the task correction so goal points move sideways little.
+    * ``goal_curvature``: the goal edges' curvature across them in the step's Hessian
+      (:meth:`Controller._goal_curvature`; off: the paper's Gauss-Newton J^T J).
     """
 
     gain: float = 20.0  # [1/s] on the relative-distance error
@@ -122,6 +125,7 @@ class ControllerParams:
     obstacle_distance: str = "surface"  # surface | centre
     feedforward: bool = True
     trust_region: bool = True
+    goal_curvature: bool = True
     stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
     slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
     # "qp" (reldist_ros/core/safety.py): d_dot >= -xi (d - d_s) for pairs closer than d_i,
@@ -142,7 +146,7 @@ class ControllerParams:
             raise InvalidParameter(
                 f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
             )
-        for name in ("feedforward", "trust_region", "obstacle_cost"):
+        for name in ("feedforward", "trust_region", "goal_curvature", "obstacle_cost"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
         checks = {
@@ -213,6 +217,7 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
         "obstacle_distance": "centre",
         "feedforward": False,
         "trust_region": False,
+        "goal_curvature": False,
         "obstacle_lookahead": 0.0,
     },
     # The controller before the safety layer: obstacle cost edges on the surface distance,
@@ -618,36 +623,39 @@ class Controller:
         v_max = self.model.v_max * self.params.velocity_scale
         return pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, self._safety)
 
-    def _feedforward(
-        self, ev: SpaceEvaluation, hess: FloatArray, jac: FloatArray, phi_dot: FloatArray
-    ) -> FloatArray:
-        """(nv,) [rad/s] the joint velocity that moves with the moving targets and obstacles.
+    def _goal_curvature(self, ev: SpaceEvaluation) -> tuple[FloatArray, FloatArray]:
+        """(nv, nv) the goal edges' curvature across their directions; (nv,) its feedforward.
 
-        The least-squares velocity of the step's quadratic against the drift dPhi/dt, except
-        that a goal edge enters with its goal point's 3-D motion: sum_g s_g^2 |P_g dq - v_g|^2
-        (s_g = dphi_g/dd, P_g = J_j - J_l, v_g the world goal's velocity, 0 for an attached
-        goal) in place of its distance row (s_g u_g^T P_g dq + dphi_g/dt)^2. That is the
-        d -> 0 limit of phi_g^2 = s_g^2 d^2, and it is defined at d = 0, where the direction
-        u_g is not: along u_g alone, a tip circling within a millimetre of its target turned
-        the feedforward with u_g every period (measured, lwr_s2 in the ideal loop: 2531
-        acceleration reversals in 12 s, 205 without any feedforward).
+        The step's quadratic is Gauss-Newton on the edges: a goal edge enters as its row
+        s u^T P (s = dphi/dd, u the edge direction, P = J_j - J_l), which leaves the goal
+        point's sideways motion free and turns with u, undefined on the target (d = 0). The
+        Hessian of phi^2 / 2 in the point's position p is s^2 u u^T + (phi s / d) (I - u u^T)
+        + phi s' u u^T: the across term is positive and, at d -> 0, s^2 (I - u u^T), so with
+        it the goal's metric is s^2 I on the target whatever u is. Added here: sum_g
+        c_g P_g^T (I - u_g u_g^T) P_g with c_g = phi_g s_g / d_g = (w k)^2 e^-kd (1 - e^-kd) / kd
+        (the along term stays Gauss-Newton: phi s' < 0). The feedforward then moves each goal
+        point with its target in that metric: the rows' -s u^T v along u (their dPhi/dt),
+        plus sum_g c_g P_g^T (I - u_g u_g^T) v_g across (v_g the world goal's velocity, 0 for
+        an attached goal). Measured (ideal loop, baxter_s1 and lwr_s2): the task step no
+        longer flips each period at a_max, reversals 22-102 / s -> 0.1 / s.
         """
-        goal, n_link = ev.goal, ev.link.size
-        drift = phi_dot.copy()
-        drift[n_link : n_link + goal.size] = 0.0  # the goal edges: by their points below
-        rhs = -(jac.T @ drift)
-        metric = hess
-        if goal.size and goal.point_jacobian is not None:
-            gs = self.space.goals
-            slope = gs.weight * gs.k * np.exp(-gs.k * goal.distance)  # (G,)
-            pj = goal.point_jacobian * slope[:, None, None]  # (G, 3, nv)
-            row = goal.jacobian  # (G, nv) the distance rows in H: s_g u_g^T P_g
-            metric = hess + np.einsum("gik,gil->kl", pj, pj) - row.T @ row
-            if ev.goal_velocities is not None:
-                v = ev.goal_velocities * slope[:, None]
-                v[gs.attach >= 0] = 0.0  # (both ends robot points: all in the Jacobian)
-                rhs += np.einsum("gik,gi->k", pj, v)
-        return cast(FloatArray, np.linalg.solve(metric, rhs))
+        goal, gs = ev.goal, self.space.goals
+        assert goal.point_jacobian is not None and goal.direction is not None
+        x = gs.k * goal.distance
+        ratio = np.ones_like(x)  # (1 - e^-x) / x, 1 at x = 0
+        pos = x > 0.0
+        ratio[pos] = -np.expm1(-x[pos]) / x[pos]
+        across = (gs.weight * gs.k) ** 2 * np.exp(-x) * ratio  # (G,) phi s / d
+        pj, u = goal.point_jacobian, goal.direction
+        pu = np.einsum("gi,gik->gk", u, pj)  # (G, nv) u^T P
+        curvature = np.einsum("g,gik,gil->kl", across, pj, pj) - np.einsum("g,gk,gl->kl", across, pu, pu)
+        side = np.zeros(self.model.nv)
+        if ev.goal_velocities is not None:
+            v = ev.goal_velocities.copy()
+            v[gs.attach >= 0] = 0.0  # (both ends robot points: all in the Jacobian)
+            v -= u * np.einsum("gi,gi->g", u, v)[:, None]
+            side = np.einsum("gik,gi->k", pj, across[:, None] * v)
+        return curvature, side
 
     def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
         """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
@@ -708,8 +716,17 @@ class Controller:
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
-        dq = cast(FloatArray, np.linalg.solve(hess, grad))
-        feedforward = None if phi_dot is None else self._feedforward(ev, hess, jac, phi_dot)
+        side = None
+        if p.goal_curvature and ev.goal.size:
+            curvature, side = self._goal_curvature(ev)
+            hess += curvature
+        feedforward = rhs = None
+        if phi_dot is None:
+            dq = cast(FloatArray, np.linalg.solve(hess, grad))
+        else:  # one solve for the feedback and the feedforward (moving targets, obstacles)
+            rhs = -(jac.T @ phi_dot) if side is None else side - jac.T @ phi_dot
+            both = cast(FloatArray, np.linalg.solve(hess, np.column_stack((grad, rhs))))
+            dq, feedforward = both[:, 0], both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
             dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
@@ -728,8 +745,8 @@ class Controller:
         if (q_next >= model.q_lower).all() and (q_next <= model.q_upper).all():
             clamped = 0  # the common case: no position limit in reach this step
         else:
-            if feedforward is not None:  # (the re-solve gives gain H^-1 g' = the feedback + it)
-                grad = grad + hess @ feedforward / p.gain
+            if rhs is not None:  # (the re-solve gives gain H^-1 g' = the feedback + the feedforward)
+                grad = grad + rhs / p.gain
             dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
@@ -748,21 +765,20 @@ class Controller:
         n_rows = jac.shape[0] - (n_obs if n_obs and self._obstacles_out else 0)
         with_ff = p.feedforward and ev.phi_dot is not None
         goal, gs = ev.goal, self.space.goals
-        points = goal.size > 0 and goal.point_jacobian is not None
-        trust_on = p.trust_region and points
-        moving = ev.goal_velocities is not None
-        hess, grad, ff, dq, scaling, inside = kernels.task_step(
+        points = goal.size > 0 and goal.point_jacobian is not None and goal.direction is not None
+        moving, trust_on = ev.goal_velocities is not None, p.trust_region and points
+        hess, grad, rhs, dq, scaling, inside = kernels.task_step(
             jac, ev.phi_star, ev.phi, cast(FloatArray, ev.phi_dot if with_ff else ev.phi), n_rows, with_ff,
             self._damping2, q, model.q_lower, model.q_upper, self._limit_on, p.limit_margin, p.limit_weight,
             p.gain, trust_on, cast(FloatArray, goal.point_jacobian if points else _NO_GOALS3),
-            cast(FloatArray, goal.direction if trust_on else _NO_GOALS2), goal.distance, dt,
-            self._trust_ratio, p.trust_floor, self._inv_v_max, ev.link.size, gs.weight, gs.k, gs.attach,
-            cast(FloatArray, ev.goal_velocities if moving else _NO_GOALS2), moving,
+            cast(FloatArray, goal.direction if points else _NO_GOALS2), goal.distance, dt,
+            self._trust_ratio, p.trust_floor, self._inv_v_max, p.goal_curvature and points, gs.weight, gs.k,
+            gs.attach, cast(FloatArray, ev.goal_velocities if moving else _NO_GOALS2), moving,
         )  # fmt: skip
         clamped = 0
         if not inside:
             if with_ff:  # (the re-solve gives gain H^-1 g' = the feedback + the feedforward)
-                grad = grad + hess @ ff / p.gain
+                grad = grad + rhs / p.gain
             dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac[:n_rows], self._v_max, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)

@@ -618,27 +618,31 @@ def damped_step(
     jac: FloatArray,  # (X, nv)
     phi_star: FloatArray,  # (X,)
     phi: FloatArray,  # (X,)
+    phi_dot: FloatArray,  # (X,), read only if with_ff
     n_rows: int,  # the first n_rows rows are in the cost
+    with_ff: bool,
     damping2: float,
     lim_h: FloatArray,  # (nv,) diagonal Hessian of the joint-limit cost
     lim_g: FloatArray,  # (nv,) its gradient
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The damped least-squares solve of Controller._solve, by Cholesky.
+    """The damped least-squares quadratic of Controller._solve over the first ``n_rows`` rows.
 
-    Returns (H = J^T J + lambda^2 I + diag(lim_h), g = J^T (Phi* - Phi) + lim_g, H^-1 g) over
-    the first ``n_rows`` rows. A Hessian that is not positive definite gives NaN (the
-    controller's non-finite fault).
+    Returns (H = J^T J + lambda^2 I + diag(lim_h), g = J^T (Phi* - Phi) + lim_g,
+    J^T dPhi/dt (0 unless with_ff)).
     """
     nv = jac.shape[1]
     hess = np.zeros((nv, nv))
     grad = np.zeros(nv)
+    jpd = np.zeros(nv)
     for r in range(n_rows):
         er = phi_star[r] - phi[r]
+        pd = phi_dot[r] if with_ff else 0.0
         for i in range(nv):
             ji = jac[r, i]
             if ji == 0.0:
                 continue
             grad[i] += ji * er
+            jpd[i] += ji * pd
             for j in range(i, nv):
                 hess[i, j] += ji * jac[r, j]
     for i in range(nv):
@@ -647,17 +651,14 @@ def damped_step(
         grad[i] += lim_g[i]
         for j in range(i):
             hess[i, j] = hess[j, i]
-    return hess, grad, cholesky_solve(cholesky(hess), grad)
+    return hess, grad, jpd
 
 
 @njit(cache=True, nogil=True)
-def feedforward(
-    hess: FloatArray,  # (nv, nv) the step's Hessian (damped_step)
-    jac: FloatArray,  # (X, nv)
-    phi_dot: FloatArray,  # (X,)
-    n_rows: int,
-    n_link: int,  # the goal rows are n_link .. n_link + G
+def goal_curvature(
+    hess: FloatArray,  # (nv, nv), the curvature is added in place
     point_jacobian: FloatArray,  # (G, 3, nv) J_j - J_l of the goal edges
+    direction: FloatArray,  # (G, 3) their unit vectors
     weight: FloatArray,  # (G,)
     k: FloatArray,  # (G,)
     distance: FloatArray,  # (G,) [m]
@@ -665,34 +666,33 @@ def feedforward(
     goal_velocities: FloatArray,  # (G, 3) [m/s], read only if goals_moving
     goals_moving: bool,
 ) -> FloatArray:
-    """Controller._feedforward: the goal edges by their points' 3-D motion, the rest by dPhi/dt."""
+    """Controller._goal_curvature: H += the goal edges' curvature across them; (nv,) its feedforward."""
     nv, ng = hess.shape[0], distance.shape[0]
     rhs = np.zeros(nv)
-    for r in range(n_rows):
-        pd = phi_dot[r]
-        if pd == 0.0 or (n_link <= r < n_link + ng):
-            continue
-        for i in range(nv):
-            rhs[i] -= jac[r, i] * pd
-    metric = hess.copy()
     for g in range(ng):
-        slope = weight[g] * k[g] * math.exp(-k[g] * distance[g])
-        row = n_link + g
-        for a in range(nv):  # minus the distance row's outer product ...
-            ra = jac[row, a]
-            if ra != 0.0:
-                for b in range(nv):
-                    metric[a, b] -= ra * jac[row, b]
-        for i in range(3):  # ... plus the goal point's 3-D metric
-            vi = goal_velocities[g, i] * slope if goals_moving and attach[g] < 0 else 0.0
-            for a in range(nv):
-                pa = point_jacobian[g, i, a] * slope
-                if pa == 0.0:
-                    continue
-                rhs[a] += pa * vi
-                for b in range(nv):
-                    metric[a, b] += pa * (point_jacobian[g, i, b] * slope)
-    return cholesky_solve(cholesky(metric), rhs)
+        x = k[g] * distance[g]
+        ratio = -math.expm1(-x) / x if x > 0.0 else 1.0  # (1 - e^-x) / x
+        wk = weight[g] * k[g]
+        across = wk * wk * math.exp(-x) * ratio
+        u = direction[g]
+        pu = np.zeros(nv)  # u^T P
+        for a in range(nv):
+            pj = point_jacobian[g]
+            pu[a] = u[0] * pj[0, a] + u[1] * pj[1, a] + u[2] * pj[2, a]
+        for a in range(nv):
+            for b in range(nv):
+                s = -pu[a] * pu[b]
+                for i in range(3):
+                    s += point_jacobian[g, i, a] * point_jacobian[g, i, b]
+                hess[a, b] += across * s
+        if goals_moving and attach[g] < 0:
+            v = goal_velocities[g]
+            along = u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+            for i in range(3):
+                side = across * (v[i] - u[i] * along)
+                for a in range(nv):
+                    rhs[a] += point_jacobian[g, i, a] * side
+    return rhs
 
 
 @njit(cache=True, nogil=True)
@@ -813,7 +813,7 @@ def task_step(
     trust_ratio: float,
     trust_floor: float,
     inv_v_max: FloatArray,  # (nv,) 1 / (v_max velocity_scale)
-    n_link: int,  # the goal rows are n_link .. n_link + G
+    curvature: bool,  # the goal edges' curvature across them (goal_curvature)
     weight: FloatArray,  # (G,) of the goal edges
     k: FloatArray,  # (G,)
     attach: IntArray,  # (G,)
@@ -822,21 +822,28 @@ def task_step(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, float, bool]:
     """Controller._solve up to the position-limit check (no rest posture), in one call.
 
-    (H, g, the feedforward (0 unless with_ff), dq, velocity scaling, q + dq dt inside the
-    position limits).
+    (H, g, the feedforward's right-hand side (H dq_ff = it; 0 unless with_ff), dq, velocity
+    scaling, q + dq dt inside the position limits).
     """
     nv = q.shape[0]
     if limit_on:
         lim_h, lim_g = limit_cost(q, q_lower, q_upper, limit_margin, limit_weight)
     else:
         lim_h, lim_g = np.zeros(nv), np.zeros(nv)
-    hess, grad, dq = damped_step(jac, phi_star, phi, n_rows, damping2, lim_h, lim_g)
+    hess, grad, jpd = damped_step(jac, phi_star, phi, phi_dot, n_rows, with_ff, damping2, lim_h, lim_g)
+    side = np.zeros(nv)
+    if curvature:
+        side = goal_curvature(
+            hess, point_jacobian, direction, weight, k, distance, attach, goal_velocities, goals_moving
+        )
+    chol = cholesky(hess)  # (NaN where H is not positive definite: the non-finite fault)
+    dq = cholesky_solve(chol, grad)
+    rhs = np.zeros(nv)  # H dq_ff = rhs: -J^T dPhi/dt, and the goal points' motion across
     ff = np.zeros(nv)
     if with_ff:
-        ff = feedforward(
-            hess, jac, phi_dot, n_rows, n_link, point_jacobian, weight, k, distance, attach,
-            goal_velocities, goals_moving,
-        )  # fmt: skip
+        for i in range(nv):
+            rhs[i] = side[i] - jpd[i]
+        ff = cholesky_solve(chol, rhs)
     for i in range(nv):
         dq[i] *= gain
     if trust_on:
@@ -860,7 +867,7 @@ def task_step(
         q_next = q[i] + dq[i] * dt
         if not (q_next >= q_lower[i] and q_next <= q_upper[i]):
             inside = False
-    return hess, grad, ff, dq, scaling, inside
+    return hess, grad, rhs, dq, scaling, inside
 
 
 @njit(cache=True, nogil=True)

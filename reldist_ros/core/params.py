@@ -249,6 +249,9 @@ CORE = ParamTable([
           "velocities).", runtime=True),
     Param("trust_region", True, "Scale the task correction so that goal points move sideways little per "
           "step (never the avoidance).", runtime=True),
+    Param("goal_curvature", True, "The goal edges' curvature across them in the step's Hessian: the goal "
+          "point's sideways motion is weighed too, and on its target the step no longer turns with the "
+          "undefined edge direction (off: the paper's J^T J).", runtime=True),
     Param("obstacle_cost", False, "qp: keep the obstacle cost edges in the objective too (more distance, "
           "more flinching).", runtime=True),
     Param("safety_distance", 0.02, "qp: the clearance d_s kept between collision spheres and obstacles.",
