@@ -716,10 +716,14 @@ class Controller:
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
-        side = None
+        side = metric = None
         if p.goal_curvature and ev.goal.size:
             curvature, side = self._goal_curvature(ev)
             hess += curvature
+            if p.rest_gain > 0:
+                metric = jac.T @ jac + curvature
+        elif p.rest_gain > 0:
+            metric = jac.T @ jac
         feedforward = rhs = None
         if phi_dot is None:
             dq = cast(FloatArray, np.linalg.solve(hess, grad))
@@ -729,7 +733,8 @@ class Controller:
             dq, feedforward = both[:, 0], both[:, 1]
         dq *= p.gain
         if p.rest_gain > 0:
-            dq += self._null_space_rest(q, hess, jac, np.ones(model.nv, dtype=bool))
+            assert metric is not None
+            dq += self._null_space_rest(q, hess, metric, np.ones(model.nv, dtype=bool))
         if p.trust_region:  # on the correction; the feedforward moves with the goals
             trust = self._trust_scale(ev, dq, dt)
             if trust < 1.0:
@@ -747,7 +752,8 @@ class Controller:
         else:
             if rhs is not None:  # (the re-solve gives gain H^-1 g' = the feedback + the feedforward)
                 grad = grad + rhs / p.gain
-            dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac, model.v_max * p.velocity_scale, dt)
+            v_max = model.v_max * p.velocity_scale
+            dq, clamped, scaling = self._solve_clamped(q, hess, grad, metric, v_max, dt)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
             if stop < 1.0:  # inside [q, q + dq dt]: still within the position limits
@@ -779,7 +785,7 @@ class Controller:
         if not inside:
             if with_ff:  # (the re-solve gives gain H^-1 g' = the feedback + the feedforward)
                 grad = grad + rhs / p.gain
-            dq, clamped, scaling = self._solve_clamped(q, hess, grad, jac[:n_rows], self._v_max, dt)
+            dq, clamped, scaling = self._solve_clamped(q, hess, grad, None, self._v_max, dt)  # (no rest)
         if p.avoidance == "stop" and n_obs:
             stop = self._stop_scale(ev)
             if stop < 1.0:
@@ -794,9 +800,18 @@ class Controller:
         return min(1.0, max(0.0, (d_min - p.stop_distance) / (p.slow_distance - p.stop_distance)))
 
     def _solve_clamped(
-        self, q: FloatArray, hess: FloatArray, grad: FloatArray, jac: FloatArray, v_max: FloatArray, dt: float
+        self,
+        q: FloatArray,
+        hess: FloatArray,
+        grad: FloatArray,
+        metric: FloatArray | None,
+        v_max: FloatArray,
+        dt: float,
     ) -> tuple[FloatArray, int, float]:
-        """Re-solve with the joints that would cross a position limit held at the limit."""
+        """Re-solve with the joints that would cross a position limit held at the limit.
+
+        ``metric``: the task's (see _null_space_rest), needed with a rest posture only.
+        """
         p = self.params
         model = self.model
         lo = np.maximum(-v_max, (model.q_lower - q) / dt)  # dq bounds from the position limits
@@ -815,7 +830,8 @@ class Controller:
                 g = grad[free] - hess[np.ix_(free, fixed)] @ dq_fixed[fixed]
                 dq[free] = p.gain * np.linalg.solve(hess[np.ix_(free, free)], g)
                 if p.rest_gain > 0:
-                    dq[free] += self._null_space_rest(q, hess, jac, free)
+                    assert metric is not None
+                    dq[free] += self._null_space_rest(q, hess, metric, free)
             # One factor for all joints keeps the direction (velocity limits).
             ratio = float(np.max(np.abs(dq) / v_max))
             scaling = 1.0 if ratio <= 1.0 else 1.0 / ratio
@@ -856,10 +872,17 @@ class Controller:
         return w, w * push
 
     def _null_space_rest(
-        self, q: FloatArray, hess: FloatArray, jac: FloatArray, free: npt.NDArray[np.bool_]
+        self, q: FloatArray, hess: FloatArray, metric: FloatArray, free: npt.NDArray[np.bool_]
     ) -> FloatArray:
-        """(I - J^+ J) rest_gain (q_rest - q) on the free joints."""
-        jf = jac[:, free]
+        """(I - H^-1 M) rest_gain (q_rest - q) on the free joints: the damped null space.
+
+        M = J^T J (+ the goal curvature) is the task's metric, H = M + damping (+ the limit
+        cost): with M = J^T J this is (I - J^+ J) z of the damped pseudo-inverse. With the
+        curvature the goal points' sideways motion is projected out too: through J's null
+        space alone the pull moved them sideways, which the feedback then corrected, a joint
+        reversal every few periods (measured: lwr sweep at 0.5 m/s in the session loop, 18
+        reversals / s while the posture came back).
+        """
         hf = hess[np.ix_(free, free)]
         z = self.params.rest_gain * (self.rest - q)[free]
-        return z - np.linalg.solve(hf, jf.T @ (jf @ z))
+        return z - np.linalg.solve(hf, metric[np.ix_(free, free)] @ z)

@@ -143,9 +143,10 @@ import numpy.typing as npt
 
 from reldist_ros.core import limits
 from reldist_ros.core.config import RobotSpec, load_robot
-from reldist_ros.core.controller import Controller, make_controller
 from reldist_ros.core.exceptions import ReldistError
+from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.session import Session
 from reldist_ros.tools.launch import strip_ros_args
 
 FloatArray = npt.NDArray[np.float64]
@@ -594,11 +595,16 @@ def law_overrides(law: str) -> dict[str, Any]:
     return dict(laws[law])
 
 
-def make_law_controller(robot: Robot, law: str) -> tuple[Controller, bool]:
-    """(controller, whether it is told about the obstacles) for ``law``."""
-    values = {**robot.spec.controller, **law_overrides(law)}
+def make_law_session(robot: Robot, law: str) -> tuple[Session, bool]:
+    """(the session the controller node runs, whether it is told about the obstacles) for ``law``.
+
+    The robot's parameter file and the law's overrides; no local-minimum recovery (the bench
+    measures the reactive controller: trap_bench measures recoveries). The posture return is
+    on, as in the node.
+    """
+    values = {**law_overrides(law), "recovery": "off"}
     emulated_off = law == "off" and laws_table() is None
-    return make_controller(robot.model, values), not emulated_off
+    return Session(robot.spec, values, model=robot.model), not emulated_off
 
 
 @dataclass
@@ -704,9 +710,7 @@ def run_core(
     """
     t_wall = time.perf_counter()
     model, world = robot.model, robot.world
-    ctrl, informed = (None, False) if oracle else make_law_controller(robot, law)
-    if ctrl is not None:
-        ctrl.reset_motion()  # each case's stream starts from rest (a controller may be reused)
+    session, informed = (None, False) if oracle else make_law_session(robot, law)
     chooser = Oracle(robot, case) if oracle else None
     meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
     q = robot.home.copy()
@@ -721,30 +725,37 @@ def run_core(
     dv_max = model.a_max * DT * (1 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
     for k in range(n_steps + 1):
         t = k * DT
-        keys, centres, radii, velocities = case.obstacles_at(t)
+        keys, centres, radii, _ = case.obstacles_at(t)  # (velocities: the session estimates them)
         live = set(keys)
         for key in known - live:
             world.remove_obstacle(key)
-            if ctrl is not None and informed:
-                ctrl.space.remove_obstacle(key)
         if keys:
             world.upsert_obstacles(keys, centres, radii)
-        known = live
-        if ctrl is not None:
-            p, v = case.target.at(t)
-            ctrl.space.set_target_pose(robot.target.name, p, robot.rotation, velocity=v)
+        if session is not None:
+            # As the node feeds it: stamped poses and markers (the session estimates their
+            # velocities), then the state, answered by the command.
+            t_ns = round(t * 1e9)
+            p, _ = case.target.at(t)
+            session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
             if informed:
-                for key, c, r, vel in zip(keys, centres, radii, velocities, strict=True):
-                    ctrl.space.add_obstacle(key, c, float(r), vel)
-            result = ctrl.step(q, DT)
-            positions = result.state.positions
-            dq, q_next = result.dq, result.q_cmd
+                ups = [ObstacleUpdate("delete", key) for key in known - live]
+                ups += [
+                    ObstacleUpdate("upsert", key, tuple(c), float(r))
+                    for key, c, r in zip(keys, centres, radii, strict=True)
+                ]
+                if ups:
+                    session.apply_obstacles(ups, t_ns, t_ns)
+            cmd = session.on_state(q, t_ns, t_ns, velocity=commands[-1])
+            assert cmd is not None, "the session waits with its target given"
+            positions = cmd.step.state.positions if cmd.step is not None else model.compute(q).positions
+            dq, q_next = cmd.velocity, cmd.position
         else:
             assert chooser is not None
             state = model.compute(q)
             positions = state.positions
             dq = chooser.choose(q, state, t)
             q_next = np.clip(q + dq * DT, model.q_lower, model.q_upper)
+        known = live
         d = meter.sample(k, q, positions, centres, radii)
         if robot.self_groups and k % SELF_EVERY == 0:
             world.reset(q)
