@@ -288,8 +288,8 @@ def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed
     for k, (c, rad, v, _) in enumerate(zip(*ctrl.space.obstacles.arrays(), strict=False)):
         task.space.add_obstacle(k, c, rad, velocity=v)
     dq_task = task.step(q, DT).dq
-    if r.safety.status == "task":  # the plain step met every row: it is the solution
-        np.testing.assert_allclose(r.dq, dq_task, rtol=0, atol=1e-12)  # up to the clip into the box
+    if rows.violation(dq_task) <= 0.0:  # the plain step met every row: it is the solution
+        np.testing.assert_allclose(r.dq, dq_task, rtol=0, atol=1e-6)  # (the QP aims at the unfiltered step)
         return
     assert np.abs(dq_task - r.dq).max() > 1e-6
 
@@ -466,11 +466,11 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     )
     r = ctrl.step(q, DT)
     assert r.safety is not None and r.safety.status == "slack", r.safety
-    ((metric, start, rows, lo, hi),) = seen
+    ((metric, _start, rows, lo, hi, target),) = seen
     assert rows.size > 100
     assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
     h = metric + safety.HESSIAN_FLOOR * np.eye(lwr.nv)  # as solve_step makes it
-    ref = np.clip(slack_qp_reference(h, -(h @ start), rows, lo, hi), lo, hi)
+    ref = np.clip(slack_qp_reference(h, -(h @ target), rows, lo, hi), lo, hi)
     np.testing.assert_allclose(r.dq, ref, rtol=0, atol=1e-6)
 
 

@@ -3,9 +3,10 @@
 A perception or motion-capture stream comes at 30-50 Hz; the controller runs at 500 Hz. The
 session moves each moving keyed obstacle on from its last message by its velocity (at most
 EXTRAPOLATE_NS), so that the safety layer's bounds do not jump at every message. lwr_s4's
-human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays within 2 mm of its
-target (1.53 mm measured; 0.80 with the paper's Gauss-Newton step, goal_curvature off, which
-chatters); with the extrapolation taken out (the counterfactual) it is pushed 11.6 mm off.
+human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays on its target
+(0.01 mm measured) and the joints reverse 16 times in 9 s; with the extrapolation taken out
+(the counterfactual) the bounds jump at each message, the pen is pushed 0.66 mm off and the
+joints reverse 156 times.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 from scenario_loop import drive
 
+from reldist_ros.analysis.motion import motion_metrics
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.obstacles import ObstacleTracker
 from reldist_ros.core.session import Session
@@ -35,19 +37,23 @@ def test_the_tracker_carries_moving_obstacles_on_from_their_last_message() -> No
 
 
 @cache
-def _tip_errors(extrapolate: bool) -> np.ndarray:
+def _run(extrapolate: bool) -> tuple[float, int]:
+    """(the pen's largest error while the arm is near [m], acceleration reversals) of lwr_s4."""
     sc = load_scenario("lwr_s4_unexpected")
     s = Session(load_robot(sc.robot), {"recovery": "off"})
     if not extrapolate:
         s.obstacles.extrapolated = lambda now, horizon: ([], np.zeros((0, 3)))  # type: ignore[method-assign]
-    return drive(s, sc, 9.0, obstacle_every=10)["tip"]  # the obstacle stream at 50 Hz
+    run = drive(s, sc, 9.0, obstacle_every=10)  # the obstacle stream at 50 Hz
+    v = np.diff(run["q"], axis=0) / 0.002  # (the commanded velocities: q <- the command)
+    reversals = motion_metrics(np.arange(v.shape[0]) * 0.002, v, s.model.a_max).reversals_total
+    return float(run["tip"][round(4.0 / 0.002) :].max()), reversals
 
 
 @pytest.mark.parametrize("extrapolate", [True, False])
 def test_a_50_hz_obstacle_stream_keeps_the_pen_on_its_target(extrapolate: bool) -> None:
-    worst = float(_tip_errors(extrapolate)[round(4.0 / 0.002) :].max())  # while the arm is near
-    print(f"extrapolate={extrapolate}: tip error up to {worst * 1e3:.2f} mm")
+    worst, reversals = _run(extrapolate)
+    print(f"extrapolate={extrapolate}: tip error up to {worst * 1e3:.2f} mm, {reversals} reversals")
     if extrapolate:
-        assert worst < 2e-3
-    else:
-        assert worst > 6e-3  # the counterfactual: the jumps push the pen off
+        assert worst < 0.2e-3 and reversals < 50
+    else:  # the counterfactual: the jumps push the pen off and shake the joints
+        assert worst > 0.4e-3 and reversals > 100

@@ -439,6 +439,7 @@ class Controller:
             dq = dq * stoppable
             scaling *= stoppable
         # Into the velocities reachable within the acceleration and jerk limits (one factor).
+        wanted = dq  # (the safety QP aims at it, inside the box)
         lo, hi, dq, reach = self._motion_box(q, dt, since, dq)
         scaling *= reach
         safe = rows = None
@@ -452,12 +453,12 @@ class Controller:
                     hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
                     gs.weight, gs.k, goal.distance,
                 )  # fmt: skip
-                safe = self._solve_qp_compiled(metric, dq, rows, lo, hi)
+                safe = self._solve_qp_compiled(metric, dq, rows, lo, hi, wanted)
                 dq = safe.dq
             elif rows.size:  # the QP only where a pair is near: else the plain step
                 rows = braking_rows(rows, self._a_max, self._safety.damper)
                 metric = hess + self._goal_point_metric(ev)
-                safe = solve_step(metric, dq, rows, lo, hi)
+                safe = solve_step(metric, dq, rows, lo, hi, wanted)
                 dq = safe.dq
             else:
                 rows = None
@@ -505,24 +506,31 @@ class Controller:
         return lo, hi, dq, factor
 
     def _solve_qp_compiled(
-        self, metric: FloatArray, start: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
+        self,
+        metric: FloatArray,
+        start: FloatArray,
+        rows: DamperRows,
+        lo: FloatArray,
+        hi: FloatArray,
+        target: FloatArray | None = None,
     ) -> SafeStep:
         """safety.solve_step with its arrays built and checked by kernels (the same DAQP problem).
 
         The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
         """
         a = np.ascontiguousarray(rows.a)
+        aim = start if target is None else np.ascontiguousarray(target)
         worst, h, f, upper, lower, sense = kernels.qp_problem(
-            metric, start, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
+            metric, aim, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
         )
-        if worst <= 0.0:
+        if target is None and worst <= 0.0:
             return SafeStep(start, "task", worst)
         x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
         if flag >= 1:
             dq, violation, finite = kernels.qp_answer(x, lo, hi, a, rows.b)
             if finite:
                 return SafeStep(dq, "qp", violation)
-        return solve_step(metric, start, rows, lo, hi)
+        return solve_step(metric, start, rows, lo, hi, target)
 
     def damper_rows(self, state: PointState) -> DamperRows:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""

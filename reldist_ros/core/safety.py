@@ -391,20 +391,30 @@ class SafeStep:
 
 
 def solve_step(
-    hess: FloatArray, dq_task: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray
+    hess: FloatArray,
+    dq_task: FloatArray,
+    rows: DamperRows,
+    lo: FloatArray,
+    hi: FloatArray,
+    target: FloatArray | None = None,
 ) -> SafeStep:
-    """The QP (2): dq closest to ``dq_task`` in the metric ``hess`` that meets the rows and the box.
+    """The QP (2): dq closest to ``target`` in the metric ``hess`` that meets the rows and the box.
 
-    ``dq_task`` must lie in the box [lo, hi] (the controller's step always does): when it
-    already meets every row it is the solution, and no QP is solved.
+    ``dq_task`` must lie in the box [lo, hi] (the controller's step always does). Without a
+    ``target`` it is the target too, and when it already meets every row it is the solution
+    (no QP). ``target``: the step the task asks for before the box (the controller's
+    unfiltered step): the QP chooses inside the box by the metric, so the goal points keep
+    their motion where the box binds and the rows push (a QP is always solved).
     """
     nv = dq_task.shape[0]
     worst = rows.violation(dq_task)
-    if worst <= 0.0:
-        return SafeStep(dq_task, "task", worst)
+    if target is None:
+        if worst <= 0.0:
+            return SafeStep(dq_task, "task", worst)
+        target = dq_task
     h = hess.copy()
     h.flat[:: nv + 1] += HESSIAN_FLOOR
-    f = -(h @ dq_task)
+    f = -(h @ target)
     a = np.ascontiguousarray(rows.a)
     m = rows.size
     sense = np.zeros(nv + m, dtype=_C_INT)
