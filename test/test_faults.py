@@ -124,7 +124,9 @@ def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
         peer.target = (0.5, -0.1, 0.3)  # somewhere else: a new controller must move the arm
         controller = start("controller", robot="lwr")
         assert peer.spin_until(lambda: np.abs(peer.states[-1][2] - held).max() > 1e-2, 60.0), (
-            controller.output()
+            f"{len(peer.states)} states at the peer since the hold began\n"
+            + sim.output()
+            + controller.output()
         )
     finally:
         controller.stop()
