@@ -718,20 +718,20 @@ class Controller:
             if phi_dot is not None:
                 phi_dot = phi_dot[:n_task]
         hess = jac.T @ jac  # (nv, nv)
+        # (the task's metric, for the rest posture's null space: H without damping and limits)
+        metric = hess.copy() if p.rest_gain > 0 else None
         hess[self._diag] += self._damping2
         grad = jac.T @ error  # (nv,) feedback
         if self._limit_on and ((q < self._margin_lo) | (q > self._margin_hi)).any():
             lim_h, lim_g = self._limit_cost(q)  # c_rest: joint-limit barrier inside the margin
             hess[self._diag] += lim_h
             grad += lim_g
-        side = metric = None
+        side = None
         if p.goal_curvature and ev.goal.size:
             curvature, side = self._goal_curvature(ev)
             hess += curvature
-            if p.rest_gain > 0:
-                metric = jac.T @ jac + curvature
-        elif p.rest_gain > 0:
-            metric = jac.T @ jac
+            if metric is not None:
+                metric += curvature
         feedforward = rhs = None
         if phi_dot is None:
             dq = cast(FloatArray, np.linalg.solve(hess, grad))

@@ -674,16 +674,15 @@ def goal_curvature(
         ratio = -math.expm1(-x) / x if x > 0.0 else 1.0  # (1 - e^-x) / x
         wk = weight[g] * k[g]
         across = wk * wk * math.exp(-x) * ratio
-        u = direction[g]
+        u, pj = direction[g], point_jacobian[g]
         pu = np.zeros(nv)  # u^T P
         for a in range(nv):
-            pj = point_jacobian[g]
             pu[a] = u[0] * pj[0, a] + u[1] * pj[1, a] + u[2] * pj[2, a]
         for a in range(nv):
             for b in range(nv):
                 s = -pu[a] * pu[b]
                 for i in range(3):
-                    s += point_jacobian[g, i, a] * point_jacobian[g, i, b]
+                    s += pj[i, a] * pj[i, b]
                 hess[a, b] += across * s
         if goals_moving and attach[g] < 0:
             v = goal_velocities[g]
@@ -691,7 +690,7 @@ def goal_curvature(
             for i in range(3):
                 side = across * (v[i] - u[i] * along)
                 for a in range(nv):
-                    rhs[a] += point_jacobian[g, i, a] * side
+                    rhs[a] += pj[i, a] * side
     return rhs
 
 
