@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from reldist_ros.analysis.motion import MotionMetrics, motion_metrics
 from reldist_ros.core.config import quaternion_matrix
 from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.session import Session
@@ -41,3 +42,13 @@ def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> 
         tips.append(s.status().values["goal_error_m"])
         present.append(bool(scene.obstacles))
     return {"q": np.array(qs), "tip": np.array(tips), "present": np.array(present)}
+
+
+def commanded_motion(run: dict[str, np.ndarray], a_max: np.ndarray, skip: int = 0) -> MotionMetrics:
+    """analysis.motion's metrics of ``drive``'s commands from step ``skip`` on.
+
+    q <- the command each step, so the commanded velocities are the differences of q.
+    """
+    dt = DT_NS * 1e-9
+    v = np.diff(run["q"][skip:], axis=0) / dt
+    return motion_metrics(np.arange(v.shape[0]) * dt, v, a_max)

@@ -5,18 +5,16 @@ loop (q <- the command, 2 ms): with the curvature (the default) no joint reverse
 acceleration with steps above 10 rad/s^2 more than once a second, and the pen stays on its
 target. The counterfactual, the paper's Gauss-Newton J^T J (``goal_curvature`` false): the
 step turns with the undefined edge direction on the target and the joints reverse at a_max
-many times a second (measured: 102 / s on the worst joint).
+many times a second (measured: 133 / s on the worst joint).
 """
 
 from __future__ import annotations
 
 from functools import cache
 
-import numpy as np
 import pytest
-from scenario_loop import DT_NS, drive
+from scenario_loop import DT_NS, commanded_motion, drive
 
-from reldist_ros.analysis.motion import motion_metrics
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.session import Session
 from reldist_ros.scenarios import load_scenario
@@ -31,11 +29,8 @@ def _run(curvature: bool) -> tuple[float, float]:
     sc = load_scenario("lwr_s2_moving")
     s = Session(load_robot(sc.robot), {"recovery": "off", "goal_curvature": curvature})
     run = drive(s, sc, SECONDS)
-    dt = DT_NS * 1e-9
-    k = round(SETTLED / dt)
-    v = np.diff(run["q"][k:], axis=0) / dt  # (the commanded velocities: q <- the command)
-    m = motion_metrics(np.arange(v.shape[0]) * dt, v, s.model.a_max)
-    return m.reversal_rate, float(run["tip"][k:].mean())
+    k = round(SETTLED / (DT_NS * 1e-9))
+    return commanded_motion(run, s.model.a_max, k).reversal_rate, float(run["tip"][k:].mean())
 
 
 @pytest.mark.parametrize("curvature", [True, False])

@@ -15,9 +15,8 @@ from functools import cache
 
 import numpy as np
 import pytest
-from scenario_loop import drive
+from scenario_loop import commanded_motion, drive
 
-from reldist_ros.analysis.motion import motion_metrics
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.obstacles import ObstacleTracker
 from reldist_ros.core.session import Session
@@ -44,8 +43,7 @@ def _run(extrapolate: bool) -> tuple[float, int]:
     if not extrapolate:
         s.obstacles.extrapolated = lambda now, horizon: ([], np.zeros((0, 3)))  # type: ignore[method-assign]
     run = drive(s, sc, 9.0, obstacle_every=10)  # the obstacle stream at 50 Hz
-    v = np.diff(run["q"], axis=0) / 0.002  # (the commanded velocities: q <- the command)
-    reversals = motion_metrics(np.arange(v.shape[0]) * 0.002, v, s.model.a_max).reversals_total
+    reversals = commanded_motion(run, s.model.a_max).reversals_total
     return float(run["tip"][round(4.0 / 0.002) :].max()), reversals
 
 
