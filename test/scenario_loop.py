@@ -19,9 +19,10 @@ DT_NS = 2_000_000
 
 
 def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> dict[str, np.ndarray]:
-    """Run ``sc`` for ``seconds``: configurations (K, nv), tip errors (K,) [m], obstacles present (K,)."""
+    """Run ``sc`` for ``seconds``: configurations (K, nv), tip errors (K,) [m], obstacles present
+    (K,), and the sphere model's clearance to the obstacles the session holds (K,) [m]."""
     q, known = s.model.home.copy(), set()
-    qs, tips, present = [], [], []
+    qs, tips, present, clearance = [], [], [], []
     for k in range(round(seconds / (DT_NS * 1e-9))):
         t = k * DT_NS
         scene = sc.scene(t * 1e-9)
@@ -39,9 +40,16 @@ def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> 
         assert cmd is not None and np.all(np.isfinite(cmd.position))
         q = cmd.position
         qs.append(q.copy())
-        tips.append(s.status().values["goal_error_m"])
+        values = s.status().values
+        tips.append(values["goal_error_m"])
+        clearance.append(values["clearance_m"])
         present.append(bool(scene.obstacles))
-    return {"q": np.array(qs), "tip": np.array(tips), "present": np.array(present)}
+    return {
+        "q": np.array(qs),
+        "tip": np.array(tips),
+        "present": np.array(present),
+        "clearance": np.array(clearance),
+    }
 
 
 def commanded_motion(run: dict[str, np.ndarray], a_max: np.ndarray, skip: int = 0) -> MotionMetrics:

@@ -6,7 +6,8 @@ EXTRAPOLATE_NS), so that the safety layer's bounds do not jump at every message.
 human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays on its target
 (0.01 mm measured) and the joints reverse 16 times in 9 s; with the extrapolation taken out
 (the counterfactual) the bounds jump at each message, the pen is pushed 0.66 mm off and the
-joints reverse 156 times.
+joints reverse 156 times. Both keep the sphere model clear of the hand (22.5 / 22.1 mm); with
+avoidance none the hand hits it (-25.2 mm).
 """
 
 from __future__ import annotations
@@ -36,22 +37,34 @@ def test_the_tracker_carries_moving_obstacles_on_from_their_last_message() -> No
 
 
 @cache
-def _run(extrapolate: bool) -> tuple[float, int]:
-    """(the pen's largest error while the arm is near [m], acceleration reversals) of lwr_s4."""
+def _run(extrapolate: bool, avoidance: str = "qp") -> tuple[float, int, float]:
+    """(the pen's largest error while the arm is near [m], acceleration reversals, the sphere
+    model's smallest clearance [m]) of lwr_s4."""
     sc = load_scenario("lwr_s4_unexpected")
-    s = Session(load_robot(sc.robot), {"recovery": "off"})
+    s = Session(load_robot(sc.robot), {"recovery": "off", "avoidance": avoidance})
     if not extrapolate:
         s.obstacles.extrapolated = lambda now, horizon: ([], np.zeros((0, 3)))  # type: ignore[method-assign]
     run = drive(s, sc, 9.0, obstacle_every=10)  # the obstacle stream at 50 Hz
     reversals = commanded_motion(run, s.model.a_max).reversals_total
-    return float(run["tip"][round(4.0 / 0.002) :].max()), reversals
+    return float(run["tip"][round(4.0 / 0.002) :].max()), reversals, float(run["clearance"].min())
 
 
 @pytest.mark.parametrize("extrapolate", [True, False])
 def test_a_50_hz_obstacle_stream_keeps_the_pen_on_its_target(extrapolate: bool) -> None:
-    worst, reversals = _run(extrapolate)
-    print(f"extrapolate={extrapolate}: tip error up to {worst * 1e3:.2f} mm, {reversals} reversals")
+    worst, reversals, clearance = _run(extrapolate)
+    print(
+        f"extrapolate={extrapolate}: tip error up to {worst * 1e3:.2f} mm, {reversals} reversals, "
+        f"clearance {clearance * 1e3:.1f} mm"
+    )
+    assert clearance > 0.0
     if extrapolate:
         assert worst < 0.2e-3 and reversals < 50
     else:  # the counterfactual: the jumps push the pen off and shake the joints
         assert worst > 0.4e-3 and reversals > 100
+
+
+def test_without_avoidance_the_50_hz_stream_s_arm_collides() -> None:
+    """The safety counterfactual of the stream above: avoidance none, the hand hits the arm."""
+    _, _, clearance = _run(True, "none")
+    print(f"avoidance none: clearance {clearance * 1e3:.1f} mm")
+    assert clearance < 0.0
