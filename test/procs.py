@@ -1,4 +1,4 @@
-"""The tests' process helpers: the package's own launcher (reldist_ros.tools.launch), plus
+"""The tests' process helpers: the package's own launcher (reldist_ros.bench.processes), plus
 a fallback to ``python -m`` for a package that is not built yet."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from reldist_ros.tools.launch import Launched, NotBuiltError, exe_path, launched, param_value, ros_command
+from reldist_ros.bench.processes import Launched, NotBuiltError, exe_path, launched, param_value, ros_command
 
 __all__ = [
     "Launched",

@@ -20,8 +20,8 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import JointState
 
+from reldist_ros.bench.processes import Launched, ros_command
 from reldist_ros.core.config import load_robot
-from reldist_ros.tools.launch import Launched, ros_command
 
 pytestmark = pytest.mark.timeout(240)
 

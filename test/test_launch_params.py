@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from reldist_ros.tools.launch import param_value
+from reldist_ros.bench.processes import param_value
 
 VALUES: list[Any] = [
     "off",

@@ -1,9 +1,9 @@
 """Local minima (core/minima.py): the stall detector, and the Session's recovery in the ideal loop.
 
-The trap is tools/trap_bench.py's LWR ``patch`` (seed 0): a 30 x 30 cm patch of spheres halfway
+The trap is bench/traps.py's LWR ``patch`` (seed 0): a 30 x 30 cm patch of spheres halfway
 between the pen tip and a target 40 cm behind it. The loop is lock-step sim time (q_next =
 q_cmd, 2 ms); a test that needs the plan waits for the planner process before the next state
-(the controller never does; tools/trap_bench.py runs it in real time and measures the loop).
+(the controller never does; trap_bench runs it in real time and measures the loop).
 Three runs of the same inputs: recovery on reaches the target, clear of the spheres (PyBullet);
 recovery off (``detect``) stalls in front of the patch and says so; avoidance off collides.
 """
@@ -16,11 +16,11 @@ from functools import cache
 import numpy as np
 import pytest
 
+from reldist_ros.bench.traps import TrapCase, make_case
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.minima import Phase, Recovery, StallDetector, StallParams
 from reldist_ros.core.planner import PlanRequest, PlanResult, plan
 from reldist_ros.core.session import Mode, Session
-from reldist_ros.tools.trap_bench import TrapCase, make_case
 
 DT_NS = 2_000_000
 

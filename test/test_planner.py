@@ -2,7 +2,7 @@
 something independent (RobotModel.compute, the space's own obstacle edges, PyBullet).
 
 The trap: the LWR's pen tip at home, a 30 x 30 cm patch of spheres halfway to a target 40 cm
-behind it (tools/trap_bench.py's ``patch`` case, seed 0).
+behind it (bench/traps.py's ``patch`` case, seed 0).
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from reldist_ros.bench.traps import make_case
 from reldist_ros.core import kernels
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.planner import (
@@ -24,7 +25,6 @@ from reldist_ros.core.planner import (
 )
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace
-from reldist_ros.tools.trap_bench import make_case
 
 
 @pytest.fixture(scope="module", params=["lwr", "baxter"])

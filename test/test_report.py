@@ -858,9 +858,9 @@ def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     The shipped bags hold only the input topics; a run needs the system (processes, as
     test_system.py starts them; some 20 s in lock-step).
     """
+    from reldist_ros.bench.processes import NotBuiltError, exe_path
+    from reldist_ros.bench.system import run_system
     from reldist_ros.core.config import share_dir
-    from reldist_ros.tools.demo import run_system
-    from reldist_ros.tools.launch import NotBuiltError, exe_path
 
     try:
         for exe in ("sim", "controller", "replay", "record"):

@@ -146,13 +146,13 @@ def test_a_request_wakes_the_registered_executors_once_each() -> None:
 
 
 def test_a_launched_child_goes_when_its_parent_is_killed() -> None:
-    """tools.launch.Launched: a benchmark killed with SIGKILL leaves no child running."""
+    """bench.processes.Launched: a benchmark killed with SIGKILL leaves no child running."""
     parent = subprocess.Popen(
         [
             sys.executable,
             "-c",
             "import time\n"
-            "from reldist_ros.tools.launch import Launched\n"
+            "from reldist_ros.bench.processes import Launched\n"
             "child = Launched(['sleep', '60'])\n"
             "print(child.proc.pid, flush=True)\n"
             "time.sleep(60)\n",

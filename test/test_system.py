@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 import pytest
 
+from reldist_ros.bench.processes import NotBuiltError, exe_path
+from reldist_ros.bench.system import run_system
 from reldist_ros.core.config import share_dir
 from reldist_ros.scenarios import NAMES, Scenario, random_obstacles
 from reldist_ros.tools import report
-from reldist_ros.tools.demo import run_system
-from reldist_ros.tools.launch import NotBuiltError, exe_path
 
 pytestmark = pytest.mark.timeout(600)
 

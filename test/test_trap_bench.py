@@ -1,4 +1,4 @@
-"""trap_bench (tools/trap_bench.py): its cases are traps, its tables say what the runs did.
+"""trap_bench (reldist_ros.bench.traps): its cases are traps, its tables say what the runs did.
 
 The closed loop of a trap case, with the recovery and without, is test_minima's; here the
 cases' checks (the reactive law stalls, a plan exists offline) and the tables.
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from reldist_ros.tools.trap_bench import aggregate, check_case, make_case, markdown, run
+from reldist_ros.bench.traps import aggregate, check_case, make_case, markdown, run
 
 
 @pytest.mark.parametrize("kind", ["patch", "wall", "pocket"])

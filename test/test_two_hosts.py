@@ -56,10 +56,10 @@ import netns
 import numpy as np
 import pytest
 
+from reldist_ros.bench.processes import Launched, NotBuiltError, ros_command
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.params import SIM
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.tools.launch import Launched, NotBuiltError, ros_command
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 

@@ -9,7 +9,7 @@ When the reactive law stalls (reldist_ros/core/minima.py), the session asks for 
    collision point (radius > 0) against every obstacle sphere, and the robot file's
    self-collision groups, each surface distance at least ``margin``; inside the joint limits.
 3. **Path**: an OMPL planner (``PLANNERS`` of core/params.py; RRTConnect by default, chosen by measurement:
-   see tools/trap_bench.py ``--planners``) in the joint space bounded by the joint limits,
+   see bench/traps.py, ``trap_bench --planners``) in the joint space bounded by the joint limits,
    simplified, then interpolated to at most ``max_step`` rad between waypoints.
 
 :func:`plan` does all of it, free of ROS and threads. :class:`PlannerWorker` runs it in a

@@ -14,6 +14,7 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.config import quaternion_matrix
 from reldist_ros.core.exceptions import InvalidInput
 from reldist_ros.core.inbox import HOLD_CAPACITY, HOLD_MAX_AHEAD_NS, StampedInbox
 from reldist_ros.core.obstacles import MAX_OBSTACLE_RADIUS, ObstacleUpdate
@@ -33,14 +34,8 @@ ACTION_DELETEALL = 3
 
 
 def quaternion_to_matrix(x: float, y: float, z: float, w: float) -> FloatArray:
-    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w)."""
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Rotation matrix (3, 3) of a unit quaternion (x, y, z, w) (:func:`core.config.quaternion_matrix`)."""
+    return quaternion_matrix((x, y, z, w))
 
 
 def check_frame(frame_id: str, world_frame: str, what: str) -> None:

@@ -40,12 +40,12 @@ import numpy as np
 import numpy.typing as npt
 import pinocchio as pin
 
+from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.controller import Controller, StepResult, make_controller
 from reldist_ros.core.kernels import kernel_name
 from reldist_ros.core.robot import _SKEW_MAP, RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace
-from reldist_ros.tools.launch import strip_ros_args
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -86,9 +86,9 @@ from typing import Any
 
 import numpy as np
 
+from reldist_ros.bench.processes import Launched, ros_command, strip_ros_args
+from reldist_ros.bench.system import isolated_env
 from reldist_ros.nodes.executor import DEFAULT_EXECUTOR, EXECUTOR_KINDS
-from reldist_ros.tools.demo import isolated_env
-from reldist_ros.tools.launch import Launched, ros_command, strip_ros_args
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,8 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.core.params import TABLES, Param, ParamTable
-from reldist_ros.tools.launch import strip_ros_args
 
 BEGIN, END = "<!-- params:begin -->", "<!-- params:end -->"
 

@@ -78,9 +78,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot
 from reldist_ros.core.exceptions import ConfigError, ReldistError
-from reldist_ros.tools.launch import strip_ros_args
 
 FloatArray = npt.NDArray[np.float64]
 

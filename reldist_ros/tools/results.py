@@ -31,8 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from reldist_ros.bench.processes import exe_path, strip_ros_args
 from reldist_ros.core.config import share_dir
-from reldist_ros.tools.launch import exe_path, strip_ros_args
 
 SECTIONS = ("scenarios", "table1", "safety", "loop")
 OFF = {"avoidance": "none"}
@@ -75,9 +75,9 @@ def shipped_bags() -> list[Path]:
 
 def scenarios(work: Path, log: Callable[[str], None]) -> str:
     """Every shipped bag replayed with the default controller and with avoidance:=none."""
+    from reldist_ros.bench.system import run_system
     from reldist_ros.scenarios import NAMES
     from reldist_ros.tools import report
-    from reldist_ros.tools.demo import run_system
 
     rows = [
         "| scenario | tip error [mm] | orientation [deg] | min clearance [mm] | collision samples "
@@ -136,11 +136,12 @@ def table1(log: Callable[[str], None]) -> str:
 
 def safety(log: Callable[[str], None]) -> str:
     """The push benchmark, ideal loop, default cases (safety_bench)."""
-    from reldist_ros.tools import safety_bench
+    from reldist_ros.bench.runner import Options, run_bench
+    from reldist_ros.bench.tables import markdown
 
     log("safety: safety_bench (core)")
-    result = safety_bench.run_bench(safety_bench.Options(), log=lambda s: None)
-    return safety_bench.markdown(result["rows"], kinds=False)
+    result = run_bench(Options(), log=lambda s: None)
+    return markdown(result["rows"], kinds=False)
 
 
 def loop(log: Callable[[str], None], rounds: int = 2) -> str:

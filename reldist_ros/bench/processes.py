@@ -2,7 +2,7 @@
 
 Used by the ``demo`` executable (there is no ``launch`` package here) and by the tests::
 
-    from reldist_ros.tools.launch import launched
+    from reldist_ros.bench.processes import launched
 
     with launched("controller", params={"robot": "lwr"}) as controller:
         controller.wait_for("ready", timeout=20.0)
