@@ -79,8 +79,10 @@ def test_the_core_defaults_are_the_tables() -> None:
     assert space.obstacle_edges.lookahead == defaults["obstacle_lookahead"]
 
 
-def test_the_readme_parameter_tables_are_current() -> None:
+def test_the_parameter_reference_is_current() -> None:
     from reldist_ros.tools.params_doc import main
 
-    readme = Path(__file__).resolve().parents[1] / "README.md"
-    assert main(["--check", str(readme)]) == 0, "run: bash scripts/run.sh params_doc --write README.md"
+    reference = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
+    assert main(["--check", str(reference)]) == 0, (
+        "run: bash scripts/run.sh params_doc --write docs/parameters.md"
+    )

@@ -1,10 +1,12 @@
-"""The parameter tables as Markdown, for the README (one source: reldist_ros/core/params.py).
+"""The parameter tables as Markdown, for docs/parameters.md (one source: reldist_ros/core/params.py).
 
-    params_doc                 # print the tables
-    params_doc --write README.md   # replace the block between the params markers in a file
-    params_doc --check README.md   # exit 1 if that block is not what the tables give
+    params_doc                                # print the tables
+    params_doc --write docs/parameters.md     # replace the block between the params markers in a file
+    params_doc --check docs/parameters.md     # exit 1 if that block is not what the tables give
 
-The block sits between ``<!-- params:begin -->`` and ``<!-- params:end -->``.
+``--write`` and ``--check`` without a file take docs/parameters.md (from the working directory,
+as ``results`` takes docs/RESULTS.md). The block sits between ``<!-- params:begin -->`` and
+``<!-- params:end -->``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from reldist_ros.core.params import TABLES, Param, ParamTable
 from reldist_ros.tools.launch import strip_ros_args
 
 BEGIN, END = "<!-- params:begin -->", "<!-- params:end -->"
+DEFAULT_FILE = "docs/parameters.md"  # the parameter reference (the README links to it)
 
 
 def _default(p: Param) -> str:
@@ -69,8 +72,20 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``params_doc``."""
     parser = argparse.ArgumentParser(prog="params_doc", description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--write", metavar="FILE", help="replace the params block of FILE")
-    group.add_argument("--check", metavar="FILE", help="exit 1 if FILE's params block is out of date")
+    group.add_argument(
+        "--write",
+        metavar="FILE",
+        nargs="?",
+        const=DEFAULT_FILE,
+        help=f"replace the params block of FILE (default {DEFAULT_FILE})",
+    )
+    group.add_argument(
+        "--check",
+        metavar="FILE",
+        nargs="?",
+        const=DEFAULT_FILE,
+        help=f"exit 1 if FILE's params block is out of date (default {DEFAULT_FILE})",
+    )
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     block = markdown()
     if args.write or args.check:
