@@ -5,7 +5,7 @@
 #
 # A node started with `-p robot:=lwr` reads these same values as its defaults, so this file is
 # only needed to change them. Every parameter of a node, with its unit, range and whether it
-# may change at run time: `ros2 param describe /reldist_controller <name>` (README, Parameters).
+# may change at run time: `ros2 param describe /reldist_controller <name>` (docs/parameters.md).
 # Only what differs from those defaults is listed. The robot itself (URDF, joints, virtual
 # points, goals) is described in robots/lwr.yaml, which is not a parameter file.
 /**/reldist_controller:
