@@ -36,8 +36,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.bench.core_run import run_core
 from reldist_ros.bench.errors import GeneratorError
-from reldist_ros.bench.loop import run_core
 from reldist_ros.bench.robot import Robot
 from reldist_ros.bench.schedule import Case, ObstaclePath, Path3, linear_path
 

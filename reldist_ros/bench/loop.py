@@ -1,155 +1,136 @@
-"""The ideal loop of the benches: the shipped stack (a core Session) with a perfect servo."""
+"""The one ideal loop of the benchmarks and tests: the shipped stack with a perfect servo.
+
+Every period k the state q at t = t0 + k dt is answered by a commander (a core
+:class:`~reldist_ros.core.session.Session`, the stack the controller node runs, or the escape
+oracle), stamped and received at t as in lock-step; then q <- the command's position: the servo
+follows exactly, so what is measured is the controller. Inputs (targets, obstacles) are given
+by a callback before each state, as the node's subscriptions deliver them.
+
+A drive refuses what breaks its limits, and so does this loop: a command that is not finite,
+or is outside the position or velocity limits, is never integrated (the arm holds; counted in
+``refused``). The loop keeps the command stream (the velocities, led by the one it starts
+from: rest unless told) and counts the commands whose velocity changed by more than a_max dt
+on some joint (``accel_violations``; 0 expected: the session bounds them itself).
+"""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Hashable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.bench.clearance import CLEARANCE_CAP, SELF_EVERY, ClearanceMeter
-from reldist_ros.bench.laws import make_law_session
-from reldist_ros.bench.oracle import Oracle
-from reldist_ros.bench.robot import Robot
-from reldist_ros.bench.schedule import DT, Case
-from reldist_ros.core.obstacles import ObstacleUpdate
+from reldist_ros.core.robot import RobotModel
 
 FloatArray = npt.NDArray[np.float64]
 
-ACCEL_TOLERANCE = 1e-6  # relative: a core step with |dv| / DT above a_max (1 + this) is counted
+ACCEL_TOLERANCE = 1e-6  # relative: a command with |dv| / dt above a_max (1 + this) is counted
+VELOCITY_TOLERANCE = 1e-9  # relative: a command above v_max (1 + this) is refused
 
 
-@dataclass
-class Trace:
-    """One run of a case, sampled at every control step."""
+class Answer(Protocol):
+    """What a commander answers a state with (:class:`reldist_ros.core.session.Command`)."""
 
-    t: FloatArray  # (N,) [s]
-    q: FloatArray  # (N, nv) [rad]
-    tip_error: FloatArray  # (N,) [m]
-    displacement: FloatArray  # (N,) [m] largest distance of a collision point from its start
-    clearance_t: FloatArray  # (K,) [s]
-    clearance: FloatArray  # (K,) [m] PyBullet, < 0: penetration
-    violations: int = 0  # commands that were non-finite or outside the velocity/position limits
-    wall_time: float = 0.0  # [s]
-    self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))  # [m] arm <-> arm, sampled
-    # The command stream: stamps (K,) [s] and velocities (K, nv) [rad/s] (core: every step's dq,
-    # led by the rest it starts from at -DT; system modes: the recorded joint_commands).
-    command_t: FloatArray = field(default_factory=lambda: np.zeros(0))
-    command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
-    accel_violations: int | None = None  # core: steps with |dv| / DT > a_max (1 + 1e-6) on a joint
+    position: FloatArray  # (nv,) [rad]
+    velocity: FloatArray  # (nv,) [rad/s]
 
 
-def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:
-    """The tip goal's target vertex (3,) [m] at ``t``: its attached point, or the target's offset."""
-    g = robot.tip_goal
-    if g.attach is not None:
-        return positions[robot.model.point_index(g.attach)]
-    p, _ = case.target.at(t)
-    return p + robot.rotation @ np.asarray(g.offset, dtype=float)
+class Commander(Protocol):
+    """What answers the loop's states (:meth:`reldist_ros.core.session.Session.on_state`)."""
+
+    def on_state(
+        self,
+        q: FloatArray,
+        stamp_ns: int,
+        now_ns: int,
+        answer: bool = True,
+        velocity: FloatArray | None = None,
+    ) -> Any:
+        """The command answering the state ``q`` of ``stamp_ns`` (None: nothing to command yet)."""
+        ...
 
 
-def run_core(
-    robot: Robot,
-    case: Case,
-    law: str,
-    *,
-    oracle: bool = False,
-    stop_on_collision: bool = False,
-    fixed_cache: dict[int, float] | None = None,
-    exact_clearance: bool = False,
-) -> Trace:
-    """Run ``case`` with ``law`` (or the oracle) in the ideal loop; PyBullet clearance every step.
+@dataclass(frozen=True)
+class LoopStep:
+    """One period of the loop: the state, its stamp and the commander's answer."""
 
-    ``stop_on_collision``: end at the first penetrating step. ``fixed_cache``: the case's
-    fixed-link clearances (see :class:`ClearanceMeter`). ``exact_clearance``: no shortcut.
-    """
-    t_wall = time.perf_counter()
-    model, world = robot.model, robot.world
-    session, informed = (None, False) if oracle else make_law_session(robot, law)
-    chooser = Oracle(robot, case) if oracle else None
-    meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
-    q = robot.home.copy()
-    start = robot.state.positions[robot.collision]
-    world.clear_obstacles()
-    known: set[Hashable] = set()
-    n_steps = round(case.duration / DT)
-    ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
-    commands = [np.zeros(model.nv)]  # the stream starts from rest
-    violations = accel_violations = 0
-    lo_v, hi_v = -model.v_max * (1 + 1e-9), model.v_max * (1 + 1e-9)
-    dv_max = model.a_max * DT * (1 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
-    for k in range(n_steps + 1):
-        t = k * DT
-        keys, centres, radii, _ = case.obstacles_at(t)  # (velocities: the session estimates them)
-        live = set(keys)
-        for key in known - live:
-            world.remove_obstacle(key)
-        if keys:
-            world.upsert_obstacles(keys, centres, radii)
-        if session is not None:
-            # As the node feeds it: stamped poses and markers (the session estimates their
-            # velocities), then the state, answered by the command.
-            t_ns = round(t * 1e9)
-            p, _ = case.target.at(t)
-            session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
-            if informed:
-                ups = [ObstacleUpdate("delete", key) for key in known - live]
-                ups += [
-                    ObstacleUpdate("upsert", key, tuple(c), float(r))
-                    for key, c, r in zip(keys, centres, radii, strict=True)
-                ]
-                if ups:
-                    session.apply_obstacles(ups, t_ns, t_ns)
-            cmd = session.on_state(q, t_ns, t_ns, velocity=commands[-1])
-            assert cmd is not None, "the session waits with its target given"
-            positions = cmd.step.state.positions if cmd.step is not None else model.compute(q).positions
-            dq, q_next = cmd.velocity, cmd.position
-        else:
-            assert chooser is not None
-            state = model.compute(q)
-            positions = state.positions
-            dq = chooser.choose(q, state, t)
-            q_next = np.clip(q + dq * DT, model.q_lower, model.q_upper)
-        known = live
-        d = meter.sample(k, q, positions, centres, radii)
-        if robot.self_groups and k % SELF_EVERY == 0:
-            world.reset(q)
-            selfs.append(world.self_clearance(robot.self_groups, max_distance=CLEARANCE_CAP))
-        ts.append(t)
-        qs.append(q)
-        clear.append(d)
-        tips.append(float(np.linalg.norm(positions[robot.tip_point] - tip_vertex(robot, case, t, positions))))
-        disp.append(float(np.max(np.linalg.norm(positions[robot.collision] - start, axis=1))))
-        if np.any(np.abs(dq - commands[-1]) > dv_max):
-            accel_violations += 1  # counted, not refused: the run goes on as commanded
-        commands.append(np.array(dq, dtype=float))
-        if not (
+    k: int  # period index
+    t: float  # [s] k dt (from t0)
+    t_ns: int  # [ns] the state's stamp (= its receipt): t0 + round(t 1e9)
+    q: FloatArray  # (nv,) [rad] the state answered
+    command: Any  # the answer (an :class:`Answer`), None while the commander waits
+    wall_start: float  # [s] perf_counter at the call
+    wall_time: float  # [s] the call's duration
+
+
+class IdealLoop:
+    """The ideal loop on ``model``'s limits from ``q`` (see the module docstring)."""
+
+    def __init__(
+        self,
+        commander: Commander,
+        model: RobotModel,
+        q: FloatArray,
+        dt: float,
+        *,
+        t0_ns: int = 0,
+        feed_velocity: bool = False,
+        velocity: FloatArray | None = None,
+    ) -> None:
+        """A loop at period ``dt`` [s] from sim time ``t0_ns``.
+
+        ``feed_velocity``: each state carries the last command's velocity (a drive's measured
+        velocity). ``velocity``: the velocity the command stream starts from (rest if None).
+        """
+        self.commander = commander
+        self.model = model
+        self.q = q
+        self.dt = dt
+        self.t0_ns = t0_ns
+        self.feed_velocity = feed_velocity
+        start = np.zeros(model.nv) if velocity is None else velocity
+        self.commands: list[FloatArray] = [start]  # the stream, led by where it starts
+        self.refused = 0
+        self.accel_violations = 0
+        self._dv_max = model.a_max * dt * (1 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
+        self._v_max = model.v_max * (1 + VELOCITY_TOLERANCE)
+
+    def run(
+        self, steps: Iterable[int], inputs: Callable[[int, float, int], None] | None = None
+    ) -> Iterator[LoopStep]:
+        """The periods ``steps`` (k): ``inputs(k, t, t_ns)``, the state answered, q integrated."""
+        for k in steps:
+            t = k * self.dt
+            t_ns = self.t0_ns + round(t * 1e9)
+            if inputs is not None:
+                inputs(k, t, t_ns)
+            q = self.q
+            velocity = self.commands[-1] if self.feed_velocity else None
+            w0 = time.perf_counter()
+            command = self.commander.on_state(q, t_ns, t_ns, velocity=velocity)
+            w1 = time.perf_counter()
+            if command is not None:
+                self._take(command)
+            yield LoopStep(k, t, t_ns, q, command, w0, w1 - w0)
+
+    def _take(self, command: Answer) -> None:
+        """Record the command; integrate it unless a drive would refuse it."""
+        m = self.model
+        dq = np.array(command.velocity, dtype=float)
+        if np.any(np.abs(dq - self.commands[-1]) > self._dv_max):
+            self.accel_violations += 1  # counted, not refused: the run goes on as commanded
+        self.commands.append(dq)
+        q_next = command.position
+        if (
             np.all(np.isfinite(q_next))
-            and np.all(q_next >= model.q_lower)
-            and np.all(q_next <= model.q_upper)
-            and np.all(dq >= lo_v)
-            and np.all(dq <= hi_v)
+            and np.all(q_next >= m.q_lower)
+            and np.all(q_next <= m.q_upper)
+            and np.all(dq >= -self._v_max)
+            and np.all(dq <= self._v_max)
         ):
-            violations += 1
-            q_next = q  # never integrate a bad command
-        q = q_next
-        if stop_on_collision and d < 0:
-            break
-    world.clear_obstacles()
-    t_arr = np.array(ts)
-    return Trace(
-        t=t_arr,
-        q=np.array(qs),
-        tip_error=np.array(tips),
-        displacement=np.array(disp),
-        clearance_t=t_arr.copy(),
-        clearance=np.array(clear),
-        violations=violations,
-        wall_time=time.perf_counter() - t_wall,
-        self_clearance=np.array(selfs),
-        command_t=np.concatenate(([-DT], t_arr)),
-        command_velocity=np.array(commands),
-        accel_violations=accel_violations,
-    )
+            self.q = q_next
+        else:
+            self.refused += 1  # never integrate a bad command

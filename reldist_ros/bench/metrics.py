@@ -33,7 +33,7 @@ import numpy.typing as npt
 
 from reldist_ros.analysis.motion import MIN_SAMPLES, increasing, motion_metrics
 from reldist_ros.bench.cases import AFTER
-from reldist_ros.bench.loop import Trace
+from reldist_ros.bench.core_run import Trace
 from reldist_ros.bench.robot import Robot
 from reldist_ros.bench.schedule import DT, Case
 

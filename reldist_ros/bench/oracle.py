@@ -33,6 +33,7 @@ on every case).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -183,3 +184,35 @@ class Oracle:
                 break
             best, best_score = T[k], float(s[k])
         return self._command(q, best)
+
+
+@dataclass(frozen=True)
+class OracleCommand:
+    """The oracle's answer to a state (an :class:`reldist_ros.bench.loop.Answer`)."""
+
+    position: FloatArray  # (nv,) [rad] q + dq DT, inside the position limits
+    velocity: FloatArray  # (nv,) [rad/s]
+    positions: FloatArray  # (M, 3) [m] the robot points at the state answered
+
+
+class OracleCommander:
+    """The oracle in a session's place in the ideal loop: each state answered by its choice."""
+
+    def __init__(self, oracle: Oracle) -> None:
+        """Answer with ``oracle`` (its stream at rest)."""
+        self.oracle = oracle
+
+    def on_state(
+        self,
+        q: FloatArray,
+        stamp_ns: int,
+        now_ns: int,
+        answer: bool = True,
+        velocity: FloatArray | None = None,
+    ) -> OracleCommand:
+        """The oracle's command for the state ``q`` of ``stamp_ns`` (k DT of the loop)."""
+        m = self.oracle.robot.model
+        state = m.compute(q)
+        t = round(stamp_ns / (DT * 1e9)) * DT  # the loop's k DT, bit for bit
+        dq = self.oracle.choose(q, state, t)
+        return OracleCommand(np.clip(q + dq * DT, m.q_lower, m.q_upper), dq, state.positions)

@@ -20,9 +20,9 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.bench.cases import DEFAULT_SPEEDS, KINDS, ROBOTS, make_case
+from reldist_ros.bench.core_run import run_core
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
 from reldist_ros.bench.laws import available_laws, law_overrides, laws_table
-from reldist_ros.bench.loop import run_core
 from reldist_ros.bench.metrics import aggregate, trace_metrics
 from reldist_ros.bench.processes import Launched
 from reldist_ros.bench.robot import Robot

@@ -42,9 +42,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
+from reldist_ros.bench.core_run import Trace, tip_vertex
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
 from reldist_ros.bench.laws import law_overrides, laws_table
-from reldist_ros.bench.loop import Trace, tip_vertex
 from reldist_ros.bench.robot import Robot
 from reldist_ros.bench.system import run_system
 from reldist_ros.nodes.inputs import header_stamp_ns, markers_stamp_ns

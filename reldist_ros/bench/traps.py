@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.bench.loop import ACCEL_TOLERANCE, IdealLoop
 from reldist_ros.bench.metrics import motion_columns
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.minima import Phase
@@ -64,7 +65,7 @@ REACTIVE_DURATION = 8.0  # [s] of sim time of a reactive-only run (stalled by 3-
 STALL_CHECK = 4.0  # [s] the reactive-only run of the check
 OFFLINE_TIME = 5.0  # [s] the offline plan's budget
 PYBULLET_NEAR = 0.05  # [m] sphere clearance below which PyBullet measures
-ACCEL_TOLERANCE = 1e-6  # relative: a command above v_max, or changing by more than a_max DT, is counted
+
 START_GAP = 0.01  # [m] a case's spheres are at least this far from the arm at home (sphere model)
 KINDS = {"lwr": ("patch", "wall", "pocket"), "baxter": ("patch",)}
 BAXTER_ANGLE = math.pi  # the cup target goes this way (-x: back towards the torso)
@@ -191,13 +192,11 @@ def run(
     """One run of ``case`` in the ideal loop; its metrics (module docstring)."""
     s = _session(case, recovery, planner)
     meter = _Clearance(case, s)
-    q = s.model.home.copy()
-    first = s.on_state(q, 0, 0)  # (holding the pose: the stream starts from rest)
-    s.set_target("target", case.target, case.rotation, 0, 0)
     model = s.model
-    velocities = [np.zeros(model.nv) if first is None else first.velocity]  # (the commands at DT_NS k)
-    dv_max = model.a_max * DT_NS * 1e-9 * (1.0 + ACCEL_TOLERANCE)  # (nv,) [rad/s] a step's largest change
-    accel_violations = velocity_violations = 0
+    first = s.on_state(model.home.copy(), 0, 0)  # (holding the pose: the stream starts from rest)
+    s.set_target("target", case.target, case.rotation, 0, 0)
+    start = np.zeros(model.nv) if first is None else first.velocity  # (the commands at DT_NS k)
+    loop = IdealLoop(s, model, model.home.copy(), DT_NS * 1e-9, velocity=start)
     errors: list[float] = []
     planning_steps: list[float] = []
     other_steps: list[float] = []
@@ -208,32 +207,20 @@ def run(
     starts: list[tuple[float, bool]] = []  # (wall start [s], planning) of every step
     n = round(duration * 1e9 / DT_NS)
     try:
-        for k in range(1, n + 1):
-            t_ns = k * DT_NS
-            w0 = time.perf_counter()
-            cmd = s.on_state(q, t_ns, t_ns)
-            w1 = time.perf_counter()
+        for step in loop.run(range(1, n + 1)):
+            k, cmd = step.k, step.command
             assert cmd is not None and cmd.step is not None
-            r = cmd.step
-            if not (
-                np.all(np.isfinite(cmd.position))
-                and np.all(cmd.position >= model.q_lower)
-                and np.all(cmd.position <= model.q_upper)
-            ):
+            if loop.refused:
                 raise AssertionError(f"{case.name}: a non-finite or out-of-limits command")
-            # The joint limits of a drive, counted (not refused): the velocity, its change per step.
-            velocity_violations += int(np.any(np.abs(cmd.velocity) > model.v_max * (1.0 + ACCEL_TOLERANCE)))
-            accel_violations += int(np.any(np.abs(cmd.velocity - velocities[-1]) > dv_max))
-            velocities.append(cmd.velocity)
-            q = cmd.position
+            r = cmd.step
             err = s.direct_error(r)
             errors.append(err)
             stalled |= s.stall.stalled
-            meter.sample(k, q, r.state.positions)
+            meter.sample(k, loop.q, r.state.positions)
             rec = s.recovery
             planning = rec is not None and rec.phase is Phase.PLANNING
-            (planning_steps if planning else other_steps).append(w1 - w0)
-            starts.append((w0, planning))
+            (planning_steps if planning else other_steps).append(step.wall_time)
+            starts.append((step.wall_start, planning))
             if err < SUCCESS:
                 if reached_at is None:
                     reached_at = k * DT_NS * 1e-9
@@ -261,8 +248,11 @@ def run(
     flags = np.array([f for _, f in starts[1:]], dtype=bool)
     loop_rate = float(1.0 / periods[flags].mean()) if flags.sum() > 1 else None
     loop_other = float(1.0 / periods[~flags].mean()) if (~flags).sum() > 1 else None
+    velocities = np.array(loop.commands)
     stream_t = np.arange(len(velocities), dtype=np.float64) * (DT_NS * 1e-9)
-    motion = motion_columns(stream_t, np.array(velocities), model.a_max, s.spec.joints)
+    motion = motion_columns(stream_t, velocities, model.a_max, s.spec.joints)
+    # The velocity limit of a drive, counted (not refused) above v_max (1 + ACCEL_TOLERANCE).
+    too_fast = np.abs(velocities[1:]) > model.v_max * (1.0 + ACCEL_TOLERANCE)
     return {
         "case": case.name,
         "robot": case.robot,
@@ -284,8 +274,8 @@ def run(
         "step_us_p50_other": _p(other_steps, 50, 1e6),
         "wall_s": time.perf_counter() - wall0,
         **motion,
-        "accel_violations": accel_violations,
-        "velocity_violations": velocity_violations,
+        "accel_violations": loop.accel_violations,
+        "velocity_violations": int(np.count_nonzero(too_fast.any(axis=1))),
     }
 
 
@@ -308,13 +298,12 @@ def check_case(case: TrapCase) -> tuple[bool, str, PlanResult | None]:
         return False, f"the reactive law does not stall (error {reactive['final_error_mm']:.1f} mm)", None
     spec = load_robot(case.robot)
     s = _session(case, "detect", "RRTConnect")
-    q = s.model.home.copy()
-    s.on_state(q, 0, 0)
+    s.on_state(s.model.home.copy(), 0, 0)
     s.set_target("target", case.target, case.rotation, 0, 0)
-    for k in range(1, round(STALL_CHECK * 1e9 / DT_NS)):  # the stalled configuration
-        cmd = s.on_state(q, k * DT_NS, k * DT_NS)
-        assert cmd is not None
-        q = cmd.position
+    loop = IdealLoop(s, s.model, s.model.home.copy(), DT_NS * 1e-9)
+    for step in loop.run(range(1, round(STALL_CHECK * 1e9 / DT_NS))):  # the stalled configuration
+        assert step.command is not None
+    q = loop.q
     goals = s.space.world_goals.copy()
     result = plan(
         RobotModel(spec),

@@ -1,0 +1,148 @@
+"""A push case in core mode: the law's Session (or the oracle) in the ideal loop.
+
+PyBullet clearance every step (:class:`~reldist_ros.bench.clearance.ClearanceMeter`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Hashable
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.bench.clearance import CLEARANCE_CAP, SELF_EVERY, ClearanceMeter
+from reldist_ros.bench.laws import make_law_session
+from reldist_ros.bench.loop import Commander, IdealLoop
+from reldist_ros.bench.oracle import Oracle, OracleCommand, OracleCommander
+from reldist_ros.bench.robot import Robot
+from reldist_ros.bench.schedule import DT, Case
+from reldist_ros.core.obstacles import ObstacleUpdate
+from reldist_ros.core.session import Session
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass
+class Trace:
+    """One run of a case, sampled at every control step."""
+
+    t: FloatArray  # (N,) [s]
+    q: FloatArray  # (N, nv) [rad]
+    tip_error: FloatArray  # (N,) [m]
+    displacement: FloatArray  # (N,) [m] largest distance of a collision point from its start
+    clearance_t: FloatArray  # (K,) [s]
+    clearance: FloatArray  # (K,) [m] PyBullet, < 0: penetration
+    violations: int = 0  # commands that were non-finite or outside the velocity/position limits
+    wall_time: float = 0.0  # [s]
+    self_clearance: FloatArray = field(default_factory=lambda: np.zeros(0))  # [m] arm <-> arm, sampled
+    # The command stream: stamps (K,) [s] and velocities (K, nv) [rad/s] (core: every step's dq,
+    # led by the rest it starts from at -DT; system modes: the recorded joint_commands).
+    command_t: FloatArray = field(default_factory=lambda: np.zeros(0))
+    command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+    accel_violations: int | None = None  # core: steps with |dv| / DT > a_max (1 + 1e-6) on a joint
+
+
+def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:
+    """The tip goal's target vertex (3,) [m] at ``t``: its attached point, or the target's offset."""
+    g = robot.tip_goal
+    if g.attach is not None:
+        return positions[robot.model.point_index(g.attach)]
+    p, _ = case.target.at(t)
+    return p + robot.rotation @ np.asarray(g.offset, dtype=float)
+
+
+def _feed(
+    robot: Robot, case: Case, session: Session | None, informed: bool
+) -> Callable[[int, float, int], None]:
+    """The loop's inputs of ``case``: the world's obstacles, and the session's as the node feeds it.
+
+    Stamped poses and markers (the session estimates their velocities) before each state.
+    """
+    world = robot.world
+    known: set[Hashable] = set()
+
+    def inputs(k: int, t: float, t_ns: int) -> None:
+        nonlocal known
+        keys, centres, radii, _ = case.obstacles_at(t)  # (velocities: the session estimates them)
+        live = set(keys)
+        for key in known - live:
+            world.remove_obstacle(key)
+        if keys:
+            world.upsert_obstacles(keys, centres, radii)
+        if session is not None:
+            p, _ = case.target.at(t)
+            session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
+            if informed:
+                ups = [ObstacleUpdate("delete", key) for key in known - live]
+                ups += [
+                    ObstacleUpdate("upsert", key, tuple(c), float(r))
+                    for key, c, r in zip(keys, centres, radii, strict=True)
+                ]
+                if ups:
+                    session.apply_obstacles(ups, t_ns, t_ns)
+        known = live
+
+    return inputs
+
+
+def run_core(
+    robot: Robot,
+    case: Case,
+    law: str,
+    *,
+    oracle: bool = False,
+    stop_on_collision: bool = False,
+    fixed_cache: dict[int, float] | None = None,
+    exact_clearance: bool = False,
+) -> Trace:
+    """Run ``case`` with ``law`` (or the oracle) in the ideal loop; PyBullet clearance every step.
+
+    ``stop_on_collision``: end at the first penetrating step. ``fixed_cache``: the case's
+    fixed-link clearances (see :class:`ClearanceMeter`). ``exact_clearance``: no shortcut.
+    """
+    t_wall = time.perf_counter()
+    model, world = robot.model, robot.world
+    session, informed = (None, False) if oracle else make_law_session(robot, law)
+    commander: Commander = OracleCommander(Oracle(robot, case)) if session is None else session
+    meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
+    start = robot.state.positions[robot.collision]
+    world.clear_obstacles()
+    loop = IdealLoop(commander, model, robot.home.copy(), DT, feed_velocity=True)
+    ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
+    for step in loop.run(range(round(case.duration / DT) + 1), _feed(robot, case, session, informed)):
+        cmd, q, k, t = step.command, step.q, step.k, step.t
+        assert cmd is not None, "the session waits with its target given"
+        if isinstance(cmd, OracleCommand):
+            positions = cmd.positions
+        else:
+            positions = cmd.step.state.positions if cmd.step is not None else model.compute(q).positions
+        _, centres, radii, _ = case.obstacles_at(t)
+        d = meter.sample(k, q, positions, centres, radii)
+        if robot.self_groups and k % SELF_EVERY == 0:
+            world.reset(q)
+            selfs.append(world.self_clearance(robot.self_groups, max_distance=CLEARANCE_CAP))
+        ts.append(t)
+        qs.append(q)
+        clear.append(d)
+        tips.append(float(np.linalg.norm(positions[robot.tip_point] - tip_vertex(robot, case, t, positions))))
+        disp.append(float(np.max(np.linalg.norm(positions[robot.collision] - start, axis=1))))
+        if stop_on_collision and d < 0:
+            break
+    world.clear_obstacles()
+    t_arr = np.array(ts)
+    return Trace(
+        t=t_arr,
+        q=np.array(qs),
+        tip_error=np.array(tips),
+        displacement=np.array(disp),
+        clearance_t=t_arr.copy(),
+        clearance=np.array(clear),
+        violations=loop.refused,
+        wall_time=time.perf_counter() - t_wall,
+        self_clearance=np.array(selfs),
+        command_t=np.concatenate(([-DT], t_arr)),
+        command_velocity=np.array(loop.commands),
+        accel_violations=loop.accel_violations,
+    )
