@@ -69,8 +69,8 @@ def _session(lwr, case: TrapCase, **values) -> Session:
 
 def drive(s: Session, case: TrapCase, seconds: float, wait_for_plans: bool = True) -> dict:
     """Run ``s`` from home towards the trap's target; the figures of the run."""
+    from reldist_ros.analysis.quiet import quiet_stdout
     from reldist_ros.sim.world import World
-    from reldist_ros.tools.report import quiet_stdout
 
     with quiet_stdout():
         world = World.from_spec(s.spec)

@@ -133,8 +133,8 @@ def test_goal_configurations_meet_every_goal_and_are_valid(trap, lwr) -> None:
 
 
 def test_a_planned_path_is_clear_of_the_trap_where_the_straight_line_is_not(trap, lwr) -> None:
+    from reldist_ros.analysis.quiet import quiet_stdout
     from reldist_ros.sim.world import World
-    from reldist_ros.tools.report import quiet_stdout
 
     case, q0, goals, space = trap
     result = plan(lwr, PlanRequest(q0, goals, case.centres, case.radii, time_limit=5.0, seed=4))

@@ -65,12 +65,11 @@ with +-v_max and +-a_max and the obstacles' time shaded (``<bag>_motion.png``).
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
 import sys
-from collections.abc import Hashable, Iterable, Iterator, Sequence
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.analysis.quiet import quiet_stdout
 from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot
 from reldist_ros.core.exceptions import ConfigError, ReldistError
 from reldist_ros.tools.launch import strip_ros_args
@@ -1137,25 +1137,6 @@ class Camera:
         if not front.all():
             return None
         return px[0], float(np.linalg.norm(px[1] - px[0]))
-
-
-@contextlib.contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Silence file descriptor 1 for the duration (C-level prints included).
-
-    PyBullet's C code prints there (``argv[0]=`` on connect, URDF warnings on load); safety_bench
-    uses this too, whose ``--json`` output they would spoil.
-    """
-    sys.stdout.flush()
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 1)
-        yield
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
 
 
 class _Scene:
