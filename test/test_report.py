@@ -21,11 +21,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from reldist_ros.analysis.run import read_run
+from reldist_ros.analysis.tracks import ObstacleTrack
 from reldist_ros.bag.writer import message_class, write_bag
 from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.tools import report
-from reldist_ros.tools.report import KEYS, analyse, main, read_run
+from reldist_ros.tools.report import KEYS, analyse, main
 
 REQUIRED = set(KEYS)
 OPTIONAL = {
@@ -381,7 +383,7 @@ def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
     centre = np.array([0.45, 0.2, 0.45])
     assert all(np.allclose(b, centre) for _, b in obstacle_edges)
     no_obstacle = read_run(bags["exact"])
-    assert report.closest_approach(replace(no_obstacle, obstacles=report.ObstacleTrack(())))[0] == 200
+    assert report.closest_approach(replace(no_obstacle, obstacles=ObstacleTrack(())))[0] == 200
 
 
 def test_camera_projection_centre() -> None:
@@ -583,7 +585,7 @@ def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
     run = read_run(tmp_path / "timeout")
     assert run.obstacles.timeout == 0.0  # the sim's default: obstacles never time out
     assert report.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
-    run = replace(run, input_end=2.0, obstacles=report.ObstacleTrack(run.obstacles.events, 1.0))
+    run = replace(run, input_end=2.0, obstacles=ObstacleTrack(run.obstacles.events, 1.0))
     ph = report.phases(run)
     assert ph is not None
     assert ph["obstacle_from_s"] == pytest.approx(0.3) and ph["obstacle_to_s"] == pytest.approx(1.3)

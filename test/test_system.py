@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from reldist_ros.analysis.run import Run, read_run
 from reldist_ros.core.config import share_dir
 from reldist_ros.scenarios import NAMES, Scenario, random_obstacles
 from reldist_ros.tools import report
@@ -74,7 +75,7 @@ def built() -> None:
         pytest.fail(str(exc))
 
 
-_RUNS: dict[str, tuple[dict[str, Any], report.Run]] = {}
+_RUNS: dict[str, tuple[dict[str, Any], Run]] = {}
 _OFF: dict[str, dict[str, Any]] = {}  # counterfactual metrics, by scenario
 
 
@@ -120,13 +121,13 @@ def input_bag(name: str, tmp_root: Path) -> Path:
     return bag
 
 
-def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], report.Run]:
+def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], Run]:
     """Metrics and series of the input bag ``name`` replayed into sim + the default controller."""
     if name not in _RUNS:
         out = tmp_root / f"{name}_replayed"
         run = run_system(ROBOT.get(name, "lwr"), out, replay=input_bag(name, tmp_root), timeout=300.0)
         assert run.ok, outputs(run)
-        data = report.read_run(out)
+        data = read_run(out)
         _RUNS[name] = (report.summarise(data, settle=1.0), data)
     return _RUNS[name]
 
@@ -206,7 +207,7 @@ def test_the_obstacle_scenarios_are_all_counterfactual() -> None:
     assert set(COUNTERFACTUAL_UNTIL) == expected
 
 
-def window(run: report.Run, t0: float, t1: float) -> np.ndarray:
+def window(run: Run, t0: float, t1: float) -> np.ndarray:
     s = run.series
     return (s.t >= t0) & (s.t < t1)
 
@@ -267,7 +268,7 @@ def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
     out = tmp_root / f"{name}_again"
     run = run_system(ROBOT[name], out, replay=share_dir() / "bags" / name, timeout=300.0)
     assert run.ok, outputs(run)
-    again = report.summarise(report.read_run(out), settle=1.0)
+    again = report.summarise(read_run(out), settle=1.0)
     assert again["samples"] == first["samples"]
     for key in ("tip_error_mm_mean", "tip_error_mm_sd", "min_clearance_mm", "control_rate_hz"):
         assert again[key] == pytest.approx(first[key], rel=1e-9, abs=1e-9), key
@@ -341,7 +342,7 @@ def test_the_pen_reaches_the_target_behind_the_patch(tmp_root: Path) -> None:
     out = tmp_root / "lwr_s6_trap_detect"
     off = run_system("lwr", out, replay=prefix, controller_params={"recovery": "detect"}, timeout=300.0)
     assert off.ok, outputs(off)
-    stalled = report.read_run(out).series
+    stalled = read_run(out).series
     last = stalled.t >= stalled.t[-1] - 0.5
     print(
         f"lwr_s6_trap: recovery on: tip {s.tip_error_mm[end].max():.2f} mm at the end, clearance "
