@@ -21,13 +21,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from reldist_ros.analysis import metrics
+from reldist_ros.analysis.metrics import KEYS, analyse
 from reldist_ros.analysis.run import read_run
 from reldist_ros.analysis.tracks import ObstacleTrack
 from reldist_ros.bag.writer import message_class, write_bag
 from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.tools import report
-from reldist_ros.tools.report import KEYS, analyse, main
+from reldist_ros.tools.report import main
 
 REQUIRED = set(KEYS)
 OPTIONAL = {
@@ -374,7 +376,7 @@ def test_plots_beside_the_bag(tmp_path: Path) -> None:
 
 def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
     run = read_run(bags["collide"])
-    i, what = report.closest_approach(run)
+    i, what = metrics.closest_approach(run)
     assert what == "closest approach"
     assert run.series.t[i] == pytest.approx(0.2)  # the -4.2 mm sample
     _, goal_edges, obstacle_edges = report.snapshot_edges(run, i)
@@ -383,7 +385,7 @@ def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
     centre = np.array([0.45, 0.2, 0.45])
     assert all(np.allclose(b, centre) for _, b in obstacle_edges)
     no_obstacle = read_run(bags["exact"])
-    assert report.closest_approach(replace(no_obstacle, obstacles=ObstacleTrack(())))[0] == 200
+    assert metrics.closest_approach(replace(no_obstacle, obstacles=ObstacleTrack(())))[0] == 200
 
 
 def test_camera_projection_centre() -> None:
@@ -482,7 +484,7 @@ def test_sim_time_run_counts_stamp_zero_and_ends_with_its_input(tmp_path: Path) 
     run = read_run(bag)
     assert run.input_end == pytest.approx(1.5)
     assert run.series.t[0] == 0.0 and run.t0_ns == 0  # the stamp-0 state is at 0, not its log time
-    m = report.summarise(run, settle=1.0)
+    m = metrics.summarise(run, settle=1.0)
     assert m["samples"] == 51  # 1.00 ... 1.50 s
     assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tail after 1.5 s is left out
     assert m["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)  # from the stamps, 0 included
@@ -584,9 +586,9 @@ def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
     write_bag(tmp_path / "timeout", msgs)
     run = read_run(tmp_path / "timeout")
     assert run.obstacles.timeout == 0.0  # the sim's default: obstacles never time out
-    assert report.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
+    assert metrics.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
     run = replace(run, input_end=2.0, obstacles=ObstacleTrack(run.obstacles.events, 1.0))
-    ph = report.phases(run)
+    ph = metrics.phases(run)
     assert ph is not None
     assert ph["obstacle_from_s"] == pytest.approx(0.3) and ph["obstacle_to_s"] == pytest.approx(1.3)
     live = run.obstacles.present(run.series.t)
@@ -637,7 +639,7 @@ def test_markers_the_controller_refuses_are_no_obstacles(tmp_path: Path, case: s
     bag = tmp_path / case
     write_bag(bag, msgs)
     run = read_run(bag)
-    m = report.summarise(run)
+    m = metrics.summarise(run)
     assert m["refused_markers"] == refused * 21
     assert m["phases"]["obstacle_from_s"] == pytest.approx(1.5)  # only the good sphere counts
     assert set(run.obstacles.at(1.0)) == set()
@@ -804,7 +806,7 @@ def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     plain = make_bag(tmp_path / "still", clearance=[0.05])  # joint_commands without velocities
     assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
     assert not (tmp_path / "plots" / "still_motion.png").exists()
-    assert report.summarise(read_run(plain))["motion"] is None
+    assert metrics.summarise(read_run(plain))["motion"] is None
 
 
 def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Path) -> None:
@@ -883,7 +885,7 @@ def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
     m = analyse(shipped_run)
     mo = m["motion"]
     assert mo is not None and mo["phases"] is not None
-    rows = [mo["run"], *(mo["phases"][p] for p in report.PHASES)]
+    rows = [mo["run"], *(mo["phases"][p] for p in metrics.PHASES)]
     for row in rows:
         assert row is not None
         for key in ("peak_accel", "peak_accel_ratio", "jerk_p99", "jerk_max", "reversal_rate"):

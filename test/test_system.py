@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from reldist_ros.analysis.metrics import analyse, summarise
 from reldist_ros.analysis.run import Run, read_run
 from reldist_ros.core.config import share_dir
 from reldist_ros.scenarios import NAMES, Scenario, random_obstacles
-from reldist_ros.tools import report
 from reldist_ros.tools.demo import run_system
 from reldist_ros.tools.launch import NotBuiltError, exe_path
 
@@ -128,7 +128,7 @@ def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], Run]:
         run = run_system(ROBOT.get(name, "lwr"), out, replay=input_bag(name, tmp_root), timeout=300.0)
         assert run.ok, outputs(run)
         data = read_run(out)
-        _RUNS[name] = (report.summarise(data, settle=1.0), data)
+        _RUNS[name] = (summarise(data, settle=1.0), data)
     return _RUNS[name]
 
 
@@ -140,7 +140,7 @@ def counterfactual(name: str, tmp_root: Path) -> dict[str, Any]:
         out = tmp_root / f"{name}_off"
         run = run_system(ROBOT.get(name, "lwr"), out, replay=prefix, controller_params=OFF, timeout=300.0)
         assert run.ok, outputs(run)
-        _OFF[name] = report.analyse(out, settle=1.0)
+        _OFF[name] = analyse(out, settle=1.0)
     return _OFF[name]
 
 
@@ -268,7 +268,7 @@ def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
     out = tmp_root / f"{name}_again"
     run = run_system(ROBOT[name], out, replay=share_dir() / "bags" / name, timeout=300.0)
     assert run.ok, outputs(run)
-    again = report.summarise(read_run(out), settle=1.0)
+    again = summarise(read_run(out), settle=1.0)
     assert again["samples"] == first["samples"]
     for key in ("tip_error_mm_mean", "tip_error_mm_sd", "min_clearance_mm", "control_rate_hz"):
         assert again[key] == pytest.approx(first[key], rel=1e-9, abs=1e-9), key

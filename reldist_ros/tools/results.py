@@ -75,8 +75,9 @@ def shipped_bags() -> list[Path]:
 
 def scenarios(work: Path, log: Callable[[str], None]) -> str:
     """Every shipped bag replayed with the default controller and with avoidance:=none."""
+    from reldist_ros.analysis.metrics import summarise
+    from reldist_ros.analysis.run import read_run
     from reldist_ros.scenarios import NAMES
-    from reldist_ros.tools import report
     from reldist_ros.tools.demo import run_system
 
     rows = [
@@ -96,7 +97,7 @@ def scenarios(work: Path, log: Callable[[str], None]) -> str:
             run = run_system(robot, out, replay=bag, controller_params=params, timeout=600.0)
             if not run.ok:
                 raise RuntimeError(f"{bag.name} ({label}) did not run to its end")
-            figures[label] = report.summarise(report.read_run(out), settle=1.0)
+            figures[label] = summarise(read_run(out), settle=1.0)
         m, off = figures["default"], figures["none"]
         during = (m.get("phases") or {}).get("during") or {}
         obstacles = m.get("phases") is not None
