@@ -21,14 +21,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from reldist_ros.analysis import metrics
+from reldist_ros.analysis import metrics, plots, scene
 from reldist_ros.analysis.metrics import KEYS, analyse
 from reldist_ros.analysis.run import read_run
 from reldist_ros.analysis.tracks import ObstacleTrack
 from reldist_ros.bag.writer import message_class, write_bag
 from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.tools import report
 from reldist_ros.tools.report import main
 
 REQUIRED = set(KEYS)
@@ -379,7 +378,7 @@ def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
     i, what = metrics.closest_approach(run)
     assert what == "closest approach"
     assert run.series.t[i] == pytest.approx(0.2)  # the -4.2 mm sample
-    _, goal_edges, obstacle_edges = report.snapshot_edges(run, i)
+    _, goal_edges, obstacle_edges = scene.snapshot_edges(run, i)
     assert len(goal_edges) == len(SPEC.goals)
     assert obstacle_edges  # the hand sphere is within the influence distance of the arm
     centre = np.array([0.45, 0.2, 0.45])
@@ -393,7 +392,7 @@ def test_camera_projection_centre() -> None:
 
     view = pb.computeViewMatrixFromYawPitchRoll([0.3, 0.1, 0.4], 2.0, 30.0, -20.0, 0.0, 2)
     proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
-    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    cam = scene.Camera(tuple(view), tuple(proj), 640, 480)
     px, front = cam.project(np.array([[0.3, 0.1, 0.4], [0.3, 0.1, 1.4]]))
     assert front.all()
     assert np.allclose(px[0], [320.0, 240.0], atol=1e-6)
@@ -422,7 +421,7 @@ def test_errors_exit_2(case: str, message: str, tmp_path: Path, capsys: pytest.C
 
 def test_executable_error_is_one_line(tmp_path: Path) -> None:
     # The same reldist_ros as this process (source tree or install/).
-    package_root = Path(report.__file__).resolve().parents[2]
+    package_root = Path(metrics.__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(package_root), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run(
         [sys.executable, "-m", "reldist_ros.tools.report", str(tmp_path / "nope")],
@@ -443,7 +442,7 @@ def test_snapshot_without_the_sim_world(
     # reldist_ros.sim.world not importable: the snapshot loads the URDF into PyBullet itself.
     monkeypatch.setitem(sys.modules, "reldist_ros.sim.world", None)
     run = read_run(bags["collide"])
-    _assert_png(report.plot_snapshot(run, tmp_path / "bare.png"))
+    _assert_png(plots.plot_snapshot(run, tmp_path / "bare.png"))
 
 
 def test_baxter_is_identified_and_its_attached_goals_are_met_at_home(tmp_path: Path) -> None:
@@ -815,14 +814,14 @@ def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Pa
     bag = make_bag(tmp_path / "near", clearance=[0.5] * 100 + [0.031] + [1.0] * 100)
     run = read_run(bag)
     ax = Figure().add_subplot()
-    report._clearance_guides(ax, [run])
+    plots._clearance_guides(ax, [run])
     assert ax.get_ylim() == pytest.approx((0.0, 31.0 + 200.0))
     d_s = [line for line in ax.get_lines() if str(line.get_label()).startswith("d_s = 20 mm")]
     assert len(d_s) == 1 and "default" in str(d_s[0].get_label())
     assert d_s[0].get_ydata()[0] == pytest.approx(20.0)
     # Below zero: 10 mm under the deepest sample.
     ax = Figure().add_subplot()
-    report._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
+    plots._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
     assert ax.get_ylim() == pytest.approx((-14.0, 196.0))
 
 
@@ -832,7 +831,7 @@ def test_a_sphere_is_drawn_with_its_projected_radius() -> None:
     target = [0.3, 0.1, 0.4]
     view = pb.computeViewMatrixFromYawPitchRoll(target, 2.0, 30.0, -20.0, 0.0, 2)
     proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
-    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    cam = scene.Camera(tuple(view), tuple(proj), 640, 480)
     image = cam.circle(np.array(target), 0.1)
     assert image is not None
     (x, y), r_px = image
@@ -851,7 +850,7 @@ def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:
                 action = 0 if i == on else 2  # ADD, DELETE
                 msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action)), ns))
     write_bag(tmp_path / "twice", msgs)
-    spans = report._obstacle_spans(read_run(tmp_path / "twice"))
+    spans = plots._obstacle_spans(read_run(tmp_path / "twice"))
     np.testing.assert_allclose(spans, [(0.2, 0.49), (1.2, 1.59)], atol=1e-9)
 
 

@@ -404,6 +404,10 @@ def _marker_events(msg: Any, t: float, world_frame: str) -> tuple[list[ObstacleE
     return events, len(msg.markers) - len(updates)  # each marker taken gives one operation
 
 
+# --------------------------------------------------------------------------------------------
+# Goal geometry
+
+
 def find_goal(spec: RobotSpec, name: str) -> GoalSpec:
     """The goal ``name`` of the robot file.
 
@@ -433,6 +437,10 @@ def goal_vertices(
 def _errors(
     spec: RobotSpec, q: FloatArray, t: FloatArray, targets: dict[str, PoseTrack]
 ) -> tuple[FloatArray, FloatArray]:
+    """Tip error (N,) [mm] and orientation offset (N,) [deg] of the states ``q`` at times ``t``.
+
+    As the module docstring defines them; the offset is NaN without a ``report.axis_goal``.
+    """
     from reldist_ros.core.robot import RobotModel
 
     model = RobotModel(spec)
