@@ -21,11 +21,14 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from reldist_ros.analysis import metrics, plots, scene
+from reldist_ros.analysis.metrics import KEYS, analyse
+from reldist_ros.analysis.run import read_run
+from reldist_ros.analysis.tracks import ObstacleTrack
 from reldist_ros.bag.writer import message_class, write_bag
 from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.tools import report
-from reldist_ros.tools.report import KEYS, analyse, main, read_run
+from reldist_ros.tools.report import main
 
 REQUIRED = set(KEYS)
 OPTIONAL = {
@@ -372,16 +375,16 @@ def test_plots_beside_the_bag(tmp_path: Path) -> None:
 
 def test_snapshot_edges_at_closest_approach(bags: dict[str, Path]) -> None:
     run = read_run(bags["collide"])
-    i, what = report.closest_approach(run)
+    i, what = metrics.closest_approach(run)
     assert what == "closest approach"
     assert run.series.t[i] == pytest.approx(0.2)  # the -4.2 mm sample
-    _, goal_edges, obstacle_edges = report.snapshot_edges(run, i)
+    _, goal_edges, obstacle_edges = scene.snapshot_edges(run, i)
     assert len(goal_edges) == len(SPEC.goals)
     assert obstacle_edges  # the hand sphere is within the influence distance of the arm
     centre = np.array([0.45, 0.2, 0.45])
     assert all(np.allclose(b, centre) for _, b in obstacle_edges)
     no_obstacle = read_run(bags["exact"])
-    assert report.closest_approach(replace(no_obstacle, obstacles=report.ObstacleTrack(())))[0] == 200
+    assert metrics.closest_approach(replace(no_obstacle, obstacles=ObstacleTrack(())))[0] == 200
 
 
 def test_camera_projection_centre() -> None:
@@ -389,7 +392,7 @@ def test_camera_projection_centre() -> None:
 
     view = pb.computeViewMatrixFromYawPitchRoll([0.3, 0.1, 0.4], 2.0, 30.0, -20.0, 0.0, 2)
     proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
-    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    cam = scene.Camera(tuple(view), tuple(proj), 640, 480)
     px, front = cam.project(np.array([[0.3, 0.1, 0.4], [0.3, 0.1, 1.4]]))
     assert front.all()
     assert np.allclose(px[0], [320.0, 240.0], atol=1e-6)
@@ -418,7 +421,7 @@ def test_errors_exit_2(case: str, message: str, tmp_path: Path, capsys: pytest.C
 
 def test_executable_error_is_one_line(tmp_path: Path) -> None:
     # The same reldist_ros as this process (source tree or install/).
-    package_root = Path(report.__file__).resolve().parents[2]
+    package_root = Path(metrics.__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(package_root), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.run(
         [sys.executable, "-m", "reldist_ros.tools.report", str(tmp_path / "nope")],
@@ -439,7 +442,7 @@ def test_snapshot_without_the_sim_world(
     # reldist_ros.sim.world not importable: the snapshot loads the URDF into PyBullet itself.
     monkeypatch.setitem(sys.modules, "reldist_ros.sim.world", None)
     run = read_run(bags["collide"])
-    _assert_png(report.plot_snapshot(run, tmp_path / "bare.png"))
+    _assert_png(plots.plot_snapshot(run, tmp_path / "bare.png"))
 
 
 def test_baxter_is_identified_and_its_attached_goals_are_met_at_home(tmp_path: Path) -> None:
@@ -480,7 +483,7 @@ def test_sim_time_run_counts_stamp_zero_and_ends_with_its_input(tmp_path: Path) 
     run = read_run(bag)
     assert run.input_end == pytest.approx(1.5)
     assert run.series.t[0] == 0.0 and run.t0_ns == 0  # the stamp-0 state is at 0, not its log time
-    m = report.summarise(run, settle=1.0)
+    m = metrics.summarise(run, settle=1.0)
     assert m["samples"] == 51  # 1.00 ... 1.50 s
     assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tail after 1.5 s is left out
     assert m["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)  # from the stamps, 0 included
@@ -582,9 +585,9 @@ def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
     write_bag(tmp_path / "timeout", msgs)
     run = read_run(tmp_path / "timeout")
     assert run.obstacles.timeout == 0.0  # the sim's default: obstacles never time out
-    assert report.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
-    run = replace(run, input_end=2.0, obstacles=report.ObstacleTrack(run.obstacles.events, 1.0))
-    ph = report.phases(run)
+    assert metrics.phases(replace(run, input_end=2.0))["obstacle_to_s"] == pytest.approx(2.0)
+    run = replace(run, input_end=2.0, obstacles=ObstacleTrack(run.obstacles.events, 1.0))
+    ph = metrics.phases(run)
     assert ph is not None
     assert ph["obstacle_from_s"] == pytest.approx(0.3) and ph["obstacle_to_s"] == pytest.approx(1.3)
     live = run.obstacles.present(run.series.t)
@@ -635,7 +638,7 @@ def test_markers_the_controller_refuses_are_no_obstacles(tmp_path: Path, case: s
     bag = tmp_path / case
     write_bag(bag, msgs)
     run = read_run(bag)
-    m = report.summarise(run)
+    m = metrics.summarise(run)
     assert m["refused_markers"] == refused * 21
     assert m["phases"]["obstacle_from_s"] == pytest.approx(1.5)  # only the good sphere counts
     assert set(run.obstacles.at(1.0)) == set()
@@ -802,7 +805,7 @@ def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     plain = make_bag(tmp_path / "still", clearance=[0.05])  # joint_commands without velocities
     assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
     assert not (tmp_path / "plots" / "still_motion.png").exists()
-    assert report.summarise(read_run(plain))["motion"] is None
+    assert metrics.summarise(read_run(plain))["motion"] is None
 
 
 def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Path) -> None:
@@ -811,14 +814,14 @@ def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Pa
     bag = make_bag(tmp_path / "near", clearance=[0.5] * 100 + [0.031] + [1.0] * 100)
     run = read_run(bag)
     ax = Figure().add_subplot()
-    report._clearance_guides(ax, [run])
+    plots._clearance_guides(ax, [run])
     assert ax.get_ylim() == pytest.approx((0.0, 31.0 + 200.0))
     d_s = [line for line in ax.get_lines() if str(line.get_label()).startswith("d_s = 20 mm")]
     assert len(d_s) == 1 and "default" in str(d_s[0].get_label())
     assert d_s[0].get_ydata()[0] == pytest.approx(20.0)
     # Below zero: 10 mm under the deepest sample.
     ax = Figure().add_subplot()
-    report._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
+    plots._clearance_guides(ax, [read_run(make_bag(tmp_path / "deep", clearance=[0.2, -0.004]))])
     assert ax.get_ylim() == pytest.approx((-14.0, 196.0))
 
 
@@ -828,7 +831,7 @@ def test_a_sphere_is_drawn_with_its_projected_radius() -> None:
     target = [0.3, 0.1, 0.4]
     view = pb.computeViewMatrixFromYawPitchRoll(target, 2.0, 30.0, -20.0, 0.0, 2)
     proj = pb.computeProjectionMatrixFOV(50.0, 4 / 3, 0.05, 10.0)
-    cam = report.Camera(tuple(view), tuple(proj), 640, 480)
+    cam = scene.Camera(tuple(view), tuple(proj), 640, 480)
     image = cam.circle(np.array(target), 0.1)
     assert image is not None
     (x, y), r_px = image
@@ -847,7 +850,7 @@ def test_obstacle_spans_follow_the_samples(tmp_path: Path) -> None:
                 action = 0 if i == on else 2  # ADD, DELETE
                 msgs.append(("/obstacles", markers(sphere_marker(ns, ("hand", 0), centre, 0.1, action)), ns))
     write_bag(tmp_path / "twice", msgs)
-    spans = report._obstacle_spans(read_run(tmp_path / "twice"))
+    spans = plots._obstacle_spans(read_run(tmp_path / "twice"))
     np.testing.assert_allclose(spans, [(0.2, 0.49), (1.2, 1.59)], atol=1e-9)
 
 
@@ -881,7 +884,7 @@ def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
     m = analyse(shipped_run)
     mo = m["motion"]
     assert mo is not None and mo["phases"] is not None
-    rows = [mo["run"], *(mo["phases"][p] for p in report.PHASES)]
+    rows = [mo["run"], *(mo["phases"][p] for p in metrics.PHASES)]
     for row in rows:
         assert row is not None
         for key in ("peak_accel", "peak_accel_ratio", "jerk_p99", "jerk_max", "reversal_rate"):

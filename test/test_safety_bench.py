@@ -20,9 +20,9 @@ import pytest
 from reldist_ros.bench import runner
 from reldist_ros.bench.cases import AFTER, HAND_RADIUS, KEY_NS, START_CLEARANCE, make_case, static_target
 from reldist_ros.bench.clearance import SELF_EVERY
+from reldist_ros.bench.core_run import run_core
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
 from reldist_ros.bench.laws import law_overrides
-from reldist_ros.bench.loop import run_core
 from reldist_ros.bench.metrics import aggregate, metrics, posture_error
 from reldist_ros.bench.oracle import Oracle
 from reldist_ros.bench.processes import exe_path

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.analysis.metrics import run_number
 from reldist_ros.analysis.motion import MIN_SAMPLES, increasing, motion_metrics
 from reldist_ros.bench.cases import AFTER
 from reldist_ros.bench.core_run import Trace
@@ -112,8 +113,6 @@ def posture_error(robot: Robot, case: Case, t: FloatArray, q: FloatArray) -> flo
     follows the target, not the obstacle) and for a run that ends earlier (a counterfactual
     stopped at its collision).
     """
-    from reldist_ros.tools.report import run_number
-
     if np.unique(case.target.points, axis=0).shape[0] > 1:
         return None
     end = case.t_off + AFTER

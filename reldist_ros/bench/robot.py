@@ -10,6 +10,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.analysis.quiet import quiet_stdout
 from reldist_ros.bench.errors import GeneratorError
 from reldist_ros.core.config import RobotSpec, load_robot, quaternion_matrix
 from reldist_ros.core.robot import RobotModel
@@ -26,8 +27,6 @@ class Robot:
 
     def __init__(self, name: str) -> None:
         """Load ``config/<name>.yaml``, build the model and a PyBullet world (closed by close())."""
-        from reldist_ros.tools.report import quiet_stdout  # (moves to analysis/ with report's split)
-
         self.name = name
         self.spec: RobotSpec = load_robot(name)
         self.model = RobotModel(self.spec)

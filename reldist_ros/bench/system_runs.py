@@ -11,7 +11,7 @@
 * ``lockstep``: sim + controller over DDS in lock-step sim time: each case is written as an
   input bag (``target`` PoseStamped and ``obstacles`` MarkerArray at 100 Hz, stamped in sim time)
   and replayed with :func:`reldist_ros.bench.system.run_system`; metrics from the recorded run
-  (:func:`reldist_ros.tools.report.read_run`; ``sim/clearance`` is PyBullet's);
+  (:func:`reldist_ros.analysis.run.read_run`; ``sim/clearance`` is PyBullet's);
 * ``realtime``: the same bags through the sim and the controller in real time, as
   a user runs them; times are the recorder's receive times (the sim's stamps are its simulated
   clock, which falls behind the wall when it cannot keep up).
@@ -39,6 +39,8 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
+from reldist_ros.analysis.metrics import summarise
+from reldist_ros.analysis.run import read_run
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
@@ -121,8 +123,6 @@ def run_system_case(
     controller_params: dict[str, Any] | None = None,
 ) -> tuple[Trace, dict[str, Any]]:
     """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time)."""
-    from reldist_ros.tools import report
-
     if laws_table() is None:
         raise GeneratorError(f"mode {'realtime' if realtime else 'lockstep'} needs LAWS (the safety layer)")
     t0 = time.perf_counter()
@@ -141,7 +141,7 @@ def run_system_case(
         raise SystemRunError(f"{case.name} {law}: the system run did not finish\n{tail}")
     _settled_bag(out)
     chain: dict[str, Any] = {}
-    rec = report.read_run(out, robot.spec)  # (the commanded velocities, as report reads them)
+    rec = read_run(out, robot.spec)  # (the commanded velocities, as report reads them)
     if realtime:
         t, q, tip, clearance_t, clearance, command_t, stamp_offset = _realtime_series(out, robot, case)
         rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
@@ -157,7 +157,7 @@ def run_system_case(
             s.clearance_mm * 1e-3,
             s.command_t + offset,
         )
-        rate = report.summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
+        rate = summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
     if not command_t.size or command_t[0] > 0.0:
         raise SystemRunError(f"{case.name} {law}: the controller was not commanding when the case began")
     keep = (t >= 0.0) & (t <= case.duration + 1e-9)  # the case, not the lead-in or the padding

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.analysis.quiet import quiet_stdout
 from reldist_ros.bench.loop import ACCEL_TOLERANCE, IdealLoop
 from reldist_ros.bench.metrics import motion_columns
 from reldist_ros.core.config import load_robot, quaternion_matrix
@@ -154,8 +155,6 @@ class _Clearance:
     """Sphere-model clearance every step, PyBullet's every 10 ms while near (module docstring)."""
 
     def __init__(self, case: TrapCase, session: Session) -> None:
-        from reldist_ros.tools.report import quiet_stdout
-
         with quiet_stdout():
             self.world = World.from_spec(session.spec)
         self.world.upsert_obstacles(
