@@ -1,4 +1,4 @@
-"""A scenario (reldist_ros/scenarios.py) driven through a Session in the ideal loop.
+"""A scenario (reldist_ros/scenarios.py) driven through a Session in the ideal loop (bench/loop.py).
 
 q <- the command every 2 ms, as a perfect position-controlled robot would; the targets
 every step, the obstacles every ``obstacle_every`` steps (a slower stream). Shared by the
@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from reldist_ros.analysis.motion import MotionMetrics, motion_metrics
+from reldist_ros.bench.loop import IdealLoop
 from reldist_ros.core.config import quaternion_matrix
 from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.session import Session
@@ -21,10 +22,11 @@ DT_NS = 2_000_000
 def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> dict[str, np.ndarray]:
     """Run ``sc`` for ``seconds``: configurations (K, nv), tip errors (K,) [m], obstacles present
     (K,), and the sphere model's clearance to the obstacles the session holds (K,) [m]."""
-    q, known = s.model.home.copy(), set()
-    qs, tips, present, clearance = [], [], [], []
-    for k in range(round(seconds / (DT_NS * 1e-9))):
-        t = k * DT_NS
+    known: set = set()
+    scene = sc.scene(0.0)
+
+    def inputs(k: int, _: float, t: int) -> None:
+        nonlocal known, scene
         scene = sc.scene(t * 1e-9)
         for name, (p, quat) in scene.targets.items():
             s.set_target(name, np.array(p), quaternion_matrix(quat), t, t)
@@ -36,14 +38,18 @@ def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> 
             ups = [ObstacleUpdate("upsert", o, np.array(c), float(r), 0.0) for o, (c, r) in items]
             if ups:
                 s.apply_obstacles(ups, t, t)
-        cmd = s.on_state(q, t, t)
+
+    loop = IdealLoop(s, s.model, s.model.home.copy(), DT_NS * 1e-9)
+    qs, tips, present, clearance = [], [], [], []
+    for step in loop.run(range(round(seconds / (DT_NS * 1e-9))), inputs):
+        cmd = step.command
         assert cmd is not None and np.all(np.isfinite(cmd.position))
-        q = cmd.position
-        qs.append(q.copy())
+        qs.append(loop.q.copy())
         values = s.status().values
         tips.append(values["goal_error_m"])
         clearance.append(values["clearance_m"])
         present.append(bool(scene.obstacles))
+    assert loop.refused == 0, f"{loop.refused} commands outside the limits"
     return {
         "q": np.array(qs),
         "tip": np.array(tips),

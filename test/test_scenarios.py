@@ -1,8 +1,8 @@
 """The scenarios threaten: without avoidance each obstacle would hit the arm.
 
-The counterfactual, in the core alone: the robot's own controller with ``avoidance="none"``
+The counterfactual, in the core alone: the shipped stack (a Session) with ``avoidance="none"``
 (obstacles ignored: the arm only tracks its targets) drives an ideal position-controlled arm
-(q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
+(bench/loop.py: q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
 URDF's link geometry) is measured against the scenario's obstacles at every step: every
 obstacle (every sphere of the random streams, every obstacle of S3, the person's arm of the
 others) must come inside a link. test/test_system.py shows the same in the running system and
@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reldist_ros.core.config import load_robot, share_dir
-from reldist_ros.core.controller import make_controller
+from reldist_ros.bench.loop import IdealLoop
+from reldist_ros.core.config import load_robot, quaternion_matrix, share_dir
+from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.nodes.inputs import quaternion_to_matrix
+from reldist_ros.core.session import Session
 from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, obstacles_due, random_obstacles
 
 DT = 0.01  # [s] ideal loop period of the counterfactual
@@ -64,27 +65,35 @@ def counterfactual(name: str) -> dict[Hashable, float]:
 
     sc = scenario(name)
     spec = load_robot(sc.robot)
-    model = RobotModel(spec)
-    ctrl = make_controller(model, {**spec.controller, "avoidance": "none"})
-    q = np.asarray(spec.home, dtype=float)
+    # The shipped stack with its law told to ignore the obstacles, no local-minimum recovery.
+    session = Session(spec, {"avoidance": "none", "recovery": "off"})
     closest: dict[Hashable, float] = {}
+    known: set[Hashable] = set()
+
+    def inputs(k: int, t: float, t_ns: int) -> None:
+        nonlocal known
+        scene = sc.scene(t)
+        for target, (p, quat) in scene.targets.items():
+            session.set_target(target, np.array(p), quaternion_matrix(quat), t_ns, t_ns)
+        ups = [ObstacleUpdate("delete", key) for key in known - set(scene.obstacles)]
+        ups += [ObstacleUpdate("upsert", key, tuple(c), float(r)) for key, (c, r) in scene.obstacles.items()]
+        if ups:
+            session.apply_obstacles(ups, t_ns, t_ns)  # given, and ignored by the law
+        known = set(scene.obstacles)
+
+    loop = IdealLoop(session, session.model, np.asarray(spec.home, dtype=float), DT)
+    steps = range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT))
     with World.from_spec(spec) as world:
-        for k in range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT)):
-            t = k * DT
-            scene, ahead = sc.scene(t), sc.scene(t + DT)
-            for target, (p, quat) in scene.targets.items():
-                v = (np.array(ahead.targets[target][0]) - p) / DT
-                ctrl.space.set_target_pose(target, p, quaternion_to_matrix(*quat), velocity=v)
-            ctrl.space.obstacles.clear()
-            for key, (c, r) in scene.obstacles.items():
-                ctrl.space.add_obstacle(key, c, r)  # given, and ignored by the law
-            q = ctrl.step(q, DT).q_cmd
-            world.reset(q)
+        for step in loop.run(steps, inputs):
+            world.reset(loop.q)
             world.clear_obstacles()
+            scene = sc.scene(step.t)
             for key, (c, r) in scene.obstacles.items():
                 world.upsert_obstacle(key, c, r)
             for key, d in world.obstacle_distances().items():
                 closest[key] = min(closest.get(key, math.inf), d)
+    session.close()
+    assert loop.refused == 0
     return closest
 
 

@@ -12,6 +12,7 @@ import itertools
 import numpy as np
 import pytest
 
+from reldist_ros.bench.loop import IdealLoop
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
@@ -31,16 +32,10 @@ def lwr():
 def run(session: Session, steps: int, t0: int = 0, inputs=None) -> tuple[list, np.ndarray]:
     """Drive ``session`` for ``steps`` periods from sim time t0; ``inputs(i, t)`` may offer inputs."""
     q = session.q if session.q is not None else session.model.home.copy()
-    commands = []
-    for i in range(steps):
-        t = t0 + i * PERIOD_NS
-        if inputs is not None:
-            inputs(i, t)
-        cmd = session.on_state(q, t, t)
-        commands.append(cmd)
-        if cmd is not None:
-            q = cmd.position
-    return commands, q
+    loop = IdealLoop(session, session.model, q, PERIOD_NS * 1e-9, t0_ns=t0)
+    feed = None if inputs is None else (lambda i, _, t: inputs(i, t))
+    commands = [step.command for step in loop.run(range(steps), feed)]
+    return commands, loop.q
 
 
 def test_inputs_act_at_their_stamps_whatever_the_arrival_order(lwr) -> None:
