@@ -126,7 +126,7 @@ def test_damper_rows_are_the_derivatives_of_the_distances(model: RobotModel, see
     """Each safety-layer row n^T J (obstacle pairs) or n^T (J_a - J_b) (robot-robot pairs)
     is dd/dq of that pair's surface distance, by central differences; the pairs left out
     are exactly those whose distance no joint changes."""
-    from reldist_ros.core.safety import SafetyParams, obstacle_rows, self_rows
+    from reldist_ros.core.safety.rows import SafetyParams, obstacle_rows, self_rows
 
     rng = np.random.default_rng(300 + seed)
     q = model.random_configuration(rng)

@@ -263,7 +263,7 @@ def near_scene(
 @pytest.mark.parametrize("seed", range(10))
 def test_the_qp_step_meets_every_constraint_and_is_optimal(lwr: RobotModel, seed: int) -> None:
     """Residuals: A dq >= b, the box; and no feasible point nearer dq_task in the H metric."""
-    from reldist_ros.core.safety import FEASIBILITY_TOL
+    from reldist_ros.core.safety.qp import FEASIBILITY_TOL
 
     rng = np.random.default_rng(seed)
     # Slow spheres beyond d_s: b <= 0, so dq = 0 is feasible; a far target makes the task
@@ -367,7 +367,7 @@ def test_limits_are_never_crossed_and_nothing_is_nan(lwr: RobotModel, seed: int)
 def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
     lwr: RobotModel, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from reldist_ros.core import safety
+    from reldist_ros.core.safety import qp
 
     rng = np.random.default_rng(5)
     ctrl, q = near_scene(lwr, rng, n=6, speed=3.0)
@@ -379,7 +379,7 @@ def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
     lo, hi = ctrl.velocity_box(q, DT)
     assert np.all(r.dq >= lo) and np.all(r.dq <= hi)
     # The solver fails: the escape step, inside the box, moving the near pairs apart.
-    monkeypatch.setattr(safety.daqp, "solve", lambda *a, **k: (np.full(a[0].shape[0], np.nan), 0.0, -4, {}))
+    monkeypatch.setattr(qp.daqp, "solve", lambda *a, **k: (np.full(a[0].shape[0], np.nan), 0.0, -4, {}))
     r = ctrl.step(q, DT)
     assert r.safety is not None and r.safety.status == "escape"
     assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
@@ -394,7 +394,7 @@ def slack_qp_reference(h, f, rows, lo, hi):
 
     import daqp
 
-    from reldist_ros.core.safety import BIG, SLACK_WEIGHT
+    from reldist_ros.core.safety.qp import BIG, SLACK_WEIGHT
 
     nv, m = h.shape[0], rows.size
     h2 = np.zeros((nv + m, nv + m))
@@ -414,7 +414,8 @@ def slack_qp_reference(h, f, rows, lo, hi):
 def test_slack_step_is_the_slack_qp_with_its_slacks_eliminated(m: int) -> None:
     """Random infeasible rows: the nv-variable finite Newton solve gives the (nv + m)-variable
     slack QP's dq and objective."""
-    from reldist_ros.core.safety import DamperRows, slack_objective, slack_step
+    from reldist_ros.core.safety.qp import slack_objective, slack_step
+    from reldist_ros.core.safety.rows import DamperRows
 
     rng = np.random.default_rng(m)
     for _ in range(40):
@@ -446,15 +447,16 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     """120 small spheres in and around the arm: infeasible rows by the hundred (a perception
     cloud through the links). The step is the full slack QP's (which took seconds per step
     at 400 spheres; see slack_step), inside the box and finite."""
-    from reldist_ros.core import controller, safety
+    from reldist_ros.core.safety import qp
 
     seen = []
+    solve = qp.solve_step
 
     def solve_step(*args):
         seen.append(args)
-        return safety.solve_step(*args)
+        return solve(*args)
 
-    monkeypatch.setattr(controller, "solve_step", solve_step)
+    monkeypatch.setattr(qp, "solve_step", solve_step)
     rng = np.random.default_rng(3)
     ctrl = law(lwr, "qp")
     q = lwr.home.copy()
@@ -469,7 +471,7 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     ((metric, _start, rows, lo, hi, target),) = seen
     assert rows.size > 100
     assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
-    h = metric + safety.HESSIAN_FLOOR * np.eye(lwr.nv)  # as solve_step makes it
+    h = metric + qp.HESSIAN_FLOOR * np.eye(lwr.nv)  # as solve_step makes it
     ref = np.clip(slack_qp_reference(h, -(h @ target), rows, lo, hi), lo, hi)
     np.testing.assert_allclose(r.dq, ref, rtol=0, atol=1e-6)
 
@@ -524,7 +526,7 @@ def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, s
 def test_the_prefilter_of_big_scenes_keeps_every_constrained_pair(lwr: RobotModel, seed: int) -> None:
     """Beyond PREFILTER_MIN_OBSTACLES obstacles the far ones are dropped before the rows are
     made: the same rows (pairs, slots, values) as without the prefilter, fast spheres too."""
-    from reldist_ros.core.safety import obstacle_rows
+    from reldist_ros.core.safety.rows import obstacle_rows
 
     rng = np.random.default_rng(seed)
     ctrl = law(lwr, "qp")
@@ -537,7 +539,7 @@ def test_the_prefilter_of_big_scenes_keeps_every_constrained_pair(lwr: RobotMode
     rows = ctrl.damper_rows(state)
     edges = ctrl.space.obstacle_edges
     c, r, v, _ = ctrl.space.obstacles.arrays()
-    every = obstacle_rows(state, edges.points, edges.radii, c, r, v, ctrl._safety)
+    every = obstacle_rows(state, edges.points, edges.radii, c, r, v, ctrl.safety_layer.params)
     assert 0 < every.size < edges.points.size * n  # near and far ones
     order = np.lexsort((rows.second, rows.first))
     order_all = np.lexsort((every.second, every.first))
@@ -569,7 +571,8 @@ def pinched(model: RobotModel, point: str, gap: float, speed: float, offset: flo
 
 
 def test_a_closing_pinch_gets_a_row_across_the_gap_and_a_wide_still_one_none(baxter: RobotModel) -> None:
-    from reldist_ros.core.safety import KIND_PINCH, SafetyParams, obstacle_rows, pinch_rows
+    from reldist_ros.core.safety.pinch import pinch_rows
+    from reldist_ros.core.safety.rows import KIND_PINCH, SafetyParams, obstacle_rows
 
     params = SafetyParams()
     coll = np.nonzero(baxter.radii > 0)[0]
@@ -593,7 +596,8 @@ def test_a_closing_pinch_gets_a_row_across_the_gap_and_a_wide_still_one_none(bax
 
 def test_the_pinch_row_is_the_gradient_of_the_hull_distance(baxter: RobotModel) -> None:
     """a = d(hull distance)/dq by central finite differences (the foot slides on the segment)."""
-    from reldist_ros.core.safety import SafetyParams, pinch_rows
+    from reldist_ros.core.safety.pinch import pinch_rows
+    from reldist_ros.core.safety.rows import SafetyParams
 
     coll = np.nonzero(baxter.radii > 0)[0]
     state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.05, 1.0, offset=0.03)

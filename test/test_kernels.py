@@ -14,12 +14,14 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from reldist_ros.core import kernels, limits, safety
+from reldist_ros.core import kernels, limits
 from reldist_ros.core.config import GoalSpec, available_robots, load_robot
 from reldist_ros.core.controller import LAWS, Controller, make_controller
 from reldist_ros.core.edges import COMPACT_MIN_PAIRS, PREFILTER_MIN_OBSTACLES
 from reldist_ros.core.robot import PointState, RobotModel
-from reldist_ros.core.safety import KIND_PINCH
+from reldist_ros.core.safety import backend, compiled_qp, compiled_rows
+from reldist_ros.core.safety import rows as safety_rows
+from reldist_ros.core.safety.rows import KIND_PINCH
 from reldist_ros.core.space import RelativeDistanceSpace
 
 pytest.importorskip("numba")
@@ -226,7 +228,7 @@ def pinch_scene(ctrl: Controller, rng: np.random.Generator, on_segment: bool) ->
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_pinch_rows(robot: str) -> None:
-    """Seeded scenes of hands closing on a point from both sides (pinch rows, safety.pinch_rows,
+    """Seeded scenes of hands closing on a point from both sides (pinch rows, pinch.pinch_rows,
     beside the hands' own rows): the kernel's rows equal the reference's to round-off, in the
     same order, the point on the segment (the eigenvector branch) included."""
     rng = np.random.default_rng(11)
@@ -241,11 +243,9 @@ def test_pinch_rows(robot: str) -> None:
     assert pinches[False] > 20 and pinches[True] > 10, pinches  # the scenes have real pinches
 
 
-def test_a_replaced_pinch_rows_is_called_by_the_compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The counterfactual of the pinch tests (controller.pinch_rows replaced) reaches the kernels'
+def test_backends_without_pinch_rows_make_none_in_the_compiled_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The counterfactual of the pinch tests (backends without pinch rows) reaches the kernels'
     path too: without it the compiled rows would keep their pinches."""
-    from reldist_ros.core import controller, safety
-
     ctrl = make_controller(RobotModel(load_robot("baxter")))
     rng = np.random.default_rng(12)
     with kernels.using("numba"):
@@ -255,7 +255,8 @@ def test_a_replaced_pinch_rows_is_called_by_the_compiled_path(monkeypatch: pytes
                 break
         else:
             pytest.fail("no pinch row in 20 scenes")
-        monkeypatch.setattr(controller, "pinch_rows", lambda st, *a: safety.empty_rows(st.jacobians.shape[2]))
+        for name, impl in backend.BACKENDS.items():
+            monkeypatch.setitem(backend.BACKENDS, name, replace(impl, pinch=False))
         assert not np.any(ctrl.damper_rows(state).kind == KIND_PINCH)
 
 
@@ -276,10 +277,10 @@ def test_controller_steps(robot: str, law: str) -> None:
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_the_safety_qp(robot: str) -> None:
-    """Controller._solve_qp_compiled (DAQP's arrays and the answer's check by kernels) against
-    safety.solve_step on the same problems: a crowd of near obstacles and task steps that run
+    """qp.solve_step_compiled (DAQP's arrays and the answer's check by kernels) against
+    qp.solve_step on the same problems: a crowd of near obstacles and task steps that run
     into them (the QP binds), and the same rows made infeasible (the slack fallback)."""
-    from reldist_ros.core.safety import solve_step
+    from reldist_ros.core.safety.qp import solve_step, solve_step_compiled
     from reldist_ros.tools.bench import robot_controller
 
     rng = np.random.default_rng(13)
@@ -299,7 +300,7 @@ def test_the_safety_qp(robot: str) -> None:
         start = np.clip(rng.normal(0.0, 0.5, model.nv), lo, hi)
         ref = solve_step(metric, start, rows, lo, hi)
         with kernels.using("numba"):
-            fast = ctrl._solve_qp_compiled(metric, start, rows, lo, hi)
+            fast = solve_step_compiled(metric, start, rows, lo, hi)
         assert_same(ref, fast, f"problem {n}", STEP_TOL)
         seen[ref.status] = seen.get(ref.status, 0) + 1
     assert seen.get("qp", 0) >= 4 and seen.get("slack", 0) >= 1, seen
@@ -324,8 +325,12 @@ def test_warm_up_leaves_nothing_to_compile() -> None:
     when an obstacle first comes near), whatever the law, the robot and the scene."""
     with kernels.using("numba"):
         make_controller(RobotModel(load_robot("lwr")))  # warms up (once per process)
+        modules = (kernels, compiled_rows, compiled_qp)
         compiled = {
-            n: len(f.signatures) for n in dir(kernels) if hasattr(f := getattr(kernels, n), "signatures")
+            (m, n): len(f.signatures)
+            for m in modules
+            for n in dir(m)
+            if hasattr(f := getattr(m, n), "signatures")
         }
         rng = np.random.default_rng(7)
         for robot in ROBOTS:
@@ -335,12 +340,12 @@ def test_warm_up_leaves_nothing_to_compile() -> None:
                     q = ctrl.model.home
                     for _ in range(3):
                         q = ctrl.step(q, 0.002).q_cmd
-        assert {n: len(getattr(kernels, n).signatures) for n in compiled} == compiled
+        assert {(m, n): len(getattr(m, n).signatures) for m, n in compiled} == compiled
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_motion_box(model: RobotModel, seed: int) -> None:
-    """kernels.motion_box is limits.velocity_box then limits.track_into_box, to round-off.
+    """compiled_qp.motion_box is limits.velocity_box then limits.track_into_box, to round-off.
 
     Random command states (inside the limits and beyond them: after a fault, a lowered
     scale), joints at and near their position limits, targets pushing into them (a joint its
@@ -374,7 +379,9 @@ def test_motion_box(model: RobotModel, seed: int) -> None:
         since = dt_pos * rng.choice([1.0, 1.0, 0.5, 2.5])
         lo, hi = limits.velocity_box(q, v, a, since, dt_pos, ql, qu, vm, am, jm)
         dq, f = limits.track_into_box(v, target, since, jm, lo, hi)
-        fast = kernels.motion_box(q, v, a, since, dt_pos, ql, qu, vm, am, jm, limits.BRAKE_FRACTION, target)
+        fast = compiled_qp.motion_box(
+            q, v, a, since, dt_pos, ql, qu, vm, am, jm, limits.BRAKE_FRACTION, target
+        )
         assert_same((lo, hi, dq, f), fast, f"trial {trial}")
         kept.append(f)
     assert min(kept) == 0.0 and max(kept) == 1.0 and 0.0 < np.median(kept) < 1.0  # the branches
@@ -382,7 +389,7 @@ def test_motion_box(model: RobotModel, seed: int) -> None:
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_braking_rows(seed: int) -> None:
-    """kernels.braking_rows (in place) is safety.braking_rows, rows at and inside their margin too."""
+    """compiled_rows.braking_rows (in place) is rows.braking_rows, rows at and inside their margin too."""
     rng = np.random.default_rng(200 + seed)
     m, nv = 40, 7
     a = rng.normal(0.0, 0.3, (m, nv)) * (rng.random((m, nv)) < 0.8)
@@ -393,8 +400,8 @@ def test_braking_rows(seed: int) -> None:
     z = np.zeros(m, dtype=np.intp)
     a_max = rng.uniform(5.0, 20.0, nv)
     for damper in (1.0, 10.0, 100.0):
-        ref = safety.braking_rows(safety.DamperRows(a, b, distance, margin, z, z, z), a_max, damper)
+        ref = safety_rows.braking_rows(safety_rows.DamperRows(a, b, distance, margin, z, z, z), a_max, damper)
         fast = b.copy()
-        kernels.braking_rows(a, fast, distance, margin, a_max, damper, safety.BRAKE_FRACTION)
+        compiled_rows.braking_rows(a, fast, distance, margin, a_max, damper, safety_rows.BRAKE_FRACTION)
         assert_same(ref.b, fast, f"damper {damper}")
         assert damper == 1.0 or np.count_nonzero(fast != b) > 5

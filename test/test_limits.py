@@ -6,12 +6,12 @@
   every limit; taking its edge for hundreds of periods never passes v_max or a position limit);
 * the package's one-period step against ruckig (a time-optimal jerk-limited trajectory
   generator, independent of this package: requirements.txt "Tests and lint");
-* safety.braking_rows against the stopping distance v^2 / 2a, with the joints' best
+* safety.rows.braking_rows against the stopping distance v^2 / 2a, with the joints' best
   deceleration of the pair found by enumerating the corners of the acceleration box.
 
 Each test was checked by breaking the code under test by hand (the comments say how) and
-seeing it fail. The compiled twins (kernels.motion_box, kernels.braking_rows) are compared
-with these references in test_kernels.py.
+seeing it fail. The compiled twins (safety.compiled_qp.motion_box,
+safety.compiled_rows.braking_rows) are compared with these references in test_kernels.py.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from reldist_ros.core import limits, safety
+from reldist_ros.core import limits
 from reldist_ros.core.config import load_robot, quaternion_matrix, with_joint_limits_file
 from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.core.limits import (
@@ -34,7 +34,8 @@ from reldist_ros.core.limits import (
     parse_joint_limits,
 )
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.safety import DamperRows
+from reldist_ros.core.safety import rows as safety_rows
+from reldist_ros.core.safety.rows import DamperRows
 from reldist_ros.core.session import Session
 
 DT = 0.002  # [s] the LWR's control period
@@ -431,7 +432,7 @@ def test_braking_rows_close_no_faster_than_the_arm_can_stop(damper: float) -> No
     nv = 7
     a_max = np.array([15.0, 15.0, 15.0, 15.0, 20.0, 20.0, 20.0])
     rows = random_rows(rng, 200, nv, damper)
-    out = safety.braking_rows(rows, a_max, damper)
+    out = safety_rows.braking_rows(rows, a_max, damper)
     for f in ("a", "distance", "margin", "kind", "first", "second"):
         assert getattr(out, f) is getattr(rows, f)
     v_e = rows.b + damper * (rows.distance - rows.margin)  # the obstacle's part of the bound
@@ -451,4 +452,4 @@ def test_braking_rows_close_no_faster_than_the_arm_can_stop(damper: float) -> No
             np.testing.assert_allclose(stop, gap, rtol=1e-9)
     print(f"damper {damper}: {binding} of {rows.size} rows tightened")
     assert binding > 10  # the cap binds (the test is not vacuous)
-    assert safety.braking_rows(safety.empty_rows(nv), a_max, damper).size == 0
+    assert safety_rows.braking_rows(safety_rows.empty_rows(nv), a_max, damper).size == 0

@@ -334,16 +334,17 @@ def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
 ) -> None:
     """baxter_pinch at 1 m/s: the arm without avoidance is hit; the qp keeps clear; the qp
     without its pinch rows (the hands' own rows only) is hit too (measured: -10 mm)."""
-    from reldist_ros.core import controller, safety
+    from dataclasses import replace
+
+    from reldist_ros.core.safety import backend
 
     case = sb.make_case(baxter, "pinch", 1.0, 0)
     assert case is not None
     assert counterfactual(baxter, case) < 0.0
     qp = sb.run_core(baxter, case, "qp")
     assert qp.clearance.min() > 0.0, f"qp: {qp.clearance.min() * 1e3:.1f} mm"
-    monkeypatch.setattr(
-        controller, "pinch_rows", lambda state, *a: safety.empty_rows(state.jacobians.shape[2])
-    )
+    for name, impl in backend.BACKENDS.items():
+        monkeypatch.setitem(backend.BACKENDS, name, replace(impl, pinch=False))
     without = sb.run_core(baxter, case, "qp", stop_on_collision=True)
     assert without.clearance.min() < 0.0
 

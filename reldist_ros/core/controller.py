@@ -28,7 +28,7 @@ One :meth:`Controller.step` at the measured configuration q:
 
 5. the law (``ControllerParams.avoidance``, named sets in :data:`LAWS`): ``"qp"`` leaves
    the obstacle edges out of the quadratic above and hands the step to the safety layer
-   (reldist_ros/core/safety.py): near obstacle and robot-robot pairs become velocity-damper
+   (reldist_ros/core/safety/): near obstacle and robot-robot pairs become velocity-damper
    constraints, and a small QP finds the dq nearest the task step (in the metric of the
    quadratic's Hessian plus the 3-D motion of every goal point) that meets them inside the
    velocity and position limits. The trust
@@ -45,38 +45,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Any, cast
 
-import daqp
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core import kernels, limits, safety
-from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
+from reldist_ros.core import kernels, limits
+from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
-from reldist_ros.core.safety import (
-    BIG,
-    HESSIAN_FLOOR,
-    KIND_OBSTACLE_PAIR,
-    PINCH_HORIZON,
-    PINCH_OFFSET,
-    PINCH_PAIRS,
-    PINCH_SIDE_TOL,
-    ROW_FLOOR,
-    DamperRows,
-    SafeStep,
-    SafetyParams,
-    braking_rows,
-    empty_rows,
-    obstacle_rows,
-    pinch_rows,
-    self_rows,
-    solve_step,
-    stack_rows,
-)
+from reldist_ros.core.safety.backend import backend
+from reldist_ros.core.safety.layer import SafetyLayer
+from reldist_ros.core.safety.qp import SafeStep
+from reldist_ros.core.safety.rows import DamperRows, SafetyParams
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,7 +79,7 @@ class ControllerParams:
     The law (how obstacles enter the step):
 
     * ``avoidance``: ``"qp"`` the safety layer (near pairs are velocity-damper constraints
-      of a small QP whose objective is the task step, see reldist_ros/core/safety.py);
+      of a small QP whose objective is the task step, see reldist_ros/core/safety/);
       ``"cost"`` obstacle edges in the cost only (the damped least-squares step of Eq. 1-3);
       ``"stop"`` obstacles ignored by the step, then the whole command scaled to zero by
       proximity (as MoveIt Servo's collision checking does):
@@ -128,7 +111,7 @@ class ControllerParams:
     goal_curvature: bool = True
     stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
     slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
-    # "qp" (reldist_ros/core/safety.py): d_dot >= -xi (d - d_s) for pairs closer than d_i,
+    # "qp" (reldist_ros/core/safety/): d_dot >= -xi (d - d_s) for pairs closer than d_i,
     # d_s and d_i grown by tau times the approach speed.
     safety_distance: float = 0.02  # [m] d_s, the clearance kept (sphere model), >= 0
     safety_influence: float = 0.12  # [m] d_i > d_s: closer pairs are constrained
@@ -265,19 +248,6 @@ def controller_params(values: Mapping[str, Any]) -> ControllerParams:
 _WARM = {"done": False}  # the kernels of this process are loaded (see warm_up_kernels)
 
 
-def _take(rows: DamperRows, index: IntArray) -> DamperRows:
-    """The rows at ``index``."""
-    return DamperRows(
-        rows.a[index],
-        rows.b[index],
-        rows.distance[index],
-        rows.margin[index],
-        rows.kind[index],
-        rows.first[index],
-        rows.second[index],
-    )
-
-
 def warm_up_kernels(model: RobotModel) -> None:
     """Load (or, the first time after an install, compile) every kernel variant the step uses.
 
@@ -350,9 +320,7 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
-        # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
-        self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
-        self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
+        self.safety_layer = SafetyLayer(model, space)  # avoidance "qp": core/safety/
         # The drive's state as commanded: the last command's velocity and acceleration. Every
         # command is reachable from it within its limits (core/limits.py).
         self.command_velocity = np.zeros(model.nv)  # (nv,) [rad/s]
@@ -381,13 +349,14 @@ class Controller:
         # The step ignores the obstacle edges (they are the safety layer's, or nobody's).
         self._obstacles_out = p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)
         self._trust_ratio = p.trust_ratio
-        self._safety = SafetyParams(
+        safety = SafetyParams(
             distance=p.safety_distance,
             influence=p.safety_influence,
             damper=p.safety_damper,
             speed_time=p.safety_speed_time,
             self_distance=p.safety_distance,
         )
+        self.safety_layer.configure(safety, self._v_max, self._a_max)
 
     def reset_motion(self, velocity: npt.ArrayLike | None = None) -> None:
         """Start the command stream over from ``velocity`` [rad/s] (default: rest), zero acceleration.
@@ -445,20 +414,8 @@ class Controller:
         safe = rows = None
         if self.params.avoidance == "qp":
             rows = self.damper_rows(state)
-            if rows.size and kernels.ACTIVE.numba:
-                gs, goal = self.space.goals, ev.goal
-                kernels.braking_rows(rows.a, rows.b, rows.distance, rows.margin, self._a_max,
-                                     self._safety.damper, safety.BRAKE_FRACTION)  # fmt: skip
-                metric = kernels.qp_inputs(
-                    hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
-                    gs.weight, gs.k, goal.distance,
-                )  # fmt: skip
-                safe = self._solve_qp_compiled(metric, dq, rows, lo, hi, wanted)
-                dq = safe.dq
-            elif rows.size:  # the QP only where a pair is near: else the plain step
-                rows = braking_rows(rows, self._a_max, self._safety.damper)
-                metric = hess + self._goal_point_metric(ev)
-                safe = solve_step(metric, dq, rows, lo, hi, wanted)
+            if rows.size:  # the QP only where a pair is near: else the plain step
+                rows, safe = self.safety_layer.filter(rows, hess, ev, dq, lo, hi, wanted)
                 dq = safe.dq
             else:
                 rows = None
@@ -492,144 +449,14 @@ class Controller:
         self, q: FloatArray, dt: float, since: float, target: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
         """(lo, hi, the velocity towards ``target`` in [lo, hi], the fraction kept): core/limits.py."""
-        v, a = self.command_velocity, self.command_acceleration
-        m = self.model
-        if kernels.ACTIVE.numba:
-            return kernels.motion_box(
-                q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max,
-                limits.BRAKE_FRACTION, np.ascontiguousarray(target),
-            )  # fmt: skip
-        lo, hi = limits.velocity_box(
-            q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max
+        v, a, m = self.command_velocity, self.command_acceleration, self.model
+        return backend().motion_box(
+            q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max, target
         )
-        dq, factor = limits.track_into_box(v, target, since, self._j_max, lo, hi)
-        return lo, hi, dq, factor
-
-    def _solve_qp_compiled(
-        self,
-        metric: FloatArray,
-        start: FloatArray,
-        rows: DamperRows,
-        lo: FloatArray,
-        hi: FloatArray,
-        target: FloatArray | None = None,
-    ) -> SafeStep:
-        """safety.solve_step with its arrays built and checked by kernels (the same DAQP problem).
-
-        The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
-        """
-        a = np.ascontiguousarray(rows.a)
-        aim = start if target is None else np.ascontiguousarray(target)
-        worst, h, f, upper, lower, sense = kernels.qp_problem(
-            metric, aim, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
-        )
-        if target is None and worst <= 0.0:
-            return SafeStep(start, "task", worst)
-        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-        if flag >= 1:
-            dq, violation, finite = kernels.qp_answer(x, lo, hi, a, rows.b)
-            if finite:
-                return SafeStep(dq, "qp", violation)
-        return solve_step(metric, start, rows, lo, hi, target)
 
     def damper_rows(self, state: PointState) -> DamperRows:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
-        edges = self.space.obstacle_edges
-        centres, radii, velocities, _ = self.space.obstacles.arrays()
-        if centres.shape[0] == 0 and self.space.self_pairs[0].shape[0] == 0:
-            return self._no_rows  # nothing to constrain (a single arm, no obstacle)
-        near = None
-        prefiltered = centres.shape[0] > PREFILTER_MIN_OBSTACLES
-        if prefiltered:  # a big scene: far obstacles dropped first
-            near = self._safety_filter(edges).near_slots(
-                state, centres, radii, velocities, self.space.obstacles.norms()
-            )
-            if kernels.ACTIVE.numba and near.shape[0] == centres.shape[0]:
-                near = None  # every one is near: the set's own arrays, slots unchanged
-            else:
-                centres, radii = centres[near], radii[near]
-                velocities = None if velocities is None else velocities[near]
-        if kernels.ACTIVE.numba:
-            return self._damper_rows_compiled(state, centres, radii, velocities, near, not prefiltered)
-        rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
-        if centres.shape[0] > 1 and near is None:
-            rows = stack_rows(rows, self._pinch_rows(state, centres, radii, velocities))
-        if near is not None and rows.size:
-            rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
-        first, second = self.space.self_pairs
-        if first.shape[0]:
-            rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
-        return rows if rows.size else self._no_rows
-
-    def _damper_rows_compiled(
-        self,
-        state: PointState,
-        centres: FloatArray,
-        radii: FloatArray,
-        velocities: FloatArray | None,
-        near: IntArray | None,
-        small: bool,
-    ) -> DamperRows:
-        """damper_rows by kernels.damper_rows: obstacle_rows, pinch_rows and self_rows in one pass.
-
-        A ``pinch_rows`` replaced in this module (the counterfactual of the pinch tests) is
-        called instead of the kernel's twin.
-        """
-        if near is not None:  # read-only like the obstacle set's own views: one compiled variant
-            for x in (centres, radii, velocities):
-                if x is not None:
-                    x.flags.writeable = False
-        edges, sp = self.space.obstacle_edges, self._safety
-        first, second = self.space.self_pairs
-        pinch = centres.shape[0] > 1 and small  # pinch rows in small scenes only (see pinch_rows)
-        compiled_pinch = pinch and pinch_rows is safety.pinch_rows  # (the tests may replace it)
-        a, b, d, margin, kind, one, two = kernels.damper_rows(
-            state.positions,
-            state.jacobians,
-            edges.points,
-            edges.radii,
-            centres,
-            radii,
-            velocities if velocities is not None else centres,
-            velocities is not None,
-            first,
-            second,
-            self.model.radii,
-            sp.distance,
-            sp.influence,
-            sp.damper,
-            sp.speed_time,
-            sp.self_distance,
-            EPS_DISTANCE,
-            ROW_FLOOR,
-            compiled_pinch,
-            self._v_max,
-            PINCH_HORIZON,
-            PINCH_PAIRS,
-            PINCH_OFFSET,
-            PINCH_SIDE_TOL,
-        )
-        rows = DamperRows(a, b, d, margin, kind, one, two)
-        if pinch and not compiled_pinch:
-            gaps = self._pinch_rows(state, centres, radii, velocities)
-            if gaps.size:  # in the reference's order: obstacle pairs, pinches, robot-robot pairs
-                n = int(np.count_nonzero(kind == KIND_OBSTACLE_PAIR))
-                take = np.arange(b.shape[0])
-                rows = stack_rows(stack_rows(_take(rows, take[:n]), gaps), _take(rows, take[n:]))
-        if rows.size == 0:
-            return self._no_rows
-        if near is not None:  # back to slots of the obstacle set
-            obstacle = kind == KIND_OBSTACLE_PAIR
-            two[obstacle] = near[two[obstacle]]
-        return rows
-
-    def _pinch_rows(
-        self, state: PointState, centres: FloatArray, radii: FloatArray, velocities: FloatArray | None
-    ) -> DamperRows:
-        """Rows of hands closing on a point from both sides (small scenes; safety.pinch_rows)."""
-        edges = self.space.obstacle_edges
-        v_max = self.model.v_max * self.params.velocity_scale
-        return pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, self._safety)
+        return self.safety_layer.damper_rows(state)
 
     def _goal_curvature(self, ev: SpaceEvaluation) -> tuple[FloatArray, FloatArray]:
         """(nv, nv) the goal edges' curvature across their directions; (nv,) its feedforward.
@@ -664,31 +491,6 @@ class Controller:
             v -= u * np.einsum("gi,gi->g", u, v)[:, None]
             side = np.einsum("gik,gi->k", pj, across[:, None] * v)
         return curvature, side
-
-    def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
-        """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
-
-        Added to the Hessian for the QP's metric. A distance row u^T P_g alone leaves the
-        goal point's sideways motion free to first order, and the QP would spend that first
-        (measured: a 0.25 m/s push into the LWR forearm moved the pen tip up to 12 mm; with
-        this metric 0.3 mm).
-        """
-        goal = ev.goal
-        if goal.size == 0 or goal.point_jacobian is None:
-            return np.zeros((self.model.nv, self.model.nv))
-        gs = self.space.goals
-        slope = gs.weight * gs.k * np.exp(-gs.k * goal.distance)  # (G,)
-        pj = goal.point_jacobian * slope[:, None, None]  # (G, 3, nv)
-        return np.einsum("gik,gil->kl", pj, pj)
-
-    def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
-        """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""
-        sp = self._safety
-        cached = self._filter
-        if cached is None or cached[0] is not edges or cached[1] != (sp.influence, sp.speed_time):
-            filt = replace(edges, influence=sp.influence, lookahead=sp.speed_time)
-            cached = self._filter = (edges, (sp.influence, sp.speed_time), filt)
-        return cached[2]
 
     def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
         """(lo, hi) (nv,) [rad/s]: the velocities the next command may take, ``dt`` after the last.

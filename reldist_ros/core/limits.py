@@ -188,7 +188,7 @@ def velocity_box(
     ``v``, ``a`` are the last command's velocity and acceleration (the drive's state), ``dt``
     the time since it [s], ``dt_pos`` the period the command is held for (q + v' dt_pos must
     stay inside the position limits). Inside: |v'| <= v_max, |v' - v| <= A dt,
-    |(v' - v)/dt - a| <= J dt, and the braking caps of the module text. kernels.motion_box
+    |(v' - v)/dt - a| <= J dt, and the braking caps of the module text. safety.compiled_qp.motion_box
     is the compiled twin.
     """
     brake = BRAKE_FRACTION * a_max
@@ -257,7 +257,7 @@ def track_into_box(
     followed: it would freeze the whole arm. Clipping the target into the
     box joint by joint (greedy) overshoots: a joint builds up acceleration it cannot shed and
     the stream oscillates around the target (measured: +-0.06 rad/s every 10 periods at
-    rest on the LWR, the pen circling 1 mm off its goal). kernels.motion_box is the twin.
+    rest on the LWR, the pen circling 1 mm off its goal). safety.compiled_qp.motion_box is the twin.
     """
     want = target - v
     a = np.sign(want) * j_max * (np.sqrt(dt * dt + 2.0 * np.abs(want) / j_max) - dt)

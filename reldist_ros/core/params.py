@@ -236,7 +236,7 @@ CORE = ParamTable([
           "m", 0.0, 10.0, low_open=True, runtime=True),
     Param("obstacle_lookahead", 0.1, "Moving obstacles also count where they will be this far ahead.",
           "s", 0.0, 2.0, runtime=True),
-    # The law: how obstacles enter the step (core/controller.py, core/safety.py).
+    # The law: how obstacles enter the step (core/controller.py, core/safety/).
     Param("avoidance", "qp", "qp: near pairs are velocity-damper constraints of a QP whose objective is "
           "the task (clearance is never traded for it); cost: obstacle edges in the cost only (the paper); "
           "stop: obstacles ignored, the command scaled to zero by proximity (MoveIt Servo's way); none: "

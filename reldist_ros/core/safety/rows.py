@@ -1,0 +1,200 @@
+"""The safety layer's constraints: velocity-damper rows of the near pairs, and their bounds.
+
+Each near pair, a collision sphere j and an obstacle sphere e (or two collision spheres of
+different arms) at surface distance ``d < d_i``, becomes one inequality on the joint
+velocity dq (the velocity damper of Faverjon and Tournassoud, as in Kanoun et al.)::
+
+    d_dot = n^T (J_j dq - v_e) >= -xi (d - d_s)                                    (1)
+
+with ``n`` the unit vector from the obstacle centre to the point, ``v_e`` the obstacle
+velocity (0 if unknown) and ``J_j`` the point's position Jacobian. For a robot-robot pair
+(a, b) the row is ``n^T (J_a - J_b)`` with ``n`` from b to a, and no velocity term. The
+margins grow with the approach speed ``s = max(0, n^T v_e)``: ``d_s + tau s`` and
+``d_i + tau s``. The pinch rows (two obstacles closing on one point) are in
+:mod:`reldist_ros.core.safety.pinch`; the compiled twins of these functions in
+:mod:`reldist_ros.core.safety.compiled_rows`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.edges import EPS_DISTANCE
+from reldist_ros.core.robot import PointState
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.intp]
+
+KIND_OBSTACLE_PAIR = 0
+KIND_SELF_PAIR = 1
+KIND_PINCH = 2  # the gap between two obstacles closing on one point (see pinch.pinch_rows)
+# [m/rad] rows this small are left out: no joint moves that pair's distance (points on a
+# fixed link or on the only joint axis that moves them), so no dq can meet or miss them.
+ROW_FLOOR = 1e-9
+# braking_rows: a pair's gap may close only as fast as this fraction of the arm's largest
+# deceleration of it can still stop before d_s (the rest: jerk ramps, the other rows, the task).
+BRAKE_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class SafetyParams:
+    """The velocity damper of (1); every distance in metres.
+
+    ``distance`` (d_s, > 0 typically 0.02): the clearance kept; ``influence`` (d_i >
+    distance, 0.1-0.15): pairs closer than this are constrained; ``damper`` (xi [1/s], > 0):
+    how fast the excess clearance may be used up; ``speed_time`` (tau [s], >= 0): both
+    margins grow by tau times the approach speed [m/s]; ``self_distance`` [m]: d_s of
+    robot-robot pairs (they have no velocity term).
+    """
+
+    distance: float = 0.02
+    influence: float = 0.12
+    damper: float = 10.0
+    speed_time: float = 0.05
+    self_distance: float = 0.02
+
+
+@dataclass(frozen=True)
+class DamperRows:
+    """The constraints ``A dq >= b`` of the near pairs at one state (m rows)."""
+
+    a: FloatArray  # (m, nv) [m/rad] n^T J of each pair
+    b: FloatArray  # (m,) [m/s] lower bound of n^T J dq
+    distance: FloatArray  # (m,) [m] surface distance d of each pair
+    margin: FloatArray  # (m,) [m] the safety distance d_s (+ tau s) of each pair
+    kind: IntArray  # (m,) KIND_OBSTACLE_PAIR or KIND_SELF_PAIR
+    first: IntArray  # (m,) robot point (obstacle pairs) or point a (self pairs)
+    second: IntArray  # (m,) obstacle slot (obstacle pairs) or point b (self pairs)
+
+    @property
+    def size(self) -> int:
+        """Number of rows m."""
+        return int(self.b.shape[0])
+
+    def violation(self, dq: FloatArray) -> float:
+        """Largest amount [m/s] by which ``dq`` misses a row (<= 0: every row is met)."""
+        if self.b.shape[0] == 0:
+            return -math.inf
+        return float(np.subtract(self.b, self.a @ dq).max())
+
+
+def empty_rows(nv: int) -> DamperRows:
+    """No constraint."""
+    z, i = np.zeros(0), np.zeros(0, dtype=np.intp)
+    return DamperRows(np.zeros((0, nv)), z, z, z, i, i, i)
+
+
+def obstacle_rows(
+    state: PointState,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray | None,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the (collision point, obstacle) pairs inside their influence distance.
+
+    ``points`` (Mc,) robot point indices with radii ``point_radii`` (Mc,) [m]; ``centres``
+    (E, 3) [m], ``radii`` (E,) [m] and ``velocities`` (E, 3) [m/s] (None: all still).
+    """
+    nv = state.jacobians.shape[2]
+    if centres.shape[0] == 0 or points.shape[0] == 0:
+        return empty_rows(nv)
+    diff = state.positions[points][:, None, :] - centres  # (Mc, E, 3) obstacle -> point
+    centre_dist = np.sqrt(np.einsum("mei,mei->me", diff, diff))
+    surface = centre_dist - point_radii[:, None] - radii  # (Mc, E)
+    unit = diff / np.maximum(centre_dist, EPS_DISTANCE)[:, :, None]
+    if velocities is None:
+        approach = np.zeros_like(surface)
+    else:  # n^T v_e > 0: the obstacle moves towards the point
+        approach = np.maximum(np.einsum("mei,ei->me", unit, velocities), 0.0)
+    grow = params.speed_time * approach
+    jj, ee = np.nonzero(surface < params.influence + grow)
+    if jj.shape[0] == 0:
+        return empty_rows(nv)
+    n = unit[jj, ee]  # (m, 3)
+    a = np.einsum("mi,mik->mk", n, state.jacobians[points[jj]])
+    d = surface[jj, ee]
+    margin = params.distance + grow[jj, ee]
+    v_along = np.zeros(jj.shape[0]) if velocities is None else np.einsum("mi,mi->m", n, velocities[ee])
+    b = v_along - params.damper * (d - margin)  # n^T J dq >= n^T v_e - xi (d - d_s)
+    kind = np.full(jj.shape[0], KIND_OBSTACLE_PAIR, dtype=np.intp)
+    return controllable(DamperRows(a, b, d, margin, kind, points[jj].astype(np.intp), ee.astype(np.intp)))
+
+
+def self_rows(
+    state: PointState,
+    first: IntArray,
+    second: IntArray,
+    radii: FloatArray,
+    params: SafetyParams,
+) -> DamperRows:
+    """Rows (1) of the robot-robot pairs (first[i], second[i]) inside the influence distance.
+
+    ``radii`` (M,) [m] are every robot point's radius; the row is n^T (J_a - J_b) with n
+    from b to a, and d_s is ``params.self_distance``.
+    """
+    nv = state.jacobians.shape[2]
+    if first.shape[0] == 0:
+        return empty_rows(nv)
+    pos = state.positions
+    diff = pos[first] - pos[second]
+    centre_dist = np.sqrt(np.einsum("pi,pi->p", diff, diff))
+    surface = centre_dist - radii[first] - radii[second]
+    near = np.nonzero(surface < params.influence)[0]
+    if near.shape[0] == 0:
+        return empty_rows(nv)
+    a_idx, b_idx = first[near], second[near]
+    n = diff[near] / np.maximum(centre_dist[near], EPS_DISTANCE)[:, None]
+    jac = state.jacobians
+    a = np.einsum("pi,pik->pk", n, jac[a_idx]) - np.einsum("pi,pik->pk", n, jac[b_idx])
+    d = surface[near]
+    margin = np.full(near.shape[0], params.self_distance)
+    b = -params.damper * (d - margin)
+    kind = np.full(near.shape[0], KIND_SELF_PAIR, dtype=np.intp)
+    return controllable(DamperRows(a, b, d, margin, kind, a_idx, b_idx))
+
+
+def controllable(rows: DamperRows) -> DamperRows:
+    """The rows that some joint can change (|a| > ROW_FLOOR)."""
+    keep = np.einsum("mk,mk->m", rows.a, rows.a) > ROW_FLOOR * ROW_FLOOR
+    if keep.all():
+        return rows
+    return DamperRows(*(x[keep] for x in _fields(rows)))
+
+
+def braking_rows(rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRows:
+    """The rows with each bound tightened to the stopping distance: d_dot >= -sqrt(2 a_n (d - d_s)).
+
+    A velocity damper d_dot >= v_e - xi (d - d_s) lets a pair close at xi (d - d_s), which far
+    out is faster than the arm can stop within (d - d_s) when its accelerations are bounded.
+    a_n = BRAKE_FRACTION * sum_i |a_i| A_i is the deceleration of the pair's distance the
+    joints' acceleration limits A give along the row a; the closing speed is capped at
+    sqrt(2 a_n (d - d_s)), the speed from which that deceleration stops at d_s. Rows already
+    at or inside their margin keep their bound. compiled_rows.braking_rows is the compiled twin.
+    """
+    if rows.size == 0:
+        return rows
+    gap = rows.distance - rows.margin  # (m,) [m]
+    reach = BRAKE_FRACTION * (np.abs(rows.a) @ a_max)  # (m,) [m/s^2]
+    cap = np.sqrt(2.0 * reach * np.maximum(gap, 0.0))
+    excess = np.where(gap > 0.0, np.maximum(damper * gap - cap, 0.0), 0.0)
+    return DamperRows(rows.a, rows.b + excess, rows.distance, rows.margin, rows.kind, rows.first, rows.second)
+
+
+def stack_rows(first: DamperRows, second: DamperRows) -> DamperRows:
+    """Both sets of rows in one."""
+    if second.size == 0:
+        return first
+    if first.size == 0:
+        return second
+    return DamperRows(*(np.concatenate((x, y)) for x, y in zip(_fields(first), _fields(second), strict=True)))
+
+
+def _fields(r: DamperRows) -> tuple[npt.NDArray[np.generic], ...]:
+    return (r.a, r.b, r.distance, r.margin, r.kind, r.first, r.second)
