@@ -61,8 +61,10 @@ def test_the_tables_check_types_ranges_and_choices() -> None:
     assert Param("x", 1.0, "x", low=0.0, high=1.0, low_open=True).range_text == "in (0, 1]"
 
 
-def test_the_core_defaults_are_the_tables() -> None:
-    """One place for every default: ControllerParams, CORE_DEFAULTS and the space agree with the table."""
+def test_the_core_parameters_have_one_source() -> None:
+    """The table is the one source: ControllerParams's fields are its core parameters (the
+    space's are the rest), each annotated with its default's type; CORE_DEFAULTS and the
+    space's defaults are the table's."""
     from dataclasses import fields
 
     from reldist_ros.core.controller import CORE_DEFAULTS, ControllerParams
@@ -72,8 +74,10 @@ def test_the_core_defaults_are_the_tables() -> None:
 
     defaults = CORE.defaults()
     assert defaults == CORE_DEFAULTS
+    space_params = {"w_safe", "obstacle_k", "obstacle_influence", "obstacle_lookahead"}
+    assert {f.name for f in fields(ControllerParams)} == set(CORE) - space_params
     for f in fields(ControllerParams):
-        assert f.default == defaults[f.name], f.name
+        assert f.type == type(defaults[f.name]).__name__, f.name  # (annotations are strings)
     space = RelativeDistanceSpace(RobotModel(load_robot("lwr")))
     assert space.w_safe == defaults["w_safe"]
     assert space.obstacle_edges.lookahead == defaults["obstacle_lookahead"]

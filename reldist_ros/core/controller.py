@@ -53,8 +53,8 @@ import numpy.typing as npt
 
 from reldist_ros.core import kernels, limits
 from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES
-from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
-from reldist_ros.core.params import CORE
+from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.params import CORE, check_core
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety.backend import backend
 from reldist_ros.core.safety.layer import SafetyLayer
@@ -68,13 +68,19 @@ CLAMP_TOLERANCE = 1e-12  # [rad/s] beyond a bound by more than this: crosses it 
 _NO_GOALS2, _NO_GOALS3 = np.zeros((0, 3)), np.zeros((0, 3, 1))  # kernel arguments that are not read
 
 
-AVOIDANCE_MODES = ("qp", "cost", "stop", "none")
-OBSTACLE_DISTANCES = ("surface", "centre")
+def _default(name: str) -> Any:
+    """The default of the core parameter ``name``: the parameter table's (core/params.py CORE)."""
+    return CORE[name].default
 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Gains and the control law; see :meth:`validated` for the valid ranges.
+    """Gains and the control law: each field is the core parameter of its name.
+
+    The parameter table (core/params.py ``CORE``) is the one place of every field's default,
+    type, unit, range or choices and description; :meth:`validated` checks with it, and
+    :func:`controller_params` builds one from parameter values. (The table's other core
+    parameters, ``w_safe`` and the ``obstacle_*`` ones, are the space's: make_controller.)
 
     The law (how obstacles enter the step):
 
@@ -92,74 +98,44 @@ class ControllerParams:
     * ``trust_region``: scale the task correction so goal points move sideways little.
     * ``goal_curvature``: the goal edges' curvature across them in the step's Hessian
       (:meth:`Controller._goal_curvature`; off: the paper's Gauss-Newton J^T J).
+    * ``safety_*`` ("qp", reldist_ros/core/safety/): d_dot >= -xi (d - d_s) for pairs closer
+      than d_i, d_s and d_i grown by tau times the approach speed; ``obstacle_cost``: keep the
+      obstacle cost edges in the objective too (off by default: they hold the arm ~180 mm
+      from a hand pushed into the forearm; the constraints alone: ~25 mm).
     """
 
-    gain: float = 20.0  # [1/s] on the relative-distance error
-    damping: float = 0.02  # lambda of the damped pseudo-inverse
-    velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
-    acceleration_scale: float = 1.0  # fraction of the robot file's acceleration limits allowed
-    jerk_scale: float = 1.0  # fraction of the robot file's jerk limits allowed
-    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin (0 = off)
-    limit_weight: float = 5.0  # weight of the joint-limit cost
-    rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
-    trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
-    trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
-    avoidance: str = "qp"  # qp | cost | stop | none
-    obstacle_distance: str = "surface"  # surface | centre
-    feedforward: bool = True
-    trust_region: bool = True
-    goal_curvature: bool = True
-    stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
-    slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
-    # "qp" (reldist_ros/core/safety/): d_dot >= -xi (d - d_s) for pairs closer than d_i,
-    # d_s and d_i grown by tau times the approach speed.
-    safety_distance: float = 0.02  # [m] d_s, the clearance kept (sphere model), >= 0
-    safety_influence: float = 0.12  # [m] d_i > d_s: closer pairs are constrained
-    safety_damper: float = 10.0  # [1/s] xi > 0: rate at which the excess clearance may shrink
-    safety_speed_time: float = 0.05  # [s] tau >= 0: margins grow by tau * approach speed
-    # "qp": keep the obstacle cost edges in the objective too. Off by default: they hold the
-    # arm ~180 mm from a hand pushed into the forearm (the constraints alone: ~25 mm).
-    obstacle_cost: bool = False
+    gain: float = _default("gain")
+    damping: float = _default("damping")
+    velocity_scale: float = _default("velocity_scale")
+    acceleration_scale: float = _default("acceleration_scale")
+    jerk_scale: float = _default("jerk_scale")
+    limit_margin: float = _default("limit_margin")
+    limit_weight: float = _default("limit_weight")
+    rest_gain: float = _default("rest_gain")
+    trust_ratio: float = _default("trust_ratio")
+    trust_floor: float = _default("trust_floor")
+    avoidance: str = _default("avoidance")
+    obstacle_distance: str = _default("obstacle_distance")
+    feedforward: bool = _default("feedforward")
+    trust_region: bool = _default("trust_region")
+    goal_curvature: bool = _default("goal_curvature")
+    stop_distance: float = _default("stop_distance")
+    slow_distance: float = _default("slow_distance")
+    safety_distance: float = _default("safety_distance")
+    safety_influence: float = _default("safety_influence")
+    safety_damper: float = _default("safety_damper")
+    safety_speed_time: float = _default("safety_speed_time")
+    obstacle_cost: bool = _default("obstacle_cost")
 
     def validated(self) -> ControllerParams:
-        """Self if every value is in range, else InvalidParameter naming the bad one."""
-        if self.avoidance not in AVOIDANCE_MODES:
-            raise InvalidParameter(f"avoidance={self.avoidance!r} is not one of {list(AVOIDANCE_MODES)}")
-        if self.obstacle_distance not in OBSTACLE_DISTANCES:
-            raise InvalidParameter(
-                f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
-            )
-        for name in ("feedforward", "trust_region", "goal_curvature", "obstacle_cost"):
-            if not isinstance(getattr(self, name), bool):
-                raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
-        checks = {
-            "gain": self.gain > 0,
-            "damping": self.damping >= 1e-3,  # J^T J of a redundant arm is singular
-            "velocity_scale": 0 < self.velocity_scale <= 1,
-            "acceleration_scale": 0 < self.acceleration_scale <= 1,
-            "jerk_scale": 0 < self.jerk_scale <= 1,
-            "limit_margin": self.limit_margin >= 0,
-            "limit_weight": self.limit_weight >= 0,
-            "rest_gain": self.rest_gain >= 0,
-            "trust_ratio": self.trust_ratio > 0,
-            "trust_floor": self.trust_floor > 0,
-            "stop_distance": True,
-            "slow_distance": self.slow_distance > self.stop_distance,
-            "safety_distance": self.safety_distance >= 0,
-            "safety_influence": self.safety_influence > self.safety_distance,
-            "safety_damper": self.safety_damper > 0,
-            "safety_speed_time": self.safety_speed_time >= 0,
-        }
-        above = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            if not (ok and isinstance(value, int | float) and math.isfinite(value)):
-                if name in above:
-                    other = above[name]
-                    raise InvalidParameter(
-                        f"controller parameter {name}={value!r} must exceed {other}={getattr(self, other)!r}"
-                    )
-                raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
+        """Self if every value passes its parameter's check and the cross-checks (core/params.py).
+
+        Else InvalidParameter naming the bad value.
+        """
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in values.items():
+            CORE[name].check(value)
+        check_core(values)
         return self
 
 
@@ -221,28 +197,32 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
 }
 
 
-def _typed(name: str, value: Any, default: Any) -> Any:
-    """``value`` as the type of ``default`` (bool, str or float), or InvalidParameter."""
+def _plain(value: Any, default: Any) -> Any:
+    """``value`` as Param.check takes it (``default``: the parameter's, for its type).
+
+    A ROS string "true" / "false" of a switch becomes a bool, a numpy number of a number a
+    Python one; anything else stays as it is.
+    """
     if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
         if isinstance(value, str) and value.lower() in ("true", "false"):
             return value.lower() == "true"
-        raise InvalidParameter(f"controller parameter {name}={value!r} must be true or false")
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise InvalidParameter(f"controller parameter {name}={value!r} must be a string")
         return value
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
-        raise InvalidParameter(f"controller parameter {name}={value!r} must be a number")
-    return float(value)
+    if not isinstance(default, str) and isinstance(value, np.floating | np.integer):
+        return value.item()
+    return value
+
+
+_FIELDS = tuple(f.name for f in fields(ControllerParams))
 
 
 def controller_params(values: Mapping[str, Any]) -> ControllerParams:
-    """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default)."""
+    """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default).
+
+    Each value is checked (and coerced: an integer to a float) by its parameter in the table.
+    """
     v = {**CORE_DEFAULTS, **values}
-    names = [f.name for f in fields(ControllerParams)]
-    return ControllerParams(**{n: _typed(n, v[n], CORE_DEFAULTS[n]) for n in names}).validated()
+    checked: dict[str, Any] = {n: CORE[n].check(_plain(v[n], CORE[n].default)) for n in _FIELDS}
+    return ControllerParams(**checked).validated()
 
 
 _WARM = {"done": False}  # the kernels of this process are loaded (see warm_up_kernels)

@@ -447,6 +447,19 @@ TABLES: dict[str, ParamTable] = {
 }
 
 
+# Cross-checks of the core's values (their descriptions say so): each key must exceed its value.
+CORE_ABOVE = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
+
+
+def check_core(values: Mapping[str, Any]) -> None:
+    """Cross-checks of a complete set of the core's values, each checked already (InvalidParameter)."""
+    for name, other in CORE_ABOVE.items():
+        if not values[name] > values[other]:
+            raise InvalidParameter(
+                f"controller parameter {name}={values[name]!r} must exceed {other}={values[other]!r}"
+            )
+
+
 def check_controller(values: Mapping[str, Any]) -> None:
     """Cross-checks of a complete controller parameter set (InvalidParameter)."""
     if values.get("command_type") != "joint_state" and not str(values.get("command_topic", "")):
