@@ -91,7 +91,7 @@ class ControllerParams:
       proximity (as MoveIt Servo's collision checking does):
       ``clip((d_min - stop_distance) / (slow_distance - stop_distance), 0, 1)`` on the sphere
       model's smallest surface distance; ``"none"`` obstacles ignored (the counterfactual of
-      every safety test).
+      every safety test). :func:`is_avoiding` says when obstacles shaped a step.
     * ``obstacle_distance``: ``"surface"`` psi on the surface distance of the two spheres;
       ``"centre"`` psi on the centre distance (paper-literal).
     * ``feedforward``: cancel the drift of Phi caused by moving targets and obstacles.
@@ -195,6 +195,19 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
     # Obstacles ignored: the arm tracks its targets (the counterfactual of safety tests).
     "off": {"avoidance": "none", "obstacle_distance": "surface", "feedforward": True, "trust_region": True},
 }
+
+
+def is_avoiding(result: StepResult | None, avoidance: str) -> bool:
+    """Whether obstacles shaped the step ``result`` of the law ``avoidance`` (None: no step).
+
+    With "qp" the safety layer moved the step off the task's; with the other laws an obstacle
+    edge was inside its influence ("none": never).
+    """
+    if result is None or avoidance == "none":
+        return False
+    if avoidance == "qp":
+        return result.safety is not None and result.safety.status != "task"
+    return result.evaluation.obstacle.size > 0
 
 
 def _plain(value: Any, default: Any) -> Any:

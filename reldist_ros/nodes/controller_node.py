@@ -53,6 +53,7 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from reldist_ros.core.controller import is_avoiding
 from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.session import Command, Mode, Session
@@ -443,19 +444,13 @@ class ControllerNode(Node):
     def _note_reaction(self, cmd: Command, published_ns: int) -> None:
         """Keep the chain of a command that starts avoiding (published after it, on reldist/chain).
 
-        A command avoids when obstacles shaped it: with "qp" the safety layer moved the step
-        off the task's, with the other laws an obstacle edge was inside its influence ("none":
-        never). The chain, on the node clock [ns]: the header stamp and receipt of the newest
-        obstacle input, the stamp and receipt of the state answered, the command's publication.
+        A command avoids when obstacles shaped it (core.controller.is_avoiding). The chain, on
+        the node clock [ns]: the header stamp and receipt of the newest obstacle input, the
+        stamp and receipt of the state answered, the command's publication.
         """
         r = cmd.step
         law = self.p["avoidance"]
-        if r is None or law == "none":
-            avoiding = False
-        elif law == "qp":
-            avoiding = r.safety is not None and r.safety.status != "task"
-        else:
-            avoiding = r.evaluation.obstacle.size > 0
+        avoiding = is_avoiding(r, law)
         # An onset: avoiding after CHAIN_QUIET_NS without (the safety QP's active set comes and
         # goes from one period to the next while a hand stays near: one episode, one chain).
         onset = avoiding and cmd.stamp_ns - self._avoided_ns > CHAIN_QUIET_NS
