@@ -28,7 +28,7 @@ One :meth:`Controller.step` at the measured configuration q:
 
 5. the law (``ControllerParams.avoidance``, named sets in :data:`LAWS`): ``"qp"`` leaves
    the obstacle edges out of the quadratic above and hands the step to the safety layer
-   (reldist_ros/core/safety.py): near obstacle and robot-robot pairs become velocity-damper
+   (reldist_ros/core/safety/): near obstacle and robot-robot pairs become velocity-damper
    constraints, and a small QP finds the dq nearest the task step (in the metric of the
    quadratic's Hessian plus the 3-D motion of every goal point) that meets them inside the
    velocity and position limits. The trust
@@ -45,38 +45,21 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 from typing import Any, cast
 
-import daqp
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core import kernels, limits, safety
-from reldist_ros.core.edges import EPS_DISTANCE, PREFILTER_MIN_OBSTACLES, ObstacleEdges
-from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
-from reldist_ros.core.params import CORE
+from reldist_ros.core import kernels, limits
+from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES
+from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.params import CORE, check_core
 from reldist_ros.core.robot import PointState, RobotModel
-from reldist_ros.core.safety import (
-    BIG,
-    HESSIAN_FLOOR,
-    KIND_OBSTACLE_PAIR,
-    PINCH_HORIZON,
-    PINCH_OFFSET,
-    PINCH_PAIRS,
-    PINCH_SIDE_TOL,
-    ROW_FLOOR,
-    DamperRows,
-    SafeStep,
-    SafetyParams,
-    braking_rows,
-    empty_rows,
-    obstacle_rows,
-    pinch_rows,
-    self_rows,
-    solve_step,
-    stack_rows,
-)
+from reldist_ros.core.safety.backend import backend
+from reldist_ros.core.safety.layer import SafetyLayer
+from reldist_ros.core.safety.qp import SafeStep
+from reldist_ros.core.safety.rows import DamperRows, SafetyParams
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -85,98 +68,74 @@ CLAMP_TOLERANCE = 1e-12  # [rad/s] beyond a bound by more than this: crosses it 
 _NO_GOALS2, _NO_GOALS3 = np.zeros((0, 3)), np.zeros((0, 3, 1))  # kernel arguments that are not read
 
 
-AVOIDANCE_MODES = ("qp", "cost", "stop", "none")
-OBSTACLE_DISTANCES = ("surface", "centre")
+def _default(name: str) -> Any:
+    """The default of the core parameter ``name``: the parameter table's (core/params.py CORE)."""
+    return CORE[name].default
 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Gains and the control law; see :meth:`validated` for the valid ranges.
+    """Gains and the control law: each field is the core parameter of its name.
+
+    The parameter table (core/params.py ``CORE``) is the one place of every field's default,
+    type, unit, range or choices and description; :meth:`validated` checks with it, and
+    :func:`controller_params` builds one from parameter values. (The table's other core
+    parameters, ``w_safe`` and the ``obstacle_*`` ones, are the space's: make_controller.)
 
     The law (how obstacles enter the step):
 
     * ``avoidance``: ``"qp"`` the safety layer (near pairs are velocity-damper constraints
-      of a small QP whose objective is the task step, see reldist_ros/core/safety.py);
+      of a small QP whose objective is the task step, see reldist_ros/core/safety/);
       ``"cost"`` obstacle edges in the cost only (the damped least-squares step of Eq. 1-3);
       ``"stop"`` obstacles ignored by the step, then the whole command scaled to zero by
       proximity (as MoveIt Servo's collision checking does):
       ``clip((d_min - stop_distance) / (slow_distance - stop_distance), 0, 1)`` on the sphere
       model's smallest surface distance; ``"none"`` obstacles ignored (the counterfactual of
-      every safety test).
+      every safety test). :func:`is_avoiding` says when obstacles shaped a step.
     * ``obstacle_distance``: ``"surface"`` psi on the surface distance of the two spheres;
       ``"centre"`` psi on the centre distance (paper-literal).
     * ``feedforward``: cancel the drift of Phi caused by moving targets and obstacles.
     * ``trust_region``: scale the task correction so goal points move sideways little.
     * ``goal_curvature``: the goal edges' curvature across them in the step's Hessian
       (:meth:`Controller._goal_curvature`; off: the paper's Gauss-Newton J^T J).
+    * ``safety_*`` ("qp", reldist_ros/core/safety/): d_dot >= -xi (d - d_s) for pairs closer
+      than d_i, d_s and d_i grown by tau times the approach speed; ``obstacle_cost``: keep the
+      obstacle cost edges in the objective too (off by default: they hold the arm ~180 mm
+      from a hand pushed into the forearm; the constraints alone: ~25 mm).
     """
 
-    gain: float = 20.0  # [1/s] on the relative-distance error
-    damping: float = 0.02  # lambda of the damped pseudo-inverse
-    velocity_scale: float = 1.0  # fraction of the URDF velocity limits allowed
-    acceleration_scale: float = 1.0  # fraction of the robot file's acceleration limits allowed
-    jerk_scale: float = 1.0  # fraction of the robot file's jerk limits allowed
-    limit_margin: float = 0.15  # [rad] the joint-limit cost acts inside this margin (0 = off)
-    limit_weight: float = 5.0  # weight of the joint-limit cost
-    rest_gain: float = 0.0  # [1/s] null-space pull towards the rest posture (0 = off)
-    trust_ratio: float = 0.05  # a goal point moves sideways at most this fraction of its distance per step
-    trust_floor: float = 1e-3  # [m] ... or this fraction of trust_floor, when it is closer
-    avoidance: str = "qp"  # qp | cost | stop | none
-    obstacle_distance: str = "surface"  # surface | centre
-    feedforward: bool = True
-    trust_region: bool = True
-    goal_curvature: bool = True
-    stop_distance: float = 0.02  # [m] "stop": the command is zero at or below this clearance
-    slow_distance: float = 0.15  # [m] "stop": ... and unscaled at or above this one
-    # "qp" (reldist_ros/core/safety.py): d_dot >= -xi (d - d_s) for pairs closer than d_i,
-    # d_s and d_i grown by tau times the approach speed.
-    safety_distance: float = 0.02  # [m] d_s, the clearance kept (sphere model), >= 0
-    safety_influence: float = 0.12  # [m] d_i > d_s: closer pairs are constrained
-    safety_damper: float = 10.0  # [1/s] xi > 0: rate at which the excess clearance may shrink
-    safety_speed_time: float = 0.05  # [s] tau >= 0: margins grow by tau * approach speed
-    # "qp": keep the obstacle cost edges in the objective too. Off by default: they hold the
-    # arm ~180 mm from a hand pushed into the forearm (the constraints alone: ~25 mm).
-    obstacle_cost: bool = False
+    gain: float = _default("gain")
+    damping: float = _default("damping")
+    velocity_scale: float = _default("velocity_scale")
+    acceleration_scale: float = _default("acceleration_scale")
+    jerk_scale: float = _default("jerk_scale")
+    limit_margin: float = _default("limit_margin")
+    limit_weight: float = _default("limit_weight")
+    rest_gain: float = _default("rest_gain")
+    trust_ratio: float = _default("trust_ratio")
+    trust_floor: float = _default("trust_floor")
+    avoidance: str = _default("avoidance")
+    obstacle_distance: str = _default("obstacle_distance")
+    feedforward: bool = _default("feedforward")
+    trust_region: bool = _default("trust_region")
+    goal_curvature: bool = _default("goal_curvature")
+    stop_distance: float = _default("stop_distance")
+    slow_distance: float = _default("slow_distance")
+    safety_distance: float = _default("safety_distance")
+    safety_influence: float = _default("safety_influence")
+    safety_damper: float = _default("safety_damper")
+    safety_speed_time: float = _default("safety_speed_time")
+    obstacle_cost: bool = _default("obstacle_cost")
 
     def validated(self) -> ControllerParams:
-        """Self if every value is in range, else InvalidParameter naming the bad one."""
-        if self.avoidance not in AVOIDANCE_MODES:
-            raise InvalidParameter(f"avoidance={self.avoidance!r} is not one of {list(AVOIDANCE_MODES)}")
-        if self.obstacle_distance not in OBSTACLE_DISTANCES:
-            raise InvalidParameter(
-                f"obstacle_distance={self.obstacle_distance!r} is not one of {list(OBSTACLE_DISTANCES)}"
-            )
-        for name in ("feedforward", "trust_region", "goal_curvature", "obstacle_cost"):
-            if not isinstance(getattr(self, name), bool):
-                raise InvalidParameter(f"{name}={getattr(self, name)!r} must be true or false")
-        checks = {
-            "gain": self.gain > 0,
-            "damping": self.damping >= 1e-3,  # J^T J of a redundant arm is singular
-            "velocity_scale": 0 < self.velocity_scale <= 1,
-            "acceleration_scale": 0 < self.acceleration_scale <= 1,
-            "jerk_scale": 0 < self.jerk_scale <= 1,
-            "limit_margin": self.limit_margin >= 0,
-            "limit_weight": self.limit_weight >= 0,
-            "rest_gain": self.rest_gain >= 0,
-            "trust_ratio": self.trust_ratio > 0,
-            "trust_floor": self.trust_floor > 0,
-            "stop_distance": True,
-            "slow_distance": self.slow_distance > self.stop_distance,
-            "safety_distance": self.safety_distance >= 0,
-            "safety_influence": self.safety_influence > self.safety_distance,
-            "safety_damper": self.safety_damper > 0,
-            "safety_speed_time": self.safety_speed_time >= 0,
-        }
-        above = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
-        for name, ok in checks.items():
-            value = getattr(self, name)
-            if not (ok and isinstance(value, int | float) and math.isfinite(value)):
-                if name in above:
-                    other = above[name]
-                    raise InvalidParameter(
-                        f"controller parameter {name}={value!r} must exceed {other}={getattr(self, other)!r}"
-                    )
-                raise InvalidParameter(f"controller parameter {name}={value!r} is out of range")
+        """Self if every value passes its parameter's check and the cross-checks (core/params.py).
+
+        Else InvalidParameter naming the bad value.
+        """
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in values.items():
+            CORE[name].check(value)
+        check_core(values)
         return self
 
 
@@ -238,44 +197,48 @@ LAWS: dict[str, dict[str, float | str | bool]] = {
 }
 
 
-def _typed(name: str, value: Any, default: Any) -> Any:
-    """``value`` as the type of ``default`` (bool, str or float), or InvalidParameter."""
+def is_avoiding(result: StepResult | None, avoidance: str) -> bool:
+    """Whether obstacles shaped the step ``result`` of the law ``avoidance`` (None: no step).
+
+    With "qp" the safety layer moved the step off the task's; with the other laws an obstacle
+    edge was inside its influence ("none": never).
+    """
+    if result is None or avoidance == "none":
+        return False
+    if avoidance == "qp":
+        return result.safety is not None and result.safety.status != "task"
+    return result.evaluation.obstacle.size > 0
+
+
+def _plain(value: Any, default: Any) -> Any:
+    """``value`` as Param.check takes it (``default``: the parameter's, for its type).
+
+    A ROS string "true" / "false" of a switch becomes a bool, a numpy number of a number a
+    Python one; anything else stays as it is.
+    """
     if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
         if isinstance(value, str) and value.lower() in ("true", "false"):
             return value.lower() == "true"
-        raise InvalidParameter(f"controller parameter {name}={value!r} must be true or false")
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise InvalidParameter(f"controller parameter {name}={value!r} must be a string")
         return value
-    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
-        raise InvalidParameter(f"controller parameter {name}={value!r} must be a number")
-    return float(value)
+    if not isinstance(default, str) and isinstance(value, np.floating | np.integer):
+        return value.item()
+    return value
+
+
+_FIELDS = tuple(f.name for f in fields(ControllerParams))
 
 
 def controller_params(values: Mapping[str, Any]) -> ControllerParams:
-    """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default)."""
+    """Validated ControllerParams from a mapping with CORE_DEFAULTS' names (missing = default).
+
+    Each value is checked (and coerced: an integer to a float) by its parameter in the table.
+    """
     v = {**CORE_DEFAULTS, **values}
-    names = [f.name for f in fields(ControllerParams)]
-    return ControllerParams(**{n: _typed(n, v[n], CORE_DEFAULTS[n]) for n in names}).validated()
+    checked: dict[str, Any] = {n: CORE[n].check(_plain(v[n], CORE[n].default)) for n in _FIELDS}
+    return ControllerParams(**checked).validated()
 
 
 _WARM = {"done": False}  # the kernels of this process are loaded (see warm_up_kernels)
-
-
-def _take(rows: DamperRows, index: IntArray) -> DamperRows:
-    """The rows at ``index``."""
-    return DamperRows(
-        rows.a[index],
-        rows.b[index],
-        rows.distance[index],
-        rows.margin[index],
-        rows.kind[index],
-        rows.first[index],
-        rows.second[index],
-    )
 
 
 def warm_up_kernels(model: RobotModel) -> None:
@@ -350,9 +313,7 @@ class Controller:
         self.params = (params or ControllerParams()).validated()
         self.rest = model.home.copy()
         self._diag = np.diag_indices(model.nv)
-        # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
-        self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
-        self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
+        self.safety_layer = SafetyLayer(model, space)  # avoidance "qp": core/safety/
         # The drive's state as commanded: the last command's velocity and acceleration. Every
         # command is reachable from it within its limits (core/limits.py).
         self.command_velocity = np.zeros(model.nv)  # (nv,) [rad/s]
@@ -381,13 +342,14 @@ class Controller:
         # The step ignores the obstacle edges (they are the safety layer's, or nobody's).
         self._obstacles_out = p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)
         self._trust_ratio = p.trust_ratio
-        self._safety = SafetyParams(
+        safety = SafetyParams(
             distance=p.safety_distance,
             influence=p.safety_influence,
             damper=p.safety_damper,
             speed_time=p.safety_speed_time,
             self_distance=p.safety_distance,
         )
+        self.safety_layer.configure(safety, self._v_max, self._a_max)
 
     def reset_motion(self, velocity: npt.ArrayLike | None = None) -> None:
         """Start the command stream over from ``velocity`` [rad/s] (default: rest), zero acceleration.
@@ -445,20 +407,8 @@ class Controller:
         safe = rows = None
         if self.params.avoidance == "qp":
             rows = self.damper_rows(state)
-            if rows.size and kernels.ACTIVE.numba:
-                gs, goal = self.space.goals, ev.goal
-                kernels.braking_rows(rows.a, rows.b, rows.distance, rows.margin, self._a_max,
-                                     self._safety.damper, safety.BRAKE_FRACTION)  # fmt: skip
-                metric = kernels.qp_inputs(
-                    hess, goal.point_jacobian if goal.point_jacobian is not None else _NO_GOALS3[:, :, :0],
-                    gs.weight, gs.k, goal.distance,
-                )  # fmt: skip
-                safe = self._solve_qp_compiled(metric, dq, rows, lo, hi, wanted)
-                dq = safe.dq
-            elif rows.size:  # the QP only where a pair is near: else the plain step
-                rows = braking_rows(rows, self._a_max, self._safety.damper)
-                metric = hess + self._goal_point_metric(ev)
-                safe = solve_step(metric, dq, rows, lo, hi, wanted)
+            if rows.size:  # the QP only where a pair is near: else the plain step
+                rows, safe = self.safety_layer.filter(rows, hess, ev, dq, lo, hi, wanted)
                 dq = safe.dq
             else:
                 rows = None
@@ -492,144 +442,14 @@ class Controller:
         self, q: FloatArray, dt: float, since: float, target: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, float]:
         """(lo, hi, the velocity towards ``target`` in [lo, hi], the fraction kept): core/limits.py."""
-        v, a = self.command_velocity, self.command_acceleration
-        m = self.model
-        if kernels.ACTIVE.numba:
-            return kernels.motion_box(
-                q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max,
-                limits.BRAKE_FRACTION, np.ascontiguousarray(target),
-            )  # fmt: skip
-        lo, hi = limits.velocity_box(
-            q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max
+        v, a, m = self.command_velocity, self.command_acceleration, self.model
+        return backend().motion_box(
+            q, v, a, since, dt, m.q_lower, m.q_upper, self._v_max, self._a_max, self._j_max, target
         )
-        dq, factor = limits.track_into_box(v, target, since, self._j_max, lo, hi)
-        return lo, hi, dq, factor
-
-    def _solve_qp_compiled(
-        self,
-        metric: FloatArray,
-        start: FloatArray,
-        rows: DamperRows,
-        lo: FloatArray,
-        hi: FloatArray,
-        target: FloatArray | None = None,
-    ) -> SafeStep:
-        """safety.solve_step with its arrays built and checked by kernels (the same DAQP problem).
-
-        The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
-        """
-        a = np.ascontiguousarray(rows.a)
-        aim = start if target is None else np.ascontiguousarray(target)
-        worst, h, f, upper, lower, sense = kernels.qp_problem(
-            metric, aim, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
-        )
-        if target is None and worst <= 0.0:
-            return SafeStep(start, "task", worst)
-        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-        if flag >= 1:
-            dq, violation, finite = kernels.qp_answer(x, lo, hi, a, rows.b)
-            if finite:
-                return SafeStep(dq, "qp", violation)
-        return solve_step(metric, start, rows, lo, hi, target)
 
     def damper_rows(self, state: PointState) -> DamperRows:
         """The safety layer's constraints at ``state``: near obstacle and robot-robot pairs."""
-        edges = self.space.obstacle_edges
-        centres, radii, velocities, _ = self.space.obstacles.arrays()
-        if centres.shape[0] == 0 and self.space.self_pairs[0].shape[0] == 0:
-            return self._no_rows  # nothing to constrain (a single arm, no obstacle)
-        near = None
-        prefiltered = centres.shape[0] > PREFILTER_MIN_OBSTACLES
-        if prefiltered:  # a big scene: far obstacles dropped first
-            near = self._safety_filter(edges).near_slots(
-                state, centres, radii, velocities, self.space.obstacles.norms()
-            )
-            if kernels.ACTIVE.numba and near.shape[0] == centres.shape[0]:
-                near = None  # every one is near: the set's own arrays, slots unchanged
-            else:
-                centres, radii = centres[near], radii[near]
-                velocities = None if velocities is None else velocities[near]
-        if kernels.ACTIVE.numba:
-            return self._damper_rows_compiled(state, centres, radii, velocities, near, not prefiltered)
-        rows = obstacle_rows(state, edges.points, edges.radii, centres, radii, velocities, self._safety)
-        if centres.shape[0] > 1 and near is None:
-            rows = stack_rows(rows, self._pinch_rows(state, centres, radii, velocities))
-        if near is not None and rows.size:
-            rows = replace(rows, second=near[rows.second])  # back to slots of the obstacle set
-        first, second = self.space.self_pairs
-        if first.shape[0]:
-            rows = stack_rows(rows, self_rows(state, first, second, self.model.radii, self._safety))
-        return rows if rows.size else self._no_rows
-
-    def _damper_rows_compiled(
-        self,
-        state: PointState,
-        centres: FloatArray,
-        radii: FloatArray,
-        velocities: FloatArray | None,
-        near: IntArray | None,
-        small: bool,
-    ) -> DamperRows:
-        """damper_rows by kernels.damper_rows: obstacle_rows, pinch_rows and self_rows in one pass.
-
-        A ``pinch_rows`` replaced in this module (the counterfactual of the pinch tests) is
-        called instead of the kernel's twin.
-        """
-        if near is not None:  # read-only like the obstacle set's own views: one compiled variant
-            for x in (centres, radii, velocities):
-                if x is not None:
-                    x.flags.writeable = False
-        edges, sp = self.space.obstacle_edges, self._safety
-        first, second = self.space.self_pairs
-        pinch = centres.shape[0] > 1 and small  # pinch rows in small scenes only (see pinch_rows)
-        compiled_pinch = pinch and pinch_rows is safety.pinch_rows  # (the tests may replace it)
-        a, b, d, margin, kind, one, two = kernels.damper_rows(
-            state.positions,
-            state.jacobians,
-            edges.points,
-            edges.radii,
-            centres,
-            radii,
-            velocities if velocities is not None else centres,
-            velocities is not None,
-            first,
-            second,
-            self.model.radii,
-            sp.distance,
-            sp.influence,
-            sp.damper,
-            sp.speed_time,
-            sp.self_distance,
-            EPS_DISTANCE,
-            ROW_FLOOR,
-            compiled_pinch,
-            self._v_max,
-            PINCH_HORIZON,
-            PINCH_PAIRS,
-            PINCH_OFFSET,
-            PINCH_SIDE_TOL,
-        )
-        rows = DamperRows(a, b, d, margin, kind, one, two)
-        if pinch and not compiled_pinch:
-            gaps = self._pinch_rows(state, centres, radii, velocities)
-            if gaps.size:  # in the reference's order: obstacle pairs, pinches, robot-robot pairs
-                n = int(np.count_nonzero(kind == KIND_OBSTACLE_PAIR))
-                take = np.arange(b.shape[0])
-                rows = stack_rows(stack_rows(_take(rows, take[:n]), gaps), _take(rows, take[n:]))
-        if rows.size == 0:
-            return self._no_rows
-        if near is not None:  # back to slots of the obstacle set
-            obstacle = kind == KIND_OBSTACLE_PAIR
-            two[obstacle] = near[two[obstacle]]
-        return rows
-
-    def _pinch_rows(
-        self, state: PointState, centres: FloatArray, radii: FloatArray, velocities: FloatArray | None
-    ) -> DamperRows:
-        """Rows of hands closing on a point from both sides (small scenes; safety.pinch_rows)."""
-        edges = self.space.obstacle_edges
-        v_max = self.model.v_max * self.params.velocity_scale
-        return pinch_rows(state, edges.points, edges.radii, centres, radii, velocities, v_max, self._safety)
+        return self.safety_layer.damper_rows(state)
 
     def _goal_curvature(self, ev: SpaceEvaluation) -> tuple[FloatArray, FloatArray]:
         """(nv, nv) the goal edges' curvature across their directions; (nv,) its feedforward.
@@ -664,31 +484,6 @@ class Controller:
             v -= u * np.einsum("gi,gi->g", u, v)[:, None]
             side = np.einsum("gik,gi->k", pj, across[:, None] * v)
         return curvature, side
-
-    def _goal_point_metric(self, ev: SpaceEvaluation) -> FloatArray:
-        """sum_g (dphi_g/dd)^2 P_g^T P_g (nv, nv): the 3-D motion of every goal point, weighted.
-
-        Added to the Hessian for the QP's metric. A distance row u^T P_g alone leaves the
-        goal point's sideways motion free to first order, and the QP would spend that first
-        (measured: a 0.25 m/s push into the LWR forearm moved the pen tip up to 12 mm; with
-        this metric 0.3 mm).
-        """
-        goal = ev.goal
-        if goal.size == 0 or goal.point_jacobian is None:
-            return np.zeros((self.model.nv, self.model.nv))
-        gs = self.space.goals
-        slope = gs.weight * gs.k * np.exp(-gs.k * goal.distance)  # (G,)
-        pj = goal.point_jacobian * slope[:, None, None]  # (G, 3, nv)
-        return np.einsum("gik,gil->kl", pj, pj)
-
-    def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
-        """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""
-        sp = self._safety
-        cached = self._filter
-        if cached is None or cached[0] is not edges or cached[1] != (sp.influence, sp.speed_time):
-            filt = replace(edges, influence=sp.influence, lookahead=sp.speed_time)
-            cached = self._filter = (edges, (sp.influence, sp.speed_time), filt)
-        return cached[2]
 
     def velocity_box(self, q: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
         """(lo, hi) (nv,) [rad/s]: the velocities the next command may take, ``dt`` after the last.

@@ -236,7 +236,7 @@ CORE = ParamTable([
           "m", 0.0, 10.0, low_open=True, runtime=True),
     Param("obstacle_lookahead", 0.1, "Moving obstacles also count where they will be this far ahead.",
           "s", 0.0, 2.0, runtime=True),
-    # The law: how obstacles enter the step (core/controller.py, core/safety.py).
+    # The law: how obstacles enter the step (core/controller.py, core/safety/).
     Param("avoidance", "qp", "qp: near pairs are velocity-damper constraints of a QP whose objective is "
           "the task (clearance is never traded for it); cost: obstacle edges in the cost only (the paper); "
           "stop: obstacles ignored, the command scaled to zero by proximity (MoveIt Servo's way); none: "
@@ -445,6 +445,19 @@ TABLES: dict[str, ParamTable] = {
     "record": RECORD,
     "replay": REPLAY,
 }
+
+
+# Cross-checks of the core's values (their descriptions say so): each key must exceed its value.
+CORE_ABOVE = {"slow_distance": "stop_distance", "safety_influence": "safety_distance"}
+
+
+def check_core(values: Mapping[str, Any]) -> None:
+    """Cross-checks of a complete set of the core's values, each checked already (InvalidParameter)."""
+    for name, other in CORE_ABOVE.items():
+        if not values[name] > values[other]:
+            raise InvalidParameter(
+                f"controller parameter {name}={values[name]!r} must exceed {other}={values[other]!r}"
+            )
 
 
 def check_controller(values: Mapping[str, Any]) -> None:
