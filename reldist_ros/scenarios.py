@@ -6,8 +6,8 @@ t), so a run is reproducible on sim time. Obstacles are placed relative to where
 virtual points are at its home configuration, so the scenarios follow the robot files.
 
 Every obstacle threatens: its path goes through where the arm's links are at home (or along
-the task), so an arm that only tracked its targets would be hit (test/test_scenarios.py shows
-it for each, in an ideal loop; test/test_system.py in the running system, avoidance off).
+the task), so an arm that only tracked its targets would be hit (test/bench/test_scenarios.py shows
+it for each, in an ideal loop; test/system/test_system.py in the running system, avoidance off).
 
 LWR (mock-up welding, Sec. IV-A; the target's z axis is the desired pen axis, pointing down):
 
@@ -36,7 +36,7 @@ Baxter (liquid pouring, Sec. IV-B; the target is the cup's desired pose):
   the cup in the left gripper, stays 2 s and leaves (11 s).
 
 :func:`random_obstacles` makes seeded LWR streams of spheres wandering through the arm (the
-random streams of test/test_system.py).
+random streams of test/system/test_system.py).
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ robot:
   # housings are covered by the s1 and e1 groups). The fixed torso, head and pedestal are NOT
   # modelled: no joint moves them, so their edges would have zero Jacobian rows. The same
   # offsets serve both arms (their link frames are identical from the arm mount on).
-  # test/test_robots.py checks the enclosure against PyBullet.
+  # test/core/test_robots.py checks the enclosure against PyBullet.
   points:
     # --- left arm ---
     - {name: l_shoulder_0, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.06], radius: 0.09}

@@ -37,7 +37,7 @@ robot:
   # Collision spheres enclose PyBullet's collision geometry of each link (the convex hulls
   # of meshes/link_<i>.stl plus PyBullet's 1 mm collision margin). They were fitted per link
   # by a greedy set cover of ray-cast surface samples (centres on a 1 cm grid in the link
-  # frame, at least 2 mm of slack on every sample); test/test_robots.py checks the enclosure
+  # frame, at least 2 mm of slack on every sample); test/core/test_robots.py checks the enclosure
   # against PyBullet at random configurations. Offsets [m] are in the link frames.
   points:
     # Base (fixed): a 0.25 m truncated cone with a connector box at -x.

@@ -44,7 +44,7 @@ robot:
   # encloses the URDF collision geometry (cylinders of radius 6 cm): a 7 cm sphere covers a
   # 6 cm cylinder over +-3.6 cm along the axis, so the centres are at most 7.2 cm apart, and
   # every 2-dof joint (A2, A4, A6) has a sphere at its centre, which covers both links
-  # whatever the joint angle. test/test_robots.py checks the enclosure against PyBullet.
+  # whatever the joint angle. test/core/test_robots.py checks the enclosure against PyBullet.
   # offset [m] is in the frame; the link frames sit on the joint axes (see urdf/lwr.urdf).
   points:
     # Base (fixed) and link 1: world z 0.035 ... 0.3105 (A2), 6.9 cm apart.

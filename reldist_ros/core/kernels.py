@@ -3,7 +3,7 @@
 The numpy/Pinocchio code next to each caller is the reference (robot.py, edges.py,
 controller.py, planner.py); every kernel here computes the same arrays, in one pass of plain
 loops instead of some ten numpy calls of ~1 us each (at the paper's X = 10-30 a step is
-Python call overhead, not arithmetic). test/test_kernels.py compares the two to round-off on
+Python call overhead, not arithmetic). test/core/test_kernels.py compares the two to round-off on
 seeded inputs, for every edge kind and every shipped robot. The safety layer's twins are in
 core/safety/ (compiled_rows.py, compiled_qp.py), chosen there by safety.backend.backend.
 

@@ -9,7 +9,7 @@ for LeanExecutor and 267 for SingleThreadedExecutor; round trip p50 1.4 vs 6.3 v
 LeanExecutor was not measurably better, so it is gone.
 
 The EventsExecutor is experimental and behaves differently from SingleThreadedExecutor in
-corners the nodes do not use (test/test_executor.py lists them): an exception raised in a
+corners the nodes do not use (test/nodes/test_executor.py lists them): an exception raised in a
 subscription callback is logged and swallowed, not raised from ``spin_once``; a subscription
 destroyed in a callback still delivers the messages already queued; guard conditions; and
 coroutine callbacks (one crashed the process). ``RELDIST_EXECUTOR=rclpy`` switches every

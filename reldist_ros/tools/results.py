@@ -173,7 +173,7 @@ def loop(log: Callable[[str], None], rounds: int = 2) -> str:
 
 
 COMMANDS = {
-    "scenarios": "`bash scripts/run.sh results` (or `pytest test/test_system.py -s`, or one bag: "
+    "scenarios": "`bash scripts/run.sh results` (or `pytest test/system/test_system.py -s`, or one bag: "
     "`bash scripts/run.sh demo --replay bags/<name>`)",
     "table1": "`bash scripts/run.sh bench`",
     "safety": "`bash scripts/run.sh safety_bench` (`--speeds 0.25 0.5 0.75 1.0 1.5` for all speeds, "

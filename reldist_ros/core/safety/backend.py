@@ -2,7 +2,7 @@
 
 :class:`NumpyBackend` runs the references (rows.py, pinch.py, qp.py, core/limits.py);
 :class:`CompiledBackend` their numba twins (compiled_rows.py, compiled_qp.py), the same
-figures to round-off (test/test_kernels.py). :func:`backend` picks one from
+figures to round-off (test/core/test_kernels.py). :func:`backend` picks one from
 ``kernels.ACTIVE`` at every call, so that ``kernels.using`` takes effect at once.
 
 ``pinch``: whether the rows include the pinch rows (pinch.pinch_rows). Off is the

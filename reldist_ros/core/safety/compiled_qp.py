@@ -2,7 +2,7 @@
 
 The references: qp.goal_point_metric (qp_inputs), core/limits.py's velocity_box and
 track_into_box (motion_box: the velocities the next command may take, the QP's variable
-box), qp.solve_step (qp_problem, qp_answer). test/test_kernels.py compares each with its
+box), qp.solve_step (qp_problem, qp_answer). test/core/test_kernels.py compares each with its
 reference to round-off. Chosen by :func:`reldist_ros.core.safety.backend.backend`.
 """
 

@@ -2,7 +2,7 @@
 
 The numpy references are :mod:`reldist_ros.core.safety.rows` (obstacle_rows, self_rows,
 braking_rows) and :mod:`reldist_ros.core.safety.pinch` (pinch_rows); every kernel here
-computes the same arrays, in one pass of plain loops. test/test_kernels.py compares the two
+computes the same arrays, in one pass of plain loops. test/core/test_kernels.py compares the two
 to round-off. The kernels that call each other live in this one file: numba's cache of a
 function is invalidated by a change of its own file only. Chosen by
 :func:`reldist_ros.core.safety.backend.backend`.

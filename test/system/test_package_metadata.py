@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from rclpy.context import Context
 
 PACKAGE = "reldist_ros"
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 PACKAGE_XML = ET.parse(REPO_ROOT / "package.xml").getroot()
 
 # rosdep key -> the Python module it provides (a ROS message package: its .msg module).
@@ -118,7 +118,9 @@ def test_dependency_is_present(key: str) -> None:
     if key not in MODULE_OF_KEY:
         pytest.fail(f"unknown dependency key {key!r}")
     if key in NOT_INSTALLABLE_HERE:
-        pytest.skip(f"{key} is not on this machine's registries (test/test_launch_files.py checks launch/)")
+        pytest.skip(
+            f"{key} is not on this machine's registries (test/system/test_launch_files.py checks launch/)"
+        )
     if module is None:
         from ament_index_python.packages import get_package_share_directory
 

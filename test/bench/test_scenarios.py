@@ -5,7 +5,7 @@ The counterfactual, in the core alone: the shipped stack (a Session) with ``avoi
 (bench/loop.py: q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
 URDF's link geometry) is measured against the scenario's obstacles at every step: every
 obstacle (every sphere of the random streams, every obstacle of S3, the person's arm of the
-others) must come inside a link. test/test_system.py shows the same in the running system and
+others) must come inside a link. test/system/test_system.py shows the same in the running system and
 that the avoiding controller keeps clear of them. Also: the obstacles move slower than a
 person's hand does (so that a push is escapable within the joint velocity limits), every
 scenario is registered and shipped as a bag, and the shipped bags hold what the scenario
@@ -31,7 +31,7 @@ from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, obst
 
 DT = 0.01  # [s] ideal loop period of the counterfactual
 MAX_OBSTACLE_SPEED = 1.0  # [m/s] no obstacle of a scenario moves faster
-RANDOM_SEEDS = (1, 2)  # the random streams of test/test_system.py
+RANDOM_SEEDS = (1, 2)  # the random streams of test/system/test_system.py
 HIT_DEPTH = {"lwr_s4_unexpected": 0.01}  # [m] how far the obstacles come into a link at least (0.02)
 
 
@@ -213,7 +213,7 @@ MAX_BAG_BYTES = 1_000_000  # every shipped bag (lwr_s6_trap's was 5 MB: 825 copi
 
 
 def test_every_shipped_bag_is_under_a_megabyte() -> None:
-    bags = Path(__file__).resolve().parents[1] / "bags"
+    bags = Path(__file__).resolve().parents[2] / "bags"
     folders = [b for b in bags.iterdir() if b.is_dir()]
     sizes = {b.name: sum(f.stat().st_size for f in b.rglob("*") if f.is_file()) for b in folders}
     assert set(sizes) >= set(NAMES)

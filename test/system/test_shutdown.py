@@ -10,7 +10,7 @@ print no traceback. The recorder's bag must be complete (readable without recove
 SIGINT. A process still running EXIT_TIMEOUT after its signal fails, with every thread's stack
 (SIGUSR1) in the report; since the watchdog of reldist_ros.nodes.shutdown, one stuck in the
 teardown of rcl / DDS exits 0 after its grace and is reported as a warning with its stacks
-(test/test_stop_watchdog.py tests the watchdog itself).
+(test/nodes/test_stop_watchdog.py tests the watchdog itself).
 
 Before the fix (rclpy's own signal handlers, KeyboardInterrupt anywhere) stops ended in
 ``RCLError: Failed to publish: publisher's context is invalid``, a KeyboardInterrupt inside

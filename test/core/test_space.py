@@ -18,7 +18,7 @@ from reldist_ros.core.exceptions import ConfigError, InvalidInput
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import ObstacleSet, RelativeDistanceSpace
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[1] / "data"
 
 
 @pytest.fixture(scope="module")

@@ -86,7 +86,7 @@ def test_the_core_parameters_have_one_source() -> None:
 def test_the_parameter_reference_is_current() -> None:
     from reldist_ros.tools.params_doc import main
 
-    reference = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
+    reference = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
     assert main(["--check", str(reference)]) == 0, (
         "run: bash scripts/run.sh params_doc --write docs/parameters.md"
     )

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = "reldist_ros"
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 REQUIRED_EXEC_DEPENDS = {
     "rclpy",

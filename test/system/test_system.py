@@ -50,7 +50,7 @@ TIP_MEAN_MM = {
     "lwr_s6_trap": None,  # a 1 m detour around the patch: its end is asserted instead (below)
 }
 # The obstacle scenarios and how much of each the counterfactual replays [s of input]: until
-# just after the obstacles first come into the arm (test/test_scenarios.py has the times).
+# just after the obstacles first come into the arm (test/bench/test_scenarios.py has the times).
 COUNTERFACTUAL_UNTIL = {
     "lwr_s3_obstacles": 6.5,  # the elbow's sphere at 3 s, the forearm's at 6 s
     "lwr_s4_unexpected": 6.5,  # the hand closest at 6 s

@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 PACKAGE = "reldist_ros"
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 LAUNCH_DIR = REPO_ROOT / "launch"
 LAUNCH_FILES = sorted(p.name for p in LAUNCH_DIR.glob("*.launch.py"))
 CELL_ARGUMENTS = {"robot", "ns", "sim_time", "scenario", "record"}  # what a user of the cell sets

@@ -63,7 +63,7 @@ from reldist_ros.core.robot import RobotModel
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
-PEER = Path(__file__).resolve().parent / "two_hosts_peer.py"
+PEER = Path(__file__).resolve().parents[1] / "two_hosts_peer.py"
 ROBOT = "lwr"
 SIM_PARAMS = SIM.resolve(load_robot(ROBOT).sim)
 COMMAND_TIMEOUT = float(SIM_PARAMS["command_timeout"])  # [s] the sim holds after this long
