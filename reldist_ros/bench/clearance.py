@@ -20,6 +20,18 @@ SELF_EVERY = 5  # arm <-> arm clearance (robots with self_collision groups) ever
 ENCLOSURE_SLACK = 0.01  # [m] allowance on the collision spheres' enclosure of the link geometry
 
 
+def sphere_distances(
+    points: FloatArray, point_radii: FloatArray, centres: FloatArray, radii: FloatArray
+) -> FloatArray:
+    """Surface distances (..., M, E) [m] of the robot's spheres to the obstacle spheres.
+
+    ``points`` (..., M, 3) [m] the collision spheres' centres (any leading batch axes),
+    ``point_radii`` (M,), ``centres`` (E, 3), ``radii`` (E,) [m]; < 0: overlap.
+    """
+    diff = points[..., :, None, :] - centres  # (..., M, E, 3)
+    return np.sqrt(np.einsum("...mei,...mei->...me", diff, diff)) - point_radii[:, None] - radii
+
+
 class ClearanceMeter:
     """PyBullet clearance of one run, every step, exact where it matters and cheap elsewhere.
 
@@ -54,11 +66,7 @@ class ClearanceMeter:
             return CLEARANCE_CAP
         world = self.robot.world
         p = positions[self.robot.collision]
-        diff = p[:, None, :] - centres[None]
-        bound = (
-            float((np.sqrt(np.einsum("mei,mei->me", diff, diff)) - self.radii[:, None] - radii[None]).min())
-            - ENCLOSURE_SLACK
-        )
+        bound = float(sphere_distances(p, self.radii, centres, radii).min()) - ENCLOSURE_SLACK
         if bound > max(self.best, 0.0) and not self.exact:
             fixed = self.fixed_cache.get(k)
             if fixed is None:

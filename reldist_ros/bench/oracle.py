@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.bench.clearance import sphere_distances
 from reldist_ros.bench.robot import Robot
 from reldist_ros.bench.schedule import DT, Case
 from reldist_ros.core import limits
@@ -106,12 +107,7 @@ class Oracle:
                 continue
             step = np.clip(self.displacement(u, h), m.q_lower - q, m.q_upper - q)  # (C, nv) [rad]
             Ph = P[None] + np.einsum("min,cn->cmi", J, step)  # (C, M, 3)
-            diff = Ph[:, :, None, :] - centres[None, None]  # (C, M, E, 3)
-            d = (
-                np.sqrt(np.einsum("cmei,cmei->cme", diff, diff))
-                - self.radii[None, :, None]
-                - radii[None, None]
-            )
+            d = sphere_distances(Ph, self.radii, centres, radii)  # (C, M, E)
             score = np.minimum(score, d.reshape(d.shape[0], -1).min(axis=1))
         return score
 

@@ -45,6 +45,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.analysis.quiet import quiet_stdout
+from reldist_ros.bench.clearance import sphere_distances
 from reldist_ros.bench.loop import ACCEL_TOLERANCE, IdealLoop
 from reldist_ros.bench.metrics import motion_columns
 from reldist_ros.core.config import load_robot, quaternion_matrix
@@ -167,9 +168,7 @@ class _Clearance:
         self.pybullet = math.inf
 
     def sample(self, k: int, q: FloatArray, positions: FloatArray) -> None:
-        p = positions[self.collision]
-        diff = p[:, None, :] - self.centres[None]
-        d = np.sqrt(np.einsum("mei,mei->me", diff, diff)) - self.point_radii[:, None] - self.radii[None]
+        d = sphere_distances(positions[self.collision], self.point_radii, self.centres, self.radii)
         sphere = float(d.min())
         self.sphere = min(self.sphere, sphere)
         if sphere < PYBULLET_NEAR and k % 5 == 0:
