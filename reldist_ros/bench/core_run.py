@@ -54,7 +54,7 @@ def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> Flo
 
 
 def _feed(
-    robot: Robot, case: Case, session: Session | None, informed: bool
+    robot: Robot, case: Case, session: Session | None
 ) -> Callable[[int, float, int], None]:
     """The loop's inputs of ``case``: the world's obstacles, and the session's as the node feeds it.
 
@@ -74,14 +74,13 @@ def _feed(
         if session is not None:
             p, _ = case.target.at(t)
             session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
-            if informed:
-                ups = [ObstacleUpdate("delete", key) for key in known - live]
-                ups += [
-                    ObstacleUpdate("upsert", key, tuple(c), float(r))
-                    for key, c, r in zip(keys, centres, radii, strict=True)
-                ]
-                if ups:
-                    session.apply_obstacles(ups, t_ns, t_ns)
+            ups = [ObstacleUpdate("delete", key) for key in known - live]
+            ups += [
+                ObstacleUpdate("upsert", key, tuple(c), float(r))
+                for key, c, r in zip(keys, centres, radii, strict=True)
+            ]
+            if ups:
+                session.apply_obstacles(ups, t_ns, t_ns)
         known = live
 
     return inputs
@@ -104,14 +103,14 @@ def run_core(
     """
     t_wall = time.perf_counter()
     model, world = robot.model, robot.world
-    session, informed = (None, False) if oracle else make_law_session(robot, law)
+    session = None if oracle else make_law_session(robot, law)
     commander: Commander = OracleCommander(Oracle(robot, case)) if session is None else session
     meter = ClearanceMeter(robot, {} if fixed_cache is None else fixed_cache, exact_clearance)
     start = robot.state.positions[robot.collision]
     world.clear_obstacles()
     loop = IdealLoop(commander, model, robot.home.copy(), DT, feed_velocity=True)
     ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
-    for step in loop.run(range(round(case.duration / DT) + 1), _feed(robot, case, session, informed)):
+    for step in loop.run(range(round(case.duration / DT) + 1), _feed(robot, case, session)):
         cmd, q, k, t = step.command, step.q, step.k, step.t
         assert cmd is not None, "the session waits with its target given"
         if isinstance(cmd, OracleCommand):

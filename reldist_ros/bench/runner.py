@@ -22,7 +22,7 @@ import numpy.typing as npt
 from reldist_ros.bench.cases import DEFAULT_SPEEDS, KINDS, ROBOTS, make_case
 from reldist_ros.bench.core_run import run_core
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
-from reldist_ros.bench.laws import available_laws, law_overrides, laws_table
+from reldist_ros.bench.laws import available_laws, law_overrides
 from reldist_ros.bench.metrics import aggregate, trace_metrics
 from reldist_ros.bench.processes import Launched
 from reldist_ros.bench.robot import Robot
@@ -188,7 +188,6 @@ def run_bench(opts: Options, log: Callable[[str], None] = lambda s: None) -> dic
         "speeds": list(opts.speeds),
         "seeds": list(opts.seeds),
         "laws": list(opts.laws),
-        "laws_table": laws_table() is not None,
         "sim_params": dict(opts.sim_params),
         "controller_params": dict(opts.controller_params),
         "busy": opts.busy,

@@ -46,7 +46,7 @@ from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
 from reldist_ros.bench.core_run import Trace, tip_vertex
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
-from reldist_ros.bench.laws import law_overrides, laws_table
+from reldist_ros.bench.laws import law_overrides
 from reldist_ros.bench.robot import Robot
 from reldist_ros.bench.system import run_system
 from reldist_ros.nodes.inputs import header_stamp_ns, markers_stamp_ns
@@ -123,8 +123,6 @@ def run_system_case(
     controller_params: dict[str, Any] | None = None,
 ) -> tuple[Trace, dict[str, Any]]:
     """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time)."""
-    if laws_table() is None:
-        raise GeneratorError(f"mode {'realtime' if realtime else 'lockstep'} needs LAWS (the safety layer)")
     t0 = time.perf_counter()
     run = run_system(
         robot.name,

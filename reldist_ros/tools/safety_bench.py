@@ -24,7 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.bench.cases import DEFAULT_SPEEDS, KINDS, ROBOTS
-from reldist_ros.bench.laws import LAW_ORDER, available_laws, laws_table
+from reldist_ros.bench.laws import LAW_ORDER, available_laws
 from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.bench.runner import MODES, Options, run_bench
 from reldist_ros.bench.tables import case_markdown, chain_markdown, markdown
@@ -128,8 +128,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    if laws_table() is None:
-        print("note: no LAWS table (safety layer not merged): 'off' = the controller without obstacles")
     load = result["load_average"]
     print(
         f"\nsafety_bench, mode {opts.mode}, pid {os.getpid()}, {result['wall_s']} s wall, load average "
