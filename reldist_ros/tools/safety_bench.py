@@ -46,8 +46,8 @@ def _name_values(parser: argparse.ArgumentParser, option: str, items: Sequence[s
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``safety_bench`` executable."""
+def _parser() -> argparse.ArgumentParser:
+    """The command line's arguments."""
     parser = argparse.ArgumentParser(prog="safety_bench", description=__doc__.splitlines()[0])
     parser.add_argument("--mode", choices=MODES, default="core", help="core (default), lockstep or realtime")
     parser.add_argument(
@@ -101,6 +101,32 @@ def main(argv: list[str] | None = None) -> int:
         help="keep N CPU-burning processes running through the bench (a busy machine; default 0)",
     )
     parser.add_argument("--json", action="store_true", help="print a JSON dict instead of the tables")
+    return parser
+
+
+def _print_tables(result: dict[str, Any], opts: Options) -> None:
+    """The result as the tables a person reads."""
+    load = result["load_average"]
+    print(
+        f"\nsafety_bench, mode {opts.mode}, pid {os.getpid()}, {result['wall_s']} s wall, load average "
+        f"{load['start'][0]:.2f} at the start, {load['end'][0]:.2f} at the end "
+        f"(15 min: {load['end'][2]:.2f})\n"
+    )
+    print(markdown(result["rows"], kinds=False))
+    print()
+    print(markdown(result["rows"], kinds=True))
+    print("\nper case (escapable: the acceleration-limited oracle; off: the counterfactual):\n")
+    print(case_markdown(result["cases"]))
+    if opts.mode == "realtime":
+        print("\nreaction chain (real time), p50 / p95 [ms]:\n")
+        print(chain_markdown(result["rows"]))
+    for s in result["skipped"]:
+        print(f"\nnot run: {s['case']}: {s['reason'].splitlines()[0]}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``safety_bench`` executable."""
+    parser = _parser()
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
     out = args.out
     if args.mode != "core" and out is None:
@@ -128,22 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    load = result["load_average"]
-    print(
-        f"\nsafety_bench, mode {opts.mode}, pid {os.getpid()}, {result['wall_s']} s wall, load average "
-        f"{load['start'][0]:.2f} at the start, {load['end'][0]:.2f} at the end "
-        f"(15 min: {load['end'][2]:.2f})\n"
-    )
-    print(markdown(result["rows"], kinds=False))
-    print()
-    print(markdown(result["rows"], kinds=True))
-    print("\nper case (escapable: the acceleration-limited oracle; off: the counterfactual):\n")
-    print(case_markdown(result["cases"]))
-    if opts.mode == "realtime":
-        print("\nreaction chain (real time), p50 / p95 [ms]:\n")
-        print(chain_markdown(result["rows"]))
-    for s in result["skipped"]:
-        print(f"\nnot run: {s['case']}: {s['reason'].splitlines()[0]}")
+    _print_tables(result, opts)
     return 0
 
 
