@@ -31,7 +31,7 @@ import math
 import time
 from collections.abc import Hashable, Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -40,7 +40,7 @@ from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.analysis.metrics import summarise
-from reldist_ros.analysis.run import read_run
+from reldist_ros.analysis.run import Run, read_run
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
@@ -138,24 +138,11 @@ def run_system_case(
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())
         raise SystemRunError(f"{case.name} {law}: the system run did not finish\n{tail}")
     _settled_bag(out)
-    chain: dict[str, Any] = {}
     rec = read_run(out, robot.spec)  # (the commanded velocities, as report reads them)
-    if realtime:
-        t, q, tip, clearance_t, clearance, command_t, stamp_offset = _realtime_series(out, robot, case)
-        rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
-        chain = reaction_chain(out, robot, case)
-        velocity_t = rec.series.command_velocity_t + rec.t0_ns * 1e-9 + stamp_offset
-    else:
-        s = rec.series
-        offset = rec.t0_ns * 1e-9 - LEAD_IN["lockstep"]  # sim time = the bag's stamps
-        velocity_t = s.command_velocity_t + offset
-        t, q, tip = s.t + offset, rec.q, s.tip_error_mm * 1e-3
-        clearance_t, clearance, command_t = (
-            s.clearance_t + offset,
-            s.clearance_mm * 1e-3,
-            s.command_t + offset,
-        )
-        rate = summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
+    chain = reaction_chain(out, robot, case) if realtime else {}
+    t, q, tip, clearance_t, clearance, command_t, velocity_t, rate = (
+        _realtime_run(out, robot, case, rec) if realtime else _lockstep_run(rec)
+    )
     if not command_t.size or command_t[0] > 0.0:
         raise SystemRunError(f"{case.name} {law}: the controller was not commanding when the case began")
     keep = (t >= 0.0) & (t <= case.duration + 1e-9)  # the case, not the lead-in or the padding
@@ -192,6 +179,45 @@ def run_system_case(
     }
     extra["bag"] = str(out)
     return trace, extra | chain
+
+
+class _Series(NamedTuple):
+    """A system run's series on the case's time line [s]."""
+
+    t: FloatArray  # (N,) of the joint states
+    q: FloatArray  # (N, nv) [rad]
+    tip: FloatArray  # (N,) [m] tip error
+    clearance_t: FloatArray  # (K,)
+    clearance: FloatArray  # (K,) [m]
+    command_t: FloatArray  # (C,) receipts of the commands
+    velocity_t: FloatArray  # (C,) the commanded velocities' stamps
+    rate: float  # [Hz] control rate
+
+
+def _realtime_run(out: Path, robot: Robot, case: Case, rec: Run) -> _Series:
+    """The series of a real-time run (receive times; the commands on their states' stamps)."""
+    t, q, tip, clearance_t, clearance, command_t, stamp_offset = _realtime_series(out, robot, case)
+    rate = float((command_t.size - 1) / (command_t[-1] - command_t[0])) if command_t.size > 1 else 0.0
+    velocity_t = rec.series.command_velocity_t + rec.t0_ns * 1e-9 + stamp_offset
+    return _Series(t, q, tip, clearance_t, clearance, command_t, velocity_t, rate)
+
+
+def _lockstep_run(rec: Run) -> _Series:
+    """The series of a lock-step run, from its stamps (sim time = the bag's stamps)."""
+    s = rec.series
+    offset = rec.t0_ns * 1e-9 - LEAD_IN["lockstep"]
+    velocity_t = s.command_velocity_t + offset
+    rate = summarise(rec, settle=0.0)["control_rate_hz"] or 0.0
+    return _Series(
+        s.t + offset,
+        rec.q,
+        s.tip_error_mm * 1e-3,
+        s.clearance_t + offset,
+        s.clearance_mm * 1e-3,
+        s.command_t + offset,
+        velocity_t,
+        rate,
+    )
 
 
 def _ms(x: float | None) -> float | None:

@@ -227,12 +227,7 @@ def run(
             if stop_when_reached and reached_at is not None and k * DT_NS * 1e-9 - reached_at > 0.5:
                 break
             if paced:
-                tick += DT_NS * 1e-9
-                delay = tick - time.perf_counter()
-                if delay > 0:
-                    time.sleep(delay)
-                else:
-                    tick = time.perf_counter()  # behind: do not try to catch up
+                tick = _pace(tick)
         rec = s.recovery
         plan_times = list(rec.plan_times) if rec is not None else []
         compute_times = list(rec.compute_times) if rec is not None else []
@@ -241,16 +236,7 @@ def run(
         s.close()
         meter.close()
     clearance = min(meter.sphere, meter.pybullet)
-    # Loop rate [Hz]: 1 / the mean period between step starts, while planning and otherwise.
-    periods = np.diff([w for w, _ in starts])
-    flags = np.array([f for _, f in starts[1:]], dtype=bool)
-    loop_rate = float(1.0 / periods[flags].mean()) if flags.sum() > 1 else None
-    loop_other = float(1.0 / periods[~flags].mean()) if (~flags).sum() > 1 else None
-    velocities = np.array(loop.commands)
-    stream_t = np.arange(len(velocities), dtype=np.float64) * (DT_NS * 1e-9)
-    motion = motion_columns(stream_t, velocities, model.a_max, s.spec.joints)
-    # The velocity limit of a drive, counted (not refused) above v_max (1 + ACCEL_TOLERANCE).
-    too_fast = np.abs(velocities[1:]) > model.v_max * (1.0 + ACCEL_TOLERANCE)
+    loop_rate, loop_other = _loop_rates(starts)
     return {
         "case": case.name,
         "robot": case.robot,
@@ -271,6 +257,38 @@ def run(
         "step_us_p99_other": _p(other_steps, 99, 1e6),
         "step_us_p50_other": _p(other_steps, 50, 1e6),
         "wall_s": time.perf_counter() - wall0,
+        **_stream_columns(loop, s.spec.joints),
+    }
+
+
+def _pace(tick: float) -> float:
+    """Sleep until one period after ``tick`` on the wall clock; the next tick (no catching up)."""
+    tick += DT_NS * 1e-9
+    delay = tick - time.perf_counter()
+    if delay > 0:
+        time.sleep(delay)
+        return tick
+    return time.perf_counter()  # behind: do not try to catch up
+
+
+def _loop_rates(starts: Sequence[tuple[float, bool]]) -> tuple[float | None, float | None]:
+    """Loop rate [Hz] while planning and otherwise: 1 / the mean period between step starts."""
+    periods = np.diff([w for w, _ in starts])
+    flags = np.array([f for _, f in starts[1:]], dtype=bool)
+    loop_rate = float(1.0 / periods[flags].mean()) if flags.sum() > 1 else None
+    loop_other = float(1.0 / periods[~flags].mean()) if (~flags).sum() > 1 else None
+    return loop_rate, loop_other
+
+
+def _stream_columns(loop: IdealLoop, joints: Sequence[str]) -> dict[str, Any]:
+    """The commanded motion of a run, and its commands above a drive's limits (counted)."""
+    model = loop.model
+    velocities = np.array(loop.commands)
+    stream_t = np.arange(len(velocities), dtype=np.float64) * (DT_NS * 1e-9)
+    motion = motion_columns(stream_t, velocities, model.a_max, joints)
+    # The velocity limit of a drive, counted (not refused) above v_max (1 + ACCEL_TOLERANCE).
+    too_fast = np.abs(velocities[1:]) > model.v_max * (1.0 + ACCEL_TOLERANCE)
+    return {
         **motion,
         "accel_violations": loop.accel_violations,
         "velocity_violations": int(np.count_nonzero(too_fast.any(axis=1))),
