@@ -6,12 +6,16 @@ No speed is asserted: the figures depend on the machine.
 from __future__ import annotations
 
 import json
+import subprocess
 
 import numpy as np
 import pytest
 
+from reldist_ros.bench.floor import Floor
+from reldist_ros.bench.processes import exe_path
+from reldist_ros.bench.robot_steps import robot_controller
+from reldist_ros.bench.table1 import JSON_KEYS
 from reldist_ros.core.controller import CORE_DEFAULTS, LAWS
-from reldist_ros.tools import bench
 
 
 def _reference_dq(ctrl, q: np.ndarray, with_obstacles: bool) -> np.ndarray:
@@ -26,26 +30,25 @@ def _reference_dq(ctrl, q: np.ndarray, with_obstacles: bool) -> np.ndarray:
 @pytest.mark.parametrize("robot", ["lwr", "baxter"])
 @pytest.mark.parametrize("law", ["qp", "cost"])
 def test_floor_solves_the_space_edges(robot: str, law: str) -> None:
-    ctrl = bench.robot_controller(robot, 4)
+    ctrl = robot_controller(robot, 4)
     ctrl.set_params(type(ctrl.params)(**{**ctrl.params.__dict__, **LAWS[law]}))
     rng = np.random.default_rng(3)
     q = ctrl.model.random_configuration(rng, margin=0.2)
     # The space's lookahead would move the moving obstacles' edges: the floor has none.
     ctrl.space.set_obstacle_params(ctrl.space.obstacle_edges.k, np.inf, 0.0, ctrl.space.w_safe)
-    dq = bench.Floor(ctrl).step(q)
+    dq = Floor(ctrl).step(q)
     np.testing.assert_allclose(dq, _reference_dq(ctrl, q, law == "cost"), rtol=1e-9, atol=1e-12)
 
 
-def test_bench_json_has_floor_and_robot_rows(capsys: pytest.CaptureFixture[str]) -> None:
+def test_bench_json_has_floor_and_robot_rows() -> None:
     assert CORE_DEFAULTS["avoidance"] == "qp"
-    assert (
-        bench.main(["--json", "--seconds", "0.02", "--sizes", "10", "--robots", "lwr", "--obstacles", "4"])
-        == 0
-    )
-    rows = json.loads(capsys.readouterr().out)
+    args = ["--json", "--seconds", "0.02", "--sizes", "10", "--robots", "lwr", "--obstacles", "4"]
+    out = subprocess.run([str(exe_path("bench")), *args], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    rows = json.loads(out.stdout)
     assert [(r["robot"], r["obstacles"]) for r in rows] == [("lwr", 2), ("lwr", 4)]
     for r in rows:
-        assert set(bench.JSON_KEYS) <= set(r)
+        assert set(JSON_KEYS) <= set(r)
         assert r["rate_hz"] > 0 and r["floor_hz"] > 0
         assert r["ratio"] == pytest.approx(r["floor_hz"] / r["rate_hz"], rel=0.02)
     real = rows[1]

@@ -280,8 +280,8 @@ def test_the_safety_qp(robot: str) -> None:
     """qp.solve_step_compiled (DAQP's arrays and the answer's check by kernels) against
     qp.solve_step on the same problems: a crowd of near obstacles and task steps that run
     into them (the QP binds), and the same rows made infeasible (the slack fallback)."""
+    from reldist_ros.bench.robot_steps import robot_controller
     from reldist_ros.core.safety.qp import solve_step, solve_step_compiled
-    from reldist_ros.tools.bench import robot_controller
 
     rng = np.random.default_rng(13)
     ctrl = robot_controller(robot, 50)  # moving spheres 3-15 cm from the arm at home
