@@ -58,7 +58,7 @@ def test_bench_json_has_floor_and_robot_rows() -> None:
 
 def test_loop_bench_compare_figures() -> None:
     """--compare's figures of one run: CPU per answered state from the process CPU fraction."""
-    from reldist_ros.tools.loop_bench import COMPARE_KEYS, compare_figures
+    from reldist_ros.bench.loop_tables import COMPARE_KEYS, compare_figures
 
     run = {
         "rate_hz": 800.0,

@@ -1,4 +1,4 @@
-"""loop_bench --sections (reldist_ros.tools.loop_bench): the controller's state callback by section.
+"""loop_bench --sections (reldist_ros.bench.sections): the controller's state callback by section.
 
 In-process, a fraction of a second of states: every section is timed in both regimes, each
 section takes time, and the parts fit in their whole (the step in on_state, on_state and the
@@ -7,17 +7,12 @@ command in the callback). A figure tool: no speed is asserted.
 
 from __future__ import annotations
 
-import json
-
-import pytest
-
-from reldist_ros.tools import loop_bench
+from reldist_ros.bench.sections import SECTIONS, measure_sections
 
 
-def test_sections_time_every_part_of_the_callback(capsys: pytest.CaptureFixture[str]) -> None:
-    assert loop_bench.main(["--sections", "--seconds", "0.2", "--json"]) == 0
-    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    labels = [label for label, _, _ in loop_bench.SECTIONS]
+def test_sections_time_every_part_of_the_callback() -> None:
+    out = measure_sections("lwr", 1000.0, 0.2)  # loop_bench --sections --seconds 0.2
+    labels = [label for label, _, _ in SECTIONS]
     for regime in ("back_to_back", "spaced"):
         t = out[regime]
         assert sorted(t) == sorted(labels), regime

@@ -27,11 +27,11 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter
 
+from reldist_ros.bench.loop_options import cpu_list
 from reldist_ros.core.exceptions import InvalidParameter
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.nodes.common import apply_realtime
 from reldist_ros.nodes.controller_node import ControllerNode
-from reldist_ros.tools.loop_bench import _cpu_list
 
 T = TypeVar("T")
 FIFO = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
@@ -202,7 +202,7 @@ def test_an_empty_cpu_list_on_the_command_line_is_the_default(domain: int) -> No
 
 
 def test_loop_bench_reads_cpu_lists_as_taskset_does() -> None:
-    assert _cpu_list("1") == [1]
-    assert _cpu_list("0,2-3") == [0, 2, 3]
+    assert cpu_list("1") == [1]
+    assert cpu_list("0,2-3") == [0, 2, 3]
     with pytest.raises(argparse.ArgumentTypeError, match="CPU list"):
-        _cpu_list("one")
+        cpu_list("one")
