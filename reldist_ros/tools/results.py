@@ -119,11 +119,11 @@ def scenarios(work: Path, log: Callable[[str], None]) -> str:
 
 def table1(log: Callable[[str], None]) -> str:
     """The paper's Table I: step rate against X = M + E (bench)."""
-    from reldist_ros.tools import bench
+    from reldist_ros.bench.table1 import SIZES, bench_model, measure
 
     log("table1: bench")
-    model = bench.bench_model("lwr")
-    rows = bench.measure(model, list(bench.SIZES), 1.0)
+    model = bench_model("lwr")
+    rows = measure(model, list(SIZES), 1.0)
     head = "| X = M + E | " + " | ".join(str(r["X"]) for r in rows) + " |"
     sep = "| --- " * (len(rows) + 1) + "|"
     ours = "| reldist_ros [Hz] | " + " | ".join(f"{r['rate_hz']:,.0f}".replace(",", " ") for r in rows) + " |"
