@@ -136,7 +136,7 @@ def imported_top_level(*folders: str) -> dict[str, list[str]]:
     Standard library, reldist_ros itself and the folders' own modules (test/procs.py) left out.
     """
     files = [f for folder in folders for f in sorted((REPO_ROOT / folder).rglob("*.py"))]
-    local = {f.stem for f in files if f.parent == REPO_ROOT / "test"} | {PACKAGE}  # test/procs.py
+    local = {f.stem for f in (REPO_ROOT / "test").rglob("*.py")} | {PACKAGE}  # test/procs.py ...
     found: dict[str, list[str]] = {}
     for path in files:
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
