@@ -53,9 +53,7 @@ def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> Flo
     return p + robot.rotation @ np.asarray(g.offset, dtype=float)
 
 
-def _feed(
-    robot: Robot, case: Case, session: Session | None
-) -> Callable[[int, float, int], None]:
+def _feed(robot: Robot, case: Case, session: Session | None) -> Callable[[int, float, int], None]:
     """The loop's inputs of ``case``: the world's obstacles, and the session's as the node feeds it.
 
     Stamped poses and markers (the session estimates their velocities) before each state.

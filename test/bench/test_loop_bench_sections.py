@@ -7,9 +7,12 @@ command in the callback). A figure tool: no speed is asserted.
 
 from __future__ import annotations
 
+import pytest
+
 from reldist_ros.bench.sections import SECTIONS, measure_sections
 
 
+@pytest.mark.slow
 def test_sections_time_every_part_of_the_callback() -> None:
     out = measure_sections("lwr", 1000.0, 0.2)  # loop_bench --sections --seconds 0.2
     labels = [label for label, _, _ in SECTIONS]

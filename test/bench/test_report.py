@@ -230,6 +230,7 @@ def test_rotated_target_gives_its_angle(bags: dict[str, Path]) -> None:
     assert m["tip_error_mm_mean"] == pytest.approx(0.0, abs=1e-6)  # the tip vertex has no offset
 
 
+@pytest.mark.slow
 def test_clearance_over_the_whole_run(bags: dict[str, Path]) -> None:
     m = analyse(bags["collide"])
     assert m["collision_samples"] == 2
@@ -239,6 +240,7 @@ def test_clearance_over_the_whole_run(bags: dict[str, Path]) -> None:
     assert m["min_clearance_mm"] == pytest.approx(100.0)  # +inf samples are ignored by min
 
 
+@pytest.mark.slow
 def test_control_rate_from_command_stamps(bags: dict[str, Path], tmp_path: Path) -> None:
     assert analyse(bags["exact"])["control_rate_hz"] == pytest.approx(500.0, rel=1e-6)
     slow = make_bag(tmp_path / "slow", command_rate_hz=125.0, obstacle=False)
@@ -250,6 +252,7 @@ def test_control_rate_from_command_stamps(bags: dict[str, Path], tmp_path: Path)
     assert m["collision_samples"] == 0
 
 
+@pytest.mark.slow
 def test_settle_selects_samples(bags: dict[str, Path]) -> None:
     assert analyse(bags["exact"], settle=0.0)["samples"] == 201
     assert analyse(bags["exact"], settle=1.5)["samples"] == 51
@@ -320,6 +323,7 @@ def test_namespaced_topics(tmp_path: Path) -> None:
     assert m["control_rate_hz"] == pytest.approx(500.0)
 
 
+@pytest.mark.slow
 def test_json_output_keys(bags: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(bags["shift"]), "--json", "--no-plots"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -349,6 +353,7 @@ def _assert_png(path: Path) -> None:
     assert len(data) > 1000 and data.startswith(PNG_MAGIC), path
 
 
+@pytest.mark.slow
 def test_plots_are_png(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "plots"
     assert main([str(bags["exact"]), str(bags["collide"]), "--out", str(out)]) == 0
@@ -366,6 +371,7 @@ def test_plots_are_png(bags: dict[str, Path], tmp_path: Path, capsys: pytest.Cap
     assert str(out / "shift_tip_error.png") in captured.err
 
 
+@pytest.mark.slow
 def test_plots_beside_the_bag(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "alone", command_rate_hz=0.0, obstacle=False)
     assert main([str(bag)]) == 0
@@ -686,6 +692,7 @@ def test_a_command_sent_again_is_one_command(tmp_path: Path) -> None:
     assert analyse(tmp_path / "resent")["control_rate_hz"] == pytest.approx(500.0, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_arm_to_arm_clearance_over_the_run_and_by_phase(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -798,6 +805,7 @@ def test_commanded_motion_by_phase(tmp_path: Path) -> None:
     assert mo["run"]["reversals"][2] == 299 + 2
 
 
+@pytest.mark.slow
 def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "moving", command_velocity=chattering_velocity, clearance=[0.05, 0.04])
     assert main([str(bag), "--out", str(tmp_path / "plots")]) == 0
@@ -808,6 +816,7 @@ def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     assert metrics.summarise(read_run(plain))["motion"] is None
 
 
+@pytest.mark.slow
 def test_clearance_plot_zooms_on_the_closest_approach_and_marks_d_s(tmp_path: Path) -> None:
     from matplotlib.figure import Figure
 
@@ -876,6 +885,7 @@ def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
     assert main([str(shipped_run), "--out", str(tmp_path)]) == 0

@@ -52,6 +52,7 @@ def counterfactual(robot: Robot, case: Case) -> float:
     return float(run_core(robot, case, "off", stop_on_collision=True).clearance.min())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["push", "pinch", "sweep", "hover", "drag"])
 def test_every_lwr_case_penetrates_with_avoidance_off(lwr: Robot, kind: str) -> None:
     for speed in (0.5, 1.5):
@@ -62,6 +63,7 @@ def test_every_lwr_case_penetrates_with_avoidance_off(lwr: Robot, kind: str) -> 
         assert counterfactual(lwr, case) < 0.0, case.name
 
 
+@pytest.mark.slow
 def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: Robot) -> None:
     for kind in ("between", "push"):
         case = make_case(baxter, kind, 1.0, seed=1)
@@ -116,6 +118,7 @@ def test_the_oracle_finds_a_huge_fast_sphere_unescapable(lwr: Robot) -> None:
     assert oracle.violations == 0
 
 
+@pytest.mark.slow
 def test_the_oracle_escapes_a_slow_push(lwr: Robot) -> None:
     case = make_case(lwr, "push", 0.25, seed=0)
     assert case is not None
@@ -159,6 +162,7 @@ def test_the_oracle_chooses_inside_the_acceleration_box(lwr: Robot) -> None:
     assert np.abs(v).max() > 20 * model.a_max.min() * DT  # it did get going, step by step
 
 
+@pytest.mark.slow
 def test_the_clearance_shortcut_gives_pybullets_minimum(lwr: Robot) -> None:
     case = make_case(lwr, "pinch", 1.0, seed=0)
     assert case is not None
@@ -246,6 +250,7 @@ def test_the_input_bag_holds_the_case(lwr: Robot, tmp_path: Path) -> None:
     assert [m.action for m in last.markers] == [2]  # the hand is deleted when it leaves
 
 
+@pytest.mark.slow
 def test_qp_survives_the_escapable_slow_pushes(lwr: Robot) -> None:
     """The safety layer ("qp", h/safety) keeps clearance > 0 on slow pushes the oracle escapes."""
     for speed in (0.25, 0.5):
@@ -264,6 +269,7 @@ def _safety_bench(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_json_output_is_one_clean_document() -> None:
     import json
 
@@ -352,6 +358,7 @@ def test_system_runs_give_the_controller_the_law_as_it_is(
         assert yaml.safe_load(param_value(value)) == value
 
 
+@pytest.mark.slow
 def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
     baxter: Robot, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -434,6 +441,7 @@ def test_the_reaction_chain_of_a_recorded_run(lwr: Robot, tmp_path: Path) -> Non
     assert chain["chain_total_ms"] == pytest.approx(7.0 + 1.0 + 0.5 + 0.2 + 2.0, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_a_system_run_that_cannot_be_made_is_left_out_and_said(monkeypatch: pytest.MonkeyPatch) -> None:
     """A controller too slow to start on a loaded machine skips its case; the others still run."""
     real = runner.run_case

@@ -109,6 +109,7 @@ def test_the_obstacle_scenarios() -> None:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", OBSTACLE_SCENARIOS + [f"random_{s}" for s in RANDOM_SEEDS])
 def test_without_avoidance_the_obstacles_hit_the_arm(name: str) -> None:
     closest = counterfactual(name)

@@ -26,6 +26,7 @@ def test_the_spheres_stand_between_the_tip_and_the_target(kind: str) -> None:
     assert make_case("lwr", kind, 0).centres.tobytes() == case.centres.tobytes()  # seeded
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("robot", "kind"), [("lwr", "pocket"), ("baxter", "patch")])
 def test_a_trap_case_stalls_the_reactive_law_and_has_a_path(robot: str, kind: str) -> None:
     ok, why, result = check_case(make_case(robot, kind, 0))

@@ -112,6 +112,7 @@ def _runs(how: str) -> dict:
     return drive(_session(lwr, case, recovery=how), case, 12.0)
 
 
+@pytest.mark.slow
 def test_with_recovery_the_pen_reaches_the_target_behind_the_patch_without_touching_it() -> None:
     run = _runs("plan")
     assert Mode.LOCAL_MINIMUM in run["modes"] and Mode.RECOVERING in run["modes"]
@@ -141,6 +142,7 @@ def test_without_avoidance_the_arm_goes_through_the_patch() -> None:
     assert run["clearance"].min() < 0.0
 
 
+@pytest.mark.slow
 def test_in_lock_step_sim_time_the_recovery_is_repeatable(lwr, case) -> None:
     """Sim time (inputs at stamps): the session waits for a plan at the state it asked at
     (plan_sim_wait), so two runs of the same inputs are the same run, step for step."""
@@ -163,6 +165,7 @@ def _baxter_runs(how: str) -> tuple[dict, Session]:
     return drive(s, case, 16.0 if how == "plan" else 3.0), s
 
 
+@pytest.mark.slow
 def test_baxter_brings_the_cup_behind_the_patch_and_the_bottle_back_above_it() -> None:
     """Baxter's trap (the cup target 30 cm back, a patch in between): the bottle goals, attached
     to the cup, follow the path's own bottle positions while following, and are attached again
@@ -176,6 +179,7 @@ def test_baxter_brings_the_cup_behind_the_patch_and_the_bottle_back_above_it() -
     assert run["status"].values["recovery/recoveries"] >= 1
 
 
+@pytest.mark.slow
 def test_baxter_without_recovery_stalls_in_front_of_the_patch() -> None:
     run, _ = _baxter_runs("detect")
     assert run["errors"][-1] > 0.15 and run["modes"][-1] is Mode.LOCAL_MINIMUM

@@ -49,6 +49,7 @@ def _run(extrapolate: bool, avoidance: str = "qp") -> tuple[float, int, float]:
     return float(run["tip"][round(4.0 / 0.002) :].max()), reversals, float(run["clearance"].min())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("extrapolate", [True, False])
 def test_a_50_hz_obstacle_stream_keeps_the_pen_on_its_target(extrapolate: bool) -> None:
     worst, reversals, clearance = _run(extrapolate)

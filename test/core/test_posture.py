@@ -40,6 +40,7 @@ def _run(posture_return: float) -> dict[str, np.ndarray]:
     return drive(s, sc, sc.duration)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gain", [0.0, 5.0])
 def test_after_the_obstacles_the_arm_returns_to_its_posture(gain: float) -> None:
     run = _run(gain)

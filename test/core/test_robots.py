@@ -51,6 +51,7 @@ def test_shipped_robots_are_available() -> None:
     assert set(ROBOTS) <= set(available_robots())
 
 
+@pytest.mark.slow
 def test_robot_file_is_consistent(robot) -> None:
     spec, model, _ = robot
     names = [p.name for p in spec.points]

@@ -485,6 +485,7 @@ def baxter_world():
         world.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("self_rows", [False, True])
 def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, self_rows: bool) -> None:
     """Both fingertips pulled to the same point (a pinch by the task): without the arm-arm

@@ -233,6 +233,7 @@ def test_unknown_robot_is_a_clear_error(ros_context: rclpy.Context) -> None:
         ControllerNode(context=ros_context, parameter_overrides=[Parameter("robot", value="nope")])
 
 
+@pytest.mark.slow
 def test_with_initial_target_wait_nothing_is_commanded_until_the_target_then_every_state(rig: Rig) -> None:
     assert rig.step() is None  # no target yet: nothing is published
     assert rig.status()["mode"] == "waiting"
@@ -268,6 +269,7 @@ def hold_then_push(rig: Rig) -> tuple[np.ndarray, float]:
     return q0, float(rig.status()["clearance_m"])
 
 
+@pytest.mark.slow
 def test_before_any_target_the_arm_holds_its_pose_and_avoids(ros_context: rclpy.Context) -> None:
     """The default initial_target: an idle arm is protected (issue #10); without avoidance it stays hit."""
     for rig in make_rig(ros_context, initial_target="current", avoidance="none"):
@@ -394,6 +396,7 @@ def test_stale_states_hold_then_resume(rig: Rig) -> None:
     assert rig.status()["mode"] == "tracking"
 
 
+@pytest.mark.slow
 def test_obstacles_expire_by_lifetime_and_timeout(ros_context: rclpy.Context) -> None:
     for rig in make_rig(ros_context, obstacle_timeout=1.0):
         rig.target((0.55, 0.0, 0.25))
@@ -439,6 +442,7 @@ def test_invalid_runtime_parameters_are_refused_and_valid_ones_take_effect(rig: 
     assert rig.node.session.space.obstacle_edges.influence == 0.2
 
 
+@pytest.mark.slow
 def test_every_command_is_safe_over_random_input_streams(rig: Rig) -> None:
     """Seeded fuzz: valid and invalid targets, obstacles and joint states, interleaved."""
     rng = np.random.default_rng(1234)
@@ -630,6 +634,7 @@ def test_in_sim_time_an_input_acts_at_the_state_of_its_stamp(rig: Rig) -> None:
     assert key in space.obstacles
 
 
+@pytest.mark.slow
 def test_the_first_command_that_avoids_publishes_its_chain(ros_context: rclpy.Context) -> None:
     """reldist/chain: one message when the arm starts avoiding a hand, none without avoidance.
 

@@ -353,6 +353,7 @@ def test_spin_until_future_complete_returns_at_its_timeout(rig: Rig) -> None:
     assert 0.25 <= time.monotonic() - start < 3.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trigger", ["timer", "subscription"])
 def test_coroutine_callback_awaiting_a_client_future_finishes(rig: Rig, trigger: str) -> None:
     """An async callback awaits client.call_async(); it is resumed and finishes; then runs again."""
@@ -495,6 +496,7 @@ def test_create_task_runs_functions_and_coroutines(rig: Rig) -> None:
 
 
 # --------------------------------------------------------------------------- exceptions
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["timer", "subscription", "guard"])
 def test_an_exception_in_a_callback_comes_out_of_spin_once(rig: Rig, kind: str) -> None:
     """The callback's exception propagates from spin_once; the next spins run callbacks again."""
@@ -582,6 +584,7 @@ def test_a_removed_node_no_longer_runs_and_a_re_added_one_does(rig: Rig) -> None
     assert rig.spin_until(lambda: ticks["b"] >= n_b + 3)
 
 
+@pytest.mark.slow
 def test_spin_once_after_shutdown_returns_at_once_and_runs_nothing(rig: Rig) -> None:
     """After shutdown(), spin_once returns (even with a long timeout) without running callbacks."""
     node = rig.node("down")

@@ -243,6 +243,7 @@ def test_recover_copes_with_a_cut_at_any_byte(tmp_path: Path) -> None:
 # --- the record executable -----------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(40)
 @pytest.mark.parametrize(("stop_signal", "sim_time"), [(signal.SIGINT, False), (signal.SIGTERM, True)])
 def test_record_executable_stops_cleanly(
@@ -361,6 +362,7 @@ def test_record_refuses_an_existing_output_folder(domain: int, tmp_path: Path) -
     assert (out / "notes.txt").read_text() == "previous run"
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(40)
 def test_record_sigkill_loses_at_most_the_last_second(ctx: Any, tmp_path: Path) -> None:
     import rclpy

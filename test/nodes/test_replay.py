@@ -303,6 +303,7 @@ def test_replay_node_with_a_lead_publishes_early_repeats_while_still_and_ends_on
         driver.close()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(30)
 def test_replay_function_on_system_time(ctx: Any, target_bag: Path) -> None:
     from reldist_ros.nodes.replay_node import replay
@@ -310,6 +311,7 @@ def test_replay_function_on_system_time(ctx: Any, target_bag: Path) -> None:
     assert replay(target_bag, use_sim_time=False, rate=200.0, context=ctx) == N_TARGETS
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(40)
 def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, target_bag: Path) -> None:
     driver = ClockDriver(ctx, "/cell/target")
@@ -336,6 +338,7 @@ def test_replay_executable_drives_like_a_live_publisher_and_exits(ctx: Any, targ
         driver.close()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(30)
 def test_replay_executable_reports_bad_input(domain: int, tmp_path: Path) -> None:
     with procs.running("replay", params={"bag": str(tmp_path / "nothing")}) as proc:

@@ -472,6 +472,7 @@ def _drive_realtime(sim: SimNode, dq: np.ndarray, cycles: int, state_every: int,
     return float((q_end - half[0]) / ((sim.world.steps - half[1]) * sim.world.dt))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ["lwr", "baxter"])
 def test_realtime_ramp_runs_on_the_answered_state_time_line(make_rig, robot: str) -> None:
     """A real-time command ends a control period after the state it answers, not after its

@@ -106,6 +106,7 @@ def test_the_watchdog_keeps_the_nodes_exit_code_when_only_the_teardown_hangs() -
     assert "stop asked by SIGTERM" in out and "teardown of rcl / DDS" in out, out
 
 
+@pytest.mark.slow
 def test_time_held_by_closing_work_does_not_count_against_the_grace() -> None:
     proc = child(
         f"""

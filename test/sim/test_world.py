@@ -91,6 +91,7 @@ def test_obstacles_do_not_push_the_robot() -> None:
         crowded.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["lwr", "iiwa", "baxter"])
 def test_position_tracking_steady_state(name: str) -> None:
     """After a ramp to a random configuration the servos hold it within 1e-3 rad, gravity on."""
@@ -146,6 +147,7 @@ def test_commands_are_clipped_to_the_joint_limits(lwr: World) -> None:
         lwr.set_command(np.full(7, math.nan))
 
 
+@pytest.mark.slow
 def test_locked_joints_are_held() -> None:
     spec = load_robot("baxter")
     world = World.from_spec(spec, gravity_compensation=True)
@@ -230,6 +232,7 @@ def test_a_bulk_upsert_moves_and_recreates_by_key(lwr: World) -> None:
         assert got_r == r
 
 
+@pytest.mark.slow
 def test_self_clearance_of_baxters_arms() -> None:
     """Arm-to-arm distance: the prefiltered query equals the brute force, never below the
     sphere model (the spheres enclose the links), and negative once the arms cross."""
@@ -269,6 +272,7 @@ def test_self_clearance_of_baxters_arms() -> None:
         world.close()
 
 
+@pytest.mark.slow
 def test_gravity_compensation_is_minus_m_g_at_every_link_a_joint_moves() -> None:
     """The compensated world (run without gravity) follows the same path as a world with gravity
     and -m g applied at the centre of mass of every free link with mass, every step; without

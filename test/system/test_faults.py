@@ -23,7 +23,7 @@ from sensor_msgs.msg import JointState
 from reldist_ros.bench.processes import Launched, ros_command
 from reldist_ros.core.config import load_robot
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 class Peer:

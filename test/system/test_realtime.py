@@ -194,6 +194,7 @@ def test_the_nodes_apply_them_to_their_threads_and_stop_cleanly_on_sigterm(
     assert "Traceback" not in proc.output()
 
 
+@pytest.mark.slow
 def test_an_empty_cpu_list_on_the_command_line_is_the_default(domain: int) -> None:
     # rcl reads `-p cpu_affinity:=[]` as an untyped empty list (None in rclpy), not as [].
     with procs.running("controller", params={"cpu_affinity": [], "markers_rate": 0.0}) as proc:

@@ -37,6 +37,8 @@ import pytest
 
 from reldist_ros.bag.reader import read_raw
 
+pytestmark = pytest.mark.slow
+
 ROUNDS = int(os.environ.get("RELDIST_SHUTDOWN_ROUNDS", "30"))
 EXIT_TIMEOUT = 20.0  # [s] after the signal
 LOG_LINE = "[INFO] ["  # a node's first log line: it has been built

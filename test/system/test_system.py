@@ -31,7 +31,7 @@ from reldist_ros.bench.system import run_system
 from reldist_ros.core.config import share_dir
 from reldist_ros.scenarios import NAMES, Scenario, random_obstacles
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 ROBOT = dict(NAMES)  # every shipped scenario bag, by robot
 # Mean tip (bottle-tip) error bounds [mm] (issue targets; the paper: 1.1 +- 0.44 mm on the LWR,
