@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 from collections.abc import Callable
@@ -26,9 +25,17 @@ from reldist_ros.analysis.metrics import KEYS, analyse
 from reldist_ros.analysis.run import read_run
 from reldist_ros.analysis.tracks import ObstacleTrack
 from reldist_ros.bag.writer import message_class, write_bag
+from reldist_ros.bench.processes import exe_path
 from reldist_ros.core.config import GoalSpec, ReportSpec, load_robot
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.tools.report import main
+
+
+def report(*args: object) -> subprocess.CompletedProcess[str]:
+    """The installed ``report`` command line, as ``ros2 run reldist_ros report ARGS`` runs it."""
+    return subprocess.run(
+        [str(exe_path("report")), *map(str, args)], capture_output=True, text=True, timeout=300, check=False
+    )
+
 
 REQUIRED = set(KEYS)
 OPTIONAL = {
@@ -324,14 +331,16 @@ def test_namespaced_topics(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_json_output_keys(bags: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([str(bags["shift"]), "--json", "--no-plots"]) == 0
-    out = json.loads(capsys.readouterr().out)
+def test_json_output_keys(bags: dict[str, Path]) -> None:
+    r = report(str(bags["shift"]), "--json", "--no-plots")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
     assert isinstance(out, dict)
     assert REQUIRED <= set(out) <= REQUIRED | OPTIONAL
     assert out["tip_error_mm_mean"] == pytest.approx(3.0, abs=1e-3)
-    assert main([str(bags["exact"]), str(bags["rotate"]), "--json", "--no-plots", "--settle", "0.5"]) == 0
-    out = json.loads(capsys.readouterr().out)
+    r = report(str(bags["exact"]), str(bags["rotate"]), "--json", "--no-plots", "--settle", "0.5")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
     assert isinstance(out, list) and len(out) == 2
     for row in out:
         assert REQUIRED <= set(row) <= REQUIRED | OPTIONAL
@@ -339,9 +348,10 @@ def test_json_output_keys(bags: dict[str, Path], capsys: pytest.CaptureFixture[s
     assert out[1]["orientation_deg_mean"] == pytest.approx(10.0, abs=1e-6)
 
 
-def test_text_output(bags: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
-    assert main([str(bags["collide"]), "--no-plots"]) == 0
-    out = capsys.readouterr().out
+def test_text_output(bags: dict[str, Path]) -> None:
+    r = report(str(bags["collide"]), "--no-plots")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
     assert "settle" in out and "approach from home" in out
     assert "collision samples   2" in out
     assert "500.0 Hz" in out
@@ -354,27 +364,30 @@ def _assert_png(path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_plots_are_png(bags: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_plots_are_png(bags: dict[str, Path], tmp_path: Path) -> None:
     out = tmp_path / "plots"
-    assert main([str(bags["exact"]), str(bags["collide"]), "--out", str(out)]) == 0
-    text = capsys.readouterr().out
+    r = report(str(bags["exact"]), str(bags["collide"]), "--out", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    text = r.stdout
     expected = [out / f"report_{kind}.png" for kind in ("tip_error", "orientation", "clearance")]
     expected += [out / "exact_snapshot.png", out / "collide_snapshot.png"]
     for path in expected:
         _assert_png(path)
         assert str(path) in text
     # JSON mode keeps stdout pure JSON (PyBullet prints on connect): the paths go to stderr.
-    assert main([str(bags["shift"]), "--json", "--out", str(out)]) == 0
-    captured = capsys.readouterr()
-    json.loads(captured.out)
+    r = report(str(bags["shift"]), "--json", "--out", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    captured = r
+    json.loads(captured.stdout)
     _assert_png(out / "shift_snapshot.png")
-    assert str(out / "shift_tip_error.png") in captured.err
+    assert str(out / "shift_tip_error.png") in captured.stderr
 
 
 @pytest.mark.slow
 def test_plots_beside_the_bag(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "alone", command_rate_hz=0.0, obstacle=False)
-    assert main([str(bag)]) == 0
+    r = report(str(bag))
+    assert r.returncode == 0, r.stderr[-2000:]
     for kind in ("tip_error", "orientation", "clearance", "snapshot"):
         _assert_png(tmp_path / f"alone_{kind}.png")
 
@@ -413,30 +426,21 @@ def test_camera_projection_centre() -> None:
         ("unknown_robot", "robot not identifiable"),
     ],
 )
-def test_errors_exit_2(case: str, message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_errors_exit_2(case: str, message: str, tmp_path: Path) -> None:
     bag = tmp_path / case
     if case == "no_states":
         write_bag(bag, [("/sim/clearance", message_class("std_msgs/msg/Float64")(data=1.0), 1)])
     elif case == "unknown_robot":
         make_bag(bag, names=tuple(f"other_{j}" for j in SPEC.joints), command_rate_hz=0.0, obstacle=False)
-    assert main([str(bag), "--no-plots"]) == 2
-    err = capsys.readouterr().err.strip()
+    r = report(str(bag), "--no-plots")
+    assert r.returncode == 2, r.stderr[-2000:]
+    err = r.stderr.strip()
     assert message in err
     assert len(err.splitlines()) == 1
 
 
 def test_executable_error_is_one_line(tmp_path: Path) -> None:
-    # The same reldist_ros as this process (source tree or install/).
-    package_root = Path(metrics.__file__).resolve().parents[2]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(package_root), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run(
-        [sys.executable, "-m", "reldist_ros.tools.report", str(tmp_path / "nope")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    proc = report(tmp_path / "nope")
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().splitlines()[-1].startswith("report: error: bag not found")
@@ -561,9 +565,11 @@ def test_phases_before_during_and_after_the_obstacle(tmp_path: Path) -> None:
     assert m["tip_error_mm_mean"] == pytest.approx((61 * 3.0 + 29 * 2.0) / 151, abs=1e-6)
 
 
-def test_phases_text_block(tmp_path: Path, capsys: pytest.CaptureFixture[str], bags: dict[str, Path]) -> None:
-    assert main([str(bags["collide"]), "--no-plots"]) == 0
-    out = capsys.readouterr().out
+@pytest.mark.slow
+def test_phases_text_block(tmp_path: Path, bags: dict[str, Path]) -> None:
+    r = report(str(bags["collide"]), "--no-plots")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
     # make_bag's sphere is refreshed every 0.1 s, within the LWR's 1 s obstacle timeout: always present.
     assert "by phase (obstacles present 0.00-2.00 s)" in out
     assert "before  no samples" in out
@@ -693,9 +699,7 @@ def test_a_command_sent_again_is_one_command(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_arm_to_arm_clearance_over_the_run_and_by_phase(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_arm_to_arm_clearance_over_the_run_and_by_phase(tmp_path: Path) -> None:
     """Baxter: sim/self_clearance is 150 mm before a hand, 40 mm (and -1 mm once) while it is
     between the arms (0.8-1.4 s), 120 mm after; the LWR bags have no such topic (None)."""
     spec = load_robot("baxter")
@@ -726,8 +730,9 @@ def test_arm_to_arm_clearance_over_the_run_and_by_phase(
     assert ph["before"]["min_self_clearance_mm"] == pytest.approx(150.0)
     assert ph["during"]["min_self_clearance_mm"] == pytest.approx(-1.0)
     assert ph["after"]["min_self_clearance_mm"] == pytest.approx(120.0)
-    assert main([str(bag), "--no-plots", "--settle", "0"]) == 0
-    out = capsys.readouterr().out
+    r = report(str(bag), "--no-plots", "--settle", "0")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
     assert "arm-arm clearance   -1.0 mm, 1 samples < 0" in out and "arm-arm 120.0 mm" in out
     lwr = analyse(make_bag(tmp_path / "lwr", clearance=[0.2]))
     assert lwr["min_self_clearance_mm"] is None and lwr["phases"]["during"]["min_self_clearance_mm"] is None
@@ -753,9 +758,8 @@ def chattering_velocity(t: float, on: tuple[float, float] = (-math.inf, math.inf
     return v
 
 
-def test_a_chattering_command_reverses_and_a_smooth_one_does_not(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+@pytest.mark.slow
+def test_a_chattering_command_reverses_and_a_smooth_one_does_not(tmp_path: Path) -> None:
     smooth = make_bag(tmp_path / "smooth", obstacle=False, command_velocity=smooth_velocity)
     chatter = make_bag(tmp_path / "chatter", obstacle=False, command_velocity=chattering_velocity)
     m = analyse(smooth)["motion"]
@@ -770,8 +774,9 @@ def test_a_chattering_command_reverses_and_a_smooth_one_does_not(
     assert c["reversal_rate"] == pytest.approx(999 / 2.0)
     assert c["peak_accel"] == pytest.approx(30.0, abs=1.0) and c["peak_accel_joint"] == SPEC.joints[2]
     assert c["peak_accel_ratio"] == pytest.approx(c["peak_accel"] / 15.0)
-    assert main([str(chatter), "--no-plots"]) == 0
-    out = capsys.readouterr().out
+    r = report(str(chatter), "--no-plots")
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = r.stdout
     assert "commanded motion" in out and "499.5/s (joint 3), 999 in all" in out
     assert "a_max 15/15/15/15/20/20/20 rad/s^2" in out
 
@@ -808,10 +813,12 @@ def test_commanded_motion_by_phase(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_motion_figure_only_with_command_velocities(tmp_path: Path) -> None:
     bag = make_bag(tmp_path / "moving", command_velocity=chattering_velocity, clearance=[0.05, 0.04])
-    assert main([str(bag), "--out", str(tmp_path / "plots")]) == 0
+    r = report(str(bag), "--out", str(tmp_path / "plots"))
+    assert r.returncode == 0, r.stderr[-2000:]
     _assert_png(tmp_path / "plots" / "moving_motion.png")
     plain = make_bag(tmp_path / "still", clearance=[0.05])  # joint_commands without velocities
-    assert main([str(plain), "--out", str(tmp_path / "plots")]) == 0
+    r = report(str(plain), "--out", str(tmp_path / "plots"))
+    assert r.returncode == 0, r.stderr[-2000:]
     assert not (tmp_path / "plots" / "still_motion.png").exists()
     assert metrics.summarise(read_run(plain))["motion"] is None
 
@@ -888,7 +895,8 @@ def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
-    assert main([str(shipped_run), "--out", str(tmp_path)]) == 0
+    r = report(str(shipped_run), "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr[-2000:]
     for kind in ("tip_error", "orientation", "clearance", "snapshot", "motion"):
         _assert_png(tmp_path / f"lwr_s4_unexpected_{kind}.png")
     m = analyse(shipped_run)

@@ -84,9 +84,15 @@ def test_the_core_parameters_have_one_source() -> None:
 
 
 def test_the_parameter_reference_is_current() -> None:
-    from reldist_ros.tools.params_doc import main
+    """The generated tables in docs/parameters.md are the table's (the installed params_doc)."""
+    import subprocess
+
+    from reldist_ros.bench.processes import exe_path
 
     reference = Path(__file__).resolve().parents[2] / "docs" / "parameters.md"
-    assert main(["--check", str(reference)]) == 0, (
-        "run: bash scripts/run.sh params_doc --write docs/parameters.md"
+    check = subprocess.run(
+        [str(exe_path("params_doc")), "--check", str(reference)], capture_output=True, text=True, check=False
+    )
+    assert check.returncode == 0, (
+        f"{check.stdout}{check.stderr}\nrun: bash scripts/run.sh params_doc --write docs/parameters.md"
     )
