@@ -33,6 +33,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any, BinaryIO, cast
 
@@ -422,105 +423,25 @@ def plan(
     ``cache`` (the worker's): the goal configurations of the last goal vertices, kept, so that a
     replan for the same target re-checks them instead of running the IK again.
     """
-    from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import util as ou
+    from ompl import base, geometric, util  # noqa: F401  (imported before the clock starts)
 
     t0 = time.perf_counter()
     nv, n_goals = model.nv, request.world_goals.shape[0]
-    from reldist_ros.core.space import RelativeDistanceSpace  # the self pairs of the robot file
-
-    self_pairs = RelativeDistanceSpace(model).self_pairs
-    checker = SphereChecker.build(model, request.centres, request.radii, request.margin, self_pairs)
-    q_start = np.asarray(request.q_start, dtype=float)
-    rng = np.random.default_rng(request.seed)
-    # The reactive law keeps safety_distance (< margin) from obstacles: a start closer than the
-    # margin is left under the relaxed check (clearance >= 0) within START_BALL rad of it.
-    relaxed = SphereChecker.build(model, request.centres, request.radii, 0.0, self_pairs, checker.fk)
-    start_ok = checker.valid(q_start)
-    if not start_ok and not relaxed.valid(q_start):
+    validity = _Validity.build(model, request)
+    checker = validity.checker
+    if not validity.start_ok and not validity.relaxed.valid(validity.q_start):
         return _no_plan("the start is in collision", nv, n_goals, t0, 0.0, 0.0, checker.calls[0], 0)
-    goals = _cached_goals(cache, model, request.world_goals, checker)
-    if not goals:
-        goals = goal_configurations(
-            model, request.world_goals, ik_seeds(model, q_start, request, rng), checker
-        )
-        if cache is not None:  # the last target's only
-            cache.clear()
-            cache[_goals_key(model, request.world_goals)] = [g.copy() for g in goals]
+    goals = _goals(model, request, cache, checker, validity.q_start)
     t_ik = time.perf_counter() - t0
     if not goals:
         return _no_plan(
             "no collision-free configuration meets the goal", nv, n_goals, t0, t_ik, 0.0, checker.calls[0], 0
         )
-
-    ou.setLogLevel(ou.LOG_NONE)
-    ou.RNG.setSeed(int(request.seed) + 1)
-    space = ob.RealVectorStateSpace(nv)
-    bounds = ob.RealVectorBounds(nv)
-    for i in range(nv):
-        bounds.setLow(i, float(model.q_lower[i]))
-        bounds.setHigh(i, float(model.q_upper[i]))
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    q_buf = np.zeros(nv)
-
-    def valid(state: Any) -> bool:
-        for i in range(nv):
-            q_buf[i] = state[i]
-        if checker.valid(q_buf):
-            return True
-        return not start_ok and float(np.abs(q_buf - q_start).max()) < START_BALL and relaxed.valid(q_buf)
-
-    ss.setStateValidityChecker(valid)
-    si = ss.getSpaceInformation()
-    si.setStateValidityCheckingResolution(CHECK_RESOLUTION / max(space.getMaximumExtent(), 1e-9))
-    if start_ok:  # (a start inside the relaxed ball: OMPL's own motion checks, state by state)
-        validator = SegmentValidator(si, checker, nv)
-        si.setMotionValidator(validator)
-    start = space.allocState()
-    for i in range(nv):
-        start[i] = float(q_start[i])
-    ss.setStartState(start)
-    goal_states = ob.GoalStates(si)
-    kept = []
-    for g in goals:
-        s = space.allocState()
-        for i in range(nv):
-            s[i] = float(g[i])
-        goal_states.addState(s)
-        kept.append(s)
-    ss.setGoal(goal_states)
-    ss.setPlanner(_planner(request.planner, si))
-    # Several searches while the budget lasts (at most request.attempts): the shortest path
-    # wins, by the length of the tip's path after shortcutting (one search's vary 2-3x).
-    tip_name = model.spec.report.tip_goal
-    tip_point = model.point_index(next(g.point for g in model.spec.goals if g.name == tip_name))
-
-    def tip_length(way: FloatArray) -> float:
-        pts = np.array([checker.fk(q)[tip_point] for q in densify(way, 0.1)])
-        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
-
+    search = _Search.build(model, request, validity, goals)
     t1 = time.perf_counter()
-    best: FloatArray | None = None
-    status: Any = None
-    for _ in range(max(1, request.attempts)):
-        spent = time.perf_counter() - t1
-        left = float(request.time_limit) - spent
-        refined = best is not None and spent > min(REFINE_TIME, 0.75 * float(request.time_limit))
-        if left <= 0.0 or (refined and not request.deterministic):
-            break
-        ss.clear()
-        status = ss.solve(left)
-        if not ss.haveExactSolutionPath():
-            continue
-        ss.simplifySolution(SIMPLIFY_TIME)
-        p = ss.getSolutionPath()
-        way = np.array([[p.getState(k)[i] for i in range(nv)] for k in range(p.getStateCount())])
-        if best is None or tip_length(way) < tip_length(best):
-            best = way
+    best, status = search.run(request, _tip_length(model, checker))
     t_plan = time.perf_counter() - t1
-    checks = checker.calls[0] + relaxed.calls[0]
+    checks = checker.calls[0] + validity.relaxed.calls[0]
     if best is None:
         return _no_plan(
             f"no path found in {request.time_limit:g} s ({status})",
@@ -532,7 +453,181 @@ def plan(
             checks,
             len(goals),
         )
-    way = best
+    return _path_result(model, request, checker, best, (t0, t_ik, t_plan), checks, len(goals))
+
+
+@dataclass(frozen=True)
+class _Validity:
+    """A plan's validity: the margin's check and, near a start closer than the margin, a relaxed one.
+
+    The reactive law keeps safety_distance (< margin) from obstacles: a start closer than the
+    margin is left under the relaxed check (clearance >= 0) within START_BALL rad of it.
+    """
+
+    checker: SphereChecker  # every surface distance at least request.margin
+    relaxed: SphereChecker  # clearance >= 0
+    q_start: FloatArray  # (nv,) [rad]
+    start_ok: bool  # the start is valid under ``checker``
+
+    @classmethod
+    def build(cls, model: RobotModel, request: PlanRequest) -> _Validity:
+        """The checks of ``request``'s obstacles and the robot file's self pairs."""
+        from reldist_ros.core.space import RelativeDistanceSpace  # the self pairs of the robot file
+
+        self_pairs = RelativeDistanceSpace(model).self_pairs
+        checker = SphereChecker.build(model, request.centres, request.radii, request.margin, self_pairs)
+        q_start = np.asarray(request.q_start, dtype=float)
+        relaxed = SphereChecker.build(model, request.centres, request.radii, 0.0, self_pairs, checker.fk)
+        return cls(checker, relaxed, q_start, checker.valid(q_start))
+
+    def valid(self, q: FloatArray) -> bool:
+        """Whether OMPL may use configuration ``q``."""
+        if self.checker.valid(q):
+            return True
+        return (
+            not self.start_ok and float(np.abs(q - self.q_start).max()) < START_BALL and self.relaxed.valid(q)
+        )
+
+
+def _goals(
+    model: RobotModel,
+    request: PlanRequest,
+    cache: dict[bytes, list[FloatArray]] | None,
+    checker: SphereChecker,
+    q_start: FloatArray,
+) -> list[FloatArray]:
+    """The goal configurations: the cached ones still valid, else the IK's (then cached)."""
+    rng = np.random.default_rng(request.seed)
+    goals = _cached_goals(cache, model, request.world_goals, checker)
+    if not goals:
+        goals = goal_configurations(
+            model, request.world_goals, ik_seeds(model, q_start, request, rng), checker
+        )
+        if cache is not None:  # the last target's only
+            cache.clear()
+            cache[_goals_key(model, request.world_goals)] = [g.copy() for g in goals]
+    return goals
+
+
+@dataclass
+class _Search:
+    """One OMPL problem (the joint space in its limits, start, goal states, planner) and its runs.
+
+    ``keep`` holds the objects OMPL refers to from C++ (space, validity callback, motion
+    validator, states) for as long as the search lives.
+    """
+
+    ss: Any  # og.SimpleSetup
+    nv: int
+    keep: list[Any]
+
+    @classmethod
+    def build(
+        cls, model: RobotModel, request: PlanRequest, validity: _Validity, goals: list[FloatArray]
+    ) -> _Search:
+        """The problem of ``request`` from its start to any of ``goals``."""
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        nv, checker, q_start = model.nv, validity.checker, validity.q_start
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(int(request.seed) + 1)
+        space = ob.RealVectorStateSpace(nv)
+        bounds = ob.RealVectorBounds(nv)
+        for i in range(nv):
+            bounds.setLow(i, float(model.q_lower[i]))
+            bounds.setHigh(i, float(model.q_upper[i]))
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        q_buf = np.zeros(nv)
+
+        def valid(state: Any) -> bool:
+            for i in range(nv):
+                q_buf[i] = state[i]
+            return validity.valid(q_buf)
+
+        ss.setStateValidityChecker(valid)
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(CHECK_RESOLUTION / max(space.getMaximumExtent(), 1e-9))
+        keep: list[Any] = [space, valid]
+        if validity.start_ok:  # (a start inside the relaxed ball: OMPL's own motion checks, state by state)
+            validator = SegmentValidator(si, checker, nv)
+            si.setMotionValidator(validator)
+            keep.append(validator)
+        start = space.allocState()
+        for i in range(nv):
+            start[i] = float(q_start[i])
+        ss.setStartState(start)
+        goal_states = ob.GoalStates(si)
+        keep += [start, goal_states]
+        for g in goals:
+            s = space.allocState()
+            for i in range(nv):
+                s[i] = float(g[i])
+            goal_states.addState(s)
+            keep.append(s)
+        ss.setGoal(goal_states)
+        ss.setPlanner(_planner(request.planner, si))
+        return cls(ss, nv, keep)
+
+    def run(
+        self, request: PlanRequest, length: Callable[[FloatArray], float]
+    ) -> tuple[FloatArray | None, Any]:
+        """(the shortest path found by ``length``, or None; the last solve's status).
+
+        Several searches while the budget lasts (at most request.attempts): the shortest path
+        wins, by the length of the tip's path after shortcutting (one search's vary 2-3x).
+        """
+        ss, nv = self.ss, self.nv
+        t1 = time.perf_counter()
+        best: FloatArray | None = None
+        status: Any = None
+        for _ in range(max(1, request.attempts)):
+            spent = time.perf_counter() - t1
+            left = float(request.time_limit) - spent
+            refined = best is not None and spent > min(REFINE_TIME, 0.75 * float(request.time_limit))
+            if left <= 0.0 or (refined and not request.deterministic):
+                break
+            ss.clear()
+            status = ss.solve(left)
+            if not ss.haveExactSolutionPath():
+                continue
+            ss.simplifySolution(SIMPLIFY_TIME)
+            p = ss.getSolutionPath()
+            way = np.array([[p.getState(k)[i] for i in range(nv)] for k in range(p.getStateCount())])
+            if best is None or length(way) < length(best):
+                best = way
+        return best, status
+
+
+def _tip_length(model: RobotModel, checker: SphereChecker) -> Callable[[FloatArray], float]:
+    """The length [m] of the tip's path along a polyline of configurations (K, nv)."""
+    tip_name = model.spec.report.tip_goal
+    tip_point = model.point_index(next(g.point for g in model.spec.goals if g.name == tip_name))
+
+    def tip_length(way: FloatArray) -> float:
+        pts = np.array([checker.fk(q)[tip_point] for q in densify(way, 0.1)])
+        return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+    return tip_length
+
+
+def _path_result(
+    model: RobotModel,
+    request: PlanRequest,
+    checker: SphereChecker,
+    way: FloatArray,
+    times: tuple[float, float, float],
+    checks: int,
+    goals_found: int,
+) -> PlanResult:
+    """The result of a path found: ``way`` densified, with its goal and collision points.
+
+    ``times``: (t0 [s perf_counter] the plan's start, IK time [s], search time [s]).
+    """
+    t0, t_ik, t_plan = times
+    n_goals = request.world_goals.shape[0]
     path = densify(way, request.max_step)
     fk = checker.fk
     goal_point = np.array([model.point_index(g.point) for g in model.spec.goals], dtype=np.intp)
@@ -546,7 +641,7 @@ def plan(
         t_plan,
         time.perf_counter() - t0,
         checks,
-        len(goals),
+        goals_found,
         positions[:, checker.collision],
         checker.point_radii.copy(),
     )
