@@ -59,82 +59,29 @@ class RobotModel:
     def __init__(self, spec: RobotSpec) -> None:
         """Build the reduced Pinocchio model of ``spec`` and attach its virtual points."""
         self.spec = spec
-        full = pin.buildModelFromUrdf(str(spec.urdf))
-        names = [full.names[i] for i in range(1, full.njoints)]
-        for j in spec.joints:
-            if j not in names:
-                raise JointNotFound(j, names)
-        for j in spec.locked_joints:
-            if j not in names:
-                raise JointNotFound(j, names)
-            if j in spec.joints:
-                raise ConfigError(f"{spec.name}: joint {j!r} is both controlled and locked")
-        q_ref = pin.neutral(full)
-        for j, value in spec.locked_joints.items():
-            jid = full.getJointId(j)
-            if full.joints[jid].nq != 1:
-                raise ConfigError(f"{spec.name}: locked joint {j!r} must have one dof")
-            q_ref[full.joints[jid].idx_q] = value
-        lock_ids = [full.getJointId(n) for n in names if n not in spec.joints]
-        model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
-        if model.nq != model.nv:
-            raise ConfigError(f"{spec.name}: only revolute/prismatic joints are supported (nq != nv)")
+        names, model = _reduced_model(spec)
         self.urdf_joint_names: tuple[str, ...] = tuple(names)  # every joint of the URDF
         self.model = model
         self.data = model.createData()
         self.nv = model.nv
 
         # Controlled joints in the model's own order; commands use spec.joints order.
-        model_joint_names = [model.names[i] for i in range(1, model.njoints)]
-        if sorted(model_joint_names) != sorted(spec.joints):
-            raise ConfigError(f"{spec.name}: reduced model joints {model_joint_names} != {list(spec.joints)}")
-        # perm[i] = model index of spec.joints[i]
-        self._perm = np.array([model.joints[model.getJointId(j)].idx_q for j in spec.joints])
+        self._perm = _command_order(model, spec)
         self.joint_names: tuple[str, ...] = spec.joints
-
-        self.q_lower = model.lowerPositionLimit[self._perm].copy()  # (nv,) [rad]
-        self.q_upper = model.upperPositionLimit[self._perm].copy()  # (nv,) [rad]
-        self.v_max = model.velocityLimit[self._perm].copy()  # (nv,) [rad/s]
-        if not (np.all(np.isfinite(self.q_lower)) and np.all(np.isfinite(self.q_upper))):
-            raise ConfigError(f"{spec.name}: every controlled joint needs finite position limits")
-        if np.any(self.v_max <= 0) or not np.all(np.isfinite(self.v_max)):
-            raise ConfigError(f"{spec.name}: every controlled joint needs a velocity limit > 0")
-        # Acceleration and jerk limits [rad/s^2], [rad/s^3] from the robot file (core/limits.py);
-        # a declared max_velocity lowers the URDF's.
-        self.v_max, self.a_max, self.j_max = limit_arrays(
-            spec.joint_limits, spec.joints, self.v_max, f"{spec.name} joint_limits"
+        self.q_lower, self.q_upper, self.v_max, self.a_max, self.j_max = _joint_limits(
+            model, self._perm, spec
         )
         self.home = np.asarray(spec.home, dtype=float)
         if np.any(self.home < self.q_lower) or np.any(self.home > self.q_upper):
             raise ConfigError(f"{spec.name}: home {self.home.tolist()} is outside the joint limits")
 
-        frame_names = [f.name for f in model.frames]
-        parents, offsets = [], []
-        for p in spec.points:
-            if not model.existFrame(p.frame):
-                raise FrameNotFound(p.frame, frame_names)
-            frame = model.frames[model.getFrameId(p.frame)]
-            parent = frame.parentJoint
-            # Offset of the point in its parent joint frame.
-            offsets.append(frame.placement.act(np.asarray(p.offset, dtype=float)))
-            parents.append(parent)
-        self.point_names: tuple[str, ...] = tuple(p.name for p in spec.points)
-        self.radii = np.array([p.radius for p in spec.points], dtype=float)  # (M,) [m]
-        self._parents = np.array(parents, dtype=int)  # (M,)
-        m = len(parents)
-        self._offsets_h = np.ones((m, 4, 1))  # (M, 4, 1) homogeneous offsets in joint frames
-        if m:
-            self._offsets_h[:, :3, 0] = np.array(offsets)
-        # support[m, k] = 1 if dof k (command order) moves point m.
-        support = np.zeros((m, self.nv))
-        inv = np.argsort(self._perm)  # model dof -> command index
-        for i, parent in enumerate(parents):
-            for jid in model.supports[parent]:
-                if jid == 0:
-                    continue
-                support[i, inv[model.joints[jid].idx_v]] = 1.0
-        self._support = support[:, None, :]  # (M, 1, nv)
-        self._support_2d = support  # (M, nv), the kernel's
+        points = _Points.attach(model, spec, self._perm)
+        self.point_names: tuple[str, ...] = points.names
+        self.radii = points.radii  # (M,) [m]
+        self._parents = points.parents  # (M,)
+        self._offsets_h = points.offsets_h  # (M, 4, 1) homogeneous offsets in joint frames
+        self._support = points.support[:, None, :]  # (M, 1, nv)
+        self._support_2d = points.support  # (M, nv), the kernel's
         self._offsets = np.ascontiguousarray(self._offsets_h[:, :3, 0])  # (M, 3), the kernel's
         self._q_model = np.zeros(self.nv)
         self._identity = bool(np.all(self._perm == np.arange(self.nv)))
@@ -253,3 +200,103 @@ class RobotModel:
     def random_configuration(self, rng: np.random.Generator, margin: float = 0.0) -> FloatArray:
         """A uniform random configuration inside the limits shrunk by ``margin`` [rad]."""
         return rng.uniform(self.q_lower + margin, self.q_upper - margin)
+
+
+def _reduced_model(spec: RobotSpec) -> tuple[list[str], pin.Model]:
+    """(every joint name of the URDF, the Pinocchio model reduced to ``spec.joints``).
+
+    The locked joints are held at their values, every other joint at the neutral one; raises
+    JointNotFound / ConfigError for joints that the URDF does not have or cannot reduce.
+    """
+    full = pin.buildModelFromUrdf(str(spec.urdf))
+    names = [full.names[i] for i in range(1, full.njoints)]
+    for j in spec.joints:
+        if j not in names:
+            raise JointNotFound(j, names)
+    for j in spec.locked_joints:
+        if j not in names:
+            raise JointNotFound(j, names)
+        if j in spec.joints:
+            raise ConfigError(f"{spec.name}: joint {j!r} is both controlled and locked")
+    q_ref = pin.neutral(full)
+    for j, value in spec.locked_joints.items():
+        jid = full.getJointId(j)
+        if full.joints[jid].nq != 1:
+            raise ConfigError(f"{spec.name}: locked joint {j!r} must have one dof")
+        q_ref[full.joints[jid].idx_q] = value
+    lock_ids = [full.getJointId(n) for n in names if n not in spec.joints]
+    model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+    if model.nq != model.nv:
+        raise ConfigError(f"{spec.name}: only revolute/prismatic joints are supported (nq != nv)")
+    return names, model
+
+
+def _command_order(model: pin.Model, spec: RobotSpec) -> IntArray:
+    """The permutation (nv,) from command order to the model's: perm[i] = the index of ``spec.joints[i]``."""
+    model_joint_names = [model.names[i] for i in range(1, model.njoints)]
+    if sorted(model_joint_names) != sorted(spec.joints):
+        raise ConfigError(f"{spec.name}: reduced model joints {model_joint_names} != {list(spec.joints)}")
+    return np.array([model.joints[model.getJointId(j)].idx_q for j in spec.joints])
+
+
+def _joint_limits(
+    model: pin.Model, perm: IntArray, spec: RobotSpec
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(q_lower, q_upper [rad], v_max [rad/s], a_max [rad/s^2], j_max [rad/s^3]), command order.
+
+    Positions and velocities from the URDF; acceleration and jerk limits from the robot file
+    (core/limits.py), where a declared max_velocity lowers the URDF's.
+    """
+    q_lower = model.lowerPositionLimit[perm].copy()  # (nv,) [rad]
+    q_upper = model.upperPositionLimit[perm].copy()  # (nv,) [rad]
+    v_max = model.velocityLimit[perm].copy()  # (nv,) [rad/s]
+    if not (np.all(np.isfinite(q_lower)) and np.all(np.isfinite(q_upper))):
+        raise ConfigError(f"{spec.name}: every controlled joint needs finite position limits")
+    if np.any(v_max <= 0) or not np.all(np.isfinite(v_max)):
+        raise ConfigError(f"{spec.name}: every controlled joint needs a velocity limit > 0")
+    v_max, a_max, j_max = limit_arrays(spec.joint_limits, spec.joints, v_max, f"{spec.name} joint_limits")
+    return q_lower, q_upper, v_max, a_max, j_max
+
+
+@dataclass(frozen=True)
+class _Points:
+    """The robot file's virtual points on the reduced model (see :meth:`attach`)."""
+
+    names: tuple[str, ...]
+    radii: FloatArray  # (M,) [m]
+    parents: IntArray  # (M,) the parent joint of each point
+    offsets_h: FloatArray  # (M, 4, 1) homogeneous offsets in the parent joint frames
+    support: FloatArray  # (M, nv): support[m, k] = 1 if dof k (command order) moves point m
+
+    @classmethod
+    def attach(cls, model: pin.Model, spec: RobotSpec, perm: IntArray) -> _Points:
+        """Each point of ``spec`` on its frame's parent joint; raises FrameNotFound."""
+        frame_names = [f.name for f in model.frames]
+        parents, offsets = [], []
+        for p in spec.points:
+            if not model.existFrame(p.frame):
+                raise FrameNotFound(p.frame, frame_names)
+            frame = model.frames[model.getFrameId(p.frame)]
+            parent = frame.parentJoint
+            # Offset of the point in its parent joint frame.
+            offsets.append(frame.placement.act(np.asarray(p.offset, dtype=float)))
+            parents.append(parent)
+        m = len(parents)
+        offsets_h = np.ones((m, 4, 1))  # (M, 4, 1) homogeneous offsets in joint frames
+        if m:
+            offsets_h[:, :3, 0] = np.array(offsets)
+        # support[m, k] = 1 if dof k (command order) moves point m.
+        support = np.zeros((m, model.nv))
+        inv = np.argsort(perm)  # model dof -> command index
+        for i, parent in enumerate(parents):
+            for jid in model.supports[parent]:
+                if jid == 0:
+                    continue
+                support[i, inv[model.joints[jid].idx_v]] = 1.0
+        return cls(
+            tuple(p.name for p in spec.points),
+            np.array([p.radius for p in spec.points], dtype=float),
+            np.array(parents, dtype=int),
+            offsets_h,
+            support,
+        )
