@@ -179,18 +179,79 @@ class _Home:
         return best
 
 
-def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
-    home = _Home(spec)
-    target = spec.target("target")
-    p0 = np.array(target.position)
-    quat = target.orientation
+@dataclass(frozen=True)
+class _Stage:
+    """Where a robot's scenarios place things: its points at home and the target's pose."""
 
-    def at(p: FloatArray) -> dict[str, Pose]:
-        return {"target": (_v(p), quat)}
+    home: _Home
+    p0: FloatArray  # (3,) [m] the target's position in the robot file
+    quat: tuple[float, float, float, float]  # the target's orientation (x, y, z, w)
+
+    @classmethod
+    def of(cls, spec: RobotSpec) -> _Stage:
+        """The stage of ``spec``: its home and its target called "target"."""
+        home = _Home(spec)
+        target = spec.target("target")
+        return cls(home, np.array(target.position), target.orientation)
+
+    def at(self, p: FloatArray) -> dict[str, Pose]:
+        """The targets with "target" at ``p`` [m], in its orientation."""
+        return {"target": (_v(p), self.quat)}
+
+
+def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
+    stage = _Stage.of(spec)
+    return {
+        "lwr_s1_static": Scenario(
+            "lwr_s1_static", "lwr", 8.0, "static weld target, no obstacles", _lwr_s1(stage)
+        ),
+        "lwr_s2_moving": Scenario(
+            "lwr_s2_moving",
+            "lwr",
+            12.0,
+            "target along a seam at 5 cm/s, then random and fast",
+            _lwr_s2(stage, seed),
+        ),
+        "lwr_s3_obstacles": Scenario(
+            "lwr_s3_obstacles",
+            "lwr",
+            12.0,
+            "moving target, two moving obstacles from the start",
+            _lwr_s3(stage),
+        ),
+        "lwr_s4_unexpected": Scenario(
+            "lwr_s4_unexpected",
+            "lwr",
+            13.0,
+            "a human arm enters during execution, comes close, leaves",
+            _lwr_s4(stage),
+        ),
+        "lwr_s5_push": Scenario(
+            "lwr_s5_push", "lwr", 12.0, "a hand pushes into the forearm, stays 3 s, leaves", _lwr_s5(stage)
+        ),
+        "lwr_s6_trap": Scenario(
+            "lwr_s6_trap",
+            "lwr",
+            18.0,
+            "the target glides behind a patch of spheres: a local minimum",
+            _lwr_s6(stage),
+        ),
+    }
+
+
+def _lwr_s1(stage: _Stage) -> Callable[[float], Scene]:
+    """lwr_s1_static: the target 5 cm off its pose, still."""
+    at, p0 = stage.at, stage.p0
 
     def s1(t: float) -> Scene:
         return Scene(at(p0 + [0.0, 0.05, 0.0]))
 
+    return s1
+
+
+def _lwr_s2(stage: _Stage, seed: int) -> Callable[[float], Scene]:
+    """lwr_s2_moving: the seam, then seeded random points, one a second."""
+    at, p0 = stage.at, stage.p0
     rng = np.random.default_rng(seed)
     fast = random_waypoints(rng, p0, np.array([0.05, 0.08, 0.0]), 6)
 
@@ -200,7 +261,13 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         points = np.vstack([p0 + [0.0, 0.15, 0.0], fast])
         return Scene(at(along_waypoints(points, 1.0, t - 7.0)))
 
-    elbow, forearm = home["elbow"], home["link5_0"]
+    return s2
+
+
+def _lwr_s3(stage: _Stage) -> Callable[[float], Scene]:
+    """lwr_s3_obstacles: the seam, two spheres swaying in at the elbow and the forearm."""
+    at, p0 = stage.at, stage.p0
+    elbow, forearm = stage.home["elbow"], stage.home["link5_0"]
 
     def s3(t: float) -> Scene:
         tip = p0 + [0.0, 0.1 * math.sin(2 * math.pi * t / 10.0), 0.0]  # seam, up to 6.3 cm/s
@@ -213,7 +280,13 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         b = forearm + [0.0, -S3_NEAR - (1.0 - sway_b) * S3_SWAY, -0.03]
         return Scene(at(tip), {("obstacle", 0): (_v(a), 0.06), ("obstacle", 1): (_v(b), 0.05)})
 
-    side = home["link4_1"]
+    return s3
+
+
+def _lwr_s4(stage: _Stage) -> Callable[[float], Scene]:
+    """lwr_s4_unexpected: a human arm comes at the forearm from 2 s to 11 s."""
+    at, p0 = stage.at, stage.p0
+    side = stage.home["link4_1"]
 
     def s4(t: float) -> Scene:
         if t < 2.0 or t >= 11.0:
@@ -224,6 +297,14 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, 0.9 - closeness * (0.9 - 0.09), 0.03]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
+    return s4
+
+
+def _lwr_s5(stage: _Stage) -> Callable[[float], Scene]:
+    """lwr_s5_push: a hand pushes into the forearm from 1.5 s to 9 s."""
+    at, p0 = stage.at, stage.p0
+    side = stage.home["link4_1"]
+
     def s5(t: float) -> Scene:
         if t < 1.5 or t >= 9.0:
             return Scene(at(p0))
@@ -233,6 +314,12 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         hand = side + [0.0, S5_DEPTH + (1.0 - closeness) * (0.6 - S5_DEPTH), 0.0]
         return Scene(at(p0), human_arm(hand, np.array([0.0, 1.0, 0.15])))
 
+    return s5
+
+
+def _lwr_s6(stage: _Stage) -> Callable[[float], Scene]:
+    """lwr_s6_trap: the target glides behind a patch of spheres."""
+    at, p0 = stage.at, stage.p0
     mid = (S6_SIDE - 1) / 2
     patch: dict[Hashable, Sphere] = {
         ("patch", S6_SIDE * i + j): (_v(p0 + [0.05 * (i - mid), S6_GAP, 0.05 * (j - mid)]), S6_RADIUS)
@@ -245,24 +332,7 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
         # slowly, as a user moving a marker would make it).
         return Scene(at(p0 + [0.0, S6_REACH * smoothstep((t - 0.5) / 2.0), 0.0]), patch)
 
-    return {
-        "lwr_s1_static": Scenario("lwr_s1_static", "lwr", 8.0, "static weld target, no obstacles", s1),
-        "lwr_s2_moving": Scenario(
-            "lwr_s2_moving", "lwr", 12.0, "target along a seam at 5 cm/s, then random and fast", s2
-        ),
-        "lwr_s3_obstacles": Scenario(
-            "lwr_s3_obstacles", "lwr", 12.0, "moving target, two moving obstacles from the start", s3
-        ),
-        "lwr_s4_unexpected": Scenario(
-            "lwr_s4_unexpected", "lwr", 13.0, "a human arm enters during execution, comes close, leaves", s4
-        ),
-        "lwr_s5_push": Scenario(
-            "lwr_s5_push", "lwr", 12.0, "a hand pushes into the forearm, stays 3 s, leaves", s5
-        ),
-        "lwr_s6_trap": Scenario(
-            "lwr_s6_trap", "lwr", 18.0, "the target glides behind a patch of spheres: a local minimum", s6
-        ),
-    }
+    return s6
 
 
 def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
