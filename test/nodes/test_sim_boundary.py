@@ -127,7 +127,7 @@ def test_the_claim_passes_on_once_the_bound_publisher_is_gone(make_rig, capfd) -
     rig.answer(q0)
     node, second = _second_publisher(rig)
     try:
-        bound = rig.sim.command_source
+        bound = rig.sim.claim.source
         assert bound is not None
         stamp = rig.stamp(rig.states[-1])
         _publish(second, rig, q0 + 0.01, stamp)
@@ -136,13 +136,13 @@ def test_the_claim_passes_on_once_the_bound_publisher_is_gone(make_rig, capfd) -
         assert "joint_commands: refused a command from publisher" in err and "command_claim" in err
         # The graph lists a publisher a little after its first message may have come (a
         # publisher never listed is given SOURCE_GRACE): here it is listed, then it goes.
-        assert rig.spin_until(lambda: rig.sim._source_listed)
+        assert rig.spin_until(lambda: rig.sim.claim.listed)
         rig.peer.destroy_publisher(rig.commands)  # the controller stops
-        assert rig.spin_until(lambda: rig.sim.command_source is None, timeout=10.0)
+        assert rig.spin_until(lambda: rig.sim.claim.source is None, timeout=10.0)
         stamp = rig.stamp(rig.states[-1])
         _publish(second, rig, q0 + 0.01, stamp)
         assert rig.spin_until(lambda: rig.stamp(rig.states[-1]) > stamp)
-        assert rig.sim.command_source not in (None, bound)
+        assert rig.sim.claim.source not in (None, bound)
         assert rig.sim.stats["refused_source"] == 1
     finally:
         _drop(rig, node)
@@ -150,7 +150,7 @@ def test_the_claim_passes_on_once_the_bound_publisher_is_gone(make_rig, capfd) -
 
 # ----------------------------------------------------------------- strict_limits
 def _limits(sim: SimNode) -> tuple[np.ndarray, np.ndarray]:
-    return sim.v_max, sim.a_max
+    return sim.limits.v_max, sim.limits.a_max
 
 
 @pytest.mark.parametrize("strict", [True, False])
@@ -229,7 +229,7 @@ def test_joint_limits_file_lowers_what_the_sim_accepts(make_rig, tmp_path: Path)
     _ramp(default, 10.0, 5)
     assert default.sim.stats["limit_faults"] == 0
     lowered = make_rig("lwr", lockstep=True, joint_limits_file=str(path))
-    assert lowered.sim.a_max[0] == 5.0 and lowered.sim.a_max[1] == 15.0
+    assert lowered.sim.limits.a_max[0] == 5.0 and lowered.sim.limits.a_max[1] == 15.0
     _ramp(lowered, 10.0, 1)
     assert lowered.sim.stats["limit_faults"] == 1
 
@@ -246,9 +246,9 @@ def test_realtime_a_stepping_command_is_refused_a_ramp_is_not(make_rig, strict: 
 
     def cycle(v: np.ndarray) -> None:
         stamp, q = sim.sim_time_ns, sim.world.joint_state()[0]
-        sim._step_physics(1)
+        sim.step_physics(1)
         sim._on_command(codec.encode(stamp, q + v * DT, v))
-        sim._step_physics(1)
+        sim.step_physics(1)
 
     step = np.zeros(7)
     step[0] = 1.0
@@ -262,7 +262,7 @@ def test_realtime_a_stepping_command_is_refused_a_ramp_is_not(make_rig, strict: 
     assert abs(moved) < 1e-4
     v = np.zeros(7)
     for _ in range(20):
-        v[0] += 0.9 * sim.a_max[0] * DT
+        v[0] += 0.9 * sim.limits.a_max[0] * DT
         cycle(v)
     assert sim.stats["limit_faults"] == 10 and sim.stats["applied"] == 20
     assert sim.world.joint_state()[0][0] - q0[0] > 5e-3
@@ -294,21 +294,21 @@ def test_realtime_states_are_stamped_with_the_clock_at_publication(make_rig) -> 
     def tick() -> int:
         before = clock.now().nanoseconds
         n = len(capture.data)
-        sim._on_realtime_timer()
+        sim.mode.on_timer()
         after = clock.now().nanoseconds
         assert len(capture.data) == n + 1
         stamp = codec.decode(capture.data[-1]).stamp_ns
         assert before <= stamp <= after
         return stamp
 
-    sim._wall_start -= 0.01  # a tick 10 ms late: 10 physics steps are due
+    sim.mode.wall_start -= 0.01  # a tick 10 ms late: 10 physics steps are due
     tick()
     steps = sim.world.steps
     time.sleep(0.3)  # the executor stalled (a loaded machine): 300 steps due, 250 dropped
     stamp = tick()
     assert sim.world.steps - steps == 50  # MAX_CATCH_UP of physics, the rest dropped
     # A command answering that state is timed from its physics step, not from its receipt.
-    sim._step_physics(1)
+    sim.step_physics(1)
     q = sim.world.joint_state()[0]
     sim._on_command(codec.encode(stamp, q, np.zeros(7)))
-    assert sim._command.end_step == sim.world.steps - 1 + sim.period_steps
+    assert sim.command.end_step == sim.world.steps - 1 + sim.period_steps

@@ -337,7 +337,7 @@ def test_lockstep_obstacles_act_at_the_sim_time_of_their_stamp(make_rig) -> None
     marker = sphere("human", 1, elbow + (0.0, 0.3, 0.0), 0.2)
     marker.header.stamp.sec, marker.header.stamp.nanosec = divmod(due, 1_000_000_000)
     rig.obstacles.publish(MarkerArray(markers=[marker]))
-    assert rig.spin_until(lambda: len(rig.sim._inbox) == 1)
+    assert rig.spin_until(lambda: len(rig.sim.mode.inbox) == 1)
     assert rig.sim.world.obstacle_keys == ()
     assert rig.answer(home) == due - PERIOD_NS
     assert rig.sim.world.obstacle_keys == () and rig.clearances[-1] == 1.0
@@ -358,7 +358,7 @@ def test_realtime_mode_follows_commands_and_holds(make_rig) -> None:
     # A single command: the robot reaches it and then holds it (the timeout holds position).
     assert rig.spin_until(lambda: np.max(np.abs(np.array(rig.states[-1].position) - goal)) < 1e-3)
     rig.spin_for(0.3)
-    assert rig.sim._holding
+    assert rig.sim.mode.holding
     np.testing.assert_allclose(rig.states[-1].position, goal, atol=1e-3)
     # A restarted controller resumes.
     rig.command(home, 0)
@@ -465,9 +465,9 @@ def _drive_realtime(sim: SimNode, dq: np.ndarray, cycles: int, state_every: int,
         stamp, q = sim.sim_time_ns, sim.world.joint_state()[0]
         if k == cycles // 2:
             half = [q[0], sim.world.steps]
-        sim._step_physics(latency)
+        sim.step_physics(latency)
         sim._on_command(codec.encode(stamp, q + dq * 0.002, dq))
-        sim._step_physics(state_every - latency)
+        sim.step_physics(state_every - latency)
     q_end = sim.world.joint_state()[0][0]
     return float((q_end - half[0]) / ((sim.world.steps - half[1]) * sim.world.dt))
 
@@ -530,11 +530,11 @@ def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> No
     dq = np.zeros(sim.world.nv)
     dq[1] = 1.0
     sim._on_command(codec.encode(sim.sim_time_ns, q + dq * 0.002, dq))
-    sim._step_physics(200)
+    sim.step_physics(200)
     expected = q + dq * 0.012  # the period's ramp and 10 ms more
     np.testing.assert_allclose(sim.world.joint_state()[0], expected, atol=2e-4)
     # At a joint limit the hold is the limit.
     top = sim.world.q_upper.copy()
     sim._on_command(codec.encode(sim.sim_time_ns, np.minimum(top, q + 0.001), np.full(sim.world.nv, 5.0)))
-    sim._step_physics(300)
+    sim.step_physics(300)
     assert np.all(sim.world.joint_state()[0] <= top + 1e-3)
