@@ -18,7 +18,8 @@ Before the fix (rclpy's own signal handlers, KeyboardInterrupt anywhere) stops e
 death by SIGTERM (exit -15): run this file against a build of the commit before
 "Stop on SIGINT/SIGTERM between callbacks" to see it fail.
 
-RELDIST_SHUTDOWN_ROUNDS sets the number of stops of the loop (default 30).
+RELDIST_SHUTDOWN_ROUNDS sets the number of stops of the loop (default 12: every plan, both
+moments, once; CI time is kept for the rest of the suite).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from reldist_ros.bag.reader import read_raw
 
 pytestmark = pytest.mark.slow
 
-ROUNDS = int(os.environ.get("RELDIST_SHUTDOWN_ROUNDS", "30"))
+ROUNDS = int(os.environ.get("RELDIST_SHUTDOWN_ROUNDS", "12"))
 EXIT_TIMEOUT = 20.0  # [s] after the signal
 LOG_LINE = "[INFO] ["  # a node's first log line: it has been built
 
