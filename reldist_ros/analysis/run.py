@@ -38,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.analysis.tracks import ObstacleEvent, ObstacleTrack, PoseTrack
-from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot
+from reldist_ros.core.config import GoalSpec, RobotSpec, available_robots, load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ConfigError, ReldistError
 
 FloatArray = npt.NDArray[np.float64]
@@ -364,11 +364,11 @@ def _pose_track(spec: RobotSpec, name: str, rec: _Recording, world_frame: str) -
     """The poses of target ``name`` the controller would take (its own validation)."""
     from reldist_ros.bag.reader import read_messages
     from reldist_ros.core.exceptions import InvalidInput
-    from reldist_ros.nodes.inputs import pose_to_arrays, quaternion_to_matrix
+    from reldist_ros.nodes.inputs import pose_to_arrays
 
     target = spec.target(name)
     init_p = np.array(target.position, dtype=float)
-    init_r = quaternion_to_matrix(*target.orientation)
+    init_r = quaternion_matrix(target.orientation)
     topic = rec.topic(target.topic)
     poses = [(t, m) for _, _, t, m in read_messages(rec.path, [topic])] if topic is not None else []
     keep = []

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.bench.step_timing import DT, Case
-from reldist_ros.core.config import load_robot
+from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.controller import Controller, make_controller
 from reldist_ros.core.robot import RobotModel
 
@@ -62,24 +62,12 @@ def robot_controller(robot: str, obstacles: int) -> Controller:
     spec = load_robot(robot)
     ctrl = make_controller(RobotModel(spec))
     for t in spec.targets:
-        rot = _quat_matrix(t.orientation)
+        rot = quaternion_matrix(t.orientation)
         ctrl.space.set_target_pose(
             t.name, np.add(t.position, [0.05, 0.05, -0.05]), rot, velocity=(0.0, 0.02, 0.0)
         )
     near_obstacles(ctrl, obstacles)
     return ctrl
-
-
-def _quat_matrix(xyzw: tuple[float, ...] | list[float]) -> FloatArray:
-    """Rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = (float(v) for v in xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def robot_cases(robots: list[str], counts: list[int]) -> list[Case]:
