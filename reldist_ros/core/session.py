@@ -21,7 +21,6 @@ avoids obstacles meanwhile; with ``wait`` it commands nothing until every target
 from __future__ import annotations
 
 import dataclasses
-import enum
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.command import Command, Mode
 from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_limits_file
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
@@ -61,30 +61,6 @@ TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as 
 MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
 MAX_TARGET_RATE = 10.0  # [rad/s]
 EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stopped-target checks, on the input clock
-
-
-class Mode(enum.Enum):
-    """What the session is doing (the status a client can act on)."""
-
-    WAITING = "waiting"  # no joint state yet (or initial_target = wait and a target missing)
-    HOLDING_POSE = "holding pose"  # no target yet: holds the first state's pose, avoiding obstacles
-    INITIAL_TARGET = "initial target"  # no target yet: the robot file's initial targets
-    TRACKING = "tracking"
-    STALE_INPUT = "stale input"  # joint states stopped: holding the last measured position
-    FAULT = "fault"  # the step failed: zero velocity at the measured position
-    LOCAL_MINIMUM = "local minimum"  # stalled short of the goal (core/minima.py); planning, or not
-    RECOVERING = "recovering"  # following a planned path out of a local minimum
-
-
-@dataclass(frozen=True)
-class Command:
-    """One joint command, answering the joint state of ``stamp_ns``."""
-
-    stamp_ns: int
-    position: FloatArray  # (nv,) [rad], inside the position limits
-    velocity: FloatArray  # (nv,) [rad/s], inside the velocity limits
-    mode: Mode
-    step: StepResult | None  # None when holding without a step
 
 
 def target_velocity(

@@ -53,10 +53,11 @@ from std_msgs.msg import ColorRGBA, Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import Marker, MarkerArray
 
+from reldist_ros.core.command import Command, Mode
 from reldist_ros.core.controller import is_avoiding
 from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.params import CONTROLLER
-from reldist_ros.core.session import Command, Mode, Session
+from reldist_ros.core.session import Session
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 from reldist_ros.bench.traps import TrapCase, make_case
+from reldist_ros.core.command import Mode
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.minima import Phase, Recovery, StallDetector, StallParams
 from reldist_ros.core.planner import PlanRequest, PlanResult, plan
-from reldist_ros.core.session import Mode, Session
+from reldist_ros.core.session import Session
 
 DT_NS = 2_000_000
 

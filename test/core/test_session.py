@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 
 from reldist_ros.bench.loop import IdealLoop
+from reldist_ros.core.command import Mode
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
-from reldist_ros.core.session import EXTRAPOLATE_NS, TARGET_STILL_NS, Mode, Session, TargetTracker
+from reldist_ros.core.session import EXTRAPOLATE_NS, TARGET_STILL_NS, Session, TargetTracker
 from reldist_ros.sim.world import World
 
 PERIOD_NS = 2_000_000

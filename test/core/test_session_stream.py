@@ -21,10 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
+from reldist_ros.core.command import Command, Mode
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
-from reldist_ros.core.session import TIME_RESET_NS, TRACKING_LOST, Command, Mode, Session
+from reldist_ros.core.session import TIME_RESET_NS, TRACKING_LOST, Session
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
