@@ -18,7 +18,8 @@ from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
-from reldist_ros.core.session import EXTRAPOLATE_NS, TARGET_STILL_NS, Session, TargetTracker
+from reldist_ros.core.session import Session
+from reldist_ros.core.targets import EXTRAPOLATE_NS, TARGET_STILL_NS, TargetTracker
 from reldist_ros.sim.world import World
 
 PERIOD_NS = 2_000_000
