@@ -44,19 +44,13 @@ from reldist_ros.core.posture import PostureReturn
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import EdgeKind, validate_obstacle_params
+from reldist_ros.core.stream import CommandStream
 from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetTracker
 
 FloatArray = npt.NDArray[np.float64]
 
 CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
-# [rad] a measured position this far from the last command's: the drive did not follow it
-# (it faulted and held, or another source moved it); the command stream starts over there.
-TRACKING_LOST = 0.05
-# [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
-# held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
-# drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
-TRACKING_MEMORY = 2.0
 EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stopped-target checks, on the input clock
 
 
@@ -139,9 +133,7 @@ class Session:
         self.step_times: deque[float] = deque(maxlen=2000)  # [s] controller steps
         self.q: FloatArray | None = None  # the last measured configuration
         self.v: FloatArray | None = None  # ... its velocity, if the state had one
-        self._last_command: Command | None = None  # the last command sent (the drive's reference)
-        self._last_command_ns = -1  # its stamp (the answered state's)
-        self._q_ref: FloatArray | None = None  # where the commanded velocities took the arm
+        self.stream = CommandStream(self.ctrl, self.model, self.counters)  # the drive's view
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
@@ -370,7 +362,7 @@ class Session:
                 self.recovery.abort("the clock restarted")
             self.inbox.flush()  # the held stamps belong to the old time line
             self._next_expiry_ns = None
-            self._last_command = None  # the command stream starts over
+            self.stream.restart()  # the command stream starts over
             self.posture.reset()
         self.q = q
         self.v = velocity
@@ -413,14 +405,14 @@ class Session:
             near = self.last is not None and self.last.evaluation.obstacle.size > 0
             back = self.posture.update(q, near, now * 1e-9)
         self._follow_posture(path, back)
-        since = self._since_last_command(q, stamp_ns)
+        since = self.stream.since_last(q, stamp_ns, self.v, self.period, float(self.params["state_timeout"]))
         try:
             r = self.ctrl.step(q, self.period, since)
         except ReldistError as exc:
             self.counters["faults"] += 1
             self.mode = Mode.FAULT
             self.fault = str(exc)
-            return self._hold_command(q, stamp_ns, Mode.FAULT)
+            return self.stream.hold(q, stamp_ns, Mode.FAULT, self.period)
         self.last = r
         self.step_times.append(r.compute_time)
         if r.fault:
@@ -431,43 +423,7 @@ class Session:
             mode = self._local_minimum(q, r, now * 1e-9)
         self.mode = mode
         self.counters["commands"] += 1
-        return self._sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
-
-    def _sent(self, cmd: Command) -> Command:
-        self._last_command, self._last_command_ns = cmd, cmd.stamp_ns
-        return cmd
-
-    def _since_last_command(self, q: FloatArray, stamp_ns: int) -> float:
-        """[s] the time the next command's velocity change spreads over (core/limits.py).
-
-        The stamp difference to the last command's (the drive judges the stream on the
-        stamps). The stream starts over, from the measured velocity (or rest), at the first
-        state, after a gap of more than ``state_timeout``, and where the drive did not follow
-        the stream (it faulted and held, or something else moved the arm): the measured
-        position more than TRACKING_LOST from the last command's, or from where the commanded
-        velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
-        from the measured position, so a held arm stays within a period of every command's).
-        Counted as "stream_restarts".
-        """
-        last = self._last_command
-        gap = (stamp_ns - self._last_command_ns) * 1e-9
-        in_time = 0 < gap <= float(self.params["state_timeout"])
-        lost = False
-        if last is not None and in_time and self._q_ref is not None:
-            # (a drive carries a command on for a period or two, then holds: no more than that)
-            ref = self._q_ref + last.velocity * min(gap, 2.0 * self.period)
-            self._q_ref = q + (ref - q) * math.exp(-gap / TRACKING_MEMORY)
-            lost = (
-                max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
-            )
-        if last is None or not in_time or lost:
-            v = self.v if self.v is not None and np.all(np.isfinite(self.v)) else None
-            self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
-            self._q_ref = q.copy()
-            if last is not None:
-                self.counters["stream_restarts"] += 1
-            return self.period
-        return gap
+        return self.stream.sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
 
     def _apply_targets(self, q: FloatArray, now: int) -> Mode | None:
         """Place the goal vertices; the mode they give (None: wait, nothing to command)."""
@@ -596,29 +552,11 @@ class Session:
         if self.mode is not Mode.STALE_INPUT:
             self.counters["stale"] += 1
         self.mode = Mode.STALE_INPUT
-        return self._hold_command(self.q, max(self.state_stamp_ns, 0), Mode.STALE_INPUT)
+        return self.stream.hold(self.q, max(self.state_stamp_ns, 0), Mode.STALE_INPUT, self.period)
 
     def is_stale(self, now_ns: int) -> bool:
         """Whether the last joint state is older than ``state_timeout`` at ``now_ns``."""
         return (now_ns - self.state_received_ns) * 1e-9 > float(self.params["state_timeout"])
-
-    def _hold_command(self, q: FloatArray, stamp_ns: int, mode: Mode) -> Command:
-        """A stop within the acceleration limits: the last command's velocity braked by A per period.
-
-        From the last command's position on (at rest: ``q``), never a step to zero velocity.
-        """
-        self.counters["holds"] += 1
-        last = self._last_command
-        v = self.ctrl.brake(self.period)
-        base = q if last is None else last.position
-        position = self.model.clamp(base + v * self.period)
-        cmd = Command(stamp_ns, position, v, mode, None)
-        if last is not None:
-            # The drive judges the next command against this one, by their stamps: a fault's
-            # hold answers a new state, and the next step's velocity change spreads over the
-            # time since it, not since the command before it (that would allow 2 A).
-            self._last_command, self._last_command_ns = cmd, stamp_ns
-        return cmd
 
     # ---------------------------------------------------------------- status
     def _minimum_message(self, mode: Mode) -> str:

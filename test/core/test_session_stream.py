@@ -25,7 +25,8 @@ from reldist_ros.core.command import Command, Mode
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
-from reldist_ros.core.session import TIME_RESET_NS, TRACKING_LOST, Session
+from reldist_ros.core.session import TIME_RESET_NS, Session
+from reldist_ros.core.stream import TRACKING_LOST
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
@@ -167,7 +168,7 @@ def test_after_a_gap_the_stream_starts_over_from_the_measured_velocity(lwr, meas
     the stream from the last command.
 
     Checked by hand: without the ``0 < gap <= state_timeout`` test in
-    ``Session._since_last_command`` the first command after the gap continues from the last
+    ``CommandStream.since_last`` the first command after the gap continues from the last
     one (over 1 rad/s) and check_stream fails.
     """
     d = fast_drive(lwr)
@@ -189,7 +190,7 @@ def test_after_a_time_reset_the_stream_starts_over(lwr) -> None:
     """Stamps back by more than TIME_RESET_NS (a restarted driver): "restarts", and the stream
     starts from the measured velocity.
 
-    Checked by hand: this is caught twice: without ``self._last_command = None`` in
+    Checked by hand: this is caught twice: without ``self.stream.restart()`` in
     ``Session.on_state`` the negative stamp difference still restarts the stream (the gap test);
     without both, the step gets a negative time and the session faults (this fails).
     """
@@ -209,7 +210,7 @@ def test_a_state_far_from_the_last_command_restarts_the_stream(lwr) -> None:
     elsewhere, or something else moved the arm): the stream starts over from the measured
     velocity (at rest: 0).
 
-    Checked by hand: with ``lost`` always False in ``Session._since_last_command`` the next
+    Checked by hand: with ``lost`` always False in ``CommandStream.since_last`` the next
     command continues from the last one (over 1 rad/s) and check_stream fails.
     """
     d = fast_drive(lwr)
@@ -277,7 +278,7 @@ def test_a_stale_input_hold_brakes_at_a_to_exactly_zero(lwr) -> None:
     (repeated stamps: a period each) to exactly zero, from the last command's position on;
     then states come back and the stream starts over from the measured velocity.
 
-    Checked by hand: with ``_hold_command`` commanding zero velocity (a step to rest),
+    Checked by hand: with ``CommandStream.hold`` commanding zero velocity (a step to rest),
     check_stream fails; with ``Controller.brake`` braking at A / 2 the number of holds to rest
     is wrong.
     """
@@ -314,8 +315,8 @@ def test_a_failed_step_holds_by_braking_and_the_stream_goes_on(lwr, monkeypatch,
 
     Found here: a fault hold kept the stamp of the command before it as the stream's, so
     the next step spread its velocity change over two periods while the drive, judging by
-    the stamps, sees one: 2 A (fixed in Session._hold_command). Checked by hand: with that
-    line removed check_stream fails (2.0000 A) after a single failure; with ``_hold_command``
+    the stamps, sees one: 2 A (fixed in CommandStream.hold). Checked by hand: with that
+    line removed check_stream fails (2.0000 A) after a single failure; with ``CommandStream.hold``
     commanding zero velocity it fails at the hold.
     """
     d = fast_drive(lwr)

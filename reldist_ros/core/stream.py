@@ -1,0 +1,107 @@
+"""The command stream as the drive sees it: the time each command's change spreads over, and holds.
+
+A strict drive judges each command against the one before it by their stamps. The
+:class:`CommandStream` keeps the last command sent (the drive's reference) and works out the
+time since it that the next step's velocity change spreads over (core/limits.py), starting
+the stream over, from the measured velocity, where the drive's state is no longer the last
+command's. A hold brakes from the last command within the acceleration limits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+
+import numpy as np
+import numpy.typing as npt
+
+from reldist_ros.core.command import Command, Mode
+from reldist_ros.core.controller import Controller
+from reldist_ros.core.robot import RobotModel
+
+FloatArray = npt.NDArray[np.float64]
+
+# [rad] a measured position this far from the last command's: the drive did not follow it
+# (it faulted and held, or another source moved it); the command stream starts over there.
+TRACKING_LOST = 0.05
+# [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
+# held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
+# drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
+TRACKING_MEMORY = 2.0
+
+
+class CommandStream:
+    """The session's commands as one stream: the last one sent, and where it took the arm.
+
+    ``counters`` is the session's: "holds" and "stream_restarts" are counted there.
+    """
+
+    def __init__(self, ctrl: Controller, model: RobotModel, counters: Counter[str]) -> None:
+        """The stream of ``ctrl``'s commands for ``model``, nothing sent yet."""
+        self.ctrl = ctrl
+        self.model = model
+        self.counters = counters
+        self.last: Command | None = None  # the last command sent (the drive's reference)
+        self.last_ns = -1  # its stamp (the answered state's)
+        self._q_ref: FloatArray | None = None  # where the commanded velocities took the arm
+
+    def restart(self) -> None:
+        """Start over: the next command is the first of a new stream."""
+        self.last = None
+
+    def sent(self, cmd: Command) -> Command:
+        """Record ``cmd`` as sent; returns it."""
+        self.last, self.last_ns = cmd, cmd.stamp_ns
+        return cmd
+
+    def since_last(
+        self, q: FloatArray, stamp_ns: int, velocity: FloatArray | None, period: float, state_timeout: float
+    ) -> float:
+        """[s] the time the next command's velocity change spreads over (core/limits.py).
+
+        The stamp difference to the last command's (the drive judges the stream on the
+        stamps). The stream starts over, from the measured ``velocity`` (or rest), at the first
+        state, after a gap of more than ``state_timeout`` [s], and where the drive did not
+        follow the stream (it faulted and held, or something else moved the arm): the measured
+        position more than TRACKING_LOST from the last command's, or from where the commanded
+        velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
+        from the measured position, so a held arm stays within a period of every command's).
+        Counted as "stream_restarts". ``period`` [s]: the control period.
+        """
+        last = self.last
+        gap = (stamp_ns - self.last_ns) * 1e-9
+        in_time = 0 < gap <= state_timeout
+        lost = False
+        if last is not None and in_time and self._q_ref is not None:
+            # (a drive carries a command on for a period or two, then holds: no more than that)
+            ref = self._q_ref + last.velocity * min(gap, 2.0 * period)
+            self._q_ref = q + (ref - q) * math.exp(-gap / TRACKING_MEMORY)
+            lost = (
+                max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
+            )
+        if last is None or not in_time or lost:
+            v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
+            self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
+            self._q_ref = q.copy()
+            if last is not None:
+                self.counters["stream_restarts"] += 1
+            return period
+        return gap
+
+    def hold(self, q: FloatArray, stamp_ns: int, mode: Mode, period: float) -> Command:
+        """A stop within the acceleration limits: the last command's velocity braked by A per period.
+
+        From the last command's position on (at rest: ``q``), never a step to zero velocity.
+        """
+        self.counters["holds"] += 1
+        last = self.last
+        v = self.ctrl.brake(period)
+        base = q if last is None else last.position
+        position = self.model.clamp(base + v * period)
+        cmd = Command(stamp_ns, position, v, mode, None)
+        if last is not None:
+            # The drive judges the next command against this one, by their stamps: a fault's
+            # hold answers a new state, and the next step's velocity change spreads over the
+            # time since it, not since the command before it (that would allow 2 A).
+            self.last, self.last_ns = cmd, stamp_ns
+        return cmd
