@@ -37,6 +37,7 @@ from reldist_ros.core.controller import StepResult, controller_params, make_cont
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
 from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
+from reldist_ros.core.obstacle_input import ObstacleInput
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.planner import PlannerWorker
@@ -49,9 +50,7 @@ from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetTracker
 
 FloatArray = npt.NDArray[np.float64]
 
-CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
-EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stopped-target checks, on the input clock
 
 
 @dataclass(frozen=True)
@@ -134,11 +133,11 @@ class Session:
         self.q: FloatArray | None = None  # the last measured configuration
         self.v: FloatArray | None = None  # ... its velocity, if the state had one
         self.stream = CommandStream(self.ctrl, self.model, self.counters)  # the drive's view
+        self.obstacle_input = ObstacleInput(self.space, self.obstacles, self.drops, self.counters)
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
         self._held_pose_set = False
-        self._next_expiry_ns: int | None = None
         self._start_ns: int | None = None  # input clock at the first state (demonstration time)
         self.demonstration: Demonstration | None = None
         self._set_link_targets(str(self.params["demonstration"]))
@@ -260,74 +259,17 @@ class Session:
 
     def apply_obstacles(self, updates: Sequence[ObstacleUpdate], stamp_ns: int, now_ns: int) -> list[str]:
         """Validated obstacle operations of one message, in order; returns warnings."""
-        now = self.input_clock(now_ns)
-        warnings: list[str] = []
-        batch: list[ObstacleUpdate] = []
-        for u in updates:
-            if u.action == "upsert":
-                batch.append(u)
-                continue
-            warnings += self._upsert(batch, stamp_ns, now)
-            batch = []
-            if u.action == "clear":
-                self.space.obstacles.clear()
-                self.obstacles.clear()
-            elif self.space.remove_obstacle(u.key):
-                self.obstacles.forget(u.key)
-            else:
-                self.drop("obstacles: delete of an unknown key")
-                warnings.append(f"obstacles: DELETE of unknown marker {u.key}; ignored")
-        warnings += self._upsert(batch, stamp_ns, now)
-        self.counters["obstacle_messages"] += 1
-        return warnings
-
-    def _upsert(self, batch: list[ObstacleUpdate], stamp_ns: int, now: int) -> list[str]:
-        if not batch:
-            return []
-        keys: list[Hashable] = [u.key for u in batch]
-        centres = np.array([u.centre for u in batch], dtype=float)
-        radii = np.array([u.radius for u in batch], dtype=float)
-        try:
-            self.space.obstacles.checked(len(keys), centres, radii, self.space.w_safe, None)
-        except InvalidInput as exc:
-            self.drop("obstacles: bad values")
-            return [str(exc)]
-        velocities = self.obstacles.observe(keys, centres, [u.lifetime for u in batch], stamp_ns, now)
-        self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
-        return []
+        return self.obstacle_input.apply(updates, stamp_ns, self.input_clock(now_ns))
 
     def set_cloud(
         self, index: npt.ArrayLike, centres: npt.ArrayLike, radii: npt.ArrayLike, stamp_ns: int, now_ns: int
     ) -> None:
         """The whole current obstacle cloud, keyed (CLOUD_NS, index); raises InvalidInput if bad."""
-        now = self.input_clock(now_ns)
-        idx = np.asarray(index).reshape(-1)
-        try:
-            c, r, _ = self.space.obstacles.checked(idx.shape[0], centres, radii, self.space.w_safe, None)
-            if idx.shape[0] and (
-                not np.issubdtype(idx.dtype, np.integer)
-                or idx.min() < 0
-                or np.unique(idx).shape[0] != idx.shape[0]
-            ):
-                raise InvalidInput("obstacle cloud: the indices must be distinct integers >= 0")
-        except InvalidInput:
-            self.drop("obstacle_cloud: bad values")
-            raise
-        velocities = self.obstacles.observe_cloud(idx, c, stamp_ns, now)
-        self.space.obstacles.set_cloud(
-            CLOUD_NS, idx.astype(np.intp), c, r, self.space.w_safe, velocities, now
-        )
-        self.counters["clouds"] += 1
+        self.obstacle_input.set_cloud(index, centres, radii, stamp_ns, self.input_clock(now_ns))
 
     def expire(self, now_ns: int) -> tuple[list[Hashable], bool]:
         """Remove what expired at ``now_ns``: (the keyed obstacles, whether the whole cloud)."""
-        gone, cloud_gone = self.obstacles.expired(self.input_clock(now_ns))
-        for key in gone:
-            self.space.remove_obstacle(key)
-        if cloud_gone:
-            self.space.obstacles.set_cloud(CLOUD_NS, [], np.zeros((0, 3)), [], self.space.w_safe)
-        self.counters["expired"] += len(gone) + int(cloud_gone)
-        return gone, cloud_gone
+        return self.obstacle_input.expire(self.input_clock(now_ns))
 
     # ---------------------------------------------------------------- the hot path
     def on_state(
@@ -361,7 +303,7 @@ class Session:
             if self.recovery is not None:
                 self.recovery.abort("the clock restarted")
             self.inbox.flush()  # the held stamps belong to the old time line
-            self._next_expiry_ns = None
+            self.obstacle_input.restart()
             self.stream.restart()  # the command stream starts over
             self.posture.reset()
         self.q = q
@@ -374,10 +316,7 @@ class Session:
         now = self.input_clock(now_ns)
         if self._start_ns is None:
             self._start_ns = now
-        nxt = self._next_expiry_ns
-        if nxt is None or now >= nxt or now < nxt - EXPIRY_PERIOD_NS:
-            self._next_expiry_ns = now + EXPIRY_PERIOD_NS
-            self.expire(now_ns)
+        self.obstacle_input.expire_due(now)
         if not answer:
             return None
         return self.answer(now_ns)
