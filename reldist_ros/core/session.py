@@ -20,7 +20,6 @@ avoids obstacles meanwhile; with ``wait`` it commands nothing until every target
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import Counter, deque
 from collections.abc import Callable, Hashable, Mapping, Sequence
@@ -36,12 +35,12 @@ from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_lim
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
 from reldist_ros.core.inbox import StampedInbox
-from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
+from reldist_ros.core.minima import Recovery, StallDetector
+from reldist_ros.core.minimum_watch import MinimumWatch
 from reldist_ros.core.obstacle_input import ObstacleInput
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
-from reldist_ros.core.planner import PlannerWorker
-from reldist_ros.core.posture import PostureReturn
+from reldist_ros.core.rest_posture import RestPosture
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import EdgeKind, validate_obstacle_params
@@ -141,23 +140,21 @@ class Session:
         self._start_ns: int | None = None  # input clock at the first state (demonstration time)
         self.demonstration: Demonstration | None = None
         self._set_link_targets(str(self.params["demonstration"]))
-        # Local minima (core/minima.py): the detector, and the recovery (its planner process
-        # starts when tracking starts, plan_warm, or at the first sign of a stall).
-        self.stall = StallDetector(stall_params(self.params))
-        self._posture_on = (
-            ""  # whose the controller's rest posture is: "path", "back" or "" (_follow_posture)
+        # Local minima: the detector and the recovery (core/minima.py, core/minimum_watch.py).
+        self.minima = MinimumWatch(
+            self.space, self.spec, self.params, self.task_goal, self.counters, self.inputs_at_stamps
         )
-        self.posture = PostureReturn()  # back to the posture before the obstacles (core/posture.py)
-        self.recovery = (
-            Recovery(
-                self.space,
-                recovery_params(self.params, self.inputs_at_stamps),
-                lambda: PlannerWorker(self.spec),
-                self.task_goal,
-            )
-            if self.task_goal is not None
-            else None
-        )
+        self.rest = RestPosture(self.ctrl, self.model)  # path, posture return or home (core/rest_posture.py)
+
+    @property
+    def recovery(self) -> Recovery | None:
+        """The local-minimum recovery (None: no world goal)."""
+        return self.minima.recovery
+
+    @property
+    def stall(self) -> StallDetector:
+        """The local-minimum detector."""
+        return self.minima.stall
 
     def plan_warm_now(self) -> bool:
         """Start the planner process now if ``plan_warm`` and ``recovery:=plan`` ask for one.
@@ -168,17 +165,11 @@ class Session:
         --mode realtime, Baxter, 0.25-0.5 m/s: 3 of 6 pushes collided, 6 of 6 clear without it).
         Otherwise the first tracking step starts it. Whether it started one.
         """
-        rec = self.recovery
-        wanted = self.params["recovery"] == "plan" and self.params["plan_warm"]
-        if rec is None or rec.worker is not None or not wanted:
-            return False
-        rec.warm()
-        return True
+        return self.minima.plan_warm_now(self.params)
 
     def close(self) -> None:
         """Stop the planner process, if one was started."""
-        if self.recovery is not None:
-            self.recovery.close()
+        self.minima.close()
 
     # ---------------------------------------------------------------- parameters
     def check_parameters(self, changes: Mapping[str, Any]) -> dict[str, Any]:
@@ -195,15 +186,11 @@ class Session:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
         self.ctrl.set_params(controller_params(new))
-        self._posture_on = ""  # (re-applied at the next step while following a path or returning)
+        self.rest.reapply()  # (re-applied at the next step while following a path or returning)
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
-        self.stall.params = stall_params(new)
-        if self.recovery is not None:
-            self.recovery.params = recovery_params(new, self.inputs_at_stamps)
-            if new["recovery"] != "plan":
-                self.recovery.abort(f"recovery: {new['recovery']}")
+        self.minima.set_parameters(new)
         self.params = new
 
     @property
@@ -299,13 +286,11 @@ class Session:
                 )
             self.counters["restarts"] += 1
             self.targets.restart()
-            self.stall.reset()
-            if self.recovery is not None:
-                self.recovery.abort("the clock restarted")
+            self.minima.restart()
             self.inbox.flush()  # the held stamps belong to the old time line
             self.obstacle_input.restart()
             self.stream.restart()  # the command stream starts over
-            self.posture.reset()
+            self.rest.reset()
         self.q = q
         self.v = velocity
         self.state_stamp_ns = stamp_ns
@@ -335,15 +320,8 @@ class Session:
         keys, centres = self.obstacles.extrapolated(now, EXTRAPOLATE_NS)
         if keys:  # moving obstacles where they are now, not where their last message said
             self.space.obstacles.move(keys, centres)
-        rec = self.recovery
-        if rec is not None and rec.active:
-            rec.before_step(q, now * 1e-9, self.period, self._path_distance())
-        path = None if rec is None else rec.posture_now()
-        back = None
-        if path is None and float(self.params["posture_return"]) > 0:
-            near = self.last is not None and self.last.evaluation.obstacle.size > 0
-            back = self.posture.update(q, near, now * 1e-9)
-        self._follow_posture(path, back)
+        path = self.minima.before_step(q, now * 1e-9, self.period, self.last)
+        self.rest.update(q, path, self.last, now * 1e-9, self.params)
         since = self.stream.since_last(q, stamp_ns, self.v, self.period, float(self.params["state_timeout"]))
         try:
             r = self.ctrl.step(q, self.period, since)
@@ -359,7 +337,7 @@ class Session:
             self.fault = r.fault
             mode = Mode.FAULT
         elif mode is Mode.TRACKING and self.task_goal is not None and self.params["recovery"] != "off":
-            mode = self._local_minimum(q, r, now * 1e-9)
+            mode = self.minima.after_step(q, r, now * 1e-9, self.mode, self.params)
         self.mode = mode
         self.counters["commands"] += 1
         return self.stream.sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
@@ -377,85 +355,10 @@ class Session:
         poses = self.targets.poses(now)
         for name, p, rot, v, w in poses:
             self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
-        rec = self.recovery
-        if poses and rec is not None and rec.active and (missing or rec.targets_moved()):
-            rec.abort("the target moved")  # the direct goal again; a new stall plans anew
-            for name, p, rot, v, w in poses:  # (abort put back the goals planned for)
-                self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
-            self.stall.reset()
+        self.minima.targets_placed(poses, missing)
         if not missing:
             return Mode.TRACKING
         return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
-
-    # ---------------------------------------------------------------- local minima
-    def _path_distance(self) -> float:
-        """[m] the last step's largest distance of the goals weighed at least the task goal."""
-        r = self.last
-        if r is None or self.task_goal is None:
-            return math.inf
-        w = self.space.goals.weight
-        return float(r.evaluation.goal_distances[w >= w[self.task_goal]].max())
-
-    def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
-        """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
-        assert self.task_goal is not None
-        ev = r.evaluation
-        moving = self.space.obstacles.arrays()[2] is not None
-        point = r.state.positions[self.space.goals.point[self.task_goal]]
-        stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
-        rec = self.recovery
-        plan = rec is not None and self.params["recovery"] == "plan"
-        warm = self.params["plan_warm"] or (not stalled and self.stall.suspect(t))
-        if plan and rec is not None and rec.worker is None and warm:
-            rec.warm()  # (the process loads in the background; the loop does not wait)
-        if stalled:
-            if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
-                self.counters["local_minima"] += 1
-            if plan and rec is not None and (rec.phase is Phase.FOLLOWING or rec.may_retry(t)):
-                rec.request(q, t, replan=rec.phase is Phase.FOLLOWING)  # (stuck on the path: again)
-                self.stall.reset()
-        if rec is not None and rec.phase is Phase.FOLLOWING:
-            return Mode.RECOVERING
-        if stalled or (rec is not None and rec.phase is Phase.PLANNING):
-            return Mode.LOCAL_MINIMUM
-        if rec is not None and rec.phase is Phase.FAILED:
-            error = float(ev.goal_distances[self.task_goal])
-            if rec.failed_error is None:
-                rec.failed_error = error
-            if error >= rec.failed_error - self.stall.params.epsilon:
-                return Mode.LOCAL_MINIMUM  # still where the plan failed
-            rec.phase = Phase.IDLE  # progress again, reactively
-        return Mode.TRACKING
-
-    def _follow_posture(self, path: FloatArray | None, back: FloatArray | None = None) -> None:
-        """The controller's rest posture: a planned path's configuration, or the posture to return to.
-
-        While following a path (c_rest's null-space term, ``rest_gain`` = ``follow_posture``),
-        no trust region: it scales the task correction down when goal points would move
-        sideways, and along a curved path they do (Baxter's bottle 30 mm behind its
-        intermediate goal for seconds with it, within 7 mm without; the avoidance is never
-        scaled). After the obstacles (``back``, core/posture.py): ``rest_gain`` =
-        ``posture_return``, the trust region kept. The rest posture, gain and trust region of
-        the parameters otherwise. A no-op while nothing changes.
-        """
-        ctrl = self.ctrl
-        posture, whose = (path, "path") if path is not None else (back, "back" if back is not None else "")
-        if posture is None:
-            if self._posture_on:
-                ctrl.rest[:] = self.model.home
-                ctrl.set_params(controller_params(self.params))
-                self._posture_on = ""
-            return
-        ctrl.rest[:] = posture
-        if self._posture_on != whose:
-            base = controller_params(self.params)
-            if whose == "path":
-                rest = max(float(self.params["follow_posture"]), base.rest_gain)
-                ctrl.set_params(dataclasses.replace(base, rest_gain=rest, trust_region=False))
-            else:
-                rest = max(float(self.params["posture_return"]), base.rest_gain)
-                ctrl.set_params(dataclasses.replace(base, rest_gain=rest))
-            self._posture_on = whose
 
     def direct_error(self, r: StepResult, goal: int | None = None) -> float:
         """[m] goal ``goal``'s (default: the task goal's) distance to the target's vertex.
@@ -463,13 +366,7 @@ class Session:
         While a recovery moves the world goal vertices, the distance to the targets' vertex,
         not to the intermediate one.
         """
-        i = self.task_goal if goal is None else goal
-        assert i is not None
-        rec = self.recovery
-        if rec is None or rec.direct is None or not rec.active or self.space.goals.attach[i] >= 0:
-            return float(r.evaluation.goal_distances[i])
-        point = self.space.goals.point[i]
-        return float(np.linalg.norm(r.state.positions[point] - rec.direct[i]))
+        return self.minima.direct_error(r, goal)
 
     def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
         if how == "robot_file":
@@ -498,25 +395,6 @@ class Session:
         return (now_ns - self.state_received_ns) * 1e-9 > float(self.params["state_timeout"])
 
     # ---------------------------------------------------------------- status
-    def _minimum_message(self, mode: Mode) -> str:
-        r, rec = self.last, self.recovery
-        error = math.nan if r is None else self.direct_error(r)
-        name = "" if self.task_goal is None else self.space.goal_names[self.task_goal]
-        head = f"local minimum: {name} goal error {error:.3f} m, no progress"
-        how = self.params["recovery"]
-        if rec is None or how != "plan":
-            return f"{head}; recovery: {how} (reactive only)"
-        if mode is Mode.RECOVERING:
-            return (
-                f"recovering from a local minimum: following a planned path ({rec.progress:.0%}); "
-                f"{name} goal error {error:.3f} m"
-            )
-        if rec.phase is Phase.PLANNING:
-            return f"{head}; planning a path ({self.params['planner']}), reactive meanwhile"
-        if rec.phase is Phase.FAILED:
-            return f"{head}; no plan ({rec.reason}): reactive only"
-        return head
-
     def status(self) -> SessionStatus:
         """Mode, a one-line message and the values of reldist/status."""
         mode = self.mode
@@ -535,7 +413,7 @@ class Session:
         elif mode is Mode.FAULT:
             message = f"fault: {self.fault}; zero velocity"
         elif mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
-            message = self._minimum_message(mode)
+            message = self.minima.message(mode, self.last, self.params)
         else:
             message = "tracking"
         values: dict[str, Any] = {
@@ -572,12 +450,9 @@ class Session:
             if self.task_goal is not None:
                 values["local_minimum/goal_error_m"] = self.direct_error(r)
         values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
-        values["posture"] = self.posture.phase.value  # clear / near / returning (core/posture.py)
-        values["count/posture_returns"] = self.posture.returns
-        if self.recovery is not None:
-            values.update(self.recovery.status())
-            for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
-                values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
+        values["posture"] = self.rest.posture.phase.value  # clear / near / returning (core/posture.py)
+        values["count/posture_returns"] = self.rest.posture.returns
+        values.update(self.minima.status_values())
         if self.step_times:
             steps = np.array(self.step_times)
             values["step_time_us"] = float(np.mean(steps) * 1e6)
@@ -586,29 +461,3 @@ class Session:
 
 
 _OBSTACLE_KEYS = ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
-
-
-def stall_params(values: Mapping[str, Any]) -> StallParams:
-    """The detector's thresholds from the ``minimum_*`` parameters."""
-    return StallParams(
-        window=float(values["minimum_window"]),
-        epsilon=float(values["minimum_epsilon"]),
-        speed=float(values["minimum_speed"]),
-        goal_error=float(values["minimum_goal_error"]),
-    )
-
-
-def recovery_params(values: Mapping[str, Any], sim_time: bool = False) -> RecoveryParams:
-    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters.
-
-    ``sim_time``: the session runs on lock-step sim time (``plan_sim_wait`` applies).
-    """
-    return RecoveryParams(
-        planner=str(values["planner"]),
-        time_limit=float(values["plan_time"]),
-        margin=float(values["plan_margin"]),
-        follow_speed=float(values["follow_speed"]),
-        follow_lead=float(values["follow_lead"]),
-        follow_posture=float(values["follow_posture"]),
-        sim_wait=float(values["plan_sim_wait"]) if sim_time else 0.0,
-    )

@@ -217,7 +217,7 @@ def _stalled(lwr, case, answer) -> tuple[Session, FakeWorker, np.ndarray]:
     s = _session(lwr, case, recovery="plan")
     worker = FakeWorker(answer)
     assert s.recovery is not None
-    s.recovery = Recovery(s.space, s.recovery.params, lambda: worker, s.task_goal)  # type: ignore[arg-type]
+    s.minima.recovery = Recovery(s.space, s.recovery.params, lambda: worker, s.task_goal)  # type: ignore[arg-type]
     q = s.model.home.copy()
     s.on_state(q, 0, 0)
     s.set_target("target", case.target, case.rotation, 0, 0)
