@@ -20,10 +20,8 @@ avoids obstacles meanwhile; with ``wait`` it commands nothing until every target
 
 from __future__ import annotations
 
-import math
 from collections import Counter, deque
 from collections.abc import Callable, Hashable, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,22 +41,21 @@ from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.rest_posture import RestPosture
 from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.space import EdgeKind, validate_obstacle_params
+from reldist_ros.core.session_status import (
+    MINIMUM_MODES,
+    SessionStatus,
+    count_values,
+    mode_message,
+    step_time_values,
+    step_values,
+)
+from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.core.stream import CommandStream
 from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetTracker
 
 FloatArray = npt.NDArray[np.float64]
 
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
-
-
-@dataclass(frozen=True)
-class SessionStatus:
-    """A snapshot of the session for diagnostics."""
-
-    mode: Mode
-    message: str
-    values: dict[str, Any]
 
 
 def load_demonstration(path: str, nv: int) -> tuple[FloatArray, FloatArray]:
@@ -396,67 +393,24 @@ class Session:
 
     # ---------------------------------------------------------------- status
     def status(self) -> SessionStatus:
-        """Mode, a one-line message and the values of reldist/status."""
-        mode = self.mode
+        """Mode, a one-line message and the values of reldist/status (core/session_status.py)."""
+        mode, r = self.mode, self.last
+        minimum = self.minima.message(mode, r, self.params) if mode in MINIMUM_MODES else ""
         missing = self.targets.missing
-        if mode is Mode.WAITING:
-            what = (["joint_states"] if self.q is None else []) + [f"target {m!r}" for m in missing]
-            message = f"waiting for {', '.join(what) or 'the next state'}"
-        elif mode is Mode.HOLDING_POSE:
-            message = (
-                f"holding the first measured pose until {', '.join(missing)} come(s); avoiding obstacles"
-            )
-        elif mode is Mode.INITIAL_TARGET:
-            message = f"at the robot file's initial target(s) until {', '.join(missing)} come(s); avoiding"
-        elif mode is Mode.STALE_INPUT:
-            message = f"stale input: no joint_states for more than {self.params['state_timeout']} s: holding"
-        elif mode is Mode.FAULT:
-            message = f"fault: {self.fault}; zero velocity"
-        elif mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
-            message = self.minima.message(mode, self.last, self.params)
-        else:
-            message = "tracking"
-        values: dict[str, Any] = {
-            "mode": mode.value,
-            "obstacles": len(self.space.obstacles),
-            "holding": mode in (Mode.STALE_INPUT, Mode.HOLDING_POSE, Mode.INITIAL_TARGET),
-        }
-        values.update({f"count/{k}": v for k, v in sorted(self.counters.items())})
-        values.update({f"dropped/{k}": v for k, v in sorted(self.drops.items())})
-        values["dropped"] = sum(self.drops.values())
-        r = self.last
+        timeout = self.params["state_timeout"]
+        message = mode_message(mode, missing, self.q is not None, timeout, self.fault, minimum)
+        values = count_values(mode, len(self.space.obstacles), self.counters, self.drops)
         if r is not None:
-            ev = r.evaluation
+            robot_vertices = self.model.num_points + len(self.spec.goals)
+            direct_error = self.minima.direct_error
             values.update(
-                cost=ev.cost,
-                vertices=self.model.num_points + len(self.spec.goals) + len(self.space.obstacles),
-                edges_link=ev.count(EdgeKind.LINK),
-                edges_goal=ev.count(EdgeKind.GOAL),
-                edges_obstacle=ev.count(EdgeKind.OBSTACLE),
-                goal_error_m=float(ev.goal_distances[self.tip_goal])
-                if self.tip_goal is not None
-                else math.nan,
-                # The obstacle edges' smallest distance, the lookahead included (below the
-                # clearance while obstacles approach), and the present clearance beside it.
-                min_obstacle_distance_lookahead_m=ev.min_obstacle_distance,
-                clearance_m=self.space.clearance(r.state),
-                velocity_scaling=r.velocity_scaling,
-                clamped_joints=r.clamped_joints,
+                step_values(r, self.space, robot_vertices, self.tip_goal, self.task_goal, direct_error)
             )
-            for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
-                values[f"goal_error_m/{name}"] = float(d)
-            if self.tip_goal is not None:
-                values["goal_error_m"] = self.direct_error(r, self.tip_goal)  # (the target's vertex)
-            if self.task_goal is not None:
-                values["local_minimum/goal_error_m"] = self.direct_error(r)
-        values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
+        values["local_minimum"] = mode in MINIMUM_MODES
         values["posture"] = self.rest.posture.phase.value  # clear / near / returning (core/posture.py)
         values["count/posture_returns"] = self.rest.posture.returns
         values.update(self.minima.status_values())
-        if self.step_times:
-            steps = np.array(self.step_times)
-            values["step_time_us"] = float(np.mean(steps) * 1e6)
-            values["step_time_us_max"] = float(np.max(steps) * 1e6)
+        values.update(step_time_values(self.step_times))
         return SessionStatus(mode, message, values)
 
 
