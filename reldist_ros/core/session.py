@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from collections.abc import Callable, Hashable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -31,15 +30,15 @@ import numpy.typing as npt
 from reldist_ros.core.command import Command, Mode
 from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_limits_file
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
-from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.inbox import StampedInbox
+from reldist_ros.core.link_targets import LinkTargets
 from reldist_ros.core.minima import Recovery, StallDetector
 from reldist_ros.core.minimum_watch import MinimumWatch
 from reldist_ros.core.obstacle_input import ObstacleInput
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.rest_posture import RestPosture
-from reldist_ros.core.retarget import Demonstration
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.session_status import (
     MINIMUM_MODES,
@@ -56,33 +55,6 @@ from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetTracker
 FloatArray = npt.NDArray[np.float64]
 
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
-
-
-def load_demonstration(path: str, nv: int) -> tuple[FloatArray, FloatArray]:
-    """(times (T,) [s], configurations (T, nv) [rad]) from a .csv or .npy file.
-
-    Rows of nv values are configurations sampled 1 s apart... unless a row has nv + 1 values:
-    then the first column is the time [s]. Raises InvalidParameter naming the problem.
-    """
-    p = Path(path)
-    try:
-        data = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2, comments="#")
-    except (OSError, ValueError) as exc:
-        raise InvalidParameter(f"demonstration={path!r}: cannot read it ({exc})") from None
-    data = np.atleast_2d(np.asarray(data, dtype=float))
-    if data.shape[1] == nv:
-        times = np.arange(data.shape[0], dtype=float)
-        qs = data
-    elif data.shape[1] == nv + 1:
-        times, qs = data[:, 0], data[:, 1:]
-    else:
-        raise InvalidParameter(
-            f"demonstration={path!r}: rows must have {nv} joint positions (or a time and {nv}), "
-            f"got {data.shape[1]}"
-        )
-    if data.shape[0] == 0 or not np.all(np.isfinite(data)):
-        raise InvalidParameter(f"demonstration={path!r}: needs at least one row of finite numbers")
-    return times, qs
 
 
 class Session:
@@ -134,9 +106,7 @@ class Session:
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
         self._held_pose_set = False
-        self._start_ns: int | None = None  # input clock at the first state (demonstration time)
-        self.demonstration: Demonstration | None = None
-        self._set_link_targets(str(self.params["demonstration"]))
+        self.link_targets = LinkTargets(self.space, self.model, str(self.params["demonstration"]))
         # Local minima: the detector and the recovery (core/minima.py, core/minimum_watch.py).
         self.minima = MinimumWatch(
             self.space, self.spec, self.params, self.task_goal, self.counters, self.inputs_at_stamps
@@ -194,20 +164,6 @@ class Session:
     def period(self) -> float:
         """[s] the control period, 1 / rate."""
         return 1.0 / float(self.params["rate"])
-
-    def _set_link_targets(self, demonstration: str) -> None:
-        """phi*_link: the home pose's link distances, or the demonstration's (Eq. 4, 7)."""
-        if not self.space.link_pairs:
-            return
-        if demonstration:
-            times, qs = load_demonstration(demonstration, self.model.nv)
-            try:
-                self.demonstration = Demonstration.from_configurations(self.space, times, qs)
-            except InvalidInput as exc:
-                raise InvalidParameter(f"demonstration={demonstration!r}: {exc}") from None
-            self.space.set_link_targets(self.demonstration.link_targets(0.0))
-        else:
-            self.space.set_link_targets(self.space.link_values(self.model.compute(self.model.home)))
 
     # ---------------------------------------------------------------- inputs
     def input_clock(self, now_ns: int) -> int:
@@ -296,8 +252,7 @@ class Session:
         if self.inputs_at_stamps:
             self.inbox.release(stamp_ns)  # the inputs meant for this state, before its step
         now = self.input_clock(now_ns)
-        if self._start_ns is None:
-            self._start_ns = now
+        self.link_targets.start(now)
         self.obstacle_input.expire_due(now)
         if not answer:
             return None
@@ -312,8 +267,7 @@ class Session:
         if mode is None:
             self.mode = Mode.WAITING
             return None
-        if self.demonstration is not None and self._start_ns is not None:
-            self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        self.link_targets.update(now)
         keys, centres = self.obstacles.extrapolated(now, EXTRAPOLATE_NS)
         if keys:  # moving obstacles where they are now, not where their last message said
             self.space.obstacles.move(keys, centres)
