@@ -25,10 +25,9 @@ from reldist_ros.core.controller import StepResult
 from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
 from reldist_ros.core.planner import PlannerWorker
 from reldist_ros.core.space import RelativeDistanceSpace
+from reldist_ros.core.targets import Pose
 
 FloatArray = npt.NDArray[np.float64]
-# (name, position, rotation, velocity, angular velocity) of a target placed (core/targets.py)
-Pose = tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 def stall_params(values: Mapping[str, Any]) -> StallParams:

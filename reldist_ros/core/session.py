@@ -28,7 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.command import Command, Mode
-from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_limits_file
+from reldist_ros.core.config import RobotSpec, with_joint_limits_file
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
 from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.inbox import StampedInbox
@@ -50,7 +50,7 @@ from reldist_ros.core.session_status import (
 )
 from reldist_ros.core.space import validate_obstacle_params
 from reldist_ros.core.stream import CommandStream
-from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetTracker
+from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetPlacement, TargetTracker
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -87,6 +87,7 @@ class Session:
         self.inputs_at_stamps = inputs_at_stamps
         self.inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
         self.targets = TargetTracker(t.name for t in spec.targets)
+        self.placement = TargetPlacement(self.space, spec, self.model, self.targets)
         self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
         # The goal whose error decides a local minimum: the heaviest goal with a world vertex
@@ -105,7 +106,6 @@ class Session:
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
-        self._held_pose_set = False
         self.link_targets = LinkTargets(self.space, self.model, str(self.params["demonstration"]))
         # Local minima: the detector and the recovery (core/minima.py, core/minimum_watch.py).
         self.minima = MinimumWatch(
@@ -295,17 +295,10 @@ class Session:
 
     def _apply_targets(self, q: FloatArray, now: int) -> Mode | None:
         """Place the goal vertices; the mode they give (None: wait, nothing to command)."""
-        missing = self.targets.missing
-        if missing:
-            how = self.params["initial_target"]
-            if how == "wait":
-                return None
-            if not self._held_pose_set:  # once: later targets replace it target by target
-                self._place_initial_targets(q, str(how), missing)
-                self._held_pose_set = True
-        poses = self.targets.poses(now)
-        for name, p, rot, v, w in poses:
-            self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+        placed = self.placement.place(q, now, self.params["initial_target"])
+        if placed is None:
+            return None
+        missing, poses = placed
         self.minima.targets_placed(poses, missing)
         if not missing:
             return Mode.TRACKING
@@ -318,17 +311,6 @@ class Session:
         not to the intermediate one.
         """
         return self.minima.direct_error(r, goal)
-
-    def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
-        if how == "robot_file":
-            for name in names:
-                t = self.spec.target(name)
-                self.space.set_target_pose(name, t.position, quaternion_matrix(t.orientation))
-            return
-        state = self.model.compute(q)  # "current": every goal of these targets where its point is
-        for i, g in enumerate(self.space.goal_specs):
-            if g.target in names:
-                self.space.set_goal(g.name, state.positions[self.space.goals.point[i]])
 
     def hold_if_stale(self, now_ns: int) -> Command | None:
         """A command holding the last measured position if states stopped (``state_timeout``)."""

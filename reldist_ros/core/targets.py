@@ -1,8 +1,9 @@
 """The targets' poses: their velocities from header stamps, extrapolation, stopped targets.
 
 A :class:`TargetTracker` keeps the latest pose of each target of the robot file and says
-where each one is now (the session places the goal vertices there); :func:`target_velocity`
-is the finite difference of two stamped poses.
+where each one is now; :func:`target_velocity` is the finite difference of two stamped
+poses. A :class:`TargetPlacement` places the goal vertices there, and before a target's
+first pose where ``initial_target`` says (the first state's pose, or the robot file's).
 """
 
 from __future__ import annotations
@@ -13,7 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.config import RobotSpec, quaternion_matrix
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.space import RelativeDistanceSpace
+
 FloatArray = npt.NDArray[np.float64]
+# (name, position, rotation, velocity, angular velocity) of a target to place
+Pose = tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]
 
 EXTRAPOLATE_NS = 100_000_000  # move a moving target (or obstacle) on by its velocity for at most this long
 TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
@@ -86,7 +93,7 @@ class TargetTracker:
             v, w = target_velocity(before, (t_ns, position, rotation))
         self._targets[name] = _Target(t_ns, position, rotation, v, w, now_ns)
 
-    def poses(self, now_ns: int) -> list[tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]]:
+    def poses(self, now_ns: int) -> list[Pose]:
         """(name, position, rotation, velocity, angular velocity) at ``now_ns`` of the targets to place.
 
         Those are the moving ones (extrapolated) and those whose pose or velocity changed since
@@ -115,3 +122,46 @@ class TargetTracker:
             tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
             tg.t_ns = tg.received_ns = -(10**18)
             tg.placed = False
+
+
+class TargetPlacement:
+    """The goal vertices of ``space`` where the ``tracker``'s targets are (or their initial targets)."""
+
+    def __init__(
+        self, space: RelativeDistanceSpace, spec: RobotSpec, model: RobotModel, tracker: TargetTracker
+    ) -> None:
+        """Placement of ``tracker``'s targets (of ``spec``) into ``space``."""
+        self.space = space
+        self.spec = spec
+        self.model = model
+        self.tracker = tracker
+        self._held_pose_set = False
+
+    def place(self, q: FloatArray, now: int, how: str) -> tuple[list[str], list[Pose]] | None:
+        """Place the goal vertices at input clock ``now`` [ns]: (the targets missing, the poses placed).
+
+        ``how``: ``initial_target``, for the targets not come yet; None with "wait" (nothing
+        to command while one is missing).
+        """
+        missing = self.tracker.missing
+        if missing:
+            if how == "wait":
+                return None
+            if not self._held_pose_set:  # once: later targets replace it target by target
+                self._place_initial_targets(q, str(how), missing)
+                self._held_pose_set = True
+        poses = self.tracker.poses(now)
+        for name, p, rot, v, w in poses:
+            self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
+        return missing, poses
+
+    def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
+        if how == "robot_file":
+            for name in names:
+                t = self.spec.target(name)
+                self.space.set_target_pose(name, t.position, quaternion_matrix(t.orientation))
+            return
+        state = self.model.compute(q)  # "current": every goal of these targets where its point is
+        for i, g in enumerate(self.space.goal_specs):
+            if g.target in names:
+                self.space.set_goal(g.name, state.positions[self.space.goals.point[i]])
