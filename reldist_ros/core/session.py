@@ -1,21 +1,34 @@
 """The controller session: everything that decides what the robot does, free of ROS.
 
 The split moveit_servo makes between ``Servo`` and ``ServoNode``: a :class:`Session` owns the
-relative-distance-space :class:`~reldist_ros.core.controller.Controller`, a
-:class:`TargetTracker` (target velocities from header stamps, extrapolation, stopped
-targets), an :class:`~reldist_ros.core.obstacles.ObstacleTracker` (keys, finite-difference
-velocities from header stamps, expiry), the status (:class:`Mode` and counters of dropped
-inputs by reason) and the parameters (the table of :mod:`reldist_ros.core.params`). The
-controller node only converts messages to and from it.
+relative-distance-space :class:`~reldist_ros.core.controller.Controller` and the parameters
+(the table of :mod:`reldist_ros.core.params`), and holds one part per job:
+
+* core/targets.py: the :class:`~reldist_ros.core.targets.TargetTracker` (target velocities
+  from header stamps, extrapolation, stopped targets) and the goal vertices' placement
+  (``initial_target`` before a target's first pose);
+* core/obstacle_input.py: obstacle messages, the cloud and expiry, on an
+  :class:`~reldist_ros.core.obstacles.ObstacleTracker` (keys, finite-difference velocities
+  from header stamps);
+* core/inbox.py: in sim time, the inputs held for the state of their stamp;
+* core/link_targets.py: phi*_link, the home pose's or a demonstration's;
+* core/minimum_watch.py: local minima (the stall detector and the recovery of core/minima.py)
+  and core/rest_posture.py: the controller's rest posture (a path's, or the posture return);
+* core/stream.py: the command stream as the drive sees it (stream restarts, holds);
+* core/session_status.py: the status (the :class:`~reldist_ros.core.command.Mode`, counters,
+  dropped inputs by reason, the last step's figures).
+
+The controller node only converts messages to and from it.
 
 Time. Every call takes ``now_ns``, the caller's clock. Inputs are applied on the *input
 clock*: in sim time (``inputs_at_stamps``) the stamp of the current joint state, so that what
 happens depends on the stamps alone (lock-step determinism); in wall time ``now_ns`` itself.
 
-The hot path is :meth:`Session.on_state`: one joint state in, one :class:`Command` out (or
-None while waiting). Before the first target the session holds the pose of the first state
-(``initial_target`` = current) or goes to the robot file's initial targets (= robot_file), and
-avoids obstacles meanwhile; with ``wait`` it commands nothing until every target has come.
+The hot path is :meth:`Session.on_state`: one joint state in, one
+:class:`~reldist_ros.core.command.Command` out (or None while waiting). Before the first
+target the session holds the pose of the first state (``initial_target`` = current) or goes
+to the robot file's initial targets (= robot_file), and avoids obstacles meanwhile; with
+``wait`` it commands nothing until every target has come.
 """
 
 from __future__ import annotations
