@@ -13,7 +13,7 @@ sensor_msgs/JointState, or a JointTrajectory / Float64MultiArray for a ros2_cont
 table of :mod:`reldist_ros.core.params` (``ros2 param describe`` shows each one's unit, range
 and whether it may change at run time), defaults from config/<robot>.yaml.
 
-Timing:
+Timing (nodes/answer_policy.py):
 
 * wall time (``use_sim_time`` false): each joint state is answered once, at most at ``rate``
   Hz: at once when it arrives fresh (not queued) stamped at least 0.9 periods after the
@@ -58,6 +58,7 @@ from reldist_ros.core.controller import is_avoiding
 from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.session import Session
+from reldist_ros.nodes.answer_policy import AnswerPolicy
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
@@ -154,24 +155,19 @@ class ControllerNode(Node):
         self.p = self.session.params
         self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
 
-        self._last_tick_stamp_ns: int | None = None
+        self.timing = AnswerPolicy(self._sim_time)  # which states a tick answers
         self._last_cmd: Command | None = None  # the last command answering a state
         self._tick_times: deque[int] = deque(maxlen=2000)  # node-clock ns of recent commands
         self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
         self._cpu: deque[float] = deque(maxlen=2000)  # [s] CPU of a whole state callback
         self._obstacle_age: deque[float] = deque(maxlen=500)  # [s] receipt - header stamp (wall time)
-        self._last_tick_perf = 0.0
         # The chain of a reaction (reldist/chain): the newest obstacle input (header stamp,
         # node-clock receipt) [ns], the receipt of the state being answered [ns], and whether
         # the previous command avoided.
         self._obstacle_rx: tuple[int, int] | None = None
         self._state_rx_ns = 0
-        self._delay_floor = 2**62  # [ns] the smallest state delay (receipt - stamp) seen lately
         self._avoided_ns = -(10**18)  # stamp of the last command that avoided
         self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
-        self._state_seq = 0  # joint states accepted
-        self._ticked_seq = 0  # the state the last tick answered
-        self._waiting_said = False
         self._said_mode: Mode | None = None
         self._due = {"status": 0.0, "markers": 0.0}  # [s perf] when each is next due
         self._start_wall = time.monotonic()
@@ -217,12 +213,21 @@ class ControllerNode(Node):
             f"{'sim time (state-driven ticks)' if self._sim_time else 'wall time'}"
         )
 
-    # ----------------------------------------------------------------- inputs
     def destroy_node(self) -> None:
         """Stop the session's planner process (if a local minimum started one), then the node."""
         self.session.close()
         super().destroy_node()
 
+    @property
+    def _last_tick_perf(self) -> float:
+        """[s perf] when the last tick ran (tools/loop_bench.py sets it to 0: answer every state)."""
+        return self.timing.last_tick_perf
+
+    @_last_tick_perf.setter
+    def _last_tick_perf(self, value: float) -> None:
+        self.timing.last_tick_perf = value
+
+    # ----------------------------------------------------------------- inputs
     def _now_ns(self) -> int:
         """The node clock [ns].
 
@@ -252,41 +257,23 @@ class ControllerNode(Node):
             self.session.drop("joint_states: bad message")
             self._warn(str(exc))
             return
-        stamp = msg.stamp_ns
+        stamp, timing, period_ns = msg.stamp_ns, self.timing, self._period_ns
         self._state_rx_ns = self._now_ns()
-        late = self._state_rx_ns - stamp - self._delay_floor  # [ns] beyond the usual transport
-        if not self._sim_time and late > float(self.session.params["state_timeout"]) * 1e9:
-            # Later than state_timeout beyond the smallest delay seen lately (so a clock offset
-            # between two hosts does not count): a backlog DDS delivers after a link outage,
-            # oldest first. No state to act on now. (Sim time: the stamps are the clock.)
+        late = timing.too_late(
+            stamp, self._state_rx_ns, float(self.session.params["state_timeout"]), period_ns
+        )
+        if late is not None:  # (wall time: a backlog after a link outage, nothing to act on now)
             self.session.drop("joint_states: late by more than state_timeout")
             self._warn(f"joint_states: {late * 1e-9:.3f} s late on arrival; dropped")
-            self._delay_floor += self._period_ns // 10  # (as for a state answered: it adapts)
             return
         restarts = self.session.counters["restarts"]
-        if self._sim_time:
-            last = self._last_tick_stamp_ns
-            if stamp == last and self._last_cmd is not None:
-                # A lock-step sim re-publishing the state it waits on: our answer was lost (e.g.
-                # before discovery completed). The same command again; a copy that arrives
-                # after the first is stale for the sim and ignored.
-                self._publish_command(self._last_cmd)
-                self.session.counters["repeated_answers"] += 1
-            answer = last is None or stamp - last >= self._period_ns - 1000 or stamp < last
-        else:
-            # A fresh state stamped a period after the last one answered is answered at once,
-            # however late its predecessor's tick ran (measured: with the arrival rule alone,
-            # 30% of a 500 Hz sim's states went unanswered under load, each a period the arm
-            # held still). Fresh: its delay (receipt - stamp) within a period of the smallest
-            # delay seen lately; a state that waited in a queue is answered by the arrival
-            # rule only, so a controller that falls behind drops states instead of growing a
-            # backlog (measured: obstacles reached it 0.45-0.7 s late when it answered them all).
-            period = self._period_ns
-            delay = self._state_rx_ns - stamp
-            self._delay_floor = min(delay, self._delay_floor + period // 10)
-            last = self._last_tick_stamp_ns
-            fresh = last is not None and stamp - last >= 0.9 * period and delay - self._delay_floor < period
-            answer = fresh or rx - self._last_tick_perf >= 0.9 * period * 1e-9
+        if self._sim_time and stamp == timing.last_tick_stamp_ns and self._last_cmd is not None:
+            # A lock-step sim re-publishing the state it waits on: our answer was lost (e.g.
+            # before discovery completed). The same command again; a copy that arrives
+            # after the first is stale for the sim and ignored.
+            self._publish_command(self._last_cmd)
+            self.session.counters["repeated_answers"] += 1
+        answer = timing.answers(stamp, self._state_rx_ns, rx, period_ns)
         try:
             cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer, velocity=v)
         except InvalidInput as exc:
@@ -296,7 +283,7 @@ class ControllerNode(Node):
             self.get_logger().warning(
                 "joint_states: time jumped back: the robot driver restarted; starting over"
             )
-        self._state_seq += 1
+        timing.state_seq += 1
         if answer:
             self._answered(cmd, stamp, rx, cpu0)
         if answer and not self._sim_time:
@@ -307,12 +294,11 @@ class ControllerNode(Node):
 
     def _answered(self, cmd: Command | None, stamp: int, rx: float | None, cpu0: float | None) -> None:
         """Publish the command answering the state of ``stamp`` and what is due after it."""
-        self._last_tick_perf = time.perf_counter()
-        self._ticked_seq = self._state_seq
+        self.timing.ticked(time.perf_counter())
         self._say_mode()
         if cmd is None:
             return
-        self._last_tick_stamp_ns = stamp
+        self.timing.last_tick_stamp_ns = stamp
         self._last_cmd = cmd
         self._publish_command(cmd)
         self._tick_times.append(self._now_ns())
@@ -371,7 +357,7 @@ class ControllerNode(Node):
         timer = self._my_timers["control"]
         if timer.timer_period_ns != self._period_ns:
             timer.timer_period_ns = self._period_ns  # no state drives the loop: tick at `rate`
-        if not self._sim_time and self._state_seq != self._ticked_seq and self.session.q is not None:
+        if not self._sim_time and self.timing.unanswered and self.session.q is not None:
             # A state that came too early after the last tick: answer it now.
             self._answered(self.session.answer(now), self.session.state_stamp_ns, None, None)
             return
