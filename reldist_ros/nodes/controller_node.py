@@ -27,7 +27,7 @@ Timing (nodes/answer_policy.py):
   The command's header stamp is the stamp of the state it answers.
 
 Status and markers are published right after a command (never between a state and its
-command), or by their timers while no state drives the loop.
+command), or by their timers while no state drives the loop (nodes/controller_status.py).
 """
 
 from __future__ import annotations
@@ -35,26 +35,24 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections import deque
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import Point, PoseStamped
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import ColorRGBA, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.command import Command, Mode
-from reldist_ros.core.controller import is_avoiding
 from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.session import Session
@@ -65,11 +63,11 @@ from reldist_ros.nodes.common import (
     apply_realtime,
     declare_robot,
     declare_table,
-    diagnostic_array,
     loop_qos,
     run_node,
     subscribe_stamped,
 )
+from reldist_ros.nodes.controller_status import WARN_PERIOD, ControllerStatus
 from reldist_ros.nodes.inputs import (
     INPUT_DEPTH,
     JointStateMapper,
@@ -82,27 +80,6 @@ from reldist_ros.nodes.inputs import (
 
 WALL_INPUT_DEPTH = 3  # [messages] obstacle queue in wall time (see __init__)
 COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
-CHAIN_QUIET_NS = 100_000_000  # [ns] reldist/chain: a new onset of avoidance after this long without
-WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
-NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
-LEVELS = {
-    Mode.WAITING: DiagnosticStatus.WARN,
-    Mode.HOLDING_POSE: DiagnosticStatus.OK,
-    Mode.INITIAL_TARGET: DiagnosticStatus.OK,
-    Mode.TRACKING: DiagnosticStatus.OK,
-    Mode.STALE_INPUT: DiagnosticStatus.WARN,
-    Mode.FAULT: DiagnosticStatus.ERROR,
-    Mode.LOCAL_MINIMUM: DiagnosticStatus.WARN,
-    Mode.RECOVERING: DiagnosticStatus.OK,
-}
-
-COLOURS = {  # Fig. 5: link grey, obstacle red, goal green
-    "link": ColorRGBA(r=0.6, g=0.6, b=0.6, a=0.8),
-    "goal": ColorRGBA(r=0.1, g=0.8, b=0.1, a=1.0),
-    "obstacle": ColorRGBA(r=0.9, g=0.1, b=0.1, a=0.9),
-    "sphere": ColorRGBA(r=0.9, g=0.4, b=0.1, a=0.5),
-}
-
 
 REASONS = (  # (word in a validation message, drop reason), first match wins
     ("frame", "frame"),
@@ -123,22 +100,6 @@ def _reason(error: str) -> str:
     return f"{topic.split()[0] if topic else 'input'}: {label}"
 
 
-def _percentiles(window: deque[float], scale: float) -> tuple[float, float]:
-    """(p50, p99) of ``window`` times ``scale``, numpy's linear interpolation, from one sort.
-
-    Status runs between two commands: np.percentile twice on np.array of a 2000-long deque
-    costs ~300 us there, this ~30 us.
-    """
-    a = np.sort(np.fromiter(window, float, len(window)))
-    out = []
-    for q in (0.5, 0.99):
-        at = q * (a.shape[0] - 1)
-        lo = int(at)
-        hi = min(lo + 1, a.shape[0] - 1)
-        out.append(float(a[lo] + (a[hi] - a[lo]) * (at - lo)) * scale)
-    return out[0], out[1]
-
-
 class ControllerNode(Node):
     """Relative-distance-space controller for one robot."""
 
@@ -154,29 +115,36 @@ class ControllerNode(Node):
         self.model = self.session.model
         self.p = self.session.params
         self.mapper = JointStateMapper(self.model.joint_names, self.model.urdf_joint_names)
-
         self.timing = AnswerPolicy(self._sim_time)  # which states a tick answers
         self._last_cmd: Command | None = None  # the last command answering a state
-        self._tick_times: deque[int] = deque(maxlen=2000)  # node-clock ns of recent commands
-        self._latencies: deque[float] = deque(maxlen=2000)  # [s] state received -> command published
-        self._cpu: deque[float] = deque(maxlen=2000)  # [s] CPU of a whole state callback
-        self._obstacle_age: deque[float] = deque(maxlen=500)  # [s] receipt - header stamp (wall time)
-        # The chain of a reaction (reldist/chain): the newest obstacle input (header stamp,
-        # node-clock receipt) [ns], the receipt of the state being answered [ns], and whether
-        # the previous command avoided.
-        self._obstacle_rx: tuple[int, int] | None = None
-        self._state_rx_ns = 0
-        self._avoided_ns = -(10**18)  # stamp of the last command that avoided
-        self._chain: dict[str, Any] | None = None  # a reaction's onset, published after its command
         self._said_mode: Mode | None = None
-        self._due = {"status": 0.0, "markers": 0.0}  # [s perf] when each is next due
-        self._start_wall = time.monotonic()
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
-        self._clock_warned = False
-        self._clock_seen = False  # a /clock > 0 came: the sim-time clock runs
-
-        qos = QoSProfile(depth=10)
         self._codec = JointStateCodec(self.model.joint_names)
+        self._subscribe()
+        qos = QoSProfile(depth=10)
+        self._cmd_pub = self.create_publisher(
+            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], PUBLISH_QOS
+        )
+        self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
+        self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
+        self._chain_pub = self.create_publisher(DiagnosticArray, "reldist/chain", qos)
+        publishers = (self._status_pub, self._markers_pub, self._chain_pub)
+        self.reports = ControllerStatus(self, self.session, publishers, self._now_ns)
+        self._my_timers: dict[str, Any] = {}
+        self._make_timers()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        # Last: the planner process (plan_warm) has started and keeps the normal scheduler.
+        apply_realtime(self.get_logger(), self.p["cpu_affinity"], int(self.p["thread_priority"]))
+        self.get_logger().info(
+            f"robot {self.spec.name}: {self.model.nv} joints, {self.model.num_points} points, "
+            f"{len(self.spec.goals)} goals, rate {self.p['rate']} Hz, "
+            f"initial target {self.p['initial_target']}, "
+            f"{'sim time (state-driven ticks)' if self._sim_time else 'wall time'}"
+        )
+
+    def _subscribe(self) -> None:
+        """The input topics: the targets, the obstacles and, last, the joint states."""
         offer = self.session.offer
         for t in self.spec.targets:
             subscribe_stamped(
@@ -193,24 +161,6 @@ class ControllerNode(Node):
         # came with a state is stored before that state's tick.
         self.create_subscription(
             JointState, "joint_states", self._on_joint_state, loop_qos(self._sim_time), raw=True
-        )
-        self._cmd_pub = self.create_publisher(
-            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], PUBLISH_QOS
-        )
-        self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
-        self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
-        self._chain_pub = self.create_publisher(DiagnosticArray, "reldist/chain", qos)
-        self._my_timers: dict[str, Any] = {}
-        self._make_timers()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
-        # Last: the planner process (plan_warm) has started and keeps the normal scheduler.
-        apply_realtime(self.get_logger(), self.p["cpu_affinity"], int(self.p["thread_priority"]))
-        self.get_logger().info(
-            f"robot {self.spec.name}: {self.model.nv} joints, {self.model.num_points} points, "
-            f"{len(self.spec.goals)} goals, rate {self.p['rate']} Hz, "
-            f"initial target {self.p['initial_target']}, "
-            f"{'sim time (state-driven ticks)' if self._sim_time else 'wall time'}"
         )
 
     def destroy_node(self) -> None:
@@ -258,10 +208,9 @@ class ControllerNode(Node):
             self._warn(str(exc))
             return
         stamp, timing, period_ns = msg.stamp_ns, self.timing, self._period_ns
-        self._state_rx_ns = self._now_ns()
-        late = timing.too_late(
-            stamp, self._state_rx_ns, float(self.session.params["state_timeout"]), period_ns
-        )
+        rx_ns = self._now_ns()
+        self.reports.chain.state_rx_ns = rx_ns  # (the receipt of the state being answered)
+        late = timing.too_late(stamp, rx_ns, float(self.session.params["state_timeout"]), period_ns)
         if late is not None:  # (wall time: a backlog after a link outage, nothing to act on now)
             self.session.drop("joint_states: late by more than state_timeout")
             self._warn(f"joint_states: {late * 1e-9:.3f} s late on arrival; dropped")
@@ -273,7 +222,7 @@ class ControllerNode(Node):
             # after the first is stale for the sim and ignored.
             self._publish_command(self._last_cmd)
             self.session.counters["repeated_answers"] += 1
-        answer = timing.answers(stamp, self._state_rx_ns, rx, period_ns)
+        answer = timing.answers(stamp, rx_ns, rx, period_ns)
         try:
             cmd = self.session.on_state(q, stamp, self._now_ns(), answer=answer, velocity=v)
         except InvalidInput as exc:
@@ -301,12 +250,13 @@ class ControllerNode(Node):
         self.timing.last_tick_stamp_ns = stamp
         self._last_cmd = cmd
         self._publish_command(cmd)
-        self._tick_times.append(self._now_ns())
-        self._note_reaction(cmd, self._tick_times[-1])
+        reports = self.reports
+        reports.tick_times.append(self._now_ns())
+        reports.chain.note(cmd, reports.tick_times[-1], self.p["avoidance"])
         if rx is not None:
-            self._latencies.append(time.perf_counter() - rx)
+            reports.latencies.append(time.perf_counter() - rx)
         if cpu0 is not None:
-            self._cpu.append(time.thread_time() - cpu0)
+            reports.cpu.append(time.thread_time() - cpu0)
         self._after_command()
 
     def _target_handler(self, name: str) -> Callable[[PoseStamped], None]:
@@ -329,9 +279,9 @@ class ControllerNode(Node):
         stamp = markers_stamp_ns(msg)
         now = self._now_ns()
         if updates:
-            self._obstacle_rx = (stamp, now)
+            self.reports.chain.obstacle_rx = (stamp, now)
         if not self._sim_time and stamp > 0:
-            self._obstacle_age.append((now - stamp) * 1e-9)
+            self.reports.obstacle_age.append((now - stamp) * 1e-9)
         for w in self.session.apply_obstacles(updates, stamp, now):
             self._warn(w)
 
@@ -342,7 +292,7 @@ class ControllerNode(Node):
             dropped = int(msg.width) * int(msg.height) - index.shape[0]
             now = self._now_ns()
             self.session.set_cloud(index, centres, radii, header_stamp_ns(msg), now)
-            self._obstacle_rx = (header_stamp_ns(msg), now)
+            self.reports.chain.obstacle_rx = (header_stamp_ns(msg), now)
         except InvalidInput as exc:
             self.session.drop(_reason(str(exc)))
             self._warn(str(exc))
@@ -369,17 +319,9 @@ class ControllerNode(Node):
         elif self.session.q is None or self.session.mode is Mode.WAITING:
             self._say_mode()
 
-    def _check_clock(self) -> None:
-        """use_sim_time without /clock: everything waits; say so once."""
-        if self._clock_warned or self._clock_seen or self._now_ns() > 0:
-            self._clock_seen = True
-            return
-        if time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
-            self.get_logger().warning(
-                "use_sim_time is true but no /clock has arrived: the node clock stands at 0 "
-                "(start the lock-step sim, a bag replay, or set use_sim_time:=false)"
-            )
-            self._clock_warned = True
+    def _after_command(self) -> None:
+        """Chain, status and markers when due: right after a command (nodes/controller_status.py)."""
+        self.reports.after_command()
 
     def _say_mode(self) -> None:
         """Log each change of mode once (waiting, holding the pose, tracking, stale input ...)."""
@@ -427,138 +369,6 @@ class ControllerNode(Node):
             msg = Float64MultiArray(data=q_cmd.tolist())
         self._cmd_pub.publish(msg)
 
-    # ----------------------------------------------------------------- status and markers
-    def _note_reaction(self, cmd: Command, published_ns: int) -> None:
-        """Keep the chain of a command that starts avoiding (published after it, on reldist/chain).
-
-        A command avoids when obstacles shaped it (core.controller.is_avoiding). The chain, on
-        the node clock [ns]: the header stamp and receipt of the newest obstacle input, the
-        stamp and receipt of the state answered, the command's publication.
-        """
-        r = cmd.step
-        law = self.p["avoidance"]
-        avoiding = is_avoiding(r, law)
-        # An onset: avoiding after CHAIN_QUIET_NS without (the safety QP's active set comes and
-        # goes from one period to the next while a hand stays near: one episode, one chain).
-        onset = avoiding and cmd.stamp_ns - self._avoided_ns > CHAIN_QUIET_NS
-        if avoiding:
-            self._avoided_ns = cmd.stamp_ns
-        if onset and self._obstacle_rx is not None:
-            self._chain = {
-                "obstacle_stamp_ns": self._obstacle_rx[0],
-                "obstacle_receipt_ns": self._obstacle_rx[1],
-                "state_stamp_ns": cmd.stamp_ns,
-                "state_receipt_ns": self._state_rx_ns,
-                "command_ns": published_ns,
-                "step_us": r.compute_time * 1e6 if r is not None else 0.0,
-                "law": law,
-                "safety": r.safety.status if r is not None and r.safety is not None else "",
-            }
-
-    def _publish_chain(self) -> None:
-        chain, self._chain = self._chain, None
-        if chain is not None:
-            msg = diagnostic_array(
-                self, "reldist_controller/chain", self.spec.name, DiagnosticStatus.OK, "avoiding", chain
-            )
-            self._chain_pub.publish(msg)
-
-    def _after_command(self) -> None:
-        """Status and markers when due: right after a command, never between a state and its command."""
-        if self._chain is not None:
-            self._guarded(self._publish_chain)
-        now = time.perf_counter()
-        if now >= self._due["status"]:
-            self._due["status"] = now + 1.0 / float(self.p["status_rate"])
-            self._guarded(self._publish_status)
-        rate = float(self.p["markers_rate"])
-        if rate > 0 and now >= self._due["markers"]:
-            self._due["markers"] = now + 1.0 / rate
-            self._guarded(self._publish_markers)
-
-    def _on_status_timer(self) -> None:
-        """Status while no command goes out (waiting, holding, no /clock)."""
-        if self._sim_time:
-            self._check_clock()
-        period = 1.0 / float(self.p["status_rate"])
-        if time.perf_counter() >= self._due["status"] + period:
-            self._due["status"] = time.perf_counter() + period
-            self._guarded(self._publish_status)
-
-    def _publish_status(self) -> None:
-        s = self.session.status()
-        values = dict(s.values)
-        values["inbox_held"] = len(self.session.inbox)
-        if self._latencies:
-            values["latency_us_p50"], values["latency_us_p99"] = _percentiles(self._latencies, 1e6)
-        if self._cpu:
-            values["cpu_us_per_cycle_p50"], values["cpu_us_per_cycle_p99"] = _percentiles(self._cpu, 1e6)
-        if self._obstacle_age:
-            p50, _ = _percentiles(self._obstacle_age, 1e3)
-            values["obstacle_age_ms_p50"] = p50
-            values["obstacle_age_ms_max"] = float(max(self._obstacle_age) * 1e3)
-        if len(self._tick_times) > 1:
-            span = (self._tick_times[-1] - self._tick_times[0]) * 1e-9
-            values["loop_rate_hz"] = (len(self._tick_times) - 1) / span if span > 0 else math.nan
-        if self._sim_time and not self._clock_seen and self._now_ns() == 0:
-            values["clock"] = "no /clock yet (use_sim_time is true)"
-        self._status_pub.publish(
-            diagnostic_array(self, "reldist_controller", self.spec.name, LEVELS[s.mode], s.message, values)
-        )
-
-    def _publish_markers(self) -> None:
-        r = self.session.last
-        if r is None:
-            return
-        space = self.session.space
-        stamp = self.get_clock().now().to_msg()
-        frame = self.p["world_frame"]
-        pos = r.state.positions
-        ev = r.evaluation
-        lines: dict[str, list[np.ndarray]] = {"link": [], "goal": [], "obstacle": []}
-        for a, b in zip(space.links.a, space.links.b, strict=True):
-            lines["link"] += [pos[a], pos[b]]
-        goal_pos = ev.goal_vertices if ev.goal_vertices is not None else space.world_goals
-        goal_pos = np.where(
-            (space.goals.attach >= 0)[:, None], pos[np.maximum(space.goals.attach, 0)], goal_pos
-        )
-        for j, g in zip(space.goals.point, goal_pos, strict=True):
-            lines["goal"] += [pos[j], g]
-        # What this evaluation saw: obstacles may have come and gone since.
-        centres = ev.obstacle_centres if ev.obstacle_centres is not None else np.zeros((0, 3))
-        radii = space.obstacles.arrays()[1][: centres.shape[0]]
-        _, jj, ee = ev.obstacle_pairs()
-        for j, e in zip(jj, ee, strict=True):
-            lines["obstacle"] += [pos[j], centres[e]]
-        out = MarkerArray()
-        for i, (kind, pts) in enumerate(lines.items()):
-            m = Marker(ns=f"edges_{kind}", id=i, type=Marker.LINE_LIST, action=Marker.ADD)
-            m.header.frame_id, m.header.stamp = frame, stamp
-            m.pose.orientation.w = 1.0
-            m.scale.x = 0.004
-            m.color = COLOURS[kind]
-            m.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in pts]
-            out.markers.append(m)
-        spheres = Marker(ns="obstacles", id=10, type=Marker.SPHERE_LIST, action=Marker.ADD)
-        spheres.header.frame_id, spheres.header.stamp = frame, stamp
-        spheres.pose.orientation.w = 1.0
-        # SPHERE_LIST has one scale: use the mean diameter (the exact spheres are in `obstacles`).
-        d = float(2 * np.mean(radii)) if radii.size else 0.1
-        spheres.scale.x = spheres.scale.y = spheres.scale.z = d
-        spheres.color = COLOURS["sphere"]
-        spheres.points = [Point(x=float(c[0]), y=float(c[1]), z=float(c[2])) for c in centres]
-        out.markers.append(spheres)
-        self._markers_pub.publish(out)
-
-    def _guarded(self, publish: Callable[[], None]) -> None:
-        """Run a diagnostics publisher; its failure is logged, never takes the controller down."""
-        try:
-            publish()
-        except Exception as exc:
-            self.get_logger().error(
-                f"{publish.__name__} failed: {type(exc).__name__}: {exc}", throttle_duration_sec=WARN_PERIOD
-            )
-
     # ----------------------------------------------------------------- parameters
     @property
     def _period_ns(self) -> int:
@@ -575,7 +385,7 @@ class ControllerNode(Node):
             "control": self.create_timer(1.0 / float(self.p["rate"]), self._on_timer),
             # Status is for people and monitors: on a steady clock, so it also says "no /clock yet".
             "status": self.create_timer(
-                1.0 / float(self.p["status_rate"]), self._on_status_timer, clock=self._wall
+                1.0 / float(self.p["status_rate"]), self.reports.on_timer, clock=self._wall
             ),
         }
 

@@ -484,7 +484,7 @@ def test_markers_show_what_the_last_step_saw_even_after_obstacles_left(rig: Rig)
     rig.obstacles(*[sphere(("o", i), (0.3, 0.1 * i, 0.6), 0.1) for i in range(3)])
     rig.step()
     rig.obstacles(Marker(action=Marker.DELETEALL))  # after the step, before the markers
-    rig.node._publish_markers()
+    rig.node.reports.publish_markers()
     rig.spin(10)
     assert published, "no markers published"
     lines = {m.ns: m for m in published[-1].markers}
