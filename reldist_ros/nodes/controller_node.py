@@ -32,14 +32,11 @@ command), or by their timers while no state drives the loop (nodes/controller_st
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -48,8 +45,6 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState, PointCloud2
-from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.command import Command, Mode
@@ -58,6 +53,7 @@ from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.session import Session
 from reldist_ros.nodes.answer_policy import AnswerPolicy
 from reldist_ros.nodes.cdr import JointStateCodec
+from reldist_ros.nodes.command_out import COMMAND_TYPES, CommandPublisher
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
     apply_realtime,
@@ -79,7 +75,6 @@ from reldist_ros.nodes.inputs import (
 )
 
 WALL_INPUT_DEPTH = 3  # [messages] obstacle queue in wall time (see __init__)
-COMMAND_TYPES = {"joint_state": JointState, "trajectory": JointTrajectory, "float64_array": Float64MultiArray}
 
 REASONS = (  # (word in a validation message, drop reason), first match wins
     ("frame", "frame"),
@@ -122,9 +117,9 @@ class ControllerNode(Node):
         self._codec = JointStateCodec(self.model.joint_names)
         self._subscribe()
         qos = QoSProfile(depth=10)
-        self._cmd_pub = self.create_publisher(
-            COMMAND_TYPES[self.p["command_type"]], self.p["command_topic"], PUBLISH_QOS
-        )
+        kind = self.p["command_type"]
+        self._cmd_pub = self.create_publisher(COMMAND_TYPES[kind], self.p["command_topic"], PUBLISH_QOS)
+        self._commands = CommandPublisher(self._cmd_pub, kind, self._codec, self.model)
         self._status_pub = self.create_publisher(DiagnosticArray, "reldist/status", qos)
         self._markers_pub = self.create_publisher(MarkerArray, "reldist/markers", qos)
         self._chain_pub = self.create_publisher(DiagnosticArray, "reldist/chain", qos)
@@ -338,36 +333,10 @@ class ControllerNode(Node):
             self.get_logger().error(status.message, throttle_duration_sec=WARN_PERIOD)
 
     def _publish_command(self, cmd: Command) -> None:
-        q_cmd, dq = cmd.position, cmd.velocity
-        # One check for all: a sum is finite only if every term is (the core never fails it).
-        if not math.isfinite(float(q_cmd.sum()) + float(dq.sum())):
+        if not self._commands.publish(cmd, self._period_ns):
             self.get_logger().error(
                 "refusing to publish a non-finite command", throttle_duration_sec=WARN_PERIOD
             )
-            return
-        q_cmd = np.minimum(np.maximum(q_cmd, self.model.q_lower), self.model.q_upper)
-        stamp_ns = max(cmd.stamp_ns, 0)
-        kind = self.p["command_type"]
-        msg: Any
-        if kind == "joint_state":
-            msg = self._codec.encode(stamp_ns, q_cmd, dq)  # a JointState's CDR bytes
-        elif kind == "trajectory":
-            msg = JointTrajectory()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-            msg.joint_names = list(self.model.joint_names)
-            period_ns = self._period_ns
-            msg.points = [
-                JointTrajectoryPoint(
-                    positions=q_cmd.tolist(),
-                    velocities=dq.tolist(),
-                    time_from_start=Duration(
-                        sec=period_ns // 1_000_000_000, nanosec=period_ns % 1_000_000_000
-                    ),
-                )
-            ]
-        else:
-            msg = Float64MultiArray(data=q_cmd.tolist())
-        self._cmd_pub.publish(msg)
 
     # ----------------------------------------------------------------- parameters
     @property
