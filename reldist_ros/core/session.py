@@ -1,222 +1,73 @@
 """The controller session: everything that decides what the robot does, free of ROS.
 
 The split moveit_servo makes between ``Servo`` and ``ServoNode``: a :class:`Session` owns the
-relative-distance-space :class:`~reldist_ros.core.controller.Controller`, a
-:class:`TargetTracker` (target velocities from header stamps, extrapolation, stopped
-targets), an :class:`~reldist_ros.core.obstacles.ObstacleTracker` (keys, finite-difference
-velocities from header stamps, expiry), the status (:class:`Mode` and counters of dropped
-inputs by reason) and the parameters (the table of :mod:`reldist_ros.core.params`). The
-controller node only converts messages to and from it.
+relative-distance-space :class:`~reldist_ros.core.controller.Controller` and the parameters
+(the table of :mod:`reldist_ros.core.params`), and holds one part per job:
+
+* core/targets.py: the :class:`~reldist_ros.core.targets.TargetTracker` (target velocities
+  from header stamps, extrapolation, stopped targets) and the goal vertices' placement
+  (``initial_target`` before a target's first pose);
+* core/obstacle_input.py: obstacle messages, the cloud and expiry, on an
+  :class:`~reldist_ros.core.obstacles.ObstacleTracker` (keys, finite-difference velocities
+  from header stamps);
+* core/inbox.py: in sim time, the inputs held for the state of their stamp;
+* core/link_targets.py: phi*_link, the home pose's or a demonstration's;
+* core/minimum_watch.py: local minima (the stall detector and the recovery of core/minima.py)
+  and core/rest_posture.py: the controller's rest posture (a path's, or the posture return);
+* core/stream.py: the command stream as the drive sees it (stream restarts, holds);
+* core/session_status.py: the status (the :class:`~reldist_ros.core.command.Mode`, counters,
+  dropped inputs by reason, the last step's figures).
+
+The controller node only converts messages to and from it.
 
 Time. Every call takes ``now_ns``, the caller's clock. Inputs are applied on the *input
 clock*: in sim time (``inputs_at_stamps``) the stamp of the current joint state, so that what
 happens depends on the stamps alone (lock-step determinism); in wall time ``now_ns`` itself.
 
-The hot path is :meth:`Session.on_state`: one joint state in, one :class:`Command` out (or
-None while waiting). Before the first target the session holds the pose of the first state
-(``initial_target`` = current) or goes to the robot file's initial targets (= robot_file), and
-avoids obstacles meanwhile; with ``wait`` it commands nothing until every target has come.
+The hot path is :meth:`Session.on_state`: one joint state in, one
+:class:`~reldist_ros.core.command.Command` out (or None while waiting). Before the first
+target the session holds the pose of the first state (``initial_target`` = current) or goes
+to the robot file's initial targets (= robot_file), and avoids obstacles meanwhile; with
+``wait`` it commands nothing until every target has come.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import enum
-import math
 from collections import Counter, deque
-from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from reldist_ros.core.config import RobotSpec, quaternion_matrix, with_joint_limits_file
+from reldist_ros.core.command import Command, Mode
+from reldist_ros.core.config import RobotSpec, with_joint_limits_file
 from reldist_ros.core.controller import StepResult, controller_params, make_controller
-from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistError
+from reldist_ros.core.exceptions import InvalidInput, ReldistError
 from reldist_ros.core.inbox import StampedInbox
-from reldist_ros.core.minima import Phase, Recovery, RecoveryParams, StallDetector, StallParams
+from reldist_ros.core.link_targets import LinkTargets
+from reldist_ros.core.minima import Recovery, StallDetector
+from reldist_ros.core.minimum_watch import MinimumWatch
+from reldist_ros.core.obstacle_input import ObstacleInput
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
-from reldist_ros.core.planner import PlannerWorker
-from reldist_ros.core.posture import PostureReturn
-from reldist_ros.core.retarget import Demonstration
+from reldist_ros.core.rest_posture import RestPosture
 from reldist_ros.core.robot import RobotModel
-from reldist_ros.core.space import EdgeKind, validate_obstacle_params
+from reldist_ros.core.session_status import (
+    MINIMUM_MODES,
+    SessionStatus,
+    count_values,
+    mode_message,
+    step_time_values,
+    step_values,
+)
+from reldist_ros.core.space import validate_obstacle_params
+from reldist_ros.core.stream import CommandStream
+from reldist_ros.core.targets import EXTRAPOLATE_NS, TargetPlacement, TargetTracker
 
 FloatArray = npt.NDArray[np.float64]
 
-CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
 TIME_RESET_NS = 500_000_000  # joint states this far back in time mean a restarted driver
-# [rad] a measured position this far from the last command's: the drive did not follow it
-# (it faulted and held, or another source moved it); the command stream starts over there.
-TRACKING_LOST = 0.05
-# [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
-# held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
-# drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
-TRACKING_MEMORY = 2.0
-EXTRAPOLATE_NS = 100_000_000  # move a moving target (or obstacle) on by its velocity for at most this long
-TARGET_STILL_NS = 250_000_000  # a target not updated for this long is taken as standing still
-MAX_TARGET_SPEED = 3.0  # [m/s] faster "motion" between two messages is a jump, not a velocity
-MAX_TARGET_RATE = 10.0  # [rad/s]
-EXPIRY_PERIOD_NS = 50_000_000  # obstacle expiry and stopped-target checks, on the input clock
-
-
-class Mode(enum.Enum):
-    """What the session is doing (the status a client can act on)."""
-
-    WAITING = "waiting"  # no joint state yet (or initial_target = wait and a target missing)
-    HOLDING_POSE = "holding pose"  # no target yet: holds the first state's pose, avoiding obstacles
-    INITIAL_TARGET = "initial target"  # no target yet: the robot file's initial targets
-    TRACKING = "tracking"
-    STALE_INPUT = "stale input"  # joint states stopped: holding the last measured position
-    FAULT = "fault"  # the step failed: zero velocity at the measured position
-    LOCAL_MINIMUM = "local minimum"  # stalled short of the goal (core/minima.py); planning, or not
-    RECOVERING = "recovering"  # following a planned path out of a local minimum
-
-
-@dataclass(frozen=True)
-class Command:
-    """One joint command, answering the joint state of ``stamp_ns``."""
-
-    stamp_ns: int
-    position: FloatArray  # (nv,) [rad], inside the position limits
-    velocity: FloatArray  # (nv,) [rad/s], inside the velocity limits
-    mode: Mode
-    step: StepResult | None  # None when holding without a step
-
-
-def target_velocity(
-    before: tuple[int, FloatArray, FloatArray] | None, now: tuple[int, FloatArray, FloatArray]
-) -> tuple[FloatArray, FloatArray]:
-    """Linear [m/s] and angular [rad/s] velocity between two stamped poses (t_ns, p, R).
-
-    Zero when there is no earlier pose, the stamps are too close or too far apart, or the
-    implied speed is beyond what a tracked object does (a jump).
-    """
-    zero = np.zeros(3)
-    if before is None:
-        return zero, zero
-    dt = (now[0] - before[0]) * 1e-9
-    if not 1e-3 < dt <= 0.5:
-        return zero, zero
-    v = (now[1] - before[1]) / dt
-    r_rel = now[2] @ before[2].T
-    w = 0.5 * np.array([r_rel[2, 1] - r_rel[1, 2], r_rel[0, 2] - r_rel[2, 0], r_rel[1, 0] - r_rel[0, 1]]) / dt
-    if np.linalg.norm(v) > MAX_TARGET_SPEED or np.linalg.norm(w) > MAX_TARGET_RATE:
-        return zero, zero
-    return v, w
-
-
-@dataclass
-class _Target:
-    t_ns: int  # time of the pose: its header stamp, or the input clock if unstamped
-    position: FloatArray  # (3,) [m]
-    rotation: FloatArray  # (3, 3)
-    velocity: FloatArray  # (3,) [m/s]
-    angular_velocity: FloatArray  # (3,) [rad/s]
-    received_ns: int  # input clock when it came
-    placed: bool = False  # the space holds this pose (a still target needs no new placement)
-
-
-class TargetTracker:
-    """The latest pose of each target, its velocity, and where it is now.
-
-    A target's velocity is the finite difference of its last two poses by header stamp (the
-    same stamp twice keeps the velocity). Between messages a moving target is extrapolated
-    by its velocity for at most EXTRAPOLATE_NS; one not updated for TARGET_STILL_NS is taken
-    as standing still.
-    """
-
-    def __init__(self, names: Iterable[str]) -> None:
-        """A tracker of the targets called ``names``."""
-        self.names = tuple(names)
-        self._targets: dict[str, _Target] = {}
-
-    @property
-    def missing(self) -> list[str]:
-        """The targets that have not come yet."""
-        return [n for n in self.names if n not in self._targets]
-
-    def update(
-        self, name: str, position: FloatArray, rotation: FloatArray, stamp_ns: int, now_ns: int
-    ) -> None:
-        """Record a pose of target ``name`` (stamp 0 = unstamped: ``now_ns`` is its time)."""
-        t_ns = stamp_ns if stamp_ns > 0 else now_ns
-        last = self._targets.get(name)
-        if last is not None and stamp_ns > 0 and last.t_ns == stamp_ns:
-            v, w = last.velocity, last.angular_velocity  # the same instant again
-        else:
-            before = None if last is None else (last.t_ns, last.position, last.rotation)
-            v, w = target_velocity(before, (t_ns, position, rotation))
-        self._targets[name] = _Target(t_ns, position, rotation, v, w, now_ns)
-
-    def poses(self, now_ns: int) -> list[tuple[str, FloatArray, FloatArray, FloatArray, FloatArray]]:
-        """(name, position, rotation, velocity, angular velocity) at ``now_ns`` of the targets to place.
-
-        Those are the moving ones (extrapolated) and those whose pose or velocity changed since
-        the last call; a target standing still is returned once (placing it costs ~14 us a step).
-        """
-        out = []
-        for name, tg in self._targets.items():
-            stopped = now_ns - tg.received_ns > TARGET_STILL_NS  # no longer published: standing still
-            if stopped and (tg.velocity.any() or tg.angular_velocity.any()):
-                tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
-                tg.placed = False
-            moving = bool(tg.velocity.any())
-            if tg.placed and not moving:
-                continue
-            p = tg.position
-            ahead = now_ns - tg.t_ns
-            if 0 < ahead <= EXTRAPOLATE_NS and moving:
-                p = p + tg.velocity * (ahead * 1e-9)
-            out.append((name, p, tg.rotation, tg.velocity, tg.angular_velocity))
-            tg.placed = not moving
-        return out
-
-    def restart(self) -> None:
-        """Forget the poses' times (the clock restarted): velocities start from zero again."""
-        for tg in self._targets.values():
-            tg.velocity, tg.angular_velocity = np.zeros(3), np.zeros(3)
-            tg.t_ns = tg.received_ns = -(10**18)
-            tg.placed = False
-
-
-@dataclass(frozen=True)
-class SessionStatus:
-    """A snapshot of the session for diagnostics."""
-
-    mode: Mode
-    message: str
-    values: dict[str, Any]
-
-
-def load_demonstration(path: str, nv: int) -> tuple[FloatArray, FloatArray]:
-    """(times (T,) [s], configurations (T, nv) [rad]) from a .csv or .npy file.
-
-    Rows of nv values are configurations sampled 1 s apart... unless a row has nv + 1 values:
-    then the first column is the time [s]. Raises InvalidParameter naming the problem.
-    """
-    p = Path(path)
-    try:
-        data = np.load(p) if p.suffix == ".npy" else np.loadtxt(p, delimiter=",", ndmin=2, comments="#")
-    except (OSError, ValueError) as exc:
-        raise InvalidParameter(f"demonstration={path!r}: cannot read it ({exc})") from None
-    data = np.atleast_2d(np.asarray(data, dtype=float))
-    if data.shape[1] == nv:
-        times = np.arange(data.shape[0], dtype=float)
-        qs = data
-    elif data.shape[1] == nv + 1:
-        times, qs = data[:, 0], data[:, 1:]
-    else:
-        raise InvalidParameter(
-            f"demonstration={path!r}: rows must have {nv} joint positions (or a time and {nv}), "
-            f"got {data.shape[1]}"
-        )
-    if data.shape[0] == 0 or not np.all(np.isfinite(data)):
-        raise InvalidParameter(f"demonstration={path!r}: needs at least one row of finite numbers")
-    return times, qs
 
 
 class Session:
@@ -249,6 +100,7 @@ class Session:
         self.inputs_at_stamps = inputs_at_stamps
         self.inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
         self.targets = TargetTracker(t.name for t in spec.targets)
+        self.placement = TargetPlacement(self.space, spec, self.model, self.targets)
         self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
         # The goal whose error decides a local minimum: the heaviest goal with a world vertex
@@ -262,34 +114,27 @@ class Session:
         self.step_times: deque[float] = deque(maxlen=2000)  # [s] controller steps
         self.q: FloatArray | None = None  # the last measured configuration
         self.v: FloatArray | None = None  # ... its velocity, if the state had one
-        self._last_command: Command | None = None  # the last command sent (the drive's reference)
-        self._last_command_ns = -1  # its stamp (the answered state's)
-        self._q_ref: FloatArray | None = None  # where the commanded velocities took the arm
+        self.stream = CommandStream(self.ctrl, self.model, self.counters)  # the drive's view
+        self.obstacle_input = ObstacleInput(self.space, self.obstacles, self.drops, self.counters)
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
-        self._held_pose_set = False
-        self._next_expiry_ns: int | None = None
-        self._start_ns: int | None = None  # input clock at the first state (demonstration time)
-        self.demonstration: Demonstration | None = None
-        self._set_link_targets(str(self.params["demonstration"]))
-        # Local minima (core/minima.py): the detector, and the recovery (its planner process
-        # starts when tracking starts, plan_warm, or at the first sign of a stall).
-        self.stall = StallDetector(stall_params(self.params))
-        self._posture_on = (
-            ""  # whose the controller's rest posture is: "path", "back" or "" (_follow_posture)
+        self.link_targets = LinkTargets(self.space, self.model, str(self.params["demonstration"]))
+        # Local minima: the detector and the recovery (core/minima.py, core/minimum_watch.py).
+        self.minima = MinimumWatch(
+            self.space, self.spec, self.params, self.task_goal, self.counters, self.inputs_at_stamps
         )
-        self.posture = PostureReturn()  # back to the posture before the obstacles (core/posture.py)
-        self.recovery = (
-            Recovery(
-                self.space,
-                recovery_params(self.params, self.inputs_at_stamps),
-                lambda: PlannerWorker(self.spec),
-                self.task_goal,
-            )
-            if self.task_goal is not None
-            else None
-        )
+        self.rest = RestPosture(self.ctrl, self.model)  # path, posture return or home (core/rest_posture.py)
+
+    @property
+    def recovery(self) -> Recovery | None:
+        """The local-minimum recovery (None: no world goal)."""
+        return self.minima.recovery
+
+    @property
+    def stall(self) -> StallDetector:
+        """The local-minimum detector."""
+        return self.minima.stall
 
     def plan_warm_now(self) -> bool:
         """Start the planner process now if ``plan_warm`` and ``recovery:=plan`` ask for one.
@@ -300,17 +145,11 @@ class Session:
         --mode realtime, Baxter, 0.25-0.5 m/s: 3 of 6 pushes collided, 6 of 6 clear without it).
         Otherwise the first tracking step starts it. Whether it started one.
         """
-        rec = self.recovery
-        wanted = self.params["recovery"] == "plan" and self.params["plan_warm"]
-        if rec is None or rec.worker is not None or not wanted:
-            return False
-        rec.warm()
-        return True
+        return self.minima.plan_warm_now(self.params)
 
     def close(self) -> None:
         """Stop the planner process, if one was started."""
-        if self.recovery is not None:
-            self.recovery.close()
+        self.minima.close()
 
     # ---------------------------------------------------------------- parameters
     def check_parameters(self, changes: Mapping[str, Any]) -> dict[str, Any]:
@@ -327,35 +166,17 @@ class Session:
         """Apply ``changes`` (checked as :meth:`check_parameters`); each takes effect at once."""
         new = self.check_parameters(changes)
         self.ctrl.set_params(controller_params(new))
-        self._posture_on = ""  # (re-applied at the next step while following a path or returning)
+        self.rest.reapply()  # (re-applied at the next step while following a path or returning)
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
-        self.stall.params = stall_params(new)
-        if self.recovery is not None:
-            self.recovery.params = recovery_params(new, self.inputs_at_stamps)
-            if new["recovery"] != "plan":
-                self.recovery.abort(f"recovery: {new['recovery']}")
+        self.minima.set_parameters(new)
         self.params = new
 
     @property
     def period(self) -> float:
         """[s] the control period, 1 / rate."""
         return 1.0 / float(self.params["rate"])
-
-    def _set_link_targets(self, demonstration: str) -> None:
-        """phi*_link: the home pose's link distances, or the demonstration's (Eq. 4, 7)."""
-        if not self.space.link_pairs:
-            return
-        if demonstration:
-            times, qs = load_demonstration(demonstration, self.model.nv)
-            try:
-                self.demonstration = Demonstration.from_configurations(self.space, times, qs)
-            except InvalidInput as exc:
-                raise InvalidParameter(f"demonstration={demonstration!r}: {exc}") from None
-            self.space.set_link_targets(self.demonstration.link_targets(0.0))
-        else:
-            self.space.set_link_targets(self.space.link_values(self.model.compute(self.model.home)))
 
     # ---------------------------------------------------------------- inputs
     def input_clock(self, now_ns: int) -> int:
@@ -391,74 +212,17 @@ class Session:
 
     def apply_obstacles(self, updates: Sequence[ObstacleUpdate], stamp_ns: int, now_ns: int) -> list[str]:
         """Validated obstacle operations of one message, in order; returns warnings."""
-        now = self.input_clock(now_ns)
-        warnings: list[str] = []
-        batch: list[ObstacleUpdate] = []
-        for u in updates:
-            if u.action == "upsert":
-                batch.append(u)
-                continue
-            warnings += self._upsert(batch, stamp_ns, now)
-            batch = []
-            if u.action == "clear":
-                self.space.obstacles.clear()
-                self.obstacles.clear()
-            elif self.space.remove_obstacle(u.key):
-                self.obstacles.forget(u.key)
-            else:
-                self.drop("obstacles: delete of an unknown key")
-                warnings.append(f"obstacles: DELETE of unknown marker {u.key}; ignored")
-        warnings += self._upsert(batch, stamp_ns, now)
-        self.counters["obstacle_messages"] += 1
-        return warnings
-
-    def _upsert(self, batch: list[ObstacleUpdate], stamp_ns: int, now: int) -> list[str]:
-        if not batch:
-            return []
-        keys: list[Hashable] = [u.key for u in batch]
-        centres = np.array([u.centre for u in batch], dtype=float)
-        radii = np.array([u.radius for u in batch], dtype=float)
-        try:
-            self.space.obstacles.checked(len(keys), centres, radii, self.space.w_safe, None)
-        except InvalidInput as exc:
-            self.drop("obstacles: bad values")
-            return [str(exc)]
-        velocities = self.obstacles.observe(keys, centres, [u.lifetime for u in batch], stamp_ns, now)
-        self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
-        return []
+        return self.obstacle_input.apply(updates, stamp_ns, self.input_clock(now_ns))
 
     def set_cloud(
         self, index: npt.ArrayLike, centres: npt.ArrayLike, radii: npt.ArrayLike, stamp_ns: int, now_ns: int
     ) -> None:
         """The whole current obstacle cloud, keyed (CLOUD_NS, index); raises InvalidInput if bad."""
-        now = self.input_clock(now_ns)
-        idx = np.asarray(index).reshape(-1)
-        try:
-            c, r, _ = self.space.obstacles.checked(idx.shape[0], centres, radii, self.space.w_safe, None)
-            if idx.shape[0] and (
-                not np.issubdtype(idx.dtype, np.integer)
-                or idx.min() < 0
-                or np.unique(idx).shape[0] != idx.shape[0]
-            ):
-                raise InvalidInput("obstacle cloud: the indices must be distinct integers >= 0")
-        except InvalidInput:
-            self.drop("obstacle_cloud: bad values")
-            raise
-        velocities = self.obstacles.observe_cloud(idx, c, stamp_ns, now)
-        self.space.obstacles.set_cloud(
-            CLOUD_NS, idx.astype(np.intp), c, r, self.space.w_safe, velocities, now
-        )
-        self.counters["clouds"] += 1
+        self.obstacle_input.set_cloud(index, centres, radii, stamp_ns, self.input_clock(now_ns))
 
     def expire(self, now_ns: int) -> tuple[list[Hashable], bool]:
         """Remove what expired at ``now_ns``: (the keyed obstacles, whether the whole cloud)."""
-        gone, cloud_gone = self.obstacles.expired(self.input_clock(now_ns))
-        for key in gone:
-            self.space.remove_obstacle(key)
-        if cloud_gone:
-            self.space.obstacles.set_cloud(CLOUD_NS, [], np.zeros((0, 3)), [], self.space.w_safe)
-        self.counters["expired"] += len(gone) + int(cloud_gone)
-        return gone, cloud_gone
+        return self.obstacle_input.expire(self.input_clock(now_ns))
 
     # ---------------------------------------------------------------- the hot path
     def on_state(
@@ -488,13 +252,11 @@ class Session:
                 )
             self.counters["restarts"] += 1
             self.targets.restart()
-            self.stall.reset()
-            if self.recovery is not None:
-                self.recovery.abort("the clock restarted")
+            self.minima.restart()
             self.inbox.flush()  # the held stamps belong to the old time line
-            self._next_expiry_ns = None
-            self._last_command = None  # the command stream starts over
-            self.posture.reset()
+            self.obstacle_input.restart()
+            self.stream.restart()  # the command stream starts over
+            self.rest.reset()
         self.q = q
         self.v = velocity
         self.state_stamp_ns = stamp_ns
@@ -503,12 +265,8 @@ class Session:
         if self.inputs_at_stamps:
             self.inbox.release(stamp_ns)  # the inputs meant for this state, before its step
         now = self.input_clock(now_ns)
-        if self._start_ns is None:
-            self._start_ns = now
-        nxt = self._next_expiry_ns
-        if nxt is None or now >= nxt or now < nxt - EXPIRY_PERIOD_NS:
-            self._next_expiry_ns = now + EXPIRY_PERIOD_NS
-            self.expire(now_ns)
+        self.link_targets.start(now)
+        self.obstacle_input.expire_due(now)
         if not answer:
             return None
         return self.answer(now_ns)
@@ -522,28 +280,20 @@ class Session:
         if mode is None:
             self.mode = Mode.WAITING
             return None
-        if self.demonstration is not None and self._start_ns is not None:
-            self.space.set_link_targets(self.demonstration.link_targets((now - self._start_ns) * 1e-9))
+        self.link_targets.update(now)
         keys, centres = self.obstacles.extrapolated(now, EXTRAPOLATE_NS)
         if keys:  # moving obstacles where they are now, not where their last message said
             self.space.obstacles.move(keys, centres)
-        rec = self.recovery
-        if rec is not None and rec.active:
-            rec.before_step(q, now * 1e-9, self.period, self._path_distance())
-        path = None if rec is None else rec.posture_now()
-        back = None
-        if path is None and float(self.params["posture_return"]) > 0:
-            near = self.last is not None and self.last.evaluation.obstacle.size > 0
-            back = self.posture.update(q, near, now * 1e-9)
-        self._follow_posture(path, back)
-        since = self._since_last_command(q, stamp_ns)
+        path = self.minima.before_step(q, now * 1e-9, self.period, self.last)
+        self.rest.update(q, path, self.last, now * 1e-9, self.params)
+        since = self.stream.since_last(q, stamp_ns, self.v, self.period, float(self.params["state_timeout"]))
         try:
             r = self.ctrl.step(q, self.period, since)
         except ReldistError as exc:
             self.counters["faults"] += 1
             self.mode = Mode.FAULT
             self.fault = str(exc)
-            return self._hold_command(q, stamp_ns, Mode.FAULT)
+            return self.stream.hold(q, stamp_ns, Mode.FAULT, self.period)
         self.last = r
         self.step_times.append(r.compute_time)
         if r.fault:
@@ -551,139 +301,21 @@ class Session:
             self.fault = r.fault
             mode = Mode.FAULT
         elif mode is Mode.TRACKING and self.task_goal is not None and self.params["recovery"] != "off":
-            mode = self._local_minimum(q, r, now * 1e-9)
+            mode = self.minima.after_step(q, r, now * 1e-9, self.mode, self.params)
         self.mode = mode
         self.counters["commands"] += 1
-        return self._sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
-
-    def _sent(self, cmd: Command) -> Command:
-        self._last_command, self._last_command_ns = cmd, cmd.stamp_ns
-        return cmd
-
-    def _since_last_command(self, q: FloatArray, stamp_ns: int) -> float:
-        """[s] the time the next command's velocity change spreads over (core/limits.py).
-
-        The stamp difference to the last command's (the drive judges the stream on the
-        stamps). The stream starts over, from the measured velocity (or rest), at the first
-        state, after a gap of more than ``state_timeout``, and where the drive did not follow
-        the stream (it faulted and held, or something else moved the arm): the measured
-        position more than TRACKING_LOST from the last command's, or from where the commanded
-        velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
-        from the measured position, so a held arm stays within a period of every command's).
-        Counted as "stream_restarts".
-        """
-        last = self._last_command
-        gap = (stamp_ns - self._last_command_ns) * 1e-9
-        in_time = 0 < gap <= float(self.params["state_timeout"])
-        lost = False
-        if last is not None and in_time and self._q_ref is not None:
-            # (a drive carries a command on for a period or two, then holds: no more than that)
-            ref = self._q_ref + last.velocity * min(gap, 2.0 * self.period)
-            self._q_ref = q + (ref - q) * math.exp(-gap / TRACKING_MEMORY)
-            lost = (
-                max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
-            )
-        if last is None or not in_time or lost:
-            v = self.v if self.v is not None and np.all(np.isfinite(self.v)) else None
-            self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
-            self._q_ref = q.copy()
-            if last is not None:
-                self.counters["stream_restarts"] += 1
-            return self.period
-        return gap
+        return self.stream.sent(Command(stamp_ns, r.q_cmd, r.dq, mode, r))
 
     def _apply_targets(self, q: FloatArray, now: int) -> Mode | None:
         """Place the goal vertices; the mode they give (None: wait, nothing to command)."""
-        missing = self.targets.missing
-        if missing:
-            how = self.params["initial_target"]
-            if how == "wait":
-                return None
-            if not self._held_pose_set:  # once: later targets replace it target by target
-                self._place_initial_targets(q, str(how), missing)
-                self._held_pose_set = True
-        poses = self.targets.poses(now)
-        for name, p, rot, v, w in poses:
-            self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
-        rec = self.recovery
-        if poses and rec is not None and rec.active and (missing or rec.targets_moved()):
-            rec.abort("the target moved")  # the direct goal again; a new stall plans anew
-            for name, p, rot, v, w in poses:  # (abort put back the goals planned for)
-                self.space.set_target_pose(name, p, rot, velocity=v, angular_velocity=w)
-            self.stall.reset()
+        placed = self.placement.place(q, now, self.params["initial_target"])
+        if placed is None:
+            return None
+        missing, poses = placed
+        self.minima.targets_placed(poses, missing)
         if not missing:
             return Mode.TRACKING
         return Mode.HOLDING_POSE if self.params["initial_target"] == "current" else Mode.INITIAL_TARGET
-
-    # ---------------------------------------------------------------- local minima
-    def _path_distance(self) -> float:
-        """[m] the last step's largest distance of the goals weighed at least the task goal."""
-        r = self.last
-        if r is None or self.task_goal is None:
-            return math.inf
-        w = self.space.goals.weight
-        return float(r.evaluation.goal_distances[w >= w[self.task_goal]].max())
-
-    def _local_minimum(self, q: FloatArray, r: StepResult, t: float) -> Mode:
-        """Detection after a tracking step, and a plan request on a stall; the mode it gives."""
-        assert self.task_goal is not None
-        ev = r.evaluation
-        moving = self.space.obstacles.arrays()[2] is not None
-        point = r.state.positions[self.space.goals.point[self.task_goal]]
-        stalled = self.stall.update(t, float(ev.goal_distances[self.task_goal]), point, moving)
-        rec = self.recovery
-        plan = rec is not None and self.params["recovery"] == "plan"
-        warm = self.params["plan_warm"] or (not stalled and self.stall.suspect(t))
-        if plan and rec is not None and rec.worker is None and warm:
-            rec.warm()  # (the process loads in the background; the loop does not wait)
-        if stalled:
-            if self.mode not in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
-                self.counters["local_minima"] += 1
-            if plan and rec is not None and (rec.phase is Phase.FOLLOWING or rec.may_retry(t)):
-                rec.request(q, t, replan=rec.phase is Phase.FOLLOWING)  # (stuck on the path: again)
-                self.stall.reset()
-        if rec is not None and rec.phase is Phase.FOLLOWING:
-            return Mode.RECOVERING
-        if stalled or (rec is not None and rec.phase is Phase.PLANNING):
-            return Mode.LOCAL_MINIMUM
-        if rec is not None and rec.phase is Phase.FAILED:
-            error = float(ev.goal_distances[self.task_goal])
-            if rec.failed_error is None:
-                rec.failed_error = error
-            if error >= rec.failed_error - self.stall.params.epsilon:
-                return Mode.LOCAL_MINIMUM  # still where the plan failed
-            rec.phase = Phase.IDLE  # progress again, reactively
-        return Mode.TRACKING
-
-    def _follow_posture(self, path: FloatArray | None, back: FloatArray | None = None) -> None:
-        """The controller's rest posture: a planned path's configuration, or the posture to return to.
-
-        While following a path (c_rest's null-space term, ``rest_gain`` = ``follow_posture``),
-        no trust region: it scales the task correction down when goal points would move
-        sideways, and along a curved path they do (Baxter's bottle 30 mm behind its
-        intermediate goal for seconds with it, within 7 mm without; the avoidance is never
-        scaled). After the obstacles (``back``, core/posture.py): ``rest_gain`` =
-        ``posture_return``, the trust region kept. The rest posture, gain and trust region of
-        the parameters otherwise. A no-op while nothing changes.
-        """
-        ctrl = self.ctrl
-        posture, whose = (path, "path") if path is not None else (back, "back" if back is not None else "")
-        if posture is None:
-            if self._posture_on:
-                ctrl.rest[:] = self.model.home
-                ctrl.set_params(controller_params(self.params))
-                self._posture_on = ""
-            return
-        ctrl.rest[:] = posture
-        if self._posture_on != whose:
-            base = controller_params(self.params)
-            if whose == "path":
-                rest = max(float(self.params["follow_posture"]), base.rest_gain)
-                ctrl.set_params(dataclasses.replace(base, rest_gain=rest, trust_region=False))
-            else:
-                rest = max(float(self.params["posture_return"]), base.rest_gain)
-                ctrl.set_params(dataclasses.replace(base, rest_gain=rest))
-            self._posture_on = whose
 
     def direct_error(self, r: StepResult, goal: int | None = None) -> float:
         """[m] goal ``goal``'s (default: the task goal's) distance to the target's vertex.
@@ -691,24 +323,7 @@ class Session:
         While a recovery moves the world goal vertices, the distance to the targets' vertex,
         not to the intermediate one.
         """
-        i = self.task_goal if goal is None else goal
-        assert i is not None
-        rec = self.recovery
-        if rec is None or rec.direct is None or not rec.active or self.space.goals.attach[i] >= 0:
-            return float(r.evaluation.goal_distances[i])
-        point = self.space.goals.point[i]
-        return float(np.linalg.norm(r.state.positions[point] - rec.direct[i]))
-
-    def _place_initial_targets(self, q: FloatArray, how: str, names: list[str]) -> None:
-        if how == "robot_file":
-            for name in names:
-                t = self.spec.target(name)
-                self.space.set_target_pose(name, t.position, quaternion_matrix(t.orientation))
-            return
-        state = self.model.compute(q)  # "current": every goal of these targets where its point is
-        for i, g in enumerate(self.space.goal_specs):
-            if g.target in names:
-                self.space.set_goal(g.name, state.positions[self.space.goals.point[i]])
+        return self.minima.direct_error(r, goal)
 
     def hold_if_stale(self, now_ns: int) -> Command | None:
         """A command holding the last measured position if states stopped (``state_timeout``)."""
@@ -719,142 +334,33 @@ class Session:
         if self.mode is not Mode.STALE_INPUT:
             self.counters["stale"] += 1
         self.mode = Mode.STALE_INPUT
-        return self._hold_command(self.q, max(self.state_stamp_ns, 0), Mode.STALE_INPUT)
+        return self.stream.hold(self.q, max(self.state_stamp_ns, 0), Mode.STALE_INPUT, self.period)
 
     def is_stale(self, now_ns: int) -> bool:
         """Whether the last joint state is older than ``state_timeout`` at ``now_ns``."""
         return (now_ns - self.state_received_ns) * 1e-9 > float(self.params["state_timeout"])
 
-    def _hold_command(self, q: FloatArray, stamp_ns: int, mode: Mode) -> Command:
-        """A stop within the acceleration limits: the last command's velocity braked by A per period.
-
-        From the last command's position on (at rest: ``q``), never a step to zero velocity.
-        """
-        self.counters["holds"] += 1
-        last = self._last_command
-        v = self.ctrl.brake(self.period)
-        base = q if last is None else last.position
-        position = self.model.clamp(base + v * self.period)
-        cmd = Command(stamp_ns, position, v, mode, None)
-        if last is not None:
-            # The drive judges the next command against this one, by their stamps: a fault's
-            # hold answers a new state, and the next step's velocity change spreads over the
-            # time since it, not since the command before it (that would allow 2 A).
-            self._last_command, self._last_command_ns = cmd, stamp_ns
-        return cmd
-
     # ---------------------------------------------------------------- status
-    def _minimum_message(self, mode: Mode) -> str:
-        r, rec = self.last, self.recovery
-        error = math.nan if r is None else self.direct_error(r)
-        name = "" if self.task_goal is None else self.space.goal_names[self.task_goal]
-        head = f"local minimum: {name} goal error {error:.3f} m, no progress"
-        how = self.params["recovery"]
-        if rec is None or how != "plan":
-            return f"{head}; recovery: {how} (reactive only)"
-        if mode is Mode.RECOVERING:
-            return (
-                f"recovering from a local minimum: following a planned path ({rec.progress:.0%}); "
-                f"{name} goal error {error:.3f} m"
-            )
-        if rec.phase is Phase.PLANNING:
-            return f"{head}; planning a path ({self.params['planner']}), reactive meanwhile"
-        if rec.phase is Phase.FAILED:
-            return f"{head}; no plan ({rec.reason}): reactive only"
-        return head
-
     def status(self) -> SessionStatus:
-        """Mode, a one-line message and the values of reldist/status."""
-        mode = self.mode
+        """Mode, a one-line message and the values of reldist/status (core/session_status.py)."""
+        mode, r = self.mode, self.last
+        minimum = self.minima.message(mode, r, self.params) if mode in MINIMUM_MODES else ""
         missing = self.targets.missing
-        if mode is Mode.WAITING:
-            what = (["joint_states"] if self.q is None else []) + [f"target {m!r}" for m in missing]
-            message = f"waiting for {', '.join(what) or 'the next state'}"
-        elif mode is Mode.HOLDING_POSE:
-            message = (
-                f"holding the first measured pose until {', '.join(missing)} come(s); avoiding obstacles"
-            )
-        elif mode is Mode.INITIAL_TARGET:
-            message = f"at the robot file's initial target(s) until {', '.join(missing)} come(s); avoiding"
-        elif mode is Mode.STALE_INPUT:
-            message = f"stale input: no joint_states for more than {self.params['state_timeout']} s: holding"
-        elif mode is Mode.FAULT:
-            message = f"fault: {self.fault}; zero velocity"
-        elif mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING):
-            message = self._minimum_message(mode)
-        else:
-            message = "tracking"
-        values: dict[str, Any] = {
-            "mode": mode.value,
-            "obstacles": len(self.space.obstacles),
-            "holding": mode in (Mode.STALE_INPUT, Mode.HOLDING_POSE, Mode.INITIAL_TARGET),
-        }
-        values.update({f"count/{k}": v for k, v in sorted(self.counters.items())})
-        values.update({f"dropped/{k}": v for k, v in sorted(self.drops.items())})
-        values["dropped"] = sum(self.drops.values())
-        r = self.last
+        timeout = self.params["state_timeout"]
+        message = mode_message(mode, missing, self.q is not None, timeout, self.fault, minimum)
+        values = count_values(mode, len(self.space.obstacles), self.counters, self.drops)
         if r is not None:
-            ev = r.evaluation
+            robot_vertices = self.model.num_points + len(self.spec.goals)
+            direct_error = self.minima.direct_error
             values.update(
-                cost=ev.cost,
-                vertices=self.model.num_points + len(self.spec.goals) + len(self.space.obstacles),
-                edges_link=ev.count(EdgeKind.LINK),
-                edges_goal=ev.count(EdgeKind.GOAL),
-                edges_obstacle=ev.count(EdgeKind.OBSTACLE),
-                goal_error_m=float(ev.goal_distances[self.tip_goal])
-                if self.tip_goal is not None
-                else math.nan,
-                # The obstacle edges' smallest distance, the lookahead included (below the
-                # clearance while obstacles approach), and the present clearance beside it.
-                min_obstacle_distance_lookahead_m=ev.min_obstacle_distance,
-                clearance_m=self.space.clearance(r.state),
-                velocity_scaling=r.velocity_scaling,
-                clamped_joints=r.clamped_joints,
+                step_values(r, self.space, robot_vertices, self.tip_goal, self.task_goal, direct_error)
             )
-            for name, d in zip(self.space.goal_names, ev.goal_distances, strict=True):
-                values[f"goal_error_m/{name}"] = float(d)
-            if self.tip_goal is not None:
-                values["goal_error_m"] = self.direct_error(r, self.tip_goal)  # (the target's vertex)
-            if self.task_goal is not None:
-                values["local_minimum/goal_error_m"] = self.direct_error(r)
-        values["local_minimum"] = mode in (Mode.LOCAL_MINIMUM, Mode.RECOVERING)
-        values["posture"] = self.posture.phase.value  # clear / near / returning (core/posture.py)
-        values["count/posture_returns"] = self.posture.returns
-        if self.recovery is not None:
-            values.update(self.recovery.status())
-            for name, v in zip(self.space.goal_names, self.space.goal_velocities, strict=True):
-                values[f"goal_speed_mps/{name}"] = float(np.linalg.norm(v))
-        if self.step_times:
-            steps = np.array(self.step_times)
-            values["step_time_us"] = float(np.mean(steps) * 1e6)
-            values["step_time_us_max"] = float(np.max(steps) * 1e6)
+        values["local_minimum"] = mode in MINIMUM_MODES
+        values["posture"] = self.rest.posture.phase.value  # clear / near / returning (core/posture.py)
+        values["count/posture_returns"] = self.rest.posture.returns
+        values.update(self.minima.status_values())
+        values.update(step_time_values(self.step_times))
         return SessionStatus(mode, message, values)
 
 
 _OBSTACLE_KEYS = ("obstacle_k", "obstacle_influence", "obstacle_lookahead", "w_safe")
-
-
-def stall_params(values: Mapping[str, Any]) -> StallParams:
-    """The detector's thresholds from the ``minimum_*`` parameters."""
-    return StallParams(
-        window=float(values["minimum_window"]),
-        epsilon=float(values["minimum_epsilon"]),
-        speed=float(values["minimum_speed"]),
-        goal_error=float(values["minimum_goal_error"]),
-    )
-
-
-def recovery_params(values: Mapping[str, Any], sim_time: bool = False) -> RecoveryParams:
-    """The recovery's settings from the ``planner``, ``plan_*`` and ``follow_*`` parameters.
-
-    ``sim_time``: the session runs on lock-step sim time (``plan_sim_wait`` applies).
-    """
-    return RecoveryParams(
-        planner=str(values["planner"]),
-        time_limit=float(values["plan_time"]),
-        margin=float(values["plan_margin"]),
-        follow_speed=float(values["follow_speed"]),
-        follow_lead=float(values["follow_lead"]),
-        follow_posture=float(values["follow_posture"]),
-        sim_wait=float(values["plan_sim_wait"]) if sim_time else 0.0,
-    )

@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 
 from reldist_ros.bench.traps import TrapCase, make_case
+from reldist_ros.core.command import Mode
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.minima import Phase, Recovery, StallDetector, StallParams
 from reldist_ros.core.planner import PlanRequest, PlanResult, plan
-from reldist_ros.core.session import Mode, Session
+from reldist_ros.core.session import Session
 
 DT_NS = 2_000_000
 
@@ -220,7 +221,7 @@ def _stalled(lwr, case, answer) -> tuple[Session, FakeWorker, np.ndarray]:
     s = _session(lwr, case, recovery="plan")
     worker = FakeWorker(answer)
     assert s.recovery is not None
-    s.recovery = Recovery(s.space, s.recovery.params, lambda: worker, s.task_goal)  # type: ignore[arg-type]
+    s.minima.recovery = Recovery(s.space, s.recovery.params, lambda: worker, s.task_goal)  # type: ignore[arg-type]
     q = s.model.home.copy()
     s.on_state(q, 0, 0)
     s.set_target("target", case.target, case.rotation, 0, 0)
