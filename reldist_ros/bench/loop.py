@@ -32,7 +32,7 @@ VELOCITY_TOLERANCE = 1e-9  # relative: a command above v_max (1 + this) is refus
 
 
 class Answer(Protocol):
-    """What a commander answers a state with (:class:`reldist_ros.core.session.Command`)."""
+    """What a commander answers a state with (:class:`reldist_ros.core.command.Command`)."""
 
     position: FloatArray  # (nv,) [rad]
     velocity: FloatArray  # (nv,) [rad/s]
