@@ -13,7 +13,7 @@ without them.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -42,9 +42,12 @@ IntArray = npt.NDArray[np.intp]
 _NO_GOALS3 = np.zeros((0, 3, 1))  # kernel arguments that are not read
 
 
-@dataclass(frozen=True)
-class DamperScene:
-    """What the rows of one state are made of (the obstacles possibly the prefilter's subset)."""
+class DamperScene(NamedTuple):
+    """What the rows of one state are made of (the obstacles possibly the prefilter's subset).
+
+    A NamedTuple, not a frozen dataclass: one is made every step, and a frozen dataclass's
+    twelve ``object.__setattr__`` calls cost 1.0 us where this costs 0.3 us.
+    """
 
     state: PointState
     points: IntArray  # (Mc,) collision points
