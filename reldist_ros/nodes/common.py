@@ -36,6 +36,7 @@ EXIT_CONFIG_ERROR = 2
 # of 10, Fast DDS overwrote samples a busy recorder had not acknowledged, and bags had holes
 # of 20-320 ms. Subscriptions that act on the latest state keep a short queue of their own.
 PUBLISH_QOS = QoSProfile(depth=1000)
+WARN_PERIOD = 1.0  # [s] throttle of repeated warnings (both nodes)
 
 
 def loop_qos(sim_time: bool) -> QoSProfile:

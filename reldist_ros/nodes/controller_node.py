@@ -56,6 +56,7 @@ from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.command_out import COMMAND_TYPES, CommandPublisher
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
+    WARN_PERIOD,
     apply_realtime,
     declare_robot,
     declare_table,
@@ -63,7 +64,7 @@ from reldist_ros.nodes.common import (
     run_node,
     subscribe_stamped,
 )
-from reldist_ros.nodes.controller_status import WARN_PERIOD, ControllerStatus
+from reldist_ros.nodes.controller_status import ControllerStatus
 from reldist_ros.nodes.inputs import (
     INPUT_DEPTH,
     JointStateMapper,

@@ -29,10 +29,9 @@ from reldist_ros.core.command import Mode
 from reldist_ros.core.controller import StepResult
 from reldist_ros.core.session import Session
 from reldist_ros.core.space import RelativeDistanceSpace
-from reldist_ros.nodes.common import diagnostic_array
+from reldist_ros.nodes.common import WARN_PERIOD, diagnostic_array
 from reldist_ros.nodes.reaction_chain import ReactionChain
 
-WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
 NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
 LEVELS = {
     Mode.WAITING: DiagnosticStatus.WARN,

@@ -173,7 +173,6 @@ class JointStateMapper:
         return np.array([names.index(j) for j in self.controlled], dtype=np.intp)
 
 
-CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
 _PC2_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
 
 

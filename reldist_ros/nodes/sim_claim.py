@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from reldist_ros.nodes.sim_host import WARN_PERIOD
+from reldist_ros.nodes.common import WARN_PERIOD
 
 SOURCE_CHECK_PERIOD = 0.2  # [s wall] command_claim: how often the graph is asked whether the source is gone
 SOURCE_GRACE = 2.0  # [s wall] a bound source the graph has never listed yet counts as there this long

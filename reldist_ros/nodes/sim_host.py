@@ -15,8 +15,6 @@ from reldist_ros.core.robot import FloatArray
 from reldist_ros.sim.drive import Command, StrictLimits
 from reldist_ros.sim.world import World
 
-WARN_PERIOD = 1.0  # [s] throttle of repeated warnings
-
 
 class SimHost(Protocol):
     """The sim node as its lock-step and real-time loops see it."""

@@ -24,8 +24,9 @@ from collections.abc import Callable, Hashable
 import numpy as np
 
 from reldist_ros.core.robot import FloatArray
+from reldist_ros.nodes.common import WARN_PERIOD
 from reldist_ros.nodes.inputs import StampedInbox
-from reldist_ros.nodes.sim_host import WARN_PERIOD, SimHost
+from reldist_ros.nodes.sim_host import SimHost
 from reldist_ros.sim.drive import Command
 
 MAX_CATCH_UP = 0.05  # [s] real-time mode: at most this much physics per tick; beyond, drop time

@@ -110,6 +110,7 @@ from reldist_ros.core.robot import FloatArray
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
+    WARN_PERIOD,
     apply_realtime,
     declare_robot,
     declare_table,
@@ -122,7 +123,6 @@ from reldist_ros.nodes.gid_subscription import GidSubscription
 from reldist_ros.nodes.inputs import JointStateMapper, header_stamp_ns, markers_stamp_ns
 from reldist_ros.nodes.loop_stats import LoopStats
 from reldist_ros.nodes.sim_claim import SOURCE_CHECK_PERIOD, CommandClaim
-from reldist_ros.nodes.sim_host import WARN_PERIOD
 from reldist_ros.nodes.sim_modes import LockStep, RealTime
 from reldist_ros.nodes.sim_scene import SceneInput
 from reldist_ros.sim.drive import Command, StrictLimits

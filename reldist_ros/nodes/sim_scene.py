@@ -17,16 +17,16 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.obstacle_input import CLOUD_NS
 from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.robot import FloatArray
+from reldist_ros.nodes.common import WARN_PERIOD
 from reldist_ros.nodes.inputs import (
-    CLOUD_NS,
     cloud_to_spheres,
     header_stamp_ns,
     markers_stamp_ns,
     markers_to_updates,
 )
-from reldist_ros.nodes.sim_host import WARN_PERIOD
 from reldist_ros.sim.world import World
 
 
