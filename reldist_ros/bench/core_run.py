@@ -6,7 +6,7 @@ PyBullet clearance every step (:class:`~reldist_ros.bench.clearance.ClearanceMet
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Hashable
+from collections.abc import Hashable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,24 +53,31 @@ def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> Flo
     return p + robot.rotation @ np.asarray(g.offset, dtype=float)
 
 
-def _feed(robot: Robot, case: Case, session: Session | None) -> Callable[[int, float, int], None]:
+class _Feed:
     """The loop's inputs of ``case``: the world's obstacles, and the session's as the node feeds it.
 
-    Stamped poses and markers (the session estimates their velocities) before each state.
+    Stamped poses and markers (the session estimates their velocities) before each state; the
+    step's obstacle spheres stay in ``centres`` (E, 3), ``radii`` (E,) for the clearance.
     """
-    world = robot.world
-    known: set[Hashable] = set()
 
-    def inputs(k: int, t: float, t_ns: int) -> None:
-        nonlocal known
-        keys, centres, radii, _ = case.obstacles_at(t)  # (velocities: the session estimates them)
+    def __init__(self, robot: Robot, case: Case, session: Session | None) -> None:
+        """Feed ``session`` (None: only the world) with ``case`` on ``robot``."""
+        self.robot, self.case, self.session = robot, case, session
+        self.known: set[Hashable] = set()
+        self.centres, self.radii = np.zeros((0, 3)), np.zeros(0)
+
+    def __call__(self, k: int, t: float, t_ns: int) -> None:
+        """The inputs of the state at ``t`` [s] (``t_ns``)."""
+        robot, session, known = self.robot, self.session, self.known
+        keys, centres, radii, _ = self.case.obstacles_at(t)  # (velocities: the session estimates them)
+        self.centres, self.radii = centres, radii
         live = set(keys)
         for key in known - live:
-            world.remove_obstacle(key)
+            robot.world.remove_obstacle(key)
         if keys:
-            world.upsert_obstacles(keys, centres, radii)
+            robot.world.upsert_obstacles(keys, centres, radii)
         if session is not None:
-            p, _ = case.target.at(t)
+            p, _ = self.case.target.at(t)
             session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
             ups = [ObstacleUpdate("delete", key) for key in known - live]
             ups += [
@@ -79,9 +86,7 @@ def _feed(robot: Robot, case: Case, session: Session | None) -> Callable[[int, f
             ]
             if ups:
                 session.apply_obstacles(ups, t_ns, t_ns)
-        known = live
-
-    return inputs
+        self.known = live
 
 
 def run_core(
@@ -108,15 +113,15 @@ def run_core(
     world.clear_obstacles()
     loop = IdealLoop(commander, model, robot.home.copy(), DT, feed_velocity=True)
     ts, qs, tips, disp, clear, selfs = [], [], [], [], [], []
-    for step in loop.run(range(round(case.duration / DT) + 1), _feed(robot, case, session)):
+    feed = _Feed(robot, case, session)
+    for step in loop.run(range(round(case.duration / DT) + 1), feed):
         cmd, q, k, t = step.command, step.q, step.k, step.t
         assert cmd is not None, "the session waits with its target given"
         if isinstance(cmd, OracleCommand):
             positions = cmd.positions
         else:
             positions = cmd.step.state.positions if cmd.step is not None else model.compute(q).positions
-        _, centres, radii, _ = case.obstacles_at(t)
-        d = meter.sample(k, q, positions, centres, radii)
+        d = meter.sample(k, q, positions, feed.centres, feed.radii)
         if robot.self_groups and k % SELF_EVERY == 0:
             world.reset(q)
             selfs.append(world.self_clearance(robot.self_groups, max_distance=CLEARANCE_CAP))

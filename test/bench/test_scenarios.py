@@ -69,9 +69,10 @@ def counterfactual(name: str) -> dict[Hashable, float]:
     session = Session(spec, {"avoidance": "none", "recovery": "off"})
     closest: dict[Hashable, float] = {}
     known: set[Hashable] = set()
+    scene = sc.scene(0.0)
 
     def inputs(k: int, t: float, t_ns: int) -> None:
-        nonlocal known
+        nonlocal known, scene
         scene = sc.scene(t)
         for target, (p, quat) in scene.targets.items():
             session.set_target(target, np.array(p), quaternion_matrix(quat), t_ns, t_ns)
@@ -84,10 +85,9 @@ def counterfactual(name: str) -> dict[Hashable, float]:
     loop = IdealLoop(session, session.model, np.asarray(spec.home, dtype=float), DT)
     steps = range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT))
     with World.from_spec(spec) as world:
-        for step in loop.run(steps, inputs):
+        for _ in loop.run(steps, inputs):
             world.reset(loop.q)
             world.clear_obstacles()
-            scene = sc.scene(step.t)
             for key, (c, r) in scene.obstacles.items():
                 world.upsert_obstacle(key, c, r)
             for key, d in world.obstacle_distances().items():
