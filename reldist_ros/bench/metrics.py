@@ -155,8 +155,9 @@ def trace_metrics(trace: Trace, case: Case, robot: Robot) -> dict[str, Any]:
     return out
 
 
-def _percentile(values: Sequence[float], p: float) -> float | None:
-    return float(np.percentile(values, p)) if values else None
+def percentile(values: Sequence[float], p: float, scale: float = 1.0) -> float | None:
+    """The ``p``-th percentile of ``values`` times ``scale``; None for no values."""
+    return float(np.percentile(values, p) * scale) if len(values) else None
 
 
 def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[dict[str, Any]]:
@@ -179,23 +180,23 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
             for stage in CHAIN_STAGES:  # real time: the reaction chain over every run (escapable or not)
                 values = [m.get(f"chain_{stage}_ms") for m in (c["laws"][law] for c in runs)]
                 values = [x for x in values if x is not None]
-                chain[f"chain_{stage}_p50_ms"] = _percentile(values, 50)
-                chain[f"chain_{stage}_p95_ms"] = _percentile(values, 95)
+                chain[f"chain_{stage}_p50_ms"] = percentile(values, 50)
+                chain[f"chain_{stage}_p95_ms"] = percentile(values, 95)
             gaps = [m.get("command_gap_max_ms") for m in (c["laws"][law] for c in runs)]
             gaps = [x for x in gaps if x is not None]
             rates = [m["control_rate_hz"] for m in (c["laws"][law] for c in runs) if "control_rate_hz" in m]
             chain["command_gap_max_ms"] = max(gaps) if gaps else None
-            chain["control_rate_hz_p50"] = _percentile(rates, 50)
+            chain["control_rate_hz_p50"] = percentile(rates, 50)
             every = [c["laws"][law] for c in runs]  # the commanded motion: every run, escapable or not
             postures = [m["posture_rad"] for m in every if m.get("posture_rad") is not None]
             motion = {
-                "peak_accel_ratio_max": _max([m.get("peak_accel_ratio") for m in every]),
-                "jerk_p99_max": _max([m.get("jerk_p99") for m in every]),
-                "reversals_per_s_max": _max([m.get("reversals_per_s") for m in every]),
+                "peak_accel_ratio_max": largest([m.get("peak_accel_ratio") for m in every]),
+                "jerk_p99_max": largest([m.get("jerk_p99") for m in every]),
+                "reversals_per_s_max": largest([m.get("reversals_per_s") for m in every]),
                 "accel_violations": sum(m.get("accel_violations") or 0 for m in every),
                 "posture_back": sum(x < POSTURE_TOL for x in postures),
                 "posture_cases": len(postures),
-                "posture_p50_rad": _percentile(postures, 50),
+                "posture_p50_rad": percentile(postures, 50),
             }
             rows.append(
                 {
@@ -208,17 +209,17 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
                     "unescapable": len(unesc),
                     "successes": sum(m["success"] for m in esc),
                     "success_rate": (sum(m["success"] for m in esc) / len(esc)) if esc else None,
-                    "min_clearance_p5_mm": _percentile(clearances, 5),
-                    "min_clearance_p50_mm": _percentile(clearances, 50),
+                    "min_clearance_p5_mm": percentile(clearances, 5),
+                    "min_clearance_p50_mm": percentile(clearances, 50),
                     "tip_during_mm": _mean([m["tip_during_mm"] for m in esc]),
                     "tip_after_mm": _mean([m["tip_after_mm"] for m in esc]),
                     "back_s": float(np.median(backs)) if backs else None,
                     "not_back": sum(b == math.inf for b in backs),
-                    "displacement_mm": _percentile([m["displacement_mm"] for m in esc], 50),
-                    "self_clearance_p50_mm": _percentile(
+                    "displacement_mm": percentile([m["displacement_mm"] for m in esc], 50),
+                    "self_clearance_p50_mm": percentile(
                         [m["self_clearance_mm"] for m in esc if m.get("self_clearance_mm") is not None], 50
                     ),
-                    "unescapable_min_clearance_p50_mm": _percentile(
+                    "unescapable_min_clearance_p50_mm": percentile(
                         [m["min_clearance_mm"] for m in unesc], 50
                     ),
                 }
@@ -228,7 +229,8 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
     return rows
 
 
-def _max(values: Sequence[float | None]) -> float | None:
+def largest(values: Sequence[float | None]) -> float | None:
+    """The largest of the values that are not None; None if there are none."""
     v = [x for x in values if x is not None]
     return max(v) if v else None
 

@@ -47,7 +47,7 @@ import numpy.typing as npt
 from reldist_ros.analysis.quiet import quiet_stdout
 from reldist_ros.bench.clearance import sphere_distances
 from reldist_ros.bench.loop import ACCEL_TOLERANCE, IdealLoop
-from reldist_ros.bench.metrics import motion_columns
+from reldist_ros.bench.metrics import largest, motion_columns, percentile
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.minima import Phase
 from reldist_ros.core.planner import PlanRequest, PlanResult, plan
@@ -253,9 +253,9 @@ def run(
         "plans": int(status.get("recovery/plans", 0)),
         "loop_rate_hz_planning": loop_rate,
         "loop_rate_hz_other": loop_other if paced else None,
-        "step_us_p99_planning": _p(planning_steps, 99, 1e6),
-        "step_us_p99_other": _p(other_steps, 99, 1e6),
-        "step_us_p50_other": _p(other_steps, 50, 1e6),
+        "step_us_p99_planning": percentile(planning_steps, 99, 1e6),
+        "step_us_p99_other": percentile(other_steps, 99, 1e6),
+        "step_us_p50_other": percentile(other_steps, 50, 1e6),
         "wall_s": time.perf_counter() - wall0,
         **_stream_columns(loop, s.spec.joints),
     }
@@ -293,10 +293,6 @@ def _stream_columns(loop: IdealLoop, joints: Sequence[str]) -> dict[str, Any]:
         "accel_violations": loop.accel_violations,
         "velocity_violations": int(np.count_nonzero(too_fast.any(axis=1))),
     }
-
-
-def _p(values: Sequence[float], q: float, scale: float = 1.0) -> float | None:
-    return float(np.percentile(values, q) * scale) if len(values) else None
 
 
 def check_case(case: TrapCase) -> tuple[bool, str, PlanResult | None]:
@@ -352,33 +348,28 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                     "mode": "reactive only" if mode == "detect" else "with recovery",
                     "cases": len(rs),
                     "success_rate": sum(r["success"] for r in rs) / len(rs),
-                    "time_to_goal_s_median": _p(times, 50),
-                    "plan_s_p50": _p(plans, 50),
-                    "plan_s_p95": _p(plans, 95),
-                    "plan_compute_s_p50": _p(computes, 50),
-                    "plan_compute_s_p95": _p(computes, 95),
+                    "time_to_goal_s_median": percentile(times, 50),
+                    "plan_s_p50": percentile(plans, 50),
+                    "plan_s_p95": percentile(plans, 95),
+                    "plan_compute_s_p50": percentile(computes, 50),
+                    "plan_compute_s_p95": percentile(computes, 95),
                     "plans": len(plans),
-                    "loop_hz_planning_median": _p(rates, 50),
+                    "loop_hz_planning_median": percentile(rates, 50),
                     "loop_hz_planning_min": min(rates) if rates else None,
-                    "loop_hz_other_median": _p(others, 50),
+                    "loop_hz_other_median": percentile(others, 50),
                     "step_us_p99_planning": max(p99p) if p99p else None,
                     "step_us_p99_other": max(p99o) if p99o else None,
                     "min_clearance_mm": min(
                         min(r["min_clearance_sphere_mm"], r["min_clearance_pybullet_mm"] or math.inf)
                         for r in rs
                     ),
-                    "peak_accel_ratio_max": _max([r.get("peak_accel_ratio") for r in rs]),
-                    "jerk_p99_max": _max([r.get("jerk_p99") for r in rs]),
-                    "reversals_per_s_max": _max([r.get("reversals_per_s") for r in rs]),
+                    "peak_accel_ratio_max": largest([r.get("peak_accel_ratio") for r in rs]),
+                    "jerk_p99_max": largest([r.get("jerk_p99") for r in rs]),
+                    "reversals_per_s_max": largest([r.get("reversals_per_s") for r in rs]),
                     "accel_violations": sum(r.get("accel_violations", 0) for r in rs),
                 }
             )
     return rows
-
-
-def _max(values: Sequence[float | None]) -> float | None:
-    v = [x for x in values if x is not None]
-    return max(v) if v else None
 
 
 def show(x: float | None, fmt: str = "{:.2f}") -> str:
@@ -459,9 +450,9 @@ def compare_planners(
                 "planner": name,
                 "runs": n,
                 "success_rate": solved / n if n else None,
-                "time_s_p50": _p(times, 50),
-                "time_s_p95": _p(times, 95),
-                "path_rad_median": _p(lengths, 50),
+                "time_s_p50": percentile(times, 50),
+                "time_s_p95": percentile(times, 95),
+                "path_rad_median": percentile(lengths, 50),
             }
         )
         log(f"{name}: {rows[-1]}")
