@@ -86,6 +86,10 @@ class LockStep:
             host.get_logger().info("joint_commands answer again: lock-step resumed")
             self.timeout_said = False
         self.answered = True
+        if host.command.stopping(host.world.steps):
+            # The drive has begun its stop (the command came late): it judges this one against
+            # the joints' velocity now, as a drive that has stopped following the stream.
+            host.limits.restart()
         if host.refused_by_limits(q, dq, stamp) is not None:
             self.advance(host.hold_measured())  # the period passes, holding (as a faulted drive)
             return
@@ -183,6 +187,10 @@ class RealTime:
             # from its receipt.)
             host.stats["stale"] += 1
             return
+        if host.command.stopping(host.world.steps):
+            # The drive has begun its stop (the command came late): it judges this one against
+            # the joints' velocity now, as a drive that has stopped following the stream.
+            host.limits.restart()
         if host.refused_by_limits(q, dq, stamp) is not None:
             host.command = host.hold_measured()
             return
@@ -191,7 +199,7 @@ class RealTime:
             host.get_logger().info("joint_commands are back: resuming")
             self.holding = False
         self._last_command_wall = now
-        host.command = Command(q, dq, self.ramp_end(stamp), self.extra_steps)
+        host.command = Command(q, dq, self.ramp_end(stamp), self.extra_steps, host.limits.a_max)
         host.stats["applied"] += 1
 
     def ramp_end(self, stamp_ns: int) -> int:
@@ -249,8 +257,9 @@ class RealTime:
             )
             self.holding = True
             host.limits.restart()
-            held = host.command.last_point(world.dt)
-            host.command = Command(held, np.zeros_like(held), world.steps)
+            if host.command.brake is None:  # (a command with a brake stops by itself, smoothly)
+                held = host.command.last_point(world.dt)
+                host.command = Command(held, np.zeros_like(held), world.steps)
         if due > 0:
             host.step_physics(due)
             host.publish_state()

@@ -310,7 +310,8 @@ class SimNode(Node):
         self.stats["limit_faults"] += 1
         self.get_logger().warning(
             f"joint_commands: {self.spec.joints[fault.joint]} {fault.kind} {fault.value:.4g} exceeds "
-            f"{fault.limit:.4g} (strict_limits): refused, holding the measured position",
+            f"{fault.limit:.4g} (strict_limits): refused, holding the measured position "
+            f"({self.limits.explain(fault)})",
             throttle_duration_sec=WARN_PERIOD,
         )
         return fault

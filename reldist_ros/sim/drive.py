@@ -24,7 +24,11 @@ class Command:
     position: FloatArray  # (nv,) [rad]
     velocity: FloatArray  # (nv,) [rad/s]
     end_step: int  # physics step count at which the ramp reaches ``position``
-    extra_steps: int = 0  # real time: steps the ramp goes on past ``end_step`` before holding
+    extra_steps: int = 0  # real time: steps the ramp goes on past ``end_step`` before stopping
+    # (nv,) [rad/s^2] real time: the drive's controlled stop after those steps, each joint
+    # braked at this deceleration (None: it holds where the ramp stops, as in lock-step, where
+    # a ramp ends at rest or the next command comes on time).
+    brake: FloatArray | None = None
 
     def target(self, step: int, dt: float) -> tuple[FloatArray, FloatArray]:
         """Servo target (q, dq) for the physics step that starts at step count ``step``.
@@ -32,16 +36,33 @@ class Command:
         On the ramp: the ramp's point at the step's start, with the ramp's velocity as the
         feed-forward (PyBullet's servo then ends each period on the ramp's end, at the
         commanded velocity); the ramp goes on at its velocity for ``extra_steps`` past its
-        end (a late next command), then holds where it stopped.
+        end (a late next command), then the drive stops: braked at ``brake`` (a drive's
+        controlled stop, within its acceleration limits), or held where it stopped.
         """
         remaining = self.end_step - step
-        if remaining <= -self.extra_steps:  # the ramp is over: hold its last point
-            return self.last_point(dt), np.zeros_like(self.velocity)
-        return self.position - self.velocity * (remaining * dt), self.velocity
+        if remaining > -self.extra_steps:
+            return self.position - self.velocity * (remaining * dt), self.velocity
+        start = self.position + self.velocity * (self.extra_steps * dt)
+        if self.brake is None:
+            return start, np.zeros_like(self.velocity)
+        t = (-remaining - self.extra_steps) * dt  # [s] since the stop began
+        v0 = self.velocity
+        t_stop = np.abs(v0) / self.brake
+        tt = np.minimum(t, t_stop)
+        toward = np.sign(v0)
+        velocity = np.where(t < t_stop, v0 - toward * self.brake * tt, 0.0)
+        return start + v0 * tt - 0.5 * toward * self.brake * tt * tt, velocity
+
+    def stopping(self, step: int) -> bool:
+        """Whether the ramp is over at step count ``step``: the drive stops (or has stopped)."""
+        return self.end_step - step <= -self.extra_steps
 
     def last_point(self, dt: float) -> FloatArray:
-        """Where the ramp stops: ``position``, or past it by ``extra_steps`` at its velocity."""
-        return self.position + self.velocity * (self.extra_steps * dt)
+        """Where the ramp stops: ``position``, past it by ``extra_steps`` at its velocity, then braked."""
+        start = self.position + self.velocity * (self.extra_steps * dt)
+        if self.brake is None:
+            return start
+        return start + np.sign(self.velocity) * self.velocity**2 / (2.0 * self.brake)
 
 
 class StrictLimits:
@@ -50,8 +71,9 @@ class StrictLimits:
     A command whose velocity exceeds v_max, whose velocity change since the last accepted
     command over the difference of their stamps exceeds a_max, or whose position is further
     from the measured one than a period at v_max is a fault. The first command after
-    :meth:`restart` (a start, a hold, a timeout, a fault, a new command source) is judged
-    against the measured velocity over one control period.
+    :meth:`restart` (a start, a hold, a timeout, a fault, a new command source, the drive's
+    stop after a late command) is judged against the measured velocity over one control
+    period plus the age of the state it answers.
     """
 
     def __init__(self, v_max: FloatArray, a_max: FloatArray) -> None:
@@ -59,6 +81,8 @@ class StrictLimits:
         self.a_max = a_max
         # (stamp [ns], velocity) of the last command accepted; None after a restart or a fault.
         self.last_accepted: tuple[int, FloatArray] | None = None
+        # What the last fault was judged against, for its log line (see :meth:`explain`).
+        self._judged: tuple[str, FloatArray, float, FloatArray, int] | None = None
 
     def restart(self) -> None:
         """Judge the next command against the measured velocity."""
@@ -80,10 +104,13 @@ class StrictLimits:
         """
         measured_q, measured_dq = measured
         if self.last_accepted is None:
-            previous, dt = measured_dq, period
+            # (the command answers a state ``age`` old: the joints' velocity may have changed
+            # since by A age, so its change is judged over a period plus that age)
+            previous, dt, against = measured_dq, period + age, "the measured velocity"
         else:
             last_stamp, previous = self.last_accepted
             dt = (stamp - last_stamp) * 1e-9
+            against = f"the last command accepted (stamp {last_stamp} ns)"
             if dt <= 0.0:  # a second answer to one state (real time): a period, as the drive sees it
                 dt = period
         # The position is judged from the state it answers: the joints have moved on since by at
@@ -94,4 +121,16 @@ class StrictLimits:
             self.last_accepted = (stamp, dq)
             return None
         self.last_accepted = None
+        self._judged = (against, previous.copy(), dt, dq.copy(), stamp)
         return fault
+
+    def explain(self, fault: CommandFault) -> str:
+        """What ``fault`` (the last one :meth:`judge` returned) was judged against, for its log line."""
+        if self._judged is None:
+            return ""
+        against, previous, dt, dq, stamp = self._judged
+        i = fault.joint
+        return (
+            f"command stamp {stamp} ns, velocity {dq[i]:.4g} rad/s against {against}: "
+            f"{previous[i]:.4g} rad/s, over {dt * 1e3:.3g} ms"
+        )

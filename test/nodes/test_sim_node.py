@@ -496,8 +496,8 @@ def test_realtime_ramp_runs_on_the_answered_state_time_line(make_rig, robot: str
 @pytest.mark.parametrize("extrapolation", [0.0, 0.004])
 def test_realtime_ramp_goes_on_while_the_next_command_is_late(make_rig, extrapolation: float) -> None:
     """States (and so commands) every 3 ms against a 2 ms ramp, as a loaded sim publishes: the
-    ramp holds for the rest of each cycle without extrapolation, and keeps the commanded
-    velocity with 4 ms of it."""
+    drive begins its stop for the rest of each cycle without extrapolation (braked at a_max),
+    and keeps the commanded velocity with 4 ms of it."""
     rig = make_rig(
         "lwr",
         lockstep=False,
@@ -511,12 +511,13 @@ def test_realtime_ramp_goes_on_while_the_next_command_is_late(make_rig, extrapol
     speed = _drive_realtime(rig.sim, dq, cycles=80, state_every=3, latency=1)
     if extrapolation:
         assert speed == pytest.approx(dq[0], rel=0.03)
-    else:
-        assert speed < 0.75 * dq[0]
+    else:  # braked at a_max (15 rad/s^2) for part of each cycle: a little behind, no dead stop
+        assert dq[0] * 0.99 < speed < dq[0] - 5e-4
 
 
 def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> None:
-    """Without a next command the ramp goes on for command_extrapolation, then holds there."""
+    """Without a next command the ramp goes on for command_extrapolation, then the drive stops
+    within its acceleration limits (never a dead stop), and holds there."""
     rig = make_rig(
         "lwr",
         lockstep=False,
@@ -532,7 +533,8 @@ def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> No
     dq[1] = 1.0
     sim._on_command(codec.encode(sim.sim_time_ns, q + dq * 0.002, dq))
     sim.step_physics(200)
-    expected = q + dq * 0.012  # the period's ramp and 10 ms more
+    # the period's ramp and 10 ms more, then braked at a_max: v^2 / (2 a) further
+    expected = q + dq * 0.012 + dq * np.abs(dq) / (2.0 * sim.limits.a_max)
     np.testing.assert_allclose(sim.world.joint_state()[0], expected, atol=2e-4)
     # At a joint limit the hold is the limit.
     top = sim.world.q_upper.copy()

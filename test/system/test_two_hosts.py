@@ -378,6 +378,8 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
             p.close()
         outputs |= {"controller": ctl.output(), "sim": sim.output(), "peer A": peer_a.output()}
         outputs["peer B"] = peer_b.output()
+        for name, text in outputs.items():  # (kept with the records, for a failure's reader)
+            (tmp / f"{re.sub(r'[^a-z]+', '_', name).strip('_')}.log").write_text(text)
     for name in ("peer A", "peer B"):
         assert "wrote " in outputs[name], outputs[name]
     runtime = time.monotonic() - start
@@ -526,6 +528,39 @@ def resume_accelerations(run: Run, rec: Recovery) -> tuple[np.ndarray, bool]:
     return np.vstack([first, rest]), True
 
 
+def around_peak(run: Run, rec: Recovery, k: int, joint: int, whole: bool) -> str:
+    """The commands around row ``k`` of resume_accelerations (and what the controller logged then)."""
+    c = run.a.commands
+    r = rec.fresh
+    window = np.flatnonzero((c.t >= c.t[r]) & (c.t < c.t[r] + ACCEL_WINDOW))
+    window = window[np.argsort(c.t[window], kind="stable")]
+    i = k if whole else k + 1  # the command of row k
+    lines = []
+    for w in window[max(0, i - 4) : i + 3]:
+        lines.append(
+            f"  arrived {c.t[w] - c.t[r]:+.4f} s, stamp {(c.stamp[w] - c.stamp[r]) * 1e-6:+9.3f} ms, "
+            f"dq[{joint}] {c.dq[w, joint]:+.4f} rad/s" + ("  <- peak" if w == window[i] else "")
+        )
+    before = np.flatnonzero((c.t < c.t[r]) & (c.t > c.t[r] - 0.1))
+    st = run.a.states
+    for w in before[-6:]:
+        sent = st.sent[st.stamp == c.stamp[w]]
+        lines.append(
+            f"  before: arrived {c.t[w] - c.t[r]:+.4f} s, stamp {(c.stamp[w] - c.stamp[r]) * 1e-6:+9.3f} ms, "
+            f"state sent {sent[0] - c.t[r] if sent.size else float('nan'):+.4f} s, "
+            f"dq[{joint}] {c.dq[w, joint]:+.4f} rad/s"
+        )
+    t_peak = c.t[window[i]]
+    logs = run.logs
+    lines += [
+        f"  {who} {t - t_peak:+.3f} s: {m}"
+        for who in ("controller", "sim")
+        for t, m in logs[who]
+        if abs(t - t_peak) < 0.3
+    ]
+    return "\n".join(lines)
+
+
 # --- the tests ------------------------------------------------------------------------------
 def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> None:
     """Checks 1-4: the loop, the link cut and back, the controller killed and back."""
@@ -613,8 +648,16 @@ def test_no_acceleration_step_at_resume(run: Run) -> None:
             + ("" if whole else " (the recorder joined after the ramp began)")
         )
         ratios.append(float(ratio.max()))
+        if ratio.max() > ACCEL_TOLERANCE:
+            report.append(around_peak(run, recovery(run, out), int(k), int(joint), whole))
+    # The sim judged every command, the ones the recorder missed too.
+    logs = run.logs
+    both = sorted(
+        [(t, "sim", m) for t, m in logs["sim"]] + [(t, "controller", m) for t, m in logs["controller"]]
+    )
+    refused = [t for t, m in logs["sim"] if "(strict_limits): refused" in m]
+    # Each refusal with what both nodes logged in the second before it (holds, rebinds, resumes).
+    report += ["\n".join(f"{u:.3f} [{who}] {m}" for u, who, m in both if t - 1.0 <= u <= t) for t in refused]
     print("\n" + "\n".join(report))
     assert max(ratios) <= ACCEL_TOLERANCE, "\n".join(report)
-    # The sim judged every command, the ones the recorder missed too.
-    refused = [m for _, m in run.logs["sim"] if "(strict_limits): refused" in m]
-    assert not refused, refused
+    assert not refused, "\n".join(report)
