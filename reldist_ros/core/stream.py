@@ -24,6 +24,13 @@ FloatArray = npt.NDArray[np.float64]
 # [rad] a measured position this far from the last command's: the drive did not follow it
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
+# [rad/s] a measured velocity this much (plus two periods at the acceleration limit) from the
+# last command's: the drive did not follow it (it faulted, or began its own stop after a late
+# command); the stream starts over from the measured velocity at once. (Measured in
+# test_two_hosts on a loaded machine: the sim held after command_timeout, the controller did
+# not know, and the drive refused its next commands, 1.37 rad/s against 0, until the position
+# had drifted TRACKING_LOST: ~100 ms of refusals.)
+TRACKING_LOST_VELOCITY = 0.1
 # [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
 # held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
 # drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
@@ -65,7 +72,10 @@ class CommandStream:
         follow the stream (it faulted and held, or something else moved the arm): the measured
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
-        from the measured position, so a held arm stays within a period of every command's).
+        from the measured position, so a held arm stays within a period of every command's),
+        or the measured velocity more than TRACKING_LOST_VELOCITY plus two periods at a_max
+        from the last command's (a drive that faulted or stopped: it judges the next command
+        against its own velocity, not the stream's).
         Counted as "stream_restarts". ``period`` [s]: the control period.
         """
         last = self.last
@@ -79,6 +89,9 @@ class CommandStream:
             lost = (
                 max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
             )
+            if velocity is not None and not lost:
+                slack = TRACKING_LOST_VELOCITY + self.model.a_max * (2.0 * period)
+                lost = bool(np.any(np.abs(velocity - last.velocity) > slack))
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
             self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
