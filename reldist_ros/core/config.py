@@ -1,4 +1,4 @@
-"""Robots as data: load ``robots/<robot>.yaml`` into frozen, validated specs.
+"""Robots as data: load a robot file (``robots/<robot>.yaml``) into frozen, validated specs.
 
 Two kinds of file, kept apart so that neither can be mistaken for the other:
 
@@ -7,6 +7,20 @@ Two kinds of file, kept apart so that neither can be mistaken for the other:
   robot's parameter values for the nodes (``reldist_controller``, ``reldist_sim``): what
   ``--params-file`` takes, and the defaults a node started with ``-p robot:=<robot>`` uses.
   :func:`load_robot` attaches them to the spec (``controller``, ``sim``).
+
+Which robot (:func:`find_robot`; the ``robot`` parameter, every ``--robot``):
+
+* a bare name (``lwr``): ``<name>.yaml`` in the folders of ``RELDIST_ROS_ROBOT_PATH``
+  (``:``-separated, searched first, like ``ROS_PACKAGE_PATH``), then this package's robots/;
+* a path: anything containing a ``/`` or ending in ``.yaml`` (``/abs/panda.yaml``,
+  ``./panda.yaml``, ``panda.yaml``; relative to the working directory);
+* a URI (``package://<pkg>/robots/panda.yaml``, any scheme of :func:`resolve_uri`).
+
+Its parameter file (:func:`robot_params_file`): ``<stem>.params.yaml`` beside the robot file,
+else, in a package laid out as this one (``robots/`` beside ``config/``), ``config/<stem>.yaml``;
+or given explicitly (``load_robot(robot, params=...)``; for a node, ROS's own ``--params-file``,
+whose values override these defaults). Its ``robot:`` entry must name the same robot: the
+robot file's ``name``, its stem, or a path or URI of the same file.
 
 The robot section (see ``robots/lwr.yaml`` for a commented example):
 
@@ -17,12 +31,15 @@ The robot section (see ``robots/lwr.yaml`` for a commented example):
     ``offset`` [m] in that frame, ``radius`` [m]; a point with a radius > 0 is a collision
     sphere), ``targets`` (the poses that come in on topics), ``goals`` (goal edges),
     ``link_edges`` (``none``, ``all`` or a list of point-name pairs), ``report``
-    (which goal the tip error and the orientation offset are measured on) and, optionally,
-    ``self_collision``: groups of points (names, or prefixes ending in ``*``) whose collision
-    spheres must keep clear of every other group's (Baxter's two arms).
+    (which goal the tip error and the orientation offset are measured on), ``joint_limits``
+    (core/limits.py) and, optionally, ``self_collision``: groups of points (names, or prefixes
+    ending in ``*``) whose collision spheres must keep clear of every other group's (Baxter's
+    two arms).
 
-Only ``yaml.safe_load`` is used; every value is checked here, so that a bad file fails at
-start-up with a message that names the key, never in the control loop.
+Only ``yaml.safe_load`` is used; every value is checked here (and the URDF-dependent ones in
+core/robot.py), so that a bad file fails at start-up with a message that names the file, the
+field and the value, never in the control loop. Unknown keys are errors too (a misspelt
+``joint_limit:`` would otherwise drop the limits without a word).
 """
 
 from __future__ import annotations
@@ -30,6 +47,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -144,16 +162,20 @@ def quaternion_matrix(quaternion: tuple[float, float, float, float] | npt.ArrayL
     )
 
 
+ROBOT_PATH_ENV = "RELDIST_ROS_ROBOT_PATH"  # folders of robot files, searched before robots/
+ROBOT_FILE_SUFFIXES = (".yaml", ".yml")
+PARAMS_SUFFIX = ".params.yaml"  # <stem>.params.yaml beside a robot file: its parameter file
+URI_SCHEMES = ("package://", "pybullet_data://", "example-robot-data://", "file://")
+
+
 def share_dir() -> Path:
     """The share directory that belongs to the running code.
 
     Code imported from a source checkout uses that checkout's robots/, config/ and urdf/; code imported
     from an install prefix finds its share directory through the ament index, exactly as
-    ``ros2 run`` finds the executables. ``RELDIST_ROS_SHARE`` overrides both.
+    ``ros2 run`` finds the executables. (More robot folders: ``RELDIST_ROS_ROBOT_PATH``,
+    :func:`robot_path`.)
     """
-    env = os.environ.get("RELDIST_ROS_SHARE")
-    if env:
-        return Path(env)
     source = Path(__file__).resolve().parents[2]
     if (source / "package.xml").is_file() and (source / "robots").is_dir():
         return source
@@ -168,29 +190,71 @@ def share_dir() -> Path:
         ) from None
 
 
-def resolve_uri(uri: str, base: Path | None = None) -> Path:
+def resolve_uri(uri: str, base: Path | None = None, where: str = "file") -> Path:
     """Turn a robot-file URI into an existing path.
 
-    Schemes: ``package://reldist_ros/<path>`` (this package's share dir),
-    ``pybullet_data://<path>`` (pybullet_data), ``example-robot-data://<path>``
-    (example-robot-data's share dir, e.g. ``robots/baxter_description/urdf/baxter.urdf``),
-    or a plain file path (relative to ``base``, the robot file's folder, when given).
+    Schemes: ``package://<pkg>/<path>`` (the package's share dir: this package's is the running
+    code's, :func:`share_dir`; any other's through the ament index, example-robot-data's also
+    without it, :func:`package_share`), ``pybullet_data://<path>`` (pybullet_data),
+    ``example-robot-data://<path>`` (example-robot-data's share dir, e.g.
+    ``robots/baxter_description/urdf/baxter.urdf``), ``file://<absolute path>``, or a plain file
+    path (relative to ``base``, the robot file's folder, when given). ``where`` names the field
+    in the error (ConfigError: the URI and the path it resolved to, or why it did not resolve).
     """
-    if uri.startswith(f"package://{PACKAGE}/"):
-        path = share_dir() / uri[len(f"package://{PACKAGE}/") :]
+    if uri.startswith("package://"):
+        package, _, rest = uri[len("package://") :].partition("/")
+        if not package or not rest:
+            raise ConfigError(f"{where}: {uri!r} is not package://<package>/<path>")
+        try:
+            path = package_share(package) / rest
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {uri!r} does not resolve: {exc}") from None
     elif uri.startswith("pybullet_data://"):
         import pybullet_data
 
         path = Path(pybullet_data.getDataPath()) / uri[len("pybullet_data://") :]
     elif uri.startswith("example-robot-data://"):
-        path = example_robot_data_share() / uri[len("example-robot-data://") :]
+        try:
+            path = example_robot_data_share() / uri[len("example-robot-data://") :]
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {uri!r} does not resolve: {exc}") from None
+    elif uri.startswith("file://"):
+        path = Path(uri[len("file://") :])
+    elif "://" in uri:
+        raise ConfigError(
+            f"{where}: {uri!r} has an unknown scheme; use one of {list(URI_SCHEMES)} or a file path"
+        )
     else:
-        path = Path(uri)
+        path = Path(uri).expanduser()
         if base is not None and not path.is_absolute():
             path = base / path
     if not path.is_file():
-        raise ConfigError(f"robot file {uri!r} resolves to {path}, which does not exist")
+        raise ConfigError(f"{where}: {uri!r} resolves to {path}, which does not exist")
     return path
+
+
+def package_share(package: str) -> Path:
+    """The share directory of ROS package ``package``, as ``package://<package>/`` means it.
+
+    This package's is the running code's (:func:`share_dir`: a source checkout's own files);
+    any other comes from the ament index (``AMENT_PREFIX_PATH``), as
+    ``get_package_share_directory`` finds it. example-robot-data installed from PyPI is not in
+    the ament index unless its cmeel prefix is on ``AMENT_PREFIX_PATH``: then its cmeel share.
+    Raises ConfigError naming the package.
+    """
+    if package == PACKAGE:
+        return share_dir()
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory(package))
+    except ImportError:
+        reason = "ament_index_python is not installed"
+    except (LookupError, ValueError, OSError):
+        reason = "it is not in the ament index (AMENT_PREFIX_PATH): source its workspace's setup.bash"
+    if package == "example-robot-data":
+        return example_robot_data_share()
+    raise ConfigError(f"package {package!r} not found: {reason}")
 
 
 def example_robot_data_share() -> Path:
@@ -202,39 +266,137 @@ def example_robot_data_share() -> Path:
     raise ConfigError("example-robot-data is not installed (pip install example-robot-data)")
 
 
+def robot_path() -> tuple[Path, ...]:
+    """The folders a bare robot name is looked up in, first first.
+
+    ``RELDIST_ROS_ROBOT_PATH`` (folders separated by ``:``; empty entries skipped), then this
+    package's robots/. A robot found earlier shadows one of the same name later (an overlay).
+    """
+    extra = [Path(p).expanduser() for p in os.environ.get(ROBOT_PATH_ENV, "").split(os.pathsep) if p]
+    return (*extra, share_dir() / "robots")
+
+
+def is_robot_path(robot: str) -> bool:
+    """Whether ``robot`` names a file (a path or a URI) rather than a robot by name."""
+    return "/" in robot or os.sep in robot or robot.endswith(ROBOT_FILE_SUFFIXES)
+
+
+def find_robot(robot: str | Path) -> Path:
+    """The robot file that ``robot`` (a name, a path or a URI: see the module docstring) names.
+
+    Raises UnknownRobot for a name found nowhere, ConfigError for a path or URI that does not
+    lead to a robot file (naming what it resolved to).
+    """
+    if not isinstance(robot, str | Path) or not str(robot):
+        raise UnknownRobot(repr(robot), available_robots(), robot_path())
+    text = str(robot)
+    if "://" in text:
+        path = resolve_uri(text, where="robot")
+    elif isinstance(robot, Path) or is_robot_path(text):
+        path = Path(text).expanduser()
+        if not path.is_file():
+            raise ConfigError(f"robot: robot file {text!r} ({path.absolute()}) does not exist")
+    else:
+        found = [d / f"{text}.yaml" for d in robot_path() if (d / f"{text}.yaml").is_file()]
+        found = [p for p in found if _is_robot_file(p)]
+        if not found:
+            raise UnknownRobot(text, available_robots(), robot_path())
+        return found[0]
+    if not _is_robot_file(path):
+        raise ConfigError(
+            f"robot: {text!r} ({path}) is not a robot file: it needs a top-level 'robot:' mapping"
+            + (" (this is a ROS parameter file)" if _is_parameter_file(path) else "")
+        )
+    return path
+
+
+def robot_params_file(path: Path) -> Path | None:
+    """The parameter file that belongs to robot file ``path``, if it has one.
+
+    ``<stem>.params.yaml`` beside it; else, when it lies in a ``robots/`` folder (this package's
+    layout, or a user's package laid out the same way), ``../config/<stem>.yaml``.
+    """
+    path = Path(path)
+    stem = path.name[: -len(path.suffix)] if path.suffix else path.name
+    beside = path.with_name(stem + PARAMS_SUFFIX)
+    if beside.is_file():
+        return beside
+    config = path.parent.parent / "config" / f"{stem}.yaml"
+    if path.parent.name == "robots" and config.is_file():
+        return config
+    return None
+
+
 def available_robots() -> list[str]:
-    """Names of the robots that have a robots/<name>.yaml."""
-    return sorted(p.stem for p in (share_dir() / "robots").glob("*.yaml") if _is_robot_file(p))
+    """Names of the robots a bare name finds: every robot file of :func:`robot_path`."""
+    names: set[str] = set()
+    for folder in robot_path():
+        if folder.is_dir():
+            names.update(p.stem for p in folder.glob("*.yaml") if _is_robot_file(p))
+    return sorted(names)
+
+
+def _read_yaml(path: Path) -> Any:
+    try:
+        with Path(path).open() as f:
+            return yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return None
 
 
 def _is_robot_file(path: Path) -> bool:
-    try:
-        with path.open() as f:
-            data = yaml.safe_load(f)
-    except (OSError, yaml.YAMLError):
-        return False
+    data = _read_yaml(path)
     return isinstance(data, dict) and isinstance(data.get("robot"), dict)
 
 
-def load_robot(name: str) -> RobotSpec:
-    """Load and validate ``robots/<name>.yaml`` with its ``config/<name>.yaml`` parameters.
+def _is_parameter_file(path: Path) -> bool:
+    data = _read_yaml(path)
+    return isinstance(data, dict) and any(
+        isinstance(v, dict) and "ros__parameters" in v for v in data.values()
+    )
 
-    Raises UnknownRobot / ConfigError.
+
+def load_robot(robot: str | Path, params: str | Path | None = None) -> RobotSpec:
+    """Load and validate a robot file with its parameter file.
+
+    ``robot``: a name, a path or a URI (:func:`find_robot`). ``params``: its parameter file
+    (default: :func:`robot_params_file`'s; none: the table's defaults). Raises UnknownRobot /
+    ConfigError.
     """
-    if not isinstance(name, str) or not name.replace("_", "").isalnum():
-        raise UnknownRobot(str(name), available_robots())
-    path = share_dir() / "robots" / f"{name}.yaml"
-    if not path.is_file() or not _is_robot_file(path):
-        raise UnknownRobot(name, available_robots())
+    path = find_robot(robot)
     spec = load_robot_file(path)
-    params = share_dir() / "config" / f"{name}.yaml"
-    if not params.is_file():
-        return spec
+    if params is not None:
+        params_path = Path(params).expanduser()
+        if not params_path.is_file():
+            raise ConfigError(
+                f"params: parameter file {str(params)!r} ({params_path.absolute()}) does not exist"
+            )
+    else:
+        found = robot_params_file(path)
+        if found is None:
+            return spec
+        params_path = found
     return replace(
         spec,
-        controller=load_parameters(params, CONTROLLER_NODE, name),
-        sim=load_parameters(params, SIM_NODE, name),
+        controller=load_parameters(params_path, CONTROLLER_NODE, spec.name, robot_file=path),
+        sim=load_parameters(params_path, SIM_NODE, spec.name, robot_file=path),
     )
+
+
+def names_robot(value: Any, robot_file: Path, name: str) -> bool:
+    """Whether a parameter file's ``robot: value`` names the robot of ``robot_file`` (called ``name``).
+
+    Its name, its file's stem, or a path or URI of the same file.
+    """
+    if not isinstance(value, str) or not value:
+        return False
+    path = Path(robot_file)
+    if value in (name, path.stem):
+        return True
+    try:
+        return find_robot(value).resolve() == path.resolve()
+    except ConfigError:
+        return False
 
 
 def with_joint_limits_file(spec: RobotSpec, path: str) -> RobotSpec:
@@ -250,12 +412,15 @@ CONTROLLER_NODE = "reldist_controller"
 SIM_NODE = "reldist_sim"
 
 
-def load_parameters(path: Path, node: str, robot: str | None = None) -> dict[str, Any]:
+def load_parameters(
+    path: Path, node: str, robot: str | None = None, robot_file: Path | None = None
+) -> dict[str, Any]:
     """The ``ros__parameters`` of ``node`` in a ROS 2 parameter file (without ``robot``).
 
     Keys ``node``, ``/node`` and ``/**/node`` name the node; ``/**`` (every node) is merged
     under them. Raises ConfigError if the file is not a parameter file, or names another
-    robot than ``robot``.
+    robot than ``robot`` (with ``robot_file``: also a path or URI of that file, or its stem;
+    :func:`names_robot`).
     """
     try:
         with Path(path).open() as f:
@@ -278,15 +443,45 @@ def load_parameters(path: Path, node: str, robot: str | None = None) -> dict[str
             raise ConfigError(f"{path}: '{key}' must hold a 'ros__parameters' mapping")
         values.update(params)
     named = values.pop("robot", robot)
-    if robot is not None and named != robot:
-        raise ConfigError(f"{path}: {node} has robot: {named!r}, but the file is for {robot!r}")
+    if (
+        robot is not None
+        and named != robot
+        and (robot_file is None or not names_robot(named, robot_file, robot))
+    ):
+        at = f" ({robot_file})" if robot_file is not None else ""
+        raise ConfigError(f"{path}: {node} has robot: {named!r}, but the file is for {robot!r}{at}")
     return values
 
 
+ROBOT_KEYS = (
+    "name",
+    "urdf",
+    "joints",
+    "locked_joints",
+    "home",
+    "joint_limits",
+    "points",
+    "targets",
+    "goals",
+    "link_edges",
+    "report",
+    "self_collision",
+)
+POINT_KEYS = ("name", "frame", "offset", "radius")
+TARGET_KEYS = ("name", "topic", "position", "orientation")
+GOAL_KEYS = ("name", "point", "target", "attach", "offset", "weight", "k", "desired")
+REPORT_KEYS = ("tip_goal", "axis_goal")
+
+
 def load_robot_file(path: Path) -> RobotSpec:
-    """Load and validate one robot YAML file."""
-    with Path(path).open() as f:
-        data = yaml.safe_load(f)
+    """Load and validate one robot YAML file (ConfigError naming the file, the field and the value)."""
+    try:
+        with Path(path).open() as f:
+            data = yaml.safe_load(f)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the robot file: {exc}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("robot"), dict):
         raise ConfigError(f"{path}: top level must be a mapping with a 'robot' section")
     other = sorted(set(data) - {"robot"})
@@ -296,46 +491,42 @@ def load_robot_file(path: Path) -> RobotSpec:
             "(node parameters go in the parameter file config/<robot>.yaml)"
         )
     r = data["robot"]
-    name = _str(r, "name", path)
     where = f"{path} robot"
+    _known_keys(r, ROBOT_KEYS, where)
+    name = _str(r, "name", where)
     joints = tuple(_str_list(r, "joints", where))
     if not joints:
         raise ConfigError(f"{where}.joints: at least one controlled joint is needed")
     if len(set(joints)) != len(joints):
-        raise ConfigError(f"{where}.joints: duplicate joint names in {list(joints)}")
+        raise ConfigError(f"{where}.joints: duplicate joint names {_duplicates(joints)} in {list(joints)}")
     locked = r.get("locked_joints") or {}
     if not isinstance(locked, dict):
         raise ConfigError(f"{where}.locked_joints: expected a mapping name: value, got {locked!r}")
     locked_joints = {str(k): _finite(v, f"{where}.locked_joints.{k}") for k, v in locked.items()}
-    home = tuple(_finite(v, f"{where}.home[{i}]") for i, v in enumerate(r.get("home") or []))
+    home = tuple(_finite(v, f"{where}.home[{i}]") for i, v in enumerate(_list(r, "home", where)))
     if len(home) != len(joints):
         raise ConfigError(f"{where}.home: expected {len(joints)} values (one per joint), got {len(home)}")
 
     points = tuple(_point(p, f"{where}.points[{i}]") for i, p in enumerate(_list(r, "points", where)))
     point_names = [p.name for p in points]
     if len(set(point_names)) != len(point_names):
-        raise ConfigError(f"{where}.points: duplicate point names in {point_names}")
+        raise ConfigError(f"{where}.points: duplicate point names {_duplicates(point_names)}")
     targets = tuple(_target(t, f"{where}.targets[{i}]") for i, t in enumerate(_list(r, "targets", where)))
     target_names = [t.name for t in targets]
+    if len(set(target_names)) != len(target_names):
+        raise ConfigError(f"{where}.targets: duplicate target names {_duplicates(target_names)}")
     goals = tuple(
         _goal(g, f"{where}.goals[{i}]", point_names, target_names)
         for i, g in enumerate(_list(r, "goals", where))
     )
     goal_names = [g.name for g in goals]
     if len(set(goal_names)) != len(goal_names):
-        raise ConfigError(f"{where}.goals: duplicate goal names in {goal_names}")
+        raise ConfigError(f"{where}.goals: duplicate goal names {_duplicates(goal_names)}")
     link_edges = _link_edges(r.get("link_edges", "none"), point_names, f"{where}.link_edges")
-
-    rep = r.get("report") or {}
-    tip_goal = str(rep.get("tip_goal", goal_names[0] if goal_names else ""))
-    axis_goal = rep.get("axis_goal")
-    for g in (tip_goal, axis_goal):
-        if g is not None and g not in goal_names:
-            raise ConfigError(f"{where}.report: goal {g!r} is not one of {goal_names}")
 
     return RobotSpec(
         name=name,
-        urdf=resolve_uri(_str(r, "urdf", where), Path(path).parent),
+        urdf=resolve_uri(_str(r, "urdf", where), Path(path).parent, where=f"{where}.urdf"),
         joints=joints,
         locked_joints=locked_joints,
         home=home,
@@ -343,11 +534,36 @@ def load_robot_file(path: Path) -> RobotSpec:
         targets=targets,
         goals=goals,
         link_edges=link_edges,
-        report=ReportSpec(tip_goal=tip_goal, axis_goal=str(axis_goal) if axis_goal else None),
+        report=_report(r.get("report"), goal_names, f"{where}.report"),
         source=Path(path),
         self_collision=_self_collision(r.get("self_collision"), points, f"{where}.self_collision"),
         joint_limits=parse_joint_limits(r.get("joint_limits"), joints, f"{where}.joint_limits"),
     )
+
+
+def _report(v: Any, goal_names: list[str], where: str) -> ReportSpec:
+    """The ``report`` section: which goals the tip error and the orientation are measured on."""
+    rep = v or {}
+    if not isinstance(rep, dict):
+        raise ConfigError(f"{where}: expected a mapping {{tip_goal: ..., axis_goal: ...}}, got {rep!r}")
+    _known_keys(rep, REPORT_KEYS, where)
+    tip_goal = str(rep.get("tip_goal", goal_names[0] if goal_names else ""))
+    axis_goal = rep.get("axis_goal")
+    for key, g in (("tip_goal", tip_goal), ("axis_goal", axis_goal)):
+        if g is not None and g not in goal_names:
+            raise ConfigError(f"{where}.{key}: goal {g!r} is not one of the goals {goal_names}")
+    return ReportSpec(tip_goal=tip_goal, axis_goal=str(axis_goal) if axis_goal else None)
+
+
+def _known_keys(d: dict[str, Any], known: tuple[str, ...], where: str) -> None:
+    """ConfigError naming the keys of ``d`` that are not ``known`` (a misspelt key is never ignored)."""
+    unknown = sorted(str(k) for k in set(d) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown keys {unknown}; known: {list(known)}")
+
+
+def _duplicates(names: Sequence[str]) -> list[str]:
+    return sorted({n for n in names if list(names).count(n) > 1})
 
 
 def _self_collision(v: Any, points: tuple[PointSpec, ...], where: str) -> tuple[tuple[str, ...], ...]:
@@ -419,6 +635,7 @@ def _vec(v: Any, n: int, where: str) -> tuple[float, ...]:
 def _point(p: Any, where: str) -> PointSpec:
     if not isinstance(p, dict):
         raise ConfigError(f"{where}: expected a mapping, got {p!r}")
+    _known_keys(p, POINT_KEYS, where)
     radius = _finite(p.get("radius", 0.0), f"{where}.radius")
     if radius < 0:
         raise ConfigError(f"{where}.radius: must be >= 0, got {radius}")
@@ -429,6 +646,7 @@ def _point(p: Any, where: str) -> PointSpec:
 def _target(t: Any, where: str) -> TargetSpec:
     if not isinstance(t, dict):
         raise ConfigError(f"{where}: expected a mapping, got {t!r}")
+    _known_keys(t, TARGET_KEYS, where)
     pos = _vec(t.get("position", [0.0, 0.0, 0.0]), 3, f"{where}.position")
     quat = _vec(t.get("orientation", [0.0, 0.0, 0.0, 1.0]), 4, f"{where}.orientation")
     norm = float(np.linalg.norm(quat))
@@ -443,6 +661,7 @@ def _target(t: Any, where: str) -> TargetSpec:
 def _goal(g: Any, where: str, points: list[str], targets: list[str]) -> GoalSpec:
     if not isinstance(g, dict):
         raise ConfigError(f"{where}: expected a mapping, got {g!r}")
+    _known_keys(g, GOAL_KEYS, where)
     point = _str(g, "point", where)
     if point not in points:
         raise ConfigError(f"{where}.point: {point!r} is not one of the points {points}")

@@ -22,7 +22,8 @@ import numpy as np
 import numpy.typing as npt
 import pybullet as pb
 
-from reldist_ros.core.config import example_robot_data_share, share_dir
+from reldist_ros.core.config import package_share
+from reldist_ros.core.exceptions import ConfigError
 
 _MASSLESS = 1e-3  # [kg] mass given to URDF links without <inertial> (PyBullet would use 1 kg)
 _FILENAME_RE = re.compile(r'filename="([^"]+)"')
@@ -106,15 +107,9 @@ def _absolute_mesh_paths(text: str, base: Path) -> str:
 def _resolve_mesh(uri: str, base: Path) -> str:
     if uri.startswith("package://"):
         package, _, rest = uri[len("package://") :].partition("/")
-        if package == "reldist_ros":
-            return str(share_dir() / rest)
-        if package == "example-robot-data":
-            return str(example_robot_data_share() / rest)
         try:
-            from ament_index_python.packages import get_package_share_directory
-
-            return str(Path(get_package_share_directory(package)) / rest)
-        except (ImportError, LookupError, ValueError):
+            return str(package_share(package) / rest)  # as the robot file's own package:// URIs
+        except ConfigError:
             return uri  # left for PyBullet's own search
     if uri.startswith("file://"):
         return uri[len("file://") :]
