@@ -72,8 +72,7 @@ class RobotModel:
             model, self._perm, spec
         )
         self.home = np.asarray(spec.home, dtype=float)
-        if np.any(self.home < self.q_lower) or np.any(self.home > self.q_upper):
-            raise ConfigError(f"{spec.name}: home {self.home.tolist()} is outside the joint limits")
+        _check_home(model, spec, self.home, self.q_lower, self.q_upper)
 
         points = _Points.attach(model, spec, self._perm)
         self.point_names: tuple[str, ...] = points.names
@@ -202,40 +201,87 @@ class RobotModel:
         return rng.uniform(self.q_lower + margin, self.q_upper - margin)
 
 
+def _where(spec: RobotSpec) -> str:
+    """The robot file's name in an error ("<file> robot"), or the robot's name."""
+    return f"{spec.source} robot" if spec.source is not None else f"{spec.name} robot"
+
+
 def _reduced_model(spec: RobotSpec) -> tuple[list[str], pin.Model]:
     """(every joint name of the URDF, the Pinocchio model reduced to ``spec.joints``).
 
     The locked joints are held at their values, every other joint at the neutral one; raises
-    JointNotFound / ConfigError for joints that the URDF does not have or cannot reduce.
+    JointNotFound / ConfigError for joints that the URDF does not have or cannot reduce, naming
+    the robot file's field.
     """
-    full = pin.buildModelFromUrdf(str(spec.urdf))
+    where = _where(spec)
+    try:
+        full = pin.buildModelFromUrdf(str(spec.urdf))
+    except (RuntimeError, ValueError, OSError) as exc:
+        raise ConfigError(f"{where}.urdf: Pinocchio cannot read {spec.urdf}: {exc}") from None
     names = [full.names[i] for i in range(1, full.njoints)]
-    for j in spec.joints:
+    for i, j in enumerate(spec.joints):
         if j not in names:
-            raise JointNotFound(j, names)
+            raise JointNotFound(j, names, f"{where}.joints[{i}] (URDF {spec.urdf})")
     for j in spec.locked_joints:
         if j not in names:
-            raise JointNotFound(j, names)
+            raise JointNotFound(j, names, f"{where}.locked_joints.{j} (URDF {spec.urdf})")
         if j in spec.joints:
-            raise ConfigError(f"{spec.name}: joint {j!r} is both controlled and locked")
+            raise ConfigError(
+                f"{where}.locked_joints.{j}: joint {j!r} is both controlled (joints) and locked"
+            )
     q_ref = pin.neutral(full)
     for j, value in spec.locked_joints.items():
         jid = full.getJointId(j)
         if full.joints[jid].nq != 1:
-            raise ConfigError(f"{spec.name}: locked joint {j!r} must have one dof")
+            raise ConfigError(
+                f"{where}.locked_joints.{j}: a locked joint must have one dof; {j!r} is a "
+                f"{full.joints[jid].shortname()} ({full.joints[jid].nq} coordinates)"
+            )
         q_ref[full.joints[jid].idx_q] = value
     lock_ids = [full.getJointId(n) for n in names if n not in spec.joints]
     model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
     if model.nq != model.nv:
-        raise ConfigError(f"{spec.name}: only revolute/prismatic joints are supported (nq != nv)")
+        other = [
+            f"{model.names[i]} ({model.joints[i].shortname()})"
+            for i in range(1, model.njoints)
+            if model.joints[i].nq != model.joints[i].nv
+        ]
+        raise ConfigError(
+            f"{where}.joints: only revolute/prismatic joints with limits are supported; {other} are not "
+            "(a URDF 'continuous' joint: give it limits, type 'revolute')"
+        )
     return names, model
+
+
+def _unit(model: pin.Model, joint: str) -> str:
+    """The position unit of a joint: m for a prismatic one (JointModelPX, ...), else rad."""
+    return "m" if model.joints[model.getJointId(joint)].shortname().startswith("JointModelP") else "rad"
+
+
+def _check_home(
+    model: pin.Model, spec: RobotSpec, home: FloatArray, q_lower: FloatArray, q_upper: FloatArray
+) -> None:
+    """ConfigError naming each joint whose home value is outside its position limits."""
+    outside = [
+        f"home[{i}] {joint} = {home[i]:.6g} {_unit(model, joint)} is outside its limits "
+        f"[{q_lower[i]:.6g}, {q_upper[i]:.6g}]"
+        for i, joint in enumerate(spec.joints)
+        if not q_lower[i] <= home[i] <= q_upper[i]
+    ]
+    if outside:
+        raise ConfigError(
+            f"{_where(spec)}.home is outside the joint limits (the URDF's): " + "; ".join(outside)
+        )
 
 
 def _command_order(model: pin.Model, spec: RobotSpec) -> IntArray:
     """The permutation (nv,) from command order to the model's: perm[i] = the index of ``spec.joints[i]``."""
     model_joint_names = [model.names[i] for i in range(1, model.njoints)]
     if sorted(model_joint_names) != sorted(spec.joints):
-        raise ConfigError(f"{spec.name}: reduced model joints {model_joint_names} != {list(spec.joints)}")
+        raise ConfigError(
+            f"{_where(spec)}.joints: the reduced model's joints {model_joint_names} "
+            f"are not {list(spec.joints)}"
+        )
     return np.array([model.joints[model.getJointId(j)].idx_q for j in spec.joints])
 
 
@@ -250,11 +296,28 @@ def _joint_limits(
     q_lower = model.lowerPositionLimit[perm].copy()  # (nv,) [rad]
     q_upper = model.upperPositionLimit[perm].copy()  # (nv,) [rad]
     v_max = model.velocityLimit[perm].copy()  # (nv,) [rad/s]
-    if not (np.all(np.isfinite(q_lower)) and np.all(np.isfinite(q_upper))):
-        raise ConfigError(f"{spec.name}: every controlled joint needs finite position limits")
-    if np.any(v_max <= 0) or not np.all(np.isfinite(v_max)):
-        raise ConfigError(f"{spec.name}: every controlled joint needs a velocity limit > 0")
-    v_max, a_max, j_max = limit_arrays(spec.joint_limits, spec.joints, v_max, f"{spec.name} joint_limits")
+    where = _where(spec)
+    unbounded = [
+        f"{j} [{q_lower[i]:.6g}, {q_upper[i]:.6g}]"
+        for i, j in enumerate(spec.joints)
+        if not (np.isfinite(q_lower[i]) and np.isfinite(q_upper[i]) and q_lower[i] < q_upper[i])
+    ]
+    if unbounded:
+        raise ConfigError(
+            f"{where}.joints: every controlled joint needs finite position limits lower < upper in the "
+            f"URDF ({spec.urdf}); these have not: {unbounded}"
+        )
+    slow = [
+        f"{j} ({v_max[i]:.6g})"
+        for i, j in enumerate(spec.joints)
+        if not (np.isfinite(v_max[i]) and v_max[i] > 0)
+    ]
+    if slow:
+        raise ConfigError(
+            f"{where}.joints: every controlled joint needs a velocity limit > 0 in the URDF "
+            f"({spec.urdf}: <limit velocity=...>); these have not: {slow}"
+        )
+    v_max, a_max, j_max = limit_arrays(spec.joint_limits, spec.joints, v_max, f"{where}.joint_limits")
     return q_lower, q_upper, v_max, a_max, j_max
 
 
@@ -270,13 +333,13 @@ class _Points:
 
     @classmethod
     def attach(cls, model: pin.Model, spec: RobotSpec, perm: IntArray) -> _Points:
-        """Each point of ``spec`` on its frame's parent joint; raises FrameNotFound."""
-        frame_names = [f.name for f in model.frames]
+        """Each point of ``spec`` on its frame's parent joint; raises FrameNotFound (point, frame, links)."""
         parents, offsets = [], []
-        for p in spec.points:
-            if not model.existFrame(p.frame):
-                raise FrameNotFound(p.frame, frame_names)
-            frame = model.frames[model.getFrameId(p.frame)]
+        for i, p in enumerate(spec.points):
+            if not model.existFrame(p.frame, pin.FrameType.BODY):
+                links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+                raise FrameNotFound(p.frame, links, p.name, f"{_where(spec)}.points[{i}].frame")
+            frame = model.frames[model.getFrameId(p.frame, pin.FrameType.BODY)]
             parent = frame.parentJoint
             # Offset of the point in its parent joint frame.
             offsets.append(frame.placement.act(np.asarray(p.offset, dtype=float)))
