@@ -114,8 +114,28 @@ class ClearanceQueries:
         bound = np.where(box_gap[inside] > 0.0, surface[inside] - 1e-3, -np.inf)
         return maybe[inside], bound
 
+    def nearest_link(
+        self, key: Hashable, max_distance: float, links: list[int] | None
+    ) -> tuple[float, int | None]:
+        """(signed distance [m] robot <-> obstacle ``key``, the link index nearest it; None: none within)."""
+        slot = self._spheres.keys.index(key)
+        self._spheres.sync(np.array([slot]))
+        self._pose()
+        points = self._closest(int(self._spheres.bodies[slot]), max_distance, links)
+        if not points:
+            return float(max_distance), None
+        nearest = min(points, key=lambda pt: pt[8])
+        return float(min(nearest[8], max_distance)), int(nearest[3])
+
     def _distance(self, body: int, max_distance: float, links: list[int] | None) -> float:
         """PyBullet's distance robot <-> ``body`` in the query world (posed)."""
+        points = self._closest(body, max_distance, links)
+        if not points:
+            return float(max_distance)
+        return float(min(min(pt[8] for pt in points), max_distance))
+
+    def _closest(self, body: int, max_distance: float, links: list[int] | None) -> list[Any]:
+        """PyBullet's closest points robot <-> ``body`` within ``max_distance`` (posed)."""
         if links is None:
             points = self._q.getClosestPoints(bodyA=self._robot, bodyB=body, distance=float(max_distance))
         else:
@@ -126,9 +146,7 @@ class ClearanceQueries:
                     bodyA=self._robot, bodyB=body, distance=float(max_distance), linkIndexA=i
                 )
             ]
-        if not points:
-            return float(max_distance)
-        return float(min(min(pt[8] for pt in points), max_distance))
+        return list(points)
 
     # --- robot <-> robot ---------------------------------------------------------------------
     def self_clearance(self, groups: Sequence[Sequence[str]], max_distance: float) -> float:

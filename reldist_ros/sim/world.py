@@ -284,6 +284,19 @@ class World:
         """
         return self._queries.clearance(max_distance, self._link_indices(links))
 
+    def nearest_link(
+        self, key: Hashable, max_distance: float = 1.0, links: Sequence[str] | None = None
+    ) -> tuple[float, str | None]:
+        """(signed distance [m] robot <-> obstacle ``key``, the robot link nearest it).
+
+        The link is None when no link is within ``max_distance`` (the distance is then
+        ``max_distance``); ``links`` restricts the robot side as in :meth:`clearance`.
+        """
+        d, index = self._queries.nearest_link(key, max_distance, self._link_indices(links))
+        if index is None:
+            return d, None
+        return d, self.base_link if index < 0 else self.link_names[index]
+
     def clearance_brute_force(self, max_distance: float = 1.0, links: Sequence[str] | None = None) -> float:
         """:meth:`clearance` without the bounding-box prefilter: every obstacle is queried (a check)."""
         return self._queries.clearance_brute_force(max_distance, self._link_indices(links))
