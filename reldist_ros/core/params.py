@@ -268,8 +268,10 @@ CORE = ParamTable([
           "stop_distance).", "m", 0.0, 2.0, low_open=True, runtime=True),
 ])
 
-ROBOT = Param("robot", "lwr", "Robot name: robots/<robot>.yaml describes it, config/<robot>.yaml holds "
-              "the parameters of its nodes.")
+ROBOT = Param("robot", "lwr", "Robot: a name (robots/<robot>.yaml, or <robot>.yaml in a folder of "
+              "RELDIST_ROS_ROBOT_PATH, searched first), a robot file's path (/abs/arm.yaml, ./arm.yaml) or "
+              "URI (package://<pkg>/robots/arm.yaml). The parameters of its nodes: config/<robot>.yaml "
+              "(shipped), else <stem>.params.yaml beside the robot file.")
 
 JOINT_LIMITS_FILE = Param("joint_limits_file", "", "A MoveIt / ros2_control joint_limits.yaml whose "
                           "max_acceleration, max_jerk (and lower max_velocity) replace the robot file's, "

@@ -54,10 +54,12 @@ def loop_qos(sim_time: bool) -> QoSProfile:
 
 
 def declare_robot(node: Node) -> RobotSpec:
-    """Declare the read-only ``robot`` parameter (default lwr) and load robots/<robot>.yaml.
+    """Declare the read-only ``robot`` parameter (default lwr) and load that robot file.
 
-    The spec carries the robot's node parameters from config/<robot>.yaml (its
-    ``controller`` and ``sim`` sections), the defaults :func:`declare_table` uses.
+    ``robot`` is a name, a path or a URI (core/config.py ``find_robot``). The spec carries the
+    robot's node parameters from its parameter file (config/<robot>.yaml, or
+    <stem>.params.yaml beside the robot file: its ``controller`` and ``sim`` sections), the
+    defaults :func:`declare_table` uses; ``--params-file`` overrides them as usual.
     """
     name = node.declare_parameter("robot", str(ROBOT.default), descriptor(ROBOT)).value
     return load_robot(str(name))
