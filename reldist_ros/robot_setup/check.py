@@ -113,6 +113,8 @@ class TargetPose:
     orientation: tuple[float, float, float, float]  # (x, y, z, w)
     error: float  # [m] largest goal error at home with this pose
     file_error: float  # [m] ... with the robot file's target
+    # (goal, its point, the point's position [m] at home) of each goal on this target
+    points: tuple[tuple[str, str, tuple[float, float, float]], ...] = ()
 
     def yaml(self) -> str:
         """The pose as one entry of a robot file's ``targets:`` list."""
@@ -145,23 +147,36 @@ class RobotCheck:
         raise KeyError(f"no check {name!r}; ran {[r.name for r in self.results]}")
 
     def figures(self) -> dict[str, Any]:
-        """Everything as plain data (check_robot --json)."""
-        return {
-            "robot": self.robot,
-            "name": self.spec.name if self.spec else None,
-            "source": str(self.spec.source) if self.spec else None,
-            "params": str(self.params) if self.params else None,
-            "passed": self.passed,
-            "seconds": self.seconds,
-            "checks": {
-                r.name: {"passed": r.passed, "summary": r.summary, "seconds": r.seconds, **r.figures}
-                for r in self.results
-            },
-            "home": [
-                {"name": t.name, "position": t.position, "orientation": t.orientation, "error": t.error}
-                for t in self.home
-            ],
-        }
+        """Everything as plain data (check_robot --json; NaN as None)."""
+        return _no_nan(
+            {
+                "robot": self.robot,
+                "name": self.spec.name if self.spec else None,
+                "source": str(self.spec.source) if self.spec else None,
+                "params": str(self.params) if self.params else None,
+                "passed": self.passed,
+                "seconds": self.seconds,
+                "checks": {
+                    r.name: {"passed": r.passed, "summary": r.summary, "seconds": r.seconds, **r.figures}
+                    for r in self.results
+                },
+                "home": [
+                    {"name": t.name, "position": t.position, "orientation": t.orientation, "error": t.error}
+                    for t in self.home
+                ],
+            }
+        )
+
+
+def _no_nan(value: Any) -> Any:
+    """``value`` with every NaN float replaced by None (strict JSON has no NaN)."""
+    if isinstance(value, float) and math.isnan(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _no_nan(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_no_nan(v) for v in value]
+    return value
 
 
 def check_robot(
@@ -391,9 +406,14 @@ def home_target_poses(spec: RobotSpec, model: RobotModel) -> tuple[TargetPose, .
         position = _point(spec, state.positions, primary.point) - rot @ np.asarray(primary.offset)
         quat = _quaternion(rot, t.orientation)
         error = _goal_error(spec, state.positions, goals, position, quaternion_matrix(quat))
-        pos = (float(position[0]), float(position[1]), float(position[2]))
-        out.append(TargetPose(t.name, t.topic, pos, quat, error, file_error))
+        pos = _triple(position)
+        points = tuple((g.name, g.point, _triple(_point(spec, state.positions, g.point))) for g in goals)
+        out.append(TargetPose(t.name, t.topic, pos, quat, error, file_error, points))
     return tuple(out)
+
+
+def _triple(v: FloatArray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def check_home(spec: RobotSpec, model: RobotModel, options: CheckOptions) -> CheckResult:
@@ -852,6 +872,8 @@ def format_home(poses: Sequence[TargetPose]) -> str:
     lines = ["home tip pose (the robot file's targets: at home; paste over them):", "  targets:"]
     for p in poses:
         lines.append("    " + p.yaml())
+        for goal, point, at in p.points:
+            lines.append(f"    # goal {goal}: point {point} at home at [{', '.join(_num(v, 6) for v in at)}]")
         lines.append(
             f"    # {p.name}: goal error at home {p.error * 1e3:.3f} mm with this pose, "
             f"{p.file_error * 1e3:.3f} mm with the file's"
