@@ -293,9 +293,9 @@ def find_robot(robot: str | Path) -> Path:
     if "://" in text:
         path = resolve_uri(text, where="robot")
     elif isinstance(robot, Path) or is_robot_path(text):
-        path = Path(text).expanduser()
+        path = Path(text).expanduser().absolute()  # the working directory's, once
         if not path.is_file():
-            raise ConfigError(f"robot: robot file {text!r} ({path.absolute()}) does not exist")
+            raise ConfigError(f"robot: robot file {text!r} ({path}) does not exist")
     else:
         found = [d / f"{text}.yaml" for d in robot_path() if (d / f"{text}.yaml").is_file()]
         found = [p for p in found if _is_robot_file(p)]
