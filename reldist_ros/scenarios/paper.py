@@ -1,9 +1,8 @@
 """The paper's experiments (Sec. IV) as deterministic streams of targets and obstacles.
 
-A :class:`Scenario` maps simulated time t [s] to a :class:`Scene`: the pose of every target
-and the obstacle spheres present at t. Everything is a pure function of (robot file, seed,
-t), so a run is reproducible on sim time. Obstacles are placed relative to where the robot's
-virtual points are at its home configuration, so the scenarios follow the robot files.
+Each belongs to one robot (the LWR's or the Baxter's file: it names their points) and runs on
+it only. Obstacles are placed relative to where the robot's virtual points are at its home
+configuration (:class:`~reldist_ros.scenarios.base.Home`).
 
 Every obstacle threatens: its path goes through where the arm's links are at home (or along
 the task), so an arm that only tracked its targets would be hit (test/bench/test_scenarios.py shows
@@ -43,20 +42,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.typing as npt
 
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.exceptions import ConfigError
-from reldist_ros.core.robot import RobotModel
+from reldist_ros.scenarios.base import (
+    FloatArray,
+    Home,
+    Pose,
+    Scenario,
+    Scene,
+    Sphere,
+    Stage,
+    along_waypoints,
+    approach_profile,
+    human_arm,
+    random_waypoints,
+    smoothstep,
+    vec3,
+)
 
-FloatArray = npt.NDArray[np.float64]
-Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]  # position, (x, y, z, w)
-Sphere = tuple[tuple[float, float, float], float]  # centre [m], radius [m]
-
-HUMAN_NS = "human"  # marker namespace of the person's arm spheres
 # How close the obstacles come [m], from the centre of the sphere they come at to the link's
 # axis where it is at home (or along the task): each would hit the arm if it did not move.
 S3_NEAR = 0.07  # lwr_s3_obstacles: closest distance of each sphere's centre to its link
@@ -72,135 +78,8 @@ B1_GAP = 0.07  # baxter_s1_bottle_side: the hand's centre stops this far from th
 B4_END = np.array([0.0, -0.05, 0.06])  # baxter_s4_between_arms: the hand's end, from the cup grip
 
 
-STATIC_REFRESH = 1.0  # [s scenario time] a publisher re-sends an unchanged obstacle set this often
-
-
-def obstacles_due(
-    obstacles: dict[Hashable, Sphere],
-    previous: dict[Hashable, Sphere] | None,
-    changed_before: bool,
-    since: float,
-) -> bool:
-    """Whether an obstacle message is due at a tick of a publisher of scenes.
-
-    ``obstacles`` is this tick's set, ``previous`` the last tick's (None at the first),
-    ``changed_before`` whether that one differed from its own predecessor, ``since`` [s] the
-    scenario time since the last message. Due when the set changed, or changed at the last tick
-    (the first message at rest gives its obstacles a zero velocity), or after STATIC_REFRESH of
-    an unchanged set (late joiners). A set that stands still is not repeated at every tick.
-    """
-    return obstacles != previous or changed_before or since >= STATIC_REFRESH - 1e-9
-
-
-@dataclass(frozen=True)
-class Scene:
-    """What the world looks like at one instant."""
-
-    targets: dict[str, Pose]
-    obstacles: dict[Hashable, Sphere] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A named, seeded, time-bounded stream of scenes."""
-
-    name: str
-    robot: str
-    duration: float  # [s]
-    description: str
-    scene: Callable[[float], Scene]
-
-
-def _v(x: FloatArray) -> tuple[float, float, float]:
-    return (float(x[0]), float(x[1]), float(x[2]))
-
-
-def smoothstep(s: float) -> float:
-    """0 -> 1 with zero slope at both ends (s clipped to [0, 1])."""
-    s = min(1.0, max(0.0, s))
-    return s * s * (3.0 - 2.0 * s)
-
-
-def random_waypoints(
-    rng: np.random.Generator, centre: FloatArray, half_size: FloatArray, count: int
-) -> FloatArray:
-    """``count`` seeded points uniformly in a box (count, 3)."""
-    return centre + rng.uniform(-1.0, 1.0, (count, 3)) * half_size
-
-
-def along_waypoints(points: FloatArray, period: float, t: float) -> FloatArray:
-    """Smooth motion through ``points``, one every ``period`` seconds, holding the last."""
-    if t <= 0.0:
-        return points[0]
-    i = int(t // period)
-    if i >= points.shape[0] - 1:
-        return points[-1]
-    s = smoothstep((t - i * period) / period)
-    return (1.0 - s) * points[i] + s * points[i + 1]
-
-
-def human_arm(
-    hand: FloatArray, direction: FloatArray, radius: float = 0.05, count: int = 4
-) -> dict[Hashable, Sphere]:
-    """A hand and forearm as ``count`` spheres from ``hand`` back along ``direction``."""
-    d = direction / np.linalg.norm(direction)
-    return {(HUMAN_NS, i): (_v(hand + d * (1.8 * radius * i)), radius) for i in range(count)}
-
-
-def approach_profile(t: float, t_enter: float, t_close: float, t_leave: float, t_gone: float) -> float:
-    """0 (far) -> 1 (closest) -> 0 over the four times; used for a person coming and going."""
-    if t < t_close:
-        return smoothstep((t - t_enter) / (t_close - t_enter))
-    return 1.0 - smoothstep((t - t_leave) / (t_gone - t_leave))
-
-
-class _Home:
-    """Home positions of a robot's virtual points, by name."""
-
-    def __init__(self, spec: RobotSpec) -> None:
-        model = RobotModel(spec)
-        state = model.compute(model.home)
-        self.positions = {n: state.positions[i].copy() for i, n in enumerate(model.point_names)}
-        self.radii = dict(zip(model.point_names, model.radii, strict=True))
-
-    def __getitem__(self, name: str) -> FloatArray:
-        return self.positions[name]
-
-    def nearest_collision_point(self, to: FloatArray, side: float) -> str:
-        """The collision point nearest to ``to`` with sign(y) == side (arm side for Baxter)."""
-        best, best_d = None, math.inf
-        for n, p in self.positions.items():
-            if self.radii[n] > 0 and p[1] * side > 0.05:
-                d = float(np.linalg.norm(p - to))
-                if d < best_d:
-                    best, best_d = n, d
-        if best is None:
-            raise ConfigError(f"no collision point on side {side:+.0f} of the robot")
-        return best
-
-
-@dataclass(frozen=True)
-class _Stage:
-    """Where a robot's scenarios place things: its points at home and the target's pose."""
-
-    home: _Home
-    p0: FloatArray  # (3,) [m] the target's position in the robot file
-    quat: tuple[float, float, float, float]  # the target's orientation (x, y, z, w)
-
-    @classmethod
-    def of(cls, spec: RobotSpec) -> _Stage:
-        """The stage of ``spec``: its home and its target called "target"."""
-        home = _Home(spec)
-        target = spec.target("target")
-        return cls(home, np.array(target.position), target.orientation)
-
-    def at(self, p: FloatArray) -> dict[str, Pose]:
-        """The targets with "target" at ``p`` [m], in its orientation."""
-        return {"target": (_v(p), self.quat)}
-
-
 def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
-    stage = _Stage.of(spec)
+    stage = Stage.of(spec)
     return {
         "lwr_s1_static": Scenario(
             "lwr_s1_static", "lwr", 8.0, "static weld target, no obstacles", _lwr_s1(stage)
@@ -239,7 +118,7 @@ def _lwr_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
     }
 
 
-def _lwr_s1(stage: _Stage) -> Callable[[float], Scene]:
+def _lwr_s1(stage: Stage) -> Callable[[float], Scene]:
     """lwr_s1_static: the target 5 cm off its pose, still."""
     at, p0 = stage.at, stage.p0
 
@@ -249,7 +128,7 @@ def _lwr_s1(stage: _Stage) -> Callable[[float], Scene]:
     return s1
 
 
-def _lwr_s2(stage: _Stage, seed: int) -> Callable[[float], Scene]:
+def _lwr_s2(stage: Stage, seed: int) -> Callable[[float], Scene]:
     """lwr_s2_moving: the seam, then seeded random points, one a second."""
     at, p0 = stage.at, stage.p0
     rng = np.random.default_rng(seed)
@@ -264,7 +143,7 @@ def _lwr_s2(stage: _Stage, seed: int) -> Callable[[float], Scene]:
     return s2
 
 
-def _lwr_s3(stage: _Stage) -> Callable[[float], Scene]:
+def _lwr_s3(stage: Stage) -> Callable[[float], Scene]:
     """lwr_s3_obstacles: the seam, two spheres swaying in at the elbow and the forearm."""
     at, p0 = stage.at, stage.p0
     elbow, forearm = stage.home["elbow"], stage.home["link5_0"]
@@ -278,12 +157,12 @@ def _lwr_s3(stage: _Stage) -> Callable[[float], Scene]:
         sway_b = 0.5 - 0.5 * math.cos(2 * math.pi * t / 12.0)
         a = elbow + [0.0, S3_NEAR + (1.0 - sway_a) * S3_SWAY, 0.02]
         b = forearm + [0.0, -S3_NEAR - (1.0 - sway_b) * S3_SWAY, -0.03]
-        return Scene(at(tip), {("obstacle", 0): (_v(a), 0.06), ("obstacle", 1): (_v(b), 0.05)})
+        return Scene(at(tip), {("obstacle", 0): (vec3(a), 0.06), ("obstacle", 1): (vec3(b), 0.05)})
 
     return s3
 
 
-def _lwr_s4(stage: _Stage) -> Callable[[float], Scene]:
+def _lwr_s4(stage: Stage) -> Callable[[float], Scene]:
     """lwr_s4_unexpected: a human arm comes at the forearm from 2 s to 11 s."""
     at, p0 = stage.at, stage.p0
     side = stage.home["link4_1"]
@@ -300,7 +179,7 @@ def _lwr_s4(stage: _Stage) -> Callable[[float], Scene]:
     return s4
 
 
-def _lwr_s5(stage: _Stage) -> Callable[[float], Scene]:
+def _lwr_s5(stage: Stage) -> Callable[[float], Scene]:
     """lwr_s5_push: a hand pushes into the forearm from 1.5 s to 9 s."""
     at, p0 = stage.at, stage.p0
     side = stage.home["link4_1"]
@@ -317,12 +196,12 @@ def _lwr_s5(stage: _Stage) -> Callable[[float], Scene]:
     return s5
 
 
-def _lwr_s6(stage: _Stage) -> Callable[[float], Scene]:
+def _lwr_s6(stage: Stage) -> Callable[[float], Scene]:
     """lwr_s6_trap: the target glides behind a patch of spheres."""
     at, p0 = stage.at, stage.p0
     mid = (S6_SIDE - 1) / 2
     patch: dict[Hashable, Sphere] = {
-        ("patch", S6_SIDE * i + j): (_v(p0 + [0.05 * (i - mid), S6_GAP, 0.05 * (j - mid)]), S6_RADIUS)
+        ("patch", S6_SIDE * i + j): (vec3(p0 + [0.05 * (i - mid), S6_GAP, 0.05 * (j - mid)]), S6_RADIUS)
         for i in range(S6_SIDE)
         for j in range(S6_SIDE)
     }
@@ -336,13 +215,13 @@ def _lwr_s6(stage: _Stage) -> Callable[[float], Scene]:
 
 
 def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
-    home = _Home(spec)
+    home = Home(spec)
     target = spec.target("target")
     c0 = np.array(target.position)
     quat = target.orientation
 
     def at(p: FloatArray) -> dict[str, Pose]:
-        return {"target": (_v(p), quat)}
+        return {"target": (vec3(p), quat)}
 
     left = home[home.nearest_collision_point(home["cup"], +1.0)]
     bottle_wrist = home["r_hand_0"]
@@ -432,17 +311,6 @@ NAMES: dict[str, str] = {  # scenario -> robot
 }
 
 
-def load_scenario(name: str, seed: int = 0, spec: RobotSpec | None = None) -> Scenario:
-    """The scenario called ``name`` (raises ConfigError listing the valid names)."""
-    robot = NAMES.get(name)
-    if robot is None:
-        raise ConfigError(f"unknown scenario {name!r}; scenarios are {sorted(NAMES)}")
-    spec = spec or load_robot(robot)
-    if spec.name != robot:
-        raise ConfigError(f"scenario {name!r} is for robot {robot!r}, not {spec.name!r}")
-    return BUILDERS[robot](spec, seed)[name]
-
-
 # The links the random spheres of random_obstacles come at: upper arm, elbow and forearm. The
 # base, link 1 and the shoulder stay where they are whatever the joints do, and the wrist,
 # flange and pen are held by the weld target: a sphere there could not be escaped.
@@ -471,7 +339,7 @@ def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None =
     spec = spec or load_robot("lwr")
     if spec.name != "lwr":
         raise ConfigError(f"random_obstacles is for robot 'lwr', not {spec.name!r}")
-    home = _Home(spec)
+    home = Home(spec)
     target = spec.target("target")
     p0 = np.array(target.position)
     quat = target.orientation
@@ -527,9 +395,10 @@ def random_obstacles(seed: int, duration: float = 10.0, spec: RobotSpec | None =
 
     def scene(t: float) -> Scene:
         obstacles: dict[Hashable, Sphere] = {
-            ("wander", k): (_v(along_waypoints(path, 1.0, t)), RANDOM_RADIUS) for k, path in enumerate(paths)
+            ("wander", k): (vec3(along_waypoints(path, 1.0, t)), RANDOM_RADIUS)
+            for k, path in enumerate(paths)
         }
-        return Scene({"target": (_v(p0), quat)}, obstacles)
+        return Scene({"target": (vec3(p0), quat)}, obstacles)
 
     return Scenario(
         f"lwr_random_{seed}", "lwr", float(duration), "three spheres wandering through the arm", scene
