@@ -10,7 +10,9 @@ Arguments:
     ns: namespace of the whole cell (default: none).
     sim_time: true (default): the sim runs lock-step and publishes /clock, every node uses
         sim time; false: real time.
-    scenario: a scenario of reldist_ros.scenarios to play (default: none).
+    scenario: a scenario of reldist_ros.scenarios to play on the robot (default: none): one of
+        the robot's paper scenarios (lwr_s4_unexpected, ...) or <robot>_reach, <robot>_push,
+        <robot>_unexpected; one that does not fit the robot is refused.
     record: bag folder to record the run into (default: none; it must not exist).
 """
 
@@ -52,7 +54,12 @@ def generate_launch_description() -> LaunchDescription:
                 choices=["true", "false"],
                 description="true: lock-step sim publishing /clock, every node on sim time; false: real time",
             ),
-            DeclareLaunchArgument("scenario", default_value="", description="scenario to play (empty: none)"),
+            DeclareLaunchArgument(
+                "scenario",
+                default_value="",
+                description="scenario to play on the robot (empty: none): its paper ones or <robot>_reach, "
+                "<robot>_push, <robot>_unexpected",
+            ),
             DeclareLaunchArgument(
                 "record", default_value="", description="bag folder to record into (empty: none)"
             ),
@@ -81,7 +88,7 @@ def generate_launch_description() -> LaunchDescription:
                 name="reldist_scenario",
                 namespace=ns,
                 output="screen",
-                parameters=[{"scenario": scenario, "use_sim_time": sim_time}],
+                parameters=[{"scenario": scenario, "robot": robot, "use_sim_time": sim_time}],
                 condition=IfCondition(NotEqualsSubstitution(scenario, "")),
             ),
             Node(

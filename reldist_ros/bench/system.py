@@ -125,7 +125,7 @@ def run_system(
         start("record", "record", {"topics": list(topics), "output": str(bag), "use_sim_time": sim_time})
         start("sim", "sim", {"robot": robot, "lockstep": sim_time, **SIM_DEFAULTS, **(sim_params or {})})
         if scenario is not None:
-            start("input", "scenario", {"scenario": scenario, "use_sim_time": sim_time})
+            start("input", "scenario", {"scenario": scenario, "robot": robot, "use_sim_time": sim_time})
         else:
             params = {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"}
             if sim_time:  # lock-step: inputs arrive early and act at their stamps (deterministic)

@@ -412,7 +412,10 @@ SIM = ParamTable([
 # --- The input and recording nodes (their values are checked by the nodes themselves) ------
 # fmt: off
 SCENARIO = ParamTable([
-    Param("scenario", "lwr_s4_unexpected", "The scenario to stream (reldist_ros/scenarios.py)."),
+    Param("scenario", "lwr_s4_unexpected", "The scenario to stream (reldist_ros/scenarios/): a paper "
+          "scenario of its robot, or <robot>_reach, _push, _unexpected for any robot."),
+    Param("robot", "", "The robot it runs on (as the sim's and the controller's robot); empty: the "
+          "scenario's own. A scenario that does not fit it is refused."),
     Param("seed", 0, "Seed of the scenario's random parts.", "", 0, 2**31 - 1),
     Param("rate", 100.0, "Target message rate.", "Hz", 0.0, 1000.0, low_open=True),
     Param("obstacle_rate", 50.0, "Obstacle message rate.", "Hz", 0.0, 1000.0, low_open=True),

@@ -1,6 +1,8 @@
-"""The scenario node: publishes a paper experiment's targets and obstacles on sim time.
+"""The scenario node: publishes a scenario's targets and obstacles on sim time.
 
-Parameters: ``scenario`` (see :mod:`reldist_ros.scenarios`), ``seed``, ``rate`` [Hz] of the
+Parameters: ``scenario`` (see :mod:`reldist_ros.scenarios`: a paper experiment, or
+``<robot>_reach`` / ``_push`` / ``_unexpected`` for any robot), ``robot`` (empty: the
+scenario's own; a scenario that does not fit it is refused, exit code 2), ``seed``, ``rate`` [Hz] of the
 target publications on the node clock (100), ``obstacle_rate`` [Hz] of the obstacle ones (50),
 ``world_frame``. Every message is stamped with the scenario instant it describes. Run it with
 ``use_sim_time:=true`` next to the lock-step simulator: scenario time t is the node clock minus
@@ -37,7 +39,7 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.core.params import SCENARIO
 from reldist_ros.nodes.common import descriptor, run_node
-from reldist_ros.scenarios import NAMES, Scene, Sphere, load_scenario, obstacles_due
+from reldist_ros.scenarios import Scene, Sphere, describe_names, load_scenario, obstacles_due, robot_of
 
 REPUBLISH_PERIOD = 0.2  # [s wall] while the sim clock stands still
 OBSTACLE_COLOUR = ColorRGBA(r=0.9, g=0.5, b=0.2, a=0.8)
@@ -60,10 +62,11 @@ class ScenarioNode(Node):
             raise ConfigError(f"rate={rate} must be in (0, 1000] Hz")
         if not 0 < self.obstacle_period < 1e3:
             raise ConfigError("obstacle_rate must be > 0 Hz")
-        if name not in NAMES:
-            raise ConfigError(f"unknown scenario {name!r}; scenarios are {sorted(NAMES)}")
-        self.spec = load_robot(NAMES[name])
-        self.scenario = load_scenario(name, seed, self.spec)
+        robot = str(p["robot"]) or robot_of(name)
+        if robot is None:
+            raise ConfigError(f"unknown scenario {name!r}; scenarios are {describe_names()}")
+        self.spec = load_robot(robot)
+        self.scenario = load_scenario(name, seed, self.spec)  # refuses a scenario of another robot
         qos = QoSProfile(depth=10)
         self._target_pubs = {
             t.name: self.create_publisher(PoseStamped, t.topic, qos) for t in self.spec.targets

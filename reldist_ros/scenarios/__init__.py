@@ -120,7 +120,7 @@ def load_scenario(name: str, seed: int = 0, spec: RobotSpec | None = None) -> Sc
     spec = spec or load_robot(robot)
     if spec.name != robot:
         raise ConfigError(
-            f"scenario {name!r} does not fit robot {spec.name!r} (it is {robot!r}'s); "
+            f"scenario {name!r} does not fit robot {spec.name!r}: it is made for robot {robot!r}; "
             f"the scenarios of {spec.name!r} are {scenarios_for(spec.name)}"
         )
     split = split_name(name)

@@ -2,6 +2,8 @@
 
     demo                                   # lwr_s4_unexpected, lock-step sim time
     demo --scenario baxter_s3_moving_cup
+    demo --robot iiwa                      # iiwa_unexpected: a person's arm comes at the forearm
+    demo --robot iiwa --scenario iiwa_push # also <robot>_reach, for any robot
     demo --replay bags/lwr_s2_moving       # drive the system from a recorded input bag
     demo --realtime                        # wall-clock sim instead of lock-step
 
@@ -10,7 +12,8 @@ It starts each executable as its own process, found where ``ros2 run`` finds it
 localhost-only discovery; prints progress (sim time, tip error, clearance) while the
 scenario runs; stops everything when the scenario (or replay) ends; closes the bag; prints
 the report and where the bag and the plots are. There is no ``launch`` package here, so this
-is the launch file.
+is the launch file. A scenario that does not fit the robot (a paper scenario of another robot)
+is refused before anything starts: exit code 2, naming the scenarios the robot has.
 """
 
 from __future__ import annotations
@@ -22,8 +25,10 @@ from pathlib import Path
 
 from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.bench.system import default_output, input_topics, run_system
+from reldist_ros.core.config import available_robots, load_robot
+from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.nodes.record_node import DEFAULT_TOPICS as RUN_TOPICS
-from reldist_ros.scenarios import NAMES, load_scenario
+from reldist_ros.scenarios import default_scenario, load_scenario, robot_of, scenarios_for
 from reldist_ros.tools import report
 
 
@@ -39,14 +44,29 @@ def _ros_params(argv: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def _scenarios_help() -> str:
+    """The scenarios of every installed robot, for --help."""
+    lines = ["scenarios, by robot (a paper scenario runs on its own robot only):"]
+    lines += [f"  {robot}: {', '.join(scenarios_for(robot))}" for robot in available_robots()]
+    lines.append("  any other robot file X: X_reach, X_push, X_unexpected")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``demo`` executable."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ros = _ros_params(argv)
     plain = strip_ros_args(argv)
-    parser = argparse.ArgumentParser(prog="demo", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="demo",
+        description=__doc__.splitlines()[0],
+        epilog=_scenarios_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument(
-        "--scenario", default=ros.get("scenario", "lwr_s4_unexpected"), help=f"one of {sorted(NAMES)}"
+        "--scenario",
+        default=ros.get("scenario"),
+        help="a scenario of the robot (below; default: lwr_s4_unexpected, or <robot>_unexpected)",
     )
     parser.add_argument(
         "--replay", type=Path, default=ros.get("replay"), help="an input bag to replay instead"
@@ -68,17 +88,17 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.replay is not None:
         label = Path(args.replay).name
-        robot = args.robot or NAMES.get(label, "lwr")
+        robot = args.robot or robot_of(label) or "lwr"
         scenario = None
     else:
-        if args.scenario not in NAMES:
-            print(
-                f"error: unknown scenario {args.scenario!r}; scenarios are {sorted(NAMES)}", file=sys.stderr
-            )
+        scenario = args.scenario or default_scenario(args.robot)
+        label = scenario
+        try:  # what the scenario node would refuse, refused before anything starts
+            sc = load_scenario(scenario, 0, load_robot(args.robot) if args.robot else None)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
             return 2
-        label, scenario = args.scenario, args.scenario
-        robot = args.robot or NAMES[scenario]
-        sc = load_scenario(scenario)
+        robot = args.robot or sc.robot
         print(f"demo: {scenario} on {robot}: {sc.description} ({sc.duration:.0f} s of sim time)")
     bag = args.output or default_output(label)
     print(f"demo: recording to {bag}; {'real time' if args.realtime else 'lock-step sim time'}")
