@@ -27,7 +27,15 @@ from reldist_ros.core.config import load_robot, quaternion_matrix, share_dir
 from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.session import Session
-from reldist_ros.scenarios import BUILDERS, NAMES, Scenario, load_scenario, obstacles_due, random_obstacles
+from reldist_ros.scenarios import (
+    BUILDERS,
+    NAMES,
+    Scenario,
+    load_scenario,
+    obstacles_due,
+    random_obstacles,
+    robot_of,
+)
 
 DT = 0.01  # [s] ideal loop period of the counterfactual
 MAX_OBSTACLE_SPEED = 1.0  # [m/s] no obstacle of a scenario moves faster
@@ -149,9 +157,15 @@ def test_scenarios_are_registered_and_pure() -> None:
     assert random_obstacles(1).scene(3.3) != random_obstacles(2).scene(3.3)
 
 
-@pytest.mark.parametrize("name", list(NAMES))
+BAGS = Path(__file__).resolve().parents[2] / "bags"
+# The generic scenarios shipped as bags too (bags/iiwa_unexpected): recorded the same way.
+SHIPPED_GENERIC = sorted(b.name for b in BAGS.iterdir() if b.name not in NAMES and robot_of(b.name))
+
+
+@pytest.mark.parametrize("name", [*NAMES, *SHIPPED_GENERIC])
 def test_the_shipped_bag_holds_the_scenario(name: str) -> None:
-    """Each scenario is shipped in bags/, recorded from today's scenario function."""
+    """Each paper scenario is shipped in bags/, recorded from today's scenario function (and so
+    is each generic one that has a bag)."""
     from reldist_ros.bag.reader import read_messages
     from reldist_ros.nodes.inputs import header_stamp_ns, markers_stamp_ns, markers_to_updates
 
