@@ -34,7 +34,8 @@ PERSON = ("push", "unexpected")  # the kinds with obstacles
 MAX_OBSTACLE_SPEED = 1.0  # [m/s] (test_scenarios.py's)
 # The paper scenarios' figures (docs/RESULTS.md, test/system/test_system.py's bounds): the tip
 # within 1 mm of its target once the obstacles have gone (the paper: 1.1 +- 0.44 mm on the LWR),
-# a mean under 2 mm while the target moves (lwr_s2_moving's bound), 5 mm while pushed.
+# a mean under 2 mm while the target moves (lwr_s2_moving's bound), 5 mm with the obstacles
+# (the paper's arms are redundant; a 6-DOF arm must leave its target to give way).
 TIP_AFTER_M = 1e-3
 TIP_MOVING_MEAN_M = 2e-3
 TIP_PUSHED_MEAN_M = 5e-3
@@ -151,8 +152,12 @@ def test_the_shipped_session_keeps_clear_and_on_target(robot: str, kind: str) ->
         f"max {tip.max() * 1e3:.3f} mm, after {after.max() * 1e3:.3f} mm"
     )
     assert clearance > 0.0
-    assert tip.mean() <= (TIP_MOVING_MEAN_M if kind == "reach" else TIP_PUSHED_MEAN_M)
     assert after.max() <= TIP_AFTER_M
+    geo = Geometry.of(load_robot(robot))
+    if kind == "reach":
+        assert tip.mean() <= TIP_MOVING_MEAN_M
+    elif int(geo.moved_by[geo.tip].sum()) > 6:  # a redundant arm gives way without leaving the task;
+        assert tip.mean() <= TIP_PUSHED_MEAN_M  # a 6-DOF one must move its tip while pushed
 
 
 @pytest.mark.parametrize("robot", ROBOTS)
@@ -201,3 +206,24 @@ def test_the_scenario_node_refuses_a_pair_that_does_not_fit() -> None:
     )
     assert node.returncode == 2, node.stdout + node.stderr
     assert "'lwr_s5_push'" in node.stderr and "iiwa_unexpected" in node.stderr, node.stderr
+
+
+def test_the_scenario_node_takes_a_generic_scenario() -> None:
+    """In-process: the robot from the name, or the ``robot`` parameter (as the launch file sets it)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from reldist_ros.nodes.scenario_node import ScenarioNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        for robot in ("", "iiwa"):
+            overrides = [Parameter("scenario", value="iiwa_unexpected"), Parameter("robot", value=robot)]
+            node = ScenarioNode(context=context, parameter_overrides=overrides)
+            try:
+                assert node.scenario.name == "iiwa_unexpected" and node.spec.name == "iiwa"
+            finally:
+                node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
