@@ -46,9 +46,12 @@ at most MAX_TILT from the horizontal (a person's arm comes from the side), and t
 arm, at every point of its path, keeps PROTECT_GAP from the protected points and the task
 points and, where it appears, START_CLEARANCE from the whole arm. Every obstacle threatens by
 construction: at its closest it overlaps the aim point's sphere where the arm is at home (an
-arm that did not give way would be hit); test/bench/test_generic_scenarios.py shows it in the
-ideal loop with avoidance ``none`` and PyBullet's geometry, and that the shipped session keeps
-clear.
+arm that did not give way would be hit). The depths are into the sphere model, so the real
+link is hit as long as the spheres protrude less than that beyond it (a sphere set fitted
+within 15 mm does; 8 cm spheres on a 4 cm Panda forearm, tried by hand, still gave -3 mm);
+test/bench/test_generic_scenarios.py checks it against PyBullet's collision geometry for every
+robot, shows the hit in the ideal loop with avoidance ``none``, and that the shipped session
+keeps clear.
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ MAX_TILT = 0.5  # |z| of an approach direction (a unit vector) at most
 PATH_SAMPLES = 25  # points checked along an obstacle's path
 PUSH_DEPTH = 0.06  # [m] the hand's sphere overlaps the aim point's by this much at its closest
 PUSH_FROM = 0.6  # [m] the hand appears this far from where it stops
-UNEXPECTED_DEPTH = 0.04  # [m] as PUSH_DEPTH, for the person's arm of X_unexpected
+UNEXPECTED_DEPTH = 0.05  # [m] as PUSH_DEPTH, for the person's arm of X_unexpected (lwr_s4: 0.03)
 UNEXPECTED_FROM = 0.8  # [m] as PUSH_FROM
 PUSH_TIMES = (1.5, 3.5, 6.5, 9.0, 12.0)  # [s] enters, closest, leaves, gone, end (lwr_s5_push's)
 UNEXPECTED_TIMES = (2.0, 6.0, 8.0, 11.0, 13.0)  # [s] the same (lwr_s4_unexpected's)

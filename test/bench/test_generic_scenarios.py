@@ -22,7 +22,7 @@ import pytest
 from scenario_loop import drive
 
 from reldist_ros.bench.processes import exe_path, ros_command
-from reldist_ros.core.config import available_robots, load_robot
+from reldist_ros.core.config import available_robots, load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.core.session import Session
 from reldist_ros.scenarios import KINDS, Scenario, load_scenario, robot_of, scenarios_for
@@ -136,6 +136,21 @@ def test_without_avoidance_the_person_hits_the_arm(robot: str, kind: str) -> Non
     assert clearance < 0.0
 
 
+def goal_point_errors(robot: str, r: dict[str, np.ndarray]) -> np.ndarray:
+    """Distance [m] of the first goal bound to X_reach's moving target to its vertex, every 20 ms."""
+    spec, sc = load_robot(robot), scenario(robot, "reach")
+    target = spec.targets[0]
+    goal = next(g for g in spec.goals if g.target == target.name)
+    geo = Geometry.of(spec)
+    i = geo.model.point_index(goal.point)
+    errors = []
+    for k in range(round(SETTLE_S / DT), len(r["q"]), 10):
+        p, quat = sc.scene(k * DT).targets[target.name]
+        vertex = np.array(p) + quaternion_matrix(quat) @ np.array(goal.offset)
+        errors.append(float(np.linalg.norm(geo.model.compute(r["q"][k]).positions[i] - vertex)))
+    return np.array(errors)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("kind", KINDS)
@@ -156,6 +171,9 @@ def test_the_shipped_session_keeps_clear_and_on_target(robot: str, kind: str) ->
     geo = Geometry.of(load_robot(robot))
     if kind == "reach":
         assert tip.mean() <= TIP_MOVING_MEAN_M
+        moved = goal_point_errors(robot, r)  # the moved target's own goal (Baxter's cup, not its bottle)
+        print(f"{robot}_reach: the moved target's goal point {moved.mean() * 1e3:.3f} mm mean")
+        assert moved.mean() <= TIP_MOVING_MEAN_M and moved[-1] <= TIP_AFTER_M
     elif int(geo.moved_by[geo.tip].sum()) > 6:  # a redundant arm gives way without leaving the task;
         assert tip.mean() <= TIP_PUSHED_MEAN_M  # a 6-DOF one must move its tip while pushed
 
