@@ -26,6 +26,7 @@ import numpy.typing as npt
 
 from reldist_ros.core import kernels
 from reldist_ros.core.robot import PointState
+from reldist_ros.core.shapes import ShapePairs
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -516,3 +517,65 @@ class ObstacleEdges:
             phi_dot=phi_dot,
             pairs=(jj, ee if slots is None else slots),
         )
+
+
+def shape_edges(edges: ObstacleEdges, state: PointState, pairs: ShapePairs, slot_offset: int) -> EdgeBlock:
+    """The obstacle edges of the (collision point, shape) pairs in influence, compact layout.
+
+    The rows of :class:`ObstacleEdges` with each pair's exact geometry (core/shapes.py):
+    d = sd - r_j, the row ``w k e^(-k d) n^T J_j`` with the shape's normal n; the lookahead
+    takes the shape moved on by its velocity when that is nearer (``pairs.ahead_*``). psi is
+    always on the surface distance (a shape has no centre distance). ``pairs`` name the
+    obstacle slot ``slot_offset + shape``.
+    """
+    nv = state.jacobians.shape[2]
+    d, n, v = pairs.distance, pairs.normal, pairs.velocities
+    if pairs.ahead_distance is not None and pairs.ahead_normal is not None:
+        ahead = pairs.ahead_distance < d
+        d = np.where(ahead, pairs.ahead_distance, d)
+        n = np.where(ahead[:, None], pairs.ahead_normal, n)
+    keep = np.flatnonzero(d < edges.influence)
+    jj = pairs.point[keep]
+    d, n, w = d[keep], n[keep], pairs.w_safe[keep]
+    e = np.exp(d * -edges.k)
+    scale = e * (w * edges.k)
+    rows = np.einsum("ni,nik->nk", n * scale[:, None], state.jacobians[edges.points[jj]])
+    phi_dot = None if v is None else -scale * np.einsum("ni,ni->n", n, v[keep])
+    return EdgeBlock(
+        KIND_OBSTACLE, w - w * e, w.copy(), d, rows.reshape(-1, nv), None, phi_dot=phi_dot,
+        pairs=(jj, slot_offset + pairs.shape[keep]),
+    )  # fmt: skip
+
+
+def merge_obstacle_blocks(spheres: EdgeBlock, shapes: EdgeBlock, n_spheres: int) -> EdgeBlock:
+    """One compact obstacle block: the sphere block's active rows, then the shapes' rows.
+
+    ``n_spheres`` is the number E of sphere obstacles (the dense layout's row j * E + e).
+    """
+    if shapes.size == 0:
+        return spheres
+    if spheres.pairs is not None:
+        jj, ee = spheres.pairs
+        idx: IntArray | slice = slice(None)
+    else:
+        idx = np.arange(spheres.size) if spheres.active is None else np.flatnonzero(spheres.active)
+        jj, ee = idx // max(n_spheres, 1), idx % max(n_spheres, 1)
+    phi_dot = None
+    if spheres.phi_dot is not None or shapes.phi_dot is not None:
+        a = np.zeros(len(jj)) if spheres.phi_dot is None else spheres.phi_dot[idx]
+        b = np.zeros(shapes.size) if shapes.phi_dot is None else shapes.phi_dot
+        phi_dot = np.concatenate((a, b))
+    assert shapes.pairs is not None
+    return EdgeBlock(
+        KIND_OBSTACLE,
+        np.concatenate((spheres.phi[idx], shapes.phi)),
+        np.concatenate((spheres.phi_star[idx], shapes.phi_star)),
+        np.concatenate((spheres.distance[idx], shapes.distance)),
+        np.concatenate((spheres.jacobian[idx], shapes.jacobian)),
+        None,
+        phi_dot=phi_dot,
+        pairs=(
+            np.concatenate((jj, shapes.pairs[0])).astype(np.intp),
+            np.concatenate((ee, shapes.pairs[1])).astype(np.intp),
+        ),
+    )

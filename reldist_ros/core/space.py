@@ -33,11 +33,14 @@ from reldist_ros.core.edges import (
     LinkEdges,
     ObstacleEdges,
     empty_block,
+    merge_obstacle_blocks,
+    shape_edges,
 )
 from reldist_ros.core.exceptions import ConfigError, InvalidInput
 from reldist_ros.core.obstacles import MAX_OBSTACLE_RADIUS, Obstacle, ObstacleSet
 from reldist_ros.core.params import CORE
 from reldist_ros.core.robot import PointState, RobotModel
+from reldist_ros.core.shapes import ShapePairs, ShapeSet
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -70,6 +73,9 @@ class SpaceEvaluation:
     obstacle_centres: FloatArray | None = None  # (E, 3) [m] the obstacle vertices evaluated
     goal_vertices: FloatArray | None = None  # (G, 3) [m] the world goal vertices evaluated
     goal_velocities: FloatArray | None = None  # (G, 3) [m/s] of the world goal vertices, if any moves
+    # The (collision point, shape) pairs evaluated (core/shapes.py), None without shapes: the
+    # obstacle block is then compact and its slots E + s are shape s of these pairs.
+    shape_pairs: ShapePairs | None = None
 
     @property
     def link(self) -> EdgeBlock:
@@ -106,7 +112,7 @@ class SpaceEvaluation:
         return sum(b.active_count for b in self.blocks)
 
     def obstacle_pairs(self) -> tuple[IntArray, IntArray, IntArray]:
-        """(row, robot point, obstacle slot) of each active obstacle edge."""
+        """(row, robot point, obstacle slot) of each active obstacle edge (E + s: shape s)."""
         obs = self.obstacle
         if obs.pairs is not None:  # compact layout: every row is an active pair
             jj, ee = obs.pairs
@@ -208,6 +214,7 @@ class RelativeDistanceSpace:
         )
         self.w_safe = float(w_safe)
         self.obstacles = ObstacleSet()
+        self.shapes = ShapeSet()  # boxes, cylinders, a scene's spheres: exact distances (core/shapes.py)
         self._empty_link = empty_block(KIND_LINK, model.nv)
         self._empty_goal = empty_block(KIND_GOAL, model.nv)
         self._validate()
@@ -304,8 +311,15 @@ class RelativeDistanceSpace:
         return self.obstacles.upsert(key, centre, radius, self.w_safe if w_safe is None else w_safe, velocity)
 
     def remove_obstacle(self, key: Hashable) -> bool:
-        """Remove obstacle vertex ``key``; False if unknown."""
-        return self.obstacles.remove(key)
+        """Remove obstacle vertex ``key`` (a sphere or a shape); False if unknown."""
+        return self.obstacles.remove(key) or self.shapes.remove(key)
+
+    def shape_pairs(self, state: PointState) -> ShapePairs | None:
+        """The (collision point, shape) pairs at ``state`` (once per state), None without shapes."""
+        if not len(self.shapes):
+            return None
+        e = self.obstacle_edges
+        return self.shapes.resolve(state, e.points, e.radii, e.lookahead)
 
     def clearance(self, state: PointState) -> float:
         """[m] The present clearance of the sphere model at ``state`` (inf without obstacles).
@@ -315,11 +329,13 @@ class RelativeDistanceSpace:
         """
         centres, radii, _, _ = self.obstacles.arrays()
         e = self.obstacle_edges
+        pairs = self.shape_pairs(state)
+        shapes = math.inf if pairs is None or pairs.size == 0 else float(pairs.distance.min())
         if centres.shape[0] == 0 or e.points.shape[0] == 0:
-            return math.inf
+            return shapes
         diff = state.positions[e.points][:, None, :] - centres  # (Mc, E, 3)
         surface = np.sqrt(np.einsum("mei,mei->me", diff, diff)) - e.radii[:, None] - radii
-        return float(surface.min())
+        return min(float(surface.min()), shapes)
 
     def evaluate(self, state: PointState) -> SpaceEvaluation:
         """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
@@ -331,6 +347,10 @@ class RelativeDistanceSpace:
         )
         centres, radii, velocities, w_safe = self.obstacles.arrays()
         obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
+        pairs = self.shape_pairs(state)
+        if pairs is not None:  # shapes: their pairs' rows after the spheres', one compact block
+            shape_block = shape_edges(self.obstacle_edges, state, pairs, centres.shape[0])
+            obs = merge_obstacle_blocks(obs, shape_block, centres.shape[0])
         blocks = (link, goal, obs)
         phi_dot: FloatArray | None = None
         if kernels.ACTIVE.numba and (link.size or obs.size):
@@ -375,6 +395,7 @@ class RelativeDistanceSpace:
             obstacle_centres=centres.copy(),  # the buffers change in place when obstacles go
             goal_vertices=self.world_goals.copy(),
             goal_velocities=self.goal_velocities.copy() if self._goals_moving else None,
+            shape_pairs=pairs,
         )
 
 

@@ -17,8 +17,9 @@ import numpy.typing as npt
 from reldist_ros.core.edges import PREFILTER_MIN_OBSTACLES, ObstacleEdges
 from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety.backend import DamperScene, backend
+from reldist_ros.core.safety.pinch import shape_damper_rows
 from reldist_ros.core.safety.qp import SafeStep
-from reldist_ros.core.safety.rows import DamperRows, SafetyParams, empty_rows
+from reldist_ros.core.safety.rows import DamperRows, SafetyParams, empty_rows, stack_rows
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -49,7 +50,8 @@ class SafetyLayer:
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
         first, second = self.space.self_pairs
-        if centres.shape[0] == 0 and first.shape[0] == 0:
+        pairs = self.space.shape_pairs(state)  # boxes, cylinders: exact pairs (core/shapes.py)
+        if centres.shape[0] == 0 and first.shape[0] == 0 and pairs is None:
             return self._no_rows  # nothing to constrain (a single arm, no obstacle)
         impl = backend()
         near = None
@@ -68,6 +70,13 @@ class SafetyLayer:
             first, second, self.model.radii, self._v_max,
         )  # fmt: skip
         rows = impl.damper_rows(scene, self.params)
+        if pairs is not None:
+            rows = stack_rows(
+                rows,
+                shape_damper_rows(
+                    scene, pairs, len(self.space.obstacles), self.params, getattr(impl, "pinch", True)
+                ),
+            )
         return rows if rows.size else self._no_rows
 
     def filter(

@@ -11,6 +11,7 @@ compares them).
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -24,7 +25,10 @@ from reldist_ros.core.safety.rows import (
     SafetyParams,
     controllable,
     empty_rows,
+    shape_rows,
+    stack_rows,
 )
+from reldist_ros.core.shapes import ShapePairs
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -149,6 +153,77 @@ def pinch_rows(
             c.a1[keep].astype(np.intp),
         )
     )
+
+
+def shape_damper_rows(
+    scene: Any, pairs: ShapePairs, slot_offset: int, params: SafetyParams, pinch: bool = True
+) -> DamperRows:
+    """The rows of the shapes of a DamperScene (core/safety/backend.py).
+
+    rows.shape_rows, then (small scenes, ``pinch``) :func:`shape_pinch_rows` with the scene's spheres.
+    """
+    s = scene
+    rows = shape_rows(s.state, s.points, pairs, slot_offset, params)
+    if pinch:
+        small = s.small  # a big scene's spheres: no pinch rows (as pinch_rows)
+        centres, radii = (s.centres, s.radii) if small else (s.centres[:0], s.radii[:0])
+        gaps = shape_pinch_rows(
+            s.state, s.points, s.point_radii, centres, radii, s.velocities if small else None, pairs,
+            slot_offset, s.v_max, params,
+        )  # fmt: skip
+        rows = stack_rows(rows, gaps)
+    return rows
+
+
+def shape_pinch_rows(
+    state: PointState,
+    points: IntArray,
+    point_radii: FloatArray,
+    centres: FloatArray,
+    radii: FloatArray,
+    velocities: FloatArray | None,
+    pairs: ShapePairs,
+    slot_offset: int,
+    v_max: FloatArray,
+    params: SafetyParams,
+) -> DamperRows:
+    """The pinch rows of the gaps that involve a shape: a shape and a sphere, or two shapes.
+
+    Where the pairs are formed: for each collision point with a shape in pinch reach, the
+    shapes are that point's equivalent spheres (core/shapes.py: tangent to the shape at the
+    closest point, radius EQUIVALENT_RADIUS, moving with it), put before the sphere
+    obstacles ``centres``, ``radii``, ``velocities`` (E of them; none in a big scene), and
+    :func:`pinch_rows` runs on that point alone; of its rows, those whose pair has a shape
+    are kept (the sphere-sphere ones are the caller's already). Their obstacle slot is
+    ``slot_offset + shape``.
+    """
+    nv = state.jacobians.shape[2]
+    s = int(pairs.shape.max()) + 1 if pairs.size else 0
+    if s == 0 or s + centres.shape[0] < 2:
+        return empty_rows(nv)
+    v = pairs.velocities
+    approach = np.zeros(pairs.size) if v is None else np.maximum(np.einsum("pi,pi->p", pairs.normal, v), 0.0)
+    reach = (pairs.distance - PINCH_HORIZON * approach < params.influence).reshape(-1, s)  # (Mc, S)
+    out = empty_rows(nv)
+    for j in np.flatnonzero(reach.any(axis=1)).tolist():
+        rows_j = slice(j * s, (j + 1) * s)  # the pairs of point j, in shape order
+        c = np.concatenate((pairs.centres[rows_j], centres))
+        r = np.concatenate((pairs.radii[rows_j], radii))
+        moving = v is not None or velocities is not None
+        vel = None
+        if moving:
+            vs = np.zeros((s, 3)) if v is None else v[rows_j]
+            vel = np.concatenate((vs, np.zeros_like(centres) if velocities is None else velocities))
+        gaps = pinch_rows(state, points[j : j + 1], point_radii[j : j + 1], c, r, vel, v_max, params)
+        mine = gaps.second < s  # the pair's first obstacle is a shape (shapes come first)
+        if mine.any():
+            g = gaps
+            picked = DamperRows(
+                g.a[mine], g.b[mine], g.distance[mine], g.margin[mine], g.kind[mine], g.first[mine],
+                (slot_offset + g.second[mine]).astype(np.intp),
+            )  # fmt: skip
+            out = stack_rows(out, picked)
+    return out
 
 
 def _reach(

@@ -25,6 +25,7 @@ import numpy.typing as npt
 
 from reldist_ros.core.edges import EPS_DISTANCE
 from reldist_ros.core.robot import PointState
+from reldist_ros.core.shapes import ShapePairs
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -125,6 +126,35 @@ def obstacle_rows(
     b = v_along - params.damper * (d - margin)  # n^T J dq >= n^T v_e - xi (d - d_s)
     kind = np.full(jj.shape[0], KIND_OBSTACLE_PAIR, dtype=np.intp)
     return controllable(DamperRows(a, b, d, margin, kind, points[jj].astype(np.intp), ee.astype(np.intp)))
+
+
+def shape_rows(
+    state: PointState, points: IntArray, pairs: ShapePairs, slot_offset: int, params: SafetyParams
+) -> DamperRows:
+    """Rows (1) of the (collision point, shape) pairs inside their influence distance.
+
+    The same row as :func:`obstacle_rows` with each pair's exact geometry (core/shapes.py):
+    d = sd - r_j, n the shape's outward normal at the closest point, v_e the closest point's
+    velocity. ``points`` (Mc,) the collision points ``pairs.point`` indexes; the rows name
+    the obstacle slot ``slot_offset + shape``.
+    """
+    nv = state.jacobians.shape[2]
+    v = pairs.velocities
+    approach = np.zeros(pairs.size) if v is None else np.maximum(np.einsum("pi,pi->p", pairs.normal, v), 0.0)
+    grow = params.speed_time * approach
+    near = np.flatnonzero(pairs.distance < params.influence + grow)
+    if near.shape[0] == 0:
+        return empty_rows(nv)
+    n = pairs.normal[near]
+    robot = points[pairs.point[near]].astype(np.intp)
+    a = np.einsum("mi,mik->mk", n, state.jacobians[robot])
+    d = pairs.distance[near]
+    margin = params.distance + grow[near]
+    v_along = np.zeros(near.shape[0]) if v is None else np.einsum("mi,mi->m", n, v[near])
+    b = v_along - params.damper * (d - margin)
+    kind = np.full(near.shape[0], KIND_OBSTACLE_PAIR, dtype=np.intp)
+    second = (slot_offset + pairs.shape[near]).astype(np.intp)
+    return controllable(DamperRows(a, b, d, margin, kind, robot, second))
 
 
 def self_rows(

@@ -1,0 +1,200 @@
+"""Boxes, cylinders and spheres as obstacles: the geometry and its Jacobians (core/shapes.py).
+
+The signed distance and normal of each shape against PyBullet's own collision geometry
+(getClosestPoints of a GEOM_BOX / GEOM_CYLINDER body and a small ball; random shapes and
+points inside and outside, near edges and corners) and against finite differences; the
+obstacle edges and damper rows of shapes against finite differences of the distances.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from reldist_ros.core.config import load_robot, quaternion_matrix
+from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.safety.rows import SafetyParams, shape_rows
+from reldist_ros.core.shapes import BOX, CYLINDER, SPHERE, half_extents, signed_distance
+from reldist_ros.core.space import RelativeDistanceSpace
+
+H = 1e-6
+BALL = 0.01  # [m] the probe ball of the PyBullet queries (its radius is added back)
+PB_DISTANCE_TOL = 1e-3  # [m] PyBullet's GJK/EPA and its rounded edges: measured <= 0.73 mm
+PB_NORMAL_TOL = 0.05  # |n - n_pb| where the point is 2 cm or more from the surface
+
+
+def random_shape(
+    rng: np.random.Generator, kind: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(size (3,) as a marker's scale, half (3,), centre (3,), quaternion (4,)) of a random shape."""
+    size = rng.uniform(0.05, 0.5, 3)
+    if kind == CYLINDER:
+        size[1] = size[0]
+    quat = rng.normal(size=4)
+    return size, half_extents(kind, size), rng.uniform(-0.3, 0.3, 3), quat / np.linalg.norm(quat)
+
+
+def sample_points(rng: np.random.Generator, half: np.ndarray, n: int) -> np.ndarray:
+    """Local points (n, 3): uniform in 1.5 times the shape's box, and near its edges and corners."""
+    uniform = rng.uniform(-1.5, 1.5, (n, 3)) * half
+    corner = np.sign(rng.uniform(-1, 1, (n, 3))) * half
+    corner[: n // 2, 0] = rng.uniform(-1, 1, n // 2) * half[0]  # edges: one coordinate free
+    near = corner + rng.normal(0.0, 0.02, (n, 3))
+    return np.vstack([uniform, near])
+
+
+@pytest.fixture(scope="module")
+def bullet():
+    cid = pb.connect(pb.DIRECT)
+    ball = pb.createMultiBody(
+        0, pb.createCollisionShape(pb.GEOM_SPHERE, radius=BALL, physicsClientId=cid), physicsClientId=cid
+    )
+    yield cid, ball
+    pb.disconnect(cid)
+
+
+@pytest.mark.parametrize("kind", [BOX, CYLINDER])
+def test_signed_distance_and_normal_match_pybullet(bullet, kind: int) -> None:
+    cid, ball = bullet
+    rng = np.random.default_rng(kind)
+    checked = inside = 0
+    for _ in range(15):
+        _, half, centre, quat = random_shape(rng, kind)
+        rot = quaternion_matrix(quat)
+        if kind == BOX:
+            shape = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half.tolist(), physicsClientId=cid)
+        else:
+            shape = pb.createCollisionShape(
+                pb.GEOM_CYLINDER, radius=float(half[0]), height=float(2 * half[2]), physicsClientId=cid
+            )
+        body = pb.createMultiBody(
+            0, shape, basePosition=centre.tolist(), baseOrientation=quat.tolist(), physicsClientId=cid
+        )
+        points = centre + sample_points(rng, half, 12) @ rot.T
+        sd, normal = signed_distance(points, np.array([kind]), centre[None], rot[None], half[None])
+        for p, d, n in zip(points, sd[:, 0], normal[:, 0], strict=True):
+            pb.resetBasePositionAndOrientation(ball, p.tolist(), [0, 0, 0, 1], physicsClientId=cid)
+            pt = min(pb.getClosestPoints(body, ball, 10.0, physicsClientId=cid), key=lambda x: x[8])
+            assert abs(pt[8] + BALL - d) < PB_DISTANCE_TOL, (p, d, pt[8] + BALL)
+            if abs(d) > 0.02:
+                assert np.linalg.norm(-np.array(pt[7]) - n) < PB_NORMAL_TOL, (p, d, n, pt[7])
+            checked += 1
+            inside += d < 0
+        pb.removeBody(body, physicsClientId=cid)
+    assert checked == 15 * 24 and inside > 10  # inside points were checked too
+
+
+@pytest.mark.parametrize("kind", [BOX, CYLINDER, SPHERE])
+def test_normal_is_the_gradient_of_the_signed_distance(kind: int) -> None:
+    rng = np.random.default_rng(10 + kind)
+    for _ in range(10):
+        _, half, centre, quat = random_shape(rng, kind)
+        rot = quaternion_matrix(quat)
+        args = (np.array([kind]), centre[None], rot[None], half[None])
+        points = centre + sample_points(rng, half, 20) @ rot.T
+        _, normal = signed_distance(points, *args)
+        num = np.stack(
+            [
+                (signed_distance(points + H * e, *args)[0] - signed_distance(points - H * e, *args)[0])[:, 0]
+                / (2 * H)
+                for e in np.eye(3)
+            ],
+            axis=1,
+        )
+        # Away from the creases of the distance field (where two faces are equally near)
+        # the gradient is the normal, and it is a unit vector everywhere.
+        smooth = np.all(np.abs(num - normal[:, 0]) < 1e-5, axis=1)
+        assert smooth.mean() > 0.9
+        np.testing.assert_allclose(np.linalg.norm(normal[:, 0], axis=1), 1.0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(num[smooth], axis=1), 1.0, atol=1e-5)
+
+
+def test_box_distance_by_hand() -> None:
+    """A unit box at the origin: faces, an edge, a corner, inside."""
+    half = np.array([[0.5, 0.5, 0.5]])
+    pts = np.array([[1.0, 0, 0], [1.0, 1.0, 0], [1.0, 1.0, 1.0], [0.2, 0, 0], [0, 0, -0.4]])
+    sd, n = signed_distance(pts, np.array([BOX]), np.zeros((1, 3)), np.eye(3)[None], half)
+    np.testing.assert_allclose(sd[:, 0], [0.5, np.sqrt(0.5), np.sqrt(0.75), -0.3, -0.1])
+    np.testing.assert_allclose(n[3, 0], [1, 0, 0])
+    np.testing.assert_allclose(n[4, 0], [0, 0, -1])
+    np.testing.assert_allclose(n[2, 0], np.ones(3) / np.sqrt(3))
+
+
+@pytest.fixture(scope="module")
+def lwr() -> RobotModel:
+    return RobotModel(load_robot("lwr"))
+
+
+def shape_space(model: RobotModel, rng: np.random.Generator, moving: bool) -> RelativeDistanceSpace:
+    """A space with every pair of a box, a cylinder and a sphere shape in influence, and a sphere."""
+    space = RelativeDistanceSpace(model, obstacle_k=15.0, obstacle_influence=100.0, obstacle_lookahead=0.1)
+    for i, kind in enumerate((BOX, CYLINDER, SPHERE)):
+        _, half, _, quat = random_shape(rng, kind)
+        v = rng.normal(0.0, 0.4, 3) if moving and i == 1 else np.zeros(3)
+        centre = rng.uniform(-0.5, 0.5, 3) + [0.4, 0.0, 0.5]
+        space.shapes.upsert(("s", i), kind, centre, quaternion_matrix(quat), half, space.w_safe, v)
+    space.add_obstacle("ball", rng.uniform(-0.5, 0.5, 3) + [0.4, 0.0, 0.5], 0.05)
+    return space
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_shape_edge_jacobians_by_finite_differences(lwr: RobotModel, seed: int) -> None:
+    rng = np.random.default_rng(400 + seed)
+    space = shape_space(lwr, rng, moving=seed % 2 == 1)
+    q = lwr.random_configuration(rng)
+    ev = space.evaluate(lwr.compute(q))
+    mc = space.obstacle_edges.points.shape[0]
+    assert ev.obstacle.pairs is not None and ev.obstacle.size == mc * 4  # 3 shapes + 1 sphere, all active
+
+    def phi(x: np.ndarray) -> np.ndarray:
+        return space.evaluate(lwr.compute(x)).phi
+
+    num = np.stack([(phi(q + H * e) - phi(q - H * e)) / (2 * H) for e in np.eye(q.shape[0])], axis=1)
+    assert np.max(np.abs(num - ev.jacobian)) < 1e-6
+
+
+def test_shape_edges_on_the_exact_distance(lwr: RobotModel) -> None:
+    """Without the lookahead, every shape edge has d = sd - r_j and phi = w (1 - e^(-k d))."""
+    rng = np.random.default_rng(7)
+    space = shape_space(lwr, rng, moving=False)
+    state = lwr.compute(lwr.home)
+    ev = space.evaluate(state)
+    jj, ee = ev.obstacle.pairs
+    e = space.obstacle_edges
+    shape = ee >= 1  # slot 0 is the sphere
+    sd, _ = space.shapes.signed_distances(state.positions[e.points])
+    expected = sd[jj[shape], ee[shape] - 1] - e.radii[jj[shape]]
+    np.testing.assert_allclose(ev.obstacle.distance[shape], expected, atol=1e-12)
+    w = space.w_safe
+    np.testing.assert_allclose(ev.obstacle.phi[shape], w * (1 - np.exp(-e.k * expected)), atol=1e-12)
+    assert space.clearance(state) == pytest.approx(min(ev.obstacle.distance.min(), np.inf))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_shape_damper_rows_are_the_derivatives_of_the_distances(lwr: RobotModel, seed: int) -> None:
+    rng = np.random.default_rng(500 + seed)
+    space = shape_space(lwr, rng, moving=True)
+    q = lwr.random_configuration(rng)
+    state = lwr.compute(q)
+    e = space.obstacle_edges
+    pairs = space.shape_pairs(state)
+    assert pairs is not None and pairs is space.shape_pairs(state)  # once per state
+    params = SafetyParams(influence=100.0)
+    rows = shape_rows(state, e.points, pairs, 1, params)
+
+    def distances(x: np.ndarray) -> np.ndarray:  # (Mc * S,) in the pairs' order
+        sd, _ = space.shapes.signed_distances(lwr.compute(x).positions[e.points])
+        return (sd - e.radii[:, None]).reshape(-1)
+
+    num = np.stack(
+        [(distances(q + H * v) - distances(q - H * v)) / (2 * H) for v in np.eye(q.shape[0])], axis=1
+    )
+    point_of = {int(p): j for j, p in enumerate(e.points)}
+    kept = [point_of[int(p)] * 3 + int(s) - 1 for p, s in zip(rows.first, rows.second, strict=True)]
+    assert len(kept) > 0
+    np.testing.assert_allclose(distances(q)[kept], rows.distance, atol=1e-12)
+    assert np.max(np.abs(num[kept] - rows.a)) < 1e-6
+    along = np.einsum("mi,mi->m", pairs.normal[kept], pairs.velocities[kept])
+    margin = params.distance + params.speed_time * np.maximum(along, 0.0)
+    np.testing.assert_allclose(rows.b, along - params.damper * (rows.distance - margin), atol=1e-12)
