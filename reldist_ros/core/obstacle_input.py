@@ -14,8 +14,10 @@ from collections.abc import Hashable, Sequence
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core.config import quaternion_matrix
 from reldist_ros.core.exceptions import InvalidInput
-from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
+from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate, SphereLists
+from reldist_ros.core.shapes import KIND_NAMES, half_extents
 from reldist_ros.core.space import RelativeDistanceSpace
 
 CLOUD_NS = "cloud"  # obstacle key namespace of the spheres of an obstacle cloud
@@ -42,6 +44,7 @@ class ObstacleInput:
         self.drops = drops
         self.counters = counters
         self._next_expiry_ns: int | None = None
+        self.lists = SphereLists()  # SPHERE_LIST markers: their spheres' keys
 
     def _drop(self, reason: str) -> None:
         self.drops[reason] += 1
@@ -51,14 +54,27 @@ class ObstacleInput:
         warnings: list[str] = []
         batch: list[ObstacleUpdate] = []
         for u in updates:
-            if u.action == "upsert":
+            if u.warning:
+                warnings.append(u.warning)
+            if u.action == "upsert" and u.shape == "sphere":
                 batch.append(u)
+                continue
+            if u.action == "upsert" and u.shape == "sphere_list":
+                batch += self._list_members(u)
                 continue
             warnings += self._upsert(batch, stamp_ns, now)
             batch = []
-            if u.action == "clear":
+            if u.action == "upsert":
+                warnings += self._upsert_shape(u, stamp_ns, now)
+            elif u.action == "clear":
                 self.space.obstacles.clear()
+                self.space.shapes.clear()  # a scene's shapes stay
                 self.obstacles.clear()
+                self.lists.clear()
+            elif members := self.lists.pop(u.key):  # a SPHERE_LIST: all its spheres
+                for key in members:
+                    if self.space.remove_obstacle(key):
+                        self.obstacles.forget(key)
             elif self.space.remove_obstacle(u.key):
                 self.obstacles.forget(u.key)
             else:
@@ -67,6 +83,33 @@ class ObstacleInput:
         warnings += self._upsert(batch, stamp_ns, now)
         self.counters["obstacle_messages"] += 1
         return warnings
+
+    def _list_members(self, u: ObstacleUpdate) -> list[ObstacleUpdate]:
+        """The sphere upserts of a SPHERE_LIST; its spheres past the new end leave."""
+        keys, gone = self.lists.members(u.key, len(u.points))
+        for key in gone:
+            if self.space.remove_obstacle(key):
+                self.obstacles.forget(key)
+        return [
+            ObstacleUpdate("upsert", k, c, u.radius, u.lifetime) for k, c in zip(keys, u.points, strict=True)
+        ]
+
+    def _upsert_shape(self, u: ObstacleUpdate, stamp_ns: int, now: int) -> list[str]:
+        """A box or a cylinder into the space's shapes (core/shapes.py), its velocity from the tracker."""
+        kind = KIND_NAMES[u.shape]
+        try:
+            half = half_extents(kind, u.size)
+            rot = quaternion_matrix(u.orientation)
+            centre = np.array(u.centre, dtype=float)
+            if not np.all(np.isfinite(centre)):
+                raise InvalidInput(f"obstacle {u.key!r}: centre must be 3 finite numbers")
+        except InvalidInput as exc:
+            self._drop("obstacles: bad values")
+            return [f"obstacles: marker {u.key}: {exc}; dropped"]
+        self.space.obstacles.remove(u.key)  # a sphere of this key before: a shape now
+        velocity = self.obstacles.observe([u.key], centre[None], [u.lifetime], stamp_ns, now)[0]
+        self.space.shapes.upsert(u.key, kind, centre, rot, half, self.space.w_safe, velocity)
+        return []
 
     def _upsert(self, batch: list[ObstacleUpdate], stamp_ns: int, now: int) -> list[str]:
         if not batch:
@@ -79,6 +122,9 @@ class ObstacleInput:
         except InvalidInput as exc:
             self._drop("obstacles: bad values")
             return [str(exc)]
+        if len(self.space.shapes):  # a shape of one of these keys before: a sphere now
+            for key in keys:
+                self.space.shapes.remove(key)
         velocities = self.obstacles.observe(keys, centres, [u.lifetime for u in batch], stamp_ns, now)
         self.space.obstacles.upsert_many(keys, centres, radii, self.space.w_safe, velocities)
         return []

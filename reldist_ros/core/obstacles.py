@@ -426,13 +426,52 @@ CLOCK_JUMP_NS = 500_000_000  # an input clock this far behind a refresh means a 
 
 @dataclass(frozen=True)
 class ObstacleUpdate:
-    """One validated obstacle operation (from a MarkerArray, see ``nodes.inputs``)."""
+    """One validated obstacle operation (from a MarkerArray, see ``nodes.inputs``).
+
+    ``shape`` "sphere" (the fast path: centre, radius), "box" or "cylinder" (centre,
+    ``orientation``, ``size`` as the marker's scale: a box's edges, a cylinder's diameter x, y
+    and height z; core/shapes.py) or "sphere_list" (``points``, each a sphere of ``radius``,
+    keyed (ns, id, i): see :class:`SphereLists`).
+    """
 
     action: str  # "upsert", "delete" or "clear"
     key: Hashable = None  # (ns, id)
     centre: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m], world frame
     radius: float = 0.0  # [m]
     lifetime: float = 0.0  # [s], 0 = until deleted or timed out
+    shape: str = "sphere"
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)  # (x, y, z, w), world frame
+    size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] the marker's scale (box, cylinder)
+    points: tuple[tuple[float, float, float], ...] = ()  # [m] world frame (sphere_list)
+    warning: str = ""  # what was made of a marker that was not taken as it is (an ellipsoid enclosed)
+
+
+class SphereLists:
+    """The members of SPHERE_LIST markers: marker (ns, id) is the spheres (ns, id, i), i < n.
+
+    The controller's session and the sim both keep one: a list sent again with fewer points
+    loses the spheres past its end, a DELETE of the marker removes them all.
+    """
+
+    def __init__(self) -> None:
+        """No lists."""
+        self._sizes: dict[Hashable, int] = {}
+
+    def members(self, key: Hashable, n: int) -> tuple[list[Hashable], list[Hashable]]:
+        """(the keys of list ``key`` with ``n`` points, the keys of its spheres that are gone)."""
+        old = self._sizes.get(key, 0)
+        self._sizes[key] = n
+        keys: list[Hashable] = [(*key, i) if isinstance(key, tuple) else (key, i) for i in range(max(n, old))]
+        return keys[:n], keys[n:]
+
+    def pop(self, key: Hashable) -> list[Hashable]:
+        """The keys of every sphere of list ``key`` (none if it is not a list); it is forgotten."""
+        n = self._sizes.pop(key, 0)
+        return [(*key, i) if isinstance(key, tuple) else (key, i) for i in range(n)]
+
+    def clear(self) -> None:
+        """Forget every list."""
+        self._sizes.clear()
 
 
 def finite_difference(

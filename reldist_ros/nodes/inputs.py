@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -27,7 +28,11 @@ MAX_MARKERS = 1000  # markers per MarkerArray message beyond which the message i
 INPUT_DEPTH = 100  # [messages] keep-last queue of the nodes' target and obstacle subscriptions
 
 # visualization_msgs/Marker constants (kept here to avoid importing the message in tests)
+MARKER_CUBE = 1
 MARKER_SPHERE = 2
+MARKER_CYLINDER = 3
+MARKER_SPHERE_LIST = 7
+MAX_LIST_POINTS = 1000  # points of one SPHERE_LIST beyond which the marker is refused
 ACTION_ADD = 0  # ADD and MODIFY share the value 0
 ACTION_DELETE = 2
 ACTION_DELETEALL = 3
@@ -106,31 +111,114 @@ def markers_to_updates(
             errors.append(f"obstacles: marker {key} has unknown action {action}; dropped")
             continue
         try:
-            updates.append(_sphere(m, key, world_frame))
+            updates.append(_marker(m, key, world_frame))
         except InvalidInput as exc:
             errors.append(str(exc))
     return updates, errors
 
 
-def _sphere(m: object, key: Hashable, world_frame: str) -> ObstacleUpdate:
+def _marker(m: object, key: Hashable, world_frame: str) -> ObstacleUpdate:
+    """The upsert of one ADD marker: SPHERE, CUBE, CYLINDER or SPHERE_LIST (InvalidInput otherwise).
+
+    An ellipsoidal SPHERE (unequal scale) or an elliptic CYLINDER (scale.x != scale.y) is
+    *enclosed* (the sphere of the largest diameter, the cylinder of the larger diameter),
+    never dropped, with a warning in the update's ``warning`` (the session returns it).
+    """
+    warnings: list[str] = []
     kind = m.type  # type: ignore[attr-defined]
-    if kind != MARKER_SPHERE:
-        raise InvalidInput(f"obstacles: marker {key} has type {kind}, only SPHERE (2) is supported; dropped")
+    if kind not in (MARKER_SPHERE, MARKER_CUBE, MARKER_CYLINDER, MARKER_SPHERE_LIST):
+        raise InvalidInput(
+            f"obstacles: marker {key} has type {kind}; supported are SPHERE (2), CUBE (1), CYLINDER (3) "
+            "and SPHERE_LIST (7); dropped"
+        )
     check_frame(m.header.frame_id, world_frame, f"obstacles: marker {key}")  # type: ignore[attr-defined]
     p = m.pose.position  # type: ignore[attr-defined]
     centre = (float(p.x), float(p.y), float(p.z))
     if not all(math.isfinite(c) for c in centre):
         raise InvalidInput(f"obstacles: marker {key} has a non-finite position {centre}; dropped")
-    diameter = float(m.scale.x)  # type: ignore[attr-defined]
+    sc = m.scale  # type: ignore[attr-defined]
+    scale = (float(sc.x), float(sc.y), float(sc.z))
+    lt = m.lifetime  # type: ignore[attr-defined]
+    lifetime = max(0.0, float(lt.sec) + 1e-9 * float(lt.nanosec))
+    if kind == MARKER_SPHERE:
+        radius = _radius(key, scale, warnings, "SPHERE")
+        return ObstacleUpdate("upsert", key, centre, radius, lifetime, warning="".join(warnings))
+    quat = _orientation(m, key)
+    if kind == MARKER_SPHERE_LIST:
+        radius = _radius(key, scale, warnings, "SPHERE_LIST")
+        given: Sequence[Any] = m.points  # type: ignore[attr-defined]
+        pts: FloatArray = np.array([[q.x, q.y, q.z] for q in given], dtype=np.float64).reshape(-1, 3)
+        if pts.shape[0] > MAX_LIST_POINTS:
+            raise InvalidInput(
+                f"obstacles: SPHERE_LIST {key} has {pts.shape[0]} points, over {MAX_LIST_POINTS}"
+            )
+        if not np.all(np.isfinite(pts)):
+            raise InvalidInput(f"obstacles: SPHERE_LIST {key} has non-finite points; dropped")
+        world = pts @ quaternion_to_matrix(*quat).T + np.array(centre)  # the points are in the marker's pose
+        return ObstacleUpdate(
+            "upsert", key, centre, radius, lifetime, shape="sphere_list",
+            points=tuple((float(a), float(b), float(c)) for a, b, c in world.tolist()),
+            warning="".join(warnings),
+        )  # fmt: skip
+    size = scale
+    if kind == MARKER_CYLINDER and scale[0] != scale[1]:
+        size = (max(scale[0], scale[1]),) * 2 + (scale[2],)
+        warnings.append(
+            f"obstacles: CYLINDER {key} has scale.x={scale[0]} != scale.y={scale[1]} (an elliptic "
+            f"cylinder): enclosed by the cylinder of diameter {size[0]}"
+        )
+    if not all(math.isfinite(v) and 0.0 < v <= 2 * MAX_OBSTACLE_RADIUS for v in size):
+        raise InvalidInput(
+            f"obstacles: marker {key} has scale {scale}; need 0 < each <= {2 * MAX_OBSTACLE_RADIUS} m; "
+            "dropped"
+        )
+    shape = "box" if kind == MARKER_CUBE else "cylinder"
+    return ObstacleUpdate(
+        "upsert",
+        key,
+        centre,
+        0.0,
+        lifetime,
+        shape=shape,
+        orientation=quat,
+        size=size,
+        warning="".join(warnings),
+    )
+
+
+def _radius(key: Hashable, scale: tuple[float, float, float], warnings: list[str], what: str) -> float:
+    """The radius of a SPHERE (or a SPHERE_LIST's spheres): an ellipsoid is enclosed, with a warning."""
+    diameter = scale[0]
+    if not (scale[0] == scale[1] == scale[2]) and all(math.isfinite(v) and v > 0 for v in scale):
+        diameter = max(scale)
+        warnings.append(
+            f"obstacles: {what} {key} has unequal scale {scale} (an ellipsoid): enclosed by the sphere "
+            f"of diameter {diameter}"
+        )
     radius = 0.5 * diameter
     if not (math.isfinite(radius) and 0.0 < radius <= MAX_OBSTACLE_RADIUS):
         raise InvalidInput(
             f"obstacles: marker {key} has diameter scale.x={diameter}; need 0 < diameter <= "
             f"{2 * MAX_OBSTACLE_RADIUS} m; dropped"
         )
-    lt = m.lifetime  # type: ignore[attr-defined]
-    lifetime = float(lt.sec) + 1e-9 * float(lt.nanosec)
-    return ObstacleUpdate("upsert", key, centre, radius, max(0.0, lifetime))
+    return radius
+
+
+def _orientation(m: object, key: Hashable) -> tuple[float, float, float, float]:
+    """The marker's unit quaternion (x, y, z, w); all zeros (unset) is the identity, as RViz takes it."""
+    o = m.pose.orientation  # type: ignore[attr-defined]
+    quat = np.array([o.x, o.y, o.z, o.w], dtype=float)
+    if not np.all(np.isfinite(quat)):
+        raise InvalidInput(f"obstacles: marker {key} has a non-finite orientation {quat.tolist()}; dropped")
+    norm = float(np.linalg.norm(quat))
+    if norm == 0.0:
+        return (0.0, 0.0, 0.0, 1.0)
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise InvalidInput(
+            f"obstacles: marker {key} orientation {quat.tolist()} is not a unit quaternion; dropped"
+        )
+    x, y, z, w = (quat / norm).tolist()
+    return (x, y, z, w)
 
 
 class JointStateMapper:
