@@ -1,7 +1,8 @@
 """The obstacles the sim node is told of: ``obstacles`` markers and ``obstacle_cloud`` spheres into its world.
 
-:class:`SceneInput` puts the sphere markers (keyed by (ns, id); ADD/MODIFY upsert, DELETE
-removes, DELETEALL clears) and the whole current cloud (("cloud", index) spheres) into the
+:class:`SceneInput` puts the markers (SPHERE, CUBE and CYLINDER keyed by (ns, id), a
+SPHERE_LIST's spheres by (ns, id, i); ADD/MODIFY upsert, DELETE removes, DELETEALL clears all
+but a static scene) and the whole current cloud (("cloud", index) spheres) into the
 PyBullet world, and keeps which obstacles exist on sim time in an
 :class:`~reldist_ros.core.obstacles.ObstacleTracker` (refreshes, lifetimes and timeouts, as
 the controller's): :meth:`SceneInput.expire` removes those gone from the world.
@@ -18,8 +19,9 @@ from visualization_msgs.msg import MarkerArray
 
 from reldist_ros.core.exceptions import InvalidInput
 from reldist_ros.core.obstacle_input import CLOUD_NS
-from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
+from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate, SphereLists
 from reldist_ros.core.robot import FloatArray
+from reldist_ros.core.shapes import KIND_NAMES, half_extents
 from reldist_ros.nodes.common import WARN_PERIOD
 from reldist_ros.nodes.inputs import (
     cloud_to_spheres,
@@ -51,6 +53,7 @@ class SceneInput:
         self._now_ns = now_ns
         self._log = logger
         self._cloud_keys: set[Any] = set()
+        self.lists = SphereLists()  # SPHERE_LIST markers: their spheres' keys
 
     def __len__(self) -> int:
         return len(self.tracker)
@@ -64,19 +67,47 @@ class SceneInput:
         # Runs of consecutive upserts go to the world in one bulk call (order is kept).
         run: list[Any] = []
         for u in updates:
-            if u.action in ("clear", "delete"):
-                self._upsert(run, stamp)
-                run = []
-                if u.action == "clear":
-                    self._world.clear_obstacles()
-                    self.tracker.clear()
-                    self._cloud_keys = set()
-                else:
-                    self._world.remove_obstacle(u.key)
-                    self.tracker.forget(u.key)
-            else:
+            if u.warning:
+                self._log.warning(u.warning, throttle_duration_sec=WARN_PERIOD)
+            if u.action == "upsert" and u.shape == "sphere":
                 run.append(u)
+                continue
+            if u.action == "upsert" and u.shape == "sphere_list":  # one sphere per point
+                keys, gone = self.lists.members(u.key, len(u.points))
+                for key in gone:
+                    self._forget(key)
+                run += [
+                    ObstacleUpdate("upsert", k, c, u.radius, u.lifetime)
+                    for k, c in zip(keys, u.points, strict=True)
+                ]
+                continue
+            self._upsert(run, stamp)
+            run = []
+            if u.action == "upsert":
+                self._upsert_shape(u, stamp)
+            elif u.action == "clear":
+                self._world.clear_obstacles()  # a static scene stays
+                self.tracker.clear()
+                self.lists.clear()
+                self._cloud_keys = set()
+            else:
+                for key in self.lists.pop(u.key) or [u.key]:
+                    self._forget(key)
         self._upsert(run, stamp)
+
+    def _forget(self, key: Any) -> None:
+        self._world.remove_obstacle(key)
+        self.tracker.forget(key)
+
+    def _upsert_shape(self, u: ObstacleUpdate, stamp_ns: int) -> None:
+        """A box or cylinder marker: a PyBullet GEOM_BOX / GEOM_CYLINDER body (core/shapes.py's half)."""
+        try:
+            half = half_extents(KIND_NAMES[u.shape], u.size)
+            self._world.upsert_shape(u.key, u.shape, u.centre, u.orientation, half.tolist())
+        except InvalidInput as exc:
+            self._log.warning(f"obstacles: marker {u.key}: {exc}; dropped", throttle_duration_sec=WARN_PERIOD)
+            return
+        self.tracker.observe([u.key], np.array([u.centre]), [u.lifetime], stamp_ns, self._now_ns())
 
     def on_cloud(self, msg: PointCloud2) -> None:
         """The whole current set of ("cloud", index) spheres, as the controller reads it.

@@ -6,10 +6,17 @@ the robot, see :mod:`reldist_ros.sim.world`). Slot i holds a body, its centre an
 parallel arrays (removal moves the last slot into the hole). A body is moved in PyBullet
 lazily: moving an obstacle is a numpy write, and its body follows (:meth:`sync`) when a query
 needs it. No rclpy here.
+
+Boxes and cylinders (:meth:`ObstacleSpheres.upsert_shape`) are real PyBullet GEOM_BOX /
+GEOM_CYLINDER bodies in the same slots, with an orientation; their ``radii`` entry is the
+radius of the sphere that encloses them (the clearance's bounding-box prefilter stays a
+lower bound), so the sim's clearance to them is PyBullet's own. A static (scene) obstacle
+stays through :meth:`clear`.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Hashable, Sequence
 from typing import Any
 
@@ -41,6 +48,10 @@ class ObstacleSpheres:
         self.radii = np.zeros(0)
         self.stale = np.zeros(0, dtype=bool)
         self._sphere_shapes: dict[float, tuple[int, int]] = {}  # radius -> (collision, visual) shape
+        # Boxes and cylinders: key -> (kind, half extents), their orientations (x, y, z, w), the static keys.
+        self._shapes: dict[Hashable, tuple[str, tuple[float, ...]]] = {}
+        self._orientations: dict[Hashable, tuple[float, float, float, float]] = {}
+        self.static: set[Hashable] = set()
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -79,6 +90,8 @@ class ObstacleSpheres:
         slot = np.array([-1 if x is None else x for x in found] if None in found else found, dtype=int)
         move = ok_c & ok_r & (slot >= 0)
         move[move] = self.radii[slot[move]] == r[move]
+        if self._shapes:  # a box or cylinder of the same key becomes a sphere: a new body
+            move &= np.array([k not in self._shapes for k in keys], dtype=bool)
         if move.any():
             idx, new = slot[move], c[move]
             changed = np.any(self.centres[idx] != new, axis=1)
@@ -91,13 +104,70 @@ class ObstacleSpheres:
                 self._create(keys[i], c[i], float(r[i]))
         return errors
 
-    def _create(self, key: Hashable, centre: FloatArray, radius: float) -> None:
-        collision, visual = self._sphere_shape(radius)
+    def upsert_shape(
+        self,
+        key: Hashable,
+        kind: str,
+        centre: npt.ArrayLike,
+        orientation: Sequence[float],
+        half: Sequence[float],
+        static: bool = False,
+    ) -> None:
+        """Add or move/resize the box or cylinder ``key``; orientation (x, y, z, w), world frame.
+
+        Kind "box": ``half`` its half extents; "cylinder": (radius, radius, half height), axis z.
+
+        Moving it (same kind and size) is a numpy write; its body follows when a query needs it.
+        Raises InvalidInput for a bad value.
+        """
+        c = np.asarray(centre, dtype=float).reshape(-1)
+        h = tuple(float(v) for v in half)
+        quat = tuple(float(v) for v in orientation)
+        if c.shape != (3,) or not np.all(np.isfinite(c)) or len(quat) != 4 or not np.all(np.isfinite(quat)):
+            raise InvalidInput(f"obstacle {key!r}: centre and orientation must be finite")
+        if kind not in ("box", "cylinder") or len(h) != 3 or not all(v > 0 and math.isfinite(v) for v in h):
+            raise InvalidInput(f"obstacle {key!r}: a box or cylinder with half extents > 0, got {kind} {h}")
+        norm = math.sqrt(sum(v * v for v in quat))
+        if norm == 0.0:
+            raise InvalidInput(f"obstacle {key!r}: orientation must be a unit quaternion")
+        quat = (quat[0] / norm, quat[1] / norm, quat[2] / norm, quat[3] / norm)
+        if static:
+            self.static.add(key)
+        if self._shapes.get(key) == (kind, h):
+            slot = self._slots[key]
+            self.centres[slot] = c
+            self._orientations[key] = quat
+            self.stale[slot] = True
+            return
+        self.remove(key, keep_static=True)
+        if kind == "box":
+            collision = self._q.createCollisionShape(pb.GEOM_BOX, halfExtents=list(h))
+            visual = self._q.createVisualShape(pb.GEOM_BOX, halfExtents=list(h), rgbaColor=_OBSTACLE_RGBA)
+        else:
+            collision = self._q.createCollisionShape(pb.GEOM_CYLINDER, radius=h[0], height=2 * h[2])
+            visual = self._q.createVisualShape(
+                pb.GEOM_CYLINDER, radius=h[0], length=2 * h[2], rgbaColor=_OBSTACLE_RGBA
+            )
+        bound = math.sqrt(sum(v * v for v in h)) if kind == "box" else math.hypot(h[0], h[2])
+        self._create(key, c, bound, (collision, visual), quat)
+        self._shapes[key] = (kind, h)
+        self._orientations[key] = quat
+
+    def _create(
+        self,
+        key: Hashable,
+        centre: FloatArray,
+        radius: float,
+        shapes: tuple[int, int] | None = None,
+        orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> None:
+        collision, visual = self._sphere_shape(radius) if shapes is None else shapes
         body = self._q.createMultiBody(
             baseMass=0.0,
             baseCollisionShapeIndex=collision,
             baseVisualShapeIndex=visual,
             basePosition=centre.tolist(),
+            baseOrientation=list(orientation),
         )
         self._slots[key] = len(self.keys)
         self.keys.append(key)
@@ -106,11 +176,15 @@ class ObstacleSpheres:
         self.radii = np.append(self.radii, radius)
         self.stale = np.append(self.stale, False)
 
-    def remove(self, key: Hashable) -> bool:
+    def remove(self, key: Hashable, keep_static: bool = False) -> bool:
         """Remove obstacle ``key``; False if there was none."""
         slot = self._slots.pop(key, None)
         if slot is None:
             return False
+        self._shapes.pop(key, None)
+        self._orientations.pop(key, None)
+        if not keep_static:
+            self.static.discard(key)
         self._q.removeBody(int(self.bodies[slot]))
         last = len(self.keys) - 1
         if slot != last:  # move the last obstacle into the hole
@@ -129,7 +203,13 @@ class ObstacleSpheres:
         return True
 
     def clear(self) -> None:
-        """Remove every obstacle."""
+        """Remove every obstacle but the static ones (a scene's)."""
+        if self.static:
+            for key in [k for k in self.keys if k not in self.static]:
+                self.remove(key)
+            return
+        self._shapes.clear()
+        self._orientations.clear()
         for body in self.bodies.tolist():
             self._q.removeBody(int(body))
         self._slots.clear()
@@ -157,8 +237,12 @@ class ObstacleSpheres:
         reset = pb.resetBasePositionAndOrientation
         cid = int(self._q.client_id)
         identity = (0.0, 0.0, 0.0, 1.0)
-        for body, centre in zip(self.bodies[stale].tolist(), self.centres[stale].tolist(), strict=True):
-            reset(body, centre, identity, physicsClientId=cid)
+        turned = self._orientations
+        for slot, body, centre in zip(
+            stale.tolist(), self.bodies[stale].tolist(), self.centres[stale].tolist(), strict=True
+        ):
+            orientation = turned.get(self.keys[slot], identity) if turned else identity
+            reset(body, centre, orientation, physicsClientId=cid)
         self.stale[stale] = False
 
     def _sphere_shape(self, radius: float) -> tuple[int, int]:

@@ -242,12 +242,38 @@ class World:
         """
         return self._obstacles.upsert(keys, centres, radii)
 
+    def upsert_shape(
+        self,
+        key: Hashable,
+        kind: str,
+        centre: npt.ArrayLike,
+        orientation: Sequence[float],
+        half: Sequence[float],
+        static: bool = False,
+    ) -> None:
+        """Add or move the box or cylinder obstacle ``key``: a real PyBullet GEOM_BOX / GEOM_CYLINDER.
+
+        ``kind`` "box" (``half``: half extents) or "cylinder" ((radius, radius, half height),
+        axis z); orientation (x, y, z, w), world frame. ``static``: a scene's (kept by
+        :meth:`clear_obstacles`). InvalidInput for a bad value.
+        """
+        self._obstacles.upsert_shape(key, kind, centre, orientation, half, static)
+
+    def add_scene(self, objects: Sequence[Any]) -> None:
+        """A static scene's objects (core/scene.py SceneObject): obstacles that stay through a clear."""
+        for o in objects:
+            if o.kind == "sphere":
+                self.upsert_obstacle(o.key, o.position, o.half[0])
+                self._obstacles.static.add(o.key)
+            else:
+                self.upsert_shape(o.key, o.kind, o.position, o.orientation, o.half, static=True)
+
     def remove_obstacle(self, key: Hashable) -> bool:
         """Remove obstacle ``key``; False if there was none."""
         return self._obstacles.remove(key)
 
     def clear_obstacles(self) -> None:
-        """Remove every obstacle."""
+        """Remove every obstacle but a static scene's."""
         self._obstacles.clear()
 
     def has_obstacle(self, key: Hashable) -> bool:

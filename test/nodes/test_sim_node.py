@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+from geometry_msgs.msg import Point
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -279,13 +280,28 @@ def test_obstacles_change_the_clearance(make_rig, capfd) -> None:
     clear = Marker(action=Marker.DELETEALL)
     rig.obstacles.publish(MarkerArray(markers=[clear]))
     assert rig.spin_until(lambda: len(rig.sim.world.obstacle_keys) == 0)
-    # Non-spheres and bad sizes are dropped with a warning.
-    cube = sphere("bad", 1, elbow, 0.2)
-    cube.type = Marker.CUBE
-    rig.obstacles.publish(MarkerArray(markers=[cube, sphere("bad", 2, elbow, -0.1)]))
+    # Other types and bad sizes are dropped with a warning.
+    arrow = sphere("bad", 1, elbow, 0.2)
+    arrow.type = Marker.ARROW
+    rig.obstacles.publish(MarkerArray(markers=[arrow, sphere("bad", 2, elbow, -0.1)]))
     rig.spin_for(0.3)
     assert rig.sim.world.obstacle_keys == ()
-    assert "only SPHERE" in capfd.readouterr().err
+    assert "supported are SPHERE (2), CUBE (1), CYLINDER (3)" in capfd.readouterr().err
+    # A CUBE is a PyBullet box (clearance < 0 at the elbow); a SPHERE_LIST is one sphere per
+    # point, and its DELETE removes them all (issue #20).
+    cube = sphere("box", 1, elbow, 0.2)
+    cube.type = Marker.CUBE
+    spheres = sphere("list", 1, (0.0, 0.0, 0.0), 0.1)
+    spheres.type = Marker.SPHERE_LIST
+    spheres.points = [
+        Point(x=float(c[0]), y=float(c[1] + 1.0 + 0.2 * i), z=float(c[2])) for i, c in enumerate([elbow] * 3)
+    ]
+    rig.obstacles.publish(MarkerArray(markers=[cube, spheres]))
+    assert rig.spin_until(lambda: len(rig.sim.world.obstacle_keys) == 4)
+    rig.answer(home)
+    assert rig.clearances[-1] < 0.0
+    rig.obstacles.publish(MarkerArray(markers=[sphere("list", 1, elbow, 0.1, action=Marker.DELETE)]))
+    assert rig.spin_until(lambda: rig.sim.world.obstacle_keys == (("box", 1),))
 
 
 def test_obstacles_expire_on_sim_time(make_rig) -> None:
