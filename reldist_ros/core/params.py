@@ -277,6 +277,9 @@ JOINT_LIMITS_FILE = Param("joint_limits_file", "", "A MoveIt / ros2_control join
 
 # Real-time practice as ros2_control's controller_manager (its cpu_affinity, thread_priority):
 # the controller's and the sim's (nodes/common.py apply_realtime).
+SCENE = Param("scene", "", "A static scene loaded at start: config/scenes/<name>.yaml by name, or a "
+              "YAML file by path; its boxes, cylinders and spheres (world frame) are obstacles that never "
+              "expire nor leave with a DELETEALL (reldist/markers shows them). Empty: none.")
 REALTIME = (
     Param("cpu_affinity", [], "CPUs the node's process runs on (all its threads, the DDS ones too; "
           "os.sched_setaffinity); empty = any. Not permitted or no such CPU: one warning, the node "
@@ -311,6 +314,7 @@ NODE = ParamTable([
     Param("demonstration", "", "File of demonstrated configurations for pose retargeting (.csv or .npy: "
           "rows of joint positions [rad] in command order, 1 s apart, or each led by its time [s]); "
           "phi*_link follows it from the first state on. Empty: the home pose's link distances."),
+    SCENE,
     Param("status_rate", 10.0, "reldist/status rate.", "Hz", 0.0, 1000.0, low_open=True, runtime=True),
     Param("markers_rate", 10.0, "reldist/markers rate; 0 = off. Markers never delay a command.",
           "Hz", 0.0, 1000.0, runtime=True),
@@ -405,6 +409,7 @@ SIM = ParamTable([
           "max_acceleration, or its position further than one period at v_max from the measured one; "
           "the sim then holds the measured position (sim/status limit_faults)."),
     JOINT_LIMITS_FILE,
+    SCENE,
     *REALTIME,
 ])
 # fmt: on

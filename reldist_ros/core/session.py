@@ -53,6 +53,7 @@ from reldist_ros.core.obstacles import ObstacleTracker, ObstacleUpdate
 from reldist_ros.core.params import CONTROLLER
 from reldist_ros.core.rest_posture import RestPosture
 from reldist_ros.core.robot import RobotModel
+from reldist_ros.core.scene import add_scene, load_scene
 from reldist_ros.core.session_status import (
     MINIMUM_MODES,
     SessionStatus,
@@ -116,6 +117,8 @@ class Session:
         self.v: FloatArray | None = None  # ... its velocity, if the state had one
         self.stream = CommandStream(self.ctrl, self.model, self.counters)  # the drive's view
         self.obstacle_input = ObstacleInput(self.space, self.obstacles, self.drops, self.counters)
+        self.scene = load_scene(str(self.params["scene"]))  # a static scene: shapes that never expire
+        add_scene(self.space, self.scene)
         self.state_stamp_ns = -1
         self.state_received_ns = 0
         self.fault = ""  # why the last command was zeroed
@@ -284,6 +287,8 @@ class Session:
         keys, centres = self.obstacles.extrapolated(now, EXTRAPOLATE_NS)
         if keys:  # moving obstacles where they are now, not where their last message said
             self.space.obstacles.move(keys, centres)
+            if len(self.space.shapes):
+                self.space.shapes.move(keys, centres)
         path = self.minima.before_step(q, now * 1e-9, self.period, self.last)
         self.rest.update(q, path, self.last, now * 1e-9, self.params)
         since = self.stream.since_last(q, stamp_ns, self.v, self.period, float(self.params["state_timeout"]))

@@ -28,6 +28,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from reldist_ros.core.command import Mode
 from reldist_ros.core.controller import StepResult
 from reldist_ros.core.session import Session
+from reldist_ros.core.shapes import BOX, CYLINDER, SPHERE
 from reldist_ros.core.space import RelativeDistanceSpace
 from reldist_ros.nodes.common import WARN_PERIOD, diagnostic_array
 from reldist_ros.nodes.reaction_chain import ReactionChain
@@ -83,8 +84,17 @@ def edge_markers(r: StepResult, space: RelativeDistanceSpace, frame: str, stamp:
     centres = ev.obstacle_centres if ev.obstacle_centres is not None else np.zeros((0, 3))
     radii = space.obstacles.arrays()[1][: centres.shape[0]]
     _, jj, ee = ev.obstacle_pairs()
+    n_spheres, pairs = centres.shape[0], ev.shape_pairs
     for j, e in zip(jj, ee, strict=True):
-        lines["obstacle"] += [pos[j], centres[e]]
+        if e < n_spheres:
+            lines["obstacle"] += [pos[j], centres[e]]
+        elif pairs is not None:  # a shape: the edge ends at its closest point (core/shapes.py)
+            k = (
+                int(np.searchsorted(space.obstacle_edges.points, j)) * int(pairs.shape.max() + 1)
+                + e
+                - n_spheres
+            )
+            lines["obstacle"] += [pos[j], pairs.closest[k]]
     out = MarkerArray()
     for i, (kind, pts) in enumerate(lines.items()):
         m = Marker(ns=f"edges_{kind}", id=i, type=Marker.LINE_LIST, action=Marker.ADD)
@@ -103,7 +113,44 @@ def edge_markers(r: StepResult, space: RelativeDistanceSpace, frame: str, stamp:
     spheres.color = COLOURS["sphere"]
     spheres.points = [Point(x=float(c[0]), y=float(c[1]), z=float(c[2])) for c in centres]
     out.markers.append(spheres)
+    out.markers += shape_markers(space, frame, stamp)
     return out
+
+
+def shape_markers(space: RelativeDistanceSpace, frame: str, stamp: Time) -> list[Marker]:
+    """The shapes (boxes, cylinders, a scene's spheres) as CUBE / CYLINDER / SPHERE markers, ns "shapes".
+
+    A shape deleted later keeps its marker until RViz's lifetime for it runs out: 1 s.
+    """
+    types = {BOX: Marker.CUBE, CYLINDER: Marker.CYLINDER, SPHERE: Marker.SPHERE}
+    out = []
+    for i, s in enumerate(space.shapes):
+        m = Marker(ns="shapes", id=i, type=types[s.kind], action=Marker.ADD)
+        m.header.frame_id, m.header.stamp = frame, stamp
+        m.pose.position.x, m.pose.position.y, m.pose.position.z = s.centre
+        x, y, z, w = rotation_quaternion(np.array(s.rotation))
+        m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w = x, y, z, w
+        m.scale.x, m.scale.y, m.scale.z = (2.0 * float(h) for h in s.half)
+        m.color = COLOURS["sphere"]
+        m.lifetime.sec = 1
+        out.append(m)
+    return out
+
+
+def rotation_quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """The unit quaternion (x, y, z, w) of a rotation matrix (3, 3) (Shepperd's method)."""
+    t = float(np.trace(r))
+    if t > 0.0:
+        s = 2.0 * np.sqrt(t + 1.0)
+        q = ((r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s)
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + r[i, i] - r[j, j] - r[k, k])
+        v = np.zeros(3)
+        v[i], v[j], v[k] = 0.25 * s, (r[j, i] + r[i, j]) / s, (r[k, i] + r[i, k]) / s
+        q = (v[0], v[1], v[2], (r[k, j] - r[j, k]) / s)
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 class ControllerStatus:

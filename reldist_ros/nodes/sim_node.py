@@ -107,6 +107,7 @@ from reldist_ros.core.exceptions import InvalidInput, InvalidParameter, ReldistE
 from reldist_ros.core.limits import CommandFault, limit_arrays
 from reldist_ros.core.params import SIM, check_sim
 from reldist_ros.core.robot import FloatArray
+from reldist_ros.core.scene import load_scene
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.common import (
     PUBLISH_QOS,
@@ -142,6 +143,7 @@ class SimNode(Node):
         self.spec = with_joint_limits_file(self.spec, str(self.p["joint_limits_file"]))
         self.lockstep = bool(self.p["lockstep"])
         self.world, q0 = self._make_world()
+        self.world.add_scene(load_scene(str(self.p["scene"])))  # a static scene (core/scene.py)
         self.limits = self._drive_limits()
         self.mapper = JointStateMapper(self.spec.joints, self.spec.joints)
         self.period_steps = round(float(self.p["control_period"]) * self.world.physics_rate)
