@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.bench.robot import Robot
+from reldist_ros.core.shapes import ShapeSet
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -30,6 +31,15 @@ def sphere_distances(
     """
     diff = points[..., :, None, :] - centres  # (..., M, E, 3)
     return np.sqrt(np.einsum("...mei,...mei->...me", diff, diff)) - point_radii[:, None] - radii
+
+
+def shape_distances(points: FloatArray, point_radii: FloatArray, shapes: ShapeSet) -> FloatArray:
+    """Surface distances (M, S) [m] of the robot's spheres to the shapes; < 0: overlap.
+
+    ``points`` (M, 3), ``point_radii`` (M,) [m]; the exact signed distances of core/shapes.py.
+    """
+    sd, _ = shapes.signed_distances(points)
+    return sd - point_radii[:, None]
 
 
 class ClearanceMeter:
@@ -59,14 +69,28 @@ class ClearanceMeter:
         self.queries = 0
 
     def sample(
-        self, k: int, q: FloatArray, positions: FloatArray, centres: FloatArray, radii: FloatArray
+        self,
+        k: int,
+        q: FloatArray,
+        positions: FloatArray,
+        centres: FloatArray,
+        radii: FloatArray,
+        shapes: ShapeSet | None = None,
     ) -> float:
-        """Clearance [m] at step ``k`` (the world's obstacles are the step's ``centres``, ``radii``)."""
-        if not len(radii):
+        """Clearance [m] at step ``k`` (the world's obstacles are the step's ``centres``, ``radii``).
+
+        ``shapes``: the step's boxes and cylinders as well (the world holds them as PyBullet
+        bodies: World.upsert_shape), bounded by their exact distances.
+        """
+        with_shapes = shapes is not None and len(shapes) > 0
+        if not len(radii) and not with_shapes:
             return CLEARANCE_CAP
         world = self.robot.world
         p = positions[self.robot.collision]
-        bound = float(sphere_distances(p, self.radii, centres, radii).min()) - ENCLOSURE_SLACK
+        bound = float(sphere_distances(p, self.radii, centres, radii).min()) if len(radii) else np.inf
+        if shapes is not None and with_shapes:
+            bound = min(bound, float(shape_distances(p, self.radii, shapes).min()))
+        bound -= ENCLOSURE_SLACK
         if bound > max(self.best, 0.0) and not self.exact:
             fixed = self.fixed_cache.get(k)
             if fixed is None:

@@ -109,3 +109,28 @@ def test_the_sim_world_measures_boxes_and_cylinders_with_pybullet(lwr) -> None:
         world.upsert_shape("t", "box", (0.55, 0.0, 0.15), (0, 0, 0, 1), (0.1, 0.1, 0.05), static=True)
         world.clear_obstacles()
         assert world.obstacle_keys == ("t",)
+
+
+def test_the_bench_clearance_meter_bounds_and_measures_shapes() -> None:
+    """ClearanceMeter with shapes: PyBullet's value where the bound is near, never above it."""
+    from reldist_ros.bench.clearance import CLEARANCE_CAP, ClearanceMeter
+    from reldist_ros.bench.robot import Robot
+    from reldist_ros.core.shapes import BOX, ShapeSet
+
+    robot = Robot("lwr")
+    q = robot.model.home
+    positions = robot.model.compute(q).positions
+    shapes = ShapeSet()
+    half = np.array([0.1, 0.1, 0.05])
+    none = np.zeros((0, 3)), np.zeros(0)
+    for z, exact in ((0.12, True), (0.12, False), (-0.5, False)):
+        shapes.upsert("b", BOX, (0.55, 0.0, z), np.eye(3), half, 1.0)
+        robot.world.upsert_shape("b", "box", (0.55, 0.0, z), (0, 0, 0, 1), half)
+        meter = ClearanceMeter(robot, {}, exact=exact)
+        value = meter.sample(0, q, positions, *none, shapes=shapes)
+        robot.world.reset(q)
+        truth = robot.world.clearance(max_distance=CLEARANCE_CAP)
+        assert value <= truth + 1e-9
+        if z > 0:  # near: measured by PyBullet (the first sample of a meter)
+            assert value == pytest.approx(truth) and 0.0 < truth < 0.1
+    robot.world.remove_obstacle("b")

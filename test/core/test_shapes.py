@@ -198,3 +198,53 @@ def test_shape_damper_rows_are_the_derivatives_of_the_distances(lwr: RobotModel,
     along = np.einsum("mi,mi->m", pairs.normal[kept], pairs.velocities[kept])
     margin = params.distance + params.speed_time * np.maximum(along, 0.0)
     np.testing.assert_allclose(rows.b, along - params.damper * (rows.distance - margin), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_phi_dot_of_moving_shapes(lwr: RobotModel, seed: int) -> None:
+    """dPhi/dt of moving shapes equals the finite difference of moving them (lookahead included)."""
+    rng = np.random.default_rng(600 + seed)
+    space = shape_space(lwr, rng, moving=True)
+    state = lwr.compute(lwr.random_configuration(rng))
+    ev = space.evaluate(state)
+    assert ev.phi_dot is not None
+    shapes = list(space.shapes)
+
+    def phi_at(dt: float) -> np.ndarray:
+        for s in shapes:
+            c = np.array(s.centre) + np.array(s.velocity) * dt
+            space.shapes.upsert(s.key, s.kind, c, np.array(s.rotation), s.half, space.w_safe, s.velocity)
+        out = space.evaluate(state).phi
+        for s in shapes:
+            space.shapes.upsert(
+                s.key, s.kind, s.centre, np.array(s.rotation), s.half, space.w_safe, s.velocity
+            )
+        return out
+
+    num = (phi_at(H) - phi_at(-H)) / (2 * H)
+    assert np.max(np.abs(num - ev.phi_dot)) < 1e-6
+
+
+def test_a_box_and_a_hand_closing_on_the_forearm_make_a_pinch_row(lwr: RobotModel) -> None:
+    """The forearm between a box and a sphere closing on it from opposite sides: a pinch row whose
+    pair has the box; without the hand there is no pinch."""
+    from reldist_ros.core.safety.pinch import shape_pinch_rows
+    from reldist_ros.core.safety.rows import KIND_PINCH
+
+    space = RelativeDistanceSpace(lwr)
+    state = lwr.compute(lwr.home)
+    e = space.obstacle_edges
+    j = lwr.point_index("link4_0")
+    p = state.positions[j]
+    space.shapes.upsert(
+        "box", BOX, p - [0.0, 0.07 + 0.03 + 0.1, 0.0], np.eye(3), (0.1, 0.1, 0.1), 1.0, (0, 0.5, 0)
+    )
+    pairs = space.shape_pairs(state)
+    hand = (p + [0.0, 0.07 + 0.03 + 0.05, 0.0])[None], np.array([0.05]), np.array([[0.0, -0.5, 0.0]])
+    params = SafetyParams()
+    rows = shape_pinch_rows(state, e.points, e.radii, *hand, pairs, 1, lwr.v_max, params)
+    mine = (rows.kind == KIND_PINCH) & (rows.first == j)
+    assert mine.any() and np.all(rows.second[mine] == 1)  # slot E + 0: the box
+    empty = np.zeros((0, 3)), np.zeros(0), None
+    alone = shape_pinch_rows(state, e.points, e.radii, *empty, pairs, 0, lwr.v_max, params)
+    assert alone.size == 0
