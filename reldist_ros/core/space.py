@@ -347,7 +347,7 @@ class RelativeDistanceSpace:
         )
         centres, radii, velocities, w_safe = self.obstacles.arrays()
         obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
-        pairs = self.shape_pairs(state)
+        pairs = self.shape_pairs(state) if self.shapes.keys else None
         if pairs is not None:  # shapes: their pairs' rows after the spheres', one compact block
             shape_block = shape_edges(self.obstacle_edges, state, pairs, centres.shape[0])
             obs = merge_obstacle_blocks(obs, shape_block, centres.shape[0])

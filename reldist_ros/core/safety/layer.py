@@ -50,7 +50,8 @@ class SafetyLayer:
         edges = self.space.obstacle_edges
         centres, radii, velocities, _ = self.space.obstacles.arrays()
         first, second = self.space.self_pairs
-        pairs = self.space.shape_pairs(state)  # boxes, cylinders: exact pairs (core/shapes.py)
+        space = self.space
+        pairs = space.shape_pairs(state) if space.shapes.keys else None  # boxes, cylinders (core/shapes.py)
         if centres.shape[0] == 0 and first.shape[0] == 0 and pairs is None:
             return self._no_rows  # nothing to constrain (a single arm, no obstacle)
         impl = backend()
