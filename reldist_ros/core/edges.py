@@ -11,6 +11,9 @@ relative-distance Jacobian (Eq. 9-13). The controller only stacks blocks and sol
   ``d = |p_j - c_e| - r_j - r_e`` (centre distance minus both radii, negative when the
   spheres overlap) and ``phi* = w_safe``. Only pairs closer than the influence distance
   are active. ``centre=True`` puts psi on the centre distance instead (the paper as written).
+  Boxes and cylinders (core/shapes.py) give obstacle edges of the same form on their exact
+  signed distance and normal (:func:`shape_edges`), appended to the spheres' block in the
+  compact layout (:func:`merge_obstacle_blocks`); without shapes nothing of it runs.
 
 Coincident points (d = 0) have no defined direction: the difference vector is 0 there, so the
 value is exact, the Jacobian row is 0 and nothing becomes NaN.

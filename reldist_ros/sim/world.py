@@ -10,12 +10,13 @@ holds every other movable joint at its locked value.
   ``POSITION_CONTROL`` (a velocity-level motor constraint on
   ``position_gain * (q* - q) + velocity_gain * (dq* - dq)``, the URDF effort as its force
   limit), so a joint follows a commanded trajectory closely (about one physics step behind).
-* **Obstacles** are collision spheres keyed by any hashable key, moved with
-  ``resetBasePositionAndOrientation``. They are measured, never simulated: they live in a
-  second PyBullet client (the query world) beside a kinematic copy of the robot, whose joints
-  are set from the physics robot before each query. So they never push the robot, and the
-  physics step does not grow with them (with 500 spheres in the stepped world a step took
-  150 us instead of 11).
+* **Obstacles** are collision spheres, boxes and cylinders (real GEOM_BOX / GEOM_CYLINDER
+  bodies, :meth:`World.upsert_shape`; a static scene's stay through a clear) keyed by any
+  hashable key, moved with ``resetBasePositionAndOrientation``. They are measured, never
+  simulated: they live in a second PyBullet client (the query world) beside a kinematic copy
+  of the robot, whose joints are set from the physics robot before each query. So they never
+  push the robot, and the physics step does not grow with them (with 500 spheres in the
+  stepped world a step took 150 us instead of 11).
 * **Clearance** is the minimum signed distance [m] between the robot's collision geometry
   (all links, as PyBullet sees it: primitives and convex hulls of meshes) and all obstacles,
   negative when penetrating; an independent check of the controller's sphere model.

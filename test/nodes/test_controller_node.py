@@ -315,7 +315,7 @@ def test_bad_obstacles_are_dropped_and_good_ones_kept(rig: Rig) -> None:
         sphere(("bad", 2), (0.3, 0.3, 0.6), -0.1),
         sphere(("bad", 3), (0.3, 0.3, 0.6), math.nan),
         sphere(("bad", 4), (0.3, 0.3, 0.6), 1000.0),
-        sphere(("bad", 5), (0.3, 0.3, 0.6), 0.1, kind=Marker.CUBE),
+        sphere(("bad", 5), (0.3, 0.3, 0.6), 0.1, kind=Marker.ARROW),  # (a CUBE is a box now)
         sphere(("bad", 6), (0.3, 0.3, 0.6), 0.1, frame="map"),
         sphere(("dup", 0), (0.3, 0.3, 0.6), 0.1),
         sphere(("dup", 0), (0.4, 0.3, 0.6), 0.1),
@@ -494,6 +494,28 @@ def test_markers_show_what_the_last_step_saw_even_after_obstacles_left(rig: Rig)
     lines = {m.ns: m for m in published[-1].markers}
     assert len(lines["edges_obstacle"].points) == 2 * rig.node.session.last.evaluation.count("obstacle") > 0
     assert len(lines["edges_goal"].points) == 2 * len(rig.node.spec.goals)
+
+
+def test_a_static_scene_is_an_obstacle_and_drawn_in_the_markers(ros_context: rclpy.Context) -> None:
+    """scene:=lwr_table: the table's shapes are obstacle edges from the first step and CUBE /
+    CYLINDER markers in reldist/markers; a box marker joins them (issue #20)."""
+    for rig in make_rig(ros_context, scene="lwr_table"):
+        published: list[MarkerArray] = []
+        rig.peer.create_subscription(MarkerArray, "reldist/markers", published.append, 10)
+        rig.target((0.55, 0.0, 0.25))
+        box = sphere(("box", 1), (0.3, 0.3, 0.6), 0.1)
+        box.type = Marker.CUBE
+        rig.obstacles(box)
+        rig.step()
+        rig.node.reports.publish_markers()
+        rig.spin(10)
+        assert published, "no markers published"
+        shapes = [m for m in published[-1].markers if m.ns == "shapes"]
+        assert sorted(m.type for m in shapes) == [Marker.CUBE] * 2 + [Marker.CYLINDER] * 4
+        ev = rig.node.session.last.evaluation
+        assert ev.shape_pairs is not None and ev.count("obstacle") > 0
+        lines = {m.ns: m for m in published[-1].markers}
+        assert len(lines["edges_obstacle"].points) == 2 * ev.count("obstacle")
 
 
 def test_markers_and_status_never_come_between_a_state_and_its_command(ros_context: rclpy.Context) -> None:

@@ -304,6 +304,20 @@ def test_obstacles_change_the_clearance(make_rig, capfd) -> None:
     assert rig.spin_until(lambda: rig.sim.world.obstacle_keys == (("box", 1),))
 
 
+def test_a_static_scene_is_measured_and_stays(make_rig) -> None:
+    """scene:=lwr_table: the table's boxes and cylinders are PyBullet bodies from the start, 3.55 cm
+    below the pen's last sphere at home (PyBullet: the pen itself is nearer its tip), and stay
+    through a DELETEALL."""
+    rig = make_rig("lwr", lockstep=True, scene="lwr_table")
+    home = np.array(load_robot("lwr").home)
+    assert len(rig.sim.world.obstacle_keys) == 5
+    rig.answer(home)
+    assert 0.03 < rig.clearances[-1] < 0.05
+    rig.obstacles.publish(MarkerArray(markers=[Marker(action=Marker.DELETEALL)]))
+    rig.spin_for(0.3)
+    assert len(rig.sim.world.obstacle_keys) == 5
+
+
 def test_obstacles_expire_on_sim_time(make_rig) -> None:
     rig = make_rig("lwr", lockstep=True, obstacle_timeout=0.02)
     home = np.asarray(rig.sim.spec.home)
