@@ -56,7 +56,8 @@ class RestPosture:
         """
         back = None
         if path is None and float(params["posture_return"]) > 0:
-            near = last is not None and last.evaluation.obstacle.size > 0
+            # (a static scene's shapes are always there: they are no obstacle that came)
+            near = last is not None and last.evaluation.obstacle.size > last.evaluation.static_rows
             back = self.posture.update(q, near, t)
         self.follow(path, back, params)
 

@@ -76,6 +76,7 @@ class SpaceEvaluation:
     # The (collision point, shape) pairs evaluated (core/shapes.py), None without shapes: the
     # obstacle block is then compact and its slots E + s are shape s of these pairs.
     shape_pairs: ShapePairs | None = None
+    static_rows: int = 0  # obstacle edges of a static scene's shapes (always there: no obstacle came)
 
     @property
     def link(self) -> EdgeBlock:
@@ -348,9 +349,14 @@ class RelativeDistanceSpace:
         centres, radii, velocities, w_safe = self.obstacles.arrays()
         obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
         pairs = self.shape_pairs(state) if self.shapes.keys else None
+        static_rows = 0
         if pairs is not None:  # shapes: their pairs' rows after the spheres', one compact block
             shape_block = shape_edges(self.obstacle_edges, state, pairs, centres.shape[0])
             obs = merge_obstacle_blocks(obs, shape_block, centres.shape[0])
+            if shape_block.pairs is not None:
+                static_rows = int(
+                    np.count_nonzero(self.shapes.static[shape_block.pairs[1] - centres.shape[0]])
+                )
         blocks = (link, goal, obs)
         phi_dot: FloatArray | None = None
         if kernels.ACTIVE.numba and (link.size or obs.size):
@@ -396,6 +402,7 @@ class RelativeDistanceSpace:
             goal_vertices=self.world_goals.copy(),
             goal_velocities=self.goal_velocities.copy() if self._goals_moving else None,
             shape_pairs=pairs,
+            static_rows=static_rows,
         )
 
 

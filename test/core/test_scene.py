@@ -71,6 +71,8 @@ def test_the_table_does_not_touch_the_arm_at_home(lwr) -> None:
     state = s.model.compute(s.model.home)
     clearance = s.space.clearance(state)
     assert 0.03 < clearance < 0.04  # the pen's last sphere, 3.55 cm above the top
+    ev = s.space.evaluate(state)  # the table is in influence, but no obstacle came (posture return)
+    assert ev.obstacle.size == ev.static_rows > 0
     with World.from_spec(lwr) as world:
         world.add_scene(s.scene)
         world.reset(s.model.home)
