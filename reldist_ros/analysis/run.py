@@ -396,11 +396,22 @@ def _marker_events(msg: Any, t: float, world_frame: str) -> tuple[list[ObstacleE
     The controller's own validation (:func:`reldist_ros.nodes.inputs.markers_to_updates`):
     the world frame, SPHERE type, finite centre, 0 < radius <= MAX_OBSTACLE_RADIUS, a key given
     once per message, at most MAX_MARKERS markers; a refused marker is not an obstacle here.
+    A CUBE or CYLINDER is drawn and measured here as the sphere that encloses it.
     """
     from reldist_ros.nodes.inputs import markers_to_updates
 
     updates, _ = markers_to_updates(msg, world_frame)
-    events = [ObstacleEvent(float(t), u.action, u.key, u.centre, u.radius, u.lifetime) for u in updates]
+    events = []
+    for u in updates:  # a box or cylinder as its enclosing sphere, a SPHERE_LIST as its spheres
+        if u.shape == "sphere_list":
+            for i, c in enumerate(u.points):
+                key = (*u.key, i) if isinstance(u.key, tuple) else (u.key, i)
+                events.append(ObstacleEvent(float(t), u.action, key, c, u.radius, u.lifetime))
+            continue
+        radius = u.radius if u.shape == "sphere" else 0.5 * float(np.linalg.norm(u.size))
+        if u.shape == "cylinder":
+            radius = 0.5 * float(np.hypot(u.size[0], u.size[2]))
+        events.append(ObstacleEvent(float(t), u.action, u.key, u.centre, radius, u.lifetime))
     return events, len(msg.markers) - len(updates)  # each marker taken gives one operation
 
 
