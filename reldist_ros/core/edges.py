@@ -533,10 +533,22 @@ def shape_edges(edges: ObstacleEdges, state: PointState, pairs: ShapePairs, slot
     """
     nv = state.jacobians.shape[2]
     d, n, v = pairs.distance, pairs.normal, pairs.velocities
+    if kernels.ACTIVE.numba:
+        ahead = pairs.ahead_distance is not None and pairs.ahead_normal is not None
+        keep, phi, dist, rows, dot = kernels.shape_edges(
+            state.jacobians, edges.points[pairs.point], d, n,
+            pairs.ahead_distance if pairs.ahead_distance is not None else d,
+            pairs.ahead_normal if pairs.ahead_normal is not None else n, ahead,
+            v if v is not None else n, v is not None, pairs.w_safe, edges.k, edges.influence,
+        )  # fmt: skip
+        return EdgeBlock(
+            KIND_OBSTACLE, phi, pairs.w_safe[keep], dist, rows, None, phi_dot=dot if v is not None else None,
+            pairs=(pairs.point[keep], slot_offset + pairs.shape[keep]),
+        )  # fmt: skip
     if pairs.ahead_distance is not None and pairs.ahead_normal is not None:
-        ahead = pairs.ahead_distance < d
-        d = np.where(ahead, pairs.ahead_distance, d)
-        n = np.where(ahead[:, None], pairs.ahead_normal, n)
+        nearer = pairs.ahead_distance < d
+        d = np.where(nearer, pairs.ahead_distance, d)
+        n = np.where(nearer[:, None], pairs.ahead_normal, n)
     keep = np.flatnonzero(d < edges.influence)
     jj = pairs.point[keep]
     d, n, w = d[keep], n[keep], pairs.w_safe[keep]

@@ -833,3 +833,167 @@ def first_invalid(
         if c < margin:
             return k
     return 0
+
+
+@njit(cache=True, nogil=True)
+def _shape_local(
+    qx: float, qy: float, qz: float, kind: int, hx: float, hy: float, hz: float, eps: float
+) -> tuple[float, float, float, float]:
+    """(sd, normal) in the shape's frame of the local point q: core/shapes.py's _box, _cylinder, _sphere."""
+    if kind == 1:  # box
+        ax, ay, az = abs(qx) - hx, abs(qy) - hy, abs(qz) - hz
+        ox, oy, oz = max(ax, 0.0), max(ay, 0.0), max(az, 0.0)
+        out = math.sqrt((ox * ox + oy * oy) + oz * oz)
+        sx = 1.0 if qx >= 0.0 else -1.0
+        sy = 1.0 if qy >= 0.0 else -1.0
+        sz = 1.0 if qz >= 0.0 else -1.0
+        if out > 0.0:
+            inv = 1.0 / max(out, eps)
+            return out, sx * ox * inv, sy * oy * inv, sz * oz * inv
+        if ax >= ay and ax >= az:  # argmax: the first of equal ones, as numpy's
+            return ax, sx, 0.0, 0.0
+        if ay >= az:
+            return ay, 0.0, sy, 0.0
+        return az, 0.0, 0.0, sz
+    if kind == 2:  # cylinder along z
+        rho = math.hypot(qx, qy)
+        if rho <= eps:
+            ux, uy = 1.0, 0.0
+        else:
+            ux, uy = qx / max(rho, eps), qy / max(rho, eps)
+        sz = 1.0 if qz >= 0.0 else -1.0
+        dr, dz = rho - hx, abs(qz) - hz
+        er, ez = max(dr, 0.0), max(dz, 0.0)
+        out = math.hypot(er, ez)
+        if out > 0.0:
+            inv = 1.0 / max(out, eps)
+            return out, ux * er * inv, uy * er * inv, sz * ez * inv
+        if dr >= dz:
+            return dr, ux, uy, 0.0
+        return dz, 0.0, 0.0, sz
+    dist = math.sqrt((qx * qx + qy * qy) + qz * qz)  # sphere
+    if dist <= eps:
+        return dist - hx, 1.0, qy / max(dist, eps), qz / max(dist, eps)
+    return dist - hx, qx / dist, qy / dist, qz / dist
+
+
+@njit(cache=True, nogil=True)
+def shape_distances(
+    points: FloatArray,  # (N, 3)
+    kinds: IntArray,  # (S,)
+    centres: FloatArray,  # (S, 3)
+    rotations: FloatArray,  # (S, 3, 3)
+    half: FloatArray,  # (S, 3)
+    eps: float,
+) -> tuple[FloatArray, FloatArray]:
+    """(sd (N, S), normals (N, S, 3)): core/shapes.py's signed_distance."""
+    n, s = points.shape[0], centres.shape[0]
+    sd = np.empty((n, s))
+    normal = np.empty((n, s, 3))
+    for i in range(n):
+        for k in range(s):
+            dx, dy, dz = (
+                points[i, 0] - centres[k, 0],
+                points[i, 1] - centres[k, 1],
+                points[i, 2] - centres[k, 2],
+            )
+            r = rotations[k]
+            qx = (dx * r[0, 0] + dy * r[1, 0]) + dz * r[2, 0]
+            qy = (dx * r[0, 1] + dy * r[1, 1]) + dz * r[2, 1]
+            qz = (dx * r[0, 2] + dy * r[1, 2]) + dz * r[2, 2]
+            d, nx, ny, nz = _shape_local(qx, qy, qz, kinds[k], half[k, 0], half[k, 1], half[k, 2], eps)
+            sd[i, k] = d
+            normal[i, k, 0] = (r[0, 0] * nx + r[0, 1] * ny) + r[0, 2] * nz
+            normal[i, k, 1] = (r[1, 0] * nx + r[1, 1] * ny) + r[1, 2] * nz
+            normal[i, k, 2] = (r[2, 0] * nx + r[2, 1] * ny) + r[2, 2] * nz
+    return sd, normal
+
+
+@njit(cache=True, nogil=True)
+def shape_pairs(
+    positions: FloatArray,  # (Mc, 3) the collision points
+    point_radii: FloatArray,  # (Mc,)
+    kinds: IntArray,  # (S,)
+    centres: FloatArray,  # (S, 3)
+    rotations: FloatArray,  # (S, 3, 3)
+    half: FloatArray,  # (S, 3)
+    velocities: FloatArray,  # (S, 3)
+    ahead: bool,  # also the shapes moved on by lookahead * velocity
+    lookahead: float,
+    eq_radius: float,
+    eps: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """ShapeSet.resolve's arrays, pair j * S + s.
+
+    (distance, normal, closest, equivalent centres, their radii, ahead distance, ahead normal);
+    the ahead ones are empty unless ``ahead``.
+    """
+    mc, s = positions.shape[0], centres.shape[0]
+    n = mc * s
+    sd, normal = shape_distances(positions, kinds, centres, rotations, half, eps)
+    dist, closest, eq_c, eq_r = np.empty(n), np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+    normal = normal.reshape(n, 3)
+    for j in range(mc):
+        for k in range(s):
+            i = j * s + k
+            d = sd[j, k]
+            dist[i] = d - point_radii[j]
+            r = max(eq_radius, eq_radius - d)
+            eq_r[i] = r
+            for c in range(3):
+                closest[i, c] = positions[j, c] - normal[i, c] * d
+                eq_c[i, c] = positions[j, c] - normal[i, c] * (d + r)
+    ahead_d, ahead_n = np.empty(0), np.empty((0, 3))
+    if ahead:
+        moved = centres + lookahead * velocities
+        sd_a, n_a = shape_distances(positions, kinds, moved, rotations, half, eps)
+        ahead_d = np.empty(n)
+        for j in range(mc):
+            for k in range(s):
+                ahead_d[j * s + k] = sd_a[j, k] - point_radii[j]
+        ahead_n = n_a.reshape(n, 3)
+    return dist, normal, closest, eq_c, eq_r, ahead_d, ahead_n
+
+
+@njit(cache=True, nogil=True)
+def shape_edges(
+    jac: FloatArray,  # (M, 3, nv)
+    robot_points: IntArray,  # (P,) the robot point of each pair
+    distance: FloatArray,  # (P,)
+    normal: FloatArray,  # (P, 3)
+    ahead_d: FloatArray,  # (P,) read only if ahead
+    ahead_n: FloatArray,  # (P, 3)
+    ahead: bool,
+    velocities: FloatArray,  # (P, 3) read only if moving
+    moving: bool,
+    w_safe: FloatArray,  # (P,)
+    k: float,
+    influence: float,
+) -> tuple[IntArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """edges.shape_edges' rows: (the pairs kept (n,), phi, d, rows (n, nv), phi_dot) of those in influence."""
+    p, nv = distance.shape[0], jac.shape[2]
+    keep = np.empty(p, dtype=np.intp)
+    n = 0
+    for i in range(p):
+        d = ahead_d[i] if ahead and ahead_d[i] < distance[i] else distance[i]
+        if d < influence:
+            keep[n] = i
+            n += 1
+    phi, dist, phi_dot = np.empty(n), np.empty(n), np.zeros(n)
+    rows = np.zeros((n, nv))
+    for r in range(n):
+        i = keep[r]
+        d, nx, ny, nz = distance[i], normal[i, 0], normal[i, 1], normal[i, 2]
+        if ahead and ahead_d[i] < d:
+            d, nx, ny, nz = ahead_d[i], ahead_n[i, 0], ahead_n[i, 1], ahead_n[i, 2]
+        w = w_safe[i]
+        e = math.exp(d * -k)
+        phi[r], dist[r] = w - w * e, d
+        scale = e * (w * k)
+        sx, sy, sz = nx * scale, ny * scale, nz * scale
+        pt = robot_points[i]
+        for c in range(nv):
+            rows[r, c] = sx * jac[pt, 0, c] + sy * jac[pt, 1, c] + sz * jac[pt, 2, c]
+        if moving:
+            phi_dot[r] = -scale * ((nx * velocities[i, 0] + ny * velocities[i, 1]) + nz * velocities[i, 2])
+    return keep[:n], phi, dist, rows, phi_dot

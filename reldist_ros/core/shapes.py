@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core import kernels
 from reldist_ros.core.exceptions import InvalidInput
 from reldist_ros.core.obstacles import MAX_OBSTACLE_RADIUS
 from reldist_ros.core.robot import PointState
@@ -108,6 +109,15 @@ def _sphere(q: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
     unit = q / np.maximum(dist, EPS)[:, :, None]
     unit[..., 0] = np.where(dist <= EPS, 1.0, unit[..., 0])
     return dist - h[:, 0], unit
+
+
+def distances(
+    points: FloatArray, kinds: IntArray, centres: FloatArray, rotations: FloatArray, half: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`signed_distance`, by its compiled twin (kernels.shape_distances) when numba runs."""
+    if kernels.ACTIVE.numba:
+        return kernels.shape_distances(points, kinds, centres, rotations, half, EPS)
+    return signed_distance(points, kinds, centres, rotations, half)
 
 
 @dataclass(frozen=True)
@@ -188,6 +198,7 @@ class ShapeSet:
         self.static = np.zeros(0, dtype=bool)
         self.version = 0
         self._resolved: tuple[PointState, int, IntArray, float, ShapePairs] | None = None
+        self._tiled: tuple[tuple[int, int], IntArray, IntArray, FloatArray, FloatArray | None] | None = None
 
     def __len__(self) -> int:
         """Number of shapes S."""
@@ -296,9 +307,33 @@ class ShapeSet:
         ]:
             self.remove(key)
 
+    def _compiled(self, positions: FloatArray, point_radii: FloatArray, lookahead: float) -> ShapePairs:
+        """:meth:`resolve`'s pairs by kernels.shape_pairs (one pass)."""
+        mc, s = positions.shape[0], len(self.keys)
+        moving = self.moving
+        ahead = lookahead > 0.0 and moving
+        d, n, closest, centres, radii, ahead_d, ahead_n = kernels.shape_pairs(
+            positions, point_radii, self.kinds, self.centres, self.rotations, self.half, self.velocities,
+            ahead, lookahead, EQUIVALENT_RADIUS, EPS,
+        )  # fmt: skip
+        tiled = self._tiled
+        if tiled is None or tiled[0] != (mc, self.version):  # the pairs' indices, w_safe, velocities
+            tiled = self._tiled = (
+                (mc, self.version), np.repeat(np.arange(mc, dtype=np.intp), s),
+                np.tile(np.arange(s, dtype=np.intp), mc), np.tile(self.w_safe, mc),
+                np.tile(self.velocities, (mc, 1)) if moving else None,
+            )  # fmt: skip
+        return ShapePairs(
+            point=tiled[1], shape=tiled[2],
+            distance=d, normal=n, closest=closest, centres=centres, radii=radii,
+            velocities=tiled[4], w_safe=tiled[3],
+            ahead_distance=ahead_d if ahead else None,
+            ahead_normal=ahead_n if ahead else None,
+        )  # fmt: skip
+
     def signed_distances(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(sd (N, S), normals (N, S, 3)) of ``points`` (N, 3) to every shape (:func:`signed_distance`)."""
-        return signed_distance(points, self.kinds, self.centres, self.rotations, self.half)
+        return distances(np.ascontiguousarray(points), self.kinds, self.centres, self.rotations, self.half)
 
     def resolve(
         self, state: PointState, points: IntArray, point_radii: FloatArray, lookahead: float = 0.0
@@ -318,13 +353,17 @@ class ShapeSet:
             return cached[4]
         positions = state.positions[points]  # (Mc, 3)
         mc, s = positions.shape[0], len(self.keys)
+        if kernels.ACTIVE.numba:
+            pairs = self._compiled(positions, point_radii, lookahead)
+            self._resolved = (state, self.version, points, lookahead, pairs)
+            return pairs
         sd, normal = self.signed_distances(positions)  # (Mc, S), (Mc, S, 3)
         radius = np.maximum(EQUIVALENT_RADIUS, EQUIVALENT_RADIUS - sd)  # R > -sd: centre on the shape's side
         p = positions[:, None, :]
         ahead_d = ahead_n = None
         if lookahead > 0.0 and self.moving:
             moved = self.centres + lookahead * self.velocities
-            sd_a, n_a = signed_distance(positions, self.kinds, moved, self.rotations, self.half)
+            sd_a, n_a = distances(positions, self.kinds, moved, self.rotations, self.half)
             ahead_d, ahead_n = (sd_a - point_radii[:, None]).reshape(-1), n_a.reshape(-1, 3)
         pairs = ShapePairs(
             point=np.repeat(np.arange(mc, dtype=np.intp), s),

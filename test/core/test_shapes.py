@@ -248,3 +248,44 @@ def test_a_box_and_a_hand_closing_on_the_forearm_make_a_pinch_row(lwr: RobotMode
     empty = np.zeros((0, 3)), np.zeros(0), None
     alone = shape_pinch_rows(state, e.points, e.radii, *empty, pairs, 0, lwr.v_max, params)
     assert alone.size == 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_shape_kernels_match_the_numpy_references(lwr: RobotModel, seed: int) -> None:
+    """kernels.shape_distances / shape_pairs / shape_edges and compiled_rows.shape_rows against
+    core/shapes.py, edges.shape_edges and rows.shape_rows (RELDIST_KERNELS=numpy), to round-off."""
+    from reldist_ros.core import kernels
+    from reldist_ros.core.edges import shape_edges
+
+    rng = np.random.default_rng(700 + seed)
+    space = shape_space(lwr, rng, moving=seed % 2 == 1)
+    e = space.obstacle_edges
+    state = lwr.compute(lwr.random_configuration(rng))
+    params = SafetyParams(influence=0.5)
+    out = {}
+    for name in ("numpy", "numba"):
+        with kernels.using(name):
+            space.shapes.version += 1  # no cached pairs across the two
+            pairs = space.shape_pairs(state)
+            assert pairs is not None
+            block = shape_edges(e, state, pairs, 1)
+            rows = shape_rows(state, e.points, pairs, 1, params)
+            out[name] = (pairs, block, rows)
+    (p0, b0, r0), (p1, b1, r1) = out["numpy"], out["numba"]
+    for f in ("distance", "normal", "closest", "centres", "radii", "ahead_distance", "ahead_normal"):
+        x, y = getattr(p0, f), getattr(p1, f)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_allclose(x, y, atol=1e-12, err_msg=f)
+    for f in ("phi", "phi_star", "distance", "jacobian", "phi_dot"):
+        x, y = getattr(b0, f), getattr(b1, f)
+        assert (x is None) == (y is None)
+        if x is not None:
+            np.testing.assert_allclose(x, y, atol=1e-12, err_msg=f)
+    for x, y in zip(b0.pairs, b1.pairs, strict=True):
+        np.testing.assert_array_equal(x, y)
+    for f in ("a", "b", "distance", "margin"):
+        np.testing.assert_allclose(getattr(r0, f), getattr(r1, f), atol=1e-12, err_msg=f)
+    for f in ("kind", "first", "second"):
+        np.testing.assert_array_equal(getattr(r0, f), getattr(r1, f))
+    assert r0.size > 0 and b0.size > 0

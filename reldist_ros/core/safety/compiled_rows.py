@@ -528,3 +528,50 @@ def braking_rows(
         excess = damper * gap - cap
         if excess > 0.0:
             b[r] += excess
+
+
+@njit(cache=True, nogil=True)
+def shape_rows(
+    jac: FloatArray,  # (M, 3, nv)
+    robot_points: IntArray,  # (P,) the robot point of each pair
+    shape: IntArray,  # (P,) the shape slot of each pair
+    distance: FloatArray,  # (P,)
+    normal: FloatArray,  # (P, 3)
+    velocities: FloatArray,  # (P, 3) read only if moving
+    moving: bool,
+    slot_offset: int,
+    d_s: float,
+    d_i: float,
+    xi: float,
+    tau: float,
+    floor: float,
+    kind: int,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, IntArray, IntArray, IntArray]:
+    """rows.shape_rows: (a, b, d, margin, kind, first, second) of the pairs in influence, controllable."""
+    p, nv = distance.shape[0], jac.shape[2]
+    a = np.zeros((p, nv))
+    b, d, margin = np.empty(p), np.empty(p), np.empty(p)
+    first, second = np.empty(p, dtype=np.intp), np.empty(p, dtype=np.intp)
+    m = 0
+    for i in range(p):
+        nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
+        along = 0.0
+        if moving:
+            along = (nx * velocities[i, 0] + ny * velocities[i, 1]) + nz * velocities[i, 2]
+        grow = tau * max(along, 0.0)
+        if not distance[i] < d_i + grow:
+            continue
+        pt = robot_points[i]
+        norm2 = 0.0
+        for c in range(nv):
+            v = (nx * jac[pt, 0, c] + ny * jac[pt, 1, c]) + nz * jac[pt, 2, c]
+            a[m, c] = v
+            norm2 += v * v
+        if not norm2 > floor * floor:
+            continue  # no joint moves this pair's distance
+        d[m] = distance[i]
+        margin[m] = d_s + grow
+        b[m] = along - xi * (distance[i] - margin[m])
+        first[m], second[m] = pt, slot_offset + shape[i]
+        m += 1
+    return a[:m], b[:m], d[:m], margin[:m], np.full(m, kind, dtype=np.intp), first[:m], second[:m]

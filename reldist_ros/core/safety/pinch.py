@@ -202,15 +202,30 @@ def shape_pinch_rows(
     if s == 0 or s + centres.shape[0] < 2:
         return empty_rows(nv)
     v = pairs.velocities
-    approach = np.zeros(pairs.size) if v is None else np.maximum(np.einsum("pi,pi->p", pairs.normal, v), 0.0)
-    reach = (pairs.distance - PINCH_HORIZON * approach < params.influence).reshape(-1, s)  # (Mc, S)
+    if v is None:  # (still shapes: no approach)
+        reach = (pairs.distance < params.influence).reshape(-1, s)  # (Mc, S)
+    else:
+        approach = np.maximum(np.einsum("pi,pi->p", pairs.normal, v), 0.0)
+        reach = (pairs.distance - PINCH_HORIZON * approach < params.influence).reshape(-1, s)
     out = empty_rows(nv)
+    if centres.shape[0] == 0 and not np.any(np.count_nonzero(reach, axis=1) >= 2):
+        return out  # no point has two obstacles in reach (a table alone)
+    units = np.zeros((points.shape[0], 0, 3))
+    if centres.shape[0]:  # the spheres in pinch reach of each point, and their normals
+        still = np.zeros_like(centres) if velocities is None else velocities
+        _, units, _, sphere_reach = _reach(state, points, point_radii, centres, radii, still, params)
+        units = np.where(sphere_reach[:, :, None], units, 0.0)
+    normals = np.where(reach[:, :, None], pairs.normal.reshape(-1, s, 3), 0.0)  # (Mc, S, 3), 0 out of reach
     for j in np.flatnonzero(reach.any(axis=1)).tolist():
+        # A pinch needs a shape and another obstacle in reach on opposite sides (n1 . n2 < 0).
+        others = np.concatenate((normals[j], units[j]))  # (S + E, 3)
+        if not np.any(normals[j] @ others.T < 0.0):
+            continue
         rows_j = slice(j * s, (j + 1) * s)  # the pairs of point j, in shape order
         c = np.concatenate((pairs.centres[rows_j], centres))
         r = np.concatenate((pairs.radii[rows_j], radii))
         moving = v is not None or velocities is not None
-        vel = None
+        vel: FloatArray | None = None
         if moving:
             vs = np.zeros((s, 3)) if v is None else v[rows_j]
             vel = np.concatenate((vs, np.zeros_like(centres) if velocities is None else velocities))

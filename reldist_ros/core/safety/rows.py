@@ -23,8 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from reldist_ros.core import kernels
 from reldist_ros.core.edges import EPS_DISTANCE
 from reldist_ros.core.robot import PointState
+from reldist_ros.core.safety import compiled_rows
 from reldist_ros.core.shapes import ShapePairs
 
 FloatArray = npt.NDArray[np.float64]
@@ -140,6 +142,15 @@ def shape_rows(
     """
     nv = state.jacobians.shape[2]
     v = pairs.velocities
+    if kernels.ACTIVE.numba:
+        sp = params
+        return DamperRows(
+            *compiled_rows.shape_rows(
+                state.jacobians, points[pairs.point], pairs.shape, pairs.distance, pairs.normal,
+                v if v is not None else pairs.normal, v is not None, slot_offset, sp.distance, sp.influence,
+                sp.damper, sp.speed_time, ROW_FLOOR, KIND_OBSTACLE_PAIR,
+            )
+        )  # fmt: skip
     approach = np.zeros(pairs.size) if v is None else np.maximum(np.einsum("pi,pi->p", pairs.normal, v), 0.0)
     grow = params.speed_time * approach
     near = np.flatnonzero(pairs.distance < params.influence + grow)
