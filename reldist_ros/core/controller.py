@@ -60,6 +60,7 @@ from reldist_ros.core.safety.backend import backend
 from reldist_ros.core.safety.layer import SafetyLayer
 from reldist_ros.core.safety.qp import SafeStep
 from reldist_ros.core.safety.rows import DamperRows, SafetyParams
+from reldist_ros.core.shapes import BOX, CYLINDER
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -247,8 +248,8 @@ def warm_up_kernels(model: RobotModel) -> None:
     Numba compiles a kernel on its first call for each new combination of argument types
     (read-only or not, ...) and keeps it on disk; loading one still takes ~10-50 ms. Done here
     once per process, in scratch scenes on ``model`` (no obstacle, near ones, a prefiltered
-    crowd, a compact scene; moving and still; every law), so that no step pays it mid-run,
-    e.g. when the first obstacle comes near. A no-op with the numpy kernels.
+    crowd, a compact scene, boxes and cylinders; moving and still; every law), so that no step
+    pays it mid-run, e.g. when the first obstacle comes near. A no-op with the numpy kernels.
     """
     if _WARM["done"] or not kernels.ACTIVE.numba:
         return
@@ -281,6 +282,15 @@ def warm_up_kernels(model: RobotModel) -> None:
             )
         for q in (model.home, model.q_upper):  # inside, and at the limits (the clamped re-solve)
             ctrl.step(q, 0.01)
+    for moving in (False, True):  # boxes and cylinders near a point (core/shapes.py), and a sphere
+        space = RelativeDistanceSpace(model)
+        ctrl = Controller(model, space, controller_params(LAWS["qp"]))
+        for i, j in enumerate(coll[:2].tolist()):
+            v = np.array([0.0, 0.1 if moving else 0.0, 0.0])
+            c = state.positions[j] + (0.0, 0.0, model.radii[j] + 0.06)
+            space.shapes.upsert(i, (BOX, CYLINDER)[i], c, np.eye(3), (0.05, 0.05, 0.05), space.w_safe, v)
+            space.add_obstacle(i, state.positions[j] - (0.0, 0.0, model.radii[j] + 0.06), 0.05, velocity=v)
+        ctrl.step(model.home, 0.01)
 
 
 def make_controller(model: RobotModel, values: Mapping[str, Any] | None = None) -> Controller:
