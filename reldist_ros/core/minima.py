@@ -201,7 +201,7 @@ class Recovery:
             self.worker = self._make_worker()
         if self.worker.busy:
             return
-        centres, radii, _, _ = self.space.obstacles.arrays()
+        centres, radii = self._obstacles()
         if self.direct is None or not replan:
             self.direct = self.space.world_goals.copy()
         p = self.params
@@ -392,10 +392,18 @@ class Recovery:
         """
         return self.posture if self.phase is Phase.FOLLOWING else None
 
+    def _obstacles(self) -> tuple[FloatArray, FloatArray]:
+        """The obstacle spheres the planner avoids: the set's, and a cover of the shapes (core/shapes.py)."""
+        centres, radii, _, _ = self.space.obstacles.arrays()
+        if not len(self.space.shapes):
+            return centres, radii
+        cover_c, cover_r = self.space.shapes.cover()
+        return np.concatenate((centres, cover_c)), np.concatenate((radii, cover_r))
+
     def _clearances(self, k: int) -> FloatArray:
         """(K - k,) [m] sphere-model clearance from today's obstacles of waypoints k, k + 1, ..."""
         assert self.result is not None
-        centres, radii, _, _ = self.space.obstacles.arrays()
+        centres, radii = self._obstacles()
         pts = self.result.collision_points[k:]  # (K', Mc, 3)
         if centres.shape[0] == 0:
             return np.full(pts.shape[0], math.inf)

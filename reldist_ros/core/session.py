@@ -353,7 +353,9 @@ class Session:
         missing = self.targets.missing
         timeout = self.params["state_timeout"]
         message = mode_message(mode, missing, self.q is not None, timeout, self.fault, minimum)
-        values = count_values(mode, len(self.space.obstacles), self.counters, self.drops)
+        values = count_values(
+            mode, len(self.space.obstacles) + len(self.space.shapes), self.counters, self.drops
+        )
         if r is not None:
             robot_vertices = self.model.num_points + len(self.spec.goals)
             direct_error = self.minima.direct_error

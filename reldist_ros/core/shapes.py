@@ -46,6 +46,7 @@ KIND_NAMES = {"sphere": SPHERE, "box": BOX, "cylinder": CYLINDER}
 EQUIVALENT_RADIUS = 0.05  # [m] radius R of the equivalent spheres (the pinch hull's end at a shape)
 MAX_SHAPE_SIZE = 2 * MAX_OBSTACLE_RADIUS  # [m] an edge or diameter longer than this is absurd
 EPS = 1e-12  # [m] below this a direction is undefined (a fixed one is taken)
+COVER_SPACING = 0.05  # [m] the planner's sphere cover of a box or cylinder: cells at most this long
 
 
 def signed_distance(
@@ -199,6 +200,7 @@ class ShapeSet:
         self.version = 0
         self._resolved: tuple[PointState, int, IntArray, float, ShapePairs] | None = None
         self._tiled: tuple[tuple[int, int], IntArray, IntArray, FloatArray, FloatArray | None] | None = None
+        self._cover: tuple[tuple[int, float], FloatArray, FloatArray] | None = None
 
     def __len__(self) -> int:
         """Number of shapes S."""
@@ -330,6 +332,36 @@ class ShapeSet:
             ahead_distance=ahead_d if ahead else None,
             ahead_normal=ahead_n if ahead else None,
         )  # fmt: skip
+
+    def cover(self, spacing: float = COVER_SPACING) -> tuple[FloatArray, FloatArray]:
+        """Spheres (centres (K, 3) [m], radii (K,) [m]) that enclose every shape: for the planner.
+
+        The planner's validity checker (core/planner.py) knows spheres only: a box is covered
+        by a grid of spheres at most ``spacing`` apart along each edge, each enclosing its cell
+        (so a thin slab is thickened by less than spacing / sqrt(2)); a cylinder by the spheres
+        of its enclosing box's grid that reach it; a sphere is itself. Cached per version.
+        """
+        cached = self._cover
+        if cached is not None and cached[0] == (self.version, spacing):
+            return cached[1], cached[2]
+        centres, radii = [np.zeros((0, 3))], [np.zeros(0)]
+        for kind, c, rot, h in zip(self.kinds.tolist(), self.centres, self.rotations, self.half, strict=True):
+            if kind == SPHERE:
+                centres.append(c[None])
+                radii.append(h[:1].copy())
+                continue
+            n = np.maximum(1, np.ceil(2.0 * h / spacing)).astype(int)  # cells along each edge
+            cell = 2.0 * h / n
+            axes = [(np.arange(k) + 0.5) * w - hh for k, w, hh in zip(n.tolist(), cell, h, strict=True)]
+            local = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            r = 0.5 * float(np.linalg.norm(cell))
+            if kind == CYLINDER:  # the cells that reach the cylinder
+                local = local[np.hypot(local[:, 0], local[:, 1]) - r <= h[0]]
+            centres.append(c + local @ rot.T)
+            radii.append(np.full(local.shape[0], r))
+        out = np.concatenate(centres), np.concatenate(radii)
+        self._cover = ((self.version, spacing), out[0], out[1])
+        return out
 
     def signed_distances(self, points: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(sd (N, S), normals (N, S, 3)) of ``points`` (N, 3) to every shape (:func:`signed_distance`)."""

@@ -15,7 +15,7 @@ import pytest
 from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.safety.rows import SafetyParams, shape_rows
-from reldist_ros.core.shapes import BOX, CYLINDER, SPHERE, half_extents, signed_distance
+from reldist_ros.core.shapes import BOX, CYLINDER, SPHERE, ShapeSet, half_extents, signed_distance
 from reldist_ros.core.space import RelativeDistanceSpace
 
 H = 1e-6
@@ -289,3 +289,26 @@ def test_compiled_shape_kernels_match_the_numpy_references(lwr: RobotModel, seed
     for f in ("kind", "first", "second"):
         np.testing.assert_array_equal(getattr(r0, f), getattr(r1, f))
     assert r0.size > 0 and b0.size > 0
+
+
+@pytest.mark.parametrize("kind", [BOX, CYLINDER, SPHERE])
+def test_the_planners_sphere_cover_encloses_each_shape(kind: int) -> None:
+    """ShapeSet.cover (the planner's spheres): every point inside a shape is inside a cover sphere,
+    and the cover reaches at most a cell's half diagonal beyond the shape."""
+    rng = np.random.default_rng(20 + kind)
+    for _ in range(5):
+        _, half, centre, quat = random_shape(rng, kind)
+        shapes = ShapeSet()
+        rot = quaternion_matrix(quat)
+        shapes.upsert("s", kind, centre, rot, half, 1.0)
+        c, r = shapes.cover()
+        assert c.shape[0] == r.shape[0] > 0
+        pts = centre + rng.uniform(-1, 1, (3000, 3)) * half @ rot.T
+        sd, _ = shapes.signed_distances(pts)
+        inside = pts[sd[:, 0] < 0]
+        gap = np.linalg.norm(inside[:, None, :] - c[None], axis=2) - r[None]
+        assert inside.shape[0] > 100 and np.all(gap.min(axis=1) <= 1e-12)
+        far, _ = shapes.signed_distances(c)
+        assert np.all(far[:, 0] - r[:, None].ravel() <= 1e-12)  # every cover sphere reaches the shape
+        if kind != SPHERE:
+            assert r.max() <= 0.5 * np.sqrt(3) * 0.05 + 1e-12
