@@ -611,7 +611,7 @@ def test_an_obstacle_timed_out_ends_its_phase(tmp_path: Path) -> None:
     ("case", "refused"),
     [
         ("other_frame", 1),  # frame "map", not the world frame
-        ("cube", 1),  # type CUBE (1): only spheres are obstacles
+        ("arrow", 1),  # type ARROW (0): no obstacle shape (CUBE, CYLINDER are: issue #20)
         ("zero_radius", 1),
         ("huge_radius", 1),  # beyond MAX_OBSTACLE_RADIUS
         ("nan_centre", 1),
@@ -626,7 +626,7 @@ def test_markers_the_controller_refuses_are_no_obstacles(tmp_path: Path, case: s
     good = np.array([0.4, 0.3, 0.5])
     bad = {
         "other_frame": [sphere_marker(T0_NS, ("hand", 0), good, 0.1, frame="map")],
-        "cube": [sphere_marker(T0_NS, ("hand", 0), good, 0.1, kind=1)],
+        "arrow": [sphere_marker(T0_NS, ("hand", 0), good, 0.1, kind=0)],
         "zero_radius": [sphere_marker(T0_NS, ("hand", 0), good, 0.0)],
         "huge_radius": [sphere_marker(T0_NS, ("hand", 0), good, 2.0 * MAX_OBSTACLE_RADIUS + 0.01)],
         "nan_centre": [sphere_marker(T0_NS, ("hand", 0), np.array([0.4, math.nan, 0.5]), 0.1)],
