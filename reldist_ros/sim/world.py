@@ -10,12 +10,13 @@ holds every other movable joint at its locked value.
   ``POSITION_CONTROL`` (a velocity-level motor constraint on
   ``position_gain * (q* - q) + velocity_gain * (dq* - dq)``, the URDF effort as its force
   limit), so a joint follows a commanded trajectory closely (about one physics step behind).
-* **Obstacles** are collision spheres keyed by any hashable key, moved with
-  ``resetBasePositionAndOrientation``. They are measured, never simulated: they live in a
-  second PyBullet client (the query world) beside a kinematic copy of the robot, whose joints
-  are set from the physics robot before each query. So they never push the robot, and the
-  physics step does not grow with them (with 500 spheres in the stepped world a step took
-  150 us instead of 11).
+* **Obstacles** are collision spheres, boxes and cylinders (real GEOM_BOX / GEOM_CYLINDER
+  bodies, :meth:`World.upsert_shape`; a static scene's stay through a clear) keyed by any
+  hashable key, moved with ``resetBasePositionAndOrientation``. They are measured, never
+  simulated: they live in a second PyBullet client (the query world) beside a kinematic copy
+  of the robot, whose joints are set from the physics robot before each query. So they never
+  push the robot, and the physics step does not grow with them (with 500 spheres in the
+  stepped world a step took 150 us instead of 11).
 * **Clearance** is the minimum signed distance [m] between the robot's collision geometry
   (all links, as PyBullet sees it: primitives and convex hulls of meshes) and all obstacles,
   negative when penetrating; an independent check of the controller's sphere model.
@@ -242,12 +243,38 @@ class World:
         """
         return self._obstacles.upsert(keys, centres, radii)
 
+    def upsert_shape(
+        self,
+        key: Hashable,
+        kind: str,
+        centre: npt.ArrayLike,
+        orientation: Sequence[float],
+        half: Sequence[float],
+        static: bool = False,
+    ) -> None:
+        """Add or move the box or cylinder obstacle ``key``: a real PyBullet GEOM_BOX / GEOM_CYLINDER.
+
+        ``kind`` "box" (``half``: half extents) or "cylinder" ((radius, radius, half height),
+        axis z); orientation (x, y, z, w), world frame. ``static``: a scene's (kept by
+        :meth:`clear_obstacles`). InvalidInput for a bad value.
+        """
+        self._obstacles.upsert_shape(key, kind, centre, orientation, half, static)
+
+    def add_scene(self, objects: Sequence[Any]) -> None:
+        """A static scene's objects (core/scene.py SceneObject): obstacles that stay through a clear."""
+        for o in objects:
+            if o.kind == "sphere":
+                self.upsert_obstacle(o.key, o.position, o.half[0])
+                self._obstacles.static.add(o.key)
+            else:
+                self.upsert_shape(o.key, o.kind, o.position, o.orientation, o.half, static=True)
+
     def remove_obstacle(self, key: Hashable) -> bool:
         """Remove obstacle ``key``; False if there was none."""
         return self._obstacles.remove(key)
 
     def clear_obstacles(self) -> None:
-        """Remove every obstacle."""
+        """Remove every obstacle but a static scene's."""
         self._obstacles.clear()
 
     def has_obstacle(self, key: Hashable) -> bool:
