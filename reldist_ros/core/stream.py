@@ -31,6 +31,13 @@ TRACKING_LOST = 0.05
 # not know, and the drive refused its next commands, 1.37 rad/s against 0, until the position
 # had drifted TRACKING_LOST: ~100 ms of refusals.)
 TRACKING_LOST_VELOCITY = 0.1
+# [control periods] a state this long after the last command's: the drive may have stopped
+# carrying that command (a real-time drive goes on with a late command briefly, the sim for
+# command_extrapolation, then stops within its limits), so the stream starts over from the
+# measured velocity. A drive still carrying it measures about its velocity: starting from
+# there is going on. (Measured with the sim's drive model answering 1 state in 5 10-40 ms
+# late: 10-14 % of the commands refused with the old limit, state_timeout, none with this.)
+STREAM_GAP = 3.0
 # [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
 # held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
 # drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
@@ -68,7 +75,8 @@ class CommandStream:
 
         The stamp difference to the last command's (the drive judges the stream on the
         stamps). The stream starts over, from the measured ``velocity`` (or rest), at the first
-        state, after a gap of more than ``state_timeout`` [s], and where the drive did not
+        state, after a gap of more than STREAM_GAP periods (or ``state_timeout`` [s], if
+        shorter), and where the drive did not
         follow the stream (it faulted and held, or something else moved the arm): the measured
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
@@ -80,7 +88,7 @@ class CommandStream:
         """
         last = self.last
         gap = (stamp_ns - self.last_ns) * 1e-9
-        in_time = 0 < gap <= state_timeout
+        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * period + 1e-9)
         lost = False
         if last is not None and in_time and self._q_ref is not None:
             # (a drive carries a command on for a period or two, then holds: no more than that)

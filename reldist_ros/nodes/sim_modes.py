@@ -86,10 +86,6 @@ class LockStep:
             host.get_logger().info("joint_commands answer again: lock-step resumed")
             self.timeout_said = False
         self.answered = True
-        if host.command.stopping(host.world.steps):
-            # The drive has begun its stop (the command came late): it judges this one against
-            # the joints' velocity now, as a drive that has stopped following the stream.
-            host.limits.restart()
         if host.refused_by_limits(q, dq, stamp) is not None:
             self.advance(host.hold_measured())  # the period passes, holding (as a faulted drive)
             return
@@ -187,6 +183,15 @@ class RealTime:
             # from its receipt.)
             host.stats["stale"] += 1
             return
+        end = self.ramp_end(stamp)
+        if end + self.extra_steps <= host.world.steps:
+            # Its ramp and the extrapolation a drive gives a late command were over before it
+            # came: it would put the joints where they should have been in the past. Not a
+            # command now (counted as late); the drive goes on with its own stop, and the
+            # controller's next answer, to a state that much newer, starts its stream over from
+            # the measured velocity (core/stream.py STREAM_GAP).
+            host.stats["late"] += 1
+            return
         if host.command.stopping(host.world.steps):
             # The drive has begun its stop (the command came late): it judges this one against
             # the joints' velocity now, as a drive that has stopped following the stream.
@@ -199,7 +204,7 @@ class RealTime:
             host.get_logger().info("joint_commands are back: resuming")
             self.holding = False
         self._last_command_wall = now
-        host.command = Command(q, dq, self.ramp_end(stamp), self.extra_steps, host.limits.a_max)
+        host.command = Command(q, dq, end, self.extra_steps, host.limits.a_max)
         host.stats["applied"] += 1
 
     def ramp_end(self, stamp_ns: int) -> int:

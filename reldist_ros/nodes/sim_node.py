@@ -163,6 +163,7 @@ class SimNode(Node):
             "applied": 0,
             "dropped": 0,
             "stale": 0,
+            "late": 0,  # real time: answers whose ramp was over when they came (not executed)
             "timeouts": 0,
             "published": 0,
             "refused_source": 0,  # command_claim: commands from a publisher other than the bound one

@@ -26,7 +26,7 @@ from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
 from reldist_ros.core.session import TIME_RESET_NS, Session
-from reldist_ros.core.stream import TRACKING_LOST, TRACKING_LOST_VELOCITY
+from reldist_ros.core.stream import STREAM_GAP, TRACKING_LOST, TRACKING_LOST_VELOCITY
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
@@ -164,8 +164,8 @@ def test_the_first_command_without_a_measured_velocity_starts_from_rest(lwr) -> 
 @pytest.mark.parametrize("measured", ["ideal", "zero", "none", "reversed"])
 def test_after_a_gap_the_stream_starts_over_from_the_measured_velocity(lwr, measured: str) -> None:
     """States back after more than state_timeout: the first command is within A dt of the
-    state's velocity (none given: rest), counted as stream_restarts; a shorter gap continues
-    the stream from the last command.
+    state's velocity (none given: rest), counted as stream_restarts; a gap of up to STREAM_GAP
+    periods continues the stream from the last command.
 
     Checked by hand: without the ``0 < gap <= state_timeout`` test in
     ``CommandStream.since_last`` the first command after the gap continues from the last
@@ -173,7 +173,7 @@ def test_after_a_gap_the_stream_starts_over_from_the_measured_velocity(lwr, meas
     """
     d = fast_drive(lwr)
     last = d.v.copy()
-    d.state(d.stamp + 50_000_000)  # 50 ms: within state_timeout (0.1 s), the stream goes on
+    d.state(d.stamp + int(STREAM_GAP * PERIOD_NS))  # the drive still carries it: the stream goes on
     assert d.s.counters["stream_restarts"] == 0
     v = {"ideal": d.v, "zero": np.zeros(7), "none": None, "reversed": -0.5 * last}[measured]
     cmd = d.state(d.stamp + 300_000_000, velocity=v)
@@ -400,3 +400,66 @@ def test_one_stream_through_every_event(lwr, monkeypatch) -> None:
     check_stream(d)
     c = d.s.counters
     assert (c["stream_restarts"], c["restarts"], c["faults"]) == (3, 1, 2)
+
+
+# ---------------------------------------------------------------- (f) the stream against the sim's drive
+def _late_loop(lwr, seed: int, late_every: int) -> tuple[int, int]:
+    """The session answering states of a simulated strict drive (sim.drive: the ramp, its brief
+    extrapolation, its stop within a_max, StrictLimits) on a 1 ms physics clock. States come
+    every 1-3 ms; the controller, when free, answers the newest one, its answer arriving 1-3 ms
+    later and, one time in ``late_every``, 10-40 ms later (a loaded machine). Returns
+    (commands judged, refused)."""
+    from reldist_ros.sim.drive import Command as DriveCommand
+    from reldist_ros.sim.drive import StrictLimits
+
+    rng = np.random.default_rng(seed)
+    s = Session(lwr, {"initial_target": "current", "recovery": "off"})
+    s.set_target("target", FAR, DOWN, 0, 0)
+    m = s.model
+    limits = StrictLimits(m.v_max, m.a_max)
+    dt_ns, period_steps, extra = 1_000_000, 2, 10  # physics step, a ramp, command_extrapolation
+    q, v = m.home.copy(), np.zeros(m.nv)
+    ramp = DriveCommand(q.copy(), np.zeros(m.nv), 0)
+    newest: tuple[int, np.ndarray, np.ndarray] | None = None  # the newest state published
+    pending: tuple[int, int, object] | None = None  # (arrival step, state step, command)
+    judged = refused = 0
+    next_state = 0
+    for step in range(3000):
+        if pending is not None and pending[0] == step:
+            _, state_step, cmd = pending
+            pending = None
+            if state_step + period_steps + extra > step:  # (else its ramp is over: late, the sim's rule)
+                if ramp.stopping(step):
+                    limits.restart()
+                judged += 1
+                age = (step - state_step) * 1e-3
+                if limits.judge(cmd.position, cmd.velocity, cmd.stamp_ns, (q, v), 0.002, age) is None:
+                    ramp = DriveCommand(cmd.position, cmd.velocity, state_step + period_steps, extra, m.a_max)
+                else:
+                    refused += 1
+                    ramp = DriveCommand(q.copy(), np.zeros(m.nv), step)
+        if step == next_state:
+            newest = (step, q.copy(), v.copy())
+            next_state = step + int(rng.integers(1, 4))
+        if pending is None and newest is not None:  # the controller is free: the newest state
+            state_step, q_s, v_s = newest
+            newest = None
+            cmd = s.on_state(q_s, state_step * dt_ns, state_step * dt_ns, velocity=v_s)
+            if cmd is not None:
+                late = rng.integers(10, 41) if rng.integers(late_every) == 0 else rng.integers(1, 4)
+                pending = (step + int(late), state_step, cmd)
+        q_next, v_next = ramp.target(step + 1, 1e-3)  # an ideal servo: on the ramp at the step's end
+        q, v = np.minimum(np.maximum(q_next, m.q_lower), m.q_upper), v_next
+    return judged, refused
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_strict_drive_takes_every_command_of_a_late_controller(lwr, seed: int) -> None:
+    """States every 1-3 ms, answers 1-3 ms late and one in five 10-40 ms late: the drive, which
+    stops within a_max once a ramp and its extrapolation are over and then judges against its
+    own velocity, refuses none of the commands (measured before the stream started over after
+    a gap of more than STREAM_GAP periods: 11-18 % of them refused, the drive stopping and
+    refusing the stream's continuation from the last command)."""
+    judged, refused = _late_loop(lwr, seed, late_every=5)
+    assert judged > 300
+    assert refused == 0, f"{refused} of {judged} commands refused"
