@@ -368,6 +368,34 @@ class World:
             distance = 0.6 * float(np.linalg.norm(hi - lo)) / math.tan(math.radians(fov) / 2.0)
         return camera_image(self._q, width, height, centre, float(distance), yaw, pitch, fov)
 
+    def depth_image(
+        self, width: int, height: int, view: Sequence[float], projection: Sequence[float]
+    ) -> npt.NDArray[np.float32]:
+        """The OpenGL depth buffer (height, width) in [0, 1] of the robot and obstacles (CPU renderer).
+
+        ``view`` and ``projection`` are PyBullet's 16-number matrices (sim/camera.py makes them).
+        """
+        self._obstacles.sync(np.arange(len(self._obstacles)))
+        self._mirror()  # the query world has the robot's pose and the obstacles
+        _, _, _, depth, _ = self._q.getCameraImage(
+            int(width),
+            int(height),
+            viewMatrix=list(view),
+            projectionMatrix=list(projection),
+            renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK,
+        )
+        return np.asarray(depth, dtype=np.float32).reshape(int(height), int(width))
+
+    def ray_test(self, starts: npt.ArrayLike, ends: npt.ArrayLike) -> FloatArray:
+        """(n, 3) [m] the first hit of each ray start -> end on the robot or an obstacle; NaN: no hit."""
+        self._obstacles.sync(np.arange(len(self._obstacles)))
+        self._mirror()
+        a = np.asarray(starts, dtype=float).reshape(-1, 3)
+        b = np.asarray(ends, dtype=float).reshape(-1, 3)
+        hits = self._q.rayTestBatch(a.tolist(), b.tolist())
+        return np.array([h[3] if h[0] >= 0 else (math.nan,) * 3 for h in hits], dtype=float)
+
     # --- helpers -----------------------------------------------------------------------------
     def _vector(self, v: npt.ArrayLike, what: str) -> FloatArray:
         x = np.asarray(v, dtype=float)
