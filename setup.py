@@ -26,6 +26,8 @@ EXECUTABLES = {
     "scenario": "reldist_ros.entry:scenario",
     "record": "reldist_ros.entry:record",
     "replay": "reldist_ros.entry:replay",
+    "perception": "reldist_ros.entry:perception",
+    "camera": "reldist_ros.entry:camera",
     "report": "reldist_ros.tools.report:main",
     "demo": "reldist_ros.tools.demo:main",
     "bench": "reldist_ros.tools.bench:main",

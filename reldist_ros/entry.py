@@ -18,6 +18,8 @@ NODE_MODULES = {
     "scenario": "reldist_ros.nodes.scenario_node",
     "record": "reldist_ros.nodes.record_node",
     "replay": "reldist_ros.nodes.replay_node",
+    "perception": "reldist_ros.nodes.perception_node",
+    "camera": "reldist_ros.nodes.camera_node",
 }
 
 
@@ -53,3 +55,13 @@ def record() -> int:
 def replay() -> int:
     """The ``replay`` executable."""
     return run("replay")
+
+
+def perception() -> int:
+    """The ``perception`` executable."""
+    return run("perception")
+
+
+def camera() -> int:
+    """The ``camera`` executable."""
+    return run("camera")

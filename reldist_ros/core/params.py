@@ -436,6 +436,59 @@ REPLAY = ParamTable([
     Param("lead", 0.0, "Publish each message this long before it is due (deterministic lock-step "
           "replays: 0.5).", "s", 0.0, 2.0),
 ])
+
+# --- Perception: a depth camera's cloud into obstacle spheres, and the simulated camera -----
+CAMERA_POSE = Param("camera_pose", [], "x y z qx qy qz qw of the cloud's frame (camera_frame, an "
+                    "optical frame: z forward, x right, y down) in world_frame: the numbers "
+                    "static_transform_publisher takes; [] = none.", "m, quaternion")
+CAMERA_FRAME = Param("camera_frame", "camera_depth_optical_frame", "frame_id of the camera's clouds.")
+PERCEPTION = ParamTable([
+    ROBOT,
+    Param("cloud_topic", "camera/depth/points", "The camera's PointCloud2 (FLOAT32 x y z; XYZ, XYZRGB, XYZI; "
+          "organized or not; NaN points skipped)."),
+    Param("world_frame", "world", "frame_id of obstacle_cloud (the controller's world frame)."),
+    CAMERA_FRAME,
+    Param("camera_link", "", "A frame of the robot carrying the camera (a wrist camera): the cloud's pose "
+          "from the robot's kinematics at the cloud's stamp; first of the pose sources; empty = none."),
+    Param("camera_link_offset", [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], "x y z qx qy qz qw of camera_frame in "
+          "camera_link.", "m, quaternion"),
+    CAMERA_POSE,
+    Param("use_tf", True, "Last pose source: tf2_ros (/tf, /tf_static), where tf2_ros is installed."),
+    Param("crop_min", [-1.5, -1.5, -0.05], "Lower corner of the crop box (world frame).", "m"),
+    Param("crop_max", [1.5, 1.5, 2.0], "Upper corner of the crop box (world frame).", "m"),
+    Param("self_filter_padding", 0.03, "Added to the robot's collision sphere radii: points inside are the "
+          "robot and are removed.", "m", 0.0, 1.0),
+    Param("voxel_size", 0.05, "Edge of the voxels the points are gathered in (one sphere per voxel).",
+          "m", 0.001, 1.0),
+    Param("max_spheres", 200, "Spheres per message at most: above it the voxel size doubles until it fits.",
+          "", 1, 100000),
+    Param("max_joint_state_age", 0.2, "A cloud stamped further than this outside the joint states held is "
+          "dropped (the robot cannot be filtered out).", "s", 0.0, 10.0, low_open=True),
+    Param("status_rate", 1.0, "perception/status rate (wall time); 0 = off.", "Hz", 0.0, 100.0),
+])
+
+CAMERA = ParamTable([
+    ROBOT,
+    Param("rate", 30.0, "Frames per second asked for (the node says what it achieves: a 640 x 480 frame "
+          "takes about 20 ms to render here).", "Hz", 0.0, 200.0, low_open=True),
+    Param("width", 640, "Image width.", "pixels", 8, 4096),
+    Param("height", 480, "Image height.", "pixels", 8, 4096),
+    Param("fov", 58.0, "Vertical field of view (a RealSense D435's depth: 58 deg).", "deg", 1.0, 170.0),
+    Param("near", 0.1, "Near plane: nothing closer is seen.", "m", 0.001, 100.0),
+    Param("far", 5.0, "Far plane: a pixel that sees nothing nearer has no depth (NaN).", "m", 0.01, 1000.0),
+    Param("camera_pose", [1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636], "x y z qx qy qz qw of camera_frame "
+          "(z forward, x right, y down) in world_frame, as the perception node's camera_pose (default: "
+          "1.6 m in front of the LWR, looking at its workspace).", "m, quaternion"),
+    CAMERA_FRAME,
+    Param("cloud_topic", "camera/depth/points", "The PointCloud2 published (XYZ FLOAT32, organized, NaN "
+          "where no depth)."),
+    Param("world_frame", "world", "frame_id every obstacle must carry."),
+    Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long is removed; 0 = never.",
+          "s", 0.0, 3600.0),
+    Param("render_obstacle_cloud", False, "Also render the spheres of obstacle_cloud (off: next to the "
+          "perception node they are the camera's own output, and would come back as phantoms)."),
+    Param("status_rate", 1.0, "camera/status rate (wall time); 0 = off.", "Hz", 0.0, 100.0),
+])
 # fmt: on
 
 TABLES: dict[str, ParamTable] = {
@@ -444,6 +497,8 @@ TABLES: dict[str, ParamTable] = {
     "reldist_scenario": SCENARIO,
     "record": RECORD,
     "replay": REPLAY,
+    "reldist_perception": PERCEPTION,
+    "reldist_camera": CAMERA,
 }
 
 
