@@ -3,6 +3,7 @@
     ros2 launch reldist_ros reldist.launch.py robot:=lwr scenario:=lwr_s4_unexpected
     ros2 launch reldist_ros reldist.launch.py robot:=baxter sim_time:=false ns:=cell1
     ros2 launch reldist_ros reldist.launch.py scenario:=lwr_s2_moving record:=runs/s2
+    ros2 launch reldist_ros reldist.launch.py camera:=true scenario:=lwr_s2_moving
 
 Arguments:
     robot: robot name; its parameters come from share/reldist_ros/config/<robot>.yaml.
@@ -12,6 +13,10 @@ Arguments:
         sim time; false: real time.
     scenario: a scenario of reldist_ros.scenarios to play (default: none).
     record: bag folder to record the run into (default: none; it must not exist).
+    camera: true: a simulated depth camera and the perception node (its spheres go to
+        obstacle_cloud; default false).
+    camera_pose: x y z qx qy qz qw of the camera's optical frame in the world, given to both
+        (default: 1.6 m in front of the robot, looking at its workspace).
 """
 
 from launch import LaunchDescription
@@ -31,6 +36,8 @@ def generate_launch_description() -> LaunchDescription:
     scenario = LaunchConfiguration("scenario")
     record = LaunchConfiguration("record")
     sim_time = ParameterValue(LaunchConfiguration("sim_time"), value_type=bool)
+    camera = IfCondition(LaunchConfiguration("camera"))
+    camera_pose = LaunchConfiguration("camera_pose")  # a YAML list, as -p camera_pose:="[...]"
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -55,6 +62,17 @@ def generate_launch_description() -> LaunchDescription:
             DeclareLaunchArgument("scenario", default_value="", description="scenario to play (empty: none)"),
             DeclareLaunchArgument(
                 "record", default_value="", description="bag folder to record into (empty: none)"
+            ),
+            DeclareLaunchArgument(
+                "camera",
+                default_value="false",
+                choices=["true", "false"],
+                description="true: a simulated depth camera and the perception node",
+            ),
+            DeclareLaunchArgument(
+                "camera_pose",
+                default_value="[1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636]",
+                description="x y z qx qy qz qw of the camera's optical frame in the world (both nodes)",
             ),
             Node(
                 package="reldist_ros",
@@ -83,6 +101,24 @@ def generate_launch_description() -> LaunchDescription:
                 output="screen",
                 parameters=[{"scenario": scenario, "use_sim_time": sim_time}],
                 condition=IfCondition(NotEqualsSubstitution(scenario, "")),
+            ),
+            Node(
+                package="reldist_ros",
+                executable="camera",
+                name="reldist_camera",
+                namespace=ns,
+                output="screen",
+                parameters=[{"robot": robot, "camera_pose": camera_pose, "use_sim_time": sim_time}],
+                condition=camera,
+            ),
+            Node(
+                package="reldist_ros",
+                executable="perception",
+                name="reldist_perception",
+                namespace=ns,
+                output="screen",
+                parameters=[{"robot": robot, "camera_pose": camera_pose, "use_sim_time": sim_time}],
+                condition=camera,
             ),
             Node(
                 package="reldist_ros",

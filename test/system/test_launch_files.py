@@ -89,7 +89,9 @@ def setup_executables() -> dict[str, str]:
 # --------------------------------------------------------------------------- the nodes' parameters
 def node_class(executable: str) -> Any:
     """The Node subclass that executable runs."""
+    from reldist_ros.nodes.camera_node import CameraNode
     from reldist_ros.nodes.controller_node import ControllerNode
+    from reldist_ros.nodes.perception_node import PerceptionNode
     from reldist_ros.nodes.record_node import RecordNode
     from reldist_ros.nodes.replay_node import ReplayNode
     from reldist_ros.nodes.scenario_node import ScenarioNode
@@ -101,6 +103,8 @@ def node_class(executable: str) -> Any:
         "scenario": ScenarioNode,
         "record": RecordNode,
         "replay": ReplayNode,
+        "perception": PerceptionNode,
+        "camera": CameraNode,
     }[executable]
 
 
