@@ -55,6 +55,7 @@ from rosbags.interfaces import (
     QosTime,
 )
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_typestore
 from rosbags.typesys.store import Typestore
@@ -151,9 +152,11 @@ class _FlushingMcapWriter(McapWriter):
 class _Rosbag2Writer(Writer):
     """rosbags' rosbag2 ``Writer`` whose MCAP storage is :class:`_FlushingMcapWriter`."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, compress: bool = False) -> None:
         super().__init__(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
         self.STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _FlushingMcapWriter}
+        if compress:  # zstd MCAP chunks, as rosbag2's mcap storage presets write them
+            self.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
 
 
 class BagWriter:
@@ -168,17 +171,21 @@ class BagWriter:
     Args:
         path: The bag folder; it must not exist (a bag is never overwritten).
         typestore: Typestore for message definitions and hashes; default: ROS 2 Jazzy.
+        compress: zstd-compress the MCAP chunks (rosbag2 and rosbags read them as they are);
+            a camera's clouds, NaN where no depth, shrink some twentyfold.
 
     Raises:
         BagError: ``path`` exists already.
     """
 
-    def __init__(self, path: str | Path, *, typestore: Typestore | None = None) -> None:
+    def __init__(
+        self, path: str | Path, *, typestore: Typestore | None = None, compress: bool = False
+    ) -> None:
         self.path = Path(path)
         self.typestore = typestore or jazzy_typestore()
         if self.path.exists():
             raise BagError(f"output {str(self.path)!r} exists already; not overwriting it")
-        self._writer = _Rosbag2Writer(self.path)
+        self._writer = _Rosbag2Writer(self.path, compress)
         self._connections: dict[str, Any] = {}  # topic -> rosbags Connection
         self._msgtypes: dict[str, str] = {}  # topic -> msgtype
         self.counts: dict[str, int] = {}  # topic -> messages written
