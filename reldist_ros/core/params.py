@@ -446,6 +446,9 @@ PERCEPTION = ParamTable([
     ROBOT,
     Param("cloud_topic", "camera/depth/points", "The camera's PointCloud2 (FLOAT32 x y z; XYZ, XYZRGB, XYZI; "
           "organized or not; NaN points skipped)."),
+    Param("cloud_reliable", True, "Subscribe the cloud reliable (depth_image_proc's and most drivers' "
+          "default; a 3.7 MB cloud loses fragments best effort); false: best effort (sensor-data QoS "
+          "publishers)."),
     Param("world_frame", "world", "frame_id of obstacle_cloud (the controller's world frame)."),
     CAMERA_FRAME,
     Param("camera_link", "", "A frame of the robot carrying the camera (a wrist camera): the cloud's pose "

@@ -33,19 +33,21 @@ from collections import Counter, deque
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.time import Time as RosTime
 from sensor_msgs.msg import JointState, PointCloud2
 
 from reldist_ros.core.exceptions import InvalidInput, InvalidParameter
 from reldist_ros.core.params import PERCEPTION
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.nodes.cdr import JointStateCodec
-from reldist_ros.nodes.clouds import cloud_message
+from reldist_ros.nodes.clouds import cloud_message, decode_cloud
 from reldist_ros.nodes.common import WARN_PERIOD, declare_robot, declare_table, diagnostic_array, run_node
-from reldist_ros.nodes.inputs import JointStateMapper, quaternion_to_matrix, stamp_ns
-from reldist_ros.perception.cloud import layout_of, sphere_cloud, xyz_points
+from reldist_ros.nodes.inputs import JointStateMapper, quaternion_to_matrix
+from reldist_ros.perception.cloud import CloudLayout, sphere_cloud, xyz_points
 from reldist_ros.perception.history import JointHistory
 from reldist_ros.perception.pipeline import Frame, Pipeline, PipelineConfig
 from reldist_ros.perception.pose import CameraPose
@@ -114,7 +116,9 @@ class PerceptionNode(Node):
         self.create_subscription(
             JointState, "joint_states", self._on_joint_state, QoSProfile(depth=100), raw=True
         )
-        self.create_subscription(PointCloud2, str(p["cloud_topic"]), self._on_cloud, qos_profile_sensor_data)
+        reliability = ReliabilityPolicy.RELIABLE if p["cloud_reliable"] else ReliabilityPolicy.BEST_EFFORT
+        cloud_qos = QoSProfile(depth=2, reliability=reliability)
+        self.create_subscription(PointCloud2, str(p["cloud_topic"]), self._on_cloud, cloud_qos, raw=True)
         if float(p["status_rate"]) > 0:
             self.create_timer(1.0 / float(p["status_rate"]), self._publish_status)
         self.get_logger().info(
@@ -146,53 +150,45 @@ class PerceptionNode(Node):
             return
         self.history.add(msg.stamp_ns, q)
 
-    def _on_cloud(self, msg: PointCloud2) -> None:
+    def _on_cloud(self, data: bytes) -> None:
         t0 = time.perf_counter()
         self.frames_in += 1
         try:
-            frame = self.process(msg)
+            cloud = decode_cloud(data)  # CDR bytes: rclpy would copy the 3.7 MB of a frame first
+            frame = self.process(cloud.layout, cloud.data, cloud.stamp_ns, cloud.frame_id)
         except InvalidInput as exc:
             reason = str(exc).split(":")[0]
             self.dropped[reason] += 1
             self._warn(reason, f"{self.p['cloud_topic']}: {exc}")
             return
         self.last = frame
-        layout, data = sphere_cloud(frame.centres, frame.radii)
-        out = cloud_message(layout, data, msg.header.stamp, self.world_frame)
-        self._cloud_pub.publish(out)
+        layout, out = sphere_cloud(frame.centres, frame.radii)
+        stamp = Time(sec=cloud.stamp_ns // 1_000_000_000, nanosec=cloud.stamp_ns % 1_000_000_000)
+        self._cloud_pub.publish(cloud_message(layout, out, stamp, self.world_frame))
         self.frames_out += 1
         self._times.append(time.perf_counter() - t0)
 
-    def process(self, msg: PointCloud2) -> Frame:
-        """The spheres of one cloud message; InvalidInput naming why it cannot be used."""
-        layout = layout_of(
-            [(f.name, f.offset, f.datatype, f.count) for f in msg.fields],
-            msg.width,
-            msg.height,
-            msg.point_step,
-            msg.row_step,
-            msg.is_bigendian,
-        )
-        points = xyz_points(layout, msg.data)
-        stamp = stamp_ns(msg.header)
+    def process(self, layout: CloudLayout, data: memoryview | bytes, stamp: int, frame_id: str) -> Frame:
+        """The spheres of one cloud; InvalidInput naming why it cannot be used."""
+        points = xyz_points(layout, data)
         try:
             q = self.history.at(stamp)
         except InvalidInput as exc:
             raise InvalidInput(f"joint_states: {exc}; dropped") from None
-        frame_id = msg.header.frame_id
         pose = self.pose.world_from_cloud(frame_id, q)
         if pose is None:
-            pose = self._tf_pose(frame_id, msg.header.stamp)
+            pose = self._tf_pose(frame_id, stamp)
         return self.pipeline.process(points, pose, q)
 
-    def _tf_pose(self, frame_id: str, stamp: Any) -> np.ndarray:
+    def _tf_pose(self, frame_id: str, stamp_ns: int) -> np.ndarray:
         if self._tf_buffer is None:
             raise InvalidInput(
                 f"frame: {frame_id!r} has no pose (not {self.world_frame!r}; camera_frame is "
                 f"{self.pose.camera_frame!r} with {self.pose.source}; no tf2); dropped"
             )
         try:
-            t = self._tf_buffer.lookup_transform(self.world_frame, frame_id, stamp).transform
+            when = RosTime(nanoseconds=stamp_ns)
+            t = self._tf_buffer.lookup_transform(self.world_frame, frame_id, when).transform
         except Exception as exc:  # tf2's LookupException, ExtrapolationException, ...
             raise InvalidInput(
                 f"frame: no transform {self.world_frame} <- {frame_id} ({exc}); dropped"

@@ -95,9 +95,14 @@ def xyz_points(layout: CloudLayout, data: bytes | memoryview | npt.NDArray[np.ui
             [np.ndarray((h, w), dtype="<f4", buffer=buf, offset=o, strides=(row, step)) for o in offsets],
             axis=-1,
         ).reshape(h * w, 3)
-    # The sum is finite exactly when all three are (NaN and inf propagate; finite floats of a
-    # camera cannot overflow it): one pass over n values instead of three.
-    ok = np.isfinite(pts.sum(axis=1, dtype=np.float32))
+    # A pixel without depth is NaN in z (depth_image_proc writes NaN in all three): test z
+    # first, then all three of the points left (a sum of columns: finite exactly when all
+    # three are, as NaN and inf propagate; a camera's coordinates cannot overflow it).
+    z_ok = np.flatnonzero(np.isfinite(pts[:, 2]))
+    sub = pts[z_ok]
+    total = sub[:, 0] + sub[:, 1]
+    total += sub[:, 2]
+    ok = z_ok[np.isfinite(total)]
     return np.ascontiguousarray(pts[ok], dtype=np.float32)
 
 

@@ -12,9 +12,10 @@ returns the spheres (:class:`Frame`) that stand for everything else the camera s
    MoveIt's ``padding_offset`` does for its octomap. Points are first tested against the
    bounding box of the grown spheres, so the exact test (n_in, M) runs on the few near the arm.
 4. **Voxelize**: each kept point falls into a cube of ``voxel_size``; the occupied cubes are
-   found by one argsort of their packed integer keys and the runs of equal keys
-   (:func:`voxel_spheres`); :func:`voxel_spheres_unique` does the same with ``np.unique``'s
-   inverse and ``np.maximum.at``, measured against it by ``perception_bench --voxels``.
+   ``np.unique`` of their packed integer keys (:func:`voxel_spheres`). Measured against one
+   argsort and reduceat over the runs of equal keys (:func:`voxel_spheres_sorted`) by
+   ``perception_bench --voxels``: the same on a frame's ~1000 kept points (0.11 ms), np.unique
+   faster on dense clouds (100 000 points: 21 against 27 ms).
 5. **Spheres**: each occupied voxel becomes the sphere centred at its points' mean with the
    radius of its farthest point (at least ``min_radius``), so the spheres **enclose every kept
    point** (test_perception checks it). If there are more than ``max_spheres`` voxels the
@@ -142,15 +143,14 @@ class Pipeline:
         hi = (centres + radii[:, None]).max(axis=0)
         near = np.flatnonzero(np.all((p >= lo) & (p <= hi), axis=1))
         if near.size:
-            pn = p[near].astype(np.float64)
-            # (n_near, M) squared distances, in blocks so that a big cloud stays in cache
-            hit = np.zeros(near.size, dtype=bool)
-            block = 65536
-            r2 = radii**2
-            for s in range(0, near.size, block):
-                d = pn[s : s + block, None, :] - centres[None, :, :]
-                hit[s : s + block] = np.any(np.einsum("nmk,nmk->nm", d, d) < r2, axis=1)
-            keep[near[hit]] = False
+            pn = p[near].astype(np.float64)  # (n_near, 3)
+            # |p - c|^2 = |p|^2 - 2 p.c + |c|^2: one (n_near, 3) @ (3, M) product
+            d2 = (
+                np.einsum("ij,ij->i", pn, pn)[:, None]
+                - 2.0 * (pn @ centres.T)
+                + np.einsum("ij,ij->i", centres, centres)
+            )
+            keep[near[np.any(d2 < radii**2, axis=1)]] = False
         return keep
 
     def _spheres(self, p: Float32Array) -> tuple[FloatArray, FloatArray, float]:
@@ -172,13 +172,13 @@ def voxel_keys(p: Float32Array, size: float, origin: npt.ArrayLike) -> npt.NDArr
     return np.asarray(ijk[:, 0] + span[0] * (ijk[:, 1] + span[1] * ijk[:, 2]), dtype=np.int64)
 
 
-def voxel_spheres(
+def voxel_spheres_sorted(
     p: Float32Array, size: float, origin: npt.ArrayLike, min_radius: float
 ) -> tuple[FloatArray, FloatArray]:
-    """Centres (k, 3) and radii (k,) [m] of one sphere per occupied voxel, enclosing its points.
+    """:func:`voxel_spheres` by one argsort of the keys and reduceat over their runs (the alternative).
 
-    One argsort of the voxel keys; the runs of equal keys are the voxels; their means and
-    farthest points by ``np.add.reduceat`` / ``np.maximum.reduceat`` over the runs.
+    The runs of equal sorted keys are the voxels; their means and farthest points by
+    ``np.add.reduceat`` / ``np.maximum.reduceat`` over the runs.
     """
     n = int(p.shape[0])
     if n == 0:
@@ -199,10 +199,14 @@ def voxel_spheres(
     return centres, radii
 
 
-def voxel_spheres_unique(
+def voxel_spheres(
     p: Float32Array, size: float, origin: npt.ArrayLike, min_radius: float
 ) -> tuple[FloatArray, FloatArray]:
-    """:func:`voxel_spheres` by ``np.unique``'s inverse and ``np.maximum.at`` (the alternative measured)."""
+    """Centres (k, 3) and radii (k,) [m] of one sphere per occupied voxel, enclosing its points.
+
+    ``np.unique`` of the packed voxel keys gives the voxels and each point's voxel; the means
+    by ``np.bincount``, the farthest point of each by ``np.maximum.at``.
+    """
     if p.shape[0] == 0:
         return np.zeros((0, 3)), np.zeros(0)
     keys = voxel_keys(p, size, origin)

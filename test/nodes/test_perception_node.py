@@ -251,3 +251,41 @@ def test_the_camera_node_renders_the_ball_it_is_told_of_and_perception_finds_it(
     finally:
         peer.executor.remove_node(perception)
         perception.destroy_node()
+
+
+@pytest.mark.parametrize("frame_id", ["", "c", "camera_depth_optical_frame", "ünï"])
+@pytest.mark.parametrize(
+    "names", [["x", "y", "z"], ["x", "y", "z", "rgb"], ["intensity", "x", "y", "z", "ring_id"]]
+)
+def test_the_cloud_cdr_reader_agrees_with_rclpy(frame_id: str, names: list[str]) -> None:
+    from rclpy.serialization import serialize_message
+
+    from reldist_ros.core.exceptions import InvalidInput
+    from reldist_ros.nodes.clouds import decode_cloud
+
+    rng = np.random.default_rng(len(frame_id) + len(names))
+    for n_bytes in (0, 1, 7, 96):
+        msg = PointCloud2(height=int(rng.integers(1, 5)), width=int(rng.integers(0, 9)))
+        msg.header.stamp = stamp(int(rng.integers(0, 2**40)))
+        msg.header.frame_id = frame_id
+        msg.fields = [
+            PointField(name=n, offset=4 * i, datatype=int(rng.integers(1, 9)), count=int(rng.integers(1, 3)))
+            for i, n in enumerate(names)
+        ]
+        msg.is_bigendian = bool(rng.integers(2))
+        msg.point_step, msg.row_step = int(rng.integers(0, 99)), int(rng.integers(0, 999))
+        msg.data = bytes(rng.integers(0, 256, n_bytes, dtype=np.uint8))
+        msg.is_dense = bool(rng.integers(2))
+        data = serialize_message(msg)
+        view = decode_cloud(data)
+        assert view.stamp_ns == msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        assert view.frame_id == frame_id and bytes(view.data) == bytes(msg.data)
+        lay = view.layout
+        assert (lay.height, lay.width, lay.point_step, lay.row_step, lay.is_bigendian) == (
+            msg.height, msg.width, msg.point_step, msg.row_step, msg.is_bigendian
+        )  # fmt: skip
+        assert [(f.name, f.offset, f.datatype, f.count) for f in lay.fields] == [
+            (f.name, f.offset, f.datatype, f.count) for f in msg.fields
+        ]
+        with pytest.raises(InvalidInput, match="cloud"):
+            decode_cloud(data[: len(data) - 2 - n_bytes])

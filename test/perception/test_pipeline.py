@@ -23,7 +23,7 @@ from reldist_ros.perception.pipeline import (
     Pipeline,
     PipelineConfig,
     voxel_spheres,
-    voxel_spheres_unique,
+    voxel_spheres_sorted,
 )
 from reldist_ros.perception.pose import CameraPose, look_at_pose, pose_matrix
 from reldist_ros.sim.camera import DepthCamera, Intrinsics
@@ -121,7 +121,7 @@ def test_the_two_voxelizations_agree() -> None:
     rng = np.random.default_rng(2)
     pts = rng.normal(0.0, 0.3, (5000, 3)).astype(np.float32)
     a_c, a_r = voxel_spheres(pts, 0.05, np.zeros(3), 0.01)
-    b_c, b_r = voxel_spheres_unique(pts, 0.05, np.zeros(3), 0.01)
+    b_c, b_r = voxel_spheres_sorted(pts, 0.05, np.zeros(3), 0.01)
     order_a, order_b = np.lexsort(a_c.T), np.lexsort(b_c.T)
     assert np.allclose(a_c[order_a], b_c[order_b]) and np.allclose(a_r[order_a], b_r[order_b])
 
