@@ -36,6 +36,7 @@ EXECUTABLES = {
     "results": "reldist_ros.tools.results:main",
     "safety_bench": "reldist_ros.tools.safety_bench:main",
     "trap_bench": "reldist_ros.tools.trap_bench:main",
+    "perception_bench": "reldist_ros.tools.perception_bench:main",
 }
 
 setup(

@@ -1,0 +1,64 @@
+"""Perception benchmark: the perception node on the recorded 640 x 480 camera stream at 30 Hz.
+
+    perception_bench                          # 20 s of lwr_s2_camera, looped: latency, CPU, spheres
+    perception_bench --seconds 60 --json
+    perception_bench --offline --voxels --spheres   # the node's work, the figures behind the defaults
+    perception_bench --record bags/lwr_s2_camera --stream-seconds 3   # re-record the shipped bag
+
+The default run starts the ``perception`` and ``replay`` executables and prints, from a probe
+in this process: cloud arrival -> spheres published p50 / p95 / max, the node's CPU share of
+one core (/proc), spheres per frame (issue #20's targets: p95 <= 20 ms, <= 60 % of a core).
+``--voxels`` times the two voxelizations, ``--spheres`` the controller's step with the
+spheres one recorded frame gives at several voxel sizes. A thin command line over
+:mod:`reldist_ros.bench.perception` and :mod:`reldist_ros.bench.camera_stream`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+from reldist_ros.bench.processes import strip_ros_args
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``perception_bench``."""
+    parser = argparse.ArgumentParser(prog="perception_bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--bag", default="lwr_s2_camera", help="camera bag (default: the shipped one)")
+    parser.add_argument("--seconds", type=float, default=20.0, help="measured window [s]")
+    parser.add_argument("--json", action="store_true", help="the figures as JSON")
+    parser.add_argument("--external", action="store_true", help="the probe also times the clouds' receipt")
+    parser.add_argument("--voxels", action="store_true", help="time the two voxelizations")
+    parser.add_argument("--spheres", action="store_true", help="controller step time vs voxel size")
+    parser.add_argument("--offline", action="store_true", help="the node's work per frame without DDS")
+    parser.add_argument("--record", metavar="BAG", help="record the camera stream into BAG and exit")
+    parser.add_argument("--stream-seconds", type=float, default=3.0, help="--record: seconds of frames")
+    args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
+    if args.record:
+        from reldist_ros.bench.camera_stream import record_camera_stream
+
+        summary = record_camera_stream(args.record, seconds=args.stream_seconds)
+        print(
+            f"{args.record}: {summary.frames} frames, {summary.joint_states} joint states, "
+            f"{summary.bytes / 1e6:.1f} MB"
+        )
+        return 0
+    from reldist_ros.bench import perception
+
+    if args.voxels or args.spheres or args.offline:
+        frames = perception.recorded_frames(args.bag)
+        lines = (perception.offline_timing(args.bag) if args.offline else []) + (
+            perception.voxel_timing(frames) if args.voxels else []
+        )
+        lines += perception.sphere_cost(frames) if args.spheres else []
+        print("\n".join(lines))
+        return 0
+    figures = perception.measure(args.bag, args.seconds, external=args.external)
+    print(json.dumps(dataclasses.asdict(figures)) if args.json else "\n".join(figures.lines()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
