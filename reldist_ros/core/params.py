@@ -463,6 +463,9 @@ PERCEPTION = ParamTable([
           "robot and are removed.", "m", 0.0, 1.0),
     Param("voxel_size", 0.05, "Edge of the voxels the points are gathered in (one sphere per voxel).",
           "m", 0.001, 1.0),
+    Param("surface_thickness", 0.06, "What lies behind a seen surface along the camera's ray is occupied "
+          "this deep (each sphere moves back and grows by half of it): an object coming from the camera's "
+          "side touches the arm with its hidden back.", "m", 0.0, 1.0),
     Param("max_spheres", 200, "Spheres per message at most: above it the voxel size doubles until it fits.",
           "", 1, 100000),
     Param("max_joint_state_age", 0.2, "A cloud stamped further than this outside the joint states held is "

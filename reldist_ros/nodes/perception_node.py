@@ -84,6 +84,7 @@ class PerceptionNode(Node):
             voxel_size=float(p["voxel_size"]),
             max_spheres=int(p["max_spheres"]),
             min_radius=min(0.01, float(p["voxel_size"])),
+            thickness=float(p["surface_thickness"]),
         )
         self.pipeline = Pipeline(self.model, config)
         self.world_frame = str(p["world_frame"])

@@ -18,9 +18,16 @@ returns the spheres (:class:`Frame`) that stand for everything else the camera s
    faster on dense clouds (100 000 points: 21 against 27 ms).
 5. **Spheres**: each occupied voxel becomes the sphere centred at its points' mean with the
    radius of its farthest point (at least ``min_radius``), so the spheres **enclose every kept
-   point** (test_perception checks it). If there are more than ``max_spheres`` voxels the
+   point** (test_pipeline checks it). If there are more than ``max_spheres`` voxels the
    voxel size doubles until there are not (the spheres grow, they still enclose everything):
    the controller's step grows with the number of spheres, and the node says which size it used.
+6. **Thickness**: a camera sees the front of an object, and an object coming at the arm from
+   the camera's side touches it with its hidden back. Each sphere moves ``thickness / 2``
+   away from the camera along its ray and grows by as much (:func:`thicken`: it still
+   contains the old one), so what lies up to ``thickness`` behind a seen surface is occupied.
+   Measured (``perception_bench --push 3``): a 12 cm ball pushed at the forearm at 0.5 m/s,
+   seen only through the camera, hits it by 2.4 cm on two seeds of three without (thickness
+   0), and is kept 4.3-4.6 cm clear with the default 6 cm.
 
 A whole frame is one output: each message replaces the whole cloud, so space that was freed
 (an object taken out of view) is free in the next message.
@@ -54,6 +61,7 @@ class PipelineConfig:
     voxel_size: float = 0.05
     max_spheres: int = 200
     min_radius: float = 0.01  # a voxel with one point still gets a sphere of this radius
+    thickness: float = 0.06  # what lies behind a seen surface, along the camera's ray, is occupied this deep
 
     def check(self) -> PipelineConfig:
         """Self, or InvalidParameter naming the bad value."""
@@ -72,6 +80,8 @@ class PipelineConfig:
             raise InvalidParameter(f"voxel_size={self.voxel_size} must be in [0.001, 1] m")
         if not 1 <= self.max_spheres <= 100_000:
             raise InvalidParameter(f"max_spheres={self.max_spheres} must be in [1, 100000]")
+        if not (math.isfinite(self.thickness) and 0.0 <= self.thickness <= 1.0):
+            raise InvalidParameter(f"thickness={self.thickness} must be in [0, 1] m")
         if not (math.isfinite(self.min_radius) and 0.0 < self.min_radius <= self.voxel_size):
             raise InvalidParameter(f"min_radius={self.min_radius} must be in (0, voxel_size] m")
         return self
@@ -133,6 +143,8 @@ class Pipeline:
             n_self = int(p.shape[0] - np.count_nonzero(keep))
             p = p[keep]
         centres, radii, size = self._spheres(p)
+        if self.config.thickness > 0 and radii.shape[0]:
+            centres, radii = thicken(centres, radii, world_from_cloud[:3, 3], self.config.thickness)
         return Frame(centres, radii, n_in, n_crop, n_self, size)
 
     def _outside_robot(self, p: Float32Array, q: npt.ArrayLike) -> npt.NDArray[np.bool_]:
@@ -162,6 +174,21 @@ class Pipeline:
             size *= 2.0
             centres, radii = voxel_spheres(p, size, self._lo, self.config.min_radius)
         return centres, radii, size
+
+
+def thicken(
+    centres: FloatArray, radii: FloatArray, eye: npt.ArrayLike, thickness: float
+) -> tuple[FloatArray, FloatArray]:
+    """Spheres moved ``thickness / 2`` away from ``eye`` along their rays and grown by as much.
+
+    A camera sees the front of an object only; what lies behind it, out to ``thickness``,
+    becomes part of the sphere. Each new sphere contains its old one (moved by d, grown by d),
+    so the spheres still enclose every kept point.
+    """
+    ray = centres - np.asarray(eye, dtype=float)
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+    half = 0.5 * thickness
+    return centres + half * ray, np.minimum(radii + half, MAX_OBSTACLE_RADIUS)
 
 
 def voxel_keys(p: Float32Array, size: float, origin: npt.ArrayLike) -> npt.NDArray[np.int64]:

@@ -3,6 +3,7 @@
     perception_bench                          # 20 s of lwr_s2_camera, looped: latency, CPU, spheres
     perception_bench --seconds 60 --json
     perception_bench --offline --voxels --spheres   # the node's work, the figures behind the defaults
+    perception_bench --push 3                 # a ball at the forearm seen only through the camera
     perception_bench --record bags/lwr_s2_camera --stream-seconds 3   # re-record the shipped bag
 
 The default run starts the ``perception`` and ``replay`` executables and prints, from a probe
@@ -33,6 +34,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--voxels", action="store_true", help="time the two voxelizations")
     parser.add_argument("--spheres", action="store_true", help="controller step time vs voxel size")
     parser.add_argument("--offline", action="store_true", help="the node's work per frame without DDS")
+    parser.add_argument(
+        "--push",
+        type=int,
+        metavar="SEEDS",
+        help="a ball pushed at the forearm, seen only through the camera, SEEDS seeds: qp, avoidance none, "
+        "qp without thickness",
+    )
+    parser.add_argument("--size", default="640x480", help="--push: camera image WIDTHxHEIGHT")
     parser.add_argument("--record", metavar="BAG", help="record the camera stream into BAG and exit")
     parser.add_argument("--stream-seconds", type=float, default=3.0, help="--record: seconds of frames")
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
@@ -45,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{summary.bytes / 1e6:.1f} MB"
         )
         return 0
+    if args.push:
+        return _push(args.push, args.size)
     from reldist_ros.bench import perception
 
     if args.voxels or args.spheres or args.offline:
@@ -57,6 +68,27 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     figures = perception.measure(args.bag, args.seconds, external=args.external)
     print(json.dumps(dataclasses.asdict(figures)) if args.json else "\n".join(figures.lines()))
+    return 0
+
+
+def _push(seeds: int, size: str) -> int:
+    from reldist_ros.bench.camera_push import forearm_push, run_camera_push
+    from reldist_ros.bench.robot import Robot
+
+    width, height = (int(x) for x in size.split("x"))
+    robot = Robot("lwr")
+    print(f"ball (12 cm) pushed at the forearm at 0.5 m/s, seen only through a {width} x {height} camera")
+    for seed in range(seeds):
+        case = forearm_push(robot, seed)
+        for law, thickness in (("qp", None), ("off", None), ("qp", 0.0)):
+            r = run_camera_push(robot, case, law, size=(width, height), thickness=thickness)
+            what = f"{law:>3}{' thickness 0' if thickness == 0.0 else ''}"
+            print(
+                f"  seed {seed} {what}: min clearance {1e3 * r.min_clearance:+.1f} mm, "
+                f"{r.collision_samples} collision samples, {r.frames} frames, "
+                f"at most {r.max_spheres} spheres, arm spheres within 2 cm: {r.self_spheres_near}"
+            )
+    robot.world.close()
     return 0
 
 

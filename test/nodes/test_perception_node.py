@@ -180,7 +180,7 @@ def test_bad_clouds_are_dropped_with_a_warning_naming_what(rig, frames, capfd) -
 
 
 def test_a_wrist_camera_takes_its_pose_from_the_arm_at_the_stamp(rig) -> None:
-    node, peer = rig(camera_link="lwr_link_7", camera_pose=[])
+    node, peer = rig(camera_link="lwr_link_7", camera_pose=[], surface_thickness=0.0)
     home = np.asarray(load_robot("lwr").home)
     peer.joint_state(home, 1_000_000_000)
     assert peer.spin_until(lambda: len(node.history) == 1)

@@ -192,3 +192,18 @@ def test_the_camera_pose_sources() -> None:
         CameraPose(model, "world", "cam", camera_link="no_such_link")
     with pytest.raises(InvalidParameter, match="unit quaternion"):
         pose_matrix([0, 0, 0, 0, 0, 0, 2])
+
+
+def test_thickness_moves_spheres_back_along_the_ray_and_keeps_them_enclosing() -> None:
+    from reldist_ros.perception.pipeline import thicken
+
+    rng = np.random.default_rng(4)
+    eye = np.array([1.0, 2.0, 3.0])
+    centres, radii = rng.uniform(-1, 1, (50, 3)), rng.uniform(0.01, 0.05, 50)
+    new_c, new_r = thicken(centres, radii, eye, 0.06)
+    back = np.linalg.norm(new_c - eye, axis=1) - np.linalg.norm(centres - eye, axis=1)
+    assert np.allclose(back, 0.03) and np.allclose(new_r, radii + 0.03)
+    # each old sphere lies inside its new one: |c' - c| + r <= r'
+    assert np.all(np.linalg.norm(new_c - centres, axis=1) + radii <= new_r + 1e-12)
+    with pytest.raises(InvalidParameter, match="thickness"):
+        PipelineConfig(thickness=-0.1).check()

@@ -1,0 +1,162 @@
+"""A ball pushed at the forearm, seen only through the camera: camera -> perception -> controller.
+
+:func:`forearm_push` is a push case (bench/cases.py's shape): a 12 cm ball appears 32 cm
+(surface distance) from the LWR's forearm, comes at it at 0.5 m/s in a seeded direction
+perpendicular to the link and on the camera's side of it (a ball behind the arm is hidden by
+it from one camera), stops where the forearm was for 1 s and goes back.
+
+:func:`run_camera_push` runs it in the ideal loop (every 2 ms, lock-step: the shipped
+:class:`~reldist_ros.core.session.Session`), and the ball is never given to the session:
+every 1 / ``rate`` s the sim camera renders its own world (the arm at the state's q, the
+ball where it is), the perception pipeline turns the frame into spheres at that q, and the
+session gets them as the whole obstacle cloud stamped with the frame's instant, ``latency``
+later (the node's processing and the transport). PyBullet measures the clearance between the
+real ball and the arm every step. With avoidance ``none`` (law ``off``) the same inputs
+collide: the counterfactual.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from reldist_ros.bench.cases import AFTER, HOLD, START_GAP, T_APPEAR, _perpendicular, _timed, static_target
+from reldist_ros.bench.clearance import CLEARANCE_CAP, ClearanceMeter
+from reldist_ros.bench.core_run import tip_vertex
+from reldist_ros.bench.laws import make_law_session
+from reldist_ros.bench.loop import IdealLoop
+from reldist_ros.bench.robot import Robot
+from reldist_ros.bench.schedule import DT, Case, ObstaclePath
+from reldist_ros.core.session import Session
+from reldist_ros.perception.pipeline import Pipeline, PipelineConfig
+from reldist_ros.perception.pose import pose_matrix
+from reldist_ros.sim.camera import DepthCamera, Intrinsics
+from reldist_ros.sim.world import World
+
+CAMERA_POSE = (1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636)  # the camera node's default
+BALL_RADIUS = 0.06  # [m] the issue's 12 cm ball
+FOREARM = "link5_0"
+# the collision point the ball comes at
+
+
+def forearm_push(robot: Robot, seed: int, speed: float = 0.5, radius: float = BALL_RADIUS) -> Case:
+    """The seeded push of a ball at the forearm, from the camera's side (see the module docstring)."""
+    i = robot.model.point_index(FOREARM)
+    p = robot.state.positions[i].copy()
+    to_camera = np.asarray(CAMERA_POSE[:3]) - p
+    rng = np.random.default_rng(seed)
+    for _ in range(1000):
+        n = _perpendicular(rng, robot.axis(i))
+        start = p + n * (robot.model.radii[i] + radius + START_GAP)
+        if n @ to_camera > 0.3 * np.linalg.norm(to_camera) and robot.probe(start, radius) > 0.1:
+            break
+    else:  # pragma: no cover - some perpendicular always faces the camera
+        raise RuntimeError("no push direction on the camera's side")
+    path = _timed(T_APPEAR, speed, [start, p, start], [HOLD, 0.0])
+    t_off = float(path.times[-1])
+    ball = ObstaclePath(("ball", 0), radius, path)
+    return Case(robot.name, "camera_push", speed, seed, t_off + AFTER, (ball,), static_target(robot),
+                T_APPEAR, t_off, FOREARM)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class CameraPushResult:
+    """One run's figures."""
+
+    law: str
+    min_clearance: float  # [m] PyBullet, ball <-> arm (< 0: collision)
+    collision_samples: int  # control steps with clearance < 0
+    frames: int  # camera frames rendered
+    max_spheres: int  # spheres in one frame at most
+    max_tip_error: float  # [m] while the ball is out of the way (before it appears)
+    self_spheres_near: int  # spheres within 2 cm of the arm's spheres, over all frames
+
+
+def run_camera_push(
+    robot: Robot,
+    case: Case,
+    law: str,
+    rate: float = 30.0,
+    latency: float = 0.02,
+    size: tuple[int, int] = (320, 240),
+    thickness: float | None = None,
+) -> CameraPushResult:
+    """Run ``case`` with ``law``; the session sees the ball only through camera frames (module docstring).
+
+    ``thickness``: the pipeline's (None: its default).
+    """
+    session: Session = make_law_session(robot, law)
+    model = robot.model
+    pipeline = Pipeline(model, PipelineConfig() if thickness is None else PipelineConfig(thickness=thickness))
+    world_from_cam = pose_matrix(CAMERA_POSE)
+    meter = ClearanceMeter(robot, {})
+    robot.world.clear_obstacles()
+    loop = IdealLoop(session, model, robot.home.copy(), DT, feed_velocity=True)
+    pending: deque[tuple[int, np.ndarray, np.ndarray, int]] = deque()  # (due ns, centres, radii, stamp)
+    frame_every = 1.0 / rate
+    counts = {"frames": 0, "max_spheres": 0, "near": 0}
+    with World.from_spec(robot.spec, gravity=False) as camera_world:
+        camera = DepthCamera(camera_world, CAMERA_POSE, Intrinsics(*size))
+
+        def inputs(k: int, t: float, t_ns: int) -> None:
+            p, _ = case.target.at(t)
+            session.set_target(robot.target.name, p, robot.rotation, t_ns, t_ns)
+            if t + 1e-9 >= counts["frames"] * frame_every:
+                _frame(k, t, t_ns)
+            while pending and pending[0][0] <= t_ns:
+                _, centres, radii, stamp = pending.popleft()
+                session.set_cloud(np.arange(radii.shape[0]), centres, radii, stamp, t_ns)
+
+        def _frame(k: int, t: float, t_ns: int) -> None:
+            keys, centres, radii, _ = case.obstacles_at(t)
+            camera_world.clear_obstacles()
+            if keys:
+                camera_world.upsert_obstacles(keys, centres, radii)
+            camera_world.reset(loop.q)
+            pts = camera.points().reshape(-1, 3)
+            frame = pipeline.process(pts[np.isfinite(pts[:, 2])], world_from_cam, loop.q)
+            counts["frames"] += 1
+            counts["max_spheres"] = max(counts["max_spheres"], frame.spheres)
+            arm_c, arm_r = pipeline.robot_spheres(loop.q)
+            if frame.spheres:
+                gap = np.linalg.norm(frame.centres[:, None] - arm_c[None], axis=2) - frame.radii[:, None]
+                gap -= arm_r[None] - pipeline.config.padding
+                # a sphere of the arm itself (not of the ball) is one whose points are not on the ball
+                on_ball = _on_ball(frame.centres, frame.radii, centres, radii)
+                counts["near"] += int(np.sum((gap.min(axis=1) < 0.02) & ~on_ball))
+            pending.append((t_ns + round(latency * 1e9), frame.centres, frame.radii, t_ns))
+
+        clearances, tips = [], []
+        for step in loop.run(range(round(case.duration / DT) + 1), inputs):
+            q, t = step.q, step.t
+            keys, centres, radii, _ = case.obstacles_at(t)
+            robot.world.clear_obstacles()
+            if keys:
+                robot.world.upsert_obstacles(keys, centres, radii)
+            positions = model.compute(q).positions
+            clearances.append(meter.sample(step.k, q, positions, centres, radii) if keys else CLEARANCE_CAP)
+            if t < case.t_on:
+                tips.append(
+                    float(np.linalg.norm(positions[robot.tip_point] - tip_vertex(robot, case, t, positions)))
+                )
+    robot.world.clear_obstacles()
+    c = np.array(clearances)
+    return CameraPushResult(
+        law,
+        float(c.min()),
+        int(np.sum(c < 0)),
+        counts["frames"],
+        counts["max_spheres"],
+        max(tips) if tips else 0.0,
+        counts["near"],
+    )
+
+
+def _on_ball(centres: np.ndarray, radii: np.ndarray, balls: np.ndarray, ball_radii: np.ndarray) -> np.ndarray:
+    """(k,) whether each output sphere's centre lies within its own radius of a ball's surface."""
+    if not ball_radii.shape[0]:
+        return np.zeros(centres.shape[0], dtype=bool)
+    d = np.abs(np.linalg.norm(centres[:, None] - balls[None], axis=2) - ball_radii[None])
+    return np.any(d <= radii[:, None] + 0.01, axis=1)
