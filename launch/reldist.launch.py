@@ -17,12 +17,21 @@ Arguments:
         obstacle_cloud; default false).
     camera_pose: x y z qx qy qz qw of the camera's optical frame in the world, given to both
         (default: 1.6 m in front of the robot, looking at its workspace).
+    camera_only: with camera:=true, true: the controller sees obstacles only through the camera
+        (its ``obstacles`` markers are remapped away; the sim and the camera still get them).
+        With camera:=true the sim never takes obstacle_cloud (the camera's spheres): its
+        clearance stays the one to the real obstacles.
 """
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution, PathJoinSubstitution
+from launch.substitutions import (
+    LaunchConfiguration,
+    NotEqualsSubstitution,
+    PathJoinSubstitution,
+    PythonExpression,
+)
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
@@ -38,6 +47,11 @@ def generate_launch_description() -> LaunchDescription:
     sim_time = ParameterValue(LaunchConfiguration("sim_time"), value_type=bool)
     camera = IfCondition(LaunchConfiguration("camera"))
     camera_pose = LaunchConfiguration("camera_pose")  # a YAML list, as -p camera_pose:="[...]"
+    # The sim's obstacle_cloud, and with camera_only the controller's obstacles, go nowhere.
+    sim_cloud = _unless_camera("obstacle_cloud", "sim/obstacle_cloud_unused", ["camera"])
+    controller_markers = _unless_camera(
+        "obstacles", "camera_only/obstacles_unused", ["camera", "camera_only"]
+    )
     return LaunchDescription(
         [
             DeclareLaunchArgument(
@@ -70,6 +84,12 @@ def generate_launch_description() -> LaunchDescription:
                 description="true: a simulated depth camera and the perception node",
             ),
             DeclareLaunchArgument(
+                "camera_only",
+                default_value="false",
+                choices=["true", "false"],
+                description="with camera:=true: the controller sees obstacles only through the camera",
+            ),
+            DeclareLaunchArgument(
                 "camera_pose",
                 default_value="[1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636]",
                 description="x y z qx qy qz qw of the camera's optical frame in the world (both nodes)",
@@ -84,6 +104,7 @@ def generate_launch_description() -> LaunchDescription:
                     params_file,
                     {"lockstep": sim_time, "use_sim_time": sim_time},
                 ],
+                remappings=[("obstacle_cloud", sim_cloud)],
             ),
             Node(
                 package="reldist_ros",
@@ -92,6 +113,7 @@ def generate_launch_description() -> LaunchDescription:
                 namespace=ns,
                 output="screen",
                 parameters=[params_file, {"use_sim_time": sim_time}],
+                remappings=[("obstacles", controller_markers)],
             ),
             Node(
                 package="reldist_ros",
@@ -131,3 +153,11 @@ def generate_launch_description() -> LaunchDescription:
             ),
         ]
     )
+
+
+def _unless_camera(topic: str, elsewhere: str, flags: list[str]) -> PythonExpression:
+    """``elsewhere`` if every launch argument of ``flags`` is true, else ``topic`` itself."""
+    test: list = []
+    for flag in flags:
+        test += ["'", LaunchConfiguration(flag), "' == 'true' and "]
+    return PythonExpression(["'" + elsewhere + "' if ", *test, "True else '" + topic + "'"])
