@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -160,3 +162,45 @@ def _on_ball(centres: np.ndarray, radii: np.ndarray, balls: np.ndarray, ball_rad
         return np.zeros(centres.shape[0], dtype=bool)
     d = np.abs(np.linalg.norm(centres[:, None] - balls[None], axis=2) - ball_radii[None])
     return np.any(d <= radii[:, None] + 0.01, axis=1)
+
+
+def run_system_camera_push(
+    robot: Robot, case: Case, law: str, work: Path, size: tuple[int, int] = (320, 240), realtime: bool = True
+) -> tuple[float, int, dict[str, Any]]:
+    """The case through the processes: (min clearance [m], collision samples, extras).
+
+    sim + controller + replay of the case's markers + camera + perception + record, each its
+    own process (bench/system.py). The sim and the camera take the ball's markers; the
+    controller's ``obstacles`` are remapped away, so it sees the ball only on ``obstacle_cloud``
+    from the perception node; the sim's ``obstacle_cloud`` is remapped away, so its clearance
+    (recorded sim/clearance) is to the real ball. ``realtime`` (default): every process on the
+    wall clock, as on a robot; lock-step: the sim does not wait for the camera, whose frames
+    then come later in sim time the faster the loop runs.
+    """
+    from reldist_ros.bench.system_runs import LEAD_IN, run_system_case, write_case_bag
+
+    work.mkdir(parents=True, exist_ok=True)
+    bag = work / f"{case.name}_input_{'realtime' if realtime else 'lockstep'}"
+    if not bag.exists():
+        write_case_bag(case, robot, bag, lead_in=LEAD_IN["realtime" if realtime else "lockstep"])
+    pose = list(CAMERA_POSE)
+    extra = (
+        ("camera", "camera", {"camera_pose": pose, "width": size[0], "height": size[1], "rate": 30.0}),
+        ("perception", "perception", {"camera_pose": pose}),
+    )
+    remaps = {
+        "sim": ["-r", "obstacle_cloud:=sim/obstacle_cloud_unused"],
+        "controller": ["-r", "obstacles:=camera_only/obstacles_unused"],
+    }
+    trace, info = run_system_case(
+        robot,
+        case,
+        law,
+        bag,
+        work / f"{case.name}_{law}",
+        realtime=realtime,
+        processes=extra,
+        ros_args=remaps,
+    )
+    c = trace.clearance
+    return float(c.min()) if c.size else CLEARANCE_CAP, int(np.sum(c < 0)), info

@@ -98,11 +98,15 @@ def run_system(
     env: Mapping[str, str] | None = None,
     timeout: float = 300.0,
     progress: Callable[[str], None] | None = None,
+    extra: Sequence[tuple[str, str, Mapping[str, Any]]] = (),
+    ros_args: Mapping[str, Sequence[str]] | None = None,
 ) -> Run:
     """Run sim + controller + (scenario | replay) + record until the input stream ends.
 
-    Returns the :class:`Run`; ``run.ok`` is False if the input did not end by itself within
-    ``timeout`` wall seconds or a process died.
+    ``extra``: (name, executable, parameters) of more processes, started before the
+    controller (the camera and the perception node); ``ros_args``: more ``--ros-args`` of a
+    process by name (remappings). Returns the :class:`Run`; ``run.ok`` is False if the input
+    did not end by itself within ``timeout`` wall seconds or a process died.
     """
     if (scenario is None) == (replay is None):
         raise ValueError("give exactly one of scenario or replay")
@@ -116,7 +120,8 @@ def run_system(
     t_start = time.monotonic()
 
     def start(name: str, exe: str, params: Mapping[str, Any]) -> None:
-        run.procs[name] = Launched(ros_command(exe, params=params), env=env)
+        more = (ros_args or {}).get(name, ())
+        run.procs[name] = Launched(ros_command(exe, *more, params=params), env=env)
 
     try:
         # The recorder and the input first, the controller last: in lock-step, sim time
@@ -138,6 +143,8 @@ def run_system(
         recorded = [t for t in topics if t.lstrip("/") in first]
         for t in recorded:
             run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
+        for name, exe, more_params in extra:
+            start(name, exe, {"use_sim_time": sim_time, **more_params})
         start(
             "controller",
             "controller",
@@ -159,7 +166,7 @@ def run_system(
         run.ok = run.procs["input"].returncode == 0
     finally:
         # The recorder first, so that it closes the bag while the others still publish.
-        for name in ("input", "record", "controller", "sim"):
+        for name in ("input", "record", "controller", "sim", *(e[0] for e in extra)):
             if name in run.procs:
                 run.procs[name].stop(timeout=10.0)
         run.wall_time = time.monotonic() - t_start

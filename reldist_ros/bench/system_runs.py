@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Hashable, Sequence
+from collections.abc import Hashable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple, cast
 
@@ -121,8 +121,14 @@ def run_system_case(
     realtime: bool,
     sim_params: dict[str, Any] | None = None,
     controller_params: dict[str, Any] | None = None,
+    processes: Sequence[tuple[str, str, Mapping[str, Any]]] = (),
+    ros_args: Mapping[str, Sequence[str]] | None = None,
 ) -> tuple[Trace, dict[str, Any]]:
-    """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time)."""
+    """Replay ``input_bag`` through sim + controller with ``law``; the run as a Trace (case time).
+
+    ``processes`` (run_system's ``extra``) and ``ros_args``: see
+    :func:`~reldist_ros.bench.system.run_system`.
+    """
     t0 = time.perf_counter()
     run = run_system(
         robot.name,
@@ -133,6 +139,8 @@ def run_system_case(
         controller_params=law_overrides(law) | dict(controller_params or {}),
         sim_params=sim_params,
         timeout=600.0,
+        extra=processes,
+        ros_args=ros_args,
     )
     if not run.ok:
         tail = "\n".join(f"--- {n}\n{p.output()[-1500:]}" for n, p in run.procs.items())

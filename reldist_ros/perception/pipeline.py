@@ -25,9 +25,10 @@ returns the spheres (:class:`Frame`) that stand for everything else the camera s
    the camera's side touches it with its hidden back. Each sphere moves ``thickness / 2``
    away from the camera along its ray and grows by as much (:func:`thicken`: it still
    contains the old one), so what lies up to ``thickness`` behind a seen surface is occupied.
-   Measured (``perception_bench --push 3``): a 12 cm ball pushed at the forearm at 0.5 m/s,
-   seen only through the camera, hits it by 2.4 cm on two seeds of three without (thickness
-   0), and is kept 4.3-4.6 cm clear with the default 6 cm.
+   Measured (``perception_bench --push 3``, 640 x 480 at 30 Hz): a 12 cm ball pushed at the
+   forearm at 0.5 m/s, seen only through the camera, hits it by 7-9 mm on two seeds of three
+   without (thickness 0) and is kept 57-74 mm clear with the default 6 cm (at 320 x 240:
+   hits by 24 mm, kept 43-46 mm clear).
 
 A whole frame is one output: each message replaces the whole cloud, so space that was freed
 (an object taken out of view) is free in the next message.

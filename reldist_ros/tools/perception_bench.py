@@ -4,6 +4,7 @@
     perception_bench --seconds 60 --json
     perception_bench --offline --voxels --spheres   # the node's work, the figures behind the defaults
     perception_bench --push 3                 # a ball at the forearm seen only through the camera
+    perception_bench --push 3 --system --size 320x240   # ... through the processes, real time
     perception_bench --record bags/lwr_s2_camera --stream-seconds 3   # re-record the shipped bag
 
 The default run starts the ``perception`` and ``replay`` executables and prints, from a probe
@@ -42,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         "qp without thickness",
     )
     parser.add_argument("--size", default="640x480", help="--push: camera image WIDTHxHEIGHT")
+    parser.add_argument("--system", action="store_true", help="--push through the processes (real time, DDS)")
     parser.add_argument("--record", metavar="BAG", help="record the camera stream into BAG and exit")
     parser.add_argument("--stream-seconds", type=float, default=3.0, help="--record: seconds of frames")
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 0
     if args.push:
-        return _push(args.push, args.size)
+        return _push_system(args.push, args.size) if args.system else _push(args.push, args.size)
     from reldist_ros.bench import perception
 
     if args.voxels or args.spheres or args.offline:
@@ -88,6 +90,32 @@ def _push(seeds: int, size: str) -> int:
                 f"{r.collision_samples} collision samples, {r.frames} frames, "
                 f"at most {r.max_spheres} spheres, arm spheres within 2 cm: {r.self_spheres_near}"
             )
+    robot.world.close()
+    return 0
+
+
+def _push_system(seeds: int, size: str) -> int:
+    import tempfile
+    from pathlib import Path
+
+    from reldist_ros.bench.camera_push import forearm_push, run_system_camera_push
+    from reldist_ros.bench.robot import Robot
+
+    width, height = (int(x) for x in size.split("x"))
+    robot = Robot("lwr")
+    print(
+        f"ball (12 cm) pushed at the forearm at 0.5 m/s through sim + controller + camera "
+        f"({width} x {height}) + perception processes, real time; the controller sees no marker"
+    )
+    with tempfile.TemporaryDirectory(prefix="perception_bench_") as tmp:
+        for seed in range(seeds):
+            case = forearm_push(robot, seed)
+            for law in ("qp", "off"):
+                clearance, hits, _ = run_system_camera_push(robot, case, law, Path(tmp), (width, height))
+                print(
+                    f"  seed {seed} {law:>3}: min clearance {1e3 * clearance:+.1f} mm, "
+                    f"{hits} collision samples"
+                )
     robot.world.close()
     return 0
 
