@@ -204,3 +204,64 @@ def run_system_camera_push(
     )
     c = trace.clearance
     return float(c.min()) if c.size else CLEARANCE_CAP, int(np.sum(c < 0)), info
+
+
+@dataclass(frozen=True)
+class CameraTaskResult:
+    """lwr_s2's task with or without the camera watching the arm (nothing else in view)."""
+
+    camera: bool
+    tip_error_mean: float  # [m]
+    tip_error_max: float  # [m]
+    frames: int
+    spheres: int  # spheres that reached the controller, all frames
+    near: int  # of them within 2 cm of the arm's spheres
+
+
+def run_camera_task(
+    seconds: float = 12.0, camera: bool = True, rate: float = 30.0, size: tuple[int, int] = (320, 240)
+) -> CameraTaskResult:
+    """lwr_s2_moving in the ideal loop; ``camera``: every frame's spheres go to the session as the cloud.
+
+    Nothing but the arm is in view, so every sphere that reaches the controller is a failure
+    of the self-filter (counted, and those within 2 cm of the arm's spheres).
+    """
+    from reldist_ros.core.config import load_robot, quaternion_matrix
+    from reldist_ros.scenarios import load_scenario
+
+    spec = load_robot("lwr")
+    scenario = load_scenario("lwr_s2_moving", 0, spec)
+    session = Session(spec, {"recovery": "off"})
+    model = session.model
+    pipeline = Pipeline(model)
+    world_from_cam = pose_matrix(CAMERA_POSE)
+    loop = IdealLoop(session, model, model.home.copy(), DT, feed_velocity=True)
+    counts = {"frames": 0, "spheres": 0, "near": 0}
+    errors: list[float] = []
+    with World.from_spec(spec, gravity=False) as camera_world:
+        cam = DepthCamera(camera_world, CAMERA_POSE, Intrinsics(*size))
+
+        def inputs(k: int, t: float, t_ns: int) -> None:
+            for name, (p, quat) in scenario.scene(t).targets.items():
+                session.set_target(name, np.array(p), quaternion_matrix(quat), t_ns, t_ns)
+            if camera and t + 1e-9 >= counts["frames"] / rate:
+                camera_world.reset(loop.q)
+                pts = cam.points().reshape(-1, 3)
+                frame = pipeline.process(pts[np.isfinite(pts[:, 2])], world_from_cam, loop.q)
+                counts["frames"] += 1
+                counts["spheres"] += frame.spheres
+                if frame.spheres:
+                    arm_c, arm_r = pipeline.robot_spheres(loop.q)
+                    gap = np.linalg.norm(frame.centres[:, None] - arm_c[None], axis=2) - frame.radii[:, None]
+                    counts["near"] += int(
+                        np.sum((gap - (arm_r[None] - pipeline.config.padding)).min(axis=1) < 0.02)
+                    )
+                session.set_cloud(np.arange(frame.spheres), frame.centres, frame.radii, t_ns, t_ns)
+
+        for step in loop.run(range(round(seconds / DT)), inputs):
+            if step.t >= 1.0:  # after the first second's approach to the seam
+                errors.append(float(session.status().values["goal_error_m"]))
+    e = np.array(errors)
+    return CameraTaskResult(
+        camera, float(e.mean()), float(e.max()), counts["frames"], counts["spheres"], counts["near"]
+    )

@@ -3,6 +3,7 @@
     perception_bench                          # 20 s of lwr_s2_camera, looped: latency, CPU, spheres
     perception_bench --seconds 60 --json
     perception_bench --offline --voxels --spheres   # the node's work, the figures behind the defaults
+    perception_bench --task                   # lwr_s2 with the camera watching the arm alone
     perception_bench --push 3                 # a ball at the forearm seen only through the camera
     perception_bench --push 3 --system --size 320x240   # ... through the processes, real time
     perception_bench --record bags/lwr_s2_camera --stream-seconds 3   # re-record the shipped bag
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         "qp without thickness",
     )
     parser.add_argument("--size", default="640x480", help="--push: camera image WIDTHxHEIGHT")
+    parser.add_argument("--task", action="store_true", help="lwr_s2 with the camera watching the arm alone")
     parser.add_argument("--system", action="store_true", help="--push through the processes (real time, DDS)")
     parser.add_argument("--record", metavar="BAG", help="record the camera stream into BAG and exit")
     parser.add_argument("--stream-seconds", type=float, default=3.0, help="--record: seconds of frames")
@@ -56,6 +58,8 @@ def main(argv: list[str] | None = None) -> int:
             f"{summary.bytes / 1e6:.1f} MB"
         )
         return 0
+    if args.task:
+        return _task(args.size)
     if args.push:
         return _push_system(args.push, args.size) if args.system else _push(args.push, args.size)
     from reldist_ros.bench import perception
@@ -91,6 +95,21 @@ def _push(seeds: int, size: str) -> int:
                 f"at most {r.max_spheres} spheres, arm spheres within 2 cm: {r.self_spheres_near}"
             )
     robot.world.close()
+    return 0
+
+
+def _task(size: str) -> int:
+    from reldist_ros.bench.camera_push import run_camera_task
+
+    width, height = (int(x) for x in size.split("x"))
+    print(f"lwr_s2_moving (12 s), the camera ({width} x {height}, 30 Hz) watching the arm alone")
+    for camera in (False, True):
+        r = run_camera_task(camera=camera, size=(width, height))
+        print(
+            f"  {'with' if camera else 'without'} the camera: "
+            f"tip error mean {1e3 * r.tip_error_mean:.3f} mm, max {1e3 * r.tip_error_max:.3f} mm; {r.frames} frames, {r.spheres} spheres reached the "
+            f"controller, {r.near} within 2 cm of the arm's spheres"
+        )
     return 0
 
 

@@ -36,3 +36,14 @@ def test_a_ball_seen_only_through_the_camera_is_kept_clear_and_without_avoidance
     assert kept.max_tip_error < 0.005
     hit = run_camera_push(robot, case, "off")
     assert hit.collision_samples > 0 and hit.min_clearance < 0.0, hit
+
+
+@pytest.mark.slow
+def test_the_camera_watching_the_arm_alone_sends_no_sphere_and_the_task_is_unchanged() -> None:
+    from reldist_ros.bench.camera_push import run_camera_task
+
+    without = run_camera_task(seconds=6.0, camera=False)
+    seen = run_camera_task(seconds=6.0, camera=True)
+    assert seen.frames >= 179 and seen.spheres == 0 and seen.near == 0
+    assert seen.tip_error_mean <= 1.1 * without.tip_error_mean + 1e-9
+    assert seen.tip_error_max <= 1.1 * without.tip_error_max + 1e-9
