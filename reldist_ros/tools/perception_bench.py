@@ -107,8 +107,9 @@ def _task(size: str) -> int:
         r = run_camera_task(camera=camera, size=(width, height))
         print(
             f"  {'with' if camera else 'without'} the camera: "
-            f"tip error mean {1e3 * r.tip_error_mean:.3f} mm, max {1e3 * r.tip_error_max:.3f} mm; {r.frames} frames, {r.spheres} spheres reached the "
-            f"controller, {r.near} within 2 cm of the arm's spheres"
+            f"tip error mean {1e3 * r.tip_error_mean:.3f} mm, max {1e3 * r.tip_error_max:.3f} mm; "
+            f"{r.frames} frames, {r.spheres} spheres reached the controller, "
+            f"{r.near} within 2 cm of the arm's spheres"
         )
     return 0
 
