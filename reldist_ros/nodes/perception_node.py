@@ -4,10 +4,12 @@
         -p camera_pose:="[1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636]"
 
 Thin glue on :mod:`reldist_ros.perception`: each cloud on ``cloud_topic`` (default
-``camera/depth/points``) is read in place (:func:`~reldist_ros.perception.cloud.xyz_points`),
-put in the world by the camera's pose at the cloud's stamp, cropped, cleared of the robot at
-the joint states of that stamp (interpolated from ``joint_states``), voxelized and published
-as spheres on ``obstacle_cloud`` (FLOAT32 x, y, z, radius; world frame; **the cloud's stamp**,
+``camera/depth/points``; reliable, keep last 2, ``cloud_reliable:=false`` for a best-effort
+camera) is taken as CDR bytes and read in place (:func:`~reldist_ros.nodes.clouds.decode_cloud`,
+:func:`~reldist_ros.perception.cloud.xyz_points`), put in the world by the camera's pose at
+the cloud's stamp, cropped, cleared of the robot at the joint states of that stamp
+(interpolated from ``joint_states``), voxelized, thickened (``surface_thickness``) and
+published as spheres on ``obstacle_cloud`` (FLOAT32 x, y, z, radius; world frame; **the cloud's stamp**,
 so the controller's velocity estimate and reaction chain stay right), the whole set in each
 message so that freed space clears at once.
 
