@@ -100,7 +100,8 @@ class _Probe:
     """The node's status windows, the spheres by stamp and (external) the clouds' receipts."""
 
     def __init__(self, node: Any, external: bool) -> None:
-        self.clouds: dict[int, float] = {}
+        self.clouds: dict[int, float] = {}  # stamp -> the probe's receipt, until its spheres come
+        self.latencies: list[float] = []  # [s] the probe's receipt of a cloud -> of its spheres
         self.outputs: dict[int, tuple[float, int]] = {}
         self.status: list[dict[str, float]] = []
         if external:
@@ -110,10 +111,14 @@ class _Probe:
 
     def _on_cloud(self, data: bytes) -> None:
         sec, nsec = _STAMP.unpack_from(data, 4)
-        self.clouds.setdefault(sec * 1_000_000_000 + nsec, time.perf_counter())
+        self.clouds[sec * 1_000_000_000 + nsec] = time.perf_counter()  # a looped bag repeats stamps
 
     def _on_spheres(self, msg: PointCloud2) -> None:
-        self.outputs.setdefault(stamp_ns(msg.header), (time.perf_counter(), int(msg.width)))
+        now, stamp = time.perf_counter(), stamp_ns(msg.header)
+        self.outputs.setdefault(stamp, (now, int(msg.width)))
+        received = self.clouds.pop(stamp, None)
+        if received is not None:
+            self.latencies.append(now - received)
 
     def _on_status(self, msg: DiagnosticArray) -> None:
         values = {}
@@ -150,6 +155,7 @@ def measure(
                 _spin_for(executor, WARMUP_S)
                 t0, cpu0 = time.perf_counter(), _proc_cpu_s(perception.proc.pid)
                 probe.clouds.clear()
+                probe.latencies.clear()
                 probe.outputs.clear()
                 probe.status.clear()
                 _spin_for(executor, seconds)
@@ -162,8 +168,7 @@ def measure(
     spheres = np.array([w for _, w in probe.outputs.values()], dtype=float)
     external_ms = None
     if external:
-        lat = [probe.outputs[s][0] - t for s, t in probe.clouds.items() if s in probe.outputs]
-        external_ms = _stats(np.array(lat) * 1e3)
+        external_ms = _stats(np.array(probe.latencies) * 1e3)
     frames_in = [w["frames_in"] for w in probe.status]
     frames_out = [w["frames_out"] for w in probe.status]
     return PerceptionFigures(
