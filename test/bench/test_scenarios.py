@@ -224,16 +224,19 @@ def test_random_streams_go_through_the_arm_for_any_seed() -> None:
                     assert depth.max() < -0.1, (seed, t, k)
 
 
-MAX_BAG_BYTES = 1_000_000  # every shipped bag (lwr_s6_trap's was 5 MB: 825 copies of one patch)
+MAX_BAG_BYTES = 1_000_000  # every shipped input bag (lwr_s6_trap's was 5 MB: 825 copies of one patch)
+# Recorded sensor streams, raw frames by nature (issue 20: 3 s of 640x480 depth at 30 Hz).
+SENSOR_BAG_BYTES = {"lwr_s2_camera": 10_000_000}
 
 
 def test_every_shipped_bag_is_under_a_megabyte() -> None:
+    """Input bags (targets and obstacles) under 1 MB; a recorded sensor stream under its own limit."""
     bags = Path(__file__).resolve().parents[2] / "bags"
     folders = [b for b in bags.iterdir() if b.is_dir()]
     sizes = {b.name: sum(f.stat().st_size for f in b.rglob("*") if f.is_file()) for b in folders}
     assert set(sizes) >= set(NAMES)
-    big = {name: size for name, size in sizes.items() if size >= MAX_BAG_BYTES}
-    assert not big, f"bags of 1 MB or more: {big} (bash scripts/make_bags.sh NAME re-records one)"
+    big = {name: size for name, size in sizes.items() if size >= SENSOR_BAG_BYTES.get(name, MAX_BAG_BYTES)}
+    assert not big, f"bags over their limit: {big} (bash scripts/make_bags.sh NAME re-records one)"
 
 
 def test_an_unchanged_obstacle_set_is_sent_on_change_then_once_a_second() -> None:

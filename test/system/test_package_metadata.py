@@ -43,6 +43,7 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "launch": "launch",
     "launch_ros": "launch_ros",
     "ros2launch": "ros2launch",
+    "tf2_ros": "tf2_ros",
     "nav_msgs": "nav_msgs.msg",
     "std_srvs": "std_srvs.srv",
     "python3-numpy": "numpy",
@@ -71,7 +72,7 @@ NOT_IMPORTED = {
     "ros2launch": "the `ros2 launch` command that runs launch/*.launch.py",
 }
 # Not on the package registries of this machine: launch/ cannot be run by the tests here.
-NOT_INSTALLABLE_HERE = {"launch", "launch_ros", "ros2launch"}
+NOT_INSTALLABLE_HERE = {"launch", "launch_ros", "ros2launch", "tf2_ros"}
 
 
 def dependencies(*tags: str) -> list[str]:
