@@ -5,9 +5,16 @@
     ros2 launch reldist_ros reldist.launch.py scenario:=lwr_s2_moving record:=runs/s2
     ros2 launch reldist_ros reldist.launch.py camera:=true scenario:=lwr_s2_moving
 
+    ros2 launch reldist_ros reldist.launch.py robot:=/home/me/arm.yaml scene:=lwr_table
+
 Arguments:
-    robot: robot name; its parameters come from share/reldist_ros/config/<robot>.yaml.
-    params_file: the parameter file of sim and controller (default: the robot's, above).
+    robot: a shipped robot's name (lwr, baxter, iiwa, ...), or a robot file by path or
+        package:// URI; the nodes take the robot's own parameter values as their defaults
+        (share/reldist_ros/config/<robot>.yaml, or <stem>.params.yaml beside a robot file).
+    params_file: a ROS parameter file for sim and controller over those defaults (default:
+        none).
+    scene: a static scene (config/scenes/<name>.yaml, or a path) for sim and controller
+        (default: none).
     ns: namespace of the whole cell (default: none).
     sim_time: true (default): the sim runs lock-step and publishes /clock, every node uses
         sim time; false: real time.
@@ -26,47 +33,37 @@ Arguments:
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
-from launch.substitutions import (
-    LaunchConfiguration,
-    NotEqualsSubstitution,
-    PathJoinSubstitution,
-    PythonExpression,
-)
+from launch.launch_context import LaunchContext
+from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
-from launch_ros.substitutions import FindPackageShare
 
 
 def generate_launch_description() -> LaunchDescription:
     """The cell's arguments and nodes (see the module docstring)."""
     robot = LaunchConfiguration("robot")
-    params_file = LaunchConfiguration("params_file")
     ns = LaunchConfiguration("ns")
     scenario = LaunchConfiguration("scenario")
     record = LaunchConfiguration("record")
     sim_time = ParameterValue(LaunchConfiguration("sim_time"), value_type=bool)
     camera = IfCondition(LaunchConfiguration("camera"))
     camera_pose = LaunchConfiguration("camera_pose")  # a YAML list, as -p camera_pose:="[...]"
-    # The sim's obstacle_cloud, and with camera_only the controller's obstacles, go nowhere.
-    sim_cloud = _unless_camera("obstacle_cloud", "sim/obstacle_cloud_unused", ["camera"])
-    controller_markers = _unless_camera(
-        "obstacles", "camera_only/obstacles_unused", ["camera", "camera_only"]
-    )
     return LaunchDescription(
         [
             DeclareLaunchArgument(
-                "robot", default_value="lwr", description="robot name (config/<robot>.yaml)"
+                "robot",
+                default_value="lwr",
+                description="robot: a shipped robot's name, or a robot file by path or package:// URI",
             ),
             DeclareLaunchArgument(
                 "params_file",
-                # <share>/config/<robot> + ".yaml" (Jazzy's PathJoinSubstitution joins no inner lists)
-                default_value=[
-                    PathJoinSubstitution([FindPackageShare("reldist_ros"), "config", robot]),
-                    ".yaml",
-                ],
-                description="ROS parameter file of sim and controller",
+                default_value="",
+                description="ROS parameter file of sim and controller over the robot's own (empty: none)",
+            ),
+            DeclareLaunchArgument(
+                "scene", default_value="", description="static scene of sim and controller (empty: none)"
             ),
             DeclareLaunchArgument("ns", default_value="", description="namespace of the whole cell"),
             DeclareLaunchArgument(
@@ -101,27 +98,7 @@ def generate_launch_description() -> LaunchDescription:
                 default_value="[1.6, 0.9, 1.0, -0.382, -0.729, 0.5031, 0.2636]",
                 description="x y z qx qy qz qw of the camera's optical frame in the world (both nodes)",
             ),
-            Node(
-                package="reldist_ros",
-                executable="sim",
-                name="reldist_sim",
-                namespace=ns,
-                output="screen",
-                parameters=[
-                    params_file,
-                    {"lockstep": sim_time, "use_sim_time": sim_time},
-                ],
-                remappings=[("obstacle_cloud", sim_cloud)],
-            ),
-            Node(
-                package="reldist_ros",
-                executable="controller",
-                name="reldist_controller",
-                namespace=ns,
-                output="screen",
-                parameters=[params_file, {"use_sim_time": sim_time}],
-                remappings=[("obstacles", controller_markers)],
-            ),
+            OpaqueFunction(function=_robot_nodes),
             Node(
                 package="reldist_ros",
                 executable="scenario",
@@ -160,6 +137,48 @@ def generate_launch_description() -> LaunchDescription:
             ),
         ]
     )
+
+
+def _robot_nodes(context: LaunchContext) -> list[Node]:
+    """The sim and the controller: the robot, its scene and the parameter file if one is given.
+
+    (An OpaqueFunction: the parameter file is left out when empty, so that a robot given by a
+    path needs no file of the package's.)
+    """
+    ns = LaunchConfiguration("ns")
+    sim_time = ParameterValue(LaunchConfiguration("sim_time"), value_type=bool)
+    params_file = LaunchConfiguration("params_file").perform(context)
+    files = [params_file] if params_file else []
+    robot = LaunchConfiguration("robot")
+    scene = LaunchConfiguration("scene")
+    # The sim's obstacle_cloud, and with camera_only the controller's obstacles, go nowhere.
+    sim_cloud = _unless_camera("obstacle_cloud", "sim/obstacle_cloud_unused", ["camera"])
+    controller_markers = _unless_camera(
+        "obstacles", "camera_only/obstacles_unused", ["camera", "camera_only"]
+    )
+    return [
+        Node(
+            package="reldist_ros",
+            executable="sim",
+            name="reldist_sim",
+            namespace=ns,
+            output="screen",
+            parameters=[
+                *files,
+                {"robot": robot, "scene": scene, "lockstep": sim_time, "use_sim_time": sim_time},
+            ],
+            remappings=[("obstacle_cloud", sim_cloud)],
+        ),
+        Node(
+            package="reldist_ros",
+            executable="controller",
+            name="reldist_controller",
+            namespace=ns,
+            output="screen",
+            parameters=[*files, {"robot": robot, "scene": scene, "use_sim_time": sim_time}],
+            remappings=[("obstacles", controller_markers)],
+        ),
+    ]
 
 
 def _unless_camera(topic: str, elsewhere: str, flags: list[str]) -> PythonExpression:
