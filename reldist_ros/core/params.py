@@ -383,7 +383,7 @@ SIM = ParamTable([
           "s", 0.0, 60.0, low_open=True, runtime=True),
     Param("command_extrapolation", 0.01, "Real time: a command's ramp goes on at its velocity for this long "
           "past its end when the next command is late (a missed state, a sim publishing less often "
-          "than control_period), then holds.", "s", 0.0, 0.1, runtime=True),
+          "than control_period), then stops within the acceleration limits.", "s", 0.0, 0.1, runtime=True),
     Param("command_timeout", 0.1, "Real time: hold the last commanded position after this long without "
           "a command.", "s", 0.0, 60.0, low_open=True, runtime=True),
     Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long (sim time) is removed; "

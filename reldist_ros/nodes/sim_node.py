@@ -35,7 +35,9 @@ both modes: the time the command spent in transport and in the controller does n
 the period's motion. In real time a command whose stamp is none of this sim's states is timed
 from its receipt, and a ramp goes on at its velocity for ``command_extrapolation`` seconds past
 ``t_end`` when the next command is late (a controller that misses states, or a sim that
-publishes less often than the control period), then holds.
+publishes less often than the control period), then stops within the acceleration limits (a
+drive's controlled stop). An answer whose ramp and extrapolation were over when it came is
+late: not executed (counted, sim/status ``late``).
 
 One command source (``command_claim``, as ros2_control lets one controller claim a command
 interface): the sim takes ``joint_commands`` from the first publisher whose command arrives,
