@@ -55,6 +55,8 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "python3-ompl-pip": "ompl",
     "python3-rosbags-pip": "rosbags",
     "python3-matplotlib": "matplotlib",
+    "python3-scipy": "scipy",
+    "python3-trimesh-pip": "trimesh",
     "python3-pytest": "pytest",
     "python3-hypothesis": "hypothesis",
     "python3-mcap-ros2-support-pip": "mcap_ros2",
