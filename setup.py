@@ -34,6 +34,7 @@ EXECUTABLES = {
     "results": "reldist_ros.tools.results:main",
     "safety_bench": "reldist_ros.tools.safety_bench:main",
     "trap_bench": "reldist_ros.tools.trap_bench:main",
+    "make_robot": "reldist_ros.tools.make_robot:main",
 }
 
 setup(
