@@ -36,7 +36,7 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>example-robot-data</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-trimesh-pip</exec_depend>
+  <exec_depend>coal</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

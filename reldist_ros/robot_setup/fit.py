@@ -6,10 +6,10 @@ PyBullet's collision margin (:data:`MESH_MARGIN`, 1 mm: measured against the hul
 distance), boxes and spheres exactly, cylinders as implicit cylinders (exact). This module
 
 * reads those elements from the URDF (:func:`link_geometry`) and samples each *exactly* in the
-  link frame, with the collision origin: a mesh's hull (scipy's qhull) on a grid along each
-  triangle, so that every point of the hull lies within ``spacing / sqrt(3)`` of a sample;
-  boxes the same, cylinders and spheres on their surfaces at that density; a coarse grid of
-  interior samples keeps a cover from being hollow;
+  link frame, with the collision origin: a mesh (loaded by coal's assimp: STL, DAE, OBJ) as
+  its hull (scipy's qhull), on a grid along each triangle, so that every point of the hull
+  lies within ``spacing / sqrt(3)`` of a sample; boxes the same, cylinders and spheres on their
+  surfaces at that density; a coarse grid of interior samples keeps a cover from being hollow;
 * fits spheres per link (:func:`fit_link`): a greedy set cover by candidate spheres centred
   inside the geometry, each of radius ``depth + level`` (``depth``: the centre's distance to
   the boundary, ``level``: the protrusion allowed, :data:`PROTRUSION_LADDER`), every surface
@@ -32,9 +32,9 @@ from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import coal
 import numpy as np
 import numpy.typing as npt
-import trimesh
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 
@@ -144,13 +144,7 @@ def _piece(collision: ET.Element, urdf: Path, where: str) -> Piece | None:
     if shape.tag == "mesh":
         scale = _floats(shape.get("scale", "1 1 1"), 3, f"{where} mesh scale")
         path = mesh_file(str(shape.get("filename", "")), urdf.parent, where)
-        try:
-            mesh = trimesh.load(str(path), force="mesh")
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"{where}: cannot load the collision mesh {path} ({exc})") from None
-        vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64) * np.asarray(
-            scale
-        )
+        vertices = mesh_vertices(path, scale, where)
         if len(vertices) < 4:
             raise ConfigError(f"{where}: the collision mesh {path} has fewer than 4 vertices")
         return _hull_piece("mesh", vertices, placement, MESH_MARGIN)
@@ -271,6 +265,15 @@ def _positive(text: str | None, where: str) -> float:
     return value
 
 
+def mesh_vertices(path: Path, scale: Sequence[float], where: str = "mesh") -> FloatArray:
+    """(V, 3) [m] the vertices of a mesh file (STL, DAE, OBJ, ...: assimp, through coal), scaled."""
+    try:
+        mesh = coal.MeshLoader().load(str(path), np.asarray(scale, dtype=float))
+    except (RuntimeError, ValueError) as exc:
+        raise ConfigError(f"{where}: cannot load the collision mesh {path} ({exc})") from None
+    return np.asarray(mesh.vertices(), dtype=np.float64).reshape(-1, 3)
+
+
 def mesh_file(uri: str, base: Path, where: str = "mesh") -> Path:
     """A URDF mesh filename as a path: ``package://`` (the ament index), ``file://`` or relative."""
     if uri.startswith("package://"):
@@ -323,7 +326,7 @@ def fit_link(
     cover = _Cover.build(pieces, coarse, coarse_need)
     best: tuple[float, FloatArray, FloatArray] | None = None
     for cap in CAP_LADDER:
-        chosen = cover.greedy(cap, limit=2 * max_spheres)
+        chosen = cover.greedy(cap, limit=2 * max_spheres if best is not None else len(cover.radii) + 1)
         if chosen is None:
             break  # more spheres than a link may have, and the next caps need more still
         c, r = _shrink(*chosen, fine, fine_need)

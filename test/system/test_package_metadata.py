@@ -56,7 +56,7 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "python3-rosbags-pip": "rosbags",
     "python3-matplotlib": "matplotlib",
     "python3-scipy": "scipy",
-    "python3-trimesh-pip": "trimesh",
+    "coal": "coal",
     "python3-pytest": "pytest",
     "python3-hypothesis": "hypothesis",
     "python3-mcap-ros2-support-pip": "mcap_ros2",
