@@ -60,6 +60,7 @@ class Chain:
     locked: dict[str, float]  # every other 1-dof movable joint: 0 (clipped into its limits)
     velocity: dict[str, float]  # [rad/s or m/s] the URDF's velocity limit of each chain joint
     links: tuple[str, ...]  # every link of the URDF
+    moving: tuple[str, ...]  # the links a chain joint moves (below its first movable joint)
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,7 @@ class MakeOptions:
     spacing: float = fit.DEFAULT_SPACING
     sphere_cost: float = fit.DEFAULT_SPHERE_COST
     max_spheres: int = fit.DEFAULT_MAX_SPHERES
+    moving_only: bool = False  # fit only the links a chain joint moves (not a fixed torso, pedestal)
     command: str = ""
 
 
@@ -182,7 +184,15 @@ def read_chain(urdf: Path, tip: str, base: str | None = None) -> Chain:
             locked[str(j.get("name"))] = float(
                 np.clip(0.0, lo if lo is not None else 0.0, hi if hi is not None else 0.0)
             )
-    return Chain(start, tip, names, locked, velocity, links)
+    children: dict[str, list[str]] = {}
+    for j in joints:
+        children.setdefault(_parent(j), []).append(_child(j))
+    moving, todo = [], [_child(movable[0])]
+    while todo:
+        link = todo.pop()
+        moving.append(link)
+        todo += children.get(link, [])
+    return Chain(start, tip, names, locked, velocity, links, tuple(m for m in links if m in set(moving)))
 
 
 def _child(joint: ET.Element) -> str:
@@ -229,7 +239,7 @@ def make_robot(opts: MakeOptions, log: Log = print) -> MadeRobot:
     limits, defaulted = joint_limits(chain, opts.joint_limits)
     log(f"make_robot: {urdf}: chain {chain.base} -> {chain.tip}, joints {', '.join(chain.joints)}")
 
-    fits = _fit_links(urdf, opts, log)
+    fits = _fit_links(urdf, opts, chain.moving if opts.moving_only else None)
     seconds["fit"] = sum(f.seconds for f in fits)
     spec = _spec(opts.name, urdf, chain, limits, fits, opts.tool, None)
     model = RobotModel(spec)
@@ -280,9 +290,11 @@ def make_robot(opts: MakeOptions, log: Log = print) -> MadeRobot:
     return MadeRobot(robot_file, params_file, tuple(fits), chosen, s_min, report, seconds)
 
 
-def _fit_links(urdf: Path, opts: MakeOptions, log: Log) -> list[fit.LinkFit]:
+def _fit_links(urdf: Path, opts: MakeOptions, only: Sequence[str] | None) -> list[fit.LinkFit]:
     fits = []
     for link, pieces in fit.link_geometry(urdf).items():
+        if only is not None and link not in only:
+            continue
         f = fit.fit_link(link, pieces, opts.slack, opts.spacing, opts.sphere_cost, opts.max_spheres)
         if f.coverage < 1.0:
             raise ConfigError(f"link {link!r}: the spheres enclose only {f.coverage:.4f} of its samples")
@@ -401,9 +413,7 @@ def _limits_note(opts: MakeOptions, defaulted: Sequence[str], chain: Chain) -> s
         "limits are the URDF's."
     )
     if opts.joint_limits:
-        text += f" From {Path(opts.joint_limits).name}" + (
-            f" ({opts.limits_source})." if opts.limits_source else "."
-        )
+        text += f" From {opts.joint_limits}" + (f" ({opts.limits_source})." if opts.limits_source else ".")
     if defaulted:
         every = len(defaulted) == len(chain.joints)
         text += (
@@ -447,10 +457,13 @@ def check_written(robot_file: Path, log: Log = print) -> SphereReport:
 def sphere_report(spec: RobotSpec, log: Log = print) -> SphereReport:
     """The union of a robot's collision spheres at home against all of PyBullet's geometry."""
     model = RobotModel(spec)
+    collision = model.radii > 0
+    if not np.any(collision):
+        log(f"{spec.name}: no collision spheres (no link has collision geometry): obstacles are not avoided")
+        return SphereReport(0, 0.0, 0.0, 0.0)
     world = World.from_spec(spec)
     try:
         world.reset(model.home)
-        collision = model.radii > 0
         centres = model.compute(model.home).positions[collision]
         radii = model.radii[collision]
         pr = fit.protrusion(world, fit.outer_surface(centres, radii), None)

@@ -51,7 +51,7 @@ class RobotDraft:
     target_position: tuple[float, float, float]
     target_orientation: tuple[float, float, float, float]  # (x, y, z, w)
     command: str  # the make_robot command line
-    uncovered: tuple[str, ...] = field(default_factory=tuple)  # links without collision geometry
+    uncovered: tuple[str, ...] = field(default_factory=tuple)  # links without spheres
 
 
 def robot_yaml(d: RobotDraft) -> str:
@@ -91,7 +91,9 @@ def robot_yaml(d: RobotDraft) -> str:
                 f"    - {{name: {g.link}_{i}, frame: {g.link}, offset: {_vec(c)}, radius: {_radius(r)}}}"
             )
     if d.uncovered:
-        lines.append(f"    # No collision geometry (no spheres): {', '.join(d.uncovered)}.")
+        lines.append(
+            f"    # No spheres (no collision geometry, or left out: --moving-only): {', '.join(d.uncovered)}."
+        )
     back = (d.tool[0], d.tool[1], d.tool[2] - PEN_BACK)
     lines += [
         "    # Task points (radius 0: not collision spheres): the tool tip, and 10 cm back on its axis.",

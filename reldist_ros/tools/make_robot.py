@@ -3,6 +3,7 @@
     make_robot --urdf <path or URI> --tip <link> --name <robot> -o <dir>
                [--tool x y z] [--base <link>] [--home q1 ... qn]
                [--joint-limits joint_limits.yaml [--limits-source TEXT]] [--config-dir DIR]
+               [--moving-only] [--slack MM] [--spacing MM] [--sphere-cost MM] [--max-spheres N]
     make_robot --report-only <robot file or name>     # the protrusion of its spheres at home
 
 Writes ``<dir>/<robot>.yaml`` (a robot file as robots/*.yaml) and ``<config-dir>/<robot>.yaml``
@@ -70,6 +71,11 @@ def parser() -> argparse.ArgumentParser:
         "--max-spheres", type=int, default=fit.DEFAULT_MAX_SPHERES, help="spheres per link at most"
     )
     p.add_argument(
+        "--moving-only",
+        action="store_true",
+        help="spheres only on the links a chain joint moves (leave out a fixed torso or pedestal)",
+    )
+    p.add_argument(
         "--report-only", metavar="ROBOT", help="a robot file (or a shipped robot's name): report its spheres"
     )
     return p
@@ -114,6 +120,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 spacing=args.spacing * 1e-3,
                 sphere_cost=args.sphere_cost * 1e-3,
                 max_spheres=args.max_spheres,
+                moving_only=args.moving_only,
                 command=command,
             )
         )
