@@ -14,7 +14,7 @@ from reldist_ros.core.params import CONTROLLER, SIM, TABLES, Param
 def test_every_shipped_robot_has_a_description_and_a_parameter_file() -> None:
     robots = sorted(p.stem for p in (share_dir() / "robots").glob("*.yaml"))
     params = sorted(p.stem for p in (share_dir() / "config").glob("*.yaml"))
-    assert robots == params == ["baxter", "iiwa", "lwr"]
+    assert robots == params == ["baxter", "iiwa", "lwr", "panda", "ur5"]
     for name in robots:
         spec = load_robot(name)
         assert set(spec.controller) <= set(CONTROLLER) and set(spec.sim) <= set(SIM)

@@ -114,6 +114,8 @@ def test_the_chain_is_in_order_and_the_rest_locked() -> None:
     assert chain.joints == tuple(f"panda_joint{i}" for i in range(1, 8))
     assert chain.locked == {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0}
     assert chain.velocity["panda_joint1"] == pytest.approx(2.175)
+    assert "panda_link0" not in chain.moving  # the fixed base (--moving-only leaves it out)
+    assert {"panda_link1", "panda_hand", "panda_leftfinger"} <= set(chain.moving)
 
 
 def test_the_written_files_load_and_round_trip(made) -> None:
@@ -294,6 +296,19 @@ def test_the_fitted_robot_keeps_a_pushed_sphere_clear_and_without_avoidance_is_h
     )
     assert hit < 0.0  # the counterfactual: the arm that does not adapt is hit
     assert kept > 0.0
+
+
+def test_a_urdf_without_collision_geometry_gives_a_robot_without_spheres(tmp_path: Path) -> None:
+    """test/data/planar2.urdf has no <collision>: a valid file, no spheres, and a warning."""
+    lines: list[str] = []
+    opts = MakeOptions(
+        urdf=str(DATA / "planar2.urdf"), tip="link2", name="bare2", out=tmp_path, tool=(0.5, 0, 0)
+    )
+    made = make_robot(opts, log=lines.append)
+    spec = load_robot_file(made.robot_file)
+    assert [p.name for p in spec.points] == ["pen_tip", "pen_back"]
+    assert made.report.spheres == 0
+    assert any("no collision spheres" in line for line in lines)
 
 
 def test_a_given_home_outside_the_limits_names_the_joint(primitive_urdf: Path, tmp_path: Path) -> None:

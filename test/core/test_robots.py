@@ -23,7 +23,7 @@ from reldist_ros.core.config import available_robots, load_robot
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.sim.world import World
 
-ROBOTS = ["lwr", "baxter", "iiwa"]
+ROBOTS = ["lwr", "baxter", "iiwa", "panda", "ur5"]
 N_CONFIGS = 12  # random configurations per robot (plus home)
 N_PROBES = 40  # probe spheres per configuration
 PROBE_RADII = (0.02, 0.10)  # [m]
@@ -32,8 +32,9 @@ COVER_TOL = 0.0005  # [m] allowed excess of the controller distance over PyBulle
 KINEMATICS_TOL = 1e-6  # [m]
 # The geometry each robot's spheres must enclose: every link, or only the links that a
 # controlled joint moves (Baxter's fixed torso, head and pedestal are not modelled: the
-# controller cannot move them; see config/baxter.yaml).
-COVERED = {"lwr": "all", "iiwa": "all", "baxter": "moving"}
+# controller cannot move them; see config/baxter.yaml). make_robot fits every link that has
+# collision geometry, the fixed base included (Panda, UR5: "all").
+COVERED = {"lwr": "all", "iiwa": "all", "baxter": "moving", "panda": "all", "ur5": "all"}
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
