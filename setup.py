@@ -38,6 +38,7 @@ EXECUTABLES = {
     "trap_bench": "reldist_ros.tools.trap_bench:main",
     "check_robot": "reldist_ros.tools.check_robot:main",
     "perception_bench": "reldist_ros.tools.perception_bench:main",
+    "make_robot": "reldist_ros.tools.make_robot:main",
 }
 
 setup(

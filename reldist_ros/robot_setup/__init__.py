@@ -1,1 +1,1 @@
-"""Setting up a robot: checking a robot file (check) against PyBullet, finite differences and the loop."""
+"""Setting up a robot: a robot file from any URDF (make_robot: fit, home, writer, make) and its checks (check)."""

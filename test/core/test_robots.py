@@ -43,12 +43,13 @@ from reldist_ros.robot_setup.check import (
 )
 from reldist_ros.sim.world import World
 
-ROBOTS = ["lwr", "baxter", "iiwa"]  # at least these are shipped
+ROBOTS = ["lwr", "baxter", "iiwa", "panda", "ur5"]  # at least these are shipped
 OPTIONS = CheckOptions()  # check_robot's defaults: 2000 probes, 0.5 mm, 1e-6 m, 1e-6, 1 mm
 # The geometry the spheres enclose (covered_links' "auto"): every link of the LWR and the
 # iiwa; only the links a controlled joint moves on Baxter (its fixed torso, head and pedestal
-# are not modelled: the controller cannot move them; see robots/baxter.yaml).
-COVERED = {"lwr": "all", "iiwa": "all", "baxter": "moving"}
+# are not modelled: the controller cannot move them; see robots/baxter.yaml). make_robot fits
+# every link that has collision geometry, the fixed base included (Panda, UR5: "all").
+COVERED = {"lwr": "all", "iiwa": "all", "baxter": "moving", "panda": "all", "ur5": "all"}
 
 
 @pytest.fixture(scope="module", params=available_robots())
