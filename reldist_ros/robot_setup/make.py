@@ -26,6 +26,7 @@ import pinocchio as pin
 import pybullet as pb
 
 from reldist_ros.core.config import (
+    PARAMS_SUFFIX,
     GoalSpec,
     PointSpec,
     ReportSpec,
@@ -71,7 +72,9 @@ class MakeOptions:
     tip: str
     name: str
     out: Path
-    config_dir: Path | None = None  # where the parameter file goes (default: <out>/config)
+    # where the parameter file goes as <name>.yaml (default: <out>/<name>.params.yaml, beside the
+    # robot file, where core/config.robot_params_file finds it)
+    config_dir: Path | None = None
     tool: tuple[float, float, float] = (0.0, 0.0, 0.0)
     base: str | None = None
     home: tuple[float, ...] | None = None
@@ -229,7 +232,10 @@ def joint_limits(chain: Chain, path: str | None) -> tuple[dict[str, JointLimitSp
 
 # --- the pipeline --------------------------------------------------------------------------
 def make_robot(opts: MakeOptions, log: Log = print) -> MadeRobot:
-    """Write ``<out>/<name>.yaml`` and ``<config_dir>/<name>.yaml``; see the module docstring."""
+    """Write ``<out>/<name>.yaml`` and its parameter file; see the module docstring.
+
+    The parameter file is ``<out>/<name>.params.yaml``, or ``<config_dir>/<name>.yaml``.
+    """
     if not opts.name.replace("_", "").isalnum():
         raise ConfigError(f"--name {opts.name!r}: letters, digits and _ only (it is the robot: parameter)")
     seconds: dict[str, float] = {}
@@ -277,7 +283,11 @@ def make_robot(opts: MakeOptions, log: Log = print) -> MadeRobot:
     )
     opts.out.mkdir(parents=True, exist_ok=True)
     robot_file = opts.out / f"{opts.name}.yaml"
-    params_file = (opts.config_dir or opts.out / "config") / f"{opts.name}.yaml"
+    params_file = (
+        opts.config_dir / f"{opts.name}.yaml"
+        if opts.config_dir is not None
+        else opts.out / f"{opts.name}{PARAMS_SUFFIX}"
+    )
     params_file.parent.mkdir(parents=True, exist_ok=True)
     robot_file.write_text(writer.robot_yaml(draft))
     params_file.write_text(writer.params_yaml(opts.name, f"robots/{opts.name}.yaml"))

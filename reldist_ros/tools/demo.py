@@ -91,13 +91,14 @@ def main(argv: list[str] | None = None) -> int:
         robot = args.robot or robot_of(label) or "lwr"
         scenario = None
     else:
-        scenario = args.scenario or default_scenario(args.robot)
-        label = scenario
         try:  # what the scenario node would refuse, refused before anything starts
-            sc = load_scenario(scenario, 0, load_robot(args.robot) if args.robot else None)
+            spec = load_robot(args.robot) if args.robot else None
+            scenario = args.scenario or default_scenario(spec.name if spec else None)
+            sc = load_scenario(scenario, 0, spec)
         except ConfigError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        label = scenario
         robot = args.robot or sc.robot
         print(f"demo: {scenario} on {robot}: {sc.description} ({sc.duration:.0f} s of sim time)")
     bag = args.output or default_output(label)

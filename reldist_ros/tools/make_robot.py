@@ -6,8 +6,9 @@
                [--moving-only] [--slack MM] [--spacing MM] [--sphere-cost MM] [--max-spheres N]
     make_robot --report-only <robot file or name>     # the protrusion of its spheres at home
 
-Writes ``<dir>/<robot>.yaml`` (a robot file as robots/*.yaml) and ``<config-dir>/<robot>.yaml``
-(default ``<dir>/config``; its ROS parameters) and prints per link the spheres, the coverage
+Writes ``<dir>/<robot>.yaml`` (a robot file as robots/*.yaml) and its ROS parameter file,
+``<dir>/<robot>.params.yaml`` beside it (where ``-p robot:=<dir>/<robot>.yaml`` finds it), or
+``<config-dir>/<robot>.yaml`` (a package's config/ folder) and prints per link the spheres, the coverage
 and the protrusion, the home's conditioning and the times. The pipeline is
 :mod:`reldist_ros.robot_setup.make`.
 """
@@ -37,7 +38,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="the robot's name (letters, digits, _): robot:=<name>")
     p.add_argument("-o", "--out", type=Path, help="the folder the robot file goes in")
     p.add_argument(
-        "--config-dir", type=Path, help="the folder the parameter file goes in (default: <out>/config)"
+        "--config-dir",
+        type=Path,
+        help="the folder the parameter file goes in as <robot>.yaml (default: <out>/<robot>.params.yaml)",
     )
     p.add_argument(
         "--tool",
@@ -128,7 +131,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"make_robot: {exc}", file=sys.stderr)
         return 1
     print(
-        f"make_robot: start it with -p robot:={args.name} once {made.robot_file.name} is in robots/ (rebuild)"
+        f"make_robot: check it with `check_robot {made.robot_file}`, run it with "
+        f"`demo --robot {made.robot_file}` (or -p robot:={made.robot_file})"
     )
     return 0
 
