@@ -29,9 +29,9 @@ TRACKING_LOST = 0.05
 # command); the stream starts over from the measured velocity at once. (Measured in
 # test_two_hosts on a loaded machine: the sim held after command_timeout, the controller did
 # not know, and the drive refused its next commands, 1.37 rad/s against 0, until the position
-# had drifted TRACKING_LOST: ~100 ms of refusals. 0.1 rad/s also caught the sim's servo lagging
-# a fresh controller's first commands by 0.17 rad/s, and the restart was itself refused.)
-TRACKING_LOST_VELOCITY = 0.3
+# had drifted TRACKING_LOST: ~100 ms of refusals. A drive's measured velocity is good to about
+# 0.01 rad/s (FRI: position differences at 1 kHz), so a 0.1 rad/s difference is the drive's.)
+TRACKING_LOST_VELOCITY = 0.1
 # [control periods] a state this long after the last command's: the drive may have stopped
 # carrying that command (a real-time drive goes on with a late command briefly, the sim for
 # command_extrapolation, then stops within its limits), so the stream starts over from the
