@@ -67,17 +67,35 @@ class Robot:
         self.world.close()
 
     def axis(self, i: int) -> FloatArray:
-        """Unit direction of the link at collision point ``i`` (from its neighbours on the chain)."""
+        """Unit direction of the link at collision point ``i``.
+
+        From its neighbours on the chain (the points before and after it, within 15 cm), as the
+        hand-made robot files order them; else (a fitted file's spheres in any order) the
+        principal direction of the collision points on its own link, or the direction to the
+        nearest collision point of another link.
+        """
         p = self.state.positions
         order = [int(j) for j in self.collision]
         k = order.index(int(i))
         near = [order[j] for j in (k - 1, k + 1) if 0 <= j < len(order)]
         near = [j for j in near if np.linalg.norm(p[j] - p[i]) < 0.15]
-        if not near:
+        if near:
+            a = p[near[-1]] - p[near[0]] if len(near) == 2 else p[near[0]] - p[i]
+            return a / np.linalg.norm(a)
+        frames = [pt.frame for pt in self.spec.points]
+        same = [j for j in order if frames[j] == frames[i]]
+        if len(same) >= 2:
+            centred = p[same] - p[same].mean(axis=0)
+            a = np.linalg.svd(centred)[2][0]
+            if np.linalg.norm(centred @ a) > 1e-3:
+                return a / np.linalg.norm(a)
+        others = [j for j in order if frames[j] != frames[i]]
+        if not others:
             raise GeneratorError(
                 f"{self.name}: point {self.model.point_names[i]} has no neighbour on its link"
             )
-        a = p[near[-1]] - p[near[0]] if len(near) == 2 else p[near[0]] - p[i]
+        j = min(others, key=lambda j: float(np.linalg.norm(p[j] - p[i])))
+        a = p[j] - p[i]
         return a / np.linalg.norm(a)
 
     def probe(self, centre: npt.ArrayLike, radius: float, links: Sequence[str] | None = None) -> float:
