@@ -69,8 +69,9 @@ class StrictLimits:
     """The drive's limits: v_max (nv,) [rad/s] and a_max (nv,) [rad/s^2], and the last command accepted.
 
     A command whose velocity exceeds v_max, whose velocity change since the last accepted
-    command over the difference of their stamps exceeds a_max, or whose position is further
-    from the measured one than a period at v_max is a fault. The first command after
+    command over the difference of their stamps exceeds a_max (unless it is continuous with
+    the measured velocity: within a_max over a period plus the answered state's age), or whose
+    position is further from the measured one than a period at v_max is a fault. The first command after
     :meth:`restart` (a start, a hold, a timeout, a fault, a new command source, the drive's
     stop after a late command) is judged against the measured velocity over one control
     period plus the age of the state it answers.
@@ -117,6 +118,20 @@ class StrictLimits:
         # most v_max times its age (real time: a command answering a state 2 periods old, near
         # v_max, was refused as a position step, and the stream after it too).
         fault = command_fault(q, dq, previous, dt, measured_q, period + age, self.v_max, self.a_max)
+        # A command continuous with the joints' own motion is one the motors can follow (what
+        # loads a drive is the torque against the motion it has): a controller that started its
+        # stream over from the measured velocity, where the joints did not follow the last
+        # command (a servo lagging it, a hold), is not a step.
+        if (
+            fault is not None
+            and fault.kind == "acceleration"
+            and self.last_accepted is not None
+            and command_fault(
+                q, dq, measured_dq, period + age, measured_q, period + age, self.v_max, self.a_max
+            )
+            is None
+        ):
+            fault = None
         if fault is None:
             self.last_accepted = (stamp, dq)
             return None
