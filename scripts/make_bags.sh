@@ -14,7 +14,7 @@ scenarios=("$@")
 if [[ ${#scenarios[@]} -eq 0 ]]; then
     scenarios=(lwr_s1_static lwr_s2_moving lwr_s3_obstacles lwr_s4_unexpected lwr_s5_push lwr_s6_trap
                baxter_s1_bottle_side baxter_s2_cup_side baxter_s3_moving_cup baxter_s4_between_arms
-               iiwa_unexpected)
+               iiwa_unexpected panda_unexpected ur5_unexpected)
 fi
 for s in "${scenarios[@]}"; do
     rm -rf "bags/$s"
