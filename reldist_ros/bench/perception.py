@@ -208,15 +208,14 @@ def _spin_until(executor: SingleThreadedExecutor, done: Any, timeout: float) -> 
 
 
 # --- the figures behind the defaults ----------------------------------------------------------
-def recorded_frames(bag: str = BAG, count: int = 10) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``count`` frames of the bag spread over it: (points (n, 3) camera frame, q at the frame's stamp)."""
+def _read_stream(bag: str) -> tuple[Any, list[bytes]]:
+    """The recorded camera stream: (the joint history of its joint_states, its clouds' CDR bytes)."""
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
 
     from reldist_ros.perception.history import JointHistory
 
-    spec = load_robot("lwr")
-    history = JointHistory(len(spec.joints), capacity=100_000)
+    history = JointHistory(len(load_robot("lwr").joints), capacity=100_000)
     clouds = []
     for m in read_raw(resolve_bag(bag), [CLOUD_TOPIC, "joint_states"]):
         if m.topic == "joint_states":
@@ -224,6 +223,14 @@ def recorded_frames(bag: str = BAG, count: int = 10) -> list[tuple[np.ndarray, n
             history.add(stamp_ns(js.header), np.array(js.position))
         else:
             clouds.append(m.data)
+    return history, clouds
+
+
+def recorded_frames(bag: str = BAG, count: int = 10) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` frames of the bag spread over it: (points (n, 3) camera frame, q at the frame's stamp)."""
+    from rclpy.serialization import deserialize_message
+
+    history, clouds = _read_stream(bag)
     out = []
     for data in clouds[:: max(1, len(clouds) // count)][:count]:
         msg = deserialize_message(data, PointCloud2)
@@ -243,24 +250,13 @@ def offline_timing(bag: str = BAG, repeats: int = 3) -> list[str]:
     """The node's work per frame without DDS [ms]: CDR decode, points, pipeline, the sphere cloud's bytes."""
     from reldist_ros.nodes.clouds import decode_cloud
     from reldist_ros.perception.cloud import sphere_cloud
-    from reldist_ros.perception.history import JointHistory
 
     spec = load_robot("lwr")
     model = RobotModel(spec)
     model.compute(model.home)
     pipe = Pipeline(model)
     world = pose_matrix(CAMERA_POSE)
-    history = JointHistory(len(spec.joints), capacity=100_000)
-    clouds = []
-    for m in read_raw(resolve_bag(bag), [CLOUD_TOPIC, "joint_states"]):
-        if m.topic == "joint_states":
-            from rclpy.serialization import deserialize_message
-            from sensor_msgs.msg import JointState
-
-            js = deserialize_message(m.data, JointState)
-            history.add(stamp_ns(js.header), np.array(js.position))
-        else:
-            clouds.append(m.data)
+    history, clouds = _read_stream(bag)
     times = []
     for _ in range(repeats):
         for data in clouds:
