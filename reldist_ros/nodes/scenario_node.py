@@ -12,7 +12,9 @@ first target while the lock-step simulator waits for the first command). At the 
 (t >= duration) it deletes its obstacles and exits with code 0.
 
 Topics: one PoseStamped per target of the robot file (``target``), ``obstacles``
-(MarkerArray: ADD for the spheres present, DELETE for the ones that left). A set of obstacles
+(MarkerArray: ADD for the spheres present, then for the shapes (a scene's cylinders and boxes:
+the segments of lwr_person's tracked person, Marker CYLINDER with pose and scale, as a
+motion-capture bridge publishes them), DELETE for the ones that left). A set of obstacles
 that stands still is not repeated at ``obstacle_rate``: it goes out when it changes, once more
 (the first message at rest: its velocity is zero), then once per second (``STATIC_REFRESH``) of scenario
 time for late joiners, and always with the wall-time republication while the clock stands still
@@ -39,10 +41,11 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.exceptions import ConfigError
 from reldist_ros.core.params import SCENARIO
 from reldist_ros.nodes.common import descriptor, run_node
-from reldist_ros.scenarios import Scene, Sphere, describe_names, load_scenario, obstacles_due, robot_of
+from reldist_ros.scenarios import Scene, describe_names, load_scenario, obstacles_due, robot_of
 
 REPUBLISH_PERIOD = 0.2  # [s wall] while the sim clock stands still
 OBSTACLE_COLOUR = ColorRGBA(r=0.9, g=0.5, b=0.2, a=0.8)
+SHAPE_TYPES = {"cylinder": Marker.CYLINDER, "box": Marker.CUBE}
 
 
 class ScenarioNode(Node):
@@ -77,7 +80,7 @@ class ScenarioNode(Node):
         self._last_ns: int | None = None
         self._last_wall = 0.0
         self._next_obstacles = 0.0  # [s] scenario time of the next obstacle message
-        self._tick_obstacles: dict[Hashable, Sphere] | None = None  # the set at the last obstacle tick
+        self._tick_obstacles: dict[Hashable, object] | None = None  # the set at the last obstacle tick
         self._changed_before = False  # did it change at the last obstacle tick?
         self._sent_obstacles_t = -math.inf  # [s] scenario time of the last obstacle message
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
@@ -113,12 +116,11 @@ class ScenarioNode(Node):
         scene = self.scenario.scene(t)
         obstacles = False
         if tick:
-            changed = scene.obstacles != self._tick_obstacles
+            present = scene.obstacle_set()
+            changed = present != self._tick_obstacles
             since = t - self._sent_obstacles_t
-            obstacles = force or obstacles_due(
-                scene.obstacles, self._tick_obstacles, self._changed_before, since
-            )
-            self._tick_obstacles, self._changed_before = dict(scene.obstacles), changed
+            obstacles = force or obstacles_due(present, self._tick_obstacles, self._changed_before, since)
+            self._tick_obstacles, self._changed_before = present, changed
             if obstacles:
                 self._sent_obstacles_t = t
         self._publish(scene, now, obstacles)
@@ -142,15 +144,23 @@ class ScenarioNode(Node):
             m.pose.position.x, m.pose.position.y, m.pose.position.z = c
             m.scale.x = m.scale.y = m.scale.z = 2.0 * r
             markers.markers.append(m)
-        for key in self._present - set(scene.obstacles):
+        for key, shape in scene.shapes.items():
+            m = self._marker(key, Marker.ADD, stamp, SHAPE_TYPES[shape.kind])
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = shape.centre
+            o = m.pose.orientation
+            o.x, o.y, o.z, o.w = shape.orientation
+            m.scale.x, m.scale.y, m.scale.z = shape.size
+            markers.markers.append(m)
+        keys = set(scene.obstacles) | set(scene.shapes)
+        for key in self._present - keys:
             markers.markers.append(self._marker(key, Marker.DELETE, stamp))
-        self._present = set(scene.obstacles)
+        self._present = keys
         if markers.markers:
             self._obstacle_pub.publish(markers)
 
-    def _marker(self, key: Hashable, action: int, stamp: Any) -> Marker:
+    def _marker(self, key: Hashable, action: int, stamp: Any, kind: int = Marker.SPHERE) -> Marker:
         ns, i = cast(tuple[Any, Any], key)  # scenario obstacles are keyed (ns, id)
-        m = Marker(ns=str(ns), id=int(i), type=Marker.SPHERE, action=action, color=OBSTACLE_COLOUR)
+        m = Marker(ns=str(ns), id=int(i), type=kind, action=action, color=OBSTACLE_COLOUR)
         m.header.frame_id, m.header.stamp = self.world_frame, stamp
         m.pose.orientation.w = 1.0
         return m

@@ -1,17 +1,18 @@
 """What every scenario is made of: scenes, scenarios and the motions they are built from.
 
-A :class:`Scenario` maps simulated time t [s] to a :class:`Scene`: the pose of every target
-and the obstacle spheres present at t. Everything is a pure function of (robot file, seed,
-t), so a run is reproducible on sim time. :class:`Home` gives a robot's virtual points where
-they are at its home configuration: the scenarios place their obstacles relative to them, so
-they follow the robot files. The shipped experiments are in :mod:`.paper`, the generators for
-any robot in :mod:`.generic`.
+A :class:`Scenario` maps simulated time t [s] to a :class:`Scene`: the pose of every target and
+the obstacles present at t: spheres, and shapes (:class:`SceneShape`: the cylinders of a
+tracked person's limbs, :mod:`.person`) published as Marker CYLINDER / CUBE. Everything is a
+pure function of (robot file, seed, t), so a run is reproducible on sim time. :class:`Home`
+gives a robot's virtual points where they are at its home configuration: the scenarios place
+their obstacles relative to them, so they follow the robot files. The shipped experiments are
+in :mod:`.paper`, the generators for any robot in :mod:`.generic`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Hashable
+from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,28 +32,44 @@ STATIC_REFRESH = 1.0  # [s scenario time] a publisher re-sends an unchanged obst
 
 
 def obstacles_due(
-    obstacles: dict[Hashable, Sphere],
-    previous: dict[Hashable, Sphere] | None,
+    obstacles: Mapping[Hashable, object],
+    previous: Mapping[Hashable, object] | None,
     changed_before: bool,
     since: float,
 ) -> bool:
     """Whether an obstacle message is due at a tick of a publisher of scenes.
 
-    ``obstacles`` is this tick's set, ``previous`` the last tick's (None at the first),
-    ``changed_before`` whether that one differed from its own predecessor, ``since`` [s] the
-    scenario time since the last message. Due when the set changed, or changed at the last tick
-    (the first message at rest gives its obstacles a zero velocity), or after STATIC_REFRESH of
-    an unchanged set (late joiners). A set that stands still is not repeated at every tick.
+    ``obstacles`` is this tick's set (spheres and shapes by key), ``previous`` the last tick's
+    (None at the first), ``changed_before`` whether that one differed from its own predecessor,
+    ``since`` [s] the scenario time since the last message. Due when the set changed, or
+    changed at the last tick (the first message at rest gives its obstacles a zero velocity),
+    or after STATIC_REFRESH of an unchanged set (late joiners). A set that stands still is not
+    repeated at every tick.
     """
     return obstacles != previous or changed_before or since >= STATIC_REFRESH - 1e-9
 
 
 @dataclass(frozen=True)
+class SceneShape:
+    """A box or a cylinder of a scene, as a Marker CUBE / CYLINDER gives it (world frame)."""
+
+    kind: str  # "cylinder" (axis along the local z) or "box"
+    centre: tuple[float, float, float]  # [m]
+    orientation: tuple[float, float, float, float]  # (x, y, z, w)
+    size: tuple[float, float, float]  # [m] the marker's scale: a cylinder's diameter x = y, height z
+
+
+@dataclass(frozen=True)
 class Scene:
-    """What the world looks like at one instant."""
+    """What the world looks like at one instant: targets, obstacle spheres and shapes by key."""
 
     targets: dict[str, Pose]
     obstacles: dict[Hashable, Sphere] = field(default_factory=dict)
+    shapes: dict[Hashable, SceneShape] = field(default_factory=dict)
+
+    def obstacle_set(self) -> dict[Hashable, object]:
+        """Every obstacle by key, spheres then shapes (what a publisher of scenes compares)."""
+        return {**self.obstacles, **self.shapes} if self.shapes else dict(self.obstacles)
 
 
 @dataclass(frozen=True)
