@@ -5,6 +5,8 @@ Two families:
 * the paper's experiments (:mod:`.paper`): ``lwr_s1_static`` ... ``lwr_s6_trap`` and
   ``baxter_s1_bottle_side`` ... ``baxter_s4_between_arms``; each names its robot's points and
   runs on that robot only (:data:`NAMES` maps each to it);
+* the tracked person (:mod:`.person`): ``lwr_person``, 16 cylinders walking into the LWR's
+  cell and reaching across its task (in :data:`NAMES` too);
 * the generic ones (:mod:`.generic`): ``<robot>_reach``, ``<robot>_push`` and
   ``<robot>_unexpected`` for any robot, generated from its own robot file.
 
@@ -16,8 +18,11 @@ scenario and the scenarios that robot has (:func:`scenarios_for`). The building 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from reldist_ros.core.config import RobotSpec, load_robot
 from reldist_ros.core.exceptions import ConfigError
+from reldist_ros.scenarios import person
 from reldist_ros.scenarios.base import (
     HUMAN_NS,
     STATIC_REFRESH,
@@ -26,6 +31,7 @@ from reldist_ros.scenarios.base import (
     Pose,
     Scenario,
     Scene,
+    SceneShape,
     Sphere,
     Stage,
     along_waypoints,
@@ -36,9 +42,9 @@ from reldist_ros.scenarios.base import (
     smoothstep,
 )
 from reldist_ros.scenarios.generic import KINDS, build, generic_names, split_name
+from reldist_ros.scenarios.paper import BUILDERS as PAPER_BUILDERS
+from reldist_ros.scenarios.paper import NAMES as PAPER_NAMES
 from reldist_ros.scenarios.paper import (
-    BUILDERS,
-    NAMES,
     RANDOM_FREE_GAP,
     RANDOM_HIT_DEPTH,
     RANDOM_HIT_POINTS,
@@ -63,6 +69,7 @@ __all__ = [
     "Pose",
     "Scenario",
     "Scene",
+    "SceneShape",
     "Sphere",
     "Stage",
     "along_waypoints",
@@ -79,6 +86,23 @@ __all__ = [
     "scenarios_for",
     "smoothstep",
 ]
+
+NAMES: dict[str, str] = {**PAPER_NAMES, **person.NAMES}  # scenario -> robot (paper and person)
+
+
+def _builder(robot: str) -> Callable[[RobotSpec, int], dict[str, Scenario]]:
+    """The named scenarios of ``robot``: the paper's and the person's."""
+    parts = [b[robot] for b in (PAPER_BUILDERS, person.BUILDERS) if robot in b]
+
+    def build_all(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
+        return {name: sc for part in parts for name, sc in part(spec, seed).items()}
+
+    return build_all
+
+
+BUILDERS: dict[str, Callable[[RobotSpec, int], dict[str, Scenario]]] = {
+    robot: _builder(robot) for robot in sorted({*PAPER_BUILDERS, *person.BUILDERS})
+}
 
 DEFAULT = "lwr_s4_unexpected"  # the demo's scenario when neither a robot nor a scenario is given
 
