@@ -3,9 +3,10 @@
 The counterfactual, in the core alone: the shipped stack (a Session) with ``avoidance="none"``
 (obstacles ignored: the arm only tracks its targets) drives an ideal position-controlled arm
 (bench/loop.py: q <- q_cmd at 100 Hz) through the scenario, and PyBullet's clearance (the sim's World, the
-URDF's link geometry) is measured against the scenario's obstacles at every step: every
-obstacle (every sphere of the random streams, every obstacle of S3, the person's arm of the
-others) must come inside a link. test/system/test_system.py shows the same in the running system and
+URDF's link geometry) is measured against the scenario's obstacles at every step (spheres, and
+the cylinders of lwr_person's tracked person as real GEOM_CYLINDER bodies): every obstacle
+(every sphere of the random streams, every obstacle of S3, the person's arm of the others) must
+come inside a link. test/system/test_system.py shows the same in the running system and
 that the avoiding controller keeps clear of them. Also: the obstacles move slower than a
 person's hand does (so that a push is escapable within the joint velocity limits), every
 scenario is registered and shipped as a bag, and the shipped bags hold what the scenario
@@ -47,7 +48,7 @@ def _obstacle_scenarios() -> list[str]:
     out = []
     for name in NAMES:
         sc = load_scenario(name)
-        if any(sc.scene(t).obstacles for t in np.arange(0.0, sc.duration, 0.1)):
+        if any(sc.scene(t).obstacle_set() for t in np.arange(0.0, sc.duration, 0.1)):
             out.append(name)
     return out
 
@@ -62,8 +63,9 @@ def scenario(name: str) -> Scenario:
 
 
 # Scenarios whose counterfactual is decided early [s]: lwr_s6_trap's pen goes straight through
-# the patch by 3 s, and its 49 spheres make each step's PyBullet query slow.
-COUNTERFACTUAL_UNTIL = {"lwr_s6_trap": 3.0}
+# the patch by 3 s, and its 49 spheres make each step's PyBullet query slow; lwr_person's hand
+# is held in the arm from 8.2 s (16 cylinders a step).
+COUNTERFACTUAL_UNTIL = {"lwr_s6_trap": 3.0, "lwr_person": 8.5}
 
 
 @cache
@@ -84,11 +86,15 @@ def counterfactual(name: str) -> dict[Hashable, float]:
         scene = sc.scene(t)
         for target, (p, quat) in scene.targets.items():
             session.set_target(target, np.array(p), quaternion_matrix(quat), t_ns, t_ns)
-        ups = [ObstacleUpdate("delete", key) for key in known - set(scene.obstacles)]
+        ups = [ObstacleUpdate("delete", key) for key in known - set(scene.obstacle_set())]
         ups += [ObstacleUpdate("upsert", key, tuple(c), float(r)) for key, (c, r) in scene.obstacles.items()]
+        ups += [
+            ObstacleUpdate("upsert", key, s.centre, shape=s.kind, orientation=s.orientation, size=s.size)
+            for key, s in scene.shapes.items()
+        ]
         if ups:
             session.apply_obstacles(ups, t_ns, t_ns)  # given, and ignored by the law
-        known = set(scene.obstacles)
+        known = set(scene.obstacle_set())
 
     loop = IdealLoop(session, session.model, np.asarray(spec.home, dtype=float), DT)
     steps = range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT))
@@ -98,6 +104,9 @@ def counterfactual(name: str) -> dict[Hashable, float]:
             world.clear_obstacles()
             for key, (c, r) in scene.obstacles.items():
                 world.upsert_obstacle(key, c, r)
+            for key, shape in scene.shapes.items():
+                half = (0.5 * shape.size[0], 0.5 * shape.size[1], 0.5 * shape.size[2])
+                world.upsert_shape(key, shape.kind, shape.centre, shape.orientation, half)
             for key, d in world.obstacle_distances().items():
                 closest[key] = min(closest.get(key, math.inf), d)
     session.close()
@@ -114,6 +123,7 @@ def test_the_obstacle_scenarios() -> None:
         "baxter_s2_cup_side",
         "baxter_s4_between_arms",
         "lwr_s6_trap",
+        "lwr_person",
     }
 
 
@@ -128,7 +138,7 @@ def test_without_avoidance_the_obstacles_hit_the_arm(name: str) -> None:
     if name.startswith("random_") or name == "lwr_s3_obstacles":
         deepest = max(closest.values())  # every sphere of these streams comes into a link
     else:
-        deepest = min(closest.values())  # the person's arm (one of its spheres) does
+        deepest = min(closest.values())  # the person's arm (one of its spheres or cylinders) does
     assert deepest < -HIT_DEPTH.get(name, 0.02), closest
 
 
@@ -180,11 +190,20 @@ def test_the_shipped_bag_holds_the_scenario(name: str) -> None:
             continue
         if topic == "/obstacles":
             t = markers_stamp_ns(msg) * 1e-9
-            expected = sc.scene(t).obstacles
+            expected, shapes = sc.scene(t).obstacles, sc.scene(t).shapes
             updates, errors = markers_to_updates(msg, "world")
             assert not errors
             for u in updates:
-                if u.action == "upsert":
+                if u.action == "upsert" and u.shape != "sphere":  # a cylinder of lwr_person's person
+                    s = shapes[u.key]
+                    assert u.shape == s.kind, (t, u.key)
+                    np.testing.assert_allclose(u.centre, s.centre, atol=1e-9)
+                    np.testing.assert_allclose(u.size, s.size, atol=1e-9)
+                    np.testing.assert_allclose(
+                        quaternion_matrix(u.orientation), quaternion_matrix(s.orientation), atol=1e-9
+                    )
+                    checked += 1
+                elif u.action == "upsert":
                     assert u.key in expected, (t, u.key)
                     np.testing.assert_allclose(u.centre, expected[u.key][0], atol=1e-9)
                     assert u.radius == pytest.approx(expected[u.key][1])

@@ -48,6 +48,7 @@ TIP_MEAN_MM = {
     "lwr_s5_push": 5.0,
     "baxter_s4_between_arms": 5.0,
     "lwr_s6_trap": None,  # a 1 m detour around the patch: its end is asserted instead (below)
+    "lwr_person": 5.0,  # issue 20: tip during <= 5 mm (test/bench/test_person.py: the max)
 }
 # The obstacle scenarios and how much of each the counterfactual replays [s of input]: until
 # just after the obstacles first come into the arm (test/bench/test_scenarios.py has the times).
@@ -59,6 +60,7 @@ COUNTERFACTUAL_UNTIL = {
     "baxter_s2_cup_side": 5.0,
     "baxter_s4_between_arms": 4.5,  # at the cup from 4 s
     "lwr_s6_trap": 3.0,  # the target glides behind the patch from 0.5 s: straight through it
+    "lwr_person": 8.5,  # the hand comes into the arm at home at 7.2 s, held there from 8.2 s
     "random_1": 3.5,  # each sphere has been on the arm once by 3 s
     "random_2": 3.5,
 }
