@@ -19,11 +19,19 @@ they give the active obstacle edges, the safety layer's rows (near pairs) and wh
     bench --robots     # Table I only
     bench --sizes 10 100 1000 --robots lwr --obstacles 4
     bench --far 500    # step time of the controller node's set-up with 500 far spheres vs none
+    bench --dense      # 400 spheres in and around the arm: step p50/p95/p99/max beside the floor
+    bench --dense --robots lwr --spheres 400 --seconds 4 --json
 
 ``--far N`` is the load case of loop_bench instead: the robot file's full model and
 controller parameters (as the controller node has them), a target, and N moving spheres of
 a cloud around the arm but outside the influence distance (loop_bench's cloud), against the
 same controller without them. Far spheres add no edge: the step should barely notice them.
+
+``--dense`` is issue #20's dense scene (:mod:`reldist_ros.bench.dense`): a perception cloud of
+400 spheres (radius 2-5 cm) in and around the arm, at home and two seeded configurations
+(Controller.step, q held), and a blob of 400 spheres pushed at the forearm through the shipped
+Session in the ideal loop (Session.on_state), each beside its floor (the same set-up without
+the cloud, interleaved), with the damper rows, how the QP ended and where a step's time goes.
 
 The library is :mod:`reldist_ros.bench`: table1 (Table I and the text printed here),
 robot_steps (the shipped robots, ``--far``), step_timing (timed cases, interleaved) and floor.
@@ -35,6 +43,15 @@ import argparse
 import json
 import sys
 
+from reldist_ros.bench.dense import (
+    CONFIG_SEEDS,
+    DENSE_SPHERES,
+    dense_lines,
+    measure_moving,
+    measure_still,
+    profile_sections,
+)
+from reldist_ros.bench.dense import ROBOTS as DENSE_ROBOTS
 from reldist_ros.bench.processes import strip_ros_args
 from reldist_ros.bench.robot_steps import ROBOT_OBSTACLES, ROBOTS, measure_far, robot_cases
 from reldist_ros.bench.table1 import SIZES, bench_model, far_line, json_rows, measure, table_lines
@@ -56,7 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--far", type=int, metavar="N", help="step time with N far cloud spheres against none (see above)"
     )
+    parser.add_argument("--dense", action="store_true", help="the dense scenes of issue #20 (see above)")
+    parser.add_argument("--spheres", type=int, default=DENSE_SPHERES, help="--dense: spheres in the cloud")
     args = parser.parse_args(argv if argv is not None else strip_ros_args(sys.argv[1:]))
+    if args.dense:
+        return _dense(args)
     if args.far is not None:
         far = measure_far(args.robot, args.far, args.seconds)
         print(json.dumps(far) if args.json else far_line(far))
@@ -67,6 +88,19 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(json_rows(rows)))
         return 0
     print("\n".join(table_lines(rows, args.robot, model)))
+    return 0
+
+
+def _dense(args: argparse.Namespace) -> int:
+    """``bench --dense``: still cases, the moving blob and a profile of each robot."""
+    robots = tuple(r for r in args.robots if r in DENSE_ROBOTS) or DENSE_ROBOTS
+    still = measure_still(robots, args.spheres, args.seconds * 2 * len(CONFIG_SEEDS))
+    moving = [measure_moving(r, args.spheres) for r in robots]
+    profiles = [profile_sections(r, args.spheres) for r in robots]
+    if args.json:
+        print(json.dumps({"still": still, "moving": moving, "profile": profiles}))
+    else:
+        print("\n".join(dense_lines(still, moving, profiles)))
     return 0
 
 
