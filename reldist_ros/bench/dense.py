@@ -93,6 +93,7 @@ class Timed:
     times: list[float] = field(default_factory=list)
     statuses: Counter[str] = field(default_factory=Counter)
     rows: list[int] = field(default_factory=list)  # damper rows of each step (0: none)
+    kept: list[int] = field(default_factory=list)  # ... of them given to the QP
 
     def run(self, seconds: float, min_steps: int = 5) -> None:
         """Call for ``seconds`` (at least ``min_steps`` calls), keeping each call's time."""
@@ -105,6 +106,7 @@ class Timed:
             if r is not None:
                 self.statuses["none" if r.safety is None else r.safety.status] += 1
                 self.rows.append(0 if r.damper_rows is None else r.damper_rows.size)
+                self.kept.append(0 if r.safety is None else r.safety.rows)
             n += 1
 
     def percentiles(self) -> dict[str, float]:
@@ -223,6 +225,7 @@ def case_row(step: Timed, floor: Timed) -> dict[str, Any]:
         "floor_p99_us": f["p99_us"],
         "rows_p50": int(np.median(rows)),
         "rows_max": int(rows.max()),
+        "kept_p50": int(np.median(step.kept)) if step.kept else 0,
         "qp": dict(step.statuses),
         "steps": len(step.times),
     }
@@ -275,6 +278,7 @@ def _advance(timed: Timed, steps: Iterator[Any], count: int) -> None:
         if r is not None:
             timed.statuses["none" if r.safety is None else r.safety.status] += 1
             timed.rows.append(0 if r.damper_rows is None else r.damper_rows.size)
+            timed.kept.append(0 if r.safety is None else r.safety.rows)
 
 
 SECTIONS = (  # (label, owner attribute path from the controller, method)
@@ -331,6 +335,7 @@ def profile_sections(robot: str, n: int, steps: int = 500, seed: int | None = No
         "step_us": round(float(np.median(step.times)) * 1e6, 1),
         **{f"{k}_us": round(float(np.median(v)) * 1e6, 1) for k, v in times.items() if v},
         "rows_p50": int(np.median(step.rows)) if step.rows else 0,
+        "kept_p50": int(np.median(step.kept)) if step.kept else 0,
         "qp": dict(step.statuses),
     }
 
@@ -343,12 +348,12 @@ def dense_lines(
         f"dense scenes: {DENSE_SPHERES} spheres (radius {RADII[0] * 100:g}-{RADII[1] * 100:g} cm); "
         "step time [us] beside its floor (the same set-up without the cloud), interleaved",
         f"{'case':<22}{'p50':>8}{'p95':>8}{'p99':>8}{'max':>9}{'floor p50':>11}{'floor p99':>11}"
-        f"{'rows':>7}  qp",
+        f"{'rows':>7}{'kept':>6}  qp",
     ]
     for r in still + moving:
         lines.append(
             f"{r['case']:<22}{r['p50_us']:>8.0f}{r['p95_us']:>8.0f}{r['p99_us']:>8.0f}{r['max_us']:>9.0f}"
-            f"{r['floor_p50_us']:>11.0f}{r['floor_p99_us']:>11.0f}{r['rows_p50']:>7d}  "
+            f"{r['floor_p50_us']:>11.0f}{r['floor_p99_us']:>11.0f}{r['rows_p50']:>7d}{r['kept_p50']:>6d}  "
             + ", ".join(f"{k} {v}" for k, v in sorted(r["qp"].items()))
         )
     for p in profiles:

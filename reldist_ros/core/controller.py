@@ -258,22 +258,23 @@ def warm_up_kernels(model: RobotModel) -> None:
     coll = np.nonzero(model.radii > 0)[0]
     rng = np.random.default_rng(0)
     crowd = PREFILTER_MIN_OBSTACLES + 8
-    for law, n, moving, rest in (
-        ("qp", 0, False, 0.0),
-        ("qp", 4, True, 0.0),
-        ("qp", 4, False, 0.0),
-        ("qp", 4, True, 1.0),  # the rest posture: the reference solve, its strided dq
-        ("qp", crowd, True, 0.0),
-        ("qp", crowd, False, 0.0),
-        ("cost", PREFILTER_MIN_OBSTACLES, True, 0.0),
-        ("stop", 4, True, 1.0),
+    for law, n, moving, rest, near_every in (
+        ("qp", 0, False, 0.0, 3),
+        ("qp", 4, True, 0.0, 3),
+        ("qp", 4, False, 0.0, 3),
+        ("qp", 4, True, 1.0, 3),  # the rest posture: the reference solve, its strided dq
+        ("qp", crowd, True, 0.0, 3),
+        ("qp", crowd, False, 0.0, 3),
+        ("qp", 4 * crowd, True, 0.0, 1),  # a cloud: more rows than BINDING_MIN_ROWS
+        ("cost", PREFILTER_MIN_OBSTACLES, True, 0.0, 3),
+        ("stop", 4, True, 1.0, 3),
     ):
         space = RelativeDistanceSpace(model)
         ctrl = Controller(model, space, controller_params({**LAWS[law], "rest_gain": rest}))
         for i in range(n if coll.size else 0):
             j = coll[i % coll.size]
             d = rng.normal(size=3)
-            gap = model.radii[j] + 0.05 + (0.05 if i % 3 == 0 else 1.0)  # a third near, the rest far
+            gap = model.radii[j] + 0.05 + (0.05 if i % near_every == 0 else 1.0)  # some near, the rest far
             v = rng.normal(0.0, 0.1, 3) if moving else np.zeros(3)
             space.add_obstacle(i, state.positions[j] + gap * d / np.linalg.norm(d), 0.05, velocity=v)
         for t in model.spec.targets:
@@ -403,7 +404,7 @@ class Controller:
         if not (since > 0 and math.isfinite(since)):
             raise InvalidInput(f"time since the last command must be > 0, got {since}")
         state = model.compute(q)
-        ev = self.space.evaluate(state)
+        ev = self.space.evaluate(state, obstacle_rows=not self._obstacles_out)
         dq, clamped, scaling, hess = self._solve(q, ev, dt)
         # (the error the step corrects is |dq| / gain before the velocity limits scaled it)
         stoppable = limits.stoppable_scale(dq, self.params.gain * max(scaling, 1e-9), self._a_max)
@@ -517,8 +518,8 @@ class Controller:
         phi_dot = ev.phi_dot if p.feedforward else None
         n_obs = ev.obstacle.size
         if n_obs and (p.avoidance in ("none", "stop") or (p.avoidance == "qp" and not p.obstacle_cost)):
-            # The step ignores the obstacle edges.
-            n_task = jac.shape[0] - n_obs
+            # The step ignores the obstacle edges (evaluated without their rows: step).
+            n_task = ev.link.size + ev.goal.size
             jac, error = jac[:n_task], error[:n_task]
             if phi_dot is not None:
                 phi_dot = phi_dot[:n_task]
@@ -581,7 +582,7 @@ class Controller:
         p, model = self.params, self.model
         jac = ev.jacobian
         n_obs = ev.obstacle.size
-        n_rows = jac.shape[0] - (n_obs if n_obs and self._obstacles_out else 0)
+        n_rows = ev.link.size + ev.goal.size if n_obs and self._obstacles_out else jac.shape[0]
         with_ff = p.feedforward and ev.phi_dot is not None
         goal, gs = ev.goal, self.space.goals
         points = goal.size > 0 and goal.point_jacobian is not None and goal.direction is not None

@@ -67,7 +67,7 @@ class EdgeBlock:
     phi: FloatArray  # (n,) current weighted values Phi
     phi_star: FloatArray  # (n,) desired values Phi*
     distance: FloatArray  # (n,) [m] d of each edge
-    jacobian: FloatArray  # (n, nv) dPhi/dq
+    jacobian: FloatArray  # (n, nv) dPhi/dq; (0, nv) for obstacle edges evaluated without rows
     active: npt.NDArray[np.bool_] | None = None  # (n,) None = all active
     direction: FloatArray | None = None  # (n, 3) unit vectors p_j - p_l (goal edges), 0 if d = 0
     point_jacobian: FloatArray | None = None  # (n, 3, nv) J_j - J_l of the two ends (goal edges)
@@ -259,13 +259,17 @@ class ObstacleEdges:
         velocities: FloatArray | None,
         w_safe: FloatArray,
         obstacle_norms: tuple[FloatArray, float, FloatArray | None] | None = None,
+        with_rows: bool = True,
     ) -> EdgeBlock:
         """The block of all (collision point, obstacle) pairs.
 
         ``centres`` (E, 3) [m], ``radii`` (E,) [m], ``velocities`` (E, 3) [m/s] or None when
         no obstacle moves, and ``w_safe`` (E,) describe the obstacle vertices (Eq. 18:
         phi*_k = w_safe). ``obstacle_norms`` is what ObstacleSet.norms gives for them (the
-        prefilter computes it when it is not given).
+        prefilter computes it when it is not given). ``with_rows`` False: the same block
+        without its Jacobian rows (``jacobian`` (0, nv)), for a law whose step leaves the
+        obstacle edges out (measured: 400 spheres through the LWR made 8000 rows of which
+        none was used, most of a dense step's time).
         """
         nv = state.jacobians.shape[2]
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
@@ -274,9 +278,9 @@ class ObstacleEdges:
         if centres.shape[0] > PREFILTER_MIN_OBSTACLES:
             near = self._near(state, centres, radii, velocities, obstacle_norms)
             if near.shape[0] < centres.shape[0]:
-                return self._subset(state, near, centres, radii, velocities, w_safe)
+                return self._subset(state, near, centres, radii, velocities, w_safe, with_rows)
         if kernels.ACTIVE.numba:
-            return self._compiled(state, centres, radii, velocities, w_safe)
+            return self._compiled(state, centres, radii, velocities, w_safe, with_rows=with_rows)
         diff = state.positions[rows_of][:, None, :] - centres  # (Mc, E, 3)
         centre_dist = norms(diff)  # (Mc, E)
         if self.lookahead > 0.0 and velocities is not None:
@@ -290,13 +294,17 @@ class ObstacleEdges:
         if surface.size > COMPACT_MIN_PAIRS:
             jj, ee = np.nonzero(active)
             if jj.size < COMPACT_FRACTION * surface.size:  # a big scene, mostly far away
-                return self._compact(state, jj, ee, diff, centre_dist, surface, velocities, w_safe)
+                return self._compact(
+                    state, jj, ee, diff, centre_dist, surface, velocities, w_safe, None, with_rows
+                )
         e = np.exp((centre_dist if self.centre else surface) * -self.k)
         e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
         # Eq. 12-13 on the surface distance (radii are constant).
         scale = e * (w_safe * self.k) / np.maximum(centre_dist, EPS_DISTANCE)
-        rows = (diff * scale[:, :, None]) @ state.jacobians[rows_of]  # (Mc, E, nv)
         n = surface.size
+        rows = np.zeros((0, nv))
+        if with_rows:
+            rows = ((diff * scale[:, :, None]) @ state.jacobians[rows_of]).reshape(n, nv)  # (Mc E, nv)
         phi_dot = None
         if velocities is not None:  # a moving obstacle changes phi by -w k e^(-kd) u . v_e
             phi_dot = (-scale * np.einsum("mei,ei->me", diff, velocities)).reshape(n)
@@ -305,7 +313,7 @@ class ObstacleEdges:
             (w_safe - w_safe * e).reshape(n),
             (w_safe + 0.0 * surface).reshape(n),  # phi* = w_safe (Eq. 18), one per pair
             surface.reshape(n),
-            rows.reshape(n, nv),
+            rows,
             active.reshape(n),
             phi_dot=phi_dot,
         )
@@ -393,6 +401,7 @@ class ObstacleEdges:
         radii: FloatArray,
         velocities: FloatArray | None,
         w_safe: FloatArray,
+        with_rows: bool = True,
     ) -> EdgeBlock:
         """The compact block of the obstacles in ``near`` (slots of the full arrays)."""
         nv = state.jacobians.shape[2]
@@ -407,7 +416,7 @@ class ObstacleEdges:
             for x in (c, r, v, w):  # read-only like the set's own views: one compiled variant
                 if x is not None:
                     x.flags.writeable = False
-            return self._compiled(state, c, r, v, w, slots=near)
+            return self._compiled(state, c, r, v, w, slots=near, with_rows=with_rows)
         diff = state.positions[self.rows_of][:, None, :] - c  # (Mc, n, 3)
         centre_dist = norms(diff)
         ahead = None
@@ -432,7 +441,7 @@ class ObstacleEdges:
                 phi_dot=None if v is None else z,
                 pairs=(jj, ee),
             )
-        return self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near], slots=near[ee])
+        return self._compact(state, jj, ee, diff, centre_dist, surface, v, w_safe[near], near[ee], with_rows)
 
     def _compiled(
         self,
@@ -442,6 +451,7 @@ class ObstacleEdges:
         velocities: FloatArray | None,
         w_safe: FloatArray,
         slots: IntArray | None = None,
+        with_rows: bool = True,
     ) -> EdgeBlock:
         """The block by kernels.obstacle_edges: dense, or compact as evaluate/_subset decide.
 
@@ -463,6 +473,7 @@ class ObstacleEdges:
             self.lookahead,
             self.centre,
             EPS_DISTANCE,
+            with_rows,
         )
         n = surface.shape[0]
         if slots is None and not (n > COMPACT_MIN_PAIRS and count < COMPACT_FRACTION * n):
@@ -477,7 +488,7 @@ class ObstacleEdges:
             phi[idx],
             phi_star[idx],
             surface[idx],
-            rows[idx],
+            rows[idx] if with_rows else rows,
             None,
             phi_dot=phi_dot[idx] if moving else None,
             pairs=(jj, ee if slots is None else slots[ee]),
@@ -494,6 +505,7 @@ class ObstacleEdges:
         velocities: FloatArray | None,
         w_safe: FloatArray,
         slots: IntArray | None = None,
+        with_rows: bool = True,
     ) -> EdgeBlock:
         """Only the active pairs, for scenes of many obstacles of which few are near.
 
@@ -506,7 +518,11 @@ class ObstacleEdges:
         dc = centre_dist[jj, ee]
         e = np.exp((dc if self.centre else d) * -self.k)
         scale = e * (w * self.k) / np.maximum(dc, EPS_DISTANCE)
-        rows = np.einsum("ni,nik->nk", dv * scale[:, None], state.jacobians[self.points[jj]])
+        rows = np.zeros((0, nv))
+        if with_rows:
+            rows = np.einsum("ni,nik->nk", dv * scale[:, None], state.jacobians[self.points[jj]]).reshape(
+                -1, nv
+            )
         phi_dot = None
         if velocities is not None:
             phi_dot = -scale * np.einsum("ni,ni->n", dv, velocities[ee])
@@ -515,7 +531,7 @@ class ObstacleEdges:
             w - w * e,
             w.copy(),
             d,
-            rows.reshape(-1, nv),
+            rows,
             None,
             phi_dot=phi_dot,
             pairs=(jj, ee if slots is None else slots),
@@ -575,6 +591,9 @@ def merge_obstacle_blocks(spheres: EdgeBlock, shapes: EdgeBlock, n_spheres: int)
     else:
         idx = np.arange(spheres.size) if spheres.active is None else np.flatnonzero(spheres.active)
         jj, ee = idx // max(n_spheres, 1), idx % max(n_spheres, 1)
+    # (a sphere block without rows: the merged block has none either)
+    with_rows = spheres.size == 0 or spheres.jacobian.shape[0] == spheres.size
+    jac = np.concatenate((spheres.jacobian[idx], shapes.jacobian)) if with_rows else shapes.jacobian[:0]
     phi_dot = None
     if spheres.phi_dot is not None or shapes.phi_dot is not None:
         a = np.zeros(len(jj)) if spheres.phi_dot is None else spheres.phi_dot[idx]
@@ -586,7 +605,7 @@ def merge_obstacle_blocks(spheres: EdgeBlock, shapes: EdgeBlock, n_spheres: int)
         np.concatenate((spheres.phi[idx], shapes.phi)),
         np.concatenate((spheres.phi_star[idx], shapes.phi_star)),
         np.concatenate((spheres.distance[idx], shapes.distance)),
-        np.concatenate((spheres.jacobian[idx], shapes.jacobian)),
+        jac,
         None,
         phi_dot=phi_dot,
         pairs=(

@@ -202,16 +202,18 @@ def obstacle_edges(
     lookahead: float,
     centre: bool,
     eps: float,
+    with_rows: bool,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.bool_], FloatArray, int]:
     """Dense obstacle block, row j * E + e: (phi, phi*, surface, rows, active, phi_dot, active count).
 
     As ObstacleEdges.evaluate: the difference vector of the lookahead centre where that is
-    closer; an inactive pair has phi = phi* and a zero row.
+    closer; an inactive pair has phi = phi* and a zero row. ``with_rows`` False: no rows
+    ((0, nv)).
     """
     mc, ne, nv = points.shape[0], centres.shape[0], jac.shape[2]
     n = mc * ne
     phi, phi_star, surface, phi_dot = np.empty(n), np.empty(n), np.empty(n), np.zeros(n)
-    rows = np.zeros((n, nv))
+    rows = np.zeros((n if with_rows else 0, nv))
     active = np.zeros(n, dtype=np.bool_)
     count = 0
     ahead = lookahead > 0.0 and moving
@@ -240,9 +242,10 @@ def obstacle_edges(
             ex = math.exp((dc if centre else s) * -k)
             phi[r] = w - w * ex
             scale = ex * (w * k) / max(dc, eps)
-            sx, sy, sz = dx * scale, dy * scale, dz * scale
-            for c in range(nv):
-                rows[r, c] = sx * jac[p, 0, c] + sy * jac[p, 1, c] + sz * jac[p, 2, c]
+            if with_rows:
+                sx, sy, sz = dx * scale, dy * scale, dz * scale
+                for c in range(nv):
+                    rows[r, c] = sx * jac[p, 0, c] + sy * jac[p, 1, c] + sz * jac[p, 2, c]
             if moving:
                 phi_dot[r] = -scale * (
                     (dx * velocities[e, 0] + dz * velocities[e, 2]) + dy * velocities[e, 1]
@@ -562,20 +565,26 @@ def stack_blocks(
     has_dot: tuple[bool, bool, bool],
     nv: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Phi, Phi*, J and dPhi/dt of three blocks stacked (np.concatenate of each; 0 for no phi_dot)."""
+    """Phi, Phi*, J and dPhi/dt of three blocks stacked (np.concatenate of each; 0 for no phi_dot).
+
+    J stacks the blocks' rows as they are (an obstacle block without rows adds none).
+    """
     n = phi[0].shape[0] + phi[1].shape[0] + phi[2].shape[0]
     out_phi, out_star, out_dot = np.empty(n), np.empty(n), np.zeros(n)
-    out_jac = np.empty((n, nv))
+    out_jac = np.empty((jac[0].shape[0] + jac[1].shape[0] + jac[2].shape[0], nv))
     r = 0
+    rj = 0
     for b in range(3):
         p, s, j, d, h = phi[b], phi_star[b], jac[b], phi_dot[b], has_dot[b]
         for i in range(p.shape[0]):
             out_phi[r], out_star[r] = p[i], s[i]
             if h:
                 out_dot[r] = d[i]
-            for c in range(nv):
-                out_jac[r, c] = j[i, c]
             r += 1
+        for i in range(j.shape[0]):
+            for c in range(nv):
+                out_jac[rj, c] = j[i, c]
+            rj += 1
     return out_phi, out_star, out_jac, out_dot
 
 

@@ -65,7 +65,7 @@ class SpaceEvaluation:
 
     phi: FloatArray  # (X,)
     phi_star: FloatArray  # (X,)
-    jacobian: FloatArray  # (X, nv)
+    jacobian: FloatArray  # (X, nv); without obstacle rows (evaluate's obstacle_rows) the link and goal rows
     blocks: tuple[EdgeBlock, ...]  # link, goal, obstacle: see the properties of the same names
     obstacle_points: IntArray  # (Mc,) robot point index of each row group of the obstacle block
     goal_distances: FloatArray  # (G,) [m], one per goal edge, in config order
@@ -338,8 +338,12 @@ class RelativeDistanceSpace:
         surface = np.sqrt(np.einsum("mei,mei->me", diff, diff)) - e.radii[:, None] - radii
         return min(float(surface.min()), shapes)
 
-    def evaluate(self, state: PointState) -> SpaceEvaluation:
-        """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``."""
+    def evaluate(self, state: PointState, obstacle_rows: bool = True) -> SpaceEvaluation:
+        """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``.
+
+        ``obstacle_rows`` False: the obstacle edges' values without their Jacobian rows (for a
+        law whose step leaves them out); ``jacobian`` then holds the link and goal rows only.
+        """
         link = self.links.evaluate(state, self.link_targets) if self.links.a.size else self._empty_link
         goal = (
             self.goals.evaluate(state, self.world_goals, self.goal_velocities if self._goals_moving else None)
@@ -347,7 +351,9 @@ class RelativeDistanceSpace:
             else self._empty_goal
         )
         centres, radii, velocities, w_safe = self.obstacles.arrays()
-        obs = self.obstacle_edges.evaluate(state, centres, radii, velocities, w_safe, self.obstacles.norms())
+        obs = self.obstacle_edges.evaluate(
+            state, centres, radii, velocities, w_safe, self.obstacles.norms(), obstacle_rows
+        )
         pairs = self.shape_pairs(state) if self.shapes.keys else None
         static_rows = 0
         if pairs is not None:  # shapes: their pairs' rows after the spheres', one compact block

@@ -445,18 +445,20 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     lwr: RobotModel, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """120 small spheres in and around the arm: infeasible rows by the hundred (a perception
-    cloud through the links). The step is the full slack QP's (which took seconds per step
-    at 400 spheres; see slack_step), inside the box and finite."""
+    cloud through the links). The QP gets the rows no other implies on the box
+    (rows.binding_rows), and the step is the full slack QP's on them (which took seconds per
+    step at 400 spheres; see slack_step), inside the box and finite; no row left out misses
+    by more than the kept ones."""
     from reldist_ros.core.safety import qp
 
     seen = []
-    solve = qp.solve_step
+    fallback = qp.fallback_step
 
-    def solve_step(*args):
+    def fallback_step(*args):
         seen.append(args)
-        return solve(*args)
+        return fallback(*args)
 
-    monkeypatch.setattr(qp, "solve_step", solve_step)
+    monkeypatch.setattr(qp, "fallback_step", fallback_step)
     rng = np.random.default_rng(3)
     ctrl = law(lwr, "qp")
     q = lwr.home.copy()
@@ -468,12 +470,13 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     )
     r = ctrl.step(q, DT)
     assert r.safety is not None and r.safety.status == "slack", r.safety
-    ((metric, _start, rows, lo, hi, target),) = seen
-    assert rows.size > 100
+    ((h, f, rows, lo, hi, _start),) = seen
+    assert r.damper_rows is not None and r.damper_rows.size > 100
+    assert 0 < rows.size == r.safety.rows < r.damper_rows.size
     assert np.all(np.isfinite(r.dq)) and np.all(r.dq >= lo) and np.all(r.dq <= hi)
-    h = metric + qp.HESSIAN_FLOOR * np.eye(lwr.nv)  # as solve_step makes it
-    ref = np.clip(slack_qp_reference(h, -(h @ target), rows, lo, hi), lo, hi)
+    ref = np.clip(slack_qp_reference(h, f, rows, lo, hi), lo, hi)
     np.testing.assert_allclose(r.dq, ref, rtol=0, atol=1e-6)
+    assert r.damper_rows.violation(r.dq) <= rows.violation(r.dq) + 1e-9
 
 
 @pytest.fixture(scope="module")

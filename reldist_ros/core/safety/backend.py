@@ -25,15 +25,19 @@ from reldist_ros.core.safety import compiled_qp, compiled_rows, qp
 from reldist_ros.core.safety.pinch import PINCH_HORIZON, PINCH_OFFSET, PINCH_PAIRS, PINCH_SIDE_TOL, pinch_rows
 from reldist_ros.core.safety.qp import SafeStep
 from reldist_ros.core.safety.rows import (
+    BINDING_COMPARE,
+    BINDING_TOL,
     BRAKE_FRACTION,
     KIND_OBSTACLE_PAIR,
     ROW_FLOOR,
     DamperRows,
     SafetyParams,
+    binding_rows,
     braking_rows,
     obstacle_rows,
     self_rows,
     stack_rows,
+    take_rows,
 )
 from reldist_ros.core.space import SpaceEvaluation
 
@@ -75,6 +79,9 @@ class SafetyBackend(Protocol):
 
     def brake(self, rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRows:
         """rows.braking_rows (the compiled one in place)."""
+
+    def binding(self, rows: DamperRows, lo: FloatArray, hi: FloatArray) -> DamperRows:
+        """rows.binding_rows: the rows not implied on the box [lo, hi] by a kept one."""
 
     def metric(self, hess: FloatArray, ev: SpaceEvaluation, goals: GoalEdges) -> FloatArray:
         """The QP's metric: the task's Hessian plus qp.goal_point_metric."""
@@ -132,6 +139,10 @@ class NumpyBackend:
     def brake(self, rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRows:
         """rows.braking_rows."""
         return braking_rows(rows, a_max, damper)
+
+    def binding(self, rows: DamperRows, lo: FloatArray, hi: FloatArray) -> DamperRows:
+        """rows.binding_rows."""
+        return take_rows(rows, binding_rows(rows, lo, hi))
 
     def metric(self, hess: FloatArray, ev: SpaceEvaluation, goals: GoalEdges) -> FloatArray:
         """H + qp.goal_point_metric."""
@@ -201,6 +212,11 @@ class CompiledBackend:
         """compiled_rows.braking_rows: the bounds tightened in place."""
         compiled_rows.braking_rows(rows.a, rows.b, rows.distance, rows.margin, a_max, damper, BRAKE_FRACTION)
         return rows
+
+    def binding(self, rows: DamperRows, lo: FloatArray, hi: FloatArray) -> DamperRows:
+        """compiled_rows.binding_rows."""
+        keep = compiled_rows.binding_rows(rows.a, rows.b, rows.first, lo, hi, BINDING_COMPARE, BINDING_TOL)
+        return rows if keep.shape[0] == rows.size else take_rows(rows, keep)
 
     def metric(self, hess: FloatArray, ev: SpaceEvaluation, goals: GoalEdges) -> FloatArray:
         """compiled_qp.qp_inputs."""

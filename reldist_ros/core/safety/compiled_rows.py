@@ -531,6 +531,57 @@ def braking_rows(
 
 
 @njit(cache=True, nogil=True)
+def binding_rows(
+    a: FloatArray,  # (m, nv) damper rows (braked)
+    b: FloatArray,  # (m,)
+    first: IntArray,  # (m,) robot point of each row
+    lo: FloatArray,  # (nv,) the QP's box
+    hi: FloatArray,
+    compare: int,
+    tol: float,
+) -> IntArray:
+    """rows.binding_rows: the indices (ascending) of the rows not implied by a kept row of their point."""
+    m, nv = a.shape[0], a.shape[1]
+    by_b = np.argsort(-b, kind="mergesort")  # stable, then a stable counting sort by point
+    n_points = 0
+    for r in range(m):
+        n_points = max(n_points, first[r] + 1)
+    start = np.zeros(n_points + 1, dtype=np.intp)
+    for r in range(m):
+        start[first[r] + 1] += 1
+    for p in range(n_points):
+        start[p + 1] += start[p]
+    fill = start[:-1].copy()
+    order = np.empty(m, dtype=np.intp)
+    for r in by_b:
+        order[fill[first[r]]] = r
+        fill[first[r]] += 1
+    keep = np.zeros(m, dtype=np.bool_)
+    kept = np.empty(compare, dtype=np.intp)
+    for p in range(n_points):
+        n_kept = 0
+        for o in range(start[p], start[p + 1]):
+            k = order[o]
+            implied = False
+            for j in range(n_kept):
+                i = kept[j]
+                spare = b[i] - b[k]
+                for c in range(nv):
+                    d = a[k, c] - a[i, c]
+                    spare += min(d * lo[c], d * hi[c])
+                if spare >= tol:
+                    implied = True
+                    break
+            if implied:
+                continue
+            keep[k] = True
+            if n_kept < compare:
+                kept[n_kept] = k
+                n_kept += 1
+    return np.flatnonzero(keep)
+
+
+@njit(cache=True, nogil=True)
 def shape_rows(
     jac: FloatArray,  # (M, 3, nv)
     robot_points: IntArray,  # (P,) the robot point of each pair

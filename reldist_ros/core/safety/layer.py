@@ -19,7 +19,7 @@ from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety.backend import DamperScene, backend
 from reldist_ros.core.safety.pinch import shape_damper_rows
 from reldist_ros.core.safety.qp import SafeStep
-from reldist_ros.core.safety.rows import DamperRows, SafetyParams, empty_rows, stack_rows
+from reldist_ros.core.safety.rows import BINDING_MIN_ROWS, DamperRows, SafetyParams, empty_rows, stack_rows
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -93,12 +93,15 @@ class SafetyLayer:
         """(the rows braked, the QP's step) for the step ``start`` in the box [lo, hi] aiming at ``target``.
 
         ``hess``: the Hessian of the task's quadratic; the QP's metric adds the goal points'
-        3-D motion to it (qp.goal_point_metric).
+        3-D motion to it (qp.goal_point_metric). Beyond BINDING_MIN_ROWS rows (a cloud), the
+        QP gets only the rows that are not implied on the box by another (rows.binding_rows:
+        the same feasible set; measured, 400 spheres through the LWR: ~1500 rows, ~20 kept).
         """
         impl = backend()
         rows = impl.brake(rows, self._a_max, self.params.damper)
+        kept = impl.binding(rows, lo, hi) if rows.size > BINDING_MIN_ROWS else rows
         metric = impl.metric(hess, ev, self.space.goals)
-        return rows, impl.solve(metric, start, rows, lo, hi, target)
+        return rows, impl.solve(metric, start, kept, lo, hi, target)
 
     def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
         """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""

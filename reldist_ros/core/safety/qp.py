@@ -51,6 +51,7 @@ class SafeStep:
     dq: FloatArray  # (nv,) [rad/s]
     status: str  # "task" (dq_task met every row), "qp", "slack" (infeasible), "escape" (solver failed)
     violation: float  # [m/s] largest damper violation of dq (<= tolerance unless slack/escape)
+    rows: int = 0  # the damper rows the QP was given (a cloud's: those not implied, rows.binding_rows)
 
 
 def goal_point_metric(ev: SpaceEvaluation, goals: GoalEdges, nv: int) -> FloatArray:
@@ -89,7 +90,7 @@ def solve_step(
     worst = rows.violation(dq_task)
     if target is None:
         if worst <= 0.0:
-            return SafeStep(dq_task, "task", worst)
+            return SafeStep(dq_task, "task", worst, rows.size)
         target = dq_task
     h = hess.copy()
     h.flat[:: nv + 1] += HESSIAN_FLOOR
@@ -102,7 +103,17 @@ def solve_step(
     )
     if flag >= 1 and np.all(np.isfinite(x)):
         return _in_box(x, lo, hi, rows, "qp")
-    slack = slack_step(h, f, rows, lo, hi, dq_task)
+    return fallback_step(h, f, rows, lo, hi, dq_task)
+
+
+def fallback_step(
+    h: FloatArray, f: FloatArray, rows: DamperRows, lo: FloatArray, hi: FloatArray, start: FloatArray
+) -> SafeStep:
+    """The step when the QP (2) failed (infeasible rows): the slack QP's, else the escape step.
+
+    ``h``, ``f``: the QP's objective ½ dqᵀ h dq + fᵀ dq; ``start``: the task step in the box.
+    """
+    slack = slack_step(h, f, rows, lo, hi, start)
     if slack is not None:
         return _in_box(slack, lo, hi, rows, "slack")
     return _in_box(escape_step(rows, lo, hi), lo, hi, rows, "escape")
@@ -118,7 +129,7 @@ def solve_step_compiled(
 ) -> SafeStep:
     """solve_step with its arrays built and checked by kernels (the same DAQP problem).
 
-    The first solve only; an infeasible or failed one goes to solve_step (slack, escape).
+    The first solve only; an infeasible or failed one goes to fallback_step (slack, escape).
     """
     a = np.ascontiguousarray(rows.a)
     aim = start if target is None else np.ascontiguousarray(target)
@@ -126,13 +137,13 @@ def solve_step_compiled(
         metric, aim, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
     )
     if target is None and worst <= 0.0:
-        return SafeStep(start, "task", worst)
+        return SafeStep(start, "task", worst, rows.size)
     x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
     if flag >= 1:
         dq, violation, finite = compiled_qp.qp_answer(x, lo, hi, a, rows.b)
         if finite:
-            return SafeStep(dq, "qp", violation)
-    return solve_step(metric, start, rows, lo, hi, target)
+            return SafeStep(dq, "qp", violation, rows.size)
+    return fallback_step(h, f, rows, lo, hi, start)  # (the same QP again would fail the same way)
 
 
 def slack_objective(h: FloatArray, f: FloatArray, rows: DamperRows, dq: FloatArray) -> float:
@@ -212,4 +223,4 @@ def escape_step(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> FloatArray:
 def _in_box(dq: FloatArray, lo: FloatArray, hi: FloatArray, rows: DamperRows, status: str) -> SafeStep:
     """``dq`` clipped into the box (a no-op beyond the solver's tolerance)."""
     dq = np.minimum(np.maximum(dq, lo), hi)
-    return SafeStep(dq, status, rows.violation(dq))
+    return SafeStep(dq, status, rows.violation(dq), rows.size)

@@ -41,6 +41,11 @@ ROW_FLOOR = 1e-9
 # braking_rows: a pair's gap may close only as fast as this fraction of the arm's largest
 # deceleration of it can still stop before d_s (the rest: jerk ramps, the other rows, the task).
 BRAKE_FRACTION = 0.5
+# binding_rows: a step with more rows than this gets its implied rows dropped before the QP (a
+# cloud's hundreds of rows; the hands of a push have a few dozen at most, which stay as they are).
+BINDING_MIN_ROWS = 64
+BINDING_COMPARE = 16  # a row is compared with at most this many kept rows of its point
+BINDING_TOL = 1e-12  # [m/s] a row is implied by another only with this much to spare
 
 
 @dataclass(frozen=True)
@@ -226,6 +231,55 @@ def braking_rows(rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRo
     cap = np.sqrt(2.0 * reach * np.maximum(gap, 0.0))
     excess = np.where(gap > 0.0, np.maximum(damper * gap - cap, 0.0), 0.0)
     return DamperRows(rows.a, rows.b + excess, rows.distance, rows.margin, rows.kind, rows.first, rows.second)
+
+
+def binding_rows(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> IntArray:
+    """The indices (ascending) of the rows kept for the QP: none dropped is implied by a kept one.
+
+    Row i implies row k on the box [lo, hi] when every dq of the box that meets i meets k:
+    ``a_k dq - b_k >= a_i dq - b_i`` for all dq in the box, i.e.
+    ``b_i - b_k + min_box (a_k - a_i) dq >= 0``, with min_box x dq = sum_c min(x_c lo_c, x_c hi_c)
+    (exact, and required here with BINDING_TOL to spare). Then the QP's feasible set is the
+    same without k, so its step is the same, and so is the largest miss of any step in the
+    box (k misses by no more than i). The box is one period's (the acceleration and jerk
+    limits make it narrow), so in a cloud most rows of a point are implied by its nearest few.
+
+    Greedy, by robot point (``first``): each point's rows in decreasing b (stable), a row
+    kept unless one of the first BINDING_COMPARE rows kept for that point implies it.
+    compiled_rows.binding_rows is the compiled twin.
+    """
+    a, b = rows.a, rows.b
+    order = np.lexsort((-b, rows.first))
+    keep: list[int] = []
+    kept: FloatArray = np.zeros((0, a.shape[1]))
+    kept_b: FloatArray = np.zeros(0)
+    point = -1
+    for k in order.tolist():
+        if rows.first[k] != point:
+            point, kept, kept_b = int(rows.first[k]), a[k : k + 1], b[k : k + 1]
+            keep.append(k)
+            continue
+        d = a[k] - kept[:BINDING_COMPARE]  # (K, nv)
+        spare = kept_b[:BINDING_COMPARE] - b[k] + np.minimum(d * lo, d * hi).sum(axis=1)
+        if np.any(spare >= BINDING_TOL):
+            continue
+        keep.append(k)
+        kept, kept_b = np.vstack((kept, a[k : k + 1])), np.append(kept_b, b[k])
+    return np.sort(np.asarray(keep, dtype=np.intp))
+
+
+def take_rows(rows: DamperRows, index: IntArray) -> DamperRows:
+    """The rows at ``index``."""
+    r = rows
+    return DamperRows(
+        r.a[index],
+        r.b[index],
+        r.distance[index],
+        r.margin[index],
+        r.kind[index],
+        r.first[index],
+        r.second[index],
+    )
 
 
 def stack_rows(first: DamperRows, second: DamperRows) -> DamperRows:
