@@ -214,6 +214,48 @@ def blob_loop(
     return loop, loop.run(range(first, first + round(seconds / DT)), inputs)
 
 
+@dataclass(frozen=True)
+class BlobResult:
+    """A blob run's figures: PyBullet clearance (blob <-> arm) and what the safety layer did."""
+
+    law: str
+    min_clearance: float  # [m] PyBullet's on the real link geometry (< 0: collision)
+    collision_samples: int  # steps with clearance < 0
+    refused: int  # commands the ideal loop's drive refused (out of limits, not finite)
+    statuses: dict[str, int]  # how the QP ended, over the steps
+    rows_max: int  # damper rows of a step at most
+
+
+def run_blob(robot: Robot, law: str, blob: Blob, after: float = 0.5) -> BlobResult:
+    """The blob through the shipped session with ``law`` in the ideal loop; PyBullet clearance every step.
+
+    The world's obstacles are the blob's spheres where they are at each step (the cloud the
+    session is given is 1 / CLOUD_RATE s old at most, as a camera's).
+    """
+    from reldist_ros.bench.clearance import ClearanceMeter
+    from reldist_ros.bench.laws import make_law_session
+
+    meter = ClearanceMeter(robot, {})
+    keys = [("blob", i) for i in range(blob.radii.shape[0])]
+    robot.world.clear_obstacles()
+    clearances, statuses, rows_max = [], Counter[str](), 0
+    loop, steps = blob_loop(robot, make_law_session(robot, law), blob, blob.t_off + after)
+    try:
+        for step in steps:
+            centres, _ = blob.at(step.t)
+            robot.world.upsert_obstacles(keys, centres, blob.radii)
+            positions = robot.model.compute(step.q).positions
+            clearances.append(meter.sample(step.k, step.q, positions, centres, blob.radii))
+            r = None if step.command is None else step.command.step
+            if r is not None:
+                statuses["none" if r.safety is None else r.safety.status] += 1
+                rows_max = max(rows_max, 0 if r.damper_rows is None else r.damper_rows.size)
+    finally:
+        robot.world.clear_obstacles()
+    c = np.asarray(clearances)
+    return BlobResult(law, float(c.min()), int(np.sum(c < 0)), loop.refused, dict(statuses), rows_max)
+
+
 def case_row(step: Timed, floor: Timed) -> dict[str, Any]:
     """The figures of one case and its floor."""
     f = floor.percentiles()

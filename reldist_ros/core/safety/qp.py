@@ -143,7 +143,10 @@ def solve_step_compiled(
         dq, violation, finite = compiled_qp.qp_answer(x, lo, hi, a, rows.b)
         if finite:
             return SafeStep(dq, "qp", violation, rows.size)
-    return fallback_step(h, f, rows, lo, hi, start)  # (the same QP again would fail the same way)
+    # (the same QP again would fail the same way; h and f as solve_step makes them, to the last bit)
+    h = metric.copy()
+    h.flat[:: h.shape[0] + 1] += HESSIAN_FLOOR
+    return fallback_step(h, -(h @ aim), rows, lo, hi, start)
 
 
 def slack_objective(h: FloatArray, f: FloatArray, rows: DamperRows, dq: FloatArray) -> float:
