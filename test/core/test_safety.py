@@ -451,6 +451,7 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
     by more than the kept ones."""
     from reldist_ros.core.safety import qp
 
+    ctrl = law(lwr, "qp")  # (first: the kernels' warm-up steps are not this test's)
     seen = []
     fallback = qp.fallback_step
 
@@ -460,7 +461,6 @@ def test_a_dense_cloud_around_the_arm_gets_the_slack_qps_step(
 
     monkeypatch.setattr(qp, "fallback_step", fallback_step)
     rng = np.random.default_rng(3)
-    ctrl = law(lwr, "qp")
     q = lwr.home.copy()
     state = lwr.compute(q)
     n = 120
