@@ -365,7 +365,8 @@ class RelativeDistanceSpace:
                 )
         blocks = (link, goal, obs)
         phi_dot: FloatArray | None = None
-        if kernels.ACTIVE.numba and (link.size or obs.size):
+        # (without obstacle rows the stacked phi are three copies: numpy's concatenate is faster)
+        if kernels.ACTIVE.numba and (link.size or obs.size) and obstacle_rows:
             has_dot = (link.phi_dot is not None, goal.phi_dot is not None, obs.phi_dot is not None)
             phi, phi_star, jac, dot = kernels.stack_blocks(
                 (link.phi, goal.phi, obs.phi),
