@@ -30,7 +30,8 @@ rows and the box of the joint velocity, acceleration, jerk and position limits o
 One concept per module:
 
 * :mod:`~reldist_ros.core.safety.rows`: the rows (1) of obstacle and robot-robot pairs
-  (DamperRows, SafetyParams), stacking, and their tightening to the stopping distance;
+  (DamperRows, SafetyParams), stacking, their tightening to the stopping distance, and the
+  rows of a cloud that bind (those no other row implies on the QP's box);
 * :mod:`~reldist_ros.core.safety.pinch`: the pinch rows;
 * :mod:`~reldist_ros.core.safety.qp`: the QP (2), its slack and escape fallbacks, its metric;
 * :mod:`~reldist_ros.core.safety.compiled_rows`, :mod:`~reldist_ros.core.safety.compiled_qp`:
