@@ -328,54 +328,94 @@ SECTIONS = (  # (label, owner attribute path from the controller, method)
     ("evaluate", "space", "evaluate"),
     ("task solve", "", "_solve"),
     ("damper rows", "", "damper_rows"),
-    ("filter (brake, QP)", "safety_layer", "filter"),
+    ("filter", "safety_layer", "filter"),
 )
+# Inside the filter, module functions (label, module, function): the binding rows (either
+# backend's), the QP (its first DAQP solve and what follows), the fallback after a failed QP.
+INNER = (
+    ("binding rows", "reldist_ros.core.safety.compiled_rows", "binding_rows"),
+    ("binding rows", "reldist_ros.core.safety.backend", "binding_rows"),
+    ("QP", "reldist_ros.core.safety.qp", "solve_step_compiled"),
+    ("QP", "reldist_ros.core.safety.qp", "solve_step"),
+    ("slack", "reldist_ros.core.safety.qp", "fallback_step"),
+)
+LABELS = tuple(dict.fromkeys([label for label, _, _ in SECTIONS + INNER]))
 
 
 @contextmanager
-def _wrapped(ctrl: Controller, times: dict[str, list[float]]) -> Iterator[None]:
-    """Time each of :data:`SECTIONS` of ``ctrl`` (instance attributes, removed on exit)."""
-    owners = []
+def _wrapped(ctrl: Controller, times: dict[str, list[float]], calls: Counter[str]) -> Iterator[None]:
+    """Time each of :data:`SECTIONS` of ``ctrl`` and :data:`INNER` (restored on exit).
+
+    ``calls["QP solves"]`` counts DAQP's solves.
+    """
+    import importlib
+
+    import daqp
+
+    restore: list[tuple[Any, str, Any]] = []
+
+    def wrap(owner: Any, name: str, label: str, instance: bool) -> None:
+        method = getattr(owner, name)
+
+        def timed(*args: Any, **kw: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return method(*args, **kw)
+            finally:
+                times[label].append(time.perf_counter() - t0)
+
+        restore.append((owner, name, None if instance else method))
+        setattr(owner, name, timed)
+
     for label, path, name in SECTIONS:
         owner: Any = ctrl
         for part in filter(None, path.split(".")):
             owner = getattr(owner, part)
-        method = getattr(owner, name)
+        wrap(owner, name, label, True)
+    for label, module, name in INNER:
+        wrap(importlib.import_module(module), name, label, False)
+    solve = daqp.solve
 
-        def timed(*args: Any, _m: Any = method, _l: str = label, **kw: Any) -> Any:
-            t0 = time.perf_counter()
-            try:
-                return _m(*args, **kw)
-            finally:
-                times[_l].append(time.perf_counter() - t0)
+    def counted(*args: Any, **kw: Any) -> Any:
+        calls["QP solves"] += 1
+        return solve(*args, **kw)
 
-        setattr(owner, name, timed)
-        owners.append((owner, name))
+    daqp.solve = counted
     try:
         yield
     finally:
-        for owner, name in owners:
-            delattr(owner, name)
+        daqp.solve = solve
+        for owner, name, original in reversed(restore):
+            if original is None:
+                delattr(owner, name)
+            else:
+                setattr(owner, name, original)
 
 
 def profile_sections(robot: str, n: int, steps: int = 500, seed: int | None = None) -> dict[str, Any]:
-    """Where a still case's step goes: the median [us] of each of :data:`SECTIONS`, and the step's.
+    """Where a still case's step goes: the median [us] of each of :data:`LABELS` and of the step.
 
-    Also the damper rows (built, and kept for the QP) and the QP's ends over ``steps`` steps.
+    Of each label, the median of the steps that call it; also the DAQP solves per step (the
+    first QP's and the slack step's box QPs), the damper rows (built, and kept for the QP)
+    and the QP's ends over ``steps`` steps.
     """
     base = robot_controller(robot, 0)
     q = configuration(base.model, seed)
     ctrl = cloud_controller(robot, q, n)
     for _ in range(20):
         ctrl.step(q, DT)
-    times: dict[str, list[float]] = {label: [] for label, _, _ in SECTIONS}
+    times: dict[str, list[float]] = {label: [] for label in LABELS}
+    calls: Counter[str] = Counter()
     step = Timed(robot, _held(ctrl, q))
-    with _wrapped(ctrl, times):
+    with _wrapped(ctrl, times, calls):
         step.run(0.0, steps)
     return {
         "case": step.name,
         "step_us": round(float(np.median(step.times)) * 1e6, 1),
         **{f"{k}_us": round(float(np.median(v)) * 1e6, 1) for k, v in times.items() if v},
+        "daqp_per_step": round(calls["QP solves"] / steps, 2),
+        # (each QP call solves DAQP once first: the rest are the slack step's box QPs)
+        "slack_daqp_per_step": round((calls["QP solves"] - len(times["QP"])) / steps, 2),
         "rows_p50": int(np.median(step.rows)) if step.rows else 0,
         "kept_p50": int(np.median(step.kept)) if step.kept else 0,
         "qp": dict(step.statuses),
@@ -399,8 +439,10 @@ def dense_lines(
             + ", ".join(f"{k} {v}" for k, v in sorted(r["qp"].items()))
         )
     for p in profiles:
-        parts = ", ".join(f"{label} {p[label + '_us']:.0f}" for label, _, _ in SECTIONS if label + "_us" in p)
+        parts = ", ".join(f"{label} {p[label + '_us']:.0f}" for label in LABELS if label + "_us" in p)
         lines.append(
-            f"profile {p['case']} (medians, us): step {p['step_us']:.0f}: {parts}; rows {p['rows_p50']}"
+            f"profile {p['case']} (medians, us): step {p['step_us']:.0f}: {parts}; rows {p['rows_p50']}, "
+            f"kept {p['kept_p50']}; DAQP solves per step {p['daqp_per_step']:g} "
+            f"({p['slack_daqp_per_step']:g} in the slack step)"
         )
     return lines
