@@ -32,6 +32,8 @@ same controller without them. Far spheres add no edge: the step should barely no
 (Controller.step, q held), and a blob of 400 spheres pushed at the forearm through the shipped
 Session in the ideal loop (Session.on_state), each beside its floor (the same set-up without
 the cloud, interleaved), with the damper rows, how the QP ended and where a step's time goes.
+Each still case steps for 3 x ``--seconds`` and its floor as long, in rounds; the blob runs
+its whole push (about 5 s of sim time).
 
 The library is :mod:`reldist_ros.bench`: table1 (Table I and the text printed here),
 robot_steps (the shipped robots, ``--far``), step_timing (timed cases, interleaved) and floor.
