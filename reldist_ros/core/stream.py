@@ -39,6 +39,7 @@ TRACKING_LOST_VELOCITY = 0.1
 # there is going on. (Measured with the sim's drive model answering 1 state in 5 10-40 ms
 # late: 10-14 % of the commands refused with the old limit, state_timeout, none with this.)
 STREAM_GAP = 3.0
+PACE_GROWTH = 1.05  # the states' pace may grow by this factor a state (see CommandStream)
 # [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
 # held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
 # drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
@@ -59,6 +60,9 @@ class CommandStream:
         self.last: Command | None = None  # the last command sent (the drive's reference)
         self.last_ns = -1  # its stamp (the answered state's)
         self._q_ref: FloatArray | None = None  # where the commanded velocities took the arm
+        # [s] the states' own pace: the smallest recent gap, allowed to grow by PACE_GROWTH a
+        # state (a steady stream slower than the period reaches it; one late state does not)
+        self._pace = 0.0
 
     def restart(self) -> None:
         """Start over: the next command is the first of a new stream."""
@@ -76,8 +80,8 @@ class CommandStream:
 
         The stamp difference to the last command's (the drive judges the stream on the
         stamps). The stream starts over, from the measured ``velocity`` (or rest), at the first
-        state, after a gap of more than STREAM_GAP periods (or ``state_timeout`` [s], if
-        shorter), and where the drive did not
+        state, after a gap of more than STREAM_GAP periods (of the states' own pace where they
+        come slower than the period; at most ``state_timeout`` [s]), and where the drive did not
         follow the stream (it faulted and held, or something else moved the arm): the measured
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
@@ -89,11 +93,16 @@ class CommandStream:
         """
         last = self.last
         gap = (stamp_ns - self.last_ns) * 1e-9
-        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * period + 1e-9)
+        # (STREAM_GAP of the states' own pace where they come slower than the period: a steady
+        # 100 Hz driver under a 500 Hz controller is not late at every state)
+        pace = max(period, self._pace)
+        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * pace + 1e-9)
+        if 0 < gap <= state_timeout:
+            self._pace = min(max(gap, period), pace * PACE_GROWTH)
         lost = False
         if last is not None and in_time and self._q_ref is not None:
             # (a drive carries a command on for a period or two, then holds: no more than that)
-            ref = self._q_ref + last.velocity * min(gap, 2.0 * period)
+            ref = self._q_ref + last.velocity * min(gap, 2.0 * pace)
             self._q_ref = q + (ref - q) * math.exp(-gap / TRACKING_MEMORY)
             lost = (
                 max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST

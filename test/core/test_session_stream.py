@@ -463,3 +463,28 @@ def test_a_strict_drive_takes_every_command_of_a_late_controller(lwr, seed: int)
     judged, refused = _late_loop(lwr, seed, late_every=5)
     assert judged > 300
     assert refused == 0, f"{refused} of {judged} commands refused"
+
+
+def test_a_steady_slow_stream_is_not_a_gap_but_a_late_state_in_it_is(lwr) -> None:
+    """States every 5 periods (a 100 Hz driver under a 500 Hz controller, carrying each command
+    on until the next): after the states' pace is learnt (a few states) the stream goes on, and
+    a state 5 paces late starts it over.
+
+    Checked by hand: with the gap judged against the period alone (no pace) every state
+    restarted the stream, and an arm fed no velocity never left rest (test_scenarios'
+    lwr_s6_trap counterfactual: +98 mm, the patch never reached).
+    """
+    d = fast_drive(lwr)
+    slow = 5 * PERIOD_NS
+
+    def carried(gap_ns: int) -> None:  # the drive went on at the command's velocity until now
+        d.state(d.stamp + gap_ns, q=d.q + d.v * (gap_ns * 1e-9 - DT))
+
+    for _ in range(40):
+        carried(slow)
+    before = d.s.counters["stream_restarts"]
+    for _ in range(20):
+        carried(slow)
+    assert d.s.counters["stream_restarts"] == before, "a steady slow stream restarted"
+    carried(5 * slow)
+    assert d.s.counters["stream_restarts"] == before + 1
