@@ -24,14 +24,6 @@ FloatArray = npt.NDArray[np.float64]
 # [rad] a measured position this far from the last command's: the drive did not follow it
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
-# [rad/s] a measured velocity this much (plus two periods at the acceleration limit) from the
-# last command's: the drive did not follow it (it faulted, or began its own stop after a late
-# command); the stream starts over from the measured velocity at once. (Measured in
-# test_two_hosts on a loaded machine: the sim held after command_timeout, the controller did
-# not know, and the drive refused its next commands, 1.37 rad/s against 0, until the position
-# had drifted TRACKING_LOST: ~100 ms of refusals. A drive's measured velocity is good to about
-# 0.01 rad/s (FRI: position differences at 1 kHz), so a 0.1 rad/s difference is the drive's.)
-TRACKING_LOST_VELOCITY = 0.1
 # [control periods] a state this long after the last command's: the drive may have stopped
 # carrying that command (a real-time drive goes on with a late command briefly, the sim for
 # command_extrapolation, then stops within its limits), so the stream starts over from the
@@ -85,10 +77,10 @@ class CommandStream:
         follow the stream (it faulted and held, or something else moved the arm): the measured
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
-        from the measured position, so a held arm stays within a period of every command's),
-        or the measured velocity more than TRACKING_LOST_VELOCITY plus two periods at a_max
-        from the last command's (a drive that faulted or stopped: it judges the next command
-        against its own velocity, not the stream's).
+        from the measured position, so a held arm stays within a period of every command's).
+        (A check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
+        and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
+        still followed, and the drive refused the step: 3-4 of 9 runs failed, 0 of 8 without.)
         Counted as "stream_restarts". ``period`` [s]: the control period.
         """
         last = self.last
@@ -107,9 +99,6 @@ class CommandStream:
             lost = (
                 max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
             )
-            if velocity is not None and not lost:
-                slack = TRACKING_LOST_VELOCITY + self.model.a_max * (2.0 * period)
-                lost = bool(np.any(np.abs(velocity - last.velocity) > slack))
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
             self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)

@@ -77,7 +77,8 @@ def test_a_short_recording_reads_back(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_the_benchmark_answers_the_replayed_clouds() -> None:
     figures = perception.measure(seconds=5.0)
-    assert figures.frames_in > 10 and figures.frames_out == figures.frames_in
+    # Every cloud answered, but for the one still in the node as the window closed.
+    assert figures.frames_in > 10 and figures.frames_in - 1 <= figures.frames_out <= figures.frames_in
     assert np.isfinite(figures.process_ms).all() and 0.0 < figures.cpu_share < 2.0
     assert figures.spheres[0] > 3
     assert any("target p95" in line for line in figures.lines())

@@ -26,7 +26,7 @@ from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
 from reldist_ros.core.session import TIME_RESET_NS, Session
-from reldist_ros.core.stream import STREAM_GAP, TRACKING_LOST, TRACKING_LOST_VELOCITY
+from reldist_ros.core.stream import STREAM_GAP, TRACKING_LOST
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
@@ -244,26 +244,6 @@ def test_a_drive_that_stopped_following_restarts_the_stream(lwr) -> None:
         assert np.max(np.abs(moved)) <= TRACKING_LOST + np.max(d.s.model.v_max) * DT
     assert d.s.counters["stream_restarts"] == 1
     assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
-    check_stream(d)
-
-
-def test_a_drive_whose_velocity_left_the_stream_restarts_it_at_once(lwr) -> None:
-    """A state where the commands took the arm but at rest (a drive that stopped on its own
-    after a late command, or faulted): its measured velocity is over 1 rad/s from the last
-    command's, so the stream starts over from it at once, before the position drifts. A
-    velocity off by less than TRACKING_LOST_VELOCITY goes on with the stream.
-
-    Checked by hand: without the velocity check the command continues at over 1 rad/s,
-    refused by a drive at rest (check_stream fails on the ramp from 0).
-    """
-    d = fast_drive(lwr)
-    near = d.v - np.sign(d.v) * 0.5 * TRACKING_LOST_VELOCITY
-    d.state(velocity=near)
-    assert d.s.counters["stream_restarts"] == 0
-    cmd = d.state(velocity=np.zeros(7))
-    assert d.s.counters["stream_restarts"] == 1
-    assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
-    d.run(50)
     check_stream(d)
 
 
