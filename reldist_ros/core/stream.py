@@ -24,6 +24,16 @@ FloatArray = npt.NDArray[np.float64]
 # [rad] a measured position this far from the last command's: the drive did not follow it
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
+# A drive at rest (every joint's measured speed at most HELD_SPEED [rad/s]) while the last
+# command moved a joint faster than MOVING_SPEED [rad/s]: it holds (a fault, another command
+# source holding the claim, a timeout) and will judge the next command against its rest; the
+# stream starts over from the measured velocity at once. (Measured in test_two_hosts: a
+# restarted controller ramped to 1.26 rad/s against a drive refusing it for the old
+# controller's claim, 250 ms until TRACKING_LOST, then stepped back to rest.) A drive that
+# moves, if not as commanded (a servo lagging), is not taken for one that holds: a restart
+# there was itself refused as a step.
+HELD_SPEED = 0.01
+MOVING_SPEED = 0.1
 # [control periods] a state this long after the last command's: the drive may have stopped
 # carrying that command (a real-time drive goes on with a late command briefly, the sim for
 # command_extrapolation, then stops within its limits), so the stream starts over from the
@@ -78,9 +88,10 @@ class CommandStream:
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
         from the measured position, so a held arm stays within a period of every command's).
-        (A check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
+        Also a drive at rest while the last command moved (HELD_SPEED, MOVING_SPEED). (A
+        check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
         and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
-        still followed, and the drive refused the step: 3-4 of 9 runs failed, 0 of 8 without.)
+        still followed, and the drive refused the step: 3-4 of 9 runs failed.)
         Counted as "stream_restarts". ``period`` [s]: the control period.
         """
         last = self.last
@@ -99,6 +110,10 @@ class CommandStream:
             lost = (
                 max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
             )
+            if velocity is not None and not lost:  # a drive that holds while the stream moves
+                lost = bool(
+                    np.max(np.abs(velocity)) <= HELD_SPEED and np.max(np.abs(last.velocity)) > MOVING_SPEED
+                )
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
             self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)

@@ -224,7 +224,7 @@ def test_a_state_far_from_the_last_command_restarts_the_stream(lwr) -> None:
     # Just inside TRACKING_LOST the stream goes on.
     near = d.q.copy()
     near[1] -= 0.9 * TRACKING_LOST
-    d.state(q=near, velocity=np.zeros(7))
+    d.state(q=near)  # (moving as commanded: a drive at rest is the held-drive check's)
     assert d.s.counters["stream_restarts"] == 1
 
 
@@ -244,6 +244,24 @@ def test_a_drive_that_stopped_following_restarts_the_stream(lwr) -> None:
         assert np.max(np.abs(moved)) <= TRACKING_LOST + np.max(d.s.model.v_max) * DT
     assert d.s.counters["stream_restarts"] == 1
     assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
+    check_stream(d)
+
+
+def test_a_drive_at_rest_under_a_moving_stream_restarts_it_at_once(lwr) -> None:
+    """States where the commands took the arm, but at rest (a drive that holds: a fault, the
+    claim of another source, a timeout): the stream starts over from rest at once, before the
+    position drifts. A drive that moves, if not as commanded, goes on with the stream.
+
+    Checked by hand: without the check the command continues at over 1 rad/s, refused by a
+    drive at rest (check_stream fails on the ramp from 0).
+    """
+    d = fast_drive(lwr)
+    d.state(velocity=0.5 * d.v)  # moving, slower than commanded: a lagging servo
+    assert d.s.counters["stream_restarts"] == 0
+    cmd = d.state(velocity=np.zeros(7))
+    assert d.s.counters["stream_restarts"] == 1
+    assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
+    d.run(50)
     check_stream(d)
 
 
