@@ -40,9 +40,9 @@ class Command:
         controlled stop, within its acceleration limits), or held where it stopped.
         """
         remaining = self.end_step - step
-        if remaining > -self.extra_steps:
+        if not self.stopping(step):
             return self.position - self.velocity * (remaining * dt), self.velocity
-        start = self.position + self.velocity * (self.extra_steps * dt)
+        start = self._stop_start(dt)
         if self.brake is None:
             return start, np.zeros_like(self.velocity)
         t = (-remaining - self.extra_steps) * dt  # [s] since the stop began
@@ -57,9 +57,13 @@ class Command:
         """Whether the ramp is over at step count ``step``: the drive stops (or has stopped)."""
         return self.end_step - step <= -self.extra_steps
 
+    def _stop_start(self, dt: float) -> FloatArray:
+        """Where the stop begins: ``position``, past it by ``extra_steps`` at its velocity."""
+        return self.position + self.velocity * (self.extra_steps * dt)
+
     def last_point(self, dt: float) -> FloatArray:
         """Where the ramp stops: ``position``, past it by ``extra_steps`` at its velocity, then braked."""
-        start = self.position + self.velocity * (self.extra_steps * dt)
+        start = self._stop_start(dt)
         if self.brake is None:
             return start
         return start + np.sign(self.velocity) * self.velocity**2 / (2.0 * self.brake)
