@@ -55,53 +55,74 @@ robot:
     right_w1: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
     right_w2: {has_acceleration_limits: true, max_acceleration: 20.0, has_jerk_limits: true, max_jerk: 10000.0}
 
-  # Virtual points. Collision spheres (radius 0.09 m; 0.06 m on the fingers) enclose the URDF
-  # collision cylinders and boxes (radius 0.06 m) of every link moved by an arm joint: a
-  # 9 cm sphere covers a 6 cm cylinder over +-6.6 cm along its axis. Spheres on a joint axis
-  # cover the next link's cylinder along that axis whatever the joint angle (the e0 and w0
-  # housings are covered by the s1 and e1 groups). The fixed torso, head and pedestal are NOT
-  # modelled: no joint moves them, so their edges would have zero Jacobian rows. The same
-  # offsets serve both arms (their link frames are identical from the arm mount on).
-  # test/core/test_robots.py checks the enclosure against PyBullet.
+  # Virtual points. Collision spheres fitted by make_robot (`make_robot --refit baxter --rename
+  # left_=l_ right_=r_ --max-spheres 3`, issue #21): 27 on the left arm, 29 on the right (its
+  # fingertips are cylinders, the left's boxes), enclosing PyBullet's collision geometry (the
+  # URDF's cylinders and boxes) of every link moved by an arm joint, at most 3 a link; median
+  # protrusion beyond that geometry 12.2 mm (the hand-made 32 spheres of 9 and 6 cm: 24.7 mm;
+  # the default 16 a link: 7.3 mm with 142 spheres, most of them on the fingers). The fixed
+  # torso, head and pedestal are NOT modelled: no joint moves them, so their edges would have
+  # zero Jacobian rows. test/core/test_robots.py (check_robot) checks the enclosure against
+  # PyBullet.
   points:
     # --- left arm ---
-    - {name: l_shoulder_0, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.06], radius: 0.09}
-    - {name: l_shoulder_1, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.136], radius: 0.09}
-    - {name: l_shoulder_2, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.21], radius: 0.09}
-    # s1 housing, e0 housing and upper arm (along the e0 axis = lower_shoulder x).
-    - {name: l_upper_arm_0, frame: left_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    - {name: l_upper_arm_1, frame: left_lower_shoulder, offset: [0.11, 0.0, 0.0], radius: 0.09}
-    - {name: l_upper_arm_2, frame: left_lower_shoulder, offset: [0.23, 0.0, 0.0], radius: 0.09}
-    - {name: l_upper_arm_3, frame: left_lower_shoulder, offset: [0.33, 0.0, 0.0], radius: 0.09}
-    # e1 housing, w0 housing and forearm (along the w0 axis = lower_elbow x).
-    - {name: l_forearm_0, frame: left_lower_elbow, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    - {name: l_forearm_1, frame: left_lower_elbow, offset: [0.1, 0.0, 0.0], radius: 0.09}
-    - {name: l_forearm_2, frame: left_lower_elbow, offset: [0.2, 0.0, 0.0], radius: 0.09}
-    - {name: l_forearm_3, frame: left_lower_elbow, offset: [0.3, 0.0, 0.0], radius: 0.09}
-    # w1 housing.
-    - {name: l_wrist_0, frame: left_lower_forearm, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    # Wrist (w2), hand, gripper base and fingers, along the wrist z axis.
-    - {name: l_hand_0, frame: left_wrist, offset: [0.0, 0.0, -0.0165], radius: 0.09}
-    - {name: l_hand_1, frame: left_wrist, offset: [0.0, 0.0, 0.06], radius: 0.09}
-    - {name: l_hand_2, frame: left_wrist, offset: [0.0, 0.0, 0.16], radius: 0.09}
-    - {name: l_fingers, frame: left_wrist, offset: [0.0, 0.0, 0.23], radius: 0.06}
-    # --- right arm (same offsets) ---
-    - {name: r_shoulder_0, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.06], radius: 0.09}
-    - {name: r_shoulder_1, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.136], radius: 0.09}
-    - {name: r_shoulder_2, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.21], radius: 0.09}
-    - {name: r_upper_arm_0, frame: right_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    - {name: r_upper_arm_1, frame: right_lower_shoulder, offset: [0.11, 0.0, 0.0], radius: 0.09}
-    - {name: r_upper_arm_2, frame: right_lower_shoulder, offset: [0.23, 0.0, 0.0], radius: 0.09}
-    - {name: r_upper_arm_3, frame: right_lower_shoulder, offset: [0.33, 0.0, 0.0], radius: 0.09}
-    - {name: r_forearm_0, frame: right_lower_elbow, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    - {name: r_forearm_1, frame: right_lower_elbow, offset: [0.1, 0.0, 0.0], radius: 0.09}
-    - {name: r_forearm_2, frame: right_lower_elbow, offset: [0.2, 0.0, 0.0], radius: 0.09}
-    - {name: r_forearm_3, frame: right_lower_elbow, offset: [0.3, 0.0, 0.0], radius: 0.09}
-    - {name: r_wrist_0, frame: right_lower_forearm, offset: [0.0, 0.0, 0.0], radius: 0.09}
-    - {name: r_hand_0, frame: right_wrist, offset: [0.0, 0.0, -0.0165], radius: 0.09}
-    - {name: r_hand_1, frame: right_wrist, offset: [0.0, 0.0, 0.06], radius: 0.09}
-    - {name: r_hand_2, frame: right_wrist, offset: [0.0, 0.0, 0.16], radius: 0.09}
-    - {name: r_fingers, frame: right_wrist, offset: [0.0, 0.0, 0.23], radius: 0.06}
+    - {name: l_upper_shoulder_0, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.2087], radius: 0.0897}
+    - {name: l_upper_shoulder_1, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.0447], radius: 0.0771}
+    - {name: l_upper_shoulder_2, frame: left_upper_shoulder, offset: [0.0, 0.0, 0.1171], radius: 0.0676}
+    - {name: l_lower_shoulder_0, frame: left_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.0871}
+    - {name: l_upper_elbow_0, frame: left_upper_elbow, offset: [0.0, 0.0, -0.0535], radius: 0.0826}
+    - {name: l_lower_elbow_0, frame: left_lower_elbow, offset: [-0.0, 0.0001, -0.001], radius: 0.0811}
+    - {name: l_upper_forearm_0, frame: left_upper_forearm, offset: [0.0, 0.0, -0.044], radius: 0.0766}
+    - {name: l_lower_forearm_0, frame: left_lower_forearm, offset: [-0.0, 0.0001, -0.001], radius: 0.0811}
+    - {name: l_wrist_0, frame: left_wrist, offset: [-0.0, -0.0001, -0.001], radius: 0.1051}
+    - {name: l_hand_link_0, frame: left_hand_link, offset: [0.0, 0.0, -0.0232], radius: 0.0485}
+    - {name: l_gripper_base_link_0, frame: left_gripper_base_link, offset: [0.002, -0.0042, 0.0024], radius: 0.0380}
+    - {name: l_gripper_base_link_1, frame: left_gripper_base_link, offset: [0.0, -0.0357, -0.0], radius: 0.0346}
+    - {name: l_gripper_base_link_2, frame: left_gripper_base_link, offset: [-0.0001, 0.0321, -0.001], radius: 0.0372}
+    - {name: l_gripper_l_finger_0, frame: l_gripper_l_finger, offset: [0.0006, 0.0032, 0.0286], radius: 0.0387}
+    - {name: l_gripper_l_finger_1, frame: l_gripper_l_finger, offset: [-0.0002, 0.0171, 0.0894], radius: 0.0331}
+    - {name: l_gripper_l_finger_2, frame: l_gripper_l_finger, offset: [-0.0074, -0.0241, -0.0001], radius: 0.0150}
+    - {name: l_gripper_l_finger_tip_0, frame: l_gripper_l_finger_tip, offset: [-0.0002, -0.005, -0.0164], radius: 0.0315}
+    - {name: l_gripper_r_finger_0, frame: l_gripper_r_finger, offset: [-0.0001, -0.017, 0.0333], radius: 0.0222}
+    - {name: l_gripper_r_finger_1, frame: l_gripper_r_finger, offset: [-0.0002, -0.0175, 0.0852], radius: 0.0360}
+    - {name: l_gripper_r_finger_2, frame: l_gripper_r_finger, offset: [0.0024, 0.0025, 0.0093], radius: 0.0305}
+    - {name: l_gripper_r_finger_tip_0, frame: l_gripper_r_finger_tip, offset: [0.0, 0.0025, -0.0159], radius: 0.0313}
+    - {name: l_upper_forearm_visual_0, frame: left_upper_forearm_visual, offset: [0.0, 0.0, 0.208], radius: 0.0900}
+    - {name: l_upper_forearm_visual_1, frame: left_upper_forearm_visual, offset: [0.0, 0.0, 0.0441], radius: 0.0767}
+    - {name: l_upper_forearm_visual_2, frame: left_upper_forearm_visual, offset: [0.0, 0.0, 0.1158], radius: 0.0677}
+    - {name: l_upper_elbow_visual_0, frame: left_upper_elbow_visual, offset: [0.0, 0.0, 0.2093], radius: 0.0898}
+    - {name: l_upper_elbow_visual_1, frame: left_upper_elbow_visual, offset: [0.0, 0.0, 0.0449], radius: 0.0772}
+    - {name: l_upper_elbow_visual_2, frame: left_upper_elbow_visual, offset: [0.0, 0.0, 0.1174], radius: 0.0677}
+    # --- right arm ---
+    - {name: r_upper_shoulder_0, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.2087], radius: 0.0897}
+    - {name: r_upper_shoulder_1, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.0447], radius: 0.0771}
+    - {name: r_upper_shoulder_2, frame: right_upper_shoulder, offset: [0.0, 0.0, 0.1171], radius: 0.0676}
+    - {name: r_lower_shoulder_0, frame: right_lower_shoulder, offset: [0.0, 0.0, 0.0], radius: 0.0871}
+    - {name: r_upper_elbow_0, frame: right_upper_elbow, offset: [0.0, 0.0, -0.0535], radius: 0.0826}
+    - {name: r_lower_elbow_0, frame: right_lower_elbow, offset: [-0.0, 0.0001, -0.001], radius: 0.0811}
+    - {name: r_upper_forearm_0, frame: right_upper_forearm, offset: [0.0, 0.0, -0.044], radius: 0.0766}
+    - {name: r_lower_forearm_0, frame: right_lower_forearm, offset: [-0.0, 0.0001, -0.001], radius: 0.0811}
+    - {name: r_wrist_0, frame: right_wrist, offset: [-0.0, -0.0001, -0.001], radius: 0.1051}
+    - {name: r_hand_link_0, frame: right_hand_link, offset: [0.0, 0.0, -0.0232], radius: 0.0485}
+    - {name: r_gripper_base_link_0, frame: right_gripper_base_link, offset: [0.002, -0.0042, 0.0024], radius: 0.0380}
+    - {name: r_gripper_base_link_1, frame: right_gripper_base_link, offset: [0.0, -0.0357, -0.0], radius: 0.0346}
+    - {name: r_gripper_base_link_2, frame: right_gripper_base_link, offset: [-0.0001, 0.0321, -0.001], radius: 0.0372}
+    - {name: r_gripper_l_finger_0, frame: r_gripper_l_finger, offset: [0.0006, 0.0032, 0.0286], radius: 0.0387}
+    - {name: r_gripper_l_finger_1, frame: r_gripper_l_finger, offset: [-0.0002, 0.0171, 0.0894], radius: 0.0331}
+    - {name: r_gripper_l_finger_2, frame: r_gripper_l_finger, offset: [-0.0074, -0.0241, -0.0001], radius: 0.0150}
+    - {name: r_gripper_l_finger_tip_0, frame: r_gripper_l_finger_tip, offset: [0.0, -0.0045, -0.0246], radius: 0.0156}
+    - {name: r_gripper_l_finger_tip_1, frame: r_gripper_l_finger_tip, offset: [-0.0, -0.0044, -0.0043], radius: 0.0135}
+    - {name: r_gripper_r_finger_0, frame: r_gripper_r_finger, offset: [-0.0001, -0.017, 0.0333], radius: 0.0222}
+    - {name: r_gripper_r_finger_1, frame: r_gripper_r_finger, offset: [-0.0002, -0.0175, 0.0852], radius: 0.0360}
+    - {name: r_gripper_r_finger_2, frame: r_gripper_r_finger, offset: [0.0024, 0.0025, 0.0093], radius: 0.0305}
+    - {name: r_gripper_r_finger_tip_0, frame: r_gripper_r_finger_tip, offset: [0.0003, 0.0045, -0.0248], radius: 0.0158}
+    - {name: r_gripper_r_finger_tip_1, frame: r_gripper_r_finger_tip, offset: [-0.0, 0.0045, -0.0043], radius: 0.0134}
+    - {name: r_upper_forearm_visual_0, frame: right_upper_forearm_visual, offset: [0.0, 0.0, 0.208], radius: 0.0900}
+    - {name: r_upper_forearm_visual_1, frame: right_upper_forearm_visual, offset: [0.0, 0.0, 0.0441], radius: 0.0767}
+    - {name: r_upper_forearm_visual_2, frame: right_upper_forearm_visual, offset: [0.0, 0.0, 0.1158], radius: 0.0677}
+    - {name: r_upper_elbow_visual_0, frame: right_upper_elbow_visual, offset: [0.0, 0.0, 0.2093], radius: 0.0898}
+    - {name: r_upper_elbow_visual_1, frame: right_upper_elbow_visual, offset: [0.0, 0.0, 0.0449], radius: 0.0772}
+    - {name: r_upper_elbow_visual_2, frame: right_upper_elbow_visual, offset: [0.0, 0.0, 0.1174], radius: 0.0677}
     # --- task points (radius 0) ---
     # The cup, held by its wall: its centre 5 cm beyond the left fingertips (left_gripper
     # frame, along z). The cup axis is the gripper's x axis (up at home).

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 12990000000
-    message_count: 1657
+    message_count: 1665
     path: iiwa_unexpected.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 1657
+  message_count: 1665
   relative_file_paths:
   - iiwa_unexpected.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 346
+  - message_count: 347
     topic_metadata:
       name: /obstacles
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: visualization_msgs/msg/MarkerArray
       type_description_hash: 
         RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-  - message_count: 1311
+  - message_count: 1318
     topic_metadata:
       name: /target
       offered_qos_profiles:

@@ -7,11 +7,11 @@ rosbag2_bagfile_information:
   files:
   - duration:
       nanoseconds: 12990000000
-    message_count: 1658
+    message_count: 1657
     path: ur5_unexpected.mcap
     starting_time:
       nanoseconds_since_epoch: 0
-  message_count: 1658
+  message_count: 1657
   relative_file_paths:
   - ur5_unexpected.mcap
   ros_distro: rosbags
@@ -19,7 +19,7 @@ rosbag2_bagfile_information:
     nanoseconds_since_epoch: 0
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 349
+  - message_count: 348
     topic_metadata:
       name: /obstacles
       offered_qos_profiles:

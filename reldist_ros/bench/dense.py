@@ -55,7 +55,7 @@ BLOB_SPEED = 0.3  # [m/s]
 BLOB_GAP = 0.35  # [m] the blob's surface (centre ball + largest sphere) from the forearm at the start
 BLOB_HOLD = 1.0  # [s] where the forearm was
 CLOUD_RATE = 30.0  # [Hz] the moving cloud's messages
-FOREARM = {"lwr": "link5_0", "baxter": "l_forearm_1"}  # the point the blob comes at
+FOREARM = {"lwr": "link5_0", "baxter": "l_upper_forearm_0"}  # the point the blob comes at
 
 
 def dense_cloud(

@@ -14,9 +14,12 @@ distance), boxes and spheres exactly, cylinders as implicit cylinders (exact). T
   inside the geometry, each of radius ``depth + level`` (``depth``: the centre's distance to
   the boundary, ``level``: the protrusion allowed, :data:`PROTRUSION_LADDER`), every surface
   sample inside with ``slack`` to spare beyond the margin, levels capped (:data:`CAP_LADDER`,
-  fewest spheres first); each sphere then shrinks to what only it covers and moves to the
-  centre of the smallest ball round that, and a sphere that covers nothing of its own goes.
-  The cover kept minimises ``spheres + median protrusion / sphere_cost``;
+  fewest spheres first); then Lloyd-like rounds (:func:`_refine`): each sample to the sphere
+  it lies deepest in, each sphere moved to where its estimated mean protrusion is least with
+  the radius that just reaches its own samples (this, not the cover, makes every fine sample
+  inside: the cover is chosen on thinned coarse samples); last each sphere shrinks to what
+  only it covers, and a sphere that covers nothing of its own goes. The cover kept minimises
+  ``spheres + median protrusion / sphere_cost``;
 * measures a sphere set against PyBullet itself (:func:`protrusion`): points on the union's
   outer surface, their distance to the collision geometry from ``getClosestPoints``.
 
@@ -36,7 +39,7 @@ import coal
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import minimize
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from reldist_ros.core.config import example_robot_data_share, share_dir
 from reldist_ros.core.exceptions import ConfigError
@@ -49,14 +52,29 @@ PRIMITIVE_MARGIN = 0.0  # [m] boxes, spheres and implicit cylinders: exact
 DEFAULT_SLACK = 0.002  # [m] every surface sample this far inside a sphere (beyond the margin)
 DEFAULT_SPACING = 0.003  # [m] the longest edge between surface samples
 # [m] protrusion levels p: a candidate sphere at c has the radius depth(c) + p.
-PROTRUSION_LADDER = (0.004, 0.008, 0.012, 0.018, 0.026, 0.038, 0.055, 0.08, 0.12, 0.25)
+PROTRUSION_LADDER = (0.004, 0.008, 0.012, 0.018, 0.026, 0.032, 0.038, 0.046, 0.055, 0.068, 0.08, 0.12, 0.25)
 MAX_CANDIDATES = 400  # candidate centres per link (a grid inside the geometry)
 INTERIOR_SPACING = 0.02  # [m] the interior samples' grid (at least 4 a side per piece)
 COARSE_SPACING = 0.008  # [m] the samples the cover is chosen on
-RECENTRE_ROUNDS = 2  # recentre-and-shrink rounds after the cover
-DEFAULT_SPHERE_COST = 0.0005  # [m] the median protrusion one sphere more is worth
-DEFAULT_MAX_SPHERES = 12  # spheres per link at most (unless one cover needs more)
-CAP_LADDER = (0.08, 0.055, 0.038, 0.026, 0.018, 0.012, 0.008)  # [m] level caps, fewest spheres first
+COARSE_VOXEL = 0.006  # [m] ... thinned to one a cube of this side (_refine makes the cover exact)
+REFINE_ROUNDS = 4  # rounds of _refine after the cover (it settles in 4-6)
+RANK_ROUNDS = 2  # ... of which the caps are ranked after
+REFINE_VOXEL = 0.004  # [m] the rounds of _refine run on the fine samples thinned to one a cube of this side
+REFINE_OPTIONS = {"xatol": 5e-4, "fatol": 5e-5, "maxfev": 200}  # [m] Nelder-Mead, per sphere and round
+DEFAULT_SPHERE_COST = 0.00035  # [m] the median protrusion one sphere more is worth
+DEFAULT_MAX_SPHERES = 16  # spheres per link at most (unless one cover needs more)
+CAP_LADDER = (
+    0.08,
+    0.068,
+    0.055,
+    0.046,
+    0.038,
+    0.032,
+    0.026,
+    0.018,
+    0.012,
+    0.008,
+)  # [m] level caps, fewest spheres first
 
 
 @dataclass(frozen=True)
@@ -223,6 +241,9 @@ def fibonacci_sphere(n: int) -> FloatArray:
     return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
 
 
+_DIRECTIONS = fibonacci_sphere(64)  # a sphere's surface, for _refine's estimate of its protrusion
+
+
 def _grid(lo: FloatArray, hi: FloatArray, step: float, least: int = 4) -> FloatArray:
     """Points of a grid over the box [lo, hi], at most ``step`` apart, at least ``least`` a side."""
     axes = [np.linspace(a, b, max(least, math.ceil((b - a) / step) + 1)) for a, b in zip(lo, hi, strict=True)]
@@ -311,34 +332,39 @@ def fit_link(
 ) -> LinkFit:
     """Spheres that enclose ``pieces`` (one link) with ``slack``; see the module docstring.
 
-    The cover is chosen on coarse samples (:data:`COARSE_SPACING`) held ``COARSE_SPACING /
-    sqrt(3)`` deeper, which puts every point of the surface, and so every fine sample, inside
-    with the slack; each sphere then shrinks to the fine samples (``spacing``) only it covers
-    and moves to the centre of the smallest ball round them. The level caps of
-    :data:`CAP_LADDER` are tried from the largest (fewest spheres); the cover kept minimises
-    ``spheres + median protrusion / sphere_cost`` (the protrusion estimated on the pieces'
-    planes) among those of at most ``max_spheres`` spheres (the first cover if none is).
+    The cover is chosen on coarse samples (:data:`COARSE_SPACING`, thinned to one a
+    :data:`COARSE_VOXEL` cube) held ``COARSE_SPACING / sqrt(3)`` deeper; :func:`_refine` then
+    makes it a cover of the fine samples (``spacing``), which puts every point of the surface
+    inside with the slack, and moves each sphere to hug its own samples; each then shrinks to
+    the fine samples only it covers. The level caps of :data:`CAP_LADDER` are tried from the
+    largest (fewest spheres); the cover kept minimises ``spheres + median protrusion /
+    sphere_cost`` (the protrusion estimated on the pieces' planes) among those of at most
+    ``max_spheres`` spheres (the first cover if none is).
     """
     t0 = time.perf_counter()
-    coarse, coarse_need = _samples(pieces, COARSE_SPACING, slack + COARSE_SPACING / math.sqrt(3))
-    fine, fine_need = _samples(pieces, spacing, slack)
-    n_surface = sum(len(p.surface(spacing)) for p in pieces)
-    cover = _Cover.build(pieces, coarse, coarse_need)
-    best: tuple[float, FloatArray, FloatArray] | None = None
+    coarse, coarse_need, _ = _samples(pieces, COARSE_SPACING, slack + COARSE_SPACING / math.sqrt(3))
+    fine, fine_need, n_surface = _samples(pieces, spacing, slack)
+    cover = _Cover.build(pieces, *_thin(coarse, coarse_need, COARSE_VOXEL))
+    best: tuple[float, tuple[FloatArray, FloatArray]] | None = None
+    tried: list[FloatArray] = []
     for cap in CAP_LADDER:
         chosen = cover.greedy(cap, limit=2 * max_spheres if best is not None else len(cover.radii) + 1)
         if chosen is None:
             break  # more spheres than a link may have, and the next caps need more still
-        c, r = _shrink(*chosen, fine, fine_need)
-        for _ in range(RECENTRE_ROUNDS):
-            c, r = _shrink(*_recentre(c, r, fine, fine_need), fine, fine_need)
+        if any(t.shape == chosen[0].shape and np.array_equal(t, chosen[0]) for t in tried):
+            continue  # the same cover as a larger cap's
+        tried.append(chosen[0])
+        refined = _refine(pieces, *chosen, fine, fine_need, rounds=RANK_ROUNDS)  # enough to rank the caps
+        c, r = _shrink(*refined, fine, fine_need)
         if best is not None and len(r) > max_spheres:
             break
         score = len(r) + float(np.median(_outside(pieces, outer_surface(c, r, 100)))) / sphere_cost
         if best is None or score < best[0]:
-            best = (score, c, r)
+            best = (score, refined)
     assert best is not None
-    _, c, r = best
+    c, r = _shrink(
+        *_refine(pieces, *best[1], fine, fine_need, rounds=REFINE_ROUNDS - RANK_ROUNDS), fine, fine_need
+    )
     gap = np.min(np.linalg.norm(fine[:n_surface, None, :] - c[None], axis=2) - r[None], axis=1)
     coverage = float(np.mean(gap + fine_need[:n_surface] <= 1e-9))
     return LinkFit(link, c, r, tuple(p.kind for p in pieces), n_surface, coverage, time.perf_counter() - t0)
@@ -349,13 +375,26 @@ def _outside(pieces: Sequence[Piece], points: FloatArray) -> FloatArray:
     return np.maximum(np.min(np.stack([-p.depth(points) for p in pieces]), axis=0), 0.0)
 
 
-def _samples(pieces: Sequence[Piece], spacing: float, slack: float) -> tuple[FloatArray, FloatArray]:
-    """(M, 3) surface samples then interior ones, and (M,) how deep each must lie in a sphere."""
+def _samples(pieces: Sequence[Piece], spacing: float, slack: float) -> tuple[FloatArray, FloatArray, int]:
+    """(M, 3) samples, (M,) how deep each must lie in a sphere, and how many are on the surface.
+
+    The surface samples come first, then the interior ones.
+    """
     surface = [p.surface(spacing) for p in pieces]
     interior = [p.interior() for p in pieces]
     need = [np.full(len(s), p.margin + slack) for s, p in zip(surface, pieces, strict=True)]
     points = np.concatenate(surface + interior)
-    return points, np.concatenate(need + [np.zeros(len(i)) for i in interior])
+    n_surface = sum(len(s) for s in surface)
+    return points, np.concatenate(need + [np.zeros(len(i)) for i in interior]), n_surface
+
+
+def _thin(points: FloatArray, need: FloatArray, voxel: float) -> tuple[FloatArray, FloatArray]:
+    """One point of each ``voxel`` cube (the one that must lie deepest): fewer to choose a cover on."""
+    order = np.argsort(-need, kind="stable")
+    cells = np.floor(points[order] / voxel).astype(np.int64)
+    _, first = np.unique(cells, axis=0, return_index=True)
+    index = np.sort(order[first])
+    return points[index], need[index]
 
 
 def _candidates(pieces: Sequence[Piece], samples: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -429,28 +468,78 @@ class _Cover:
         return np.array(chosen_c), np.array(chosen_r)
 
 
-def _recentre(
-    centres: FloatArray, radii: FloatArray, samples: FloatArray, need: FloatArray
+def _refine(
+    pieces: Sequence[Piece],
+    centres: FloatArray,
+    radii: FloatArray,
+    samples: FloatArray,
+    need: FloatArray,
+    rounds: int = REFINE_ROUNDS,
 ) -> tuple[FloatArray, FloatArray]:
-    """Each sphere in turn moved to the centre of the smallest ball round the samples it alone covers."""
+    """Lloyd-like rounds: each sample to the sphere it lies deepest in, each sphere moved to hug its own.
+
+    Per round (on the samples thinned to one a :data:`REFINE_VOXEL` cube) every sample goes to
+    the sphere with the most slack (``radius - distance - need``), then each sphere moves
+    (Nelder-Mead) to the centre that minimises its estimated mean protrusion
+    (:func:`_mean_protrusion`) with the radius that just reaches its samples. Last, every one
+    of ``samples`` goes to the sphere with the most slack and each radius just reaches its
+    own: the result is a cover of ``samples`` (with ``need``) whatever the spheres started
+    from; a sphere left without samples goes.
+    """
     centres, radii = centres.copy(), radii.copy()
-    reach = np.linalg.norm(samples[None, :, :] - centres[:, None, :], axis=2) + need[None, :]  # (S, M)
-    inside = reach <= radii[:, None] + 1e-12
-    for i in range(len(radii)):
-        own = inside[i] & (inside.sum(axis=0) == 1)
-        if not np.any(own):
-            continue
-        pts, extra = samples[own], need[own]
+    few, few_need = _thin(samples, need, REFINE_VOXEL)
+    for _ in range(rounds):
+        owner = _owners(centres, radii, few, few_need)
+        for i in range(len(radii)):
+            mine = owner == i
+            if not np.any(mine):
+                radii[i] = 0.0
+                continue
+            pts, extra = _extremes(few[mine], few_need[mine])
 
-        def radius(c: FloatArray, pts: FloatArray = pts, extra: FloatArray = extra) -> float:
-            return float(np.max(np.linalg.norm(pts - c, axis=1) + extra))
+            def cost(c: FloatArray, pts: FloatArray = pts, extra: FloatArray = extra) -> float:
+                return _mean_protrusion(pieces, c, float(np.max(np.linalg.norm(pts - c, axis=1) + extra)))
 
-        res = minimize(radius, centres[i], method="Nelder-Mead", options={"xatol": 2e-4, "fatol": 2e-5})
-        if res.fun < radii[i]:
-            centres[i], radii[i] = res.x, radius(res.x)
-            reach[i] = np.linalg.norm(samples - res.x, axis=1) + need
-            inside[i] = reach[i] <= radii[i] + 1e-12
-    return centres, radii
+            res = minimize(cost, centres[i], method="Nelder-Mead", options=REFINE_OPTIONS)
+            if res.fun < cost(centres[i]):
+                centres[i] = res.x
+            radii[i] = float(np.max(np.linalg.norm(pts - centres[i], axis=1) + extra))
+    owner = _owners(centres, radii, samples, need)
+    reach = np.linalg.norm(samples - centres[owner], axis=1) + need
+    radii = np.zeros(len(radii))
+    np.maximum.at(radii, owner, reach)
+    alive = radii > 0.0
+    return centres[alive], radii[alive]
+
+
+def _owners(
+    centres: FloatArray, radii: FloatArray, samples: FloatArray, need: FloatArray
+) -> npt.NDArray[np.intp]:
+    """(M,) the sphere each sample lies deepest in (the most ``radius - distance - need``)."""
+    slack = radii[None, :] - np.linalg.norm(samples[:, None, :] - centres[None], axis=2) - need[:, None]
+    return np.asarray(np.argmax(slack, axis=1), dtype=np.intp)
+
+
+def _extremes(points: FloatArray, need: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The points (and needs) that can be the farthest from any centre: hull vertices per need.
+
+    ``max |x - c| + need`` over a set is the maximum over the convex hull vertices of each
+    group of equal ``need``: the rest are left out (a flat or tiny group is kept whole).
+    """
+    keep = []
+    for value in np.unique(need):
+        group = np.flatnonzero(need == value)
+        try:
+            keep.append(group[ConvexHull(points[group]).vertices] if len(group) > 4 else group)
+        except (QhullError, ValueError):
+            keep.append(group)
+    index = np.concatenate(keep)
+    return points[index], need[index]
+
+
+def _mean_protrusion(pieces: Sequence[Piece], centre: FloatArray, radius: float) -> float:
+    """[m] an estimate of how far a sphere's surface lies outside the pieces, on average."""
+    return float(np.mean(_outside(pieces, centre + radius * _DIRECTIONS)))
 
 
 def _shrink(

@@ -17,7 +17,7 @@ import math
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -443,10 +443,52 @@ def _fit_note(opts: MakeOptions, fits: Sequence[fit.LinkFit]) -> str:
         "spheres and (implicit) cylinders exactly, in the link frame with the collision origin. Fitted "
         f"per link by make_robot (reldist_ros/robot_setup/fit.py): samples at most {opts.spacing * 1e3:g} mm "
         f"apart on that geometry, a greedy set cover of candidate spheres inside it, each sample at "
-        f"least {opts.slack * 1e3:g} mm inside a sphere, the spheres then shrunk and re-centred; {n} "
+        f"least {opts.slack * 1e3:g} mm inside a sphere, then Lloyd-like rounds moving each sphere to "
+        f"where it protrudes least, then each shrunk to what only it covers; {n} "
         "spheres in all. Protrusion: how far the union's surface lies outside the link's geometry "
         "(PyBullet's closest points)."
     )
+
+
+# --- refitting a robot file's spheres ------------------------------------------------------
+def refit(
+    spec: RobotSpec, opts: MakeOptions, rename: Sequence[tuple[str, str]] = (), log: Log = print
+) -> tuple[list[str], SphereReport]:
+    """Fitted spheres for the links check_robot covers: their lines, and the refitted robot's report.
+
+    The links are check_robot's (:func:`~reldist_ros.robot_setup.check.covered_links`,
+    ``auto``): every link a controlled joint moves and every fixed one that carries a sphere,
+    those with collision geometry. The lines (:func:`writer.sphere_lines`) replace the file's
+    spheres of those links; a sphere that covers something the URDF does not have (a held
+    tool) is the user's to keep. The report is :func:`sphere_report`'s, of the file with its
+    spheres on those links replaced.
+    """
+    from reldist_ros.robot_setup.check import covered_links  # check imports the loop: only here
+
+    geometry = fit.link_geometry(spec.urdf)
+    model = RobotModel(spec)
+    world = World.from_spec(spec)
+    try:
+        links = [link for link in covered_links(spec, world) if link in geometry]
+        fits = []
+        for link in links:
+            f = fit.fit_link(
+                link, geometry[link], opts.slack, opts.spacing, opts.sphere_cost, opts.max_spheres
+            )
+            if f.coverage < 1.0:
+                raise ConfigError(f"link {link!r}: the spheres enclose only {f.coverage:.4f} of its samples")
+            fits.append(f)
+        groups = _protrusions(world, model.home, fits, log)
+    finally:
+        world.close()
+    points = [
+        PointSpec(f"{g.link}_{i}", g.link, (c[0], c[1], c[2]), r)
+        for g in groups
+        for i, (c, r) in enumerate(zip(g.centres, g.radii, strict=True))
+    ]
+    kept = [p for p in spec.points if p.radius == 0 or p.frame not in links]
+    report = sphere_report(replace(spec, points=tuple(points + kept)), log)
+    return writer.sphere_lines(groups, rename), report
 
 
 # --- checks --------------------------------------------------------------------------------

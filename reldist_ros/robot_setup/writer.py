@@ -80,16 +80,7 @@ def robot_yaml(d: RobotDraft) -> str:
     lines += ["", *_comment(d.home_note, "  "), f"  home: [{', '.join(_num(v, 4) for v in d.home)}]", ""]
     lines += [*_comment(d.limits_note, "  "), "  joint_limits:"]
     lines += [f"    {j}: {_limit(d.limits[j])}" for j in d.joints]
-    lines += ["", *_comment(d.fit_note, "  "), "  points:"]
-    for g in d.spheres:
-        lines.append(
-            f"    # {g.link} ({', '.join(g.kinds)}): {len(g.radii)} spheres, protrusion median "
-            f"{g.protrusion_median * 1e3:.1f} mm, max {g.protrusion_max * 1e3:.1f} mm."
-        )
-        for i, (c, r) in enumerate(zip(g.centres, g.radii, strict=True)):
-            lines.append(
-                f"    - {{name: {g.link}_{i}, frame: {g.link}, offset: {_vec(c)}, radius: {_radius(r)}}}"
-            )
+    lines += ["", *_comment(d.fit_note, "  "), "  points:", *sphere_lines(d.spheres)]
     if d.uncovered:
         lines.append(
             f"    # No spheres (no collision geometry, or left out: --moving-only): {', '.join(d.uncovered)}."
@@ -112,6 +103,26 @@ def robot_yaml(d: RobotDraft) -> str:
         "  report: {tip_goal: tip, axis_goal: pen_axis}",
     ]
     return "\n".join(lines) + "\n"
+
+
+def sphere_lines(groups: Sequence[SphereGroup], rename: Sequence[tuple[str, str]] = ()) -> list[str]:
+    """The ``points:`` entries of the spheres, a comment line per link with its figures.
+
+    A sphere is named ``<link>_<i>``, with the first of ``rename``'s (prefix, replacement)
+    pairs that fits the link applied (``("left_", "l_")``: ``l_upper_shoulder_0``).
+    """
+    lines = []
+    for g in groups:
+        lines.append(
+            f"    # {g.link} ({', '.join(g.kinds)}): {len(g.radii)} spheres, protrusion median "
+            f"{g.protrusion_median * 1e3:.1f} mm, max {g.protrusion_max * 1e3:.1f} mm."
+        )
+        stem = next((new + g.link[len(old) :] for old, new in rename if g.link.startswith(old)), g.link)
+        for i, (c, r) in enumerate(zip(g.centres, g.radii, strict=True)):
+            lines.append(
+                f"    - {{name: {stem}_{i}, frame: {g.link}, offset: {_vec(c)}, radius: {_radius(r)}}}"
+            )
+    return lines
 
 
 def params_yaml(name: str, robot_file: str) -> str:

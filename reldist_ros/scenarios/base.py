@@ -12,7 +12,7 @@ in :mod:`.paper`, the generators for any robot in :mod:`.generic`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Hashable, Mapping
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -135,9 +135,15 @@ class Home:
         state = model.compute(model.home)
         self.positions = {n: state.positions[i].copy() for i, n in enumerate(model.point_names)}
         self.radii = dict(zip(model.point_names, model.radii, strict=True))
+        self._model = model
 
     def __getitem__(self, name: str) -> FloatArray:
         return self.positions[name]
+
+    def frame_point(self, frame: str, offset: Sequence[float]) -> FloatArray:
+        """The world position (3,) [m] at home of ``offset`` in ``frame`` (a place on a link)."""
+        placement = self._model.frame_placement(self._model.home, frame)
+        return placement[:3, :3] @ np.asarray(offset, dtype=float) + placement[:3, 3]
 
     def nearest_collision_point(self, to: FloatArray, side: float) -> str:
         """The collision point nearest to ``to`` with sign(y) == side (arm side for Baxter)."""

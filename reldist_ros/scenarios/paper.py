@@ -223,8 +223,10 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
     def at(p: FloatArray) -> dict[str, Pose]:
         return {"target": (vec3(p), quat)}
 
-    left = home[home.nearest_collision_point(home["cup"], +1.0)]
-    bottle_wrist = home["r_hand_0"]
+    # Places on the links, fixed whatever the collision spheres (the bags were made with these):
+    # the left fingers, the right wrist (under the bottle), the left hand (the cup's grip).
+    left = home.frame_point("left_wrist", (0.0, 0.0, 0.23))
+    bottle_wrist = home.frame_point("right_wrist", (0.0, 0.0, -0.0165))
 
     def person(
         t: float, point: FloatArray, side: float, gap: float, dz: float = 0.02
@@ -242,7 +244,7 @@ def _baxter_scenarios(spec: RobotSpec, seed: int) -> dict[str, Scenario]:
     def s2(t: float) -> Scene:
         return Scene(at(c0), person(t, left, +1.0, 0.18))
 
-    cup_grip = home["l_hand_1"]
+    cup_grip = home.frame_point("left_wrist", (0.0, 0.0, 0.06))
     reach = np.array([1.0, 0.0, 0.6])  # the person stands in front of the robot, hand lowered
 
     def s4(t: float) -> Scene:

@@ -5,6 +5,7 @@
                [--joint-limits joint_limits.yaml [--limits-source TEXT]] [--config-dir DIR]
                [--moving-only] [--slack MM] [--spacing MM] [--sphere-cost MM] [--max-spheres N]
     make_robot --report-only <robot file or name>     # the protrusion of its spheres at home
+    make_robot --refit <robot file or name> [--rename left_=l_ ...]   # fitted spheres to paste
 
 Writes ``<dir>/<robot>.yaml`` (a robot file as robots/*.yaml) and its ROS parameter file,
 ``<dir>/<robot>.params.yaml`` beside it (where ``-p robot:=<dir>/<robot>.yaml`` finds it), or
@@ -22,10 +23,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from reldist_ros.bench.processes import strip_ros_args
-from reldist_ros.core.config import load_robot, load_robot_file
+from reldist_ros.core.config import RobotSpec, load_robot, load_robot_file
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.robot_setup import fit
-from reldist_ros.robot_setup.make import MakeOptions, make_robot, sphere_report
+from reldist_ros.robot_setup.make import MakeOptions, make_robot, refit, sphere_report
 
 
 def parser() -> argparse.ArgumentParser:
@@ -81,7 +82,25 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--report-only", metavar="ROBOT", help="a robot file (or a shipped robot's name): report its spheres"
     )
+    p.add_argument(
+        "--refit",
+        metavar="ROBOT",
+        help="a robot file (or a shipped robot's name): print fitted spheres for every link that carries "
+        "one (the points: lines to paste over its spheres) and their report",
+    )
+    p.add_argument(
+        "--rename",
+        nargs="+",
+        default=[],
+        metavar="OLD=NEW",
+        help="with --refit: name a link's spheres NEW... where the link's name begins OLD (left_=l_)",
+    )
     return p
+
+
+def _load(name: str) -> RobotSpec:
+    path = Path(name)
+    return load_robot_file(path) if path.suffix == ".yaml" else load_robot(name)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,9 +108,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(strip_ros_args(list(sys.argv[1:] if argv is None else argv)))
     try:
         if args.report_only:
-            path = Path(args.report_only)
-            spec = load_robot_file(path) if path.suffix == ".yaml" else load_robot(args.report_only)
-            sphere_report(spec)
+            sphere_report(_load(args.report_only))
+            return 0
+        if args.refit:
+            rename = [tuple(item.split("=", 1)) for item in args.rename if "=" in item]
+            if len(rename) != len(args.rename):
+                print(f"make_robot: --rename {args.rename}: expected OLD=NEW", file=sys.stderr)
+                return 2
+            options = MakeOptions(
+                urdf="",
+                tip="",
+                name="refit",
+                out=Path("."),
+                slack=args.slack * 1e-3,
+                spacing=args.spacing * 1e-3,
+                sphere_cost=args.sphere_cost * 1e-3,
+                max_spheres=args.max_spheres,
+            )
+            lines, _ = refit(_load(args.refit), options, [(a, b) for a, b in rename], log=print)
+            print("  points:")
+            print("\n".join(lines))
             return 0
         missing = [
             flag

@@ -68,12 +68,13 @@ def test_a_broken_file_by_relative_path_fails_with_exit_status_1(tmp_path: Path)
 def test_a_file_that_does_not_load_fails_naming_the_field(tmp_path: Path) -> None:
     data = yaml.safe_load((share_dir() / "robots" / "iiwa.yaml").read_text())
     data["robot"]["points"][4]["frame"] = "lbr_iiwa_link_11"
+    name = data["robot"]["points"][4]["name"]
     path = tmp_path / "iiwa.yaml"
     path.write_text(yaml.safe_dump(data))
     run = check_robot(str(path))
     assert run.returncode == 1
     assert rows(run.stdout) == {"load": "FAIL"}
-    assert f"{path} robot.points[4].frame: point 'link1_2' is on frame 'lbr_iiwa_link_11'" in run.stdout
+    assert f"{path} robot.points[4].frame: point '{name}' is on frame 'lbr_iiwa_link_11'" in run.stdout
     assert check_robot("no_such_robot").returncode == 1
 
 

@@ -50,10 +50,11 @@ def scenario(robot: str, kind: str, seed: int = SEED) -> Scenario:
 
 @cache
 def run(robot: str, kind: str, avoidance: str) -> dict[str, np.ndarray]:
+    """The whole scenario; with avoidance ``none`` (the counterfactual) up to the first contact."""
     sc = scenario(robot, kind)
     s = Session(load_robot(robot), {"avoidance": avoidance, "recovery": "off"})
-    try:
-        return drive(s, sc, sc.duration, obstacle_every=10)  # obstacles at 50 Hz, as the node sends
+    try:  # obstacles at 50 Hz, as the node sends them
+        return drive(s, sc, sc.duration, obstacle_every=10, stop_on_contact=avoidance == "none")
     finally:
         s.close()
 

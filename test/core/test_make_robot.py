@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pybullet as pb
 import pytest
+from scipy.spatial import ConvexHull
 
 from reldist_ros.bench.loop import IdealLoop
 from reldist_ros.core.config import (
@@ -31,7 +32,7 @@ from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.session import Session
 from reldist_ros.robot_setup import fit, home
-from reldist_ros.robot_setup.make import MakeOptions, make_robot, read_chain
+from reldist_ros.robot_setup.make import MakeOptions, make_robot, read_chain, refit
 from reldist_ros.sim.world import World
 
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -216,6 +217,46 @@ def test_the_spheres_of_a_mesh_link_enclose_its_convex_hull() -> None:
             assert excess.max() <= COVER_TOL
     finally:
         world.close()
+
+
+def test_refining_makes_any_start_a_cover_and_hugs_the_geometry() -> None:
+    """_refine's rounds: from spheres that cover nothing (tiny, off-centre) every sample ends
+    inside its sphere with its need; and they lower the median protrusion of a greedy cover of
+    the Panda's link 3 (a mesh hull), measured on every qhull facet of the hull (PyBullet
+    measures the shipped robots' spheres in the tests below and in test_robots)."""
+    pieces = fit.link_geometry(example_robot_data_share() / PANDA_URDF)["panda_link3"]
+    samples, need, _ = fit._samples(pieces, 0.006, fit.DEFAULT_SLACK)
+    rng = np.random.default_rng(4)
+    start = samples[rng.choice(len(samples), 5, replace=False)] + 0.05
+    c, r = fit._refine(pieces, start, np.full(5, 1e-3), samples, need)
+    gap = np.min(np.linalg.norm(samples[:, None] - c[None], axis=2) - r[None], axis=1) + need
+    assert gap.max() <= 1e-12
+    coarse, coarse_need, _ = fit._samples(pieces, fit.COARSE_SPACING, fit.DEFAULT_SLACK)
+    greedy = fit._Cover.build(pieces, coarse, coarse_need).greedy(0.055, limit=50)
+    assert greedy is not None
+    before = fit._shrink(*greedy, samples, need)
+    after = fit._shrink(*fit._refine(pieces, *greedy, samples, need), samples, need)
+
+    def outside(spheres: tuple[np.ndarray, np.ndarray]) -> float:
+        surface = fit.outer_surface(*spheres, per_sphere=400)
+        hull = pieces[0]
+        assert hull.hull_points is not None
+        eq = ConvexHull(hull.hull_points).equations  # qhull itself, not the pieces' planes
+        return float(np.median(np.maximum(np.max(surface @ eq[:, :3].T + eq[:, 3], axis=1), 0.0)))
+
+    print(f"\npanda_link3: median protrusion {outside(before) * 1e3:.1f} -> {outside(after) * 1e3:.1f} mm")
+    assert outside(after) < outside(before)
+
+
+def test_refit_prints_fitted_spheres_for_the_covered_links(made) -> None:
+    """make_robot --refit on the primitive robot: one line per sphere, renamed, on its link."""
+    opts = MakeOptions(urdf="", tip="", name="refit", out=made.robot_file.parent)
+    lines, report = refit(load_robot_file(made.robot_file), opts, [("link", "arm")], log=lambda _: None)
+    entries = [line for line in lines if line.startswith("    - ")]
+    assert len(entries) == report.spheres == made.report.spheres
+    for e in entries:
+        link = e.split("frame: ")[1].split(",")[0]
+        assert e.startswith(f"    - {{name: arm{link[len('link') :]}_")
 
 
 @pytest.mark.slow

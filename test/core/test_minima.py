@@ -163,7 +163,8 @@ def test_in_lock_step_sim_time_the_recovery_is_repeatable(lwr, case) -> None:
 def _baxter_runs(how: str) -> tuple[dict, Session]:
     baxter, case = load_robot("baxter"), make_case("baxter", "patch", 0)
     s = _session(baxter, case, recovery=how)
-    return drive(s, case, 16.0 if how == "plan" else 3.0), s
+    # (without recovery: stalled by 2.4 s, the watch flags it at 3.3 s with the fitted spheres)
+    return drive(s, case, 16.0 if how == "plan" else 5.0), s
 
 
 @pytest.mark.slow

@@ -497,16 +497,21 @@ def test_baxters_hands_driven_into_each_other_do_not_meet(baxter_world: World, s
     spec = load_robot("baxter")
     model = RobotModel(spec)
     goals = tuple(
-        GoalSpec(p, p, "target", None, (0.0, 0.0, 0.0), 1.0, 10.0, 0.0) for p in ("l_fingers", "r_fingers")
+        GoalSpec(p, p, "target", None, (0.0, 0.0, 0.0), 1.0, 10.0, 0.0)
+        for p in ("l_gripper_base_link_0", "r_gripper_base_link_0")
     )
     space = RelativeDistanceSpace(model, goals=goals)
-    assert space.self_pairs[0].size == 16 * 16
+    spheres = [n for n, r in zip(model.point_names, model.radii, strict=True) if r > 0]
+    left, right = (sum(n.startswith(arm) for n in spheres) for arm in "lr")
+    assert space.self_pairs[0].size == left * right  # every sphere of one arm against every one of the other
     if not self_rows:
         space.self_pairs = (np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp))
     ctrl = Controller(model, space, controller_params({**spec.controller, **LAWS["qp"]}))
     q = model.home.copy()
     home = model.compute(q).positions
-    meet = 0.5 * (home[model.point_index("l_fingers")] + home[model.point_index("r_fingers")])
+    meet = 0.5 * (
+        home[model.point_index("l_gripper_base_link_0")] + home[model.point_index("r_gripper_base_link_0")]
+    )
     space.set_target_pose("target", meet, np.eye(3))
     world = baxter_world
     groups = world.self_collision_groups(spec)
@@ -580,7 +585,7 @@ def test_a_closing_pinch_gets_a_row_across_the_gap_and_a_wide_still_one_none(bax
 
     params = SafetyParams()
     coll = np.nonzero(baxter.radii > 0)[0]
-    state, c, r, v, j, side = pinched(baxter, "l_upper_arm_2", 0.1, 1.0, offset=0.01)
+    state, c, r, v, j, side = pinched(baxter, "l_upper_elbow_0", 0.1, 1.0, offset=0.01)
     rows = pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params)
     assert rows.size >= 1 and np.all(rows.kind == KIND_PINCH)
     k = int(np.flatnonzero(rows.first == j)[0])
@@ -592,9 +597,9 @@ def test_a_closing_pinch_gets_a_row_across_the_gap_and_a_wide_still_one_none(bax
     pair = own.first == j
     assert pair.sum() == 2 and own.b[pair].sum() > 0
     # Still hands that leave the arm room, and hands whose gap closes too slowly to matter: none.
-    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.1, 0.0, offset=0.01)
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_elbow_0", 0.1, 0.0, offset=0.01)
     assert pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params).size == 0
-    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.6, 0.05, offset=0.01)
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_elbow_0", 0.6, 0.05, offset=0.01)
     assert pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, params).size == 0
 
 
@@ -604,7 +609,7 @@ def test_the_pinch_row_is_the_gradient_of_the_hull_distance(baxter: RobotModel) 
     from reldist_ros.core.safety.rows import SafetyParams
 
     coll = np.nonzero(baxter.radii > 0)[0]
-    state, c, r, v, j, _ = pinched(baxter, "l_upper_arm_2", 0.05, 1.0, offset=0.03)
+    state, c, r, v, j, _ = pinched(baxter, "l_upper_elbow_0", 0.05, 1.0, offset=0.03)
     rows = pinch_rows(state, coll, baxter.radii[coll], c, r, v, baxter.v_max, SafetyParams())
     k = int(np.flatnonzero(rows.first == j)[0])
 
