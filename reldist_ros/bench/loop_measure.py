@@ -23,6 +23,7 @@ from typing import Any
 
 from reldist_ros.bench.echo import echo_command
 from reldist_ros.bench.load import LoadNode
+from reldist_ros.bench.loop_alongside import FIRST_SPHERES_TIMEOUT, Alongside, alongside
 from reldist_ros.bench.loop_options import LoopOptions
 from reldist_ros.bench.processes import Launched, ros_command
 from reldist_ros.bench.system import isolated_env
@@ -43,16 +44,19 @@ def run_once(opts: LoopOptions) -> dict[str, Any] | None:
             "controller", params={"robot": opts.robot, "rate": opts.rate, "markers_rate": 0.0, **rt}
         )
     )
-    controller = Launched(command, env=env)
-    try:
-        result = measure(opts, other_pid=controller.proc.pid)
-    finally:
-        controller.stop()
-    if result is None:
-        print(f"--- controller ---\n{controller.output()[-2000:]}", file=sys.stderr)
-        print(f"error: no commands received (executor {opts.executor})", file=sys.stderr)
-        return None
-    result.update(floor, echo=bool(opts.echo), executor=opts.executor)
+    with alongside(opts.alongside, env) as side:
+        controller = Launched(command, env=env)
+        try:
+            result = measure(opts, other_pid=controller.proc.pid, side=side)
+        finally:
+            controller.stop()
+        if result is None:
+            print(f"--- controller ---\n{controller.output()[-2000:]}", file=sys.stderr)
+            if side is not None:
+                print(side.output(), file=sys.stderr)
+            print(f"error: no commands received (executor {opts.executor})", file=sys.stderr)
+            return None
+    result.update(floor, echo=bool(opts.echo), executor=opts.executor, alongside=opts.alongside)
     return result
 
 
@@ -93,10 +97,13 @@ class _Window:
     published: int  # states the sim published
 
 
-def measure(opts: LoopOptions, other_pid: int | None = None) -> dict[str, Any] | None:
+def measure(
+    opts: LoopOptions, other_pid: int | None = None, side: Alongside | None = None
+) -> dict[str, Any] | None:
     """Spin the sim and the load node for ``opts.seconds`` once the loop is up; the figures.
 
     ``other_pid``: the controller's (or echo's) process, whose CPU time is measured too.
+    ``side``: the processes beside the loop (bench/loop_alongside.py), measured in the same window.
     """
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
@@ -116,6 +123,8 @@ def measure(opts: LoopOptions, other_pid: int | None = None) -> dict[str, Any] |
             status.update({kv.key: kv.value for kv in msg.status[0].values})
 
     node.create_subscription(DiagnosticArray, "reldist/status", on_status, 10)
+    if side is not None:
+        side.attach(node)
     executor = make_executor(context=ctx, kind=opts.executor)
     executor.add_node(sim)
     executor.add_node(node)
@@ -123,7 +132,7 @@ def measure(opts: LoopOptions, other_pid: int | None = None) -> dict[str, Any] |
     if opts.realtime:  # after the machine's busy loop (never at SCHED_FIFO), undone after the run
         apply_realtime(node.get_logger(), opts.sim_cpu_affinity, opts.sim_thread_priority)
     try:
-        window = _spin(executor, sim, opts, other_pid)
+        window = _spin(executor, sim, opts, other_pid, side)
     finally:
         executor.shutdown()
         sim.destroy_node()
@@ -132,7 +141,7 @@ def measure(opts: LoopOptions, other_pid: int | None = None) -> dict[str, Any] |
         _undo_realtime(opts, cpus)
     if window is None:
         return None
-    return _figures(window, status, opts)
+    return _figures(window, status, opts) | ({} if side is None else side.figures())
 
 
 def _sim_node(ctx: Any, opts: LoopOptions) -> Any:
@@ -155,23 +164,38 @@ def _sim_node(ctx: Any, opts: LoopOptions) -> Any:
     )
 
 
-def _spin(executor: Any, sim: Any, opts: LoopOptions, other_pid: int | None) -> _Window | None:
-    """Wait for the loop to come up, warm up 2 s, then measure ``opts.seconds``; None if it never came up."""
+def _spin(
+    executor: Any, sim: Any, opts: LoopOptions, other_pid: int | None, side: Alongside | None = None
+) -> _Window | None:
+    """Wait for the loop to come up, warm up 2 s, then measure ``opts.seconds``; None if it never came up.
+
+    With ``side``, the warm-up lasts until its perception node has published spheres too.
+    """
     deadline = time.perf_counter() + 30.0  # wait for the loop to come up
     while sim.stats["applied"] == 0 and time.perf_counter() < deadline:
         executor.spin_once(timeout_sec=0.01)
     if sim.stats["applied"] == 0:
         return None
     end_warmup = time.perf_counter() + 2.0
-    while time.perf_counter() < end_warmup:
+    side_deadline = end_warmup + FIRST_SPHERES_TIMEOUT
+    while time.perf_counter() < end_warmup or (
+        side is not None and not side.started() and time.perf_counter() < side_deadline
+    ):
         executor.spin_once(timeout_sec=0.01)
+    if side is not None and not side.started():
+        print(f"error: the perception node published no spheres\n{side.output()}", file=sys.stderr)
+        return None
     sim.loop.reset()
     applied0, published0 = sim.stats["applied"], sim.stats["published"]
     cpu0, other0 = cpu_seconds(), cpu_seconds(other_pid) if other_pid else math.nan
+    if side is not None:
+        side.begin()
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < opts.seconds:
         executor.spin_once(timeout_sec=0.01)
     elapsed = time.perf_counter() - t0
+    if side is not None:
+        side.end()
     cpu = cpu_seconds() - cpu0
     other_cpu = cpu_seconds(other_pid) - other0 if other_pid else math.nan
     loop = sim.loop.summary()

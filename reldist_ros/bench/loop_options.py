@@ -31,6 +31,7 @@ class LoopOptions:
     sim_thread_priority: int = 0  # the sim's executor thread's
     realtime: bool = True  # the real-time settings above apply to this run
     compare_realtime: bool = False  # --compare-realtime: every other run with them
+    alongside: str = ""  # processes beside the loop in every run ("perception"; bench/loop_alongside.py)
 
 
 def cpu_list(text: str) -> list[int]:

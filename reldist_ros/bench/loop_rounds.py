@@ -21,6 +21,7 @@ from reldist_ros.bench.loop_options import LoopOptions
 from reldist_ros.bench.loop_tables import (
     COMPARE_KEYS,
     COMPARED,
+    alongside_text,
     compare_figures,
     compare_medians,
     realtime_text,
@@ -74,7 +75,8 @@ def compare_echo(
     print(
         f"loop_bench {opts.robot}: {opts.rate:.0f} Hz, {opts.seconds:.0f} s per run, "
         f"{opts.obstacles} obstacles, executor {opts.executor}, echo and controller alternately, "
-        f"{rounds} rounds; {realtime_text(opts)}, load {os.getloadavg()[0]:.2f}",
+        f"{rounds} rounds; {realtime_text(opts)}, load {os.getloadavg()[0]:.2f}"
+        + (f"; alongside every run: {opts.alongside}" if opts.alongside else ""),
         file=out,
         flush=True,
     )
@@ -93,11 +95,15 @@ def compare_echo(
             runs[name].append(fig)
             cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
             print(f"{r:>5} {name:>13} {cells}", file=out, flush=True)
+            if opts.alongside:
+                print(f"{'':>19} {opts.alongside}: {alongside_text(fig)}", file=out, flush=True)
     medians = compare_medians(runs)
     print("median:", file=out)
     for name, fig in medians.items():
         cells = " ".join(fmt.format(fig[key]) for key, _, fmt in COMPARE_KEYS)
         print(f"{'':>5} {name:>13} {cells}  ({fig['runs']} runs)", file=out)
+        if opts.alongside:
+            print(f"{'':>19} {opts.alongside}: {alongside_text(fig)}", file=out)
     for name in ("controller", "controller_rt"):
         if "answered_vs_echo" in medians.get(name, {}):
             print(f"{name} / echo{name[10:]} answered: {medians[name]['answered_vs_echo']:.3f}", file=out)

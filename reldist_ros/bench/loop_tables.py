@@ -41,12 +41,30 @@ COMPARE_KEYS = (  # (JSON key, label, format) of --compare
 )
 
 
+ALONGSIDE_KEYS = (  # (JSON key, label, format) of the perception node beside the loop (--alongside)
+    ("perception_ms_p50", "perception p50 ms", "{:.1f}"),
+    ("perception_ms_p95", "p95 ms", "{:.1f}"),
+    ("perception_ms_max", "max ms", "{:.1f}"),
+    ("perception_cpu_fraction", "CPU of a core", "{:.2f}"),
+    ("perception_in_hz", "clouds in Hz", "{:.1f}"),
+    ("perception_out_hz", "out Hz", "{:.1f}"),
+    ("perception_spheres", "spheres", "{:.0f}"),
+    ("replay_cpu_fraction", "replay CPU", "{:.2f}"),
+)
+
+
+def alongside_text(fig: dict[str, float]) -> str:
+    """The perception node's figures of a run or a median, in a line ('' without them)."""
+    return ", ".join(f"{label} {fmt.format(fig[key])}" for key, label, fmt in ALONGSIDE_KEYS if key in fig)
+
+
 def compare_figures(result: dict[str, Any], rate: float) -> dict[str, float]:
-    """The --compare figures of one run."""
+    """The --compare figures of one run (with the perception node's beside it, where it ran)."""
     answered = result["rate_hz"]
     nan = math.nan
     own = not result.get("echo", False)  # an echo run has no controller status (a stale one is not its)
-    return {
+    side = {key: float(result[key]) for key, _, _ in ALONGSIDE_KEYS if key in result}
+    return side | {
         "answered_hz": answered,
         "missed_fraction": result["missed_fraction"],
         "p50_ms": result["latency_p50_ms"],
@@ -147,4 +165,6 @@ def result_lines(opts: LoopOptions, result: dict[str, Any]) -> list[str]:
             f"p50 / p99 {result['controller_latency_us_p50']:.0f} / "
             f"{result['controller_latency_us_p99']:.0f} us"
         )
+    if opts.alongside:
+        lines.append(f"  alongside, {opts.alongside}: {alongside_text(result)}")
     return lines

@@ -90,7 +90,7 @@ class PerceptionFigures:
         return out
 
 
-def _proc_cpu_s(pid: int) -> float:
+def proc_cpu_s(pid: int) -> float:
     """[s] user + system CPU time of process ``pid`` so far."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -153,13 +153,13 @@ def measure(
             with launched("replay", params=replay, env=env):
                 _spin_until(executor, lambda: bool(probe.outputs), 60.0)
                 _spin_for(executor, WARMUP_S)
-                t0, cpu0 = time.perf_counter(), _proc_cpu_s(perception.proc.pid)
+                t0, cpu0 = time.perf_counter(), proc_cpu_s(perception.proc.pid)
                 probe.clouds.clear()
                 probe.latencies.clear()
                 probe.outputs.clear()
                 probe.status.clear()
                 _spin_for(executor, seconds)
-                t1, cpu1 = time.perf_counter(), _proc_cpu_s(perception.proc.pid)
+                t1, cpu1 = time.perf_counter(), proc_cpu_s(perception.proc.pid)
     finally:
         executor.shutdown()
         node.destroy_node()
@@ -297,6 +297,54 @@ def voxel_timing(frames: Sequence[tuple[np.ndarray, np.ndarray]], repeats: int =
                 times.append(time.perf_counter() - t)
             row.append(f"{fn.__name__} {1e3 * float(np.median(times)):.2f}")
         lines.append(f"  {name} ({p.shape[0]} points): " + ", ".join(row))
+    return lines
+
+
+def cloud_input_timing(n: int = 400, clouds: int = 600) -> list[str]:
+    """[us] the controller's intake of a cloud of ``n`` spheres (Session.set_cloud), sorted and shuffled.
+
+    The dense bench's blob (bench/dense.py: ``n`` spheres filling a 15 cm ball at 0.5 m/s)
+    at 30 Hz, each sphere matched to the previous cloud's by place (core/obstacles.py
+    ``match_cloud``), and ``match_cloud`` alone. Alternating, so that the machine's load hits
+    both orders alike.
+    """
+    from reldist_ros.bench.dense import blob_cloud
+    from reldist_ros.bench.robot import Robot
+    from reldist_ros.core.obstacles import match_cloud
+
+    robot = Robot("lwr")
+    try:
+        blob = blob_cloud(robot, 0, n, speed=0.5)
+    finally:
+        robot.close()
+    spec = load_robot("lwr")
+    sessions = {o: Session(spec, {"recovery": "off"}) for o in ("sorted", "shuffled")}
+    rng = np.random.default_rng(0)
+    times: dict[str, list[float]] = {"sorted": [], "shuffled": [], "match_cloud": []}
+    index = np.arange(n)
+    previous = None
+    for k in range(clouds):
+        c, _ = blob.at(1.0 + (k % 60) / 30.0)  # the push's first two seconds, again and again
+        t_ns = 1_000_000_000 + k * 33_333_333
+        for order in ("sorted", "shuffled") if k % 2 else ("shuffled", "sorted"):
+            perm = rng.permutation(n) if order == "shuffled" else index
+            t = time.perf_counter()
+            sessions[order].set_cloud(index, c[perm], blob.radii[perm], t_ns, t_ns)
+            times[order].append(time.perf_counter() - t)
+        if previous is not None:
+            t = time.perf_counter()
+            match_cloud(c, previous, 0.067)
+            times["match_cloud"].append(time.perf_counter() - t)
+        previous = c
+    lines = [
+        f"obstacle_cloud intake, {n} spheres at 30 Hz ({clouds} clouds), load {os.getloadavg()[0]:.1f} [us]:"
+    ]
+    for name, ts in times.items():
+        us = np.array(ts[20:]) * 1e6
+        what = f"Session.set_cloud {name}" if name != "match_cloud" else "match_cloud alone"
+        lines.append(
+            f"  {what}: p50 {np.percentile(us, 50):.0f}, p99 {np.percentile(us, 99):.0f}, max {us.max():.0f}"
+        )
     return lines
 
 

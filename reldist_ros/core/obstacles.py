@@ -7,7 +7,8 @@ the existing plan untouched (Eq. 16-18). No replanning happens anywhere.
 
 :class:`ObstacleTracker` keeps what the inputs said about each obstacle over time (when it
 was last refreshed, its marker lifetime, its previous centre and stamp) and turns it into
-finite-difference velocities (from the messages' header stamps) and expiries. The
+finite-difference velocities (from the messages' header stamps) and expiries. A cloud
+sphere is matched to the previous cloud's by place, not by index (:func:`match_cloud`). The
 controller's session and the simulated hardware share it, so both agree on which obstacles
 exist.
 """
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial import cKDTree
 
 from reldist_ros.core.exceptions import InvalidInput
 
@@ -422,6 +424,8 @@ MAX_OBSTACLE_SPEED = 5.0  # [m/s] faster "motion" between two messages is a jump
 MIN_VELOCITY_DT_NS = 1_000_000  # stamps closer than this give no finite difference
 MAX_VELOCITY_DT_NS = 500_000_000  # ... nor stamps further apart (the obstacle was not tracked)
 CLOCK_JUMP_NS = 500_000_000  # an input clock this far behind a refresh means a restarted clock
+CLOUD_MAX_SPEED = 2.0  # [m/s] the cloud's matching gate (cloud_max_speed; ISO 13855's hand speed)
+SAME_PLACE_M = 1e-6  # [m] a cloud sphere this close to one of the same stamp before is that one
 
 
 @dataclass(frozen=True)
@@ -491,6 +495,22 @@ def finite_difference(
     return v
 
 
+def match_cloud(
+    centres: FloatArray, reference: FloatArray, gate: float
+) -> tuple[npt.NDArray[np.bool_], IntArray]:
+    """Each of ``centres`` (n, 3) to its nearest of ``reference`` (m, 3) within ``gate`` [m].
+
+    Returns (found (n,), the index into ``reference`` of each found one (found.sum(),)). A
+    k-d tree (scipy's cKDTree): 400 spheres against 400 in 0.1 ms here, where numpy's
+    (n, m) distances take 2.5 ms.
+    """
+    if not (centres.shape[0] and reference.shape[0]):
+        return np.zeros(centres.shape[0], dtype=bool), np.zeros(0, dtype=np.intp)
+    dist, j = cKDTree(reference).query(centres, distance_upper_bound=gate)
+    found = np.isfinite(dist)
+    return found, j[found].astype(np.intp)
+
+
 class ObstacleTracker:
     """What the inputs said about each obstacle over time: velocities and expiry.
 
@@ -506,14 +526,18 @@ class ObstacleTracker:
     not refreshed for ``timeout_s`` (0 = never).
     """
 
-    def __init__(self, timeout_s: float = 0.0) -> None:
-        """A tracker whose obstacles expire after ``timeout_s`` [s] without a refresh (0 = never)."""
+    def __init__(self, timeout_s: float = 0.0, cloud_max_speed: float = CLOUD_MAX_SPEED) -> None:
+        """A tracker whose obstacles expire after ``timeout_s`` [s] without a refresh (0 = never).
+
+        ``cloud_max_speed`` [m/s]: the fastest a cloud sphere is matched across two clouds.
+        """
         self.timeout_s = float(timeout_s)
+        self.cloud_max_speed = float(cloud_max_speed)
         # key -> (refreshed [ns input clock], lifetime [ns] (0 = none), time of the centre [ns],
         #         centre (3,), velocity (3,))
         self._keyed: dict[Hashable, tuple[int, int, int, FloatArray, FloatArray]] = {}
         self._next_check_ns: int | None = None  # no keyed obstacle can expire before this
-        # The cloud: refreshed [ns], time of the centres [ns], sorted indices, centres, velocities.
+        # The cloud: refreshed [ns], time of the centres [ns], indices, centres, velocities.
         self._cloud: tuple[int, int, IntArray, FloatArray, FloatArray] | None = None
 
     def __len__(self) -> int:
@@ -582,24 +606,30 @@ class ObstacleTracker:
     ) -> FloatArray:
         """Record a whole cloud (distinct ``index`` (n,), ``centres`` (n, 3)); returns velocities (n, 3).
 
-        A sphere of the same index in the previous cloud gives the finite difference.
+        Each sphere's velocity is the finite difference to the sphere of the previous cloud it
+        is matched to (:func:`match_cloud`): the one whose centre, carried on at its own
+        velocity to this cloud's stamp, lies nearest, if within ``cloud_max_speed`` times the
+        clouds' interval; zero without one (a new obstacle). The index plays no part: a
+        pipeline may number its clusters afresh, in any order, in every frame. The same stamp
+        again keeps the velocities of the spheres at the same places.
         """
         idx = np.asarray(index, dtype=np.intp).reshape(-1)
         c = np.asarray(centres, dtype=float).reshape(idx.shape[0], 3)
         t = int(stamp_ns) if stamp_ns > 0 else int(now_ns)
         velocities = np.zeros_like(c)
-        if self._cloud is not None and idx.shape[0]:
-            _, t_prev, prev_idx, prev_c, prev_v = self._cloud
-            if prev_idx.shape[0]:
-                pos = np.minimum(np.searchsorted(prev_idx, idx), prev_idx.shape[0] - 1)
-                found = prev_idx[pos] == idx
-                if t == t_prev:
-                    velocities[found] = prev_v[pos[found]]
-                else:
-                    dt = np.full(int(found.sum()), float(t - t_prev))
-                    velocities[found] = finite_difference(c[found], prev_c[pos[found]], dt)
-        order = np.argsort(idx, kind="stable")
-        self._cloud = (int(now_ns), t, idx[order], c[order], velocities[order])
+        if self._cloud is not None and idx.shape[0] and self._cloud[3].shape[0]:
+            _, t_prev, _, prev_c, prev_v = self._cloud
+            dt_ns = float(t - t_prev)
+            if t == t_prev:  # the same instant again: a sphere where one was keeps its velocity
+                found, j = match_cloud(c, prev_c, SAME_PLACE_M)
+                velocities[found] = prev_v[j]
+            elif MIN_VELOCITY_DT_NS < dt_ns <= MAX_VELOCITY_DT_NS:
+                gate = self.cloud_max_speed * dt_ns * 1e-9
+                found, j = match_cloud(c, prev_c + prev_v * (dt_ns * 1e-9), gate)
+                velocities[found] = finite_difference(
+                    c[found], prev_c[j], np.full(j.shape[0], dt_ns), self.cloud_max_speed
+                )
+        self._cloud = (int(now_ns), t, idx.copy(), c.copy(), velocities.copy())
         return velocities
 
     def forget(self, key: Hashable) -> None:

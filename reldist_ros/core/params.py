@@ -302,6 +302,11 @@ NODE = ParamTable([
     Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long is removed; 0 = never "
           "(obstacles live until DELETE, DELETEALL or their marker lifetime).",
           "s", 0.0, 3600.0, runtime=True),
+    Param("cloud_max_speed", 2.0, "obstacle_cloud: a sphere is matched to the previous cloud's sphere "
+          "nearest to it (carried on at its velocity) within this speed times the clouds' interval, and "
+          "gets the finite difference as its velocity; none within: a new sphere, no velocity. The "
+          "index plays no part.",
+          "m/s", 0.0, 10.0, low_open=True, runtime=True),
     Param("world_frame", "world", "frame_id every target and obstacle must carry (no tf2: others are "
           "dropped)."),
     Param("command_type", "joint_state", "Command message: sensor_msgs/JointState, a one-point "

@@ -102,7 +102,9 @@ class Session:
         self.inbox = StampedInbox()  # sim time: inputs wait for the state of their stamp
         self.targets = TargetTracker(t.name for t in spec.targets)
         self.placement = TargetPlacement(self.space, spec, self.model, self.targets)
-        self.obstacles = ObstacleTracker(float(self.params["obstacle_timeout"]))
+        self.obstacles = ObstacleTracker(
+            float(self.params["obstacle_timeout"]), float(self.params["cloud_max_speed"])
+        )
         self.tip_goal = self.space.goal_index(spec.report.tip_goal) if spec.goals else None
         # The goal whose error decides a local minimum: the heaviest goal with a world vertex
         # (the LWR's pen tip; Baxter's cup: its bottle goals are attached to the other hand).
@@ -173,6 +175,7 @@ class Session:
         self.space.set_obstacle_params(*(float(new[k]) for k in _OBSTACLE_KEYS))
         if new["obstacle_timeout"] != self.params["obstacle_timeout"]:
             self.obstacles.set_timeout(float(new["obstacle_timeout"]))
+        self.obstacles.cloud_max_speed = float(new["cloud_max_speed"])
         self.minima.set_parameters(new)
         self.params = new
 

@@ -10,6 +10,7 @@
     loop_bench --sections --json                                       # where a callback's time goes
     loop_bench --sections --idle spin                                  # ... with the thread kept hot
     loop_bench --compare-realtime --thread-priority 10 --sim-thread-priority 10  # SCHED_FIFO or not
+    loop_bench --compare --alongside perception --rate 500 --rounds 4   # beside the camera stream
 
 Two processes, as on a robot: this one runs the ``sim`` node (the same SimNode class as the
 executable, in real time, joint_states at ``--rate``) and a small node that publishes a
@@ -69,11 +70,19 @@ is ``--compare`` with each round run twice, with and without them (order alterna
 prints ``echo``, ``controller``, ``echo_rt`` and ``controller_rt``, each controller with its
 ``answered_vs_echo`` against the echo of the same settings.
 
+``--alongside perception`` starts, for every run (echo and controller alike), the
+``perception`` node and the replay of the recorded 640 x 480 camera stream at 30 Hz
+(``lwr_s2_camera``) beside the loop, and prints the node's latency (cloud arrival -> spheres
+published p50 / p95 / max), CPU share and rates of the same window with each run
+(:mod:`reldist_ros.bench.loop_alongside`; issue #20's target: the controller >= 0.95x the
+echo node's answered rate).
+
 A figure, not a test: it depends on the machine and its load.
 
 The library is :mod:`reldist_ros.bench`: loop_options (what a run measures), loop_measure (one
-run), load (the target and obstacle load), echo (the echo node), loop_rounds (the alternating
-rounds), loop_tables (the text and the columns) and sections (``--sections``).
+run), load (the target and obstacle load), echo (the echo node), loop_alongside (the
+processes beside the loop), loop_rounds (the alternating rounds), loop_tables (the text and
+the columns) and sections (``--sections``).
 """
 
 from __future__ import annotations
@@ -83,6 +92,7 @@ import json
 import os
 import sys
 
+from reldist_ros.bench.loop_alongside import KINDS as ALONGSIDE_KINDS
 from reldist_ros.bench.loop_measure import run_once
 from reldist_ros.bench.loop_options import LoopOptions, cpu_list
 from reldist_ros.bench.loop_rounds import compare_echo, compare_executors
@@ -144,6 +154,7 @@ def _options(args: argparse.Namespace) -> LoopOptions:
         sim_thread_priority=args.sim_thread_priority,
         realtime=not args.compare_realtime,
         compare_realtime=args.compare_realtime,
+        alongside=args.alongside,
     )
 
 
@@ -176,6 +187,12 @@ def _parser() -> argparse.ArgumentParser:
         "--compare", action="store_true", help="the echo node and the controller in alternating rounds"
     )
     parser.add_argument("--rounds", type=int, default=3, help="rounds of --compare and --compare-executors")
+    parser.add_argument(
+        "--alongside",
+        choices=("", *ALONGSIDE_KINDS),
+        default="",
+        help="beside every run: 'perception' (the perception node on the recorded 640x480 camera stream)",
+    )
     _add_realtime_arguments(parser)
     parser.add_argument(
         "--sections",
