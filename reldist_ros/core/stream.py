@@ -10,7 +10,7 @@ command's. A hold brakes from the last command within the acceleration limits.
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 import numpy.typing as npt
@@ -25,15 +25,23 @@ FloatArray = npt.NDArray[np.float64]
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
 # A drive at rest (every joint's measured speed at most HELD_SPEED [rad/s]) while the last
-# command moved a joint faster than MOVING_SPEED [rad/s]: it holds (a fault, another command
-# source holding the claim, a timeout) and will judge the next command against its rest; the
-# stream starts over from the measured velocity at once. (Measured in test_two_hosts: a
-# restarted controller ramped to 1.26 rad/s against a drive refusing it for the old
-# controller's claim, 250 ms until TRACKING_LOST, then stepped back to rest.) A drive that
-# moves, if not as commanded (a servo lagging), is not taken for one that holds: a restart
-# there was itself refused as a step.
+# command and one it has had time to carry out moved a joint faster than MOVING_SPEED
+# [rad/s] (a stream that braked to rest is followed by a drive at rest): it holds (a
+# fault, another command source holding the claim, a timeout) and will judge the next command
+# against its rest; the stream starts over from the measured velocity at once. (Measured in
+# test_two_hosts: a restarted controller ramped to 1.26 rad/s against a drive refusing it for
+# the old controller's claim, 250 ms until TRACKING_LOST, then stepped back to rest.) A drive
+# that moves, if not as commanded (a servo lagging), is not taken for one that holds: a
+# restart there was itself refused as a step. "Had time": the command answered a state at
+# least HELD_DELAY [s] (or STREAM_GAP of the states' pace, if longer) before this one; the
+# commands after it may still be on their way or in the servo (measured in test_two_hosts on
+# a loaded machine: a fresh stream's first commands ramped to 0.12-0.19 rad/s in 6-13 ms
+# while the states showed the arm at rest; the stream started over from rest and the drive,
+# which had taken the ramp, refused the step back).
 HELD_SPEED = 0.01
 MOVING_SPEED = 0.1
+HELD_DELAY = 0.025
+SENT_MEMORY = 64  # commands remembered for the rule above (a fraction of a second)
 # [control periods] a state this long after the last command's: the drive may have stopped
 # carrying that command (a real-time drive goes on with a late command briefly, the sim for
 # command_extrapolation, then stops within its limits), so the stream starts over from the
@@ -65,15 +73,31 @@ class CommandStream:
         # [s] the states' own pace: the smallest recent gap, allowed to grow by PACE_GROWTH a
         # state (a steady stream slower than the period reaches it; one late state does not)
         self._pace = 0.0
+        # (stamp [ns], fastest joint's speed [rad/s]) of this stream's commands, oldest first
+        self._sent: deque[tuple[int, float]] = deque(maxlen=SENT_MEMORY)
 
     def restart(self) -> None:
         """Start over: the next command is the first of a new stream."""
         self.last = None
+        self._sent.clear()
 
     def sent(self, cmd: Command) -> Command:
         """Record ``cmd`` as sent; returns it."""
         self.last, self.last_ns = cmd, cmd.stamp_ns
+        self._sent.append((cmd.stamp_ns, float(np.max(np.abs(cmd.velocity)))))
         return cmd
+
+    def _carried_speed(self, stamp_ns: int, delay: float) -> float:
+        """[rad/s] The fastest joint of the newest command answering a state ``delay`` [s] before this.
+
+        (Before ``stamp_ns``, or earlier: the drive has had time to carry it out.) 0 where there
+        is none (a stream younger than that).
+        """
+        before = stamp_ns - round(delay * 1e9)
+        for stamp, speed in reversed(self._sent):
+            if stamp <= before:
+                return speed
+        return 0.0
 
     def since_last(
         self, q: FloatArray, stamp_ns: int, velocity: FloatArray | None, period: float, state_timeout: float
@@ -88,7 +112,8 @@ class CommandStream:
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
         from the measured position, so a held arm stays within a period of every command's).
-        Also a drive at rest while the last command moved (HELD_SPEED, MOVING_SPEED). (A
+        Also a drive at rest while a command it has had time to carry out moved (HELD_SPEED,
+        MOVING_SPEED; HELD_DELAY after that command's state). (A
         check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
         and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
         still followed, and the drive refused the step: 3-4 of 9 runs failed.)
@@ -112,12 +137,15 @@ class CommandStream:
             )
             if velocity is not None and not lost:  # a drive that holds while the stream moves
                 lost = bool(
-                    np.max(np.abs(velocity)) <= HELD_SPEED and np.max(np.abs(last.velocity)) > MOVING_SPEED
+                    np.max(np.abs(velocity)) <= HELD_SPEED
+                    and np.max(np.abs(last.velocity)) > MOVING_SPEED
+                    and self._carried_speed(stamp_ns, max(HELD_DELAY, STREAM_GAP * pace)) > MOVING_SPEED
                 )
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
             self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
             self._q_ref = q.copy()
+            self._sent.clear()
             if last is not None:
                 self.counters["stream_restarts"] += 1
             return period
@@ -138,5 +166,5 @@ class CommandStream:
             # The drive judges the next command against this one, by their stamps: a fault's
             # hold answers a new state, and the next step's velocity change spreads over the
             # time since it, not since the command before it (that would allow 2 A).
-            self.last, self.last_ns = cmd, stamp_ns
+            self.sent(cmd)
         return cmd

@@ -39,7 +39,7 @@ PUBLISH_QOS = QoSProfile(depth=1000)
 WARN_PERIOD = 1.0  # [s] throttle of repeated warnings (both nodes)
 
 
-def loop_qos(sim_time: bool) -> QoSProfile:
+def loop_qos(sim_time: bool, latest_only: bool = False) -> QoSProfile:
     """The QoS of the loop's subscriptions (the controller's joint_states, the sim's joint_commands).
 
     Lock-step sim time: reliable (a lost state or command stalls the loop until it is sent
@@ -47,10 +47,17 @@ def loop_qos(sim_time: bool) -> QoSProfile:
     the next one a period later, and after a link outage the reliable writer's history (up to
     PUBLISH_QOS's 1000 samples, seconds old) is not resent to the loop (measured in
     test_two_hosts: the controller answered a fresh state 0.28 s after the link came back).
+    ``latest_only`` (real time): a queue of one, the newest sample, for a loop that acts on the
+    newest measurement: a controller that fell behind (its start, a busy machine) answers the
+    state now, not the ones queued behind it, whose ramps a drive has already run past
+    (test_two_hosts: a restarted controller answered a queue of states 10 ms old in 4 ms, and
+    the drive, stopping, refused the stream built on their time line). Not for commands: the
+    topic has no key, and a queue of one would let a second publisher's sample push out the
+    bound one's (the sim's command_claim).
     """
     if sim_time:
         return QoSProfile(depth=10)
-    return QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    return QoSProfile(depth=1 if latest_only else 10, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def declare_robot(node: Node) -> RobotSpec:

@@ -156,7 +156,11 @@ class ControllerNode(Node):
         # Created last: the executors take ready messages in creation order, so an input that
         # came with a state is stored before that state's tick.
         self.create_subscription(
-            JointState, "joint_states", self._on_joint_state, loop_qos(self._sim_time), raw=True
+            JointState,
+            "joint_states",
+            self._on_joint_state,
+            loop_qos(self._sim_time, latest_only=True),
+            raw=True,
         )
 
     def destroy_node(self) -> None:

@@ -26,7 +26,7 @@ from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
 from reldist_ros.core.session import TIME_RESET_NS, Session
-from reldist_ros.core.stream import STREAM_GAP, TRACKING_LOST
+from reldist_ros.core.stream import HELD_DELAY, STREAM_GAP, TRACKING_LOST
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
@@ -262,6 +262,35 @@ def test_a_drive_at_rest_under_a_moving_stream_restarts_it_at_once(lwr) -> None:
     assert d.s.counters["stream_restarts"] == 1
     assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
     d.run(50)
+    check_stream(d)
+
+
+def test_a_fresh_stream_is_not_taken_for_a_held_drive_while_its_commands_are_in_flight(lwr) -> None:
+    """A stream starting from rest, answered by states that show the arm at rest for the first
+    5 periods (the commands on their way, in the servo): the stream goes on; the drive has
+    taken its ramp, and a step back to rest would be refused. A drive still at rest HELD_DELAY
+    after a command asked for motion holds: the stream starts over.
+
+    Checked by hand: with the held-drive check on the last command (not the one the drive
+    has had time to carry out) the stream starts over at the 5th state (test_two_hosts: a
+    fresh controller's 0.12 rad/s, then 0.03 after the restart, refused at 45 rad/s^2).
+    """
+    d = Drive(Session(lwr, {"initial_target": "current", "recovery": "off"}))
+    home = d.q.copy()
+    for _ in range(6):
+        d.state(q=home, velocity=np.zeros(7))
+    assert d.speed() > 0.1  # (the last command moved: the check on it alone restarts)
+    assert d.s.counters["stream_restarts"] == 0
+    d.run(20)
+    assert d.s.counters["stream_restarts"] == 0
+    check_stream(d)
+    # At rest from here on: within HELD_DELAY (and a state) the stream starts over.
+    at = d.q.copy()
+    for _ in range(round(HELD_DELAY / DT) + 2):
+        d.state(q=at, velocity=np.zeros(7))
+        if d.s.counters["stream_restarts"]:
+            break
+    assert d.s.counters["stream_restarts"] == 1
     check_stream(d)
 
 

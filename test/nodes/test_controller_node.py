@@ -704,7 +704,16 @@ def test_in_wall_time_a_fresh_state_is_answered_at_once_and_a_queued_one_is_not(
             rig.executor.spin_once(timeout_sec=0.01)
         n = len(rig.commands)
         b = a + 20 * PERIOD_NS  # stamped later, published right after A's tick
+        timing = rig.node.timing
+        seq = timing.state_seq
         rig.publish_state(stamp_ns=b)
-        for _ in range(5):
-            rig.executor.spin_once(timeout_sec=0.0)
+        # However long DDS takes to deliver B on a loaded machine: the callback that takes it
+        # answers it (not the control timer, a spin later).
+        deadline = time.monotonic() + 5.0
+        while timing.state_seq == seq and time.monotonic() < deadline:
+            rig.executor.spin_once(timeout_sec=0.01)
+        assert timing.state_seq == seq + 1 and not timing.unanswered
+        assert timing.last_tick_stamp_ns == b
+        while b not in stamps(rig.commands[n:]) and time.monotonic() < deadline:
+            rig.executor.spin_once(timeout_sec=0.01)
         assert b in stamps(rig.commands[n:])

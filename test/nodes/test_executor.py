@@ -597,6 +597,8 @@ def test_spin_once_after_shutdown_returns_at_once_and_runs_nothing(rig: Rig) -> 
     start = time.monotonic()
     for _ in range(3):
         rig.executor.spin_once(timeout_sec=5.0)
+        if time.monotonic() - start >= 2.5:
+            break  # it waited out a timeout: the assertion below fails now as after three
     assert time.monotonic() - start < 2.5  # it did not wait out a 5 s timeout
     assert len(calls) == n
     assert rig.executor.get_nodes() == []

@@ -36,6 +36,11 @@ the sim answers to states older than command_timeout); and the claim of a SIGKIL
 controller held for the DDS lease (~20 s), refusing its restart (it lapses after 2 s of
 silence).
 
+Both nodes run as a lab deploys them, with ros2_control's real-time practice: SCHED_FIFO
+(``thread_priority``: the sim 60, the controller 50, controller_manager's default). On this
+2-core machine at a load of 7-8 (other work), with the normal scheduler the sim refused 7-11
+commands a run (answers 10-25 ms late); with these priorities 0-1, in the same hour.
+
 Run with ``-s`` for the measured figures. Needs root and iproute2 (``ip netns``); skipped,
 with the reason, where either is missing.
 """
@@ -90,6 +95,8 @@ ANSWERED_MIN = 0.5  # fraction of the sim's states that the controller answers i
 TIP_MEDIAN_MM = 5.0  # [mm] median pen tip error while following (a busy machine stalls the sim)
 ACCEL_WINDOW = 1.0  # [s] after each resume, the commands checked against a_max
 ACCEL_TOLERANCE = 1.01  # rounding in a limiter that works on its own period
+SIM_PRIORITY = 60  # SCHED_FIFO (thread_priority) of the sim: the drive's side first
+CONTROLLER_PRIORITY = 50  # and of the controller (ros2_control controller_manager's default)
 
 
 # --- the hosts ------------------------------------------------------------------------------
@@ -318,7 +325,12 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
     records = {h.name: tmp / f"{h.name}.npz" for h in (a, b)}
 
     def controller() -> Launched:
-        return Launched(b.command(ros_command("controller", params={"robot": ROBOT})), env=env[b.name])
+        return Launched(
+            b.command(
+                ros_command("controller", params={"robot": ROBOT, "thread_priority": CONTROLLER_PRIORITY})
+            ),
+            env=env[b.name],
+        )
 
     start = time.monotonic()
     peer_a = Launched(a.command([sys.executable, str(PEER), "record", str(records[a.name])]), env=env[a.name])
@@ -331,7 +343,12 @@ def run(hosts: Hosts, tmp_path_factory: pytest.TempPathFactory) -> Run:
         ),
         env=env[b.name],
     )
-    sim = Launched(a.command(ros_command("sim", params={"robot": ROBOT, "lockstep": False})), env=env[a.name])
+    sim = Launched(
+        a.command(
+            ros_command("sim", params={"robot": ROBOT, "lockstep": False, "thread_priority": SIM_PRIORITY})
+        ),
+        env=env[a.name],
+    )
     ctl = controller()
     outputs: dict[str, str] = {}
     try:
@@ -565,6 +582,7 @@ def around_peak(run: Run, rec: Recovery, k: int, joint: int, whole: bool) -> str
 def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> None:
     """Checks 1-4: the loop, the link cut and back, the controller killed and back."""
     assert "Traceback" not in "".join(run.outputs.values()), "\n".join(run.outputs.values())
+    assert "SCHED_FIFO not permitted" not in "".join(run.outputs.values())  # (deployed real-time)
     cut, kill = run.outages
     print(
         f"\nscenario {run.runtime:.1f} s: the first command at the sim {run.first_command - run.start:.1f} s "
