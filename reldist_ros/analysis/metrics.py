@@ -199,10 +199,13 @@ def motion_summary(run: Run, ph: dict[str, Any] | None = None) -> dict[str, Any]
     Over the commands up to the end of the input (``run``), and by phase (``ph``, the output
     of :func:`phases`: before the obstacles, while present, after), each phase taking the
     commands stamped in it. The ratios are to the robot file's acceleration limits (a drive's;
-    the controller's ``acceleration_scale`` lowers what it aims at, not them). None when the
+    the controller's ``acceleration_scale`` lowers what it aims at, not them);
+    ``drive_peak_ratio`` is the whole run's as the strict drive judges it (None where no
+    answered state has velocities). None when the
     bag's joint_commands carry no velocities (or fewer than MIN_SAMPLES).
     """
-    from reldist_ros.analysis.motion import MIN_SAMPLES, REVERSAL_STEP, motion_metrics
+    from reldist_ros.analysis.motion import MIN_SAMPLES, REVERSAL_STEP, drive_judged_ratios, motion_metrics
+    from reldist_ros.core.params import SIM
 
     s = run.series
     upto = s.command_velocity_t <= run.input_end
@@ -221,8 +224,16 @@ def motion_summary(run: Run, ph: dict[str, Any] | None = None) -> dict[str, Any]
         "acceleration_scale_source": source,
         "reversal_step": REVERSAL_STEP,
         "run": motion_metrics(t, v, a_max).as_dict(names),
+        "drive_peak_ratio": None,
         "phases": None,
     }
+    # As the strict drive judges the commands: a start-over after its own stop against the
+    # joints' velocity (analysis/motion.py drive_judged_ratios), over the sim's control period.
+    period = float(run.spec.sim.get("control_period", SIM.number("control_period")))
+    answered = run.answered_velocity()[upto]
+    judged = drive_judged_ratios(t, v, answered, period, a_max)
+    if judged.size and not np.all(np.isnan(answered)):
+        out["drive_peak_ratio"] = float(judged.max())
     if ph is not None:
         after = float(np.nextafter(ph["obstacle_to_s"], math.inf))  # "during" ends with its sample
         windows = {

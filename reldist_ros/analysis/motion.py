@@ -17,7 +17,9 @@ A sample whose stamp is not after the last one kept (a command re-sent with its 
 stamp going back) is skipped, so every step has dt > 0. Non-finite stamps or velocities are
 refused with :class:`MotionDataError` naming the row, never dropped silently.
 
-:func:`motion_metrics` summarises a stream, or each named phase of it, as a frozen
+:func:`drive_judged_ratios` judges each step as a strict drive does, against the last command
+or, where the drive stopped by itself, the measured velocity. :func:`motion_metrics`
+summarises a stream, or each named phase of it, as a frozen
 :class:`MotionMetrics`: the peak |a| and its joint, peak |a| / a_max per joint and the worst
 ratio, the 99th percentile of |jerk| over all joints, and reversals per joint and per second.
 numpy only: the report and the benchmarks call it on arrays.
@@ -112,11 +114,16 @@ def increasing(t: npt.ArrayLike, v: npt.ArrayLike) -> tuple[FloatArray, FloatArr
         MotionDataError: Bad shapes, or a non-finite stamp or velocity (naming the row).
     """
     t_arr, v_arr = _stream(t, v)
-    if t_arr.size < 2:
-        return t_arr, v_arr
-    keep = np.ones(t_arr.size, dtype=bool)
-    keep[1:] = t_arr[1:] > np.maximum.accumulate(t_arr)[:-1]
+    keep = _increasing_mask(t_arr)
     return t_arr[keep], v_arr[keep]
+
+
+def _increasing_mask(t: FloatArray) -> npt.NDArray[np.bool_]:
+    """(K,) the samples of stamps ``t`` after every earlier one (the first of equal stamps)."""
+    keep = np.ones(t.size, dtype=bool)
+    if t.size > 1:
+        keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    return keep
 
 
 def _differences(t: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -231,6 +238,55 @@ def _summary(t: FloatArray, v: FloatArray, a_max: FloatArray) -> MotionMetrics:
         reversal_rate=float(rev.max()) / duration,
         reversal_rate_joint=int(np.argmax(rev)),
     )
+
+
+def drive_judged_ratios(
+    t: npt.ArrayLike,
+    v: npt.ArrayLike,
+    measured: npt.ArrayLike,
+    period: float,
+    a_max: npt.ArrayLike,
+) -> FloatArray:
+    """Each command's acceleration as a strict drive judges it, over the limits: (K' - 1,).
+
+    Where the joints did not follow the last command (something stopped or pushed the arm: a
+    contact, the drive's own hold or stop), the controller starts its stream over from the
+    velocity the joints have (core/stream.py), and a drive judges that command against the
+    joints' motion, which is what loads its motors. The sim's drive (sim/drive.py
+    ``StrictLimits``) accepts a command whose change is within a_max over the stamps since the
+    last command, or within a_max over a period from the measured velocity. So step k's ratio
+    is the smaller of ``max_j |v_k - v_{k-1}|_j / ((t_k - t_{k-1}) a_max_j)`` (the command
+    stream's own, as :func:`accelerations`) and ``max_j |v_k - measured_k|_j / (period
+    a_max_j)``: above 1, the drive refuses the command. Differencing the commands alone reads
+    every such start-over as a step (real-time pushes where the ball struck the arm in the
+    physics: 6.8-12.3 x a_max differenced, 1.00 judged).
+
+    Args:
+        t: (K,) [s] command stamps (those of the states they answer).
+        v: (K, nv) [rad/s] commanded velocities.
+        measured: (K, nv) [rad/s] the joints' measured velocity in the state each command
+            answers (NaN where unknown: that step is judged on the commands alone).
+        period: [s] the control period (> 0).
+        a_max: (nv,) or one number [rad/s^2].
+
+    Raises:
+        MotionDataError: Bad shapes, a non-finite command, a bad period or limit.
+    """
+    t_arr, v_arr = _stream(t, v)
+    m_arr = np.asarray(measured, dtype=np.float64)
+    if m_arr.shape != v_arr.shape:
+        raise MotionDataError(f"measured velocities must be {v_arr.shape} as v, got shape {m_arr.shape}")
+    if not (np.isfinite(period) and period > 0.0):
+        raise MotionDataError(f"period must be > 0 [s], got {period!r}")
+    limits = _limits(a_max, v_arr.shape[1])
+    keep = _increasing_mask(t_arr)  # the samples of increasing(), with their measured velocities
+    t_arr, v_arr, m_arr = t_arr[keep], v_arr[keep], m_arr[keep]
+    if t_arr.size < 2:
+        return np.zeros(0)
+    _, a = _differences(t_arr, v_arr)
+    own = np.max(np.abs(a) / limits, axis=1)
+    start_over = np.max(np.abs(v_arr[1:] - m_arr[1:]) / (period * limits), axis=1)
+    return np.where(np.isnan(start_over), own, np.minimum(own, start_over))
 
 
 @overload

@@ -71,6 +71,8 @@ class RunSeries:
     self_clearance_mm: FloatArray = field(default_factory=lambda: np.zeros(0))  # (S,) [mm] arm <-> arm
     command_velocity_t: FloatArray = field(default_factory=lambda: np.zeros(0))  # (V,) joint_commands stamps
     command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))  # (V, nv) [rad/s]
+    # (N, nv) [rad/s] the joint states' measured velocities (NaN where a state has none)
+    state_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,42 @@ class Run:
     def name(self) -> str:
         """The bag folder's name (the legend of the plots)."""
         return self.bag.name
+
+    def answered_velocity(self) -> FloatArray:
+        """(V, nv) [rad/s] the measured velocity in the state each recorded command answers.
+
+        A command carries the stamp of the state it answers (``series.command_velocity_t``);
+        NaN where that state was not recorded or has no velocities.
+        """
+        s = self.series
+        out = np.full(s.command_velocity.shape, np.nan)
+        if not s.t.size or len(s.state_velocity) != s.t.size or not s.command_velocity.size:
+            return out
+        k = np.clip(np.searchsorted(s.t, s.command_velocity_t), 0, s.t.size - 1)
+        hit = np.abs(s.t[k] - s.command_velocity_t) < 1e-6
+        out[hit] = s.state_velocity[k[hit]]
+        return out
+
+
+def status_values(bag: str | Path, topic: str, key: str) -> list[str]:
+    """The values of ``key`` in a recorded DiagnosticArray ``topic``, in log order (empty: none).
+
+    (sim/status ``limit_faults``, reldist/status ``obstacles`` ...; ``topic`` with or without
+    its leading slash.)
+    """
+    from reldist_ros.bag.reader import bag_topics, read_messages
+
+    stored = {t.lstrip("/"): t for t in bag_topics(bag)}
+    name = stored.get(topic.lstrip("/"))
+    if name is None:
+        return []
+    return [
+        kv.value
+        for _, _, _, m in read_messages(bag, [name])
+        for status in m.status
+        for kv in status.values
+        if kv.key == key
+    ]
 
 
 # --------------------------------------------------------------------------------------------
@@ -184,7 +222,7 @@ def read_run(
         ReportError: No bag, no joint_states in it, or the robot cannot be identified.
         BagError: The bag cannot be read.
     """
-    rec, spec, t_ns, q = _open(Path(bag), robot)
+    rec, spec, t_ns, q, dq = _open(Path(bag), robot)
 
     # Targets of every goal, by target name.
     targets: dict[str, PoseTrack] = {}
@@ -213,6 +251,7 @@ def read_run(
         self_mm,
         velocity_t,
         velocity,
+        dq,
     )
     input_end = float(max(input_times)) if input_times else math.inf
     return Run(rec.path, spec, rec.t0_ns, q, series, targets, obstacles, input_end, refused_markers)
@@ -239,8 +278,8 @@ class _Recording:
 
 def _open(
     path: Path, robot: str | RobotSpec | None
-) -> tuple[_Recording, RobotSpec, npt.NDArray[np.int64], FloatArray]:
-    """The bag, its robot, and its joint states: stamps (N,) [ns], q (N, nv) [rad].
+) -> tuple[_Recording, RobotSpec, npt.NDArray[np.int64], FloatArray, FloatArray]:
+    """The bag, its robot, and its joint states: stamps (N,) [ns], q (N, nv) [rad], dq (N, nv) [rad/s].
 
     Raises:
         ReportError: No bag, no joint_states in it, or the robot cannot be identified.
@@ -259,8 +298,8 @@ def _open(
         raise ReportError(f"bag {str(path)!r}: topic {js_topic!r} has no messages")
     spec = identify_robot(states[0][1].name, robot)
 
-    t_ns, q = _joint_states(states, spec, sim_time, path)
-    return _Recording(path, topics, prefix, sim_time, int(t_ns[0])), spec, t_ns, q
+    t_ns, q, dq = _joint_states(states, spec, sim_time, path)
+    return _Recording(path, topics, prefix, sim_time, int(t_ns[0])), spec, t_ns, q, dq
 
 
 def _distances(rec: _Recording, name: str) -> tuple[FloatArray, FloatArray]:
@@ -278,25 +317,29 @@ def _distances(rec: _Recording, name: str) -> tuple[FloatArray, FloatArray]:
 
 def _joint_states(
     states: Sequence[tuple[int, Any]], spec: RobotSpec, sim_time: bool, path: Path
-) -> tuple[npt.NDArray[np.int64], FloatArray]:
-    """Stamps (N,) [ns] and positions q (N, nv) [rad] (command order) of the joint states.
+) -> tuple[npt.NDArray[np.int64], FloatArray, FloatArray]:
+    """Stamps (N,) [ns], positions q (N, nv) [rad] and velocities (N, nv) [rad/s] of the joint states.
+
+    Command order; a state without velocities has NaN ones.
 
     Messages lacking a joint are skipped. One sample per stamp: a state published again with
     its stamp (a lock-step sim waiting for its answer re-publishes it) is the same sample.
     """
     stamps = _times_ns(states, sim_time)
-    qs, ts = [], []
+    qs, dqs, ts = [], [], []
     index_cache: dict[tuple[str, ...], list[int] | None] = {}
     for (_, m), stamp in zip(states, stamps, strict=True):
         idx = _joint_index(index_cache, tuple(m.name), spec.joints)
         if idx is None or len(m.position) != len(m.name):
             continue
         qs.append(np.asarray(m.position, dtype=float)[idx])
+        has_velocity = len(m.velocity) == len(m.name)
+        dqs.append(np.asarray(m.velocity, dtype=float)[idx] if has_velocity else np.full(len(idx), np.nan))
         ts.append(stamp)
     if not qs:
         raise ReportError(f"bag {str(path)!r}: no joint_states message has all joints of {spec.name}")
     t_ns, first = np.unique(np.array(ts, dtype=np.int64), return_index=True)
-    return t_ns, np.array(qs)[first]
+    return t_ns, np.array(qs)[first], np.array(dqs)[first]
 
 
 def _obstacle_track(spec: RobotSpec, rec: _Recording, world_frame: str) -> tuple[ObstacleTrack, int]:

@@ -95,6 +95,7 @@ def _motion_lines(mo: dict[str, Any] | None, whole: str) -> list[str]:
     lines = [
         f"  commanded motion    (joint_commands velocities, per step; {whole})",
         f"    peak |a|          {peak(r)}",
+        f"    as the drive      {_drive_line(mo)}",
         f"    jerk p99          {r['jerk_p99']:.3g} rad/s^3 (max {r['jerk_max']:.3g})",
         f"    reversals         {reversals(r)} (a joint's a from one half-wave to the next of the other "
         f"sign, both beyond {mo['reversal_step']:g} rad/s^2)",
@@ -112,6 +113,14 @@ def _motion_lines(mo: dict[str, Any] | None, whole: str) -> list[str]:
             )
             lines.append(f"    {name:<7} {text}")
     return lines
+
+
+def _drive_line(mo: dict[str, Any]) -> str:
+    """The peak as the strict drive judges the commands (a start-over from the joints' velocity)."""
+    ratio = mo.get("drive_peak_ratio")
+    if ratio is None:
+        return "n/a (no joint_states velocities)"
+    return f"{ratio:.2f} x a_max (each command against the last, or the velocity of the state it answers)"
 
 
 def short_names(joints: Sequence[str]) -> list[str]:

@@ -84,10 +84,12 @@ def run_camera_push(
     latency: float = 0.02,
     size: tuple[int, int] = (320, 240),
     thickness: float | None = None,
+    order: str = "sorted",
 ) -> CameraPushResult:
     """Run ``case`` with ``law``; the session sees the ball only through camera frames (module docstring).
 
-    ``thickness``: the pipeline's (None: its default).
+    ``thickness``: the pipeline's (None: its default). ``order``: how each frame's spheres are
+    numbered (:func:`cloud_order`; the pipeline's are sorted by voxel).
     """
     session: Session = make_law_session(robot, law)
     model = robot.model
@@ -96,9 +98,10 @@ def run_camera_push(
     meter = ClearanceMeter(robot, {})
     robot.world.clear_obstacles()
     loop = IdealLoop(session, model, robot.home.copy(), DT, feed_velocity=True)
-    pending: deque[tuple[int, np.ndarray, np.ndarray, int]] = deque()  # (due ns, centres, radii, stamp)
+    pending: deque[tuple[int, np.ndarray, np.ndarray, np.ndarray, int]] = deque()  # (due, index, c, r, stamp)
     frame_every = 1.0 / rate
     counts = {"frames": 0, "max_spheres": 0, "near": 0}
+    order_rng = np.random.default_rng(case.seed)
     with World.from_spec(robot.spec, gravity=False) as camera_world:
         camera = DepthCamera(camera_world, CAMERA_POSE, Intrinsics(*size))
 
@@ -108,8 +111,8 @@ def run_camera_push(
             if t + 1e-9 >= counts["frames"] * frame_every:
                 _frame(k, t, t_ns)
             while pending and pending[0][0] <= t_ns:
-                _, centres, radii, stamp = pending.popleft()
-                session.set_cloud(np.arange(radii.shape[0]), centres, radii, stamp, t_ns)
+                _, index, centres, radii, stamp = pending.popleft()
+                session.set_cloud(index, centres, radii, stamp, t_ns)
 
         def _frame(k: int, t: float, t_ns: int) -> None:
             keys, centres, radii, _ = case.obstacles_at(t)
@@ -128,7 +131,8 @@ def run_camera_push(
                 # a sphere of the arm itself (not of the ball) is one whose points are not on the ball
                 on_ball = _on_ball(frame.centres, frame.radii, centres, radii)
                 counts["near"] += int(np.sum((gap.min(axis=1) < 0.02) & ~on_ball))
-            pending.append((t_ns + round(latency * 1e9), frame.centres, frame.radii, t_ns))
+            perm, index = cloud_order(order, frame.spheres, counts["frames"], order_rng)
+            pending.append((t_ns + round(latency * 1e9), index, frame.centres[perm], frame.radii[perm], t_ns))
 
         clearances, tips = [], []
         for step in loop.run(range(round(case.duration / DT) + 1), inputs):
@@ -156,6 +160,24 @@ def run_camera_push(
     )
 
 
+CLOUD_ORDERS = ("sorted", "shuffled", "fresh")
+FRESH_OFFSET = 100_000  # "fresh": every other frame's indices start here (clouds are smaller)
+
+
+def cloud_order(order: str, n: int, frame: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """How frame ``frame``'s ``n`` spheres go out: (the permutation (n,) of them, their indices (n,)).
+
+    ``sorted``: as they come, numbered 0..n-1 (the pipeline's voxel order); ``shuffled``: in
+    a random order every frame, numbered 0..n-1, so that index i is another sphere each time;
+    ``fresh``: as they come, numbered with indices the previous frame did not use (a
+    pipeline that numbers its clusters anew; ``n`` < FRESH_OFFSET).
+    """
+    if order not in CLOUD_ORDERS:
+        raise ValueError(f"cloud order {order!r}: one of {CLOUD_ORDERS}")
+    perm = rng.permutation(n) if order == "shuffled" else np.arange(n)
+    return perm, np.arange(n) + (FRESH_OFFSET * (frame % 2) if order == "fresh" else 0)
+
+
 def _on_ball(centres: np.ndarray, radii: np.ndarray, balls: np.ndarray, ball_radii: np.ndarray) -> np.ndarray:
     """(k,) whether each output sphere's centre lies within its own radius of a ball's surface."""
     if not ball_radii.shape[0]:
@@ -168,6 +190,11 @@ def run_system_camera_push(
     robot: Robot, case: Case, law: str, work: Path, size: tuple[int, int] = (320, 240), realtime: bool = True
 ) -> tuple[float, int, dict[str, Any]]:
     """The case through the processes: (min clearance [m], collision samples, extras).
+
+    The extras: run_system_case's (``control_rate_hz``, ``command_gap_max_ms``, the reaction
+    chain, ``drive_faults``: the commands the sim's strict drive refused) and the commanded
+    motion's (bench/metrics.py ``motion_columns``: ``peak_accel_ratio`` of a_max differencing the
+    commands, ``drive_accel_ratio`` as the drive judges them, ``reversals_per_s``).
 
     sim + controller + replay of the case's markers + camera + perception + record, each its
     own process (bench/system.py). The sim and the camera take the ball's markers; the
@@ -202,8 +229,17 @@ def run_system_camera_push(
         processes=extra,
         ros_args=remaps,
     )
+    from reldist_ros.bench.metrics import motion_columns
+
     c = trace.clearance
-    return float(c.min()) if c.size else CLEARANCE_CAP, int(np.sum(c < 0)), info
+    motion = motion_columns(
+        trace.command_t,
+        trace.command_velocity,
+        robot.model.a_max,
+        robot.spec.joints,
+        trace.command_measured_velocity,
+    )
+    return float(c.min()) if c.size else CLEARANCE_CAP, int(np.sum(c < 0)), info | motion
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,9 @@ class Trace:
     command_t: FloatArray = field(default_factory=lambda: np.zeros(0))
     command_velocity: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
     accel_violations: int | None = None  # core: steps with |dv| / DT > a_max (1 + 1e-6) on a joint
+    # System modes: (K, nv) [rad/s] the measured velocity in the state each command answers
+    # (the drive's reference after it stopped by itself; analysis/motion.py drive_judged_ratios)
+    command_measured_velocity: FloatArray | None = None
 
 
 def tip_vertex(robot: Robot, case: Case, t: float, positions: FloatArray) -> FloatArray:

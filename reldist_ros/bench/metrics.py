@@ -12,7 +12,15 @@ The **commanded motion** of every run (:func:`motion_columns`, from
 step's dq at DT, led by the rest it starts from; in the system modes the recorded
 ``joint_commands`` velocities as ``report`` reads them, on their stamps): peak |a| / a_max (the
 robot file's limits) and its joint, jerk p99 [rad/s^3], reversals per second of the worst
-joint; and whether the **posture** came back (:func:`posture_error`: the largest |q - q_before|
+joint. In the system modes also that peak as the strict drive judges the commands
+(``drive_accel_ratio``, :func:`reldist_ros.analysis.motion.drive_judged_ratios`: a command
+the controller started over from the joints' velocity, where the joints did not follow the
+last one (a contact, a hold), is judged against that velocity, as the sim's drive judges
+it; the tables show it as "; drive X" where it differs) and the commands the sim's drive
+refused (``drive_faults``: sim/status ``limit_faults``, recorded; the "refused" column).
+Differencing the commands alone reads each such start-over as a step: 6.8-12.3 x a_max in
+real-time pushes where the ball struck the arm, 1.00 as the drive judged. And whether the
+**posture** came back (:func:`posture_error`: the largest |q - q_before|
 [rad] AFTER after the last obstacle left, q_before the configuration just before the first
 obstacle came within the controller's ``obstacle_influence``; back below POSTURE_TOL =
 0.01 rad; not for ``drag``, whose target moves). Per row: the worst peak ratio, jerk p99 and
@@ -32,7 +40,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.analysis.metrics import run_number
-from reldist_ros.analysis.motion import MIN_SAMPLES, increasing, motion_metrics
+from reldist_ros.analysis.motion import MIN_SAMPLES, drive_judged_ratios, increasing, motion_metrics
 from reldist_ros.bench.cases import AFTER
 from reldist_ros.bench.core_run import Trace
 from reldist_ros.bench.robot import Robot
@@ -83,24 +91,36 @@ def metrics(
     }
 
 
-def motion_columns(t: FloatArray, v: FloatArray, a_max: FloatArray, joints: Sequence[str]) -> dict[str, Any]:
+def motion_columns(
+    t: FloatArray,
+    v: FloatArray,
+    a_max: FloatArray,
+    joints: Sequence[str],
+    measured: FloatArray | None = None,
+) -> dict[str, Any]:
     """The commanded motion of a run (:func:`reldist_ros.analysis.motion.motion_metrics`).
 
     ``t`` (K,) [s], ``v`` (K, nv) [rad/s]: its command stream; ``a_max`` (nv,) the robot file's
     acceleration limits (a drive's), ``joints`` their names. Peak |a| / a_max and its joint,
     jerk p99 [rad/s^3], and the worst joint's reversals per second; None each when the stream
-    has fewer than MIN_SAMPLES commands.
+    has fewer than MIN_SAMPLES commands. With ``measured`` (K, nv) [rad/s], the velocity in
+    the state each command answers (a system run), also ``drive_accel_ratio``: the peak of
+    :func:`~reldist_ros.analysis.motion.drive_judged_ratios` (the commands as the strict
+    drive judges them, a start-over after the drive's own stop against the joints' velocity);
+    else None.
     """
     keys = ("peak_accel_ratio", "peak_accel_joint", "jerk_p99", "reversals_per_s", "reversal_joint")
     if v.ndim != 2 or increasing(t, v)[0].size < MIN_SAMPLES:
-        return dict.fromkeys(keys)
+        return dict.fromkeys((*keys, "drive_accel_ratio"))
     m = motion_metrics(t, v, a_max)
+    judged = None if measured is None else drive_judged_ratios(t, v, measured, DT, a_max)
     return {
         "peak_accel_ratio": m.peak_accel_ratio,
         "peak_accel_joint": joints[m.peak_accel_ratio_joint],
         "jerk_p99": m.jerk_p99,
         "reversals_per_s": m.reversal_rate,
         "reversal_joint": joints[m.reversal_rate_joint] if m.reversals_total else None,
+        "drive_accel_ratio": None if judged is None or not judged.size else float(judged.max()),
     }
 
 
@@ -145,7 +165,13 @@ def trace_metrics(trace: Trace, case: Case, robot: Robot) -> dict[str, Any]:
         case.t_off,
     )
     out["self_clearance_mm"] = float(1e3 * trace.self_clearance.min()) if trace.self_clearance.size else None
-    out |= motion_columns(trace.command_t, trace.command_velocity, robot.model.a_max, robot.spec.joints)
+    out |= motion_columns(
+        trace.command_t,
+        trace.command_velocity,
+        robot.model.a_max,
+        robot.spec.joints,
+        trace.command_measured_velocity,
+    )
     posture = posture_error(robot, case, trace.t, trace.q)
     out["posture_rad"] = posture
     out["posture_back"] = None if posture is None else posture < POSTURE_TOL
@@ -191,6 +217,7 @@ def aggregate(results: Sequence[dict[str, Any]], laws: Sequence[str]) -> list[di
             postures = [m["posture_rad"] for m in every if m.get("posture_rad") is not None]
             motion = {
                 "peak_accel_ratio_max": largest([m.get("peak_accel_ratio") for m in every]),
+                "drive_accel_ratio_max": largest([m.get("drive_accel_ratio") for m in every]),
                 "jerk_p99_max": largest([m.get("jerk_p99") for m in every]),
                 "reversals_per_s_max": largest([m.get("reversals_per_s") for m in every]),
                 "accel_violations": sum(m.get("accel_violations") or 0 for m in every),

@@ -111,8 +111,8 @@ def run_case(robot: Robot, case: Case, opts: Options, log: Callable[[str], None]
     for law in opts.laws:
         if bag_in is None:
             result["laws"][law] = trace_metrics(run_core(robot, case, law, fixed_cache=cache), case, robot)
-        else:
-            result["laws"][law] = system_run(law)
+        else:  # (the law "off" is the counterfactual's run: its output folder is taken)
+            result["laws"][law] = result["off_system"] if law == "off" else system_run(law)
     for law, m in result["laws"].items():
         if m.get("clearance_gap_s", 0.0) > 0.02:
             log(f"{case.name} {law}: the recording has a {m['clearance_gap_s']:.3f} s hole in sim/clearance")

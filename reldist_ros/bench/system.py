@@ -2,7 +2,8 @@
 
 Each executable is found where ``ros2 run`` finds it (:mod:`reldist_ros.bench.processes`),
 with its own ROS_DOMAIN_ID (unless one is set) and localhost-only discovery. The recorder and
-the input start first, the controller last; the run ends when the input stream does.
+(in lock-step) the input start first, the controller last; in real time the input starts once
+the controller is up; the run ends when the input stream does.
 :class:`Monitor` listens in for a progress line. There is no ``launch`` package here, so this
 is the launch file of the demo, the benchmarks and the system tests.
 """
@@ -29,6 +30,8 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.nodes.record_node import DEFAULT_TOPICS as RUN_TOPICS
 
 START_TIMEOUT = 60.0  # [s wall] for the recorder to subscribe to the input topics
+CONTROLLER_START_TIMEOUT = 120.0  # [s wall] real time: for the controller to come up
+CONTROLLER_UP = "waiting for "  # its control timer's first line (mode WAITING): it spins
 # Lock-step: a late answer (a loaded machine) waits this long before the sim moves on alone.
 SIM_DEFAULTS = {
     "lockstep_timeout": 5.0,
@@ -129,20 +132,29 @@ def run_system(
         # recorder that has not subscribed yet.
         start("record", "record", {"topics": list(topics), "output": str(bag), "use_sim_time": sim_time})
         start("sim", "sim", {"robot": robot, "lockstep": sim_time, **SIM_DEFAULTS, **(sim_params or {})})
-        if scenario is not None:
-            start("input", "scenario", {"scenario": scenario, "robot": robot, "use_sim_time": sim_time})
-        else:
+
+        def start_input() -> None:
+            if scenario is not None:
+                start("input", "scenario", {"scenario": scenario, "robot": robot, "use_sim_time": sim_time})
+                return
             params = {"bag": str(replay), "use_sim_time": sim_time, "time_origin": "zero"}
             if sim_time:  # lock-step: inputs arrive early and act at their stamps (deterministic)
                 params["lead"] = REPLAY_LEAD
             start("input", "replay", params)
+
+        if sim_time:  # (sim time stands at 0 until the controller answers: the input may go first)
+            start_input()
         # The targets and the sim's state must be in the bag from their first message (the
         # report's time origin is the first joint state; obstacles come at 50 Hz). In lock-step
         # nothing is lost by waiting: sim time stands at 0 until the controller answers.
-        first = {t.topic for t in load_robot(robot).targets} | {"joint_states", "sim/clearance"}
-        recorded = [t for t in topics if t.lstrip("/") in first]
-        for t in recorded:
-            run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
+        targets = {t.topic for t in load_robot(robot).targets}
+        first = targets | {"joint_states", "sim/clearance"}
+
+        def recording(which: set[str]) -> None:
+            for t in (t for t in topics if t.lstrip("/") in which):
+                run.procs["record"].wait_for(f"recording /{t.lstrip('/')} [", timeout=START_TIMEOUT)
+
+        recording(first if sim_time else first - targets)
         for name, exe, more_params in extra:
             start(name, exe, {"use_sim_time": sim_time, **more_params})
         start(
@@ -150,6 +162,17 @@ def run_system(
             "controller",
             {"robot": robot, "use_sim_time": sim_time, **CONTROLLER_DEFAULTS, **(controller_params or {})},
         )
+        if not sim_time:
+            # Real time: the input's clock runs from its start, so it starts once the controller
+            # is up (its control timer spins; the bags' lead-in then covers its first states).
+            # On a loaded machine the controller took longer than the 15 s lead-in to come up
+            # beside a camera and a perception node, and the case began without it.
+            try:
+                run.procs["controller"].wait_for(CONTROLLER_UP, timeout=CONTROLLER_START_TIMEOUT)
+            except AssertionError:  # it died or hung: run.ok stays False, its output says why
+                return run
+            start_input()
+            recording(targets)  # (the replay's first 10 ms of lead-in, the target held, may be lost)
         monitor = Monitor(env, sim_time) if progress else None
         deadline = time.monotonic() + timeout
         last = 0.0

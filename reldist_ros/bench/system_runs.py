@@ -20,9 +20,11 @@ The bags begin with a lead-in (the target held, no obstacle; LEAD_IN: 2 s of sim
 lock-step, 15 s in real time, since a loaded machine took more than 10 s to start Baxter's
 controller): run_system starts the controller last, and the sim does not wait for its first
 answer, so without it the case would begin before the controller is up
-(0.37 s of sim time had passed at its first command in lock-step on this machine). A run
-whose controller was not commanding when the case began raises GeneratorError. In every
-mode the case is first run with ``off`` in that mode, and must penetrate there too.
+(0.37 s of sim time had passed at its first command in lock-step on this machine). In real
+time the replay starts once the controller is up (run_system), and the lead-in covers its first
+states and the discovery. A run whose controller was not commanding when the case began
+raises GeneratorError. In every mode the case is first run with ``off`` in that mode, and
+must penetrate there too.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.analysis.metrics import summarise
-from reldist_ros.analysis.run import Run, read_run
+from reldist_ros.analysis.run import Run, read_run, status_values
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
@@ -177,6 +179,7 @@ def run_system_case(
         wall_time=time.perf_counter() - t0,
         command_t=velocity_t[keep_v],
         command_velocity=rec.series.command_velocity[keep_v],
+        command_measured_velocity=rec.answered_velocity()[keep_v],
     )
     inside = command_t[(command_t >= 0.0) & (command_t <= case.duration)]
     worst = float(np.diff(inside).max()) if inside.size > 1 else None
@@ -186,7 +189,14 @@ def run_system_case(
         "command_gap_max_ms": _ms(worst),
     }
     extra["bag"] = str(out)
+    extra["drive_faults"] = drive_faults(out)
     return trace, extra | chain
+
+
+def drive_faults(bag: Path) -> int | None:
+    """Commands the sim's strict drive refused in a run: sim/status ``limit_faults`` (None: not recorded)."""
+    faults = status_values(bag, "sim/status", "limit_faults")
+    return int(float(faults[-1])) if faults else None
 
 
 class _Series(NamedTuple):

@@ -44,10 +44,24 @@ def markdown(rows: Sequence[dict[str, Any]], kinds: bool = True) -> str:
             f"{cell(r['tip_during_mm'])} | {cell(r['tip_after_mm'], 2)} | {back} | "
             f"{r.get('posture_back', 0)}/{r.get('posture_cases', 0)} | "
             f"{cell(r.get('posture_p50_rad'), 3)} | {cell(r['displacement_mm'], 0)} | "
-            f"{cell(r.get('self_clearance_p50_mm'))} | {cell(r.get('peak_accel_ratio_max'), 2)} | "
+            f"{cell(r.get('self_clearance_p50_mm'))} | {peak_cell(r.get('peak_accel_ratio_max'), r)} | "
             f"{cell(r.get('jerk_p99_max'), 0)} | {cell(r.get('reversals_per_s_max'), 2)} |"
         )
     return "\n".join(lines)
+
+
+def peak_cell(ratio: float | None, m: dict[str, Any], joint: str | None = None) -> str:
+    """Peak |a| / a_max of the commands, its joint, and as the drive judged them where they differ.
+
+    ``m``'s ``drive_accel_ratio`` (or ``drive_accel_ratio_max``, a row's): a system run's commands
+    judged as the strict drive judges them (a start-over after the drive's own stop against
+    the joints' velocity, bench/metrics.py ``motion_columns``).
+    """
+    text = cell(ratio, 2) + (f" ({joint})" if joint else "")
+    drive = m.get("drive_accel_ratio", m.get("drive_accel_ratio_max"))
+    if drive is not None and ratio is not None and abs(drive - ratio) > 0.005:
+        text += f"; drive {cell(drive, 2)}"
+    return text
 
 
 def case_markdown(results: Sequence[dict[str, Any]]) -> str:
@@ -60,7 +74,7 @@ def case_markdown(results: Sequence[dict[str, Any]]) -> str:
     head = (
         "| case | escapable | oracle min clr [mm] | off hits at [s] | law | min clr [mm] | collides | "
         "peak a/a_max (joint) | jerk p99 [rad/s^3] | rev/s (joint) | back [s] | posture [rad] | "
-        "posture back | accel. viol. |"
+        "posture back | accel. viol. / refused |"
     )
     lines = [head, "|" + "---|" * 14]
     for c in results:
@@ -73,20 +87,20 @@ def case_markdown(results: Sequence[dict[str, Any]]) -> str:
             esc = "yes"
         off = c["off"]
         for law, m in c["laws"].items():
-            peak = cell(m.get("peak_accel_ratio"), 2) + (
-                f" ({m['peak_accel_joint']})" if m.get("peak_accel_joint") else ""
-            )
+            peak = peak_cell(m.get("peak_accel_ratio"), m, m.get("peak_accel_joint"))
             rev = cell(m.get("reversals_per_s"), 2) + (
                 f" ({m['reversal_joint']})" if m.get("reversal_joint") else ""
             )
             back = "never" if m["back_s"] is None else cell(m["back_s"], 2)
             posture_back = "-" if m.get("posture_back") is None else ("yes" if m["posture_back"] else "no")
+            violations = m.get("accel_violations")
+            violations = m.get("drive_faults") if violations is None else violations
             lines.append(
                 f"| {c['case']} | {esc} | {cell(None if o is None else o['min_clearance_mm'])} | "
                 f"{cell(off.get('penetrates_at_s'), 2)} | {law} | {cell(m['min_clearance_mm'])} | "
                 f"{'no' if m['success'] else 'yes'} | {peak} | {cell(m.get('jerk_p99'), 0)} | {rev} | "
                 f"{back} | "
-                f"{cell(m.get('posture_rad'), 3)} | {posture_back} | {cell(m.get('accel_violations'), 0)} |"
+                f"{cell(m.get('posture_rad'), 3)} | {posture_back} | {cell(violations, 0)} |"
             )
     return "\n".join(lines)
 

@@ -65,6 +65,7 @@ DEFAULT_TOPICS = [
     "reldist/chain",
     "sim/clearance",
     "sim/self_clearance",
+    "sim/status",
     "/clock",
 ]
 DISCOVERY_PERIOD = 0.5  # [s] steady clock

@@ -7,12 +7,17 @@
     perception_bench --push 3                 # a ball at the forearm seen only through the camera
     perception_bench --push 3 --system --size 320x240   # ... through the processes, real time
     perception_bench --record bags/lwr_s2_camera --stream-seconds 3   # re-record the shipped bag
+    perception_bench --cloud-input            # the controller's intake of a 400-sphere cloud
 
 The default run starts the ``perception`` and ``replay`` executables and prints, from a probe
 in this process: cloud arrival -> spheres published p50 / p95 / max, the node's CPU share of
 one core (/proc), spheres per frame (issue #20's targets: p95 <= 20 ms, <= 60 % of a core).
 ``--voxels`` times the two voxelizations, ``--spheres`` the controller's step with the
-spheres one recorded frame gives at several voxel sizes. A thin command line over
+spheres one recorded frame gives at several voxel sizes, ``--cloud-input`` the controller's
+intake of a 400-sphere cloud (each sphere matched to the previous cloud's by place), sorted
+and shuffled. ``--push`` and ``--task`` run in the ideal loop (``--order``: the push's clouds numbered
+as the pipeline does, shuffled or afresh every frame); ``--push --system`` through the
+processes in real time. A thin command line over
 :mod:`reldist_ros.bench.perception` and :mod:`reldist_ros.bench.camera_stream`.
 """
 
@@ -21,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 
 from reldist_ros.bench.processes import strip_ros_args
@@ -37,6 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--spheres", action="store_true", help="controller step time vs voxel size")
     parser.add_argument("--offline", action="store_true", help="the node's work per frame without DDS")
     parser.add_argument(
+        "--cloud-input", action="store_true", help="the controller's intake of a 400-sphere cloud"
+    )
+    parser.add_argument(
         "--push",
         type=int,
         metavar="SEEDS",
@@ -44,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         "qp without thickness",
     )
     parser.add_argument("--size", default="640x480", help="--push: camera image WIDTHxHEIGHT")
+    parser.add_argument(
+        "--order", default="sorted", help="--push (ideal loop): the clouds numbered sorted, shuffled or fresh"
+    )
     parser.add_argument("--task", action="store_true", help="lwr_s2 with the camera watching the arm alone")
     parser.add_argument("--system", action="store_true", help="--push through the processes (real time, DDS)")
     parser.add_argument("--record", metavar="BAG", help="record the camera stream into BAG and exit")
@@ -61,9 +73,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.task:
         return _task(args.size)
     if args.push:
-        return _push_system(args.push, args.size) if args.system else _push(args.push, args.size)
+        return _push_system(args.push, args.size) if args.system else _push(args.push, args.size, args.order)
     from reldist_ros.bench import perception
 
+    if args.cloud_input:
+        print("\n".join(perception.cloud_input_timing()))
+        return 0
     if args.voxels or args.spheres or args.offline:
         frames = perception.recorded_frames(args.bag)
         lines = (perception.offline_timing(args.bag) if args.offline else []) + (
@@ -77,17 +92,24 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _push(seeds: int, size: str) -> int:
-    from reldist_ros.bench.camera_push import forearm_push, run_camera_push
+def _push(seeds: int, size: str, order: str = "sorted") -> int:
+    from reldist_ros.bench.camera_push import CLOUD_ORDERS, forearm_push, run_camera_push
     from reldist_ros.bench.robot import Robot
+
+    if order not in CLOUD_ORDERS:
+        print(f"perception_bench: --order {order!r}: one of {list(CLOUD_ORDERS)}", file=sys.stderr)
+        return 2
 
     width, height = (int(x) for x in size.split("x"))
     robot = Robot("lwr")
-    print(f"ball (12 cm) pushed at the forearm at 0.5 m/s, seen only through a {width} x {height} camera")
+    print(
+        f"ball (12 cm) pushed at the forearm at 0.5 m/s, seen only through a {width} x {height} camera"
+        f"; clouds numbered {order}"
+    )
     for seed in range(seeds):
         case = forearm_push(robot, seed)
         for law, thickness in (("qp", None), ("off", None), ("qp", 0.0)):
-            r = run_camera_push(robot, case, law, size=(width, height), thickness=thickness)
+            r = run_camera_push(robot, case, law, size=(width, height), thickness=thickness, order=order)
             what = f"{law:>3}{' thickness 0' if thickness == 0.0 else ''}"
             print(
                 f"  seed {seed} {what}: min clearance {1e3 * r.min_clearance:+.1f} mm, "
@@ -114,6 +136,10 @@ def _task(size: str) -> int:
     return 0
 
 
+def _num(x: float | None, digits: int) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
 def _push_system(seeds: int, size: str) -> int:
     import tempfile
     from pathlib import Path
@@ -131,10 +157,16 @@ def _push_system(seeds: int, size: str) -> int:
         for seed in range(seeds):
             case = forearm_push(robot, seed)
             for law in ("qp", "off"):
-                clearance, hits, _ = run_system_camera_push(robot, case, law, Path(tmp), (width, height))
+                clearance, hits, info = run_system_camera_push(robot, case, law, Path(tmp), (width, height))
                 print(
                     f"  seed {seed} {law:>3}: min clearance {1e3 * clearance:+.1f} mm, "
-                    f"{hits} collision samples"
+                    f"{hits} collision samples; control rate {info['control_rate_hz']:.0f} Hz, "
+                    f"longest command gap {_num(info.get('command_gap_max_ms'), 1)} ms, peak commanded "
+                    f"acceleration {_num(info.get('peak_accel_ratio'), 2)} x a_max "
+                    f"({_num(info.get('drive_accel_ratio'), 2)} as the drive judges it, "
+                    f"{info.get('drive_faults', '-')} refused), "
+                    f"{_num(info.get('reversals_per_s'), 1)} reversals/s; load {os.getloadavg()[0]:.1f}",
+                    flush=True,
                 )
     robot.world.close()
     return 0

@@ -12,11 +12,13 @@ from reldist_ros.analysis.motion import (
     MotionDataError,
     MotionMetrics,
     accelerations,
+    drive_judged_ratios,
     increasing,
     jerks,
     motion_metrics,
     reversal_counts,
 )
+from reldist_ros.sim.drive import StrictLimits
 
 DT = 0.002  # [s] 500 Hz
 A_MAX = np.array([15.0, 15.0, 20.0])  # [rad/s^2]
@@ -176,3 +178,48 @@ def test_a_jerk_limited_chatter_is_a_reversal_too() -> None:
     assert reversal_counts(smooth)[0] == 1
     small = np.array([9.0, 0.0, -9.0, 0.0] * 25)[:, None]  # below the step: none
     assert reversal_counts(small)[0] == 0
+
+
+def test_drive_judged_ratios_agree_with_the_strict_drive() -> None:
+    """A start-over after the drive's own stop is judged from the joints' velocity, as the sim's drive does.
+
+    Joint 0 ramps at 12 rad/s^2 to 0.6 rad/s; its next state comes 30 ms later with the joint at
+    rest (the drive stopped by itself); the stream starts over at 12 rad/s^2 from rest. Then a
+    step: 0.3 rad/s in one period from 0.024. Differencing the commands reads the start-over
+    as 0.576 / 0.03 / 15 = 1.28 x a_max; judged from the joints' velocity it is 0.8 (12 / 15).
+    sim/drive.py's StrictLimits, the drive itself, accepts every command of ratio <= 1 and
+    refuses the step.
+    """
+    ramp = 12.0 * DT * np.arange(1, 51)  # 0.024 ... 1.2
+    ramp = ramp[ramp <= 0.6 + 1e-9]
+    t = list(1.0 + DT * np.arange(ramp.size))
+    v0 = list(ramp)
+    measured0 = [np.nan, *ramp[:-1]]  # each state shows the last command carried out
+    t += [t[-1] + 0.03, t[-1] + 0.03 + DT]
+    v0 += [0.024, 0.3]
+    measured0 += [0.0, 0.024]
+    v = np.column_stack([v0, np.zeros(len(v0)), np.zeros(len(v0))])
+    measured = np.column_stack([measured0, np.zeros(len(v0)), np.zeros(len(v0))])
+    judged = drive_judged_ratios(t, v, measured, DT, A_MAX)
+    own = np.abs(np.diff(v[:, 0])) / np.diff(t) / A_MAX[0]
+    assert own[-2] == pytest.approx(0.576 / 0.03 / 15.0)  # the start-over, differenced: > 1
+    assert judged[:-2] == pytest.approx(own[:-2])  # on a running stream the two agree
+    assert judged[-2] == pytest.approx(0.8)
+    assert judged[-1] == pytest.approx((0.3 - 0.024) / DT / 15.0)  # the step: 9.2 x a_max
+
+    drive = StrictLimits(np.full(3, 10.0), A_MAX)
+    verdicts = []
+    for k in range(len(t)):
+        m = np.zeros(3) if k == 0 else measured[k]  # the first: from rest
+        fault = drive.judge(np.zeros(3), v[k], round(t[k] * 1e9), (np.zeros(3), m), DT, 0.0)
+        verdicts.append(fault is None)
+    accepted = np.array(verdicts[1:])
+    assert np.all(accepted == (judged <= 1.0 + 1e-9))
+    assert not accepted[-1] and accepted[-2]
+
+    # Without the joints' velocity (NaN), a step is judged on the commands alone.
+    assert drive_judged_ratios(t, v, np.full_like(v, np.nan), DT, A_MAX) == pytest.approx(own)
+    with pytest.raises(MotionDataError, match="measured velocities"):
+        drive_judged_ratios(t, v, measured[:, :2], DT, A_MAX)
+    with pytest.raises(MotionDataError, match="period"):
+        drive_judged_ratios(t, v, measured, 0.0, A_MAX)

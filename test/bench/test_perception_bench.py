@@ -5,12 +5,18 @@ organized clouds 1/30 s apart in camera_depth_optical_frame with the joint state
 stamps, and the replay schedule takes it; its frames through the pipeline give the ball's
 spheres and none within 2 cm of the arm (the self-filter over the whole lwr_s2 motion). A
 short recording through record_camera_stream reads back the same way. The benchmark's live
-run (slow) answers the clouds and reports finite figures.
+run (slow) answers the clouds and reports finite figures. ``loop_bench --alongside
+perception`` reads the node's status windows of its measured window into its figures, and a
+live run of it (slow) has the node answering the replayed stream beside the loop.
+``perception_bench --cloud-input`` times the controller's intake of a cloud in both orders.
 """
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -82,3 +88,59 @@ def test_the_benchmark_answers_the_replayed_clouds() -> None:
     assert np.isfinite(figures.process_ms).all() and 0.0 < figures.cpu_share < 2.0
     assert figures.spheres[0] > 3
     assert any("target p95" in line for line in figures.lines())
+
+
+def _status(values: dict[str, float]) -> SimpleNamespace:
+    """A DiagnosticArray-like message of ``values``."""
+    kvs = [SimpleNamespace(key=k, value=str(v)) for k, v in values.items()]
+    return SimpleNamespace(status=[SimpleNamespace(values=kvs)])
+
+
+def test_the_loop_bench_alongside_figures_are_those_of_the_measured_windows() -> None:
+    from reldist_ros.bench.loop_alongside import Alongside
+    from reldist_ros.bench.loop_tables import ALONGSIDE_KEYS, alongside_text, compare_figures
+
+    me = SimpleNamespace(proc=SimpleNamespace(pid=os.getpid()), command=["perception"], output=lambda: "")
+    side = Alongside("perception", [me, me])  # type: ignore[list-item]
+    side._on_status(_status({"frames_in": 5, "frames_out": 5, "process_ms_p95": 99.0}))  # before: not counted
+    assert side.started() and side.windows == []
+    side.begin()
+    # The CPU fractions divide /proc's CPU time (10 ms ticks) by the window: a window of a few
+    # ms read one tick as 3-7 cores (it failed once in CI beside a benchmark).
+    time.sleep(0.2)
+    for i, p95 in enumerate((50.0, 12.0, 15.0)):  # the first window began before the measured one
+        side._on_status(
+            _status(
+                {"frames_in": 10 + 30 * i, "frames_out": 10 + 29 * i, "process_ms_p50": 8.0 + i,
+                 "process_ms_p95": p95, "process_ms_max": p95 + 1, "spheres_out": 17}
+            )
+        )  # fmt: skip
+    side.end()
+    fig = side.figures()
+    assert {k for k, _, _ in ALONGSIDE_KEYS} == set(fig)
+    assert fig["perception_ms_p95"] == 15.0 and fig["perception_ms_max"] == 16.0
+    assert fig["perception_ms_p50"] == 9.5 and fig["perception_spheres"] == 17
+    assert fig["perception_in_hz"] == 30.0 and fig["perception_out_hz"] == 29.0
+    assert 0.0 <= fig["perception_cpu_fraction"] < 4.0 and 0.0 <= fig["replay_cpu_fraction"] < 4.0
+    run = {"rate_hz": 500.0, "missed_fraction": 0.0, "latency_p50_ms": 0.3, "latency_p99_ms": 1.0,
+           "controller_cpu_fraction": 0.2, "step_time_us": 50.0, "machine_gap_fraction": 0.0}  # fmt: skip
+    assert compare_figures(run | fig, 500.0)["perception_ms_p95"] == 15.0
+    assert "p95 ms 15.0" in alongside_text(fig) and alongside_text({}) == ""
+
+
+@pytest.mark.slow
+def test_loop_bench_alongside_perception_runs_the_node_on_the_stream_beside_the_loop() -> None:
+    from reldist_ros.bench.loop_measure import run_once
+    from reldist_ros.bench.loop_options import LoopOptions
+
+    result = run_once(LoopOptions(rate=200.0, seconds=4.0, echo=True, alongside="perception"))
+    assert result is not None and result["alongside"] == "perception"
+    assert result["rate_hz"] > 0
+    assert result["perception_in_hz"] > 0 and result["perception_out_hz"] > 0
+    assert np.isfinite(result["perception_ms_p95"]) and result["perception_spheres"] > 3
+    assert 0.0 < result["perception_cpu_fraction"] < 2.0
+
+
+def test_the_cloud_intake_timing_prints_both_orders() -> None:
+    lines = perception.cloud_input_timing(n=50, clouds=40)
+    assert len(lines) == 4 and "sorted" in lines[1] and "shuffled" in lines[2] and "match_cloud" in lines[3]

@@ -875,21 +875,19 @@ def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """bags/lwr_s4_unexpected (inputs only) replayed into the sim and the controller, recorded.
 
     The shipped bags hold only the input topics; a run needs the system (processes, as
-    test_system.py starts them; some 20 s in lock-step).
+    test_system.py starts them; some 20 s in lock-step). Made once per session
+    (test/shipped_runs.py): test_system.py asserts the paper's figures on the same recording.
     """
+    from shipped_runs import shipped_replay
+
     from reldist_ros.bench.processes import NotBuiltError, exe_path
-    from reldist_ros.bench.system import run_system
-    from reldist_ros.core.config import share_dir
 
     try:
         for exe in ("sim", "controller", "replay", "record"):
             exe_path(exe)
     except NotBuiltError as exc:
         pytest.fail(str(exc))
-    out = tmp_path_factory.mktemp("shipped") / "lwr_s4_unexpected"
-    run = run_system("lwr", out, replay=share_dir() / "bags" / "lwr_s4_unexpected", timeout=300.0)
-    assert run.ok, "\n".join(f"--- {n} ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
-    return out
+    return shipped_replay("lwr_s4_unexpected", "lwr", tmp_path_factory.mktemp("shipped"))
 
 
 @pytest.mark.slow
@@ -909,3 +907,62 @@ def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
             assert math.isfinite(row[key]) and row[key] >= 0.0, key
     assert mo["run"]["samples"] > 5000  # 13 s at 500 Hz
     assert math.isfinite(m["min_clearance_mm"])
+
+
+def test_a_start_over_from_the_joints_velocity_is_judged_as_the_drive_judges_it(tmp_path: Path) -> None:
+    """The report's "as the drive" peak: each command against the last, or the state it answers.
+
+    Joint 1 ramps at 0.8 a_max to 0.4 rad/s; then a state shows it at rest (something stopped
+    the arm: a contact, the drive's own hold), and the stream starts over from there at 0.8 a_max.
+    Differenced, the start-over reads (0.4 - 0.8 a dt) / dt; the drive, which judges a command
+    continuous with the joints' motion as one it can follow, 0.8 x a_max.
+    """
+    from reldist_ros.analysis.metrics import joint_limits
+
+    a = float(joint_limits(SPEC)[1][0])
+    dt_ns = 2_000_000
+    msgs: list[tuple[str, Any, int]] = []
+    v = np.zeros(len(SPEC.joints))
+    measured = v.copy()
+    stopped_at = int(np.ceil(0.4 / (0.8 * a * 0.002))) + 20
+    for i in range(stopped_at + 40):
+        ns = T0_NS + i * dt_ns
+        if i == stopped_at:
+            measured[0] = 0.0
+            v[0] = 0.0  # the start-over
+        msgs.append(("/joint_states", joint_state(ns, HOME, velocity=measured.copy()), ns))
+        v[0] = min(v[0] + 0.8 * a * 0.002, 0.4)
+        msgs.append(("/joint_commands", joint_state(ns, HOME, velocity=v.copy()), ns))
+        measured = v.copy()  # the next state shows the command carried out
+    write_bag(tmp_path / "started_over", msgs)
+    mo = analyse(tmp_path / "started_over")["motion"]
+    assert mo["run"]["peak_accel_ratio"] == pytest.approx((0.4 - 0.8 * a * 0.002) / 0.002 / a)
+    assert mo["drive_peak_ratio"] == pytest.approx(0.8, rel=1e-6)
+    # Without the states' velocities the drive's figure is not made up.
+    plain = [
+        (topic, joint_state(ns, HOME), ns) if topic == "/joint_states" else (topic, m, ns)
+        for topic, m, ns in msgs
+    ]
+    write_bag(tmp_path / "no_velocities", plain)
+    assert analyse(tmp_path / "no_velocities")["motion"]["drive_peak_ratio"] is None
+
+
+def test_status_values_reads_a_key_of_every_recorded_status(tmp_path: Path) -> None:
+    from reldist_ros.analysis.run import status_values
+
+    dm = "diagnostic_msgs/msg/"
+
+    def status(ns: int, **values: str) -> Any:
+        kvs = [message_class(dm + "KeyValue")(key=k, value=v) for k, v in values.items()]
+        one = message_class(dm + "DiagnosticStatus")(
+            level=0, name="sim", message="", hardware_id="", values=kvs
+        )
+        return message_class(dm + "DiagnosticArray")(header=_header(ns), status=[one])
+
+    msgs = [("/joint_states", joint_state(T0_NS, HOME), T0_NS)]
+    msgs += [("/sim/status", status(T0_NS + i, limit_faults=str(i), late="0"), T0_NS + i) for i in (1, 2, 5)]
+    write_bag(tmp_path / "statuses", msgs)
+    assert status_values(tmp_path / "statuses", "sim/status", "limit_faults") == ["1", "2", "5"]
+    assert status_values(tmp_path / "statuses", "/sim/status", "late") == ["0", "0", "0"]
+    assert status_values(tmp_path / "statuses", "sim/status", "absent") == []
+    assert status_values(tmp_path / "statuses", "reldist/status", "obstacles") == []  # not recorded

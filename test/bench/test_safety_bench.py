@@ -8,6 +8,7 @@ loop is ideal (q_next = q_cmd at 500 Hz).
 from __future__ import annotations
 
 import math
+import pickle
 import subprocess
 import time
 from collections.abc import Iterator
@@ -20,7 +21,7 @@ import pytest
 from reldist_ros.bench import runner
 from reldist_ros.bench.cases import AFTER, HAND_RADIUS, KEY_NS, START_CLEARANCE, make_case, static_target
 from reldist_ros.bench.clearance import SELF_EVERY
-from reldist_ros.bench.core_run import run_core
+from reldist_ros.bench.core_run import Trace, run_core
 from reldist_ros.bench.errors import GeneratorError, SystemRunError
 from reldist_ros.bench.laws import law_overrides
 from reldist_ros.bench.metrics import aggregate, metrics, posture_error
@@ -47,9 +48,21 @@ def baxter() -> Iterator[Robot]:
     robot.close()
 
 
+_OFF: dict[tuple[str, bytes], Trace] = {}  # the counterfactual traces, by robot and case
+
+
+def off_trace(robot: Robot, case: Case) -> Trace:
+    """The run with avoidance off up to the first penetration; made once per case (several
+    tests ask for the same one, and it does not depend on any safety law)."""
+    key = (robot.name, pickle.dumps(case))  # the whole case: a hand-made one may share a name
+    if key not in _OFF:
+        _OFF[key] = run_core(robot, case, "off", stop_on_collision=True)
+    return _OFF[key]
+
+
 def counterfactual(robot: Robot, case: Case) -> float:
     """Min PyBullet clearance [m] with avoidance off, up to the first penetration."""
-    return float(run_core(robot, case, "off", stop_on_collision=True).clearance.min())
+    return float(off_trace(robot, case).clearance.min())
 
 
 @pytest.mark.slow
@@ -58,13 +71,13 @@ def test_every_lwr_case_penetrates_with_avoidance_off(lwr: Robot, kind: str) -> 
     for speed in (0.5, 1.5):
         case = make_case(lwr, kind, speed, seed=0)
         assert case is not None
-        # The hand starts clear of the arm, and the arm left alone is hit.
-        assert run_core(lwr, case, "off").clearance[0] > START_CLEARANCE - 0.05 or kind == "drag"
+        # The hand starts clear of the arm, and the arm left alone is hit (one run, up to the hit).
+        assert off_trace(lwr, case).clearance[0] > START_CLEARANCE - 0.05 or kind == "drag"
         assert counterfactual(lwr, case) < 0.0, case.name
 
 
 @pytest.mark.slow
-def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: Robot) -> None:
+def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: Robot, lwr: Robot) -> None:
     for kind in ("between", "push"):
         case = make_case(baxter, kind, 1.0, seed=1)
         assert case is not None
@@ -74,11 +87,7 @@ def test_baxter_between_and_push_penetrate_with_avoidance_off(baxter: Robot) -> 
         assert trace.self_clearance.size == len(range(0, trace.t.size, SELF_EVERY))
         assert trace.self_clearance[0] > 0.05
     # 'between' needs two arms: no such case for the LWR.
-    lwr_robot = Robot("lwr")
-    try:
-        assert make_case(lwr_robot, "between", 1.0, seed=0) is None
-    finally:
-        lwr_robot.close()
+    assert make_case(lwr, "between", 1.0, seed=0) is None
 
 
 def test_the_same_seed_gives_the_same_case(lwr: Robot) -> None:

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shipped_runs import outputs, shipped_replay
 
 from reldist_ros.analysis.metrics import analyse, summarise
 from reldist_ros.analysis.run import Run, read_run
@@ -106,11 +107,6 @@ def results_table() -> Any:
     print("\n\n" + "\n".join(rows))
 
 
-def outputs(run: Any) -> str:
-    """Every process's exit code and the end of its output, for a failure message."""
-    return "\n".join(f"--- {n} (exit {p.returncode}) ---\n{p.output()[-2000:]}" for n, p in run.procs.items())
-
-
 def input_bag(name: str, tmp_root: Path) -> Path:
     """The input bag of ``name``: a shipped one, or a random stream written once."""
     if name.startswith("random_"):
@@ -124,11 +120,18 @@ def input_bag(name: str, tmp_root: Path) -> Path:
 
 
 def replayed(name: str, tmp_root: Path) -> tuple[dict[str, Any], Run]:
-    """Metrics and series of the input bag ``name`` replayed into sim + the default controller."""
+    """Metrics and series of the input bag ``name`` replayed into sim + the default controller.
+
+    A shipped bag's recording is made once per session (test/shipped_runs.py: test_report.py
+    reads lwr_s4_unexpected's too); a random stream's here.
+    """
     if name not in _RUNS:
-        out = tmp_root / f"{name}_replayed"
-        run = run_system(ROBOT.get(name, "lwr"), out, replay=input_bag(name, tmp_root), timeout=300.0)
-        assert run.ok, outputs(run)
+        if name.startswith("random_"):
+            out = tmp_root / f"{name}_replayed"
+            run = run_system("lwr", out, replay=input_bag(name, tmp_root), timeout=300.0)
+            assert run.ok, outputs(run)
+        else:
+            out = shipped_replay(name, ROBOT[name], tmp_root)
         data = read_run(out)
         _RUNS[name] = (summarise(data, settle=1.0), data)
     return _RUNS[name]
