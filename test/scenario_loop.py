@@ -19,9 +19,15 @@ from reldist_ros.scenarios import Scenario
 DT_NS = 2_000_000
 
 
-def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> dict[str, np.ndarray]:
+def drive(
+    s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1, stop_on_contact: bool = False
+) -> dict[str, np.ndarray]:
     """Run ``sc`` for ``seconds``: configurations (K, nv), tip errors (K,) [m], obstacles present
-    (K,), and the sphere model's clearance to the obstacles the session holds (K,) [m]."""
+    (K,), and the sphere model's clearance to the obstacles the session holds (K,) [m].
+
+    ``stop_on_contact``: end the run at the first step whose clearance is below zero (a
+    counterfactual is decided there; the steps after it cannot undo the contact).
+    """
     known: set = set()
     scene = sc.scene(0.0)
 
@@ -49,6 +55,8 @@ def drive(s: Session, sc: Scenario, seconds: float, obstacle_every: int = 1) -> 
         tips.append(values["goal_error_m"])
         clearance.append(values["clearance_m"])
         present.append(bool(scene.obstacles))
+        if stop_on_contact and clearance[-1] < 0.0:
+            break
     assert loop.refused == 0, f"{loop.refused} commands outside the limits"
     return {
         "q": np.array(qs),

@@ -4,9 +4,11 @@
 client in the process). :func:`load_robot` loads a URDF with a fixed base into the physics
 client and the query client of a :class:`~reldist_ros.sim.world.World`. ``package://`` mesh
 URIs (Baxter's meshes) are resolved by loading a temporary copy of the URDF with absolute
-mesh paths. URDF cylinders are loaded as implicit cylinders, whose distances are exact
-(PyBullet's default polygonal hull is 1 mm fatter). :func:`camera_image` renders a client's
-world. No rclpy here.
+mesh paths. The physics client gets a copy without ``<visual>`` elements: it never renders,
+and parsing visual meshes is most of a URDF's load time (Baxter's 30 DAE files: 8 s of 8.5 s).
+URDF cylinders are loaded as implicit cylinders, whose distances are exact (PyBullet's
+default polygonal hull is 1 mm fatter). :func:`camera_image` renders a client's world. No
+rclpy here.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from reldist_ros.core.exceptions import ConfigError
 
 _MASSLESS = 1e-3  # [kg] mass given to URDF links without <inertial> (PyBullet would use 1 kg)
 _FILENAME_RE = re.compile(r'filename="([^"]+)"')
+_VISUAL_RE = re.compile(r"<visual\b.*?</visual>|<visual\b[^>]*/>", re.DOTALL)
 
 
 class Client:
@@ -50,7 +53,12 @@ def load_robot(physics: Any, query: Any, urdf: Path) -> tuple[int, int]:
         if rewritten != text:
             path = Path(tmp) / urdf.name
             path.write_text(rewritten)
-        body, query_body = (c.loadURDF(str(path), useFixedBase=True, flags=flags) for c in (physics, query))
+        # The physics world never renders: without its <visual> meshes (Baxter's 30 DAE files,
+        # seconds to parse) it loads in a fraction of the time and simulates alike.
+        bare = Path(tmp) / f"physics_{urdf.name}"
+        bare.write_text(_VISUAL_RE.sub("", _absolute_mesh_paths(text, urdf.parent, always=True)))
+        body = physics.loadURDF(str(bare), useFixedBase=True, flags=flags)
+        query_body = query.loadURDF(str(path), useFixedBase=True, flags=flags)
     # PyBullet gives links without <inertial> 1 kg (Baxter has many such frames on its
     # hands); make them negligible so that they do not load the servos (physics world only).
     names = _links_without_inertial(text)
@@ -93,9 +101,13 @@ def camera_image(
     return np.ascontiguousarray(image[:, :, :3])
 
 
-def _absolute_mesh_paths(text: str, base: Path) -> str:
-    """URDF text with ``package://`` and relative mesh filenames made absolute (if any)."""
-    if "package://" not in text:
+def _absolute_mesh_paths(text: str, base: Path, always: bool = False) -> str:
+    """URDF text with ``package://`` and relative mesh filenames made absolute (if any).
+
+    Without ``package://`` URIs the text is returned as it is (relative paths resolve against
+    the original file), unless ``always`` (for a copy loaded from another directory).
+    """
+    if "package://" not in text and not always:
         return text  # relative paths resolve against the original file: nothing to do
 
     def fix(match: re.Match[str]) -> str:

@@ -68,9 +68,26 @@ def scenario(name: str) -> Scenario:
 COUNTERFACTUAL_UNTIL = {"lwr_s6_trap": 3.0, "lwr_person": 8.5}
 
 
+def every_obstacle_hits(name: str) -> bool:
+    """Must every obstacle come into a link (the spheres of these streams), or one (a person's arm)?"""
+    return name.startswith("random_") or name == "lwr_s3_obstacles"
+
+
+def hit(name: str, closest: dict[Hashable, float], keys: set[Hashable]) -> bool:
+    """The assertion: the obstacles (every one of ``keys``, or one) came HIT_DEPTH into a link."""
+    depth = -HIT_DEPTH.get(name, 0.02)
+    if every_obstacle_hits(name):
+        return set(closest) >= keys and max(closest[k] for k in keys) < depth
+    return bool(closest) and min(closest.values()) < depth
+
+
 @cache
 def counterfactual(name: str) -> dict[Hashable, float]:
-    """Min PyBullet distance [m] of each obstacle key to the arm, which tracks and does not avoid."""
+    """Min PyBullet distance [m] of each obstacle key to the arm, which tracks and does not avoid.
+
+    The run ends as soon as ``hit`` holds (the minima only go down from there: the rest of the
+    scenario cannot change the verdict), or at the scenario's end (or COUNTERFACTUAL_UNTIL).
+    """
     from reldist_ros.sim.world import World
 
     sc = scenario(name)
@@ -98,17 +115,23 @@ def counterfactual(name: str) -> dict[Hashable, float]:
 
     loop = IdealLoop(session, session.model, np.asarray(spec.home, dtype=float), DT)
     steps = range(round(min(sc.duration, COUNTERFACTUAL_UNTIL.get(name, math.inf)) / DT))
+    every = {key for k in steps for key in sc.scene(k * DT).obstacle_set()}  # every obstacle it has
     with World.from_spec(spec) as world:
         for _ in loop.run(steps, inputs):
             world.reset(loop.q)
-            world.clear_obstacles()
-            for key, (c, r) in scene.obstacles.items():
-                world.upsert_obstacle(key, c, r)
+            for key in set(world.obstacle_keys) - set(scene.obstacle_set()):
+                world.remove_obstacle(key)
+            if scene.obstacles:  # moved in place (a numpy write), not made again every step
+                now = list(scene.obstacles)
+                centres, radii = [scene.obstacles[k][0] for k in now], [scene.obstacles[k][1] for k in now]
+                assert not world.upsert_obstacles(now, centres, radii)  # no obstacle refused
             for key, shape in scene.shapes.items():
                 half = (0.5 * shape.size[0], 0.5 * shape.size[1], 0.5 * shape.size[2])
                 world.upsert_shape(key, shape.kind, shape.centre, shape.orientation, half)
             for key, d in world.obstacle_distances().items():
                 closest[key] = min(closest.get(key, math.inf), d)
+            if hit(name, closest, every):
+                break
     session.close()
     assert loop.refused == 0
     return closest
@@ -135,10 +158,9 @@ def test_without_avoidance_the_obstacles_hit_the_arm(name: str) -> None:
         f"{name}: avoidance off, closest approach per obstacle [mm]: "
         + ", ".join(f"{k}: {1000 * d:+.1f}" for k, d in sorted(closest.items(), key=str))
     )
-    if name.startswith("random_") or name == "lwr_s3_obstacles":
-        deepest = max(closest.values())  # every sphere of these streams comes into a link
-    else:
-        deepest = min(closest.values())  # the person's arm (one of its spheres or cylinders) does
+    # Every sphere of these streams comes into a link; else the person's arm (one of its spheres
+    # or cylinders) does.
+    deepest = max(closest.values()) if every_obstacle_hits(name) else min(closest.values())
     assert deepest < -HIT_DEPTH.get(name, 0.02), closest
 
 
