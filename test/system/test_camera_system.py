@@ -29,13 +29,13 @@ from reldist_ros.bench.camera_push import forearm_push, run_system_camera_push
 from reldist_ros.bench.robot import Robot
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(600)
 def obstacles_held(bag: Path) -> int:
     """The most obstacles the controller reported holding (reldist/status) in a recorded run."""
     return max((int(v) for v in status_values(bag, "reldist/status", "obstacles")), default=0)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_the_controller_gets_a_ball_seen_only_through_the_camera_processes(
     tmp_path: Path, domain: int
 ) -> None:
