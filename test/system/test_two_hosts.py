@@ -29,7 +29,9 @@ Checks:
 4. the controller is SIGKILLed, then started again: the same.
 
 ``test_no_acceleration_step_at_resume`` checks that the commands at each resume stay within
-the robot's acceleration limits (``RobotModel.a_max``), as the strict sim does too. It
+the robot's acceleration limits (``RobotModel.a_max``), as the strict sim does too, and that
+the sim refused none of them from the cut or kill to a second after the resume (a refusal in
+the steady running between, of a command that came late, is counted: at most one). It
 found three faults of the boundary, now fixed: states and commands of a DDS backlog
 delivered after the cut were acted on (the controller drops states later than state_timeout,
 the sim answers to states older than command_timeout); and the claim of a SIGKILLed
@@ -94,6 +96,7 @@ RESTART_MAX = 30.0  # [s] controller started again -> it answers a state and the
 ANSWERED_MIN = 0.5  # fraction of the sim's states that the controller answers in a running loop
 TIP_MEDIAN_MM = 5.0  # [mm] median pen tip error while following (a busy machine stalls the sim)
 ACCEL_WINDOW = 1.0  # [s] after each resume, the commands checked against a_max
+MAX_STEADY_REFUSALS = 1  # strict-limit refusals away from the outages (late commands; load-dependent)
 ACCEL_TOLERANCE = 1.01  # rounding in a limiter that works on its own period
 SIM_PRIORITY = 60  # SCHED_FIFO (thread_priority) of the sim: the drive's side first
 CONTROLLER_PRIORITY = 50  # and of the controller (ros2_control controller_manager's default)
@@ -676,6 +679,16 @@ def test_no_acceleration_step_at_resume(run: Run) -> None:
     refused = [t for t, m in logs["sim"] if "(strict_limits): refused" in m]
     # Each refusal with what both nodes logged in the second before it (holds, rebinds, resumes).
     report += ["\n".join(f"{u:.3f} [{who}] {m}" for u, who, m in both if t - 1.0 <= u <= t) for t in refused]
+    # The outages and resumes (from the cut or kill to ACCEL_WINDOW after the first fresh
+    # command) are what this test is about: no refusal there. Elsewhere the loop runs steadily
+    # in real time, and a command that comes late (the drive stops by itself, then judges the
+    # next against its rest) depends on this machine's load: counted and printed; at most
+    # MAX_STEADY_REFUSALS (measured: 0-1 a run at load 7-8, once 1 at idle; #17).
+    windows = [(out.begin, run.a.commands.t[recovery(run, out).fresh] + ACCEL_WINDOW) for out in run.outages]
+    at_resume = [t for t in refused if any(t0 <= t <= t1 for t0, t1 in windows)]
+    steady = len(refused) - len(at_resume)
+    report.append(f"strict-limit refusals: {len(at_resume)} around the outages, {steady} in steady running")
     print("\n" + "\n".join(report))
     assert max(ratios) <= ACCEL_TOLERANCE, "\n".join(report)
-    assert not refused, "\n".join(report)
+    assert not at_resume, "\n".join(report)
+    assert steady <= MAX_STEADY_REFUSALS, "\n".join(report)
