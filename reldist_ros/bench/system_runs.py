@@ -260,6 +260,11 @@ def reaction_chain(bag: Path, robot: Robot, case: Case) -> dict[str, Any]:
       received after it (the sim's next state, the first to show it);
     * ``total``: the obstacle stamp -> that state.
 
+    The obstacle input the reaction used is the replayed markers where its stamp is one of
+    theirs; otherwise it came another way, stamped on the wall clock by its own node (through
+    the camera: the frame's stamp, which the perception node's cloud keeps), and its stamp is
+    taken as it is.
+
     Empty if the run has no reaction (no ``reldist/chain`` message after the first obstacle).
     """
     topics = {t.lstrip("/"): t for t in bag_topics(bag)}
@@ -267,11 +272,17 @@ def reaction_chain(bag: Path, robot: Robot, case: Case) -> dict[str, Any]:
         return {}
     obstacles = [(t, m) for _, _, t, m in read_messages(bag, [topics["obstacles"]])]
     delivery = min(t - markers_stamp_ns(m) for t, m in obstacles)  # [ns] wall = stamp + this
-    first = min(markers_stamp_ns(m) for _, m in obstacles if any(k.action == 0 for k in m.markers))
+    replayed = {markers_stamp_ns(m) for _, m in obstacles}
+
+    def wall_of(stamp: int) -> int:
+        """[ns] an obstacle input's stamp on the wall clock."""
+        return stamp + delivery if stamp in replayed else stamp
+
+    first = delivery + min(markers_stamp_ns(m) for _, m in obstacles if any(k.action == 0 for k in m.markers))
     onset = None
     for _, _, _, m in read_messages(bag, [topics["reldist/chain"]]):
         v = {kv.key: kv.value for kv in m.status[0].values}
-        if int(v["obstacle_stamp_ns"]) >= first:
+        if wall_of(int(v["obstacle_stamp_ns"])) >= first:
             onset = v
             break
     if onset is None:
@@ -284,7 +295,7 @@ def reaction_chain(bag: Path, robot: Robot, case: Case) -> dict[str, Any]:
         c_ns,
     )
     shown = next((t for _, _, t, _ in read_messages(bag, [topics["joint_states"]]) if t > command_rx), None)
-    wall_stamp = o_stamp + delivery
+    wall_stamp = wall_of(o_stamp)
     stages = {
         "stamp_to_receipt": o_rx - wall_stamp,
         "receipt_to_state": max(0, s_rx - o_rx),

@@ -388,11 +388,17 @@ def test_qp_escapes_the_fast_baxter_pinch_that_the_pinch_rows_make_escapable(
     assert without.clearance.min() < 0.0
 
 
-def test_the_reaction_chain_of_a_recorded_run(lwr: Robot, tmp_path: Path) -> None:
+@pytest.mark.parametrize("via", ["markers", "camera"])
+def test_the_reaction_chain_of_a_recorded_run(lwr: Robot, tmp_path: Path, via: str) -> None:
     """Stages from a hand-made real-time recording: obstacles delivered 5 ms after their
     stamps (the fastest delivery) but the one the reacting command used 12 ms after; the
     state it answered came 1 ms later, the command 0.5 ms after that, the next state 2 ms
-    after the command reached the recorder."""
+    after the command reached the recorder.
+
+    ``camera``: the controller had the obstacle from the perception node's cloud, stamped on
+    the wall clock with the frame's time (7 ms before its receipt), not from the replayed
+    markers: the same stages (before, its stamp was put on the markers' time line: -50 s).
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.serialization import serialize_message
     from visualization_msgs.msg import Marker, MarkerArray
@@ -422,7 +428,8 @@ def test_the_reaction_chain_of_a_recorded_run(lwr: Robot, tmp_path: Path) -> Non
             m = header(Marker(ns="hand", id=0, type=Marker.SPHERE, action=Marker.ADD), stamp)
             late = 12 * ms if k == 3 else 5 * ms
             bag.write("obstacles", serialize_message(MarkerArray(markers=[m])), wall + stamp + late)
-        o_stamp, o_rx = 130 * ms, wall + 142 * ms
+        o_rx = wall + 142 * ms
+        o_stamp = 130 * ms if via == "markers" else o_rx - 7 * ms
         state_stamp, s_rx, c_ns = 77 * ms, o_rx + ms, o_rx + ms + ms // 2
         values = {
             "obstacle_stamp_ns": o_stamp,
