@@ -657,9 +657,12 @@ def test_the_loop_runs_across_the_link_stops_when_cut_and_resumes(run: Run) -> N
 def test_no_acceleration_step_at_resume(run: Run) -> None:
     """Checks 3 and 4, no step: the commands after each resume stay within a_max."""
     a_max = model().a_max  # (nv,) [rad/s^2]
-    report, ratios = [], []
+    report, ratios, windows = [], [], []
     for out in run.outages:
-        acc, whole = resume_accelerations(run, recovery(run, out))  # (n, nv)
+        rec = recovery(run, out)
+        acc, whole = resume_accelerations(run, rec)  # (n, nv)
+        # From the cut or kill to ACCEL_WINDOW after the first fresh command (refusals below).
+        windows.append((out.begin, run.a.commands.t[rec.fresh] + ACCEL_WINDOW))
         ratio = np.abs(acc) / a_max
         k, joint = np.unravel_index(int(ratio.argmax()), ratio.shape)
         which = "the first fresh command" if k == 0 and whole else f"command {k + 1 + (not whole)}"
@@ -670,7 +673,7 @@ def test_no_acceleration_step_at_resume(run: Run) -> None:
         )
         ratios.append(float(ratio.max()))
         if ratio.max() > ACCEL_TOLERANCE:
-            report.append(around_peak(run, recovery(run, out), int(k), int(joint), whole))
+            report.append(around_peak(run, rec, int(k), int(joint), whole))
     # The sim judged every command, the ones the recorder missed too.
     logs = run.logs
     both = sorted(
@@ -684,7 +687,6 @@ def test_no_acceleration_step_at_resume(run: Run) -> None:
     # in real time, and a command that comes late (the drive stops by itself, then judges the
     # next against its rest) depends on this machine's load: counted and printed; at most
     # MAX_STEADY_REFUSALS (measured: 0-1 a run at load 7-8, once 1 at idle; #17).
-    windows = [(out.begin, run.a.commands.t[recovery(run, out).fresh] + ACCEL_WINDOW) for out in run.outages]
     at_resume = [t for t in refused if any(t0 <= t <= t1 for t0, t1 in windows)]
     steady = len(refused) - len(at_resume)
     report.append(f"strict-limit refusals: {len(at_resume)} around the outages, {steady} in steady running")
