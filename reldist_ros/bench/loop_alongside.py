@@ -25,8 +25,7 @@ import time
 from collections.abc import Iterator, Mapping
 from typing import Any
 
-from reldist_ros.bench.perception import proc_cpu_s
-from reldist_ros.bench.processes import Launched, ros_command
+from reldist_ros.bench.processes import Launched, cpu_seconds, ros_command
 
 KINDS = ("perception",)
 BAG = "lwr_s2_camera"
@@ -74,12 +73,12 @@ class Alongside:
         """The measured window opens."""
         self.windows.clear()
         self._measuring = True
-        self._t0, self._cpu0 = time.perf_counter(), [proc_cpu_s(p.proc.pid) for p in self.procs]
+        self._t0, self._cpu0 = time.perf_counter(), [cpu_seconds(p.proc.pid) for p in self.procs]
 
     def end(self) -> None:
         """The measured window closes: the figures (:meth:`figures`)."""
         elapsed = time.perf_counter() - self._t0
-        cpu = [proc_cpu_s(p.proc.pid) - c0 for p, c0 in zip(self.procs, self._cpu0, strict=True)]
+        cpu = [cpu_seconds(p.proc.pid) - c0 for p, c0 in zip(self.procs, self._cpu0, strict=True)]
         self._measuring = False
         w = self.windows[1:]  # the first window began before the measured one
         nan = math.nan

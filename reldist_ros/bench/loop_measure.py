@@ -25,7 +25,7 @@ from reldist_ros.bench.echo import echo_command
 from reldist_ros.bench.load import LoadNode
 from reldist_ros.bench.loop_alongside import FIRST_SPHERES_TIMEOUT, Alongside, alongside
 from reldist_ros.bench.loop_options import LoopOptions
-from reldist_ros.bench.processes import Launched, ros_command
+from reldist_ros.bench.processes import Launched, cpu_seconds, ros_command
 from reldist_ros.bench.system import isolated_env
 
 
@@ -72,17 +72,6 @@ def machine_gaps(seconds: float) -> dict[str, float]:
             longest = max(longest, t - t_prev)
         t_prev = t
     return {"machine_gap_fraction": lost / seconds, "machine_gap_max_ms": longest * 1e3}
-
-
-def cpu_seconds(pid: int | None = None) -> float:
-    """CPU time (user + system) [s] of process ``pid`` (None: this one) so far; nan if unknown."""
-    if pid is None:
-        return time.process_time()
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
-    except (OSError, IndexError, ValueError):
-        return math.nan
 
 
 @dataclass(frozen=True)

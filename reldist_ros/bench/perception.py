@@ -23,7 +23,6 @@ import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,7 +34,7 @@ from sensor_msgs.msg import PointCloud2
 
 from reldist_ros.bag.reader import read_raw
 from reldist_ros.bench.camera_stream import CAMERA_POSE, CLOUD_TOPIC
-from reldist_ros.bench.processes import launched
+from reldist_ros.bench.processes import cpu_seconds, launched
 from reldist_ros.core.config import load_robot
 from reldist_ros.core.obstacles import ObstacleUpdate
 from reldist_ros.core.robot import RobotModel
@@ -88,12 +87,6 @@ class PerceptionFigures:
                 f"max {emax:.1f} ms"
             )
         return out
-
-
-def proc_cpu_s(pid: int) -> float:
-    """[s] user + system CPU time of process ``pid`` so far."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 class _Probe:
@@ -153,13 +146,13 @@ def measure(
             with launched("replay", params=replay, env=env):
                 _spin_until(executor, lambda: bool(probe.outputs), 60.0)
                 _spin_for(executor, WARMUP_S)
-                t0, cpu0 = time.perf_counter(), proc_cpu_s(perception.proc.pid)
+                t0, cpu0 = time.perf_counter(), cpu_seconds(perception.proc.pid)
                 probe.clouds.clear()
                 probe.latencies.clear()
                 probe.outputs.clear()
                 probe.status.clear()
                 _spin_for(executor, seconds)
-                t1, cpu1 = time.perf_counter(), proc_cpu_s(perception.proc.pid)
+                t1, cpu1 = time.perf_counter(), cpu_seconds(perception.proc.pid)
     finally:
         executor.shutdown()
         node.destroy_node()

@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import functools
+import math
 import os
 import re
 import signal
@@ -54,6 +55,17 @@ def _die_with_parent(parent: int) -> None:
         _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != parent:  # it died before the prctl
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def cpu_seconds(pid: int | None = None) -> float:
+    """CPU time (user + system) [s] of process ``pid`` (None: this one) so far; nan if unknown."""
+    if pid is None:
+        return time.process_time()
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    except (OSError, IndexError, ValueError):
+        return math.nan
 
 
 class NotBuiltError(RuntimeError):

@@ -6,13 +6,16 @@ No speed is asserted: the figures depend on the machine.
 from __future__ import annotations
 
 import json
+import math
+import os
 import subprocess
+import time
 
 import numpy as np
 import pytest
 
 from reldist_ros.bench.floor import Floor
-from reldist_ros.bench.processes import exe_path
+from reldist_ros.bench.processes import cpu_seconds, exe_path
 from reldist_ros.bench.robot_steps import robot_controller
 from reldist_ros.bench.table1 import JSON_KEYS
 from reldist_ros.core.controller import CORE_DEFAULTS, LAWS
@@ -77,3 +80,16 @@ def test_loop_bench_compare_figures() -> None:
     assert fig["cpu_us_per_cycle_p50"] == 120.0
     echo = compare_figures({**run, "controller_cpu_us_p50": float("nan")}, 1000.0)
     assert echo["cpu_us_per_cycle_p50"] != echo["cpu_us_per_cycle_p50"]  # NaN: the echo has no status
+
+
+def test_cpu_seconds_of_a_process_from_proc() -> None:
+    """/proc/<pid>/stat's utime + stime, against this process's own clock; nan once it is gone."""
+    t_end = time.process_time() + 0.3
+    while time.process_time() < t_end:  # burn CPU so both clocks move
+        pass
+    own, from_proc = time.process_time(), cpu_seconds(os.getpid())
+    assert cpu_seconds() == pytest.approx(time.process_time(), abs=0.05)
+    assert from_proc == pytest.approx(own, abs=0.05)  # clock ticks are 10 ms
+    child = subprocess.Popen(["true"])
+    child.wait()
+    assert math.isnan(cpu_seconds(child.pid))
