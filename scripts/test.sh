@@ -4,9 +4,9 @@
 #   bash scripts/test.sh                 # everything
 #   bash scripts/test.sh -k layout -x    # arguments go to pytest
 #
-# Steps: ruff check, ruff format --check, mypy reldist_ros (the whole package), pytest test/. All steps run
-# even when one fails; the last line sums them up and the exit code is non-zero if any
-# failed. pytest collecting no test (its exit code 5) counts as a failure.
+# Steps: ruff check, ruff format --check, mypy reldist_ros (the whole package), pytest test/
+# (in two phases, below). All steps run even when one fails; the last line sums them up and
+# the exit code is non-zero if any failed. pytest collecting no test at all counts as a failure.
 # Each run gets its own ROS_DOMAIN_ID (from the PID, 1..101) and localhost-only discovery,
 # so parallel runs on one machine never talk to each other.
 # If the sources are newer than the last build, scripts/setup.sh rebuilds first
@@ -54,32 +54,77 @@ step "ruff-check" ruff check .
 step "ruff-format" ruff format --check .
 step "mypy" mypy reldist_ros
 
-echo
-echo "=== test.sh: pytest: pytest $*"
+# pytest in two phases where the machine has more than one CPU (RELDIST_TEST_WORKERS, default
+# nproc, at most 4): the tests not marked `realtime` in that many pytest-xdist workers (a
+# lock-step replay keeps about 1.3 cores busy, most tests one), each file's tests together and
+# the longest files first (test/conftest.py), then the `realtime` ones alone, one at a time:
+# they judge wall-clock behaviour the other phase's load would change. A `-m EXPR` of yours
+# applies to both phases. RELDIST_TEST_WORKERS=1: one phase, as plain pytest.
+workers="${RELDIST_TEST_WORKERS:-$(nproc)}"
+if (( workers > 4 )); then workers=4; fi
+user_marks=""
+args=()
+while (( $# )); do
+    if [[ "$1" == "-m" && $# -ge 2 ]]; then
+        user_marks="$2"
+        shift 2
+    else
+        args+=("$1")
+        shift
+    fi
+done
+marks() { # the phase's marker expression ($1), with the user's
+    if [[ -n "$user_marks" ]]; then echo "($user_marks) and ($1)"; else echo "$1"; fi
+}
+
 pytest_log="$(mktemp)"
 trap 'rm -f "$pytest_log"' EXIT
 color=()
 if [[ -t 1 ]]; then color=(--color=yes); fi
-set +e
-# No path given: pyproject.toml's testpaths (test/).
-pytest "${color[@]}" "$@" 2>&1 | tee "$pytest_log"
-pytest_rc=${PIPESTATUS[0]}
-set -e
-# Its closing line, e.g. "==== 3 failed, 80 passed in 2.31s ====" (without the = under -q).
-pytest_line="$(sed -E 's/\x1b\[[0-9;]*m//g' "$pytest_log" \
-    | grep -E '(passed|failed|error|skipped|deselected|xfailed|xpassed|no tests ran).* in [0-9.]+s' \
-    | tail -n 1 | sed -E 's/^=+ //; s/ =+$//' || true)"
-case "$pytest_rc" in
-    0) summary+=("pytest ok (${pytest_line:-?})") ;;
-    5)
-        summary+=("pytest FAILED: no tests collected")
-        failed=1
-        ;;
-    *)
-        summary+=("pytest FAILED, exit $pytest_rc (${pytest_line:-no summary})")
-        failed=1
-        ;;
-esac
+phases_run=0
+pytest_phase() { # name, then pytest's arguments
+    local name="$1"
+    shift
+    echo
+    echo "=== test.sh: $name: pytest $*"
+    set +e
+    # No path given: pyproject.toml's testpaths (test/).
+    pytest "${color[@]}" "$@" 2>&1 | tee "$pytest_log"
+    local rc=${PIPESTATUS[0]}
+    set -e
+    # Its closing line, e.g. "==== 3 failed, 80 passed in 2.31s ====" (without the = under -q).
+    local line
+    line="$(sed -E 's/\x1b\[[0-9;]*m//g' "$pytest_log" \
+        | grep -E '(passed|failed|error|skipped|deselected|xfailed|xpassed|no tests ran).* in [0-9.]+s' \
+        | tail -n 1 | sed -E 's/^=+ //; s/ =+$//' || true)"
+    case "$rc" in
+        0)
+            summary+=("$name ok (${line:-?})")
+            phases_run=$((phases_run + 1))
+            ;;
+        5) # no test collected: an error unless another phase ran some
+            summary+=("$name: no tests collected")
+            ;;
+        *)
+            summary+=("$name FAILED, exit $rc (${line:-no summary})")
+            phases_run=$((phases_run + 1))
+            failed=1
+            ;;
+    esac
+}
+
+if (( workers > 1 )); then
+    pytest_phase "pytest-parallel" -n "$workers" --dist loadgroup --no-loadscope-reorder \
+        -m "$(marks "not realtime")" "${args[@]}"
+    pytest_phase "pytest-realtime" -m "$(marks "realtime")" "${args[@]}"
+else
+    if [[ -n "$user_marks" ]]; then args=(-m "$user_marks" "${args[@]}"); fi
+    pytest_phase "pytest" "${args[@]}"
+fi
+if (( phases_run == 0 )); then
+    summary+=("pytest FAILED: no tests collected")
+    failed=1
+fi
 
 echo
 if [[ "$failed" == 0 ]]; then

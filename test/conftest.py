@@ -26,9 +26,23 @@ if TYPE_CHECKING:
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 # --- DDS isolation (before rclpy is imported anywhere) -----------------------------------
+# Domains 1..101 (valid on Linux; 0 is everyone's default, so avoid it). Under pytest-xdist
+# (scripts/test.sh runs WORKERS pytest processes) worker k of n takes the domains d with
+# (d - 1) % n == k only: two workers never share one, and nor do their tests' `domain`s.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_WORKERS = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+_SLOTS = 101 // _WORKERS  # domains per worker
+
+
+def worker_domain(key: int) -> int:
+    """A ROS_DOMAIN_ID (1..101) for ``key``, in this worker's own share of the domains."""
+    return 1 + _WORKERS * (key % _SLOTS) + _WORKER
+
+
 if not os.environ.get("ROS_DOMAIN_ID"):
-    # 1..101: a valid Linux domain id (0 is everyone's default, so avoid it).
-    os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 101)
+    os.environ["ROS_DOMAIN_ID"] = str(worker_domain(os.getpid()))
+elif _WORKERS > 1:  # the run's domain (scripts/test.sh), this worker's share of it
+    os.environ["ROS_DOMAIN_ID"] = str(worker_domain(int(os.environ["ROS_DOMAIN_ID"])))
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
 # Launched executables print as they go, so .output() of test/procs.py sees it at once.
@@ -73,6 +87,35 @@ def pytest_report_header(config: pytest.Config) -> list[str]:
     ]
 
 
+# --- pytest-xdist: what runs together, and in which order ----------------------------------
+# scripts/test.sh runs the tests not marked `realtime` in WORKERS processes with
+# `--dist loadgroup --no-loadscope-reorder`: a test without an xdist_group of its own goes
+# with the rest of its file (its module fixtures and caches are made once), and the groups are
+# handed out in this order: the longest files first (pytest --durations: 30-430 s each), so
+# that the workers end together.
+LONGEST_FIRST = (
+    "test/system/test_system.py",  # each scenario's recording is a group (about 20-40 s)
+    "test/bench/test_report.py",
+    "test/bench/test_person.py",
+    "test/bench/test_generic_scenarios.py",
+    "test/nodes/test_controller_node.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+    def rank(item: pytest.Item) -> int:
+        path = item.nodeid.split("::")[0]
+        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
+
+    items.sort(key=rank)  # (stable: each file's own order kept)
+
+
 @pytest.fixture
 def ros_context() -> Iterator[Context]:
     """A fresh, initialised rclpy Context for one test; shut down afterwards.
@@ -94,7 +137,7 @@ def ros_context() -> Iterator[Context]:
 @pytest.fixture
 def domain(monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> int:
     """A ROS_DOMAIN_ID of this test alone (1..101), localhost-only discovery."""
-    domain_id = 1 + (os.getpid() + zlib.crc32(request.node.nodeid.encode())) % 101
+    domain_id = worker_domain(os.getpid() + zlib.crc32(request.node.nodeid.encode()))
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain_id))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return domain_id

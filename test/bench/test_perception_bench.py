@@ -32,6 +32,8 @@ from reldist_ros.nodes.replay_node import resolve_bag
 from reldist_ros.perception.pipeline import Pipeline
 from reldist_ros.perception.pose import pose_matrix
 
+pytestmark = pytest.mark.realtime  # every replayed frame answered at 30 Hz
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 

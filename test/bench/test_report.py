@@ -892,6 +892,7 @@ def shipped_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
+@pytest.mark.xdist_group("lwr_s4_unexpected")  # in the worker of test_system's (one recording)
 def test_report_of_a_shipped_bag_run(shipped_run: Path, tmp_path: Path) -> None:
     r = report(str(shipped_run), "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr[-2000:]

@@ -36,6 +36,8 @@ from std_srvs.srv import SetBool
 
 from reldist_ros.nodes.executor import DEFAULT_EXECUTOR, EXECUTOR_KINDS, make_executor
 
+pytestmark = pytest.mark.realtime  # timer counts over spin windows
+
 EXECUTORS: dict[str, Callable[..., Executor]] = {"events": EventsExecutor, "rclpy": SingleThreadedExecutor}
 DEADLINE_S = 5.0  # [s] the longest any wait for an expected event may take
 RELIABLE = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)

@@ -12,6 +12,8 @@ from rclpy.parameter import Parameter
 
 from reldist_ros.nodes.controller_node import ControllerNode
 
+pytestmark = pytest.mark.realtime  # the planner process started within a deadline
+
 
 @pytest.mark.parametrize(("robot", "warm"), [("lwr", True), ("baxter", True), ("lwr", False)])
 def test_the_planner_process_starts_with_the_node(ros_context: rclpy.Context, robot: str, warm: bool) -> None:

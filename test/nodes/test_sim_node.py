@@ -36,6 +36,8 @@ from reldist_ros.core.exceptions import InvalidParameter, UnknownRobot
 from reldist_ros.nodes.cdr import JointStateCodec
 from reldist_ros.nodes.sim_node import SimNode
 
+pytestmark = pytest.mark.realtime  # the real-time sim's timers and rates
+
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PERIOD_NS = 2_000_000  # control_period 0.002 s
 # These tests drive the servos and the ramp with step commands (0 to full speed in one period,

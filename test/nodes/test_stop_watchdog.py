@@ -18,6 +18,8 @@ import pytest
 
 from reldist_ros.nodes.shutdown import StopRequest
 
+pytestmark = pytest.mark.realtime  # watchdog delays on the wall clock
+
 GRACE = 0.5  # [s] the children's grace
 PRELUDE = textwrap.dedent(
     f"""

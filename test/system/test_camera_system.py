@@ -28,6 +28,8 @@ from reldist_ros.analysis.run import status_values
 from reldist_ros.bench.camera_push import forearm_push, run_system_camera_push
 from reldist_ros.bench.robot import Robot
 
+pytestmark = pytest.mark.realtime  # real time: the camera's frames and the loop share the machine
+
 
 def obstacles_held(bag: Path) -> int:
     """The most obstacles the controller reported holding (reldist/status) in a recorded run."""

@@ -23,7 +23,8 @@ from sensor_msgs.msg import JointState
 from reldist_ros.bench.processes import Launched, ros_command
 from reldist_ros.core.config import load_robot
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+# realtime: a real-time sim and restarts timed on the wall clock
+pytestmark = [pytest.mark.realtime, pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 class Peer:

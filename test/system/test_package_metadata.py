@@ -60,6 +60,7 @@ MODULE_OF_KEY: dict[str, str | None] = {
     "coal": "coal",
     "python3-pytest": "pytest",
     "python3-hypothesis": "hypothesis",
+    "python3-pytest-xdist": "xdist",
     "python3-mcap-ros2-support-pip": "mcap_ros2",
     "python3-mcap-pip": "mcap",
     "example-robot-data": None,
@@ -72,6 +73,7 @@ ALSO_PROVIDES = {"python3-pybullet-pip": ["pybullet_data"]}
 NOT_IMPORTED = {
     "example-robot-data": "data only: Baxter's URDF and meshes (package://example-robot-data/...)",
     "ros2launch": "the `ros2 launch` command that runs launch/*.launch.py",
+    "python3-pytest-xdist": "a pytest plugin: scripts/test.sh runs pytest -n WORKERS",
 }
 # Not on the package registries of this machine: launch/ cannot be run by the tests here.
 NOT_INSTALLABLE_HERE = {"launch", "launch_ros", "ros2launch", "tf2_ros"}

@@ -33,6 +33,8 @@ from reldist_ros.core.params import CONTROLLER
 from reldist_ros.nodes.common import apply_realtime
 from reldist_ros.nodes.controller_node import ControllerNode
 
+pytestmark = pytest.mark.realtime  # scheduling and affinity of running processes
+
 T = TypeVar("T")
 FIFO = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
 

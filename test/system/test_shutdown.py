@@ -38,7 +38,8 @@ import pytest
 
 from reldist_ros.bag.reader import read_raw
 
-pytestmark = pytest.mark.slow
+# realtime: exit delays on the wall clock
+pytestmark = [pytest.mark.realtime, pytest.mark.slow]
 
 ROUNDS = int(os.environ.get("RELDIST_SHUTDOWN_ROUNDS", "12"))
 EXIT_TIMEOUT = 20.0  # [s] after the signal

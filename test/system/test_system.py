@@ -69,6 +69,17 @@ RANDOM_SEEDS = (1, 2)
 OFF = {"avoidance": "none"}  # the controller ignores obstacles: the counterfactual
 
 
+def on_recording(name: str) -> pytest.MarkDecorator:
+    """The tests that read the recording of ``name`` run in one pytest-xdist worker (it is made
+    once per worker: scripts/test.sh runs this module's scenarios in parallel, ``--dist loadgroup``)."""
+    return pytest.mark.xdist_group(name)
+
+
+def each_scenario(names: Any) -> list[Any]:
+    """``names`` as parameters, each grouped with the other tests of its recording."""
+    return [pytest.param(n, marks=on_recording(n)) for n in names]
+
+
 @pytest.fixture(scope="module", autouse=True)
 def built() -> None:
     try:
@@ -171,7 +182,7 @@ def tmp_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("system")
 
 
-@pytest.mark.parametrize("name", list(ROBOT))
+@pytest.mark.parametrize("name", each_scenario(ROBOT))
 def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -> None:
     metrics, _ = replayed(name, tmp_root)
     print(f"{name}: {metrics}")
@@ -186,7 +197,7 @@ def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -
     assert metrics["duration_s"] > 5.0
 
 
-@pytest.mark.parametrize("name", list(COUNTERFACTUAL_UNTIL))
+@pytest.mark.parametrize("name", each_scenario(COUNTERFACTUAL_UNTIL))
 def test_without_avoidance_the_scenario_collides(name: str, tmp_root: Path) -> None:
     """The counterfactual: the same inputs, obstacles ignored by the controller, collide."""
     off = counterfactual(name, tmp_root)
@@ -217,17 +228,20 @@ def window(run: Run, t0: float, t1: float) -> np.ndarray:
     return (s.t >= t0) & (s.t < t1)
 
 
+@on_recording("lwr_s1_static")
 def test_static_target_is_reached_to_half_a_millimetre(tmp_root: Path) -> None:
     _, run = replayed("lwr_s1_static", tmp_root)
     assert run.series.tip_error_mm[window(run, 2.0, 1e9)].max() < 0.5
 
 
+@on_recording("lwr_s2_moving")
 def test_target_moving_at_5_cm_per_s_is_followed(tmp_root: Path) -> None:
     _, run = replayed("lwr_s2_moving", tmp_root)
     seam = window(run, 2.0, 7.0)  # the straight seam at 5 cm/s
     assert run.series.tip_error_mm[seam].mean() < 2.0
 
 
+@on_recording("lwr_s4_unexpected")
 def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> None:
     metrics, run = replayed("lwr_s4_unexpected", tmp_root)
     s = run.series
@@ -244,6 +258,7 @@ def test_injected_obstacle_is_avoided_and_the_tip_returns(tmp_root: Path) -> Non
     assert metrics["tip_error_mm_mean"] < 5.0
 
 
+@on_recording("baxter_s3_moving_cup")
 def test_baxter_keeps_the_bottle_tip_above_the_moving_cup(tmp_root: Path) -> None:
     metrics, _ = replayed("baxter_s3_moving_cup", tmp_root)
     print(f"baxter_s3_moving_cup: bottle tip {metrics['tip_error_mm_mean']:.2f} mm mean")
@@ -260,6 +275,7 @@ def commands_by_stamp(bag: Path) -> dict[int, tuple[float, ...]]:
     }
 
 
+@on_recording("baxter_s2_cup_side")
 def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
     """The same bag replayed again gives the same commands and metrics, to round-off.
 
@@ -320,7 +336,7 @@ def scenario_bag(path: Path, scenario: Scenario) -> None:
                 bag.write("obstacles", serialize_message(markers), t_ns)
 
 
-@pytest.mark.parametrize("seed", RANDOM_SEEDS)
+@pytest.mark.parametrize("seed", [pytest.param(k, marks=on_recording(f"random_{k}")) for k in RANDOM_SEEDS])
 def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) -> None:
     """Three spheres wandering through the arm (reldist_ros.scenarios.random_obstacles)."""
     metrics, _ = replayed(f"random_{seed}", tmp_root)
@@ -332,6 +348,7 @@ def test_random_obstacle_streams_never_touch_the_arm(seed: int, tmp_root: Path) 
 TRAP_UNTIL = 5.0  # [s] of lwr_s6_trap replayed with the recovery off: stalled from about 2.5 s
 
 
+@on_recording("lwr_s6_trap")
 def test_the_pen_reaches_the_target_behind_the_patch(tmp_root: Path) -> None:
     """lwr_s6_trap (issue 12): the local minimum is left along a planned path, with no collision.
 

@@ -68,7 +68,8 @@ from reldist_ros.core.config import load_robot
 from reldist_ros.core.params import SIM
 from reldist_ros.core.robot import RobotModel
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+# realtime: real time across the link: outages, resumes, late commands
+pytestmark = [pytest.mark.realtime, pytest.mark.slow, pytest.mark.timeout(240)]
 
 PEER = Path(__file__).resolve().parents[1] / "two_hosts_peer.py"
 ROBOT = "lwr"
