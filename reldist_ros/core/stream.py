@@ -25,14 +25,19 @@ FloatArray = npt.NDArray[np.float64]
 # (it faulted and held, or another source moved it); the command stream starts over there.
 TRACKING_LOST = 0.05
 # A drive at rest (every joint's measured speed at most HELD_SPEED [rad/s]) while the last
-# command and one it has had time to carry out moved a joint faster than MOVING_SPEED
-# [rad/s] (a stream that braked to rest is followed by a drive at rest): it holds (a
-# fault, another command source holding the claim, a timeout) and will judge the next command
-# against its rest; the stream starts over from the measured velocity at once. (Measured in
+# command and one it has had time to carry out moved a joint faster than that joint's
+# "moving" speed: it holds (a fault, another command source holding the claim, a timeout, or
+# a real-time drive that stopped by itself after a late command) and will judge the next
+# command against its rest; the stream starts over from the measured velocity at once. A
+# joint's moving speed is what a drive at rest takes in one period, a_max * period (the
+# declared a_max the drive judges by), kept within [2 HELD_SPEED, MOVING_SPEED]: a stream
+# slower than that continues as the drive at rest would take it anyway. (Measured in
 # test_two_hosts: a restarted controller ramped to 1.26 rad/s against a drive refusing it for
-# the old controller's claim, 250 ms until TRACKING_LOST, then stepped back to rest.) A drive
-# that moves, if not as commanded (a servo lagging), is not taken for one that holds: a
-# restart there was itself refused as a step. "Had time": the command answered a state at
+# the old controller's claim, 250 ms until TRACKING_LOST, then stepped back to rest; and, with
+# MOVING_SPEED 0.1 rad/s for every joint, a stream at 0.044 rad/s that the drive, stopped by
+# itself on a late command, refused at 16.4 rad/s^2 against 15: a_max * period is 0.03 there.)
+# A drive that moves, if not as commanded (a servo lagging), is not taken for one that holds:
+# a restart there was itself refused as a step. "Had time": the command answered a state at
 # least HELD_DELAY [s] (or STREAM_GAP of the states' pace, if longer) before this one; the
 # commands after it may still be on their way or in the servo (measured in test_two_hosts on
 # a loaded machine: a fresh stream's first commands ramped to 0.12-0.19 rad/s in 6-13 ms
@@ -73,8 +78,8 @@ class CommandStream:
         # [s] the states' own pace: the smallest recent gap, allowed to grow by PACE_GROWTH a
         # state (a steady stream slower than the period reaches it; one late state does not)
         self._pace = 0.0
-        # (stamp [ns], fastest joint's speed [rad/s]) of this stream's commands, oldest first
-        self._sent: deque[tuple[int, float]] = deque(maxlen=SENT_MEMORY)
+        # (stamp [ns], each joint's speed [rad/s]) of this stream's commands, oldest first
+        self._sent: deque[tuple[int, FloatArray]] = deque(maxlen=SENT_MEMORY)
 
     def restart(self) -> None:
         """Start over: the next command is the first of a new stream."""
@@ -84,20 +89,27 @@ class CommandStream:
     def sent(self, cmd: Command) -> Command:
         """Record ``cmd`` as sent; returns it."""
         self.last, self.last_ns = cmd, cmd.stamp_ns
-        self._sent.append((cmd.stamp_ns, float(np.max(np.abs(cmd.velocity)))))
+        self._sent.append((cmd.stamp_ns, np.abs(cmd.velocity)))
         return cmd
 
-    def _carried_speed(self, stamp_ns: int, delay: float) -> float:
-        """[rad/s] The fastest joint of the newest command answering a state ``delay`` [s] before this.
+    def moving_speed(self, period: float) -> FloatArray:
+        """[rad/s] (nv,) each joint's speed above which a drive at rest would not take the stream on.
 
-        (Before ``stamp_ns``, or earlier: the drive has had time to carry it out.) 0 where there
-        is none (a stream younger than that).
+        a_max * ``period`` [s], within [2 HELD_SPEED, MOVING_SPEED] (see HELD_SPEED).
+        """
+        return np.clip(self.model.a_max * period, 2.0 * HELD_SPEED, MOVING_SPEED)
+
+    def _carried_speed(self, stamp_ns: int, delay: float) -> FloatArray | None:
+        """[rad/s] (nv,) The joints' speeds of the newest command answering a state ``delay`` [s] before this.
+
+        (Before ``stamp_ns``, or earlier: the drive has had time to carry it out.) None where
+        there is none (a stream younger than that).
         """
         before = stamp_ns - round(delay * 1e9)
         for stamp, speed in reversed(self._sent):
             if stamp <= before:
                 return speed
-        return 0.0
+        return None
 
     def since_last(
         self, q: FloatArray, stamp_ns: int, velocity: FloatArray | None, period: float, state_timeout: float
@@ -112,8 +124,9 @@ class CommandStream:
         position more than TRACKING_LOST from the last command's, or from where the commanded
         velocities would have taken it (a leaky integral, TRACKING_MEMORY: each command starts
         from the measured position, so a held arm stays within a period of every command's).
-        Also a drive at rest while a command it has had time to carry out moved (HELD_SPEED,
-        MOVING_SPEED; HELD_DELAY after that command's state). (A
+        Also a drive at rest while a command it has had time to carry out moved a joint faster
+        than a drive at rest takes on (HELD_SPEED, :meth:`moving_speed`; HELD_DELAY after
+        that command's state). (A
         check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
         and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
         still followed, and the drive refused the step: 3-4 of 9 runs failed.)
@@ -136,10 +149,13 @@ class CommandStream:
                 max(float(np.max(np.abs(q - ref))), float(np.max(np.abs(q - last.position)))) > TRACKING_LOST
             )
             if velocity is not None and not lost:  # a drive that holds while the stream moves
+                moving = self.moving_speed(period)
+                carried = self._carried_speed(stamp_ns, max(HELD_DELAY, STREAM_GAP * pace))
                 lost = bool(
                     np.max(np.abs(velocity)) <= HELD_SPEED
-                    and np.max(np.abs(last.velocity)) > MOVING_SPEED
-                    and self._carried_speed(stamp_ns, max(HELD_DELAY, STREAM_GAP * pace)) > MOVING_SPEED
+                    and np.any(np.abs(last.velocity) > moving)
+                    and carried is not None
+                    and np.any(carried > moving)
                 )
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None

@@ -26,7 +26,7 @@ from reldist_ros.core.config import load_robot, quaternion_matrix
 from reldist_ros.core.exceptions import ReldistError
 from reldist_ros.core.limits import command_fault
 from reldist_ros.core.session import TIME_RESET_NS, Session
-from reldist_ros.core.stream import HELD_DELAY, STREAM_GAP, TRACKING_LOST
+from reldist_ros.core.stream import HELD_DELAY, HELD_SPEED, MOVING_SPEED, STREAM_GAP, TRACKING_LOST
 
 PERIOD_NS = 2_000_000
 DT = PERIOD_NS * 1e-9  # [s]
@@ -263,6 +263,53 @@ def test_a_drive_at_rest_under_a_moving_stream_restarts_it_at_once(lwr) -> None:
     assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
     d.run(50)
     check_stream(d)
+
+
+def steady_stream(
+    session: Session, speed: float, joint: int = 3, periods: int = 40
+) -> tuple[np.ndarray, int]:
+    """Commands at ``speed`` [rad/s] on ``joint``, a period apart, each answering a state the
+    drive followed (the stream's own since_last, the measured velocity that commanded): the
+    position and stamp [ns] of the last."""
+    st = session.stream
+    q = session.model.home.copy()
+    v = np.zeros(session.model.nv)
+    v[joint] = speed
+    for k in range(periods):
+        stamp = k * PERIOD_NS
+        st.since_last(q, stamp, v if k else None, DT, 0.1)
+        q = q + v * DT
+        st.sent(Command(stamp, q.copy(), v.copy(), Mode.TRACKING, None))
+    return q, (periods - 1) * PERIOD_NS
+
+
+@pytest.mark.parametrize("factor", [1.5, 0.5])
+def test_a_slow_stream_over_a_drive_that_stopped_restarts_where_going_on_would_be_a_step(
+    lwr, factor: float
+) -> None:
+    """A steady stream at ``factor`` x a_max x period on one joint (below MOVING_SPEED), then
+    states at rest: the drive stopped by itself (a late command, a real-time drive's controlled
+    stop). Going on at 1.5 x what a drive at rest takes in a period would be refused: the
+    stream starts over within HELD_DELAY (and a state); at 0.5 x it goes on (the drive takes
+    it). And the same stream followed (states as commanded) never starts over.
+
+    Checked by hand: with every joint's moving speed at MOVING_SPEED (0.1 rad/s), as before, the
+    1.5 x case goes on (test_two_hosts: refused at 16.4 rad/s^2 against 15).
+    """
+    s = Session(lwr, {"initial_target": "current", "recovery": "off"})
+    moving = s.model.a_max[3] * DT  # what a drive at rest takes in a period (the LWR: 0.03 rad/s)
+    speed = factor * moving
+    assert 2 * HELD_SPEED < moving < MOVING_SPEED and speed < MOVING_SPEED
+    q, stamp = steady_stream(s, speed)
+    assert s.counters["stream_restarts"] == 0  # followed: goes on
+    v = np.zeros(s.model.nv)
+    v[3] = speed
+    for k in range(1, round(HELD_DELAY / DT) + 3):
+        s.stream.since_last(q, stamp + k * PERIOD_NS, np.zeros(s.model.nv), DT, 0.1)  # at rest
+        s.stream.sent(Command(stamp + k * PERIOD_NS, q.copy(), v.copy(), Mode.TRACKING, None))
+        if s.counters["stream_restarts"]:
+            break
+    assert s.counters["stream_restarts"] == (1 if factor > 1.0 else 0)
 
 
 def test_a_fresh_stream_is_not_taken_for_a_held_drive_while_its_commands_are_in_flight(lwr) -> None:
