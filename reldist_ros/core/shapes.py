@@ -46,6 +46,9 @@ KIND_NAMES = {"sphere": SPHERE, "box": BOX, "cylinder": CYLINDER}
 EQUIVALENT_RADIUS = 0.05  # [m] radius R of the equivalent spheres (the pinch hull's end at a shape)
 MAX_SHAPE_SIZE = 2 * MAX_OBSTACLE_RADIUS  # [m] an edge or diameter longer than this is absurd
 EPS = 1e-12  # [m] below this a direction is undefined (a fixed one is taken)
+# |R^T R - I| allowed of a shape's rotation (np.allclose's atol 1e-6 + rtol 1e-5 |I|, written
+# out: allclose took 40 us a shape, most of a tracked person's update)
+_ORTHONORMAL_TOL = 1e-6 + 1e-5 * np.eye(3)
 COVER_SPACING = 0.05  # [m] the planner's sphere cover of a box or cylinder: cells at most this long
 
 
@@ -246,7 +249,7 @@ class ShapeSet:
         if c.shape != (3,) or v.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(v))):
             raise InvalidInput(f"shape {key!r}: centre and velocity must be 3 finite numbers")
         rot = r.reshape(3, 3) if r.shape == (9,) else None
-        if rot is None or not np.all(np.isfinite(rot)) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
+        if rot is None or not np.all(np.abs(rot.T @ rot - np.eye(3)) <= _ORTHONORMAL_TOL):  # (NaN: not <=)
             raise InvalidInput(f"shape {key!r}: rotation must be a 3x3 rotation matrix")
         if h.shape != (3,) or not (np.all(np.isfinite(h)) and np.all(h > 0) and np.all(h <= MAX_SHAPE_SIZE)):
             raise InvalidInput(f"shape {key!r}: half extents must be 3 numbers in (0, {MAX_SHAPE_SIZE}]")

@@ -222,7 +222,8 @@ def _orientation(axis: FloatArray, reference: FloatArray) -> tuple[float, float,
     """The quaternion (x, y, z, w) of the frame with z along ``axis`` and x towards ``reference``."""
     z = _unit(axis)
     x = _unit(reference - (reference @ z) * z)
-    q = pin.Quaternion(np.column_stack((x, np.cross(z, x), z))).coeffs()  # (x, y, z, w)
+    y = (z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0])  # z x x
+    q = pin.Quaternion(np.column_stack((x, y, z))).coeffs()  # (x, y, z, w)
     return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 

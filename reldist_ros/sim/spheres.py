@@ -29,6 +29,11 @@ from reldist_ros.core.exceptions import InvalidInput
 FloatArray = npt.NDArray[np.float64]
 
 _OBSTACLE_RGBA = (0.9, 0.1, 0.1, 0.5)
+# [m] a box or cylinder whose half extents differ from its body's by no more than this is the
+# same body, moved: a length computed from two moving ends (a tracked limb) varies in its last
+# bits from message to message, and a new PyBullet body each time cost 0.7 ms per shape
+# (lwr_person: 15 limbs at 50 Hz, 8 of the ideal loop's 25 s).
+SAME_SIZE = 1e-9
 
 
 class ObstacleSpheres:
@@ -133,7 +138,12 @@ class ObstacleSpheres:
         quat = (quat[0] / norm, quat[1] / norm, quat[2] / norm, quat[3] / norm)
         if static:
             self.static.add(key)
-        if self._shapes.get(key) == (kind, h):
+        known = self._shapes.get(key)
+        if (
+            known is not None
+            and known[0] == kind
+            and max(abs(a - b) for a, b in zip(known[1], h, strict=True)) <= SAME_SIZE
+        ):
             slot = self._slots[key]
             self.centres[slot] = c
             self._orientations[key] = quat

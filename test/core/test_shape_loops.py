@@ -111,6 +111,29 @@ def test_the_sim_world_measures_boxes_and_cylinders_with_pybullet(lwr) -> None:
         assert world.obstacle_keys == ("t",)
 
 
+def test_a_shape_resized_by_round_off_keeps_its_body_and_a_real_resize_makes_a_new_one(lwr) -> None:
+    """A cylinder whose length varies in its last bits (computed from two moving ends, as the
+    tracked person's limbs are) is moved, not made again (a PyBullet body costs 0.7 ms); 1 mm
+    longer is a new body of the new size."""
+    from reldist_ros.sim.spheres import SAME_SIZE
+
+    with World.from_spec(lwr) as world:
+        world.reset(lwr.home)
+        made: list[object] = []
+        create = world._obstacles._create
+        world._obstacles._create = lambda key, *a, **k: (made.append(key), create(key, *a, **k))  # type: ignore[method-assign]
+        place = ("c", "cylinder", (0.55, 0.0, 0.19), (0, 0, 0, 1))
+        world.upsert_shape(*place, (0.05, 0.05, 0.02))  # the pen tip at z = 0.25: the top at 0.21
+        d0 = world.clearance()
+        for length in (0.02 + 1e-15, 0.02 + 0.5 * SAME_SIZE, 0.02):
+            world.upsert_shape(*place, (0.05, 0.05, length))
+        assert made == ["c"]
+        assert world.clearance() == pytest.approx(d0, abs=1e-9)
+        world.upsert_shape(*place, (0.05, 0.05, 0.021))
+        assert made == ["c", "c"]
+        assert world.clearance() == pytest.approx(d0 - 1e-3, abs=1e-4)  # its top 1 mm higher
+
+
 def test_the_bench_clearance_meter_bounds_and_measures_shapes() -> None:
     """ClearanceMeter with shapes: PyBullet's value where the bound is near, never above it."""
     from reldist_ros.bench.clearance import CLEARANCE_CAP, ClearanceMeter
