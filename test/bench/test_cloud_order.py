@@ -10,10 +10,11 @@ on the real link geometry every step:
 
 each sent sorted, shuffled every frame, and renumbered every frame (``cloud_order``). Every
 order gives the sorted run's clearance to 1 mm and no collision. Matched by index (before),
-the renumbered blob collided by 24-29 mm (every sphere new in every frame: no velocity) and
-the shuffled one fled the arm to 69-207 mm clear (velocities of up to 5 m/s in random
-directions). The counterfactuals (avoidance none collides) are test_dense's and
-test_through_camera's, on the same inputs.
+the renumbered blob collides (every sphere new in every frame: no velocity; the dense test
+runs that counterfactual, ``_observe_cloud_by_index``) and the shuffled one fled the arm to
+69-207 mm clear (velocities of up to 5 m/s in random directions). The counterfactuals of
+the pushes (avoidance none collides) are test_dense's and test_through_camera's, on the same
+inputs.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ import reldist_ros.bench.laws as laws
 from reldist_ros.bench.camera_push import cloud_order, forearm_push, run_camera_push
 from reldist_ros.bench.dense import DENSE_SPHERES, blob_cloud, run_blob
 from reldist_ros.bench.robot import Robot
+from reldist_ros.core.obstacles import (
+    MAX_VELOCITY_DT_NS,
+    MIN_VELOCITY_DT_NS,
+    ObstacleTracker,
+    finite_difference,
+)
 from reldist_ros.core.session import Session
 
 
@@ -59,6 +66,27 @@ def _reordering(order: str, seed: int) -> Any:
     return wrapped
 
 
+def _observe_cloud_by_index(
+    self: ObstacleTracker, index: Any, centres: Any, stamp_ns: int, now_ns: int
+) -> np.ndarray:
+    """ObstacleTracker.observe_cloud as it was: each sphere's velocity from the previous cloud's
+    sphere of the same index (the counterfactual of matching by place)."""
+    idx = np.asarray(index, dtype=np.intp).reshape(-1)
+    c = np.asarray(centres, dtype=float).reshape(idx.shape[0], 3)
+    t = int(stamp_ns) if stamp_ns > 0 else int(now_ns)
+    velocities = np.zeros_like(c)
+    if self._cloud is not None:
+        _, t_prev, prev_idx, prev_c, _ = self._cloud
+        dt_ns = float(t - t_prev)
+        if MIN_VELOCITY_DT_NS < dt_ns <= MAX_VELOCITY_DT_NS:
+            _, a, b = np.intersect1d(idx, prev_idx, return_indices=True)
+            velocities[a] = finite_difference(
+                c[a], prev_c[b], np.full(a.shape[0], dt_ns), self.cloud_max_speed
+            )
+    self._cloud = (int(now_ns), t, idx.copy(), c.copy(), velocities.copy())
+    return velocities
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_the_dense_blob_in_any_order_is_kept_clear_as_the_sorted_one(
@@ -73,6 +101,12 @@ def test_the_dense_blob_in_any_order_is_kept_clear_as_the_sorted_one(
         monkeypatch.undo()
         assert run.collision_samples == 0 and run.min_clearance > 0.0, (order, run)
         assert abs(run.min_clearance - sorted_run.min_clearance) < 0.001, (order, run, sorted_run)
+    # The counterfactual: matched by index, the renumbered blob has no velocities and collides.
+    monkeypatch.setattr(laws, "make_law_session", _reordering("fresh", seed))
+    monkeypatch.setattr(ObstacleTracker, "observe_cloud", _observe_cloud_by_index)
+    by_index = run_blob(lwr, "qp", blob)
+    print(f"seed {seed}: renumbered and matched by index: {by_index.min_clearance * 1e3:.1f} mm")
+    assert by_index.collision_samples > 0 and by_index.min_clearance < 0.0, by_index
 
 
 @pytest.mark.slow
