@@ -103,6 +103,9 @@ def test_controller_survives_a_simulator_restart(peer: Peer) -> None:
         assert "Traceback" not in controller.output(), controller.output()
 
 
+STALL_LIMIT = 5.0  # [s] for the sim's second of states after a controller's SIGKILL (see below)
+
+
 def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
     sim = start("sim", robot="lwr", lockstep=False, publish_rate=200.0)
     controller = start("controller", robot="lwr")
@@ -115,10 +118,16 @@ def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
         controller.proc.wait(timeout=10)
         peer.spin_for(0.5)  # > command_timeout: the sim holds
         peer.states.clear()
-        peer.spin_for(1.0)
+        # A second of states (200 at 200 Hz). Over Fast DDS's shared memory a SIGKILLed
+        # reader's port can stall the sim's publishing for a while: 0.75-1.6 s after 4 of 7
+        # kills, measured with the same nodes (the states' stamps stop: the sim itself waits),
+        # more than the second this test used to wait. Bounded here, the hold checked after.
+        assert peer.spin_until(lambda: len(peer.states) >= 200, STALL_LIMIT), (
+            f"{len(peer.states)} states in {STALL_LIMIT} s after the controller's SIGKILL\n"
+            + sim.output()[-3000:]
+        )
         q = np.array([s[2] for s in peer.states])
         dq = np.array([s[3] for s in peer.states])
-        assert len(q) > 50
         assert np.ptp(q, axis=0).max() < 2e-3  # holds its position ...
         assert np.abs(dq).max() < 0.05  # ... at rest
         held = q[-1]
