@@ -108,6 +108,9 @@ STALL_LIMIT = 5.0  # [s] for the sim's second of states after a controller's SIG
 
 def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
     sim = start("sim", robot="lwr", lockstep=False, publish_rate=200.0)
+    sim.wait_for("robot lwr: 7 joints", timeout=60.0)  # up: the states from here on are its own
+    peer.spin_for(0.1)
+    peer.states.clear()
     controller = start("controller", robot="lwr")
     try:
         home = load_robot("lwr").home
@@ -118,10 +121,10 @@ def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
         controller.proc.wait(timeout=10)
         peer.spin_for(0.5)  # > command_timeout: the sim holds
         peer.states.clear()
-        # A second of states (200 at 200 Hz). Over Fast DDS's shared memory a SIGKILLed
-        # reader's port can stall the sim's publishing for a while: 0.75-1.6 s after 4 of 7
-        # kills, measured with the same nodes (the states' stamps stop: the sim itself waits),
-        # more than the second this test used to wait. Bounded here, the hold checked after.
+        # A second of states (200 at 200 Hz), waited for up to STALL_LIMIT: in one run (a
+        # fresh-clone CI run) none came in the second after the kill. Cause not found: with the
+        # sim up before the controller starts, 7 of 7 kills showed no gap over 35 ms (a gap of
+        # 0.75-1.6 s measured before that was states of the previous sim, still queued).
         assert peer.spin_until(lambda: len(peer.states) >= 200, STALL_LIMIT), (
             f"{len(peer.states)} states in {STALL_LIMIT} s after the controller's SIGKILL\n"
             + sim.output()[-3000:]
