@@ -126,6 +126,7 @@ class ControllerParams:
     safety_influence: float = _default("safety_influence")
     safety_damper: float = _default("safety_damper")
     safety_speed_time: float = _default("safety_speed_time")
+    safety_ease_time: float = _default("safety_ease_time")
     obstacle_cost: bool = _default("obstacle_cost")
 
     def validated(self) -> ControllerParams:
@@ -359,6 +360,7 @@ class Controller:
             damper=p.safety_damper,
             speed_time=p.safety_speed_time,
             self_distance=p.safety_distance,
+            ease_time=p.safety_ease_time,
         )
         self.safety_layer.configure(safety, self._v_max, self._a_max)
 
@@ -373,6 +375,7 @@ class Controller:
             raise InvalidInput(f"velocity must be {self.model.nv} finite numbers, got {v.tolist()}")
         self.command_velocity = np.clip(v, -self._v_max, self._v_max)
         self.command_acceleration = np.zeros(self.model.nv)
+        self.safety_layer.forget()
 
     def brake(self, since: float) -> FloatArray:
         """The next velocity of a stop within the limits: each joint towards 0 by at most A ``since``.
@@ -419,10 +422,11 @@ class Controller:
         if self.params.avoidance == "qp":
             rows = self.damper_rows(state)
             if rows.size:  # the QP only where a pair is near: else the plain step
-                rows, safe = self.safety_layer.filter(rows, hess, ev, dq, lo, hi, wanted)
+                rows, safe = self.safety_layer.filter(rows, hess, ev, dq, lo, hi, wanted, since)
                 dq = safe.dq
             else:
                 rows = None
+                self.safety_layer.forget()
         fault = None
         if kernels.ACTIVE.numba:
             dq = np.ascontiguousarray(dq)

@@ -262,6 +262,11 @@ CORE = ParamTable([
           "(d_dot >= -xi (d - d_s)).", "1/s", 0.0, 1000.0, low_open=True, runtime=True),
     Param("safety_speed_time", 0.05, "qp: d_s and d_i grow by this time the approach speed (slow hands "
           "get a small margin, fast ones an early reaction).", "s", 0.0, 2.0, runtime=True),
+    Param("safety_ease_time", 0.02, "qp: a pair's bound that relaxes (an obstacle stream's message "
+          "corrects its position and velocity, the pair parts) falls to its new value with this time "
+          "constant; one that tightens is taken at once. Without it the step swings across the "
+          "acceleration box and back at each message of a 30-50 Hz stream (0 = off).",
+          "s", 0.0, 1.0, runtime=True),
     Param("stop_distance", 0.02, "stop: the command is zero at or below this clearance.",
           "m", 0.0, 1.0, runtime=True),
     Param("slow_distance", 0.15, "stop: the command is unscaled at or above this clearance (must exceed "

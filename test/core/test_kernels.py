@@ -46,13 +46,17 @@ def both(f, ctrl=None):
     """(f() with the numpy kernels, f() with the numba kernels).
 
     ``ctrl``: a controller whose command state (the last command's velocity and
-    acceleration) both calls start from: the second call must not see the first one's.
+    acceleration, the safety layer's last bounds) both calls start from: the second call
+    must not see the first one's.
     """
-    state = None if ctrl is None else (ctrl.command_velocity.copy(), ctrl.command_acceleration.copy())
+    state = None
+    if ctrl is not None:
+        state = (ctrl.command_velocity.copy(), ctrl.command_acceleration.copy(), ctrl.safety_layer.bounds)
     with kernels.using("numpy"):
         ref = f()
     if ctrl is not None and state is not None:
         ctrl.command_velocity, ctrl.command_acceleration = state[0].copy(), state[1].copy()
+        ctrl.safety_layer.bounds = state[2]
     with kernels.using("numba"):
         fast = f()
     return ref, fast

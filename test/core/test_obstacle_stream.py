@@ -2,12 +2,15 @@
 
 A perception or motion-capture stream comes at 30-50 Hz; the controller runs at 500 Hz. The
 session moves each moving keyed obstacle on from its last message by its velocity (at most
-EXTRAPOLATE_NS), so that the safety layer's bounds do not jump at every message. lwr_s4's
-human arm at 50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays on its target
-(0.01 mm measured) and the joints reverse 16 times in 9 s; with the extrapolation taken out
-(the counterfactual) the bounds jump at each message, the pen is pushed 0.66 mm off and the
-joints reverse 156 times. Both keep the sphere model clear of the hand (22.5 / 22.1 mm); with
-avoidance none the hand hits it (-25.2 mm).
+EXTRAPOLATE_NS), so that the safety layer's bounds do not jump at every message; what is
+left of the jumps (the hand slows down: each message corrects the extrapolation back a
+little) the safety layer eases (``safety_ease_time``, rows.eased_rows). lwr_s4's human arm at
+50 Hz in the ideal loop (q <- the command, 2 ms): the pen stays on its target (0.01 mm
+measured) and the joints' accelerations never reverse in 9 s. The counterfactuals: with the
+extrapolation taken out the bounds jump at each message, the pen is pushed 0.53 mm off and
+the joints reverse 72 times; with the easing off they reverse 16 times (joint 5, at the
+stream's 50 Hz). All keep the sphere model clear of the hand (22.6-22.9 mm); with avoidance
+none the hand hits it (-25.2 mm).
 """
 
 from __future__ import annotations
@@ -37,11 +40,14 @@ def test_the_tracker_carries_moving_obstacles_on_from_their_last_message() -> No
 
 
 @cache
-def _run(extrapolate: bool, avoidance: str = "qp") -> tuple[float, int, float]:
+def _run(extrapolate: bool, avoidance: str = "qp", ease: bool = True) -> tuple[float, int, float]:
     """(the pen's largest error while the arm is near [m], acceleration reversals, the sphere
     model's smallest clearance [m]) of lwr_s4."""
     sc = load_scenario("lwr_s4_unexpected")
-    s = Session(load_robot(sc.robot), {"recovery": "off", "avoidance": avoidance})
+    params = {"recovery": "off", "avoidance": avoidance}
+    if not ease:
+        params["safety_ease_time"] = 0.0
+    s = Session(load_robot(sc.robot), params)
     if not extrapolate:
         s.obstacles.extrapolated = lambda now, horizon: ([], np.zeros((0, 3)))  # type: ignore[method-assign]
     run = drive(s, sc, 9.0, obstacle_every=10)  # the obstacle stream at 50 Hz
@@ -59,9 +65,19 @@ def test_a_50_hz_obstacle_stream_keeps_the_pen_on_its_target(extrapolate: bool) 
     )
     assert clearance > 0.0
     if extrapolate:
-        assert worst < 0.2e-3 and reversals < 50
+        assert worst < 0.2e-3 and reversals <= 2
     else:  # the counterfactual: the jumps push the pen off and shake the joints
-        assert worst > 0.4e-3 and reversals > 100
+        assert worst > 0.4e-3 and reversals > 40
+
+
+@pytest.mark.slow
+def test_without_the_easing_the_joints_reverse_at_the_stream_s_rate() -> None:
+    """The counterfactual of the safety layer's easing: each message's correction of the
+    hand's extrapolation relaxes the binding row by a step, and the joints reverse."""
+    worst, reversals, clearance = _run(True, ease=False)
+    print(f"ease off: tip {worst * 1e3:.2f} mm, {reversals} reversals, clearance {clearance * 1e3:.1f} mm")
+    assert clearance > 0.0 and worst < 0.2e-3
+    assert reversals > 8
 
 
 def test_without_avoidance_the_50_hz_stream_s_arm_collides() -> None:

@@ -623,3 +623,47 @@ def test_the_pinch_row_is_the_gradient_of_the_hull_distance(baxter: RobotModel) 
     fd = np.array([(hull(q0 + h * e) - hull(q0 - h * e)) / (2 * h) for e in np.eye(baxter.nv)])
     assert abs(hull(q0) - rows.distance[k]) < 1e-12
     np.testing.assert_allclose(rows.a[k], fd, atol=1e-7)
+
+
+def _rows(b: list[float], distance: list[float], second: list[int]):
+    """Obstacle-pair rows of robot point 3 (a of ones: their values play no part in easing)."""
+    from reldist_ros.core.safety.rows import KIND_OBSTACLE_PAIR, DamperRows
+
+    m = len(b)
+    return DamperRows(
+        np.ones((m, 7)), np.array(b), np.array(distance), np.full(m, 0.02),
+        np.full(m, KIND_OBSTACLE_PAIR, dtype=np.intp), np.full(m, 3, dtype=np.intp),
+        np.array(second, dtype=np.intp),
+    )  # fmt: skip
+
+
+def test_a_bound_eases_down_as_a_first_order_lag_and_tightens_at_once() -> None:
+    """rows.eased_rows: b(k) = max(b, b + (1 - since/T) (b(k-1) - b)) by pair; never below b."""
+    from reldist_ros.core.safety.rows import eased_rows
+
+    first, bounds = eased_rows(_rows([0.1, 0.2], [0.05, 0.06], [0, 1]), None, 0.002, 0.02)
+    np.testing.assert_array_equal(first.b, [0.1, 0.2])  # nothing to ease from
+    # Pair 0 relaxes by a step (0.1 -> 0.0), pair 1 tightens (0.2 -> 0.3), pair 2 is new.
+    rows, bounds = eased_rows(_rows([0.0, 0.3, -0.5], [0.05, 0.06, 0.07], [0, 1, 2]), bounds, 0.002, 0.02)
+    np.testing.assert_allclose(rows.b, [0.09, 0.3, -0.5])  # 0.0 + 0.9 * 0.1: a tenth of the fall
+    # Held at 0.0, pair 0 keeps falling geometrically: 0.09 * 0.9^k.
+    for k in range(2, 30):
+        rows, bounds = eased_rows(_rows([0.0, 0.3, -0.5], [0.05, 0.06, 0.07], [0, 1, 2]), bounds, 0.002, 0.02)
+        assert rows.b[0] == pytest.approx(0.1 * 0.9**k) and rows.b[0] >= 0.0
+    # A longer gap takes more of the fall; one of ease_time or more, all of it.
+    rows, _ = eased_rows(_rows([-1.0], [0.05], [0]), bounds, 0.01, 0.02)
+    assert rows.b[0] == pytest.approx(-1.0 + 0.5 * (bounds.b[0] + 1.0))
+    rows, _ = eased_rows(_rows([-1.0], [0.05], [0]), bounds, 0.02, 0.02)
+    assert rows.b[0] == -1.0
+
+
+def test_easing_keeps_to_the_same_pair() -> None:
+    """Another slot, or the same slot 2 cm further (a cloud's sphere renumbered), starts afresh,
+    and ease_time 0 leaves every bound as it is."""
+    from reldist_ros.core.safety.rows import eased_rows
+
+    _, bounds = eased_rows(_rows([0.1, 0.1], [0.05, 0.05], [0, 1]), None, 0.002, 0.02)
+    rows, _ = eased_rows(_rows([0.0, 0.0, 0.0], [0.05, 0.07, 0.05], [0, 1, 5]), bounds, 0.002, 0.02)
+    np.testing.assert_allclose(rows.b, [0.09, 0.0, 0.0])
+    rows, _ = eased_rows(_rows([0.0, 0.0], [0.05, 0.05], [0, 1]), bounds, 0.002, 0.0)
+    np.testing.assert_array_equal(rows.b, [0.0, 0.0])

@@ -19,7 +19,15 @@ from reldist_ros.core.robot import PointState, RobotModel
 from reldist_ros.core.safety.backend import DamperScene, backend
 from reldist_ros.core.safety.pinch import shape_damper_rows
 from reldist_ros.core.safety.qp import SafeStep
-from reldist_ros.core.safety.rows import BINDING_MIN_ROWS, DamperRows, SafetyParams, empty_rows, stack_rows
+from reldist_ros.core.safety.rows import (
+    BINDING_MIN_ROWS,
+    DamperRows,
+    RowBounds,
+    SafetyParams,
+    eased_rows,
+    empty_rows,
+    stack_rows,
+)
 from reldist_ros.core.space import RelativeDistanceSpace, SpaceEvaluation
 
 FloatArray = npt.NDArray[np.float64]
@@ -38,6 +46,7 @@ class SafetyLayer:
         # (the space's obstacle edges, (d_i, tau), their copy with the safety layer's reach)
         self._filter: tuple[ObstacleEdges, tuple[float, float], ObstacleEdges] | None = None
         self._no_rows = empty_rows(model.nv)  # (arrays of size 0: nothing in them to change)
+        self.bounds: RowBounds | None = None  # the last QP's bounds by pair (rows.eased_rows)
 
     def configure(self, params: SafetyParams, v_max: FloatArray, a_max: FloatArray) -> None:
         """Use ``params`` and the scaled velocity and acceleration limits ``v_max``, ``a_max``."""
@@ -89,8 +98,12 @@ class SafetyLayer:
         lo: FloatArray,
         hi: FloatArray,
         target: FloatArray,
+        since: float,
     ) -> tuple[DamperRows, SafeStep]:
-        """(the rows braked, the QP's step) for the step ``start`` in the box [lo, hi] aiming at ``target``.
+        """(the rows braked and eased, the QP's step) for ``start`` in the box [lo, hi] aiming at ``target``.
+
+        ``since`` [s]: the time since the last step (the bounds ease from its own:
+        rows.eased_rows; :meth:`forget` where a step had no rows).
 
         ``hess``: the Hessian of the task's quadratic; the QP's metric adds the goal points'
         3-D motion to it (qp.goal_point_metric). Beyond BINDING_MIN_ROWS rows (a cloud), the
@@ -99,9 +112,14 @@ class SafetyLayer:
         """
         impl = backend()
         rows = impl.brake(rows, self._a_max, self.params.damper)
+        rows, self.bounds = eased_rows(rows, self.bounds, since, self.params.ease_time)
         kept = impl.binding(rows, lo, hi) if rows.size > BINDING_MIN_ROWS else rows
         metric = impl.metric(hess, ev, self.space.goals)
         return rows, impl.solve(metric, start, kept, lo, hi, target)
+
+    def forget(self) -> None:
+        """No bounds to ease from: a step without rows, or the command stream started over."""
+        self.bounds = None
 
     def _safety_filter(self, edges: ObstacleEdges) -> ObstacleEdges:
         """The obstacle edges' prefilter with the safety layer's reach: d_i + tau |v|."""

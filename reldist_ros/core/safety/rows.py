@@ -44,6 +44,12 @@ BRAKE_FRACTION = 0.5
 # binding_rows: a step with more rows than this gets its implied rows dropped before the QP (a
 # cloud's hundreds of rows; the hands of a push have a few dozen at most, which stay as they are).
 BINDING_MIN_ROWS = 64
+# eased_rows: a pair's row names it by kind, robot point and obstacle slot packed in one
+# integer; a row whose distance moved by more than SAME_PAIR_M in a step is another pair
+# (no pair closes faster than 5 m/s, 10 mm in a 2 ms period).
+PAIR_KIND_SHIFT = 56
+PAIR_FIRST_SHIFT = 28
+SAME_PAIR_M = 0.01
 BINDING_COMPARE = 16  # a row is compared with at most this many kept rows of its point
 BINDING_TOL = 1e-12  # [m/s] a row is implied by another only with this much to spare
 
@@ -56,7 +62,9 @@ class SafetyParams:
     distance, 0.1-0.15): pairs closer than this are constrained; ``damper`` (xi [1/s], > 0):
     how fast the excess clearance may be used up; ``speed_time`` (tau [s], >= 0): both
     margins grow by tau times the approach speed [m/s]; ``self_distance`` [m]: d_s of
-    robot-robot pairs (they have no velocity term).
+    robot-robot pairs (they have no velocity term); ``ease_time`` [s] (>= 0, 0 = off): a
+    pair's bound eases (falls) towards its new value with this time constant, and tightens at
+    once (:func:`eased_rows`).
     """
 
     distance: float = 0.02
@@ -64,6 +72,7 @@ class SafetyParams:
     damper: float = 10.0
     speed_time: float = 0.05
     self_distance: float = 0.02
+    ease_time: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -231,6 +240,53 @@ def braking_rows(rows: DamperRows, a_max: FloatArray, damper: float) -> DamperRo
     cap = np.sqrt(2.0 * reach * np.maximum(gap, 0.0))
     excess = np.where(gap > 0.0, np.maximum(damper * gap - cap, 0.0), 0.0)
     return DamperRows(rows.a, rows.b + excess, rows.distance, rows.margin, rows.kind, rows.first, rows.second)
+
+
+@dataclass(frozen=True)
+class RowBounds:
+    """The bounds one step's QP was given, by pair: what :func:`eased_rows` eases from."""
+
+    ids: npt.NDArray[np.int64]  # (m,) ascending, :func:`pair_ids`
+    b: FloatArray  # (m,) [m/s]
+    distance: FloatArray  # (m,) [m]
+
+
+def pair_ids(rows: DamperRows) -> npt.NDArray[np.int64]:
+    """(m,) one integer per row naming its pair: kind, first and second."""
+    kind, first = rows.kind.astype(np.int64), rows.first.astype(np.int64)
+    return (kind << PAIR_KIND_SHIFT) | (first << PAIR_FIRST_SHIFT) | rows.second.astype(np.int64)
+
+
+def eased_rows(
+    rows: DamperRows, last: RowBounds | None, since: float, ease_time: float
+) -> tuple[DamperRows, RowBounds]:
+    """(the rows with each bound eased, the bounds to ease the next step's from).
+
+    A bound that falls (the pair's constraint relaxes) falls towards its new value as a first
+    order lag of time constant ``ease_time`` from the bound the same pair had ``since`` [s]
+    before; one that rises (tightens) is taken at once. So ``b`` is never below the damper's
+    own bound: the clearance of (1) is kept, and the last command, which met the last bounds,
+    meets these to first order (the QP stays feasible). Why: a pair's bound steps at every
+    message of a 30-50 Hz obstacle stream (its position and its finite-difference velocity
+    are corrected there), and a relaxing row let the QP's step swing across the box for one
+    period and back the next: the joints' accelerations reversed at the stream's rate
+    (measured, ideal loop at 50 Hz: lwr_s4's joint 5 16 times in 9 s, baxter_s1's wrist 65).
+    A pair is the same one if its kind, robot point and obstacle slot (or second point) are,
+    and its distance moved by at most SAME_PAIR_M (a cloud's renumbered spheres are not).
+    ``ease_time`` 0: the bounds as they are.
+    """
+    if rows.size == 0:
+        return rows, RowBounds(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
+    ids = pair_ids(rows)
+    b = rows.b
+    if ease_time > 0.0 and last is not None and last.ids.shape[0]:
+        k = np.minimum(np.searchsorted(last.ids, ids), last.ids.shape[0] - 1)
+        same = (last.ids[k] == ids) & (np.abs(last.distance[k] - rows.distance) <= SAME_PAIR_M)
+        keep = 1.0 - min(since / ease_time, 1.0)  # the share of the fall not yet taken
+        b = np.where(same, np.maximum(b, b + keep * (last.b[k] - b)), b)
+        rows = DamperRows(rows.a, b, rows.distance, rows.margin, rows.kind, rows.first, rows.second)
+    order = np.argsort(ids, kind="stable")
+    return rows, RowBounds(ids[order], b[order], rows.distance[order])
 
 
 def binding_rows(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> IntArray:
