@@ -50,6 +50,10 @@ OBSTACLES = "obstacles"
 CLEARANCE = "sim/clearance"
 SELF_CLEARANCE = "sim/self_clearance"
 CLOCK = "/clock"
+# _on_log_line: header stamps further than this from their log times are on another time line
+# (a replay's lead sends inputs up to 2 s early; a sim-time bag replayed on the wall clock is
+# 1.8e9 s off).
+OTHER_TIME_LINE_NS = 60_000_000_000
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
 
@@ -136,18 +140,30 @@ def status_values(bag: str | Path, topic: str, key: str) -> list[str]:
 
 
 def _times_ns(msgs: Sequence[tuple[int, Any]], sim_time: bool = False) -> npt.NDArray[np.int64]:
-    """Header stamps [ns] when every message has a non-zero one, else log times.
+    """Header stamps [ns] when every message has a non-zero one on the log's time line, else log times.
 
     On ``sim_time`` a zero stamp is real (sim time starts at 0): stamps whenever all
-    messages have a header.
+    messages have a header. Stamps on another time line than the log's (:func:`_on_log_line`)
+    give way to the log times.
     """
     from reldist_ros.nodes.inputs import header_stamp_ns
 
+    logs = np.array([t for t, _ in msgs], dtype=np.int64)
     if msgs and all(hasattr(m, "header") for _, m in msgs):
-        stamps = [header_stamp_ns(m) for _, m in msgs]
-        if sim_time or all(s > 0 for s in stamps):
-            return np.array(stamps, dtype=np.int64)
-    return np.array([t for t, _ in msgs], dtype=np.int64)
+        stamps = np.array([header_stamp_ns(m) for _, m in msgs], dtype=np.int64)
+        if (sim_time or bool(np.all(stamps > 0))) and _on_log_line(stamps, logs):
+            return stamps
+    return logs
+
+
+def _on_log_line(stamps: npt.ArrayLike, logs: npt.ArrayLike) -> bool:
+    """Whether header stamps are on the time line of their log times.
+
+    The median of their differences within OTHER_TIME_LINE_NS: not where a bag recorded on
+    sim time from 0 was replayed on the wall clock, its inputs stamped on the old time line.
+    """
+    d = np.asarray(stamps, dtype=np.int64) - np.asarray(logs, dtype=np.int64)
+    return d.size == 0 or abs(float(np.median(d))) <= OTHER_TIME_LINE_NS
 
 
 def _joint_state_topic(topics: dict[str, str], bag: Path) -> str:
@@ -353,11 +369,15 @@ def _obstacle_track(spec: RobotSpec, rec: _Recording, world_frame: str) -> tuple
     topic = rec.topic(OBSTACLES)
     if topic is None:
         return ObstacleTrack((), timeout), 0
-    # At the markers' stamp (a replay with a lead sends them early), else the log time.
+    # At the markers' stamp (a replay with a lead sends them early), else the log time (also
+    # where the stamps are on another time line: a sim-time bag replayed on the wall clock).
     events: list[ObstacleEvent] = []
     refused_markers = 0
-    for _, _, t, m in read_messages(rec.path, [topic]):
-        found, refused = _marker_events(m, float(rec.rel(markers_stamp_ns(m) or t)), world_frame)
+    messages = [(t, m) for _, _, t, m in read_messages(rec.path, [topic])]
+    stamps = [markers_stamp_ns(m) or t for t, m in messages]
+    stamped = _on_log_line(stamps, [t for t, _ in messages])
+    for (t, m), stamp in zip(messages, stamps, strict=True):
+        found, refused = _marker_events(m, float(rec.rel(stamp if stamped else t)), world_frame)
         events += found
         refused_markers += refused
     events.sort(key=lambda e: e.t)  # stable: one message's operations keep their order

@@ -23,6 +23,7 @@ import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from reldist_ros.core.exceptions import InvalidInput
+from reldist_ros.core.inbox import HOLD_MAX_AHEAD_NS
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -426,6 +427,7 @@ MAX_VELOCITY_DT_NS = 500_000_000  # ... nor stamps further apart (the obstacle w
 CLOCK_JUMP_NS = 500_000_000  # an input clock this far behind a refresh means a restarted clock
 CLOUD_MAX_SPEED = 2.0  # [m/s] the cloud's matching gate (cloud_max_speed; ISO 13855's hand speed)
 SAME_PLACE_M = 1e-6  # [m] a cloud sphere this close to one of the same stamp before is that one
+OTHER_TIME_LINE_NS = HOLD_MAX_AHEAD_NS  # a stamp further from the input clock is on another time line
 
 
 @dataclass(frozen=True)
@@ -534,8 +536,8 @@ class ObstacleTracker:
         self.timeout_s = float(timeout_s)
         self.cloud_max_speed = float(cloud_max_speed)
         # key -> (refreshed [ns input clock], lifetime [ns] (0 = none), time of the centre [ns],
-        #         centre (3,), velocity (3,))
-        self._keyed: dict[Hashable, tuple[int, int, int, FloatArray, FloatArray]] = {}
+        #         centre (3,), velocity (3,), the centre's time on the input clock [ns])
+        self._keyed: dict[Hashable, tuple[int, int, int, FloatArray, FloatArray, int]] = {}
         self._next_check_ns: int | None = None  # no keyed obstacle can expire before this
         # The cloud: refreshed [ns], time of the centres [ns], indices, centres, velocities.
         self._cloud: tuple[int, int, IntArray, FloatArray, FloatArray] | None = None
@@ -560,6 +562,9 @@ class ObstacleTracker:
         c = np.asarray(centres, dtype=float).reshape(len(keys), 3)
         lifetimes = np.broadcast_to(np.asarray(lifetimes_s, dtype=float), (len(keys),))
         t = int(stamp_ns) if stamp_ns > 0 else int(now_ns)
+        # (a stamp on another time line than the input clock, a bag's sim time replayed on the
+        # wall clock or an unsynchronised capture PC, is carried on from the message's receipt)
+        on_clock = t if abs(t - int(now_ns)) <= OTHER_TIME_LINE_NS else int(now_ns)
         velocities = np.zeros_like(c)
         known = [(i, p) for i, p in enumerate(map(self._keyed.get, keys)) if p is not None]
         if known:
@@ -574,7 +579,7 @@ class ObstacleTracker:
         soonest = None
         for i, key in enumerate(keys):
             life_ns = round(float(lifetimes[i]) * 1e9) if lifetimes[i] > 0 else 0
-            self._keyed[key] = (int(now_ns), life_ns, t, c[i].copy(), velocities[i].copy())
+            self._keyed[key] = (int(now_ns), life_ns, t, c[i].copy(), velocities[i].copy(), on_clock)
             limit = self._limit_ns(life_ns)
             if limit is not None:
                 due = int(now_ns) + limit
@@ -590,11 +595,14 @@ class ObstacleTracker:
         past that message's time: a stream at 30-50 Hz otherwise jumps by v / rate at every
         message, and the safety layer's bounds jump with it (measured: lwr_s4's hand at 50 Hz
         in the ideal loop, the pen 8.3 mm off its target and 160 reversals of the joints'
-        accelerations; carried on, as at 500 Hz). Keys given in the order of the tracker.
+        accelerations; carried on, as at 500 Hz). The message's time is its header stamp, or
+        its receipt where the stamp is more than OTHER_TIME_LINE_NS from the input clock
+        (another time line: carried on by the stamp's distance to the clock, every obstacle
+        would be the horizon ahead of its message). Keys given in the order of the tracker.
         """
         keys: list[Hashable] = []
         rows: list[FloatArray] = []
-        for key, (_, _, t, c, v) in self._keyed.items():
+        for key, (_, _, _, c, v, t) in self._keyed.items():
             ahead = min(now_ns - t, horizon_ns)
             if ahead > 0 and v.any():
                 keys.append(key)
@@ -651,9 +659,9 @@ class ObstacleTracker:
         nxt = self._next_check_ns
         if self._keyed and (nxt is None or now_ns >= nxt or now_ns < nxt - 10 * CLOCK_JUMP_NS):
             soonest = None
-            for key, (refreshed, life_ns, t, c, v) in list(self._keyed.items()):
+            for key, (refreshed, life_ns, t, c, v, on_clock) in list(self._keyed.items()):
                 if now_ns < refreshed - CLOCK_JUMP_NS:
-                    self._keyed[key] = (int(now_ns), life_ns, t, c, v)
+                    self._keyed[key] = (int(now_ns), life_ns, t, c, v, on_clock)
                     refreshed = int(now_ns)
                 limit = self._limit_ns(life_ns)
                 if limit is None:

@@ -286,6 +286,32 @@ def test_latest_target_at_or_before_each_sample(tmp_path: Path) -> None:
     assert np.allclose(s.tip_error_mm[~before], 0.0, atol=1e-6)
 
 
+def test_inputs_stamped_on_another_time_line_are_read_at_their_log_times(tmp_path: Path) -> None:
+    """A bag recorded on sim time from 0 replayed on the wall clock: its inputs keep their old
+    stamps (1-3 s) while the states are stamped on the wall clock. Read at their stamps, the
+    3 mm target would be before every state and the run's inputs would end 1.8e9 s before it."""
+    wall = 1_798_000_000_000_000_000
+    q = trajectory(0)
+    p, rot = tip_pose(q)
+    msgs = [
+        ("/joint_states", joint_state(wall + i * JS_PERIOD_NS, q), wall + i * JS_PERIOD_NS)
+        for i in range(201)
+    ]
+    old = 1_000_000_000 - wall  # the old time line's stamp = log time + old
+    msgs.append(("/target", pose_stamped(wall + old, p + [0.0, 0.003, 0.0], rot), wall))
+    t_jump = wall + 1_500_000_000
+    msgs.append(("/target", pose_stamped(t_jump + old, p, rot), t_jump))
+    marker = sphere_marker(t_jump + old, ("hand", 0), np.array([0.45, 0.2, 0.45]), 0.1)
+    msgs.append(("/obstacles", message_class("visualization_msgs/msg/MarkerArray")(markers=[marker]), t_jump))
+    write_bag(tmp_path / "replayed", msgs)
+    run = read_run(tmp_path / "replayed")
+    s = run.series
+    before = s.t < 1.5 - 1e-9
+    assert np.allclose(s.tip_error_mm[before], 3.0, atol=1e-6)
+    assert np.allclose(s.tip_error_mm[~before], 0.0, atol=1e-6)
+    assert run.input_end == pytest.approx(1.5) and run.obstacles.events[0].t == pytest.approx(1.5)
+
+
 def test_initial_target_pose_before_the_first_message(tmp_path: Path) -> None:
     # No target topic at all: the robot file's initial pose is the goal (where home's tip is).
     msgs = [

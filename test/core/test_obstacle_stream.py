@@ -39,6 +39,20 @@ def test_the_tracker_carries_moving_obstacles_on_from_their_last_message() -> No
     assert tr.extrapolated(1_100_000_000, 100_000_000)[0] == []  # at its message: nothing to do
 
 
+def test_stamps_on_another_time_line_are_carried_on_from_their_receipt() -> None:
+    """A bag recorded on sim time from 0, replayed on the wall clock (or a capture PC whose clock
+    is not synchronised): the velocity from the stamps, the extrapolation from the receipt, not
+    the horizon ahead of every message."""
+    tr = ObstacleTracker()
+    wall = 1_798_000_000_000_000_000
+    tr.observe(["a"], [[0.0, 0.0, 0.0]], [0.0], 5_000_000_000, wall)
+    tr.observe(["a"], [[0.02, 0.0, 0.0]], [0.0], 5_020_000_000, wall + 20_000_000)  # 1 m/s
+    keys, centres = tr.extrapolated(wall + 30_000_000, 100_000_000)
+    assert keys == ["a"]
+    np.testing.assert_allclose(centres, [[0.03, 0.0, 0.0]])  # 10 ms past its receipt (not 0.12)
+    assert tr.extrapolated(wall + 20_000_000, 100_000_000)[0] == []  # at its receipt: where it said
+
+
 @cache
 def _run(extrapolate: bool, avoidance: str = "qp", ease: bool = True) -> tuple[float, int, float]:
     """(the pen's largest error while the arm is near [m], acceleration reversals, the sphere
