@@ -7,6 +7,10 @@ import itertools
 from collections.abc import Callable, Hashable
 
 HOLD_MAX_AHEAD_NS = 2_000_000_000  # a stamp further ahead of the clock is on another time line
+# A stamp further from the input clock, either way, is on another time line (a sim-time bag
+# replayed on the wall clock, a capture PC whose clock is not synchronised): the trackers carry
+# such an input on from its receipt (core/obstacles.py, core/targets.py).
+OTHER_TIME_LINE_NS = HOLD_MAX_AHEAD_NS
 HOLD_CAPACITY = 1000  # [messages] held at most; beyond, the earliest is applied at once
 
 

@@ -23,7 +23,7 @@ import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from reldist_ros.core.exceptions import InvalidInput
-from reldist_ros.core.inbox import HOLD_MAX_AHEAD_NS
+from reldist_ros.core.inbox import OTHER_TIME_LINE_NS
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -427,7 +427,6 @@ MAX_VELOCITY_DT_NS = 500_000_000  # ... nor stamps further apart (the obstacle w
 CLOCK_JUMP_NS = 500_000_000  # an input clock this far behind a refresh means a restarted clock
 CLOUD_MAX_SPEED = 2.0  # [m/s] the cloud's matching gate (cloud_max_speed; ISO 13855's hand speed)
 SAME_PLACE_M = 1e-6  # [m] a cloud sphere this close to one of the same stamp before is that one
-OTHER_TIME_LINE_NS = HOLD_MAX_AHEAD_NS  # a stamp further from the input clock is on another time line
 
 
 @dataclass(frozen=True)

@@ -133,6 +133,18 @@ def test_target_tracker_velocity_extrapolation_and_stop() -> None:
     np.testing.assert_array_equal(v, 0.0)  # no news for long: standing still
 
 
+def test_target_stamps_on_another_time_line_are_carried_on_from_their_receipt() -> None:
+    """A sim-time bag replayed on the wall clock: the velocity from the stamps (0.1 m/s), the
+    extrapolation from the receipt; at the stamps' distance to the clock none at all."""
+    tr = TargetTracker(["target"])
+    wall, p0 = 1_798_000_000_000_000_000, np.array([0.5, 0.0, 0.2])
+    tr.update("target", p0, np.eye(3), 1_000_000_000, wall)
+    tr.update("target", p0 + [0.0, 0.001, 0.0], np.eye(3), 1_010_000_000, wall + 10_000_000)
+    ((_, p, _, v, _),) = tr.poses(wall + 30_000_000)
+    np.testing.assert_allclose(v, [0.0, 0.1, 0.0])
+    np.testing.assert_allclose(p, p0 + [0.0, 0.001 + 0.1 * 0.02, 0.0])
+
+
 def test_holds_when_states_stop_and_says_so(lwr) -> None:
     s = Session(lwr, {"initial_target": "current", "state_timeout": 0.1})
     run(s, 5)
