@@ -100,6 +100,7 @@ def summarise(run: Run, settle: float = DEFAULT_SETTLE) -> dict[str, Any]:
         "duration_s": float(s.t[-1] - s.t[0]),
         "input_end_s": _finite_or_none(end),
         "refused_markers": run.refused_markers,
+        "drive_faults": run.drive_faults,
         "phases": phases(run, settle),
     }
     out["motion"] = motion_summary(run, out["phases"])

@@ -92,6 +92,7 @@ class Run:
     obstacles: ObstacleTrack = field(default_factory=lambda: ObstacleTrack(()))
     input_end: float = math.inf  # [s] the last target or obstacle message (inf: none)
     refused_markers: int = 0  # obstacle markers the controller's validation refuses (not obstacles)
+    drive_faults: int | None = None  # commands the sim's strict drive refused (None: sim/status not recorded)
 
     @property
     def name(self) -> str:
@@ -137,6 +138,12 @@ def status_values(bag: str | Path, topic: str, key: str) -> list[str]:
 
 # --------------------------------------------------------------------------------------------
 # Reading
+
+
+def drive_faults(bag: str | Path) -> int | None:
+    """Commands the sim's strict drive refused in a run: sim/status ``limit_faults`` (None: not recorded)."""
+    faults = status_values(bag, "sim/status", "limit_faults")
+    return int(float(faults[-1])) if faults else None
 
 
 def _times_ns(msgs: Sequence[tuple[int, Any]], sim_time: bool = False) -> npt.NDArray[np.int64]:
@@ -270,7 +277,8 @@ def read_run(
         dq,
     )
     input_end = float(max(input_times)) if input_times else math.inf
-    return Run(rec.path, spec, rec.t0_ns, q, series, targets, obstacles, input_end, refused_markers)
+    faults = drive_faults(rec.path)
+    return Run(rec.path, spec, rec.t0_ns, q, series, targets, obstacles, input_end, refused_markers, faults)
 
 
 @dataclass(frozen=True)

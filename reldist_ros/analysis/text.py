@@ -52,6 +52,11 @@ def format_block(m: dict[str, Any]) -> str:
         lines.append(
             f"  refused markers     {m['refused_markers']} (the controller drops them: not obstacles)"
         )
+    if m.get("drive_faults") is not None:
+        lines.append(
+            f"  refused commands    {m['drive_faults']} (the sim's strict drive refused and held: "
+            "sim/status limit_faults)"
+        )
     ph = m.get("phases")
     if ph is not None:
         lines.append(

@@ -42,7 +42,7 @@ from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.analysis.metrics import summarise
-from reldist_ros.analysis.run import Run, read_run, status_values
+from reldist_ros.analysis.run import Run, drive_faults, read_run
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
@@ -191,12 +191,6 @@ def run_system_case(
     extra["bag"] = str(out)
     extra["drive_faults"] = drive_faults(out)
     return trace, extra | chain
-
-
-def drive_faults(bag: Path) -> int | None:
-    """Commands the sim's strict drive refused in a run: sim/status ``limit_faults`` (None: not recorded)."""
-    faults = status_values(bag, "sim/status", "limit_faults")
-    return int(float(faults[-1])) if faults else None
 
 
 class _Series(NamedTuple):

@@ -45,6 +45,7 @@ OPTIONAL = {
     "settle_s",
     "input_end_s",
     "refused_markers",
+    "drive_faults",
     "phases",
     "min_self_clearance_mm",
     "self_collision_samples",
@@ -974,17 +975,16 @@ def test_a_start_over_from_the_joints_velocity_is_judged_as_the_drive_judges_it(
     assert analyse(tmp_path / "no_velocities")["motion"]["drive_peak_ratio"] is None
 
 
+def status(ns: int, **values: str) -> Any:
+    """A DiagnosticArray of one status with ``values``, as the sim publishes on sim/status."""
+    dm = "diagnostic_msgs/msg/"
+    kvs = [message_class(dm + "KeyValue")(key=k, value=v) for k, v in values.items()]
+    one = message_class(dm + "DiagnosticStatus")(level=0, name="sim", message="", hardware_id="", values=kvs)
+    return message_class(dm + "DiagnosticArray")(header=_header(ns), status=[one])
+
+
 def test_status_values_reads_a_key_of_every_recorded_status(tmp_path: Path) -> None:
     from reldist_ros.analysis.run import status_values
-
-    dm = "diagnostic_msgs/msg/"
-
-    def status(ns: int, **values: str) -> Any:
-        kvs = [message_class(dm + "KeyValue")(key=k, value=v) for k, v in values.items()]
-        one = message_class(dm + "DiagnosticStatus")(
-            level=0, name="sim", message="", hardware_id="", values=kvs
-        )
-        return message_class(dm + "DiagnosticArray")(header=_header(ns), status=[one])
 
     msgs = [("/joint_states", joint_state(T0_NS, HOME), T0_NS)]
     msgs += [("/sim/status", status(T0_NS + i, limit_faults=str(i), late="0"), T0_NS + i) for i in (1, 2, 5)]
@@ -993,3 +993,22 @@ def test_status_values_reads_a_key_of_every_recorded_status(tmp_path: Path) -> N
     assert status_values(tmp_path / "statuses", "/sim/status", "late") == ["0", "0", "0"]
     assert status_values(tmp_path / "statuses", "sim/status", "absent") == []
     assert status_values(tmp_path / "statuses", "reldist/status", "obstacles") == []  # not recorded
+
+
+def test_the_commands_the_strict_sim_refused_are_reported(tmp_path: Path) -> None:
+    """sim/status ``limit_faults`` (its last value) in the report; none where it was not recorded."""
+    states = [
+        ("/joint_states", joint_state(T0_NS + i * JS_PERIOD_NS, HOME), T0_NS + i * JS_PERIOD_NS)
+        for i in range(3)
+    ]
+    write_bag(tmp_path / "plain", states)
+    assert analyse(tmp_path / "plain", settle=0.0)["drive_faults"] is None
+    statuses = [
+        ("/sim/status", status(T0_NS, limit_faults=str(n)), T0_NS + n * JS_PERIOD_NS) for n in (0, 2, 3)
+    ]
+    write_bag(tmp_path / "refused", states + statuses)
+    m = analyse(tmp_path / "refused", settle=0.0)
+    assert m["drive_faults"] == 3
+    from reldist_ros.analysis.text import format_block
+
+    assert "refused commands    3" in format_block(m)
