@@ -90,6 +90,10 @@ def main(argv: list[str] | None = None) -> int:
         label = Path(args.replay).name
         robot = args.robot or robot_of(label) or "lwr"
         scenario = None
+        problem = _not_an_input_bag(args.replay, robot)
+        if problem is not None:
+            print(f"error: {problem}", file=sys.stderr)
+            return 2
     else:
         try:  # what the scenario node would refuse, refused before anything starts
             spec = load_robot(args.robot) if args.robot else None
@@ -127,6 +131,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.inputs_only:
         return 0
     return report.main([str(run.bag)])
+
+
+def _not_an_input_bag(bag: Path, robot: str) -> str | None:
+    """Why ``bag`` cannot drive ``robot``'s controller (None: it can).
+
+    Unreadable, or none of the robot's target topics and ``obstacles`` in it (a camera stream
+    is perception_bench's).
+    """
+    from reldist_ros.bag.reader import bag_topics
+    from reldist_ros.core.exceptions import ReldistError
+    from reldist_ros.nodes.replay_node import resolve_bag
+
+    try:
+        topics = {t.lstrip("/") for t in bag_topics(resolve_bag(str(bag)))}
+        wanted = set(input_topics(robot))
+    except (ReldistError, OSError) as exc:
+        return f"--replay {bag}: {exc}"
+    if topics & wanted:
+        return None
+    return (
+        f"--replay {bag}: none of {robot}'s input topics ({', '.join(sorted(wanted))}) is in the bag "
+        f"(it has {', '.join(sorted(topics)) or 'no topic'}); a camera stream such as lwr_s2_camera "
+        "replays into perception_bench, not into the controller"
+    )
 
 
 if __name__ == "__main__":

@@ -207,6 +207,20 @@ def test_the_demo_refuses_a_pair_that_does_not_fit() -> None:
     assert "demo: recording" not in demo.stdout
 
 
+@pytest.mark.parametrize("bag", ["lwr_s2_camera", "no_such_bag"])
+def test_the_demo_refuses_a_bag_that_cannot_drive_the_controller(bag: str) -> None:
+    """The shipped camera stream (perception_bench's: no target, no obstacles) and a bag that
+    is not there: exit 2 with the reason at once, nothing started (it waited 60 s for the
+    recorder, then raised)."""
+    demo = subprocess.run(
+        [str(exe_path("demo")), "--replay", bag], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert demo.returncode == 2, demo.stdout + demo.stderr
+    assert f"--replay {bag}: " in demo.stderr and "Traceback" not in demo.stderr, demo.stderr
+    assert ("perception_bench" if bag == "lwr_s2_camera" else "no bag at") in demo.stderr
+    assert "demo: recording" not in demo.stdout
+
+
 def test_the_demo_lists_every_robot_s_scenarios() -> None:
     shown = subprocess.run([str(exe_path("demo")), "--help"], capture_output=True, text=True, timeout=120)
     assert shown.returncode == 0
