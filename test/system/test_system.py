@@ -195,6 +195,15 @@ def test_replayed_scenario_meets_the_papers_figures(name: str, tmp_root: Path) -
             f"{name}: {metrics['tip_error_mm_mean']:.3f} mm > {bound}"
         )
     assert metrics["duration_s"] > 5.0
+    # Issue #17, what a drive accepts: no command above the acceleration limits, and no joint
+    # reversing more than once a second (measured 0.0-0.9 / s). The counterfactual, checked:
+    # with safety_ease_time 0 baxter_s1 fails (3.62 / s on left_w1); 368035d, before the damper
+    # bounds eased, gave baxter_s1 3.6, baxter_s4 3.4, lwr_s5 2.9 (docs/FEASIBLE_MOTION.md).
+    motion = metrics["motion"]["run"]
+    assert motion["peak_accel_ratio"] <= 1.0 + 1e-6, motion
+    assert motion["reversal_rate"] <= 1.0, (
+        f"{name}: {motion['reversal_rate']:.2f} reversals / s ({motion['reversal_rate_joint']})"
+    )
 
 
 @pytest.mark.parametrize("name", each_scenario(COUNTERFACTUAL_UNTIL))
