@@ -100,10 +100,10 @@ class SafetyLayer:
         target: FloatArray,
         since: float,
     ) -> tuple[DamperRows, SafeStep]:
-        """(the rows braked and eased, the QP's step) for ``start`` in the box [lo, hi] aiming at ``target``.
+        """(the rows braked, the QP's step) for ``start`` in the box [lo, hi] aiming at ``target``.
 
-        ``since`` [s]: the time since the last step (the bounds ease from its own:
-        rows.eased_rows; :meth:`forget` where a step had no rows).
+        ``since`` [s]: the time since the last step: the QP's bounds ease from its own
+        (rows.eased_rows; :meth:`forget` where a step had no rows).
 
         ``hess``: the Hessian of the task's quadratic; the QP's metric adds the goal points'
         3-D motion to it (qp.goal_point_metric). Beyond BINDING_MIN_ROWS rows (a cloud), the
@@ -112,8 +112,10 @@ class SafetyLayer:
         """
         impl = backend()
         rows = impl.brake(rows, self._a_max, self.params.damper)
-        rows, self.bounds = eased_rows(rows, self.bounds, since, self.params.ease_time)
         kept = impl.binding(rows, lo, hi) if rows.size > BINDING_MIN_ROWS else rows
+        # (eased after the selection: a row made stricter still implies what it implied, and a
+        # cloud's ~20 kept rows cost 18 us where its 2000 cost 90)
+        kept, self.bounds = eased_rows(kept, self.bounds, since, self.params.ease_time)
         metric = impl.metric(hess, ev, self.space.goals)
         return rows, impl.solve(metric, start, kept, lo, hi, target)
 
