@@ -33,7 +33,7 @@ from reldist_ros.core.space import RelativeDistanceSpace
 from reldist_ros.nodes.common import WARN_PERIOD, diagnostic_array
 from reldist_ros.nodes.reaction_chain import ReactionChain
 
-NO_CLOCK_WARN_S = 2.0  # [s wall] use_sim_time with no /clock for this long: say so
+NO_CLOCK_WARN_S = 5.0  # [s wall] use_sim_time with no /clock (nor a state) for this long: say so
 LEVELS = {
     Mode.WAITING: DiagnosticStatus.WARN,
     Mode.HOLDING_POSE: DiagnosticStatus.OK,
@@ -206,9 +206,15 @@ class ControllerStatus:
             self.guarded(self.publish_status)
 
     def check_clock(self) -> None:
-        """use_sim_time without /clock: everything waits; say so once."""
+        """use_sim_time without /clock: everything waits; say so once.
+
+        Not where joint states have come: a lock-step sim holds its clock at 0 until the
+        controller's first answer, and the states prove it is there.
+        """
         if self._clock_warned or self.clock_seen or self._now_ns() > 0:
             self.clock_seen = True
+            return
+        if self.session.counters["states"] > 0:
             return
         if time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
             self.node.get_logger().warning(

@@ -19,7 +19,9 @@ is refused before anything starts: exit code 2, naming the scenarios the robot h
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -128,9 +130,42 @@ def main(argv: list[str] | None = None) -> int:
         print("error: the run did not finish", file=sys.stderr)
         return 1
     print(f"demo: finished in {run.wall_time:.1f} s wall; bag {run.bag}")
+    for line in node_warnings({name: p.output() for name, p in run.procs.items()}):
+        print(f"demo: {line}")
     if args.inputs_only:
         return 0
     return report.main([str(run.bag)])
+
+
+# rclpy's console lines: "[WARN] [1798177553.830000000] [reldist_sim]: joint_commands: ..."
+_LOG_LINE = re.compile(r"\[(WARN|ERROR|FATAL)\] \[[0-9.]+\] \[([^\]]+)\]: (.*)")
+_NUMBER = re.compile(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?")
+MAX_WARNINGS = 12  # distinct warnings shown at the end of a run
+
+
+def node_warnings(outputs: dict[str, str]) -> list[str]:
+    """The nodes' warnings and errors of a run, one line each, the same kind counted once.
+
+    ``outputs``: each process's output by name. Lines that differ only in their numbers (a
+    throttled warning naming a value) are one kind, shown as its first line with a count;
+    at most MAX_WARNINGS kinds, the rest counted. The nodes' own output is shown only when a
+    run fails, so without this a refused command or a dropped marker went unseen.
+    """
+    first: dict[tuple[str, str, str], str] = {}
+    counts: Counter[tuple[str, str, str]] = Counter()
+    for output in outputs.values():
+        for line in output.splitlines():
+            m = _LOG_LINE.match(line.strip())
+            if m is None:
+                continue
+            level, node, text = m.groups()
+            key = (level, node, _NUMBER.sub("#", text))
+            first.setdefault(key, f"[{level}] [{node}]: {text}")
+            counts[key] += 1
+    lines = [line + (f" ({counts[key]} times)" if counts[key] > 1 else "") for key, line in first.items()]
+    if len(lines) > MAX_WARNINGS:
+        lines = [*lines[:MAX_WARNINGS], f"... and {len(lines) - MAX_WARNINGS} more kinds of warning"]
+    return lines
 
 
 def _not_an_input_bag(bag: Path, robot: str) -> str | None:

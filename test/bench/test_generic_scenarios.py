@@ -221,6 +221,30 @@ def test_the_demo_refuses_a_bag_that_cannot_drive_the_controller(bag: str) -> No
     assert "demo: recording" not in demo.stdout
 
 
+def test_the_demo_shows_the_nodes_warnings_once_a_kind() -> None:
+    """What the nodes warned of in a run (their output is otherwise shown only on a failure):
+    a throttled warning that differs only in its values is one line with its count."""
+    from reldist_ros.tools.demo import MAX_WARNINGS, node_warnings
+
+    sim = (
+        "[INFO] [1798177553.1] [reldist_sim]: robot lwr: 7 joints\n"
+        "[WARN] [1798177553.830000000] [reldist_sim]: joint_commands: lwr_joint_3 acceleration 16.2 "
+        "exceeds 15 (strict_limits): refused\n"
+        "[WARN] [1798177554.9] [reldist_sim]: joint_commands: lwr_joint_3 acceleration 17.9 "
+        "exceeds 15 (strict_limits): refused\n"
+    )
+    controller = "[ERROR] [1798177555.0] [reldist_controller]: obstacles: marker ('hand', 0): bad; dropped\n"
+    lines = node_warnings({"sim": sim, "controller": controller, "record": "recording /clock [x]\n"})
+    assert lines == [
+        "[WARN] [reldist_sim]: joint_commands: lwr_joint_3 acceleration 16.2 exceeds 15 (strict_limits): "
+        "refused (2 times)",
+        "[ERROR] [reldist_controller]: obstacles: marker ('hand', 0): bad; dropped",
+    ]
+    many = "".join(f"[WARN] [1.0] [n]: warning kind {chr(97 + k)}\n" for k in range(MAX_WARNINGS + 3))
+    shown = node_warnings({"n": many})
+    assert len(shown) == MAX_WARNINGS + 1 and shown[-1] == "... and 3 more kinds of warning"
+
+
 def test_the_demo_lists_every_robot_s_scenarios() -> None:
     shown = subprocess.run([str(exe_path("demo")), "--help"], capture_output=True, text=True, timeout=120)
     assert shown.returncode == 0
