@@ -42,7 +42,7 @@ from rclpy.serialization import serialize_message
 from visualization_msgs.msg import Marker, MarkerArray
 
 from reldist_ros.analysis.metrics import summarise
-from reldist_ros.analysis.run import Run, drive_faults, read_run
+from reldist_ros.analysis.run import Run, read_run
 from reldist_ros.bag.reader import bag_topics, read_messages, recover
 from reldist_ros.bag.writer import BagWriter
 from reldist_ros.bench.cases import Case
@@ -189,7 +189,7 @@ def run_system_case(
         "command_gap_max_ms": _ms(worst),
     }
     extra["bag"] = str(out)
-    extra["drive_faults"] = drive_faults(out)
+    extra["drive_faults"] = rec.drive_faults
     return trace, extra | chain
 
 
