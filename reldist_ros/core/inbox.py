@@ -11,7 +11,17 @@ HOLD_MAX_AHEAD_NS = 2_000_000_000  # a stamp further ahead of the clock is on an
 # replayed on the wall clock, a capture PC whose clock is not synchronised): the trackers carry
 # such an input on from its receipt (core/obstacles.py, core/targets.py).
 OTHER_TIME_LINE_NS = HOLD_MAX_AHEAD_NS
+
 HOLD_CAPACITY = 1000  # [messages] held at most; beyond, the earliest is applied at once
+
+
+def on_input_clock(stamp_ns: int, received_ns: int) -> int:
+    """[ns] The time an input's extrapolation counts from.
+
+    Its stamp, or its receipt where the stamp is more than OTHER_TIME_LINE_NS from it
+    (another time line).
+    """
+    return stamp_ns if abs(stamp_ns - received_ns) <= OTHER_TIME_LINE_NS else received_ns
 
 
 class StampedInbox:

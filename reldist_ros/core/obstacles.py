@@ -23,7 +23,7 @@ import numpy.typing as npt
 from scipy.spatial import cKDTree
 
 from reldist_ros.core.exceptions import InvalidInput
-from reldist_ros.core.inbox import OTHER_TIME_LINE_NS
+from reldist_ros.core.inbox import on_input_clock
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -563,7 +563,7 @@ class ObstacleTracker:
         t = int(stamp_ns) if stamp_ns > 0 else int(now_ns)
         # (a stamp on another time line than the input clock, a bag's sim time replayed on the
         # wall clock or an unsynchronised capture PC, is carried on from the message's receipt)
-        on_clock = t if abs(t - int(now_ns)) <= OTHER_TIME_LINE_NS else int(now_ns)
+        on_clock = on_input_clock(t, int(now_ns))
         velocities = np.zeros_like(c)
         known = [(i, p) for i, p in enumerate(map(self._keyed.get, keys)) if p is not None]
         if known:

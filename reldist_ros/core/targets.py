@@ -15,7 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from reldist_ros.core.config import RobotSpec, quaternion_matrix
-from reldist_ros.core.inbox import OTHER_TIME_LINE_NS
+from reldist_ros.core.inbox import on_input_clock
 from reldist_ros.core.robot import RobotModel
 from reldist_ros.core.space import RelativeDistanceSpace
 
@@ -111,8 +111,7 @@ class TargetTracker:
                 continue
             p = tg.position
             # (a stamp on another time line than the input clock: carried on from its receipt)
-            t_ns = tg.t_ns if abs(tg.t_ns - tg.received_ns) <= OTHER_TIME_LINE_NS else tg.received_ns
-            ahead = now_ns - t_ns
+            ahead = now_ns - on_input_clock(tg.t_ns, tg.received_ns)
             if 0 < ahead <= EXTRAPOLATE_NS and moving:
                 p = p + tg.velocity * (ahead * 1e-9)
             out.append((name, p, tg.rotation, tg.velocity, tg.angular_velocity))
