@@ -52,8 +52,9 @@ SELF_CLEARANCE = "sim/self_clearance"
 CLOCK = "/clock"
 # _on_log_line: header stamps further than this from their log times are on another time line
 # (a replay's lead sends inputs up to 2 s early; a sim-time bag replayed on the wall clock is
-# 1.8e9 s off).
-OTHER_TIME_LINE_NS = 60_000_000_000
+# 1.8e9 s off). Looser than the controller's core.inbox.OTHER_TIME_LINE_NS (2 s, against its
+# clock at receipt): here against the recorder's log times, after the fact.
+LOG_TIME_LINE_NS = 60_000_000_000
 JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
 
 
@@ -166,11 +167,11 @@ def _times_ns(msgs: Sequence[tuple[int, Any]], sim_time: bool = False) -> npt.ND
 def _on_log_line(stamps: npt.ArrayLike, logs: npt.ArrayLike) -> bool:
     """Whether header stamps are on the time line of their log times.
 
-    The median of their differences within OTHER_TIME_LINE_NS: not where a bag recorded on
+    The median of their differences within LOG_TIME_LINE_NS: not where a bag recorded on
     sim time from 0 was replayed on the wall clock, its inputs stamped on the old time line.
     """
     d = np.asarray(stamps, dtype=np.int64) - np.asarray(logs, dtype=np.int64)
-    return d.size == 0 or abs(float(np.median(d))) <= OTHER_TIME_LINE_NS
+    return d.size == 0 or abs(float(np.median(d))) <= LOG_TIME_LINE_NS
 
 
 def _joint_state_topic(topics: dict[str, str], bag: Path) -> str:
