@@ -113,7 +113,7 @@ class LockStep:
                 )
                 self.timeout_said = True
             host.stats["timeouts"] += 1
-            host.limits.restart()
+            host.limits.restart("a lockstep timeout")
             held = host.command.position
             self.advance(Command(held, np.zeros_like(held), host.world.steps))
         elif now - self.republished_wall >= float(host.p["republish_period"]):
@@ -195,7 +195,7 @@ class RealTime:
         if host.command.stopping(host.world.steps):
             # The drive has begun its stop (the command came late): it judges this one against
             # the joints' velocity now, as a drive that has stopped following the stream.
-            host.limits.restart()
+            host.limits.restart("the stop after a late command")
         if host.refused_by_limits(q, dq, stamp) is not None:
             host.command = host.hold_measured()
             return
@@ -240,6 +240,13 @@ class RealTime:
     def on_timer(self) -> None:
         """Step the physics up to wall time (at most MAX_CATCH_UP), hold on a timeout, publish."""
         host, world = self._host, self._host.world
+        # The commands that came before now are the drive's before it steps to now: the
+        # executor may run this timer first (it was due first), and the physics would then run
+        # past a ramp and its extrapolation that the next command, already here, continues:
+        # the drive would stop and refuse the continuation as a step (measured: a real-time
+        # Baxter replay on a loaded machine, every first refusal "after the stop after a late
+        # command").
+        host.take_waiting_commands()
         now = time.monotonic()
         if self.wall_start is None:
             self.wall_start = now - 1.0 / float(host.p["publish_rate"])
@@ -261,7 +268,7 @@ class RealTime:
                 f"no joint_commands for {host.p['command_timeout']:g} s: holding the last commanded position"
             )
             self.holding = True
-            host.limits.restart()
+            host.limits.restart("the hold (no commands)")
             if host.command.brake is None:  # (a command with a brake stops by itself, smoothly)
                 held = host.command.last_point(world.dt)
                 host.command = Command(held, np.zeros_like(held), world.steps)

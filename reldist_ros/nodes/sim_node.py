@@ -254,7 +254,7 @@ class SimNode(Node):
             self._commands.topic_name,
             self.stats,
             lambda: float(self.p["lockstep_timeout" if self.lockstep else "command_timeout"]),
-            self.limits.restart,
+            lambda: self.limits.restart("a new command source"),
         )
         if self.p["command_claim"]:
             self.create_timer(SOURCE_CHECK_PERIOD, self.claim.check, clock=self._wall)
@@ -320,6 +320,10 @@ class SimNode(Node):
             throttle_duration_sec=WARN_PERIOD,
         )
         return fault
+
+    def take_waiting_commands(self) -> int:
+        """Take the joint_commands waiting in the subscription's queue (before the physics steps)."""
+        return self._commands.take_waiting()
 
     def hold_measured(self) -> Command:
         """The fault's hold: the measured position, at rest."""

@@ -86,12 +86,14 @@ class StrictLimits:
         self.a_max = a_max
         # (stamp [ns], velocity) of the last command accepted; None after a restart or a fault.
         self.last_accepted: tuple[int, FloatArray] | None = None
+        self.restarted = "the start"  # why the next command is judged against the measured velocity
         # What the last fault was judged against, for its log line (see :meth:`explain`).
         self._judged: tuple[str, FloatArray, float, FloatArray, int] | None = None
 
-    def restart(self) -> None:
-        """Judge the next command against the measured velocity."""
+    def restart(self, why: str) -> None:
+        """Judge the next command against the measured velocity (``why``: for a fault's log line)."""
         self.last_accepted = None
+        self.restarted = why
 
     def judge(
         self,
@@ -111,7 +113,8 @@ class StrictLimits:
         if self.last_accepted is None:
             # (the command answers a state ``age`` old: the joints' velocity may have changed
             # since by A age, so its change is judged over a period plus that age)
-            previous, dt, against = measured_dq, period + age, "the measured velocity"
+            previous, dt = measured_dq, period + age
+            against = f"the measured velocity (after {self.restarted})"
         else:
             last_stamp, previous = self.last_accepted
             dt = (stamp - last_stamp) * 1e-9
@@ -140,6 +143,7 @@ class StrictLimits:
             self.last_accepted = (stamp, dq)
             return None
         self.last_accepted = None
+        self.restarted = "a refused command"
         self._judged = (against, previous.copy(), dt, dq.copy(), stamp)
         return fault
 

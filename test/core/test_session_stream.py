@@ -504,7 +504,7 @@ def _late_loop(lwr, seed: int, late_every: int) -> tuple[int, int]:
             pending = None
             if state_step + period_steps + extra > step:  # (else its ramp is over: late, the sim's rule)
                 if ramp.stopping(step):
-                    limits.restart()
+                    limits.restart("the stop after a late command")
                 judged += 1
                 age = (step - state_step) * 1e-3
                 if limits.judge(cmd.position, cmd.velocity, cmd.stamp_ns, (q, v), 0.002, age) is None:

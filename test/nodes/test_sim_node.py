@@ -573,3 +573,21 @@ def test_realtime_extrapolation_ends_in_a_hold_inside_the_limits(make_rig) -> No
     sim._on_command(codec.encode(sim.sim_time_ns, np.minimum(top, q + 0.001), np.full(sim.world.nv, 5.0)))
     sim.step_physics(300)
     assert np.all(sim.world.joint_state()[0] <= top + 1e-3)
+
+
+def test_realtime_commands_waiting_are_taken_before_the_physics_catches_up(make_rig) -> None:
+    """A command that arrived while the sim was busy waits in the queue when the physics timer
+    runs first (it was due first): it is the drive's before the physics steps on to the wall
+    clock, not found late after a catch-up that ran past its ramp and extrapolation (nor a
+    stream's continuation refused against the drive's stop there). Checked by hand: without
+    the take in RealTime.on_timer the command is counted late, and none applied."""
+    rig = make_rig("lwr", lockstep=False, publish_rate=1.0, command_timeout=10.0, command_extrapolation=0.01)
+    sim = rig.sim
+    sim.mode.on_timer()  # a state now
+    stamp = sim.sim_time_ns
+    applied, late = sim.stats["applied"], sim.stats["late"]
+    rig.command(sim.world.joint_state()[0], stamp, np.zeros(sim.world.nv))  # its answer
+    time.sleep(0.04)  # it arrives (DDS), and 40 physics steps fall due: past its ramp's 2 + 10
+    sim.mode.on_timer()
+    rig.spin_for(0.1)  # (the executor's own turn for it, where it was not taken)
+    assert (sim.stats["applied"] - applied, sim.stats["late"] - late) == (1, 0)

@@ -18,6 +18,7 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from reldist_ros.bench.processes import Launched, ros_command
@@ -35,6 +36,10 @@ class Peer:
         self.target = target
         self.states: list[tuple[float, float, np.ndarray, np.ndarray]] = []  # (wall, stamp, q, dq)
         self.node.create_subscription(JointState, "joint_states", self._on_state, 50)
+        # The commands as another subscriber sees them: where the sim takes none, whether any
+        # were published at all (for the failure message, see :meth:`graph`).
+        self.commands = 0
+        self.node.create_subscription(JointState, "joint_commands", self._on_command, qos_profile_sensor_data)
         pub = self.node.create_publisher(PoseStamped, "target", 10)
         spec = load_robot("lwr").targets[0]
 
@@ -53,6 +58,19 @@ class Peer:
     def _on_state(self, msg: JointState) -> None:
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         self.states.append((time.monotonic(), stamp, np.array(msg.position), np.array(msg.velocity)))
+
+    def _on_command(self, msg: JointState) -> None:
+        self.commands += 1
+
+    def graph(self) -> str:
+        """joint_commands as the graph lists it here, and the commands this peer received."""
+        pubs = self.node.get_publishers_info_by_topic("joint_commands")
+        subs = self.node.get_subscriptions_info_by_topic("joint_commands")
+        gid = lambda e: ".".join(f"{b:02x}" for b in e.endpoint_gid)  # noqa: E731
+        return (
+            f"\njoint_commands: {self.commands} received by the peer; publishers "
+            f"{[(e.node_name, gid(e)) for e in pubs]}; subscribers {[e.node_name for e in subs]}\n"
+        )
 
     def spin_for(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -135,9 +153,11 @@ def test_simulator_holds_while_the_controller_is_away(peer: Peer) -> None:
         assert np.abs(dq).max() < 0.05  # ... at rest
         held = q[-1]
         peer.target = (0.5, -0.1, 0.3)  # somewhere else: a new controller must move the arm
+        peer.commands = 0
         controller = start("controller", robot="lwr")
         assert peer.spin_until(lambda: np.abs(peer.states[-1][2] - held).max() > 1e-2, 60.0), (
-            f"{len(peer.states)} states at the peer since the hold began\n"
+            f"{len(peer.states)} states at the peer since the hold began"
+            + peer.graph()
             + sim.output()
             + controller.output()
         )
