@@ -304,6 +304,12 @@ NODE = ParamTable([
           "period the states come at).", "Hz", 0.0, 10000.0, low_open=True, runtime=True),
     Param("state_timeout", 0.1, "No joint_states for this long: hold the last measured position.",
           "s", 0.0, 60.0, low_open=True, runtime=True),
+    Param("drive_extrapolation", 0.01, "How long the drive goes on at a command's velocity past its period "
+          "when the next command is late, before it stops by itself (the sim's command_extrapolation; a "
+          "driver that holds each command until the next: longer than its states' interval). Answered "
+          "states more than a period and half of this apart start the command stream over from the "
+          "measured velocity (a continuation could meet the drive's stop as a step).",
+          "s", 0.0, 1.0, runtime=True),
     Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long is removed; 0 = never "
           "(obstacles live until DELETE, DELETEALL or their marker lifetime).",
           "s", 0.0, 3600.0, runtime=True),

@@ -294,7 +294,14 @@ class Session:
                 self.space.shapes.move(keys, centres)
         path = self.minima.before_step(q, now * 1e-9, self.period, self.last)
         self.rest.update(q, path, self.last, now * 1e-9, self.params)
-        since = self.stream.since_last(q, stamp_ns, self.v, self.period, float(self.params["state_timeout"]))
+        since = self.stream.since_last(
+            q,
+            stamp_ns,
+            self.v,
+            self.period,
+            float(self.params["state_timeout"]),
+            float(self.params["drive_extrapolation"]),
+        )
         try:
             r = self.ctrl.step(q, self.period, since)
         except ReldistError as exc:

@@ -53,6 +53,15 @@ SENT_MEMORY = 64  # commands remembered for the rule above (a fraction of a seco
 # measured velocity. A drive still carrying it measures about its velocity: starting from
 # there is going on. (Measured with the sim's drive model answering 1 state in 5 10-40 ms
 # late: 10-14 % of the commands refused with the old limit, state_timeout, none with this.)
+# Never more than a period and half the drive's own extrapolation E (``drive_extrapolation``):
+# the drive stops a period and E after the last command's state, braking at A, and then judges
+# the next command against its own velocity over a period and that command's age; a
+# continuation changed the velocity by up to A times the gap, so it is taken whatever its
+# delay only where 2 gap <= 2 period + E (a start from the measured velocity always is). A
+# controller slower than the states (it answers the newest, latest_only) learnt its own
+# answers' pace: at 180 Hz 3 paces were 16 ms where the sim's drive stops after 12 ms, and it
+# refused the continuations (real-time Baxter replays on a loaded machine: refusals "after the
+# stop after a late command", one against a drive at rest answering a state of its own time).
 STREAM_GAP = 3.0
 PACE_GROWTH = 1.05  # the states' pace may grow by this factor a state (see CommandStream)
 # [s] memory of the commanded motion the measured one is held to (a leaky integral): a drive
@@ -112,7 +121,13 @@ class CommandStream:
         return None
 
     def since_last(
-        self, q: FloatArray, stamp_ns: int, velocity: FloatArray | None, period: float, state_timeout: float
+        self,
+        q: FloatArray,
+        stamp_ns: int,
+        velocity: FloatArray | None,
+        period: float,
+        state_timeout: float,
+        extrapolation: float = math.inf,
     ) -> float:
         """[s] the time the next command's velocity change spreads over (core/limits.py).
 
@@ -130,14 +145,16 @@ class CommandStream:
         check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
         and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
         still followed, and the drive refused the step: 3-4 of 9 runs failed.)
-        Counted as "stream_restarts". ``period`` [s]: the control period.
+        Counted as "stream_restarts". ``period`` [s]: the control period; ``extrapolation``
+        [s]: how long the drive goes on with a late command (``drive_extrapolation``): a gap
+        is never longer than a period and half of that.
         """
         last = self.last
         gap = (stamp_ns - self.last_ns) * 1e-9
         # (STREAM_GAP of the states' own pace where they come slower than the period: a steady
         # 100 Hz driver under a 500 Hz controller is not late at every state)
         pace = max(period, self._pace)
-        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * pace + 1e-9)
+        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * pace, period + 0.5 * extrapolation) + 1e-9
         if 0 < gap <= state_timeout:
             self._pace = min(max(gap, period), pace * PACE_GROWTH)
         lost = False

@@ -477,17 +477,21 @@ def test_one_stream_through_every_event(lwr, monkeypatch) -> None:
 
 
 # ---------------------------------------------------------------- (f) the stream against the sim's drive
-def _late_loop(lwr, seed: int, late_every: int) -> tuple[int, int]:
+def _late_loop(
+    lwr, seed: int, late_every: int, busy: tuple[int, int] = (0, 0), hiccup_every: int = 0, **values
+) -> tuple[int, int]:
     """The session answering states of a simulated strict drive (sim.drive: the ramp, its brief
     extrapolation, its stop within a_max, StrictLimits) on a 1 ms physics clock. States come
     every 1-3 ms; the controller, when free, answers the newest one, its answer arriving 1-3 ms
-    later and, one time in ``late_every``, 10-40 ms later (a loaded machine). Returns
+    later and, one time in ``late_every``, 10-40 ms later (a loaded machine). ``busy``: the
+    controller is free again that many ms (lo, hi) after taking a state (a controller slower
+    than the states), and one time in ``hiccup_every`` 11-15 ms after (0: never). Returns
     (commands judged, refused)."""
     from reldist_ros.sim.drive import Command as DriveCommand
     from reldist_ros.sim.drive import StrictLimits
 
     rng = np.random.default_rng(seed)
-    s = Session(lwr, {"initial_target": "current", "recovery": "off"})
+    s = Session(lwr, {"initial_target": "current", "recovery": "off", **values})
     s.set_target("target", FAR, DOWN, 0, 0)
     m = s.model
     limits = StrictLimits(m.v_max, m.a_max)
@@ -497,7 +501,7 @@ def _late_loop(lwr, seed: int, late_every: int) -> tuple[int, int]:
     newest: tuple[int, np.ndarray, np.ndarray] | None = None  # the newest state published
     pending: tuple[int, int, object] | None = None  # (arrival step, state step, command)
     judged = refused = 0
-    next_state = 0
+    next_state = free = 0
     for step in range(3000):
         if pending is not None and pending[0] == step:
             _, state_step, cmd = pending
@@ -515,9 +519,12 @@ def _late_loop(lwr, seed: int, late_every: int) -> tuple[int, int]:
         if step == next_state:
             newest = (step, q.copy(), v.copy())
             next_state = step + int(rng.integers(1, 4))
-        if pending is None and newest is not None:  # the controller is free: the newest state
+        if pending is None and newest is not None and step >= free:  # free: the newest state
             state_step, q_s, v_s = newest
             newest = None
+            free = step + int(rng.integers(busy[0], busy[1] + 1))
+            if hiccup_every and rng.integers(hiccup_every) == 0:
+                free = step + int(rng.integers(11, 16))
             cmd = s.on_state(q_s, state_step * dt_ns, state_step * dt_ns, velocity=v_s)
             if cmd is not None:
                 late = rng.integers(10, 41) if rng.integers(late_every) == 0 else rng.integers(1, 4)
@@ -539,6 +546,18 @@ def test_a_strict_drive_takes_every_command_of_a_late_controller(lwr, seed: int)
     assert refused == 0, f"{refused} of {judged} commands refused"
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_strict_drive_takes_every_command_of_a_controller_slower_than_the_states(lwr, seed: int) -> None:
+    """States every 1-3 ms, a controller free again 5-8 ms after taking the newest (about 150 Hz:
+    it learns that pace, 3 of which are longer than the drive carries a command on) and one time
+    in five 11-15 ms after: the drive, which goes on with a command for 2 + 10 ms and then stops,
+    refuses none. Checked by hand: with the gap judged against STREAM_GAP of the learnt pace
+    alone (``drive_extrapolation`` 1 s here) 15-81 of about 380 were refused (seeds 0-5)."""
+    judged, refused = _late_loop(lwr, seed, late_every=10**9, busy=(5, 8), hiccup_every=5)
+    assert judged > 300
+    assert refused == 0, f"{refused} of {judged} commands refused"
+
+
 def test_a_steady_slow_stream_is_not_a_gap_but_a_late_state_in_it_is(lwr) -> None:
     """States every 5 periods (a 100 Hz driver under a 500 Hz controller, carrying each command
     on until the next): after the states' pace is learnt (a few states) the stream goes on, and
@@ -546,9 +565,11 @@ def test_a_steady_slow_stream_is_not_a_gap_but_a_late_state_in_it_is(lwr) -> Non
 
     Checked by hand: with the gap judged against the period alone (no pace) every state
     restarted the stream, and an arm fed no velocity never left rest (test_scenarios'
-    lwr_s6_trap counterfactual: +98 mm, the patch never reached).
+    lwr_s6_trap counterfactual: +98 mm, the patch never reached). Such a drive goes on with a
+    command for longer than its 10 ms between states, and says so: ``drive_extrapolation``
+    (the default 10 ms is the sim's drive, which stops 10 ms after a command's period).
     """
-    d = fast_drive(lwr)
+    d = fast_drive(lwr, drive_extrapolation=0.05)
     slow = 5 * PERIOD_NS
 
     def carried(gap_ns: int) -> None:  # the drive went on at the command's velocity until now
