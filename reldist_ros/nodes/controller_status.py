@@ -254,7 +254,12 @@ class ControllerStatus:
             span = (self.tick_times[-1] - self.tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self.tick_times) - 1) / span if span > 0 else math.nan
         if self.sim_time and not self.clock_seen and self._now_ns() == 0:
-            values["clock"] = "no /clock yet (use_sim_time is true)"
+            # (as check_clock: states that come prove the sim there, holding its clock at 0)
+            values["clock"] = (
+                "at 0 with joint_states coming (a lock-step sim holds it until the first answer)"
+                if self.session.counters["states"] > 0
+                else "no /clock yet (use_sim_time is true)"
+            )
         name = self.session.spec.name
         self._status_pub.publish(
             diagnostic_array(self.node, "reldist_controller", name, LEVELS[s.mode], s.message, values)

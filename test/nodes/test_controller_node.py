@@ -717,3 +717,13 @@ def test_in_wall_time_a_fresh_state_is_answered_at_once_and_a_queued_one_is_not(
         while b not in stamps(rig.commands[n:]) and time.monotonic() < deadline:
             rig.executor.spin_once(timeout_sec=0.01)
         assert b in stamps(rig.commands[n:])
+
+
+def test_status_tells_a_clock_held_at_0_with_states_from_no_clock(rig: Rig) -> None:
+    """use_sim_time with the clock at 0: "no /clock yet" until a joint state comes; with states
+    (a lock-step sim holds its clock at 0 until the first answer) the status says so instead,
+    as the node's warning does (ControllerStatus.check_clock)."""
+    assert rig.status()["clock"].startswith("no /clock yet")
+    rig.publish_state(stamp_ns=0)  # the clock stays at 0
+    rig.spin(10)
+    assert rig.status()["clock"].startswith("at 0 with joint_states coming")
