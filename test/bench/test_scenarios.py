@@ -93,7 +93,10 @@ def counterfactual(name: str) -> dict[Hashable, float]:
     sc = scenario(name)
     spec = load_robot(sc.robot)
     # The shipped stack with its law told to ignore the obstacles, no local-minimum recovery.
-    session = Session(spec, {"avoidance": "none", "recovery": "off"})
+    # Its ideal drive carries each command on until the next state, DT later (longer than the
+    # sim's drive does; with the default drive_extrapolation each state started the stream over
+    # from rest, and lwr_s6_trap's arm never reached the patch: +98 mm).
+    session = Session(spec, {"avoidance": "none", "recovery": "off", "drive_extrapolation": 2 * DT})
     closest: dict[Hashable, float] = {}
     known: set[Hashable] = set()
     scene = sc.scene(0.0)
