@@ -154,7 +154,7 @@ class CommandStream:
         # (STREAM_GAP of the states' own pace where they come slower than the period: a steady
         # 100 Hz driver under a 500 Hz controller is not late at every state)
         pace = max(period, self._pace)
-        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * pace, period + 0.5 * extrapolation) + 1e-9
+        in_time = 0 < gap <= min(state_timeout, STREAM_GAP * pace + 1e-9, period + 0.5 * extrapolation + 1e-9)
         if 0 < gap <= state_timeout:
             self._pace = min(max(gap, period), pace * PACE_GROWTH)
         lost = False
