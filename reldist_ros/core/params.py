@@ -310,14 +310,6 @@ NODE = ParamTable([
           "states more than a period and half of this apart start the command stream over from the "
           "measured velocity (a continuation could meet the drive's stop as a step).",
           "s", 0.0, 1.0, runtime=True),
-    Param("drive_velocity_lag", 10.0, "A measured joint velocity further than this from every velocity "
-          "the drive may be running (the commands of the last period and drive_extrapolation, the "
-          "stream's start), in seconds of the acceleration limits (|v_command - v_measured| / a_max): "
-          "the drive has stopped by itself, its commands late, and the command stream starts over "
-          "from the measured velocity. For a drive whose servo follows each command exactly (the "
-          "sim's: 0.003 halves to quarters the refusals after delivery stalls); 10 = off (default: "
-          "the sim's servo transients in real time restarted the stream, a command step).",
-          "s", 0.0, 10.0, runtime=True),
     Param("obstacle_timeout", 0.0, "An obstacle not refreshed for this long is removed; 0 = never "
           "(obstacles live until DELETE, DELETEALL or their marker lifetime).",
           "s", 0.0, 3600.0, runtime=True),

@@ -301,7 +301,6 @@ class Session:
             self.period,
             float(self.params["state_timeout"]),
             float(self.params["drive_extrapolation"]),
-            float(self.params["drive_velocity_lag"]),
         )
         try:
             r = self.ctrl.step(q, self.period, since)

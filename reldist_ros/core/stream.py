@@ -68,25 +68,6 @@ PACE_GROWTH = 1.05  # the states' pace may grow by this factor a state (see Comm
 # held while the stream moves at v drifts to v * this (at 0.025 rad/s and above: lost), a
 # drive that undershoots each period by 1 % at 1 rad/s to 0.02 rad only.
 TRACKING_MEMORY = 2.0
-LAG_OFF = 10.0  # [s] drive_velocity_lag from which LAGGING (below) is off
-# LAGGING: a drive that follows the stream measures the velocity of one of its recent commands
-# (the one it runs when the state is taken: the newer ones are on their way; an ideal servo,
-# as the sim's, exactly that one) or, before the first arrives, the velocity the stream
-# started from. A drive that stopped by itself (its commands came late: a delivery stall on a
-# loaded machine) brakes at A, away from all of them; when the commands of the stall then come
-# in a burst, the drive judges the first it takes against its own velocity, and a continuation
-# of the stream is a step there. So the stream starts over from the measured velocity where
-# that is further than ``drive_velocity_lag`` [s of a_max] from every velocity the drive may be
-# running (those of the commands of the last period and extrapolation, and the stream's
-# start). The commands before a restart stay candidates: the drive may still run those on
-# their way. (Measured, test_session_stream's stalled loop against the sim's drive model:
-# every state answered, the answers 1-2 ms late and held back by stalls of 12-30 ms: 3-21 of
-# ~2800 commands refused, 24-73 going on; 1 ms: 0-4 of ~1850 (the stall loop of 4000 steps),
-# but a late controller's stream, restarted from a drive that had just taken a stale command,
-# refused twice in 332.) Off by default (10 s): against the sim in real time, 0.003 s took the
-# PyBullet servo's transient at a resume for a stop (test_two_hosts' link cut: the stream
-# restarted from 0.11 rad/s after a command of 0.057, a command step of 1.31 a_max); a restart
-# from the measured velocity is a step in the commands wherever the drive still follows.
 
 
 class CommandStream:
@@ -108,20 +89,16 @@ class CommandStream:
         self._pace = 0.0
         # (stamp [ns], each joint's speed [rad/s]) of this stream's commands, oldest first
         self._sent: deque[tuple[int, FloatArray]] = deque(maxlen=SENT_MEMORY)
-        # (stamp [ns], velocity [rad/s]) of this stream's start and its commands (LAGGING)
-        self._velocities: deque[tuple[int, FloatArray]] = deque(maxlen=SENT_MEMORY)
 
     def restart(self) -> None:
         """Start over: the next command is the first of a new stream."""
         self.last = None
         self._sent.clear()
-        self._velocities.clear()
 
     def sent(self, cmd: Command) -> Command:
         """Record ``cmd`` as sent; returns it."""
         self.last, self.last_ns = cmd, cmd.stamp_ns
         self._sent.append((cmd.stamp_ns, np.abs(cmd.velocity)))
-        self._velocities.append((cmd.stamp_ns, cmd.velocity.copy()))
         return cmd
 
     def moving_speed(self, period: float) -> FloatArray:
@@ -151,7 +128,6 @@ class CommandStream:
         period: float,
         state_timeout: float,
         extrapolation: float = math.inf,
-        velocity_lag: float = math.inf,
     ) -> float:
         """[s] the time the next command's velocity change spreads over (core/limits.py).
 
@@ -165,13 +141,10 @@ class CommandStream:
         from the measured position, so a held arm stays within a period of every command's).
         Also a drive at rest while a command it has had time to carry out moved a joint faster
         than a drive at rest takes on (HELD_SPEED, :meth:`moving_speed`; HELD_DELAY after
-        that command's state).
-        And a drive whose measured velocity is further than ``velocity_lag`` [s of a_max]
-        (``drive_velocity_lag``, :meth:`lag`) from every velocity it may be running: it stopped
-        by itself, its commands late (LAGGING). (Against the last command's alone, 0.1-0.3
-        rad/s, the check restarted a fresh controller's stream in test_two_hosts where the
-        drive still followed, its commands on their way, and the drive refused the step: 3-4
-        of 9 runs failed; hence every recent command's, and the stream's start.)
+        that command's state). (A
+        check of the measured velocity against the last command's, 0.1-0.3 rad/s, was tried
+        and dropped: in test_two_hosts it restarted a fresh controller's stream where the drive
+        still followed, and the drive refused the step: 3-4 of 9 runs failed.)
         Counted as "stream_restarts". ``period`` [s]: the control period; ``extrapolation``
         [s]: how long the drive goes on with a late command (``drive_extrapolation``): a gap
         is never longer than a period and half of that.
@@ -201,32 +174,15 @@ class CommandStream:
                     and carried is not None
                     and np.any(carried > moving)
                 )
-                if not lost and velocity_lag < LAG_OFF:  # running none of the stream's velocities
-                    lost = self.lag(velocity, stamp_ns, period + extrapolation) > velocity_lag
         if last is None or not in_time or lost:
             v = velocity if velocity is not None and np.all(np.isfinite(velocity)) else None
             self.ctrl.reset_motion(v)  # (clipped there to the velocity limits)
             self._q_ref = q.copy()
             self._sent.clear()
-            # (the commands before stay candidates: the drive may still run those on their way)
-            self._velocities.append((stamp_ns, self.ctrl.command_velocity.copy()))
             if last is not None:
                 self.counters["stream_restarts"] += 1
             return period
         return gap
-
-    def lag(self, velocity: FloatArray, stamp_ns: int, window: float) -> float:
-        """[s] How far ``velocity`` is from every velocity the drive may be running at ``stamp_ns``.
-
-        Those of the stream's start and of the commands answering states up to ``window`` [s]
-        before (a drive runs a command for a period and its extrapolation after its state):
-        the smallest of their distances max |v_c - v| / a_max (0 with none).
-        """
-        oldest = stamp_ns - round(window * 1e9) if math.isfinite(window) else -math.inf
-        recent = [v for stamp, v in self._velocities if stamp >= oldest]
-        if not recent:
-            return 0.0
-        return float(np.min(np.max(np.abs(np.array(recent) - velocity) / self.model.a_max, axis=1)))
 
     def hold(self, q: FloatArray, stamp_ns: int, mode: Mode, period: float) -> Command:
         """A stop within the acceleration limits: the last command's velocity braked by A per period.

@@ -33,7 +33,6 @@ DT = PERIOD_NS * 1e-9  # [s]
 REL = 1e-9  # relative round-off allowed on the acceleration limit
 DOWN = quaternion_matrix((1.0, 0.0, 0.0, 0.0))  # the LWR's pen pointing down
 FAR = np.array([0.40, 0.15, 0.35])  # a target the LWR moves to at its velocity limits
-LAG_ON = 0.003  # [s] drive_velocity_lag for the sim's exact servo (the parameter's default is off)
 
 
 @pytest.fixture(scope="module")
@@ -254,10 +253,9 @@ def test_a_drive_at_rest_under_a_moving_stream_restarts_it_at_once(lwr) -> None:
     position drifts. A drive that moves, if not as commanded, goes on with the stream.
 
     Checked by hand: without the check the command continues at over 1 rad/s, refused by a
-    drive at rest (check_stream fails on the ramp from 0). (With ``drive_velocity_lag`` on, a
-    drive running none of the stream's velocities restarts it: the LAGGING tests below.)
+    drive at rest (check_stream fails on the ramp from 0).
     """
-    d = fast_drive(lwr)  # (drive_velocity_lag 10: off, the default)
+    d = fast_drive(lwr)
     d.state(velocity=0.5 * d.v)  # moving, slower than commanded: a lagging servo
     assert d.s.counters["stream_restarts"] == 0
     cmd = d.state(velocity=np.zeros(7))
@@ -265,22 +263,6 @@ def test_a_drive_at_rest_under_a_moving_stream_restarts_it_at_once(lwr) -> None:
     assert np.all(np.abs(cmd.velocity) <= d.a_max * DT * (1 + REL))
     d.run(50)
     check_stream(d)
-
-
-def test_a_drive_running_none_of_the_streams_velocities_restarts_it(lwr) -> None:
-    """LAGGING (core/stream.py): a drive measuring a velocity that none of the stream's recent
-    commands had (here half the last one's: a drive braking by itself, its commands late)
-    starts the stream over from it; a drive measuring the velocity of a command two periods
-    old (the newer ones on their way) goes on. The counterfactual is the test above (off, the
-    default: the half-speed drive goes on)."""
-    d = fast_drive(lwr, drive_velocity_lag=LAG_ON)
-    older = d.log[-2].command.velocity.copy()  # (the one before the last: in the drive now)
-    d.state(velocity=older)
-    assert d.s.counters["stream_restarts"] == 0
-    braked = 0.5 * d.v
-    cmd = d.state(velocity=braked)
-    assert d.s.counters["stream_restarts"] == 1
-    assert np.all(np.abs(cmd.velocity - braked) <= d.a_max * DT * (1 + REL))
 
 
 def steady_stream(
@@ -601,74 +583,3 @@ def test_a_steady_slow_stream_is_not_a_gap_but_a_late_state_in_it_is(lwr) -> Non
     assert d.s.counters["stream_restarts"] == before, "a steady slow stream restarted"
     carried(5 * slow)
     assert d.s.counters["stream_restarts"] == before + 1
-
-
-def _stalled_loop(lwr, seed: int, **values) -> tuple[int, int]:
-    """The session answering every state of the simulated strict drive at once (a state every
-    2 ms on a 1 ms physics clock), its answers arriving 1-2 ms later, except that one step in
-    150 a delivery stall of 12-30 ms begins: the answers sent meanwhile arrive together at its
-    end, in order (a loaded machine's receiving thread), those whose ramp and extrapolation
-    are over dropped as the sim drops them. The target moves every second. Returns (commands
-    judged, refused)."""
-    from reldist_ros.sim.drive import Command as DriveCommand
-    from reldist_ros.sim.drive import StrictLimits
-
-    rng = np.random.default_rng(seed)
-    s = Session(lwr, {"initial_target": "current", "recovery": "off", **values})
-    targets = (FAR, np.array([0.45, -0.2, 0.3]), np.array([0.35, 0.2, 0.5]))
-    s.set_target("target", targets[0], DOWN, 0, 0)
-    m = s.model
-    limits = StrictLimits(m.v_max, m.a_max)
-    dt_ns, period_steps, extra = 1_000_000, 2, 10  # physics step, a ramp, command_extrapolation
-    q, v = m.home.copy(), np.zeros(m.nv)
-    ramp = DriveCommand(q.copy(), np.zeros(m.nv), 0)
-    in_flight: list[tuple[int, int, Command]] = []  # (arrival step, state step, command)
-    judged = refused = 0
-    stall_until = -1
-    for step in range(6000):
-        if step % 1000 == 999:
-            s.set_target("target", targets[(step // 1000) % 3], DOWN, step * dt_ns, step * dt_ns)
-        if step > stall_until and rng.integers(150) == 0:
-            stall_until = step + int(rng.integers(12, 31))
-        if step >= stall_until:
-            arrived, in_flight = [c for c in in_flight if c[0] <= step], [c for c in in_flight if c[0] > step]
-            for _, state_step, cmd in arrived:
-                if not state_step + period_steps + extra > step:
-                    continue  # late: not executed (the sim's rule)
-                if ramp.stopping(step):
-                    limits.restart("the stop after a late command")
-                judged += 1
-                age = (step - state_step) * 1e-3
-                if limits.judge(cmd.position, cmd.velocity, cmd.stamp_ns, (q, v), 0.002, age) is None:
-                    ramp = DriveCommand(cmd.position, cmd.velocity, state_step + period_steps, extra, m.a_max)
-                else:
-                    refused += 1
-                    ramp = DriveCommand(q.copy(), np.zeros(m.nv), step)
-        if step % 2 == 0:
-            cmd = s.on_state(q.copy(), step * dt_ns, step * dt_ns, velocity=v.copy())
-            if cmd is not None:
-                in_flight.append((step + int(rng.integers(1, 3)), step, cmd))
-        q_next, v_next = ramp.target(step + 1, 1e-3)  # an ideal servo: on the ramp at the step's end
-        q, v = np.minimum(np.maximum(q_next, m.q_lower), m.q_upper), v_next
-    return judged, refused
-
-
-def test_after_a_delivery_stall_the_drive_refuses_few_of_the_burst(lwr) -> None:
-    """LAGGING (core/stream.py): after a stall the drive has stopped by itself, and the burst
-    of commands answering the states of the stall meets a drive braking. With the stream
-    started over once the measured velocity is none of its commands', seeds 0-2 together: at
-    most a third of the refusals of the stream that goes on (drive_velocity_lag off), and each
-    seed under 1 %. Measured, seeds 0-5: 14, 3, 9, 21, 14, 10 of ~2800 refused; going on: 36,
-    24, 48, 73, 50, 66. (What is left: a command answering a state of the stall is judged
-    against the braked velocity over a period and its age, and the one after it, restarted
-    from the braked velocity, against that command.)"""
-    on = off = 0
-    for seed in range(3):
-        judged, refused = _stalled_loop(lwr, seed, drive_velocity_lag=LAG_ON)
-        judged_off, refused_off = _stalled_loop(lwr, seed)  # (off: the default)
-        print(f"seed {seed}: {refused} of {judged} refused; going on: {refused_off} of {judged_off}")
-        assert judged > 2000 and judged_off > 2000
-        assert refused <= 0.01 * judged
-        on, off = on + refused, off + refused_off
-    assert off >= 60  # (the stalls do meet the drive's stop)
-    assert 3 * on <= off, (on, off)
