@@ -205,18 +205,24 @@ class ControllerStatus:
             self._due["status"] = time.perf_counter() + period
             self.guarded(self.publish_status)
 
-    def check_clock(self) -> None:
-        """use_sim_time without /clock: everything waits; say so once.
+    def clock_state(self) -> str | None:
+        """Where the sim-time clock stands: None (it runs, or no sim time), "held" or "missing".
 
-        Not where joint states have come: a lock-step sim holds its clock at 0 until the
-        controller's first answer, and the states prove it is there.
+        "held": at 0 with joint states coming (a lock-step sim holds its clock at 0 until the
+        controller's first answer, and the states prove it is there); "missing": at 0, no state.
         """
-        if self._clock_warned or self.clock_seen or self._now_ns() > 0:
+        if not self.sim_time or self.clock_seen or self._now_ns() > 0:
+            return None
+        return "held" if self.session.counters["states"] > 0 else "missing"
+
+    def check_clock(self) -> None:
+        """use_sim_time without /clock (nor a state): everything waits; say so once."""
+        if self._clock_warned:
+            return
+        state = self.clock_state()
+        if state is None:
             self.clock_seen = True
-            return
-        if self.session.counters["states"] > 0:
-            return
-        if time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
+        elif state == "missing" and time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
             self.node.get_logger().warning(
                 "use_sim_time is true but no /clock has arrived: the node clock stands at 0 "
                 "(start the lock-step sim, a bag replay, or set use_sim_time:=false)"
@@ -253,11 +259,11 @@ class ControllerStatus:
         if len(self.tick_times) > 1:
             span = (self.tick_times[-1] - self.tick_times[0]) * 1e-9
             values["loop_rate_hz"] = (len(self.tick_times) - 1) / span if span > 0 else math.nan
-        if self.sim_time and not self.clock_seen and self._now_ns() == 0:
-            # (as check_clock: states that come prove the sim there, holding its clock at 0)
+        clock = self.clock_state()
+        if clock is not None:
             values["clock"] = (
                 "at 0 with joint_states coming (a lock-step sim holds it until the first answer)"
-                if self.session.counters["states"] > 0
+                if clock == "held"
                 else "no /clock yet (use_sim_time is true)"
             )
         name = self.session.spec.name

@@ -182,18 +182,15 @@ class GidSubscription(Waitable):
         data = ctypes.string_at(self._buffer.buffer, self._buffer.buffer_length)
         return data, bytes(self._info.publisher_gid.data)
 
-    def take_waiting(self) -> int:
-        """Call the callback on every message waiting now, outside the executor's turn; how many.
+    def take_waiting(self) -> None:
+        """Call the callback on every message waiting now, outside the executor's turn.
 
         For a node that must see what has arrived before it acts on the time (the sim's drive
         before its physics catches up with the wall clock). The executor's own later turn for
         a message taken here finds nothing (``take_data`` None) and does nothing.
         """
-        n = 0
         while (taken := self.take_data()) is not None:
             self.callback(*taken)
-            n += 1
-        return n
 
     async def execute(self, taken: tuple[bytes, bytes] | None) -> None:
         """The callback, on the executor thread."""

@@ -50,8 +50,8 @@ class SimHost(Protocol):
         """strict_limits: the limit the command breaks (counted, warned of), else None."""
         ...
 
-    def take_waiting_commands(self) -> int:
-        """Take the joint_commands that have arrived and wait in the queue; how many."""
+    def take_waiting_commands(self) -> None:
+        """Take the joint_commands that have arrived and wait in the queue."""
         ...
 
     def hold_measured(self) -> Command:

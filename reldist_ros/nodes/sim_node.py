@@ -321,9 +321,9 @@ class SimNode(Node):
         )
         return fault
 
-    def take_waiting_commands(self) -> int:
+    def take_waiting_commands(self) -> None:
         """Take the joint_commands waiting in the subscription's queue (before the physics steps)."""
-        return self._commands.take_waiting()
+        self._commands.take_waiting()
 
     def hold_measured(self) -> Command:
         """The fault's hold: the measured position, at rest."""

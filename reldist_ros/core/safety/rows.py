@@ -275,7 +275,7 @@ def eased_rows(
     and its distance moved by at most SAME_PAIR_M (a cloud's renumbered spheres are not).
     ``ease_time`` 0: the bounds as they are.
     """
-    if rows.size == 0:
+    if rows.size == 0 or not ease_time > 0.0:  # (nothing to ease, nor to ease from)
         return rows, RowBounds(np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0))
     ids = pair_ids(rows)
     b = rows.b
