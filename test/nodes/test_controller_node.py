@@ -727,3 +727,15 @@ def test_status_tells_a_clock_held_at_0_with_states_from_no_clock(rig: Rig) -> N
     rig.publish_state(stamp_ns=0)  # the clock stays at 0
     rig.spin(10)
     assert rig.status()["clock"].startswith("at 0 with joint_states coming")
+
+
+def test_status_still_tells_no_clock_after_the_warning(rig: Rig, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The warning of a missing /clock is said once; the status goes on saying "no /clock yet"
+    (before 28e359e the warning marked the clock as seen, and the status lost the key)."""
+    import reldist_ros.nodes.controller_status as controller_status
+
+    monkeypatch.setattr(controller_status, "NO_CLOCK_WARN_S", 0.0)
+    rig.spin(10)  # (the timer's check_clock: the warning)
+    assert rig.node.reports._clock_warned
+    rig.spin(10)
+    assert rig.status()["clock"].startswith("no /clock yet")
