@@ -217,12 +217,14 @@ class ControllerStatus:
 
     def check_clock(self) -> None:
         """use_sim_time without /clock (nor a state): everything waits; say so once."""
-        if self._clock_warned:
-            return
         state = self.clock_state()
         if state is None:
-            self.clock_seen = True
-        elif state == "missing" and time.monotonic() - self._start_wall > NO_CLOCK_WARN_S:
+            self.clock_seen = True  # (it ran: a clock back at 0 later is a restarted sim's)
+        elif (
+            state == "missing"
+            and not self._clock_warned
+            and time.monotonic() - self._start_wall > NO_CLOCK_WARN_S
+        ):
             self.node.get_logger().warning(
                 "use_sim_time is true but no /clock has arrived: the node clock stands at 0 "
                 "(start the lock-step sim, a bag replay, or set use_sim_time:=false)"
