@@ -405,7 +405,9 @@ def test_obstacles_expire_by_lifetime_and_timeout(ros_context: rclpy.Context) ->
             sphere(("life", 0), (0.3, 0.3, 0.6), 0.1, lifetime=0.1),
             sphere(("stale", 0), (0.3, -0.3, 0.6), 0.1),
         )
-        assert rig.count("obstacles") == 2
+        # (however long the message takes on a loaded machine: a fresh clone's run read 0 after
+        # rig.obstacles' five spins; the lifetime runs on the states' stamps, not while waiting)
+        assert rig.wait_count("obstacles", 2) == 2
         for _ in range(100):  # 0.2 s
             rig.step()
         assert set(rig.node.session.space.obstacles.keys) == {("stale", 0)}
