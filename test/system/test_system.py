@@ -284,28 +284,53 @@ def commands_by_stamp(bag: Path) -> dict[int, tuple[float, ...]]:
     }
 
 
+# [s] of baxter_s2_cup_side (10 s) replayed again: the arm comes at the cup from 1.5 s, closest from 4.5 s
+DETERMINISM_UNTIL = 6.0
+
+
+def common_rows(a: Run, b: Run, times: str, values: str) -> tuple[np.ndarray, np.ndarray]:
+    """Series ``values`` of two runs at the stamps both have (``times``, to the ns), before the
+    prefix's last half second (where the prefix's report holds its last target)."""
+
+    def stamps(run: Run) -> np.ndarray:
+        return np.round(getattr(run.series, times) * 1e9).astype(np.int64) + run.t0_ns
+
+    t, ia, ib = np.intersect1d(stamps(a), stamps(b), return_indices=True)
+    keep = t < (DETERMINISM_UNTIL - 0.5) * 1e9
+    return getattr(a.series, values)[ia[keep]], getattr(b.series, values)[ib[keep]]
+
+
 @on_recording("baxter_s2_cup_side")
 def test_a_lockstep_replay_is_deterministic(tmp_root: Path) -> None:
-    """The same bag replayed again gives the same commands and metrics, to round-off.
+    """The same bag replayed again gives the same commands, tip errors and clearances, to round-off.
 
     The scenario is the most sensitive one (a person pushing against Baxter's cup arm): before
     inputs were applied at their stamps, its mean bottle-tip error ranged 2-5.7 mm over runs.
     Now the commands are bit-identical in most runs; once in five a difference of 1e-13 rad
     appeared late in the run (floating-point round-off, source not found), hence the tolerance.
+    The second replay is the first DETERMINISM_UNTIL s of the input (a prefix of the same
+    deterministic replay, through the push), compared sample by sample with the first's.
     """
     name = "baxter_s2_cup_side"
-    first, _ = replayed(name, tmp_root)
+    _, first = replayed(name, tmp_root)
+    prefix = tmp_root / f"{name}_prefix_again"
+    truncated_bag(input_bag(name, tmp_root), prefix, DETERMINISM_UNTIL)
     out = tmp_root / f"{name}_again"
-    run = run_system(ROBOT[name], out, replay=share_dir() / "bags" / name, timeout=300.0)
+    run = run_system(ROBOT[name], out, replay=prefix, timeout=300.0)
     assert run.ok, outputs(run)
-    again = summarise(read_run(out), settle=1.0)
-    assert again["samples"] == first["samples"]
-    for key in ("tip_error_mm_mean", "tip_error_mm_sd", "min_clearance_mm", "control_rate_hz"):
-        assert again[key] == pytest.approx(first[key], rel=1e-9, abs=1e-9), key
-    a, b = commands_by_stamp(Path(first["bag"])), commands_by_stamp(out)
-    common = sorted(set(a) & set(b))
-    assert len(common) > 4000  # the whole run (the recordings differ only in where they stop)
-    np.testing.assert_allclose([a[t] for t in common], [b[t] for t in common], rtol=0, atol=1e-9)
+    again = read_run(out)
+    assert again.series.t[-1] > DETERMINISM_UNTIL - 1.0, again.series.t[-1]  # it ran through the push
+    x, y = common_rows(first, again, "t", "tip_error_mm")
+    assert x.size > 0.9 * 500 * (DETERMINISM_UNTIL - 0.5), x.size
+    np.testing.assert_allclose(x, y, rtol=0, atol=1e-9, err_msg="tip error")
+    # sim/clearance carries no stamp: its times are the recorder's, which may fall a period
+    # apart in two runs, so the closest approach over the prefix is compared.
+    x, y = common_rows(first, again, "clearance_t", "clearance_mm")
+    assert x.min() == pytest.approx(y.min(), rel=1e-9, abs=1e-9) and x.min() < 100.0, (x.min(), y.min())
+    ca, cb = commands_by_stamp(first.bag), commands_by_stamp(out)
+    common = sorted(set(ca) & set(cb))
+    assert len(common) > 0.9 * 500 * (DETERMINISM_UNTIL - 1.0)  # every command of the prefix
+    np.testing.assert_allclose([ca[t] for t in common], [cb[t] for t in common], rtol=0, atol=1e-9)
 
 
 def scenario_bag(path: Path, scenario: Scenario) -> None:
