@@ -388,6 +388,62 @@ def test_infeasible_rows_get_slack_and_a_failed_solver_the_escape_step(
     assert float(np.maximum(rows.b, 0) @ (rows.a @ r.dq)) > 0  # apart, on the whole
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_row_no_step_in_the_box_meets_skips_the_first_solve_for_the_same_step(
+    compiled: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """qp.box_shortfall is each row's miss at its best corner of the box (all 2^7 corners
+    checked); with a row short by more than ALONE_INFEASIBLE the QP (2) is infeasible, so its
+    DAQP solve is skipped and the step is the slack step it would have come to: the same dq,
+    one DAQP solve fewer. Where no row is short alone the first solve runs as before."""
+    from itertools import product
+
+    from reldist_ros.core import kernels
+    from reldist_ros.core.safety import qp
+    from reldist_ros.core.safety.rows import DamperRows
+
+    rng = np.random.default_rng(21)
+    nv, m = 7, 30
+    a = rng.normal(size=(m, nv))
+    lo, hi = -rng.uniform(0.05, 0.2, nv), rng.uniform(0.05, 0.2, nv)
+    corners = np.array(list(product(*zip(lo, hi, strict=True))))  # (128, nv)
+    jac = rng.normal(size=(9, nv))
+    metric = jac.T @ jac + 1e-2 * np.eye(nv)
+    target = rng.uniform(2 * lo, 2 * hi)
+    start = np.clip(target, lo, hi)
+    solves = []
+    real = qp.daqp.solve
+    monkeypatch.setattr(qp.daqp, "solve", lambda *args: solves.append(1) or real(*args))
+    solve = qp.solve_step_compiled if compiled else qp.solve_step
+    check = qp.ALONE_INFEASIBLE
+    for shift, skipped in ((0.0, False), (0.5, True)):
+        b = (a @ corners.T).max(axis=1) - 0.05  # every row met somewhere in the box...
+        b[3] += shift  # ...but row 3, short by 0.45 m/s at its best corner
+        rows = DamperRows(
+            a,
+            b,
+            np.ones(m),
+            np.zeros(m),
+            np.zeros(m, dtype=np.intp),
+            np.zeros(m, dtype=np.intp),
+            np.arange(m),
+        )
+        assert qp.box_shortfall(rows, lo, hi) == pytest.approx(
+            np.max(b - (a @ corners.T).max(axis=1)), abs=1e-12
+        )
+        with kernels.using("numba" if compiled else "numpy"):
+            solves.clear()
+            step = solve(metric, start, rows, lo, hi, target)
+            with_solve = len(solves)
+            monkeypatch.setattr(qp, "ALONE_INFEASIBLE", np.inf)  # the check off: DAQP tries first
+            solves.clear()
+            tried = solve(metric, start, rows, lo, hi, target)
+            monkeypatch.setattr(qp, "ALONE_INFEASIBLE", check)
+        assert step.status == tried.status and (step.status == "slack" or not skipped), (step, tried)
+        np.testing.assert_array_equal(step.dq, tried.dq)
+        assert with_solve == len(solves) - (1 if skipped else 0), (with_solve, len(solves))
+
+
 def slack_qp_reference(h, f, rows, lo, hi):
     """The slack QP as it was first written: nv + m variables, a slack per row (DAQP)."""
     from ctypes import c_int

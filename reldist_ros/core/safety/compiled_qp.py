@@ -54,19 +54,24 @@ def qp_problem(
     hi: FloatArray,
     hessian_floor: float,
     big: float,
-) -> tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.int32]]:
-    """qp.solve_step's first DAQP problem: (worst miss of ``start``, H, f, upper, lower, sense).
+) -> tuple[float, float, FloatArray, FloatArray, FloatArray, FloatArray, npt.NDArray[np.int32]]:
+    """qp.solve_step's first DAQP problem: (worst, the box shortfall, H, f, upper, lower, sense).
 
-    worst = max(b - a start) (<= 0: ``start`` meets every row, no QP); H = metric + floor I,
-    f = -H start, upper = (hi, big...), lower = (lo, b), sense 0.
+    worst = max(b - a start) (<= 0: ``start`` meets every row, no QP); the box shortfall
+    max(b - max over the box of a dq) (qp.box_shortfall: > 0, the QP is infeasible);
+    H = metric + floor I, f = -H start, upper = (hi, big...), lower = (lo, b), sense 0.
     """
     nv, m = start.shape[0], b.shape[0]
     worst = -math.inf
+    alone = -math.inf
     for r in range(m):
         s = 0.0
+        best = 0.0
         for c in range(nv):
             s += a[r, c] * start[c]
+            best += max(a[r, c] * lo[c], a[r, c] * hi[c])
         worst = max(worst, b[r] - s)
+        alone = max(alone, b[r] - best)
     h = metric.copy()
     for i in range(nv):
         h[i, i] += hessian_floor
@@ -81,7 +86,7 @@ def qp_problem(
         upper[i], lower[i] = hi[i], lo[i]
     for r in range(m):
         upper[nv + r], lower[nv + r] = big, b[r]
-    return worst, h, f, upper, lower, np.zeros(nv + m, dtype=np.int32)
+    return worst, alone, h, f, upper, lower, np.zeros(nv + m, dtype=np.int32)
 
 
 @njit(cache=True, nogil=True)

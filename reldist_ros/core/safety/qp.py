@@ -21,6 +21,7 @@ quadprog, DAQP, ProxQP and OSQP on these problem sizes (nv 7 and 14, up to 40 ro
 
 from __future__ import annotations
 
+import math
 from ctypes import c_int
 from dataclasses import dataclass
 from typing import cast
@@ -40,6 +41,11 @@ SLACK_WEIGHT = 1e6  # penalty of a damper's slack [per (m/s)^2], relative to H (
 HESSIAN_FLOOR = 1e-9  # added to H's diagonal: the QP needs it positive definite
 FEASIBILITY_TOL = 1e-9  # [m/s] a row counts as met with this much violation (solver tolerance)
 BIG = 1e30  # no upper bound (DAQP)
+# [m/s] a row that no step in the box meets by more than this alone makes the QP infeasible
+# for DAQP (primal tolerance 1e-6), which is then not called: the slack step follows at once.
+# Measured (bench --dense, 400 spheres, a few of them inside the arm): every still step had
+# such a row, and DAQP's failing solve took 84 (LWR) - 184 (Baxter) us of the step's median.
+ALONE_INFEASIBLE = 1e-5
 SLACK_ITERATIONS = 50  # finite Newton iterations of slack_step (a few in practice)
 _C_INT = np.dtype(c_int)  # DAQP's constraint senses (converting the ctypes type costs ~3 us a call)
 
@@ -95,6 +101,8 @@ def solve_step(
     h = hess.copy()
     h.flat[:: nv + 1] += HESSIAN_FLOOR
     f = -(h @ target)
+    if box_shortfall(rows, lo, hi) > ALONE_INFEASIBLE:
+        return fallback_step(h, f, rows, lo, hi, dq_task)
     a = np.ascontiguousarray(rows.a)
     m = rows.size
     sense = np.zeros(nv + m, dtype=_C_INT)
@@ -104,6 +112,18 @@ def solve_step(
     if flag >= 1 and np.all(np.isfinite(x)):
         return _in_box(x, lo, hi, rows, "qp")
     return fallback_step(h, f, rows, lo, hi, dq_task)
+
+
+def box_shortfall(rows: DamperRows, lo: FloatArray, hi: FloatArray) -> float:
+    """The rows' largest shortfall on the box: max_r (b_r - max_{lo <= dq <= hi} a_r dq) [m/s].
+
+    > 0: that row alone is met by no step in the box, so the QP (2) is infeasible (-inf
+    without rows).
+    """
+    if rows.size == 0:
+        return -math.inf
+    best = np.maximum(rows.a * lo, rows.a * hi).sum(axis=1)  # (m,) each row's best in the box
+    return float(np.max(rows.b - best))
 
 
 def fallback_step(
@@ -129,20 +149,22 @@ def solve_step_compiled(
 ) -> SafeStep:
     """solve_step with its arrays built and checked by kernels (the same DAQP problem).
 
-    The first solve only; an infeasible or failed one goes to fallback_step (slack, escape).
+    The first solve only; an infeasible or failed one goes to fallback_step (slack, escape),
+    as does a problem with a row no step in the box meets (box_shortfall), without the solve.
     """
     a = np.ascontiguousarray(rows.a)
     aim = start if target is None else np.ascontiguousarray(target)
-    worst, h, f, upper, lower, sense = compiled_qp.qp_problem(
+    worst, alone, h, f, upper, lower, sense = compiled_qp.qp_problem(
         metric, aim, a, rows.b, lo, hi, HESSIAN_FLOOR, BIG
     )
     if target is None and worst <= 0.0:
         return SafeStep(start, "task", worst, rows.size)
-    x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-    if flag >= 1:
-        dq, violation, finite = compiled_qp.qp_answer(x, lo, hi, a, rows.b)
-        if finite:
-            return SafeStep(dq, "qp", violation, rows.size)
+    if alone <= ALONE_INFEASIBLE:
+        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
+        if flag >= 1:
+            dq, violation, finite = compiled_qp.qp_answer(x, lo, hi, a, rows.b)
+            if finite:
+                return SafeStep(dq, "qp", violation, rows.size)
     # (the same QP again would fail the same way; h and f as solve_step makes them, to the last bit)
     h = metric.copy()
     h.flat[:: h.shape[0] + 1] += HESSIAN_FLOOR
