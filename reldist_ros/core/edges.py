@@ -266,10 +266,12 @@ class ObstacleEdges:
         ``centres`` (E, 3) [m], ``radii`` (E,) [m], ``velocities`` (E, 3) [m/s] or None when
         no obstacle moves, and ``w_safe`` (E,) describe the obstacle vertices (Eq. 18:
         phi*_k = w_safe). ``obstacle_norms`` is what ObstacleSet.norms gives for them (the
-        prefilter computes it when it is not given). ``with_rows`` False: the same block
-        without its Jacobian rows (``jacobian`` (0, nv)), for a law whose step leaves the
-        obstacle edges out (measured: 400 spheres through the LWR made 8000 rows of which
-        none was used, most of a dense step's time).
+        prefilter computes it when it is not given). ``with_rows`` False: the same pairs,
+        distances and activity without the edges' values and Jacobian rows (phi = phi*,
+        phi_dot 0, ``jacobian`` (0, nv)), for a law whose step leaves the obstacle edges out
+        (measured: 400 spheres through the LWR made 8000 rows of which none was used, most of
+        a dense step's time; the values, an exp per active pair, were half of the rest: 400
+        spheres at Baxter, the kernel 173 -> 82 us).
         """
         nv = state.jacobians.shape[2]
         if centres.shape[0] == 0 or self.points.shape[0] == 0:
@@ -297,8 +299,11 @@ class ObstacleEdges:
                 return self._compact(
                     state, jj, ee, diff, centre_dist, surface, velocities, w_safe, None, with_rows
                 )
-        e = np.exp((centre_dist if self.centre else surface) * -self.k)
-        e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
+        if with_rows:
+            e = np.exp((centre_dist if self.centre else surface) * -self.k)
+            e *= active  # an inactive pair: psi = 1 (phi = phi* = w_safe) and a zero row
+        else:  # no values either (see evaluate)
+            e = np.zeros_like(surface)
         # Eq. 12-13 on the surface distance (radii are constant).
         scale = e * (w_safe * self.k) / np.maximum(centre_dist, EPS_DISTANCE)
         n = surface.size
@@ -516,7 +521,7 @@ class ObstacleEdges:
         dv = diff[jj, ee]  # (n, 3)
         w = w_safe[ee]
         dc = centre_dist[jj, ee]
-        e = np.exp((dc if self.centre else d) * -self.k)
+        e = np.exp((dc if self.centre else d) * -self.k) if with_rows else np.zeros_like(d)
         scale = e * (w * self.k) / np.maximum(dc, EPS_DISTANCE)
         rows = np.zeros((0, nv))
         if with_rows:

@@ -208,7 +208,7 @@ def obstacle_edges(
 
     As ObstacleEdges.evaluate: the difference vector of the lookahead centre where that is
     closer; an inactive pair has phi = phi* and a zero row. ``with_rows`` False: no rows
-    ((0, nv)).
+    ((0, nv)) and no values (every pair's phi = phi*, phi_dot 0).
     """
     mc, ne, nv = points.shape[0], centres.shape[0], jac.shape[2]
     n = mc * ne
@@ -239,6 +239,9 @@ def obstacle_edges(
                 continue
             active[r] = True
             count += 1
+            if not with_rows:  # (no values either: ObstacleEdges.evaluate)
+                phi[r] = w - w * 0.0
+                continue
             ex = math.exp((dc if centre else s) * -k)
             phi[r] = w - w * ex
             scale = ex * (w * k) / max(dc, eps)

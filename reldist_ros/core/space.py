@@ -100,7 +100,11 @@ class SpaceEvaluation:
 
     @property
     def cost(self) -> float:
-        """c_D = ||Phi* - Phi|| (Sec. II)."""
+        """c_D = ||Phi* - Phi|| (Sec. II).
+
+        Without the sphere obstacles' edges where the evaluation left their values out
+        (``evaluate(obstacle_rows=False)``).
+        """
         return float(np.linalg.norm(self.phi_star - self.phi))
 
     def count(self, kind: EdgeKind | str) -> int:
@@ -341,8 +345,10 @@ class RelativeDistanceSpace:
     def evaluate(self, state: PointState, obstacle_rows: bool = True) -> SpaceEvaluation:
         """Phi, Phi* and the Jacobian (Eq. 7, 9) at ``state``.
 
-        ``obstacle_rows`` False: the obstacle edges' values without their Jacobian rows (for a
-        law whose step leaves them out); ``jacobian`` then holds the link and goal rows only.
+        ``obstacle_rows`` False: the obstacle edges' pairs, distances and activity without
+        their values and Jacobian rows (for a law whose step leaves them out: phi = phi*,
+        phi_dot 0, so they add nothing to :attr:`SpaceEvaluation.cost`); ``jacobian`` then
+        holds the link and goal rows only. The shapes' edges keep their values.
         """
         link = self.links.evaluate(state, self.link_targets) if self.links.a.size else self._empty_link
         goal = (

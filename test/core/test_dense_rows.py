@@ -51,23 +51,33 @@ def cloud_controller(model: RobotModel, seed: int, n: int = 400, spread: float =
 
 @pytest.mark.parametrize("kernel", ["numpy", "numba"])
 @pytest.mark.parametrize("n", [6, 400])
-def test_obstacle_edges_without_rows_have_the_same_values(model: RobotModel, kernel: str, n: int) -> None:
-    """evaluate(obstacle_rows=False): every value of the obstacle block as with its rows, no rows;
-    the Jacobian is the link and goal rows."""
+def test_obstacle_edges_without_rows_have_the_same_pairs_and_distances_and_no_values(
+    model: RobotModel, kernel: str, n: int
+) -> None:
+    """evaluate(obstacle_rows=False): the obstacle block's pairs, distances and activity as
+    with its rows; no rows and no values (phi = phi* = w_safe, phi_dot 0), so the cost is the
+    goal and link edges'; the task's values and Jacobian rows as with them."""
     ctrl, _, state = cloud_controller(model, 1, n)
     with kernels.using(kernel):
         full = ctrl.space.evaluate(state)
         bare = ctrl.space.evaluate(state, obstacle_rows=False)
     assert full.obstacle.size > 0 and full.obstacle.jacobian.shape[0] == full.obstacle.size
     assert bare.obstacle.jacobian.shape == (0, model.nv)
-    for name in ("phi", "phi_star", "distance", "phi_dot", "active"):
+    for name in ("phi_star", "distance", "active"):
         a, b = getattr(full.obstacle, name), getattr(bare.obstacle, name)
         assert (a is None) == (b is None), name
         if a is not None:
             np.testing.assert_array_equal(a, b, err_msg=name)
-    np.testing.assert_array_equal(full.phi, bare.phi)
+    assert np.any(full.obstacle.phi != full.obstacle.phi_star)  # (the values it leaves out)
+    np.testing.assert_array_equal(bare.obstacle.phi, bare.obstacle.phi_star)
+    assert (full.obstacle.phi_dot is None) == (bare.obstacle.phi_dot is None)
+    if bare.obstacle.phi_dot is not None:
+        assert not np.any(bare.obstacle.phi_dot)
     n_task = full.link.size + full.goal.size
+    np.testing.assert_array_equal(full.phi[:n_task], bare.phi[:n_task])
     np.testing.assert_array_equal(full.jacobian[:n_task], bare.jacobian)
+    task = float(np.linalg.norm(full.phi_star[:n_task] - full.phi[:n_task]))
+    assert bare.cost == pytest.approx(task, rel=1e-12) and full.cost > task
     for x, y in zip(full.obstacle_pairs(), bare.obstacle_pairs(), strict=True):
         np.testing.assert_array_equal(x, y)
 
