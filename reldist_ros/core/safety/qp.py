@@ -44,7 +44,8 @@ BIG = 1e30  # no upper bound (DAQP)
 # [m/s] a row that no step in the box meets by more than this alone makes the QP infeasible
 # for DAQP (primal tolerance 1e-6), which is then not called: the slack step follows at once.
 # Measured (bench --dense, 400 spheres, a few of them inside the arm): every still step had
-# such a row, and DAQP's failing solve took 84 (LWR) - 184 (Baxter) us of the step's median.
+# such a row; skipping the failing solve took a few per cent off the step's p99 (DAQP finds
+# the infeasibility fast), interleaved.
 ALONE_INFEASIBLE = 1e-5
 SLACK_ITERATIONS = 50  # finite Newton iterations of slack_step (a few in practice)
 _C_INT = np.dtype(c_int)  # DAQP's constraint senses (converting the ctypes type costs ~3 us a call)
