@@ -312,7 +312,9 @@ class ObstacleEdges:
             rows = ((diff * scale[:, :, None]) @ state.jacobians[rows_of]).reshape(n, nv)  # (Mc E, nv)
         phi_dot = None
         if velocities is not None:  # a moving obstacle changes phi by -w k e^(-kd) u . v_e
-            phi_dot = (-scale * np.einsum("mei,ei->me", diff, velocities)).reshape(n)
+            phi_dot = (
+                (-scale * np.einsum("mei,ei->me", diff, velocities)).reshape(n) if with_rows else np.zeros(n)
+            )
         return EdgeBlock(
             KIND_OBSTACLE,
             (w_safe - w_safe * e).reshape(n),
@@ -530,7 +532,7 @@ class ObstacleEdges:
             )
         phi_dot = None
         if velocities is not None:
-            phi_dot = -scale * np.einsum("ni,ni->n", dv, velocities[ee])
+            phi_dot = -scale * np.einsum("ni,ni->n", dv, velocities[ee]) if with_rows else np.zeros_like(d)
         return EdgeBlock(
             KIND_OBSTACLE,
             w - w * e,
